@@ -1,0 +1,360 @@
+"""Probability bounds of Cosner, Culbertson and Ames (Freedman's inequality with DTCBFs).
+
+All functions broadcast over numpy arrays and return a float for all-scalar input. Safety values ``h``,
+``delta`` and ``sigma`` share one unit (e.g. meters for a signed distance); ``K`` counts steps.
+Paper numbering: Thm. 1 (Ville), Thm. 2 (Freedman), Thm. 3 (main), Prop. 1 (Freedman vs Ville),
+Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf), appendix (constructive delta and sigma).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import special
+
+PHI = 2.0 * np.log(2.0) - 1.0  # Prop. 1's constant, 2 ln 2 - 1 ~ 0.386
+_SERIES_T = 1e-3  # below this argument the rate functions use their Taylor series
+
+
+def _out(x):
+    """Returns a float for 0-d results, the array otherwise."""
+    x = np.asarray(x, dtype=float)
+    return float(x) if x.ndim == 0 else x
+
+
+def _check(name, value, ok, what):
+    if not np.all(ok):
+        raise ValueError(f"{name} must be {what}; got {value!r}")
+
+
+def _rate_freedman(t):
+    """G(t) = ((1 + t) log1p(t) - t) / t >= 0, with G(0) = 0 and G(inf) = inf."""
+    t = np.asarray(t, dtype=float)
+    small = t < _SERIES_T
+    ts = np.where(small, t, 0.0)
+    series = ts / 2 - ts**2 / 6 + ts**3 / 12 - ts**4 / 20
+    tl = np.where(small, 1.0, t)
+    with np.errstate(invalid="ignore"):  # t = inf: (1/t + 1) * inf - 1 = inf
+        direct = (1.0 / tl + 1.0) * np.log1p(tl) - 1.0
+    return np.where(small, series, direct)
+
+
+def _rate_finite_n(t):
+    """G2(t) = (t + (1 - t) log(1 - t)) / t for t in [0, 1], G2(1) = 1; inf for t > 1."""
+    t = np.asarray(t, dtype=float)
+    small = t < _SERIES_T
+    ts = np.where(small, t, 0.0)
+    series = ts / 2 + ts**2 / 6 + ts**3 / 12 + ts**4 / 20
+    tl = np.clip(np.where(small, 1.0, t), _SERIES_T, 1.0)
+    direct = 1.0 + special.xlog1py(1.0 - tl, -tl) / tl
+    return np.where(t > 1.0, np.inf, np.where(small, series, direct))
+
+
+def freedman(lam, xi):
+    """Freedman's tail function H(lam, xi) = (xi^2 / (lam + xi^2))^(lam + xi^2) e^lam (Thm. 2).
+
+    Computed as exp(-lam G(lam / xi^2)) with G(t) = ((1 + t) log1p(t) - t) / t, which is stable for
+    lam, xi up to 1e300 and never warns.
+
+    Args:
+      lam: threshold of the normalized supermartingale (dimensionless); lam <= 0 gives 1.
+      xi: square root of the bound on its predictable quadratic variation (dimensionless, >= 0);
+        xi = 0 with lam > 0 gives the limit 0.
+
+    Returns:
+      H in [0, 1], a float for scalar input, else an array of the broadcast shape.
+    """
+    lam, v = np.broadcast_arrays(np.asarray(lam, dtype=float), np.square(np.asarray(xi, dtype=float)))
+    pos = lam > 0
+    lp = np.where(pos, lam, 1.0)
+    with np.errstate(divide="ignore", over="ignore"):
+        log_h = -lp * _rate_freedman(lp / v)
+    return _out(np.clip(np.where(pos, np.exp(log_h), 1.0), 0.0, 1.0))
+
+
+def fan_grama_liu(lam, xi, n):
+    """Fan, Grama and Liu's (2012, Thm. 2.1) sharpening of Freedman's inequality.
+
+    For a supermartingale W with W_0 = 0, differences <= 1 and predictable quadratic variation
+    <W>_n <= xi^2 (the assumptions of Freedman's Thm. 2, with n = K steps),
+    P{max_{k<=n} W_k >= lam} <= H_n(lam, xi) =
+    [(xi^2 / (lam + xi^2))^(lam + xi^2) (n / (n - lam))^(n - lam)]^(n / (n + xi^2)) for 0 <= lam <= n
+    and 0 for lam > n (W_k <= k). This is Hoeffding's (1963, eq. 2.8) bound with per-step variance
+    xi^2 / n, and H_n <= H (Freedman) with equality in the limit n -> inf.
+
+    Args:
+      lam: threshold (dimensionless); lam <= 0 gives 1.
+      xi: PQV bound's square root (dimensionless, >= 0).
+      n: number of steps (>= 1; np.inf gives Freedman's H).
+
+    Returns:
+      H_n in [0, 1], a float for scalar input, else an array.
+    """
+    lam, v, n = np.broadcast_arrays(np.asarray(lam, dtype=float), np.square(np.asarray(xi, dtype=float)),
+                                    np.asarray(n, dtype=float))
+    _check("n", n, n > 0, "> 0 (a number of steps)")
+    pos = lam > 0
+    lp = np.where(pos, lam, 1.0)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        weight = 1.0 / (1.0 + v / n)
+        log_h = -weight * lp * (_rate_freedman(lp / v) + _rate_finite_n(lp / n))
+        log_h = np.where(np.isnan(log_h), -np.inf, log_h)  # 0 * inf when xi = inf and lam > n
+    return _out(np.clip(np.where(pos, np.exp(log_h), 1.0), 0.0, 1.0))
+
+
+def _geom_sum(q, k):
+    """sum_{j=0}^{k-1} q^j for q in [0, 1] and integer k >= 0, stable near q = 1."""
+    q, k = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(k, dtype=float))
+    near = (q >= 0.5) & (q < 1.0)
+    qn = np.where(near, q, 0.5)
+    stable = np.expm1(k * np.log1p(qn - 1.0)) / (qn - 1.0)
+    qf = np.where(q < 0.5, q, 0.0)
+    with np.errstate(invalid="ignore"):
+        far = (1.0 - qf**k) / (1.0 - qf)
+    return np.where(q == 1.0, k, np.where(near, stable, far))
+
+
+def _check_steps(name, k, minimum):
+    k = np.asarray(k, dtype=float)
+    _check(name, k, (k >= minimum) & (k == np.round(k)), f"an integer >= {minimum}")
+    return k
+
+
+def _thm3_lam_xi2(h0, K, delta, sigma, alpha, c, pqv):
+    """Normalized threshold lam and PQV bound xi^2 of Thm. 3's proof (general condition)."""
+    K = _check_steps("K", K, 1)
+    delta, sigma = np.asarray(delta, dtype=float), np.asarray(sigma, dtype=float)
+    _check("delta", delta, delta > 0, "> 0")
+    _check("sigma", sigma, sigma >= 0, ">= 0")
+    alpha = np.asarray(1.0 if alpha is None else alpha, dtype=float)
+    c = np.asarray(0.0 if c is None else c, dtype=float)
+    _check("alpha", alpha, (alpha > 0) & (alpha <= 1), "in (0, 1]")
+    _check("c", c, c >= 0, ">= 0")
+    lam = (alpha**K * np.asarray(h0, dtype=float) - c * _geom_sum(alpha, K)) / delta
+    if pqv == "linear":
+        steps = K * np.ones_like(alpha)
+    elif pqv == "geometric":
+        steps = _geom_sum(alpha**2, K)
+    else:
+        raise ValueError(f"pqv must be 'linear' or 'geometric'; got {pqv!r}")
+    return lam, np.square(sigma / delta) * steps
+
+
+def _lam_xi(h0, K, delta, sigma, alpha, c, pqv):
+    lam, xi2 = _thm3_lam_xi2(h0, K, delta, sigma, alpha, c, pqv)
+    return lam, np.sqrt(xi2)
+
+
+def freedman_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
+    """Thm. 3: P{min_{k<=K} h_k < 0} <= H(lam, xi).
+
+    Holds if E[h_{k+1} | F_k] >= alpha h_k - c, E[h_k | F_{k-1}] - h_k <= delta and
+    Var(h_{k+1} | F_k) <= sigma^2 for all k <= K. Then lam = (alpha^K h0 - sum_{i=1}^K alpha^(K-i) c) / delta
+    and xi^2 = K sigma^2 / delta^2 ("linear", the theorem) or
+    xi^2 = sigma^2 (1 - alpha^(2K)) / (delta^2 (1 - alpha^2)) ("geometric", the tighter sum of the proof).
+
+    Args:
+      h0: initial safety value h(x_0) (units of h).
+      K: horizon in steps, integer >= 1.
+      delta: bound on the downward jump E[h_k | F_{k-1}] - h_k (units of h, > 0).
+      sigma: bound on the conditional standard deviation of h (units of h, >= 0).
+      alpha: DTCBF rate in (0, 1]; None means 1 (c-martingale case).
+      c: c-martingale drift per step (units of h, >= 0); None means 0 (DTCBF case).
+      pqv: "linear" or "geometric".
+
+    Returns:
+      The bound in [0, 1], float or array.
+    """
+    return freedman(*_lam_xi(h0, K, delta, sigma, alpha, c, pqv))
+
+
+def fan_grama_liu_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
+    """Thm. 3 with Fan-Grama-Liu's H_n (n = K) in place of Freedman's H; same assumptions and arguments.
+
+    Valid because the martingale of Thm. 3's proof satisfies FGL's hypotheses: differences
+    alpha^(K-k) (E[h_k | F_{k-1}] - h_k) / delta <= 1 and PQV <= xi^2 over n = K steps.
+
+    Returns:
+      The bound in [0, 1], never above ``freedman_bound`` with the same arguments.
+    """
+    lam, xi = _lam_xi(h0, K, delta, sigma, alpha, c, pqv)
+    return fan_grama_liu(lam, xi, np.asarray(K, dtype=float))
+
+
+def ville_bound(h0, K, B, alpha=None, c=None):
+    """Thm. 1 (Ville): P{min_{k<=K} h_k < 0} <= 1 - lam / B for h <= B.
+
+    lam = alpha^K h0 under the DTCBF condition E[h_{k+1} | F_k] >= alpha h_k, or lam = h0 - c K under the
+    c-martingale condition E[h_{k+1} | F_k] >= h_k - c. The paper states no Ville bound for both at once.
+
+    Args:
+      h0: initial safety value (units of h, <= B).
+      K: horizon in steps, integer >= 1.
+      B: upper bound on h (units of h, > 0).
+      alpha: DTCBF rate in (0, 1] (give alpha or c, not both; neither means a supermartingale-type h).
+      c: c-martingale drift per step (>= 0).
+
+    Returns:
+      The bound clipped to [0, 1].
+    """
+    if alpha is not None and c is not None:
+        raise ValueError("ville_bound takes alpha (DTCBF) or c (c-martingale), not both")
+    K = _check_steps("K", K, 1)
+    B = np.asarray(B, dtype=float)
+    _check("B", B, B > 0, "> 0")
+    if alpha is not None:
+        alpha = np.asarray(alpha, dtype=float)
+        _check("alpha", alpha, (alpha > 0) & (alpha <= 1), "in (0, 1]")
+        lam = alpha**K * np.asarray(h0, dtype=float)
+    else:
+        c = np.asarray(0.0 if c is None else c, dtype=float)
+        _check("c", c, c >= 0, ">= 0")
+        lam = np.asarray(h0, dtype=float) - c * K
+    return _out(np.clip(1.0 - lam / B, 0.0, 1.0))
+
+
+def issf_floor(h0, k, delta, alpha):
+    """Prop. 2 (ISSf): the almost-sure floor h_k >= alpha^k h0 - sum_{i<k} alpha^i delta.
+
+    Holds when E[h_{k+1} | F_k] >= alpha h_k and the jump bound delta hold almost surely.
+
+    Args:
+      h0: initial safety value (units of h).
+      k: step, integer >= 0.
+      delta: jump bound (units of h, > 0).
+      alpha: DTCBF rate in [0, 1].
+
+    Returns:
+      The floor (units of h).
+    """
+    k = _check_steps("k", k, 0)
+    delta, alpha = np.asarray(delta, dtype=float), np.asarray(alpha, dtype=float)
+    _check("delta", delta, delta > 0, "> 0")
+    _check("alpha", alpha, (alpha >= 0) & (alpha <= 1), "in [0, 1]")
+    with np.errstate(invalid="ignore"):
+        lead = np.where(k == 0, 1.0, alpha**k)
+    return _out(lead * np.asarray(h0, dtype=float) - delta * _geom_sum(alpha, k))
+
+
+def issf_safe_level(delta, alpha):
+    """Prop. 2: the set {h >= -delta / (1 - alpha)} is forward invariant a.s. (-inf at alpha = 1)."""
+    delta, alpha = np.asarray(delta, dtype=float), np.asarray(alpha, dtype=float)
+    with np.errstate(divide="ignore"):
+        return _out(-delta / (1.0 - alpha))
+
+
+def corollary1_bound(h0, K, delta, sigma, alpha, eps):
+    """Cor. 1: P{min_{k<=K} h_k < -eps} <= H(alpha^K (h0 + eps) / delta, xi_geo) * 1{-eps >= floor}.
+
+    xi_geo = (sigma / delta) sqrt((1 - alpha^(2K)) / (1 - alpha^2)); the indicator uses Prop. 2's
+    almost-sure floor min(h0, issf_floor(h0, K, ...)) (the floor is monotone in k, so this is its minimum
+    over k <= K; it equals the paper's alpha^K h0 - sum_{i<K} alpha^i delta whenever h0 >= -delta/(1-alpha)).
+    Same hypotheses as Thm. 3 with c = 0.
+
+    Args:
+      h0, K, delta, sigma, alpha: as in ``freedman_bound``.
+      eps: level-set expansion (units of h, >= 0).
+
+    Returns:
+      The bound in [0, 1].
+    """
+    eps = np.asarray(eps, dtype=float)
+    _check("eps", eps, eps >= 0, ">= 0")
+    h = np.asarray(h0, dtype=float)
+    h_shift = h + eps
+    bound = freedman_bound(h_shift, K, delta, sigma, alpha=alpha, pqv="geometric")
+    floor = np.minimum(h, issf_floor(h, K, delta, alpha))
+    return _out(np.where(-eps >= floor, bound, 0.0))
+
+
+def prop1_conditions(lam, delta, sigma, K, B):
+    """Prop. 1's sufficient conditions for H(lam/delta, sigma sqrt(K)/delta) <= 1 - lam/B.
+
+    lam >= 0, lam delta >= sigma^2 K and lam <= B - delta / phi with phi = 2 ln 2 - 1.
+
+    Args:
+      lam: unnormalized threshold, e.g. alpha^K h0 (units of h).
+      delta, sigma: jump and standard-deviation bounds (units of h).
+      K: horizon in steps.
+      B: upper bound on h (units of h).
+
+    Returns:
+      Boolean (array) of the broadcast shape.
+    """
+    lam, delta, sigma, K, B = (np.asarray(a, dtype=float) for a in (lam, delta, sigma, K, B))
+    ok = (lam >= 0) & (lam * delta >= sigma**2 * K) & (lam <= B - delta / PHI)
+    return bool(ok) if ok.ndim == 0 else ok
+
+
+def lipschitz_delta_sigma(L, dmax):
+    """Appendix proposition: (delta, sigma) = (2 L dmax, L dmax).
+
+    Holds for x_{k+1} = F(x_k) + d_k with ||d_k|| <= dmax and h globally L-Lipschitz: the jump is at most
+    L E||d|| + L ||d|| <= 2 L dmax, and h(x_{k+1}) lies in an interval of width 2 L dmax, so Popoviciu's
+    inequality gives Var <= L^2 dmax^2.
+
+    Args:
+      L: Lipschitz constant of h (units of h per unit of x, >= 0).
+      dmax: disturbance norm bound (units of x, >= 0).
+
+    Returns:
+      (delta, sigma) in units of h.
+    """
+    L, dmax = np.asarray(L, dtype=float), np.asarray(dmax, dtype=float)
+    return _out(2.0 * L * dmax), _out(L * dmax)
+
+
+def triangle_delta_sigma(mean_norm, max_norm, mean_sq_norm):
+    """Appendix construction for h(x) = ||p - rho|| - r with a zero-mean position disturbance b.
+
+    Triangle inequality: E[h] - h <= E||b|| + max||b||; Jensen: E||a + b|| >= ||a||, so
+    Var(||a + b||) <= E||a + b||^2 - ||a||^2 = E||b||^2. Holds for any zero-mean distribution of b.
+
+    Args:
+      mean_norm: E||b|| (units of p).
+      max_norm: essential sup of ||b|| (units of p).
+      mean_sq_norm: E||b||^2 (units of p squared).
+
+    Returns:
+      (delta, sigma) = (mean_norm + max_norm, sqrt(mean_sq_norm)).
+    """
+    mean_norm, max_norm = np.asarray(mean_norm, dtype=float), np.asarray(max_norm, dtype=float)
+    return _out(mean_norm + max_norm), _out(np.sqrt(np.asarray(mean_sq_norm, dtype=float)))
+
+
+def ball_uniform_delta_sigma(dmax):
+    """Paper appendix: b uniform on the 2-D disk of radius dmax gives (5/3 dmax, dmax / sqrt(2)).
+
+    ``triangle_delta_sigma`` with E||b|| = 2/3 dmax, max||b|| = dmax, E||b||^2 = dmax^2 / 2; exact bounds
+    for any position a (rigorous, no linearization). Note: the 2-D marginal of a 4-D ball-uniform
+    disturbance is not disk-uniform; this assumes the position part itself is disk-uniform.
+
+    Args:
+      dmax: disk radius (units of position).
+
+    Returns:
+      (delta, sigma) in units of h.
+    """
+    return triangle_delta_sigma(2.0 / 3.0 * np.asarray(dmax, dtype=float), dmax,
+                                np.square(np.asarray(dmax, dtype=float)) / 2.0)
+
+
+def box_uniform_delta_sigma(dmax):
+    """The paper code's values for b uniform on the box [-dmax, dmax]^2: (2 dmax, dmax / sqrt(3)).
+
+    These are first-order (locally linear h) values, not the appendix's triangle-inequality ones
+    (which give E||b|| + sqrt(2) dmax ~ 2.18 dmax and sigma^2 = 2/3 dmax^2). For h = ||a + b|| - r:
+    the jump is <= sqrt(2) dmax + dmax^2 / (3 ||a||) (<= 2 dmax once ||a|| >= 0.57 dmax), and
+    Var(h) = Var(e^T b) + O(dmax^4 / ||a||^2) = dmax^2 / 3 - c dmax^4 / ||a||^2 with c in [1/180, 4/45]
+    (diagonal to axis-aligned e): it holds, with a relative margin of only ~(dmax / ||a||)^2 / 60
+    along the diagonals. For the linear halfspace h_bar = e^T (a + b) - r both values hold exactly
+    (sigma with equality). tests/test_bounds.py checks them by quadrature and Monte-Carlo for
+    ||a|| >= sqrt(2) - 0.5 and dmax <= 0.1.
+
+    Args:
+      dmax: half-width of the box (units of position).
+
+    Returns:
+      (delta, sigma) in units of h.
+    """
+    dmax = np.asarray(dmax, dtype=float)
+    return _out(2.0 * dmax), _out(dmax / np.sqrt(3.0))
