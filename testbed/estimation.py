@@ -1,0 +1,409 @@
+"""Bias, delta and sigma of Thm. 3 estimated from step-to-step residuals, with one-sided confidence bounds.
+
+Notation. At step k the model predicts the conditional mean ``h_hat_{k+1}`` of ``h(x_{k+1})`` and the
+simulation realizes ``h(x_{k+1})``; the residual is ``r_k = h(x_{k+1}) - h_hat_{k+1}``. Write
+``b_k = E[h_{k+1} | F_k] - h_hat_{k+1}`` for the model's bias at step k. The quantities Thm. 3 needs are
+
+* ``c``: since the controller enforces ``h_hat_{k+1} >= alpha h_k``, the general condition
+  ``E[h_{k+1} | F_k] >= alpha h_k - c`` holds with ``c = max(0, -inf_k b_k)``;
+* ``delta``: ``E[h_{k+1} | F_k] - h_{k+1} = b_k - r_k <= delta``;
+* ``sigma``: ``Var(h_{k+1} | F_k) = Var(r_k | F_k) <= sigma^2``.
+
+What pooled residuals can and cannot say (read before using the numbers):
+
+* The pooled mean residual estimates the *average* bias, not its infimum over states; the pooled variance
+  estimates the *average* conditional variance (plus the spread of the bias), not its supremum. A state-
+  dependent variance shows up in :func:`binned_variance`; the real check of the suprema is the audit
+  (re-simulating saved states under fresh pushes), summarized by :func:`audit_conditional`.
+* No finite sample bounds a true maximum without assumptions. ``delta_upper`` is therefore a confidence
+  bound on a high *quantile* of the downward deviation, and the probability mass above it (``delta_mass``)
+  is reported with it.
+* With ``groups`` (trial ids) every bound treats trials, not steps, as the independent units, because steps
+  within a trial are dependent in general.
+
+Methods (each bound holds at ``level`` on its own; for a joint statement over the three, Bonferroni:
+pass ``level = 1 - (1 - joint) / 3``):
+
+* bias: BCa bootstrap (over trials when grouped, else over steps) of the pooled mean; ``bias_lower`` is its
+  one-sided lower bound and ``c_upper = max(0, -bias_lower)``.
+* sigma: BCa bootstrap of the pooled standard deviation (primary, distribution-free, asymptotic);
+  ``sigma_upper_chi2 = sqrt((n-1) s^2 / chi2.ppf(1-level, n-1))`` is reported as the alternative, exact only
+  for i.i.d. normal residuals (it undercovers for heavy-tailed residuals and ignores grouping).
+* delta: distribution-free order statistics. The downward deviation of unit u (a step, or a whole trial
+  when grouped: its worst step) is ``D_u = b - min r`` over the unit. With ``p = delta_mass``,
+  ``delta_upper = mean_upper - X_(j)``, where ``mean_upper`` is the level-(1 - beta/2) BCa upper bound of
+  the mean and ``X_(j)`` is the j-th smallest of the units' minimum residuals, j the largest index with
+  ``P(Binomial(m, p) >= j) >= 1 - beta/2`` (beta = 1 - level). Then, with confidence >= level,
+  ``P(D_u > delta_upper) <= p``, for any distribution of i.i.d. units (a constant bias is assumed; a
+  state-dependent bias is what the audit measures). The default ``delta_mass=None`` picks the smallest
+  boundable mass ``p* = 1 - (beta/2)^(1/m)`` (about ``3.7 / m`` at level 0.95), at which ``X_(1)`` is the
+  sample minimum; a smaller mass is not boundable and gives ``delta_upper = inf``.
+
+The bootstrap draws from a fixed ``seed``, so the estimator is a pure function of its inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy import stats
+
+_N_BOOT = 2000  # bootstrap resamples
+_BATCH_ELEMENTS = 4_000_000  # resample-index elements per batch (bounds memory)
+
+
+@dataclass(frozen=True)
+class ResidualStats:
+    """Point estimates and one-sided upper/lower confidence bounds from residuals (see module doc)."""
+
+    n: int  # residuals used
+    n_units: int  # independent units: trials when grouped, else steps
+    level: float  # confidence level of each bound
+    bias_hat: float  # mean residual
+    bias_lower: float  # one-sided lower confidence bound of the mean residual
+    c_upper: float  # max(0, -bias_lower): the c of E[h_{k+1}|F_k] >= alpha h_k - c, for the average bias
+    delta_hat: float  # max(mean - r): largest downward deviation seen
+    delta_upper: float  # upper confidence bound of the (1 - delta_mass)-quantile of the deviation, or inf
+    delta_mass: float  # probability mass (per step or per trial, see delta_scope) allowed above delta_upper
+    delta_scope: str  # "step" (ungrouped) or "trial" (grouped: the worst step of a trial)
+    sigma_hat: float  # sample standard deviation of the residuals
+    sigma_upper: float  # primary upper bound: BCa bootstrap
+    sigma_upper_chi2: float  # alternative: chi-square bound (i.i.d. normal residuals)
+    bias_method: str
+    delta_method: str
+    sigma_method: str
+
+
+def _check_level(level: float) -> float:
+    level = float(level)
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    return level
+
+
+def _group_sums(r: np.ndarray, groups) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-unit count, sum, sum of squares and minimum of ``r`` (one unit per residual when ungrouped)."""
+    if groups is None:
+        return np.ones_like(r), r, r * r, r
+    g = np.asarray(groups).ravel()
+    if g.shape != r.shape:
+        raise ValueError(f"groups has {g.size} entries for {r.size} residuals")
+    _, inv = np.unique(g, return_inverse=True)
+    n_units = int(inv.max()) + 1
+    count = np.bincount(inv, minlength=n_units).astype(float)
+    s1 = np.bincount(inv, weights=r, minlength=n_units)
+    s2 = np.bincount(inv, weights=r * r, minlength=n_units)
+    low = np.full(n_units, np.inf)
+    np.minimum.at(low, inv, r)
+    return count, s1, s2, low
+
+
+def _mean_std(n, s1, s2):
+    """Pooled mean and sample std from (possibly weighted) unit sums; works along the last axis."""
+    n_tot = n.sum(axis=-1)
+    mean = s1.sum(axis=-1) / n_tot
+    ss = s2.sum(axis=-1) - n_tot * mean**2
+    var = np.maximum(ss, 0.0) / np.maximum(n_tot - 1.0, 1.0)
+    return mean, np.sqrt(var)
+
+
+def _bca_bound(theta_hat: float, boot: np.ndarray, jack: np.ndarray, level: float, upper: bool) -> float:
+    """One-sided BCa bound (Efron 1987) from bootstrap replicates and jackknife (leave-one-unit-out) values."""
+    frac = np.mean(boot < theta_hat) + 0.5 * np.mean(boot == theta_hat)
+    frac = np.clip(frac, 1.0 / (boot.size + 1), boot.size / (boot.size + 1))
+    z0 = stats.norm.ppf(frac)
+    d = jack.mean() - jack
+    denom = 6.0 * np.sum(d * d) ** 1.5
+    a = np.sum(d**3) / denom if denom > 0 else 0.0
+    z = stats.norm.ppf(level if upper else 1.0 - level)
+    shifted = z0 + (z0 + z) / (1.0 - a * (z0 + z))
+    return float(np.quantile(boot, stats.norm.cdf(shifted)))
+
+
+def _bootstrap(count, s1, s2, n_boot: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bootstrap replicates of the pooled (mean, std), resampling whole units with replacement."""
+    m = count.size
+    rng = np.random.default_rng(seed)
+    means, stds = np.empty(n_boot), np.empty(n_boot)
+    batch = max(1, _BATCH_ELEMENTS // m)
+    for start in range(0, n_boot, batch):
+        stop = min(n_boot, start + batch)
+        idx = rng.integers(0, m, size=(stop - start, m))  # (batch, m)
+        means[start:stop], stds[start:stop] = _mean_std(count[idx], s1[idx], s2[idx])
+    return means, stds
+
+
+def _jackknife(count, s1, s2) -> tuple[np.ndarray, np.ndarray]:
+    """Leave-one-unit-out pooled (mean, std), computed from totals in O(m)."""
+    n_j = count.sum() - count
+    mean_j = (s1.sum() - s1) / n_j
+    ss_j = (s2.sum() - s2) - n_j * mean_j**2
+    return mean_j, np.sqrt(np.maximum(ss_j, 0.0) / np.maximum(n_j - 1.0, 1.0))
+
+
+def order_statistic_index(m: int, mass: float, confidence: float) -> int:
+    """Largest j (1-based) with P(Binomial(m, mass) >= j) >= confidence, or 0 if none exists.
+
+    The j-th smallest of m i.i.d. draws is then a lower confidence bound, at ``confidence``, of their
+    ``mass``-quantile, whatever their distribution.
+    """
+    j = np.arange(1, m + 1)
+    ok = stats.binom.sf(j - 1, m, mass) >= confidence
+    return int(j[ok].max()) if ok.any() else 0
+
+
+def estimate_residual_stats(
+    residuals,
+    level: float = 0.95,
+    groups=None,
+    *,
+    delta_mass: float | None = None,
+    n_boot: int = _N_BOOT,
+    seed: int = 0,
+) -> ResidualStats:
+    """Estimate bias, c, delta and sigma with one-sided confidence bounds (methods in the module doc).
+
+    Args:
+      residuals: realized minus predicted ``h``, any shape (flattened); must be finite.
+      level: confidence level of each bound, in (0, 1).
+      groups: optional trial id per residual (same size); trials become the independent units.
+      delta_mass: probability mass (per unit) allowed above ``delta_upper``; None: the smallest boundable.
+      n_boot: bootstrap resamples.
+      seed: bootstrap seed (fixed, so the result is a function of the inputs).
+
+    Returns:
+      A :class:`ResidualStats`.
+    """
+    level = _check_level(level)
+    r = np.asarray(residuals, dtype=float).ravel()
+    if r.size < 2:
+        raise ValueError(f"need at least 2 residuals, got {r.size}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("residuals must be finite")
+    count, s1, s2, unit_min = _group_sums(r, groups)
+    m = count.size
+    if m < 2:
+        raise ValueError("need at least 2 groups (trials) to bound anything")
+    # Shift-invariant statistics: centre first so the sums of squares do not cancel.
+    shift = r.mean()
+    s2 = s2 - 2.0 * shift * s1 + shift**2 * count
+    s1 = s1 - shift * count
+    mean_c, std = _mean_std(count, s1, s2)
+    mean = float(mean_c + shift)
+    boot_mean, boot_std = _bootstrap(count, s1, s2, n_boot, seed)
+    jack_mean, jack_std = _jackknife(count, s1, s2)
+    beta = 1.0 - level
+    bias_lower = _bca_bound(mean_c, boot_mean, jack_mean, level, upper=False) + shift
+    mean_upper = _bca_bound(mean_c, boot_mean, jack_mean, 1.0 - beta / 2, upper=True) + shift
+    sigma_upper = _bca_bound(std, boot_std, jack_std, level, upper=True)
+    sigma_chi2 = float(np.sqrt((r.size - 1) * std**2 / stats.chi2.ppf(beta, r.size - 1)))
+
+    if delta_mass is None:
+        delta_mass = float(1.0 - (beta / 2) ** (1.0 / m))
+    elif not 0.0 < delta_mass < 1.0:
+        raise ValueError(f"delta_mass must be in (0, 1), got {delta_mass}")
+    j = order_statistic_index(m, delta_mass, 1.0 - beta / 2)
+    delta_upper = mean_upper - np.sort(unit_min)[j - 1] if j > 0 else np.inf
+    scope = "trial" if groups is not None else "step"
+    unit = "trials" if groups is not None else "steps"
+    return ResidualStats(
+        n=int(r.size),
+        n_units=int(m),
+        level=level,
+        bias_hat=mean,
+        bias_lower=float(bias_lower),
+        c_upper=float(max(0.0, -bias_lower)),
+        delta_hat=float(mean - r.min()),
+        delta_upper=float(delta_upper),
+        delta_mass=float(delta_mass),
+        delta_scope=scope,
+        sigma_hat=float(std),
+        sigma_upper=float(sigma_upper),
+        sigma_upper_chi2=sigma_chi2,
+        bias_method=f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the mean",
+        delta_method=(
+            f"order statistic {j} of {m} per-{scope} minimum residuals (binomial, distribution-free) "
+            f"below a {1 - beta / 2:g} BCa upper bound of the mean; mass {delta_mass:.3g} per {scope} above"
+        ),
+        sigma_method=(
+            f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the pooled std; "
+            "chi-square alternative assumes i.i.d. normal residuals"
+        ),
+    )
+
+
+class BinnedVariance(NamedTuple):
+    """Residual mean and variance per covariate bin."""
+
+    edges: np.ndarray  # (B + 1,) bin edges
+    count: np.ndarray  # (B,) residuals per bin
+    mean: np.ndarray  # (B,) mean residual (nan where count < 1)
+    var: np.ndarray  # (B,) sample variance (nan where count < 2)
+    var_upper: np.ndarray  # (B,) one-sided 0.95 chi-square upper bound (i.i.d. normal within a bin)
+
+
+def binned_variance(residuals, covariate, bins=10) -> BinnedVariance:
+    """Residual variance against a covariate (e.g. h_k or push phase), to show state dependence.
+
+    The pooled variance is an average over states; this shows how far the per-state variance spreads
+    around it. It is a diagnostic: the supremum of Var(h_{k+1} | F_k) is checked by the audit.
+
+    Args:
+      residuals: (n,) residuals.
+      covariate: (n,) covariate value per residual.
+      bins: number of equal-count bins (quantile edges), or an increasing array of edges.
+
+    Returns:
+      A :class:`BinnedVariance`; values outside the edges are dropped, the last bin is closed.
+    """
+    r = np.asarray(residuals, dtype=float).ravel()
+    x = np.asarray(covariate, dtype=float).ravel()
+    if r.shape != x.shape:
+        raise ValueError(f"residuals ({r.size}) and covariate ({x.size}) differ in size")
+    if np.ndim(bins) == 0:
+        edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, int(bins) + 1)))
+    else:
+        edges = np.asarray(bins, dtype=float)
+        if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+            raise ValueError("bin edges must be a strictly increasing 1-D array of at least 2 values")
+    which = np.searchsorted(edges, x, side="right") - 1
+    which[x == edges[-1]] = edges.size - 2
+    keep = (which >= 0) & (which < edges.size - 1)
+    nb = edges.size - 1
+    count = np.bincount(which[keep], minlength=nb).astype(float)
+    s1 = np.bincount(which[keep], weights=r[keep], minlength=nb)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = s1 / count
+        dev = r[keep] - mean[which[keep]]
+        var = np.bincount(which[keep], weights=dev * dev, minlength=nb) / (count - 1.0)
+        var = np.where(count >= 2, var, np.nan)
+        mean = np.where(count >= 1, mean, np.nan)
+        dof = np.maximum(count - 1.0, 1.0)
+        var_upper = np.where(count >= 2, dof * var / stats.chi2.ppf(0.05, dof), np.nan)
+    return BinnedVariance(edges, count.astype(int), mean, var, var_upper)
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """Per-state conditional mean/variance of h_{k+1} from fresh-push re-simulation, and summaries."""
+
+    level: float
+    n_samples: int  # N fresh pushes per state
+    mean: np.ndarray  # (M,) estimated E[h_{k+1} | F_k]
+    mean_low: np.ndarray  # (M,) two-sided t interval at `level`
+    mean_high: np.ndarray  # (M,)
+    var: np.ndarray  # (M,) estimated Var(h_{k+1} | F_k)
+    var_low: np.ndarray  # (M,) two-sided Bonett interval at `level`
+    var_high: np.ndarray  # (M,)
+    bias: np.ndarray  # (M,) mean - predicted_mean
+    max_down: np.ndarray  # (M,) max over samples of (mean - h_{k+1})
+    mean_violated: np.ndarray  # (M,) bool: mean_high < alpha h_k (violated with confidence)
+    mean_violated_point: np.ndarray  # (M,) bool: mean < alpha h_k
+    var_exceeded: np.ndarray  # (M,) bool: var_low > sigma_bound^2 (exceeded with confidence)
+    var_exceeded_point: np.ndarray  # (M,) bool: var > sigma_bound^2
+    frac_mean_violated: float
+    frac_mean_violated_point: float
+    frac_var_exceeded: float
+    frac_var_exceeded_point: float
+    max_down_overall: float  # largest downward deviation seen over all states
+    method: str
+
+
+def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Two-sided kurtosis-adjusted interval for the variance along the last axis (Bonett 2006).
+
+    Distribution-free to first order (it uses the sample kurtosis instead of assuming normality) and
+    accurate from about 20 samples.
+
+    Args:
+      samples: (..., N) samples, N >= 5.
+      level: confidence level.
+
+    Returns:
+      ``(low, high)`` arrays of shape (...,).
+    """
+    y = np.asarray(samples, dtype=float)
+    n = y.shape[-1]
+    if n < 5:
+        raise ValueError(f"need at least 5 samples per state, got {n}")
+    z = stats.norm.ppf(0.5 + level / 2)
+    var = y.var(axis=-1, ddof=1)
+    trimmed = stats.trim_mean(y, 1.0 / (2.0 * np.sqrt(n - 4)), axis=-1)
+    ss = np.sum((y - y.mean(axis=-1, keepdims=True)) ** 2, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kurt = n * np.sum((y - trimmed[..., None]) ** 4, axis=-1) / ss**2
+        c = n / (n - z)
+        se = c * np.sqrt(np.maximum(kurt - (n - 3.0) / n, 0.0) / (n - 1.0))
+        low = np.exp(np.log(c * var) - z * se)
+        high = np.exp(np.log(c * var) + z * se)
+    zero = var == 0
+    return np.where(zero, 0.0, low), np.where(zero, 0.0, high)
+
+
+def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=0.95) -> AuditResult:
+    """Check the DTCBF expectation condition and the variance bound state by state.
+
+    For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same
+    saved state. The condition is E[h_{k+1} | F_k] >= alpha h_k; the variance bound is
+    Var(h_{k+1} | F_k) <= sigma_bound^2. "With confidence" flags use two-sided ``level`` intervals (t for
+    the mean, Bonett for the variance), so a state that satisfies the condition is flagged with
+    probability at most (1 - level)/2; over M states expect about M (1 - level)/2 false flags.
+
+    Args:
+      samples_per_state: (M, N) samples of h_{k+1}.
+      h_now: (M,) h(x_k) of each state.
+      alpha: DTCBF rate in (0, 1].
+      predicted_mean: (M,) model prediction h_hat_{k+1}.
+      sigma_bound: the sigma to check (> 0).
+      level: confidence level of the intervals.
+
+    Returns:
+      An :class:`AuditResult`.
+    """
+    level = _check_level(level)
+    y = np.asarray(samples_per_state, dtype=float)
+    if y.ndim != 2:
+        raise ValueError(f"samples_per_state must be (M, N), got shape {y.shape}")
+    m_states, n = y.shape
+    h_now = np.broadcast_to(np.asarray(h_now, dtype=float), (m_states,))
+    pred = np.broadcast_to(np.asarray(predicted_mean, dtype=float), (m_states,))
+    if not np.all(np.isfinite(y)):
+        raise ValueError("samples must be finite")
+    mean = y.mean(axis=1)
+    var = y.var(axis=1, ddof=1)
+    half = stats.t.ppf(0.5 + level / 2, n - 1) * np.sqrt(var / n)
+    var_low, var_high = bonett_variance_interval(y, level)
+    target = float(alpha) * h_now
+    bound2 = float(sigma_bound) ** 2
+    mean_violated = mean + half < target
+    mean_violated_point = mean < target
+    var_exceeded = var_low > bound2
+    var_exceeded_point = var > bound2
+    max_down = np.max(mean[:, None] - y, axis=1)
+    return AuditResult(
+        level=level,
+        n_samples=n,
+        mean=mean,
+        mean_low=mean - half,
+        mean_high=mean + half,
+        var=var,
+        var_low=var_low,
+        var_high=var_high,
+        bias=mean - pred,
+        max_down=max_down,
+        mean_violated=mean_violated,
+        mean_violated_point=mean_violated_point,
+        var_exceeded=var_exceeded,
+        var_exceeded_point=var_exceeded_point,
+        frac_mean_violated=float(mean_violated.mean()),
+        frac_mean_violated_point=float(mean_violated_point.mean()),
+        frac_var_exceeded=float(var_exceeded.mean()),
+        frac_var_exceeded_point=float(var_exceeded_point.mean()),
+        max_down_overall=float(max_down.max()),
+        method=(
+            f"per state: two-sided {level:g} t interval for the mean, two-sided {level:g} Bonett "
+            f"(kurtosis-adjusted) interval for the variance, {n} samples"
+        ),
+    )

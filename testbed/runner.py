@@ -1,0 +1,311 @@
+"""Parallel, deterministic, resumable Monte-Carlo trials written to a JSON-lines file.
+
+Determinism: one ``numpy.random.SeedSequence(seed)`` per run, spawned into one child per trial; trial i
+always receives child i (``spawn_key == (i,)``), so results do not depend on the number of workers, on
+completion order, on resuming, or on ``n_trials`` (a run can be extended later with the same seed).
+
+``trial_fn(index, seed_seq) -> dict`` must be picklable for ``workers > 1``: a module-level function, or a
+``functools.partial`` of one with picklable arguments (no lambdas, closures or functions defined under
+``if __name__ == "__main__"`` of a script run as ``python script.py``: spawned workers re-import modules by
+name). Workers use the ``spawn`` start method (safe with MuJoCo, OpenGL and threads) and ignore SIGINT, so a
+Ctrl-C reaches only the parent.
+
+Files, written only by the parent process:
+
+* ``out_path`` (e.g. ``trials.jsonl``): one JSON object per finished trial, ``{"trial": i, **result}``,
+  or ``{"trial": i, "error": "<Type>: <message>"}`` when the trial raised. Each line is flushed and
+  fsync'd as soon as the trial finishes. When an index appears twice, the last line wins.
+* ``metadata_path(out_path)`` (``trials.run.json`` next to ``trials.jsonl``): seed, n_trials, config and
+  the trial function's name. A resume with a different seed or config is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import pickle
+import signal
+import sys
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+_FORMAT = 1  # version of the metadata sidecar
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; finished trials are on disk. ``str(exc)`` is the message for the user."""
+
+    def __init__(self, saved: int, total: int):
+        super().__init__(f"interrupted: {saved} of {total} trials saved; rerun with --resume")
+        self.saved = saved
+        self.total = total
+
+
+def metadata_path(out_path) -> Path:
+    """The metadata sidecar of a trials file: ``trials.jsonl`` -> ``trials.run.json``."""
+    out_path = Path(out_path)
+    return out_path.with_name(out_path.stem + ".run.json")
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _encode(index: int, result) -> bytes:
+    """One line for the trials file; a result that is not a JSON-able dict becomes an error record."""
+    try:
+        if not isinstance(result, dict):
+            raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
+        if "trial" in result:
+            raise ValueError("trial_fn's result must not contain the key 'trial'")
+        line = json.dumps({"trial": index, **result}, default=_json_default)
+    except (TypeError, ValueError) as exc:
+        line = json.dumps({"trial": index, "error": _error_text(exc)})
+    return (line + "\n").encode()
+
+
+def read_trials(out_path, repair: bool = False) -> dict[int, dict]:
+    """Records of a trials file by trial index (the last line for an index wins).
+
+    A truncated last line (a crash mid-write) is ignored; with ``repair=True`` it is also cut from the file
+    so that later appends start on a fresh line. Any other unreadable line is an error.
+
+    Args:
+      out_path: the trials file; a missing file reads as empty.
+      repair: truncate the file after its last complete line.
+
+    Returns:
+      ``{trial index: record}``.
+    """
+    out_path = Path(out_path)
+    if not out_path.exists():
+        return {}
+    data = out_path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline
+    records: dict[int, dict] = {}
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            index = record["trial"]
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(f"{out_path}:{number}: unreadable trial record ({_error_text(exc)})") from None
+        if not isinstance(index, int) or index < 0:
+            raise ValueError(f"{out_path}:{number}: bad trial index {index!r}")
+        records[index] = record
+    if tail and repair:
+        with open(out_path, "r+b") as f:
+            f.truncate(len(data) - len(tail))
+            f.flush()
+            os.fsync(f.fileno())
+    return records
+
+
+def _write_metadata(path: Path, meta: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _prepare_files(out_path: Path, meta: dict, resume: bool, overwrite: bool) -> dict[int, dict]:
+    """Check the output against the requested mode, write the metadata, return the finished records."""
+    meta_path = metadata_path(out_path)
+    has_trials = out_path.exists() and out_path.stat().st_size > 0
+    if resume and has_trials:
+        if not meta_path.exists():
+            raise ValueError(f"cannot resume: {out_path} has trials but no metadata file {meta_path}")
+        stored = json.loads(meta_path.read_text())
+        for key in ("seed", "config"):
+            if stored.get(key) != meta[key]:
+                raise ValueError(
+                    f"cannot resume: {key} differs from the stored run ({meta_path}): "
+                    f"stored {json.dumps(stored.get(key))}, requested {json.dumps(meta[key])}"
+                )
+        done = read_trials(out_path, repair=True)
+    elif has_trials and not resume and not overwrite:
+        raise ValueError(f"{out_path} already holds trials; pass resume=True to continue or overwrite=True")
+    else:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        out_path.write_bytes(b"")
+        done = {}
+    _write_metadata(meta_path, meta)
+    return done
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's processes so shutdown does not wait for running trials."""
+    for process in list(getattr(pool, "_processes", {}).values()):
+        if process.is_alive():
+            process.terminate()
+
+
+def run_trials(
+    trial_fn: Callable[[int, np.random.SeedSequence], dict],
+    n_trials: int,
+    seed: int,
+    out_path,
+    workers: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    chunk: int | None = None,
+    *,
+    overwrite: bool = False,
+    config: dict | None = None,
+    retry_errors: bool = False,
+) -> list[dict]:
+    """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
+
+    Args:
+      trial_fn: ``trial_fn(index, seed_seq) -> dict`` of JSON-serializable values (numpy scalars and arrays
+        are converted); picklable when ``workers > 1`` (see the module doc).
+      n_trials: number of trials (>= 1).
+      seed: integer entropy of the run's SeedSequence.
+      out_path: the trials JSON-lines file; its parent folder is created.
+      workers: processes; None: ``os.cpu_count()``; 1: run in this process, no pool (same results).
+      resume: keep the finished trials in ``out_path`` and run only the missing ones.
+      progress: show a tqdm bar on stderr.
+      chunk: most trials submitted to the pool and not yet finished (default ``2 * workers``); what a
+        Ctrl-C cancels.
+      overwrite: start afresh even when ``out_path`` already holds trials.
+      config: JSON-serializable description of the run, stored in the metadata; a resume must match it.
+      retry_errors: on resume, rerun trials whose record is an error (otherwise they count as finished).
+
+    Returns:
+      Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
+
+    Raises:
+      RunInterrupted: on Ctrl-C (a KeyboardInterrupt); finished trials are saved.
+      RuntimeError: a worker process died (e.g. a segfault); finished trials are saved.
+      ValueError: bad arguments, existing output without resume/overwrite, or a resume mismatch.
+    """
+    if isinstance(n_trials, bool) or not isinstance(n_trials, (int, np.integer)) or n_trials < 1:
+        raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    n_trials, seed = int(n_trials), int(seed)
+    out_path = Path(out_path)
+    meta = {
+        "format": _FORMAT,
+        "seed": seed,
+        "n_trials": n_trials,
+        "config": json.loads(json.dumps(config if config is not None else {}, default=_json_default)),
+        "trial_fn": _describe(trial_fn),
+    }
+    records = _prepare_files(out_path, meta, resume, overwrite)
+    children = np.random.SeedSequence(seed).spawn(n_trials)
+    todo = [
+        i for i in range(n_trials) if i not in records or (retry_errors and "error" in records[i])
+    ]
+    total_done = n_trials - len(todo)
+    bar = tqdm(total=n_trials, initial=total_done, file=sys.stderr, disable=not progress, unit="trial")
+
+    with open(out_path, "ab") as out:
+
+        def save(index: int, line: bytes) -> None:
+            out.write(line)
+            out.flush()
+            os.fsync(out.fileno())
+            records[index] = json.loads(line)
+            bar.update(1)
+
+        def saved() -> int:
+            return sum(1 for i in range(n_trials) if i in records)
+
+        try:
+            if workers == 1 or len(todo) <= 1:
+                for i in todo:
+                    try:
+                        result = trial_fn(i, children[i])
+                    except Exception as exc:  # noqa: BLE001 - recorded, the caller decides
+                        save(i, _encode_error(i, exc))
+                    else:
+                        save(i, _encode(i, result))
+            else:
+                _check_picklable(trial_fn)
+                _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save)
+        except KeyboardInterrupt:
+            bar.close()
+            raise RunInterrupted(saved(), n_trials) from None
+        except BrokenProcessPool as exc:
+            bar.close()
+            raise RuntimeError(
+                f"a worker process died ({exc}); {saved()} of {n_trials} trials saved; rerun with --resume"
+            ) from None
+    bar.close()
+    return [records[i] for i in range(n_trials)]
+
+
+def _encode_error(index: int, exc: BaseException) -> bytes:
+    return (json.dumps({"trial": index, "error": _error_text(exc)}) + "\n").encode()
+
+
+def _check_picklable(trial_fn) -> None:
+    try:
+        pickle.dumps(trial_fn)
+    except Exception as exc:  # noqa: BLE001 - pickling raises many types
+        raise ValueError(
+            f"trial_fn cannot be sent to worker processes ({_error_text(exc)}); use a module-level "
+            "function or a functools.partial of one, or workers=1"
+        ) from None
+
+
+def _describe(fn) -> str:
+    inner = getattr(fn, "func", fn)  # functools.partial
+    return f"{getattr(inner, '__module__', '?')}.{getattr(inner, '__qualname__', repr(inner))}"
+
+
+def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int, save) -> None:
+    """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_ignore_sigint)
+    pending: dict[Future, int] = {}
+    queue = iter(todo)
+    clean = False
+    try:
+        for i in queue:
+            pending[pool.submit(trial_fn, i, children[i])] = i
+            if len(pending) >= in_flight:
+                break
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                i = pending.pop(future)
+                exc = future.exception()
+                if isinstance(exc, BrokenProcessPool):
+                    raise exc
+                if exc is not None and not isinstance(exc, Exception):
+                    raise exc  # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
+                save(i, _encode_error(i, exc) if exc is not None else _encode(i, future.result()))
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[pool.submit(trial_fn, nxt, children[nxt])] = nxt
+        clean = True
+    finally:
+        if not clean:
+            for future in pending:
+                future.cancel()
+            _kill_workers(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
