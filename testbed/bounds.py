@@ -9,7 +9,7 @@ Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf), appendix (constructive delta and sigm
 from __future__ import annotations
 
 import numpy as np
-from scipy import special
+from scipy import optimize, special
 
 PHI = 2.0 * np.log(2.0) - 1.0  # Prop. 1's constant, 2 ln 2 - 1 ~ 0.386
 _SERIES_T = 1e-3  # below this argument the rate functions use their Taylor series
@@ -358,3 +358,73 @@ def box_uniform_delta_sigma(dmax):
     """
     dmax = np.asarray(dmax, dtype=float)
     return _out(2.0 * dmax), _out(dmax / np.sqrt(3.0))
+
+
+def least_conservative_alpha(h0, K, delta, sigma, eps, pqv="linear"):
+    """Smallest DTCBF rate alpha in (0, 1] whose Thm. 3 bound (c = 0) is <= eps (scalar arguments).
+
+    With pqv="linear" the bound decreases in alpha (lam = alpha^K h0 / delta grows, xi is fixed), so the
+    answer solves bound(alpha) = eps. With pqv="geometric" xi grows with alpha too; a random scan of
+    3000 parameter sets found the bound decreasing there as well, but to be safe the crossing is
+    bracketed on a grid in K log(alpha) and the first (smallest-alpha) crossing is returned.
+
+    Args:
+      h0, K, delta, sigma, pqv: as in ``freedman_bound`` (h0 > 0).
+      eps: admissible failure probability in (0, 1).
+
+    Returns:
+      alpha in (0, 1] (log bound(alpha) = log eps to ~1e-12).
+
+    Raises:
+      ValueError: for bad arguments, or when even alpha = 1 gives a bound above eps.
+    """
+    if not 0 < eps < 1:
+        raise ValueError(f"eps must be in (0, 1); got {eps!r}")
+    if not h0 > 0:
+        raise ValueError(f"h0 must be > 0 (else the bound is 1 for every alpha); got {h0!r}")
+
+    def excess(alpha):  # log bound - log eps, floored so that log never sees 0
+        return np.log(max(freedman_bound(h0, K, delta, sigma, alpha=alpha, pqv=pqv), 1e-300)) - np.log(eps)
+
+    if excess(1.0) > 0:
+        raise ValueError(f"even alpha = 1 gives bound {freedman_bound(h0, K, delta, sigma, pqv=pqv):.4g} > eps = {eps}")
+    grid = np.exp(-np.logspace(3, -10, 400) / K)  # ascending in alpha, K log(alpha) from -1e3 to -1e-10
+    grid = np.append(grid[grid < 1.0], 1.0)
+    values = np.array([excess(a) for a in grid])
+    first = int(np.argmax(values <= 0))
+    if first == 0:
+        return float(grid[0])  # the bound is already below eps at alpha^K = e^-1000
+    return float(optimize.brentq(excess, grid[first - 1], grid[first], xtol=1e-15, rtol=1e-14))
+
+
+def largest_horizon(h0, delta, sigma, eps, alpha=None, c=None, pqv="linear", k_max=10**6):
+    """Largest K <= k_max whose Thm. 3 bound is <= eps (scalar arguments), by integer bisection.
+
+    The bound is nondecreasing in K for every supported case: lam(K) = (alpha^K h0 - c sum_{j<K} alpha^j)
+    / delta is nonincreasing when h0 >= 0 (when h0 < 0, lam < 0 and the bound is 1 for every K), xi^2(K)
+    is nondecreasing for both PQV forms, and H decreases in lam and increases in xi.
+
+    Args:
+      h0, delta, sigma, alpha, c, pqv: as in ``freedman_bound``.
+      eps: admissible failure probability in [0, 1].
+      k_max: largest horizon searched (steps).
+
+    Returns:
+      The largest such K (an int), 0 when even K = 1 fails, k_max when k_max still satisfies it.
+    """
+    if not 0 <= eps <= 1:
+        raise ValueError(f"eps must be in [0, 1]; got {eps!r}")
+    k_max = int(_check_steps("k_max", k_max, 1))
+
+    def ok(k):
+        return freedman_bound(h0, k, delta, sigma, alpha=alpha, c=c, pqv=pqv) <= eps
+
+    if not ok(1):
+        return 0
+    if ok(k_max):
+        return k_max
+    lo, hi = 1, k_max  # ok(lo), not ok(hi)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
