@@ -47,7 +47,7 @@
       <site name="pelvis" pos="0 0 0" size="0.02" rgba="0 1 0 1"/>
       <body name="torso" pos="0 0 0.1500">
         <inertial pos="0 0 0" mass="8.0" diaginertia="0.0984 0.0554667 0.0770667"/>
-        <geom name="torso_visual" class="visual" type="box" size="0.08 0.15 0.12" rgba="0.55 0.55 0.6 1"/>
+        <geom name="torso_visual" class="visual" type="box" size="0.08 0.15 0.115" pos="0 0 0.025" rgba="0.55 0.55 0.6 1"/>
         <geom name="head_visual" class="visual" type="sphere" size="0.06" pos="0 0 0.19" rgba="0.55 0.55 0.6 1"/>
         <site name="torso" pos="0 0 0" size="0.02" rgba="0 1 0 1"/>
       </body>

@@ -1,0 +1,363 @@
+"""Offscreen rendering: GL backend set-up, single frames, frame sequences, MP4 video, footstep markers.
+
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported (dm_control the
+same, when ``dm_control.mjcf`` is). So this module imports no MuJoCo at module level: importing it sets
+``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are unset (an existing ``MUJOCO_GL`` is kept),
+and MuJoCo is imported lazily inside the functions. A command-line entry point must therefore run
+
+    from testbed import render
+    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.scene, ...)
+
+first; ``probe=True`` tries EGL in a subprocess and falls back to OSMesa (with a notice) when EGL does not
+work. ``gl_backend_available()`` checks the backend in this process and prints ``GL_RENDERER`` once per
+run; every renderer here raises ``RenderError`` (a one-line message) when no backend works, which a CLI
+can turn into a warning and carry on without video.
+
+Processes that render in parallel must be started with the ``spawn`` method and build their own renderer.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import mujoco
+    import numpy as np
+
+DEFAULT_BACKEND = "egl"
+FALLBACK_BACKEND = "osmesa"
+_PYOPENGL_PLATFORM = {"egl": "egl", "osmesa": "osmesa"}  # glfw/glx: leave PyOpenGL's default
+_PROBE_TIMEOUT = 60.0  # s, for the subprocess probe of a backend
+
+_PROBE_CODE = """
+import mujoco
+from OpenGL import GL
+m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
+d = mujoco.MjData(m)
+with mujoco.Renderer(m, 16, 16) as r:
+    r.update_scene(d)
+    r.render()
+    r._gl_context.make_current()
+    print(GL.glGetString(GL.GL_RENDERER).decode())
+"""
+
+
+class RenderError(RuntimeError):
+    """No OpenGL backend works, or rendering failed; the message is one line."""
+
+
+def configure_gl(backend: str | None = None, probe: bool = False) -> str:
+    """Sets ``MUJOCO_GL`` and ``PYOPENGL_PLATFORM``; call before the first ``import mujoco``.
+
+    Args:
+        backend: "egl", "osmesa", "glfw", ...; None keeps an existing ``MUJOCO_GL`` or sets "egl".
+        probe: when True, and ``MUJOCO_GL`` was neither given nor preset, and MuJoCo is not imported yet,
+            try the backend in a subprocess and fall back to OSMesa (printing a notice) if it fails.
+
+    Returns:
+        The backend now in ``MUJOCO_GL``. Once MuJoCo is imported, changing it has no effect in this
+        process (a notice is printed when asked to).
+    """
+    chosen_by_user = backend is not None or "MUJOCO_GL" in os.environ
+    if backend is not None:
+        if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") != backend:
+            print(f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
+                  "processes", file=sys.stderr)
+        os.environ["MUJOCO_GL"] = backend
+    backend = os.environ.setdefault("MUJOCO_GL", DEFAULT_BACKEND).lower()
+    if backend in _PYOPENGL_PLATFORM:
+        os.environ.setdefault("PYOPENGL_PLATFORM", _PYOPENGL_PLATFORM[backend])
+    if probe and not chosen_by_user and "mujoco" not in sys.modules:
+        ok, info = _probe_subprocess(backend)
+        if not ok and backend != FALLBACK_BACKEND:
+            ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
+            if ok_fb:
+                print(f"[render] notice: MUJOCO_GL={backend} does not work ({info}); falling back to "
+                      f"{FALLBACK_BACKEND} ({info_fb})", file=sys.stderr)
+                backend = FALLBACK_BACKEND
+                os.environ["MUJOCO_GL"] = backend
+                os.environ["PYOPENGL_PLATFORM"] = _PYOPENGL_PLATFORM[backend]
+    return backend
+
+
+def _probe_subprocess(backend: str) -> tuple[bool, str]:
+    """Renders a tiny model with ``backend`` in a fresh interpreter; returns (ok, GL_RENDERER or error)."""
+    env = dict(os.environ, MUJOCO_GL=backend)
+    if backend in _PYOPENGL_PLATFORM:
+        env["PYOPENGL_PLATFORM"] = _PYOPENGL_PLATFORM[backend]
+    else:
+        env.pop("PYOPENGL_PLATFORM", None)
+    try:
+        res = subprocess.run([sys.executable, "-c", _PROBE_CODE], env=env, capture_output=True, text=True,
+                             timeout=_PROBE_TIMEOUT)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return False, _one_line(err)
+    if res.returncode == 0 and res.stdout.strip():
+        return True, res.stdout.strip().splitlines()[-1]
+    lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+    return False, lines[-1] if lines else f"exit status {res.returncode}"
+
+
+def _one_line(err: BaseException | str) -> str:
+    text = " ".join(str(err).split())
+    if isinstance(err, BaseException):
+        text = f"{type(err).__name__}: {text}"
+    return text[:300]
+
+
+_backend_status: tuple[bool, str, str] | None = None
+
+
+def gl_backend_available() -> tuple[bool, str, str]:
+    """Checks, once per process, that offscreen rendering works here.
+
+    Returns:
+        (ok, backend, renderer): ``renderer`` is the ``GL_RENDERER`` string when ok, else a one-line reason
+        (naming OSMesa as the way out when it works in a fresh process). Prints the result once per run.
+    """
+    global _backend_status
+    if _backend_status is not None:
+        return _backend_status
+    if "mujoco" not in sys.modules:
+        configure_gl(probe=True)
+    backend = os.environ.get("MUJOCO_GL", "")
+    try:
+        import mujoco
+        from OpenGL import GL
+
+        m = mujoco.MjModel.from_xml_string(
+            '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
+        with mujoco.Renderer(m, 16, 16) as r:
+            r.update_scene(mujoco.MjData(m))
+            r.render()
+            r._gl_context.make_current()
+            renderer = GL.glGetString(GL.GL_RENDERER).decode()
+        _backend_status = (True, backend, renderer)
+        print(f"[render] MUJOCO_GL={backend} GL_RENDERER={renderer}", file=sys.stderr)
+    except Exception as err:  # noqa: BLE001 - any failure means "no rendering here"
+        reason = f"MUJOCO_GL={backend} failed: {_one_line(err)}"
+        if backend != FALLBACK_BACKEND:
+            ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
+            reason += (f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set MUJOCO_GL={FALLBACK_BACKEND}"
+                       if ok_fb else f"; {FALLBACK_BACKEND} fails too ({info_fb})")
+        _backend_status = (False, backend, reason)
+        print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
+    return _backend_status
+
+
+def require_gl() -> str:
+    """Returns the ``GL_RENDERER`` string, or raises ``RenderError`` when no backend works."""
+    ok, _, info = gl_backend_available()
+    if not ok:
+        raise RenderError(f"offscreen rendering unavailable: {info}")
+    return info
+
+
+def _check_size(model: mujoco.MjModel, width: int, height: int) -> None:
+    if width <= 0 or height <= 0 or width % 2 or height % 2:
+        raise ValueError(f"frame size must be positive and even (yuv420p), got {width}x{height}")
+    bw, bh = model.vis.global_.offwidth, model.vis.global_.offheight
+    if width > bw or height > bh:
+        raise ValueError(f"frame {width}x{height} exceeds the model's offscreen buffer {bw}x{bh} "
+                         "(<visual><global offwidth offheight>)")
+
+
+def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
+    """-1 is MuJoCo's free camera."""
+    import mujoco
+
+    if isinstance(camera, str):
+        cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ValueError(f"unknown camera '{camera}'; cameras are {', '.join(names) or '(none)'}")
+        return cam
+    if not -1 <= camera < model.ncam:
+        raise ValueError(f"camera id {camera} out of range [-1, {model.ncam})")
+    return int(camera)
+
+
+def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    import mujoco
+
+    _check_size(model, width, height)
+    require_gl()
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as err:  # noqa: BLE001
+        raise RenderError(f"cannot create a {width}x{height} renderer: {_one_line(err)}") from err
+
+
+def render_frame(model: mujoco.MjModel, data: mujoco.MjData, width: int = 640, height: int = 480,
+                 camera: str | int = "track") -> np.ndarray:
+    """Renders one RGB frame (height, width, 3) uint8 of ``data`` as it is (call mj_forward first)."""
+    cam = _camera_id(model, camera)
+    with _make_renderer(model, width, height) as renderer:
+        renderer.update_scene(data, camera=cam)
+        return renderer.render()
+
+
+def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: int = 640, height: int = 480,
+                  camera: str | int = "track") -> list[np.ndarray]:
+    """Renders a sequence of states with one renderer.
+
+    Args:
+        model: the (scene) model.
+        states: each either a qpos vector (nq,) or a ``mj_getState(..., mjSTATE_INTEGRATION)`` vector (which
+            also carries mocap poses, i.e. footstep markers). Kinematics are recomputed for each.
+        width, height: frame size, px (even).
+        camera: camera name or id (-1: free camera).
+
+    Returns:
+        One (height, width, 3) uint8 array per state.
+    """
+    import mujoco
+    import numpy as np
+
+    cam = _camera_id(model, camera)
+    data = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    n_state = mujoco.mj_stateSize(model, spec)
+    frames = []
+    with _make_renderer(model, width, height) as renderer:
+        for state in states:
+            state = np.asarray(state, dtype=float)
+            if state.shape == (model.nq,):
+                data.qpos[:] = state
+            elif state.shape == (n_state,):
+                mujoco.mj_setState(model, data, state, spec)
+            else:
+                raise ValueError(f"state of shape {state.shape}: expected qpos ({model.nq},) or an "
+                                 f"mjSTATE_INTEGRATION vector ({n_state},)")
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=cam)
+            frames.append(renderer.render())
+    return frames
+
+
+def _set_ffmpeg() -> None:
+    import imageio_ffmpeg
+    import mediapy
+
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
+def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float) -> None:
+    """Writes frames as an H.264/yuv420p MP4 through mediapy and imageio-ffmpeg's ffmpeg binary."""
+    import mediapy
+
+    if len(frames) == 0:
+        raise ValueError("no frames to write")
+    _set_ffmpeg()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    mediapy.write_video(path, frames, fps=fps)
+
+
+class VideoRecorder:
+    """Collects frames at a fixed rate in simulation time and writes them as an MP4.
+
+    Usage::
+
+        rec = VideoRecorder(model, width=1280, height=720, fps=30, camera="track")
+        rec.capture(data)            # after mj_forward / each mj_step; renders only when a frame is due
+        ...
+        rec.save("out/trial.mp4")
+        rec.close()                  # or use it as a context manager
+
+    Frame k is taken at the first ``capture`` with ``data.time >= t0 + k / fps`` (t0: time of the first
+    call), so a 1 s run captured every step gives ``fps`` frames (plus one if t = t0 + 1 s is captured).
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int = 1280, height: int = 720, fps: float = 30,
+                 camera: str | int = "track") -> None:
+        if not fps > 0:
+            raise ValueError(f"fps must be positive, got {fps!r}")
+        self.model = model
+        self.width, self.height, self.fps = width, height, float(fps)
+        self._camera = _camera_id(model, camera)
+        self._renderer = _make_renderer(model, width, height)
+        self.frames: list[np.ndarray] = []
+        self._t0: float | None = None
+
+    def capture(self, data: mujoco.MjData, force: bool = False) -> bool:
+        """Renders a frame if one is due at ``data.time`` (or if ``force``); returns whether it did."""
+        if self._t0 is None:
+            self._t0 = data.time
+        due = self._t0 + len(self.frames) / self.fps
+        if not force and data.time < due - 1e-9:
+            return False
+        self._renderer.update_scene(data, camera=self._camera)
+        self.frames.append(self._renderer.render())
+        return True
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the captured frames to ``path`` (MP4)."""
+        save_video(path, self.frames, self.fps)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> VideoRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def set_footstep_markers(model: mujoco.MjModel, data: mujoco.MjData, positions: np.ndarray,
+                         yaws: np.ndarray | None = None) -> int:
+    """Places the footstep marker mocap bodies ``footstep_0..`` (visual only; no effect on dynamics).
+
+    Args:
+        model, data: the scene model and its data.
+        positions: (k, 2) or (k, 3) marker centres, m; z defaults to resting on the floor. k may be less
+            than the number of markers; the rest are parked out of sight.
+        yaws: optional (k,) marker headings, rad.
+
+    Returns:
+        The number of markers placed.
+    """
+    import numpy as np
+
+    from testbed import scene
+
+    positions = np.atleast_2d(np.asarray(positions, dtype=float))
+    if positions.size == 0:
+        positions = positions.reshape(0, 3)
+    if positions.ndim != 2 or positions.shape[1] not in (2, 3):
+        raise ValueError(f"positions must be (k, 2) or (k, 3), got shape {positions.shape}")
+    ids = _marker_mocap_ids(model)
+    k = positions.shape[0]
+    if k > len(ids):
+        raise ValueError(f"{k} footsteps but the model has {len(ids)} footstep markers")
+    yaws = np.zeros(k) if yaws is None else np.asarray(yaws, dtype=float).reshape(k)
+    for i, mocap in enumerate(ids):
+        if i < k:
+            z = positions[i, 2] if positions.shape[1] == 3 else scene.MARKER_SIZE[2]
+            data.mocap_pos[mocap] = (positions[i, 0], positions[i, 1], z)
+            data.mocap_quat[mocap] = (np.cos(yaws[i] / 2), 0.0, 0.0, np.sin(yaws[i] / 2))
+        else:
+            data.mocap_pos[mocap] = scene.MARKER_PARK
+            data.mocap_quat[mocap] = (1.0, 0.0, 0.0, 0.0)
+    return k
+
+
+def _marker_mocap_ids(model: mujoco.MjModel) -> list[int]:
+    """Mocap ids of ``footstep_0``, ``footstep_1``, ... (consecutive names, from 0)."""
+    import mujoco
+
+    ids = []
+    while True:
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"footstep_{len(ids)}")
+        if body < 0 or model.body_mocapid[body] < 0:
+            return ids
+        ids.append(int(model.body_mocapid[body]))
+
+
+configure_gl()  # environment defaults only; mujoco is not imported here
