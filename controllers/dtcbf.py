@@ -1,0 +1,342 @@
+"""Discrete-time CBF footstep filter for a circular obstacle (pure functions, no simulation).
+
+Safety is the signed distance of the global COM position ``p`` to a disk, ``h(x) = ||p - rho|| - r``.
+Since ``h`` is not concave, the filter constrains its halfspace convexification about the current
+position (Cosner, Culbertson, Ames, Sec. "Case Study"):
+
+    h_bar(x_{k+1}) = e^T (p_{k+1} - rho) - r <= h(x_{k+1}),     e = (p_k - rho) / ||p_k - rho||,
+
+and ``h_bar(x_k) = h(x_k)`` because ``e`` is evaluated at ``p_k``, so the paper's condition
+``E[h_bar(x_{k+1}) | F_k] >= alpha h_bar(x_k)`` is ``E[h_bar(x_{k+1}) | F_k] >= alpha h(x_k)``. With the
+linear model ``p_{k+1} = (A x + B u)[P] + d_p`` and zero-mean ``d_p`` it is affine in the footstep:
+
+    a^T u >= b,   a = B[P]^T e,   b = alpha h(x_k) + r - e^T ((A x)[P] - rho).
+
+It implies the DTCBF condition on ``h`` itself, ``E[h(x_{k+1}) | F_k] >= alpha h(x_k)``, which is what
+the Freedman bound needs.
+
+Two filters: `project_footstep` is the closed-form minimum-norm correction (no input limits),
+vectorized over trials; `FootstepFilter` solves the QP with footstep limits in the heading frame (in
+closed form or with OSQP) and reports a slack: by how much the condition had to be given up when the
+limits made it infeasible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+import osqp
+from scipy import sparse
+
+from controllers.hlip import P
+
+
+@dataclasses.dataclass(frozen=True)
+class CircleObstacle:
+    """A disk obstacle in the ground plane."""
+
+    center: tuple[float, float]  # (x, y) of the centre rho, m
+    radius: float  # r, m
+
+    def __post_init__(self):
+        c = np.asarray(self.center, dtype=float)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"center must be a finite (x, y) pair, got {self.center!r}")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"radius must be positive and finite (m), got {self.radius!r}")
+
+    @property
+    def rho(self) -> np.ndarray:
+        """Centre as an array (2,), m."""
+        return np.asarray(self.center, dtype=float)
+
+    def signed_distance(self, p) -> np.ndarray:
+        """``h = ||p - rho|| - r`` for positions ``p`` (..., 2); negative inside the disk."""
+        d = np.asarray(p, dtype=float) - self.rho
+        return np.hypot(d[..., 0], d[..., 1]) - self.radius
+
+    def normal(self, p) -> np.ndarray:
+        """Unit outward direction ``e = (p - rho) / ||p - rho||`` (..., 2); ``(1, 0)`` at the centre."""
+        d = np.asarray(p, dtype=float) - self.rho
+        n = np.hypot(d[..., 0], d[..., 1])[..., None]
+        safe = n > 0
+        return np.where(safe, d / np.where(safe, n, 1.0), np.array([1.0, 0.0]))
+
+
+class Halfspace(NamedTuple):
+    """The DTCBF condition as ``a^T u >= b``."""
+
+    a: np.ndarray  # (..., 2)
+    b: np.ndarray  # (...,), m
+
+
+class Projection(NamedTuple):
+    u: np.ndarray  # filtered footsteps (..., 2), m
+    active: np.ndarray  # (...,) bool: the nominal step violated the condition and was corrected
+
+
+def dtcbf_halfspace(x, obstacle: CircleObstacle, alpha: float, a_mat, b_mat) -> Halfspace:
+    """Affine form ``a^T u >= b`` of ``E[h_bar(x_{k+1}) | F_k] >= alpha h(x_k)``.
+
+    Args:
+      x: planar HLIP states (..., 6), ``[p, c, v]``.
+      obstacle: the disk.
+      alpha: DTCBF rate in (0, 1].
+      a_mat, b_mat: planar model ``A`` (6, 6) and ``B`` (6, 2); only their ``P`` rows are used.
+
+    Returns:
+      `Halfspace` with ``a`` (..., 2) and ``b`` (...,).
+    """
+    x = np.asarray(x, dtype=float)
+    p = x[..., P]
+    e = obstacle.normal(p)
+    h = obstacle.signed_distance(p)
+    a = e @ np.asarray(b_mat)[P]  # B[P]^T e
+    drift = x @ np.asarray(a_mat)[P].T - obstacle.rho  # (A x)[P] - rho
+    b = alpha * h + obstacle.radius - np.einsum("...i,...i->...", e, drift)
+    return Halfspace(a, b)
+
+
+def project_footstep(x, u_nom, obstacle: CircleObstacle, alpha: float, a_mat, b_mat) -> Projection:
+    """Closed-form minimum-norm footstep satisfying the halfspace DTCBF condition (no input limits).
+
+    ``u = u_nom`` where ``a^T u_nom >= b``, else ``u_nom + a (b - a^T u_nom) / ||a||^2``, the Euclidean
+    projection of ``u_nom`` onto the halfspace. Vectorized over leading dimensions.
+
+    Args:
+      x: states (..., 6); u_nom: nominal footsteps (..., 2), m; the rest as in `dtcbf_halfspace`.
+
+    Returns:
+      `Projection` (u (..., 2), active (...,)).
+    """
+    a, b = dtcbf_halfspace(x, obstacle, alpha, a_mat, b_mat)
+    u_nom = np.asarray(u_nom, dtype=float)
+    gap = b - np.einsum("...i,...i->...", a, u_nom)
+    active = gap > 0
+    scale = np.where(active, gap, 0.0) / np.einsum("...i,...i->...", a, a)
+    return Projection(u_nom + a * scale[..., None], active)
+
+
+# ---------------------------------------------------------------------------------------------------
+# QP filter with footstep limits.
+
+
+@dataclasses.dataclass(frozen=True)
+class FootstepLimits:
+    """Footstep limits in the heading frame (sagittal along the heading, lateral to its left)."""
+
+    step_min: float = -0.4  # shortest sagittal step (negative: backwards), m
+    step_max: float = 0.4  # longest sagittal step, m
+    width_min: float = 0.05  # smallest lateral distance between the feet, m
+    width_max: float = 0.5  # largest lateral distance between the feet, m
+
+    def __post_init__(self):
+        vals = (self.step_min, self.step_max, self.width_min, self.width_max)
+        if not all(np.isfinite(v) for v in vals):
+            raise ValueError(f"footstep limits must be finite, got {vals}")
+        if self.step_min > self.step_max:
+            raise ValueError(f"need step_min <= step_max, got {self.step_min} > {self.step_max}")
+        if not 0 <= self.width_min <= self.width_max:
+            raise ValueError(f"need 0 <= width_min <= width_max, got {self.width_min}, {self.width_max}")
+
+    def lateral_range(self, stance: str) -> tuple[float, float]:
+        """Allowed lateral step (heading frame, + = left) for a given stance foot.
+
+        Standing on the left foot the right foot swings and must land to the right (negative lateral
+        step); standing on the right foot it must land to the left, so the legs never cross.
+        """
+        if stance == "left":
+            return -self.width_max, -self.width_min
+        if stance == "right":
+            return self.width_min, self.width_max
+        raise ValueError(f"unknown stance {stance!r}; stances are 'left', 'right'")
+
+
+class FootstepQP(NamedTuple):
+    """``min ||u - u_nom||^2  s.t.  l <= A u <= u_up`` (OSQP form ``1/2 u^T P u + q^T u``, dense arrays).
+
+    Rows: the DTCBF halfspace relaxed by ``slack`` (``a^T u >= b - slack``), then the sagittal and the
+    lateral step in the heading frame.
+    """
+
+    P: np.ndarray  # (2, 2)
+    q: np.ndarray  # (2,)
+    A: np.ndarray  # (3, 2)
+    l: np.ndarray  # (3,)
+    u_up: np.ndarray  # (3,)
+    slack: float  # smallest relaxation of the DTCBF row that the limits allow, m (0: feasible)
+
+
+class FilterResult(NamedTuple):
+    u: np.ndarray  # filtered footstep (2,), global frame, m
+    slack: float  # > 0: the DTCBF condition could not be met within the limits; shortfall of a^T u, m
+    active: bool  # the filter changed the nominal step (DTCBF row or a limit binding)
+    status: str  # "solved", or why not; "exact fallback (...)" when OSQP's answer was rejected
+
+
+_TWO_EYE = 2.0 * np.eye(2)
+_TWO_EYE.flags.writeable = False
+
+
+def _heading_box(heading: float, stance: str, limits: FootstepLimits):
+    c, s = math.cos(heading), math.sin(heading)
+    lat_lo, lat_hi = limits.lateral_range(stance)
+    return c, s, (limits.step_min, lat_lo), (limits.step_max, lat_hi)
+
+
+def required_slack(halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits) -> float:
+    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give way.
+
+    Exact: a linear function on the footstep rectangle is maximal at a vertex.
+    """
+    c, s, lo, hi = _heading_box(heading, stance, limits)
+    a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
+    aw = (c * a0 + s * a1, -s * a0 + c * a1)  # a in the heading frame
+    best = sum(aw[i] * (hi[i] if aw[i] > 0 else lo[i]) for i in range(2))
+    return max(0.0, float(halfspace.b) - best)
+
+
+def footstep_qp(halfspace: Halfspace, u_nom, heading: float, stance: str,
+                limits: FootstepLimits) -> FootstepQP:
+    """Build the footstep QP (no solver); the slack is fixed first by `required_slack`."""
+    a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
+    c, s, lo, hi = _heading_box(heading, stance, limits)
+    slack = required_slack(halfspace, heading, stance, limits)
+    return FootstepQP(
+        P=_TWO_EYE,
+        q=-2.0 * np.asarray(u_nom, dtype=float),
+        A=np.array([[a0, a1], [c, s], [-s, c]]),
+        l=np.array([float(halfspace.b) - slack, lo[0], lo[1]]),
+        u_up=np.array([np.inf, hi[0], hi[1]]),
+        slack=slack,
+    )
+
+
+def solve_footstep_exact(qp: FootstepQP) -> np.ndarray:
+    """Exact minimizer of a `FootstepQP` (2 variables, a halfspace and a rotated box).
+
+    In the heading frame the box is axis-aligned; the optimum is ``clip(w_nom + mu a_w)`` for the least
+    ``mu >= 0`` with ``a_w^T w >= b`` (the KKT conditions of projecting onto a box cut by a halfspace),
+    and ``a_w^T clip(w_nom + mu a_w)`` is piecewise linear and nondecreasing in ``mu``. Scalar code:
+    this runs once per footstep and numpy's per-call overhead dominates at this size.
+    """
+    (a0, a1), (c, s), (ms, mc) = qp.A.tolist()  # rows: DTCBF, sagittal axis, lateral axis (-s, c)
+    b, lo0, lo1 = qp.l.tolist()
+    hi0, hi1 = qp.u_up[1], qp.u_up[2]
+    un0, un1 = -0.5 * qp.q[0], -0.5 * qp.q[1]
+    aw0, aw1 = c * a0 + s * a1, ms * a0 + mc * a1  # a in the heading frame
+    wn0, wn1 = c * un0 + s * un1, ms * un0 + mc * un1
+
+    def w_of(mu):
+        return min(max(wn0 + mu * aw0, lo0), hi0), min(max(wn1 + mu * aw1, lo1), hi1)
+
+    def to_global(w):
+        return np.array([c * w[0] + ms * w[1], s * w[0] + mc * w[1]])
+
+    w = w_of(0.0)
+    g_prev = aw0 * w[0] + aw1 * w[1]
+    if g_prev >= b:
+        return to_global(w)
+    bps = sorted(mu for a_i, wn, lo, hi in ((aw0, wn0, lo0, hi0), (aw1, wn1, lo1, hi1)) if a_i != 0.0
+                 for mu in ((lo - wn) / a_i, (hi - wn) / a_i) if mu > 0.0)
+    mu_prev = 0.0
+    for mu in bps:
+        w = w_of(mu)
+        g = aw0 * w[0] + aw1 * w[1]
+        if g >= b:
+            mu_star = mu_prev + (mu - mu_prev) * (b - g_prev) / (g - g_prev) if g > g_prev else mu
+            return to_global(w_of(mu_star))
+        mu_prev, g_prev = mu, g
+    # b is the box's maximum of a^T u (slack > 0): the least mu reaching it is the last breakpoint.
+    return to_global(w_of(mu_prev))
+
+
+class FootstepFilter:
+    """Footstep safety filter with heading-frame limits, set up once and called once per footstep.
+
+    Per call it finds the smallest slack the limits force on the DTCBF row (exactly, `required_slack`),
+    then solves ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and the footstep limits, either in
+    closed form (``backend="exact"``, `solve_footstep_exact`, the default: about 70 us a call and exact)
+    or with OSQP (``backend="osqp"``: one problem with fixed sparsity, ``update(q, l, u, Ax)`` and warm
+    start per call; about 180 us a call, mostly wrapper overhead). If OSQP does not report "solved"
+    within ``max_iter`` (it can stall when the limits leave a single feasible vertex) or its answer
+    violates a constraint by more than ``1e-7``, the exact answer is returned and ``status`` says so.
+    OSQP's polishing is off: its C code prints to stdout even with ``verbose=False``.
+
+    Args:
+      obstacle: the disk to avoid.
+      a_mat, b_mat: planar HLIP model (6, 6), (6, 2).
+      limits: footstep limits in the heading frame.
+      backend: 'exact' or 'osqp'.
+      eps: OSQP absolute and relative tolerances; max_iter: OSQP iteration cap.
+    """
+
+    def __init__(self, obstacle: CircleObstacle, a_mat, b_mat, limits: FootstepLimits = FootstepLimits(),
+                 backend: str = "exact", eps: float = 1e-9, max_iter: int = 400):
+        if backend not in ("osqp", "exact"):
+            raise ValueError(f"unknown backend {backend!r}; backends are 'osqp', 'exact'")
+        self.obstacle = obstacle
+        self.a_mat = np.asarray(a_mat, dtype=float)
+        self.b_mat = np.asarray(b_mat, dtype=float)
+        if self.a_mat.shape != (6, 6) or self.b_mat.shape != (6, 2):
+            raise ValueError(f"need A (6, 6) and B (6, 2), got {self.a_mat.shape}, {self.b_mat.shape}")
+        self.limits = limits
+        self.backend = backend
+        self._a_p = self.a_mat[P].copy()  # (2, 6)
+        self._b_p = self.b_mat[P].copy()  # (2, 2)
+        self._solver = None
+        if backend == "osqp":
+            a_csc = sparse.csc_matrix((np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])),
+                                      shape=(3, 2))
+            self._solver = osqp.OSQP()
+            self._solver.setup(sparse.csc_matrix(2.0 * np.eye(2)), np.zeros(2), a_csc, np.full(3, -1.0),
+                               np.ones(3), eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
+                               check_termination=5, verbose=False, max_iter=max_iter)
+
+    def halfspace(self, x, alpha: float) -> Halfspace:
+        """The DTCBF row ``a^T u >= b`` at state ``x`` (6,)."""
+        x = np.asarray(x, dtype=float)
+        rho = self.obstacle.center
+        dx, dy = x[0] - rho[0], x[1] - rho[1]
+        n = math.hypot(dx, dy)
+        e = np.array([dx / n, dy / n]) if n > 0 else np.array([1.0, 0.0])
+        drift = self._a_p @ x - rho
+        b = alpha * (n - self.obstacle.radius) + self.obstacle.radius - float(e @ drift)
+        return Halfspace(e @ self._b_p, b)
+
+    def problem(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FootstepQP:
+        """The QP a call with these arguments solves (for inspection and tests)."""
+        return footstep_qp(self.halfspace(x, alpha), u_nom, heading, stance, self.limits)
+
+    def __call__(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FilterResult:
+        """Filter one nominal footstep.
+
+        Args:
+          x: planar state (6,); u_nom: nominal footstep (2,) in the global frame, m.
+          alpha: DTCBF rate in (0, 1]; heading: robot heading, rad from the global x axis.
+          stance: current stance foot, 'left' or 'right' (fixes the lateral step's sign).
+
+        Returns:
+          `FilterResult`.
+        """
+        u_nom = np.asarray(u_nom, dtype=float)
+        qp = self.problem(x, u_nom, alpha, heading, stance)
+        status = "solved"
+        if self._solver is None:
+            u = solve_footstep_exact(qp)
+        else:
+            self._solver.update(q=qp.q, l=qp.l, u=qp.u_up, Ax=qp.A.T.ravel())
+            res = self._solver.solve()
+            u = None if res.x is None else np.array(res.x)
+            ok = res.info.status == "solved" and u is not None and np.all(np.isfinite(u))
+            if ok:
+                au = qp.A @ u
+                ok = bool(np.all(au >= qp.l - 1e-7) and np.all(au <= qp.u_up + 1e-7))
+            if not ok:
+                status = f"exact fallback (osqp: {res.info.status})"
+                u = solve_footstep_exact(qp)
+        active = bool(np.max(np.abs(u - u_nom)) > 1e-9)
+        return FilterResult(u, qp.slack, active, status)
