@@ -329,7 +329,7 @@ class FootstepFilter:
             u = solve_footstep_exact(qp)
         else:
             self._solver.update(q=qp.q, l=qp.l, u=qp.u_up, Ax=qp.A.T.ravel())
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
             u = None if res.x is None else np.array(res.x)
             ok = res.info.status == "solved" and u is not None and np.all(np.isfinite(u))
             if ok:
