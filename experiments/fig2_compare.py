@@ -78,8 +78,8 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
             start = sigma**2 * K / _DELTA  # Prop. 1's lower end, lambda delta = sigma^2 K
             if start <= lam_max:
                 ax.plot(start, np.interp(start, lam, h), "o", ms=4, color="tab:green", mec="k", mew=0.5)
-        ville = data["ville"][data["sigma"] == data["sigma"][0]]
-        ax.plot(data["lam"][data["sigma"] == data["sigma"][0]], ville, color="tab:red", lw=2.2, label="Ville: $1 - \\lambda/B$")
+        first = data["sigma"] == data["sigma"][0]
+        ax.plot(data["lam"][first], data["ville"][first], color="tab:red", lw=2.2, label="Ville: $1 - \\lambda/B$")
         ax.plot([], [], color="tab:green", lw=2.2, label="Prop. 1 holds")
         ax.plot([], [], color="tab:blue", lw=1.6, label="Prop. 1 does not hold")
         ax.plot([], [], "o", ms=4, color="tab:green", mec="k", mew=0.5, label="$\\lambda\\delta = \\sigma^2 K$")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from testbed.bounds import corollary1_bound, issf_floor
+from testbed.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
 from testbed.stats import clopper_pearson
 
 _ALPHA = 0.99  # DTCBF rate, E[h_{k+1} | F_k] = alpha h_k
@@ -64,8 +64,11 @@ def compute(samples: int, seed: int) -> list[dict]:
     for i, K in enumerate(_HORIZONS):
         floor = float(issf_floor(_H0, K, _DELTA, _ALPHA))
         cor1 = corollary1_bound(_H0, K, _DELTA, _SIGMA, _ALPHA, _EPS)
+        # Cor. 1 with Fan-Grama-Liu's H_n (n = K) in place of Freedman's H, same indicator
+        fgl = fan_grama_liu_bound(_H0 + _EPS, K, _DELTA, _SIGMA, alpha=_ALPHA, pqv="geometric")
+        fgl = np.where(-_EPS >= min(_H0, floor), fgl, 0.0)
         for j, eps in enumerate(_EPS):
-            row = dict(K=K, eps=eps, cor1=cor1[j], issf=float(-eps >= floor), floor=floor)
+            row = dict(K=K, eps=eps, cor1=cor1[j], cor1_fgl=fgl[j], issf=float(-eps >= floor), floor=floor)
             for name, m in minima.items():
                 fails = int(np.sum(m[i] < -eps))
                 row[f"p_{name}"] = fails / samples
@@ -103,8 +106,11 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
         sel = data["K"] == K
         x, floor = -data["eps"][sel], data["floor"][sel][0]
         for ax in axes[:, col]:
-            ax.plot(x, data["issf"][sel], color="tab:red", lw=2.0, label="ISSf (Prop. 2): 0 below the a.s. floor, else 1")
-            ax.plot(x, data["cor1"][sel], color="tab:blue", lw=2.0, label="Cor. 1 bound ($\\sigma = 1/\\sqrt{3}$, geometric PQV)")
+            ax.plot(x, data["issf"][sel], color="tab:red", lw=2.0,
+                    label="ISSf (Prop. 2): 0 below the a.s. floor, else 1")
+            ax.plot(x, data["cor1"][sel], color="tab:blue", lw=2.0,
+                    label="Cor. 1 bound ($\\sigma = 1/\\sqrt{3}$, geometric PQV)")
+            ax.plot(x, data["cor1_fgl"][sel], color="tab:blue", lw=1.2, ls="--", label="Cor. 1 with Fan-Grama-Liu")
             for name, color in colors.items():
                 ax.plot(x, data[f"p_{name}"][sel], color=color, lw=1.5, label=labels[name])
             ax.axvline(floor, color="tab:red", lw=0.7, ls=":")
@@ -121,7 +127,7 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     axes[0, 0].set_ylabel("P{min$_{k \\leq K}$ h$_k$ < $-\\epsilon$}")
     axes[1, 0].set_ylabel(f"log scale (dashed: 1/{samples} samples)")
     handles, names = axes[0, -1].get_legend_handles_labels()
-    fig.legend(handles, names, loc="outside lower center", ncol=len(names), fontsize=8)
+    fig.legend(handles, names, loc="outside lower center", ncol=3, fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

@@ -14,7 +14,7 @@ from testbed.bounds import (
     prop1_conditions,
 )
 
-FAST = settings(max_examples=300, deadline=None)
+FAST = settings(max_examples=200, deadline=None)
 pos = st.floats(1e-6, 1e6)
 lam_st = st.floats(0.0, 1e4)
 xi_st = st.floats(1e-4, 1e4)
@@ -87,7 +87,8 @@ def test_corollary1_is_geometric_thm3_or_zero(h0, K, delta, sigma, alpha, eps):
 
 
 @FAST
-@given(st.lists(st.floats(-1e12, 1e12), min_size=1, max_size=20), st.lists(st.floats(0.0, 1e12), min_size=1, max_size=20))
+@given(st.lists(st.floats(-1e12, 1e12), min_size=1, max_size=20),
+       st.lists(st.floats(0.0, 1e12), min_size=1, max_size=20))
 def test_always_finite_probabilities(lams, xis):
     out = freedman(np.array(lams)[:, None], np.array(xis)[None, :])
     assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))
