@@ -37,7 +37,7 @@
   </default>
 
   <worldbody>
-    <light name="sun" pos="0 0 4" dir="0 0 -1" directional="true"/>
+    <light name="sun" pos="0 0 4" dir="0 0 -1" directional="true" castshadow="false"/>
     <geom name="floor" type="plane" size="0 0 0.05" contype="1" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"
           solref="0.01 1" solimp="0.9 0.95 0.001" rgba="0.8 0.8 0.8 1"/>
     <body name="pelvis" pos="0 0 0.69382">

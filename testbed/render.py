@@ -257,6 +257,30 @@ def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float
     mediapy.write_video(path, frames, fps=fps)
 
 
+def read_video(path: str | os.PathLike) -> np.ndarray:
+    """Decodes a video to a (frames, height, width, 3) uint8 array.
+
+    ``mediapy.read_video`` (1.2.7) passes ffmpeg's ``-vsync`` option, which ffmpeg 9 (bundled with
+    imageio-ffmpeg 0.8) removed (google/mediapy PR #88); on that failure this decodes with imageio-ffmpeg.
+    """
+    import mediapy
+    import numpy as np
+
+    _set_ffmpeg()
+    try:
+        return np.asarray(mediapy.read_video(str(path)))
+    except RuntimeError as err:
+        if "vsync" not in str(err):
+            raise
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    meta = next(reader)
+    width, height = meta["size"]
+    frames = [np.frombuffer(buf, dtype=np.uint8).reshape(height, width, 3) for buf in reader]
+    return np.stack(frames) if frames else np.zeros((0, height, width, 3), np.uint8)
+
+
 class VideoRecorder:
     """Collects frames at a fixed rate in simulation time and writes them as an MP4.
 

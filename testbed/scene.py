@@ -77,7 +77,7 @@ def build_scene_mjcf(
 
     glob = root.visual.get_children("global")
     glob.offwidth, glob.offheight = OFFSCREEN_SIZE
-    root.visual.get_children("quality").shadowsize = 4096
+    root.visual.get_children("quality").shadowsize = 2048  # one shadow light; software GL pays per texel
     headlight = root.visual.get_children("headlight")
     headlight.ambient = (0.3, 0.3, 0.3)
     headlight.diffuse = (0.5, 0.5, 0.5)
