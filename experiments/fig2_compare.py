@@ -65,7 +65,7 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
     K = int(data["K"][0])
     lam_max = _B - _DELTA / PHI
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
-    styles = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)))
+    styles = ("-", "--", "-.", ":", (0, (8, 2, 1, 2, 1, 2)))  # the last is dash-dot-dot
     for ax, log in zip(axes, (False, True)):
         ax.axvspan(0.0, lam_max, color="0.92", zorder=0)
         ax.axvline(lam_max, color="0.5", lw=0.8)
