@@ -32,6 +32,7 @@ DEFAULT_BACKEND = "egl"
 FALLBACK_BACKEND = "osmesa"
 _PYOPENGL_PLATFORM = {"egl": "egl", "osmesa": "osmesa"}  # glfw/glx: leave PyOpenGL's default
 _PROBE_TIMEOUT = 60.0  # s, for the subprocess probe of a backend
+_GL_PRESET = "MUJOCO_GL" in os.environ  # chosen by the user (or a test conftest) before this import
 
 _PROBE_CODE = """
 import mujoco
@@ -62,7 +63,7 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
         The backend now in ``MUJOCO_GL``. Once MuJoCo is imported, changing it has no effect in this
         process (a notice is printed when asked to).
     """
-    chosen_by_user = backend is not None or "MUJOCO_GL" in os.environ
+    chosen_by_user = backend is not None or _GL_PRESET
     if backend is not None:
         if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") != backend:
             print(f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
@@ -99,7 +100,18 @@ def _probe_subprocess(backend: str) -> tuple[bool, str]:
     if res.returncode == 0 and res.stdout.strip():
         return True, res.stdout.strip().splitlines()[-1]
     lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
-    return False, lines[-1] if lines else f"exit status {res.returncode}"
+    return False, (lines[-1] if lines else f"exit status {res.returncode}") + _library_hint(backend)
+
+
+def _library_hint(backend: str) -> str:
+    """A hint when the backend's system library is missing (PyOpenGL's errors do not say so)."""
+    import ctypes.util
+
+    lib = {"egl": "EGL", "osmesa": "OSMesa"}.get(backend)
+    pkg = {"egl": "libegl1", "osmesa": "libosmesa6"}.get(backend)
+    if lib and ctypes.util.find_library(lib) is None:
+        return f" (lib{lib} not found; e.g. apt-get install {pkg})"
+    return ""
 
 
 def _one_line(err: BaseException | str) -> str:
@@ -139,7 +151,7 @@ def gl_backend_available() -> tuple[bool, str, str]:
         _backend_status = (True, backend, renderer)
         print(f"[render] MUJOCO_GL={backend} GL_RENDERER={renderer}", file=sys.stderr)
     except Exception as err:  # noqa: BLE001 - any failure means "no rendering here"
-        reason = f"MUJOCO_GL={backend} failed: {_one_line(err)}"
+        reason = f"MUJOCO_GL={backend} failed: {_one_line(err)}{_library_hint(backend)}"
         if backend != FALLBACK_BACKEND:
             ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
             reason += (f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set MUJOCO_GL={FALLBACK_BACKEND}"
@@ -292,8 +304,9 @@ class VideoRecorder:
         rec.save("out/trial.mp4")
         rec.close()                  # or use it as a context manager
 
-    Frame k is taken at the first ``capture`` with ``data.time >= t0 + k / fps`` (t0: time of the first
-    call), so a 1 s run captured every step gives ``fps`` frames (plus one if t = t0 + 1 s is captured).
+    A frame is taken at the first ``capture`` in each frame period ``[t0 + k / fps, t0 + (k + 1) / fps)``
+    (t0: sim time of the first call), so a 1 s run captured every physics step gives ``fps`` frames (plus
+    one if t = t0 + 1 s itself is captured). Periods without any ``capture`` call are skipped, not filled.
     """
 
     def __init__(self, model: mujoco.MjModel, width: int = 1280, height: int = 720, fps: float = 30,
@@ -306,14 +319,18 @@ class VideoRecorder:
         self._renderer = _make_renderer(model, width, height)
         self.frames: list[np.ndarray] = []
         self._t0: float | None = None
+        self._next_period = 0  # index of the first frame period not yet captured
 
     def capture(self, data: mujoco.MjData, force: bool = False) -> bool:
         """Renders a frame if one is due at ``data.time`` (or if ``force``); returns whether it did."""
+        if self._renderer is None:
+            raise RenderError("VideoRecorder is closed")
         if self._t0 is None:
             self._t0 = data.time
-        due = self._t0 + len(self.frames) / self.fps
-        if not force and data.time < due - 1e-9:
+        period = int((data.time - self._t0) * self.fps + 1e-6)
+        if not force and period < self._next_period:
             return False
+        self._next_period = max(period, self._next_period - 1) + 1
         self._renderer.update_scene(data, camera=self._camera)
         self.frames.append(self._renderer.render())
         return True

@@ -104,3 +104,32 @@ def test_argument_errors(scene_model):
     with pytest.raises(ValueError, match="unknown camera 'nope'; cameras are overview, track"):
         render.render_frame(m, mujoco.MjData(m), 320, 240, "nope")
     assert issubclass(render.RenderError, RuntimeError)
+
+
+def test_no_backend_raises_render_error():
+    """With EGL broken (no vendor library) and no OSMesa, rendering raises a one-line RenderError."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from testbed import render\n"
+        "ok, backend, info = render.gl_backend_available()\n"
+        "import mujoco\n"
+        "m = mujoco.MjModel.from_xml_string('<mujoco/>')\n"
+        "try:\n"
+        "    render.VideoRecorder(m, 16, 16, camera=-1)\n"
+        "except render.RenderError as err:\n"
+        "    assert not ok and '\\n' not in str(err), err\n"
+        "    print('RENDER_ERROR', err)\n"
+        "else:\n"
+        "    assert ok\n"
+        "    print('RENDERED')\n"
+    )
+    env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl",
+               __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json")
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert res.returncode == 0, res.stderr
+    # Where some other EGL/OSMesa path still works, rendering simply succeeds.
+    assert "RENDER_ERROR offscreen rendering unavailable" in res.stdout or "RENDERED" in res.stdout
