@@ -7,8 +7,9 @@ completion order, on resuming, or on ``n_trials`` (a run can be extended later w
 ``trial_fn(index, seed_seq) -> dict`` must be picklable for ``workers > 1``: a module-level function, or a
 ``functools.partial`` of one with picklable arguments (no lambdas, closures or functions defined under
 ``if __name__ == "__main__"`` of a script run as ``python script.py``: spawned workers re-import modules by
-name). Workers use the ``spawn`` start method (safe with MuJoCo, OpenGL and threads) and ignore SIGINT, so a
-Ctrl-C reaches only the parent.
+name). Workers use the ``spawn`` start method (safe with MuJoCo, OpenGL and threads), ignore SIGINT and
+SIGTERM (a Ctrl-C or a scheduler's SIGTERM to the process group is handled by the parent alone), and exit on
+their own within a second if the parent dies.
 
 Files, written only by the parent process:
 
@@ -27,6 +28,8 @@ import os
 import pickle
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -36,6 +39,7 @@ import numpy as np
 from tqdm import tqdm
 
 _FORMAT = 1  # version of the metadata sidecar
+_WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -148,15 +152,25 @@ def _prepare_files(out_path: Path, meta: dict, resume: bool, overwrite: bool) ->
     return done
 
 
-def _ignore_sigint() -> None:
+def _init_worker() -> None:
+    """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g. SIGKILL)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(_WATCHDOG_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watchdog").start()
 
 
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
-    """Terminate the pool's processes so shutdown does not wait for running trials."""
+    """Kill the pool's processes so shutdown does not wait for running trials (SIGTERM is ignored there)."""
     for process in list(getattr(pool, "_processes", {}).values()):
         if process.is_alive():
-            process.terminate()
+            process.kill()
 
 
 def run_trials(
@@ -222,19 +236,19 @@ def run_trials(
     total_done = n_trials - len(todo)
     bar = tqdm(total=n_trials, initial=total_done, file=sys.stderr, disable=not progress, unit="trial")
 
-    with open(out_path, "ab") as out:
+    def saved() -> int:  # from the file itself, which is what a resume will see
+        return sum(1 for i in read_trials(out_path) if i < n_trials)
 
-        def save(index: int, line: bytes) -> None:
-            out.write(line)
-            out.flush()
-            os.fsync(out.fileno())
-            records[index] = json.loads(line)
-            bar.update(1)
+    try:
+        with open(out_path, "ab") as out:
 
-        def saved() -> int:
-            return sum(1 for i in range(n_trials) if i in records)
+            def save(index: int, line: bytes) -> None:
+                out.write(line)
+                out.flush()
+                os.fsync(out.fileno())
+                records[index] = json.loads(line)
+                bar.update(1)
 
-        try:
             if workers == 1 or len(todo) <= 1:
                 for i in todo:
                     try:
@@ -246,15 +260,14 @@ def run_trials(
             else:
                 _check_picklable(trial_fn)
                 _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save)
-        except KeyboardInterrupt:
-            bar.close()
-            raise RunInterrupted(saved(), n_trials) from None
-        except BrokenProcessPool as exc:
-            bar.close()
-            raise RuntimeError(
-                f"a worker process died ({exc}); {saved()} of {n_trials} trials saved; rerun with --resume"
-            ) from None
-    bar.close()
+    except KeyboardInterrupt:
+        raise RunInterrupted(saved(), n_trials) from None
+    except BrokenProcessPool as exc:
+        raise RuntimeError(
+            f"a worker process died ({exc}); {saved()} of {n_trials} trials saved; rerun with --resume"
+        ) from None
+    finally:
+        bar.close()
     return [records[i] for i in range(n_trials)]
 
 
@@ -280,7 +293,7 @@ def _describe(fn) -> str:
 def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int, save) -> None:
     """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker)
     pending: dict[Future, int] = {}
     queue = iter(todo)
     clean = False

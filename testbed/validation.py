@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import numbers
+import signal
 import sys
+import threading
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -120,8 +122,12 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
 
     A :class:`UsageError` prints ``error: <message>`` (one line) on stderr and exits 2; a KeyboardInterrupt
     prints its message (or ``interrupted``) and exits 130. Neither shows a traceback; any other exception
-    propagates.
+    propagates. SIGTERM (what batch schedulers send) is treated as Ctrl-C, so a run stopped that way also
+    saves its finished trials and exits 130.
     """
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         code = main_fn(*args, **kwargs)
     except UsageError as exc:
@@ -130,6 +136,9 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
     except KeyboardInterrupt as exc:
         print(_one_line(exc) or "interrupted", file=sys.stderr)
         sys.exit(_EXIT_INTERRUPTED)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     sys.exit(0 if code is None else code)
 
 

@@ -159,18 +159,38 @@ cli_main(run_trials, slow_draws, {n}, 4, {out!r}, workers={workers}, progress=Fa
 """
 
 
-def _start_and_kill(tmp_path, workers, sig, n=30, min_lines=4):
+def _children(pid):
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] not in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def _start_and_kill(tmp_path, workers, sig, group=False, n=30, min_lines=4):
     out = tmp_path / "trials.jsonl"
     code = _CHILD.format(root=str(_ROOT), tests=str(_ROOT / "tests"), n=n, out=str(out), workers=workers)
-    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and proc.poll() is None:
         if out.exists() and out.read_bytes().count(b"\n") >= min_lines:
             break
         time.sleep(0.01)
     assert proc.poll() is None, proc.communicate()[1]
-    os.kill(proc.pid, sig)
+    children = _children(proc.pid)
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        os.kill(proc.pid, sig)
     _, stderr = proc.communicate(timeout=20)  # no hang
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(c) for c in children):
+        time.sleep(0.05)
+    assert not any(_alive(c) for c in children), "worker processes outlived the run"
     return out, proc.returncode, stderr
 
 
@@ -182,14 +202,17 @@ def _resume_and_check(out, n=30):
     assert sorted(r["trial"] for r in lines(out)) == list(range(n))  # each trial once
 
 
-def test_sigkill_then_resume(tmp_path):
-    out, code, _ = _start_and_kill(tmp_path, workers=1, sig=signal.SIGKILL)
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigkill_then_resume(tmp_path, workers):
+    out, code, _ = _start_and_kill(tmp_path, workers=workers, sig=signal.SIGKILL)
     assert code == -signal.SIGKILL
     _resume_and_check(out)
 
 
-def test_sigint_stops_pool_cleanly_then_resume(tmp_path):
-    out, code, stderr = _start_and_kill(tmp_path, workers=2, sig=signal.SIGINT)
+@pytest.mark.parametrize("sig,group", [(signal.SIGINT, False), (signal.SIGTERM, True)])
+def test_interrupt_stops_pool_cleanly_then_resume(tmp_path, sig, group):
+    """Ctrl-C to the parent, or a scheduler's SIGTERM to the whole process group."""
+    out, code, stderr = _start_and_kill(tmp_path, workers=2, sig=sig, group=group)
     assert code == 130, stderr
     saved = len(read_trials(out))
     assert stderr.strip().splitlines() == [f"interrupted: {saved} of 30 trials saved; rerun with --resume"]

@@ -94,6 +94,7 @@ def test_out_dir_read_only(tmp_path):
 _CLI = """
 import sys
 sys.path.insert(0, {root!r})
+import time
 from testbed.validation import check_dmax, cli_main
 
 def main(mode):
@@ -101,6 +102,9 @@ def main(mode):
         check_dmax(-1.0)
     if mode == "interrupt":
         raise KeyboardInterrupt
+    if mode == "wait":
+        print("ready", flush=True)
+        time.sleep(30)
     if mode == "crash":
         raise RuntimeError("a real bug")
     return 3 if mode == "three" else None
@@ -128,6 +132,17 @@ def test_cli_interrupt_exit_130_and_other_codes():
     assert _run_cli("three").returncode == 3
     crash = _run_cli("crash")
     assert crash.returncode == 1 and "Traceback" in crash.stderr  # real bugs are not hidden
+
+
+def test_cli_sigterm_is_an_interrupt():
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CLI.format(root=str(_ROOT)), "wait"], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )
+    assert proc.stdout.readline() == "ready\n"
+    proc.terminate()
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and stderr.splitlines() == ["interrupted"]
 
 
 def test_cli_main_in_process(capsys):
