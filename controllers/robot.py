@@ -1,0 +1,146 @@
+"""Read-only kinematic and dynamic queries on a biped's MjModel/MjData, names resolved once to ids.
+
+The controller reads the plant's ``MjData`` after the plant has run the position and velocity stages
+(``mj_step1``): Jacobians, the inertia matrix and bias forces are computed here from that state; nothing
+here steps or writes the simulation state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+SIDES = ("l", "r")
+_LEG_JOINTS = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+
+
+def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    idx = mujoco.mj_name2id(model, obj, name)
+    if idx < 0:
+        raise ValueError(f"model has no {obj.name.removeprefix('mjOBJ_').lower()} named '{name}'")
+    return idx
+
+
+@dataclasses.dataclass(frozen=True)
+class FootIds:
+    body: int
+    site: int
+    corner_geoms: tuple[int, ...]
+    corners_local: np.ndarray  # (4, 3) contact points in the sole-site frame, m
+
+
+class RobotModel:
+    """Ids, limits and per-tick queries of the biped.
+
+    Args:
+      model: compiled model (robot alone or composed scene).
+      prefix: name prefix of the robot's elements in ``model`` (e.g. ``"biped/"`` after attachment).
+    """
+
+    def __init__(self, model: mujoco.MjModel, prefix: str = ""):
+        self.model = model
+        self.prefix = prefix
+        obj = mujoco.mjtObj
+        self.root_body = _id(model, obj.mjOBJ_BODY, prefix + "pelvis")
+        self.torso_body = _id(model, obj.mjOBJ_BODY, prefix + "torso")
+        self.torso_site = _id(model, obj.mjOBJ_SITE, prefix + "torso")
+        self.feet = {side: self._foot(side) for side in SIDES}
+        self.joint_names = tuple(f"{s}_{j}" for s in SIDES for j in _LEG_JOINTS)
+        self.actuators = np.array([_id(model, obj.mjOBJ_ACTUATOR, prefix + n) for n in self.joint_names])
+        joints = model.actuator_trnid[self.actuators, 0]
+        self.act_dofs = model.jnt_dofadr[joints].copy()
+        self.act_qpos = model.jnt_qposadr[joints].copy()
+        self.tau_lo = model.actuator_ctrlrange[self.actuators, 0].copy()
+        self.tau_hi = model.actuator_ctrlrange[self.actuators, 1].copy()
+        self.mass = float(model.body_subtreemass[self.root_body])
+        self.nv = model.nv
+        # Work buffers.
+        self._mass = np.zeros((model.nv, model.nv))
+        self._jp = np.zeros((3, model.nv))
+        self._jr = np.zeros((3, model.nv))
+
+    def _foot(self, side: str) -> FootIds:
+        m, obj = self.model, mujoco.mjtObj
+        body = _id(m, obj.mjOBJ_BODY, f"{self.prefix}{side}_foot")
+        site = _id(m, obj.mjOBJ_SITE, f"{self.prefix}{side}_foot")
+        geoms = tuple(_id(m, obj.mjOBJ_GEOM, f"{self.prefix}{side}_foot_c{i}") for i in range(4))
+        site_pos = m.site_pos[site]
+        site_rot = np.zeros(9)
+        mujoco.mju_quat2Mat(site_rot, m.site_quat[site])
+        corners = []
+        for g in geoms:
+            lowest = m.geom_pos[g] - np.array([0.0, 0.0, m.geom_size[g, 0]])  # sphere bottom, body frame
+            corners.append(site_rot.reshape(3, 3).T @ (lowest - site_pos))
+        return FootIds(body, site, geoms, np.array(corners))
+
+    # --- dynamics -----------------------------------------------------------------------------
+    def mass_matrix(self, data: mujoco.MjData) -> np.ndarray:
+        """Dense joint-space inertia (nv, nv); valid after the position stage."""
+        mujoco.mj_fullM(self.model, data, self._mass)
+        return self._mass
+
+    @staticmethod
+    def bias(data: mujoco.MjData) -> np.ndarray:
+        """``qfrc_bias - qfrc_passive`` (nv,): what actuators and contacts must balance at rest."""
+        return data.qfrc_bias - data.qfrc_passive
+
+    # --- frames ---------------------------------------------------------------------------------
+    def site_jacobian(self, data: mujoco.MjData, site: int) -> np.ndarray:
+        """(6, nv) [translational; rotational] Jacobian of a site."""
+        mujoco.mj_jacSite(self.model, data, self._jp, self._jr, site)
+        return np.vstack([self._jp, self._jr])
+
+    def site_jacobian_dot_qd(self, data: mujoco.MjData, site: int) -> np.ndarray:
+        """(6,) ``Jdot qd`` of a site frame (its bias acceleration at qdd = 0)."""
+        jp, jr = np.zeros((3, self.nv)), np.zeros((3, self.nv))
+        body = self.model.site_bodyid[site]
+        mujoco.mj_jacDot(self.model, data, jp, jr, data.site_xpos[site], body)
+        return np.concatenate([jp @ data.qvel, jr @ data.qvel])
+
+    def com_jacobian(self, data: mujoco.MjData) -> np.ndarray:
+        """(3, nv) Jacobian of the whole-robot COM."""
+        jac = np.zeros((3, self.nv))
+        mujoco.mj_jacSubtreeCom(self.model, data, jac, self.root_body)
+        return jac
+
+    def com(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Whole-robot COM position and velocity (3,), (3,); the velocity needs ``mj_subtreeVel``."""
+        return data.subtree_com[self.root_body].copy(), data.subtree_linvel[self.root_body].copy()
+
+    def foot_pose(self, data: mujoco.MjData, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """Sole-centre position (3,) and rotation matrix (3, 3) of a foot."""
+        site = self.feet[side].site
+        return data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3).copy()
+
+    def corner_offsets(self, data: mujoco.MjData, side: str) -> np.ndarray:
+        """(4, 3) world-frame vectors from the sole centre to the contact points."""
+        _, rot = self.foot_pose(data, side)
+        return self.feet[side].corners_local @ rot.T
+
+    def corner_jacobians(self, data: mujoco.MjData, side: str, foot_jac: np.ndarray) -> np.ndarray:
+        """(4, 3, nv) translational Jacobians of the contact points, from the sole frame's 6-D Jacobian."""
+        offsets = self.corner_offsets(data, side)
+        jp, jr = foot_jac[:3], foot_jac[3:]
+        # v_corner = v_site + w x r = v_site - r x w  ->  J = Jp - [r]x Jr
+        out = np.empty((4, 3, self.nv))
+        for k, r in enumerate(offsets):
+            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+            out[k] = jp - skew @ jr
+        return out
+
+    def in_contact(self, data: mujoco.MjData, side: str) -> bool:
+        """True if any corner of the foot touches something (penetration or within margin)."""
+        geoms = self.feet[side].corner_geoms
+        for i in range(data.ncon):
+            con = data.contact[i]
+            if (con.geom1 in geoms or con.geom2 in geoms) and con.dist <= 1e-4:
+                return True
+        return False
+
+    def joint_positions(self, data: mujoco.MjData) -> np.ndarray:
+        return data.qpos[self.act_qpos]
+
+    def joint_velocities(self, data: mujoco.MjData) -> np.ndarray:
+        return data.qvel[self.act_dofs]

@@ -1,0 +1,111 @@
+"""HLIP stepping: predict the pre-impact state from the measured COM and choose the next footstep.
+
+Each control tick of a step the planner
+  1. predicts the pre-impact COM state with the exact LIP solution ``[c, v](T) = E(T - t) [c, v](t)``
+     (``c`` relative to the stance foot's sole centre, the HLIP pivot), per horizontal axis;
+  2. rotates it into the heading frame and applies ``u = u_des + K (x - x_des)`` per axis: the period-1
+     orbit in the sagittal axis, the period-2 orbit in the lateral axis (steps alternate left/right);
+  3. clips the step to the footstep limits (step length box; lateral step width between ``width_min``
+     and ``width_max`` on the swing foot's side, so the legs never cross);
+  4. returns the footstep in the global frame, with the predicted 6-D HLIP state ``[p, c, v]`` that the
+     DTCBF filter needs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers import hlip
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitConfig:
+    """Stepping parameters (defaults: the paper's 3 steps/s gait)."""
+
+    hlip: hlip.HlipConfig = hlip.HlipConfig()
+    width: float = 0.2  # nominal lateral foot spacing of the period-2 orbit, m
+    width_min: float = 0.10  # smallest lateral step toward the swing side, m
+    width_max: float = 0.40  # largest lateral step, m
+    step_max: float = 0.35  # largest sagittal step (either direction), m
+
+
+def heading_rotation(yaw: float) -> np.ndarray:
+    """2-D rotation from the heading frame to the global frame."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+class StepPlan(NamedTuple):
+    x_pre: np.ndarray  # (6,) predicted pre-impact HLIP state [p, c, v] (global frame)
+    u_nom: np.ndarray  # (2,) nominal footstep, global frame, relative to the stance foot, m
+    u_heading: np.ndarray  # (2,) the same in the heading frame, after the limits
+    time_to_impact: float  # s
+
+
+class StepPlanner:
+    """HLIP footstep planner; a pure function of the measured state (no memory)."""
+
+    def __init__(self, config: GaitConfig = GaitConfig()):
+        self.config = config
+        h = config.hlip
+        self.A, self.B = hlip.step_matrices(h.z0, h.t_ssp, h.t_dsp, h.g)
+        self.gain = hlip.deadbeat_gain(h.z0, h.t_ssp, h.t_dsp, h.g)
+        self._cache_key, self._cache = None, None
+
+    def predict(self, com_xy: np.ndarray, com_vel_xy: np.ndarray, stance_xy: np.ndarray,
+                time_to_impact: float) -> np.ndarray:
+        """Predicted pre-impact 6-D state ``[p, c, v]`` (global frame) by the exact LIP flow."""
+        flow = hlip.lip_flow(self.config.hlip.lam, max(time_to_impact, 0.0))
+        c = np.asarray(com_xy) - np.asarray(stance_xy)
+        c_pre = flow[0, 0] * c + flow[0, 1] * np.asarray(com_vel_xy)
+        v_pre = flow[1, 0] * c + flow[1, 1] * np.asarray(com_vel_xy)
+        return np.concatenate([np.asarray(stance_xy) + c_pre, c_pre, v_pre])
+
+    def desired(self, v_heading: np.ndarray, swing_side: str):
+        """Desired pre-impact ``[c, v]`` per heading axis (2, 2) and desired steps (2,)."""
+        key = (float(v_heading[0]), float(v_heading[1]), swing_side)
+        if key != self._cache_key:
+            self._cache_key, self._cache = key, self._desired(v_heading, swing_side)
+        return self._cache
+
+    def _desired(self, v_heading, swing_side):
+        h, cfg = self.config.hlip, self.config
+        x_sag, u_sag = hlip.period1_orbit(v_heading[0], h.z0, h.t_ssp, h.t_dsp, h.g)
+        x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h.z0, h.t_ssp, h.t_dsp, h.g)
+        # u1 = mean + width moves the swing foot to the left: the left foot's step.
+        x_lat, u_lat = (x1, u1) if swing_side == "l" else (x2, u2)
+        return np.stack([x_sag, x_lat]), np.array([u_sag, u_lat])
+
+    def clip(self, u_heading: np.ndarray, swing_side: str) -> np.ndarray:
+        """Footstep limits in the heading frame."""
+        cfg = self.config
+        u = np.array(u_heading, dtype=float)
+        u[0] = np.clip(u[0], -cfg.step_max, cfg.step_max)
+        if swing_side == "l":
+            u[1] = np.clip(u[1], cfg.width_min, cfg.width_max)
+        else:
+            u[1] = np.clip(u[1], -cfg.width_max, -cfg.width_min)
+        return u
+
+    def plan(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float, swing_side: str,
+             v_des_global, yaw: float = 0.0) -> StepPlan:
+        """Nominal next footstep from the measured COM state.
+
+        Args:
+          com_xy, com_vel_xy: measured COM position and velocity (2,), global frame.
+          stance_xy: stance sole centre (2,), global.
+          time_to_impact: remaining planned single-support time, s.
+          swing_side: "l" or "r", the foot that will land.
+          v_des_global: desired walking velocity (2,), m/s, global frame.
+          yaw: heading, rad.
+        """
+        x_pre = self.predict(com_xy, com_vel_xy, stance_xy, time_to_impact)
+        rot = heading_rotation(yaw)
+        c_h, v_h = rot.T @ x_pre[hlip.C], rot.T @ x_pre[hlip.V]
+        x_des, u_des = self.desired(rot.T @ np.asarray(v_des_global, dtype=float), swing_side)
+        u_h = u_des + np.array([(np.array([c_h[i], v_h[i]]) - x_des[i]) @ self.gain for i in range(2)])
+        u_h = self.clip(u_h, swing_side)
+        return StepPlan(x_pre, rot @ u_h, u_h, time_to_impact)

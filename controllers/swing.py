@@ -1,0 +1,66 @@
+"""Swing-foot reference: a smooth path from lift-off to the planned footstep.
+
+Horizontal motion follows the quintic ``b(s) = 10 s^3 - 15 s^4 + 6 s^5`` (zero velocity and acceleration
+at both ends); the height adds a bump ``height * 64 s^3 (1 - s)^3`` that peaks at mid-swing, so the foot
+lifts off and touches down with zero velocity and acceleration. ``s = t / T`` is the swing phase.
+With ``touchdown_speed > 0`` a term ``touchdown_speed * T * s^3 (1 - s)(4 - 3 s)`` makes the foot meet the
+target with that downward speed (and zero acceleration): touchdown timing is then insensitive to
+millimetre errors in height, which a zero-speed landing is not (the foot would hover above the ground).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class SwingReference(NamedTuple):
+    pos: np.ndarray  # (3,) m
+    vel: np.ndarray  # (3,) m/s
+    acc: np.ndarray  # (3,) m/s^2
+
+
+def _quintic(s: float) -> tuple[float, float, float]:
+    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
+            60 * s - 180 * s**2 + 120 * s**3)
+
+
+def _bump(s: float) -> tuple[float, float, float]:
+    # 64 s^3 (1-s)^3 and its derivatives in s.
+    a, b = s, 1.0 - s
+    return (64 * a**3 * b**3, 64 * (3 * a**2 * b**3 - 3 * a**3 * b**2),
+            64 * (6 * a * b**3 - 18 * a**2 * b**2 + 6 * a**3 * b))
+
+
+def _landing(s: float) -> tuple[float, float, float]:
+    # g(s) = s^3 (1 - s)(4 - 3 s): g = g' = g'' = 0 at s = 0; g(1) = 0, g'(1) = -1, g''(1) = 0.
+    g = s**3 * (1 - s) * (4 - 3 * s)
+    dg = 12 * s**2 - 28 * s**3 + 15 * s**4
+    ddg = 24 * s - 84 * s**2 + 60 * s**3
+    return g, dg, ddg
+
+
+def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: float,
+                    height: float, touchdown_speed: float = 0.0) -> SwingReference:
+    """Swing-foot position, velocity and acceleration at time ``t`` after lift-off.
+
+    Args:
+      start: (3,) sole position at lift-off, m.
+      target: (3,) planned touchdown position, m.
+      t: time since lift-off, s (clipped to [0, duration]).
+      duration: planned swing duration, s.
+      height: apex clearance above the straight line, m.
+      touchdown_speed: downward foot speed at the target, m/s.
+    """
+    s = float(np.clip(t / duration, 0.0, 1.0))
+    b, db, ddb = _quintic(s)
+    bump, dbump, ddbump = _bump(s)
+    g, dg, ddg = _landing(s)
+    delta = np.asarray(target, dtype=float) - np.asarray(start, dtype=float)
+    drop = touchdown_speed * duration  # m per unit phase
+    lift = np.array([0.0, 0.0, 1.0])
+    pos = start + delta * b + lift * (height * bump + drop * g)
+    vel = (delta * db + lift * (height * dbump + drop * dg)) / duration
+    acc = (delta * ddb + lift * (height * ddbump + drop * ddg)) / duration**2
+    return SwingReference(pos, vel, acc)

@@ -1,0 +1,123 @@
+"""The plant: owns MjModel/MjData and ``mj_step``, the control rate, and trial-ending outcomes.
+
+Each control tick runs ``mj_step1`` (positions, velocities, contacts, inertia, bias forces), hands the
+state to the controller, writes the returned torques to ``ctrl`` and finishes with ``mj_step2``; with
+``substeps > 1`` the torques are held for that many physics steps (the extra steps are plain
+``mj_step``). The plant also applies the pushes (``xfrc_applied`` on the torso, zeroed when the push
+ends) and detects the outcomes that end a trial: a fall (pelvis too low or torso too tilted) and a
+divergence (MuJoCo's bad-acceleration warning, NaN or huge state). It keeps an audit of everything
+applied from outside (push impulse, peak actuator force against the declared limits) so tests can check
+that the robot walked on its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantConfig:
+    substeps: int = 1  # physics steps per control tick
+    keyframe: str = "stand"
+    min_pelvis_height: float = 0.35  # m: below this the robot has fallen
+    max_tilt: float = 0.8  # rad: torso tilt from vertical beyond which the robot has fallen
+    max_qvel: float = 1e3  # a state beyond this is a divergence
+
+
+@dataclasses.dataclass
+class Audit:
+    """What acted on the robot besides gravity and contact, accumulated over a trial."""
+
+    push_impulse: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # N s
+    push_force_time: float = 0.0  # s during which a push force was non-zero
+    max_ctrl_ratio: float = 0.0  # max |actuator_force| / limit over the trial (<= 1)
+    qpos_writes: int = 0  # writes of qpos/qvel after reset (the plant never does any)
+
+
+class Plant:
+    """Simulation wrapper.
+
+    Args:
+      model: compiled model; the robot's root body is ``prefix + "pelvis"``, torso ``prefix + "torso"``.
+      config: plant settings.
+      prefix: name prefix of the robot in the model.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: PlantConfig = PlantConfig(), prefix: str = ""):
+        self.model = model
+        self.config = config
+        self.data = mujoco.MjData(model)
+        self.root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "pelvis")
+        self.torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "torso")
+        self.key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, config.keyframe)
+        if min(self.root, self.torso) < 0:
+            raise ValueError(f"model lacks bodies '{prefix}pelvis' / '{prefix}torso'")
+        if self.key < 0:
+            raise ValueError(f"model has no keyframe '{config.keyframe}'")
+        self._ctrl_limit = np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
+        self._push: tuple[float, float, np.ndarray] | None = None  # (start, end, force)
+        self.reset()
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return self.model.opt.timestep * self.config.substeps
+
+    def reset(self) -> None:
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.key)
+        mujoco.mj_forward(self.model, self.data)
+        self.audit = Audit()
+        self._push = None
+        self.outcome = None  # None while running, else "fall" or "diverged"
+
+    def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
+        """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
+        self._push = (float(start), float(start + duration), np.asarray(force, dtype=float))
+
+    def _apply_push(self) -> None:
+        force = np.zeros(3)
+        if self._push is not None:
+            start, end, f = self._push
+            if start <= self.data.time < end:
+                force = f
+        self.data.xfrc_applied[self.torso, :3] = force
+        if np.any(force):
+            dt = self.model.opt.timestep
+            self.audit.push_impulse += force * dt
+            self.audit.push_force_time += dt
+
+    def step(self, controller: Callable[[mujoco.MjData], np.ndarray]) -> bool:
+        """One control tick. Returns False once the trial has ended (fall or divergence)."""
+        if self.outcome is not None:
+            return False
+        m, d = self.model, self.data
+        for i in range(self.config.substeps):
+            self._apply_push()
+            if i == 0:
+                mujoco.mj_step1(m, d)
+                d.ctrl[:] = controller(d)
+                mujoco.mj_step2(m, d)
+            else:
+                mujoco.mj_step(m, d)
+            ratio = np.abs(d.actuator_force) / self._ctrl_limit
+            self.audit.max_ctrl_ratio = max(self.audit.max_ctrl_ratio, float(ratio.max(initial=0.0)))
+            self.outcome = self._check()
+            if self.outcome is not None:
+                d.xfrc_applied[:] = 0.0
+                return False
+        return True
+
+    def _check(self) -> str | None:
+        d = self.data
+        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+        if bad or not np.all(np.isfinite(d.qpos)) or np.abs(d.qvel).max() > self.config.max_qvel:
+            return "diverged"
+        if d.xpos[self.root, 2] < self.config.min_pelvis_height:
+            return "fall"
+        if np.arccos(np.clip(d.xmat[self.torso, 8], -1.0, 1.0)) > self.config.max_tilt:
+            return "fall"
+        return None

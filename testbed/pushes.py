@@ -1,0 +1,67 @@
+"""Random planar pushes on the torso, and their exact image in the HLIP step-to-step model.
+
+One push per step: a horizontal force on the torso's COM, constant for ``duration`` seconds, starting
+at a uniformly random time of the single-support phase (it always ends before the planned impact), sized
+so that the robot's COM velocity changes by ``dv``, a vector uniform in the disk of radius ``dmax``
+(m/s): ``F = m_robot dv / duration``.
+
+HLIP image: in the LIP a constant force adds ``a = F / m`` to ``c''`` over ``[t0, t1]``; propagated to the
+planned impact ``T`` it changes the pre-impact state by
+
+    dc = a (cosh(lam (T - t0)) - cosh(lam (T - t1))) / lam^2
+    dv = a (sinh(lam (T - t0)) - sinh(lam (T - t1))) / lam
+
+and the global COM position by the same ``dc`` (the stance foot does not move). That is the paper's
+disturbance ``d = [d_p, d_v]`` with ``d_p = dc``, so the reduced-order model can be disturbed by the very
+same pushes as the full body.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class PushConfig:
+    dmax: float  # radius of the COM velocity change, m/s
+    duration: float = 0.05  # s
+    t_ssp: float = 0.33  # planned single-support duration, s
+
+
+class Push(NamedTuple):
+    start: float  # time after the step's start, s
+    duration: float  # s
+    dv: np.ndarray  # (2,) COM velocity change, m/s
+
+
+def sample_push(rng: np.random.Generator, config: PushConfig) -> Push:
+    """One push: ``dv`` uniform in the disk of radius ``dmax``, start uniform in ``[0, T - duration]``."""
+    radius = config.dmax * np.sqrt(rng.uniform())
+    angle = rng.uniform(0.0, 2.0 * np.pi)
+    start = rng.uniform(0.0, config.t_ssp - config.duration)
+    return Push(start, config.duration, radius * np.array([np.cos(angle), np.sin(angle)]))
+
+
+def push_force(push: Push, robot_mass: float) -> np.ndarray:
+    """World-frame force (3,) that changes the COM velocity by ``push.dv``, N."""
+    return np.append(robot_mass * push.dv / push.duration, 0.0)
+
+
+def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
+    """The push's disturbance ``d = [d_p (2), d_v (2)]`` on the next pre-impact HLIP state."""
+    t0, t1 = push.start, push.start + push.duration
+    a = push.dv / push.duration
+    dc = a * (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / lam**2
+    dv = a * (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / lam
+    return np.concatenate([dc, dv])
+
+
+def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
+    """Range over push start times of ``|d_p| / |dv|`` (how much of a push reaches the COM position)."""
+    starts = np.array([0.0, config.t_ssp - config.duration])
+    gains = [np.linalg.norm(hlip_image(Push(s, config.duration, np.array([1.0, 0.0])), lam,
+                                       config.t_ssp)[:2]) for s in starts]
+    return min(gains), max(gains)

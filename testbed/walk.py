@@ -1,0 +1,128 @@
+"""One walk of the full-body biped: plant + walking controller + pushes, with its step-to-step record.
+
+The loop is the only place where the pieces meet: the plant steps the physics, the controller turns the
+state into torques, and at the start of every single-support step one push is drawn (from the trial's
+own random generator) and scheduled on the plant. Nothing else touches the simulation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from controllers import hlip
+from controllers.walking import StepEvent, WalkConfig, WalkingController
+from testbed.plant import Plant, PlantConfig
+from testbed.pushes import Push, PushConfig, hlip_image, push_force, sample_push
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkSpec:
+    v_des: tuple[float, float] = (0.0, 0.0)  # desired velocity, m/s, global frame
+    seconds: float = 10.0  # simulated time, s
+    dmax: float = 0.0  # push size: COM velocity change radius, m/s (0: no pushes)
+    max_steps: int | None = None  # stop after this many impacts
+    walk: WalkConfig = WalkConfig()
+    plant: PlantConfig = PlantConfig()
+
+
+@dataclasses.dataclass
+class WalkResult:
+    outcome: str  # "ok", "fall" or "diverged"
+    seconds_walked: float
+    events: list[StepEvent]
+    pushes: list[Push]  # pushes[j] acted during single-support step j (step j ends at events[j])
+    push_images: np.ndarray  # (len(pushes), 4) HLIP image of each push
+    com_times: np.ndarray  # (n,) s, sampled every 10 ms
+    com_path: np.ndarray  # (n, 3) m
+    audit: object
+    qp_failures: int
+    wall_seconds: float = 0.0
+
+
+def run_walk(model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
+             footstep_filter=None, on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None
+             ) -> WalkResult:
+    """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step.
+
+    Args:
+      model: compiled robot or scene model.
+      spec: what to walk.
+      rng: the trial's random generator (pushes only).
+      prefix: robot name prefix in ``model``.
+      footstep_filter: optional DTCBF filter passed to the controller.
+      on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
+    """
+    import time
+
+    wall = time.perf_counter()
+    plant = Plant(model, spec.plant, prefix)
+    controller = WalkingController(model, spec.walk, v_des=spec.v_des, footstep_filter=footstep_filter,
+                                   prefix=prefix)
+    lam, t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
+    push_config = PushConfig(spec.dmax, t_ssp=t_ssp)
+    pushes: list[Push] = []
+    step_seen = -1  # index of the single-support step whose push is scheduled
+    times, path = [], []
+    n_ticks = int(round(spec.seconds / plant.dt))
+    sample_every = max(1, int(round(0.01 / plant.dt)))
+    for tick in range(n_ticks):
+        step_now = len(controller.events) if controller.phase == "single" else -1
+        if step_now > step_seen and spec.dmax > 0:
+            push = sample_push(rng, push_config)
+            plant.schedule_push(controller.t_step + push.start, push.duration,
+                                push_force(push, controller.robot.mass))
+            pushes.append(push)
+            step_seen = step_now
+        alive = plant.step(controller)
+        if tick % sample_every == 0:
+            times.append(plant.data.time)
+            path.append(controller.robot.com(plant.data)[0])
+        if on_tick is not None:
+            on_tick(plant.data, controller)
+        if not alive:
+            break
+        if spec.max_steps is not None and len(controller.events) >= spec.max_steps:
+            break
+    images = np.array([hlip_image(p, lam, t_ssp) for p in pushes]).reshape(-1, 4)
+    return WalkResult(plant.outcome or "ok", float(plant.data.time), list(controller.events), pushes,
+                      images, np.array(times), np.array(path).reshape(-1, 3), plant.audit,
+                      controller.qp_failures, time.perf_counter() - wall)
+
+
+def step_residuals(result: WalkResult, config: hlip.HlipConfig, skip: int = 2) -> np.ndarray:
+    """Measured minus HLIP-predicted pre-impact ``[c_x, c_y, v_x, v_y]`` for each step after ``skip``.
+
+    The prediction is ``A x_j + B u_j + D d_{j+1}``: the exact HLIP map from the measured pre-impact
+    state and the footstep actually placed at impact j, plus the HLIP image of the push that acted
+    during the next step (zero without pushes).
+
+    Returns:
+      (n, 4) residuals in the global frame.
+    """
+    a, b = hlip.step_matrices(config.z0, config.t_ssp, config.t_dsp, config.g)
+    ev = result.events
+    out = []
+    for j in range(skip, len(ev) - 1):
+        u = ev[j].landed_xy - ev[j].stance_xy
+        c, v = ev[j].x_pre[hlip.C], ev[j].x_pre[hlip.V]
+        c_next = a[0, 0] * c + a[0, 1] * v + b[0, 0] * u
+        v_next = a[1, 0] * c + a[1, 1] * v + b[1, 0] * u
+        if j + 1 < len(result.pushes):
+            d = result.push_images[j + 1]
+            c_next, v_next = c_next + d[:2], v_next + d[2:]
+        out.append(np.concatenate([ev[j + 1].x_pre[hlip.C] - c_next, ev[j + 1].x_pre[hlip.V] - v_next]))
+    return np.array(out).reshape(-1, 4)
+
+
+def mean_velocity(result: WalkResult, fraction: float = 1.0 / 3.0) -> np.ndarray:
+    """Mean COM velocity (2,) over the last ``fraction`` of the walk, m/s."""
+    t, p = result.com_times, result.com_path
+    if len(t) < 2:
+        return np.zeros(2)
+    first = np.searchsorted(t, t[-1] - fraction * (t[-1] - t[0]))
+    span = t[-1] - t[first]
+    return (p[-1, :2] - p[first, :2]) / span if span > 0 else np.zeros(2)
