@@ -193,28 +193,30 @@ def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
     return int(camera)
 
 
-def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+def _make_renderer(model: mujoco.MjModel, width: int, height: int, shadows: bool = True) -> mujoco.Renderer:
     import mujoco
 
     _check_size(model, width, height)
     require_gl()
     try:
-        return mujoco.Renderer(model, height=height, width=width)
+        renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as err:  # noqa: BLE001
         raise RenderError(f"cannot create a {width}x{height} renderer: {_one_line(err)}") from err
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows  # shadows about double software-GL cost
+    return renderer
 
 
 def render_frame(model: mujoco.MjModel, data: mujoco.MjData, width: int = 640, height: int = 480,
-                 camera: str | int = "track") -> np.ndarray:
+                 camera: str | int = "track", shadows: bool = True) -> np.ndarray:
     """Renders one RGB frame (height, width, 3) uint8 of ``data`` as it is (call mj_forward first)."""
     cam = _camera_id(model, camera)
-    with _make_renderer(model, width, height) as renderer:
+    with _make_renderer(model, width, height, shadows) as renderer:
         renderer.update_scene(data, camera=cam)
         return renderer.render()
 
 
 def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: int = 640, height: int = 480,
-                  camera: str | int = "track") -> list[np.ndarray]:
+                  camera: str | int = "track", shadows: bool = True) -> list[np.ndarray]:
     """Renders a sequence of states with one renderer.
 
     Args:
@@ -223,6 +225,7 @@ def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: in
             also carries mocap poses, i.e. footstep markers). Kinematics are recomputed for each.
         width, height: frame size, px (even).
         camera: camera name or id (-1: free camera).
+        shadows: draw shadows (about twice the cost per frame with software GL).
 
     Returns:
         One (height, width, 3) uint8 array per state.
@@ -235,7 +238,7 @@ def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: in
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     n_state = mujoco.mj_stateSize(model, spec)
     frames = []
-    with _make_renderer(model, width, height) as renderer:
+    with _make_renderer(model, width, height, shadows) as renderer:
         for state in states:
             state = np.asarray(state, dtype=float)
             if state.shape == (model.nq,):
@@ -307,16 +310,17 @@ class VideoRecorder:
     A frame is taken at the first ``capture`` in each frame period ``[t0 + k / fps, t0 + (k + 1) / fps)``
     (t0: sim time of the first call), so a 1 s run captured every physics step gives ``fps`` frames (plus
     one if t = t0 + 1 s itself is captured). Periods without any ``capture`` call are skipped, not filled.
+    ``shadows=False`` about halves the cost per frame with software GL.
     """
 
     def __init__(self, model: mujoco.MjModel, width: int = 1280, height: int = 720, fps: float = 30,
-                 camera: str | int = "track") -> None:
+                 camera: str | int = "track", shadows: bool = True) -> None:
         if not fps > 0:
             raise ValueError(f"fps must be positive, got {fps!r}")
         self.model = model
         self.width, self.height, self.fps = width, height, float(fps)
         self._camera = _camera_id(model, camera)
-        self._renderer = _make_renderer(model, width, height)
+        self._renderer = _make_renderer(model, width, height, shadows)
         self.frames: list[np.ndarray] = []
         self._t0: float | None = None
         self._next_period = 0  # index of the first frame period not yet captured

@@ -68,7 +68,7 @@ def test_video_one_second(gl, scene_model, tmp_path):
     m = scene_model
     d = _stand(m)
     fps = 15
-    with render.VideoRecorder(m, width=160, height=120, fps=fps, camera="track") as rec:
+    with render.VideoRecorder(m, width=160, height=120, fps=fps, camera="track", shadows=False) as rec:
         rec.capture(d)
         while d.time < 1.0 - 1e-9:
             mujoco.mj_step(m, d)
