@@ -24,14 +24,16 @@ What pooled residuals can and cannot say (read before using the numbers):
 Methods (each bound holds at ``level`` on its own; for a joint statement over the three, Bonferroni:
 pass ``level = 1 - (1 - joint) / 3``):
 
-* bias: BCa bootstrap (over trials when grouped, else over steps) of the pooled mean; ``bias_lower`` is its
-  one-sided lower bound and ``c_upper = max(0, -bias_lower)``.
+* bias: one-sided Student-t bound on the pooled mean with a cluster-robust (CR1) standard error over trials
+  when grouped (``m - 1`` degrees of freedom, m units), the usual ``s / sqrt(n)`` otherwise; ``bias_lower``
+  is the lower bound and ``c_upper = max(0, -bias_lower)``. (The t bound was preferred to the bootstrap
+  here: same asymptotics, slightly better small-sample coverage.)
 * sigma: BCa bootstrap of the pooled standard deviation (primary, distribution-free, asymptotic);
   ``sigma_upper_chi2 = sqrt((n-1) s^2 / chi2.ppf(1-level, n-1))`` is reported as the alternative, exact only
   for i.i.d. normal residuals (it undercovers for heavy-tailed residuals and ignores grouping).
 * delta: distribution-free order statistics. The downward deviation of unit u (a step, or a whole trial
   when grouped: its worst step) is ``D_u = b - min r`` over the unit. With ``p = delta_mass``,
-  ``delta_upper = mean_upper - X_(j)``, where ``mean_upper`` is the level-(1 - beta/2) BCa upper bound of
+  ``delta_upper = mean_upper - X_(j)``, where ``mean_upper`` is the level-(1 - beta/2) t upper bound of
   the mean and ``X_(j)`` is the j-th smallest of the units' minimum residuals, j the largest index with
   ``P(Binomial(m, p) >= j) >= 1 - beta/2`` (beta = 1 - level). Then, with confidence >= level,
   ``P(D_u > delta_upper) <= p``, for any distribution of i.i.d. units (a constant bias is assumed; a
@@ -192,11 +194,13 @@ def estimate_residual_stats(
     s1 = s1 - shift * count
     mean_c, std = _mean_std(count, s1, s2)
     mean = float(mean_c + shift)
-    boot_mean, boot_std = _bootstrap(count, s1, s2, n_boot, seed)
-    jack_mean, jack_std = _jackknife(count, s1, s2)
+    _, boot_std = _bootstrap(count, s1, s2, n_boot, seed)
+    _, jack_std = _jackknife(count, s1, s2)
     beta = 1.0 - level
-    bias_lower = _bca_bound(mean_c, boot_mean, jack_mean, level, upper=False) + shift
-    mean_upper = _bca_bound(mean_c, boot_mean, jack_mean, 1.0 - beta / 2, upper=True) + shift
+    # Cluster-robust (CR1) standard error of the pooled mean; the usual s / sqrt(n) when ungrouped.
+    se = np.sqrt(np.sum((s1 - mean_c * count) ** 2) / count.sum() ** 2 * m / (m - 1))
+    bias_lower = mean - stats.t.ppf(level, m - 1) * se
+    mean_upper = mean + stats.t.ppf(1.0 - beta / 2, m - 1) * se
     sigma_upper = _bca_bound(std, boot_std, jack_std, level, upper=True)
     sigma_chi2 = float(np.sqrt((r.size - 1) * std**2 / stats.chi2.ppf(beta, r.size - 1)))
 
@@ -222,10 +226,10 @@ def estimate_residual_stats(
         sigma_hat=float(std),
         sigma_upper=float(sigma_upper),
         sigma_upper_chi2=sigma_chi2,
-        bias_method=f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the mean",
+        bias_method=f"one-sided {level:g} Student-t bound, cluster-robust standard error over {m} {unit}",
         delta_method=(
             f"order statistic {j} of {m} per-{scope} minimum residuals (binomial, distribution-free) "
-            f"below a {1 - beta / 2:g} BCa upper bound of the mean; mass {delta_mass:.3g} per {scope} above"
+            f"below a {1 - beta / 2:g} t upper bound of the mean; mass {delta_mass:.3g} per {scope} above"
         ),
         sigma_method=(
             f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the pooled std; "
