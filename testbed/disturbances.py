@@ -43,11 +43,11 @@ class BoxDisturbance:
         _check_dmax(self.dmax)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``n`` draws (n, 4)."""
-        out = rng.random((n, 4))
+        """``n`` draws (n, 4), stored component-major (the transpose is C-contiguous)."""
+        out = rng.random((4, n))
         out *= 2.0 * self.dmax
         out -= self.dmax
-        return out
+        return out.T
 
     def delta_sigma(self) -> tuple[float, float]:
         return bounds.box_uniform_delta_sigma(self.dmax)
@@ -60,12 +60,12 @@ class BoxDisturbance:
 
 
 def _disk(rng: np.random.Generator, n: int, radius_unit: np.ndarray, scale: float, out: np.ndarray):
-    """Writes points with radii ``scale * radius_unit`` and uniform angles into ``out`` (n, 2)."""
+    """Writes points with radii ``scale * radius_unit`` and uniform angles into ``out`` (2, n)."""
     angle = rng.random(n)
     angle *= 2.0 * math.pi
     radius_unit *= scale
-    np.multiply(radius_unit, np.cos(angle), out=out[:, 0])
-    np.multiply(radius_unit, np.sin(angle), out=out[:, 1])
+    np.multiply(radius_unit, np.cos(angle), out=out[0])
+    np.multiply(radius_unit, np.sin(angle), out=out[1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,10 +79,10 @@ class BallDisturbance:
         _check_dmax(self.dmax)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        out = np.empty((n, 4))
+        out = np.empty((4, n))  # component-major, returned transposed
         for part in (slice(0, 2), slice(2, 4)):
-            _disk(rng, n, np.sqrt(rng.random(n)), self.dmax, out[:, part])
-        return out
+            _disk(rng, n, np.sqrt(rng.random(n)), self.dmax, out[part])
+        return out.T
 
     def delta_sigma(self) -> tuple[float, float]:
         return bounds.ball_uniform_delta_sigma(self.dmax)
@@ -126,14 +126,14 @@ class TruncNormDisturbance:
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """Radial inverse CDF: ``r = s sqrt(-2 log(1 - U (1 - e^{-t})))``, uniform angle."""
-        out = np.empty((n, 4))
+        out = np.empty((4, n))  # component-major, returned transposed
         z = -math.expm1(-_TN_T)
         for part in (slice(0, 2), slice(2, 4)):
             u = rng.random(n)
             u *= -z
             radius = np.sqrt(-2.0 * np.log1p(u))  # in units of s
-            _disk(rng, n, radius, _TN_STD * self.dmax, out[:, part])
-        return out
+            _disk(rng, n, radius, _TN_STD * self.dmax, out[part])
+        return out.T
 
     def position_moments(self) -> tuple[float, float, float]:
         mean, mean_sq = truncated_rayleigh_moments(_TN_STD * self.dmax, self.dmax)

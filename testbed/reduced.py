@@ -205,76 +205,86 @@ def simulate(scenario: ReducedScenario, alpha: float, dmax: float, trials: int, 
     # Closed-loop nominal prediction y = M x + m0 (u = u_nom), and the projection's pieces.
     m_cl = np.ascontiguousarray(m.A + m.B @ m.G)
     m0 = (m.B @ m.g0)[:, None]
+    # Positions are kept relative to the obstacle centre: p enters the map only through p' = p + ...
+    # (A[:, P] = [I; 0; 0] and the nominal ignores p), so shifting p by rho commutes with a step.
+    e_p = np.zeros((6, 2))
+    e_p[hlip.P] = np.eye(2)
+    assert np.array_equal(m_cl[:, hlip.P], e_p), "model must be translation invariant in p"
     b_p = m.B[hlip.P]  # a = B_P^T e
+    beta = b_p[0, 0]
+    scalar_b = bool(np.array_equal(b_p, beta * np.eye(2)))  # both HLIP models: B_P = beta I
     b_mat = np.ascontiguousarray(m.B)
+    rho = np.array([rho0, rho1])
 
     x = np.empty((6, trials))  # structure of arrays: row i is state component i of every trial
     x[:] = scenario.initial_state()[:, None]
+    x[0] -= rho0
+    x[1] -= rho1
     y = np.empty_like(x)
-    ex, ey, nrm, gap = (np.empty(trials) for _ in range(4))
-    ax, ay, tmp = (np.empty(trials) for _ in range(3))
+    nrm, gap, tmp = (np.empty(trials) for _ in range(3))
+    ax, ay = np.empty(trials), np.empty(trials)  # a n, used only if B_P is not a multiple of I
     du = np.empty((2, trials))
-    failed = np.zeros(trials, dtype=bool)
     unsafe = np.empty(trials, dtype=bool)
-    h_min = np.full(trials, np.inf)
+    h_min = np.full(trials, np.inf)  # running min of ||p - rho||; < r: failed by step k
     failures = np.zeros(steps + 1, dtype=np.int64)
     active = np.zeros(steps, dtype=np.int64)
     paths = np.empty((n_paths, steps + 1, 2))
     h_keep = np.empty((n_paths, steps + 1))
+    if disturbances is not None:
+        d_all = np.ascontiguousarray(disturbances.transpose(1, 2, 0))  # (K, 4, trials)
 
     for k in range(steps + 1):
-        # Signed distance and outward normal at p_k.
-        np.subtract(x[0], rho0, out=ex)
-        np.subtract(x[1], rho1, out=ey)
-        np.multiply(ex, ex, out=nrm)
-        np.multiply(ey, ey, out=tmp)
+        # Distance ||p_k - rho|| and first passage.
+        np.multiply(x[0], x[0], out=nrm)
+        np.multiply(x[1], x[1], out=tmp)
         nrm += tmp
         np.sqrt(nrm, out=nrm)
-        np.less(nrm, r, out=unsafe)
-        failed |= unsafe
-        failures[k] = np.count_nonzero(failed)
         np.minimum(h_min, nrm, out=h_min)
-        paths[:, k, 0], paths[:, k, 1] = x[0, :n_paths], x[1, :n_paths]
+        np.less(h_min, r, out=unsafe)
+        failures[k] = np.count_nonzero(unsafe)
+        paths[:, k] = x[0:2, :n_paths].T + rho
         h_keep[:, k] = nrm[:n_paths]
         if k == steps:
             break
-        ex /= nrm
-        ey /= nrm
-        # Nominal prediction and the DTCBF gap b - a^T u_nom = alpha h + r - e^T (p_pred - rho).
+        # Nominal prediction; DTCBF gap b - a^T u_nom = alpha h + r - e^T (p_pred - rho), e = (p - rho) / n.
         np.matmul(m_cl, x, out=y)
         y += m0
-        np.subtract(y[0], rho0, out=gap)
-        gap *= ex
-        np.subtract(y[1], rho1, out=tmp)
-        tmp *= ey
+        np.multiply(x[0], y[0], out=gap)
+        np.multiply(x[1], y[1], out=tmp)
         gap += tmp
-        np.multiply(nrm, -alpha, out=tmp)  # gap = alpha (n - r) + r - e^T (p_pred - rho)
-        gap += tmp
-        gap *= -1.0
-        gap += r - alpha * r
+        gap /= nrm
+        np.multiply(nrm, alpha, out=tmp)
+        np.subtract(tmp, gap, out=gap)
+        gap += (1.0 - alpha) * r
         np.maximum(gap, 0.0, out=gap)
         active[k] = np.count_nonzero(gap)
-        # Minimum-norm correction du = a gap / ||a||^2, a = B_P^T e.
-        np.multiply(ex, b_p[0, 0], out=ax)
-        np.multiply(ey, b_p[1, 0], out=tmp)
-        ax += tmp
-        np.multiply(ex, b_p[0, 1], out=ay)
-        np.multiply(ey, b_p[1, 1], out=tmp)
-        ay += tmp
-        np.multiply(ax, ax, out=tmp)
-        np.multiply(ay, ay, out=nrm)  # nrm is free now
-        tmp += nrm
-        gap /= tmp
-        np.multiply(ax, gap, out=du[0])
-        np.multiply(ay, gap, out=du[1])
+        # Minimum-norm correction du = a gap / ||a||^2 with a = B_P^T e.
+        gap /= nrm  # from here on, e = x_p / n is folded into gap
+        if scalar_b:  # a = beta e, ||a||^2 = beta^2: du = e gap / beta
+            gap *= 1.0 / beta
+            np.multiply(x[0], gap, out=du[0])
+            np.multiply(x[1], gap, out=du[1])
+        else:
+            np.multiply(x[0], b_p[0, 0], out=ax)
+            np.multiply(x[1], b_p[1, 0], out=tmp)
+            ax += tmp
+            np.multiply(x[0], b_p[0, 1], out=ay)
+            np.multiply(x[1], b_p[1, 1], out=tmp)
+            ay += tmp  # a * n
+            np.multiply(ax, ax, out=tmp)
+            tmp += ay * ay  # ||a||^2 n^2
+            tmp /= nrm  # ||a||^2 n  (gap already divided by n once)
+            np.divide(gap, tmp, out=tmp)
+            tmp *= nrm
+            np.multiply(ax, tmp, out=du[0])
+            np.multiply(ay, tmp, out=du[1])
         # x_{k+1} = y + B du + D d.
         np.matmul(b_mat, du, out=x)
         x += y
-        d = disturbances[:, k] if rng is None else dist.sample(rng, trials)
-        dp = d[:, 0:2].T
-        x[0:2] += dp
-        x[2:4] += dp
-        x[4:6] += d[:, 2:4].T
+        d = d_all[k] if disturbances is not None else dist.sample(rng, trials).T  # (4, trials)
+        x[0:2] += d[0:2]
+        x[2:4] += d[0:2]
+        x[4:6] += d[2:4]
     h_min -= r
     h_keep -= r
     delta, sigma = dist.delta_sigma()
