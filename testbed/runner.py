@@ -228,6 +228,8 @@ def run_trials(
         "config": json.loads(json.dumps(config if config is not None else {}, default=_json_default)),
         "trial_fn": _describe(trial_fn),
     }
+    if workers > 1:
+        _check_picklable(trial_fn)  # before any file is touched
     records = _prepare_files(out_path, meta, resume, overwrite)
     children = np.random.SeedSequence(seed).spawn(n_trials)
     todo = [
@@ -258,7 +260,6 @@ def run_trials(
                     else:
                         save(i, _encode(i, result))
             else:
-                _check_picklable(trial_fn)
                 _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save)
     except KeyboardInterrupt:
         raise RunInterrupted(saved(), n_trials) from None
