@@ -58,8 +58,7 @@ class RobotModel:
         self.nv = model.nv
         # Work buffers.
         self._mass = np.zeros((model.nv, model.nv))
-        self._jp = np.zeros((3, model.nv))
-        self._jr = np.zeros((3, model.nv))
+        self._jdot = np.zeros((6, model.nv))
 
     def _foot(self, side: str) -> FootIds:
         m, obj = self.model, mujoco.mjtObj
@@ -87,23 +86,24 @@ class RobotModel:
         return data.qfrc_bias - data.qfrc_passive
 
     # --- frames ---------------------------------------------------------------------------------
-    def site_jacobian(self, data: mujoco.MjData, site: int) -> np.ndarray:
-        """(6, nv) [translational; rotational] Jacobian of a site."""
-        mujoco.mj_jacSite(self.model, data, self._jp, self._jr, site)
-        return np.vstack([self._jp, self._jr])
+    def site_jacobian(self, data: mujoco.MjData, site: int, out: np.ndarray | None = None) -> np.ndarray:
+        """(6, nv) [translational; rotational] Jacobian of a site (written into ``out`` if given)."""
+        out = np.zeros((6, self.nv)) if out is None else out
+        mujoco.mj_jacSite(self.model, data, out[:3], out[3:], site)
+        return out
 
     def site_jacobian_dot_qd(self, data: mujoco.MjData, site: int) -> np.ndarray:
         """(6,) ``Jdot qd`` of a site frame (its bias acceleration at qdd = 0)."""
-        jp, jr = np.zeros((3, self.nv)), np.zeros((3, self.nv))
-        body = self.model.site_bodyid[site]
-        mujoco.mj_jacDot(self.model, data, jp, jr, data.site_xpos[site], body)
-        return np.concatenate([jp @ data.qvel, jr @ data.qvel])
+        jd = self._jdot
+        mujoco.mj_jacDot(self.model, data, jd[:3], jd[3:], data.site_xpos[site],
+                         self.model.site_bodyid[site])
+        return jd @ data.qvel
 
-    def com_jacobian(self, data: mujoco.MjData) -> np.ndarray:
+    def com_jacobian(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:
         """(3, nv) Jacobian of the whole-robot COM."""
-        jac = np.zeros((3, self.nv))
-        mujoco.mj_jacSubtreeCom(self.model, data, jac, self.root_body)
-        return jac
+        out = np.zeros((3, self.nv)) if out is None else out
+        mujoco.mj_jacSubtreeCom(self.model, data, out, self.root_body)
+        return out
 
     def com(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Whole-robot COM position and velocity (3,), (3,); the velocity needs ``mj_subtreeVel``."""
@@ -113,22 +113,6 @@ class RobotModel:
         """Sole-centre position (3,) and rotation matrix (3, 3) of a foot."""
         site = self.feet[side].site
         return data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3).copy()
-
-    def corner_offsets(self, data: mujoco.MjData, side: str) -> np.ndarray:
-        """(4, 3) world-frame vectors from the sole centre to the contact points."""
-        _, rot = self.foot_pose(data, side)
-        return self.feet[side].corners_local @ rot.T
-
-    def corner_jacobians(self, data: mujoco.MjData, side: str, foot_jac: np.ndarray) -> np.ndarray:
-        """(4, 3, nv) translational Jacobians of the contact points, from the sole frame's 6-D Jacobian."""
-        offsets = self.corner_offsets(data, side)
-        jp, jr = foot_jac[:3], foot_jac[3:]
-        # v_corner = v_site + w x r = v_site - r x w  ->  J = Jp - [r]x Jr
-        out = np.empty((4, 3, self.nv))
-        for k, r in enumerate(offsets):
-            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-            out[k] = jp - skew @ jr
-        return out
 
     def in_contact(self, data: mujoco.MjData, side: str) -> bool:
         """True if any corner of the foot touches something (penetration or within margin)."""

@@ -16,6 +16,7 @@ HLIP orbit's post-impact velocity, then alternates single-support steps of plann
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Callable, NamedTuple
 
@@ -26,7 +27,7 @@ from controllers import hlip
 from controllers.robot import RobotModel
 from controllers.stepping import GaitConfig, StepPlanner, heading_rotation
 from controllers.swing import swing_reference
-from controllers.wholebody import Contact, Task, WholeBodyQP, build_qp, torques_from
+from controllers.wbc import Reference, WbcGains, WholeBodyController
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,19 +42,8 @@ class WalkConfig:
     velocity_integral_limit: float = 0.15  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
-    mu: float = 0.6  # friction pyramid coefficient in the QP (inner approximation of mu = 1)
-    # Task gains: natural frequency (rad/s) of the critically damped PD of each task.
-    wn_com: float = 12.0
-    wn_torso: float = 20.0
-    wn_swing: float = 25.0
-    wn_posture: float = 8.0
-    foot_drift_damping: float = 20.0  # 1/s, stance-foot velocity feedback in the no-slip rows
-    # Task weights.
-    w_com_z: float = 100.0
-    w_com_xy: float = 30.0
-    w_torso: float = 30.0
-    w_swing: float = 300.0
-    w_posture: float = 0.001
+    replan_every: int = 5  # control ticks between footstep re-plans (the filter runs with the plan)
+    gains: WbcGains = WbcGains()
 
 
 class StepEvent(NamedTuple):
@@ -74,10 +64,6 @@ class StepEvent(NamedTuple):
 
 
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
-
-
-def _pd(wn: float) -> tuple[float, float]:
-    return wn * wn, 2.0 * wn
 
 
 def _hermite(p0, v0, p1, v1, t, T):
@@ -111,20 +97,19 @@ class WalkingController:
         self.yaw = yaw
         self.footstep_filter = footstep_filter
         self.first_stance = first_stance
-        nu = len(self.robot.act_dofs)
-        self._qp = {1: WholeBodyQP(model.nv, 1, nu), 2: WholeBodyQP(model.nv, 2, nu)}
         corners = self.robot.feet["l"].corners_local
         # Centre-of-pressure rectangle: 90% of the corner polygon (margin for the contact spheres).
         self._sole = dict(x_front=0.9 * corners[:, 0].max(), x_back=-0.9 * corners[:, 0].min(),
                           y_half=0.9 * corners[:, 1].max())
-        self.qp_failures = 0
+        self.wbc: WholeBodyController | None = None  # built at the first tick (needs the stand pose)
+        self._com_jac = np.zeros((3, model.nv))
+        self._ticks = 0
         self.events: list[StepEvent] = []
         self._started = False
         self.phase, self.t_step = "startup", 0.0
         self.v_cmd = np.zeros(2)  # rate-limited velocity command, m/s
         self.v_int = np.zeros(2)  # integral correction of the step-average velocity error, m/s
         self._last_impact = None  # (time, COM xy) at the previous impact
-        self._tau_prev = None
         self._jac_com_prev, self._jac_com_time = None, 0.0
 
     # --- state machine --------------------------------------------------------------------------
@@ -135,8 +120,24 @@ class WalkingController:
         self.stance = self.first_stance
         com, _ = self.robot.com(data)
         self.com_start = com.copy()
-        self.q_nominal = self.robot.joint_positions(data).copy()
+        self.wbc = WholeBodyController(self.robot, self.config.gains, self.robot.joint_positions(data),
+                                       self._sole)
         self.feet_start = {s: self.robot.foot_pose(data, s)[0] for s in "lr"}
+
+    def snapshot(self):
+        """The controller's state (phase, plan, integrators, events, QP warm starts) for :meth:`restore`."""
+        fixed = ("robot", "planner", "wbc", "footstep_filter", "config")
+        state = {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in fixed}
+        return state, (self.wbc.snapshot() if self.wbc is not None else None)
+
+    def restore(self, snap) -> None:
+        state, wbc_state = snap
+        self.__dict__.update(copy.deepcopy(state))
+        if wbc_state is not None:
+            if self.wbc is None:
+                self.wbc = WholeBodyController(self.robot, self.config.gains, wbc_state["q_nominal"],
+                                               self._sole)
+            self.wbc.restore(wbc_state)
 
     @property
     def swing(self) -> str:
@@ -156,12 +157,12 @@ class WalkingController:
         if not self._started:
             self._start(data)
         robot, cfg = self.robot, self.config
-        com, jac_com = robot.com(data)[0], robot.com_jacobian(data)
+        com, jac_com = robot.com(data)[0], robot.com_jacobian(data, self._com_jac)
         com_vel = jac_com @ data.qvel
         # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree jacDot).
         dt = data.time - self._jac_com_time if self._jac_com_prev is not None else 0.0
         self._com_bias = (jac_com - self._jac_com_prev) @ data.qvel / dt if dt > 0 else np.zeros(3)
-        self._jac_com_prev, self._jac_com_time = jac_com, data.time
+        self._jac_com_prev, self._jac_com_time = jac_com.copy(), data.time
         if self.phase == "startup" and data.time - self.t0 >= cfg.startup_time:
             self._begin_step(data)
         if self.phase == "single":
@@ -169,8 +170,10 @@ class WalkingController:
             step = np.clip(self.v_des - self.v_cmd, -cfg.accel_limit * dt, cfg.accel_limit * dt)
             self.v_cmd = self.v_cmd + step
         self._last_tick = data.time
+        self._ticks += 1
         if self.phase == "single":
-            self._update_footstep(data, com, com_vel)
+            if self._ticks % cfg.replan_every == 0 or self.u_cmd is None:
+                self._update_footstep(data, com, com_vel)
             if self._touchdown(data):
                 self._impact(data, com, com_vel)
         return self._whole_body(data, com, com_vel, jac_com)
@@ -223,104 +226,47 @@ class WalkingController:
             self.v_int = np.clip(self.v_int + cfg.velocity_integral_gain * (self.v_cmd - v_step), -lim, lim)
         self._last_impact = (time, com_xy.copy())
 
-    # --- whole-body QP --------------------------------------------------------------------------
+    # --- whole-body references -----------------------------------------------------------------
+    @property
+    def qp_failures(self) -> int:
+        return self.wbc.failures if self.wbc is not None else 0
+
     def _whole_body(self, data, com, com_vel, jac_com) -> np.ndarray:
-        robot, cfg = self.robot, self.config
-        tasks = [self._com_task(data, com, com_vel, jac_com), self._torso_task(data),
-                 self._posture_task(data)]
-        if self.phase == "startup":
-            feet = ["l", "r"]
-        else:
-            feet = [self.stance]
-            tasks.append(self._swing_task(data))
-        contacts = [self._contact(data, side, hold_cop=cfg.hold_cop and self.phase == "single")
-                    for side in feet]
-        mass, bias = robot.mass_matrix(data), robot.bias(data)
-        problem = build_qp(mass, bias, robot.act_dofs, robot.tau_lo, robot.tau_hi, tasks, contacts,
-                           cfg.mu)
-        x, status, _ = self._qp[len(feet)].solve(problem)
-        if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:
-            self.qp_failures += 1  # keep the last good torques for this tick
-            return self._tau_prev
-        tau = np.clip(torques_from(x, mass, bias, robot.act_dofs, contacts), robot.tau_lo, robot.tau_hi)
-        self._tau_prev = tau
-        return tau
-
-    def _contact(self, data, side, hold_cop) -> Contact:
-        robot = self.robot
-        site = robot.feet[side].site
-        jac = robot.site_jacobian(data, site)
-        acc = -robot.site_jacobian_dot_qd(data, site) - self.config.foot_drift_damping * (jac @ data.qvel)
-        rot = data.site_xmat[site].reshape(3, 3)
-        return Contact(jac, acc, rot, hold_cop, **self._sole)
-
-    def _com_task(self, data, com, com_vel, jac_com) -> Task:
         cfg = self.config
-        kp, kd = _pd(cfg.wn_com)
-        z0 = cfg.gait.hlip.z0
         if self.phase == "startup":
-            t = data.time - self.t0
-            mid = 0.5 * (self.feet_start["l"] + self.feet_start["r"])
-            _, x2, _, _ = hlip.period2_orbit(0.0, cfg.gait.width, z0, cfg.gait.hlip.t_ssp)
-            # End at the feet's midpoint moving toward the first stance foot at the orbit's speed.
-            v_lat = x2[1] if self.first_stance == "r" else -x2[1]
-            v_end = heading_rotation(self.yaw) @ np.array([0.0, v_lat])
-            p0 = np.array([self.com_start[0], self.com_start[1], self.com_start[2]])
-            p1 = np.array([mid[0], mid[1], z0])
-            pos, vel, acc = _hermite(p0, np.zeros(3), p1, np.append(v_end, 0.0), t, cfg.startup_time)
-            a = acc + kp * (pos - com) + kd * (vel - com_vel)
-            return Task(jac_com, a - self._com_bias, np.array([10.0, 10.0, cfg.w_com_z]))
+            return self.wbc.torques(data, ["l", "r"], False, jac_com, self._com_bias, com, com_vel,
+                                    self._startup_reference(data), 10.0, None, self.yaw)
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2]
-        lam2 = cfg.gait.hlip.lam**2
-        a_xy = lam2 * (com[:2] - stance_xy)  # the LIP's own acceleration: no horizontal COM tracking
-        a_z = kp * (z0 - com[2]) - kd * com_vel[2]
-        return Task(jac_com, np.array([a_xy[0], a_xy[1], a_z]) - self._com_bias,
-                    np.array([cfg.w_com_xy, cfg.w_com_xy, cfg.w_com_z]))
+        lip_acc = cfg.gait.hlip.lam**2 * (com[:2] - stance_xy)  # the pendulum's own acceleration
+        com_ref = Reference(np.array([com[0], com[1], cfg.gait.hlip.z0]),
+                            np.array([com_vel[0], com_vel[1], 0.0]), np.append(lip_acc, 0.0))
+        return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
+                                com_vel, com_ref, cfg.gains.w_com_xy,
+                                (self.swing, self._swing_reference(data)), self.yaw)
 
-    def _orientation_error(self, rot: np.ndarray, yaw_target: float) -> np.ndarray:
-        c, s = np.cos(yaw_target), np.sin(yaw_target)
-        rot_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        err = rot_des @ rot.T  # world-frame rotation from current to desired
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, err.reshape(-1))
-        vec = np.zeros(3)
-        mujoco.mju_quat2Vel(vec, quat, 1.0)
-        return vec
+    def _startup_reference(self, data) -> Reference:
+        """COM path of the initial double support: from the stand pose to the feet's midpoint at
+        height ``z0``, arriving with the period-2 orbit's post-impact lateral velocity toward the
+        first stance foot."""
+        cfg = self.config
+        z0, t_ssp = cfg.gait.hlip.z0, cfg.gait.hlip.t_ssp
+        mid = 0.5 * (self.feet_start["l"] + self.feet_start["r"])
+        _, x2, _, _ = hlip.period2_orbit(0.0, cfg.gait.width, z0, t_ssp)
+        v_lat = x2[1] if self.first_stance == "r" else -x2[1]
+        v_end = np.append(heading_rotation(self.yaw) @ np.array([0.0, v_lat]), 0.0)
+        p1 = np.array([mid[0], mid[1], z0])
+        pos, vel, acc = _hermite(self.com_start, np.zeros(3), p1, v_end, data.time - self.t0,
+                                 cfg.startup_time)
+        return Reference(pos, vel, acc)
 
-    def _torso_task(self, data) -> Task:
-        robot, cfg = self.robot, self.config
-        kp, kd = _pd(cfg.wn_torso)
-        site = robot.torso_site
-        jac = robot.site_jacobian(data, site)[3:]
-        err = self._orientation_error(data.site_xmat[site].reshape(3, 3), self.yaw)
-        jdot = robot.site_jacobian_dot_qd(data, site)[3:]
-        return Task(jac, kp * err - kd * (jac @ data.qvel) - jdot, cfg.w_torso)
-
-    def _posture_task(self, data) -> Task:
-        robot, cfg = self.robot, self.config
-        kp, kd = _pd(cfg.wn_posture)
-        jac = np.zeros((len(robot.act_dofs), robot.nv))
-        jac[np.arange(len(robot.act_dofs)), robot.act_dofs] = 1.0
-        acc = kp * (self.q_nominal - robot.joint_positions(data)) - kd * robot.joint_velocities(data)
-        return Task(jac, acc, cfg.w_posture)
-
-    def _swing_task(self, data) -> Task:
-        robot, cfg = self.robot, self.config
-        kp, kd = _pd(cfg.wn_swing)
+    def _swing_reference(self, data) -> Reference:
+        cfg = self.config
         t_ssp = cfg.gait.hlip.t_ssp
         t_in = data.time - self.t_step
         ref = swing_reference(self.swing_start, self.target, t_in, t_ssp, cfg.swing_height,
                               cfg.touchdown_speed)
-        pos_des, vel_des, acc_des = ref
-        if t_in > t_ssp:  # late: keep descending at the touchdown speed until contact
-            pos_des = pos_des - np.array([0.0, 0.0, cfg.touchdown_speed * (t_in - t_ssp)])
-            vel_des = np.array([0.0, 0.0, -cfg.touchdown_speed])
-        site = robot.feet[self.swing].site
-        jac = robot.site_jacobian(data, site)
-        vel = jac @ data.qvel
-        pos = data.site_xpos[site]
-        err_rot = self._orientation_error(data.site_xmat[site].reshape(3, 3), self.yaw)
-        a_lin = acc_des + kp * (pos_des - pos) + kd * (vel_des - vel[:3])
-        a_rot = kp * err_rot - kd * vel[3:]
-        jdot = robot.site_jacobian_dot_qd(data, site)
-        return Task(jac, np.concatenate([a_lin, a_rot]) - jdot, cfg.w_swing)
+        if t_in <= t_ssp:
+            return Reference(*ref)
+        # Late: keep descending at the touchdown speed until contact.
+        late = np.array([0.0, 0.0, cfg.touchdown_speed])
+        return Reference(ref.pos - late * (t_in - t_ssp), -late, np.zeros(3))

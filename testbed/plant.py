@@ -12,6 +12,7 @@ that the robot walked on its own.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Callable
 
@@ -73,6 +74,21 @@ class Plant:
         self.audit = Audit()
         self._push = None
         self.outcome = None  # None while running, else "fall" or "diverged"
+
+    _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def snapshot(self):
+        """Full integration state (mj_getState) plus the push schedule, audit and outcome."""
+        state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
+        mujoco.mj_getState(self.model, self.data, state, self._STATE)
+        return state, copy.deepcopy((self._push, self.audit, self.outcome))
+
+    def restore(self, snap) -> None:
+        """Return to a :meth:`snapshot` (used by the assumption audit to branch a trial)."""
+        state, rest = snap
+        mujoco.mj_setState(self.model, self.data, state, self._STATE)
+        mujoco.mj_forward(self.model, self.data)
+        self._push, self.audit, self.outcome = copy.deepcopy(rest)
 
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""

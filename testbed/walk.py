@@ -43,54 +43,93 @@ class WalkResult:
     wall_seconds: float = 0.0
 
 
-def run_walk(model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
-             footstep_filter=None, on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None
-             ) -> WalkResult:
-    """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step.
+class Walker:
+    """A walk in progress: plant + controller + one push per single-support step.
+
+    ``run_until`` advances it; ``snapshot``/``restore`` branch it (the assumption audit restores a
+    pre-impact state and re-simulates the next step under fresh pushes by swapping ``rng``).
 
     Args:
       model: compiled robot or scene model.
       spec: what to walk.
-      rng: the trial's random generator (pushes only).
+      rng: random generator of the pushes.
       prefix: robot name prefix in ``model``.
       footstep_filter: optional DTCBF filter passed to the controller.
       on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
     """
-    import time
 
-    wall = time.perf_counter()
-    plant = Plant(model, spec.plant, prefix)
-    controller = WalkingController(model, spec.walk, v_des=spec.v_des, footstep_filter=footstep_filter,
-                                   prefix=prefix)
-    lam, t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
-    push_config = PushConfig(spec.dmax, t_ssp=t_ssp)
-    pushes: list[Push] = []
-    step_seen = -1  # index of the single-support step whose push is scheduled
-    times, path = [], []
-    n_ticks = int(round(spec.seconds / plant.dt))
-    sample_every = max(1, int(round(0.01 / plant.dt)))
-    for tick in range(n_ticks):
-        step_now = len(controller.events) if controller.phase == "single" else -1
-        if step_now > step_seen and spec.dmax > 0:
-            push = sample_push(rng, push_config)
-            plant.schedule_push(controller.t_step + push.start, push.duration,
-                                push_force(push, controller.robot.mass))
-            pushes.append(push)
-            step_seen = step_now
-        alive = plant.step(controller)
-        if tick % sample_every == 0:
-            times.append(plant.data.time)
-            path.append(controller.robot.com(plant.data)[0])
-        if on_tick is not None:
-            on_tick(plant.data, controller)
-        if not alive:
-            break
-        if spec.max_steps is not None and len(controller.events) >= spec.max_steps:
-            break
-    images = np.array([hlip_image(p, lam, t_ssp) for p in pushes]).reshape(-1, 4)
-    return WalkResult(plant.outcome or "ok", float(plant.data.time), list(controller.events), pushes,
-                      images, np.array(times), np.array(path).reshape(-1, 3), plant.audit,
-                      controller.qp_failures, time.perf_counter() - wall)
+    def __init__(self, model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
+                 footstep_filter=None,
+                 on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None):
+        self.spec, self.rng, self.on_tick = spec, rng, on_tick
+        self.plant = Plant(model, spec.plant, prefix)
+        self.controller = WalkingController(model, spec.walk, v_des=spec.v_des,
+                                            footstep_filter=footstep_filter, prefix=prefix)
+        self.lam, self.t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
+        self.push_config = PushConfig(spec.dmax, t_ssp=self.t_ssp)
+        self.pushes: list[Push] = []
+        self._step_seen = -1  # index of the single-support step whose push is scheduled
+        self._times: list[float] = []
+        self._path: list[np.ndarray] = []
+        self._ticks = 0
+        self._n_ticks = int(round(spec.seconds / self.plant.dt))
+        self._sample_every = max(1, int(round(0.01 / self.plant.dt)))
+        self.wall_seconds = 0.0
+
+    @property
+    def done(self) -> bool:
+        max_steps = self.spec.max_steps
+        return (self.plant.outcome is not None or self._ticks >= self._n_ticks
+                or (max_steps is not None and len(self.controller.events) >= max_steps))
+
+    def run_until(self, n_events: int | None = None) -> None:
+        """Advance until ``n_events`` impacts have happened (None: to the end) or the walk ends."""
+        import time
+
+        wall = time.perf_counter()
+        plant, controller = self.plant, self.controller
+        while not self.done and (n_events is None or len(controller.events) < n_events):
+            step_now = len(controller.events) if controller.phase == "single" else -1
+            if step_now > self._step_seen and self.spec.dmax > 0:
+                push = sample_push(self.rng, self.push_config)
+                plant.schedule_push(controller.t_step + push.start, push.duration,
+                                    push_force(push, controller.robot.mass))
+                self.pushes.append(push)
+                self._step_seen = step_now
+            plant.step(controller)
+            if self._ticks % self._sample_every == 0:
+                self._times.append(plant.data.time)
+                self._path.append(controller.robot.com(plant.data)[0])
+            self._ticks += 1
+            if self.on_tick is not None:
+                self.on_tick(plant.data, controller)
+        self.wall_seconds += time.perf_counter() - wall
+
+    def snapshot(self):
+        return (self.plant.snapshot(), self.controller.snapshot(), list(self.pushes), self._step_seen,
+                list(self._times), list(self._path), self._ticks)
+
+    def restore(self, snap) -> None:
+        plant, controller, pushes, seen, times, path, ticks = snap
+        self.plant.restore(plant)
+        self.controller.restore(controller)
+        self.pushes, self._step_seen = list(pushes), seen
+        self._times, self._path, self._ticks = list(times), list(path), ticks
+
+    def result(self) -> WalkResult:
+        images = np.array([hlip_image(p, self.lam, self.t_ssp) for p in self.pushes]).reshape(-1, 4)
+        return WalkResult(self.plant.outcome or "ok", float(self.plant.data.time),
+                          list(self.controller.events), list(self.pushes), images,
+                          np.array(self._times), np.array(self._path).reshape(-1, 3), self.plant.audit,
+                          self.controller.qp_failures, self.wall_seconds)
+
+
+def run_walk(model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
+             footstep_filter=None, on_tick=None) -> WalkResult:
+    """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step (see Walker)."""
+    walker = Walker(model, spec, rng, prefix, footstep_filter, on_tick)
+    walker.run_until()
+    return walker.result()
 
 
 def step_residuals(result: WalkResult, config: hlip.HlipConfig, skip: int = 2) -> np.ndarray:

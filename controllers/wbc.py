@@ -1,0 +1,176 @@
+"""Whole-body control tick: task references -> stacked tasks -> QP -> actuator torques.
+
+Tasks (rows of the stacked least-squares objective), each a critically damped PD on its error plus the
+reference's feed-forward acceleration, minus ``Jdot qd``:
+
+* COM (3 rows): height held at ``z0``; horizontally the LIP's own acceleration ``lam^2 (com - foot)`` in
+  single support (no horizontal tracking: the pendulum is passive, footsteps steer it) or a reference
+  trajectory in double support;
+* torso orientation (3): upright, facing the heading;
+* swing foot (6): position and orientation along the swing path (single support only);
+* posture (12): a weak pull to the stand pose, which only resolves redundancy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from controllers.robot import RobotModel
+from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
+
+
+@dataclasses.dataclass(frozen=True)
+class WbcGains:
+    """Task natural frequencies (rad/s, critically damped) and weights."""
+
+    wn_com: float = 12.0
+    wn_torso: float = 20.0
+    wn_swing: float = 25.0
+    wn_posture: float = 8.0
+    foot_drift_damping: float = 20.0  # 1/s, stance-foot velocity feedback in the no-slip rows
+    w_com_xy: float = 30.0
+    w_com_z: float = 100.0
+    w_torso: float = 30.0
+    w_swing: float = 300.0
+    w_posture: float = 0.001
+    mu: float = 0.6  # friction pyramid coefficient in the QP (inner approximation of mu = 1)
+
+
+class Reference(NamedTuple):
+    pos: np.ndarray  # (3,)
+    vel: np.ndarray  # (3,)
+    acc: np.ndarray  # (3,)
+
+
+def _pd(wn: float) -> tuple[float, float]:
+    return wn * wn, 2.0 * wn
+
+
+def orientation_error(rot: np.ndarray, yaw: float) -> np.ndarray:
+    """World-frame rotation vector (3,) from ``rot`` to the upright frame with heading ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    quat, vec = np.zeros(4), np.zeros(3)
+    mujoco.mju_mat2Quat(quat, (rot_des @ rot.T).reshape(-1))
+    mujoco.mju_quat2Vel(vec, quat, 1.0)
+    return vec
+
+
+class WholeBodyController:
+    """Turns task references into torques through the whole-body QP (one OSQP problem per foot count).
+
+    Args:
+      robot: the robot's ids and queries.
+      gains: task gains and weights.
+      q_nominal: (nu,) posture the regularization pulls toward, rad.
+      sole: centre-of-pressure rectangle ``dict(x_front, x_back, y_half)`` in m.
+    """
+
+    def __init__(self, robot: RobotModel, gains: WbcGains, q_nominal: np.ndarray, sole: dict):
+        self.robot, self.gains, self.sole = robot, gains, sole
+        self.q_nominal = np.asarray(q_nominal, dtype=float)
+        nv, nu = robot.nv, len(robot.act_dofs)
+        self._builders = {n: QpBuilder(nv, n, robot.act_dofs, robot.tau_lo, robot.tau_hi, gains.mu)
+                          for n in (1, 2)}
+        self._solvers = {n: WholeBodyQP(b) for n, b in self._builders.items()}
+        k = 3 + 3 + 6 + nu
+        self._jac = np.zeros((k, nv))
+        self._acc = np.zeros(k)
+        self._w = np.zeros(k)
+        self._jac[12 + np.arange(nu), robot.act_dofs] = 1.0  # posture rows select joint dofs
+        self._foot_jacs = {side: np.zeros((6, nv)) for side in robot.feet}
+        self._torso_buf = np.zeros((6, nv))
+        self.failures = 0
+        self.last_status = ""
+        self._tau_prev: np.ndarray | None = None
+
+    def torques(self, data: mujoco.MjData, stance: list[str], hold_cop: bool, com_jac: np.ndarray,
+                com_bias: np.ndarray, com: np.ndarray, com_vel: np.ndarray, com_ref: Reference | None,
+                com_xy_weight: float, swing: tuple[str, Reference] | None, yaw: float) -> np.ndarray:
+        """Torques (nu,) for one tick.
+
+        Args:
+          data: plant state after the position and velocity stages.
+          stance: sides of the feet in contact.
+          hold_cop: hold the centre of pressure at the sole centre.
+          com_jac, com_bias: COM Jacobian (3, nv) and ``Jdot qd`` (3,).
+          com, com_vel: COM position and velocity (3,).
+          com_ref: COM reference (in single support the walking controller passes the measured
+            horizontal state with the LIP's acceleration, so only the height is tracked).
+          com_xy_weight: weight of the horizontal COM rows.
+          swing: ``(side, reference)`` of the swing foot, or None in double support.
+          yaw: heading, rad.
+        """
+        g, robot = self.gains, self.robot
+        jac, acc, w, qvel = self._jac, self._acc, self._w, data.qvel
+        # COM.
+        kp, kd = _pd(g.wn_com)
+        jac[0:3] = com_jac
+        acc[0:3] = com_ref.acc + kp * (com_ref.pos - com) + kd * (com_ref.vel - com_vel) - com_bias
+        w[0:2], w[2] = com_xy_weight, g.w_com_z
+        # Torso orientation.
+        kp, kd = _pd(g.wn_torso)
+        site = robot.torso_site
+        robot.site_jacobian(data, site, self._torso_buf)
+        jac[3:6] = self._torso_buf[3:]
+        err = orientation_error(data.site_xmat[site].reshape(3, 3), yaw)
+        acc[3:6] = kp * err - kd * (jac[3:6] @ qvel) - robot.site_jacobian_dot_qd(data, site)[3:]
+        w[3:6] = g.w_torso
+        # Swing foot.
+        if swing is not None:
+            side, ref = swing
+            kp, kd = _pd(g.wn_swing)
+            site = robot.feet[side].site
+            fj = robot.site_jacobian(data, site, self._foot_jacs[side])
+            vel = fj @ qvel
+            err = orientation_error(data.site_xmat[site].reshape(3, 3), yaw)
+            jac[6:12] = fj
+            acc[6:9] = ref.acc + kp * (ref.pos - data.site_xpos[site]) + kd * (ref.vel - vel[:3])
+            acc[9:12] = kp * err - kd * vel[3:]
+            acc[6:12] -= robot.site_jacobian_dot_qd(data, site)
+            w[6:12] = g.w_swing
+        else:
+            jac[6:12], acc[6:12], w[6:12] = 0.0, 0.0, 0.0
+        # Posture.
+        kp, kd = _pd(g.wn_posture)
+        acc[12:] = kp * (self.q_nominal - robot.joint_positions(data)) - kd * robot.joint_velocities(data)
+        w[12:] = g.w_posture
+        # Contacts.
+        contacts = []
+        for side in stance:
+            site = robot.feet[side].site
+            fj = robot.site_jacobian(data, site, self._foot_jacs[side])
+            foot_acc = -robot.site_jacobian_dot_qd(data, site) - g.foot_drift_damping * (fj @ qvel)
+            contacts.append(Contact(fj, foot_acc, data.site_xmat[site].reshape(3, 3), hold_cop,
+                                    **self.sole))
+        return self._solve(data, contacts)
+
+    def snapshot(self) -> dict:
+        """Counters, last torques and each OSQP problem's warm start."""
+        return dict(q_nominal=self.q_nominal.copy(), failures=self.failures, last_status=self.last_status,
+                    tau_prev=None if self._tau_prev is None else self._tau_prev.copy(),
+                    warm={n: s.warm_state() for n, s in self._solvers.items()})
+
+    def restore(self, state: dict) -> None:
+        self.failures, self.last_status = state["failures"], state["last_status"]
+        self._tau_prev = None if state["tau_prev"] is None else state["tau_prev"].copy()
+        for n, warm in state["warm"].items():
+            self._solvers[n].set_warm_state(warm)
+
+    def _solve(self, data, contacts) -> np.ndarray:
+        robot = self.robot
+        builder, solver = self._builders[len(contacts)], self._solvers[len(contacts)]
+        mass, bias = robot.mass_matrix(data), robot.bias(data)
+        problem = builder.build(mass, bias, self._jac, self._acc, self._w, contacts)
+        x, status, _ = solver.solve(problem)
+        self.last_status = status
+        if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:
+            self.failures += 1  # keep the last good torques for this tick
+            return self._tau_prev
+        tau = np.clip(builder.torques(x, mass, bias), robot.tau_lo, robot.tau_hi)
+        self._tau_prev = tau
+        return tau
