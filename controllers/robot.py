@@ -52,6 +52,9 @@ class RobotModel:
         joints = model.actuator_trnid[self.actuators, 0]
         self.act_dofs = model.jnt_dofadr[joints].copy()
         self.act_qpos = model.jnt_qposadr[joints].copy()
+        # Contiguous index ranges read as slices (much cheaper than fancy indexing every tick).
+        self._qpos_idx = _as_slice(self.act_qpos)
+        self._qvel_idx = _as_slice(self.act_dofs)
         self.tau_lo = model.actuator_ctrlrange[self.actuators, 0].copy()
         self.tau_hi = model.actuator_ctrlrange[self.actuators, 1].copy()
         self.mass = float(model.body_subtreemass[self.root_body])
@@ -124,7 +127,14 @@ class RobotModel:
         return False
 
     def joint_positions(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qpos[self.act_qpos]
+        """Actuated joint angles in actuator order (a view when they are contiguous)."""
+        return data.qpos[self._qpos_idx]
 
     def joint_velocities(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qvel[self.act_dofs]
+        return data.qvel[self._qvel_idx]
+
+
+def _as_slice(idx: np.ndarray):
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx

@@ -26,9 +26,9 @@ class GaitConfig:
     """Stepping parameters (defaults: the paper's 3 steps/s gait)."""
 
     hlip: hlip.HlipConfig = hlip.HlipConfig()
-    width: float = 0.2  # nominal lateral foot spacing of the period-2 orbit, m
+    width: float = 0.25  # nominal lateral foot spacing of the period-2 orbit, m
     width_min: float = 0.10  # smallest lateral step toward the swing side, m
-    width_max: float = 0.40  # largest lateral step, m
+    width_max: float = 0.50  # largest lateral step, m
     step_max: float = 0.35  # largest sagittal step (either direction), m
 
 

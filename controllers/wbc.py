@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from controllers.robot import RobotModel
+from controllers.reduced_qp import ReducedQpBuilder
 from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
 
 
@@ -38,6 +39,9 @@ class WbcGains:
     w_swing: float = 300.0
     w_posture: float = 0.001
     mu: float = 0.6  # friction pyramid coefficient in the QP (inner approximation of mu = 1)
+    limit_margin: float = 0.05  # soft joint limits: the model's range shrunk by this, rad
+    knee_min: float = 0.35  # soft lower knee limit: keeps the stance leg off its singularity, rad
+    limit_horizon: float = 0.1  # joint-limit avoidance horizon, s
 
 
 class Reference(NamedTuple):
@@ -50,14 +54,20 @@ def _pd(wn: float) -> tuple[float, float]:
     return wn * wn, 2.0 * wn
 
 
-def orientation_error(rot: np.ndarray, yaw: float) -> np.ndarray:
-    """World-frame rotation vector (3,) from ``rot`` to the upright frame with heading ``yaw``."""
+def yaw_frame(yaw: float) -> np.ndarray:
+    """Upright frame (3, 3) with heading ``yaw``."""
     c, s = np.cos(yaw), np.sin(yaw)
-    rot_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    quat, vec = np.zeros(4), np.zeros(3)
-    mujoco.mju_mat2Quat(quat, (rot_des @ rot.T).reshape(-1))
-    mujoco.mju_quat2Vel(vec, quat, 1.0)
-    return vec
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def orientation_error(rot: np.ndarray, rot_des: np.ndarray) -> np.ndarray:
+    """World-frame orientation error (3,) from ``rot`` to ``rot_des``: ``sin(angle) * axis``.
+
+    The vee of the skew part of ``E = rot_des rot^T``; equal to the rotation vector to first order and
+    smooth everywhere, which is what a PD on orientation needs.
+    """
+    e = rot_des @ rot.T
+    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
 
 
 class WholeBodyController:
@@ -74,8 +84,9 @@ class WholeBodyController:
         self.robot, self.gains, self.sole = robot, gains, sole
         self.q_nominal = np.asarray(q_nominal, dtype=float)
         nv, nu = robot.nv, len(robot.act_dofs)
-        self._builders = {n: QpBuilder(nv, n, robot.act_dofs, robot.tau_lo, robot.tau_hi, gains.mu)
-                          for n in (1, 2)}
+        limits = (robot.act_dofs, robot.tau_lo, robot.tau_hi, gains.mu)
+        # Single support uses the reduced (equality-eliminated) QP; double support the full one.
+        self._builders = {1: ReducedQpBuilder(nv, *limits), 2: QpBuilder(nv, 2, *limits)}
         self._solvers = {n: WholeBodyQP(b) for n, b in self._builders.items()}
         k = 3 + 3 + 6 + nu
         self._jac = np.zeros((k, nv))
@@ -87,6 +98,15 @@ class WholeBodyController:
         self.failures = 0
         self.last_status = ""
         self._tau_prev: np.ndarray | None = None
+        # Soft joint limits in dof order (z = qdd[6:]).
+        model = robot.model
+        dof_joint = model.dof_jntid[6:]
+        self._q_adr = model.jnt_qposadr[dof_joint]
+        self._q_lo = model.jnt_range[dof_joint, 0] + gains.limit_margin
+        self._q_hi = model.jnt_range[dof_joint, 1] - gains.limit_margin
+        for j, jid in enumerate(dof_joint):
+            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid).endswith("knee"):
+                self._q_lo[j] = max(self._q_lo[j], gains.knee_min)
 
     def torques(self, data: mujoco.MjData, stance: list[str], hold_cop: bool, com_jac: np.ndarray,
                 com_bias: np.ndarray, com: np.ndarray, com_vel: np.ndarray, com_ref: Reference | None,
@@ -117,7 +137,8 @@ class WholeBodyController:
         site = robot.torso_site
         robot.site_jacobian(data, site, self._torso_buf)
         jac[3:6] = self._torso_buf[3:]
-        err = orientation_error(data.site_xmat[site].reshape(3, 3), yaw)
+        rot_des = yaw_frame(yaw)
+        err = orientation_error(data.site_xmat[site].reshape(3, 3), rot_des)
         acc[3:6] = kp * err - kd * (jac[3:6] @ qvel) - robot.site_jacobian_dot_qd(data, site)[3:]
         w[3:6] = g.w_torso
         # Swing foot.
@@ -127,7 +148,7 @@ class WholeBodyController:
             site = robot.feet[side].site
             fj = robot.site_jacobian(data, site, self._foot_jacs[side])
             vel = fj @ qvel
-            err = orientation_error(data.site_xmat[site].reshape(3, 3), yaw)
+            err = orientation_error(data.site_xmat[site].reshape(3, 3), rot_des)
             jac[6:12] = fj
             acc[6:9] = ref.acc + kp * (ref.pos - data.site_xpos[site]) + kd * (ref.vel - vel[:3])
             acc[9:12] = kp * err - kd * vel[3:]
@@ -149,6 +170,16 @@ class WholeBodyController:
                                     **self.sole))
         return self._solve(data, contacts)
 
+    def _joint_acc_bounds(self, data) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerations that stop each joint before its soft limit within the horizon:
+        ``q + qd T + a T^2 / 2`` stays inside ``[q_lo, q_hi]`` (inactive far from the limits)."""
+        T = self.gains.limit_horizon
+        q, qd = data.qpos[self._q_adr], data.qvel[6:]
+        lo = 2.0 * (self._q_lo - q - qd * T) / T**2
+        hi = 2.0 * (self._q_hi - q - qd * T) / T**2
+        mid = 0.5 * (lo + hi)
+        return np.minimum(lo, mid), np.maximum(hi, mid)
+
     def snapshot(self) -> dict:
         """Counters, last torques and each OSQP problem's warm start."""
         return dict(q_nominal=self.q_nominal.copy(), failures=self.failures, last_status=self.last_status,
@@ -165,7 +196,9 @@ class WholeBodyController:
         robot = self.robot
         builder, solver = self._builders[len(contacts)], self._solvers[len(contacts)]
         mass, bias = robot.mass_matrix(data), robot.bias(data)
-        problem = builder.build(mass, bias, self._jac, self._acc, self._w, contacts)
+        bounds = self._joint_acc_bounds(data) if len(contacts) == 1 else None
+        args = (mass, bias, self._jac, self._acc, self._w, contacts)
+        problem = builder.build(*args, joint_acc_bounds=bounds) if bounds is not None else builder.build(*args)
         x, status, _ = solver.solve(problem)
         self.last_status = status
         if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:

@@ -208,12 +208,14 @@ class WholeBodyQP:
         else:  # the extension's own update: the wrapper's bookkeeping costs more than the update
             self._solver._solver.update_data_vec(q=problem.q, l=problem.l, u=problem.u)
             self._solver._solver.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
-        result = self._solver.solve()
-        self._last = (result.x, result.y)
-        x = result.x
-        if x is None or not np.all(np.isfinite(x)):
+        # The extension's solve: the wrapper's result object and deprecation warning cost ~30 us a call.
+        ext = self._solver._solver
+        ext.solve()
+        x, info = ext.solution.x, ext.info
+        self._last = (x.copy(), ext.solution.y.copy())
+        if not np.all(np.isfinite(x)):
             x = np.zeros(self.n)
-        return x, result.info.status, int(result.info.iter)
+        return x, info.status, int(info.iter)
 
 
 def _csc_order(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

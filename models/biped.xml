@@ -8,8 +8,8 @@
     positive knee is flexion, positive ankle_pitch points the toes down, positive hip_roll moves the foot
     to +y (abduction for the left leg, adduction for the right), positive ankle_roll tilts the sole to face -y.
   Geometry: hip roll/pitch centre 0.08 m below the pelvis origin and 0.10 m to the side,
-    thigh 0.30 m, shin 0.30 m, ankle joint 0.05 m above the sole, foot 0.20 x 0.10 m.
-  Keyframe `stand`: knees 40 deg flexed, hip_pitch = ankle_pitch = -20 deg (feet flat,
+    thigh 0.36 m, shin 0.36 m, ankle joint 0.05 m above the sole, foot 0.20 x 0.10 m.
+  Keyframe `stand`: knees 76.9 deg flexed, hip_pitch = ankle_pitch = -38.4 deg (feet flat,
     torso upright, ankles straight below the hips), pelvis origin 0.6938 m above the ground.
   Contacts: only the foot corner spheres collide (contype 0 / conaffinity 1) and only with the floor
     (contype 1); every other robot geom is visual (contype = conaffinity = 0), so legs never collide.
@@ -60,14 +60,14 @@
         <joint name="l_hip_roll" class="hip_roll" range="-0.4 0.6"/>
         <geom class="visual" type="cylinder" size="0.04 0.04" quat="0.7071068 0 0.7071068 0" rgba="0.3 0.3 0.35 1"/>
         <body name="l_thigh">
-          <inertial pos="0 0 -0.13" mass="2.5" diaginertia="0.0200156 0.0200156 0.00253125"/>
+          <inertial pos="0 0 -0.156" mass="2.5" diaginertia="0.0282656 0.0282656 0.00253125"/>
           <joint name="l_hip_pitch" class="hip_pitch"/>
-          <geom class="visual" type="capsule" size="0.045" fromto="0 0 0 0 0 -0.3000" rgba="0.2 0.45 0.8 1"/>
-          <body name="l_shin" pos="0 0 -0.3000">
-            <inertial pos="0 0 -0.12" mass="1.5" diaginertia="0.0117094 0.0117094 0.00091875"/>
+          <geom class="visual" type="capsule" size="0.045" fromto="0 0 0 0 0 -0.3600" rgba="0.2 0.45 0.8 1"/>
+          <body name="l_shin" pos="0 0 -0.3600">
+            <inertial pos="0 0 -0.144" mass="1.5" diaginertia="0.0166594 0.0166594 0.00091875"/>
             <joint name="l_knee" class="knee"/>
-            <geom class="visual" type="capsule" size="0.035" fromto="0 0 0 0 0 -0.3000" rgba="0.25 0.55 0.9 1"/>
-            <body name="l_ankle_link" pos="0 0 -0.3000">
+            <geom class="visual" type="capsule" size="0.035" fromto="0 0 0 0 0 -0.3600" rgba="0.25 0.55 0.9 1"/>
+            <body name="l_ankle_link" pos="0 0 -0.3600">
               <inertial pos="0 0 0" mass="0.1" diaginertia="3.64583e-05 3.125e-05 3.64583e-05"/>
               <joint name="l_ankle_pitch" class="ankle_pitch"/>
               <geom class="visual" type="cylinder" size="0.025 0.025" quat="0.7071068 0.7071068 0 0" rgba="0.3 0.3 0.35 1"/>
@@ -95,14 +95,14 @@
         <joint name="r_hip_roll" class="hip_roll" range="-0.6 0.4"/>
         <geom class="visual" type="cylinder" size="0.04 0.04" quat="0.7071068 0 0.7071068 0" rgba="0.3 0.3 0.35 1"/>
         <body name="r_thigh">
-          <inertial pos="0 0 -0.13" mass="2.5" diaginertia="0.0200156 0.0200156 0.00253125"/>
+          <inertial pos="0 0 -0.156" mass="2.5" diaginertia="0.0282656 0.0282656 0.00253125"/>
           <joint name="r_hip_pitch" class="hip_pitch"/>
-          <geom class="visual" type="capsule" size="0.045" fromto="0 0 0 0 0 -0.3000" rgba="0.8 0.45 0.2 1"/>
-          <body name="r_shin" pos="0 0 -0.3000">
-            <inertial pos="0 0 -0.12" mass="1.5" diaginertia="0.0117094 0.0117094 0.00091875"/>
+          <geom class="visual" type="capsule" size="0.045" fromto="0 0 0 0 0 -0.3600" rgba="0.8 0.45 0.2 1"/>
+          <body name="r_shin" pos="0 0 -0.3600">
+            <inertial pos="0 0 -0.144" mass="1.5" diaginertia="0.0166594 0.0166594 0.00091875"/>
             <joint name="r_knee" class="knee"/>
-            <geom class="visual" type="capsule" size="0.035" fromto="0 0 0 0 0 -0.3000" rgba="0.9 0.55 0.25 1"/>
-            <body name="r_ankle_link" pos="0 0 -0.3000">
+            <geom class="visual" type="capsule" size="0.035" fromto="0 0 0 0 0 -0.3600" rgba="0.9 0.55 0.25 1"/>
+            <body name="r_ankle_link" pos="0 0 -0.3600">
               <inertial pos="0 0 0" mass="0.1" diaginertia="3.64583e-05 3.125e-05 3.64583e-05"/>
               <joint name="r_ankle_pitch" class="ankle_pitch"/>
               <geom class="visual" type="cylinder" size="0.025 0.025" quat="0.7071068 0.7071068 0 0" rgba="0.3 0.3 0.35 1"/>
@@ -145,6 +145,6 @@
   </sensor>
 
   <keyframe>
-    <key name="stand" qpos="0 0 0.693616 1 0 0 0 0.000000 0.000000 -0.349066 0.698132 -0.349066 0.000000 0.000000 0.000000 -0.349066 0.698132 -0.349066 0.000000" ctrl="0 0 0 0 0 0 0 0 0 0 0 0"/>
+    <key name="stand" qpos="0 0 0.693616 1 0 0 0 0.000000 0.000000 -0.670786 1.341572 -0.670786 0.000000 0.000000 0.000000 -0.670786 1.341572 -0.670786 0.000000" ctrl="0 0 0 0 0 0 0 0 0 0 0 0"/>
   </keyframe>
 </mujoco>

@@ -133,7 +133,13 @@ def test_stand_keyframe(model):
     com = d.subtree_com[model.body("pelvis").id]
     assert com[2] == pytest.approx(0.62, abs=0.03)
     knee = d.qpos[7 + models.JOINTS.index("l_knee")]
-    assert math.radians(35) <= knee <= math.radians(45)
+    # Deeply bent knees at the HLIP height z0 = 0.62 m leave reach for steps and pushes: with the
+    # 0.36 m segments a straightened stance leg reaches >= 0.4 m ahead of the hip.
+    assert math.radians(60) <= knee <= math.radians(90)
+    hip = d.body("l_thigh").xpos
+    ankle = d.body("l_ankle_link").xpos
+    reach = np.sqrt((2 * 0.36) ** 2 - (hip[2] - ankle[2]) ** 2)
+    assert reach >= 0.4
     np.testing.assert_array_equal(model.key("stand").ctrl, 0)
     left, right = d.site("l_foot").xpos, d.site("r_foot").xpos
     assert abs(left[1] - right[1]) == pytest.approx(0.2, abs=0.01)

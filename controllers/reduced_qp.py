@@ -1,0 +1,156 @@
+"""The single-support whole-body QP with its equality constraints eliminated exactly.
+
+With one foot in contact the QP of :mod:`controllers.wholebody` has 18 + 6 variables and 12 equality
+rows (6 no-slip, 6 floating-base). Both sets can be solved for in closed form, which leaves a QP in the
+12 joint accelerations ``z = qdd_j`` alone:
+
+* no slip, ``J_b qdd_b + J_j z = a_f`` with ``J_b`` the (invertible) floating-base block of the stance
+  sole's Jacobian, gives ``qdd = T z + t0``, ``T = [-J_b^-1 J_j; I]``, ``t0 = [J_b^-1 a_f; 0]``;
+* the floating-base rows ``M_u qdd + h_u = J_b^T w`` give the sole wrench ``w = G z + g0`` with
+  ``G = J_b^-T M_u T`` and ``g0 = J_b^-T (M_u t0 + h_u)``;
+* the torques are ``tau = M_a qdd + h_a - J_j^T w = E z + e0``.
+
+The objective is the full QP's objective (tasks, and the same regularization of ``qdd`` and ``w``)
+expressed in ``z``; friction, centre-of-pressure, torsion and torque limits are rows on ``z``. So the
+solution is the full QP's solution, with a 12-variable, 22-row problem that OSQP factors and solves
+several times faster (tests compare the two).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.wholebody import _INF, Contact, QpProblem
+
+_FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
+_UNBOUNDED = None
+
+
+class ReducedQpBuilder:
+    """Assembles the reduced single-support QP into preallocated arrays.
+
+    Args: as :class:`controllers.wholebody.QpBuilder` with one foot; ``act_dofs`` must be dofs 6..nv-1
+    in some order (every joint actuated).
+    """
+
+    n_feet = 1
+
+    def __init__(self, nv: int, act_dofs: np.ndarray, tau_lo: np.ndarray, tau_hi: np.ndarray,
+                 mu: float, mu_torsion: float = 0.02, w_qdd: float = 1e-4, w_force: float = 1e-6):
+        self.nv = nv
+        self.act_dofs = np.asarray(act_dofs)
+        if sorted(self.act_dofs.tolist()) != list(range(6, nv)):
+            raise ValueError("the reduced QP needs every non-floating-base dof actuated")
+        self.nz = nv - 6
+        self.n = self.nz
+        self._tau_rows = slice(_FOOT_ROWS, _FOOT_ROWS + len(act_dofs))
+        self._acc_rows = slice(_FOOT_ROWS + len(act_dofs), _FOOT_ROWS + len(act_dofs) + self.nz)
+        self.m = self._acc_rows.stop
+        self.tau_lo, self.tau_hi = np.asarray(tau_lo, float), np.asarray(tau_hi, float)
+        self.w_qdd, self.w_force = w_qdd, w_force
+        # Wrench rows C w >= 0 (friction pyramid, torsion); centre-of-pressure rows filled per tick.
+        self._c = np.zeros((_FOOT_ROWS, 6))
+        for j, (axis, sign) in enumerate([(0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0)]):
+            self._c[j, axis], self._c[j, 2] = sign, mu
+        self._c[8, 5], self._c[8, 2] = -1.0, mu_torsion
+        self._c[9, 5], self._c[9, 2] = 1.0, mu_torsion
+        self.P = np.zeros((self.n, self.n))
+        self._diag = np.diag_indices(self.n)
+        self.q = np.zeros(self.n)
+        self.A = np.zeros((self.m, self.n))
+        self.l = np.zeros(self.m)
+        self.u = np.zeros(self.m)
+        self.A[self._acc_rows] = np.eye(self.nz)  # joint acceleration bounds (joint-limit avoidance)
+        self.l[self._acc_rows], self.u[self._acc_rows] = -_INF, _INF
+        # Map of the last build, to recover qdd, w and tau from z.
+        self.T = np.zeros((nv, self.nz))
+        self.T[6:, :] = np.eye(self.nz)  # z is qdd[6:] in dof order
+        self.t0 = np.zeros(nv)
+        self.G = np.zeros((6, self.nz))
+        self.g0 = np.zeros(6)
+        self.E = np.zeros((len(act_dofs), self.nz))
+        self.e0 = np.zeros(len(act_dofs))
+
+    def build(self, mass: np.ndarray, bias: np.ndarray, task_jac: np.ndarray, task_acc: np.ndarray,
+              task_weight: np.ndarray, contacts: list[Contact], joint_acc_bounds=None) -> QpProblem:
+        """One tick's reduced problem (same arguments as ``QpBuilder.build``, one contact).
+
+        ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint limits).
+        """
+        (c,) = contacts
+        act = self.act_dofs
+        jb_inv = _free_joint_block_inverse(c.jac[:, :6])
+        # qdd = T z + t0 from the no-slip rows: T = [X; I], t0 = [t0b; 0].
+        x_map = -jb_inv @ c.jac[:, 6:]  # (6, nz)
+        t0b = jb_inv @ c.acc
+        self.T[:6] = x_map
+        self.t0[:6] = t0b
+        # w = G z + g0 from the floating-base rows M_u qdd + h_u = J_b^T w.
+        m_bb = mass[:6, :6]
+        self.G[:] = jb_inv.T @ (m_bb @ x_map + mass[:6, 6:])
+        self.g0[:] = jb_inv.T @ (m_bb @ t0b + bias[:6])
+        # tau = E z + e0 (actuator order).
+        m_act = mass[act]
+        jja_t = c.jac[:, act].T
+        self.E[:] = m_act[:, :6] @ x_map + m_act[:, 6:] - jja_t @ self.G
+        self.e0[:] = m_act[:, :6] @ t0b + bias[act] - jja_t @ self.g0
+        # Objective: tasks and regularization in z (T^T T = X^T X + I).
+        jt = task_jac[:, :6] @ x_map + task_jac[:, 6:]  # (k, nz)
+        rt = task_jac[:, :6] @ t0b - task_acc
+        wjt = jt * task_weight[:, None]
+        gt = self.G.T
+        self.P[:] = jt.T @ wjt + self.w_qdd * (x_map.T @ x_map) + self.w_force * (gt @ self.G)
+        self.P[self._diag] += self.w_qdd
+        self.q[:] = wjt.T @ rt + self.w_qdd * (x_map.T @ t0b) + self.w_force * (gt @ self.g0)
+        # Wrench rows: friction, centre of pressure, torsion.
+        cw = self._c
+        xf, xb, yh = (0.0, 0.0, 0.0) if c.hold_cop else (c.x_front, c.x_back, c.y_half)
+        mx, my = c.rot[:, 0], c.rot[:, 1]
+        cw[4, 3:], cw[4, 2] = -my, xf
+        cw[5, 3:], cw[5, 2] = my, xb
+        cw[6, 3:], cw[6, 2] = -mx, yh
+        cw[7, 3:], cw[7, 2] = mx, yh
+        A, lo, hi = self.A, self.l, self.u
+        A[:_FOOT_ROWS] = cw @ self.G
+        lo[:_FOOT_ROWS] = -(cw @ self.g0)
+        hi[:_FOOT_ROWS] = _INF
+        if c.hold_cop:  # the paired rows are equalities: state them as such (better conditioned)
+            for eq, free in ((4, 5), (6, 7)):
+                hi[eq] = lo[eq]
+                lo[free], hi[free] = -_INF, _INF
+        rows = self._tau_rows
+        A[rows] = self.E
+        lo[rows], hi[rows] = self.tau_lo - self.e0, self.tau_hi - self.e0
+        if joint_acc_bounds is not None:
+            lo[self._acc_rows], hi[self._acc_rows] = joint_acc_bounds
+        return QpProblem(self.P, self.q, A, lo, hi)
+
+    def torques(self, z: np.ndarray, mass=None, bias=None) -> np.ndarray:
+        """Actuator torques of a solution ``z`` of the last build."""
+        return self.E @ z + self.e0
+
+    def qdd(self, z: np.ndarray) -> np.ndarray:
+        return self.T @ z + self.t0
+
+    def wrench(self, z: np.ndarray) -> np.ndarray:
+        return self.G @ z + self.g0
+
+    def sparsity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Dense masks: every entry of ``P``'s upper triangle and of ``A`` may be nonzero."""
+        a_mask = np.ones((self.m, self.n), dtype=bool)
+        a_mask[self._acc_rows] = np.eye(self.nz, dtype=bool)
+        return np.triu(np.ones((self.n, self.n), dtype=bool)), a_mask
+
+
+def _free_joint_block_inverse(jb: np.ndarray) -> np.ndarray:
+    """Inverse of a sole Jacobian's free-joint block ``[[I, B], [0, R]]`` as ``[[I, -B R^T], [0, R^T]]``.
+
+    MuJoCo's free joint has world-frame linear and body-frame angular velocity, so the block has this
+    form (``R`` the root's rotation, ``B = -[r]x R``); a 6x6 LAPACK inverse costs ~10x more from Python.
+    """
+    rt = jb[3:, 3:].T
+    inv = np.zeros((6, 6))
+    inv[:3, :3] = np.eye(3)
+    inv[:3, 3:] = -jb[:3, 3:] @ rt
+    inv[3:, 3:] = rt
+    return inv
