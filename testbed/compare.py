@@ -1,0 +1,243 @@
+"""Aggregate full-body trials: failure rates, delta/sigma/bias estimates, Freedman bounds, reduced-order rates.
+
+Input: the trial records of testbed.trial (as stored in ``trials.jsonl``). Output: one JSON-able dict (what
+``results.json`` holds); curves over ``k = 0..K`` are kept under ``curves`` for the plots.
+
+* Failure (first passage, as in the paper): trial i has failed by step k if ``h(x_k') < 0`` for some
+  ``k' <= k``. Falls and divergences are their own outcomes: a trial that fell (before any unsafe step)
+  is not counted as unsafe; ``failure_rate_falls_as_failures`` counts them as failures too.
+* Estimates (testbed.estimation.estimate_residual_stats over all recorded steps, trials as the
+  independent units): bias, ``c = c_upper``, ``delta_upper`` (order statistics), ``sigma_upper`` (BCa
+  bootstrap), each a one-sided bound at ``level``.
+* ``bound_estimated``: Thm. 3 with the estimated upper bounds and the general condition
+  ``E[h_{k+1}|F_k] >= alpha h_k - c`` with ``c = c_upper`` (the bias's upper bound).
+  ``bound_analytic``: Thm. 3 with the push distribution's analytic delta and sigma (appendix triangle
+  construction on the exact HLIP image of the push) and c = 0, i.e. what the bound says if the HLIP model
+  were exact. ``bound_holds``: the Clopper-Pearson lower limit of the failure rate at K does not exceed
+  ``bound_estimated``.
+* Reduced order: testbed.reduced.simulate (the exact HLIP with the closed-form DTCBF projection) under the
+  very same pushes (their HLIP images, all K per trial, also those after a fall) and, for a tighter curve,
+  under ``reduced_trials`` fresh draws of the same push distribution.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from testbed import bounds
+from testbed.estimation import estimate_residual_stats
+from testbed.stats import clopper_pearson
+
+LEVEL = 0.95  # confidence level of every interval and one-sided bound
+REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
+PUSH_DURATION = 0.05  # s (testbed.pushes.PushConfig default)
+VILLE_NOTE = ("Ville's bound (Thm. 1) does not apply: it needs h <= B, and h = ||p - rho|| - r is "
+              "unbounded above")
+
+
+def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
+    """``E[g]``, ``E[g^2]`` and ``max g`` of the position gain ``g(t0) = |d_p| / |dv|`` of a push.
+
+    ``t0`` is uniform on ``[0, T - duration]``; Gauss-Legendre quadrature with ``n`` nodes (g is smooth).
+    """
+    from testbed.pushes import PushConfig, position_gain_range
+
+    x, w = np.polynomial.legendre.leggauss(n)
+    t0 = 0.5 * (x + 1.0) * (t_ssp - duration)
+    t1 = t0 + duration
+    g = (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / (lam**2 * duration)
+    _, g_max = position_gain_range(lam, PushConfig(1.0, duration, t_ssp))
+    return float(w @ g / 2.0), float(w @ g**2 / 2.0), float(g_max)
+
+
+def analytic_delta_sigma(dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION) -> dict:
+    """Appendix (triangle inequality) delta and sigma for the push's position image ``d_p = g(t0) dv``.
+
+    ``dv`` uniform in the disk of radius dmax: ``E||dv|| = 2/3 dmax``, ``E||dv||^2 = dmax^2 / 2``; with
+    ``t0`` independent, ``E||d_p|| = E[g] 2/3 dmax``, ``max||d_p|| = max g dmax``,
+    ``E||d_p||^2 = E[g^2] dmax^2 / 2``, and ``bounds.triangle_delta_sigma`` gives (delta, sigma).
+    """
+    eg, eg2, gmax = push_gain_moments(lam, t_ssp, duration)
+    mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
+    delta, sigma = bounds.triangle_delta_sigma(mean_norm, max_norm, mean_sq)
+    return {"delta": float(delta), "sigma": float(sigma), "mean_norm": mean_norm, "max_norm": max_norm,
+            "mean_sq_norm": mean_sq, "gain_mean": eg, "gain_sq_mean": eg2, "gain_max": gmax,
+            "method": "appendix triangle-inequality construction on the exact HLIP image of the push"}
+
+
+def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam: float, t_ssp: float,
+                       duration: float = PUSH_DURATION) -> np.ndarray:
+    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as testbed.pushes."""
+    radius = dmax * np.sqrt(rng.uniform(size=shape))
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
+    t0 = rng.uniform(0.0, t_ssp - duration, size=shape)
+    t1 = t0 + duration
+    gp = (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / (lam**2 * duration)
+    gv = (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / (lam * duration)
+    dv = radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    return np.concatenate([gp[..., None] * dv, gv[..., None] * dv], axis=-1)
+
+
+def bound_curve(h0: float, K: int, delta: float, sigma: float, alpha: float, c: float = 0.0) -> np.ndarray:
+    """Thm. 3 bound at ``k = 0..K`` (1 where delta is infinite or undefined)."""
+    out = np.zeros(K + 1)
+    if not (np.isfinite(delta) and np.isfinite(sigma)) or h0 <= 0:
+        out[1:] = 1.0
+        return out
+    if delta > 0 and K > 0:
+        out[1:] = bounds.freedman_bound(h0, np.arange(1, K + 1), delta, sigma, alpha=alpha, c=c)
+    return out
+
+
+def reduced_scenario(steps: int):
+    from testbed.reduced import ReducedScenario
+
+    base = ReducedScenario()
+    return ReducedScenario(duration=(steps + 0.5) * base.t_ssp)  # int(duration / T) = steps
+
+
+def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
+              reduced_trials: int = REDUCED_TRIALS) -> dict:
+    """Everything ``results.json`` holds (see the module doc).
+
+    Args:
+      records: trial records ``{"trial": i, ...}`` (errors are counted apart).
+      config: the run's `testbed.trial.TrialConfig`.
+      seed: the run's seed (also seeds the fresh-push reduced-order Monte-Carlo).
+      level: confidence level.
+      reduced_trials: fresh-push reduced-order trials (0: skip).
+    """
+    from testbed.audit import summarize
+    from testbed.reduced import simulate
+
+    K, alpha, dmax = config.steps, config.alpha, config.dmax
+    ok = [r for r in records if "error" not in r]
+    errors = [r for r in records if "error" in r]
+    n = len(ok)
+    if n == 0:
+        raise ValueError(f"no finished trials ({len(errors)} errors: {errors[0]['error'] if errors else ''})")
+    scen = reduced_scenario(K)
+    lam, t_ssp = scen.hlip.lam, scen.t_ssp
+    outcomes = [r["outcome"] for r in ok]
+    count = {o: outcomes.count(o) for o in ("safe", "unsafe", "fall", "diverged", "short")}
+    first = np.array([r["first_unsafe"] if r["first_unsafe"] is not None else K + 1 for r in ok])
+    failures_k = np.array([(first <= k).sum() for k in range(K + 1)])
+    ended = np.array([r["steps_completed"] + 1 if r["outcome"] in ("fall", "diverged") else K + 1 for r in ok])
+    falls_k = np.array([((ended <= k) & (first > k)).sum() for k in range(K + 1)])  # fell, not unsafe
+    lo, hi = clopper_pearson(failures_k, n, level)
+    worst = count["unsafe"] + count["fall"] + count["diverged"]
+    worst_lo, worst_hi = clopper_pearson(worst, n, level)
+    h0 = float(np.mean([r["h0"] for r in ok]))
+
+    # Residuals of every recorded step, trials as units.
+    res = [np.asarray(r["residual"], dtype=float) for r in ok]
+    groups = np.concatenate([np.full(len(x), i) for i, x in enumerate(res)])
+    resid = np.concatenate(res) if res else np.zeros(0)
+    finite = np.isfinite(resid)
+    resid, groups = resid[finite], groups[finite]
+    est = None
+    if resid.size >= 2 and np.unique(groups).size >= 2:
+        est = estimate_residual_stats(resid, level=level, groups=groups, seed=seed)
+    analytic = analytic_delta_sigma(dmax, lam, t_ssp)
+
+    gaps = np.concatenate([np.asarray(r["filter_gap"], dtype=float) for r in ok])
+    gaps = gaps[np.isfinite(gaps)]
+    out = {
+        "dmax": dmax, "alpha": alpha, "K": K, "trials": n, "seed": seed, "model": config.model,
+        "errors": len(errors),
+        "safe": count["safe"], "unsafe": count["unsafe"], "falls": count["fall"],
+        "diverged": count["diverged"], "short": count["short"],
+        "falls_total": sum(1 for r in ok if r["walk_outcome"] == "fall"),
+        "failure_rate": float(failures_k[K] / n),
+        "failure_ci": [float(lo[K]), float(hi[K])],
+        "failure_rate_falls_as_failures": worst / n,
+        "failure_ci_falls_as_failures": [float(worst_lo), float(worst_hi)],
+        "level": level,
+        "h0": h0,
+        "h0_note": ("obstacle shifted by the robot's initial COM offset, so h(x_0) = ||rho|| - r as in the "
+                    "paper (geometry relative to the start unchanged)"),
+        "h_hat_note": ("h_hat_{k+1} = E h(A x_k + B u_k + D d): exact HLIP map from the measured pre-impact "
+                       "state and the placed footstep, mean over the push's HLIP image by product "
+                       "quadrature; step 0 (start-up) uses the undisturbed walk's first pre-impact state"),
+        "steps_recorded": int(resid.size),
+        "ville": VILLE_NOTE,
+    }
+    if est is not None:
+        c = est.c_upper
+        out.update({
+            "bias_hat": est.bias_hat, "bias_lower": est.bias_lower, "c": c,
+            "delta_hat": est.delta_hat, "delta_upper": est.delta_upper, "delta_mass": est.delta_mass,
+            "delta_scope": est.delta_scope,
+            "sigma_hat": est.sigma_hat, "sigma_upper": est.sigma_upper, "sigma_upper_chi2": est.sigma_upper_chi2,
+            "bias_method": est.bias_method, "delta_method": est.delta_method, "sigma_method": est.sigma_method,
+            "c_note": (f"nonzero bias: the general condition E[h_(k+1)|F_k] >= alpha h_k - c is used with "
+                       f"c = max(0, -bias lower bound) = {c:.4g} m" if c > 0 else
+                       "bias lower bound >= 0: c = 0 (the plain DTCBF condition)"),
+        })
+        b_est = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
+        b_point = bound_curve(h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat))
+        # Conservative variant: also the worst filter gap (measured state vs the filter's planned one).
+        c_gap = c + max(0.0, -float(gaps.min())) if gaps.size else c
+        b_gap = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
+    else:
+        out.update({"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan,
+                    "estimate_note": "too few residuals (need steps from at least 2 trials)"})
+        b_est = b_point = b_gap = np.ones(K + 1)
+        b_est[0] = b_point[0] = b_gap[0] = 0.0
+        c_gap = math.nan
+    b_an = bound_curve(h0, K, analytic["delta"], analytic["sigma"], alpha) if dmax > 0 else np.zeros(K + 1)
+    out.update({
+        "bound_estimated": float(b_est[K]),
+        "bound_estimated_point": float(b_point[K]),
+        "bound_analytic": float(b_an[K]),
+        "delta_analytic": analytic["delta"], "sigma_analytic": analytic["sigma"], "analytic": analytic,
+        "filter_gap": {"mean": float(gaps.mean()) if gaps.size else math.nan,
+                       "min": float(gaps.min()) if gaps.size else math.nan,
+                       "frac_negative": float(np.mean(gaps < 0)) if gaps.size else math.nan,
+                       "c_with_gap": c_gap, "bound_with_gap": float(b_gap[K]),
+                       "note": ("h_hat_(k+1) - alpha h_k with the measured state and placed footstep; the "
+                                "filter enforces it on the planner's predicted state and commanded step")},
+        "filter_active_fraction": float(np.mean(np.concatenate([r["filter_active"][1:] for r in ok])))
+        if any(len(r["filter_active"]) > 1 for r in ok) else 0.0,
+        "filter_slack_max": float(max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)),
+    })
+    out["bound_holds"] = bool(lo[K] <= b_est[K])
+    out["bound_holds_analytic"] = bool(lo[K] <= b_an[K])
+    out["bound_holds_falls_as_failures"] = bool(worst_lo <= b_est[K])
+
+    # Reduced order under the very same pushes, and under fresh ones.
+    same = np.array([np.asarray(r["push_image"], dtype=float).reshape(-1, 4)[:K] for r in ok])
+    if same.shape[1:] != (K, 4):
+        same = np.zeros((n, K, 4))
+    red = simulate(scen, alpha, dmax, n, disturbances=same, n_paths=n)
+    out["reduced_failure_rate"] = float(red.failure_rate()[K])
+    out["reduced_unsafe"] = int(red.failures[K])
+    curves = {"k": np.arange(K + 1), "full_failure": failures_k / n, "full_low": lo, "full_high": hi,
+              "falls": falls_k / n, "reduced_same": red.failure_rate(),
+              "bound_estimated": b_est, "bound_estimated_point": b_point, "bound_analytic": b_an,
+              "reduced_h": red.h, "reduced_paths": red.paths}
+    if reduced_trials > 0:
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+        fresh = sample_push_images(rng, dmax, (reduced_trials, K), lam, t_ssp)
+        big = simulate(scen, alpha, dmax, reduced_trials, disturbances=fresh, n_paths=0)
+        flo, fhi = big.ci(level)
+        out["reduced_fresh_trials"] = reduced_trials
+        out["reduced_fresh_failure_rate"] = float(big.failure_rate()[K])
+        out["reduced_fresh_ci"] = [float(flo[K]), float(fhi[K])]
+        out["reduced_fresh_min_h"] = float(big.h_min.min())
+        curves["reduced_fresh"] = big.failure_rate()
+    out["reduced_min_h"] = float(red.h_min.min())
+    hmins = [float(np.min(r["h"])) for r in ok]
+    out["full_min_h"] = float(min(hmins))
+    out["full_final_h_mean"] = float(np.mean([r["h"][-1] for r in ok if r["outcome"] == "safe"])) \
+        if count["safe"] else math.nan
+
+    sigmas = {"analytic": analytic["sigma"]}
+    if est is not None:
+        sigmas["estimated"] = est.sigma_upper
+    out["audit"] = summarize(ok, alpha, sigmas, c=out.get("c", 0.0) if est is not None else 0.0, level=level)
+    out["wall_seconds_trials"] = float(sum(r["wall_seconds"] for r in ok))
+    out["sim_seconds_trials"] = float(sum(r["sim_seconds"] for r in ok))
+    return {"results": out, "curves": curves}

@@ -1,0 +1,274 @@
+"""Validation run: the Freedman bound against full-body failure rates in the paper's obstacle scenario.
+
+    python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75] [--seed 0]
+                          [--workers N] [--out runs/NAME] [--resume] [--no-video] [--video-failures]
+                          [--model nominal]
+
+Each trial walks the full-body biped from its initial COM toward the disk (testbed.trial) under one random
+push per step; trials run in parallel (spawn workers, one SeedSequence child per trial, identical results
+for any number of workers) and each finished trial is appended to ``OUT/trials.jsonl`` at once
+(``--resume`` continues an interrupted run, or extends it to more ``--trials``). Then (testbed.compare)
+the run estimates bias, delta and sigma from the step residuals with one-sided confidence bounds,
+evaluates Thm. 3's Freedman bound with them and with the push distribution's analytic values, runs the
+reduced-order HLIP under the very same pushes, audits the assumptions on re-simulated saved states, and
+writes ``results.json``, ``curves.npz``, ``summary.png``, ``paths.png`` and ``video.mp4`` (trial 0).
+
+Exit codes: 0 ok; 2 bad usage (one line on stderr), or the numbers are written but the video failed
+(a warning); 130 interrupted (finished trials are saved: rerun with --resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import functools
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from testbed import render
+from testbed.validation import (UsageError, check_alpha, check_choice, check_dmax, check_out_dir, check_risk,
+                                check_steps, check_trials, check_workers, cli_main)
+
+DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
+DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
+MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m testbed.run", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Example: python -m testbed.run --dmax 0.1 --trials 200 --out runs/big")
+    p.add_argument("--dmax", default=0.1,
+                   help="push size: each step's push changes the COM velocity by a vector uniform in the disk "
+                        "of this radius, m/s (> 0; default 0.1)")
+    p.add_argument("--alpha", default=None,
+                   help=f"DTCBF rate alpha in (0, 1] of the footstep filter (dimensionless; default {DEFAULT_ALPHA})")
+    p.add_argument("--risk", default=None, metavar="EPS",
+                   help="instead of --alpha: use the least conservative alpha whose Freedman bound at K, with "
+                        "the push distribution's analytic delta and sigma, is <= EPS (a probability in (0, 1))")
+    p.add_argument("--trials", default=DEFAULT_TRIALS, help=f"number of full-body trials (default {DEFAULT_TRIALS})")
+    p.add_argument("--steps", default=None,
+                   help="horizon K, steps of 0.33 s (default 75 = 25 s, the paper's)")
+    p.add_argument("--seed", default=0, help="integer seed of the run (default 0)")
+    p.add_argument("--workers", default=None,
+                   help="worker processes (default: all cores); results do not depend on it")
+    p.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out: skip finished trials (same seed and settings required; a "
+                        "larger --trials extends the run)")
+    p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
+    p.add_argument("--video-failures", action="store_true",
+                   help="also render the first unsafe trial (video_unsafe.mp4)")
+    p.add_argument("--model", default="nominal", help="leg-mass variant: light (x0.5), nominal, heavy (x2)")
+    p.add_argument("--audit-states", default=1,
+                   help="saved states per trial re-simulated under fresh pushes for the assumption audit "
+                        "(default 1; 0: no audit)")
+    p.add_argument("--audit-pushes", default=16, help="fresh pushes per audited state (>= 5; default 16)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p.parse_args(argv)
+
+
+def _check(args):
+    """Validate everything before any file is touched; returns the normalized settings."""
+    from testbed.validation import _integer
+
+    dmax = check_dmax(args.dmax)
+    if args.alpha is not None and args.risk is not None:
+        raise UsageError("give --alpha or --risk, not both")
+    alpha = check_alpha(args.alpha) if args.alpha is not None else DEFAULT_ALPHA
+    risk = check_risk(args.risk) if args.risk is not None else None
+    trials = check_trials(args.trials)
+    from testbed.trial import SCENARIO
+
+    steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
+    seed = _integer("seed", args.seed, 0)
+    workers = check_workers(args.workers)
+    model = check_choice("model", args.model, MODELS)
+    audit_states = _integer("audit-states", args.audit_states, 0)
+    audit_pushes = _integer("audit-pushes", args.audit_pushes, 5)
+    if args.resume and args.out is None:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+    out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = check_out_dir(out)
+    return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
+                model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out)
+
+
+def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
+    """Least conservative alpha whose Thm. 3 bound with the analytic delta, sigma (c = 0) is <= eps."""
+    from testbed import bounds
+    from testbed.compare import analytic_delta_sigma, reduced_scenario
+
+    scen = reduced_scenario(steps)
+    h0 = float(scen.obstacle.signed_distance(scen.initial_state()[:2]))
+    an = analytic_delta_sigma(dmax, scen.hlip.lam, scen.t_ssp)
+    try:
+        return bounds.least_conservative_alpha(h0, steps, an["delta"], an["sigma"], eps)
+    except ValueError as err:
+        raise UsageError(f"--risk {eps:g} cannot be met at dmax {dmax:g}, K {steps}: {err}") from None
+
+
+def _fmt(x, digits=4):
+    if isinstance(x, float):
+        if math.isnan(x):
+            return "n/a"
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def table(res: dict) -> str:
+    """The comparison table printed at the end of a run."""
+    lvl = f"{res['level']:.0%}"
+    ci = res["failure_ci"]
+    rows = [
+        ("trials / falls / diverged / unsafe", f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}"
+                                               + (f"  ({res['errors']} errors)" if res["errors"] else "")),
+        (f"failure rate at K={res['K']} ({lvl} Clopper-Pearson)", f"{_fmt(res['failure_rate'])}  [{_fmt(ci[0])}, {_fmt(ci[1])}]"),
+        ("  counting falls as failures", f"{_fmt(res['failure_rate_falls_as_failures'])}  "
+                                         f"[{_fmt(res['failure_ci_falls_as_failures'][0])}, {_fmt(res['failure_ci_falls_as_failures'][1])}]"),
+        ("residual steps", str(res["steps_recorded"])),
+        (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_fmt(res.get('bias_lower', math.nan))} m"),
+        ("  c of the general condition", f"{_fmt(res['c'])} m"),
+        (f"delta: max seen, {lvl} upper bound", f"{_fmt(res['delta_hat'])} m, {_fmt(res.get('delta_upper', math.nan))} m"
+                                                 f" (mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"),
+        (f"sigma: sample, {lvl} upper bound (BCa)", f"{_fmt(res['sigma_hat'])} m, {_fmt(res.get('sigma_upper', math.nan))} m"),
+        ("Freedman bound at K, estimated delta/sigma/c", _fmt(res["bound_estimated"])),
+        ("  with point estimates", _fmt(res["bound_estimated_point"])),
+        ("  also with the worst filter gap in c", f"{_fmt(res['filter_gap']['bound_with_gap'])} (c = {_fmt(res['filter_gap']['c_with_gap'])} m)"),
+        ("Freedman bound at K, analytic delta/sigma, c=0", f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
+                                                           f"sigma {_fmt(res['sigma_analytic'])} m)"),
+        ("reduced-order HLIP failure rate, same pushes", f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)"),
+    ]
+    if "reduced_fresh_failure_rate" in res:
+        f = res["reduced_fresh_ci"]
+        rows.append((f"  {res['reduced_fresh_trials']} fresh pushes", f"{_fmt(res['reduced_fresh_failure_rate'])} [{_fmt(f[0])}, {_fmt(f[1])}]"))
+    rows += [
+        ("full-body min h over all trials", f"{_fmt(res['full_min_h'])} m"),
+        ("bound holds (CP lower limit <= estimated bound)", str(res["bound_holds"])),
+        ("  analytic bound holds", str(res["bound_holds_analytic"])),
+    ]
+    a = res["audit"]
+    if a.get("states", 0):
+        rows.append((f"audit: {a['states']} states x {a['pushes_per_state']} pushes",
+                     f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} (with confidence {a['frac_mean_violated']:.0%}); "
+                     f"with c: {a['frac_mean_violated_with_c_point']:.0%}"))
+        for name, chk in a["sigma_checks"].items():
+            rows.append((f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
+                         f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})"))
+    width = max(len(r[0]) for r in rows)
+    lines = [f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, model {res['model']}"]
+    lines += [f"  {name:<{width}}  {value}" for name, value in rows]
+    lines.append(f"  {res['ville']}")
+    if res.get("c", 0) and res["c"] > 0:
+        lines.append(f"  note: {res['c_note']}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    s = _check(args)
+    want_video = not args.no_video
+    render.configure_gl(probe=want_video)  # before anything imports mujoco
+    alpha = alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
+
+    import numpy as np
+
+    from testbed import plots
+    from testbed.compare import aggregate
+    from testbed.runner import run_trials
+    from testbed.trial import TrialConfig, trial_fn
+
+    config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
+                         audit_states=s["audit_states"], audit_pushes=s["audit_pushes"])
+    out = s["out"]
+    workers = s["workers"] or os.cpu_count() or 1
+    print(f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
+          f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, "
+          f"{workers} workers", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        records = run_trials(functools.partial(trial_fn, config.to_dict()), s["trials"], s["seed"],
+                             out / "trials.jsonl", workers=workers, resume=args.resume,
+                             progress=not args.quiet,
+                             config={"trial": config.to_dict()})
+    except ValueError as err:  # resume mismatch or an existing run
+        raise UsageError(str(err)) from None
+    t_trials = time.perf_counter() - t0
+    errors = [r for r in records if "error" in r]
+    if errors:
+        print(f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: {errors[0]['error']}",
+              file=sys.stderr)
+    t1 = time.perf_counter()
+    agg = aggregate(records, config, s["seed"])
+    res, curves = agg["results"], agg["curves"]
+    if s["risk"] is not None:
+        res["risk"] = s["risk"]
+        res["alpha_note"] = "least conservative alpha whose bound with the analytic delta and sigma meets --risk"
+    res["workers"] = workers
+    res["seconds_trials"] = t_trials
+    res["seconds_aggregate"] = time.perf_counter() - t1
+    res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
+                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}")
+    np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
+    (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    ok = [r for r in records if "error" not in r]
+    plots.summary_figure(res, curves, ok, out / "summary.png")
+    plots.paths_figure(res, curves, ok, out / "paths.png")
+
+    code = 0
+    if want_video:
+        code = _videos(out, ok, args.video_failures, res)
+        (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    res["seconds_total"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    print(table(res))
+    print(f"  trials {t_trials:.0f} s ({workers} workers), total {res['seconds_total']:.0f} s; files in {out}")
+    print(f"  more trials (resumes this run): {res['more_trials']}")
+    print(f"  watch trial N: python -m testbed.video {out} --trial N")
+    return code
+
+
+def _videos(out: Path, records, failures: bool, res: dict) -> int:
+    from testbed.video import render_trial
+
+    todo = [(0, out / "video.mp4")]
+    if failures:
+        unsafe = [r["trial"] for r in records if r["outcome"] == "unsafe"]
+        if unsafe:
+            todo.append((unsafe[0], out / "video_unsafe.mp4"))
+        else:
+            print("[run] no unsafe trial to render", file=sys.stderr)
+    res["videos"] = []
+    for trial, path in todo:
+        t = time.perf_counter()
+        try:
+            info = render_trial(out, trial, path)
+        except render.RenderError as err:
+            print(f"warning: no video ({' '.join(str(err).split())}); the numbers are written", file=sys.stderr)
+            res["video_error"] = " ".join(str(err).split())
+            return 2
+        info["seconds"] = time.perf_counter() - t
+        res["videos"].append(info)
+        if info["matches_record"] is False:
+            print(f"warning: video of trial {trial} differs from the record", file=sys.stderr)
+    return 0
+
+
+def _json(obj):
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(type(obj).__name__)
+
+
+if __name__ == "__main__":
+    cli_main(main)

@@ -1,0 +1,340 @@
+"""One trial of the paper's obstacle scenario walked by the full-body biped, with its step-to-step record.
+
+Scenario (testbed.reduced.ReducedScenario, the paper's Figure 1): start at the robot's initial COM,
+``v_des = (0.1, 0.1)`` m/s, a disk of radius ``r = sqrt 2 - 0.5`` m, ``K = 75`` steps at 3 steps/s. Each
+single-support step the HLIP planner proposes a footstep, the DTCBF filter (controllers.dtcbf, with
+``alpha``) corrects it within the gait's footstep limits, and one push (testbed.pushes, ``dv`` uniform in
+the disk of radius ``dmax`` m/s) disturbs the step.
+
+Indexing (the paper's): ``x_0`` is the robot's initial state (the ``stand`` keyframe, COM ``p0``, at rest);
+``x_k`` for ``k >= 1`` is the measured pre-impact state ``[p, c, v]`` of impact ``k - 1`` (``events[k-1]``).
+The footstep ``u_k`` (k >= 1) is the one placed at that impact (chosen by the filter from the planner's
+prediction of ``x_k``); the push ``d_k = pushes[k]`` acts during the step from ``x_k`` to ``x_{k+1}``
+(``d_0`` during the start-up's first single-support step).
+
+Design decisions:
+
+* ``h0``: the obstacle is shifted by the robot's initial COM offset, ``rho' = rho + p0``, so the geometry
+  relative to the start and ``h(x_0) = ||rho|| - r = 0.88856`` m are exactly the paper's (the scene, the
+  filter and the safety check all use the shifted disk). Positions in the record are global (shifted).
+* ``h_hat_{k+1}``: the HLIP model's conditional mean of ``h(x_{k+1})`` from the measured ``x_k`` and the
+  placed footstep ``u_k``: ``E h(A x_k + B u_k + D d)`` over the push distribution's exact HLIP image
+  ``d_p = g(t0) dv`` (testbed.pushes), by a fixed product quadrature (Gauss-Legendre in ``t0`` and in the
+  radius, equally spaced angles; error < 1e-9 m here because h is smooth at these distances). The first
+  step (``x_0 -> x_1``) is not an HLIP step (it contains the start-up double support): its prediction is
+  ``h`` of the undisturbed walk's first pre-impact state (computed once per process) plus the same
+  push-image curvature term, i.e. the full-body simulation itself is the model for that one step.
+* The filter's own condition is on the planner's predicted pre-impact state and the commanded footstep;
+  ``filter_gap_k = h_hat_{k+1} - alpha h_k`` records how far that guarantee carries over to the measured
+  state and the placed footstep (negative: the condition the bound assumes fails by that much).
+* Outcome: "unsafe" (``h(x_k) < 0`` at some ``k <= K`` before any fall), else "fall" / "diverged" (the walk
+  ended early), else "safe".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable
+
+import numpy as np
+
+from testbed.reduced import ReducedScenario
+
+SCENARIO = ReducedScenario()
+PATH_EVERY = 0.05  # s, sampling of the recorded COM path
+AUDIT_PUSHES = 20  # fresh pushes per audited state
+_QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, angle
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialConfig:
+    """What one trial walks (all trials of a run share it)."""
+
+    dmax: float = 0.1  # push size: radius of the COM velocity change, m/s
+    alpha: float = 0.999  # DTCBF rate in (0, 1]
+    steps: int = SCENARIO.steps  # horizon K, steps
+    model: str = "nominal"  # leg-mass variant (models.MODEL_VARIANTS)
+    audit_states: int = 1  # states per trial re-simulated under fresh pushes (assumption audit)
+    audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Scenario pieces, built once per process.
+
+
+@functools.lru_cache(maxsize=None)
+def initial_com(model_name: str) -> tuple[float, float]:
+    """Planar COM (x, y) of the robot in its ``stand`` keyframe, m."""
+    import mujoco
+
+    from controllers.robot import RobotModel
+    from models import load_variant
+
+    model = load_variant(model_name)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    mujoco.mj_forward(model, data)
+    com = data.subtree_com[RobotModel(model).root_body]
+    return float(com[0]), float(com[1])
+
+
+def obstacle_for(model_name: str):
+    """The paper's disk shifted by the robot's initial COM offset (so that h(x_0) = 0.88856 m)."""
+    from controllers.dtcbf import CircleObstacle
+
+    p0 = initial_com(model_name)
+    rho = SCENARIO.obstacle_center
+    return CircleObstacle((rho[0] + p0[0], rho[1] + p0[1]), SCENARIO.obstacle_radius)
+
+
+@functools.lru_cache(maxsize=None)
+def scene_model(model_name: str):
+    """The scene (robot, shifted obstacle, footstep markers) used for trials and videos alike."""
+    from models import MODEL_VARIANTS
+    from testbed.scene import build_scene
+
+    obstacle = obstacle_for(model_name)
+    return build_scene(obstacle_center=obstacle.center, obstacle_radius=obstacle.radius,
+                       leg_mass_scale=MODEL_VARIANTS[model_name])
+
+
+def walk_spec(config: TrialConfig):
+    from testbed.walk import WalkSpec
+
+    t_ssp = SCENARIO.t_ssp
+    # Long enough for K impacts with late touchdowns; the walk stops at K impacts.
+    seconds = 1.0 + 1.6 * t_ssp * (config.steps + 1)
+    return WalkSpec(v_des=SCENARIO.v_des, seconds=seconds, dmax=config.dmax, max_steps=config.steps)
+
+
+class ControllerFilter:
+    """Adapter from the walking controller's ``footstep_filter`` to ``controllers.dtcbf.FootstepFilter``.
+
+    The controller passes the swing side ("l"/"r"); the DTCBF filter wants the stance side.
+    """
+
+    def __init__(self, obstacle, alpha: float, gait):
+        from controllers import hlip
+        from controllers.dtcbf import FootstepFilter, FootstepLimits
+
+        a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
+        limits = FootstepLimits(step_min=-gait.step_max, step_max=gait.step_max, width_min=gait.width_min,
+                                width_max=gait.width_max)
+        self.alpha = alpha
+        self.filter = FootstepFilter(obstacle, a_mat, b_mat, limits, backend="exact")
+
+    def __call__(self, x_pre, u_nom, yaw, swing_side):
+        stance = "right" if swing_side == "l" else "left"
+        res = self.filter(x_pre, u_nom, self.alpha, heading=yaw, stance=stance)
+        return res.u, res.active, res.slack
+
+
+def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None):
+    """The trial's walker: scene model, DTCBF filter, pushes drawn from the trial's push stream."""
+    from testbed.walk import Walker
+
+    spec = walk_spec(config)
+    filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait)
+    return Walker(scene_model(config.model), spec, np.random.default_rng(child_seed(seed_seq, 0)),
+                  footstep_filter=filt, on_tick=on_tick)
+
+
+def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
+    """Child j of a trial's seed (0: the pushes, 1: the audit), without mutating ``seed_seq``."""
+    return np.random.SeedSequence(seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (j,),
+                                  pool_size=seed_seq.pool_size)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The model's prediction.
+
+
+@functools.lru_cache(maxsize=None)
+def push_quadrature(lam: float, t_ssp: float, duration: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
+
+    ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
+    Legendre in ``t0`` and in ``s = rho^2`` (uniform), equally spaced angles (exact for trigonometric
+    polynomials of degree < 16).
+    """
+    from testbed.pushes import Push, hlip_image
+
+    xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)
+    t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
+    gain = np.array([hlip_image(Push(t, duration, np.array([1.0, 0.0])), lam, t_ssp)[0] for t in t0])
+    xs, ws = np.polynomial.legendre.leggauss(_QUAD_R)
+    radius = np.sqrt(0.5 * (xs + 1.0))
+    ang = 2.0 * np.pi * (np.arange(_QUAD_A) + 0.5) / _QUAD_A
+    g, rr, aa = np.meshgrid(gain, radius, ang, indexing="ij")
+    w = (wt[:, None, None] * ws[None, :, None] * np.ones(_QUAD_A)) / (4.0 * _QUAD_A)
+    nodes = np.stack([g * rr * np.cos(aa), g * rr * np.sin(aa)], axis=-1)
+    return nodes.reshape(-1, 2), w.ravel()
+
+
+def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: float) -> np.ndarray:
+    """``E h(p_mean + d_p)`` (...,) over the push image for mean positions ``p_mean`` (..., 2)."""
+    nodes, w = push_quadrature(lam, t_ssp)
+    p = np.asarray(p_mean, dtype=float)[..., None, :] + dmax * nodes
+    return obstacle.signed_distance(p) @ w
+
+
+@functools.lru_cache(maxsize=None)
+def nominal_first_position(model_name: str, alpha: float) -> tuple[float, float]:
+    """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
+    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0)
+    walker = make_walker(config, np.random.SeedSequence(0))
+    walker.run_until(1)
+    ev = walker.controller.events
+    if not ev:
+        raise RuntimeError("the undisturbed walk did not reach its first impact")
+    return float(ev[0].x_pre[0]), float(ev[0].x_pre[1])
+
+
+# ---------------------------------------------------------------------------------------------------
+# One trial.
+
+
+def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence, on_tick=None,
+              audit: bool = True) -> dict:
+    """Walk one trial and return its JSON-able record (see the module doc for the indexing).
+
+    Args:
+      config: the run's settings.
+      index: trial number (unused except for the record; the randomness is all in ``seed_seq``).
+      seed_seq: the trial's seed (the runner's child ``index``).
+      on_tick: optional per-tick callback (video); must not change the state.
+      audit: re-simulate ``config.audit_states`` saved states under fresh pushes.
+
+    Returns:
+      dict with the outcome, per-step arrays, the pushes (all K, also those after a fall, drawn from the
+      same stream: the reduced-order model gets the very same pushes), the COM path and the audit samples.
+    """
+    from controllers import hlip
+    from testbed.pushes import PushConfig, hlip_image, sample_push
+
+    K = config.steps
+    walker = make_walker(config, seed_seq, on_tick)
+    gait = walker.spec.walk.gait
+    lam, t_ssp = gait.hlip.lam, gait.hlip.t_ssp
+    obstacle = obstacle_for(config.model)
+    audit_rng = np.random.default_rng(child_seed(seed_seq, 1))
+    audit_ks = set()
+    if audit and config.audit_states > 0 and config.dmax > 0 and K >= 2:
+        n = min(config.audit_states, K - 1)
+        audit_ks = set(int(k) for k in audit_rng.choice(np.arange(1, K), size=n, replace=False))
+    snapshots = {}
+    # Snapshot x_k right after impact k - 1 (its push not yet drawn): the audit branches from there.
+    for k in sorted(audit_ks):
+        walker.run_until(k)
+        if len(walker.controller.events) == k and walker.plant.outcome is None:
+            snapshots[k] = walker.snapshot()
+    walker.run_until()
+    result = walker.result()
+    ev = result.events
+    n = len(ev)  # impacts reached: x_1..x_n measured
+
+    # Pushes: the first len(result.pushes) acted; draw the rest of the K from the same stream.
+    pushes = list(result.pushes)
+    applied = len(pushes)
+    if config.dmax > 0:
+        while len(pushes) < K:
+            pushes.append(sample_push(walker.rng, walker.push_config))
+    images = (np.array([hlip_image(p, lam, t_ssp) for p in pushes[:K]]).reshape(-1, 4)
+              if config.dmax > 0 else np.zeros((K, 4)))
+
+    p0 = np.array(initial_com(config.model))
+    stance0 = walker.controller.feet_start[walker.controller.first_stance][:2]
+    x = np.zeros((n + 1, 6))
+    x[0] = np.concatenate([p0, p0 - stance0, np.zeros(2)])
+    for j, e in enumerate(ev):
+        x[j + 1] = e.x_pre
+    h = obstacle.signed_distance(x[:, hlip.P])
+
+    a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
+    u = np.full((n, 2), np.nan)  # u_k, k = 0..n-1 (u_0: start-up, none)
+    u_nom, u_cmd = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+    active, slack = np.zeros(n, dtype=bool), np.zeros(n)
+    x_pred = np.full((n, 6), np.nan)  # model mean of x_{k+1}
+    for k in range(1, n):
+        e = ev[k - 1]
+        u[k] = e.landed_xy - e.stance_xy
+        u_nom[k], u_cmd[k] = e.u_nom, e.u_cmd
+        active[k], slack[k] = e.filter_active, e.filter_slack
+        x_pred[k] = a_mat @ x[k] + b_mat @ u[k]
+    h_hat = np.full(n, np.nan)  # h_hat_{k+1}
+    if n >= 1:
+        p_first = np.array(nominal_first_position(config.model, config.alpha))
+        x_pred[0, hlip.P] = p_first
+        h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
+    if n >= 2:
+        h_hat[1:] = expected_h(x_pred[1:, hlip.P], obstacle, config.dmax, lam, t_ssp)
+    residual = h[1:] - h_hat
+    filter_gap = h_hat - config.alpha * h[:n]
+
+    unsafe_at = np.flatnonzero(h < 0)
+    first_unsafe = int(unsafe_at[0]) if unsafe_at.size else None
+    if first_unsafe is not None:
+        outcome = "unsafe"
+    elif result.outcome != "ok":
+        outcome = result.outcome
+    elif n < K:
+        outcome = "short"  # the time limit ran out before K impacts (should not happen)
+    else:
+        outcome = "safe"
+
+    every = max(1, int(round(PATH_EVERY / 0.01)))
+    record = {
+        "outcome": outcome,
+        "walk_outcome": result.outcome,
+        "first_unsafe": first_unsafe,
+        "steps_completed": n,
+        "h0": float(h[0]),
+        "p0": p0,
+        "obstacle": list(obstacle.center),
+        "x": x,
+        "h": h,
+        "u": u,
+        "u_nom": u_nom,
+        "u_cmd": u_cmd,
+        "filter_active": active,
+        "filter_slack": slack,
+        "x_pred": x_pred,
+        "h_hat": h_hat,
+        "residual": residual,
+        "filter_gap": filter_gap,
+        "push_dv": np.array([p.dv for p in pushes[:K]]).reshape(-1, 2),
+        "push_start": np.array([p.start for p in pushes[:K]]),
+        "push_image": images,
+        "pushes_applied": applied,
+        "footsteps": np.array([e.landed_xy for e in ev]).reshape(-1, 2),
+        "stance0": stance0,
+        "com_path": result.com_path[::every, :2],
+        "sim_seconds": result.seconds_walked,
+        "wall_seconds": result.wall_seconds,
+        "qp_failures": result.qp_failures,
+    }
+    record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat, obstacle)
+    return record
+
+
+def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle) -> list[dict]:
+    """Re-simulate step k from each saved ``x_k`` under ``config.audit_pushes`` fresh pushes."""
+    from testbed.audit import resimulate_step
+
+    out = []
+    for k, snap in sorted(snapshots.items()):
+        if k >= len(h_hat):  # the walk ended during step k: no x_{k+1} to predict
+            continue
+        samples, outcomes = resimulate_step(walker, snap, k, config.audit_pushes, rng, obstacle)
+        out.append({"k": k, "h_k": float(h[k]), "h_hat": float(h_hat[k]),
+                    "samples": samples, "outcomes": outcomes})
+    return out
+
+
+def trial_fn(config: dict, index: int, seed_seq: np.random.SeedSequence) -> dict:
+    """The runner's trial function (use ``functools.partial(trial_fn, config.to_dict())``)."""
+    return run_trial(TrialConfig(**config), index, seed_seq)

@@ -1,0 +1,120 @@
+"""Render one recorded trial of a run, re-simulated deterministically from its seed.
+
+    python -m testbed.video RUN_DIR --trial N [--out FILE.mp4] [--width 640 --height 360 --fps 20]
+
+The trial is re-run from the run's seed and configuration (``RUN_DIR/trials.run.json``): trial N gets the
+runner's child N of ``SeedSequence(seed)``, so the walk, its pushes and its footsteps are exactly those
+recorded in ``trials.jsonl`` (the re-simulated ``h(x_k)`` is compared with the record and a mismatch is
+reported). Frames come from the scene's ``track`` camera, offscreen through EGL, or OSMesa with a notice
+(testbed.render); the footstep markers show the last placed footsteps and the current target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from testbed import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
+from testbed.validation import UsageError, cli_main
+
+WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
+
+
+def load_run(run_dir) -> tuple[dict, int, int]:
+    """(trial config dict, seed, n_trials) of a run folder."""
+    from testbed.runner import metadata_path
+
+    meta_path = metadata_path(Path(run_dir) / "trials.jsonl")
+    if not meta_path.exists():
+        raise UsageError(f"'{run_dir}' is not a run folder (no {meta_path.name})")
+    meta = json.loads(meta_path.read_text())
+    return meta["config"]["trial"], int(meta["seed"]), int(meta["n_trials"])
+
+
+def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int = HEIGHT, fps: float = FPS,
+                 camera: str = "track") -> dict:
+    """Re-simulate trial ``trial`` of a run and write its MP4.
+
+    Returns:
+      ``{"path", "frames", "outcome", "matches_record"}`` (None when the trial is not on disk).
+
+    Raises:
+      render.RenderError: no offscreen GL backend.
+    """
+    import numpy as np
+
+    from testbed.runner import read_trials
+    from testbed.trial import TrialConfig, run_trial, scene_model
+
+    config_dict, seed, _ = load_run(run_dir)
+    config = TrialConfig(**config_dict)
+    out = Path(out) if out is not None else Path(run_dir) / f"trial_{trial:04d}.mp4"
+    render.require_gl()
+    model = scene_model(config.model)
+    recorder = render.VideoRecorder(model, width=width, height=height, fps=fps, camera=camera, shadows=False)
+
+    def on_tick(data, controller):
+        if recorder.capture(data):
+            # Markers are visual-only mocap bodies (no contact, no mass): they do not change the dynamics.
+            feet = [e.landed_xy for e in controller.events[-(7):]]
+            target = getattr(controller, "target", None)
+            if controller.phase == "single" and target is not None:
+                feet.append(target[:2])
+            render.set_footstep_markers(model, data, np.array(feet).reshape(-1, 2))
+
+    seed_seq = np.random.SeedSequence(seed).spawn(trial + 1)[trial]
+    try:
+        record = run_trial(config, trial, seed_seq, on_tick=on_tick, audit=False)
+        recorder.save(out)
+        frames = len(recorder.frames)
+    finally:
+        recorder.close()
+    stored = read_trials(Path(run_dir) / "trials.jsonl").get(trial)
+    matches = None
+    if stored is not None and "h" in stored:
+        a, b = np.asarray(stored["h"], dtype=float), np.asarray(record["h"], dtype=float)
+        matches = bool(a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-9))
+    return {"path": str(out), "frames": frames, "outcome": record["outcome"], "matches_record": matches}
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m testbed.video", description=__doc__.split("\n")[0])
+    p.add_argument("run_dir", help="a run folder written by python -m testbed.run")
+    p.add_argument("--trial", type=int, default=0, help="trial index (0-based)")
+    p.add_argument("--out", default=None, help="output MP4 (default RUN_DIR/trial_NNNN.mp4)")
+    p.add_argument("--width", type=int, default=WIDTH, help="frame width, px (even)")
+    p.add_argument("--height", type=int, default=HEIGHT, help="frame height, px (even)")
+    p.add_argument("--fps", type=float, default=FPS, help="frames per simulated second")
+    p.add_argument("--camera", default="track", help="scene camera: track (follows the COM) or overview")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    render.configure_gl(probe=True)
+    _, _, n_trials = load_run(args.run_dir)
+    if not 0 <= args.trial < n_trials:
+        raise UsageError(f"trial must be in [0, {n_trials}), got {args.trial}")
+    for name in ("width", "height"):
+        v = getattr(args, name)
+        if v <= 0 or v % 2:
+            raise UsageError(f"--{name} must be a positive even number of pixels, got {v}")
+    if not args.fps > 0:
+        raise UsageError(f"--fps must be positive, got {args.fps}")
+    if args.camera not in ("track", "overview"):
+        raise UsageError(f"unknown camera '{args.camera}'; choices are track, overview")
+    try:
+        info = render_trial(args.run_dir, args.trial, args.out, args.width, args.height, args.fps, args.camera)
+    except render.RenderError as err:
+        raise UsageError(str(err)) from None
+    print(f"trial {args.trial}: {info['outcome']}, {info['frames']} frames -> {info['path']}")
+    if info["matches_record"] is False:
+        print("warning: the re-simulation differs from the recorded trial (different code or model?)",
+              file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    cli_main(main)
