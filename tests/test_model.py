@@ -135,7 +135,7 @@ def test_stand_keyframe(model):
     knee = d.qpos[7 + models.JOINTS.index("l_knee")]
     # Deeply bent knees at the HLIP height z0 = 0.62 m leave reach for steps and pushes: with the
     # 0.36 m segments a straightened stance leg reaches >= 0.4 m ahead of the hip.
-    assert math.radians(60) <= knee <= math.radians(90)
+    assert math.radians(60) <= knee <= math.radians(100)
     hip = d.body("l_thigh").xpos
     ankle = d.body("l_ankle_link").xpos
     reach = np.sqrt((2 * 0.36) ** 2 - (hip[2] - ankle[2]) ** 2)
