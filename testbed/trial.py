@@ -92,8 +92,21 @@ def obstacle_for(model_name: str):
 
 
 @functools.lru_cache(maxsize=None)
+def physics_model(model_name: str):
+    """The robot alone (``models.load_variant``): what trials simulate.
+
+    Its physics is bitwise that of `scene_model` (the scene adds only visual, contact-free elements;
+    tests/test_run.py re-simulates a trial in the scene and compares), and it needs no OpenGL: building
+    the scene imports dm_control, which initializes the GL backend at import.
+    """
+    from models import load_variant
+
+    return load_variant(model_name)
+
+
+@functools.lru_cache(maxsize=None)
 def scene_model(model_name: str):
-    """The scene (robot, shifted obstacle, footstep markers) used for trials and videos alike."""
+    """The scene (robot, shifted obstacle, footstep markers) that videos render."""
     from models import MODEL_VARIANTS
     from testbed.scene import build_scene
 
@@ -133,13 +146,15 @@ class ControllerFilter:
         return res.u, res.active, res.slack
 
 
-def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None):
-    """The trial's walker: scene model, DTCBF filter, pushes drawn from the trial's push stream."""
+def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None,
+                model=None):
+    """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push stream."""
     from testbed.walk import Walker
 
     spec = walk_spec(config)
     filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait)
-    return Walker(scene_model(config.model), spec, np.random.default_rng(child_seed(seed_seq, 0)),
+    model = physics_model(config.model) if model is None else model
+    return Walker(model, spec, np.random.default_rng(child_seed(seed_seq, 0)),
                   footstep_filter=filt, on_tick=on_tick)
 
 
@@ -158,7 +173,7 @@ def push_quadrature(lam: float, t_ssp: float, duration: float = 0.05) -> tuple[n
     """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
 
     ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
-    Legendre in ``t0`` and in ``s = rho^2`` (uniform), equally spaced angles (exact for trigonometric
+    Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles (exact for trigonometric
     polynomials of degree < 16).
     """
     from testbed.pushes import Push, hlip_image
@@ -167,7 +182,8 @@ def push_quadrature(lam: float, t_ssp: float, duration: float = 0.05) -> tuple[n
     t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
     gain = np.array([hlip_image(Push(t, duration, np.array([1.0, 0.0])), lam, t_ssp)[0] for t in t0])
     xs, ws = np.polynomial.legendre.leggauss(_QUAD_R)
-    radius = np.sqrt(0.5 * (xs + 1.0))
+    radius = 0.5 * (xs + 1.0)
+    ws = ws * 2.0 * radius  # density 2 rho of the radius of a disk-uniform point
     ang = 2.0 * np.pi * (np.arange(_QUAD_A) + 0.5) / _QUAD_A
     g, rr, aa = np.meshgrid(gain, radius, ang, indexing="ij")
     w = (wt[:, None, None] * ws[None, :, None] * np.ones(_QUAD_A)) / (4.0 * _QUAD_A)
@@ -199,7 +215,7 @@ def nominal_first_position(model_name: str, alpha: float) -> tuple[float, float]
 
 
 def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence, on_tick=None,
-              audit: bool = True) -> dict:
+              audit: bool = True, model=None) -> dict:
     """Walk one trial and return its JSON-able record (see the module doc for the indexing).
 
     Args:
@@ -208,6 +224,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
       seed_seq: the trial's seed (the runner's child ``index``).
       on_tick: optional per-tick callback (video); must not change the state.
       audit: re-simulate ``config.audit_states`` saved states under fresh pushes.
+      model: compiled model to walk in (default `physics_model`; the video passes `scene_model`).
 
     Returns:
       dict with the outcome, per-step arrays, the pushes (all K, also those after a fall, drawn from the
@@ -217,7 +234,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     from testbed.pushes import PushConfig, hlip_image, sample_push
 
     K = config.steps
-    walker = make_walker(config, seed_seq, on_tick)
+    walker = make_walker(config, seed_seq, on_tick, model)
     gait = walker.spec.walk.gait
     lam, t_ssp = gait.hlip.lam, gait.hlip.t_ssp
     obstacle = obstacle_for(config.model)

@@ -66,7 +66,7 @@ def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int 
 
     seed_seq = np.random.SeedSequence(seed).spawn(trial + 1)[trial]
     try:
-        record = run_trial(config, trial, seed_seq, on_tick=on_tick, audit=False)
+        record = run_trial(config, trial, seed_seq, on_tick=on_tick, audit=False, model=model)
         recorder.save(out)
         frames = len(recorder.frames)
     finally:

@@ -1,0 +1,209 @@
+"""The validation CLI: end to end, resume after a kill, worker-count determinism, video, bad input.
+
+The estimator's coverage of known delta and sigma on synthetic residuals is tested in
+tests/test_estimation.py (not repeated here).
+"""
+
+import functools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from testbed.runner import read_trials
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = ["--dmax", "0.1", "--trials", "3", "--steps", "6", "--seed", "4", "--audit-pushes", "5", "--quiet"]
+KEYS = ("dmax", "alpha", "K", "trials", "falls", "diverged", "unsafe", "failure_rate", "failure_ci", "bias_hat",
+        "delta_hat", "sigma_hat", "bound_estimated", "bound_analytic", "reduced_failure_rate", "bound_holds", "seed")
+_TIMING = ("wall_seconds",)
+
+
+def _cli(args, env=None, **kw):
+    return subprocess.run([sys.executable, "-m", "testbed.run", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300, env=env, **kw)
+
+
+def _strip(records):
+    return [{k: v for k, v in r.items() if k not in _TIMING} for r in records]
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "short"
+    res = _cli([*SHORT, "--workers", "2", "--out", str(out)])
+    assert res.returncode == 0, res.stderr[-3000:]
+    return out, res
+
+
+@pytest.mark.slow
+def test_end_to_end_numbers_files_and_video(short_run):
+    out, res = short_run
+    results = json.loads((out / "results.json").read_text())
+    for key in KEYS:
+        assert key in results, key
+    assert results["trials"] == 3 and results["K"] == 6 and results["dmax"] == 0.1 and results["seed"] == 4
+    assert len(results["failure_ci"]) == 2 and 0 <= results["failure_ci"][0] <= results["failure_ci"][1] <= 1
+    for key in ("bound_estimated", "bound_analytic", "reduced_failure_rate", "bias_hat", "sigma_hat"):
+        assert math.isfinite(results[key]), key
+    assert 0 <= results["bound_analytic"] <= 1 and isinstance(results["bound_holds"], bool)
+    assert "unbounded" in results["ville"]
+    for name in ("summary.png", "paths.png", "video.mp4", "trials.jsonl", "curves.npz"):
+        assert (out / name).stat().st_size > 0, name
+    assert "Freedman bound at K" in res.stdout and "--resume" in res.stdout
+    from testbed.render import read_video
+
+    frames = read_video(out / "video.mp4")
+    assert frames.shape[0] > 10 and frames.std() > 5  # frames, and not blank
+
+
+@pytest.mark.slow
+def test_same_records_for_one_and_two_workers(short_run, tmp_path):
+    from testbed.runner import run_trials
+    from testbed.trial import TrialConfig, trial_fn
+
+    out, _ = short_run
+    cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5)
+    one = run_trials(functools.partial(trial_fn, cfg.to_dict()), 3, 4, tmp_path / "one.jsonl", workers=1,
+                     progress=False)
+    two = read_trials(out / "trials.jsonl")
+    assert _strip(one) == _strip([two[i] for i in range(3)])
+
+
+@pytest.mark.slow
+def test_resume_after_a_killed_run(short_run, tmp_path):
+    out, _ = short_run
+    run_dir = tmp_path / "killed"
+    args = [*SHORT, "--workers", "1", "--no-video", "--out", str(run_dir)]
+    proc = subprocess.Popen([sys.executable, "-m", "testbed.run", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    trials = run_dir / "trials.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (trials.exists() and read_trials(trials)):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = read_trials(trials)
+    assert 1 <= len(saved) < 3, "kill the run between its first and last trial"
+    res = _cli([*args, "--resume"])
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = [json.loads(x) for x in trials.read_text().splitlines() if x.strip()]
+    assert sorted(r["trial"] for r in lines) == [0, 1, 2]  # nothing lost, nothing twice
+    ref = read_trials(out / "trials.jsonl")
+    assert _strip([r for r in sorted(lines, key=lambda r: r["trial"])]) == _strip([ref[i] for i in range(3)])
+    assert json.loads((run_dir / "results.json").read_text())["trials"] == 3
+
+
+@pytest.mark.slow
+def test_video_cli_resimulates_a_recorded_trial(short_run, tmp_path):
+    from testbed.video import render_trial
+
+    out, _ = short_run
+    info = render_trial(out, 1, tmp_path / "t1.mp4", width=320, height=240, fps=10)
+    assert info["matches_record"] is True and info["frames"] > 5
+    assert (tmp_path / "t1.mp4").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_missing_gl_backend_warns_and_still_writes_numbers(tmp_path):
+    env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl",
+               __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json")
+    res = _cli(["--dmax", "0.1", "--trials", "1", "--steps", "2", "--audit-states", "0", "--quiet", "--workers", "1",
+                "--out", str(tmp_path / "nogl")], env=env)
+    results = json.loads((tmp_path / "nogl" / "results.json").read_text())
+    assert results["trials"] == 1 and "failure_rate" in results
+    if "video_error" in results:  # EGL broken and no OSMesa: a warning and exit code 2
+        assert res.returncode == 2
+        warning = [ln for ln in res.stderr.splitlines() if ln.startswith("warning: no video")]
+        assert len(warning) == 1
+    else:  # some other GL path still works here
+        assert res.returncode == 0 and (tmp_path / "nogl" / "video.mp4").exists()
+
+
+def _usage(argv, capsys):
+    from testbed.run import main
+    from testbed.validation import cli_main
+
+    with pytest.raises(SystemExit) as exc:
+        cli_main(main, argv)
+    err = capsys.readouterr().err.strip()
+    return exc.value.code, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--dmax", "-0.1"], "dmax must be > 0"),
+    (["--dmax", "0"], "dmax must be > 0"),
+    (["--dmax", "nan"], "dmax must be finite"),
+    (["--dmax", "abc"], "dmax must be a number"),
+    (["--alpha", "0"], "alpha must be in (0, 1]"),
+    (["--alpha", "1.5"], "alpha must be in (0, 1]"),
+    (["--alpha", "nan"], "alpha must be finite"),
+    (["--risk", "1.2"], "risk must be in (0, 1)"),
+    (["--alpha", "0.9", "--risk", "0.1"], "not both"),
+    (["--trials", "0"], "trials must be >= 1"),
+    (["--trials", "2.5"], "trials must be an integer"),
+    (["--steps", "0"], "steps must be >= 1"),
+    (["--workers", "0"], "workers must be >= 1"),
+    (["--model", "giant"], "unknown model 'giant'"),
+    (["--resume"], "--resume needs --out"),
+])
+def test_bad_input_is_one_line_and_exit_code_2(argv, message, capsys):
+    code, err = _usage(argv + ["--no-video"], capsys)
+    assert code == 2 and err.startswith("error: ") and message in err and "\n" not in err
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, err = _usage(["--out", str(blocker / "sub"), "--no-video"], capsys)
+    assert code == 2 and "cannot write to output folder" in err and "\n" not in err
+
+
+def test_risk_picks_the_least_conservative_alpha():
+    from testbed import bounds
+    from testbed.compare import analytic_delta_sigma
+    from testbed.run import alpha_for_risk
+    from testbed.trial import SCENARIO
+
+    alpha = alpha_for_risk(0.01, 0.1, 75)
+    an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.t_ssp)
+    h0 = math.hypot(1.5, 1.0) - SCENARIO.obstacle_radius
+    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha) == pytest.approx(0.01, rel=1e-6)
+    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha * 0.999) > 0.01
+
+
+def test_help_explains_units():
+    res = _cli(["--help"])
+    assert res.returncode == 0
+    for text in ("m/s", "--risk", "--resume", "--model", "--video-failures", "--workers", "--no-video"):
+        assert text in res.stdout
+
+
+def test_table_and_results_of_synthetic_records():
+    """Aggregation and the printed table on hand-made records (no simulation)."""
+    from testbed.compare import aggregate
+    from testbed.run import table
+    from testbed.trial import TrialConfig
+
+    K = 5
+    rng = np.random.default_rng(0)
+    recs = []
+    for i in range(6):
+        h = 0.88856 - 0.2 * np.arange(K + 1) * (i == 0)  # trial 0 ends unsafe at k = 5
+        recs.append({"trial": i, "outcome": "unsafe" if i == 0 else ("fall" if i == 1 else "safe"),
+                     "walk_outcome": "fall" if i == 1 else "ok", "first_unsafe": 5 if i == 0 else None,
+                     "steps_completed": K, "h0": 0.88856, "h": h, "residual": rng.normal(0, 0.01, K),
+                     "h_hat": h[1:], "filter_gap": np.zeros(K), "filter_active": np.ones(K, bool),
+                     "filter_slack": np.zeros(K), "push_image": rng.uniform(-0.01, 0.01, (K, 4)), "audit": [],
+                     "wall_seconds": 1.0, "sim_seconds": 2.0})
+    res = aggregate(recs, TrialConfig(dmax=0.1, steps=K), seed=0, reduced_trials=100)["results"]
+    assert res["unsafe"] == 1 and res["falls"] == 1 and res["failure_rate"] == pytest.approx(1 / 6)
+    text = table(res)
+    assert "Ville" in text and "Clopper-Pearson" in text
