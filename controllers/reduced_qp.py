@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers._reduced_kernel import assemble
 from controllers.wholebody import _INF, Contact, QpProblem
 
 _FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
@@ -70,6 +71,9 @@ class ReducedQpBuilder:
         self.g0 = np.zeros(6)
         self.E = np.zeros((len(act_dofs), self.nz))
         self.e0 = np.zeros(len(act_dofs))
+        self._x_map = np.zeros((6, self.nz))
+        self._t0b = np.zeros(6)
+        self.act_dofs = self.act_dofs.astype(np.int64)
 
     def build(self, mass: np.ndarray, bias: np.ndarray, task_jac: np.ndarray, task_acc: np.ndarray,
               task_weight: np.ndarray, contacts: list[Contact], joint_acc_bounds=None) -> QpProblem:
@@ -78,49 +82,13 @@ class ReducedQpBuilder:
         ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint limits).
         """
         (c,) = contacts
-        act = self.act_dofs
-        jb_inv = _free_joint_block_inverse(c.jac[:, :6])
-        # qdd = T z + t0 from the no-slip rows: T = [X; I], t0 = [t0b; 0].
-        x_map = -jb_inv @ c.jac[:, 6:]  # (6, nz)
-        t0b = jb_inv @ c.acc
-        self.T[:6] = x_map
-        self.t0[:6] = t0b
-        # w = G z + g0 from the floating-base rows M_u qdd + h_u = J_b^T w.
-        m_bb = mass[:6, :6]
-        self.G[:] = jb_inv.T @ (m_bb @ x_map + mass[:6, 6:])
-        self.g0[:] = jb_inv.T @ (m_bb @ t0b + bias[:6])
-        # tau = E z + e0 (actuator order).
-        m_act = mass[act]
-        jja_t = c.jac[:, act].T
-        self.E[:] = m_act[:, :6] @ x_map + m_act[:, 6:] - jja_t @ self.G
-        self.e0[:] = m_act[:, :6] @ t0b + bias[act] - jja_t @ self.g0
-        # Objective: tasks and regularization in z (T^T T = X^T X + I).
-        jt = task_jac[:, :6] @ x_map + task_jac[:, 6:]  # (k, nz)
-        rt = task_jac[:, :6] @ t0b - task_acc
-        wjt = jt * task_weight[:, None]
-        gt = self.G.T
-        self.P[:] = jt.T @ wjt + self.w_qdd * (x_map.T @ x_map) + self.w_force * (gt @ self.G)
-        self.P[self._diag] += self.w_qdd
-        self.q[:] = wjt.T @ rt + self.w_qdd * (x_map.T @ t0b) + self.w_force * (gt @ self.g0)
-        # Wrench rows: friction, centre of pressure, torsion.
-        cw = self._c
-        xf, xb, yh = (0.0, 0.0, 0.0) if c.hold_cop else (c.x_front, c.x_back, c.y_half)
-        mx, my = c.rot[:, 0], c.rot[:, 1]
-        cw[4, 3:], cw[4, 2] = -my, xf
-        cw[5, 3:], cw[5, 2] = my, xb
-        cw[6, 3:], cw[6, 2] = -mx, yh
-        cw[7, 3:], cw[7, 2] = mx, yh
+        sole = np.array([c.x_front, c.x_back, c.y_half])
+        assemble(c.jac, c.acc, c.rot, c.hold_cop, sole, mass, bias, self.act_dofs, task_jac, task_acc,
+                 task_weight, self.w_qdd, self.w_force, self._c, self.tau_lo, self.tau_hi, _INF,
+                 self._x_map, self._t0b, self.G, self.g0, self.E, self.e0, self.P, self.q, self.A,
+                 self.l, self.u)
+        self.T[:6], self.t0[:6] = self._x_map, self._t0b
         A, lo, hi = self.A, self.l, self.u
-        A[:_FOOT_ROWS] = cw @ self.G
-        lo[:_FOOT_ROWS] = -(cw @ self.g0)
-        hi[:_FOOT_ROWS] = _INF
-        if c.hold_cop:  # the paired rows are equalities: state them as such (better conditioned)
-            for eq, free in ((4, 5), (6, 7)):
-                hi[eq] = lo[eq]
-                lo[free], hi[free] = -_INF, _INF
-        rows = self._tau_rows
-        A[rows] = self.E
-        lo[rows], hi[rows] = self.tau_lo - self.e0, self.tau_hi - self.e0
         if joint_acc_bounds is not None:
             lo[self._acc_rows], hi[self._acc_rows] = joint_acc_bounds
         return QpProblem(self.P, self.q, A, lo, hi)
@@ -141,16 +109,3 @@ class ReducedQpBuilder:
         a_mask[self._acc_rows] = np.eye(self.nz, dtype=bool)
         return np.triu(np.ones((self.n, self.n), dtype=bool)), a_mask
 
-
-def _free_joint_block_inverse(jb: np.ndarray) -> np.ndarray:
-    """Inverse of a sole Jacobian's free-joint block ``[[I, B], [0, R]]`` as ``[[I, -B R^T], [0, R^T]]``.
-
-    MuJoCo's free joint has world-frame linear and body-frame angular velocity, so the block has this
-    form (``R`` the root's rotation, ``B = -[r]x R``); a 6x6 LAPACK inverse costs ~10x more from Python.
-    """
-    rt = jb[3:, 3:].T
-    inv = np.zeros((6, 6))
-    inv[:3, :3] = np.eye(3)
-    inv[:3, 3:] = -jb[:3, 3:] @ rt
-    inv[3:, 3:] = rt
-    return inv

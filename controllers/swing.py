@@ -22,22 +22,23 @@ class SwingReference(NamedTuple):
 
 
 def _quintic(s: float) -> tuple[float, float, float]:
-    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
-            60 * s - 180 * s**2 + 120 * s**3)
+    s2 = s * s
+    return (s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - 2.0 * s + s2),
+            60.0 * s * (1.0 - 3.0 * s + 2.0 * s2))
 
 
 def _bump(s: float) -> tuple[float, float, float]:
     # 64 s^3 (1-s)^3 and its derivatives in s.
     a, b = s, 1.0 - s
-    return (64 * a**3 * b**3, 64 * (3 * a**2 * b**3 - 3 * a**3 * b**2),
-            64 * (6 * a * b**3 - 18 * a**2 * b**2 + 6 * a**3 * b))
+    return (64.0 * a**3 * b**3, 192.0 * a * a * b * b * (b - a),
+            64.0 * (6.0 * a * b**3 - 18.0 * a * a * b * b + 6.0 * a**3 * b))
 
 
 def _landing(s: float) -> tuple[float, float, float]:
     # g(s) = s^3 (1 - s)(4 - 3 s): g = g' = g'' = 0 at s = 0; g(1) = 0, g'(1) = -1, g''(1) = 0.
-    g = s**3 * (1 - s) * (4 - 3 * s)
-    dg = 12 * s**2 - 28 * s**3 + 15 * s**4
-    ddg = 24 * s - 84 * s**2 + 60 * s**3
+    g = s**3 * (1.0 - s) * (4.0 - 3.0 * s)
+    dg = 12.0 * s**2 - 28.0 * s**3 + 15.0 * s**4
+    ddg = 24.0 * s - 84.0 * s**2 + 60.0 * s**3
     return g, dg, ddg
 
 
@@ -53,14 +54,16 @@ def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: f
       height: apex clearance above the straight line, m.
       touchdown_speed: downward foot speed at the target, m/s.
     """
-    s = float(np.clip(t / duration, 0.0, 1.0))
+    s = min(max(t / duration, 0.0), 1.0)
     b, db, ddb = _quintic(s)
     bump, dbump, ddbump = _bump(s)
     g, dg, ddg = _landing(s)
     delta = np.asarray(target, dtype=float) - np.asarray(start, dtype=float)
     drop = touchdown_speed * duration  # m per unit phase
-    lift = np.array([0.0, 0.0, 1.0])
-    pos = start + delta * b + lift * (height * bump + drop * g)
-    vel = (delta * db + lift * (height * dbump + drop * dg)) / duration
-    acc = (delta * ddb + lift * (height * ddbump + drop * ddg)) / duration**2
+    pos = start + delta * b
+    vel = delta * (db / duration)
+    acc = delta * (ddb / duration**2)
+    pos[2] += height * bump + drop * g
+    vel[2] += (height * dbump + drop * dg) / duration
+    acc[2] += (height * ddbump + drop * ddg) / duration**2
     return SwingReference(pos, vel, acc)

@@ -167,8 +167,8 @@ class WalkingController:
             self._begin_step(data)
         if self.phase == "single":
             dt = data.time - self._last_tick
-            step = np.clip(self.v_des - self.v_cmd, -cfg.accel_limit * dt, cfg.accel_limit * dt)
-            self.v_cmd = self.v_cmd + step
+            lim = cfg.accel_limit * dt
+            self.v_cmd = self.v_cmd + np.minimum(np.maximum(self.v_des - self.v_cmd, -lim), lim)
         self._last_tick = data.time
         self._ticks += 1
         if self.phase == "single":

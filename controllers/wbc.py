@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from controllers.robot import RobotModel
+from controllers._task_kernel import fill_tasks, foot_acceleration, joint_acc_bounds
 from controllers.reduced_qp import ReducedQpBuilder
 from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
 
@@ -94,7 +95,15 @@ class WholeBodyController:
         self._w = np.zeros(k)
         self._jac[12 + np.arange(nu), robot.act_dofs] = 1.0  # posture rows select joint dofs
         self._foot_jacs = {side: np.zeros((6, nv)) for side in robot.feet}
-        self._torso_buf = np.zeros((6, nv))
+        self._foot_jdots = {side: np.zeros((6, nv)) for side in robot.feet}
+        self._foot_accs = {side: np.zeros(6) for side in robot.feet}
+        self._torso_jac, self._torso_jdot = np.zeros((6, nv)), np.zeros((6, nv))
+        self._swing_jac, self._swing_jdot = np.zeros((6, nv)), np.zeros((6, nv))
+        self._torso_gains = np.array([*_pd(gains.wn_torso), gains.w_torso])
+        self._swing_gains = np.array([*_pd(gains.wn_swing), gains.w_swing])
+        self._posture_gains = np.array([*_pd(gains.wn_posture), gains.w_posture])
+        self._zero3, self._eye3, self._zero33 = np.zeros(3), np.eye(3), np.zeros((3, 3))
+        self._acc_lo, self._acc_hi = np.zeros(nv - 6), np.zeros(nv - 6)
         self.failures = 0
         self.last_status = ""
         self._tau_prev: np.ndarray | None = None
@@ -102,6 +111,8 @@ class WholeBodyController:
         model = robot.model
         dof_joint = model.dof_jntid[6:]
         self._q_adr = model.jnt_qposadr[dof_joint]
+        if np.array_equal(self._q_adr, np.arange(self._q_adr[0], self._q_adr[0] + len(self._q_adr))):
+            self._q_adr = slice(int(self._q_adr[0]), int(self._q_adr[0]) + len(self._q_adr))
         self._q_lo = model.jnt_range[dof_joint, 0] + gains.limit_margin
         self._q_hi = model.jnt_range[dof_joint, 1] - gains.limit_margin
         for j, jid in enumerate(dof_joint):
@@ -126,59 +137,44 @@ class WholeBodyController:
           yaw: heading, rad.
         """
         g, robot = self.gains, self.robot
-        jac, acc, w, qvel = self._jac, self._acc, self._w, data.qvel
-        # COM.
-        kp, kd = _pd(g.wn_com)
-        jac[0:3] = com_jac
-        acc[0:3] = com_ref.acc + kp * (com_ref.pos - com) + kd * (com_ref.vel - com_vel) - com_bias
-        w[0:2], w[2] = com_xy_weight, g.w_com_z
-        # Torso orientation.
-        kp, kd = _pd(g.wn_torso)
-        site = robot.torso_site
-        robot.site_jacobian(data, site, self._torso_buf)
-        jac[3:6] = self._torso_buf[3:]
-        rot_des = yaw_frame(yaw)
-        err = orientation_error(data.site_xmat[site].reshape(3, 3), rot_des)
-        acc[3:6] = kp * err - kd * (jac[3:6] @ qvel) - robot.site_jacobian_dot_qd(data, site)[3:]
-        w[3:6] = g.w_torso
-        # Swing foot.
-        if swing is not None:
+        qvel = data.qvel
+        torso = robot.torso_site
+        self._site_jacobians(data, torso, self._torso_jac, self._torso_jdot)
+        has_swing = swing is not None
+        if has_swing:
             side, ref = swing
-            kp, kd = _pd(g.wn_swing)
             site = robot.feet[side].site
-            fj = robot.site_jacobian(data, site, self._foot_jacs[side])
-            vel = fj @ qvel
-            err = orientation_error(data.site_xmat[site].reshape(3, 3), rot_des)
-            jac[6:12] = fj
-            acc[6:9] = ref.acc + kp * (ref.pos - data.site_xpos[site]) + kd * (ref.vel - vel[:3])
-            acc[9:12] = kp * err - kd * vel[3:]
-            acc[6:12] -= robot.site_jacobian_dot_qd(data, site)
-            w[6:12] = g.w_swing
+            self._site_jacobians(data, site, self._swing_jac, self._swing_jdot)
+            swing_pos, swing_rot, ref_swing = data.site_xpos[site], data.site_xmat[site], np.array(ref)
         else:
-            jac[6:12], acc[6:12], w[6:12] = 0.0, 0.0, 0.0
-        # Posture.
-        kp, kd = _pd(g.wn_posture)
-        acc[12:] = kp * (self.q_nominal - robot.joint_positions(data)) - kd * robot.joint_velocities(data)
-        w[12:] = g.w_posture
-        # Contacts.
+            swing_pos, swing_rot, ref_swing = self._zero3, self._eye3.reshape(-1), self._zero33
+        fill_tasks(qvel, com_jac, com, com_vel, np.array(com_ref), com_bias,
+                   np.array([*_pd(g.wn_com), com_xy_weight, g.w_com_z]),
+                   self._torso_jac, self._torso_jdot, data.site_xmat[torso].reshape(3, 3), yaw_frame(yaw),
+                   self._torso_gains, has_swing, self._swing_jac, self._swing_jdot, swing_pos,
+                   swing_rot.reshape(3, 3), ref_swing, self._swing_gains, robot.joint_positions(data),
+                   robot.joint_velocities(data), self.q_nominal, self._posture_gains, self._jac,
+                   self._acc, self._w)
         contacts = []
         for side in stance:
             site = robot.feet[side].site
-            fj = robot.site_jacobian(data, site, self._foot_jacs[side])
-            foot_acc = -robot.site_jacobian_dot_qd(data, site) - g.foot_drift_damping * (fj @ qvel)
-            contacts.append(Contact(fj, foot_acc, data.site_xmat[site].reshape(3, 3), hold_cop,
-                                    **self.sole))
+            fj, fjd, facc = self._foot_jacs[side], self._foot_jdots[side], self._foot_accs[side]
+            self._site_jacobians(data, site, fj, fjd)
+            foot_acceleration(qvel, fj, fjd, g.foot_drift_damping, facc)
+            contacts.append(Contact(fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole))
         return self._solve(data, contacts)
 
+    def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray) -> None:
+        """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers."""
+        m = self.robot.model
+        mujoco.mj_jacSite(m, data, jac[:3], jac[3:], site)
+        mujoco.mj_jacDot(m, data, jdot[:3], jdot[3:], data.site_xpos[site], m.site_bodyid[site])
+
     def _joint_acc_bounds(self, data) -> tuple[np.ndarray, np.ndarray]:
-        """Accelerations that stop each joint before its soft limit within the horizon:
-        ``q + qd T + a T^2 / 2`` stays inside ``[q_lo, q_hi]`` (inactive far from the limits)."""
-        T = self.gains.limit_horizon
-        q, qd = data.qpos[self._q_adr], data.qvel[6:]
-        lo = 2.0 * (self._q_lo - q - qd * T) / T**2
-        hi = 2.0 * (self._q_hi - q - qd * T) / T**2
-        mid = 0.5 * (lo + hi)
-        return np.minimum(lo, mid), np.maximum(hi, mid)
+        """Accelerations that stop each joint before its soft limit within the horizon."""
+        joint_acc_bounds(data.qpos[self._q_adr], data.qvel[6:], self._q_lo, self._q_hi,
+                         self.gains.limit_horizon, self._acc_lo, self._acc_hi)
+        return self._acc_lo, self._acc_hi
 
     def snapshot(self) -> dict:
         """Counters, last torques and each OSQP problem's warm start."""
@@ -204,6 +200,6 @@ class WholeBodyController:
         if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:
             self.failures += 1  # keep the last good torques for this tick
             return self._tau_prev
-        tau = np.clip(builder.torques(x, mass, bias), robot.tau_lo, robot.tau_hi)
+        tau = np.minimum(np.maximum(builder.torques(x, mass, bias), robot.tau_lo), robot.tau_hi)
         self._tau_prev = tau
         return tau

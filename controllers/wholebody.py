@@ -23,6 +23,7 @@ sparsity pattern is fixed: :class:`QpBuilder` writes each tick's numbers into pr
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -213,7 +214,7 @@ class WholeBodyQP:
         ext.solve()
         x, info = ext.solution.x, ext.info
         self._last = (x.copy(), ext.solution.y.copy())
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):  # a NaN anywhere makes the sum NaN; far cheaper than isfinite
             x = np.zeros(self.n)
         return x, info.status, int(info.iter)
 

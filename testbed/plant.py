@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from typing import Callable
 
 import mujoco
@@ -22,7 +23,7 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    substeps: int = 1  # physics steps per control tick
+    substeps: int = 2  # physics steps per control tick (250 Hz control at the 2 ms timestep)
     keyframe: str = "stand"
     min_pelvis_height: float = 0.35  # m: below this the robot has fallen
     max_tilt: float = 0.8  # rad: torso tilt from vertical beyond which the robot has fallen
@@ -59,7 +60,8 @@ class Plant:
             raise ValueError(f"model lacks bodies '{prefix}pelvis' / '{prefix}torso'")
         if self.key < 0:
             raise ValueError(f"model has no keyframe '{config.keyframe}'")
-        self._ctrl_limit = np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
+        self._cos_max_tilt = math.cos(config.max_tilt)
+        self._inv_ctrl_limit = 1.0 / np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
         self._push: tuple[float, float, np.ndarray] | None = None  # (start, end, force)
         self.reset()
 
@@ -71,8 +73,10 @@ class Plant:
     def reset(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.key)
         mujoco.mj_forward(self.model, self.data)
+        self._badqacc = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         self.audit = Audit()
         self._push = None
+        self._pushing = False
         self.outcome = None  # None while running, else "fall" or "diverged"
 
     _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -81,30 +85,31 @@ class Plant:
         """Full integration state (mj_getState) plus the push schedule, audit and outcome."""
         state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
         mujoco.mj_getState(self.model, self.data, state, self._STATE)
-        return state, copy.deepcopy((self._push, self.audit, self.outcome))
+        return state, copy.deepcopy((self._push, self._pushing, self.audit, self.outcome))
 
     def restore(self, snap) -> None:
         """Return to a :meth:`snapshot` (used by the assumption audit to branch a trial)."""
         state, rest = snap
         mujoco.mj_setState(self.model, self.data, state, self._STATE)
         mujoco.mj_forward(self.model, self.data)
-        self._push, self.audit, self.outcome = copy.deepcopy(rest)
+        self._push, self._pushing, self.audit, self.outcome = copy.deepcopy(rest)
 
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
         self._push = (float(start), float(start + duration), np.asarray(force, dtype=float))
 
     def _apply_push(self) -> None:
-        force = np.zeros(3)
-        if self._push is not None:
-            start, end, f = self._push
-            if start <= self.data.time < end:
-                force = f
-        self.data.xfrc_applied[self.torso, :3] = force
-        if np.any(force):
+        active = self._push is not None and self._push[0] <= self.data.time < self._push[1]
+        if active:
+            force = self._push[2]
+            self.data.xfrc_applied[self.torso, :3] = force
             dt = self.model.opt.timestep
             self.audit.push_impulse += force * dt
             self.audit.push_force_time += dt
+            self._pushing = True
+        elif self._pushing:  # zero the force once the push is over
+            self.data.xfrc_applied[self.torso, :3] = 0.0
+            self._pushing = False
 
     def step(self, controller: Callable[[mujoco.MjData], np.ndarray]) -> bool:
         """One control tick. Returns False once the trial has ended (fall or divergence)."""
@@ -119,8 +124,9 @@ class Plant:
                 mujoco.mj_step2(m, d)
             else:
                 mujoco.mj_step(m, d)
-            ratio = np.abs(d.actuator_force) / self._ctrl_limit
-            self.audit.max_ctrl_ratio = max(self.audit.max_ctrl_ratio, float(ratio.max(initial=0.0)))
+            ratio = float(np.max(np.abs(d.actuator_force) * self._inv_ctrl_limit))
+            if ratio > self.audit.max_ctrl_ratio:
+                self.audit.max_ctrl_ratio = ratio
             self.outcome = self._check()
             if self.outcome is not None:
                 d.xfrc_applied[:] = 0.0
@@ -128,12 +134,12 @@ class Plant:
         return True
 
     def _check(self) -> str | None:
-        d = self.data
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
-        if bad or not np.all(np.isfinite(d.qpos)) or np.abs(d.qvel).max() > self.config.max_qvel:
+        d, cfg = self.data, self.config
+        speed = float(np.dot(d.qvel, d.qvel))  # NaN-propagating, one call
+        if self._badqacc.number > 0 or not math.isfinite(speed) or speed > cfg.max_qvel**2:
             return "diverged"
-        if d.xpos[self.root, 2] < self.config.min_pelvis_height:
+        if d.xpos[self.root, 2] < cfg.min_pelvis_height:
             return "fall"
-        if np.arccos(np.clip(d.xmat[self.torso, 8], -1.0, 1.0)) > self.config.max_tilt:
+        if d.xmat[self.torso, 8] < self._cos_max_tilt:  # torso z-axis tilted beyond max_tilt
             return "fall"
         return None
