@@ -38,7 +38,7 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
     ax.plot(k, curves["bound_estimated_point"], color=_EST, lw=1, ls=":", label="Freedman, point estimates")
     ax.plot(k, curves["bound_analytic"], color=_AN, lw=2, ls="-.",
             label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, $\\sigma$={results['sigma_analytic']:.3g}, c=0")
-    ax.set_yscale("symlog", linthresh=1e-3)
+    ax.set_yscale("symlog", linthresh=1e-5)  # linear below 1e-5 (zero is drawn)
     ax.set_ylim(0, 1.05)
     ax.set_xlim(0, k[-1])
     ax.set_xlabel("step k")
