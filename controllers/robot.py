@@ -47,6 +47,12 @@ class RobotModel:
         self.torso_body = _id(model, obj.mjOBJ_BODY, prefix + "torso")
         self.torso_site = _id(model, obj.mjOBJ_SITE, prefix + "torso")
         self.feet = {side: self._foot(side) for side in SIDES}
+        self._corner_range = {}
+        for side, foot in self.feet.items():
+            ids = sorted(foot.corner_geoms)
+            if ids != list(range(ids[0], ids[0] + len(ids))):
+                raise ValueError(f"corner geoms of foot '{side}' must be consecutive in the model")
+            self._corner_range[side] = (ids[0], ids[-1])
         self.joint_names = tuple(f"{s}_{j}" for s in SIDES for j in _LEG_JOINTS)
         self.actuators = np.array([_id(model, obj.mjOBJ_ACTUATOR, prefix + n) for n in self.joint_names])
         joints = model.actuator_trnid[self.actuators, 0]
@@ -119,12 +125,14 @@ class RobotModel:
 
     def in_contact(self, data: mujoco.MjData, side: str) -> bool:
         """True if any corner of the foot touches something (penetration or within margin)."""
-        geoms = self.feet[side].corner_geoms
-        for i in range(data.ncon):
-            con = data.contact[i]
-            if (con.geom1 in geoms or con.geom2 in geoms) and con.dist <= 1e-4:
-                return True
-        return False
+        n = data.ncon
+        if n == 0:
+            return False
+        contact = data.contact
+        pairs = contact.geom[:n]  # (n, 2) geom ids, read as arrays (no per-contact objects)
+        lo, hi = self._corner_range[side]
+        hit = ((pairs >= lo) & (pairs <= hi)).any(axis=1) & (contact.dist[:n] <= 1e-4)
+        return bool(hit.any())
 
     def joint_positions(self, data: mujoco.MjData) -> np.ndarray:
         """Actuated joint angles in actuator order (a view when they are contiguous)."""

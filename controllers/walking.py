@@ -38,7 +38,7 @@ class WalkConfig:
     freeze_phase: float = 0.85  # footstep frozen after this fraction of the swing
     touchdown_phase: float = 0.5  # earliest swing phase at which a contact counts as touchdown
     accel_limit: float = 0.25  # how fast the commanded velocity follows v_des, m/s^2
-    velocity_integral_gain: float = 0.3  # per step; integral action on the step-average velocity error
+    velocity_integral_gain: float = 0.0  # per step; integral action on the step-average velocity error
     velocity_integral_limit: float = 0.15  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
@@ -103,6 +103,7 @@ class WalkingController:
                           y_half=0.9 * corners[:, 1].max())
         self.wbc: WholeBodyController | None = None  # built at the first tick (needs the stand pose)
         self._com_jac = np.zeros((3, model.nv))
+        self._lam2 = config.gait.hlip.lam**2
         self._ticks = 0
         self.events: list[StepEvent] = []
         self._started = False
@@ -158,16 +159,20 @@ class WalkingController:
             self._start(data)
         robot, cfg = self.robot, self.config
         com, jac_com = robot.com(data)[0], robot.com_jacobian(data, self._com_jac)
-        com_vel = jac_com @ data.qvel
+        qvel = data.qvel
+        com_vel = jac_com @ qvel
         # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree jacDot).
         dt = data.time - self._jac_com_time if self._jac_com_prev is not None else 0.0
-        self._com_bias = (jac_com - self._jac_com_prev) @ data.qvel / dt if dt > 0 else np.zeros(3)
-        self._jac_com_prev, self._jac_com_time = jac_com.copy(), data.time
+        if dt > 0:
+            self._com_bias = (com_vel - self._jac_com_prev @ qvel) / dt
+            self._jac_com_prev[:] = jac_com
+        else:
+            self._com_bias, self._jac_com_prev = np.zeros(3), jac_com.copy()
+        self._jac_com_time = data.time
         if self.phase == "startup" and data.time - self.t0 >= cfg.startup_time:
             self._begin_step(data)
-        if self.phase == "single":
-            dt = data.time - self._last_tick
-            lim = cfg.accel_limit * dt
+        if self.phase == "single" and (self.v_cmd[0] != self.v_des[0] or self.v_cmd[1] != self.v_des[1]):
+            lim = cfg.accel_limit * (data.time - self._last_tick)
             self.v_cmd = self.v_cmd + np.minimum(np.maximum(self.v_des - self.v_cmd, -lim), lim)
         self._last_tick = data.time
         self._ticks += 1
@@ -219,7 +224,10 @@ class WalkingController:
         """Integral action on the step-average COM velocity (removes the full body's steady drift)."""
         cfg = self.config
         ramping = np.any(np.abs(self.v_des - self.v_cmd) > 1e-9)
-        if self._last_impact is not None and not ramping:  # no integration while ramping: no windup
+        # Anti-windup: no integration while the command ramps or while the footstep filter (or the
+        # footstep limits) overrode the nominal step, since then the velocity error is intended.
+        overridden = self.filter_active or np.any(np.abs(self.u_cmd - self.u_nom) > 1e-6)
+        if self._last_impact is not None and not ramping and not overridden:
             t_prev, p_prev = self._last_impact
             v_step = (com_xy - p_prev) / max(time - t_prev, 1e-3)
             lim = cfg.velocity_integral_limit
@@ -236,10 +244,11 @@ class WalkingController:
         if self.phase == "startup":
             return self.wbc.torques(data, ["l", "r"], False, jac_com, self._com_bias, com, com_vel,
                                     self._startup_reference(data), 10.0, None, self.yaw)
-        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2]
-        lip_acc = cfg.gait.hlip.lam**2 * (com[:2] - stance_xy)  # the pendulum's own acceleration
-        com_ref = Reference(np.array([com[0], com[1], cfg.gait.hlip.z0]),
-                            np.array([com_vel[0], com_vel[1], 0.0]), np.append(lip_acc, 0.0))
+        stance = data.site_xpos[self.robot.feet[self.stance].site]
+        lam2 = self._lam2
+        # Horizontally the measured state with the pendulum's own acceleration; the height held at z0.
+        com_ref = np.array([[com[0], com[1], cfg.gait.hlip.z0], [com_vel[0], com_vel[1], 0.0],
+                            [lam2 * (com[0] - stance[0]), lam2 * (com[1] - stance[1]), 0.0]])
         return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
                                 com_vel, com_ref, cfg.gains.w_com_xy,
                                 (self.swing, self._swing_reference(data)), self.yaw)

@@ -99,6 +99,8 @@ class WholeBodyController:
         self._foot_accs = {side: np.zeros(6) for side in robot.feet}
         self._torso_jac, self._torso_jdot = np.zeros((6, nv)), np.zeros((6, nv))
         self._swing_jac, self._swing_jdot = np.zeros((6, nv)), np.zeros((6, nv))
+        self._com_gains = np.array([*_pd(gains.wn_com), gains.w_com_xy, gains.w_com_z])
+        self._yaw, self._rot_des = 0.0, yaw_frame(0.0)
         self._torso_gains = np.array([*_pd(gains.wn_torso), gains.w_torso])
         self._swing_gains = np.array([*_pd(gains.wn_swing), gains.w_swing])
         self._posture_gains = np.array([*_pd(gains.wn_posture), gains.w_posture])
@@ -130,8 +132,9 @@ class WholeBodyController:
           hold_cop: hold the centre of pressure at the sole centre.
           com_jac, com_bias: COM Jacobian (3, nv) and ``Jdot qd`` (3,).
           com, com_vel: COM position and velocity (3,).
-          com_ref: COM reference (in single support the walking controller passes the measured
-            horizontal state with the LIP's acceleration, so only the height is tracked).
+          com_ref: COM reference (3, 3) [pos; vel; acc] (in single support the walking controller
+            passes the measured horizontal state with the LIP's acceleration: only the height is
+            tracked).
           com_xy_weight: weight of the horizontal COM rows.
           swing: ``(side, reference)`` of the swing foot, or None in double support.
           yaw: heading, rad.
@@ -145,12 +148,14 @@ class WholeBodyController:
             side, ref = swing
             site = robot.feet[side].site
             self._site_jacobians(data, site, self._swing_jac, self._swing_jdot)
-            swing_pos, swing_rot, ref_swing = data.site_xpos[site], data.site_xmat[site], np.array(ref)
+            swing_pos, swing_rot, ref_swing = data.site_xpos[site], data.site_xmat[site], np.asarray(ref)
         else:
             swing_pos, swing_rot, ref_swing = self._zero3, self._eye3.reshape(-1), self._zero33
-        fill_tasks(qvel, com_jac, com, com_vel, np.array(com_ref), com_bias,
-                   np.array([*_pd(g.wn_com), com_xy_weight, g.w_com_z]),
-                   self._torso_jac, self._torso_jdot, data.site_xmat[torso].reshape(3, 3), yaw_frame(yaw),
+        self._com_gains[2] = com_xy_weight
+        if yaw != self._yaw:
+            self._yaw, self._rot_des = yaw, yaw_frame(yaw)
+        fill_tasks(qvel, com_jac, com, com_vel, np.asarray(com_ref), com_bias, self._com_gains,
+                   self._torso_jac, self._torso_jdot, data.site_xmat[torso].reshape(3, 3), self._rot_des,
                    self._torso_gains, has_swing, self._swing_jac, self._swing_jdot, swing_pos,
                    swing_rot.reshape(3, 3), ref_swing, self._swing_gains, robot.joint_positions(data),
                    robot.joint_velocities(data), self.q_nominal, self._posture_gains, self._jac,
@@ -162,6 +167,7 @@ class WholeBodyController:
             self._site_jacobians(data, site, fj, fjd)
             foot_acceleration(qvel, fj, fjd, g.foot_drift_damping, facc)
             contacts.append(Contact(fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole))
+        self._last_contacts = contacts  # kept for inspection (tests rebuild the tick's QP)
         return self._solve(data, contacts)
 
     def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray) -> None:

@@ -1,0 +1,110 @@
+"""Speed of the closed loop (physics + control) against bare ``mj_step`` on the same model.
+
+    python -m experiments.benchmark_walk [--seconds 20] [--dmax 0.1]
+
+Runs, in one process on one core: a warm-up walk (compiles the numba kernels), a timed walk of
+``--seconds`` simulated seconds, and bare ``mj_step`` for the same number of physics steps from the
+stand pose with zero torques (the baseline). Prints where the closed loop's time goes and ends with one
+JSON line: ``real_time_factor``, ``ratio_to_mj_step``, ``sim_seconds``, ``wall_seconds``, ...
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+
+def _time_bare(model, n_steps: int) -> float:
+    import mujoco
+
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    start = time.perf_counter()
+    for _ in range(n_steps):
+        mujoco.mj_step(model, data)
+    return time.perf_counter() - start
+
+
+def _profile_controller(walker) -> dict:
+    """Share of the closed loop's wall time spent in the controller vs the plant (physics)."""
+    controller = walker.controller
+    spent = {"controller": 0.0}
+    original = controller.__call__
+
+    class Timed:
+        def __call__(self, data):
+            start = time.perf_counter()
+            out = original(data)
+            spent["controller"] += time.perf_counter() - start
+            return out
+
+    timed = Timed()
+    plant = walker.plant
+    start = time.perf_counter()
+    ticks = 0
+    while not walker.done and ticks < 1000:
+        plant.step(timed)
+        ticks += 1
+    total = time.perf_counter() - start
+    return {"ticks": ticks, "controller_share": spent["controller"] / total,
+            "controller_us_per_tick": 1e6 * spent["controller"] / max(ticks, 1),
+            "loop_us_per_tick": 1e6 * total / max(ticks, 1)}
+
+
+def main(argv=None) -> int:
+    import numpy as np
+
+    from models import load_biped
+    from testbed.walk import WalkSpec, Walker
+
+    p = argparse.ArgumentParser(prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds timed, s")
+    p.add_argument("--dmax", type=float, default=0.1, help="push size, m/s (0: undisturbed)")
+    args = p.parse_args(argv)
+
+    model = load_biped()
+    warm = Walker(model, WalkSpec(seconds=1.5, dmax=args.dmax), np.random.default_rng(1))
+    warm.run_until()  # compiles and caches the kernels; not timed
+
+    walker = Walker(model, WalkSpec(v_des=(0.1, 0.1), seconds=args.seconds, dmax=args.dmax),
+                    np.random.default_rng(0))
+    start = time.perf_counter()
+    walker.run_until()
+    wall = time.perf_counter() - start
+    sim = walker.plant.data.time
+    n_steps = int(round(sim / model.opt.timestep))
+    bare = _time_bare(model, n_steps)
+
+    profile = _profile_controller(Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax),
+                                         np.random.default_rng(2)))
+    control_hz = 1.0 / walker.plant.dt
+    print(f"closed loop: {sim:.1f} s simulated in {wall:.2f} s wall -> {sim / wall:.1f}x real time "
+          f"(control {control_hz:.0f} Hz, physics {1 / model.opt.timestep:.0f} Hz, outcome "
+          f"{walker.plant.outcome or 'ok'})")
+    print(f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
+          f"{sim / bare:.0f}x real time)")
+    print(f"closed loop / bare mj_step: {wall / bare:.1f}")
+    print(f"per control tick: {profile['loop_us_per_tick']:.0f} us, of which the controller "
+          f"{profile['controller_us_per_tick']:.0f} us ({100 * profile['controller_share']:.0f}%)")
+    print(json.dumps({
+        "real_time_factor": round(sim / wall, 3),
+        "ratio_to_mj_step": round(wall / bare, 3),
+        "sim_seconds": round(sim, 3),
+        "wall_seconds": round(wall, 3),
+        "bare_mj_step_seconds": round(bare, 4),
+        "control_hz": control_hz,
+        "controller_share": round(profile["controller_share"], 3),
+        "outcome": walker.plant.outcome or "ok",
+    }))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
