@@ -2,7 +2,7 @@
 
     python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75] [--seed 0]
                           [--workers N] [--out runs/NAME] [--resume] [--no-video] [--video-failures]
-                          [--model nominal]
+                          [--model nominal] [--backend local|ray [--address ADDR]]
 
 Each trial walks the full-body biped from its initial COM toward the disk (testbed.trial) under one random
 push per step; trials run in parallel (spawn workers, one SeedSequence child per trial, identical results
@@ -12,6 +12,10 @@ the run estimates bias, delta and sigma from the step residuals with one-sided c
 evaluates Thm. 3's Freedman bound with them and with the push distribution's analytic values, runs the
 reduced-order HLIP under the very same pushes, audits the assumptions on re-simulated saved states, and
 writes ``results.json``, ``curves.npz``, ``summary.png``, ``paths.png`` and ``video.mp4`` (trial 0).
+
+``--backend ray`` runs the same trials (same seeds, same ``trials.jsonl``, identical records) as Ray tasks:
+on a local Ray instance with ``--workers`` CPUs, or on an existing cluster with ``--address`` (``auto`` on a
+node where ``ray start`` ran). It needs the ``ray`` extra; a run can be resumed on either backend.
 
 Exit codes: 0 ok; 2 bad usage (one line on stderr), or the numbers are written but the video failed
 (a warning); 130 interrupted (finished trials are saved: rerun with --resume).
@@ -68,6 +72,12 @@ def parse_args(argv):
                    help="saved states per trial re-simulated under fresh pushes for the assumption audit "
                         "(default 1; 0: no audit)")
     p.add_argument("--audit-pushes", default=16, help="fresh pushes per audited state (>= 5; default 16)")
+    p.add_argument("--backend", default="local",
+                   help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
+                        "results do not depend on it")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: address of an existing Ray cluster (auto, HOST:6379, ray://HOST:10001); "
+                        "default: start a local Ray instance for the run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -90,12 +100,30 @@ def _check(args):
     model = check_choice("model", args.model, MODELS)
     audit_states = _integer("audit-states", args.audit_states, 0)
     audit_pushes = _integer("audit-pushes", args.audit_pushes, 5)
+    backend = check_backend(args.backend, args.address)
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
     out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = check_out_dir(out)
     return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
-                model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out)
+                model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
+                address=args.address)
+
+
+def check_backend(backend: str, address: str | None) -> str:
+    """``--backend`` is a known one, ``--address`` goes with ray, and Ray is importable when asked for."""
+    import importlib.util
+
+    from testbed.runner import BACKENDS
+
+    backend = check_choice("backend", backend, BACKENDS)
+    if address is not None and backend != "ray":
+        raise UsageError("--address is for --backend ray")
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        from testbed.ray_backend import INSTALL_HINT
+
+        raise UsageError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}")
+    return backend
 
 
 def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
@@ -186,15 +214,18 @@ def main(argv=None) -> int:
                          audit_states=s["audit_states"], audit_pushes=s["audit_pushes"])
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
+    where = f"{workers} workers" if s["backend"] == "local" else (
+        f"Ray cluster {s['address']}" if s["address"] else f"local Ray, {workers} CPUs")
     print(f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
           f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, "
-          f"{workers} workers", file=sys.stderr)
+          f"{where}", file=sys.stderr)
     t0 = time.perf_counter()
     try:
         records = run_trials(functools.partial(trial_fn, config.to_dict()), s["trials"], s["seed"],
-                             out / "trials.jsonl", workers=workers, resume=args.resume,
-                             progress=not args.quiet,
-                             config={"trial": config.to_dict()})
+                             out / "trials.jsonl",
+                             workers=s["workers"] if s["address"] else workers, resume=args.resume,
+                             progress=not args.quiet, config={"trial": config.to_dict()},
+                             backend=s["backend"], address=s["address"])
     except ValueError as err:  # resume mismatch or an existing run
         raise UsageError(str(err)) from None
     t_trials = time.perf_counter() - t0
@@ -209,6 +240,9 @@ def main(argv=None) -> int:
         res["risk"] = s["risk"]
         res["alpha_note"] = "least conservative alpha whose bound with the analytic delta and sigma meets --risk"
     res["workers"] = workers
+    res["backend"] = s["backend"]
+    if s["address"]:
+        res["address"] = s["address"]
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
     res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
@@ -226,7 +260,7 @@ def main(argv=None) -> int:
     res["seconds_total"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
     print(table(res))
-    print(f"  trials {t_trials:.0f} s ({workers} workers), total {res['seconds_total']:.0f} s; files in {out}")
+    print(f"  trials {t_trials:.0f} s ({where}), total {res['seconds_total']:.0f} s; files in {out}")
     print(f"  more trials (resumes this run): {res['more_trials']}")
     print(f"  watch trial N: python -m testbed.video {out} --trial N")
     return code

@@ -18,6 +18,11 @@ Files, written only by the parent process:
   fsync'd as soon as the trial finishes. When an index appears twice, the last line wins.
 * ``metadata_path(out_path)`` (``trials.run.json`` next to ``trials.jsonl``): seed, n_trials, config and
   the trial function's name. A resume with a different seed or config is refused.
+
+Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the same
+trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see testbed.ray_backend.
+The records do not depend on the backend (the backend is not part of the metadata: a run can be resumed on
+the other one).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ import numpy as np
 from tqdm import tqdm
 
 _FORMAT = 1  # version of the metadata sidecar
+BACKENDS = ("local", "ray")
 _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
 
@@ -49,6 +55,10 @@ class RunInterrupted(KeyboardInterrupt):
         super().__init__(f"interrupted: {saved} of {total} trials saved; rerun with --resume")
         self.saved = saved
         self.total = total
+
+
+class ClusterError(RuntimeError):
+    """A Ray task failed for a reason other than its trial raising (worker or node lost, object lost)."""
 
 
 def metadata_path(out_path) -> Path:
@@ -186,6 +196,8 @@ def run_trials(
     overwrite: bool = False,
     config: dict | None = None,
     retry_errors: bool = False,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[dict]:
     """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
 
@@ -195,7 +207,9 @@ def run_trials(
       n_trials: number of trials (>= 1).
       seed: integer entropy of the run's SeedSequence.
       out_path: the trials JSON-lines file; its parent folder is created.
-      workers: processes; None: ``os.cpu_count()``; 1: run in this process, no pool (same results).
+      workers: processes; None: ``os.cpu_count()``; 1: run in this process, no pool (same results). With
+        ``backend="ray"``: the CPUs of the local Ray instance, or the most concurrent trials on a cluster
+        (None: all its CPUs).
       resume: keep the finished trials in ``out_path`` and run only the missing ones.
       progress: show a tqdm bar on stderr.
       chunk: most trials submitted to the pool and not yet finished (default ``2 * workers``); what a
@@ -203,22 +217,32 @@ def run_trials(
       overwrite: start afresh even when ``out_path`` already holds trials.
       config: JSON-serializable description of the run, stored in the metadata; a resume must match it.
       retry_errors: on resume, rerun trials whose record is an error (otherwise they count as finished).
+      backend: "local" (process pool) or "ray" (testbed.ray_backend; needs the ``ray`` extra).
+      address: with ``backend="ray"``, an existing cluster's address ("auto", "ray://host:10001"); None
+        starts a local Ray instance for the run.
 
     Returns:
       Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
 
     Raises:
       RunInterrupted: on Ctrl-C (a KeyboardInterrupt); finished trials are saved.
-      RuntimeError: a worker process died (e.g. a segfault); finished trials are saved.
-      ValueError: bad arguments, existing output without resume/overwrite, or a resume mismatch.
+      RuntimeError: a worker process died (e.g. a segfault) or a Ray task was lost; finished trials are
+        saved.
+      ValueError: bad arguments, existing output without resume/overwrite, a resume mismatch, or
+        ``backend="ray"`` without Ray installed.
     """
     if isinstance(n_trials, bool) or not isinstance(n_trials, (int, np.integer)) or n_trials < 1:
         raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; backends are {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError("address is for backend='ray' only")
+    if workers is not None and workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    ray_workers = workers  # None on a cluster: all its CPUs
+    workers = (os.cpu_count() or 1) if workers is None else workers
     n_trials, seed = int(n_trials), int(seed)
     out_path = Path(out_path)
     meta = {
@@ -228,7 +252,15 @@ def run_trials(
         "config": json.loads(json.dumps(config if config is not None else {}, default=_json_default)),
         "trial_fn": _describe(trial_fn),
     }
-    if workers > 1:
+    if backend == "ray":
+        from testbed import ray_backend
+
+        try:
+            ray_backend.require()  # before any file is touched
+        except ImportError as exc:
+            raise ValueError(str(exc)) from None
+        _check_picklable(trial_fn)
+    elif workers > 1:
         _check_picklable(trial_fn)  # before any file is touched
     records = _prepare_files(out_path, meta, resume, overwrite)
     children = np.random.SeedSequence(seed).spawn(n_trials)
@@ -251,7 +283,10 @@ def run_trials(
                 records[index] = json.loads(line)
                 bar.update(1)
 
-            if workers == 1 or len(todo) <= 1:
+            if backend == "ray":
+                if todo:
+                    ray_backend.run_ray(trial_fn, todo, children, ray_workers, chunk, save, address)
+            elif workers == 1 or len(todo) <= 1:
                 for i in todo:
                     try:
                         result = trial_fn(i, children[i])
@@ -267,6 +302,8 @@ def run_trials(
         raise RuntimeError(
             f"a worker process died ({exc}); {saved()} of {n_trials} trials saved; rerun with --resume"
         ) from None
+    except ClusterError as exc:
+        raise RuntimeError(f"{exc}; {saved()} of {n_trials} trials saved; rerun with --resume") from None
     finally:
         bar.close()
     return [records[i] for i in range(n_trials)]

@@ -1,0 +1,127 @@
+"""Ray backend of the Monte-Carlo runner: the same trials, the same seeds, the same trials file, on a cluster.
+
+``testbed.runner.run_trials(..., backend="ray")`` hands its missing trials to `run_ray`: each trial is one
+Ray task (``num_cpus=1``) that calls ``trial_fn(index, child_seed)`` with the runner's SeedSequence child
+and returns the encoded JSON line (an error line if the trial raised, exactly as the local backend writes
+it). The driver collects tasks with ``ray.wait`` as they finish and appends the lines to ``trials.jsonl``
+itself, so the file format, the resume and the results are those of the local backend; a run started on
+a cluster can be resumed locally and vice versa.
+
+Cluster: ``address=None`` starts a local Ray instance with ``num_cpus=workers`` and shuts it down after the
+run; ``address="auto"`` (a node where ``ray start`` ran) or ``"ray://host:10001"`` / ``"host:6379"``
+connects to an existing cluster and leaves it running. If Ray is already initialized in this process
+(e.g. `session` around several runs), that instance is used and left alone. Workers must be able to
+import this package: on a local instance and on clusters with a shared filesystem (e.g. Slurm) the
+repository root is put on the workers' ``PYTHONPATH``; otherwise install the package on every node.
+
+A lost worker or node: Ray re-runs the task (``max_retries``; a trial is a pure function of its seed, so
+a re-run gives the same record). If it still fails, `ClusterError` is raised with the finished trials
+saved (``--resume`` continues). ``import ray`` happens only here, only when this backend is used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+from testbed.runner import ClusterError, _encode, _encode_error
+
+_ROOT = str(Path(__file__).resolve().parents[1])  # repository root: what workers must import from
+_MAX_RETRIES = 3  # re-runs of a task whose worker or node died
+INSTALL_HINT = "pip install -e '.[ray]'  (or: pip install 'ray[default]>=2.40')"
+
+
+def require():
+    """Import Ray, or raise ``ImportError`` with a one-line message that says how to install it."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError(f"the ray backend needs Ray, which is not installed ({exc}); {INSTALL_HINT}") from None
+    return ray
+
+
+def encoded_trial(trial_fn, index: int, seed_seq) -> bytes:
+    """One trial, run where the task runs, as the line the trials file gets (an error line if it raised)."""
+    try:
+        result = trial_fn(index, seed_seq)
+    except Exception as exc:  # noqa: BLE001 - recorded, as the local backend does
+        return _encode_error(index, exc)
+    return _encode(index, result)
+
+
+def _runtime_env() -> dict:
+    path = os.environ.get("PYTHONPATH", "")
+    return {"env_vars": {"PYTHONPATH": _ROOT + (os.pathsep + path if path else "")}}
+
+
+@contextlib.contextmanager
+def session(address: str | None = None, workers: int | None = None):
+    """Ray for the duration of the block: connect to ``address`` or start a local instance.
+
+    Yields the number of CPUs Ray offers. Shuts down only what it started (an instance already
+    initialized in this process is reused and left running).
+    """
+    ray = require()
+    started = not ray.is_initialized()
+    if started:
+        kwargs = dict(runtime_env=_runtime_env(), logging_level="ERROR", log_to_driver=True)
+        if address is None:
+            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, **kwargs)
+        else:
+            ray.init(address=address, **kwargs)
+    try:
+        yield max(1, int(ray.cluster_resources().get("CPU", 1)))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight: int | None, save,
+            address: str | None = None) -> None:
+    """Run trials ``todo`` as Ray tasks, at most ``in_flight`` submitted at a time; ``save`` each line.
+
+    Args:
+      trial_fn: ``trial_fn(index, seed_seq) -> dict`` (sent once to the object store).
+      todo: trial indices to run.
+      children: the run's SeedSequence children (trial i gets ``children[i]``).
+      workers: CPUs of a local instance started here (None: all cores); on an existing cluster, the
+        most trials running at once (None: all its CPUs).
+      in_flight: most tasks submitted and not yet finished (None: twice the CPUs used).
+      save: ``save(index, line)``, called in the driver as each trial finishes.
+      address: an existing cluster's address, or None for a local instance.
+
+    Raises:
+      ClusterError: a task failed for a reason other than its trial raising; finished trials are saved.
+    """
+    ray = require()
+    with session(address, workers) as cpus:
+        used = min(workers, cpus) if workers else cpus
+        limit = in_flight or 2 * used
+        task = ray.remote(num_cpus=1, max_retries=_MAX_RETRIES)(encoded_trial)
+        fn_ref = ray.put(trial_fn)
+        pending: dict = {}
+        queue = iter(todo)
+        clean = False
+        try:
+            for i in queue:
+                pending[task.remote(fn_ref, i, children[i])] = i
+                if len(pending) >= limit:
+                    break
+            while pending:
+                finished, _ = ray.wait(list(pending), num_returns=1)
+                for ref in finished:
+                    i = pending.pop(ref)
+                    try:
+                        line = ray.get(ref)
+                    except ray.exceptions.RayError as exc:
+                        raise ClusterError(f"Ray task of trial {i} failed: {' '.join(str(exc).split())[:500]}") from None
+                    save(i, line)
+                    nxt = next(queue, None)
+                    if nxt is not None:
+                        pending[task.remote(fn_ref, nxt, children[nxt])] = nxt
+            clean = True
+        finally:
+            if not clean:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
