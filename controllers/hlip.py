@@ -127,6 +127,25 @@ def deadbeat_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81) 
     return np.array([1.0, t_dsp + 1.0 / (lam * np.tanh(lam * t_ssp))])
 
 
+def stepping_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81, pole: float = 0.0):
+    """Stepping gain ``K`` placing both eigenvalues of ``A + B K`` at ``pole`` (0: deadbeat).
+
+    With ``u = u_des + K (x - x_des)`` an orbit deviation decays as ``(A + B K)^k``; a pole in (0, 1)
+    trades the two-step deadbeat recovery for smaller footstep corrections (gentler on a full-body robot).
+    From ``tr(A + B K) = 2 pole`` and ``det(A + B K) = pole^2`` (both linear in K since det A = 1).
+
+    Returns:
+      Array (2,).
+    """
+    if not (np.isfinite(pole) and 0.0 <= pole < 1.0):
+        raise ValueError(f"pole must be in [0, 1), got {pole}")
+    a, b = step_matrices(z0, t_ssp, t_dsp, g)
+    b1, b2 = b[:, 0]
+    lhs = np.array([[b1, b2], [b1 * a[1, 1] - b2 * a[0, 1], b2 * a[0, 0] - b1 * a[1, 0]]])
+    rhs = np.array([2.0 * pole - np.trace(a), pole**2 - np.linalg.det(a)])
+    return np.linalg.solve(lhs, rhs)
+
+
 def orbit_constants(z0: float, t_ssp: float, g: float = 9.81) -> tuple[float, float]:
     """Slopes ``v = sigma c`` of the period-1 and period-2 orbits: ``(lam coth(lam T/2), lam tanh(lam T/2))``."""
     _check(z0, t_ssp, 0.0, g)

@@ -30,6 +30,8 @@ class GaitConfig:
     width_min: float = 0.10  # smallest lateral step toward the swing side, m
     width_max: float = 0.50  # largest lateral step, m
     step_max: float = 0.35  # largest sagittal step (either direction), m
+    pole_sagittal: float = 0.3  # closed-loop eigenvalue of the sagittal stepping law (0: deadbeat)
+    pole_lateral: float = 0.0  # closed-loop eigenvalue of the lateral stepping law
 
 
 def heading_rotation(yaw: float) -> np.ndarray:
@@ -52,7 +54,8 @@ class StepPlanner:
         self.config = config
         h = config.hlip
         self.A, self.B = hlip.step_matrices(h.z0, h.t_ssp, h.t_dsp, h.g)
-        self.gain = hlip.deadbeat_gain(h.z0, h.t_ssp, h.t_dsp, h.g)
+        self.gains = np.stack([hlip.stepping_gain(h.z0, h.t_ssp, h.t_dsp, h.g, p)
+                               for p in (config.pole_sagittal, config.pole_lateral)])  # (axis, 2)
         self._cache_key, self._cache = None, None
 
     def predict(self, com_xy: np.ndarray, com_vel_xy: np.ndarray, stance_xy: np.ndarray,
@@ -106,6 +109,6 @@ class StepPlanner:
         rot = heading_rotation(yaw)
         c_h, v_h = rot.T @ x_pre[hlip.C], rot.T @ x_pre[hlip.V]
         x_des, u_des = self.desired(rot.T @ np.asarray(v_des_global, dtype=float), swing_side)
-        u_h = u_des + np.array([(np.array([c_h[i], v_h[i]]) - x_des[i]) @ self.gain for i in range(2)])
+        u_h = u_des + np.array([(np.array([c_h[i], v_h[i]]) - x_des[i]) @ self.gains[i] for i in range(2)])
         u_h = self.clip(u_h, swing_side)
         return StepPlan(x_pre, rot @ u_h, u_h, time_to_impact)

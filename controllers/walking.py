@@ -38,8 +38,8 @@ class WalkConfig:
     freeze_phase: float = 0.85  # footstep frozen after this fraction of the swing
     touchdown_phase: float = 0.5  # earliest swing phase at which a contact counts as touchdown
     accel_limit: float = 0.25  # how fast the commanded velocity follows v_des, m/s^2
-    velocity_integral_gain: float = 0.0  # per step; integral action on the step-average velocity error
-    velocity_integral_limit: float = 0.15  # m/s
+    velocity_integral_gain: float = 0.1  # per step; integral action on the step-average velocity error
+    velocity_integral_limit: float = 0.05  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
     replan_every: int = 5  # control ticks between footstep re-plans (the filter runs with the plan)

@@ -91,3 +91,14 @@ def test_bad_parameters_raise(bad):
     args = dict(z0=Z0, t_ssp=T_SSP, t_dsp=0.0, g=G) | bad
     with pytest.raises(ValueError):
         hlip.step_matrices(**args)
+
+
+@pytest.mark.parametrize("pole", [0.0, 0.3, 0.7])
+def test_stepping_gain_places_both_poles(pole):
+    a, b = hlip.step_matrices(Z0, T_SSP)
+    k = hlip.stepping_gain(Z0, T_SSP, pole=pole)
+    np.testing.assert_allclose(np.linalg.eigvals(a + b @ k[None, :]), [pole, pole], atol=1e-6)
+    if pole == 0.0:
+        np.testing.assert_allclose(k, hlip.deadbeat_gain(Z0, T_SSP), atol=1e-12)
+    with pytest.raises(ValueError):
+        hlip.stepping_gain(Z0, T_SSP, pole=1.0)
