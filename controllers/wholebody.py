@@ -181,8 +181,10 @@ class WholeBodyQP:
         self._a_idx = _csc_order(a_mask)
         self._p_flat = np.ravel_multi_index(self._p_idx, p_mask.shape)
         self._a_flat = np.ravel_multi_index(self._a_idx, a_mask.shape)
+        # One Ruiz scaling pass instead of OSQP's default ten: each matrix update re-scales, and one
+        # pass is enough for these small, well-scaled problems (measured ~25% faster per tick).
         self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
-                              polishing=False, warm_starting=True, adaptive_rho=True)
+                              polishing=False, warm_starting=True, adaptive_rho=True, scaling=1)
         self._solver = None
         self._last = None  # (x, y) of the last solve: the next warm start
         self.n = builder.n
