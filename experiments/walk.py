@@ -5,6 +5,12 @@
 Reports ``fell``, ``seconds_walked``, ``mean_velocity`` (COM, last third), the RMS of the measured
 pre-impact ``[c, v]`` against the exact HLIP prediction per axis (``rms_residual_c``/``_v`` are the worst
 axis; ``..._xy`` give both), and the real-time factor.
+
+``--video FILE`` renders the walk offscreen (EGL, OSMesa as the fallback) on the scene model
+(``testbed.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the planned
+footstep (the controller's current swing target) and the last landed footsteps drawn as green markers
+(visual only; the physics is that of the robot-only model). If rendering fails, a one-line warning is
+printed, the walk is still simulated and its JSON printed, and the exit status is 2.
 """
 
 from __future__ import annotations
@@ -17,6 +23,10 @@ import sys
 import numpy as np
 
 from testbed.validation import UsageError, check_dmax, cli_main
+
+VIDEO_SIZE = (960, 540)  # px
+VIDEO_FPS = 30
+EXIT_VIDEO = 2  # the walk ran and its numbers are printed, but the video could not be made
 
 
 def parse_args(argv):
@@ -31,35 +41,49 @@ def parse_args(argv):
                    help="release the centre of pressure (ankle strategy) instead of holding it")
     p.add_argument("--model", default="nominal", help="leg-mass variant: light, nominal, heavy")
     p.add_argument("--video", default=None, help="write an MP4 of the walk to this file")
+    p.add_argument("--video-size", type=int, nargs=2, default=list(VIDEO_SIZE), metavar=("W", "H"),
+                   help="video frame size, px (even, at most 1280x720)")
+    p.add_argument("--camera", default="track", help="scene camera: track (follows the robot) or overview")
     return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.video:
+        from testbed import render
+
+        render.configure_gl(probe=True)  # before anything imports mujoco
+    from controllers.walking import WalkConfig
     from models import load_variant
     from testbed.walk import WalkSpec, mean_velocity, run_walk, step_residuals
-    from controllers.walking import WalkConfig
 
-    args = parse_args(argv)
     check_dmax(args.dmax, allow_zero=True)
     if not (np.isfinite(args.seconds) and args.seconds > 0):
         raise UsageError(f"--seconds must be positive, got {args.seconds}")
+    scale = _variant_scale(args.model)
     walk = dataclasses.replace(WalkConfig(), hold_cop=not args.ankle)
     spec = WalkSpec(v_des=(args.vx, args.vy), seconds=args.seconds, dmax=args.dmax, walk=walk)
     rng = np.random.default_rng(np.random.SeedSequence(args.seed))
-    recorder, on_tick = None, None
+    video, video_error = None, None
     if args.video:
-        from testbed.scene import build_scene
-        from testbed.render import VideoRecorder
-        model = build_scene(leg_mass_scale=_variant_scale(args.model))
-        recorder = VideoRecorder(model)
-        on_tick = lambda data, controller: recorder.capture(data)  # noqa: E731
-    else:
-        model = load_variant(args.model)
-    result = run_walk(model, spec, rng, on_tick=on_tick)
+        try:
+            video = _Video(args, scale)
+        except Exception as err:  # noqa: BLE001 - RenderError, or a GL library failing its own way
+            video_error = err
+    model = video.model if video is not None else load_variant(args.model)
+    result = run_walk(model, spec, rng, on_tick=video.on_tick if video is not None else None)
+    if video is not None:
+        try:
+            video.save(args.video)
+        except Exception as err:  # noqa: BLE001 - ffmpeg, disk, GL: the numbers still count
+            video_error = err
+        finally:
+            video.close()
+    if video_error is not None:
+        print(f"warning: no video ({type(video_error).__name__}: {' '.join(str(video_error).split())[:300]})",
+              file=sys.stderr)
     res = step_residuals(result, walk.gait.hlip)
     rms = np.sqrt(np.mean(res**2, axis=0)) if len(res) else np.full(4, np.nan)
-    if recorder is not None:
-        recorder.save(args.video)
     report = {
         "fell": result.outcome == "fall",
         "outcome": result.outcome,
@@ -71,10 +95,43 @@ def main(argv=None) -> int:
         "rms_residual_c_xy": rms[:2].round(5).tolist(),
         "rms_residual_v_xy": rms[2:].round(5).tolist(),
         "qp_failures": result.qp_failures,
-        "real_time_factor": round(result.seconds_walked / result.wall_seconds, 2),
+        "real_time_factor": round(result.seconds_walked / max(result.wall_seconds, 1e-9), 2),
     }
+    if args.video:
+        report["video"] = None if video_error is not None else args.video
     print(json.dumps(report))
-    return 0
+    return EXIT_VIDEO if video_error is not None else 0
+
+
+class _Video:
+    """Scene model, recorder and footstep markers for ``--video`` (physics identical to the robot model)."""
+
+    N_LANDED = 5  # landed footsteps drawn besides the current stance foot and the planned one
+
+    def __init__(self, args, leg_mass_scale: float):
+        from testbed.render import VideoRecorder
+        from testbed.scene import build_scene
+
+        width, height = args.video_size
+        self.model = build_scene(leg_mass_scale=leg_mass_scale)
+        self.recorder = VideoRecorder(self.model, width, height, VIDEO_FPS, camera=args.camera)
+
+    def on_tick(self, data, controller) -> None:
+        from testbed.render import set_footstep_markers
+
+        steps = [e.landed_xy for e in controller.events[-self.N_LANDED:]]
+        if not steps:  # before the first impact: where the feet stand
+            steps = [controller.robot.foot_pose(data, s)[0][:2] for s in "lr"]
+        if controller.phase == "single" and getattr(controller, "target", None) is not None:
+            steps.append(controller.target[:2])  # the planned footstep of the swing in progress
+        set_footstep_markers(self.model, data, np.array(steps))
+        self.recorder.capture(data)
+
+    def save(self, path) -> None:
+        self.recorder.save(path)
+
+    def close(self) -> None:
+        self.recorder.close()
 
 
 def _variant_scale(name: str) -> float:
