@@ -55,6 +55,7 @@ class TrialConfig:
     alpha: float = 0.999  # DTCBF rate in (0, 1]
     steps: int = SCENARIO.steps  # horizon K, steps
     model: str = "nominal"  # leg-mass variant (models.MODEL_VARIANTS)
+    hold_cop: bool = True  # centre of pressure held at the sole centre; False: released (ankle strategy)
     audit_states: int = 1  # states per trial re-simulated under fresh pushes (assumption audit)
     audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
 
@@ -121,7 +122,8 @@ def walk_spec(config: TrialConfig):
     t_ssp = SCENARIO.t_ssp
     # Long enough for K impacts with late touchdowns; the walk stops at K impacts.
     seconds = 1.0 + 1.6 * t_ssp * (config.steps + 1)
-    return WalkSpec(v_des=SCENARIO.v_des, seconds=seconds, dmax=config.dmax, max_steps=config.steps)
+    spec = WalkSpec(v_des=SCENARIO.v_des, seconds=seconds, dmax=config.dmax, max_steps=config.steps)
+    return dataclasses.replace(spec, walk=dataclasses.replace(spec.walk, hold_cop=config.hold_cop))
 
 
 class ControllerFilter:
@@ -199,9 +201,9 @@ def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: flo
 
 
 @functools.lru_cache(maxsize=None)
-def nominal_first_position(model_name: str, alpha: float) -> tuple[float, float]:
+def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True) -> tuple[float, float]:
     """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
-    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0)
+    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0, hold_cop=hold_cop)
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(1)
     ev = walker.controller.events
@@ -284,7 +286,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         x_pred[k] = a_mat @ x[k] + b_mat @ u[k]
     h_hat = np.full(n, np.nan)  # h_hat_{k+1}
     if n >= 1:
-        p_first = np.array(nominal_first_position(config.model, config.alpha))
+        p_first = np.array(nominal_first_position(config.model, config.alpha, config.hold_cop))
         x_pred[0, hlip.P] = p_first
         h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
     if n >= 2:

@@ -1,0 +1,48 @@
+"""The transfer study end to end in its --quick setting: cells on disk, resume, CSV, figures, report."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(args):
+    return subprocess.run([sys.executable, "-m", "experiments.transfer", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_quick_study_writes_cells_csv_figures_and_report(tmp_path):
+    out = tmp_path / "transfer"
+    res = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out)])
+    assert res.returncode == 0, res.stderr[-3000:]
+    for variant in ("nominal", "ankle"):
+        for d in ("0.1", "0.3"):
+            for a in ("0.9", "0.999"):
+                cell = out / variant / f"dmax_{d}_alpha_{a}"
+                assert len((cell / "trials.jsonl").read_text().splitlines()) == 3
+                assert json.loads((cell / "trials.run.json").read_text())["config"]["trial"]["hold_cop"] == (
+                    variant == "nominal")
+    with open(out / "transfer.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 8 and {r["variant"] for r in rows} == {"nominal", "ankle"}
+    for r in rows:
+        assert int(r["trials"]) == 3 and int(r["K"]) == 10
+        assert int(r["falls"]) + int(r["unsafe"]) + int(r["safe"]) + int(r["diverged"]) <= 3
+        assert 0.0 <= float(r["bound_analytic"]) <= 1.0 and r["bound_holds"] in ("True", "False")
+        assert float(r["delta_analytic"]) > 0 and float(r["sigma_analytic"]) > 0
+    for name in ("heatmap.png", "failure_vs_k.png", "delta_sigma.png", "report.md"):
+        assert (out / name).stat().st_size > 0, name
+    report = (out / "report.md").read_text()
+    assert "**nominal**" in report and "**ankle**" in report and "fell" in report and "core-seconds" in report
+
+    # Rerun: every cell is complete, nothing is simulated again; the report is rebuilt from disk.
+    again = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out)])
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stderr.count("3/3 on disk") == 8
+    assert len((out / "nominal" / "dmax_0.1_alpha_0.9" / "trials.jsonl").read_text().splitlines()) == 3
