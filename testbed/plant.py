@@ -5,7 +5,8 @@ state to the controller, writes the returned torques to ``ctrl`` and finishes wi
 ``substeps > 1`` the torques are held for that many physics steps (the extra steps are plain
 ``mj_step``). The plant also applies the pushes (``xfrc_applied`` on the torso, zeroed when the push
 ends) and detects the outcomes that end a trial: a fall (pelvis too low or torso too tilted) and a
-divergence (MuJoCo's bad-acceleration warning, NaN or huge state). It keeps an audit of everything
+divergence (MuJoCo's bad-acceleration or bad-control warning, a non-finite controller output, NaN or
+huge state). It keeps an audit of everything
 applied from outside (push impulse, peak actuator force against the declared limits) so tests can check
 that the robot walked on its own.
 """
@@ -23,7 +24,7 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    substeps: int = 2  # physics steps per control tick (250 Hz control at the 2 ms timestep)
+    substeps: int = 3  # physics steps per control tick: 167 Hz control, exactly 55 ticks per 0.33 s step
     keyframe: str = "stand"
     min_pelvis_height: float = 0.35  # m: below this the robot has fallen
     max_tilt: float = 0.8  # rad: torso tilt from vertical beyond which the robot has fallen
@@ -74,6 +75,7 @@ class Plant:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.key)
         mujoco.mj_forward(self.model, self.data)
         self._badqacc = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        self._badctrl = self.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
         self.audit = Audit()
         self._push = None
         self._pushing = False
@@ -120,7 +122,12 @@ class Plant:
             self._apply_push()
             if i == 0:
                 mujoco.mj_step1(m, d)
-                d.ctrl[:] = controller(d)
+                tau = controller(d)
+                if not math.isfinite(float(np.sum(tau))):  # MuJoCo would silently zero a NaN ctrl
+                    self.outcome = "diverged"
+                    d.xfrc_applied[:] = 0.0
+                    return False
+                d.ctrl[:] = tau
                 mujoco.mj_step2(m, d)
             else:
                 mujoco.mj_step(m, d)
@@ -136,7 +143,8 @@ class Plant:
     def _check(self) -> str | None:
         d, cfg = self.data, self.config
         speed = float(np.dot(d.qvel, d.qvel))  # NaN-propagating, one call
-        if self._badqacc.number > 0 or not math.isfinite(speed) or speed > cfg.max_qvel**2:
+        bad = self._badqacc.number > 0 or self._badctrl.number > 0
+        if bad or not math.isfinite(speed) or speed > cfg.max_qvel**2:
             return "diverged"
         if d.xpos[self.root, 2] < cfg.min_pelvis_height:
             return "fall"

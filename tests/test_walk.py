@@ -21,12 +21,13 @@ import numpy as np
 import pytest
 
 from models import load_biped
-from testbed.plant import Plant
+from testbed.plant import Plant, PlantConfig
 from testbed.pushes import push_force
 from testbed.walk import WalkSpec, Walker, step_residuals
 
 PUSH_SEED = 7  # checked once: 4 s at dmax 0.1 walks 10 steps with 11 pushes, no fall
-PUSH_SPEC = WalkSpec(seconds=4.0, dmax=0.1)
+# The replay below records two physics steps per control tick, so it fixes the plant at two substeps.
+PUSH_SPEC = WalkSpec(seconds=4.0, dmax=0.1, plant=PlantConfig(substeps=2))
 
 
 class _Recorder:
@@ -177,18 +178,16 @@ def test_crazy_timestep_is_diverged_not_an_exception(timestep):
     assert not plant.data.xfrc_applied.any()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "testbed/plant.py bug: MuJoCo replaces a NaN ctrl by zero (mjWARN_BADCTRL) and the robot merely "
-    "collapses, so Plant reports 'fall'; fix: treat non-finite controller output (or a new BADCTRL "
-    "warning) as 'diverged' in Plant.step"))
 def test_nan_torques_are_diverged(model):
+    # MuJoCo would replace a NaN ctrl by zero (mjWARN_BADCTRL) and the robot would merely collapse; the
+    # plant reports the controller's non-finite output as a divergence at once.
     plant, _ = _run_plant(model, lambda d: np.full(model.nu, np.nan))
     assert plant.outcome == "diverged"
 
 
 def test_nan_torques_never_raise(model):
     plant, n = _run_plant(model, lambda d: np.full(model.nu, np.nan))
-    assert plant.outcome in ("fall", "diverged") and n < 300
+    assert plant.outcome == "diverged" and n == 0  # ended at the first tick
 
 
 @pytest.mark.slow
