@@ -235,7 +235,7 @@ def main(argv=None) -> int:
                              config=config)
     rows = summarize(records, grid)
     summary = write_summary(out, rows, {"label": label, **config, "seed": args.seed,
-                                        "trials_per_dmax": trials,
+                                        "trials_per_dmax": min((r["trials"] for r in rows), default=0),
                                         "wall_seconds": round(time.perf_counter() - wall, 1)})
     plot(out)
     for r in rows:
