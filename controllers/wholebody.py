@@ -182,7 +182,9 @@ class WholeBodyQP:
         self._p_flat = np.ravel_multi_index(self._p_idx, p_mask.shape)
         self._a_flat = np.ravel_multi_index(self._a_idx, a_mask.shape)
         # One Ruiz scaling pass instead of OSQP's default ten: each matrix update re-scales, and one
-        # pass is enough for these small, well-scaled problems (measured ~25% faster per tick).
+        # pass suffices for these small problems (~25% faster ticks). Unscaled (scaling=0) would make a
+        # restored snapshot repeat bit for bit (scaling depends on the update history) but fails to
+        # converge within max_iter on several ticks per step, so restored branches agree to ~1e-10.
         self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
                               polishing=False, warm_starting=True, adaptive_rho=True, scaling=1)
         self._solver = None
@@ -190,14 +192,17 @@ class WholeBodyQP:
         self.n = builder.n
 
     def warm_state(self):
-        """Copy of the primal/dual warm start (None before the first solve)."""
-        return None if self._last is None else (self._last[0].copy(), self._last[1].copy())
+        """The solver state a branch needs: last primal/dual solution and OSQP's adapted rho."""
+        if self._last is None:
+            return None
+        return self._last[0].copy(), self._last[1].copy(), self._solver._solver.get_settings().rho
 
     def set_warm_state(self, warm) -> None:
-        """Warm-start the next solve from a :meth:`warm_state` copy."""
+        """Return to a :meth:`warm_state` copy (the next solve starts where that one would have)."""
         if warm is not None and self._solver is not None:
-            self._solver.warm_start(x=warm[0], y=warm[1])
-            self._last = warm
+            x, y, rho = warm
+            self._solver._solver.update_rho(rho)
+            self._last = (x.copy(), y.copy())
 
     def solve(self, problem: QpProblem) -> tuple[np.ndarray, str, int]:
         """Solve one tick; returns ``(x, status, iterations)``; ``x`` is zeros if OSQP returned none."""
@@ -213,6 +218,8 @@ class WholeBodyQP:
             self._solver._solver.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
         # The extension's solve: the wrapper's result object and deprecation warning cost ~30 us a call.
         ext = self._solver._solver
+        if self._last is not None:  # explicit warm start: the iterate is a function of (x, y) alone,
+            ext.warm_start(x=self._last[0], y=self._last[1])  # so a restored branch repeats exactly
         ext.solve()
         x, info = ext.solution.x, ext.info
         self._last = (x.copy(), ext.solution.y.copy())
