@@ -249,8 +249,13 @@ class WalkingController:
         # Horizontally the measured state with the pendulum's own acceleration; the height held at z0.
         com_ref = np.array([[com[0], com[1], cfg.gait.hlip.z0], [com_vel[0], com_vel[1], 0.0],
                             [lam2 * (com[0] - stance[0]), lam2 * (com[1] - stance[1]), 0.0]])
+        # With the centre of pressure released (ankle strategy) the horizontal COM rows dominate: the
+        # ankle torque then makes the COM follow the HLIP about the sole centre, compensating the legs'
+        # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
+        # offset CoP drives a steady drift (-0.4 m/s measured with 30).
+        w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
         return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
-                                com_vel, com_ref, cfg.gains.w_com_xy,
+                                com_vel, com_ref, w_xy,
                                 (self.swing, self._swing_reference(data)), self.yaw)
 
     def _startup_reference(self, data) -> Reference:

@@ -34,7 +34,8 @@ class WbcGains:
     wn_swing: float = 25.0
     wn_posture: float = 8.0
     foot_drift_damping: float = 20.0  # 1/s, stance-foot velocity feedback in the no-slip rows
-    w_com_xy: float = 30.0
+    w_com_xy: float = 30.0  # centre of pressure held: the pendulum's acceleration is only a guide
+    w_com_xy_ankle: float = 3000.0  # centre of pressure free: the ankle makes the COM follow the LIP
     w_com_z: float = 100.0
     w_torso: float = 30.0
     w_swing: float = 300.0
