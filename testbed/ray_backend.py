@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import threading
 from pathlib import Path
 
 from testbed.runner import ClusterError, _encode, _encode_error
@@ -66,10 +68,17 @@ def session(address: str | None = None, workers: int | None = None):
     started = not ray.is_initialized()
     if started:
         kwargs = dict(runtime_env=_runtime_env(), logging_level="ERROR", log_to_driver=True)
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.getsignal(signal.SIGTERM) if main else None
         if address is None:
             ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, **kwargs)
         else:
             ray.init(address=address, **kwargs)
+        if main and previous is not None:
+            # ray.init turns SIGTERM into sys.exit; keep the caller's handler (the CLI's: SIGTERM is a
+            # Ctrl-C, so a scheduler's SIGTERM saves the finished trials and exits 130). Ray is shut down
+            # on the way out of this block either way.
+            signal.signal(signal.SIGTERM, previous)
     try:
         yield max(1, int(ray.cluster_resources().get("CPU", 1)))
     finally:

@@ -7,8 +7,10 @@ the one-line error without Ray runs everywhere.
 import functools
 import importlib.util
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +92,29 @@ def test_cli_biped_trials_equal_on_ray_and_local(tmp_path):
                 "reduced_failure_rate", "falls", "unsafe"):
         assert loc_res[key] == ray_res[key], key
     assert ray_res["backend"] == "ray" and loc_res["backend"] == "local"
+
+
+@needs_ray
+@pytest.mark.slow
+def test_sigterm_during_a_ray_run_saves_trials_and_resume_completes(tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "testbed.run", "--dmax", "0.1", "--trials", "6", "--steps", "4", "--seed", "2",
+            "--audit-states", "0", "--quiet", "--no-video", "--workers", "1", "--backend", "ray", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    trials = out / "trials.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (trials.exists() and read_trials(trials)):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)  # what a scheduler sends; Ray's own handler would sys.exit
+    _, err = proc.communicate(timeout=120)
+    saved = read_trials(trials)
+    assert proc.returncode == 130, err[-2000:]
+    assert "--resume" in err and 1 <= len(saved) < 6
+    res = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert sorted(read_trials(trials)) == list(range(6))
+    assert len(trials.read_text().splitlines()) == 6  # nothing lost, nothing twice
 
 
 def test_without_ray_the_backend_is_a_one_line_error(tmp_path):
