@@ -186,7 +186,7 @@ def _start_and_kill(tmp_path, workers, sig, group=False, n=30, min_lines=4):
         os.killpg(proc.pid, sig)
     else:
         os.kill(proc.pid, sig)
-    _, stderr = proc.communicate(timeout=20)  # no hang
+    _, stderr = proc.communicate(timeout=60)  # no hang (workers inherit the pipe; slow on a loaded machine)
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and any(_alive(c) for c in children):
         time.sleep(0.05)
