@@ -35,6 +35,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from testbed.runner import json_default
 
 VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
     "light": ("light", True),
@@ -147,7 +148,7 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     cfg = study.trial_config(variant, dmax, alpha)
     agg = aggregate(records, cfg, study.seed, level=LEVEL, reduced_trials=study.reduced_trials)
     res, curves = agg["results"], agg["curves"]
-    (folder / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    (folder / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     np.savez_compressed(folder / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
     n = res["trials"]
     fall_lo, fall_hi = clopper_pearson(res["falls"], n, LEVEL)
@@ -451,16 +452,6 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
     return path
 
 
-def _json(obj):
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj).__name__)
 
 
 # ---------------------------------------------------------------------------------------------------

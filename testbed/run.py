@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 from testbed import render
+from testbed.runner import json_default
 from testbed.validation import (UsageError, check_alpha, check_choice, check_dmax, check_out_dir, check_risk,
                                 check_steps, check_trials, check_workers, cli_main)
 
@@ -248,7 +249,7 @@ def main(argv=None) -> int:
     res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
                           f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}")
     np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
-    (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     ok = [r for r in records if "error" not in r]
     plots.summary_figure(res, curves, ok, out / "summary.png")
     plots.paths_figure(res, curves, ok, out / "paths.png")
@@ -256,9 +257,9 @@ def main(argv=None) -> int:
     code = 0
     if want_video:
         code = _videos(out, ok, args.video_failures, res)
-        (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+        (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     res["seconds_total"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(res, indent=2, default=_json) + "\n")
+    (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     print(table(res))
     print(f"  trials {t_trials:.0f} s ({where}), total {res['seconds_total']:.0f} s; files in {out}")
     print(f"  more trials (resumes this run): {res['more_trials']}")
@@ -292,16 +293,6 @@ def _videos(out: Path, records, failures: bool, res: dict) -> int:
     return 0
 
 
-def _json(obj):
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj).__name__)
 
 
 if __name__ == "__main__":

@@ -67,11 +67,14 @@ def metadata_path(out_path) -> Path:
     return out_path.with_name(out_path.stem + ".run.json")
 
 
-def _json_default(obj):
+def json_default(obj):
+    """``json.dumps(default=...)`` for numpy scalars and arrays and paths."""
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
         return obj.tolist()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
     raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
 
 
@@ -86,7 +89,7 @@ def _encode(index: int, result) -> bytes:
             raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
         if "trial" in result:
             raise ValueError("trial_fn's result must not contain the key 'trial'")
-        line = json.dumps({"trial": index, **result}, default=_json_default)
+        line = json.dumps({"trial": index, **result}, default=json_default)
     except (TypeError, ValueError) as exc:
         line = json.dumps({"trial": index, "error": _error_text(exc)})
     return (line + "\n").encode()
@@ -249,7 +252,7 @@ def run_trials(
         "format": _FORMAT,
         "seed": seed,
         "n_trials": n_trials,
-        "config": json.loads(json.dumps(config if config is not None else {}, default=_json_default)),
+        "config": json.loads(json.dumps(config if config is not None else {}, default=json_default)),
         "trial_fn": _describe(trial_fn),
     }
     if backend == "ray":
