@@ -233,7 +233,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
       same stream: the reduced-order model gets the very same pushes), the COM path and the audit samples.
     """
     from controllers import hlip
-    from testbed.pushes import PushConfig, hlip_image, sample_push
+    from testbed.pushes import hlip_image, sample_push
 
     K = config.steps
     walker = make_walker(config, seed_seq, on_tick, model)

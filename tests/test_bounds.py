@@ -4,7 +4,6 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from testbed import bounds
 from testbed.bounds import (

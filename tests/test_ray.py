@@ -4,7 +4,6 @@ Skipped only when Ray is not importable (install the extra: ``pip install -e '.[
 the one-line error without Ray runs everywhere.
 """
 
-import functools
 import importlib.util
 import json
 import signal

@@ -1,6 +1,5 @@
 """The whole-body QP against ground truth: MuJoCo's own dynamics, the full QP, and its constraints."""
 
-import dataclasses
 
 import mujoco
 import numpy as np
