@@ -24,7 +24,6 @@ from controllers._reduced_kernel import assemble
 from controllers.wholebody import _INF, Contact, QpProblem
 
 _FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
-_UNBOUNDED = None
 
 
 class ReducedQpBuilder:
@@ -44,7 +43,6 @@ class ReducedQpBuilder:
             raise ValueError("the reduced QP needs every non-floating-base dof actuated")
         self.nz = nv - 6
         self.n = self.nz
-        self._tau_rows = slice(_FOOT_ROWS, _FOOT_ROWS + len(act_dofs))
         self._acc_rows = slice(_FOOT_ROWS + len(act_dofs), _FOOT_ROWS + len(act_dofs) + self.nz)
         self.m = self._acc_rows.stop
         self.tau_lo, self.tau_hi = np.asarray(tau_lo, float), np.asarray(tau_hi, float)
@@ -56,7 +54,6 @@ class ReducedQpBuilder:
         self._c[8, 5], self._c[8, 2] = -1.0, mu_torsion
         self._c[9, 5], self._c[9, 2] = 1.0, mu_torsion
         self.P = np.zeros((self.n, self.n))
-        self._diag = np.diag_indices(self.n)
         self.q = np.zeros(self.n)
         self.A = np.zeros((self.m, self.n))
         self.l = np.zeros(self.m)

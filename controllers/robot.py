@@ -67,7 +67,6 @@ class RobotModel:
         self.nv = model.nv
         # Work buffers.
         self._mass = np.zeros((model.nv, model.nv))
-        self._jdot = np.zeros((6, model.nv))
 
     def _foot(self, side: str) -> FootIds:
         m, obj = self.model, mujoco.mjtObj
@@ -100,13 +99,6 @@ class RobotModel:
         out = np.zeros((6, self.nv)) if out is None else out
         mujoco.mj_jacSite(self.model, data, out[:3], out[3:], site)
         return out
-
-    def site_jacobian_dot_qd(self, data: mujoco.MjData, site: int) -> np.ndarray:
-        """(6,) ``Jdot qd`` of a site frame (its bias acceleration at qdd = 0)."""
-        jd = self._jdot
-        mujoco.mj_jacDot(self.model, data, jd[:3], jd[3:], data.site_xpos[site],
-                         self.model.site_bodyid[site])
-        return jd @ data.qvel
 
     def com_jacobian(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:
         """(3, nv) Jacobian of the whole-robot COM."""

@@ -62,16 +62,6 @@ def yaw_frame(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def orientation_error(rot: np.ndarray, rot_des: np.ndarray) -> np.ndarray:
-    """World-frame orientation error (3,) from ``rot`` to ``rot_des``: ``sin(angle) * axis``.
-
-    The vee of the skew part of ``E = rot_des rot^T``; equal to the rotation vector to first order and
-    smooth everywhere, which is what a PD on orientation needs.
-    """
-    e = rot_des @ rot.T
-    return 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
-
-
 class WholeBodyController:
     """Turns task references into torques through the whole-body QP (one OSQP problem per foot count).
 

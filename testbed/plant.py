@@ -38,7 +38,6 @@ class Audit:
     push_impulse: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # N s
     push_force_time: float = 0.0  # s during which a push force was non-zero
     max_ctrl_ratio: float = 0.0  # max |actuator_force| / limit over the trial (<= 1)
-    qpos_writes: int = 0  # writes of qpos/qvel after reset (the plant never does any)
 
 
 class Plant:

@@ -106,7 +106,6 @@ def test_replay_with_plain_mj_step_is_bitwise(model, pushed):
         mujoco.mj_step(model, data)
     assert np.array_equal(data.qpos, walker.plant.data.qpos)
     assert np.array_equal(data.qvel, walker.plant.data.qvel)
-    assert walker.plant.audit.qpos_writes == 0
 
 
 def test_ctrl_is_held_across_substeps(pushed):
