@@ -9,6 +9,16 @@ Each control tick of a step the planner
      and ``width_max`` on the swing foot's side, so the legs never cross);
   4. returns the footstep in the global frame, with the predicted 6-D HLIP state ``[p, c, v]`` that the
      DTCBF filter needs.
+
+Step-timing adaptation (``adapt_timing``): the step time is the one lever the fixed-timing HLIP lacks. A
+lateral push toward the stance foot needs a cross-over step, which the width limit forbids; with the
+timing fixed the next steps saturate and the COM runs away (the reduced LIP with these limits already
+fails 8% of 30 s walks at dmax = 0.2, the full body 40%). So while the footstep for the planned duration
+is clipped by the limits, :meth:`StepPlanner.adapt_duration` shortens the remaining step time (down to
+``t_min``): for each candidate it predicts the clipped footstep, the next (nominal-time, clipped)
+step, and scores the pre-impact state two steps ahead against the orbit (``c`` and ``v / lam``, in the
+heading frame). Unsaturated steps keep the nominal ``T_SSP``, so the undisturbed gait and small pushes
+are the paper's fixed-timing HLIP; only the rescue steps leave it (their step-to-step residual shows it).
 """
 
 from __future__ import annotations
@@ -32,6 +42,10 @@ class GaitConfig:
     step_max: float = 0.35  # largest sagittal step (either direction), m
     pole_sagittal: float = 0.3  # closed-loop eigenvalue of the sagittal stepping law (0: deadbeat)
     pole_lateral: float = 0.0  # closed-loop eigenvalue of the lateral stepping law
+    adapt_timing: bool = True  # re-choose the step time while the footstep saturates (see module doc)
+    t_min: float = 0.20  # shortest adapted single-support duration, s
+    min_remaining: float = 0.10  # an adapted step leaves the swing foot at least this long, s
+    timing_candidates: int = 9  # candidate durations per adaptation
 
 
 def heading_rotation(yaw: float) -> np.ndarray:
@@ -92,6 +106,62 @@ class StepPlanner:
         else:
             u[1] = np.clip(u[1], -cfg.width_max, -cfg.width_min)
         return u
+
+    def _clip_rows(self, u: np.ndarray, swing_side: str) -> np.ndarray:
+        """:meth:`clip` for an (n, 2) array of heading-frame steps."""
+        cfg = self.config
+        u = u.copy()
+        np.clip(u[:, 0], -cfg.step_max, cfg.step_max, out=u[:, 0])
+        lo, hi = (cfg.width_min, cfg.width_max) if swing_side == "l" else (-cfg.width_max, -cfg.width_min)
+        np.clip(u[:, 1], lo, hi, out=u[:, 1])
+        return u
+
+    def _policy_rows(self, c: np.ndarray, v: np.ndarray, x_des: np.ndarray, u_des: np.ndarray,
+                     swing_side: str) -> np.ndarray:
+        """Clipped stepping law for (n, 2) heading-frame pre-impact states."""
+        u = u_des + (c - x_des[:, 0]) * self.gains[:, 0] + (v - x_des[:, 1]) * self.gains[:, 1]
+        return self._clip_rows(u, swing_side)
+
+    def adapt_duration(self, com_xy, com_vel_xy, stance_xy, t_in: float, duration: float,
+                       swing_side: str, v_des_global, yaw: float = 0.0) -> float:
+        """Planned single-support duration after timing adaptation (``duration`` if the step is not clipped).
+
+        Args:
+          com_xy, com_vel_xy, stance_xy: as in :meth:`plan` (global frame).
+          t_in: time since lift-off, s.
+          duration: currently planned duration of this step, s.
+          swing_side: the foot that will land.
+          v_des_global: desired velocity (2,), m/s.
+          yaw: heading, rad.
+        """
+        cfg, lam = self.config, self.config.hlip.lam
+        rot = heading_rotation(yaw)
+        c0 = rot.T @ (np.asarray(com_xy, dtype=float) - np.asarray(stance_xy, dtype=float))
+        v0 = rot.T @ np.asarray(com_vel_xy, dtype=float)
+        v_h = rot.T @ np.asarray(v_des_global, dtype=float)
+        x_des, u_des = self.desired(v_h, swing_side)
+        other = "r" if swing_side == "l" else "l"
+        x_des2, u_des2 = self.desired(v_h, other)
+        lo = max(cfg.t_min - t_in, cfg.min_remaining)
+        rem = max(duration - t_in, 0.0)
+        if rem <= lo:  # too late to adapt
+            return duration
+        # Only shorter: a step is never lengthened, so the planned duration only falls within a step (the
+        # reduced LIP gains nothing from longer steps: 0.1% vs 0.1% runaways at dmax 0.25 with or without).
+        remaining = np.append(rem, np.linspace(lo, rem, cfg.timing_candidates, endpoint=False))
+        ch, sh = np.cosh(lam * remaining)[:, None], np.sinh(lam * remaining)[:, None]
+        c1, v1 = ch * c0 + sh / lam * v0, lam * sh * c0 + ch * v0  # pre-impact, per candidate
+        u1 = self._policy_rows(c1, v1, x_des, u_des, swing_side)
+        raw = u_des + (c1[0] - x_des[:, 0]) * self.gains[:, 0] + (v1[0] - x_des[:, 1]) * self.gains[:, 1]
+        if np.allclose(u1[0], raw, rtol=0.0, atol=1e-9):
+            return duration  # the current plan is not clipped: keep it
+        a, b = self.A, self.B[:, 0]  # one nominal-time step: x+ = A x + B u (includes the DSP)
+        c2, v2 = a[0, 0] * c1 + a[0, 1] * v1 + b[0] * u1, a[1, 0] * c1 + a[1, 1] * v1 + b[1] * u1
+        u2 = self._policy_rows(c2, v2, x_des2, u_des2, other)
+        c3, v3 = a[0, 0] * c2 + a[0, 1] * v2 + b[0] * u2, a[1, 0] * c2 + a[1, 1] * v2 + b[1] * u2
+        cost = ((c3 - x_des[:, 0])**2 + ((v3 - x_des[:, 1]) / lam)**2).sum(axis=1)
+        best = int(np.argmin(cost))  # ties keep the current plan (index 0)
+        return float(t_in + remaining[best])
 
     def plan(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float, swing_side: str,
              v_des_global, yaw: float = 0.0) -> StepPlan:

@@ -6,9 +6,12 @@ HLIP orbit's post-impact velocity, then alternates single-support steps of plann
 
 * every tick the stepping planner predicts the pre-impact state and proposes a footstep, which passes
   through the optional footstep filter (the DTCBF), until the footstep is frozen late in the swing;
+* while the footstep saturates at its limits the planner may re-time the step (``GaitConfig.adapt_timing``,
+  see :mod:`controllers.stepping`); the swing phase is then re-scaled so the swing path stays continuous
+  and reaches the footstep at the new time;
 * the swing foot follows a smooth path to that footstep; touchdown is detected by contact (early contact
-  after half the swing is accepted; a late foot keeps descending slowly), and at touchdown the stance
-  switches and a :class:`StepEvent` records the step-to-step data;
+  after half the swing is accepted; a late foot keeps descending at ``late_speed``), and at touchdown the
+  stance switches and a :class:`StepEvent` records the step-to-step data;
 * the whole-body QP tracks COM height, torso orientation, the swing foot and a posture, with the stance
   foot fixed, its centre of pressure held at the sole centre (``hold_cop``) so the robot behaves like the
   HLIP's point foot, friction cones and torque limits.
@@ -42,6 +45,7 @@ class WalkConfig:
     velocity_integral_limit: float = 0.05  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
+    late_speed: float = 0.4  # descent speed of a swing foot that has not touched down by the plan, m/s
     replan_every: int = 5  # control ticks between footstep re-plans (the filter runs with the plan)
     gains: WbcGains = WbcGains()
 
@@ -61,6 +65,7 @@ class StepEvent(NamedTuple):
     filter_slack: float
     x_pre_planned: np.ndarray  # (6,) pre-impact state predicted when the footstep froze
     step_duration: float  # s
+    planned_duration: float  # s, the step time the planner held at touchdown (T_SSP unless adapted)
 
 
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
@@ -153,6 +158,22 @@ class WalkingController:
         self.u_cmd = None
         self.filter_active, self.filter_slack = False, 0.0
         self.x_pre_planned = np.zeros(6)
+        self.duration = self.config.gait.hlip.t_ssp  # planned single-support time (timing adaptation)
+        self._phase_anchor = (0.0, 0.0)  # (time in step, swing phase) where the duration last changed
+
+    def swing_phase(self, t_in: float) -> float:
+        """Swing phase ``s`` (0 at lift-off, 1 at the planned touchdown; above 1 when late).
+
+        Piecewise linear in time: a change of the planned duration keeps ``s`` continuous (the swing
+        path does not jump) and makes it reach 1 at the new touchdown time.
+        """
+        t_a, s_a = self._phase_anchor
+        return s_a + (1.0 - s_a) * (t_in - t_a) / (self.duration - t_a)
+
+    def _set_duration(self, t_in: float, duration: float) -> None:
+        if duration != self.duration:
+            self._phase_anchor = (t_in, min(self.swing_phase(t_in), 1.0))
+            self.duration = duration
 
     def __call__(self, data: mujoco.MjData) -> np.ndarray:
         if not self._started:
@@ -185,13 +206,16 @@ class WalkingController:
 
     def _update_footstep(self, data, com, com_vel) -> None:
         cfg = self.config
-        t_ssp = cfg.gait.hlip.t_ssp
         t_in = data.time - self.t_step
         if self.frozen:
             return
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2]
-        plan = self.planner.plan(com[:2], com_vel[:2], stance_xy, t_ssp - t_in, self.swing,
-                                 self.v_cmd + self.v_int, self.yaw)
+        v_goal = self.v_cmd + self.v_int
+        if cfg.gait.adapt_timing:
+            self._set_duration(t_in, self.planner.adapt_duration(com[:2], com_vel[:2], stance_xy, t_in,
+                                                                 self.duration, self.swing, v_goal, self.yaw))
+        plan = self.planner.plan(com[:2], com_vel[:2], stance_xy, self.duration - t_in, self.swing,
+                                 v_goal, self.yaw)
         u = plan.u_nom
         active, slack = False, 0.0
         if self.footstep_filter is not None:
@@ -200,12 +224,11 @@ class WalkingController:
         self.filter_active, self.filter_slack = bool(active), float(slack)
         self.x_pre_planned = plan.x_pre
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
-        if t_in >= cfg.freeze_phase * t_ssp:
+        if t_in >= cfg.freeze_phase * self.duration:
             self.frozen = True
 
     def _touchdown(self, data) -> bool:
-        t_in = data.time - self.t_step
-        early_ok = t_in >= self.config.touchdown_phase * self.config.gait.hlip.t_ssp
+        early_ok = self.swing_phase(data.time - self.t_step) >= self.config.touchdown_phase
         return early_ok and self.robot.in_contact(data, self.swing)
 
     def _impact(self, data, com, com_vel) -> None:
@@ -215,7 +238,7 @@ class WalkingController:
         self.events.append(StepEvent(len(self.events), data.time, self.stance, x_pre, stance_xy,
                                      landed_xy, self.u_nom.copy(), self.u_cmd.copy(), self.filter_active,
                                      self.filter_slack, self.x_pre_planned.copy(),
-                                     data.time - self.t_step))
+                                     data.time - self.t_step, self.duration))
         self._integrate_velocity_error(data.time, com[:2])
         self.stance = self.swing
         self._begin_step(data)
@@ -254,9 +277,11 @@ class WalkingController:
         # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
         # offset CoP drives a steady drift (-0.4 m/s measured with 30).
         w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
+        rescue = self.duration != cfg.gait.hlip.t_ssp  # a re-timed step: hold the height first
+        w_z = cfg.gains.w_com_z_rescue if rescue else cfg.gains.w_com_z
         return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
                                 com_vel, com_ref, w_xy,
-                                (self.swing, self._swing_reference(data)), self.yaw)
+                                (self.swing, self._swing_reference(data)), self.yaw, w_z)
 
     def _startup_reference(self, data) -> Reference:
         """COM path of the initial double support: from the stand pose to the feet's midpoint at
@@ -275,12 +300,14 @@ class WalkingController:
 
     def _swing_reference(self, data) -> Reference:
         cfg = self.config
-        t_ssp = cfg.gait.hlip.t_ssp
         t_in = data.time - self.t_step
-        ref = swing_reference(self.swing_start, self.target, t_in, t_ssp, cfg.swing_height,
-                              cfg.touchdown_speed)
-        if t_in <= t_ssp:
+        t_a, s_a = self._phase_anchor
+        virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
+        ref = swing_reference(self.swing_start, self.target, self.swing_phase(t_in) * virtual, virtual,
+                              cfg.swing_height, cfg.touchdown_speed)
+        if t_in <= self.duration:
             return Reference(*ref)
-        # Late: keep descending at the touchdown speed until contact.
-        late = np.array([0.0, 0.0, cfg.touchdown_speed])
-        return Reference(ref.pos - late * (t_in - t_ssp), -late, np.zeros(3))
+        # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands late
+        # loses the time it was shortened for; 3 vs 4 falls of 100 at dmax 0.2 against 0.15 m/s).
+        late = np.array([0.0, 0.0, cfg.late_speed])
+        return Reference(ref.pos - late * (t_in - self.duration), -late, np.zeros(3))

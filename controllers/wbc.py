@@ -27,7 +27,17 @@ from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
 
 @dataclasses.dataclass(frozen=True)
 class WbcGains:
-    """Task natural frequencies (rad/s, critically damped) and weights."""
+    """Task natural frequencies (rad/s, critically damped) and weights.
+
+    ``w_com_z_rescue`` (used in re-timed rescue steps) sits above ``w_swing``: in those fast steps the
+    swing foot lags its path by 5-9 cm, and with the height weight below the swing weight (100 vs 300)
+    the QP bought swing tracking by straightening the stance knee, lifting the COM from 0.62 to 0.78 m
+    within two steps; the pendulum then no longer followed the LIP (0.3 m/s lateral residual in one
+    step) and the robot fell where the reduced LIP under the same pushes recovered (1/50 falls at dmax
+    0.25 with 1000 everywhere against 7/50 with 100). Normal steps keep 100: 1000 there costs sagittal
+    fidelity in forward walking (RMS c 0.85 -> 1.15 cm at 0.3 m/s) and the ankle mode's velocity
+    tracking (-0.043 m/s error).
+    """
 
     wn_com: float = 12.0
     wn_torso: float = 20.0
@@ -37,6 +47,7 @@ class WbcGains:
     w_com_xy: float = 30.0  # centre of pressure held: the pendulum's acceleration is only a guide
     w_com_xy_ankle: float = 3000.0  # centre of pressure free: the ankle makes the COM follow the LIP
     w_com_z: float = 100.0
+    w_com_z_rescue: float = 1000.0  # in re-timed steps: above the swing task (see the class note)
     w_torso: float = 30.0
     w_swing: float = 300.0
     w_posture: float = 0.001
@@ -114,7 +125,8 @@ class WholeBodyController:
 
     def torques(self, data: mujoco.MjData, stance: list[str], hold_cop: bool, com_jac: np.ndarray,
                 com_bias: np.ndarray, com: np.ndarray, com_vel: np.ndarray, com_ref: Reference | None,
-                com_xy_weight: float, swing: tuple[str, Reference] | None, yaw: float) -> np.ndarray:
+                com_xy_weight: float, swing: tuple[str, Reference] | None, yaw: float,
+                com_z_weight: float | None = None) -> np.ndarray:
         """Torques (nu,) for one tick.
 
         Args:
@@ -127,6 +139,7 @@ class WholeBodyController:
             passes the measured horizontal state with the LIP's acceleration: only the height is
             tracked).
           com_xy_weight: weight of the horizontal COM rows.
+          com_z_weight: weight of the COM height row (None: ``gains.w_com_z``).
           swing: ``(side, reference)`` of the swing foot, or None in double support.
           yaw: heading, rad.
         """
@@ -143,6 +156,7 @@ class WholeBodyController:
         else:
             swing_pos, swing_rot, ref_swing = self._zero3, self._eye3.reshape(-1), self._zero33
         self._com_gains[2] = com_xy_weight
+        self._com_gains[3] = g.w_com_z if com_z_weight is None else com_z_weight
         if yaw != self._yaw:
             self._yaw, self._rot_des = yaw, yaw_frame(yaw)
         fill_tasks(qvel, com_jac, com, com_vel, np.asarray(com_ref), com_bias, self._com_gains,

@@ -95,6 +95,11 @@ class Plant:
         mujoco.mj_forward(self.model, self.data)
         self._push, self._pushing, self.audit, self.outcome = copy.deepcopy(rest)
 
+    @property
+    def push_end(self) -> float:
+        """End time of the scheduled push (``-inf`` if none), s."""
+        return self._push[1] if self._push is not None else -np.inf
+
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
         self._push = (float(start), float(start + duration), np.asarray(force, dtype=float))

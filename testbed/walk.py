@@ -92,8 +92,11 @@ class Walker:
             step_now = len(controller.events) if controller.phase == "single" else -1
             if step_now > self._step_seen and self.spec.dmax > 0:
                 push = sample_push(self.rng, self.push_config)
-                plant.schedule_push(controller.t_step + push.start, push.duration,
-                                    push_force(push, controller.robot.mass))
+                # A step cut short by timing adaptation may end before its push is over: that push
+                # still completes, and this step's push waits for it (recorded at its actual start).
+                start = max(controller.t_step + push.start, plant.push_end)
+                push = push._replace(start=start - controller.t_step)
+                plant.schedule_push(start, push.duration, push_force(push, controller.robot.mass))
                 self.pushes.append(push)
                 self._step_seen = step_now
             plant.step(controller)

@@ -234,3 +234,36 @@ def test_snapshot_restore_repeats_to_solver_precision(model):
     # to ~1e-10 rather than bit for bit (scaling=0 would be bitwise but fails to converge on some ticks).
     (q1, _, _), (q2, _, _) = _branch(model, 0.1)
     np.testing.assert_allclose(q1, q2, rtol=0, atol=1e-8)
+
+
+def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
+    """Timing adaptation changes the planned duration mid-swing: the swing phase (hence the swing path)
+    stays continuous, reaches 1 at the new touchdown time, and the reference velocity scales with it."""
+    from controllers.walking import WalkingController
+
+    ctrl = WalkingController(model)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    mujoco.mj_forward(model, data)
+    ctrl(data)  # builds the whole-body controller
+    ctrl._begin_step(data)
+    ctrl.target = ctrl.swing_start + np.array([0.05, -0.2, 0.0])
+    t_ssp = ctrl.config.gait.hlip.t_ssp
+    assert ctrl.swing_phase(0.1) == pytest.approx(0.1 / t_ssp)
+
+    def ref_at(t_in):
+        data.time = ctrl.t_step + t_in
+        return ctrl._swing_reference(data)
+
+    before = ref_at(0.1)
+    ctrl._set_duration(0.1, 0.2)
+    after = ref_at(0.1)
+    assert ctrl.swing_phase(0.1) == pytest.approx(0.1 / t_ssp)
+    assert ctrl.swing_phase(0.2) == pytest.approx(1.0)
+    # Horizontal path continuous; the height moves by the touchdown-speed term's rescaling (< 2 mm).
+    np.testing.assert_allclose(after.pos[:2], before.pos[:2], atol=1e-12)
+    assert abs(after.pos[2] - before.pos[2]) < 2e-3
+    # The remaining path is covered faster: horizontal velocity scales by the phase-rate ratio.
+    rate = (1.0 - 0.1 / t_ssp) / (0.2 - 0.1) * t_ssp
+    np.testing.assert_allclose(after.vel[:2], rate * before.vel[:2], rtol=1e-9)
+    np.testing.assert_allclose(ref_at(0.2).pos[:2], ctrl.target[:2], atol=1e-12)

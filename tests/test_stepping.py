@@ -1,0 +1,138 @@
+"""HLIP stepping planner: the stepping law, its limits, and step-timing adaptation (against the exact LIP)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from controllers import hlip
+from controllers.stepping import GaitConfig, StepPlanner
+
+CFG = GaitConfig()
+LAM = CFG.hlip.lam
+T = CFG.hlip.t_ssp
+
+
+def _orbit_state(planner, swing):
+    """A mid-step COM state (relative to the stance foot) that lands exactly on the orbit."""
+    x_des, _ = planner.desired(np.zeros(2), swing)
+    back = hlip.lip_flow(LAM, -0.5 * T)
+    return back @ x_des[0], back @ x_des[1]  # ([c, v] sagittal, [c, v] lateral) at t = T/2
+
+
+def _lookahead_cost(planner, c0, v0, remaining, swing):
+    """Pre-impact error two steps ahead, integrated with solve_ivp (independent of the planner's maps)."""
+    other = "r" if swing == "l" else "l"
+
+    def flow(c, v, t):
+        sol = solve_ivp(lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c, v], rtol=1e-11, atol=1e-12)
+        return sol.y[0, -1], sol.y[1, -1]
+
+    state = [flow(c0[i], v0[i], remaining) for i in range(2)]
+    for side in (swing, other):
+        x_des, u_des = planner.desired(np.zeros(2), side)
+        c = np.array([s[0] for s in state])
+        v = np.array([s[1] for s in state])
+        u = u_des + (c - x_des[:, 0]) * planner.gains[:, 0] + (v - x_des[:, 1]) * planner.gains[:, 1]
+        u = planner.clip(u, side)
+        state = [flow(c[i] - u[i], v[i], T) for i in range(2)]
+    x_des, _ = planner.desired(np.zeros(2), swing)
+    c = np.array([s[0] for s in state])
+    v = np.array([s[1] for s in state])
+    return float(((c - x_des[:, 0])**2 + ((v - x_des[:, 1]) / LAM)**2).sum())
+
+
+def test_on_orbit_plan_is_the_orbit_step_and_keeps_the_nominal_time():
+    planner = StepPlanner(CFG)
+    for swing in "lr":
+        sag, lat = _orbit_state(planner, swing)
+        c0, v0 = np.array([sag[0], lat[0]]), np.array([sag[1], lat[1]])
+        plan = planner.plan(c0, v0, np.zeros(2), 0.5 * T, swing, np.zeros(2))
+        np.testing.assert_allclose(plan.u_heading, planner.desired(np.zeros(2), swing)[1], atol=1e-9)
+        assert planner.adapt_duration(c0, v0, np.zeros(2), 0.5 * T, T, swing, np.zeros(2)) == T
+
+
+def test_clipped_step_is_retimed_within_bounds_and_lowers_the_exact_lookahead_cost():
+    planner = StepPlanner(CFG)
+    # Left foot in stance (the right foot swings), COM right above it moving left: the right foot would
+    # have to cross over, the width limit clips it.
+    c0, v0, t_in = np.array([0.0, 0.0]), np.array([0.0, 0.45]), 0.1
+    plan = planner.plan(c0, v0, np.zeros(2), T - t_in, "r", np.zeros(2))
+    assert plan.u_heading[1] == pytest.approx(-CFG.width_min)  # saturated
+    new = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2))
+    assert CFG.t_min - 1e-12 <= new < T
+    assert new - t_in >= CFG.min_remaining - 1e-12
+    before = _lookahead_cost(planner, c0, v0, T - t_in, "r")
+    after = _lookahead_cost(planner, c0, v0, new - t_in, "r")
+    assert after < 0.5 * before
+
+
+def test_adaptation_off_is_the_fixed_timing_planner():
+    planner = StepPlanner(dataclasses.replace(CFG, adapt_timing=False))
+    assert planner.config.adapt_timing is False  # the controller then never calls adapt_duration
+
+
+def _simulate_lip(planner, pushes, steps, adapt, dt=1.0 / 167.0, freeze=0.85):
+    """Exact point-foot LIP walking in place under ``planner``; ``pushes[k] = (t0, dv (2,))`` is a velocity
+    jump during step k. Returns the pre-impact lateral |c| per step."""
+    swing = "r"
+    x_des, _ = planner.desired(np.zeros(2), swing)
+    back = hlip.lip_flow(LAM, -T)
+    c = np.array([(back @ x_des[i])[0] for i in range(2)])
+    v = np.array([(back @ x_des[i])[1] for i in range(2)])
+    out = []
+    for k in range(steps):
+        duration, t, u, pushed = T, 0.0, None, False
+        t0, dv = pushes.get(k, (np.inf, np.zeros(2)))
+        while True:
+            if not pushed and t >= t0:
+                v, pushed = v + dv, True
+            if u is None or t < freeze * duration:
+                if adapt:
+                    duration = planner.adapt_duration(c, v, np.zeros(2), t, duration, swing, np.zeros(2))
+                u = planner.plan(c, v, np.zeros(2), duration - t, swing, np.zeros(2)).u_heading
+            h = min(dt, duration - t)
+            e = hlip.lip_flow(LAM, h)
+            c, v = e[0, 0] * c + e[0, 1] * v, e[1, 0] * c + e[1, 1] * v
+            t += h
+            if t >= duration - 1e-12:
+                break
+        out.append(abs(c[1]))
+        c = c - u
+        swing = "l" if swing == "r" else "r"
+    return np.array(out)
+
+
+def test_timing_adaptation_rescues_the_lip_from_pushes_toward_the_stance_foot():
+    """Two lateral pushes toward the stance side (the full-body failure mode): with the fixed step time
+    the clipped steps let the LIP run away; with timing adaptation it returns to its orbit."""
+    planner = StepPlanner(CFG)
+    # Lateral parts of a push sequence that made the fixed-timing LIP fall in a random 30 s walk at dmax 0.2.
+    seq = [(0.28, -0.13), (0.09, -0.17), (0.23, 0.13), (0.24, 0.02), (0.03, -0.08)]
+    pushes = {2 + i: (t0, np.array([0.0, dv])) for i, (t0, dv) in enumerate(seq)}
+    fixed = _simulate_lip(planner, pushes, 12, adapt=False)
+    adapted = _simulate_lip(planner, pushes, 12, adapt=True)
+    assert fixed.max() > 0.4  # diverged: the COM is far outside any reachable footstep
+    orbit = abs(planner.desired(np.zeros(2), "r")[0][1, 0])
+    np.testing.assert_allclose(adapted[-3:], orbit, atol=0.01)
+    assert adapted.max() < 0.3
+
+
+@settings(max_examples=200, deadline=None)
+@given(cy=st.floats(-0.3, 0.3), cx=st.floats(-0.2, 0.2), vx=st.floats(-1.0, 1.0), vy=st.floats(-1.5, 1.5),
+       t_in=st.floats(0.0, 0.3), duration=st.floats(0.2, 0.33), swing=st.sampled_from("lr"),
+       yaw=st.floats(-np.pi, np.pi))
+def test_adapted_duration_only_shortens_respects_its_bounds_and_the_heading(cy, cx, vx, vy, t_in, duration, swing, yaw):
+    planner = StepPlanner(CFG)
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    new = planner.adapt_duration(rot @ [cx, cy], rot @ [vx, vy], np.zeros(2), t_in, duration, swing,
+                                 np.zeros(2), yaw)
+    assert new <= duration + 1e-12
+    # The heading frame: the same state rotated with the heading gives the same step time.
+    assert new == pytest.approx(planner.adapt_duration(np.array([cx, cy]), np.array([vx, vy]), np.zeros(2),
+                                                       t_in, duration, swing, np.zeros(2), 0.0), abs=1e-9)
+    if new < duration:
+        assert new >= CFG.t_min - 1e-9 and new - t_in >= CFG.min_remaining - 1e-9
