@@ -46,7 +46,7 @@ DMAX_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # m/s
 QUICK = dict(trials=4, seconds=5.0, dmax=(0.1, 0.3))  # --quick
 TARGET_RATE = 0.10  # fall rate whose dmax is reported
 COLUMNS = ("dmax", "trials", "falls", "diverged", "fall_rate", "ci_low", "ci_high", "failure_rate",
-           "mean_steps_before_fall", "mean_steps", "errors")
+           "mean_steps_before_fall", "mean_steps", "retimed_fraction", "errors")
 
 _MODELS: dict = {}  # per-process cache of compiled models
 
@@ -68,6 +68,7 @@ def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: t
     result = run_walk(_MODELS[model_name], spec, np.random.default_rng(seed_seq))
     return {"dmax": dmax, "outcome": result.outcome, "steps": len(result.events),
             "seconds_walked": round(result.seconds_walked, 4), "qp_failures": result.qp_failures,
+            "retimed_steps": sum(e.planned_duration < walk.gait.hlip.t_ssp - 1e-9 for e in result.events),
             "max_ctrl_ratio": round(float(result.audit.max_ctrl_ratio), 6),
             "wall_seconds": round(result.wall_seconds, 3)}
 
@@ -91,7 +92,11 @@ def summarize(records: list[dict], grid) -> list[dict]:
             "fall_rate": len(falls) / n, "ci_low": float(low), "ci_high": float(high),
             "failure_rate": (len(falls) + diverged) / n,
             "mean_steps_before_fall": float(np.mean([r["steps"] for r in falls])) if falls else float("nan"),
-            "mean_steps": float(np.mean([r["steps"] for r in cell])), "errors": errors,
+            "mean_steps": float(np.mean([r["steps"] for r in cell])),
+            # share of steps that timing adaptation shortened (nan for records from before it existed)
+            "retimed_fraction": (sum(r["retimed_steps"] for r in cell) / max(sum(r["steps"] for r in cell), 1)
+                                 if all("retimed_steps" in r for r in cell) else float("nan")),
+            "errors": errors,
         })
     return rows
 

@@ -37,6 +37,12 @@ VILLE_NOTE = ("Ville's bound (Thm. 1) does not apply: it needs h <= B, and h = |
               "unbounded above")
 
 
+def _retimed_fraction(records: list[dict]) -> float:
+    """Share of the full body's steps that timing adaptation shortened (nan if no record has steps)."""
+    flags = [np.asarray(r["retimed"], dtype=bool) for r in records if "retimed" in r]
+    flags = [f for f in flags if f.size]
+    return float(np.mean(np.concatenate(flags))) if flags else math.nan
+
 def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
     """``E[g]``, ``E[g^2]`` and ``max g`` of the position gain ``g(t0) = |d_p| / |dv|`` of a push.
 
@@ -202,6 +208,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
         "filter_active_fraction": float(np.mean(np.concatenate([r["filter_active"][1:] for r in ok])))
         if any(len(r["filter_active"]) > 1 for r in ok) else 0.0,
         "filter_slack_max": float(max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)),
+        "retimed_fraction": _retimed_fraction(ok),
     })
     out["bound_holds"] = bool(lo[K] <= b_est[K])
     out["bound_holds_analytic"] = bool(lo[K] <= b_an[K])

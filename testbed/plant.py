@@ -133,11 +133,12 @@ class Plant:
                     return False
                 d.ctrl[:] = tau
                 mujoco.mj_step2(m, d)
+                # Torque motors: actuator_force is the clipped ctrl, constant over the tick's substeps.
+                ratio = float(np.max(np.abs(d.actuator_force) * self._inv_ctrl_limit))
+                if ratio > self.audit.max_ctrl_ratio:
+                    self.audit.max_ctrl_ratio = ratio
             else:
                 mujoco.mj_step(m, d)
-            ratio = float(np.max(np.abs(d.actuator_force) * self._inv_ctrl_limit))
-            if ratio > self.audit.max_ctrl_ratio:
-                self.audit.max_ctrl_ratio = ratio
             self.outcome = self._check()
             if self.outcome is not None:
                 d.xfrc_applied[:] = 0.0

@@ -160,6 +160,7 @@ def table(res: dict) -> str:
         ("  counting falls as failures", f"{_fmt(res['failure_rate_falls_as_failures'])}  "
                                          f"[{_fmt(res['failure_ci_falls_as_failures'][0])}, {_fmt(res['failure_ci_falls_as_failures'][1])}]"),
         ("residual steps", str(res["steps_recorded"])),
+        ("  re-timed (footstep saturated, T_SSP not kept)", f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps"),
         (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_fmt(res.get('bias_lower', math.nan))} m"),
         ("  c of the general condition", f"{_fmt(res['c'])} m"),
         (f"delta: max seen, {lvl} upper bound", f"{_fmt(res['delta_hat'])} m, {_fmt(res.get('delta_upper', math.nan))} m"
