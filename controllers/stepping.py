@@ -48,6 +48,9 @@ class GaitConfig:
     timing_candidates: int = 9  # candidate durations per adaptation
 
 
+_COST_TIE = 1e-8  # m^2: lookahead costs this close count as equal (0.1 mm in c or in v / lam)
+
+
 def heading_rotation(yaw: float) -> np.ndarray:
     """2-D rotation from the heading frame to the global frame."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -70,7 +73,7 @@ class StepPlanner:
         self.A, self.B = hlip.step_matrices(h.z0, h.t_ssp, h.t_dsp, h.g)
         self.gains = np.stack([hlip.stepping_gain(h.z0, h.t_ssp, h.t_dsp, h.g, p)
                                for p in (config.pole_sagittal, config.pole_lateral)])  # (axis, 2)
-        self._cache_key, self._cache = None, None
+        self._cache: dict = {}  # desired orbit per (v_heading, swing side)
 
     def predict(self, com_xy: np.ndarray, com_vel_xy: np.ndarray, stance_xy: np.ndarray,
                 time_to_impact: float) -> np.ndarray:
@@ -84,9 +87,12 @@ class StepPlanner:
     def desired(self, v_heading: np.ndarray, swing_side: str):
         """Desired pre-impact ``[c, v]`` per heading axis (2, 2) and desired steps (2,)."""
         key = (float(v_heading[0]), float(v_heading[1]), swing_side)
-        if key != self._cache_key:
-            self._cache_key, self._cache = key, self._desired(v_heading, swing_side)
-        return self._cache
+        out = self._cache.get(key)
+        if out is None:
+            if len(self._cache) >= 64:  # the command changes (ramps, integral action): keep it bounded
+                self._cache.clear()
+            out = self._cache[key] = self._desired(v_heading, swing_side)
+        return out
 
     def _desired(self, v_heading, swing_side):
         h, cfg = self.config.hlip, self.config
@@ -140,27 +146,32 @@ class StepPlanner:
         v0 = rot.T @ np.asarray(com_vel_xy, dtype=float)
         v_h = rot.T @ np.asarray(v_des_global, dtype=float)
         x_des, u_des = self.desired(v_h, swing_side)
-        other = "r" if swing_side == "l" else "l"
-        x_des2, u_des2 = self.desired(v_h, other)
         lo = max(cfg.t_min - t_in, cfg.min_remaining)
         rem = max(duration - t_in, 0.0)
         if rem <= lo:  # too late to adapt
             return duration
+        flow = hlip.lip_flow(lam, rem)
+        c_pre, v_pre = flow[0, 0] * c0 + flow[0, 1] * v0, flow[1, 0] * c0 + flow[1, 1] * v0
+        raw = u_des + (c_pre - x_des[:, 0]) * self.gains[:, 0] + (v_pre - x_des[:, 1]) * self.gains[:, 1]
+        if np.array_equal(self.clip(raw, swing_side), raw):
+            return duration  # the current plan is not clipped: keep it
+        other = "r" if swing_side == "l" else "l"
+        x_des2, u_des2 = self.desired(v_h, other)
         # Only shorter: a step is never lengthened, so the planned duration only falls within a step (the
         # reduced LIP gains nothing from longer steps: 0.1% vs 0.1% runaways at dmax 0.25 with or without).
         remaining = np.append(rem, np.linspace(lo, rem, cfg.timing_candidates, endpoint=False))
         ch, sh = np.cosh(lam * remaining)[:, None], np.sinh(lam * remaining)[:, None]
         c1, v1 = ch * c0 + sh / lam * v0, lam * sh * c0 + ch * v0  # pre-impact, per candidate
         u1 = self._policy_rows(c1, v1, x_des, u_des, swing_side)
-        raw = u_des + (c1[0] - x_des[:, 0]) * self.gains[:, 0] + (v1[0] - x_des[:, 1]) * self.gains[:, 1]
-        if np.allclose(u1[0], raw, rtol=0.0, atol=1e-9):
-            return duration  # the current plan is not clipped: keep it
         a, b = self.A, self.B[:, 0]  # one nominal-time step: x+ = A x + B u (includes the DSP)
         c2, v2 = a[0, 0] * c1 + a[0, 1] * v1 + b[0] * u1, a[1, 0] * c1 + a[1, 1] * v1 + b[1] * u1
         u2 = self._policy_rows(c2, v2, x_des2, u_des2, other)
         c3, v3 = a[0, 0] * c2 + a[0, 1] * v2 + b[0] * u2, a[1, 0] * c2 + a[1, 1] * v2 + b[1] * u2
         cost = ((c3 - x_des[:, 0])**2 + ((v3 - x_des[:, 1]) / lam)**2).sum(axis=1)
-        best = int(np.argmin(cost))  # ties keep the current plan (index 0)
+        # Several durations often recover exactly (cost ~1e-32): take the longest of the near-best ones
+        # (closest to T_SSP, gentlest swing), not whichever rounding favours.
+        near = np.flatnonzero(cost <= cost.min() + _COST_TIE)
+        best = int(near[np.argmax(remaining[near])])
         return float(t_in + remaining[best])
 
     def plan(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float, swing_side: str,

@@ -46,7 +46,7 @@ class WalkConfig:
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
     late_speed: float = 0.4  # descent speed of a swing foot that has not touched down by the plan, m/s
-    replan_every: int = 5  # control ticks between footstep re-plans (the filter runs with the plan)
+    replan_every: int = 3  # control ticks between footstep re-plans (30 ms; the filter runs with the plan)
     gains: WbcGains = WbcGains()
 
 

@@ -11,8 +11,13 @@ stamps its start and end (``time.time()``), so two rates are reported per worker
 * end to end: trials / wall time of the ``run_trials`` call (what a user waits for; includes pool start-up);
 * steady state: trials / (last trial end - first trial start) (the start-up excluded).
 
-``efficiency = (rate_2 / rate_1) / 2``. The records of both runs are checked to be equal. Ends with one JSON
-line.
+``efficiency = (rate_2 / rate_1) / 2``. The records of both runs are checked to be equal.
+
+The machine's own ceiling, without the runner: bare ``mj_step`` loops on the biped for a fixed time in one
+process, then in two concurrent processes; ``machine_efficiency = (steps/s of the pair) / (2 x steps/s of
+one)``. If that is below 90% the goal is out of reach on this machine whatever the runner does (shared
+caches, memory bandwidth, a VM's vCPUs), and ``efficiency_steady / machine_efficiency`` is the part the
+runner loses. Ends with one JSON line.
 """
 
 from __future__ import annotations
@@ -38,6 +43,36 @@ def stamped_trial(config: dict, index: int, seed_seq) -> dict:
     start = time.time()
     record = trial_fn(config, index, seed_seq)
     return {**record, "t_start": start, "t_end": time.time()}
+
+
+def _bare_steps(seconds: float) -> int:
+    """mj_step calls on the biped from its stand pose in ``seconds`` of wall time (one core)."""
+    import mujoco
+
+    from models import load_biped
+
+    model = load_biped()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    n, end = 0, time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        for _ in range(100):
+            mujoco.mj_step(model, data)
+        n += 100
+        if n % 20000 == 0:  # stay near the stand pose (a falling robot costs more contacts)
+            mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    return n
+
+
+def machine_ceiling(seconds: float = 5.0) -> dict:
+    """Steps/s of bare mj_step alone and in two concurrent spawned processes."""
+    import multiprocessing as mp
+
+    alone = _bare_steps(seconds) / seconds
+    with mp.get_context("spawn").Pool(2) as pool:
+        pool.map(_bare_steps, [0.5, 0.5])  # start-up and imports outside the timed part
+        pair = sum(pool.map(_bare_steps, [seconds, seconds])) / seconds
+    return {"steps_per_s_alone": alone, "steps_per_s_pair": pair, "machine_efficiency": pair / (2 * alone)}
 
 
 def _strip(records):
@@ -87,15 +122,20 @@ def main(argv=None) -> int:
         two = measure(config, args.trials, 2, Path(tmp), args.backend)
     same = _strip(one.pop("records")) == _strip(two.pop("records"))
     eff = {k: (two[k] / one[k]) / 2 for k in ("rate_end_to_end", "rate_steady")}
+    ceiling = machine_ceiling()
     for m in (one, two):
         print(f"workers {m['workers']}: {m['rate_end_to_end']:.3f} trials/s end to end ({m['wall_s']:.1f} s, "
               f"start-up {m['startup_s']:.1f} s), {m['rate_steady']:.3f} trials/s steady, "
               f"{m['trial_s_mean']:.2f} s per trial", file=sys.stderr)
     print(f"efficiency 1 -> 2 workers: {eff['rate_end_to_end']:.1%} end to end, {eff['rate_steady']:.1%} steady "
           f"state (goal >= 90%); records equal: {same}; load average before: {load[0]:.2f}", file=sys.stderr)
+    print(f"machine ceiling (bare mj_step, 1 vs 2 concurrent processes): {ceiling['machine_efficiency']:.1%}; "
+          f"the runner keeps {eff['rate_steady'] / ceiling['machine_efficiency']:.1%} of it in steady state",
+          file=sys.stderr)
     print(json.dumps({"trials": args.trials, "steps": args.steps, "backend_2": args.backend, "cpus": os.cpu_count(),
                       "load_before": load, "one": one, "two": two, "efficiency_end_to_end": eff["rate_end_to_end"],
-                      "efficiency_steady": eff["rate_steady"], "records_equal": same}))
+                      "efficiency_steady": eff["rate_steady"], "records_equal": same, **ceiling,
+                      "runner_share_of_ceiling": eff["rate_steady"] / ceiling["machine_efficiency"]}))
     return 0 if same else 1
 
 

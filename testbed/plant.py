@@ -24,7 +24,11 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    substeps: int = 3  # physics steps per control tick: 167 Hz control, exactly 55 ticks per 0.33 s step
+    # Physics steps per control tick: 100 Hz control, exactly 33 ticks per 0.33 s step. Against 167 Hz
+    # (3 substeps) it measured as robust (falls per 100 trials at dmax 0.3 on the same seeds: 9 vs 8; 0 vs
+    # 0 at 0.2), as faithful to the HLIP (forward 0.3 m/s: RMS c 0.74 vs 0.85 cm, v 0.040 vs 0.043 m/s)
+    # and 1.45x faster.
+    substeps: int = 5
     keyframe: str = "stand"
     min_pelvis_height: float = 0.35  # m: below this the robot has fallen
     max_tilt: float = 0.8  # rad: torso tilt from vertical beyond which the robot has fallen
@@ -139,10 +143,12 @@ class Plant:
                     self.audit.max_ctrl_ratio = ratio
             else:
                 mujoco.mj_step(m, d)
-            self.outcome = self._check()
-            if self.outcome is not None:
-                d.xfrc_applied[:] = 0.0
-                return False
+        # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and a
+        # fall seen up to two physics steps late changes nothing.
+        self.outcome = self._check()
+        if self.outcome is not None:
+            d.xfrc_applied[:] = 0.0
+            return False
         return True
 
     def _check(self) -> str | None:
