@@ -12,8 +12,9 @@ Each control tick of a step the planner
 
 Step-timing adaptation (``adapt_timing``): the step time is the one lever the fixed-timing HLIP lacks. A
 lateral push toward the stance foot needs a cross-over step, which the width limit forbids; with the
-timing fixed the next steps saturate and the COM runs away (the reduced LIP with these limits already
-fails 8% of 30 s walks at dmax = 0.2, the full body 40%). So while the footstep for the planned duration
+timing fixed the next steps saturate and the COM runs away (the reduced LIP with these limits, re-planned
+like the controller, runs away in 12% of 30 s walks at dmax = 0.2, the full body fell in 40%; with the
+adaptation the LIP in ~0.1% at dmax 0.25, the full body 0/100 at 0.2). So while the footstep for the planned duration
 is clipped by the limits, :meth:`StepPlanner.adapt_duration` shortens the remaining step time (down to
 ``t_min``): for each candidate it predicts the clipped footstep, the next (nominal-time, clipped)
 step, and scores the pre-impact state two steps ahead against the orbit (``c`` and ``v / lam``, in the
