@@ -66,7 +66,11 @@ class Plant:
             raise ValueError(f"model has no keyframe '{config.keyframe}'")
         self._cos_max_tilt = math.cos(config.max_tilt)
         self._inv_ctrl_limit = 1.0 / np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
-        self._push: tuple[float, float, np.ndarray] | None = None  # (start, end, force)
+        # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A push acts
+        # on exactly round(duration / timestep) physics steps from the first one at or after its start
+        # (counted, not compared with an end time: on-grid starts would otherwise gain a step to rounding).
+        self._pushes: list[list] = []
+        self._push_end = -np.inf
         self.reset()
 
     @property
@@ -80,7 +84,7 @@ class Plant:
         self._badqacc = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         self._badctrl = self.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
         self.audit = Audit()
-        self._push = None
+        self._pushes, self._push_end = [], -np.inf
         self._pushing = False
         self.outcome = None  # None while running, else "fall" or "diverged"
 
@@ -90,28 +94,35 @@ class Plant:
         """Full integration state (mj_getState) plus the push schedule, audit and outcome."""
         state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
         mujoco.mj_getState(self.model, self.data, state, self._STATE)
-        return state, copy.deepcopy((self._push, self._pushing, self.audit, self.outcome))
+        return state, copy.deepcopy((self._pushes, self._push_end, self._pushing, self.audit, self.outcome))
 
     def restore(self, snap) -> None:
         """Return to a :meth:`snapshot` (used by the assumption audit to branch a trial)."""
         state, rest = snap
         mujoco.mj_setState(self.model, self.data, state, self._STATE)
         mujoco.mj_forward(self.model, self.data)
-        self._push, self._pushing, self.audit, self.outcome = copy.deepcopy(rest)
+        self._pushes, self._push_end, self._pushing, self.audit, self.outcome = copy.deepcopy(rest)
 
     @property
     def push_end(self) -> float:
         """End time of the scheduled push (``-inf`` if none), s."""
-        return self._push[1] if self._push is not None else -np.inf
+        return self._push_end
 
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
-        self._push = (float(start), float(start + duration), np.asarray(force, dtype=float))
+        if start < self._push_end:
+            raise ValueError(f"push at {start} s overlaps the one scheduled to end at {self._push_end} s")
+        steps = int(round(duration / self.model.opt.timestep))
+        self._pushes.append([float(start), np.asarray(force, dtype=float), steps])
+        self._push_end = float(start + duration)
 
     def _apply_push(self) -> None:
-        active = self._push is not None and self._push[0] <= self.data.time < self._push[1]
+        while self._pushes and self._pushes[0][2] == 0:  # finished
+            self._pushes.pop(0)
+        active = bool(self._pushes) and self.data.time >= self._pushes[0][0] - 1e-9
         if active:
-            force = self._push[2]
+            self._pushes[0][2] -= 1
+            force = self._pushes[0][1]
             self.data.xfrc_applied[self.torso, :3] = force
             dt = self.model.opt.timestep
             self.audit.push_impulse += force * dt

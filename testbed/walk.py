@@ -92,9 +92,10 @@ class Walker:
             step_now = len(controller.events) if controller.phase == "single" else -1
             if step_now > self._step_seen and self.spec.dmax > 0:
                 push = sample_push(self.rng, self.push_config)
-                # A step cut short by timing adaptation may end before its push is over: that push
-                # still completes, and this step's push waits for it (recorded at its actual start).
-                start = max(controller.t_step + push.start, plant.push_end)
+                # The step began inside the last tick: a push drawn to start before now starts now. A step
+                # cut short by timing adaptation may end before its push is over: that push completes,
+                # and this step's push waits for it. Either way it acts whole, recorded at its actual start.
+                start = max(controller.t_step + push.start, plant.push_end, plant.data.time)
                 push = push._replace(start=start - controller.t_step)
                 plant.schedule_push(start, push.duration, push_force(push, controller.robot.mass))
                 self.pushes.append(push)

@@ -267,3 +267,25 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
     rate = (1.0 - 0.1 / t_ssp) / (0.2 - 0.1) * t_ssp
     np.testing.assert_allclose(after.vel[:2], rate * before.vel[:2], rtol=1e-9)
     np.testing.assert_allclose(ref_at(0.2).pos[:2], ctrl.target[:2], atol=1e-12)
+
+
+def test_every_push_is_applied_whole_when_steps_are_retimed(model):
+    """At dmax 0.3 steps get shortened, and a push can outlast its step: it still acts whole, the next one
+    waits for it (no overlap), and the audited impulse is exactly sum(m dv) (seed 0: 6 re-timed steps,
+    one push crossing an impact; before the push queue, 1.44 s of 1.5 s of push force were applied)."""
+    walker = Walker(model, WalkSpec(seconds=12.0, dmax=0.3, max_steps=30), np.random.default_rng(0))
+    walker.run_until()
+    result = walker.result()
+    assert result.outcome == "ok"
+    ev = result.events
+    assert sum(e.planned_duration < walker.t_ssp - 1e-9 for e in ev) > 0
+    step_start = [walker.controller.config.startup_time] + [e.time for e in ev]
+    windows = [(step_start[j] + p.start, step_start[j] + p.start + p.duration) for j, p in enumerate(result.pushes)]
+    assert all(b[0] >= a[1] - 1e-12 for a, b in zip(windows, windows[1:]))
+    assert any(w[1] > e.time for w, e in zip(windows, ev))  # a push outlasted its (shortened) step
+    dt = model.opt.timestep
+    finished = [p for p, w in zip(result.pushes, windows) if w[1] <= walker.plant.data.time + 1e-9]
+    mass = walker.controller.robot.mass
+    np.testing.assert_allclose(result.audit.push_impulse, sum(mass * np.append(p.dv, 0.0) for p in finished),
+                               rtol=0, atol=1e-9)
+    assert result.audit.push_force_time == pytest.approx(len(finished) * dt * round(0.05 / dt), abs=1e-9)
