@@ -9,7 +9,9 @@
   stay inside ctrlrange; xfrc_applied is zero outside the pushes; the robot model has no equality
   constraints or mocap bodies;
 * undisturbed walking in place meets the HLIP-fidelity goals (regression test against the exact HLIP);
-* snapshot/restore reruns the same ticks (see the tolerances below).
+* snapshot/restore reruns the same ticks (see the tolerances below);
+* with re-timed steps (dmax 0.3) every push still acts whole and pushes never overlap;
+* a re-timed swing keeps its path continuous.
 """
 
 from __future__ import annotations
