@@ -66,6 +66,7 @@ class StepEvent(NamedTuple):
     x_pre_planned: np.ndarray  # (6,) pre-impact state predicted when the footstep froze
     step_duration: float  # s
     planned_duration: float  # s, the step time the planner held at touchdown (T_SSP unless adapted)
+    retimed: bool  # timing adaptation shortened this step (it left the fixed-T HLIP)
 
 
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
@@ -170,6 +171,11 @@ class WalkingController:
         t_a, s_a = self._phase_anchor
         return s_a + (1.0 - s_a) * (t_in - t_a) / (self.duration - t_a)
 
+    @property
+    def retimed(self) -> bool:
+        """Whether timing adaptation has shortened the current step."""
+        return self.duration < self.config.gait.hlip.t_ssp
+
     def _set_duration(self, t_in: float, duration: float) -> None:
         if duration != self.duration:
             self._phase_anchor = (t_in, min(self.swing_phase(t_in), 1.0))
@@ -238,7 +244,7 @@ class WalkingController:
         self.events.append(StepEvent(len(self.events), data.time, self.stance, x_pre, stance_xy,
                                      landed_xy, self.u_nom.copy(), self.u_cmd.copy(), self.filter_active,
                                      self.filter_slack, self.x_pre_planned.copy(),
-                                     data.time - self.t_step, self.duration))
+                                     data.time - self.t_step, self.duration, self.retimed))
         self._integrate_velocity_error(data.time, com[:2])
         self.stance = self.swing
         self._begin_step(data)
@@ -277,8 +283,7 @@ class WalkingController:
         # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
         # offset CoP drives a steady drift (-0.4 m/s measured with 30).
         w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
-        rescue = self.duration != cfg.gait.hlip.t_ssp  # a re-timed step: hold the height first
-        w_z = cfg.gains.w_com_z_rescue if rescue else cfg.gains.w_com_z
+        w_z = cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z  # re-timed: height first
         return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
                                 com_vel, com_ref, w_xy,
                                 (self.swing, self._swing_reference(data)), self.yaw, w_z)

@@ -68,7 +68,7 @@ def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: t
     result = run_walk(_MODELS[model_name], spec, np.random.default_rng(seed_seq))
     return {"dmax": dmax, "outcome": result.outcome, "steps": len(result.events),
             "seconds_walked": round(result.seconds_walked, 4), "qp_failures": result.qp_failures,
-            "retimed_steps": sum(e.planned_duration < walk.gait.hlip.t_ssp - 1e-9 for e in result.events),
+            "retimed_steps": sum(e.retimed for e in result.events),
             "max_ctrl_ratio": round(float(result.audit.max_ctrl_ratio), 6),
             "wall_seconds": round(result.wall_seconds, 3)}
 

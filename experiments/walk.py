@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         "rms_residual_c_xy": rms[:2].round(5).tolist(),
         "rms_residual_v_xy": rms[2:].round(5).tolist(),
         "qp_failures": result.qp_failures,
-        "retimed_steps": sum(e.planned_duration < walk.gait.hlip.t_ssp - 1e-9 for e in result.events),
+        "retimed_steps": sum(e.retimed for e in result.events),
         "real_time_factor": round(result.seconds_walked / max(result.wall_seconds, 1e-9), 2),
     }
     if args.video:

@@ -337,7 +337,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         "qp_failures": result.qp_failures,
         # Steps the planner re-timed (footstep saturated; the HLIP's fixed T_SSP did not hold there).
         "step_duration": np.array([e.step_duration for e in ev]),
-        "retimed": np.array([e.planned_duration < t_ssp - 1e-9 for e in ev], dtype=bool),
+        "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
     record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat, obstacle)
     return record
