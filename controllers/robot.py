@@ -106,6 +106,10 @@ class RobotModel:
         mujoco.mj_jacSubtreeCom(self.model, data, out, self.root_body)
         return out
 
+    def com_position(self, data: mujoco.MjData) -> np.ndarray:
+        """Whole-robot COM position (3,), a copy."""
+        return data.subtree_com[self.root_body].copy()
+
     def com(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Whole-robot COM position and velocity (3,), (3,); the velocity needs ``mj_subtreeVel``."""
         return data.subtree_com[self.root_body].copy(), data.subtree_linvel[self.root_body].copy()
@@ -121,10 +125,12 @@ class RobotModel:
         if n == 0:
             return False
         contact = data.contact
-        pairs = contact.geom[:n]  # (n, 2) geom ids, read as arrays (no per-contact objects)
         lo, hi = self._corner_range[side]
-        hit = ((pairs >= lo) & (pairs <= hi)).any(axis=1) & (contact.dist[:n] <= 1e-4)
-        return bool(hit.any())
+        # A handful of contacts: a Python loop over the lists beats numpy's per-call cost (~3 vs ~20 us).
+        for (g1, g2), dist in zip(contact.geom[:n].tolist(), contact.dist[:n].tolist()):
+            if dist <= 1e-4 and (lo <= g1 <= hi or lo <= g2 <= hi):
+                return True
+        return False
 
     def joint_positions(self, data: mujoco.MjData) -> np.ndarray:
         """Actuated joint angles in actuator order (a view when they are contiguous)."""

@@ -25,6 +25,7 @@ are the paper's fixed-timing HLIP; only the rescue steps leave it (their step-to
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -52,6 +53,16 @@ class GaitConfig:
 _COST_TIE = 1e-8  # m^2: lookahead costs this close count as equal (0.1 mm in c or in v / lam)
 
 
+def _pairs(*vectors) -> list[tuple[float, float]]:
+    """First two entries of each vector as Python floats (scalar math beats numpy on 2-vectors)."""
+    return [(float(v[0]), float(v[1])) for v in vectors]
+
+
+def _to_heading(cos: float, sin: float, x: float, y: float) -> tuple[float, float]:
+    """Global-frame 2-vector in the heading frame (``heading_rotation(yaw).T @ [x, y]``)."""
+    return cos * x + sin * y, -sin * x + cos * y
+
+
 def heading_rotation(yaw: float) -> np.ndarray:
     """2-D rotation from the heading frame to the global frame."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -76,14 +87,19 @@ class StepPlanner:
                                for p in (config.pole_sagittal, config.pole_lateral)])  # (axis, 2)
         self._cache: dict = {}  # desired orbit per (v_heading, swing side)
 
-    def predict(self, com_xy: np.ndarray, com_vel_xy: np.ndarray, stance_xy: np.ndarray,
-                time_to_impact: float) -> np.ndarray:
+    def predict(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float) -> np.ndarray:
         """Predicted pre-impact 6-D state ``[p, c, v]`` (global frame) by the exact LIP flow."""
-        flow = hlip.lip_flow(self.config.hlip.lam, max(time_to_impact, 0.0))
-        c = np.asarray(com_xy) - np.asarray(stance_xy)
-        c_pre = flow[0, 0] * c + flow[0, 1] * np.asarray(com_vel_xy)
-        v_pre = flow[1, 0] * c + flow[1, 1] * np.asarray(com_vel_xy)
-        return np.concatenate([np.asarray(stance_xy) + c_pre, c_pre, v_pre])
+        (px, py), (cx, cy), (vx, vy) = _pairs(stance_xy, com_xy, com_vel_xy)
+        (cx, vx), (cy, vy) = self._flow(cx - px, vx, cy - py, vy, time_to_impact)
+        return np.array([px + cx, py + cy, cx, cy, vx, vy])
+
+    def _flow(self, cx: float, vx: float, cy: float, vy: float, t: float):
+        """Both axes' ``[c, v]`` after ``t`` s of the LIP flow (scalar math: runs every re-plan)."""
+        lam = self.config.hlip.lam
+        t = max(float(t), 0.0)
+        ch, sh = math.cosh(lam * t), math.sinh(lam * t)
+        f01, f10 = sh / lam, lam * sh
+        return (ch * cx + f01 * vx, f10 * cx + ch * vx), (ch * cy + f01 * vy, f10 * cy + ch * vy)
 
     def desired(self, v_heading: np.ndarray, swing_side: str):
         """Desired pre-impact ``[c, v]`` per heading axis (2, 2) and desired steps (2,)."""
@@ -105,14 +121,21 @@ class StepPlanner:
 
     def clip(self, u_heading: np.ndarray, swing_side: str) -> np.ndarray:
         """Footstep limits in the heading frame."""
+        return np.array(self._clip_xy(float(u_heading[0]), float(u_heading[1]), swing_side))
+
+    def _clip_xy(self, ux: float, uy: float, swing_side: str) -> tuple[float, float]:
         cfg = self.config
-        u = np.array(u_heading, dtype=float)
-        u[0] = np.clip(u[0], -cfg.step_max, cfg.step_max)
-        if swing_side == "l":
-            u[1] = np.clip(u[1], cfg.width_min, cfg.width_max)
-        else:
-            u[1] = np.clip(u[1], -cfg.width_max, -cfg.width_min)
-        return u
+        lo, hi = (cfg.width_min, cfg.width_max) if swing_side == "l" else (-cfg.width_max, -cfg.width_min)
+        return min(max(ux, -cfg.step_max), cfg.step_max), min(max(uy, lo), hi)
+
+    def _law_xy(self, c_h, v_h, swing_side: str, v_heading):
+        """Stepping law per heading axis for one pre-impact state: (raw, clipped) footsteps."""
+        x_des, u_des = self.desired(v_heading, swing_side)
+        (xs, vs), (xl, vl) = x_des.tolist()
+        (gs_c, gs_v), (gl_c, gl_v) = self.gains.tolist()
+        us, ul = u_des.tolist()
+        raw = (us + (c_h[0] - xs) * gs_c + (v_h[0] - vs) * gs_v, ul + (c_h[1] - xl) * gl_c + (v_h[1] - vl) * gl_v)
+        return raw, self._clip_xy(raw[0], raw[1], swing_side)
 
     def _clip_rows(self, u: np.ndarray, swing_side: str) -> np.ndarray:
         """:meth:`clip` for an (n, 2) array of heading-frame steps."""
@@ -142,20 +165,20 @@ class StepPlanner:
           yaw: heading, rad.
         """
         cfg, lam = self.config, self.config.hlip.lam
-        rot = heading_rotation(yaw)
-        c0 = rot.T @ (np.asarray(com_xy, dtype=float) - np.asarray(stance_xy, dtype=float))
-        v0 = rot.T @ np.asarray(com_vel_xy, dtype=float)
-        v_h = rot.T @ np.asarray(v_des_global, dtype=float)
-        x_des, u_des = self.desired(v_h, swing_side)
         lo = max(cfg.t_min - t_in, cfg.min_remaining)
         rem = max(duration - t_in, 0.0)
         if rem <= lo:  # too late to adapt
             return duration
-        flow = hlip.lip_flow(lam, rem)
-        c_pre, v_pre = flow[0, 0] * c0 + flow[0, 1] * v0, flow[1, 0] * c0 + flow[1, 1] * v0
-        raw = u_des + (c_pre - x_des[:, 0]) * self.gains[:, 0] + (v_pre - x_des[:, 1]) * self.gains[:, 1]
-        if np.array_equal(self.clip(raw, swing_side), raw):
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        (px, py), (cx, cy), (vx, vy), (dx, dy) = _pairs(stance_xy, com_xy, com_vel_xy, v_des_global)
+        c0, v0 = _to_heading(cos, sin, cx - px, cy - py), _to_heading(cos, sin, vx, vy)
+        v_h = _to_heading(cos, sin, dx, dy)
+        (c_sag, v_sag), (c_lat, v_lat) = self._flow(c0[0], v0[0], c0[1], v0[1], rem)
+        raw, clipped = self._law_xy((c_sag, c_lat), (v_sag, v_lat), swing_side, v_h)
+        if raw == clipped:
             return duration  # the current plan is not clipped: keep it
+        c0, v0, v_h = np.array(c0), np.array(v0), np.array(v_h)
+        x_des, u_des = self.desired(v_h, swing_side)
         other = "r" if swing_side == "l" else "l"
         x_des2, u_des2 = self.desired(v_h, other)
         # Only shorter: a step is never lengthened, so the planned duration only falls within a step (the
@@ -188,9 +211,9 @@ class StepPlanner:
           yaw: heading, rad.
         """
         x_pre = self.predict(com_xy, com_vel_xy, stance_xy, time_to_impact)
-        rot = heading_rotation(yaw)
-        c_h, v_h = rot.T @ x_pre[hlip.C], rot.T @ x_pre[hlip.V]
-        x_des, u_des = self.desired(rot.T @ np.asarray(v_des_global, dtype=float), swing_side)
-        u_h = u_des + np.array([(np.array([c_h[i], v_h[i]]) - x_des[i]) @ self.gains[i] for i in range(2)])
-        u_h = self.clip(u_h, swing_side)
-        return StepPlan(x_pre, rot @ u_h, u_h, time_to_impact)
+        _, _, cx, cy, vx, vy = x_pre.tolist()
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        _, (ux, uy) = self._law_xy(_to_heading(cos, sin, cx, cy), _to_heading(cos, sin, vx, vy), swing_side,
+                                   _to_heading(cos, sin, float(v_des_global[0]), float(v_des_global[1])))
+        u_global = np.array([cos * ux - sin * uy, sin * ux + cos * uy])
+        return StepPlan(x_pre, u_global, np.array([ux, uy]), time_to_impact)

@@ -58,12 +58,12 @@ def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: f
     b, db, ddb = _quintic(s)
     bump, dbump, ddbump = _bump(s)
     g, dg, ddg = _landing(s)
-    delta = np.asarray(target, dtype=float) - np.asarray(start, dtype=float)
+    (sx, sy, sz), (tx, ty, tz) = np.asarray(start, dtype=float).tolist(), np.asarray(target, dtype=float).tolist()
+    dx, dy, dz = tx - sx, ty - sy, tz - sz
     drop = touchdown_speed * duration  # m per unit phase
-    pos = start + delta * b
-    vel = delta * (db / duration)
-    acc = delta * (ddb / duration**2)
-    pos[2] += height * bump + drop * g
-    vel[2] += (height * dbump + drop * dg) / duration
-    acc[2] += (height * ddbump + drop * ddg) / duration**2
-    return SwingReference(pos, vel, acc)
+    rate, rate2 = db / duration, ddb / duration**2
+    # Scalar math on the three axes (numpy's per-call cost dominates on 3-vectors).
+    out = np.array([[sx + dx * b, sy + dy * b, sz + dz * b + (height * bump + drop * g)],
+                    [dx * rate, dy * rate, dz * rate + (height * dbump + drop * dg) / duration],
+                    [dx * rate2, dy * rate2, dz * rate2 + (height * ddbump + drop * ddg) / duration**2]])
+    return SwingReference(out[0], out[1], out[2])

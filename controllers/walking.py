@@ -185,7 +185,7 @@ class WalkingController:
         if not self._started:
             self._start(data)
         robot, cfg = self.robot, self.config
-        com, jac_com = robot.com(data)[0], robot.com_jacobian(data, self._com_jac)
+        com, jac_com = robot.com_position(data), robot.com_jacobian(data, self._com_jac)
         qvel = data.qvel
         com_vel = jac_com @ qvel
         # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree jacDot).

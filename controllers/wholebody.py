@@ -223,7 +223,7 @@ class WholeBodyQP:
         ext.solve()
         x, info = ext.solution.x, ext.info
         self._last = (x.copy(), ext.solution.y.copy())
-        if not math.isfinite(x.sum()):  # a NaN anywhere makes the sum NaN; far cheaper than isfinite
+        if not math.isfinite(x.dot(x)):  # a NaN anywhere makes it NaN; far cheaper than isfinite
             x = np.zeros(self.n)
         return x, info.status, int(info.iter)
 

@@ -65,6 +65,7 @@ class Plant:
         if self.key < 0:
             raise ValueError(f"model has no keyframe '{config.keyframe}'")
         self._cos_max_tilt = math.cos(config.max_tilt)
+        self._tick_span = model.opt.timestep * config.substeps  # s, a tick's physics steps
         self._inv_ctrl_limit = 1.0 / np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
         # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A push acts
         # on exactly round(duration / timestep) physics steps from the first one at or after its start
@@ -137,19 +138,22 @@ class Plant:
         if self.outcome is not None:
             return False
         m, d = self.model, self.data
+        # Pushes are applied physics step by physics step, but only in ticks that a push overlaps.
+        pushes = self._pushing or bool(self._pushes and self._pushes[0][0] <= d.time + self._tick_span)
         for i in range(self.config.substeps):
-            self._apply_push()
+            if pushes:
+                self._apply_push()
             if i == 0:
                 mujoco.mj_step1(m, d)
-                tau = controller(d)
-                if not math.isfinite(float(np.sum(tau))):  # MuJoCo would silently zero a NaN ctrl
+                tau = np.asarray(controller(d))
+                if not math.isfinite(float(tau.dot(tau))):  # MuJoCo would silently zero a NaN ctrl
                     self.outcome = "diverged"
                     d.xfrc_applied[:] = 0.0
                     return False
                 d.ctrl[:] = tau
                 mujoco.mj_step2(m, d)
                 # Torque motors: actuator_force is the clipped ctrl, constant over the tick's substeps.
-                ratio = float(np.max(np.abs(d.actuator_force) * self._inv_ctrl_limit))
+                ratio = float((np.abs(d.actuator_force) * self._inv_ctrl_limit).max())
                 if ratio > self.audit.max_ctrl_ratio:
                     self.audit.max_ctrl_ratio = ratio
             else:

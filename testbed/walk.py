@@ -103,7 +103,7 @@ class Walker:
             plant.step(controller)
             if self._ticks % self._sample_every == 0:
                 self._times.append(plant.data.time)
-                self._path.append(controller.robot.com(plant.data)[0])
+                self._path.append(controller.robot.com_position(plant.data))
             self._ticks += 1
             if self.on_tick is not None:
                 self.on_tick(plant.data, controller)
