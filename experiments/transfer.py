@@ -21,6 +21,9 @@ Stages (each reads what the previous one wrote, so every stage can be rerun alon
 Variants: ``light`` / ``nominal`` / ``heavy`` leg mass (models.MODEL_VARIANTS, centre of pressure held at the
 sole centre), and ``ankle``: nominal legs with the centre of pressure released (ankle strategy,
 ``WalkConfig(hold_cop=False)``). Falls are their own outcome, reported apart from safety failures.
+
+Modules: the grid (variants, cells, folders) is experiments.transfer_study; stage 3 (figures, report) is
+experiments.transfer_report. This module runs stages 1-2 and the CLI.
 """
 
 from __future__ import annotations
@@ -35,49 +38,21 @@ import os
 import sys
 import time
 from pathlib import Path
+
+from experiments.transfer_report import figures, findings, projection, report  # noqa: F401  (stage 3)
+from experiments.transfer_study import (  # noqa: F401  (the grid, importable from here as before)
+    ALPHA,
+    DMAX,
+    LEVEL,
+    QUICK,
+    REDUCED_TRIALS,
+    STEPS,
+    TRIALS,
+    VARIANTS,
+    Study,
+    cell_dir,
+)
 from testbed.runner import json_default
-
-VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
-    "light": ("light", True),
-    "nominal": ("nominal", True),
-    "heavy": ("heavy", True),
-    "ankle": ("nominal", False),
-}
-DMAX = (0.05, 0.1, 0.2, 0.3)  # push sizes, m/s
-ALPHA = (0.9, 0.95, 0.99, 0.999)  # DTCBF rates
-TRIALS = 500  # per cell
-STEPS = 75  # horizon K, steps
-QUICK = dict(variants=("nominal", "ankle"), dmax=(0.1, 0.3), alpha=(0.9, 0.999), trials=3, steps=10,
-             audit_pushes=5, reduced_trials=500)
-REDUCED_TRIALS = 5000  # fresh-push reduced-order trials per cell
-LEVEL = 0.95
-
-
-@dataclasses.dataclass(frozen=True)
-class Study:
-    variants: tuple[str, ...] = ("nominal", "ankle", "light", "heavy")
-    dmax: tuple[float, ...] = DMAX  # m/s
-    alpha: tuple[float, ...] = ALPHA
-    trials: int = TRIALS  # per cell
-    steps: int = STEPS  # horizon K
-    seed: int = 0
-    audit_states: int = 1  # re-simulated states per trial
-    audit_pushes: int = 16  # fresh pushes per audited state
-    reduced_trials: int = REDUCED_TRIALS
-
-    def cells(self):
-        return [(v, d, a) for v in self.variants for d in self.dmax for a in self.alpha]
-
-    def trial_config(self, variant: str, dmax: float, alpha: float):
-        from testbed.trial import TrialConfig
-
-        model, hold_cop = VARIANTS[variant]
-        return TrialConfig(dmax=dmax, alpha=alpha, steps=self.steps, model=model, hold_cop=hold_cop,
-                           audit_states=self.audit_states, audit_pushes=self.audit_pushes)
-
-
-def cell_dir(out: Path, variant: str, dmax: float, alpha: float) -> Path:
-    return Path(out) / variant / f"dmax_{dmax:g}_alpha_{alpha:g}"
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -226,232 +201,6 @@ def read_csv(path) -> list[dict]:
                 parsed[k] = int(parsed[k])
             out.append(parsed)
     return out
-
-
-# ---------------------------------------------------------------------------------------------------
-# Stage 3: figures and report (from the saved files).
-
-
-def figures(out: Path, rows: list[dict]) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.colors import SymLogNorm
-
-    out = Path(out)
-    variants = list(dict.fromkeys(r["variant"] for r in rows))
-    dmaxs = sorted({r["dmax"] for r in rows})
-    alphas = sorted({r["alpha"] for r in rows})
-    paths = []
-
-    # Heat map of (bound - empirical failure) per variant; violated cells (CP lower limit > bound) marked.
-    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants) + 1, 3.8), squeeze=False)
-    norm = SymLogNorm(linthresh=1e-3, vmin=-1, vmax=1)
-    for ax, variant in zip(axes[0], variants):
-        grid = np.full((len(alphas), len(dmaxs)), np.nan)
-        for r in rows:
-            if r["variant"] != variant:
-                continue
-            i, j = alphas.index(r["alpha"]), dmaxs.index(r["dmax"])
-            grid[i, j] = r["bound_minus_failure"]
-            text = f"{r['bound_minus_failure']:+.2g}\nn={r['trials']} fall {r['fall_rate']:.0%}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7)
-            if not r["bound_holds"]:
-                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="k", lw=2.5))
-                ax.plot(j, i, "x", color="k", ms=22, mew=1.5, alpha=0.5)
-        im = ax.imshow(grid, origin="lower", cmap="RdBu", norm=norm, aspect="auto")
-        ax.set_xticks(range(len(dmaxs)), [f"{d:g}" for d in dmaxs])
-        ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
-        ax.set_xlabel("dmax (m/s)")
-        ax.set_ylabel("alpha")
-        ax.set_title(f"{variant}: bound - failure at K")
-    fig.colorbar(im, ax=axes[0].tolist(), label="estimated bound - empirical failure (symlog)")
-    fig.text(0.01, 0.01, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound)",
-             fontsize=7)
-    paths.append(out / "heatmap.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-
-    # Failure vs k for a few cells: the first variant at the corners, each other variant at its worst cell.
-    picks = []
-    first = [r for r in rows if r["variant"] == variants[0]]
-    for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
-        picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
-    for variant in variants[1:]:
-        mine = [r for r in rows if r["variant"] == variant]
-        picks.append(max(mine, key=lambda r: (r["failure_rate"] - r["bound_estimated"], r["dmax"], r["alpha"])))
-    picks = list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
-    fig, axes = plt.subplots(1, len(picks), figsize=(4 * len(picks), 3.4), squeeze=False, sharey=True)
-    for ax, r in zip(axes[0], picks):
-        c = np.load(cell_dir(out, r["variant"], r["dmax"], r["alpha"]) / "curves.npz")
-        k = c["k"]
-        ax.fill_between(k, c["full_low"], c["full_high"], color="C0", alpha=0.2, step="post")
-        ax.step(k, c["full_failure"], where="post", color="C0", label="full body (95% CP)")
-        if "reduced_fresh" in c:
-            ax.plot(k, c["reduced_fresh"], color="C1", label="reduced-order HLIP")
-        ax.plot(k, c["falls"], color="C7", ls=":", label="falls (apart)")
-        ax.plot(k, c["bound_estimated"], color="C3", label="bound, estimated")
-        ax.plot(k, c["bound_analytic"], color="C3", ls="--", label="bound, analytic")
-        ax.set_yscale("symlog", linthresh=1e-5)
-        ax.set_ylim(0, 1.05)
-        ax.set_xlabel("step k")
-        ax.set_title(f"{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g} (n={r['trials']})", fontsize=9)
-    axes[0][0].set_ylabel("P(failed by k)")
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(out / "failure_vs_k.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-
-    # delta and sigma: estimated (point and upper bound) vs the push distribution's analytic values.
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for ax, name in zip(axes, ("delta", "sigma")):
-        an = sorted({(r["dmax"], r[f"{name}_analytic"]) for r in rows})
-        ax.plot([a[0] for a in an], [a[1] for a in an], "k-", lw=2, label="analytic (push distribution)")
-        for n, variant in enumerate(variants):
-            mine = [r for r in rows if r["variant"] == variant]
-            for m, a in enumerate(alphas):
-                pts = [r for r in mine if r["alpha"] == a]
-                x = np.array([r["dmax"] for r in pts]) * (1 + 0.015 * (n * len(alphas) + m - 6))
-                hat = np.array([r[f"{name}_hat"] for r in pts])
-                up = np.array([r[f"{name}_upper"] for r in pts])
-                ax.errorbar(x, hat, yerr=[np.zeros_like(hat), np.clip(up - hat, 0, None)], fmt="o", ms=3,
-                            color=f"C{n}", alpha=0.4 + 0.6 * m / max(1, len(alphas) - 1), capsize=2,
-                            label=variant if m == len(alphas) - 1 else None)
-        ax.set_xlabel("dmax (m/s)")
-        ax.set_ylabel(f"{name} (m)")
-        ax.set_title(f"{name}: estimate (dot) and 95% upper bound (bar), all alpha")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(out / "delta_sigma.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-    return paths
-
-
-def projection(rows: list[dict], full: Study, cores: int) -> dict:
-    """Wall time of the full default grid from the measured core-seconds per trial (scaled to K linearly)."""
-    import numpy as np
-
-    costs = np.array([r["core_seconds_per_trial"] for r in rows])
-    trials = np.array([r["trials"] for r in rows])
-    ok = np.isfinite(costs)
-    if not ok.any():
-        return {}
-    k = rows[0]["K"]
-    per_trial = float(np.average(costs[ok], weights=trials[ok]))
-    per_trial_full = per_trial * full.steps / k
-    total = per_trial_full * len(full.cells()) * full.trials
-    return {"measured_core_s_per_trial": per_trial, "measured_K": k, "core_s_per_trial_full_K": per_trial_full,
-            "full_grid_trials": len(full.cells()) * full.trials, "full_grid_core_hours": total / 3600,
-            "full_grid_hours_here": total / 3600 / cores, "cores_here": cores,
-            "full_grid_minutes_on_256_cpus": total / 60 / 256}
-
-
-def _pct(x) -> str:
-    return "n/a" if not math.isfinite(x) else f"{100 * x:.0f}%"
-
-
-def _g(x, digits=2) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.{digits}g}"
-
-
-def findings(rows: list[dict]) -> list[str]:
-    """Plain sentences with the numbers, one paragraph per variant, then comparisons."""
-    import numpy as np
-
-    out = []
-    for variant in dict.fromkeys(r["variant"] for r in rows):
-        mine = [r for r in rows if r["variant"] == variant]
-        n = sum(r["trials"] for r in mine)
-        bias = np.array([r["bias_hat"] for r in mine])
-        aud = np.array([r["audit_states"] for r in mine])
-        viol = np.array([r["expectation_violated"] for r in mine])
-        gap = np.array([r["filter_gap_negative"] for r in mine])
-        ok = np.isfinite(viol) & (aud > 0)
-        pooled = float(np.average(viol[ok], weights=aud[ok])) if ok.any() else math.nan
-        falls = sum(r["falls"] for r in mine)
-        worst_fall = max(mine, key=lambda r: r["fall_rate"])
-        violated = sorted((r["dmax"], r["alpha"]) for r in mine if not r["bound_holds"])
-        violated_an = sorted((r["dmax"], r["alpha"]) for r in mine if not r["bound_holds_analytic"])
-        unsafe = sum(r["unsafe"] for r in mine)
-        s = (f"**{variant}** ({len(mine)} cells, {n} trials, {min(r['trials'] for r in mine)}-"
-             f"{max(r['trials'] for r in mine)} per cell): the residual bias (mean of h - h_hat; 0 if the HLIP "
-             f"model were exact) ranges from {_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m "
-             f"(median {_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition "
-             f"E[h_k+1 | x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
-             f"(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
-             f"{_pct(float(np.nanmean(gap)))} of recorded steps. ")
-        s += (f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; worst cell "
-              f"dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: {_pct(worst_fall['fall_rate'])} "
-              f"of {worst_fall['trials']}). ")
-        if violated:
-            s += (f"The bound with estimated parameters is violated in {len(violated)} cells, the first at "
-                  f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). ")
-        else:
-            s += "The bound with estimated parameters holds in every cell. "
-        if violated_an:
-            s += (f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
-                  f"{violated_an[0][0]:g}.")
-        else:
-            s += "With the analytic parameters (c = 0) it also holds in every cell."
-        out.append(s)
-    return out
-
-
-def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, cores: int | None = None) -> Path:
-    """``report.md``: findings, the projection, the per-cell table, the figures."""
-    cores = cores or os.cpu_count() or 1
-    proj = projection(rows, Study(), cores)
-    total = sum(r["trials"] for r in rows)
-    lines = ["# Transfer study: the Freedman bound on the full-body biped", ""]
-    lines.append(f"{len(rows)} cells (variants {', '.join(dict.fromkeys(r['variant'] for r in rows))}; dmax "
-                 f"{', '.join(f'{d:g}' for d in sorted({r['dmax'] for r in rows}))} m/s; alpha "
-                 f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
-                 f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
-                 f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
-                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. 'Holds' means the "
-                 f"Clopper-Pearson lower limit of the full-body failure rate at K does not exceed the bound. "
-                 f"Falls (the walk ended before any unsafe step) are counted apart from safety failures.")
-    lines += ["", "## Findings", ""] + [f"- {s}" for s in findings(rows)]
-    if proj:
-        lines += ["", "## Time", "",
-                  f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at K = "
-                  f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up), i.e. "
-                  f"{proj['core_s_per_trial_full_K']:.2f} core-s per trial at K = 75 (linear in K).",
-                  f"- Full default grid ({proj['full_grid_trials']} trials: 4 variants x 16 cells x 500 x 75 steps): "
-                  f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on this "
-                  f"machine's {cores} cores, about {proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU "
-                  f"Ray cluster."]
-    if wall:
-        lines.append(f"- This run: {wall['seconds'] / 60:.1f} min of wall time for the trials on disk.")
-    lines += ["", "## Cells", "",
-              "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order [95%] | "
-              "bound est. | bound an. | holds (est/an) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
-              "E-cond. fails |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['falls']} "
-            f"({_pct(r['fall_rate'])}) | {r['unsafe']} | {_g(r['failure_rate'])} [{_g(r['failure_ci_low'])}, "
-            f"{_g(r['failure_ci_high'])}] | {_g(r['reduced_fresh_failure_rate'])} [{_g(r['reduced_fresh_ci_low'])}, "
-            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_estimated'])} | {_g(r['bound_analytic'])} | "
-            f"{'yes' if r['bound_holds'] else 'NO'}/{'yes' if r['bound_holds_analytic'] else 'NO'} | "
-            f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | {_g(r['delta_hat'])}/{_g(r['delta_upper'])}/"
-            f"{_g(r['delta_analytic'])} | {_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
-            f"{_pct(r['expectation_violated'])} of {r['audit_states']} |")
-    lines += ["", "## Figures", "", "- `heatmap.png`: estimated bound - empirical failure at K per variant "
-              "(boxed x: violated).", "- `failure_vs_k.png`: failure vs k for a few cells (full body with its "
-              "interval, reduced order, falls, both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
-              "vs analytic.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
-              "`transfer.csv`.", ""]
-    path = Path(out) / "report.md"
-    path.write_text("\n".join(lines))
-    return path
-
-
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 
 ``d_p`` adds to the global and the relative COM position, ``d_v`` to the COM velocity (the paper's D
 matrix). Each distribution knows its analytic ``(delta, sigma)`` for ``h = ||p - rho|| - r``, which
-only sees the position part ``b = d_p`` (see testbed/bounds.py for the derivations):
+only sees the position part ``b = d_p`` (see testbed/delta_sigma.py for the derivations):
 
 - ``box``: each of the four components uniform on ``[-dmax, dmax]`` (the paper's code);
   ``(2 dmax, dmax / sqrt 3)``, the code's first-order values.
