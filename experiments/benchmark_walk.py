@@ -33,9 +33,10 @@ def _time_bare(model, n_steps: int) -> float:
 
 
 def _profile_controller(walker) -> dict:
-    """Share of the closed loop's wall time spent in the controller vs the plant (physics)."""
+    """Where a tick's wall time goes: the plant (physics, pushes, checks), the controller, and within the
+    controller OSQP (update + warm start + solve of the whole-body QP)."""
     controller = walker.controller
-    spent = {"controller": 0.0}
+    spent = {"controller": 0.0, "osqp": 0.0}
     original = controller.__call__
 
     class Timed:
@@ -45,17 +46,31 @@ def _profile_controller(walker) -> dict:
             spent["controller"] += time.perf_counter() - start
             return out
 
-    timed = Timed()
+    def timed_solve(solve):
+        def wrapper(problem):
+            start = time.perf_counter()
+            out = solve(problem)
+            spent["osqp"] += time.perf_counter() - start
+            return out
+        return wrapper
+
     plant = walker.plant
+    plant.step(controller)  # the first tick builds the whole-body controller (not timed)
+    for qp in controller.wbc._solvers.values():
+        qp.solve = timed_solve(qp.solve)
+    timed = Timed()
     start = time.perf_counter()
     ticks = 0
     while not walker.done and ticks < 1000:
         plant.step(timed)
         ticks += 1
     total = time.perf_counter() - start
+    per_tick = 1e6 / max(ticks, 1)
     return {"ticks": ticks, "controller_share": spent["controller"] / total,
-            "controller_us_per_tick": 1e6 * spent["controller"] / max(ticks, 1),
-            "loop_us_per_tick": 1e6 * total / max(ticks, 1)}
+            "controller_us_per_tick": per_tick * spent["controller"],
+            "osqp_us_per_tick": per_tick * spent["osqp"],
+            "plant_us_per_tick": per_tick * (total - spent["controller"]),
+            "loop_us_per_tick": per_tick * total}
 
 
 def main(argv=None) -> int:
@@ -91,8 +106,10 @@ def main(argv=None) -> int:
     print(f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
           f"{sim / bare:.0f}x real time)")
     print(f"closed loop / bare mj_step: {wall / bare:.1f}")
-    print(f"per control tick: {profile['loop_us_per_tick']:.0f} us, of which the controller "
-          f"{profile['controller_us_per_tick']:.0f} us ({100 * profile['controller_share']:.0f}%)")
+    print(f"per control tick: {profile['loop_us_per_tick']:.0f} us = plant (physics, pushes, checks) "
+          f"{profile['plant_us_per_tick']:.0f} us + controller {profile['controller_us_per_tick']:.0f} us "
+          f"({100 * profile['controller_share']:.0f}%; OSQP {profile['osqp_us_per_tick']:.0f} us of it, the "
+          f"rest task/QP assembly, planner and references)")
     print(json.dumps({
         "real_time_factor": round(sim / wall, 3),
         "ratio_to_mj_step": round(wall / bare, 3),
@@ -101,6 +118,7 @@ def main(argv=None) -> int:
         "bare_mj_step_seconds": round(bare, 4),
         "control_hz": control_hz,
         "controller_share": round(profile["controller_share"], 3),
+        "us_per_tick": {k: round(profile[f"{k}_us_per_tick"], 1) for k in ("loop", "plant", "controller", "osqp")},
         "outcome": walker.plant.outcome or "ok",
     }))
     return 0

@@ -28,17 +28,22 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     paths = []
 
     # Heat map of (bound - empirical failure) per variant; violated cells (CP lower limit > bound) marked.
-    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants) + 1, 3.8), squeeze=False)
+    # Two columns of panels, so four variants stay readable; cell text white on the dark end of the map.
+    ncol = min(2, len(variants))
+    nrow = -(-len(variants) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.6 * ncol + 1.2, 4.4 * nrow), squeeze=False)
     norm = SymLogNorm(linthresh=1e-3, vmin=-1, vmax=1)
-    for ax, variant in zip(axes[0], variants):
+    for ax in axes.flat[len(variants):]:
+        ax.axis("off")
+    for ax, variant in zip(axes.flat, variants):
         grid = np.full((len(alphas), len(dmaxs)), np.nan)
-        for r in rows:
-            if r["variant"] != variant:
-                continue
+        mine = [r for r in rows if r["variant"] == variant]
+        for r in mine:
             i, j = alphas.index(r["alpha"]), dmaxs.index(r["dmax"])
             grid[i, j] = r["bound_minus_failure"]
-            text = f"{r['bound_minus_failure']:+.2g}\nn={r['trials']} fall {r['fall_rate']:.0%}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7)
+            text = f"{r['bound_minus_failure']:+.2g}\nfall {r['fall_rate']:.0%}"
+            dark = abs(norm(r["bound_minus_failure"]) - 0.5) > 0.3
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="w" if dark else "k")
             if not r["bound_holds"]:
                 ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="k", lw=2.5))
                 ax.plot(j, i, "x", color="k", ms=22, mew=1.5, alpha=0.5)
@@ -47,10 +52,13 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
         ax.set_xlabel("dmax (m/s)")
         ax.set_ylabel("alpha")
-        ax.set_title(f"{variant}: bound - failure at K")
-    fig.colorbar(im, ax=axes[0].tolist(), label="estimated bound - empirical failure (symlog)")
-    fig.text(0.01, 0.01, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound)",
-             fontsize=7)
+        counts = sorted({r["trials"] for r in mine})
+        n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+        ax.set_title(f"{variant}: bound - failure at K (n = {n} per cell)", fontsize=10)
+    fig.subplots_adjust(hspace=0.4, wspace=0.3, bottom=0.1)
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="estimated bound - empirical failure (symlog)")
+    fig.text(0.01, 0.005, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
+             "'fall': share of trials that fell (counted apart from safety failures)", fontsize=8)
     paths.append(out / "heatmap.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
