@@ -63,8 +63,10 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
-    # Failure vs k for a few cells: the first variant at the corners, each other variant at its worst cell.
-    picks = []
+    # Failure vs k for a few cells: those run with the most trials (when some cells were extended), the first
+    # variant at the corners, each other variant at its worst cell.
+    most = max(r["trials"] for r in rows)
+    picks = [r for r in rows if r["trials"] == most and most > min(r["trials"] for r in rows)][:3]
     first = [r for r in rows if r["variant"] == variants[0]]
     for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
         picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
@@ -72,8 +74,12 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         mine = [r for r in rows if r["variant"] == variant]
         picks.append(max(mine, key=lambda r: (r["failure_rate"] - r["bound_estimated"], r["dmax"], r["alpha"])))
     picks = list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
-    fig, axes = plt.subplots(1, len(picks), figsize=(4 * len(picks), 3.4), squeeze=False, sharey=True)
-    for ax, r in zip(axes[0], picks):
+    ncol = min(3, len(picks))
+    nrow = -(-len(picks) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False, sharey=True)
+    for ax in axes.flat[len(picks):]:
+        ax.axis("off")
+    for ax, r in zip(axes.flat, picks):
         c = np.load(cell_dir(out, r["variant"], r["dmax"], r["alpha"]) / "curves.npz")
         k = c["k"]
         ax.fill_between(k, c["full_low"], c["full_high"], color="C0", alpha=0.2, step="post")
@@ -87,15 +93,16 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         ax.set_ylim(0, 1.05)
         ax.set_xlabel("step k")
         ax.set_title(f"{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g} (n={r['trials']})", fontsize=9)
-    axes[0][0].set_ylabel("P(failed by k)")
-    axes[0][0].legend(fontsize=7)
+    for row in axes:
+        row[0].set_ylabel("P(failed by k)")
+    axes[0][0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     paths.append(out / "failure_vs_k.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
     # delta and sigma: estimated (point and upper bound) vs the push distribution's analytic values.
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, name in zip(axes, ("delta", "sigma")):
         an = sorted({(r["dmax"], r[f"{name}_analytic"]) for r in rows})
         ax.plot([a[0] for a in an], [a[1] for a in an], "k-", lw=2, label="analytic (push distribution)")
@@ -111,7 +118,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
                             label=variant if m == len(alphas) - 1 else None)
         ax.set_xlabel("dmax (m/s)")
         ax.set_ylabel(f"{name} (m)")
-        ax.set_title(f"{name}: estimate (dot) and 95% upper bound (bar), all alpha")
+        ax.set_title(f"{name}: estimate (dot), 95% upper bound (bar), every alpha", fontsize=10)
         ax.legend(fontsize=7)
     fig.tight_layout()
     paths.append(out / "delta_sigma.png")
@@ -187,7 +194,37 @@ def findings(rows: list[dict]) -> list[str]:
         else:
             s += "With the analytic parameters (c = 0) it also holds in every cell."
         out.append(s)
+    out += _transfer_sentences(rows)
     return out
+
+
+def _transfer_sentences(rows: list[dict]) -> list[str]:
+    """Full body against the reduced-order model under the same pushes, and the cells run longest."""
+    out = []
+    worse = [r for r in rows if r["failure_ci_low"] > r["reduced_fresh_ci_high"]]
+    better = [r for r in rows if r["failure_ci_high"] < r["reduced_fresh_ci_low"]]
+    out.append(f"**Full body vs reduced-order HLIP** (failure at K, 95% intervals apart): the full body fails more "
+               f"often in {len(worse)} of {len(rows)} cells"
+               + (f" ({', '.join(_cell(r) for r in worse)})" if worse else "")
+               + f", less often in {len(better)}"
+               + (f" ({', '.join(_cell(r) for r in better)})" if better else "") + "; the rest overlap.")
+    most = max(r["trials"] for r in rows)
+    if most > min(r["trials"] for r in rows):
+        for r in (r for r in rows if r["trials"] == most):
+            verdict = "holds" if r["bound_holds"] else "is VIOLATED"
+            out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
+                       f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
+                       f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
+                       f"bound {_g(r['bound_estimated'], 2)} with estimated parameters (delta "
+                       f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
+                       f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
+                       f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
+                       f"audited steps.")
+    return out
+
+
+def _cell(r: dict) -> str:
+    return f"{r['variant']} dmax {r['dmax']:g} alpha {r['alpha']:g}"
 
 
 def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, cores: int | None = None) -> Path:

@@ -136,3 +136,28 @@ def test_adapted_duration_only_shortens_respects_its_bounds_and_the_heading(cy, 
                                                        t_in, duration, swing, np.zeros(2), 0.0), abs=1e-9)
     if new < duration:
         assert new >= CFG.t_min - 1e-9 and new - t_in >= CFG.min_remaining - 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(c=st.tuples(*[st.floats(-0.3, 0.3)] * 2), v=st.tuples(*[st.floats(-1.0, 1.0)] * 2),
+       stance=st.tuples(*[st.floats(-5.0, 5.0)] * 2), t=st.floats(0.0, 0.4),
+       yaw=st.floats(-np.pi, np.pi), v_des=st.tuples(*[st.floats(-0.3, 0.3)] * 2), swing=st.sampled_from("lr"))
+def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(c, v, stance, t, yaw, v_des, swing):
+    """predict = the LIP ODE integrated by solve_ivp; plan = u_des + K (x - x_des) per heading axis, clipped,
+    rotated back (written out here with numpy matrices, independently of the planner's scalar code)."""
+    planner = StepPlanner(CFG)
+    stance = np.array(stance)
+    com = stance + np.array(c)
+    plan = planner.plan(com, np.array(v), stance, t, swing, np.array(v_des), yaw)
+    for axis in range(2):
+        sol = solve_ivp(lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c[axis], v[axis]], rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(plan.x_pre[[2 + axis, 4 + axis]], sol.y[:, -1], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(plan.x_pre[:2], stance + plan.x_pre[2:4], atol=1e-12)
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    x_des, u_des = planner.desired(rot.T @ np.array(v_des), swing)
+    c_h, v_h = rot.T @ plan.x_pre[2:4], rot.T @ plan.x_pre[4:6]
+    u = u_des + (c_h - x_des[:, 0]) * planner.gains[:, 0] + (v_h - x_des[:, 1]) * planner.gains[:, 1]
+    lo, hi = (CFG.width_min, CFG.width_max) if swing == "l" else (-CFG.width_max, -CFG.width_min)
+    u = np.array([np.clip(u[0], -CFG.step_max, CFG.step_max), np.clip(u[1], lo, hi)])
+    np.testing.assert_allclose(plan.u_heading, u, atol=1e-12)
+    np.testing.assert_allclose(plan.u_nom, rot @ u, atol=1e-12)

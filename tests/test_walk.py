@@ -291,3 +291,21 @@ def test_every_push_is_applied_whole_when_steps_are_retimed(model):
     np.testing.assert_allclose(result.audit.push_impulse, sum(mass * np.append(p.dv, 0.0) for p in finished),
                                rtol=0, atol=1e-9)
     assert result.audit.push_force_time == pytest.approx(len(finished) * dt * round(0.05 / dt), abs=1e-9)
+
+
+def test_contact_check_agrees_with_mujocos_contact_list_through_a_walk():
+    """RobotModel.in_contact (a loop over the raw contact arrays) against the per-contact objects: a corner
+    geom of that foot in a contact with distance <= 1e-4 m, at every tick of a pushed walk with steps."""
+    seen = {(side, hit): 0 for side in "lr" for hit in (True, False)}
+
+    def check(data, controller):
+        robot = controller.robot
+        for side in "lr":
+            corners = set(robot.feet[side].corner_geoms)
+            expected = any((data.contact[i].geom[0] in corners or data.contact[i].geom[1] in corners)
+                           and data.contact[i].dist <= 1e-4 for i in range(data.ncon))
+            assert robot.in_contact(data, side) == expected
+            seen[(side, expected)] += 1
+
+    Walker(load_biped(), WalkSpec(seconds=2.0, dmax=0.1), np.random.default_rng(3), on_tick=check).run_until()
+    assert min(seen.values()) > 10, seen  # both feet were seen on and off the ground
