@@ -53,6 +53,7 @@ import numpy as np
 from scipy import stats
 
 _N_BOOT = 2000  # bootstrap resamples
+_ROUNDING = 1e-12  # slack on binomial tail probabilities compared at exact equality
 _BATCH_ELEMENTS = 4_000_000  # resample-index elements per batch (bounds memory)
 
 
@@ -152,7 +153,10 @@ def order_statistic_index(m: int, mass: float, confidence: float) -> int:
     ``mass``-quantile, whatever their distribution.
     """
     j = np.arange(1, m + 1)
-    ok = stats.binom.sf(j - 1, m, mass) >= confidence
+    # At the smallest boundable mass p* = 1 - (1 - confidence)^(1/m) the probability for j = 1 equals the
+    # confidence exactly, and rounding in p* and in binom.sf decided the comparison either way (0 for 1380 of
+    # m = 1..3000: delta_upper = inf at e.g. 500 trials). A 1e-12 slack on the confidence settles the ties.
+    ok = stats.binom.sf(j - 1, m, mass) >= confidence - _ROUNDING
     return int(j[ok].max()) if ok.any() else 0
 
 

@@ -115,6 +115,21 @@ def test_delta_mass_and_order_statistic():
     assert estimate_residual_stats(r, n_boot=200, delta_mass=1e-4).delta_upper == np.inf
 
 
+def test_default_mass_bounds_the_sample_minimum_at_every_sample_size():
+    """At the default (smallest boundable) mass the sample minimum is the bound for every m: rounding once
+    made the tail-probability comparison fail at about half of all m >= 53 (delta_upper = inf at 500)."""
+    for m in range(1, 3001):
+        assert order_statistic_index(m, 1.0 - 0.025 ** (1.0 / m), 0.975) == 1, m
+    rng = np.random.default_rng(4)
+    for m in (53, 500, 2000):  # sizes that used to give inf
+        r = rng.normal(size=m)
+        s = estimate_residual_stats(r, n_boot=200)
+        assert np.isfinite(s.delta_upper) and s.delta_upper >= s.delta_hat, m
+        assert "order statistic 1 of" in s.delta_method
+    grouped = estimate_residual_stats(rng.normal(size=500 * 75), n_boot=200, groups=np.repeat(np.arange(500), 75))
+    assert np.isfinite(grouped.delta_upper) and grouped.delta_scope == "trial"
+
+
 def test_pure_function_and_input_checks():
     r = np.random.default_rng(1).normal(size=50)
     assert estimate_residual_stats(r) == estimate_residual_stats(r.copy())
