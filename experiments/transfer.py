@@ -105,7 +105,8 @@ COLUMNS = ("variant", "model", "hold_cop", "dmax", "alpha", "K", "trials", "erro
            "bias_analytic", "c", "delta_hat", "delta_upper", "delta_analytic", "sigma_hat", "sigma_upper",
            "sigma_analytic", "audit_states", "expectation_violated", "expectation_violated_confident",
            "filter_gap_negative", "bound_estimated", "bound_estimated_point", "bound_analytic", "bound_holds",
-           "bound_holds_analytic", "bound_minus_failure", "steps_recorded", "core_seconds_per_trial")
+           "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure", "steps_recorded",
+           "core_seconds_per_trial")
 
 
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
@@ -136,6 +137,7 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
         "fall_ci_high": float(fall_hi), "failure_rate": res["failure_rate"],
         "failure_ci_low": res["failure_ci"][0], "failure_ci_high": res["failure_ci"][1],
         "failure_rate_falls_as_failures": res["failure_rate_falls_as_failures"],
+        "bound_holds_falls_as_failures": res["bound_holds_falls_as_failures"],
         "reduced_same_failure_rate": res["reduced_failure_rate"],
         "reduced_fresh_failure_rate": res.get("reduced_fresh_failure_rate", math.nan),
         "reduced_fresh_ci_low": res.get("reduced_fresh_ci", [math.nan] * 2)[0],

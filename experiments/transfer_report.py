@@ -41,12 +41,14 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         for r in mine:
             i, j = alphas.index(r["alpha"]), dmaxs.index(r["dmax"])
             grid[i, j] = r["bound_minus_failure"]
-            text = f"{r['bound_minus_failure']:+.2g}\nfall {r['fall_rate']:.0%}"
+            text = f"{r['bound_minus_failure']:+.2g}\nfall {r['falls']}/{r['trials']}"
             dark = abs(norm(r["bound_minus_failure"]) - 0.5) > 0.3
             ax.text(j, i, text, ha="center", va="center", fontsize=8, color="w" if dark else "k")
             if not r["bound_holds"]:
                 ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="k", lw=2.5))
                 ax.plot(j, i, "x", color="k", ms=22, mew=1.5, alpha=0.5)
+            elif not r.get("bound_holds_falls_as_failures", True):
+                ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=2.5, ls="--"))
         im = ax.imshow(grid, origin="lower", cmap="RdBu", norm=norm, aspect="auto")
         ax.set_xticks(range(len(dmaxs)), [f"{d:g}" for d in dmaxs])
         ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
@@ -58,7 +60,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig.subplots_adjust(hspace=0.4, wspace=0.3, bottom=0.1)
     fig.colorbar(im, ax=axes.ravel().tolist(), label="estimated bound - empirical failure (symlog)")
     fig.text(0.01, 0.005, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
-             "'fall': share of trials that fell (counted apart from safety failures)", fontsize=8)
+             "dashed orange: violated only when falls count as failures; 'fall': trials that fell / trials", fontsize=8)
     paths.append(out / "heatmap.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
@@ -132,12 +134,12 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
     import numpy as np
 
     costs = np.array([r["core_seconds_per_trial"] for r in rows])
-    trials = np.array([r["trials"] for r in rows])
     ok = np.isfinite(costs)
     if not ok.any():
         return {}
     k = rows[0]["K"]
-    per_trial = float(np.average(costs[ok], weights=trials[ok]))
+    # Cells weigh equally, as in the default grid (weighting by trials would let extended cells speak for all).
+    per_trial = float(np.mean(costs[ok]))
     per_trial_full = per_trial * full.steps / k
     total = per_trial_full * len(full.cells()) * full.trials
     return {"measured_core_s_per_trial": per_trial, "measured_K": k, "core_s_per_trial_full_K": per_trial_full,
@@ -188,6 +190,11 @@ def findings(rows: list[dict]) -> list[str]:
                   f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). ")
         else:
             s += "The bound with estimated parameters holds in every cell. "
+        with_falls = [r for r in mine if not r.get("bound_holds_falls_as_failures", True)]
+        if with_falls:
+            s += (f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} cells "
+                  f"({', '.join(_dmax_alpha(r) for r in with_falls)}): the robot falls more "
+                  f"often than the bound allows unsafe steps. ")
         if violated_an:
             s += (f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
                   f"{violated_an[0][0]:g}.")
@@ -212,6 +219,9 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
     if most > min(r["trials"] for r in rows):
         for r in (r for r in rows if r["trials"] == most):
             verdict = "holds" if r["bound_holds"] else "is VIOLATED"
+            if not r.get("bound_holds_falls_as_failures", True):
+                verdict += (f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
+                            f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)")
             out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
                        f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
                        f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
@@ -221,6 +231,10 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
                        f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
                        f"audited steps.")
     return out
+
+
+def _dmax_alpha(r: dict) -> str:
+    return f"({r['dmax']:g}, {r['alpha']:g})"
 
 
 def _cell(r: dict) -> str:
