@@ -192,14 +192,15 @@ def findings(rows: list[dict]) -> list[str]:
             s += "The bound with estimated parameters holds in every cell. "
         with_falls = [r for r in mine if not r.get("bound_holds_falls_as_failures", True)]
         if with_falls:
-            s += (f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} cells "
+            s += (f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} "
+                  f"cell{'s' if len(with_falls) > 1 else ''} "
                   f"({', '.join(_dmax_alpha(r) for r in with_falls)}): the robot falls more "
                   f"often than the bound allows unsafe steps. ")
         if violated_an:
             s += (f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
                   f"{violated_an[0][0]:g}.")
         else:
-            s += "With the analytic parameters (c = 0) it also holds in every cell."
+            s += "With the analytic parameters (c = 0) and falls apart it holds in every cell."
         out.append(s)
     out += _transfer_sentences(rows)
     return out
