@@ -31,6 +31,7 @@ from testbed.runner import ClusterError, _encode, _encode_error
 
 _ROOT = str(Path(__file__).resolve().parents[1])  # repository root: what workers must import from
 _MAX_RETRIES = 3  # re-runs of a task whose worker or node died
+_CANCEL_WAIT_S = 10.0  # s, longest wait for cancelled tasks to settle before shutdown
 INSTALL_HINT = "pip install -e '.[ray]'  (or: pip install 'ray[default]>=2.40')"
 
 
@@ -134,3 +135,7 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
             if not clean:
                 for ref in pending:
                     ray.cancel(ref, force=True)
+                # Let the cancelled tasks' replies arrive before ray.shutdown: a reply landing during the
+                # shutdown can crash Ray's core worker (exit 1 instead of the CLI's 130; seen once in CI).
+                if pending:
+                    ray.wait(list(pending), num_returns=len(pending), timeout=_CANCEL_WAIT_S)
