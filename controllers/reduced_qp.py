@@ -68,7 +68,6 @@ class ReducedQpBuilder:
         self.g0 = np.zeros(6)
         self.E = np.zeros((len(act_dofs), self.nz))
         self.e0 = np.zeros(len(act_dofs))
-        self._tau = np.zeros(len(act_dofs))
         self._x_map = np.zeros((6, self.nz))
         self._t0b = np.zeros(6)
         self.act_dofs = self.act_dofs.astype(np.int64)
@@ -93,9 +92,7 @@ class ReducedQpBuilder:
 
     def torques(self, z: np.ndarray, mass=None, bias=None) -> np.ndarray:
         """Actuator torques of a solution ``z`` of the last build."""
-        tau = np.dot(self.E, z, out=self._tau)
-        tau += self.e0
-        return tau.copy()
+        return self.E @ z + self.e0
 
     def qdd(self, z: np.ndarray) -> np.ndarray:
         return self.T @ z + self.t0

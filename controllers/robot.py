@@ -112,7 +112,7 @@ class RobotModel:
 
     def com(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Whole-robot COM position and velocity (3,), (3,); the velocity needs ``mj_subtreeVel``."""
-        return data.subtree_com[self.root_body].copy(), data.subtree_linvel[self.root_body].copy()
+        return self.com_position(data), data.subtree_linvel[self.root_body].copy()
 
     def foot_pose(self, data: mujoco.MjData, side: str) -> tuple[np.ndarray, np.ndarray]:
         """Sole-centre position (3,) and rotation matrix (3, 3) of a foot."""

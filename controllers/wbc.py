@@ -109,8 +109,6 @@ class WholeBodyController:
         self._zero3, self._eye3, self._zero33 = np.zeros(3), np.eye(3), np.zeros((3, 3))
         self._acc_lo, self._acc_hi = np.zeros(nv - 6), np.zeros(nv - 6)
         self.failures = 0
-        self._views: dict = {}  # id(buffer) -> (buffer, its rows 0-2, rows 3-5); holds the buffer alive
-        self._site_body = robot.model.site_bodyid.tolist()
         self.last_status = ""
         self._tau_prev: np.ndarray | None = None
         # Soft joint limits in dof order (z = qdd[6:]).
@@ -180,17 +178,8 @@ class WholeBodyController:
     def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray) -> None:
         """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers."""
         m = self.robot.model
-        jp, jr = self._halves(jac)
-        mujoco.mj_jacSite(m, data, jp, jr, site)
-        dp, dr = self._halves(jdot)
-        mujoco.mj_jacDot(m, data, dp, dr, data.site_xpos[site], self._site_body[site])
-
-    def _halves(self, buf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Translational and rotational row views of a (6, nv) buffer (cached: views cost ~0.3 us each)."""
-        views = self._views.get(id(buf))
-        if views is None:
-            views = self._views[id(buf)] = (buf, buf[:3], buf[3:])
-        return views[1], views[2]
+        mujoco.mj_jacSite(m, data, jac[:3], jac[3:], site)
+        mujoco.mj_jacDot(m, data, jdot[:3], jdot[3:], data.site_xpos[site], m.site_bodyid[site])
 
     def _joint_acc_bounds(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations that stop each joint before its soft limit within the horizon."""

@@ -67,8 +67,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
 
     # Failure vs k for a few cells: those run with the most trials (when some cells were extended), the first
     # variant at the corners, each other variant at its worst cell.
-    most = max(r["trials"] for r in rows)
-    picks = [r for r in rows if r["trials"] == most and most > min(r["trials"] for r in rows)][:3]
+    picks = extended_cells(rows)[:3]
     first = [r for r in rows if r["variant"] == variants[0]]
     for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
         picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
@@ -216,22 +215,26 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
                + (f" ({', '.join(_cell(r) for r in worse)})" if worse else "")
                + f", less often in {len(better)}"
                + (f" ({', '.join(_cell(r) for r in better)})" if better else "") + "; the rest overlap.")
-    most = max(r["trials"] for r in rows)
-    if most > min(r["trials"] for r in rows):
-        for r in (r for r in rows if r["trials"] == most):
-            verdict = "holds" if r["bound_holds"] else "is VIOLATED"
-            if not r.get("bound_holds_falls_as_failures", True):
-                verdict += (f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
-                            f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)")
-            out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
-                       f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
-                       f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
-                       f"bound {_g(r['bound_estimated'], 2)} with estimated parameters (delta "
-                       f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
-                       f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
-                       f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
-                       f"audited steps.")
+    for r in extended_cells(rows):
+        verdict = "holds" if r["bound_holds"] else "is VIOLATED"
+        if not r.get("bound_holds_falls_as_failures", True):
+            verdict += (f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
+                        f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)")
+        out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
+                   f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
+                   f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
+                   f"bound {_g(r['bound_estimated'], 2)} with estimated parameters (delta "
+                   f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
+                   f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
+                   f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
+                   f"audited steps.")
     return out
+
+
+def extended_cells(rows: list[dict]) -> list[dict]:
+    """The cells run with the most trials, when some cells were extended beyond the rest (else none)."""
+    most = max(r["trials"] for r in rows)
+    return [r for r in rows if r["trials"] == most] if most > min(r["trials"] for r in rows) else []
 
 
 def _dmax_alpha(r: dict) -> str:
