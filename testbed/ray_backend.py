@@ -31,7 +31,6 @@ from testbed.runner import ClusterError, _encode, _encode_error
 
 _ROOT = str(Path(__file__).resolve().parents[1])  # repository root: what workers must import from
 _MAX_RETRIES = 3  # re-runs of a task whose worker or node died
-_CANCEL_WAIT_S = 10.0  # s, longest wait for cancelled tasks to settle before shutdown
 INSTALL_HINT = "pip install -e '.[ray]'  (or: pip install 'ray[default]>=2.40')"
 
 
@@ -112,30 +111,26 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
         fn_ref = ray.put(trial_fn)
         pending: dict = {}
         queue = iter(todo)
-        clean = False
-        try:
-            for i in queue:
-                pending[task.remote(fn_ref, i, children[i])] = i
-                if len(pending) >= limit:
-                    break
-            while pending:
-                finished, _ = ray.wait(list(pending), num_returns=1)
-                for ref in finished:
-                    i = pending.pop(ref)
-                    try:
-                        line = ray.get(ref)
-                    except ray.exceptions.RayError as exc:
-                        raise ClusterError(f"Ray task of trial {i} failed: {' '.join(str(exc).split())[:500]}") from None
-                    save(i, line)
-                    nxt = next(queue, None)
-                    if nxt is not None:
-                        pending[task.remote(fn_ref, nxt, children[nxt])] = nxt
-            clean = True
-        finally:
-            if not clean:
-                for ref in pending:
-                    ray.cancel(ref, force=True)
-                # Let the cancelled tasks' replies arrive before ray.shutdown: a reply landing during the
-                # shutdown can crash Ray's core worker (exit 1 instead of the CLI's 130; seen once in CI).
-                if pending:
-                    ray.wait(list(pending), num_returns=len(pending), timeout=_CANCEL_WAIT_S)
+        # On an interrupt or a ClusterError the tasks still pending are not cancelled: leaving `session`
+        # disconnects this driver, and Ray then kills the job's workers (on a local instance and on a cluster
+        # alike; in a session the caller keeps open, they run to the end and are discarded). ray.cancel is avoided
+        # on purpose: in Ray 2.61 a cancel racing with the task's reply aborts the driver ("Check failed: it !=
+        # submissible_tasks_.end() Tried to complete task that was not pending", task_manager.cc), exit 1 instead
+        # of the CLI's 130; reproduced in 1 of 12 interrupted runs on a loaded 2-core machine (ray-project/ray PR
+        # #54798 fixes the retry path of the same race, not this one).
+        for i in queue:
+            pending[task.remote(fn_ref, i, children[i])] = i
+            if len(pending) >= limit:
+                break
+        while pending:
+            finished, _ = ray.wait(list(pending), num_returns=1)
+            for ref in finished:
+                i = pending.pop(ref)
+                try:
+                    line = ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    raise ClusterError(f"Ray task of trial {i} failed: {' '.join(str(exc).split())[:500]}") from None
+                save(i, line)
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[task.remote(fn_ref, nxt, children[nxt])] = nxt
