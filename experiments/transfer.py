@@ -4,12 +4,14 @@
                                    [--variants nominal,ankle,light,heavy] [--dmax 0.05,0.1,0.2,0.3]
                                    [--alpha 0.9,0.95,0.99,0.999] [--workers N] [--backend local|ray]
                                    [--address ADDR] [--aggregate-only]
+                                   [--cells nominal:0.2:0.999,...]   # extend chosen cells only
 
 Stages (each reads what the previous one wrote, so every stage can be rerun alone):
 
 1. Simulate: every cell (variant x dmax x alpha) is a run of the validation machinery (testbed.trial
    through testbed.runner) in its own folder ``OUT/<variant>/dmax_<d>_alpha_<a>/trials.jsonl``, resumed on
-   rerun (a preempted sweep loses at most the trials in flight; a larger ``--trials`` extends it). All cells
+   rerun (a preempted sweep loses at most the trials in flight; a larger ``--trials`` extends it, and
+   ``--cells`` limits the simulation to the named cells while stages 2-3 still cover the grid). All cells
    use the same seed: trial i meets the same push stream in every cell (common random numbers). Each run's
    wall time is appended to the cell's ``timing.jsonl`` (the measured per-trial cost of the projection).
 2. Aggregate (testbed.compare.aggregate per cell, on whatever trials are on disk): ``results.json`` and
@@ -60,8 +62,8 @@ from testbed.runner import json_default
 
 
 def simulate(study: Study, out: Path, workers: int | None, backend: str = "local", address: str | None = None,
-             progress: bool = True) -> None:
-    """Run (or resume, or extend) every cell's trials."""
+             progress: bool = True, cells: list[tuple[str, float, float]] | None = None) -> None:
+    """Run (or resume, or extend) the trials of ``cells`` (None: every cell of the study)."""
     import contextlib
 
     from testbed.runner import run_trials
@@ -73,7 +75,7 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
 
         context = session(address, workers)
     with context:
-        cells = study.cells()
+        cells = study.cells() if cells is None else cells
         for n, (variant, dmax, alpha) in enumerate(cells, start=1):
             cfg = study.trial_config(variant, dmax, alpha)
             folder = cell_dir(out, variant, dmax, alpha)
@@ -227,6 +229,9 @@ def parse_args(argv):
     p.add_argument("--variants", default=None, help=f"comma-separated, from {', '.join(VARIANTS)} (default all)")
     p.add_argument("--dmax", default=None, help="comma-separated push sizes, m/s (default 0.05,0.1,0.2,0.3)")
     p.add_argument("--alpha", default=None, help="comma-separated DTCBF rates (default 0.9,0.95,0.99,0.999)")
+    p.add_argument("--cells", default=None,
+                   help="simulate only these cells, e.g. nominal:0.2:0.999,heavy:0.1:0.99 (variant:dmax:alpha); "
+                        "the report still covers the grid of --variants/--dmax/--alpha")
     p.add_argument("--trials", default=None, help=f"trials per cell (default {TRIALS}; a larger value extends)")
     p.add_argument("--steps", default=None, help=f"horizon K, steps of 0.33 s (default {STEPS})")
     p.add_argument("--seed", default=0, help="seed of every cell (default 0)")
@@ -268,6 +273,28 @@ def study_from_args(args) -> Study:
     return study
 
 
+def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
+    """``--cells`` as (variant, dmax, alpha) triples, checked like the grid's own values."""
+    from testbed.validation import UsageError, check_alpha, check_choice, check_dmax
+
+    if text is None:
+        return None
+    cells = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        parts = item.split(":")
+        if len(parts) != 3:
+            raise UsageError(f"--cells takes variant:dmax:alpha items, got {item!r}")
+        variant = check_choice("variant", parts[0], VARIANTS)
+        try:
+            dmax, alpha = float(parts[1]), float(parts[2])
+        except ValueError:
+            raise UsageError(f"--cells: dmax and alpha must be numbers, got {item!r}") from None
+        cells.append((variant, check_dmax(dmax), check_alpha(alpha)))
+    if not cells:
+        raise UsageError("--cells is empty")
+    return cells
+
+
 def main(argv=None) -> int:
     from testbed import render
     from testbed.run import check_backend
@@ -275,6 +302,7 @@ def main(argv=None) -> int:
 
     args = parse_args(argv)
     study = study_from_args(args)
+    cells = cells_from_args(args.cells)
     workers = check_workers(args.workers)
     backend = check_backend(args.backend, args.address)
     out = Path(args.out)
@@ -283,7 +311,7 @@ def main(argv=None) -> int:
     (out / "study.json").write_text(json.dumps(dataclasses.asdict(study), indent=2) + "\n")
     t0 = time.perf_counter()
     if not args.aggregate_only:
-        simulate(study, out, workers, backend, args.address, progress=not args.quiet)
+        simulate(study, out, workers, backend, args.address, progress=not args.quiet, cells=cells)
     t_sim = time.perf_counter() - t0
     rows = aggregate_all(study, out)
     if not rows:

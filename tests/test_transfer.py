@@ -46,3 +46,21 @@ def test_quick_study_writes_cells_csv_figures_and_report(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stderr.count("3/3 on disk") == 8
     assert len((out / "nominal" / "dmax_0.1_alpha_0.9" / "trials.jsonl").read_text().splitlines()) == 3
+
+    # --cells extends only the named cell; the report and the CSV still cover the whole grid.
+    more = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out), "--trials", "4",
+                 "--cells", "ankle:0.3:0.999"])
+    assert more.returncode == 0, more.stderr[-3000:]
+    assert "cell 1/1: ankle, dmax 0.3, alpha 0.999: 3/4 on disk" in more.stderr
+    with open(out / "transfer.csv", newline="") as f:
+        trials = {(r["variant"], r["dmax"], r["alpha"]): int(r["trials"]) for r in csv.DictReader(f)}
+    assert len(trials) == 8 and trials.pop(("ankle", "0.3", "0.999")) == 4 and set(trials.values()) == {3}
+
+
+@pytest.mark.parametrize("cells", ["nominal:0.2", "bogus:0.1:0.9", "nominal:0.1:1.5", "nominal:-0.1:0.9",
+                                   "nominal:x:0.9", ","])
+def test_bad_cells_are_one_line_errors(tmp_path, cells):
+    res = _cli(["--cells", cells, "--out", str(tmp_path / "t")])
+    err = res.stderr.strip()
+    assert res.returncode == 2 and err.startswith("error: ") and "\n" not in err, err
+    assert not (tmp_path / "t").exists()
