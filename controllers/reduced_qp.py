@@ -68,8 +68,8 @@ class ReducedQpBuilder:
         self.g0 = np.zeros(6)
         self.E = np.zeros((len(act_dofs), self.nz))
         self.e0 = np.zeros(len(act_dofs))
-        self._x_map = np.zeros((6, self.nz))
-        self._t0b = np.zeros(6)
+        self._t_base, self._t0_base = self.T[:6], self.t0[:6]  # base rows of the map: the kernel writes them
+        self._sole_key, self._sole = None, np.zeros(3)
         self.act_dofs = self.act_dofs.astype(np.int64)
 
     def build(self, mass: np.ndarray, bias: np.ndarray, task_jac: np.ndarray, task_acc: np.ndarray,
@@ -79,12 +79,13 @@ class ReducedQpBuilder:
         ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint limits).
         """
         (c,) = contacts
-        sole = np.array([c.x_front, c.x_back, c.y_half])
-        assemble(c.jac, c.acc, c.rot, c.hold_cop, sole, mass, bias, self.act_dofs, task_jac, task_acc,
+        sole = (c.x_front, c.x_back, c.y_half)
+        if sole != self._sole_key:
+            self._sole_key, self._sole = sole, np.array(sole)
+        assemble(c.jac, c.acc, c.rot, c.hold_cop, self._sole, mass, bias, self.act_dofs, task_jac, task_acc,
                  task_weight, self.w_qdd, self.w_force, self._c, self.tau_lo, self.tau_hi, _INF,
-                 self._x_map, self._t0b, self.G, self.g0, self.E, self.e0, self.P, self.q, self.A,
+                 self._t_base, self._t0_base, self.G, self.g0, self.E, self.e0, self.P, self.q, self.A,
                  self.l, self.u)
-        self.T[:6], self.t0[:6] = self._x_map, self._t0b
         A, lo, hi = self.A, self.l, self.u
         if joint_acc_bounds is not None:
             lo[self._acc_rows], hi[self._acc_rows] = joint_acc_bounds

@@ -44,7 +44,15 @@ def _landing(s: float) -> tuple[float, float, float]:
 
 def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: float,
                     height: float, touchdown_speed: float = 0.0) -> SwingReference:
-    """Swing-foot position, velocity and acceleration at time ``t`` after lift-off.
+    """Swing-foot position, velocity and acceleration at time ``t`` after lift-off (arguments as in
+    :func:`swing_rows`)."""
+    return SwingReference(*swing_rows(start, target, t, duration, height, touchdown_speed))
+
+
+def swing_rows(start: np.ndarray, target: np.ndarray, t: float, duration: float,
+               height: float, touchdown_speed: float = 0.0) -> np.ndarray:
+    """:func:`swing_reference` as one (3, 3) array, rows [pos; vel; acc] (what the whole-body
+    controller takes; the per-tick path skips the tuple).
 
     Args:
       start: (3,) sole position at lift-off, m.
@@ -66,4 +74,4 @@ def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: f
     out = np.array([[sx + dx * b, sy + dy * b, sz + dz * b + (height * bump + drop * g)],
                     [dx * rate, dy * rate, dz * rate + (height * dbump + drop * dg) / duration],
                     [dx * rate2, dy * rate2, dz * rate2 + (height * ddbump + drop * ddg) / duration**2]])
-    return SwingReference(out[0], out[1], out[2])
+    return out

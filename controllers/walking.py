@@ -29,7 +29,7 @@ import numpy as np
 from controllers import hlip
 from controllers.robot import RobotModel
 from controllers.stepping import GaitConfig, StepPlanner, heading_rotation
-from controllers.swing import swing_reference
+from controllers.swing import swing_rows
 from controllers.wbc import Reference, WbcGains, WholeBodyController
 
 
@@ -110,6 +110,8 @@ class WalkingController:
         self.wbc: WholeBodyController | None = None  # built at the first tick (needs the stand pose)
         self._com_jac = np.zeros((3, model.nv))
         self._lam2 = config.gait.hlip.lam**2
+        self._com_ref = np.zeros((3, 3))  # single-support COM reference [pos; vel; acc], filled per tick
+        self._com_ref[0, 2] = config.gait.hlip.z0
         self._ticks = 0
         self.events: list[StepEvent] = []
         self._started = False
@@ -276,8 +278,9 @@ class WalkingController:
         stance = data.site_xpos[self.robot.feet[self.stance].site]
         lam2 = self._lam2
         # Horizontally the measured state with the pendulum's own acceleration; the height held at z0.
-        com_ref = np.array([[com[0], com[1], cfg.gait.hlip.z0], [com_vel[0], com_vel[1], 0.0],
-                            [lam2 * (com[0] - stance[0]), lam2 * (com[1] - stance[1]), 0.0]])
+        com_ref = self._com_ref  # rows [pos; vel; acc], height z0 and zero vertical rows set once
+        com_ref[0, :2], com_ref[1, :2] = com[:2], com_vel[:2]
+        com_ref[2, 0], com_ref[2, 1] = lam2 * (com[0] - stance[0]), lam2 * (com[1] - stance[1])
         # With the centre of pressure released (ankle strategy) the horizontal COM rows dominate: the
         # ankle torque then makes the COM follow the HLIP about the sole centre, compensating the legs'
         # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
@@ -303,16 +306,19 @@ class WalkingController:
                                  cfg.startup_time)
         return Reference(pos, vel, acc)
 
-    def _swing_reference(self, data) -> Reference:
+    def _swing_reference(self, data) -> np.ndarray:
+        """The swing foot's reference now: (3, 3) rows [pos; vel; acc]."""
         cfg = self.config
         t_in = data.time - self.t_step
         t_a, s_a = self._phase_anchor
         virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
-        ref = swing_reference(self.swing_start, self.target, self.swing_phase(t_in) * virtual, virtual,
-                              cfg.swing_height, cfg.touchdown_speed)
+        ref = swing_rows(self.swing_start, self.target, self.swing_phase(t_in) * virtual, virtual,
+                         cfg.swing_height, cfg.touchdown_speed)
         if t_in <= self.duration:
-            return Reference(*ref)
+            return ref
         # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands late
         # loses the time it was shortened for; 3 vs 4 falls of 100 at dmax 0.2 against 0.15 m/s).
         late = np.array([0.0, 0.0, cfg.late_speed])
-        return Reference(ref.pos - late * (t_in - self.duration), -late, np.zeros(3))
+        ref[0] = ref[0] - late * (t_in - self.duration)
+        ref[1], ref[2] = -late, 0.0
+        return ref

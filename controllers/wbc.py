@@ -108,6 +108,7 @@ class WholeBodyController:
         self._posture_gains = np.array([*_pd(gains.wn_posture), gains.w_posture])
         self._zero3, self._eye3, self._zero33 = np.zeros(3), np.eye(3), np.zeros((3, 3))
         self._acc_lo, self._acc_hi = np.zeros(nv - 6), np.zeros(nv - 6)
+        self._contact_data, self._contacts = None, {}  # Contact per (side, hold_cop), for one MjData
         self.failures = 0
         self.last_status = ""
         self._tau_prev: np.ndarray | None = None
@@ -146,7 +147,7 @@ class WholeBodyController:
         g, robot = self.gains, self.robot
         qvel = data.qvel
         torso = robot.torso_site
-        self._site_jacobians(data, torso, self._torso_jac, self._torso_jdot)
+        self._site_jacobians(data, torso, self._torso_jac, self._torso_jdot, rotation_only=True)
         has_swing = swing is not None
         if has_swing:
             side, ref = swing
@@ -165,19 +166,32 @@ class WholeBodyController:
                    swing_rot.reshape(3, 3), ref_swing, self._swing_gains, robot.joint_positions(data),
                    robot.joint_velocities(data), self.q_nominal, self._posture_gains, self._jac,
                    self._acc, self._w)
+        if data is not self._contact_data:  # the Contacts hold views into this data's site frames
+            self._contact_data, self._contacts = data, {}
         contacts = []
         for side in stance:
             site = robot.feet[side].site
             fj, fjd, facc = self._foot_jacs[side], self._foot_jdots[side], self._foot_accs[side]
             self._site_jacobians(data, site, fj, fjd)
             foot_acceleration(qvel, fj, fjd, g.foot_drift_damping, facc)
-            contacts.append(Contact(fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole))
+            contact = self._contacts.get((side, hold_cop))
+            if contact is None:  # made once: its arrays are the buffers above and a view of site_xmat
+                contact = self._contacts[side, hold_cop] = Contact(
+                    fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole)
+            contacts.append(contact)
         self._last_contacts = contacts  # kept for inspection (tests rebuild the tick's QP)
         return self._solve(data, contacts)
 
-    def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray) -> None:
-        """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers."""
+    def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray,
+                        rotation_only: bool = False) -> None:
+        """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers (``rotation_only``: the
+        rotational rows 3-5 only, the translational rows are left as they are; the torso task needs
+        no more)."""
         m = self.robot.model
+        if rotation_only:
+            mujoco.mj_jacSite(m, data, None, jac[3:], site)
+            mujoco.mj_jacDot(m, data, None, jdot[3:], data.site_xpos[site], m.site_bodyid[site])
+            return
         mujoco.mj_jacSite(m, data, jac[:3], jac[3:], site)
         mujoco.mj_jacDot(m, data, jdot[:3], jdot[3:], data.site_xpos[site], m.site_bodyid[site])
 

@@ -221,8 +221,9 @@ class WholeBodyQP:
         if self._last is not None:  # explicit warm start: the iterate is a function of (x, y) alone,
             ext.warm_start(x=self._last[0], y=self._last[1])  # so a restored branch repeats exactly
         ext.solve()
-        x, info = ext.solution.x, ext.info
-        self._last = (x.copy(), ext.solution.y.copy())
+        solution, info = ext.solution, ext.info
+        x, y = solution.x, solution.y  # fresh arrays on every access (the extension copies them out)
+        self._last = (x.copy(), y)  # x is also returned: the warm start keeps its own copy
         if not math.isfinite(x.dot(x)):  # a NaN anywhere makes it NaN; far cheaper than isfinite
             x = np.zeros(self.n)
         return x, info.status, int(info.iter)

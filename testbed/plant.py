@@ -67,6 +67,13 @@ class Plant:
         self._cos_max_tilt = math.cos(config.max_tilt)
         self._tick_span = model.opt.timestep * config.substeps  # s, a tick's physics steps
         self._inv_ctrl_limit = 1.0 / np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
+        # Views into self.data, made once (each attribute access builds a new numpy view, ~0.3 us); MjData
+        # never reallocates, so they stay valid across reset, mj_setState and stepping.
+        d = self.data
+        self._qvel, self._act_force, self._ctrl = d.qvel, d.actuator_force, d.ctrl
+        self._root_pos, self._torso_mat = d.xpos[self.root], d.xmat[self.torso]
+        self._push_force = d.xfrc_applied[self.torso, :3]
+        self._ratio = np.zeros(model.nu)
         # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A push acts
         # on exactly round(duration / timestep) physics steps from the first one at or after its start
         # (counted, not compared with an end time: on-grid starts would otherwise gain a step to rounding).
@@ -122,15 +129,16 @@ class Plant:
             self._pushes.pop(0)
         active = bool(self._pushes) and self.data.time >= self._pushes[0][0] - 1e-9
         if active:
-            self._pushes[0][2] -= 1
-            force = self._pushes[0][1]
-            self.data.xfrc_applied[self.torso, :3] = force
-            dt = self.model.opt.timestep
-            self.audit.push_impulse += force * dt
-            self.audit.push_force_time += dt
+            push = self._pushes[0]
+            push[2] -= 1
+            force = push[1]
+            self._push_force[:] = force
+            dt, audit = self.model.opt.timestep, self.audit
+            audit.push_impulse += force * dt
+            audit.push_force_time += dt
             self._pushing = True
         elif self._pushing:  # zero the force once the push is over
-            self.data.xfrc_applied[self.torso, :3] = 0.0
+            self._push_force[:] = 0.0
             self._pushing = False
 
     def step(self, controller: Callable[[mujoco.MjData], np.ndarray]) -> bool:
@@ -140,23 +148,28 @@ class Plant:
         m, d = self.model, self.data
         # Pushes are applied physics step by physics step, but only in ticks that a push overlaps.
         pushes = self._pushing or bool(self._pushes and self._pushes[0][0] <= d.time + self._tick_span)
-        for i in range(self.config.substeps):
-            if pushes:
+        if pushes:
+            self._apply_push()
+        mujoco.mj_step1(m, d)
+        tau = np.asarray(controller(d))
+        if not math.isfinite(float(tau.dot(tau))):  # MuJoCo would silently zero a NaN ctrl
+            self.outcome = "diverged"
+            d.xfrc_applied[:] = 0.0
+            return False
+        self._ctrl[:] = tau
+        mujoco.mj_step2(m, d)
+        # Torque motors: actuator_force is the clipped ctrl, constant over the tick's substeps.
+        np.abs(self._act_force, out=self._ratio)
+        self._ratio *= self._inv_ctrl_limit
+        ratio = float(self._ratio.max())
+        if ratio > self.audit.max_ctrl_ratio:
+            self.audit.max_ctrl_ratio = ratio
+        if not pushes:  # the remaining substeps in one call
+            if self.config.substeps > 1:
+                mujoco.mj_step(m, d, self.config.substeps - 1)
+        else:
+            for _ in range(self.config.substeps - 1):
                 self._apply_push()
-            if i == 0:
-                mujoco.mj_step1(m, d)
-                tau = np.asarray(controller(d))
-                if not math.isfinite(float(tau.dot(tau))):  # MuJoCo would silently zero a NaN ctrl
-                    self.outcome = "diverged"
-                    d.xfrc_applied[:] = 0.0
-                    return False
-                d.ctrl[:] = tau
-                mujoco.mj_step2(m, d)
-                # Torque motors: actuator_force is the clipped ctrl, constant over the tick's substeps.
-                ratio = float((np.abs(d.actuator_force) * self._inv_ctrl_limit).max())
-                if ratio > self.audit.max_ctrl_ratio:
-                    self.audit.max_ctrl_ratio = ratio
-            else:
                 mujoco.mj_step(m, d)
         # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and a
         # fall seen up to two physics steps late changes nothing.
@@ -167,13 +180,13 @@ class Plant:
         return True
 
     def _check(self) -> str | None:
-        d, cfg = self.data, self.config
-        speed = float(np.dot(d.qvel, d.qvel))  # NaN-propagating, one call
+        cfg, qvel = self.config, self._qvel
+        speed = float(qvel.dot(qvel))  # NaN-propagating, one call
         bad = self._badqacc.number > 0 or self._badctrl.number > 0
         if bad or not math.isfinite(speed) or speed > cfg.max_qvel**2:
             return "diverged"
-        if d.xpos[self.root, 2] < cfg.min_pelvis_height:
+        if self._root_pos[2] < cfg.min_pelvis_height:
             return "fall"
-        if d.xmat[self.torso, 8] < self._cos_max_tilt:  # torso z-axis tilted beyond max_tilt
+        if self._torso_mat[8] < self._cos_max_tilt:  # torso z-axis tilted beyond max_tilt
             return "fall"
         return None

@@ -263,12 +263,13 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
     assert ctrl.swing_phase(0.1) == pytest.approx(0.1 / t_ssp)
     assert ctrl.swing_phase(0.2) == pytest.approx(1.0)
     # Horizontal path continuous; the height moves by the touchdown-speed term's rescaling (< 2 mm).
-    np.testing.assert_allclose(after.pos[:2], before.pos[:2], atol=1e-12)
-    assert abs(after.pos[2] - before.pos[2]) < 2e-3
+    (pos0, vel0, _), (pos1, vel1, _) = before, after  # rows [pos; vel; acc]
+    np.testing.assert_allclose(pos1[:2], pos0[:2], atol=1e-12)
+    assert abs(pos1[2] - pos0[2]) < 2e-3
     # The remaining path is covered faster: horizontal velocity scales by the phase-rate ratio.
     rate = (1.0 - 0.1 / t_ssp) / (0.2 - 0.1) * t_ssp
-    np.testing.assert_allclose(after.vel[:2], rate * before.vel[:2], rtol=1e-9)
-    np.testing.assert_allclose(ref_at(0.2).pos[:2], ctrl.target[:2], atol=1e-12)
+    np.testing.assert_allclose(vel1[:2], rate * vel0[:2], rtol=1e-9)
+    np.testing.assert_allclose(ref_at(0.2)[0, :2], ctrl.target[:2], atol=1e-12)
 
 
 def test_every_push_is_applied_whole_when_steps_are_retimed(model):
