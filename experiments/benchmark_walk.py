@@ -32,6 +32,22 @@ def _time_bare(model, n_steps: int) -> float:
     return time.perf_counter() - start
 
 
+def _time_trial_walk(seconds: float, dmax: float) -> float:
+    """Real-time factor of a study trial's walk (testbed.trial.make_walker: the footstep filter on),
+    without the trial's bookkeeping and audit, for ``seconds`` of walking."""
+    import numpy as np
+
+    from testbed.trial import TrialConfig, make_walker
+
+    steps = max(1, int(seconds / 0.33))
+    config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
+    make_walker(config, np.random.SeedSequence(1)).run_until(3)  # warm-up (builds the nominal model)
+    walker = make_walker(config, np.random.SeedSequence(0))
+    start = time.perf_counter()
+    walker.run_until(steps)
+    return walker.plant.data.time / (time.perf_counter() - start)
+
+
 def _profile_controller(walker) -> dict:
     """Where a tick's wall time goes: the plant (physics, pushes, checks), the controller, and within the
     controller OSQP (update + warm start + solve of the whole-body QP)."""
@@ -97,12 +113,15 @@ def main(argv=None) -> int:
     n_steps = int(round(sim / model.opt.timestep))
     bare = _time_bare(model, n_steps)
 
+    trial_rtf = _time_trial_walk(args.seconds, args.dmax)
     profile = _profile_controller(Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax),
                                          np.random.default_rng(2)))
     control_hz = 1.0 / walker.plant.dt
     print(f"closed loop: {sim:.1f} s simulated in {wall:.2f} s wall -> {sim / wall:.1f}x real time "
           f"(control {control_hz:.0f} Hz, physics {1 / model.opt.timestep:.0f} Hz, outcome "
           f"{walker.plant.outcome or 'ok'})")
+    print(f"closed loop of a study trial (the same, plus the DTCBF footstep filter toward the obstacle, "
+          f"alpha 0.999): {trial_rtf:.1f}x real time")
     print(f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
           f"{sim / bare:.0f}x real time)")
     print(f"closed loop / bare mj_step: {wall / bare:.1f}")
@@ -112,6 +131,7 @@ def main(argv=None) -> int:
           f"rest task/QP assembly, planner and references)")
     print(json.dumps({
         "real_time_factor": round(sim / wall, 3),
+        "trial_real_time_factor": round(trial_rtf, 3),
         "ratio_to_mj_step": round(wall / bare, 3),
         "sim_seconds": round(sim, 3),
         "wall_seconds": round(wall, 3),
