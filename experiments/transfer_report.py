@@ -141,7 +141,10 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
     per_trial = float(np.mean(costs[ok]))
     per_trial_full = per_trial * full.steps / k
     total = per_trial_full * len(full.cells()) * full.trials
+    shape = (f"{len(full.variants)} variants x {len(full.dmax) * len(full.alpha)} cells x {full.trials} trials x "
+             f"{full.steps} steps")
     return {"measured_core_s_per_trial": per_trial, "measured_K": k, "core_s_per_trial_full_K": per_trial_full,
+            "full_K": full.steps, "full_grid_shape": shape,
             "full_grid_trials": len(full.cells()) * full.trials, "full_grid_core_hours": total / 3600,
             "full_grid_hours_here": total / 3600 / cores, "cores_here": cores,
             "full_grid_minutes_on_256_cpus": total / 60 / 256}
@@ -263,9 +266,11 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
     if proj:
         lines += ["", "## Time", "",
                   f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at K = "
-                  f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up), i.e. "
-                  f"{proj['core_s_per_trial_full_K']:.2f} core-s per trial at K = 75 (linear in K).",
-                  f"- Full default grid ({proj['full_grid_trials']} trials: 4 variants x 16 cells x 500 x 75 steps): "
+                  f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up, mean over "
+                  f"cells)" + ("." if proj["measured_K"] == proj["full_K"] else
+                               f", i.e. {proj['core_s_per_trial_full_K']:.2f} core-s per trial at K = "
+                               f"{proj['full_K']} (linear in K)."),
+                  f"- Full default grid ({proj['full_grid_trials']} trials: {proj['full_grid_shape']}): "
                   f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on this "
                   f"machine's {cores} cores, about {proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU "
                   f"Ray cluster."]
