@@ -65,16 +65,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
-    # Failure vs k for a few cells: those run with the most trials (when some cells were extended), the first
-    # variant at the corners, each other variant at its worst cell.
-    picks = extended_cells(rows)[:3]
-    first = [r for r in rows if r["variant"] == variants[0]]
-    for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
-        picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
-    for variant in variants[1:]:
-        mine = [r for r in rows if r["variant"] == variant]
-        picks.append(max(mine, key=lambda r: (r["failure_rate"] - r["bound_estimated"], r["dmax"], r["alpha"])))
-    picks = list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
+    picks = _curve_cells(rows, variants, dmaxs, alphas)
     ncol = min(3, len(picks))
     nrow = -(-len(picks) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False, sharey=True)
@@ -234,6 +225,34 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
     return out
 
 
+def _curve_cells(rows: list[dict], variants, dmaxs, alphas) -> list[dict]:
+    """Up to 6 cells for the failure-vs-k panels.
+
+    With extended cells (more trials than the rest): each variant's extended cell with the highest full-body
+    failure rate (then falls, dmax, alpha), then the extended cells with failures where the analytic
+    (reduced-order) bound is closest to, or below, the failure rate. Otherwise: the first variant at three corners, each other variant at its cell
+    closest to violating the bound.
+    """
+    ext = extended_cells(rows)
+    picks = []
+    if ext:
+        for variant in variants:
+            mine = [r for r in ext if r["variant"] == variant]
+            if mine:
+                picks.append(max(mine, key=lambda r: (r["failure_rate"], r["failure_rate_falls_as_failures"],
+                                                      r["dmax"], r["alpha"])))
+        failing = [r for r in ext if r["failure_rate"] > 0] or ext
+        picks += sorted(failing, key=lambda r: r["bound_analytic"] - r["failure_rate"])
+    else:
+        first = [r for r in rows if r["variant"] == variants[0]]
+        for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
+            picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
+        for variant in variants[1:]:
+            mine = [r for r in rows if r["variant"] == variant]
+            picks.append(max(mine, key=lambda r: (r["failure_rate"] - r["bound_estimated"], r["dmax"], r["alpha"])))
+    return list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
+
+
 def extended_cells(rows: list[dict]) -> list[dict]:
     """The cells run with the most trials, when some cells were extended beyond the rest (else none)."""
     most = max(r["trials"] for r in rows)
@@ -292,8 +311,9 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
             f"{_g(r['delta_analytic'])} | {_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
             f"{_pct(r['expectation_violated'])} of {r['audit_states']} |")
     lines += ["", "## Figures", "", "- `heatmap.png`: estimated bound - empirical failure at K per variant "
-              "(boxed x: violated).", "- `failure_vs_k.png`: failure vs k for a few cells (full body with its "
-              "interval, reduced order, falls, both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
+              "(boxed x: violated).", "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
+              "worst extended cell, then where the analytic bound is closest to the failure rate; full body with its interval, reduced order, falls, "
+              "both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
               "vs analytic.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
               "`transfer.csv`.", ""]
     path = Path(out) / "report.md"
