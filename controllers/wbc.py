@@ -188,12 +188,9 @@ class WholeBodyController:
         rotational rows 3-5 only, the translational rows are left as they are; the torso task needs
         no more)."""
         m = self.robot.model
-        if rotation_only:
-            mujoco.mj_jacSite(m, data, None, jac[3:], site)
-            mujoco.mj_jacDot(m, data, None, jdot[3:], data.site_xpos[site], m.site_bodyid[site])
-            return
-        mujoco.mj_jacSite(m, data, jac[:3], jac[3:], site)
-        mujoco.mj_jacDot(m, data, jdot[:3], jdot[3:], data.site_xpos[site], m.site_bodyid[site])
+        jacp, jdotp = (None, None) if rotation_only else (jac[:3], jdot[:3])
+        mujoco.mj_jacSite(m, data, jacp, jac[3:], site)
+        mujoco.mj_jacDot(m, data, jdotp, jdot[3:], data.site_xpos[site], m.site_bodyid[site])
 
     def _joint_acc_bounds(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations that stop each joint before its soft limit within the horizon."""

@@ -228,10 +228,10 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
 def _curve_cells(rows: list[dict], variants, dmaxs, alphas) -> list[dict]:
     """Up to 6 cells for the failure-vs-k panels.
 
-    With extended cells (more trials than the rest): each variant's extended cell with the highest full-body
-    failure rate (then falls, dmax, alpha), then the extended cells with failures where the analytic
-    (reduced-order) bound is closest to, or below, the failure rate. Otherwise: the first variant at three corners, each other variant at its cell
-    closest to violating the bound.
+    With extended cells (more trials than the rest): each variant's extended cell with the highest
+    full-body failure rate (then falls, dmax, alpha), then the extended cells with failures where the
+    analytic (reduced-order) bound is closest to, or below, the failure rate. Otherwise: the first variant
+    at three corners, each other variant at its cell closest to violating the bound.
     """
     ext = extended_cells(rows)
     picks = []

@@ -164,13 +164,13 @@ class Plant:
         ratio = float(self._ratio.max())
         if ratio > self.audit.max_ctrl_ratio:
             self.audit.max_ctrl_ratio = ratio
-        if not pushes:  # the remaining substeps in one call
-            if self.config.substeps > 1:
-                mujoco.mj_step(m, d, self.config.substeps - 1)
-        else:
-            for _ in range(self.config.substeps - 1):
+        rest = self.config.substeps - 1
+        if pushes:
+            for _ in range(rest):
                 self._apply_push()
                 mujoco.mj_step(m, d)
+        elif rest:  # no push in this tick: the remaining substeps in one call
+            mujoco.mj_step(m, d, rest)
         # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and a
         # fall seen up to two physics steps late changes nothing.
         self.outcome = self._check()
