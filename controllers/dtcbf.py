@@ -287,6 +287,7 @@ class FootstepFilter:
         self.backend = backend
         self._a_p = self.a_mat[P].copy()  # (2, 6)
         self._b_p = self.b_mat[P].copy()  # (2, 2)
+        self._rho = obstacle.rho  # (2,), made once (the tuple would be converted at every call)
         self._solver = None
         if backend == "osqp":
             a_csc = sparse.csc_matrix((np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])),
@@ -299,7 +300,7 @@ class FootstepFilter:
     def halfspace(self, x, alpha: float) -> Halfspace:
         """The DTCBF row ``a^T u >= b`` at state ``x`` (6,)."""
         x = np.asarray(x, dtype=float)
-        rho = self.obstacle.center
+        rho = self._rho
         dx, dy = x[0] - rho[0], x[1] - rho[1]
         n = math.hypot(dx, dy)
         e = np.array([dx / n, dy / n]) if n > 0 else np.array([1.0, 0.0])
@@ -338,5 +339,5 @@ class FootstepFilter:
             if not ok:
                 status = f"exact fallback (osqp: {res.info.status})"
                 u = solve_footstep_exact(qp)
-        active = bool(np.max(np.abs(u - u_nom)) > 1e-9)
+        active = bool(np.maximum.reduce(np.abs(u - u_nom)) > 1e-9)
         return FilterResult(u, qp.slack, active, status)

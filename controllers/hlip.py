@@ -24,6 +24,7 @@ uses them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -88,12 +89,21 @@ def step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):
     """Exact per-axis pre-impact step-to-step map ``x_{k+1} = A x_k + B u_k``, state ``[c, v]``.
 
     Returns:
-      ``(A, B)`` with shapes (2, 2) and (2, 1).
+      ``(A, B)`` with shapes (2, 2) and (2, 1), read-only (cached: the planner's desired orbits call
+      this at every change of the velocity command).
     """
+    return _step_matrices(float(z0), float(t_ssp), float(t_dsp), float(g))
+
+
+@functools.lru_cache(maxsize=64)
+def _step_matrices(z0: float, t_ssp: float, t_dsp: float, g: float):
     _check(z0, t_ssp, t_dsp, g)
     e_ssp = lip_flow(np.sqrt(g / z0), t_ssp)
     dsp = np.array([[1.0, t_dsp], [0.0, 1.0]])
-    return e_ssp @ dsp, e_ssp @ np.array([[-1.0], [0.0]])
+    a, b = e_ssp @ dsp, e_ssp @ np.array([[-1.0], [0.0]])
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
 
 
 def paper_code_step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):

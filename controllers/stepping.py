@@ -103,21 +103,22 @@ class StepPlanner:
 
     def desired(self, v_heading: np.ndarray, swing_side: str):
         """Desired pre-impact ``[c, v]`` per heading axis (2, 2) and desired steps (2,)."""
-        key = (float(v_heading[0]), float(v_heading[1]), swing_side)
+        key = (float(v_heading[0]), float(v_heading[1]))
         out = self._cache.get(key)
         if out is None:
-            if len(self._cache) >= 64:  # the command changes (ramps, integral action): keep it bounded
+            if len(self._cache) >= 32:  # the command changes (ramps, integral action): keep it bounded
                 self._cache.clear()
-            out = self._cache[key] = self._desired(v_heading, swing_side)
-        return out
+            out = self._cache[key] = self._desired(v_heading)
+        return out[swing_side]
 
-    def _desired(self, v_heading, swing_side):
+    def _desired(self, v_heading) -> dict:
+        """:meth:`desired` for both swing sides (one period-1 and one period-2 orbit serve both)."""
         h, cfg = self.config.hlip, self.config
         x_sag, u_sag = hlip.period1_orbit(v_heading[0], h.z0, h.t_ssp, h.t_dsp, h.g)
         x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h.z0, h.t_ssp, h.t_dsp, h.g)
         # u1 = mean + width moves the swing foot to the left: the left foot's step.
-        x_lat, u_lat = (x1, u1) if swing_side == "l" else (x2, u2)
-        return np.stack([x_sag, x_lat]), np.array([u_sag, u_lat])
+        return {side: (np.stack([x_sag, x_lat]), np.array([u_sag, u_lat]))
+                for side, x_lat, u_lat in (("l", x1, u1), ("r", x2, u2))}
 
     def clip(self, u_heading: np.ndarray, swing_side: str) -> np.ndarray:
         """Footstep limits in the heading frame."""

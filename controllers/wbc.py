@@ -222,6 +222,7 @@ class WholeBodyController:
         if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:
             self.failures += 1  # keep the last good torques for this tick
             return self._tau_prev
-        tau = np.minimum(np.maximum(builder.torques(x, mass, bias), robot.tau_lo), robot.tau_hi)
+        tau = builder.torques(x, mass, bias)  # a fresh array: clipped in place
+        np.minimum(np.maximum(tau, robot.tau_lo, out=tau), robot.tau_hi, out=tau)
         self._tau_prev = tau
         return tau

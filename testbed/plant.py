@@ -93,7 +93,7 @@ class Plant:
         self._badctrl = self.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
         self.audit = Audit()
         self._pushes, self._push_end = [], -np.inf
-        self._pushing = False
+        self._acting = None  # the push force in xfrc_applied (one of the schedule's arrays), or None
         self.outcome = None  # None while running, else "fall" or "diverged"
 
     _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -102,14 +102,14 @@ class Plant:
         """Full integration state (mj_getState) plus the push schedule, audit and outcome."""
         state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
         mujoco.mj_getState(self.model, self.data, state, self._STATE)
-        return state, copy.deepcopy((self._pushes, self._push_end, self._pushing, self.audit, self.outcome))
+        return state, copy.deepcopy((self._pushes, self._push_end, self._acting, self.audit, self.outcome))
 
     def restore(self, snap) -> None:
         """Return to a :meth:`snapshot` (used by the assumption audit to branch a trial)."""
         state, rest = snap
         mujoco.mj_setState(self.model, self.data, state, self._STATE)
         mujoco.mj_forward(self.model, self.data)
-        self._pushes, self._push_end, self._pushing, self.audit, self.outcome = copy.deepcopy(rest)
+        self._pushes, self._push_end, self._acting, self.audit, self.outcome = copy.deepcopy(rest)
 
     @property
     def push_end(self) -> float:
@@ -124,32 +124,55 @@ class Plant:
         self._pushes.append([float(start), np.asarray(force, dtype=float), steps])
         self._push_end = float(start + duration)
 
-    def _apply_push(self) -> None:
-        while self._pushes and self._pushes[0][2] == 0:  # finished
-            self._pushes.pop(0)
-        active = bool(self._pushes) and self.data.time >= self._pushes[0][0] - 1e-9
-        if active:
-            push = self._pushes[0]
+    def _push_in_step(self, time: float) -> np.ndarray | None:
+        """Advance the push schedule by the physics step that starts at ``time``: the force acting in it
+        (None if no push does)."""
+        pushes = self._pushes
+        while pushes and pushes[0][2] == 0:  # finished
+            pushes.pop(0)
+        if pushes and time >= pushes[0][0] - 1e-9:
+            push = pushes[0]
             push[2] -= 1
-            force = push[1]
-            self._push_force[:] = force
-            dt, audit = self.model.opt.timestep, self.audit
-            audit.push_impulse += force * dt
-            audit.push_force_time += dt
-            self._pushing = True
-        elif self._pushing:  # zero the force once the push is over
-            self._push_force[:] = 0.0
-            self._pushing = False
+            return push[1]
+        return None
+
+    def _set_push_force(self, force: np.ndarray | None, n_steps: int) -> None:
+        """Write the force of the next ``n_steps`` physics steps (if it changed) and audit it."""
+        if force is not self._acting:
+            self._push_force[:] = 0.0 if force is None else force
+            self._acting = force
+        if force is not None:
+            span = self.model.opt.timestep * n_steps
+            self.audit.push_impulse += force * span
+            self.audit.push_force_time += span
+
+    def _pushed_substeps(self, n: int) -> None:
+        """``n`` physics steps of a tick that a push overlaps: one ``mj_step(nstep)`` call per run of
+        steps with the same force. The step start times repeat MuJoCo's own ``time += timestep``."""
+        m, d = self.model, self.data
+        time, dt = d.time, m.opt.timestep
+        run_force, run = self._acting, 0
+        for _ in range(n):
+            force = self._push_in_step(time)
+            if force is not run_force and run:
+                self._set_push_force(run_force, run)
+                mujoco.mj_step(m, d, run)
+                run = 0
+            run_force = force
+            run += 1
+            time += dt
+        self._set_push_force(run_force, run)
+        mujoco.mj_step(m, d, run)
 
     def step(self, controller: Callable[[mujoco.MjData], np.ndarray]) -> bool:
         """One control tick. Returns False once the trial has ended (fall or divergence)."""
         if self.outcome is not None:
             return False
         m, d = self.model, self.data
-        # Pushes are applied physics step by physics step, but only in ticks that a push overlaps.
-        pushes = self._pushing or bool(self._pushes and self._pushes[0][0] <= d.time + self._tick_span)
+        # The push schedule is consulted only in ticks that a push overlaps.
+        pushes = self._acting is not None or bool(self._pushes and self._pushes[0][0] <= d.time + self._tick_span)
         if pushes:
-            self._apply_push()
+            self._set_push_force(self._push_in_step(d.time), 1)
         mujoco.mj_step1(m, d)
         tau = np.asarray(controller(d))
         if not math.isfinite(float(tau.dot(tau))):  # MuJoCo would silently zero a NaN ctrl
@@ -161,14 +184,12 @@ class Plant:
         # Torque motors: actuator_force is the clipped ctrl, constant over the tick's substeps.
         np.abs(self._act_force, out=self._ratio)
         self._ratio *= self._inv_ctrl_limit
-        ratio = float(self._ratio.max())
+        ratio = float(np.maximum.reduce(self._ratio))  # the ufunc itself: ndarray.max adds ~1 us
         if ratio > self.audit.max_ctrl_ratio:
             self.audit.max_ctrl_ratio = ratio
         rest = self.config.substeps - 1
-        if pushes:
-            for _ in range(rest):
-                self._apply_push()
-                mujoco.mj_step(m, d)
+        if pushes and rest:
+            self._pushed_substeps(rest)
         elif rest:  # no push in this tick: the remaining substeps in one call
             mujoco.mj_step(m, d, rest)
         # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and a
