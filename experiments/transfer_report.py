@@ -225,19 +225,25 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
     return out
 
 
+_INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
+
+
 def _curve_cells(rows: list[dict], variants, dmaxs, alphas) -> list[dict]:
     """Up to 6 cells for the failure-vs-k panels.
 
     With extended cells (more trials than the rest): each variant's extended cell with the highest
-    full-body failure rate (then falls, dmax, alpha), then the extended cells with failures where the
-    analytic (reduced-order) bound is closest to, or below, the failure rate. Otherwise: the first variant
-    at three corners, each other variant at its cell closest to violating the bound.
+    full-body failure rate (then falls, dmax, alpha) among those whose analytic bound says something
+    (below ``_INFORMATIVE``; a panel under a bound of ~1 shows only the failure curve), then the extended
+    cells with failures where the analytic (reduced-order) bound is closest to, or below, the failure rate.
+    Otherwise: the first variant at three corners, each other variant at its cell closest to violating
+    the bound.
     """
     ext = extended_cells(rows)
     picks = []
     if ext:
         for variant in variants:
             mine = [r for r in ext if r["variant"] == variant]
+            mine = [r for r in mine if r["bound_analytic"] < _INFORMATIVE] or mine
             if mine:
                 picks.append(max(mine, key=lambda r: (r["failure_rate"], r["failure_rate_falls_as_failures"],
                                                       r["dmax"], r["alpha"])))

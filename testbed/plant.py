@@ -170,7 +170,8 @@ class Plant:
             return False
         m, d = self.model, self.data
         # The push schedule is consulted only in ticks that a push overlaps.
-        pushes = self._acting is not None or bool(self._pushes and self._pushes[0][0] <= d.time + self._tick_span)
+        upcoming = bool(self._pushes) and self._pushes[0][0] <= d.time + self._tick_span
+        pushes = self._acting is not None or upcoming
         if pushes:
             self._set_push_force(self._push_in_step(d.time), 1)
         mujoco.mj_step1(m, d)

@@ -64,3 +64,22 @@ def test_bad_cells_are_one_line_errors(tmp_path, cells):
     err = res.stderr.strip()
     assert res.returncode == 2 and err.startswith("error: ") and "\n" not in err, err
     assert not (tmp_path / "t").exists()
+
+
+def _row(variant, dmax, alpha, trials, failure, bound):
+    return dict(variant=variant, dmax=dmax, alpha=alpha, trials=trials, failure_rate=failure,
+                failure_rate_falls_as_failures=failure, bound_analytic=bound)
+
+
+def test_failure_curve_panels_prefer_extended_cells_with_an_informative_bound():
+    from experiments.transfer_report import _curve_cells
+
+    rows = [_row("nominal", 0.2, 0.9, 500, 0.6, 1.0),  # worst, but its bound says nothing
+            _row("nominal", 0.2, 0.99, 500, 0.01, 0.34),
+            _row("nominal", 0.1, 0.999, 500, 0.0, 5e-6),
+            _row("heavy", 0.3, 0.9, 500, 0.4, 1.0),  # heavy has no informative extended cell
+            _row("heavy", 0.1, 0.9, 16, 0.9, 0.2)]  # not extended
+    picks = [(r["variant"], r["dmax"], r["alpha"]) for r in _curve_cells(rows, ["nominal", "heavy"], None, None)]
+    assert picks[:2] == [("nominal", 0.2, 0.99), ("heavy", 0.3, 0.9)]
+    assert ("heavy", 0.1, 0.9) not in picks  # only extended cells when some are
+    assert len(picks) == len(set(picks)) <= 6
