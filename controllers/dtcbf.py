@@ -304,9 +304,9 @@ class FootstepFilter:
         dx, dy = x[0] - rho[0], x[1] - rho[1]
         n = math.hypot(dx, dy)
         e = np.array([dx / n, dy / n]) if n > 0 else np.array([1.0, 0.0])
-        drift = self._a_p @ x - rho
-        b = alpha * (n - self.obstacle.radius) + self.obstacle.radius - float(e @ drift)
-        return Halfspace(e @ self._b_p, b)
+        drift = self._a_p.dot(x) - rho  # ndarray.dot: the BLAS call of @ with less overhead
+        b = alpha * (n - self.obstacle.radius) + self.obstacle.radius - float(e.dot(drift))
+        return Halfspace(e.dot(self._b_p), b)
 
     def problem(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FootstepQP:
         """The QP a call with these arguments solves (for inspection and tests)."""

@@ -93,13 +93,13 @@ class ReducedQpBuilder:
 
     def torques(self, z: np.ndarray, mass=None, bias=None) -> np.ndarray:
         """Actuator torques of a solution ``z`` of the last build."""
-        return self.E @ z + self.e0
+        return self.E.dot(z) + self.e0  # ndarray.dot: the BLAS call of @ with less overhead
 
     def qdd(self, z: np.ndarray) -> np.ndarray:
-        return self.T @ z + self.t0
+        return self.T.dot(z) + self.t0
 
     def wrench(self, z: np.ndarray) -> np.ndarray:
-        return self.G @ z + self.g0
+        return self.G.dot(z) + self.g0
 
     def sparsity(self) -> tuple[np.ndarray, np.ndarray]:
         """Dense masks: every entry of ``P``'s upper triangle and of ``A`` may be nonzero."""

@@ -189,11 +189,12 @@ class WalkingController:
         robot, cfg = self.robot, self.config
         com, jac_com = robot.com_position(data), robot.com_jacobian(data, self._com_jac)
         qvel = data.qvel
-        com_vel = jac_com @ qvel
+        # ndarray.dot, not @: the same BLAS call (bit for bit) without the matmul ufunc's ~2 us overhead
+        com_vel = jac_com.dot(qvel)
         # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree jacDot).
         dt = data.time - self._jac_com_time if self._jac_com_prev is not None else 0.0
         if dt > 0:
-            self._com_bias = (com_vel - self._jac_com_prev @ qvel) / dt
+            self._com_bias = (com_vel - self._jac_com_prev.dot(qvel)) / dt
             self._jac_com_prev[:] = jac_com
         else:
             self._com_bias, self._jac_com_prev = np.zeros(3), jac_com.copy()
