@@ -193,10 +193,13 @@ def required_slack(halfspace: Halfspace, heading: float, stance: str, limits: Fo
     Exact: a linear function on the footstep rectangle is maximal at a vertex.
     """
     c, s, lo, hi = _heading_box(heading, stance, limits)
-    a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
+    return _slack(float(halfspace.a[0]), float(halfspace.a[1]), float(halfspace.b), c, s, lo, hi)
+
+
+def _slack(a0: float, a1: float, b: float, c: float, s: float, lo, hi) -> float:
     aw = (c * a0 + s * a1, -s * a0 + c * a1)  # a in the heading frame
     best = sum(aw[i] * (hi[i] if aw[i] > 0 else lo[i]) for i in range(2))
-    return max(0.0, float(halfspace.b) - best)
+    return max(0.0, b - best)
 
 
 def footstep_qp(halfspace: Halfspace, u_nom, heading: float, stance: str,
@@ -223,10 +226,19 @@ def solve_footstep_exact(qp: FootstepQP) -> np.ndarray:
     and ``a_w^T clip(w_nom + mu a_w)`` is piecewise linear and nondecreasing in ``mu``. Scalar code:
     this runs once per footstep and numpy's per-call overhead dominates at this size.
     """
-    (a0, a1), (c, s), (ms, mc) = qp.A.tolist()  # rows: DTCBF, sagittal axis, lateral axis (-s, c)
+    (a0, a1), (c, s), _ = qp.A.tolist()  # rows: DTCBF, sagittal axis, lateral axis (-s, c)
     b, lo0, lo1 = qp.l.tolist()
-    hi0, hi1 = qp.u_up[1], qp.u_up[2]
-    un0, un1 = -0.5 * qp.q[0], -0.5 * qp.q[1]
+    _, hi0, hi1 = qp.u_up.tolist()
+    un0, un1 = (-0.5 * qp.q).tolist()  # u_nom exactly (q = -2 u_nom)
+    return _exact_in_box(a0, a1, b, c, s, (lo0, lo1), (hi0, hi1), un0, un1)
+
+
+def _exact_in_box(a0: float, a1: float, b: float, c: float, s: float, lo, hi, un0: float,
+                  un1: float) -> np.ndarray:
+    """The scalar core of `solve_footstep_exact`: the DTCBF row ``a^T u >= b`` (slack applied), the
+    heading's cosine and sine, the heading-frame box ``lo``, ``hi`` and the nominal step."""
+    ms, mc = -s, c
+    (lo0, lo1), (hi0, hi1) = lo, hi
     aw0, aw1 = c * a0 + s * a1, ms * a0 + mc * a1  # a in the heading frame
     wn0, wn1 = c * un0 + s * un1, ms * un0 + mc * un1
 
@@ -324,20 +336,36 @@ class FootstepFilter:
           `FilterResult`.
         """
         u_nom = np.asarray(u_nom, dtype=float)
+        if self._solver is None:  # the exact solve on scalars: the same numbers as problem() + solve
+            u, slack = self._exact(self.halfspace(x, alpha), u_nom, heading, stance)
+            return FilterResult(u, slack, _changed(u, u_nom), "solved")
         qp = self.problem(x, u_nom, alpha, heading, stance)
+        self._solver.update(q=qp.q, l=qp.l, u=qp.u_up, Ax=qp.A.T.ravel())
+        res = self._solver.solve(raise_error=False)
+        u = None if res.x is None else np.array(res.x)
+        ok = res.info.status == "solved" and u is not None and np.all(np.isfinite(u))
+        if ok:
+            au = qp.A @ u
+            ok = bool(np.all(au >= qp.l - 1e-7) and np.all(au <= qp.u_up + 1e-7))
         status = "solved"
-        if self._solver is None:
+        if not ok:
+            status = f"exact fallback (osqp: {res.info.status})"
             u = solve_footstep_exact(qp)
-        else:
-            self._solver.update(q=qp.q, l=qp.l, u=qp.u_up, Ax=qp.A.T.ravel())
-            res = self._solver.solve(raise_error=False)
-            u = None if res.x is None else np.array(res.x)
-            ok = res.info.status == "solved" and u is not None and np.all(np.isfinite(u))
-            if ok:
-                au = qp.A @ u
-                ok = bool(np.all(au >= qp.l - 1e-7) and np.all(au <= qp.u_up + 1e-7))
-            if not ok:
-                status = f"exact fallback (osqp: {res.info.status})"
-                u = solve_footstep_exact(qp)
-        active = bool(np.maximum.reduce(np.abs(u - u_nom)) > 1e-9)
-        return FilterResult(u, qp.slack, active, status)
+        return FilterResult(u, qp.slack, _changed(u, u_nom), status)
+
+    def _exact(self, halfspace: Halfspace, u_nom: np.ndarray, heading: float, stance: str):
+        """(u, slack) of the exact backend: `footstep_qp` and `solve_footstep_exact` without building
+        the QP's arrays (they were ~half of a call's 60 us)."""
+        c, s, lo, hi = _heading_box(heading, stance, self.limits)
+        a0, a1 = halfspace.a.tolist()
+        b = float(halfspace.b)
+        slack = _slack(a0, a1, b, c, s, lo, hi)
+        un0, un1 = u_nom.tolist()
+        return _exact_in_box(a0, a1, b - slack, c, s, lo, hi, un0, un1), slack
+
+
+def _changed(u: np.ndarray, u_nom: np.ndarray) -> bool:
+    """Whether a filtered step differs from the nominal one (as ``max |u - u_nom| > 1e-9``; False with
+    a NaN, like the ufunc), on scalars."""
+    (u0, u1), (n0, n1) = u.tolist(), u_nom.tolist()
+    return abs(u0 - n0) > 1e-9 or abs(u1 - n1) > 1e-9

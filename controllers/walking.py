@@ -72,12 +72,17 @@ class StepEvent(NamedTuple):
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
 
 
-def _hermite(p0, v0, p1, v1, t, T):
+def _hermite_coef(p0, v0, p1, v1, T) -> np.ndarray:
+    """(4, 3) coefficients of the cubic Hermite path from (p0, v0) to (p1, v1) in time ``T``."""
+    return np.stack([p0, v0 * T, p1, v1 * T])
+
+
+def _hermite(coef, t, T):
+    """Position, velocity and acceleration at time ``t`` of the path with `_hermite_coef` ``coef``."""
     s = np.clip(t / T, 0.0, 1.0)
     h = np.array([2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2])
     dh = np.array([6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s]) / T
     ddh = np.array([12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2]) / T**2
-    coef = np.stack([p0, v0 * T, p1, v1 * T])
     return h @ coef, dh @ coef, ddh @ coef
 
 
@@ -132,6 +137,7 @@ class WalkingController:
         self.wbc = WholeBodyController(self.robot, self.config.gains, self.robot.joint_positions(data),
                                        self._sole)
         self.feet_start = {s: self.robot.foot_pose(data, s)[0] for s in "lr"}
+        self._startup_coef = self._startup_path()
 
     def snapshot(self):
         """The controller's state (phase, plan, integrators, events, QP warm starts) for :meth:`restore`."""
@@ -292,10 +298,10 @@ class WalkingController:
                                 com_vel, com_ref, w_xy,
                                 (self.swing, self._swing_reference(data)), self.yaw, w_z)
 
-    def _startup_reference(self, data) -> Reference:
-        """COM path of the initial double support: from the stand pose to the feet's midpoint at
-        height ``z0``, arriving with the period-2 orbit's post-impact lateral velocity toward the
-        first stance foot."""
+    def _startup_path(self) -> np.ndarray:
+        """Hermite coefficients of the initial double support's COM path: from the stand pose to the
+        feet's midpoint at height ``z0``, arriving with the period-2 orbit's post-impact lateral
+        velocity toward the first stance foot (fixed at the start: made once, not every tick)."""
         cfg = self.config
         z0, t_ssp = cfg.gait.hlip.z0, cfg.gait.hlip.t_ssp
         mid = 0.5 * (self.feet_start["l"] + self.feet_start["r"])
@@ -303,8 +309,11 @@ class WalkingController:
         v_lat = x2[1] if self.first_stance == "r" else -x2[1]
         v_end = np.append(heading_rotation(self.yaw) @ np.array([0.0, v_lat]), 0.0)
         p1 = np.array([mid[0], mid[1], z0])
-        pos, vel, acc = _hermite(self.com_start, np.zeros(3), p1, v_end, data.time - self.t0,
-                                 cfg.startup_time)
+        return _hermite_coef(self.com_start, np.zeros(3), p1, v_end, cfg.startup_time)
+
+    def _startup_reference(self, data) -> Reference:
+        """COM reference of the initial double support now (the path of `_startup_path`)."""
+        pos, vel, acc = _hermite(self._startup_coef, data.time - self.t0, self.config.startup_time)
         return Reference(pos, vel, acc)
 
     def _swing_reference(self, data) -> np.ndarray:

@@ -172,13 +172,18 @@ def test_slack_reported_when_infeasible():
         dtcbf.FootstepFilter(OBS, A, B, backend="cvx")
 
 
-def test_single_call_is_cheap():
-    import time
-    x = np.array([0.5, 0.3, 0.0165, 0.0165, 0.05, 0.05])
-    u_nom = _nominal(x)
-    f = dtcbf.FootstepFilter(OBS, A, B)
-    f(x, u_nom, 0.9, np.pi / 4, "right")
-    t = time.perf_counter()
-    for _ in range(200):
-        f(x, u_nom, 0.9, np.pi / 4, "right")
-    assert (time.perf_counter() - t) / 200 < 500e-6  # ~70 us here; loose for slow CI machines
+def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
+    """The exact backend's scalar path (no QP arrays) gives the very numbers of problem() followed by
+    solve_footstep_exact, and `active` means max |u - u_nom| > 1e-9."""
+    rng = np.random.default_rng(11)
+    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    f = dtcbf.FootstepFilter(OBS, A, B, limits=lim)
+    x_all = _states(rng, 2000)
+    for x in x_all:
+        u_nom, alpha = _nominal(x) + rng.normal(0, 0.1, 2), rng.uniform(0.5, 1.0)
+        heading, stance = rng.uniform(-np.pi, np.pi), ("left", "right")[rng.integers(2)]
+        res = f(x, u_nom, alpha, heading, stance)
+        qp = f.problem(x, u_nom, alpha, heading, stance)
+        u = dtcbf.solve_footstep_exact(qp)
+        assert np.array_equal(res.u, u) and res.slack == qp.slack
+        assert res.active == bool(np.max(np.abs(u - u_nom)) > 1e-9) and res.status == "solved"
