@@ -297,8 +297,8 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
                                f"{proj['full_K']} (linear in K)."),
                   f"- Full default grid ({proj['full_grid_trials']} trials: {proj['full_grid_shape']}): "
                   f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on "
-                  f"{cores} core{'s' if cores != 1 else ''} (this run's workers), about {proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU "
-                  f"Ray cluster."]
+                  f"{cores} core{'s' if cores != 1 else ''} (this run's workers), about "
+                  f"{proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU Ray cluster."]
     if wall:
         lines.append(f"- This run: {wall['seconds'] / 60:.1f} min of wall time for the trials on disk.")
     lines += ["", "## Cells", "",

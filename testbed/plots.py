@@ -32,12 +32,14 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
     if "reduced_fresh" in curves:
         ax.step(k, curves["reduced_fresh"], where="post", color=_RED, lw=1,
                 label=f"reduced-order HLIP, {results.get('reduced_fresh_trials', 0)} fresh pushes")
+    delta_est = results["delta_upper"] if "delta_upper" in results else results["delta_hat"]
     ax.plot(k, curves["bound_estimated"], color=_EST, lw=2,
-            label=f"Freedman, estimated $\\delta$={results['delta_hat'] if 'delta_upper' not in results else results['delta_upper']:.3g}, "
+            label=f"Freedman, estimated $\\delta$={delta_est:.3g}, "
                   f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, c={results.get('c', float('nan')):.2g}")
     ax.plot(k, curves["bound_estimated_point"], color=_EST, lw=1, ls=":", label="Freedman, point estimates")
     ax.plot(k, curves["bound_analytic"], color=_AN, lw=2, ls="-.",
-            label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, $\\sigma$={results['sigma_analytic']:.3g}, c=0")
+            label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, "
+                  f"$\\sigma$={results['sigma_analytic']:.3g}, c=0")
     ax.set_yscale("symlog", linthresh=1e-5)  # linear below 1e-5 (zero is drawn)
     ax.set_ylim(0, 1.05)
     ax.set_xlim(0, k[-1])

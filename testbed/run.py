@@ -149,33 +149,48 @@ def _fmt(x, digits=4):
     return str(x)
 
 
+def _ci(x, ci, gap: str = "  ") -> str:
+    """``x  [lo, hi]``, the way the table writes a rate with its interval."""
+    return f"{_fmt(x)}{gap}[{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+def _m(key: str, res: dict) -> str:
+    return _fmt(res.get(key, math.nan))
+
+
 def table(res: dict) -> str:
     """The comparison table printed at the end of a run."""
     lvl = f"{res['level']:.0%}"
-    ci = res["failure_ci"]
+    errors = f"  ({res['errors']} errors)" if res["errors"] else ""
+    gap = res["filter_gap"]
+    delta_mass = f"(mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
     rows = [
-        ("trials / falls / diverged / unsafe", f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}"
-                                               + (f"  ({res['errors']} errors)" if res["errors"] else "")),
-        (f"failure rate at K={res['K']} ({lvl} Clopper-Pearson)", f"{_fmt(res['failure_rate'])}  [{_fmt(ci[0])}, {_fmt(ci[1])}]"),
-        ("  counting falls as failures", f"{_fmt(res['failure_rate_falls_as_failures'])}  "
-                                         f"[{_fmt(res['failure_ci_falls_as_failures'][0])}, {_fmt(res['failure_ci_falls_as_failures'][1])}]"),
+        ("trials / falls / diverged / unsafe",
+         f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}{errors}"),
+        (f"failure rate at K={res['K']} ({lvl} Clopper-Pearson)", _ci(res["failure_rate"], res["failure_ci"])),
+        ("  counting falls as failures",
+         _ci(res["failure_rate_falls_as_failures"], res["failure_ci_falls_as_failures"])),
         ("residual steps", str(res["steps_recorded"])),
-        ("  re-timed (footstep saturated, T_SSP not kept)", f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps"),
-        (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_fmt(res.get('bias_lower', math.nan))} m"),
+        ("  re-timed (footstep saturated, T_SSP not kept)",
+         f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps"),
+        (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m"),
         ("  c of the general condition", f"{_fmt(res['c'])} m"),
-        (f"delta: max seen, {lvl} upper bound", f"{_fmt(res['delta_hat'])} m, {_fmt(res.get('delta_upper', math.nan))} m"
-                                                 f" (mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"),
-        (f"sigma: sample, {lvl} upper bound (BCa)", f"{_fmt(res['sigma_hat'])} m, {_fmt(res.get('sigma_upper', math.nan))} m"),
+        (f"delta: max seen, {lvl} upper bound",
+         f"{_fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}"),
+        (f"sigma: sample, {lvl} upper bound (BCa)", f"{_fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m"),
         ("Freedman bound at K, estimated delta/sigma/c", _fmt(res["bound_estimated"])),
         ("  with point estimates", _fmt(res["bound_estimated_point"])),
-        ("  also with the worst filter gap in c", f"{_fmt(res['filter_gap']['bound_with_gap'])} (c = {_fmt(res['filter_gap']['c_with_gap'])} m)"),
-        ("Freedman bound at K, analytic delta/sigma, c=0", f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
-                                                           f"sigma {_fmt(res['sigma_analytic'])} m)"),
-        ("reduced-order HLIP failure rate, same pushes", f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)"),
+        ("  also with the worst filter gap in c",
+         f"{_fmt(gap['bound_with_gap'])} (c = {_fmt(gap['c_with_gap'])} m)"),
+        ("Freedman bound at K, analytic delta/sigma, c=0",
+         f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
+         f"sigma {_fmt(res['sigma_analytic'])} m)"),
+        ("reduced-order HLIP failure rate, same pushes",
+         f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)"),
     ]
     if "reduced_fresh_failure_rate" in res:
-        f = res["reduced_fresh_ci"]
-        rows.append((f"  {res['reduced_fresh_trials']} fresh pushes", f"{_fmt(res['reduced_fresh_failure_rate'])} [{_fmt(f[0])}, {_fmt(f[1])}]"))
+        rows.append((f"  {res['reduced_fresh_trials']} fresh pushes",
+                     _ci(res["reduced_fresh_failure_rate"], res["reduced_fresh_ci"], gap=" ")))
     rows += [
         ("full-body min h over all trials", f"{_fmt(res['full_min_h'])} m"),
         ("bound holds (CP lower limit <= estimated bound)", str(res["bound_holds"])),
@@ -184,13 +199,15 @@ def table(res: dict) -> str:
     a = res["audit"]
     if a.get("states", 0):
         rows.append((f"audit: {a['states']} states x {a['pushes_per_state']} pushes",
-                     f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} (with confidence {a['frac_mean_violated']:.0%}); "
+                     f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} "
+                     f"(with confidence {a['frac_mean_violated']:.0%}); "
                      f"with c: {a['frac_mean_violated_with_c_point']:.0%}"))
         for name, chk in a["sigma_checks"].items():
             rows.append((f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
                          f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})"))
     width = max(len(r[0]) for r in rows)
-    lines = [f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, model {res['model']}"]
+    lines = [f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
+             f"model {res['model']}"]
     lines += [f"  {name:<{width}}  {value}" for name, value in rows]
     lines.append(f"  {res['ville']}")
     if res.get("c", 0) and res["c"] > 0:
