@@ -65,7 +65,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
-    picks = _curve_cells(rows, variants, dmaxs, alphas)
+    picks = _curve_cells(rows, variants)
     ncol = min(3, len(picks))
     nrow = -(-len(picks) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False, sharey=True)
@@ -228,34 +228,25 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
 _INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
 
 
-def _curve_cells(rows: list[dict], variants, dmaxs, alphas) -> list[dict]:
-    """Up to 6 cells for the failure-vs-k panels.
+def _curve_cells(rows: list[dict], variants) -> list[dict]:
+    """Up to 6 cells for the failure-vs-k panels, among the extended cells (more trials than the rest)
+    or, when every cell has the same count, among all cells.
 
-    With extended cells (more trials than the rest): each variant's extended cell with the highest
-    full-body failure rate (then falls, dmax, alpha) among those whose analytic bound says something
-    (below ``_INFORMATIVE``; a panel under a bound of ~1 shows only the failure curve), then the extended
-    cells with failures where the analytic (reduced-order) bound is closest to, or below, the failure rate.
-    Otherwise: the first variant at three corners, each other variant at its cell closest to violating
-    the bound.
+    Each variant's cell with the highest full-body failure rate (then falls, dmax, alpha) among those
+    whose analytic bound says something (below ``_INFORMATIVE``; a panel under a bound of ~1 shows only
+    the failure curve), then the cells with failures where the analytic (reduced-order) bound is closest
+    to, or below, the failure rate.
     """
-    ext = extended_cells(rows)
+    pool = extended_cells(rows) or rows
     picks = []
-    if ext:
-        for variant in variants:
-            mine = [r for r in ext if r["variant"] == variant]
-            mine = [r for r in mine if r["bound_analytic"] < _INFORMATIVE] or mine
-            if mine:
-                picks.append(max(mine, key=lambda r: (r["failure_rate"], r["failure_rate_falls_as_failures"],
-                                                      r["dmax"], r["alpha"])))
-        failing = [r for r in ext if r["failure_rate"] > 0] or ext
-        picks += sorted(failing, key=lambda r: r["bound_analytic"] - r["failure_rate"])
-    else:
-        first = [r for r in rows if r["variant"] == variants[0]]
-        for d, a in ((dmaxs[-1], alphas[-1]), (dmaxs[-1], alphas[0]), (dmaxs[0], alphas[-1])):
-            picks += [r for r in first if r["dmax"] == d and r["alpha"] == a]
-        for variant in variants[1:]:
-            mine = [r for r in rows if r["variant"] == variant]
-            picks.append(max(mine, key=lambda r: (r["failure_rate"] - r["bound_estimated"], r["dmax"], r["alpha"])))
+    for variant in variants:
+        mine = [r for r in pool if r["variant"] == variant]
+        mine = [r for r in mine if r["bound_analytic"] < _INFORMATIVE] or mine
+        if mine:
+            picks.append(max(mine, key=lambda r: (r["failure_rate"], r["failure_rate_falls_as_failures"],
+                                                  r["dmax"], r["alpha"])))
+    failing = [r for r in pool if r["failure_rate"] > 0] or pool
+    picks += sorted(failing, key=lambda r: r["bound_analytic"] - r["failure_rate"])
     return list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
 
 
