@@ -207,7 +207,7 @@ def footstep_qp(halfspace: Halfspace, u_nom, heading: float, stance: str,
     """Build the footstep QP (no solver); the slack is fixed first by `required_slack`."""
     a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
     c, s, lo, hi = _heading_box(heading, stance, limits)
-    slack = required_slack(halfspace, heading, stance, limits)
+    slack = _slack(a0, a1, float(halfspace.b), c, s, lo, hi)  # required_slack, box made once
     return FootstepQP(
         P=_TWO_EYE,
         q=-2.0 * np.asarray(u_nom, dtype=float),

@@ -309,7 +309,8 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
             f"{_pct(r['expectation_violated'])} of {r['audit_states']} |")
     lines += ["", "## Figures", "", "- `heatmap.png`: estimated bound - empirical failure at K per variant "
               "(boxed x: violated).", "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
-              f"worst extended cell with an analytic bound below {_INFORMATIVE:g}, then where the analytic "
+              f"worst cell (among the extended ones, if some were) with an analytic bound below "
+              f"{_INFORMATIVE:g}, then where the analytic "
               "bound is closest to the failure rate; full body with its interval, reduced order, falls, "
               "both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
               "vs analytic.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
