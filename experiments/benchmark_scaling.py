@@ -1,23 +1,24 @@
 """Scaling of the trial runner from 1 to 2 workers on this machine, on real full-body trials.
 
-    python -m experiments.benchmark_scaling [--trials 8] [--steps 15] [--dmax 0.1] [--alpha 0.99]
+    python -m experiments.benchmark_scaling [--trials 16] [--steps 30] [--dmax 0.1] [--alpha 0.99]
                                             [--backend local|ray]
 
-Runs, in one process: a warm-up trial in this process (imports, numba kernels, per-process caches), then
-the same batch of trials (same seed) with ``workers=1`` (in this process, warm) and ``workers=2`` (a fresh
-spawn pool, so its workers pay their own start-up), through ``testbed.runner.run_trials``. Each trial
-stamps its start and end (``time.time()``), so two rates are reported per worker count:
+Three measurements of the same batch of trials (same seed), through ``testbed.runner.run_trials``:
 
-* end to end: trials / wall time of the ``run_trials`` call (what a user waits for; includes pool start-up);
-* steady state: trials / (last trial end - first trial start) (the start-up excluded).
+* steady state: ``workers=1`` in this process (warm: a warm-up trial ran first) against ``workers=2`` (a
+  spawn pool whose workers warm up with ``testbed.trial.warm_up`` before their first trial). Each trial
+  stamps its start and end; rate = trials / (last trial end - first trial start): what the runner
+  sustains once running, i.e. over a study cell of minutes;
+* end to end, cold: each worker count in a fresh ``python`` process, timed from before its imports to the
+  end of ``run_trials`` (what a user waits for: imports, pool start-up and warm-up included);
+* the machine's own ceiling, without the runner: a loop run for a fixed time in one process, then in two
+  concurrent processes, ``machine_efficiency = (work/s of the pair) / (2 x work/s of one)``, for bare
+  ``mj_step`` on the biped and for a pure-Python loop (no memory traffic: what the two vCPUs themselves
+  give); measured before and after the trials, and averaged.
 
-``efficiency = (rate_2 / rate_1) / 2``. The records of both runs are checked to be equal.
-
-The machine's own ceiling, without the runner: bare ``mj_step`` loops on the biped for a fixed time in one
-process, then in two concurrent processes; ``machine_efficiency = (steps/s of the pair) / (2 x steps/s of
-one)``. If that is below 90% the goal is out of reach on this machine whatever the runner does (shared
-caches, memory bandwidth, a VM's vCPUs), and ``efficiency_steady / machine_efficiency`` is the part the
-runner loses. Ends with one JSON line.
+``efficiency = (rate_2 / rate_1) / 2``; ``efficiency_steady / machine_efficiency`` is the share of the
+machine's ceiling that the runner keeps. The records of all runs are checked to be equal. Ends with one
+JSON line.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import argparse  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -64,15 +66,29 @@ def _bare_steps(seconds: float) -> int:
     return n
 
 
-def machine_ceiling(seconds: float = 5.0) -> dict:
-    """Steps/s of bare mj_step alone and in two concurrent spawned processes."""
+def _spin(seconds: float) -> int:
+    """Rounds of a pure-Python integer loop in ``seconds`` of wall time (no memory traffic to share)."""
+    n, end = 0, time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        x = 0
+        for i in range(10000):
+            x += i * i
+        n += 1
+    return n
+
+
+def machine_ceiling(seconds: float = 4.0) -> dict:
+    """Work/s of bare mj_step and of a pure-Python loop, alone and in two concurrent spawned processes."""
     import multiprocessing as mp
 
-    alone = _bare_steps(seconds) / seconds
+    out = {}
     with mp.get_context("spawn").Pool(2) as pool:
-        pool.map(_bare_steps, [0.5, 0.5])  # start-up and imports outside the timed part
-        pair = sum(pool.map(_bare_steps, [seconds, seconds])) / seconds
-    return {"steps_per_s_alone": alone, "steps_per_s_pair": pair, "machine_efficiency": pair / (2 * alone)}
+        for name, fn in (("mj_step", _bare_steps), ("python", _spin)):
+            alone = fn(seconds) / seconds
+            pool.map(fn, [0.3, 0.3])  # imports and the model outside the timed part
+            pair = sum(pool.map(fn, [seconds, seconds])) / seconds
+            out[name] = pair / (2 * alone)
+    return out
 
 
 def _strip(records):
@@ -81,12 +97,15 @@ def _strip(records):
 
 
 def measure(config: dict, trials: int, workers: int, folder: Path, backend: str = "local") -> dict:
+    """One warm batch: rates end to end and in steady state, and the records."""
     from testbed.runner import run_trials
+    from testbed.trial import warm_up
 
     t0 = time.perf_counter()
     w0 = time.time()
     records = run_trials(functools.partial(stamped_trial, config), trials, 0, folder / f"w{workers}.jsonl",
-                         workers=workers, progress=False, overwrite=True, backend=backend)
+                         workers=workers, progress=False, overwrite=True, backend=backend,
+                         warmup=functools.partial(warm_up, config))
     wall = time.perf_counter() - t0
     errors = [r for r in records if "error" in r]
     if errors:
@@ -98,44 +117,85 @@ def measure(config: dict, trials: int, workers: int, folder: Path, backend: str 
             "trial_s_mean": busy / trials, "records": records}
 
 
+def cold(args, workers: int, folder: Path) -> tuple[float, list]:
+    """Wall time of the batch in a fresh Python process (imports included) and its records."""
+    out = folder / f"cold{workers}.jsonl"
+    cmd = [sys.executable, "-m", "experiments.benchmark_scaling", "--_cold", str(workers), "--_out", str(out),
+           "--trials", str(args.trials), "--steps", str(args.steps), "--dmax", str(args.dmax),
+           "--alpha", str(args.alpha), "--backend", args.backend]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    wall = time.perf_counter() - t0
+    from testbed.runner import read_trials
+
+    return wall, [r for _, r in sorted(read_trials(out).items())]
+
+
+def _cold_child(args) -> int:
+    """The batch as a user's run does it: imports, then run_trials (its pool and warm-up included)."""
+    from testbed.runner import run_trials
+    from testbed.trial import TrialConfig, warm_up
+
+    config = TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps).to_dict()
+    backend = args.backend if args._cold > 1 else "local"
+    run_trials(functools.partial(stamped_trial, config), args.trials, 0, args._out, workers=args._cold,
+               progress=False, overwrite=True, backend=backend, warmup=functools.partial(warm_up, config))
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0])
-    p.add_argument("--trials", type=int, default=8)
-    p.add_argument("--steps", type=int, default=15)
+    p.add_argument("--trials", type=int, default=16)
+    p.add_argument("--steps", type=int, default=30)
     p.add_argument("--dmax", type=float, default=0.1)
     p.add_argument("--alpha", type=float, default=0.99)
     p.add_argument("--backend", default="local", choices=("local", "ray"))
+    p.add_argument("--_cold", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--_out", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
     from testbed import render
 
     render.configure_gl(probe=False)
+    if args._cold:
+        return _cold_child(args)
     import numpy as np
 
     from testbed.trial import TrialConfig
 
+    load = os.getloadavg()
+    before = machine_ceiling()
     config = TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps).to_dict()
     stamped_trial(config, 0, np.random.SeedSequence(12345))  # warm-up in this process
-    load = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         one = measure(config, args.trials, 1, Path(tmp), "local")
         two = measure(config, args.trials, 2, Path(tmp), args.backend)
-    same = _strip(one.pop("records")) == _strip(two.pop("records"))
+        cold_one, cold_one_records = cold(args, 1, Path(tmp))
+        cold_two, cold_two_records = cold(args, 2, Path(tmp))
+    after = machine_ceiling()
+    ref = _strip(one.pop("records"))
+    same = all(ref == _strip(r) for r in (two.pop("records"), cold_one_records, cold_two_records))
     eff = {k: (two[k] / one[k]) / 2 for k in ("rate_end_to_end", "rate_steady")}
-    ceiling = machine_ceiling()
+    eff["cold"] = (cold_one / cold_two) / 2
+    ceiling = {k: (before[k] + after[k]) / 2 for k in before}
     for m in (one, two):
-        print(f"workers {m['workers']}: {m['rate_end_to_end']:.3f} trials/s end to end ({m['wall_s']:.1f} s, "
-              f"start-up {m['startup_s']:.1f} s), {m['rate_steady']:.3f} trials/s steady, "
-              f"{m['trial_s_mean']:.2f} s per trial", file=sys.stderr)
-    print(f"efficiency 1 -> 2 workers: {eff['rate_end_to_end']:.1%} end to end, {eff['rate_steady']:.1%} steady "
-          f"state (goal >= 90%); records equal: {same}; load average before: {load[0]:.2f}", file=sys.stderr)
-    print(f"machine ceiling (bare mj_step, 1 vs 2 concurrent processes): {ceiling['machine_efficiency']:.1%}; "
-          f"the runner keeps {eff['rate_steady'] / ceiling['machine_efficiency']:.1%} of it in steady state",
-          file=sys.stderr)
+        print(f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, {m['trial_s_mean']:.2f} s per "
+              f"trial; warm batch {m['wall_s']:.1f} s (start-up {m['startup_s']:.1f} s)", file=sys.stderr)
+    print(f"cold batch (fresh process, imports included): {cold_one:.1f} s with 1 worker, {cold_two:.1f} s "
+          f"with 2", file=sys.stderr)
+    print(f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end to end "
+          f"cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: {same}; "
+          f"load average before: {load[0]:.2f}", file=sys.stderr)
+    print(f"machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
+          f"{before['mj_step']:.1%} / {after['mj_step']:.1%}, pure Python {before['python']:.1%} / "
+          f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} of the "
+          f"mj_step ceiling in steady state", file=sys.stderr)
     print(json.dumps({"trials": args.trials, "steps": args.steps, "backend_2": args.backend, "cpus": os.cpu_count(),
-                      "load_before": load, "one": one, "two": two, "efficiency_end_to_end": eff["rate_end_to_end"],
-                      "efficiency_steady": eff["rate_steady"], "records_equal": same, **ceiling,
-                      "runner_share_of_ceiling": eff["rate_steady"] / ceiling["machine_efficiency"]}))
+                      "load_before": load, "one": one, "two": two, "cold_s": {"1": cold_one, "2": cold_two},
+                      "efficiency_steady": eff["rate_steady"], "efficiency_end_to_end_cold": eff["cold"],
+                      "efficiency_warm_batch": eff["rate_end_to_end"], "records_equal": same,
+                      "ceiling_before": before, "ceiling_after": after, "machine_efficiency": ceiling["mj_step"],
+                      "runner_share_of_ceiling": eff["rate_steady"] / ceiling["mj_step"]}))
     return 0 if same else 1
 
 

@@ -67,7 +67,7 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
     import contextlib
 
     from testbed.runner import run_trials
-    from testbed.trial import trial_fn
+    from testbed.trial import trial_fn, warm_up
 
     context = contextlib.nullcontext()
     if backend == "ray":  # one Ray instance for all cells
@@ -89,7 +89,8 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
             t0 = time.perf_counter()
             run_trials(functools.partial(trial_fn, cfg.to_dict()), study.trials, study.seed,
                        folder / "trials.jsonl", workers=workers, resume=True, progress=progress,
-                       config={"trial": cfg.to_dict()}, backend=backend, address=address)
+                       config={"trial": cfg.to_dict()}, backend=backend, address=address,
+                       warmup=functools.partial(warm_up, cfg.to_dict()))
             used = workers or os.cpu_count() or 1
             with open(folder / "timing.jsonl", "a") as f:
                 f.write(json.dumps({"trials_run": study.trials - before, "seconds": time.perf_counter() - t0,

@@ -27,7 +27,7 @@ import signal
 import threading
 from pathlib import Path
 
-from testbed.runner import ClusterError, _encode, _encode_error
+from testbed.runner import ClusterError, _encode, _encode_error, worker_trial
 
 _ROOT = str(Path(__file__).resolve().parents[1])  # repository root: what workers must import from
 _MAX_RETRIES = 3  # re-runs of a task whose worker or node died
@@ -43,10 +43,13 @@ def require():
     return ray
 
 
-def encoded_trial(trial_fn, index: int, seed_seq) -> bytes:
-    """One trial, run where the task runs, as the line the trials file gets (an error line if it raised)."""
+def encoded_trial(trial_fn, index: int, seed_seq, warmup=None) -> bytes:
+    """One trial, run where the task runs, as the line the trials file gets (an error line if it raised).
+
+    ``warmup`` (a `testbed.runner.RunWarmup`) runs first, once per Ray worker process and run.
+    """
     try:
-        result = trial_fn(index, seed_seq)
+        result = worker_trial(warmup, trial_fn, index, seed_seq)
     except Exception as exc:  # noqa: BLE001 - recorded, as the local backend does
         return _encode_error(index, exc)
     return _encode(index, result)
@@ -87,7 +90,7 @@ def session(address: str | None = None, workers: int | None = None):
 
 
 def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight: int | None, save,
-            address: str | None = None) -> None:
+            address: str | None = None, warmup=None) -> None:
     """Run trials ``todo`` as Ray tasks, at most ``in_flight`` submitted at a time; ``save`` each line.
 
     Args:
@@ -99,6 +102,7 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
       in_flight: most tasks submitted and not yet finished (None: twice the CPUs used).
       save: ``save(index, line)``, called in the driver as each trial finishes.
       address: an existing cluster's address, or None for a local instance.
+      warmup: a `testbed.runner.RunWarmup`, called once per worker process before its first trial.
 
     Raises:
       ClusterError: a task failed for a reason other than its trial raising; finished trials are saved.
@@ -108,7 +112,7 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
         used = min(workers, cpus) if workers else cpus
         limit = in_flight or 2 * used
         task = ray.remote(num_cpus=1, max_retries=_MAX_RETRIES)(encoded_trial)
-        fn_ref = ray.put(trial_fn)
+        fn_ref, warm_ref = ray.put(trial_fn), ray.put(warmup)
         pending: dict = {}
         queue = iter(todo)
         # On an interrupt or a ClusterError the tasks still pending are not cancelled: leaving `session`
@@ -119,7 +123,7 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
         # of the CLI's 130; reproduced in 1 of 12 interrupted runs on a loaded 2-core machine (ray-project/ray PR
         # #54798 fixes the retry path of the same race, not this one).
         for i in queue:
-            pending[task.remote(fn_ref, i, children[i])] = i
+            pending[task.remote(fn_ref, i, children[i], warm_ref)] = i
             if len(pending) >= limit:
                 break
         while pending:
@@ -133,4 +137,4 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
                 save(i, line)
                 nxt = next(queue, None)
                 if nxt is not None:
-                    pending[task.remote(fn_ref, nxt, children[nxt])] = nxt
+                    pending[task.remote(fn_ref, nxt, children[nxt], warm_ref)] = nxt

@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     from testbed import plots
     from testbed.compare import aggregate
     from testbed.runner import run_trials
-    from testbed.trial import TrialConfig, trial_fn
+    from testbed.trial import TrialConfig, trial_fn, warm_up
 
     config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
                          audit_states=s["audit_states"], audit_pushes=s["audit_pushes"])
@@ -244,7 +244,8 @@ def main(argv=None) -> int:
                              out / "trials.jsonl",
                              workers=s["workers"] if s["address"] else workers, resume=args.resume,
                              progress=not args.quiet, config={"trial": config.to_dict()},
-                             backend=s["backend"], address=s["address"])
+                             backend=s["backend"], address=s["address"],
+                             warmup=functools.partial(warm_up, config.to_dict()))
     except ValueError as err:  # resume mismatch or an existing run
         raise UsageError(str(err)) from None
     t_trials = time.perf_counter() - t0

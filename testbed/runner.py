@@ -27,6 +27,7 @@ the other one).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -179,6 +180,25 @@ def _init_worker() -> None:
     threading.Thread(target=watch, daemon=True, name="parent-watchdog").start()
 
 
+@dataclasses.dataclass(frozen=True)
+class RunWarmup:
+    """A run's ``warmup`` and a token of the run: a worker that serves several runs warms up once for each."""
+
+    fn: Callable[[], object]
+    token: str
+
+
+_warmed: set[str] = set()  # tokens of the runs this worker process has warmed up for
+
+
+def worker_trial(warmup: RunWarmup | None, trial_fn, index: int, seed_seq):
+    """``trial_fn(index, seed_seq)`` in a worker process, after ``warmup.fn()`` once per process and run."""
+    if warmup is not None and warmup.token not in _warmed:
+        warmup.fn()  # if it raises, this trial's record is the error, and the next trial tries again
+        _warmed.add(warmup.token)
+    return trial_fn(index, seed_seq)
+
+
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
     """Kill the pool's processes so shutdown does not wait for running trials (SIGTERM is ignored there)."""
     for process in list(getattr(pool, "_processes", {}).values()):
@@ -201,6 +221,7 @@ def run_trials(
     retry_errors: bool = False,
     backend: str = "local",
     address: str | None = None,
+    warmup: Callable[[], object] | None = None,
 ) -> list[dict]:
     """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
 
@@ -223,6 +244,12 @@ def run_trials(
       backend: "local" (process pool) or "ray" (testbed.ray_backend; needs the ``ray`` extra).
       address: with ``backend="ray"``, an existing cluster's address ("auto", "ray://host:10001"); None
         starts a local Ray instance for the run.
+      warmup: ``warmup()`` is called once in each worker process before its first trial (imports,
+        compiled kernels, per-process caches), so a worker's first trial costs what the others cost and
+        trial timings measure trials; picklable like ``trial_fn``; it must not change what trials compute.
+        Not called when trials run in this process (``workers=1``, or one trial left), where the first
+        trial pays that cost as any serial loop does. If it raises, the trial it preceded gets the error
+        record (and the worker's next trial tries again).
 
     Returns:
       Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
@@ -263,9 +290,12 @@ def run_trials(
         except ImportError as exc:
             raise ValueError(str(exc)) from None
         _check_picklable(trial_fn)
+        _check_picklable(warmup, "warmup")
     elif workers > 1:
         _check_picklable(trial_fn)  # before any file is touched
+        _check_picklable(warmup, "warmup")
     records = _prepare_files(out_path, meta, resume, overwrite)
+    warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
     children = np.random.SeedSequence(seed).spawn(n_trials)
     todo = [
         i for i in range(n_trials) if i not in records or (retry_errors and "error" in records[i])
@@ -288,7 +318,7 @@ def run_trials(
 
             if backend == "ray":
                 if todo:
-                    ray_backend.run_ray(trial_fn, todo, children, ray_workers, chunk, save, address)
+                    ray_backend.run_ray(trial_fn, todo, children, ray_workers, chunk, save, address, warm)
             elif workers == 1 or len(todo) <= 1:
                 for i in todo:
                     try:
@@ -298,7 +328,7 @@ def run_trials(
                     else:
                         save(i, _encode(i, result))
             else:
-                _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save)
+                _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save, warm)
     except KeyboardInterrupt:
         raise RunInterrupted(saved(), n_trials) from None
     except BrokenProcessPool as exc:
@@ -316,12 +346,12 @@ def _encode_error(index: int, exc: BaseException) -> bytes:
     return (json.dumps({"trial": index, "error": _error_text(exc)}) + "\n").encode()
 
 
-def _check_picklable(trial_fn) -> None:
+def _check_picklable(fn, name: str = "trial_fn") -> None:
     try:
-        pickle.dumps(trial_fn)
+        pickle.dumps(fn)
     except Exception as exc:  # noqa: BLE001 - pickling raises many types
         raise ValueError(
-            f"trial_fn cannot be sent to worker processes ({_error_text(exc)}); use a module-level "
+            f"{name} cannot be sent to worker processes ({_error_text(exc)}); use a module-level "
             "function or a functools.partial of one, or workers=1"
         ) from None
 
@@ -331,7 +361,8 @@ def _describe(fn) -> str:
     return f"{getattr(inner, '__module__', '?')}.{getattr(inner, '__qualname__', repr(inner))}"
 
 
-def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int, save) -> None:
+def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int, save,
+              warmup: RunWarmup | None = None) -> None:
     """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker)
@@ -340,7 +371,7 @@ def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int,
     clean = False
     try:
         for i in queue:
-            pending[pool.submit(trial_fn, i, children[i])] = i
+            pending[pool.submit(worker_trial, warmup, trial_fn, i, children[i])] = i
             if len(pending) >= in_flight:
                 break
         while pending:
@@ -355,7 +386,7 @@ def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int,
                 save(i, _encode_error(i, exc) if exc is not None else _encode(i, future.result()))
                 nxt = next(queue, None)
                 if nxt is not None:
-                    pending[pool.submit(trial_fn, nxt, children[nxt])] = nxt
+                    pending[pool.submit(worker_trial, warmup, trial_fn, nxt, children[nxt])] = nxt
         clean = True
     finally:
         if not clean:

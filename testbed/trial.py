@@ -360,3 +360,14 @@ def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle
 def trial_fn(config: dict, index: int, seed_seq: np.random.SeedSequence) -> dict:
     """The runner's trial function (use ``functools.partial(trial_fn, config.to_dict())``)."""
     return run_trial(TrialConfig(**config), index, seed_seq)
+
+
+def warm_up(config: dict) -> None:
+    """The runner's ``warmup`` for `trial_fn` (``functools.partial(warm_up, config.to_dict())``).
+
+    Walks one audited step of the same robot: imports the controllers, loads the numba kernels from their
+    cache and builds this process's cached scenario pieces (about 1 s, which a worker's first trial would
+    otherwise pay). Trials do not depend on it: their randomness is all in their seeds, and the per-process
+    caches hold functions of the config only.
+    """
+    run_trial(TrialConfig(**{**config, "steps": 1}), 0, np.random.SeedSequence(0))

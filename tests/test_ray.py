@@ -4,8 +4,10 @@ Skipped only when Ray is not importable (install the extra: ``pip install -e '.[
 the one-line error without Ray runs everywhere.
 """
 
+import functools
 import importlib.util
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -56,6 +58,27 @@ def test_ray_records_equal_local_records(ray_cluster, tmp_path):
     on_disk = sorted((json.loads(x) for x in (tmp_path / "ray.jsonl").read_text().splitlines()),
                      key=lambda r: r["trial"])
     assert on_disk == local  # each trial once, same lines
+
+
+def mark_warm(folder):
+    with open(Path(folder) / str(os.getpid()), "a") as f:
+        f.write("warm\n")
+
+
+def warm_draws(folder, index, seed_seq):
+    """A trial that says whether its process had warmed up before it."""
+    return {"x": np.random.default_rng(seed_seq).normal(size=2), "warm": (Path(folder) / str(os.getpid())).exists()}
+
+
+@needs_ray
+def test_ray_workers_warm_up_once_each_and_records_equal_local(ray_cluster, tmp_path):
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    fn, warm = functools.partial(warm_draws, marks), functools.partial(mark_warm, marks)
+    remote = run_trials(fn, 8, 1, tmp_path / "ray.jsonl", workers=2, progress=False, backend="ray", warmup=warm)
+    local = run_trials(fn, 8, 1, tmp_path / "local.jsonl", workers=2, progress=False, warmup=warm)
+    assert remote == local and all(r["warm"] for r in remote)
+    assert all(p.read_text().count("warm") == 1 for p in marks.iterdir())  # once per worker process
 
 
 @needs_ray

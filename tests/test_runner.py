@@ -136,6 +136,47 @@ def test_retry_errors(tmp_path):
     assert retried[3] == expected(ok_draws, 5, 0)[3] and retried[:3] == first[:3]
 
 
+def mark_warm(folder):
+    """A warm-up that leaves one line per call in a file named after its process."""
+    with open(Path(folder) / str(os.getpid()), "a") as f:
+        f.write("warm\n")
+
+
+def warm_draws(folder, index, seed_seq):
+    """ok_draws, plus whether this process had warmed up before the trial."""
+    return {**ok_draws(index, seed_seq), "warm": (Path(folder) / str(os.getpid())).exists()}
+
+
+def _no_kernels():
+    raise RuntimeError("no kernels")
+
+
+def test_warmup_once_per_worker_before_its_first_trial_and_results_unchanged(tmp_path):
+    import functools
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    fn = functools.partial(warm_draws, marks)
+    two = run_trials(fn, 9, 4, tmp_path / "two.jsonl", workers=2, progress=False, chunk=3,
+                     warmup=functools.partial(mark_warm, marks))
+    assert all(r["warm"] for r in two)  # every trial, the first of each worker included, ran warm
+    calls = [p.read_text().count("warm") for p in marks.iterdir()]
+    assert calls and all(c == 1 for c in calls) and len(calls) <= 2  # once per worker process
+    one = run_trials(fn, 9, 4, tmp_path / "one.jsonl", workers=1, progress=False,
+                     warmup=functools.partial(mark_warm, marks))
+    assert not any(r["warm"] for r in one)  # in this process: no warm-up
+    assert [{**r, "warm": None} for r in one] == [{**r, "warm": None} for r in two] == [
+        {**r, "warm": None} for r in expected(ok_draws, 9, 4)]
+
+
+def test_a_failing_or_unpicklable_warmup(tmp_path):
+    records = run_trials(ok_draws, 4, 0, tmp_path / "a.jsonl", workers=2, progress=False, warmup=_no_kernels)
+    assert records == [{"trial": i, "error": "RuntimeError: no kernels"} for i in range(4)]
+    with pytest.raises(ValueError, match="warmup cannot be sent"):
+        run_trials(ok_draws, 4, 0, tmp_path / "b.jsonl", workers=2, progress=False, warmup=lambda: None)
+    assert not (tmp_path / "b.jsonl").exists()  # refused before any file is touched
+
+
 def _interrupt_at_3(index, seed_seq):
     if index == 3:
         raise KeyboardInterrupt
