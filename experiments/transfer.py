@@ -109,6 +109,7 @@ COLUMNS = ("variant", "model", "hold_cop", "dmax", "alpha", "K", "trials", "erro
            "sigma_analytic", "audit_states", "expectation_violated", "expectation_violated_confident",
            "filter_gap_negative", "bound_estimated", "bound_estimated_point", "bound_analytic", "bound_holds",
            "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure", "steps_recorded",
+           "retimed_share", "steps_retimed", "residual_mean_retimed", "residual_sd_retimed", "residual_mean_fixed", "residual_sd_fixed",
            "core_seconds_per_trial")
 
 
@@ -159,6 +160,10 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
         "bound_minus_failure": res["bound_estimated"] - res["failure_rate"],
         "steps_recorded": res["steps_recorded"], "core_seconds_per_trial": _cost_per_trial(folder),
     }
+    timing = res["residual_by_timing"]
+    row.update({"retimed_share": timing["share"], "steps_retimed": timing["retimed"]["n"],
+                "residual_mean_retimed": timing["retimed"]["mean"], "residual_sd_retimed": timing["retimed"]["sd"],
+                "residual_mean_fixed": timing["fixed"]["mean"], "residual_sd_fixed": timing["fixed"]["sd"]})
     return row
 
 
@@ -202,8 +207,9 @@ def read_csv(path) -> list[dict]:
                 else:
                     parsed[k] = float(v) if v not in ("", "nan") else math.nan
             for k in ("K", "trials", "errors", "safe", "unsafe", "falls", "diverged", "audit_states",
-                      "steps_recorded"):
-                parsed[k] = int(parsed[k])
+                      "steps_recorded", "steps_retimed"):
+                if k in parsed:
+                    parsed[k] = int(parsed[k])
             out.append(parsed)
     return out
 

@@ -116,7 +116,50 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     paths.append(out / "delta_sigma.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
+    if all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
+        paths.append(_retiming_figure(out, rows, variants, alphas, plt, np))
     return paths
+
+
+_MIN_RETIMED = 30  # re-timed steps a cell needs before their residual statistics are shown
+
+
+def _retiming_figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
+    """Share of re-timed steps, and the residual's sd and mean on re-timed vs fixed-time steps, vs dmax."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    an = sorted({(r["dmax"], r["sigma_analytic"]) for r in rows})
+    axes[1].plot([a[0] for a in an], [a[1] for a in an], "k-", lw=2, label="analytic sigma (push distribution)")
+    axes[2].axhline(0.0, color="k", lw=1)
+    for n, variant in enumerate(variants):
+        for m, a in enumerate(alphas):
+            pts = sorted((r for r in rows if r["variant"] == variant and r["alpha"] == a), key=lambda r: r["dmax"])
+            x = np.array([r["dmax"] for r in pts]) * (1 + 0.015 * (n * len(alphas) + m - 6))
+            shade = dict(color=f"C{n}", alpha=0.4 + 0.6 * m / max(1, len(alphas) - 1))
+            last = m == len(alphas) - 1
+            axes[0].plot(x, [r["retimed_share"] for r in pts], "o-", ms=3, lw=0.8, **shade,
+                         label=variant if last else None)
+            enough = [r["steps_retimed"] >= _MIN_RETIMED for r in pts]
+            for ax, stat in ((axes[1], "sd"), (axes[2], "mean")):
+                ax.plot(x[enough], [r[f"residual_{stat}_retimed"] for r, e in zip(pts, enough) if e], "o", ms=4,
+                        **shade,
+                        label=f"{variant}, re-timed steps" if last else None)
+                ax.plot(x, [r[f"residual_{stat}_fixed"] for r in pts], "o", ms=4, mfc="none", **shade,
+                        label=f"{variant}, fixed-time steps" if last else None)
+    axes[0].set_ylabel("share of steps re-timed")
+    axes[0].set_title("steps that timing adaptation shortened", fontsize=10)
+    axes[1].set_ylabel("sd of h - h_hat (m)")
+    axes[1].set_title(f"residual sd: re-timed (filled, cells with >= {_MIN_RETIMED}) vs fixed-time (open)",
+                      fontsize=10)
+    axes[2].set_ylabel("mean of h - h_hat (m)")
+    axes[2].set_title("residual mean (bias): re-timed vs fixed-time", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("dmax (m/s)")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    path = out / "retiming.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def projection(rows: list[dict], full: Study, cores: int) -> dict:
@@ -196,7 +239,42 @@ def findings(rows: list[dict]) -> list[str]:
             s += "With the analytic parameters (c = 0) and falls apart it holds in every cell."
         out.append(s)
     out += _transfer_sentences(rows)
+    out += _retiming_sentences(rows)
     return out
+
+
+def _retiming_sentences(rows: list[dict]) -> list[str]:
+    """Per dmax, pooled over cells: how often steps are re-timed and what the HLIP residual is on them."""
+    import numpy as np
+
+    if not all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
+        return []
+    parts = []
+    counted = sum(r["steps_retimed"] >= _MIN_RETIMED for r in rows)
+    negative = sum(r["steps_retimed"] >= _MIN_RETIMED and r["residual_mean_retimed"] < 0 for r in rows)
+    for d in sorted({r["dmax"] for r in rows}):
+        mine = [r for r in rows if r["dmax"] == d]
+        share = np.array([r["retimed_share"] for r in mine])
+        ratio = np.array([r["residual_sd_fixed"] / r["sigma_analytic"] for r in mine])
+        mean_fx = np.array([r["residual_mean_fixed"] for r in mine])
+        text = (f"at dmax {d:g}, {_pct(float(share.min()))}-{_pct(float(share.max()))} of steps are re-timed; "
+                f"on fixed-time steps the residual sd is {_g(float(ratio.min()), 2)}-{_g(float(ratio.max()), 2)} "
+                f"x the analytic sigma ({_g(mine[0]['sigma_analytic'], 2)} m) and the mean "
+                f"{_g(float(mean_fx.min()), 2)} to {_g(float(mean_fx.max()), 2)} m")
+        many = [r for r in mine if r["steps_retimed"] >= _MIN_RETIMED]
+        if many:
+            ratio_rt = np.array([r["residual_sd_retimed"] / r["sigma_analytic"] for r in many])
+            mean_rt = np.array([r["residual_mean_retimed"] for r in many])
+            text += (f"; on re-timed steps ({len(many)} cells with >= {_MIN_RETIMED}) "
+                     f"{_g(float(ratio_rt.min()), 2)}-{_g(float(ratio_rt.max()), 2)} x and "
+                     f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m")
+        parts.append(text)
+    return ["**Where the fixed-timing HLIP model stops describing the robot: re-timed steps** (ranges over the "
+            "cells of each dmax; `retiming.png`). The filter and h_hat predict every step with the nominal "
+            "T_SSP; on the steps that keep it the residual's spread is of the size the push's HLIP image gives; the "
+            f"steps that timing adaptation shortens leave that model (a negative mean, i.e. nearer the obstacle "
+            f"than predicted, in {negative} of {counted} cells with >= {_MIN_RETIMED} of them): "
+            + "; ".join(parts) + "."]
 
 
 def _transfer_sentences(rows: list[dict]) -> list[str]:
@@ -313,7 +391,8 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
               f"{_INFORMATIVE:g}, then where the analytic "
               "bound is closest to the failure rate; full body with its interval, reduced order, falls, "
               "both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
-              "vs analytic.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
+              "vs analytic.", "- `retiming.png`: share of re-timed steps, and the residual's sd and mean on re-timed vs "
+              "fixed-time steps.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
               "`transfer.csv`.", ""]
     path = Path(out) / "report.md"
     path.write_text("\n".join(lines))

@@ -43,6 +43,31 @@ def _retimed_fraction(records: list[dict]) -> float:
     flags = [f for f in flags if f.size]
     return float(np.mean(np.concatenate(flags))) if flags else math.nan
 
+def residual_by_timing(records: list[dict]) -> dict:
+    """Residual ``h - h_hat`` statistics on the steps timing adaptation shortened and on the others.
+
+    ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by impact
+    ``j``); steps without a finite residual are left out. Returns, for ``"retimed"`` and ``"fixed"``:
+    ``n``, ``mean`` and ``sd`` (nan where there are fewer than 2 steps), and the ``"share"`` of re-timed steps.
+    """
+    res, flag = [], []
+    for r in records:
+        x, f = np.asarray(r["residual"], dtype=float), np.asarray(r.get("retimed", []), dtype=bool)
+        m = min(x.size, f.size)
+        res.append(x[:m])
+        flag.append(f[:m])
+    res = np.concatenate(res) if res else np.zeros(0)
+    flag = np.concatenate(flag) if flag else np.zeros(0, dtype=bool)
+    keep = np.isfinite(res)
+    res, flag = res[keep], flag[keep]
+    out = {"share": float(flag.mean()) if flag.size else math.nan}
+    for name, sel in (("retimed", flag), ("fixed", ~flag)):
+        x = res[sel]
+        out[name] = {"n": int(x.size), "mean": float(x.mean()) if x.size >= 2 else math.nan,
+                     "sd": float(x.std(ddof=1)) if x.size >= 2 else math.nan}
+    return out
+
+
 def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
     """``E[g]``, ``E[g^2]`` and ``max g`` of the position gain ``g(t0) = |d_p| / |dv|`` of a push.
 
@@ -209,6 +234,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
         if any(len(r["filter_active"]) > 1 for r in ok) else 0.0,
         "filter_slack_max": float(max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)),
         "retimed_fraction": _retimed_fraction(ok),
+        "residual_by_timing": residual_by_timing(ok),
     })
     out["bound_holds"] = bool(lo[K] <= b_est[K])
     out["bound_holds_analytic"] = bool(lo[K] <= b_an[K])

@@ -36,10 +36,12 @@ def test_quick_study_writes_cells_csv_figures_and_report(tmp_path):
         assert int(r["falls"]) + int(r["unsafe"]) + int(r["safe"]) + int(r["diverged"]) <= 3
         assert 0.0 <= float(r["bound_analytic"]) <= 1.0 and r["bound_holds"] in ("True", "False")
         assert float(r["delta_analytic"]) > 0 and float(r["sigma_analytic"]) > 0
-    for name in ("heatmap.png", "failure_vs_k.png", "delta_sigma.png", "report.md"):
+        assert 0.0 <= float(r["retimed_share"]) <= 1.0 and float(r["residual_sd_fixed"]) > 0
+    for name in ("heatmap.png", "failure_vs_k.png", "delta_sigma.png", "retiming.png", "report.md"):
         assert (out / name).stat().st_size > 0, name
     report = (out / "report.md").read_text()
     assert "**nominal**" in report and "**ankle**" in report and "fell" in report and "core-seconds" in report
+    assert "re-timed" in report
 
     # Rerun: every cell is complete, nothing is simulated again; the report is rebuilt from disk.
     again = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out)])
