@@ -140,21 +140,29 @@ def _retiming_figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> 
                          label=variant if last else None)
             enough = [r["steps_retimed"] >= _MIN_RETIMED for r in pts]
             for ax, stat in ((axes[1], "sd"), (axes[2], "mean")):
+                ax.plot(x[enough], [r[f"residual_{stat}_retimed_measured"] for r, e in zip(pts, enough) if e], "^",
+                        ms=4, mfc="none", **shade)
                 ax.plot(x[enough], [r[f"residual_{stat}_retimed"] for r, e in zip(pts, enough) if e], "o", ms=4,
-                        **shade,
-                        label=f"{variant}, re-timed steps" if last else None)
-                ax.plot(x, [r[f"residual_{stat}_fixed"] for r in pts], "o", ms=4, mfc="none", **shade,
-                        label=f"{variant}, fixed-time steps" if last else None)
+                        **shade)
+                ax.plot(x, [r[f"residual_{stat}_fixed"] for r in pts], "o", ms=4, mfc="none", **shade)
     axes[0].set_ylabel("share of steps re-timed")
     axes[0].set_title("steps that timing adaptation shortened", fontsize=10)
     axes[1].set_ylabel("sd of h - h_hat (m)")
-    axes[1].set_title(f"residual sd: re-timed (filled, cells with >= {_MIN_RETIMED}) vs fixed-time (open)",
-                      fontsize=10)
+    axes[1].set_title(f"residual sd (re-timed: cells with >= {_MIN_RETIMED} of them)", fontsize=10)
     axes[2].set_ylabel("mean of h - h_hat (m)")
     axes[2].set_title("residual mean (bias): re-timed vs fixed-time", fontsize=10)
+    from matplotlib.lines import Line2D
+
+    kinds = [Line2D([], [], color="k", lw=2, label="analytic sigma (push distribution)"),
+             Line2D([], [], color="0.3", marker="o", ls="", label="re-timed steps, HLIP over T_SSP"),
+             Line2D([], [], color="0.3", marker="^", mfc="none", ls="",
+                    label="re-timed steps, HLIP over the measured duration"),
+             Line2D([], [], color="0.3", marker="o", mfc="none", ls="", label="fixed-time steps")]
+    axes[0].legend(fontsize=7, title="colour: variant (darker: larger alpha)", title_fontsize=7)
+    axes[1].legend(handles=kinds, fontsize=7, loc="upper left")
+    axes[2].legend(handles=kinds[1:], fontsize=7, loc="lower left")
     for ax in axes:
         ax.set_xlabel("dmax (m/s)")
-        ax.legend(fontsize=6)
     fig.tight_layout()
     path = out / "retiming.png"
     fig.savefig(path, dpi=120)
@@ -265,16 +273,37 @@ def _retiming_sentences(rows: list[dict]) -> list[str]:
         if many:
             ratio_rt = np.array([r["residual_sd_retimed"] / r["sigma_analytic"] for r in many])
             mean_rt = np.array([r["residual_mean_retimed"] for r in many])
+            ratio_ms = np.array([r["residual_sd_retimed_measured"] / r["sigma_analytic"] for r in many])
+            mean_ms = np.array([r["residual_mean_retimed_measured"] for r in many])
             text += (f"; on re-timed steps ({len(many)} cells with >= {_MIN_RETIMED}) "
                      f"{_g(float(ratio_rt.min()), 2)}-{_g(float(ratio_rt.max()), 2)} x and "
-                     f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m")
+                     f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m, and with the HLIP map "
+                     f"over their measured duration {_g(float(ratio_ms.min()), 2)}-{_g(float(ratio_ms.max()), 2)} x "
+                     f"and {_g(float(mean_ms.min()), 2)} to {_g(float(mean_ms.max()), 2)} m")
         parts.append(text)
     return ["**Where the fixed-timing HLIP model stops describing the robot: re-timed steps** (ranges over the "
             "cells of each dmax; `retiming.png`). The filter and h_hat predict every step with the nominal "
             "T_SSP; on the steps that keep it the residual's spread is of the size the push's HLIP image gives; the "
             f"steps that timing adaptation shortens leave that model (a negative mean, i.e. nearer the obstacle "
             f"than predicted, in {negative} of {counted} cells with >= {_MIN_RETIMED} of them): "
-            + "; ".join(parts) + "."]
+            + "; ".join(parts) + ". " + _measured_duration_verdict(rows)]
+
+
+def _measured_duration_verdict(rows: list[dict]) -> str:
+    """Does the HLIP map over the measured duration explain the re-timed steps (cells with enough of them)?"""
+    many = [r for r in rows if r["steps_retimed"] >= _MIN_RETIMED]
+    if not many:
+        return ""
+    raised = sum(r["residual_mean_retimed_measured"] > r["residual_mean_retimed"] for r in many)
+    floor = min(r["residual_mean_retimed_measured"] for r in many)
+    spread = sum(r["residual_sd_retimed_measured"] < r["residual_sd_retimed"] for r in many)
+    text = (f"The measured duration raises the re-timed steps' mean (away from the obstacle) in {raised} and "
+            f"lowers their sd in {spread} of those {len(many)} cells; their lowest mean is then "
+            f"{_g(floor, 2)} m")
+    if min(raised, spread) >= 0.9 * len(many):
+        text += (": the reduced-order model describes these steps too once it is given their duration; what "
+                 "breaks is the fixed-timing assumption that the filter and h_hat make")
+    return text + "."
 
 
 def _transfer_sentences(rows: list[dict]) -> list[str]:
