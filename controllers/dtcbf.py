@@ -278,16 +278,24 @@ class FootstepFilter:
     violates a constraint by more than ``1e-7``, the exact answer is returned and ``status`` says so.
     OSQP's polishing is off: its C code prints to stdout even with ``verbose=False``.
 
+    Timing-robust variant (``step_models``): the DTCBF row must hold for the next step under each of the
+    given planar models too (the HLIP map over each duration that timing adaptation may give that step).
+    In this model ``B[P] = beta I`` for every duration, so every row is ``beta_j e^T u >= b_j`` with the
+    same direction ``e``: their intersection is the one row of the tightest ``b_j / beta_j``, written with
+    the nominal ``beta`` (the slack keeps its meaning) and solved as before.
+
     Args:
       obstacle: the disk to avoid.
       a_mat, b_mat: planar HLIP model (6, 6), (6, 2).
       limits: footstep limits in the heading frame.
       backend: 'exact' or 'osqp'.
       eps: OSQP absolute and relative tolerances; max_iter: OSQP iteration cap.
+      step_models: extra ``(A, B)`` planar models the next step must also satisfy the row under (default
+        none: the nominal model only, the paper's filter).
     """
 
     def __init__(self, obstacle: CircleObstacle, a_mat, b_mat, limits: FootstepLimits = FootstepLimits(),
-                 backend: str = "exact", eps: float = 1e-9, max_iter: int = 400):
+                 backend: str = "exact", eps: float = 1e-9, max_iter: int = 400, step_models=()):
         if backend not in ("osqp", "exact"):
             raise ValueError(f"unknown backend {backend!r}; backends are 'osqp', 'exact'")
         self.obstacle = obstacle
@@ -300,6 +308,7 @@ class FootstepFilter:
         self._a_p = self.a_mat[P].copy()  # (2, 6)
         self._b_p = self.b_mat[P].copy()  # (2, 2)
         self._rho = obstacle.rho  # (2,), made once (the tuple would be converted at every call)
+        self._robust = _step_model_rows(self._b_p, step_models) if step_models else None
         self._solver = None
         if backend == "osqp":
             a_csc = sparse.csc_matrix((np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])),
@@ -318,6 +327,10 @@ class FootstepFilter:
         e = np.array([dx / n, dy / n]) if n > 0 else np.array([1.0, 0.0])
         drift = self._a_p.dot(x) - rho  # ndarray.dot: the BLAS call of @ with less overhead
         b = alpha * (n - self.obstacle.radius) + self.obstacle.radius - float(e.dot(drift))
+        if self._robust is not None:  # the tightest row over the step models, in the nominal row's scale
+            a_ps, ratio = self._robust
+            b_j = alpha * (n - self.obstacle.radius) + self.obstacle.radius - (a_ps.dot(x) - rho).dot(e)
+            b = max(b, float((b_j * ratio).max()))
         return Halfspace(e.dot(self._b_p), b)
 
     def problem(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FootstepQP:
@@ -362,6 +375,25 @@ class FootstepFilter:
         slack = _slack(a0, a1, b, c, s, lo, hi)
         un0, un1 = u_nom.tolist()
         return _exact_in_box(a0, a1, b - slack, c, s, lo, hi, un0, un1), slack
+
+
+def _step_model_rows(b_p: np.ndarray, step_models) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_j[P] (m, 2, 6), beta / beta_j (m,))`` of the step models, after checking that each ``B_j[P]``
+    is ``beta_j I`` with the sign of the nominal ``beta`` (so all rows share the direction ``e``)."""
+    beta = float(b_p[0, 0])
+    if not np.allclose(b_p, beta * np.eye(2)) or beta == 0.0:
+        raise ValueError("timing-robust rows need the nominal B[P] to be a nonzero multiple of the identity")
+    a_ps, ratios = [], []
+    for a_mat, b_mat in step_models:
+        a_mat, b_mat = np.asarray(a_mat, dtype=float), np.asarray(b_mat, dtype=float)
+        if a_mat.shape != (6, 6) or b_mat.shape != (6, 2):
+            raise ValueError(f"need step models A (6, 6) and B (6, 2), got {a_mat.shape}, {b_mat.shape}")
+        beta_j = float(b_mat[P][0, 0])
+        if not np.allclose(b_mat[P], beta_j * np.eye(2)) or beta_j * beta <= 0.0:
+            raise ValueError("each step model's B[P] must be a multiple of the identity with the nominal sign")
+        a_ps.append(a_mat[P])
+        ratios.append(beta / beta_j)
+    return np.array(a_ps), np.array(ratios)
 
 
 def _changed(u: np.ndarray, u_nom: np.ndarray) -> bool:

@@ -73,6 +73,9 @@ def parse_args(argv):
                    help="saved states per trial re-simulated under fresh pushes for the assumption audit "
                         "(default 1; 0: no audit)")
     p.add_argument("--audit-pushes", default=16, help="fresh pushes per audited state (>= 5; default 16)")
+    p.add_argument("--robust-timing", action="store_true",
+                   help="DTCBF filter robust to step re-timing: its row holds for every duration timing "
+                        "adaptation may give the next step (experiments.robust_timing: fewer unsafe, more falls)")
     p.add_argument("--backend", default="local",
                    help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
                         "results do not depend on it")
@@ -108,7 +111,7 @@ def _check(args):
     out = check_out_dir(out)
     return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
                 model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
-                address=args.address)
+                address=args.address, robust_timing=args.robust_timing)
 
 
 def check_backend(backend: str, address: str | None) -> str:
@@ -230,7 +233,8 @@ def main(argv=None) -> int:
     from testbed.trial import TrialConfig, trial_fn, warm_up
 
     config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
-                         audit_states=s["audit_states"], audit_pushes=s["audit_pushes"])
+                         audit_states=s["audit_states"], audit_pushes=s["audit_pushes"],
+                         robust_timing=s["robust_timing"])
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
     where = f"{workers} workers" if s["backend"] == "local" else (
@@ -266,7 +270,10 @@ def main(argv=None) -> int:
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
     res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
-                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}")
+                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}"
+                          + (f" --audit-states {config.audit_states}" if config.audit_states != 1 else "")
+                          + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != 16 else "")
+                          + (" --robust-timing" if config.robust_timing else ""))
     np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
     (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     ok = [r for r in records if "error" not in r]

@@ -58,9 +58,14 @@ class TrialConfig:
     hold_cop: bool = True  # centre of pressure held at the sole centre; False: released (ankle strategy)
     audit_states: int = 1  # states per trial re-simulated under fresh pushes (assumption audit)
     audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
+    robust_timing: bool = False  # DTCBF row for every duration timing adaptation may give the next step
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The fields as a dict; ``robust_timing`` only when set, so runs stored before it existed resume."""
+        out = dataclasses.asdict(self)
+        if not self.robust_timing:
+            del out["robust_timing"]
+        return out
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -132,7 +137,7 @@ class ControllerFilter:
     The controller passes the swing side ("l"/"r"); the DTCBF filter wants the stance side.
     """
 
-    def __init__(self, obstacle, alpha: float, gait):
+    def __init__(self, obstacle, alpha: float, gait, robust_timing: bool = False):
         from controllers import hlip
         from controllers.dtcbf import FootstepFilter, FootstepLimits
 
@@ -140,7 +145,11 @@ class ControllerFilter:
         limits = FootstepLimits(step_min=-gait.step_max, step_max=gait.step_max, width_min=gait.width_min,
                                 width_max=gait.width_max)
         self.alpha = alpha
-        self.filter = FootstepFilter(obstacle, a_mat, b_mat, limits, backend="exact")
+        models = ()
+        if robust_timing:  # the durations timing adaptation chooses among: t_min to T_SSP
+            durations = np.linspace(gait.t_min, gait.hlip.t_ssp, gait.timing_candidates)
+            models = [hlip.planar_matrices(dataclasses.replace(gait.hlip, t_ssp=float(t)))[:2] for t in durations]
+        self.filter = FootstepFilter(obstacle, a_mat, b_mat, limits, backend="exact", step_models=models)
 
     def __call__(self, x_pre, u_nom, yaw, swing_side):
         stance = "right" if swing_side == "l" else "left"
@@ -154,7 +163,7 @@ def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: 
     from testbed.walk import Walker
 
     spec = walk_spec(config)
-    filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait)
+    filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing)
     model = physics_model(config.model) if model is None else model
     return Walker(model, spec, np.random.default_rng(child_seed(seed_seq, 0)),
                   footstep_filter=filt, on_tick=on_tick)
@@ -201,9 +210,11 @@ def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: flo
 
 
 @functools.lru_cache(maxsize=None)
-def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True) -> tuple[float, float]:
+def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True,
+                           robust_timing: bool = False) -> tuple[float, float]:
     """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
-    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0, hold_cop=hold_cop)
+    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0, hold_cop=hold_cop,
+                         robust_timing=robust_timing)
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(1)
     ev = walker.controller.events
@@ -286,7 +297,8 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         x_pred[k] = a_mat @ x[k] + b_mat @ u[k]
     h_hat = np.full(n, np.nan)  # h_hat_{k+1}
     if n >= 1:
-        p_first = np.array(nominal_first_position(config.model, config.alpha, config.hold_cop))
+        p_first = np.array(nominal_first_position(config.model, config.alpha, config.hold_cop,
+                                                  config.robust_timing))
         x_pred[0, hlip.P] = p_first
         h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
     if n >= 2:

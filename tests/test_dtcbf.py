@@ -187,3 +187,43 @@ def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
         u = dtcbf.solve_footstep_exact(qp)
         assert np.array_equal(res.u, u) and res.slack == qp.slack
         assert res.active == bool(np.max(np.abs(u - u_nom)) > 1e-9) and res.status == "solved"
+
+
+DURATIONS = np.linspace(0.20, 0.33, 9)  # the timing adaptation's range: t_min to T_SSP
+STEP_MODELS = [hlip.planar_matrices(hlip.HlipConfig(t_ssp=float(t)))[:2] for t in DURATIONS]
+
+
+def test_timing_robust_filter_meets_every_duration_and_is_the_multi_row_qp_optimum():
+    """Against the QP with one DTCBF row per duration, brute force on a grid of the footstep box."""
+    rng = np.random.default_rng(11)
+    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    robust = dtcbf.FootstepFilter(OBS, A, B, limits=lim, step_models=STEP_MODELS)
+    grid = np.stack(np.meshgrid(np.linspace(-0.3, 0.3, 241), np.linspace(0.05, 0.4, 141)), -1).reshape(-1, 2)
+    checked = 0
+    for x in _states(rng, 300):
+        u_nom, alpha = _nominal(x), rng.uniform(0.9, 1.0)
+        res = robust(x, u_nom, alpha, 0.0, "right")
+        rows = [dtcbf.dtcbf_halfspace(x, OBS, alpha, a, b) for a, b in STEP_MODELS]
+        if res.slack > 0:
+            continue
+        for a, b in rows:  # each duration's own condition, in its own scale
+            assert a @ res.u >= b - 1e-9
+        feasible = np.all([grid @ a >= b - 1e-12 for a, b in rows], axis=0)
+        if feasible.any():  # no feasible grid point is nearer the nominal step
+            assert np.linalg.norm(res.u - u_nom) <= np.min(np.linalg.norm(grid[feasible] - u_nom, axis=1)) + 1e-9
+            checked += 1
+    assert checked > 100
+
+
+def test_timing_robust_rows_contain_the_nominal_one_and_bad_models_are_refused():
+    rng = np.random.default_rng(12)
+    plain = dtcbf.FootstepFilter(OBS, A, B)
+    robust = dtcbf.FootstepFilter(OBS, A, B, step_models=STEP_MODELS)
+    for x in _states(rng, 50):
+        a0, b0 = plain.halfspace(x, 0.99)
+        a1, b1 = robust.halfspace(x, 0.99)
+        assert np.array_equal(a0, a1) and b1 >= b0  # same row direction, never looser
+    bad_a, bad_b = A.copy(), B.copy()
+    bad_b[0, 1] = 0.1  # B[P] no longer a multiple of the identity
+    with pytest.raises(ValueError, match="multiple of the identity"):
+        dtcbf.FootstepFilter(OBS, A, B, step_models=[(bad_a, bad_b)])

@@ -1,0 +1,202 @@
+"""The timing-robust DTCBF filter against the paper's fixed-timing one, paired trial by trial.
+
+    python -m experiments.robust_timing --out runs/robust [--cells light:0.2:0.99,nominal:0.3:0.99]
+                                        [--trials 200] [--baseline runs/transfer] [--workers W] [--quick]
+
+Why: the transfer study found that the steps timing adaptation shortens leave the fixed-T_SSP HLIP model
+that the filter's DTCBF row assumes (and fit it again with their measured duration). The robust filter
+(``TrialConfig(robust_timing=True)``, `controllers.dtcbf.FootstepFilter` with ``step_models``) imposes
+the row for every duration the adaptation can pick for the next step (t_min to T_SSP, its 9 candidates).
+
+For each cell (``variant:dmax:alpha``, the transfer study's set-up, seed 0) the trials run with the robust
+filter into ``OUT/<variant>/dmax_<d>_alpha_<a>/robust/``, and with the fixed-timing filter into ``.../fixed/``
+unless ``--baseline`` names a transfer-study folder whose cell already holds them (its configuration is
+checked; the first ``--trials`` are used). Trial i gets the same seed under both filters, so the same
+push draws: the comparison is paired. Per cell: unsafe and fall rates (Clopper-Pearson), McNemar's exact
+test on the trials where the two filters disagree, the median of each trial's least h, the share of
+re-timed steps and the residual on them. Writes ``robust_timing.csv``, ``robust_timing.png``, ``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import functools
+import json
+import math
+import sys
+from pathlib import Path
+
+from experiments.transfer_study import Study, cell_dir
+
+DEFAULT_CELLS = "light:0.2:0.99,light:0.3:0.99,nominal:0.3:0.99,heavy:0.2:0.99"
+QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
+COLUMNS = ("variant", "dmax", "alpha", "trials", "unsafe_fixed", "unsafe_robust", "falls_fixed", "falls_robust",
+           "unsafe_rate_fixed", "unsafe_low_fixed", "unsafe_high_fixed", "unsafe_rate_robust", "unsafe_low_robust",
+           "unsafe_high_robust", "fall_rate_fixed", "fall_rate_robust", "unsafe_only_fixed", "unsafe_only_robust",
+           "unsafe_p", "fall_only_fixed", "fall_only_robust", "fall_p", "min_h_median_fixed",
+           "min_h_median_robust", "retimed_share_fixed", "retimed_share_robust", "residual_mean_retimed_fixed",
+           "residual_mean_retimed_robust", "slack_steps_robust")
+
+
+def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, progress: bool) -> dict:
+    """Both filters' records of one cell (running what is not on disk)."""
+    from testbed.runner import metadata_path, read_trials, run_trials
+    from testbed.trial import trial_fn, warm_up
+    from testbed.validation import UsageError
+
+    fixed_cfg = study.trial_config(*cell)
+    records = {}
+    for name, cfg in (("fixed", fixed_cfg), ("robust", dataclasses.replace(fixed_cfg, robust_timing=True))):
+        path = cell_dir(out, *cell) / name / "trials.jsonl"
+        if name == "fixed" and baseline is not None:
+            path = cell_dir(baseline, *cell) / "trials.jsonl"
+            stored = json.loads(metadata_path(path).read_text())["config"]["trial"] if path.exists() else None
+            if stored != fixed_cfg.to_dict():
+                raise UsageError(f"--baseline {baseline}: {path} does not hold this cell's trials "
+                                 f"(configuration {stored})")
+            done = read_trials(path)
+            if sum(1 for i in range(study.trials) if i in done) < study.trials:
+                raise UsageError(f"--baseline {baseline}: {path} has fewer than {study.trials} trials")
+            records[name] = [done[i] for i in range(study.trials)]
+            continue
+        on_disk = sum(1 for i in read_trials(path) if i < study.trials)
+        if on_disk < study.trials:
+            print(f"[robust_timing] {cell[0]}, dmax {cell[1]:g}, alpha {cell[2]:g}, {name} filter: {on_disk}/"
+                  f"{study.trials} on disk", file=sys.stderr, flush=True)
+        records[name] = run_trials(functools.partial(trial_fn, cfg.to_dict()), study.trials, study.seed, path,
+                                   workers=workers, resume=True, progress=progress, config={"trial": cfg.to_dict()},
+                                   warmup=functools.partial(warm_up, cfg.to_dict()))
+    return records
+
+
+def compare_cell(cell, records: dict) -> dict:
+    """One CSV row: the two filters' outcomes, paired."""
+    import numpy as np
+    from scipy.stats import binomtest
+
+    from testbed.compare import residual_by_timing
+    from testbed.stats import clopper_pearson
+
+    fixed, robust = records["fixed"], records["robust"]
+    pairs = [(f, r) for f, r in zip(fixed, robust) if "error" not in f and "error" not in r]
+    n = len(pairs)
+    row = {"variant": cell[0], "dmax": cell[1], "alpha": cell[2], "trials": n}
+    for outcome, key in (("unsafe", "unsafe"), ("fall", "fall")):
+        a = np.array([f["outcome"] == outcome for f, _ in pairs])
+        b = np.array([r["outcome"] == outcome for _, r in pairs])
+        only_f, only_r = int((a & ~b).sum()), int((~a & b).sum())
+        p = binomtest(only_f, only_f + only_r, 0.5).pvalue if only_f + only_r else 1.0  # McNemar, exact
+        row.update({f"{key}_only_fixed": only_f, f"{key}_only_robust": only_r, f"{key}_p": float(p)})
+        for name, x in (("fixed", a), ("robust", b)):
+            row[f"{'falls' if key == 'fall' else key}_{name}"] = int(x.sum())
+            row[f"{key}_rate_{name}"] = float(x.mean()) if n else math.nan
+            if key == "unsafe":
+                lo, hi = clopper_pearson(int(x.sum()), max(n, 1))
+                row[f"unsafe_low_{name}"], row[f"unsafe_high_{name}"] = float(lo), float(hi)
+    for name, i in (("fixed", 0), ("robust", 1)):
+        mine = [p[i] for p in pairs]
+        row[f"min_h_median_{name}"] = float(np.median([min(r["h"]) for r in mine])) if mine else math.nan
+        timing = residual_by_timing(mine)
+        row[f"retimed_share_{name}"] = timing["share"]
+        row[f"residual_mean_retimed_{name}"] = timing["retimed"]["mean"]
+    row["slack_steps_robust"] = int(sum(np.sum(np.asarray(r["filter_slack"]) > 0) for _, r in pairs))
+    return row
+
+
+def figure(out: Path, rows: list[dict]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    x = np.arange(len(rows))
+    labels = [f"{r['variant']}\n({r['dmax']:g}, {r['alpha']:g})" for r in rows]
+    for k, (name, color) in enumerate((("fixed", "C0"), ("robust", "C2"))):
+        rate = np.array([r[f"unsafe_rate_{name}"] for r in rows])
+        err = [rate - [r[f"unsafe_low_{name}"] for r in rows], [r[f"unsafe_high_{name}"] for r in rows] - rate]
+        axes[0].bar(x + (k - 0.5) * 0.38, rate, 0.38, yerr=err, capsize=3, color=color,
+                    label=f"{name}-timing filter" if name == "fixed" else "timing-robust filter")
+        axes[1].bar(x + (k - 0.5) * 0.38, [r[f"fall_rate_{name}"] for r in rows], 0.38, color=color)
+    axes[0].set_ylabel("unsafe by K (95% Clopper-Pearson)")
+    axes[1].set_ylabel("fell by K")
+    for ax, title in zip(axes, ("unsafe trials", "falls")):
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_title(f"{title}, paired trials (n = {rows[0]['trials']} per cell)", fontsize=10)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "robust_timing.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def report(out: Path, rows: list[dict]) -> Path:
+    lines = ["# Timing-robust DTCBF filter vs the fixed-timing filter (paired trials)", "",
+             "Same trials (seed 0, trial i gets the same seed: the same push draws) with the paper's filter "
+             "(one DTCBF row for the next step at T_SSP) and with the timing-robust one (the row for every "
+             "duration timing adaptation may give the next step). McNemar's exact test on the trials where "
+             "the filters disagree.", ""]
+    for r in rows:
+        lines.append(
+            f"- **{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g}** ({r['trials']} trials): unsafe "
+            f"{r['unsafe_fixed']} -> {r['unsafe_robust']} (only with the fixed filter {r['unsafe_only_fixed']}, "
+            f"only with the robust one {r['unsafe_only_robust']}, p = {r['unsafe_p']:.2g}); falls "
+            f"{r['falls_fixed']} -> {r['falls_robust']} (p = {r['fall_p']:.2g}); median least h "
+            f"{r['min_h_median_fixed']:.3f} -> {r['min_h_median_robust']:.3f} m; re-timed steps "
+            f"{r['retimed_share_fixed']:.1%} -> {r['retimed_share_robust']:.1%}, their residual mean "
+            f"{r['residual_mean_retimed_fixed'] * 1e3:+.1f} -> {r['residual_mean_retimed_robust'] * 1e3:+.1f} mm; "
+            f"steps with slack (robust) {r['slack_steps_robust']}.")
+    lines += ["", "Figure: `robust_timing.png`; numbers: `robust_timing.csv`.", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0])
+    p.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
+    p.add_argument("--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})")
+    p.add_argument("--trials", default="200", help="paired trials per cell (default 200)")
+    p.add_argument("--steps", default=None, help="horizon K, steps (default 75)")
+    p.add_argument("--baseline", default=None, help="a transfer-study folder holding the fixed-filter trials")
+    p.add_argument("--workers", default=None, help="worker processes (default: all cores)")
+    p.add_argument("--quick", action="store_true", help="CI setting: one cell, 4 trials of 10 steps")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    from experiments.transfer import cells_from_args
+    from testbed import render
+    from testbed.validation import _integer, check_out_dir, check_steps, check_workers
+
+    args = parse_args(argv)
+    if args.quick:
+        args.cells, args.trials, args.steps = QUICK["cells"], QUICK["trials"], QUICK["steps"]
+    study = Study(trials=_integer("trials", args.trials, 1),
+                  audit_pushes=QUICK["audit_pushes"] if args.quick else Study.audit_pushes)
+    if args.steps is not None:
+        study = dataclasses.replace(study, steps=check_steps(args.steps))
+    cells = cells_from_args(args.cells)
+    workers = check_workers(args.workers)
+    out = check_out_dir(args.out)
+    baseline = Path(args.baseline) if args.baseline else None
+    render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
+    rows = [compare_cell(c, run_cell(study, out, c, workers, baseline, not args.quiet)) for c in cells]
+    with open(out / "robust_timing.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    figure(out, rows)
+    print(report(out, rows).read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    from testbed.validation import cli_main
+
+    cli_main(main)
