@@ -49,16 +49,19 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     The recorded ``residual`` takes every step at the nominal ``config.t_ssp``; here step ``k`` (from
     ``x_k``, footstep ``u_k``) uses ``step_duration[k]``, the same push model (the position image over
     ``T_SSP``) and the same ``h_hat`` otherwise. Entry 0 (the start-up, not an HLIP step) and steps without
-    a footstep are nan. ``config``: the gait's `controllers.hlip.HlipConfig`.
+    a footstep are nan, and so is every entry of a record without the states, footsteps, durations and
+    obstacle this needs. ``config``: the gait's `controllers.hlip.HlipConfig`.
     """
     from controllers import hlip
     from controllers.dtcbf import CircleObstacle
     from testbed.trial import SCENARIO, expected_h
 
+    out = np.full(len(record["residual"]), np.nan)
+    if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):
+        return out
     x, u = np.asarray(record["x"], dtype=float), np.asarray(record["u"], dtype=float)
     dur = np.asarray(record["step_duration"], dtype=float)
     n = min(len(u), len(dur), len(x) - 1)
-    out = np.full(len(record["residual"]), np.nan)
     if n < 2:
         return out
     x, u, dur = x[1:n], u[1:n], dur[1:n]

@@ -63,3 +63,5 @@ def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_durat
         assert math.isclose(got[k], want, rel_tol=0, abs_tol=1e-12)
     split = residual_by_timing([{**record, "residual": got.tolist()}], dmax, base)
     assert split["retimed_measured"]["n"] + split["fixed_measured"]["n"] == 8
+    bare = {k: v for k, v in record.items() if k != "x"}  # e.g. hand-made records: no states, all nan
+    assert np.all(np.isnan(residual_measured_duration(bare, dmax, base)))
