@@ -35,7 +35,7 @@ QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
 COLUMNS = ("variant", "dmax", "alpha", "trials", "unsafe_fixed", "unsafe_robust", "falls_fixed", "falls_robust",
            "unsafe_rate_fixed", "unsafe_low_fixed", "unsafe_high_fixed", "unsafe_rate_robust", "unsafe_low_robust",
            "unsafe_high_robust", "fall_rate_fixed", "fall_rate_robust", "unsafe_only_fixed", "unsafe_only_robust",
-           "unsafe_p", "fall_only_fixed", "fall_only_robust", "fall_p", "min_h_median_fixed",
+           "unsafe_p", "unsafe_fixed_robust_safe", "unsafe_fixed_robust_fall", "fall_only_fixed", "fall_only_robust", "fall_p", "min_h_median_fixed",
            "min_h_median_robust", "retimed_share_fixed", "retimed_share_robust", "residual_mean_retimed_fixed",
            "residual_mean_retimed_robust", "slack_steps_robust")
 
@@ -95,6 +95,9 @@ def compare_cell(cell, records: dict) -> dict:
             if key == "unsafe":
                 lo, hi = clopper_pearson(int(x.sum()), max(n, 1))
                 row[f"unsafe_low_{name}"], row[f"unsafe_high_{name}"] = float(lo), float(hi)
+    was_unsafe = [r["outcome"] for f, r in pairs if f["outcome"] == "unsafe"]  # what the robust filter made of them
+    row["unsafe_fixed_robust_safe"] = was_unsafe.count("safe")
+    row["unsafe_fixed_robust_fall"] = was_unsafe.count("fall")
     for name, i in (("fixed", 0), ("robust", 1)):
         mine = [p[i] for p in pairs]
         row[f"min_h_median_{name}"] = float(np.median([min(r["h"]) for r in mine])) if mine else math.nan
@@ -144,7 +147,9 @@ def report(out: Path, rows: list[dict]) -> Path:
         lines.append(
             f"- **{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g}** ({r['trials']} trials): unsafe "
             f"{r['unsafe_fixed']} -> {r['unsafe_robust']} (only with the fixed filter {r['unsafe_only_fixed']}, "
-            f"only with the robust one {r['unsafe_only_robust']}, p = {r['unsafe_p']:.2g}); falls "
+            f"only with the robust one {r['unsafe_only_robust']}, p = {r['unsafe_p']:.2g}; the fixed filter's unsafe "
+            f"trials are safe in {r['unsafe_fixed_robust_safe']} and fall in {r['unsafe_fixed_robust_fall']} "
+            f"with the robust one); falls "
             f"{r['falls_fixed']} -> {r['falls_robust']} (p = {r['fall_p']:.2g}); median least h "
             f"{r['min_h_median_fixed']:.3f} -> {r['min_h_median_robust']:.3f} m; re-timed steps "
             f"{r['retimed_share_fixed']:.1%} -> {r['retimed_share_robust']:.1%}, their residual mean "
