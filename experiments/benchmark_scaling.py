@@ -17,7 +17,9 @@ Three measurements of the same batch of trials (same seed), through ``testbed.ru
   give); measured before and after the trials, and averaged.
 
 ``efficiency = (rate_2 / rate_1) / 2``; ``efficiency_steady / machine_efficiency`` is the share of the
-machine's ceiling that the runner keeps. The records of all runs are checked to be equal. Ends with one
+machine's ceiling that the runner keeps. The cold runs also give each worker count's fixed start-up cost
+(cold wall time - trials / steady rate), from which the end-to-end efficiency of a run of ``--cell``
+trials (a study cell, default 500) is projected. The records of all runs are checked to be equal. Ends with one
 JSON line.
 """
 
@@ -150,6 +152,7 @@ def main(argv=None) -> int:
     p.add_argument("--dmax", type=float, default=0.1)
     p.add_argument("--alpha", type=float, default=0.99)
     p.add_argument("--backend", default="local", choices=("local", "ray"))
+    p.add_argument("--cell", type=int, default=500, help="trials of the run whose cold efficiency is projected")
     p.add_argument("--_cold", type=int, help=argparse.SUPPRESS)
     p.add_argument("--_out", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -177,6 +180,9 @@ def main(argv=None) -> int:
     same = all(ref == _strip(r) for r in (two.pop("records"), cold_one_records, cold_two_records))
     eff = {k: (two[k] / one[k]) / 2 for k in ("rate_end_to_end", "rate_steady")}
     eff["cold"] = (cold_one / cold_two) / 2
+    fixed = {1: cold_one - args.trials / one["rate_steady"], 2: cold_two - args.trials / two["rate_steady"]}
+    cell_s = {w: fixed[w] + args.cell / (one if w == 1 else two)["rate_steady"] for w in (1, 2)}
+    eff["cell"] = (cell_s[1] / cell_s[2]) / 2
     ceiling = {k: (before[k] + after[k]) / 2 for k in before}
     for m in (one, two):
         print(f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, {m['trial_s_mean']:.2f} s per "
@@ -186,6 +192,8 @@ def main(argv=None) -> int:
     print(f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end to end "
           f"cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: {same}; "
           f"load average before: {load[0]:.2f}", file=sys.stderr)
+    print(f"start-up of a cold run: {fixed[1]:.1f} s with 1 worker, {fixed[2]:.1f} s with 2; projected end to "
+          f"end for {args.cell} trials: {cell_s[1]:.0f} s vs {cell_s[2]:.0f} s, {eff['cell']:.1%}", file=sys.stderr)
     print(f"machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
           f"{before['mj_step']:.1%} / {after['mj_step']:.1%}, pure Python {before['python']:.1%} / "
           f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} of the "
@@ -194,6 +202,8 @@ def main(argv=None) -> int:
                       "load_before": load, "one": one, "two": two, "cold_s": {"1": cold_one, "2": cold_two},
                       "efficiency_steady": eff["rate_steady"], "efficiency_end_to_end_cold": eff["cold"],
                       "efficiency_warm_batch": eff["rate_end_to_end"], "records_equal": same,
+                      "cold_startup_s": fixed, "projected_cell": {"trials": args.cell, "seconds": cell_s,
+                                                                  "efficiency": eff["cell"]},
                       "ceiling_before": before, "ceiling_after": after, "machine_efficiency": ceiling["mj_step"],
                       "runner_share_of_ceiling": eff["rate_steady"] / ceiling["mj_step"]}))
     return 0 if same else 1
