@@ -154,7 +154,7 @@ class StepPlanner:
         return self._clip_rows(u, swing_side)
 
     def adapt_duration(self, com_xy, com_vel_xy, stance_xy, t_in: float, duration: float,
-                       swing_side: str, v_des_global, yaw: float = 0.0) -> float:
+                       swing_side: str, v_des_global, yaw: float = 0.0, allowed=None) -> float:
         """Planned single-support duration after timing adaptation (``duration`` if the step is not clipped).
 
         Args:
@@ -164,6 +164,9 @@ class StepPlanner:
           swing_side: the foot that will land.
           v_des_global: desired velocity (2,), m/s.
           yaw: heading, rad.
+          allowed: optional ``allowed(p (n, 2)) -> (n,) bool`` on the candidates' predicted pre-impact COM
+            positions (global): if some but not all are allowed, the choice is made among the allowed
+            ones (a safety-aware adaptation; None: every candidate, the default behaviour).
         """
         cfg, lam = self.config, self.config.hlip.lam
         lo = max(cfg.t_min - t_in, cfg.min_remaining)
@@ -193,6 +196,11 @@ class StepPlanner:
         u2 = self._policy_rows(c2, v2, x_des2, u_des2, other)
         c3, v3 = a[0, 0] * c2 + a[0, 1] * v2 + b[0] * u2, a[1, 0] * c2 + a[1, 1] * v2 + b[1] * u2
         cost = ((c3 - x_des[:, 0])**2 + ((v3 - x_des[:, 1]) / lam)**2).sum(axis=1)
+        if allowed is not None:
+            p1 = np.column_stack([px + cos * c1[:, 0] - sin * c1[:, 1], py + sin * c1[:, 0] + cos * c1[:, 1]])
+            ok = np.asarray(allowed(p1), dtype=bool)
+            if ok.any() and not ok.all():
+                cost = np.where(ok, cost, np.inf)
         # Several durations often recover exactly (cost ~1e-32): take the longest of the near-best ones
         # (closest to T_SSP, gentlest swing), not whichever rounding favours.
         near = np.flatnonzero(cost <= cost.min() + _COST_TIE)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from typing import Callable, NamedTuple
 
 import mujoco
@@ -94,19 +95,23 @@ class WalkingController:
       config: walking parameters.
       v_des: desired walking velocity (2,), m/s, global frame (may be changed between ticks).
       footstep_filter: optional ``f(x_pre (6,), u_nom (2,), yaw, swing_side) -> (u, active, slack)``.
+      timing_guard: optional ``g(x_start (6,), p (n, 2)) -> (n,) bool``: which candidate pre-impact COM
+        positions timing adaptation may choose in a step that began at ``x_start`` (see
+        `StepPlanner.adapt_duration`'s ``allowed``); None: all.
       prefix: name prefix of the robot in ``model``.
       first_stance: the foot that carries the first single-support step.
     """
 
     def __init__(self, model: mujoco.MjModel, config: WalkConfig = WalkConfig(), v_des=(0.0, 0.0),
                  footstep_filter: FootstepFilter | None = None, prefix: str = "", yaw: float = 0.0,
-                 first_stance: str = "r"):
+                 first_stance: str = "r", timing_guard=None):
         self.config = config
         self.robot = RobotModel(model, prefix)
         self.planner = StepPlanner(config.gait)
         self.v_des = np.asarray(v_des, dtype=float)
         self.yaw = yaw
         self.footstep_filter = footstep_filter
+        self.timing_guard = timing_guard
         self.first_stance = first_stance
         corners = self.robot.feet["l"].corners_local
         # Centre-of-pressure rectangle: 90% of the corner polygon (margin for the contact spheres).
@@ -141,7 +146,7 @@ class WalkingController:
 
     def snapshot(self):
         """The controller's state (phase, plan, integrators, events, QP warm starts) for :meth:`restore`."""
-        fixed = ("robot", "planner", "wbc", "footstep_filter", "config")
+        fixed = ("robot", "planner", "wbc", "footstep_filter", "timing_guard", "config")
         state = {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in fixed}
         return state, (self.wbc.snapshot() if self.wbc is not None else None)
 
@@ -227,8 +232,12 @@ class WalkingController:
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2]
         v_goal = self.v_cmd + self.v_int
         if cfg.gait.adapt_timing:
+            allowed = None
+            if self.timing_guard is not None and self.events:  # the step began at the last impact's x_pre
+                allowed = functools.partial(self.timing_guard, self.events[-1].x_pre)
             self._set_duration(t_in, self.planner.adapt_duration(com[:2], com_vel[:2], stance_xy, t_in,
-                                                                 self.duration, self.swing, v_goal, self.yaw))
+                                                                 self.duration, self.swing, v_goal, self.yaw,
+                                                                 allowed))
         plan = self.planner.plan(com[:2], com_vel[:2], stance_xy, self.duration - t_in, self.swing,
                                  v_goal, self.yaw)
         u = plan.u_nom

@@ -1,20 +1,23 @@
-"""The timing-robust DTCBF filter against the paper's fixed-timing one, paired trial by trial.
+"""Timing-aware variants of the footstep filter against the paper's fixed-timing one, paired trial by trial.
 
-    python -m experiments.robust_timing --out runs/robust [--cells light:0.2:0.99,nominal:0.3:0.99]
+    python -m experiments.robust_timing --out runs/robust [--arm robust|safe] [--cells light:0.2:0.99,...]
                                         [--trials 200] [--baseline runs/transfer] [--workers W] [--quick]
 
 Why: the transfer study found that the steps timing adaptation shortens leave the fixed-T_SSP HLIP model
-that the filter's DTCBF row assumes (and fit it again with their measured duration). The robust filter
-(``TrialConfig(robust_timing=True)``, `controllers.dtcbf.FootstepFilter` with ``step_models``) imposes
-the row for every duration the adaptation can pick for the next step (t_min to T_SSP, its 9 candidates).
+that the filter's DTCBF row assumes (and fit it again with their measured duration). The timing-robust
+arm (``--arm robust``: ``TrialConfig(robust_timing=True)``, `controllers.dtcbf.FootstepFilter` with
+``step_models``) imposes the row for every duration the adaptation can pick for the next step (t_min to
+T_SSP, its 9 candidates). The safe-timing arm (``--arm safe``: ``TrialConfig(safe_timing=True)``) keeps the
+paper's filter and makes the adaptation itself safety-aware: when it re-times a step it chooses among the
+candidate durations whose predicted pre-impact COM keeps ``h >= alpha h(x_k)`` (all, if none or all do).
 
-For each cell (``variant:dmax:alpha``, the transfer study's set-up, seed 0) the trials run with the robust
-filter into ``OUT/<variant>/dmax_<d>_alpha_<a>/robust/``, and with the fixed-timing filter into ``.../fixed/``
+For each cell (``variant:dmax:alpha``, the transfer study's set-up, seed 0) the trials run with the arm
+into ``OUT/<variant>/dmax_<d>_alpha_<a>/<arm>/``, and with the fixed-timing filter into ``.../fixed/``
 unless ``--baseline`` names a transfer-study folder whose cell already holds them (its configuration is
 checked; the first ``--trials`` are used). Trial i gets the same seed under both filters, so the same
 push draws: the comparison is paired. Per cell: unsafe and fall rates (Clopper-Pearson), McNemar's exact
-test on the trials where the two filters disagree, the median of each trial's least h, the share of
-re-timed steps and the residual on them. Writes ``robust_timing.csv``, ``robust_timing.png``, ``report.md``.
+test on the trials where the two disagree, the median of each trial's least h, the share of re-timed steps
+and the residual on them. Writes ``<arm>_timing.csv``, ``<arm>_timing.png`` and ``<arm>_report.md``.
 """
 
 from __future__ import annotations
@@ -32,23 +35,30 @@ from experiments.transfer_study import Study, cell_dir
 
 DEFAULT_CELLS = "light:0.2:0.99,light:0.3:0.99,nominal:0.3:0.99,heavy:0.2:0.99"
 QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
-COLUMNS = ("variant", "dmax", "alpha", "trials", "unsafe_fixed", "unsafe_robust", "falls_fixed", "falls_robust",
-           "unsafe_rate_fixed", "unsafe_low_fixed", "unsafe_high_fixed", "unsafe_rate_robust", "unsafe_low_robust",
-           "unsafe_high_robust", "fall_rate_fixed", "fall_rate_robust", "unsafe_only_fixed", "unsafe_only_robust",
-           "unsafe_p", "unsafe_fixed_robust_safe", "unsafe_fixed_robust_fall", "fall_only_fixed", "fall_only_robust", "fall_p", "min_h_median_fixed",
-           "min_h_median_robust", "retimed_share_fixed", "retimed_share_robust", "residual_mean_retimed_fixed",
-           "residual_mean_retimed_robust", "slack_steps_robust")
+ARMS = {"robust": {"robust_timing": True}, "safe": {"safe_timing": True}}  # arm: TrialConfig changes
+ARM_LABELS = {"robust": "timing-robust filter", "safe": "safety-aware timing adaptation"}
+_COLUMNS = ("variant", "dmax", "alpha", "trials", "unsafe_fixed", "unsafe_ARM", "falls_fixed", "falls_ARM",
+            "unsafe_rate_fixed", "unsafe_low_fixed", "unsafe_high_fixed", "unsafe_rate_ARM", "unsafe_low_ARM",
+            "unsafe_high_ARM", "fall_rate_fixed", "fall_rate_ARM", "unsafe_only_fixed", "unsafe_only_ARM",
+            "unsafe_p", "unsafe_fixed_ARM_safe", "unsafe_fixed_ARM_fall", "fall_only_fixed", "fall_only_ARM",
+            "fall_p", "min_h_median_fixed", "min_h_median_ARM", "retimed_share_fixed", "retimed_share_ARM",
+            "residual_mean_retimed_fixed", "residual_mean_retimed_ARM", "slack_steps_ARM")
 
 
-def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, progress: bool) -> dict:
-    """Both filters' records of one cell (running what is not on disk)."""
+def columns(arm: str) -> tuple[str, ...]:
+    return tuple(c.replace("ARM", arm) for c in _COLUMNS)
+
+
+def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, progress: bool,
+             arm: str = "robust") -> dict:
+    """The fixed filter's and the arm's records of one cell (running what is not on disk)."""
     from testbed.runner import metadata_path, read_trials, run_trials
     from testbed.trial import trial_fn, warm_up
     from testbed.validation import UsageError
 
     fixed_cfg = study.trial_config(*cell)
     records = {}
-    for name, cfg in (("fixed", fixed_cfg), ("robust", dataclasses.replace(fixed_cfg, robust_timing=True))):
+    for name, cfg in (("fixed", fixed_cfg), (arm, dataclasses.replace(fixed_cfg, **ARMS[arm]))):
         path = cell_dir(out, *cell) / name / "trials.jsonl"
         if name == "fixed" and baseline is not None:
             path = cell_dir(baseline, *cell) / "trials.jsonl"
@@ -71,16 +81,15 @@ def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, prog
     return records
 
 
-def compare_cell(cell, records: dict) -> dict:
-    """One CSV row: the two filters' outcomes, paired."""
+def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
+    """One CSV row: the fixed filter's and the arm's outcomes, paired."""
     import numpy as np
     from scipy.stats import binomtest
 
     from testbed.compare import residual_by_timing
     from testbed.stats import clopper_pearson
 
-    fixed, robust = records["fixed"], records["robust"]
-    pairs = [(f, r) for f, r in zip(fixed, robust) if "error" not in f and "error" not in r]
+    pairs = [(f, r) for f, r in zip(records["fixed"], records[arm]) if "error" not in f and "error" not in r]
     n = len(pairs)
     row = {"variant": cell[0], "dmax": cell[1], "alpha": cell[2], "trials": n}
     for outcome, key in (("unsafe", "unsafe"), ("fall", "fall")):
@@ -88,27 +97,27 @@ def compare_cell(cell, records: dict) -> dict:
         b = np.array([r["outcome"] == outcome for _, r in pairs])
         only_f, only_r = int((a & ~b).sum()), int((~a & b).sum())
         p = binomtest(only_f, only_f + only_r, 0.5).pvalue if only_f + only_r else 1.0  # McNemar, exact
-        row.update({f"{key}_only_fixed": only_f, f"{key}_only_robust": only_r, f"{key}_p": float(p)})
-        for name, x in (("fixed", a), ("robust", b)):
+        row.update({f"{key}_only_fixed": only_f, f"{key}_only_{arm}": only_r, f"{key}_p": float(p)})
+        for name, x in (("fixed", a), (arm, b)):
             row[f"{'falls' if key == 'fall' else key}_{name}"] = int(x.sum())
             row[f"{key}_rate_{name}"] = float(x.mean()) if n else math.nan
             if key == "unsafe":
                 lo, hi = clopper_pearson(int(x.sum()), max(n, 1))
                 row[f"unsafe_low_{name}"], row[f"unsafe_high_{name}"] = float(lo), float(hi)
-    was_unsafe = [r["outcome"] for f, r in pairs if f["outcome"] == "unsafe"]  # what the robust filter made of them
-    row["unsafe_fixed_robust_safe"] = was_unsafe.count("safe")
-    row["unsafe_fixed_robust_fall"] = was_unsafe.count("fall")
-    for name, i in (("fixed", 0), ("robust", 1)):
+    was_unsafe = [r["outcome"] for f, r in pairs if f["outcome"] == "unsafe"]  # what the arm made of them
+    row[f"unsafe_fixed_{arm}_safe"] = was_unsafe.count("safe")
+    row[f"unsafe_fixed_{arm}_fall"] = was_unsafe.count("fall")
+    for name, i in (("fixed", 0), (arm, 1)):
         mine = [p[i] for p in pairs]
         row[f"min_h_median_{name}"] = float(np.median([min(r["h"]) for r in mine])) if mine else math.nan
         timing = residual_by_timing(mine)
         row[f"retimed_share_{name}"] = timing["share"]
         row[f"residual_mean_retimed_{name}"] = timing["retimed"]["mean"]
-    row["slack_steps_robust"] = int(sum(np.sum(np.asarray(r["filter_slack"]) > 0) for _, r in pairs))
+    row[f"slack_steps_{arm}"] = int(sum(np.sum(np.asarray(r["filter_slack"]) > 0) for _, r in pairs))
     return row
 
 
-def figure(out: Path, rows: list[dict]) -> Path:
+def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -118,11 +127,11 @@ def figure(out: Path, rows: list[dict]) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     x = np.arange(len(rows))
     labels = [f"{r['variant']}\n({r['dmax']:g}, {r['alpha']:g})" for r in rows]
-    for k, (name, color) in enumerate((("fixed", "C0"), ("robust", "C2"))):
+    for k, (name, color) in enumerate((("fixed", "C0"), (arm, "C2"))):
         rate = np.array([r[f"unsafe_rate_{name}"] for r in rows])
         err = [rate - [r[f"unsafe_low_{name}"] for r in rows], [r[f"unsafe_high_{name}"] for r in rows] - rate]
         axes[0].bar(x + (k - 0.5) * 0.38, rate, 0.38, yerr=err, capsize=3, color=color,
-                    label=f"{name}-timing filter" if name == "fixed" else "timing-robust filter")
+                    label="fixed-timing filter" if name == "fixed" else ARM_LABELS[arm])
         axes[1].bar(x + (k - 0.5) * 0.38, [r[f"fall_rate_{name}"] for r in rows], 0.38, color=color)
     axes[0].set_ylabel("unsafe by K (95% Clopper-Pearson)")
     axes[1].set_ylabel("fell by K")
@@ -131,32 +140,37 @@ def figure(out: Path, rows: list[dict]) -> Path:
         ax.set_title(f"{title}, paired trials (n = {rows[0]['trials']} per cell)", fontsize=10)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    path = out / "robust_timing.png"
+    path = out / f"{arm}_timing.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
 
 
-def report(out: Path, rows: list[dict]) -> Path:
-    lines = ["# Timing-robust DTCBF filter vs the fixed-timing filter (paired trials)", "",
+_ARM_TEXT = {"robust": "the timing-robust filter (the row for every duration timing adaptation may give the "
+                       "next step)",
+             "safe": "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among "
+                     "the durations whose predicted pre-impact COM keeps h >= alpha h(x_k))"}
+
+
+def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
+    lines = [f"# {ARM_LABELS[arm].capitalize()} vs the fixed-timing filter (paired trials)", "",
              "Same trials (seed 0, trial i gets the same seed: the same push draws) with the paper's filter "
-             "(one DTCBF row for the next step at T_SSP) and with the timing-robust one (the row for every "
-             "duration timing adaptation may give the next step). McNemar's exact test on the trials where "
-             "the filters disagree.", ""]
+             f"(one DTCBF row for the next step at T_SSP) and with {_ARM_TEXT[arm]}. McNemar's exact test on "
+             "the trials where the two disagree.", ""]
     for r in rows:
         lines.append(
             f"- **{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g}** ({r['trials']} trials): unsafe "
-            f"{r['unsafe_fixed']} -> {r['unsafe_robust']} (only with the fixed filter {r['unsafe_only_fixed']}, "
-            f"only with the robust one {r['unsafe_only_robust']}, p = {r['unsafe_p']:.2g}; the fixed filter's unsafe "
-            f"trials are safe in {r['unsafe_fixed_robust_safe']} and fall in {r['unsafe_fixed_robust_fall']} "
-            f"with the robust one); falls "
-            f"{r['falls_fixed']} -> {r['falls_robust']} (p = {r['fall_p']:.2g}); median least h "
-            f"{r['min_h_median_fixed']:.3f} -> {r['min_h_median_robust']:.3f} m; re-timed steps "
-            f"{r['retimed_share_fixed']:.1%} -> {r['retimed_share_robust']:.1%}, their residual mean "
-            f"{r['residual_mean_retimed_fixed'] * 1e3:+.1f} -> {r['residual_mean_retimed_robust'] * 1e3:+.1f} mm; "
-            f"steps with slack (robust) {r['slack_steps_robust']}.")
-    lines += ["", "Figure: `robust_timing.png`; numbers: `robust_timing.csv`.", ""]
-    path = out / "report.md"
+            f"{r['unsafe_fixed']} -> {r[f'unsafe_{arm}']} (only with the fixed filter {r['unsafe_only_fixed']}, "
+            f"only with the {arm} arm {r[f'unsafe_only_{arm}']}, p = {r['unsafe_p']:.2g}; the fixed filter's "
+            f"unsafe trials are safe in {r[f'unsafe_fixed_{arm}_safe']} and fall in "
+            f"{r[f'unsafe_fixed_{arm}_fall']} with the {arm} arm); falls "
+            f"{r['falls_fixed']} -> {r[f'falls_{arm}']} (p = {r['fall_p']:.2g}); median least h "
+            f"{r['min_h_median_fixed']:.3f} -> {r[f'min_h_median_{arm}']:.3f} m; re-timed steps "
+            f"{r['retimed_share_fixed']:.1%} -> {r[f'retimed_share_{arm}']:.1%}, their residual mean "
+            f"{r['residual_mean_retimed_fixed'] * 1e3:+.1f} -> {r[f'residual_mean_retimed_{arm}'] * 1e3:+.1f} mm; "
+            f"steps with slack ({arm}) {r[f'slack_steps_{arm}']}.")
+    lines += ["", f"Figure: `{arm}_timing.png`; numbers: `{arm}_timing.csv`.", ""]
+    path = out / f"{arm}_report.md"
     path.write_text("\n".join(lines))
     return path
 
@@ -164,6 +178,8 @@ def report(out: Path, rows: list[dict]) -> Path:
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0])
     p.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
+    p.add_argument("--arm", default="robust", help="robust (timing-robust filter, default) or safe "
+                                                   "(safety-aware timing adaptation)")
     p.add_argument("--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})")
     p.add_argument("--trials", default="200", help="paired trials per cell (default 200)")
     p.add_argument("--steps", default=None, help="horizon K, steps (default 75)")
@@ -177,7 +193,7 @@ def parse_args(argv):
 def main(argv=None) -> int:
     from experiments.transfer import cells_from_args
     from testbed import render
-    from testbed.validation import _integer, check_out_dir, check_steps, check_workers
+    from testbed.validation import _integer, check_choice, check_out_dir, check_steps, check_workers
 
     args = parse_args(argv)
     if args.quick:
@@ -188,16 +204,17 @@ def main(argv=None) -> int:
         study = dataclasses.replace(study, steps=check_steps(args.steps))
     cells = cells_from_args(args.cells)
     workers = check_workers(args.workers)
+    arm = check_choice("arm", args.arm, ARMS)
     out = check_out_dir(args.out)
     baseline = Path(args.baseline) if args.baseline else None
     render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
-    rows = [compare_cell(c, run_cell(study, out, c, workers, baseline, not args.quiet)) for c in cells]
-    with open(out / "robust_timing.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+    rows = [compare_cell(c, run_cell(study, out, c, workers, baseline, not args.quiet, arm), arm) for c in cells]
+    with open(out / f"{arm}_timing.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns(arm))
         writer.writeheader()
         writer.writerows(rows)
-    figure(out, rows)
-    print(report(out, rows).read_text())
+    figure(out, rows, arm)
+    print(report(out, rows, arm).read_text())
     return 0
 
 

@@ -76,6 +76,9 @@ def parse_args(argv):
     p.add_argument("--robust-timing", action="store_true",
                    help="DTCBF filter robust to step re-timing: its row holds for every duration timing "
                         "adaptation may give the next step (experiments.robust_timing: fewer unsafe, more falls)")
+    p.add_argument("--safe-timing", action="store_true",
+                   help="safety-aware timing adaptation: a re-timed step chooses among the durations whose "
+                        "predicted pre-impact COM keeps h >= alpha h(x_k) (experiments.robust_timing --arm safe)")
     p.add_argument("--backend", default="local",
                    help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
                         "results do not depend on it")
@@ -111,7 +114,7 @@ def _check(args):
     out = check_out_dir(out)
     return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
                 model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
-                address=args.address, robust_timing=args.robust_timing)
+                address=args.address, robust_timing=args.robust_timing, safe_timing=args.safe_timing)
 
 
 def check_backend(backend: str, address: str | None) -> str:
@@ -234,7 +237,7 @@ def main(argv=None) -> int:
 
     config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
                          audit_states=s["audit_states"], audit_pushes=s["audit_pushes"],
-                         robust_timing=s["robust_timing"])
+                         robust_timing=s["robust_timing"], safe_timing=s["safe_timing"])
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
     where = f"{workers} workers" if s["backend"] == "local" else (
@@ -273,7 +276,8 @@ def main(argv=None) -> int:
                           f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}"
                           + (f" --audit-states {config.audit_states}" if config.audit_states != 1 else "")
                           + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != 16 else "")
-                          + (" --robust-timing" if config.robust_timing else ""))
+                          + (" --robust-timing" if config.robust_timing else "")
+                          + (" --safe-timing" if config.safe_timing else ""))
     np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
     (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
     ok = [r for r in records if "error" not in r]

@@ -59,12 +59,14 @@ class TrialConfig:
     audit_states: int = 1  # states per trial re-simulated under fresh pushes (assumption audit)
     audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
     robust_timing: bool = False  # DTCBF row for every duration timing adaptation may give the next step
+    safe_timing: bool = False  # timing adaptation prefers durations that keep h(x_k+1) >= alpha h(x_k)
 
     def to_dict(self) -> dict:
-        """The fields as a dict; ``robust_timing`` only when set, so runs stored before it existed resume."""
+        """The fields as a dict; the later options only when set, so runs stored before they existed resume."""
         out = dataclasses.asdict(self)
-        if not self.robust_timing:
-            del out["robust_timing"]
+        for later in ("robust_timing", "safe_timing"):
+            if not out[later]:
+                del out[later]
         return out
 
 
@@ -156,6 +158,12 @@ class ControllerFilter:
         res = self.filter(x_pre, u_nom, self.alpha, heading=yaw, stance=stance)
         return res.u, res.active, res.slack
 
+    def timing_guard(self, x_start, p_candidates):
+        """Safety-aware timing adaptation: the candidate pre-impact COM positions with
+        ``h(p) >= alpha h(x_start)``, the DTCBF condition of the step that began at ``x_start``."""
+        h_start = float(self.filter.obstacle.signed_distance(np.asarray(x_start)[:2]))
+        return self.filter.obstacle.signed_distance(p_candidates) >= self.alpha * h_start
+
 
 def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None,
                 model=None):
@@ -165,8 +173,8 @@ def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: 
     spec = walk_spec(config)
     filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing)
     model = physics_model(config.model) if model is None else model
-    return Walker(model, spec, np.random.default_rng(child_seed(seed_seq, 0)),
-                  footstep_filter=filt, on_tick=on_tick)
+    return Walker(model, spec, np.random.default_rng(child_seed(seed_seq, 0)), footstep_filter=filt,
+                  on_tick=on_tick, timing_guard=filt.timing_guard if config.safe_timing else None)
 
 
 def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
@@ -210,11 +218,11 @@ def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: flo
 
 
 @functools.lru_cache(maxsize=None)
-def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True,
-                           robust_timing: bool = False) -> tuple[float, float]:
+def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True, robust_timing: bool = False,
+                           safe_timing: bool = False) -> tuple[float, float]:
     """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
     config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0, hold_cop=hold_cop,
-                         robust_timing=robust_timing)
+                         robust_timing=robust_timing, safe_timing=safe_timing)
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(1)
     ev = walker.controller.events
@@ -298,7 +306,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     h_hat = np.full(n, np.nan)  # h_hat_{k+1}
     if n >= 1:
         p_first = np.array(nominal_first_position(config.model, config.alpha, config.hold_cop,
-                                                  config.robust_timing))
+                                                  config.robust_timing, config.safe_timing))
         x_pred[0, hlip.P] = p_first
         h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
     if n >= 2:

@@ -55,16 +55,18 @@ class Walker:
       rng: random generator of the pushes.
       prefix: robot name prefix in ``model``.
       footstep_filter: optional DTCBF filter passed to the controller.
+      timing_guard: optional safety-aware timing adaptation passed to the controller.
       on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
     """
 
     def __init__(self, model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
                  footstep_filter=None,
-                 on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None):
+                 on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None, timing_guard=None):
         self.spec, self.rng, self.on_tick = spec, rng, on_tick
         self.plant = Plant(model, spec.plant, prefix)
         self.controller = WalkingController(model, spec.walk, v_des=spec.v_des,
-                                            footstep_filter=footstep_filter, prefix=prefix)
+                                            footstep_filter=footstep_filter, prefix=prefix,
+                                            timing_guard=timing_guard)
         self.lam, self.t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
         self.push_config = PushConfig(spec.dmax, t_ssp=self.t_ssp)
         self.pushes: list[Push] = []

@@ -31,14 +31,24 @@ def test_quick_study_pairs_the_two_filters_and_resumes(tmp_path):
     for name in ("fixed", "robust"):
         assert int(row[f"unsafe_{name}"]) + int(row[f"falls_{name}"]) <= 4
     assert int(row["unsafe_only_fixed"]) <= int(row["unsafe_fixed"]) and 0 <= float(row["unsafe_p"]) <= 1
-    assert (out / "robust_timing.png").stat().st_size > 0 and "paired" in (out / "report.md").read_text()
+    assert (out / "robust_timing.png").stat().st_size > 0 and "paired" in (out / "robust_report.md").read_text()
     again = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out)])
     assert again.returncode == 0 and "filter" not in again.stderr  # nothing simulated again
     with open(out / "robust_timing.csv", newline="") as f:
         assert list(csv.DictReader(f)) == [row]
 
+    # The safety-aware timing arm: only its own trials run; the fixed filter's are reused.
+    safe = _cli(["--quick", "--arm", "safe", "--workers", "1", "--quiet", "--out", str(out)])
+    assert safe.returncode == 0, safe.stderr[-3000:]
+    assert "safe filter" in safe.stderr and "fixed filter" not in safe.stderr
+    assert '"safe_timing": true' in (cell / "safe" / "trials.run.json").read_text()
+    with open(out / "safe_timing.csv", newline="") as f:
+        (srow,) = list(csv.DictReader(f))
+    assert srow["unsafe_fixed"] == row["unsafe_fixed"] and int(srow["unsafe_safe"]) <= 4
+
 
 @pytest.mark.parametrize("args, message", [(["--cells", "bogus:0.1:0.9"], "unknown variant"),
+                                           (["--arm", "magic"], "unknown arm"),
                                            (["--trials", "0"], "trials"),
                                            (["--baseline", "nowhere", "--quick"], "does not hold this cell")])
 def test_bad_input_is_a_one_line_error(tmp_path, args, message):

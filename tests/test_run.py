@@ -128,15 +128,15 @@ def test_missing_gl_backend_warns_and_still_writes_numbers(tmp_path):
 
 
 @pytest.mark.slow
-def test_robust_timing_flag_reaches_the_trials_and_the_resume_hint(tmp_path):
+def test_timing_flags_reach_the_trials_and_the_resume_hint(tmp_path):
     out = tmp_path / "robust"
     res = _cli(["--dmax", "0.2", "--trials", "2", "--steps", "4", "--audit-states", "0", "--quiet", "--workers", "1",
-                "--no-video", "--robust-timing", "--out", str(out)])
+                "--no-video", "--robust-timing", "--safe-timing", "--out", str(out)])
     assert res.returncode == 0, res.stderr[-2000:]
     meta = json.loads((out / "trials.run.json").read_text())
-    assert meta["config"]["trial"]["robust_timing"] is True
+    assert meta["config"]["trial"]["robust_timing"] is True and meta["config"]["trial"]["safe_timing"] is True
     hint = json.loads((out / "results.json").read_text())["more_trials"]
-    assert "--robust-timing" in hint and "--audit-states 0" in hint
+    assert "--robust-timing" in hint and "--safe-timing" in hint and "--audit-states 0" in hint
     again = _cli([*hint.split()[3:], "--quiet", "--workers", "1", "--no-video"])  # the hint resumes this run
     assert again.returncode == 0, again.stderr[-2000:]
     assert len(read_trials(out / "trials.jsonl")) == 8

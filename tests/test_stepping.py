@@ -161,3 +161,30 @@ def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(c, v
     u = np.array([np.clip(u[0], -CFG.step_max, CFG.step_max), np.clip(u[1], lo, hi)])
     np.testing.assert_allclose(plan.u_heading, u, atol=1e-12)
     np.testing.assert_allclose(plan.u_nom, rot @ u, atol=1e-12)
+
+
+def test_safety_aware_adaptation_chooses_among_the_allowed_durations_only():
+    """``allowed`` masks candidates by their predicted pre-impact COM; all or none allowed: unchanged."""
+    planner = StepPlanner(CFG)
+    c0, v0, t_in = np.array([0.0, 0.0]), np.array([0.0, 0.45]), 0.1  # the saturated case above
+    free = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2))
+    seen = []
+
+    def record(p):
+        seen.append(p.copy())
+        return np.ones(len(p), dtype=bool)
+
+    assert planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2), allowed=record) == free
+    none = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2),
+                                  allowed=lambda p: np.zeros(len(p), dtype=bool))
+    assert none == free
+    (p,) = seen  # candidate 0 is the current plan; the positions are the exact LIP flow to each duration
+    remaining = np.append(T - t_in, np.linspace(max(CFG.t_min - t_in, CFG.min_remaining), T - t_in,
+                                                CFG.timing_candidates, endpoint=False))
+    lam = CFG.hlip.lam
+    want_y = np.sinh(lam * remaining) / lam * v0[1]  # c0 = 0: the lateral position of the flow
+    assert np.allclose(p[:, 1], want_y, atol=1e-12) and np.allclose(p[:, 0], 0.0, atol=1e-12)
+    # Forbid the free choice (and every duration at least as short): the answer moves to a longer one.
+    chosen = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2),
+                                    allowed=lambda p: p[:, 1] > np.sinh(lam * (free - t_in)) / lam * v0[1] + 1e-9)
+    assert free < chosen <= T
