@@ -30,13 +30,27 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from experiments.transfer_study import Study, cell_dir
 
 DEFAULT_CELLS = "light:0.2:0.99,light:0.3:0.99,nominal:0.3:0.99,heavy:0.2:0.99"
 QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
-ARMS = {"robust": {"robust_timing": True}, "safe": {"safe_timing": True}}  # arm: TrialConfig changes
-ARM_LABELS = {"robust": "timing-robust filter", "safe": "safety-aware timing adaptation"}
+
+
+class Arm(NamedTuple):
+    changes: dict  # TrialConfig fields the arm sets
+    label: str  # in the figure's legend and the report's title
+    text: str  # what the report says the arm is
+
+
+ARMS = {
+    "robust": Arm({"robust_timing": True}, "timing-robust filter",
+                  "the timing-robust filter (the row for every duration timing adaptation may give the next step)"),
+    "safe": Arm({"safe_timing": True}, "safety-aware timing adaptation",
+                "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among the "
+                "durations whose predicted pre-impact COM keeps h >= alpha h(x_k))"),
+}
 _COLUMNS = ("variant", "dmax", "alpha", "trials", "unsafe_fixed", "unsafe_ARM", "falls_fixed", "falls_ARM",
             "unsafe_rate_fixed", "unsafe_low_fixed", "unsafe_high_fixed", "unsafe_rate_ARM", "unsafe_low_ARM",
             "unsafe_high_ARM", "fall_rate_fixed", "fall_rate_ARM", "unsafe_only_fixed", "unsafe_only_ARM",
@@ -58,7 +72,7 @@ def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, prog
 
     fixed_cfg = study.trial_config(*cell)
     records = {}
-    for name, cfg in (("fixed", fixed_cfg), (arm, dataclasses.replace(fixed_cfg, **ARMS[arm]))):
+    for name, cfg in (("fixed", fixed_cfg), (arm, dataclasses.replace(fixed_cfg, **ARMS[arm].changes))):
         path = cell_dir(out, *cell) / name / "trials.jsonl"
         if name == "fixed" and baseline is not None:
             path = cell_dir(baseline, *cell) / "trials.jsonl"
@@ -131,7 +145,7 @@ def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
         rate = np.array([r[f"unsafe_rate_{name}"] for r in rows])
         err = [rate - [r[f"unsafe_low_{name}"] for r in rows], [r[f"unsafe_high_{name}"] for r in rows] - rate]
         axes[0].bar(x + (k - 0.5) * 0.38, rate, 0.38, yerr=err, capsize=3, color=color,
-                    label="fixed-timing filter" if name == "fixed" else ARM_LABELS[arm])
+                    label="fixed-timing filter" if name == "fixed" else ARMS[arm].label)
         axes[1].bar(x + (k - 0.5) * 0.38, [r[f"fall_rate_{name}"] for r in rows], 0.38, color=color)
     axes[0].set_ylabel("unsafe by K (95% Clopper-Pearson)")
     axes[1].set_ylabel("fell by K")
@@ -146,16 +160,10 @@ def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
     return path
 
 
-_ARM_TEXT = {"robust": "the timing-robust filter (the row for every duration timing adaptation may give the "
-                       "next step)",
-             "safe": "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among "
-                     "the durations whose predicted pre-impact COM keeps h >= alpha h(x_k))"}
-
-
 def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
-    lines = [f"# {ARM_LABELS[arm].capitalize()} vs the fixed-timing filter (paired trials)", "",
+    lines = [f"# {ARMS[arm].label.capitalize()} vs the fixed-timing filter (paired trials)", "",
              "Same trials (seed 0, trial i gets the same seed: the same push draws) with the paper's filter "
-             f"(one DTCBF row for the next step at T_SSP) and with {_ARM_TEXT[arm]}. McNemar's exact test on "
+             f"(one DTCBF row for the next step at T_SSP) and with {ARMS[arm].text}. McNemar's exact test on "
              "the trials where the two disagree.", ""]
     for r in rows:
         lines.append(

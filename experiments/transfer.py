@@ -109,8 +109,8 @@ COLUMNS = ("variant", "model", "hold_cop", "dmax", "alpha", "K", "trials", "erro
            "sigma_analytic", "audit_states", "expectation_violated", "expectation_violated_confident",
            "filter_gap_negative", "bound_estimated", "bound_estimated_point", "bound_analytic", "bound_holds",
            "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure", "steps_recorded",
-           "retimed_share", "steps_retimed", "residual_mean_retimed", "residual_sd_retimed", "residual_mean_fixed", "residual_sd_fixed",
-           "residual_mean_retimed_measured", "residual_sd_retimed_measured", "residual_mean_fixed_measured",
+           "retimed_share", "steps_retimed", "residual_mean_retimed", "residual_sd_retimed", "residual_mean_fixed",
+           "residual_sd_fixed", "residual_mean_retimed_measured", "residual_sd_retimed_measured", "residual_mean_fixed_measured",
            "residual_sd_fixed_measured", "core_seconds_per_trial")
 
 
@@ -162,12 +162,9 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
         "steps_recorded": res["steps_recorded"], "core_seconds_per_trial": _cost_per_trial(folder),
     }
     timing = res["residual_by_timing"]
-    row.update({"retimed_share": timing["share"], "steps_retimed": timing["retimed"]["n"],
-                "residual_mean_retimed": timing["retimed"]["mean"], "residual_sd_retimed": timing["retimed"]["sd"],
-                "residual_mean_fixed": timing["fixed"]["mean"], "residual_sd_fixed": timing["fixed"]["sd"]})
-    for kind in ("retimed", "fixed"):  # the HLIP map over each step's measured duration
-        row[f"residual_mean_{kind}_measured"] = timing[f"{kind}_measured"]["mean"]
-        row[f"residual_sd_{kind}_measured"] = timing[f"{kind}_measured"]["sd"]
+    row.update({"retimed_share": timing["share"], "steps_retimed": timing["retimed"]["n"]})
+    for key in ("retimed", "fixed", "retimed_measured", "fixed_measured"):  # measured: the step's own duration
+        row[f"residual_mean_{key}"], row[f"residual_sd_{key}"] = timing[key]["mean"], timing[key]["sd"]
     return row
 
 

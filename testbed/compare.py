@@ -43,6 +43,7 @@ def _retimed_fraction(records: list[dict]) -> float:
     flags = [f for f in flags if f.size]
     return float(np.mean(np.concatenate(flags))) if flags else math.nan
 
+
 def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     """``h_k+1 - h_hat_k+1`` with each step's HLIP map over its measured duration instead of ``T_SSP``.
 

@@ -40,6 +40,7 @@ from testbed.validation import (UsageError, check_alpha, check_choice, check_dma
 
 DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
+AUDIT_STATES, AUDIT_PUSHES = 1, 16  # the CLI's audit defaults (the resume hint repeats other values)
 MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
 
 
@@ -69,10 +70,11 @@ def parse_args(argv):
     p.add_argument("--video-failures", action="store_true",
                    help="also render the first unsafe trial (video_unsafe.mp4)")
     p.add_argument("--model", default="nominal", help="leg-mass variant: light (x0.5), nominal, heavy (x2)")
-    p.add_argument("--audit-states", default=1,
+    p.add_argument("--audit-states", default=AUDIT_STATES,
                    help="saved states per trial re-simulated under fresh pushes for the assumption audit "
-                        "(default 1; 0: no audit)")
-    p.add_argument("--audit-pushes", default=16, help="fresh pushes per audited state (>= 5; default 16)")
+                        f"(default {AUDIT_STATES}; 0: no audit)")
+    p.add_argument("--audit-pushes", default=AUDIT_PUSHES,
+                   help=f"fresh pushes per audited state (>= 5; default {AUDIT_PUSHES})")
     p.add_argument("--robust-timing", action="store_true",
                    help="DTCBF filter robust to step re-timing: its row holds for every duration timing "
                         "adaptation may give the next step (experiments.robust_timing: fewer unsafe, more falls)")
@@ -274,8 +276,8 @@ def main(argv=None) -> int:
     res["seconds_aggregate"] = time.perf_counter() - t1
     res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
                           f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}"
-                          + (f" --audit-states {config.audit_states}" if config.audit_states != 1 else "")
-                          + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != 16 else "")
+                          + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
+                          + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
                           + (" --robust-timing" if config.robust_timing else "")
                           + (" --safe-timing" if config.safe_timing else ""))
     np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})

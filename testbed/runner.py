@@ -289,10 +289,8 @@ def run_trials(
             ray_backend.require()  # before any file is touched
         except ImportError as exc:
             raise ValueError(str(exc)) from None
+    if backend == "ray" or workers > 1:  # sent to other processes: checked before any file is touched
         _check_picklable(trial_fn)
-        _check_picklable(warmup, "warmup")
-    elif workers > 1:
-        _check_picklable(trial_fn)  # before any file is touched
         _check_picklable(warmup, "warmup")
     records = _prepare_files(out_path, meta, resume, overwrite)
     warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
