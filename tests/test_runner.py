@@ -190,8 +190,12 @@ def test_keyboard_interrupt_in_process_keeps_finished(tmp_path):
     assert [r["trial"] for r in lines(out)] == [0, 1, 2]
 
 
+# The child stands for a run started from a terminal: Ctrl-C raises KeyboardInterrupt. Set explicitly, since a
+# process started in the background by a non-interactive shell (``cmd &``, e.g. CI launched that way)
+# inherits SIGINT ignored, and Python then keeps it ignored: the run would finish instead of stopping.
 _CHILD = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
 sys.path[:0] = [{root!r}, {tests!r}]
 from test_runner import slow_draws
 from testbed.runner import run_trials
