@@ -6,17 +6,20 @@ state ``x_k`` (``Walker.snapshot``: ``mj_getState`` of the physics plus the cont
 right after impact ``k - 1``, before the push of step ``k`` is drawn, and the step is re-simulated under
 ``N`` fresh pushes from the same distribution (``Walker.restore`` and a fresh push stream). The N values
 of ``h(x_{k+1})`` estimate the conditional mean and variance at that very state; ``summarize`` checks
-them state by state against the DTCBF condition and the sigma bounds (testbed.estimation.
-audit_conditional: t intervals for the mean, Bonett intervals for the variance).
+them state by state against the DTCBF condition and the sigma bounds (`audit_conditional`: t intervals
+for the mean, Bonett intervals for the variance).
 
 A re-simulated step that ends in a fall has no ``x_{k+1}``; it is recorded as NaN and counted apart.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
-from testbed.estimation import audit_conditional
+import numpy as np
+from scipy import stats
+
+from testbed.estimation import check_level
 
 
 def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generator, obstacle):
@@ -108,3 +111,127 @@ def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: fl
         "method": first.method,
     })
     return out
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """Per-state conditional mean/variance of h_{k+1} from fresh-push re-simulation, and summaries."""
+
+    level: float
+    n_samples: int  # N fresh pushes per state
+    mean: np.ndarray  # (M,) estimated E[h_{k+1} | F_k]
+    mean_low: np.ndarray  # (M,) two-sided t interval at `level`
+    mean_high: np.ndarray  # (M,)
+    var: np.ndarray  # (M,) estimated Var(h_{k+1} | F_k)
+    var_low: np.ndarray  # (M,) two-sided Bonett interval at `level`
+    var_high: np.ndarray  # (M,)
+    bias: np.ndarray  # (M,) mean - predicted_mean
+    max_down: np.ndarray  # (M,) max over samples of (mean - h_{k+1})
+    mean_violated: np.ndarray  # (M,) bool: mean_high < alpha h_k (violated with confidence)
+    mean_violated_point: np.ndarray  # (M,) bool: mean < alpha h_k
+    var_exceeded: np.ndarray  # (M,) bool: var_low > sigma_bound^2 (exceeded with confidence)
+    var_exceeded_point: np.ndarray  # (M,) bool: var > sigma_bound^2
+    frac_mean_violated: float
+    frac_mean_violated_point: float
+    frac_var_exceeded: float
+    frac_var_exceeded_point: float
+    max_down_overall: float  # largest downward deviation seen over all states
+    method: str
+
+
+def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Two-sided kurtosis-adjusted interval for the variance along the last axis (Bonett 2006).
+
+    Distribution-free to first order (it uses the sample kurtosis instead of assuming normality) and
+    accurate from about 20 samples.
+
+    Args:
+      samples: (..., N) samples, N >= 5.
+      level: confidence level.
+
+    Returns:
+      ``(low, high)`` arrays of shape (...,).
+    """
+    y = np.asarray(samples, dtype=float)
+    n = y.shape[-1]
+    if n < 5:
+        raise ValueError(f"need at least 5 samples per state, got {n}")
+    z = stats.norm.ppf(0.5 + level / 2)
+    var = y.var(axis=-1, ddof=1)
+    trimmed = stats.trim_mean(y, 1.0 / (2.0 * np.sqrt(n - 4)), axis=-1)
+    ss = np.sum((y - y.mean(axis=-1, keepdims=True)) ** 2, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kurt = n * np.sum((y - trimmed[..., None]) ** 4, axis=-1) / ss**2
+        c = n / (n - z)
+        se = c * np.sqrt(np.maximum(kurt - (n - 3.0) / n, 0.0) / (n - 1.0))
+        low = np.exp(np.log(c * var) - z * se)
+        high = np.exp(np.log(c * var) + z * se)
+    zero = var == 0
+    return np.where(zero, 0.0, low), np.where(zero, 0.0, high)
+
+
+def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=0.95) -> AuditResult:
+    """Check the DTCBF expectation condition and the variance bound state by state.
+
+    For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same
+    saved state. The condition is E[h_{k+1} | F_k] >= alpha h_k; the variance bound is
+    Var(h_{k+1} | F_k) <= sigma_bound^2. "With confidence" flags use two-sided ``level`` intervals (t for
+    the mean, Bonett for the variance), so a state that satisfies the condition is flagged with
+    probability at most (1 - level)/2; over M states expect about M (1 - level)/2 false flags.
+
+    Args:
+      samples_per_state: (M, N) samples of h_{k+1}.
+      h_now: (M,) h(x_k) of each state.
+      alpha: DTCBF rate in (0, 1].
+      predicted_mean: (M,) model prediction h_hat_{k+1}.
+      sigma_bound: the sigma to check (> 0).
+      level: confidence level of the intervals.
+
+    Returns:
+      An :class:`AuditResult`.
+    """
+    level = check_level(level)
+    y = np.asarray(samples_per_state, dtype=float)
+    if y.ndim != 2:
+        raise ValueError(f"samples_per_state must be (M, N), got shape {y.shape}")
+    m_states, n = y.shape
+    h_now = np.broadcast_to(np.asarray(h_now, dtype=float), (m_states,))
+    pred = np.broadcast_to(np.asarray(predicted_mean, dtype=float), (m_states,))
+    if not np.all(np.isfinite(y)):
+        raise ValueError("samples must be finite")
+    mean = y.mean(axis=1)
+    var = y.var(axis=1, ddof=1)
+    half = stats.t.ppf(0.5 + level / 2, n - 1) * np.sqrt(var / n)
+    var_low, var_high = bonett_variance_interval(y, level)
+    target = float(alpha) * h_now
+    bound2 = float(sigma_bound) ** 2
+    mean_violated = mean + half < target
+    mean_violated_point = mean < target
+    var_exceeded = var_low > bound2
+    var_exceeded_point = var > bound2
+    max_down = np.max(mean[:, None] - y, axis=1)
+    return AuditResult(
+        level=level,
+        n_samples=n,
+        mean=mean,
+        mean_low=mean - half,
+        mean_high=mean + half,
+        var=var,
+        var_low=var_low,
+        var_high=var_high,
+        bias=mean - pred,
+        max_down=max_down,
+        mean_violated=mean_violated,
+        mean_violated_point=mean_violated_point,
+        var_exceeded=var_exceeded,
+        var_exceeded_point=var_exceeded_point,
+        frac_mean_violated=float(mean_violated.mean()),
+        frac_mean_violated_point=float(mean_violated_point.mean()),
+        frac_var_exceeded=float(var_exceeded.mean()),
+        frac_var_exceeded_point=float(var_exceeded_point.mean()),
+        max_down_overall=float(max_down.max()),
+        method=(
+            f"per state: two-sided {level:g} t interval for the mean, two-sided {level:g} Bonett "
+            f"(kurtosis-adjusted) interval for the variance, {n} samples"
+        ),
+    )

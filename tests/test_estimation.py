@@ -4,13 +4,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from testbed.estimation import (
-    audit_conditional,
-    binned_variance,
-    bonett_variance_interval,
-    estimate_residual_stats,
-    order_statistic_index,
-)
+from testbed.audit import audit_conditional, bonett_variance_interval
+from testbed.estimation import binned_variance, estimate_residual_stats, order_statistic_index
 from testbed.stats import clopper_pearson
 
 _LEVEL = 0.95
