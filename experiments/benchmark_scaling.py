@@ -94,7 +94,7 @@ def machine_ceiling(seconds: float = 4.0) -> dict:
 
 
 def _strip(records):
-    drop = ("wall_seconds", "t_start", "t_end")
+    drop = ("wall_seconds", "trial_seconds", "t_start", "t_end")
     return [{k: v for k, v in r.items() if k not in drop} for r in records]
 
 

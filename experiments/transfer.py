@@ -54,7 +54,12 @@ from experiments.transfer_study import (  # noqa: F401  (the grid, importable fr
     Study,
     cell_dir,
 )
+from experiments.transfer_verdicts import KINDS, verdict_columns
 from testbed.runner import json_default
+
+VERDICT_COLUMNS = ("verdict", *(f"{c}_{k}" for k in KINDS for c in (
+    "verdict", "trials_to_test", "core_hours", "tightness", "tightness_low", "tightness_high")),
+    *(f"verdict_{k}_falls_as_failures" for k in KINDS))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -107,11 +112,12 @@ COLUMNS = ("variant", "model", "hold_cop", "dmax", "alpha", "K", "trials", "erro
            "reduced_fresh_failure_rate", "reduced_fresh_ci_low", "reduced_fresh_ci_high", "bias_hat", "bias_lower",
            "bias_analytic", "c", "delta_hat", "delta_upper", "delta_analytic", "sigma_hat", "sigma_upper",
            "sigma_analytic", "audit_states", "expectation_violated", "expectation_violated_confident",
-           "filter_gap_negative", "bound_estimated", "bound_estimated_point", "bound_analytic", "bound_holds",
-           "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure", "steps_recorded",
+           "filter_gap_negative", "bound_certified", "bound_plugin", "bound_plugin_point", "bound_analytic",
+           "steps_recorded",
            "retimed_share", "steps_retimed", "residual_mean_retimed", "residual_sd_retimed", "residual_mean_fixed",
            "residual_sd_fixed", "residual_mean_retimed_measured", "residual_sd_retimed_measured", "residual_mean_fixed_measured",
-           "residual_sd_fixed_measured", "core_seconds_per_trial")
+           "residual_sd_fixed_measured", "core_seconds_per_trial",
+           *VERDICT_COLUMNS)
 
 
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
@@ -142,7 +148,6 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
         "fall_ci_high": float(fall_hi), "failure_rate": res["failure_rate"],
         "failure_ci_low": res["failure_ci"][0], "failure_ci_high": res["failure_ci"][1],
         "failure_rate_falls_as_failures": res["failure_rate_falls_as_failures"],
-        "bound_holds_falls_as_failures": res["bound_holds_falls_as_failures"],
         "reduced_same_failure_rate": res["reduced_failure_rate"],
         "reduced_fresh_failure_rate": res.get("reduced_fresh_failure_rate", math.nan),
         "reduced_fresh_ci_low": res.get("reduced_fresh_ci", [math.nan] * 2)[0],
@@ -155,16 +160,15 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
         "expectation_violated": audit.get("frac_mean_violated_point", math.nan),
         "expectation_violated_confident": audit.get("frac_mean_violated", math.nan),
         "filter_gap_negative": res["filter_gap"]["frac_negative"],
-        "bound_estimated": res["bound_estimated"], "bound_estimated_point": res["bound_estimated_point"],
-        "bound_analytic": res["bound_analytic"], "bound_holds": res["bound_holds"],
-        "bound_holds_analytic": res["bound_holds_analytic"],
-        "bound_minus_failure": res["bound_estimated"] - res["failure_rate"],
+        "bound_certified": res["bound_certified"], "bound_plugin": res["bound_plugin"],
+        "bound_plugin_point": res["bound_plugin_point"], "bound_analytic": res["bound_analytic"],
         "steps_recorded": res["steps_recorded"], "core_seconds_per_trial": _cost_per_trial(folder),
     }
     timing = res["residual_by_timing"]
     row.update({"retimed_share": timing["share"], "steps_retimed": timing["retimed"]["n"]})
     for key in ("retimed", "fixed", "retimed_measured", "fixed_measured"):  # measured: the step's own duration
         row[f"residual_mean_{key}"], row[f"residual_sd_{key}"] = timing[key]["mean"], timing[key]["sd"]
+    row.update(verdict_columns(row, LEVEL))
     return row
 
 
@@ -201,7 +205,7 @@ def read_csv(path) -> list[dict]:
         for row in csv.DictReader(f):
             parsed = {}
             for k, v in row.items():
-                if k in ("variant", "model"):
+                if k in ("variant", "model") or k.startswith("verdict"):
                     parsed[k] = v
                 elif v in ("True", "False"):
                     parsed[k] = v == "True"

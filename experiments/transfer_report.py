@@ -41,14 +41,15 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         mine = [r for r in rows if r["variant"] == variant]
         for r in mine:
             i, j = alphas.index(r["alpha"]), dmaxs.index(r["dmax"])
-            grid[i, j] = r["bound_minus_failure"]
-            text = f"{r['bound_minus_failure']:+.2g}\nfall {r['falls']}/{r['trials']}"
-            dark = abs(norm(r["bound_minus_failure"]) - 0.5) > 0.3
+            gap = r["bound_plugin"] - r["failure_rate"]
+            grid[i, j] = gap
+            text = f"{gap:+.2g}\n{r['verdict_plugin']}\nfall {r['falls']}/{r['trials']}"
+            dark = abs(norm(gap) - 0.5) > 0.3
             ax.text(j, i, text, ha="center", va="center", fontsize=8, color="w" if dark else "k")
-            if not r["bound_holds"]:
+            if r["verdict_plugin"] == "violated":
                 ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="k", lw=2.5))
                 ax.plot(j, i, "x", color="k", ms=22, mew=1.5, alpha=0.5)
-            elif not r.get("bound_holds_falls_as_failures", True):
+            elif r.get("verdict_plugin_falls_as_failures") == "violated":
                 ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=2.5, ls="--"))
         im = ax.imshow(grid, origin="lower", cmap="RdBu", norm=norm, aspect="auto")
         ax.set_xticks(range(len(dmaxs)), [f"{d:g}" for d in dmaxs])
@@ -80,7 +81,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         if "reduced_fresh" in c:
             ax.plot(k, c["reduced_fresh"], color="C1", label="reduced-order HLIP")
         ax.plot(k, c["falls"], color="C7", ls=":", label="falls (apart)")
-        ax.plot(k, c["bound_estimated"], color="C3", label="bound, estimated")
+        ax.plot(k, c["bound_plugin"] if "bound_plugin" in c else c["bound_estimated"], color="C3",
+                label="bound, plug-in")
         ax.plot(k, c["bound_analytic"], color="C3", ls="--", label="bound, analytic")
         ax.set_yscale("symlog", linthresh=1e-5)
         ax.set_ylim(0, 1.05)
@@ -168,8 +170,8 @@ def findings(rows: list[dict]) -> list[str]:
         pooled = float(np.average(viol[ok], weights=aud[ok])) if ok.any() else math.nan
         falls = sum(r["falls"] for r in mine)
         worst_fall = max(mine, key=lambda r: r["fall_rate"])
-        violated = sorted((r["dmax"], r["alpha"]) for r in mine if not r["bound_holds"])
-        violated_an = sorted((r["dmax"], r["alpha"]) for r in mine if not r["bound_holds_analytic"])
+        violated = sorted((r["dmax"], r["alpha"]) for r in mine if r["verdict_plugin"] == "violated")
+        violated_an = sorted((r["dmax"], r["alpha"]) for r in mine if r["verdict_analytic"] == "violated")
         unsafe = sum(r["unsafe"] for r in mine)
         s = (f"**{variant}** ({len(mine)} cells, {n} trials, {min(r['trials'] for r in mine)}-"
              f"{max(r['trials'] for r in mine)} per cell): the residual bias (mean of h - h_hat; 0 if the HLIP "
@@ -186,7 +188,7 @@ def findings(rows: list[dict]) -> list[str]:
                   f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). ")
         else:
             s += "The bound with estimated parameters holds in every cell. "
-        with_falls = [r for r in mine if not r.get("bound_holds_falls_as_failures", True)]
+        with_falls = [r for r in mine if r.get("verdict_plugin_falls_as_failures") == "violated"]
         if with_falls:
             s += (f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} "
                   f"cell{'s' if len(with_falls) > 1 else ''} "
@@ -214,14 +216,14 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
                + f", less often in {len(better)}"
                + (f" ({', '.join(_cell(r) for r in better)})" if better else "") + "; the rest overlap.")
     for r in extended_cells(rows):
-        verdict = "holds" if r["bound_holds"] else "is VIOLATED"
-        if not r.get("bound_holds_falls_as_failures", True):
+        verdict = "is VIOLATED" if r["verdict_plugin"] == "violated" else f"is {r['verdict_plugin']}"
+        if r.get("verdict_plugin_falls_as_failures") == "violated":
             verdict += (f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
                         f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)")
         out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
                    f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
                    f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
-                   f"bound {_g(r['bound_estimated'], 2)} with estimated parameters (delta "
+                   f"plug-in bound {_g(r['bound_plugin'], 2)} (delta "
                    f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
                    f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
                    f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
@@ -279,9 +281,16 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
                  f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
                  f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
                  f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
-                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. 'Holds' means the "
-                 f"Clopper-Pearson lower limit of the full-body failure rate at K does not exceed the bound. "
-                 f"Falls (the walk ended before any unsafe step) are counted apart from safety failures.")
+                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.verdict, "
+                 f"docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe rate "
+                 f"exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials have power "
+                 f"< 0.8 against twice the bound, else 'holds'. Falls (the walk ended before any unsafe step) "
+                 f"compete with unsafe steps and are counted apart.")
+    from experiments.transfer_verdicts import counts_table, holds_table
+
+    lines += ["", "## Verdicts", "", counts_table(rows), "",
+              "Where the analytic bound holds (tightness = bound / unsafe rate, with its interval):", "",
+              holds_table(rows, "analytic"), ""]
     lines += ["", "## Findings", ""] + [f"- {s}" for s in findings(rows)]
     if proj:
         lines += ["", "## Time", "",
@@ -298,7 +307,7 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
         lines.append(f"- This run: {wall['seconds'] / 60:.1f} min of wall time for the trials on disk.")
     lines += ["", "## Cells", "",
               "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order [95%] | "
-              "bound est. | bound an. | holds (est/an) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
+              "plug-in | analytic | verdict (plug-in/analytic) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
               "E-cond. fails |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -306,13 +315,13 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['falls']} "
             f"({_pct(r['fall_rate'])}) | {r['unsafe']} | {_g(r['failure_rate'])} [{_g(r['failure_ci_low'])}, "
             f"{_g(r['failure_ci_high'])}] | {_g(r['reduced_fresh_failure_rate'])} [{_g(r['reduced_fresh_ci_low'])}, "
-            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_estimated'])} | {_g(r['bound_analytic'])} | "
-            f"{'yes' if r['bound_holds'] else 'NO'}/{'yes' if r['bound_holds_analytic'] else 'NO'} | "
+            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_plugin'])} | {_g(r['bound_analytic'])} | "
+            f"{r['verdict_plugin']}/{r['verdict_analytic']} | "
             f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | {_g(r['delta_hat'])}/{_g(r['delta_upper'])}/"
             f"{_g(r['delta_analytic'])} | {_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
             f"{_pct(r['expectation_violated'])} of {r['audit_states']} |")
-    lines += ["", "## Figures", "", "- `heatmap.png`: estimated bound - empirical failure at K per variant "
-              "(boxed x: violated).", "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
+    lines += ["", "## Figures", "", "- `heatmap.png`: plug-in bound - empirical failure at K per variant, "
+              "with the plug-in verdict.", "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
               f"worst cell (among the extended ones, if some were) with an analytic bound below "
               f"{_INFORMATIVE:g}, then where the analytic "
               "bound is closest to the failure rate; full body with its interval, reduced order, falls, "

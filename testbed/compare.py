@@ -9,12 +9,13 @@ Input: the trial records of testbed.trial (as stored in ``trials.jsonl``). Outpu
 * Estimates (testbed.estimation.estimate_residual_stats over all recorded steps, trials as the
   independent units): bias, ``c = c_upper``, ``delta_upper`` (order statistics), ``sigma_upper`` (BCa
   bootstrap), each a one-sided bound at ``level``.
-* ``bound_estimated``: Thm. 3 with the estimated upper bounds and the general condition
-  ``E[h_{k+1}|F_k] >= alpha h_k - c`` with ``c = c_upper`` (the bias's upper bound).
+* ``bound_certified``: testbed.certify, a bound that holds with confidence ``level`` (every assumption
+  checked or paid for; docs/certified-bound.md). ``bound_plugin`` (a heuristic): Thm. 3 with the
+  estimated upper bounds and the general condition ``E[h_{k+1}|F_k] >= alpha h_k - c`` with
+  ``c = c_upper`` (the bias's upper bound).
   ``bound_analytic``: Thm. 3 with the push distribution's analytic delta and sigma (appendix triangle
   construction on the exact HLIP image of the push) and c = 0, i.e. what the bound says if the HLIP model
-  were exact. ``bound_holds``: the Clopper-Pearson lower limit of the failure rate at K does not exceed
-  ``bound_estimated``.
+  were exact. ``verdicts``: each bound against the unsafe count (testbed.verdict.judge).
 * Reduced order: testbed.reduced.simulate (the exact HLIP with the closed-form DTCBF projection) under the
   very same pushes (their HLIP images, all K per trial, also those after a fall) and, for a tighter curve,
   under ``reduced_trials`` fresh draws of the same push distribution.
@@ -27,14 +28,59 @@ import math
 import numpy as np
 
 from testbed import bounds
+from testbed.certify import AuditData, certify
 from testbed.estimation import estimate_residual_stats
 from testbed.stats import clopper_pearson
 
+SCHEMA_VERSION = 2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
 LEVEL = 0.95  # confidence level of every interval and one-sided bound
 REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
 PUSH_DURATION = 0.05  # s (testbed.pushes.PushConfig default)
-VILLE_NOTE = ("Ville's bound (Thm. 1) does not apply: it needs h <= B, and h = ||p - rho|| - r is "
-              "unbounded above")
+BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is the first
+
+
+def stopped_paths(records: list[dict]) -> list[np.ndarray]:
+    """Per trial, ``h_0 .. h_T`` of the stopped process: up to the first unsafe state, else every state
+    reached (a fall ends the path at the last pre-impact state before it)."""
+    out = []
+    for r in records:
+        h = np.asarray(r["h"], dtype=float)
+        out.append(h[: r["first_unsafe"] + 1] if r["first_unsafe"] is not None else h)
+    return out
+
+
+def stopped_gaps(records: list[dict]) -> list[np.ndarray]:
+    """Per trial, the model's margin ``gap_k = h_hat_{k+1} - alpha h_k`` of the steps of its stopped
+    path (``filter_gap``; a step without one counts as no margin at all)."""
+    out = []
+    for r, path in zip(records, stopped_paths(records)):
+        g = np.asarray(r["filter_gap"], dtype=float)[: len(path) - 1]
+        out.append(np.where(np.isfinite(g), g, -np.inf))
+    return out
+
+
+def audit_data(records: list[dict], draws: int) -> AuditData | None:
+    """The audited states of the stopped process (testbed.certify.AuditData), or None without any.
+
+    A re-simulated push that ended in a fall stops the process: its ``h(x_{k+1})`` is ``h(x_k)``. States
+    at or after a trial's first unsafe step are stopped too and left out (the certificate counts them as
+    good). ``draws``: states drawn per trial (the config's ``audit_states``).
+    """
+    trial, h_now, h_hat, samples = [], [], [], []
+    for i, r in enumerate(records):
+        for a in r.get("audit", []):
+            if r["first_unsafe"] is not None and a["k"] >= r["first_unsafe"]:
+                continue
+            y = np.asarray(a["samples"], dtype=float)
+            trial.append(i)
+            h_now.append(float(a["h_k"]))
+            h_hat.append(float(a["h_hat"]))
+            samples.append(np.where(np.isfinite(y), y, float(a["h_k"])))
+    if draws < 1:
+        return None
+    if not samples:
+        return AuditData(np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws)
+    return AuditData(np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws))
 
 
 def _retimed_fraction(records: list[dict]) -> float:
@@ -139,8 +185,7 @@ def analytic_delta_sigma(dmax: float, lam: float, t_ssp: float, duration: float 
     mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
     delta, sigma = bounds.triangle_delta_sigma(mean_norm, max_norm, mean_sq)
     return {"delta": float(delta), "sigma": float(sigma), "mean_norm": mean_norm, "max_norm": max_norm,
-            "mean_sq_norm": mean_sq, "gain_mean": eg, "gain_sq_mean": eg2, "gain_max": gmax,
-            "method": "appendix triangle-inequality construction on the exact HLIP image of the push"}
+            "mean_sq_norm": mean_sq, "gain_mean": eg, "gain_sq_mean": eg2, "gain_max": gmax}
 
 
 def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam: float, t_ssp: float,
@@ -154,6 +199,30 @@ def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam:
     gv = (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / (lam * duration)
     dv = radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
     return np.concatenate([gp[..., None] * dv, gv[..., None] * dv], axis=-1)
+
+
+def verdicts(res: dict, records: list[dict], level: float) -> dict:
+    """The verdict of each bound kind against the unsafe count (falls competing), the headline one
+    (the certified bound), and the certified bound against unsafe-or-fell (testbed.verdict.judge)."""
+    from testbed.verdict import judge
+
+    secs = [r.get("trial_seconds", r["wall_seconds"]) for r in records]
+    per_trial = float(np.mean(secs)) if secs else None
+    out = {}
+    for kind in BOUND_KINDS:
+        b = res[f"bound_{kind}"]
+        out[kind] = judge(b, res["unsafe"], res["trials"], level, per_trial).to_dict() \
+            if np.isfinite(b) else None
+    worst = res["unsafe"] + res["falls"] + res["diverged"]
+    b = res["bound_certified"]
+    falls = judge(b, worst, res["trials"], level, per_trial).to_dict() if np.isfinite(b) else None
+    head = out["certified"]
+    return {"verdict": head["verdict"] if head else "not computed", "verdicts": out,
+            "verdict_falls_as_failures": falls["verdict"] if falls else "not computed",
+            "trials_to_test": head["trials_to_test"] if head else None,
+            "seconds_per_trial": per_trial,
+            "confidence": {"certified_bound": level, "verdict_test": level,
+                           "derivation": "docs/certified-bound.md"}}
 
 
 def bound_curve(h0: float, K: int, delta: float, sigma: float, alpha: float, c: float = 0.0) -> np.ndarray:
@@ -221,6 +290,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     gaps = np.concatenate([np.asarray(r["filter_gap"], dtype=float) for r in ok])
     gaps = gaps[np.isfinite(gaps)]
     out = {
+        "schema_version": SCHEMA_VERSION,
         "dmax": dmax, "alpha": alpha, "K": K, "trials": n, "seed": seed, "model": config.model,
         "errors": len(errors),
         "safe": count["safe"], "unsafe": count["unsafe"], "falls": count["fall"],
@@ -232,13 +302,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
         "failure_ci_falls_as_failures": [float(worst_lo), float(worst_hi)],
         "level": level,
         "h0": h0,
-        "h0_note": ("obstacle shifted by the robot's initial COM offset, so h(x_0) = ||rho|| - r as in the "
-                    "paper (geometry relative to the start unchanged)"),
-        "h_hat_note": ("h_hat_{k+1} = E h(A x_k + B u_k + D d): exact HLIP map from the measured pre-impact "
-                       "state and the placed footstep, mean over the push's HLIP image by product "
-                       "quadrature; step 0 (start-up) uses the undisturbed walk's first pre-impact state"),
         "steps_recorded": int(resid.size),
-        "ville": VILLE_NOTE,
     }
     if est is not None:
         c = est.c_upper
@@ -247,10 +311,6 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
             "delta_hat": est.delta_hat, "delta_upper": est.delta_upper, "delta_mass": est.delta_mass,
             "delta_scope": est.delta_scope,
             "sigma_hat": est.sigma_hat, "sigma_upper": est.sigma_upper, "sigma_upper_chi2": est.sigma_upper_chi2,
-            "bias_method": est.bias_method, "delta_method": est.delta_method, "sigma_method": est.sigma_method,
-            "c_note": (f"nonzero bias: the general condition E[h_(k+1)|F_k] >= alpha h_k - c is used with "
-                       f"c = max(0, -bias lower bound) = {c:.4g} m" if c > 0 else
-                       "bias lower bound >= 0: c = 0 (the plain DTCBF condition)"),
         })
         b_est = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
         b_point = bound_curve(h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat))
@@ -258,32 +318,34 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
         c_gap = c + max(0.0, -float(gaps.min())) if gaps.size else c
         b_gap = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
     else:
-        out.update({"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan,
-                    "estimate_note": "too few residuals (need steps from at least 2 trials)"})
+        out.update({"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan})
         b_est = b_point = b_gap = np.ones(K + 1)
         b_est[0] = b_point[0] = b_gap[0] = 0.0
         c_gap = math.nan
     b_an = bound_curve(h0, K, analytic["delta"], analytic["sigma"], alpha) if dmax > 0 else np.zeros(K + 1)
+    cert = None
+    if dmax > 0 and n >= 2:
+        cert = certify(stopped_paths(ok), stopped_gaps(ok), float(ok[0]["h_hat"][0]),
+                       audit_data(ok, min(config.audit_states, K - 1)), alpha=alpha, K=K,
+                       delta_ref=analytic["delta"], sigma_ref=analytic["sigma"], level=level)
     out.update({
-        "bound_estimated": float(b_est[K]),
-        "bound_estimated_point": float(b_point[K]),
+        "bound_certified": cert.bound if cert is not None else math.nan,
+        "bound_plugin": float(b_est[K]),
+        "bound_plugin_point": float(b_point[K]),
         "bound_analytic": float(b_an[K]),
+        "certificate": cert.to_dict() if cert is not None else None,
         "delta_analytic": analytic["delta"], "sigma_analytic": analytic["sigma"], "analytic": analytic,
         "filter_gap": {"mean": float(gaps.mean()) if gaps.size else math.nan,
                        "min": float(gaps.min()) if gaps.size else math.nan,
                        "frac_negative": float(np.mean(gaps < 0)) if gaps.size else math.nan,
-                       "c_with_gap": c_gap, "bound_with_gap": float(b_gap[K]),
-                       "note": ("h_hat_(k+1) - alpha h_k with the measured state and placed footstep; the "
-                                "filter enforces it on the planner's predicted state and commanded step")},
+                       "c_with_gap": c_gap, "bound_with_gap": float(b_gap[K])},
         "filter_active_fraction": float(np.mean(np.concatenate([r["filter_active"][1:] for r in ok])))
         if any(len(r["filter_active"]) > 1 for r in ok) else 0.0,
         "filter_slack_max": float(max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)),
         "retimed_fraction": _retimed_fraction(ok),
         "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
     })
-    out["bound_holds"] = bool(lo[K] <= b_est[K])
-    out["bound_holds_analytic"] = bool(lo[K] <= b_an[K])
-    out["bound_holds_falls_as_failures"] = bool(worst_lo <= b_est[K])
+    out.update(verdicts(out, ok, level))
 
     # Reduced order under the very same pushes, and under fresh ones.
     same = np.array([np.asarray(r["push_image"], dtype=float).reshape(-1, 4)[:K] for r in ok])
@@ -294,7 +356,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     out["reduced_unsafe"] = int(red.failures[K])
     curves = {"k": np.arange(K + 1), "full_failure": failures_k / n, "full_low": lo, "full_high": hi,
               "falls": falls_k / n, "reduced_same": red.failure_rate(),
-              "bound_estimated": b_est, "bound_estimated_point": b_point, "bound_analytic": b_an,
+              "bound_plugin": b_est, "bound_plugin_point": b_point, "bound_analytic": b_an,
               "reduced_h": red.h, "reduced_paths": red.paths}
     if reduced_trials > 0:
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))

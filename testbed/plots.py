@@ -17,6 +17,18 @@ import numpy as np  # noqa: E402
 _FULL, _RED, _EST, _AN = "tab:blue", "tab:orange", "tab:red", "tab:green"
 
 
+def verdict_banner(results: dict) -> str:
+    """One line: the headline verdict, then the verdict of each other bound."""
+    v = results.get("verdicts", {})
+
+    def one(kind):
+        x = v.get(kind)
+        return "not computed" if x is None else f"{x['verdict']} ({x['bound']:.3g})"
+
+    return (f"VERDICT: certified bound {one('certified')}  |  analytic {one('analytic')}  |  "
+            f"plug-in {one('plugin')}  |  unsafe {results['unsafe']}/{results['trials']}")
+
+
 def summary_figure(results: dict, curves: dict, records: list[dict], path) -> None:
     """Failure probability vs step k (left) and h(x_k) of every trial (right)."""
     k = curves["k"]
@@ -33,10 +45,13 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
         ax.step(k, curves["reduced_fresh"], where="post", color=_RED, lw=1,
                 label=f"reduced-order HLIP, {results.get('reduced_fresh_trials', 0)} fresh pushes")
     delta_est = results["delta_upper"] if "delta_upper" in results else results["delta_hat"]
-    ax.plot(k, curves["bound_estimated"], color=_EST, lw=2,
-            label=f"Freedman, estimated $\\delta$={delta_est:.3g}, "
+    ax.plot(k, curves["bound_plugin"], color=_EST, lw=1.5, ls="--",
+            label=f"plug-in (heuristic), $\\delta$={delta_est:.3g}, "
                   f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, c={results.get('c', float('nan')):.2g}")
-    ax.plot(k, curves["bound_estimated_point"], color=_EST, lw=1, ls=":", label="Freedman, point estimates")
+    cert = results.get("bound_certified", float("nan"))
+    if np.isfinite(cert):
+        ax.plot([k[-1]], [cert], marker="D", ms=9, color="k", ls="none", zorder=5,
+                label=f"certified at K: {cert:.3g} ({results['level']:.0%} confidence)")
     ax.plot(k, curves["bound_analytic"], color=_AN, lw=2, ls="-.",
             label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, "
                   f"$\\sigma$={results['sigma_analytic']:.3g}, c=0")
@@ -46,7 +61,9 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
     ax.set_xlabel("step k")
     ax.set_ylabel(r"P(unsafe at some $k' \leq k$)")
     ax.set_title(f"dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}, K = {results['K']}: "
-                 f"unsafe {results['unsafe']}, falls {results['falls']}, diverged {results['diverged']}")
+                 f"unsafe {results['unsafe']}, falls {results['falls']}, diverged {results['diverged']}",
+                 fontsize=9)
+    fig.suptitle(verdict_banner(results), fontsize=12, fontweight="bold")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7.5, loc="upper left")
 

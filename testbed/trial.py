@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 from typing import Callable
 
 import numpy as np
@@ -254,6 +255,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     from controllers import hlip
     from testbed.pushes import hlip_image, sample_push
 
+    started = time.perf_counter()
     K = config.steps
     walker = make_walker(config, seed_seq, on_tick, model)
     gait = walker.spec.walk.gait
@@ -360,6 +362,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
     record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat, obstacle)
+    record["trial_seconds"] = time.perf_counter() - started  # walk and audit (the cost of a trial)
     return record
 
 

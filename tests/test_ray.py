@@ -22,7 +22,7 @@ from testbed.runner import read_trials, run_trials
 ROOT = Path(__file__).resolve().parents[1]
 HAS_RAY = importlib.util.find_spec("ray") is not None
 needs_ray = pytest.mark.skipif(not HAS_RAY, reason="ray is not installed (pip install -e '.[test,ray]')")
-_TIMING = ("wall_seconds",)
+_TIMING = ("wall_seconds", "trial_seconds")
 
 
 def draws(index, seed_seq):
@@ -110,7 +110,7 @@ def test_cli_biped_trials_equal_on_ray_and_local(tmp_path):
     assert sorted(loc) == sorted(ray_) == [0, 1]
     assert _strip([loc[i] for i in range(2)]) == _strip([ray_[i] for i in range(2)])
     assert all("error" not in r for r in loc.values())
-    for key in ("failure_rate", "bias_hat", "delta_hat", "sigma_hat", "bound_estimated", "bound_analytic",
+    for key in ("failure_rate", "bias_hat", "delta_hat", "sigma_hat", "bound_plugin", "bound_analytic",
                 "reduced_failure_rate", "falls", "unsafe"):
         assert loc_res[key] == ray_res[key], key
     assert ray_res["backend"] == "ray" and loc_res["backend"] == "local"

@@ -22,8 +22,9 @@ from testbed.runner import read_trials
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--dmax", "0.1", "--trials", "3", "--steps", "6", "--seed", "4", "--audit-pushes", "5", "--quiet"]
 KEYS = ("dmax", "alpha", "K", "trials", "falls", "diverged", "unsafe", "failure_rate", "failure_ci", "bias_hat",
-        "delta_hat", "sigma_hat", "bound_estimated", "bound_analytic", "reduced_failure_rate", "bound_holds", "seed")
-_TIMING = ("wall_seconds",)
+        "delta_hat", "sigma_hat", "bound_plugin", "bound_analytic", "bound_certified", "reduced_failure_rate",
+        "verdict", "verdicts", "trials_to_test", "confidence", "schema_version", "seed")
+_TIMING = ("wall_seconds", "trial_seconds")
 
 
 def _cli(args, env=None, **kw):
@@ -51,13 +52,17 @@ def test_end_to_end_numbers_files_and_video(short_run):
         assert key in results, key
     assert results["trials"] == 3 and results["K"] == 6 and results["dmax"] == 0.1 and results["seed"] == 4
     assert len(results["failure_ci"]) == 2 and 0 <= results["failure_ci"][0] <= results["failure_ci"][1] <= 1
-    for key in ("bound_estimated", "bound_analytic", "reduced_failure_rate", "bias_hat", "sigma_hat"):
+    for key in ("bound_plugin", "bound_analytic", "bound_certified", "reduced_failure_rate", "bias_hat",
+                "sigma_hat"):
         assert math.isfinite(results[key]), key
-    assert 0 <= results["bound_analytic"] <= 1 and isinstance(results["bound_holds"], bool)
-    assert "unbounded" in results["ville"]
+    assert 0 <= results["bound_analytic"] <= 1 and results["schema_version"] == 2
+    # 3 trials cannot certify anything: the certified bound is 1 and says so.
+    assert results["bound_certified"] == 1.0 and results["verdict"] == "vacuous"
+    assert {v["verdict"] for v in results["verdicts"].values()} <= {"violated", "vacuous", "untestable", "holds"}
+    assert not [k for k in results if k.endswith("_note") or k == "ville"]  # prose lives in docs/
     for name in ("summary.png", "paths.png", "video.mp4", "trials.jsonl", "curves.npz"):
         assert (out / name).stat().st_size > 0, name
-    assert "Freedman bound at K" in res.stdout and "--resume" in res.stdout
+    assert res.stdout.splitlines()[1].lstrip().startswith("VERDICT") and "--resume" in res.stdout
     from testbed.render import read_video
 
     frames = read_video(out / "video.mp4")
