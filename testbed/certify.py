@@ -204,6 +204,8 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
     else:
         trial = np.asarray(audit.trial, dtype=int)
         states = int(trial.size)
+        if states and (trial.min() < 0 or trial.max() >= n):
+            raise ValueError(f"audit.trial must index the {n} trials, got {trial.min()}..{trial.max()}")
         if states:
             if audit.samples.shape[1] < 5:
                 raise ValueError("the audit needs at least 5 pushes per state")

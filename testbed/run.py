@@ -40,7 +40,8 @@ from testbed.validation import (UsageError, check_alpha, check_choice, check_dma
 
 DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
-AUDIT_STATES, AUDIT_PUSHES = 1, 16  # the CLI's audit defaults (the resume hint repeats other values)
+AUDIT_STATES, AUDIT_PUSHES = 5, 16  # the CLI's audit defaults (the resume hint repeats other values)
+AUTO_START, AUTO_MAX = 20, 2000  # --trials auto: first batch and default budget
 MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
 
 
@@ -56,7 +57,15 @@ def parse_args(argv):
     p.add_argument("--risk", default=None, metavar="EPS",
                    help="instead of --alpha: use the least conservative alpha whose Freedman bound at K, with "
                         "the push distribution's analytic delta and sigma, is <= EPS (a probability in (0, 1))")
-    p.add_argument("--trials", default=DEFAULT_TRIALS, help=f"number of full-body trials (default {DEFAULT_TRIALS})")
+    p.add_argument("--trials", default=DEFAULT_TRIALS,
+                   help=f"number of full-body trials (default {DEFAULT_TRIALS}), or 'auto': add trials in "
+                        f"doubling batches from {AUTO_START} until the --decide bound's verdict is decided by "
+                        "an anytime-valid confidence sequence (testbed.sequential), or --max-trials is spent")
+    p.add_argument("--max-trials", default=None,
+                   help=f"with --trials auto: the budget of trials (default {AUTO_MAX})")
+    p.add_argument("--decide", default="certified",
+                   help="with --trials auto: the bound whose verdict ends the run: certified (default), "
+                        "analytic or plugin")
     p.add_argument("--steps", default=None,
                    help="horizon K, steps of 0.33 s (default 75 = 25 s, the paper's)")
     p.add_argument("--seed", default=0, help="integer seed of the run (default 0)")
@@ -100,7 +109,13 @@ def _check(args):
         raise UsageError("give --alpha or --risk, not both")
     alpha = check_alpha(args.alpha) if args.alpha is not None else DEFAULT_ALPHA
     risk = check_risk(args.risk) if args.risk is not None else None
-    trials = check_trials(args.trials)
+    auto = str(args.trials).strip().lower() == "auto"
+    trials = AUTO_START if auto else check_trials(args.trials)
+    if args.max_trials is not None and not auto:
+        raise UsageError("--max-trials goes with --trials auto")
+    max_trials = _integer("max-trials", args.max_trials, 1) if args.max_trials is not None else AUTO_MAX
+    trials = min(trials, max_trials)
+    decide = check_choice("decide", args.decide, ("certified", "analytic", "plugin"))
     from testbed.trial import SCENARIO
 
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
@@ -114,7 +129,8 @@ def _check(args):
         raise UsageError("--resume needs --out (the folder of the run to continue)")
     out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = check_out_dir(out)
-    return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
+    return dict(auto=auto, max_trials=max_trials, decide=decide,
+                dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
                 model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
                 address=args.address, robust_timing=args.robust_timing, safe_timing=args.safe_timing)
 
@@ -275,23 +291,40 @@ def main(argv=None) -> int:
           f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, "
           f"{where}", file=sys.stderr)
     t0 = time.perf_counter()
-    try:
-        records = run_trials(functools.partial(trial_fn, config.to_dict()), s["trials"], s["seed"],
-                             out / "trials.jsonl",
-                             workers=s["workers"] if s["address"] else workers, resume=args.resume,
-                             progress=not args.quiet, config={"trial": config.to_dict()},
-                             backend=s["backend"], address=s["address"],
-                             warmup=functools.partial(warm_up, config.to_dict()))
-    except ValueError as err:  # resume mismatch or an existing run
-        raise UsageError(str(err)) from None
-    t_trials = time.perf_counter() - t0
-    errors = [r for r in records if "error" in r]
-    if errors:
-        print(f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: {errors[0]['error']}",
+    run = functools.partial(run_trials, functools.partial(trial_fn, config.to_dict()), seed=s["seed"],
+                            out_path=out / "trials.jsonl", workers=s["workers"] if s["address"] else workers,
+                            progress=not args.quiet, config={"trial": config.to_dict()},
+                            backend=s["backend"], address=s["address"],
+                            warmup=functools.partial(warm_up, config.to_dict()))
+    n, resume, history = s["trials"], args.resume, []
+    while True:
+        try:
+            records = run(n_trials=n, resume=resume)
+        except ValueError as err:  # resume mismatch or an existing run
+            raise UsageError(str(err)) from None
+        resume = True
+        errors = [r for r in records if "error" in r]
+        if errors:
+            print(f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: "
+                  f"{errors[0]['error']}", file=sys.stderr)
+        t1 = time.perf_counter()
+        agg = aggregate(records, config, s["seed"])
+        if not s["auto"]:
+            break
+        step = sequential_step(agg["results"], s["decide"])
+        history.append(step)
+        print(f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound {_fmt(step['bound'])}, "
+              f"confidence sequence [{_fmt(step['cs'][0])}, {_fmt(step['cs'][1])}]: {step['verdict']}",
               file=sys.stderr)
-    t1 = time.perf_counter()
-    agg = aggregate(records, config, s["seed"])
+        if step["verdict"] in ("violated", "holds") or n >= s["max_trials"]:
+            break
+        n = min(2 * n, s["max_trials"])
+    t_trials = t1 - t0
     res, curves = agg["results"], agg["curves"]
+    if s["auto"]:
+        res["sequential"] = {"decide": s["decide"], "max_trials": s["max_trials"], "history": history,
+                             "verdict": history[-1]["verdict"],
+                             "method": "Robbins beta-binomial mixture confidence sequence (testbed.sequential)"}
     if s["risk"] is not None:
         res["risk"] = s["risk"]
     res["workers"] = workers
@@ -301,7 +334,7 @@ def main(argv=None) -> int:
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
     res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
-                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * s['trials']}"
+                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * res['trials']}"
                           + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
                           + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
                           + (" --robust-timing" if config.robust_timing else "")
@@ -323,6 +356,18 @@ def main(argv=None) -> int:
     print(f"  more trials (resumes this run): {res['more_trials']}")
     print(f"  watch trial N: python -m testbed.video {out} --trial N")
     return code
+
+
+def sequential_step(res: dict, decide: str) -> dict:
+    """The anytime-valid verdict of the ``decide`` bound at the run's current trials."""
+    from testbed.sequential import beta_binomial_cs, sequential_verdict
+
+    bound = res[f"bound_{decide}"]
+    low, high = beta_binomial_cs(res["unsafe"], res["trials"], res["level"])
+    verdict = sequential_verdict(bound, res["unsafe"], res["trials"], res["level"]) \
+        if math.isfinite(bound) else "undecided"
+    return {"trials": res["trials"], "unsafe": res["unsafe"], "bound": bound, "cs": [float(low), float(high)],
+            "verdict": verdict}
 
 
 def _videos(out: Path, records, failures: bool, res: dict) -> int:

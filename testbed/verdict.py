@@ -136,24 +136,24 @@ def trials_to_test(bound: float, level: float = 0.95, ratio: float = RATIO,
         raise ValueError(f"power_target must be in (0, 1), got {power_target}")
     if bound <= 0.0 or bound >= VACUOUS:
         return None
-    if bound * n_max < 1.0:  # power < 0.8 needs > 1 expected failure at 2B: beyond n_max (and int64)
-        return None
     q = min(1.0, ratio * bound)
+    if n_max * q < power_target:  # power <= P(Bin(n, q) >= 1) <= n q: unreachable for n <= n_max
+        return None
+    cap = 2 * int(n_max) + 2  # N(k) beyond cap only matters as "> n_max" (also keeps int64 safe)
     k_first, batch, n_prev = 1, 64, 0  # n_prev = N(k_first - 1)
     while n_prev < n_max:
         k = np.arange(k_first, k_first + batch, dtype=np.int64)
         valid = _cp_low(k, k, level) > bound
         lo = k.copy()
         hi = 2 * k
-        while np.any(grow := valid & (_cp_low(k, hi, level) > bound)):
-            hi = np.where(grow, 2 * hi, hi)
-            if np.any(hi > 4 * n_max):
-                return None
-        while np.any(step := valid & (hi - lo > 1)):
+        while np.any(grow := valid & (hi < cap) & (_cp_low(k, hi, level) > bound)):
+            hi = np.where(grow, np.minimum(2 * hi, cap), hi)
+        beyond = valid & (_cp_low(k, hi, level) > bound)  # N(k) >= cap: truncated to cap
+        while np.any(step := valid & ~beyond & (hi - lo > 1)):
             mid = (lo + hi) // 2
             ok = _cp_low(k, mid, level) > bound
             lo, hi = np.where(step & ok, mid, lo), np.where(step & ~ok, mid, hi)
-        n_top = np.where(valid, lo, k - 1)  # N(k)
+        n_top = np.where(beyond, cap, np.where(valid, lo, k - 1))  # N(k), or cap if larger
         start = np.maximum(np.concatenate(([n_prev], n_top[:-1])) + 1, k)
         reach = (n_top >= start) & (stats.binom.sf(k - 1, n_top, q) >= power_target)
         if np.any(reach):

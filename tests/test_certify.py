@@ -1,0 +1,109 @@
+"""The certified bound (testbed.certify) on processes where the truth is known."""
+
+import numpy as np
+import pytest
+
+from testbed.certify import AuditData, certify, deficit_sums, max_drops
+
+
+def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
+    """``h_{k+1} = alpha h_k - bias 1{h_k < below} + U(-s, s)``: E[h'|h] = alpha h exactly where
+    ``h >= below`` (the paper's Fig. 3 process), stopped at the first h < 0, with S audited states per
+    trial (drawn from 1..K-1 without replacement, independently of the noise) under N fresh draws."""
+    x = np.full(n, float(h0))
+    H = np.empty((n, K + 1))
+    H[:, 0] = h0
+    ks = np.array([rng.choice(np.arange(1, K), size=S, replace=False) for _ in range(n)])
+    alive = np.ones(n, bool)
+    at, ah, ay = [], [], []
+    for k in range(K):
+        sel = np.nonzero(alive & (ks == k).any(axis=1))[0] if k >= 1 else np.zeros(0, int)
+        if sel.size:
+            xs = x[sel]
+            ay.append(alpha * xs[:, None] - bias * (xs[:, None] < below) + rng.uniform(-s, s, (sel.size, N)))
+            at.append(sel)
+            ah.append(xs)
+        x = np.where(alive, alpha * x - bias * (x < below) + rng.uniform(-s, s, n), x)
+        H[:, k + 1] = x
+        alive &= x >= 0
+    paths = []
+    for h in H:
+        neg = np.flatnonzero(h < 0)
+        paths.append(h[: neg[0] + 1] if neg.size else h)
+    gaps = [np.zeros(len(p) - 1) for p in paths]  # the model h_hat = alpha h (blind to the bias)
+    ah = np.concatenate(ah)
+    audit = AuditData(np.concatenate(at), ah, alpha * ah, np.concatenate(ay), S)
+    return paths, gaps, audit
+
+
+def truth(rng, n, K, alpha, h0, s, bias=0.0, below=0.0):
+    x, unsafe = np.full(n, float(h0)), np.zeros(n, bool)
+    for _ in range(K):
+        x = alpha * x - bias * (x < below) + rng.uniform(-s, s, n)
+        unsafe |= x < 0
+    return unsafe.mean()
+
+
+CASE = dict(K=20, alpha=0.99, h0=6.0, s=1.0)
+
+
+@pytest.mark.parametrize("bias", [0.0, 0.3])
+def test_certified_bound_covers_the_truth(bias):
+    rng = np.random.default_rng(7)
+    p = truth(rng, 400_000, **CASE, bias=bias, below=3.0)  # 0.027 (exact), 0.13 (biased); se < 6e-4
+    bounds = []
+    for _ in range(8):
+        paths, gaps, audit = ar_runs(rng, 400, **CASE, S=CASE["K"] - 1, N=256, bias=bias, below=3.0)
+        cert = certify(paths, gaps, CASE["alpha"] * CASE["h0"], audit, alpha=CASE["alpha"], K=CASE["K"],
+                       delta_ref=CASE["s"], sigma_ref=CASE["s"] / np.sqrt(3))
+        assert cert.freedman + cert.trial_mass + cert.state_mass == pytest.approx(min(cert.bound, 10), abs=1e-12) \
+            or cert.bound == 1.0
+        bounds.append(cert.bound)
+    assert min(bounds) >= p  # 8 of 8 cover (the construction is conservative; a miss would be a bug)
+    if bias == 0.0:
+        assert np.median(bounds) < 1.0  # and it says something: informative on the exact process
+
+
+def test_biased_states_are_flagged_and_paid_for():
+    rng = np.random.default_rng(3)
+    paths, gaps, audit = ar_runs(rng, 300, **CASE, S=CASE["K"] - 1, N=256, bias=0.6, below=4.0)
+    cert = certify(paths, gaps, CASE["alpha"] * CASE["h0"], audit, alpha=CASE["alpha"], K=CASE["K"],
+                   delta_ref=CASE["s"], sigma_ref=CASE["s"] / np.sqrt(3))
+    # The bias (0.6 = 1.04 sigma) must either be covered by the chosen b* or paid as flagged trials.
+    assert cert.bias >= 0.6 or cert.flagged_trials > 0
+
+
+def test_no_audit_or_too_few_trials_is_vacuous_with_a_reason():
+    rng = np.random.default_rng(0)
+    paths, gaps, audit = ar_runs(rng, 50, **CASE, S=3, N=16)
+    cert = certify(paths, gaps, 5.94, None, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    assert cert.bound == 1.0 and "no audited states" in cert.reason
+    few = audit.trial < 4
+    small = AuditData(audit.trial[few], audit.h_now[few], audit.h_hat[few], audit.samples[few], 3)
+    cert = certify(paths[:4], gaps[:4], 5.94, small, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    assert cert.bound == 1.0 and "fewer than 5 trials" in cert.reason
+    with pytest.raises(ValueError):
+        certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=0.0, sigma_ref=0.577)
+
+
+def test_drops_and_deficit_sums_closed_forms():
+    paths = [np.array([1.0, 0.5, 0.8, -0.1]), np.array([1.0])]
+    assert np.allclose(max_drops(paths, 0.9), [max(0.9 - 0.5, 0.45 - 0.8, 0.72 + 0.1), -np.inf])
+    gaps = [np.array([0.2, -0.1, 0.0])]
+    got = deficit_sums(gaps, 0.5, 3, np.array([0.0, 0.1]))
+    # steps k = 0, 1, 2 weigh alpha^(K-1-k) = 0.25, 0.5, 1
+    assert np.allclose(got[:, 0], [0.5 * 0.1, 0.5 * 0.2 + 1.0 * 0.1])
+
+
+def test_a_rare_large_jump_is_paid_in_the_trial_mass():
+    rng = np.random.default_rng(5)
+    paths, gaps, audit = ar_runs(rng, 400, **CASE, S=CASE["K"] - 1, N=256)
+    base = certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    jumped = [p.copy() for p in paths]
+    for p in jumped[:40]:  # 10% of the trials drop by 30 at step 2 (beyond every delta of the grid)
+        p[2] = 0.99 * p[1] - 30.0
+        p.resize(3, refcheck=False)  # and stop there: unsafe
+    cert = certify(jumped, [g[: len(p) - 1] for g, p in zip(gaps, jumped)], 5.94, audit, alpha=0.99,
+                   K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    assert base.bound < 1.0 and cert.exceeding_trials >= 40 and cert.trial_mass >= 0.1
+    assert cert.bound > base.bound
