@@ -255,6 +255,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
       reduced_trials: fresh-push reduced-order trials (0: skip).
     """
     from testbed.audit import summarize
+    from testbed.competing import cumulative_incidence
     from testbed.reduced import simulate
 
     K, alpha, dmax = config.steps, config.alpha, config.dmax
@@ -346,6 +347,12 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
         "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
     })
     out.update(verdicts(out, ok, level))
+    cif = cumulative_incidence(ok, K, level)
+    out["competing"] = {
+        "unsafe_cif": float(cif.unsafe[K]), "unsafe_cif_ci": [float(cif.unsafe_low[K]), float(cif.unsafe_high[K])],
+        "fall_cif": float(cif.fall[K]), "falls_as_failures": float(cif.falls_as_failures[K]),
+        "censored_early": cif.n_censored_early,
+        "verdict_rate": "unsafe_cif"}
 
     # Reduced order under the very same pushes, and under fresh ones.
     same = np.array([np.asarray(r["push_image"], dtype=float).reshape(-1, 4)[:K] for r in ok])
@@ -356,6 +363,7 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     out["reduced_unsafe"] = int(red.failures[K])
     curves = {"k": np.arange(K + 1), "full_failure": failures_k / n, "full_low": lo, "full_high": hi,
               "falls": falls_k / n, "reduced_same": red.failure_rate(),
+              "unsafe_cif": cif.unsafe, "fall_cif": cif.fall,
               "bound_plugin": b_est, "bound_plugin_point": b_point, "bound_analytic": b_an,
               "reduced_h": red.h, "reduced_paths": red.paths}
     if reduced_trials > 0:

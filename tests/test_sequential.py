@@ -1,4 +1,4 @@
-"""Beta-binomial confidence sequence: time-uniform coverage by simulation, root accuracy, verdicts."""
+"""Beta-binomial confidence sequence: time-uniform coverage by simulation, roots, verdicts."""
 
 import numpy as np
 import pytest

@@ -14,7 +14,7 @@ from testbed.verdict import (POWER, RATIO, VACUOUS, classify_bound, judge, power
 
 
 def brute_power(bound, n, level=0.95, ratio=RATIO):
-    """Power by the definition: every failure count 0..n through clopper_pearson, exact binomial pmf."""
+    """Power by the definition: each failure count 0..n through clopper_pearson, exact pmf."""
     k = np.arange(n + 1)
     reject = clopper_pearson(k, n, level)[0] > bound
     return float(stats.binom.pmf(k[reject], n, min(1.0, ratio * bound)).sum())
@@ -64,7 +64,7 @@ def test_power_matches_exact_sum(bound, level):
 
 @pytest.mark.parametrize("bound,n", [(0.05, 150), (0.1, 60), (0.01, 1500), (0.3, 12)])
 def test_power_against_monte_carlo(bound, n):
-    """Simulate the test: Binomial(n, 2 bound) counts, reject when the CP lower limit exceeds bound."""
+    """Simulate the test: Binomial(n, 2 bound) counts, reject when the CP lower limit > bound."""
     draws = 20_000
     rng = np.random.default_rng(12345)
     counts = rng.binomial(n, min(1.0, RATIO * bound), size=draws)
@@ -125,6 +125,15 @@ def test_trials_to_test_none_cases():
     assert trials_to_test(0.7) is None
     assert trials_to_test(1e-5, n_max=10_000) is None
     assert trials_to_test(0.05, n_max=213) == 213 and trials_to_test(0.05, n_max=212) is None
+    assert [trials_to_test(0.05, n_max=m) for m in (50, 214, 300, 10**12)] == [None] + [213] * 3
+    assert trials_to_test(1e-12) is None  # n_max q = 2e-3: power <= n q < 0.8 for all n <= n_max
+
+
+def test_trials_to_test_tiny_bounds_with_large_n_max():
+    for bound, n_max in ((1e-8, 10**12), (1e-10, 10**15)):
+        n = trials_to_test(bound, n_max=n_max)
+        assert power(bound, n) >= POWER > power(bound, n - 1)
+        assert trials_to_test(bound, n_max=n - 1) is None
 
 
 def test_tightness_brackets_ratio():
@@ -135,7 +144,8 @@ def test_tightness_brackets_ratio():
         assert low == pytest.approx(bound / ci_high) and high == pytest.approx(bound / ci_low)
         assert low <= ratio <= high
     ratio, low, high = tightness(0.05, 0, 500)
-    assert ratio == math.inf and high == math.inf and low == pytest.approx(0.05 / 0.0073506, rel=1e-4)
+    assert ratio == math.inf and high == math.inf
+    assert low == pytest.approx(0.05 / 0.0073506, rel=1e-4)
     ratio, low, high = tightness(0.0, 0, 10)
     assert math.isnan(ratio) and math.isnan(high) and low == 0.0
 
