@@ -8,7 +8,11 @@ unset (an existing ``MUJOCO_GL`` is kept). A command-line entry point must there
     from testbed import render
     render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.scene, ...)
 
-first; ``probe=True`` tries EGL in a subprocess and falls back to OSMesa (with a notice) when EGL does not
+first (importing it is enough for processes that only simulate; testbed.runner does). ``MUJOCO_GL`` set to a
+value that MuJoCo or dm_control does not know (``MUJOCO_GL=bogus``) would make ``import mujoco`` itself
+fail, and with it every trial, although trials need no GL: such a value is replaced by ``disable`` (physics
+only) and only rendering fails, with a message that names the value and the valid ones. ``probe=True``
+tries EGL in a subprocess and falls back to OSMesa (with a notice) when EGL does not
 work. ``gl_backend_available()`` checks the backend in this process and prints ``GL_RENDERER`` once per
 run; ``require_gl()`` raises ``RenderError`` (a one-line message) when no backend works, which a CLI can
 turn into a warning and carry on without video. testbed.render re-exports all of these.
@@ -25,6 +29,9 @@ FALLBACK_BACKEND = "osmesa"
 _PYOPENGL_PLATFORM = {"egl": "egl", "osmesa": "osmesa"}  # glfw/glx: leave PyOpenGL's default
 _PROBE_TIMEOUT = 60.0  # s, for the subprocess probe of a backend
 _GL_PRESET = "MUJOCO_GL" in os.environ  # chosen by the user (or a test conftest) before this import
+VALID_BACKENDS = ("egl", "osmesa", "glfw")  # known to both MuJoCo and dm_control (which the scene imports)
+_DISABLED = ("disable", "disabled", "off", "false", "0")  # physics only, for both
+_invalid_gl: str | None = None  # an unknown MUJOCO_GL given by the user, replaced by "disable"
 
 _PROBE_CODE = """
 import mujoco
@@ -55,13 +62,19 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
         The backend now in ``MUJOCO_GL``. Once MuJoCo is imported, changing it has no effect in this
         process (a notice is printed when asked to).
     """
+    global _invalid_gl
     chosen_by_user = backend is not None or _GL_PRESET
     if backend is not None:
         if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") != backend:
             print(f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
                   "processes", file=sys.stderr)
         os.environ["MUJOCO_GL"] = backend
-    backend = os.environ.setdefault("MUJOCO_GL", DEFAULT_BACKEND).lower()
+    backend = os.environ.setdefault("MUJOCO_GL", DEFAULT_BACKEND).strip().lower()
+    if backend not in VALID_BACKENDS + _DISABLED and "mujoco" not in sys.modules:
+        _invalid_gl = os.environ["MUJOCO_GL"]
+        backend = os.environ["MUJOCO_GL"] = "disable"  # else `import mujoco` raises, and every trial with it
+    elif backend in VALID_BACKENDS:
+        os.environ["MUJOCO_GL"] = backend  # dm_control compares the value as given ("EGL" fails there)
     if backend in _PYOPENGL_PLATFORM:
         os.environ.setdefault("PYOPENGL_PLATFORM", _PYOPENGL_PLATFORM[backend])
     if probe and not chosen_by_user and "mujoco" not in sys.modules:
@@ -129,6 +142,13 @@ def gl_backend_available() -> tuple[bool, str, str]:
     if "mujoco" not in sys.modules:
         configure_gl(probe=True)
     backend = os.environ.get("MUJOCO_GL", "")
+    if _invalid_gl is not None or backend in _DISABLED:
+        given = _invalid_gl if _invalid_gl is not None else backend
+        reason = (f"MUJOCO_GL={given!r} is {'not a known backend' if _invalid_gl is not None else 'set to disable GL'}"
+                  f" (valid: {', '.join(VALID_BACKENDS)}); trials ran without GL")
+        _backend_status = (False, given, reason)
+        print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
+        return _backend_status
     try:
         import mujoco
         from OpenGL import GL

@@ -17,7 +17,14 @@ Files, written only by the parent process:
   or ``{"trial": i, "error": "<Type>: <message>"}`` when the trial raised. Each line is flushed and
   fsync'd as soon as the trial finishes. When an index appears twice, the last line wins.
 * ``metadata_path(out_path)`` (``trials.run.json`` next to ``trials.jsonl``): seed, n_trials, config and
-  the trial function's name. A resume with a different seed or config is refused.
+  the trial function's name, written atomically. A resume with a different seed or config, or with fewer
+  trials than the stored run, is refused.
+* ``lock_path(out_path)`` (``trials.lock``): held for the whole run; a second run into the same files is
+  refused at once, and a killed run's lock never blocks its resume (testbed.run_folder).
+
+Faults: Ctrl-C or SIGTERM raise `RunInterrupted`; a full disk, a killed worker process or a lost Ray task
+raise `RunStopped` (a RuntimeError). Both say how many trials are saved; every finished trial is on disk
+and a resume continues from there, reproducing the uninterrupted run's records.
 
 Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the same
 trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see testbed.ray_backend.
@@ -36,7 +43,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -44,7 +51,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-_FORMAT = 1  # version of the metadata sidecar
+from testbed import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
+from testbed import run_folder
+from testbed.atomic import append_line, is_storage_error
+from testbed.run_folder import RunLocked, lock_path, metadata_path, read_trials  # noqa: F401  (re-exported)
+from testbed.validation import RunStopped
+
 BACKENDS = ("local", "ray")
 _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
@@ -58,14 +70,21 @@ class RunInterrupted(KeyboardInterrupt):
         self.total = total
 
 
+class Children:
+    """The run's SeedSequence children, made on demand: ``Children(seed)[i] == SeedSequence(seed).spawn(n)[i]``.
+
+    (``spawn`` gives child i ``spawn_key=(i,)``; building them lazily keeps a large run's memory flat.)
+    """
+
+    def __init__(self, seed: int):
+        self.seed = seed
+
+    def __getitem__(self, i: int) -> np.random.SeedSequence:
+        return np.random.SeedSequence(self.seed, spawn_key=(int(i),))
+
+
 class ClusterError(RuntimeError):
     """A Ray task failed for a reason other than its trial raising (worker or node lost, object lost)."""
-
-
-def metadata_path(out_path) -> Path:
-    """The metadata sidecar of a trials file: ``trials.jsonl`` -> ``trials.run.json``."""
-    out_path = Path(out_path)
-    return out_path.with_name(out_path.stem + ".run.json")
 
 
 def json_default(obj):
@@ -94,76 +113,6 @@ def _encode(index: int, result) -> bytes:
     except (TypeError, ValueError) as exc:
         line = json.dumps({"trial": index, "error": _error_text(exc)})
     return (line + "\n").encode()
-
-
-def read_trials(out_path, repair: bool = False) -> dict[int, dict]:
-    """Records of a trials file by trial index (the last line for an index wins).
-
-    A truncated last line (a crash mid-write) is ignored; with ``repair=True`` it is also cut from the file
-    so that later appends start on a fresh line. Any other unreadable line is an error.
-
-    Args:
-      out_path: the trials file; a missing file reads as empty.
-      repair: truncate the file after its last complete line.
-
-    Returns:
-      ``{trial index: record}``.
-    """
-    out_path = Path(out_path)
-    if not out_path.exists():
-        return {}
-    data = out_path.read_bytes()
-    lines = data.split(b"\n")
-    tail = lines.pop()  # b"" when the file ends with a newline
-    records: dict[int, dict] = {}
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-            index = record["trial"]
-        except (ValueError, TypeError, KeyError) as exc:
-            raise ValueError(f"{out_path}:{number}: unreadable trial record ({_error_text(exc)})") from None
-        if not isinstance(index, int) or index < 0:
-            raise ValueError(f"{out_path}:{number}: bad trial index {index!r}")
-        records[index] = record
-    if tail and repair:
-        with open(out_path, "r+b") as f:
-            f.truncate(len(data) - len(tail))
-            f.flush()
-            os.fsync(f.fileno())
-    return records
-
-
-def _write_metadata(path: Path, meta: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
-def _prepare_files(out_path: Path, meta: dict, resume: bool, overwrite: bool) -> dict[int, dict]:
-    """Check the output against the requested mode, write the metadata, return the finished records."""
-    meta_path = metadata_path(out_path)
-    has_trials = out_path.exists() and out_path.stat().st_size > 0
-    if resume and has_trials:
-        if not meta_path.exists():
-            raise ValueError(f"cannot resume: {out_path} has trials but no metadata file {meta_path}")
-        stored = json.loads(meta_path.read_text())
-        for key in ("seed", "config"):
-            if stored.get(key) != meta[key]:
-                raise ValueError(
-                    f"cannot resume: {key} differs from the stored run ({meta_path}): "
-                    f"stored {json.dumps(stored.get(key))}, requested {json.dumps(meta[key])}"
-                )
-        done = read_trials(out_path, repair=True)
-    elif has_trials and not resume and not overwrite:
-        raise ValueError(f"{out_path} already holds trials; pass resume=True to continue or overwrite=True")
-    else:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_bytes(b"")
-        done = {}
-    _write_metadata(meta_path, meta)
-    return done
 
 
 def _init_worker() -> None:
@@ -222,6 +171,7 @@ def run_trials(
     backend: str = "local",
     address: str | None = None,
     warmup: Callable[[], object] | None = None,
+    required: Iterable[str] = (),
 ) -> list[dict]:
     """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
 
@@ -250,16 +200,19 @@ def run_trials(
         Not called when trials run in this process (``workers=1``, or one trial left), where the first
         trial pays that cost as any serial loop does. If it raises, the trial it preceded gets the error
         record (and the worker's next trial tries again).
+      required: fields every finished (non-error) record on disk must have; a stored record without them
+        is refused with its file and line (a file damaged by hand or by another program).
 
     Returns:
       Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
 
     Raises:
       RunInterrupted: on Ctrl-C (a KeyboardInterrupt); finished trials are saved.
-      RuntimeError: a worker process died (e.g. a segfault) or a Ray task was lost; finished trials are
-        saved.
-      ValueError: bad arguments, existing output without resume/overwrite, a resume mismatch, or
-        ``backend="ray"`` without Ray installed.
+      RunStopped: (a RuntimeError) a worker process died (a segfault, the OOM killer), a Ray task was
+        lost, or the disk is full; finished trials are saved.
+      RunLocked: (a ValueError) another process is writing this run.
+      ValueError: bad arguments, existing output without resume/overwrite, a resume mismatch, a damaged
+        trials or metadata file, or ``backend="ray"`` without Ray installed.
     """
     if isinstance(n_trials, bool) or not isinstance(n_trials, (int, np.integer)) or n_trials < 1:
         raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
@@ -276,7 +229,7 @@ def run_trials(
     n_trials, seed = int(n_trials), int(seed)
     out_path = Path(out_path)
     meta = {
-        "format": _FORMAT,
+        "format": run_folder.FORMAT,
         "seed": seed,
         "n_trials": n_trials,
         "config": json.loads(json.dumps(config if config is not None else {}, default=json_default)),
@@ -292,9 +245,27 @@ def run_trials(
     if backend == "ray" or workers > 1:  # sent to other processes: checked before any file is touched
         _check_picklable(trial_fn)
         _check_picklable(warmup, "warmup")
-    records = _prepare_files(out_path, meta, resume, overwrite)
+    lock = run_folder.acquire(out_path)
+    try:
+        return _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk,
+                           overwrite, meta, retry_errors, backend, address, warmup, tuple(required))
+    finally:
+        lock.release()
+
+
+def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk, overwrite, meta,
+                retry_errors, backend, address, warmup, required) -> list[dict]:
+    if backend == "ray":
+        from testbed import ray_backend
+    try:
+        records = run_folder.prepare(out_path, meta, resume, overwrite, required)
+    except OSError as exc:
+        if not is_storage_error(exc):
+            raise
+        raise RunStopped(f"cannot write {exc.filename or out_path}: {exc.strerror}; no trial ran; "
+                         f"free space in '{out_path.parent}' and rerun") from None
     warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
-    children = np.random.SeedSequence(seed).spawn(n_trials)
+    children = Children(seed)
     todo = [
         i for i in range(n_trials) if i not in records or (retry_errors and "error" in records[i])
     ]
@@ -308,9 +279,7 @@ def run_trials(
         with open(out_path, "ab") as out:
 
             def save(index: int, line: bytes) -> None:
-                out.write(line)
-                out.flush()
-                os.fsync(out.fileno())
+                append_line(out, line)
                 records[index] = json.loads(line)
                 bar.update(1)
 
@@ -330,11 +299,18 @@ def run_trials(
     except KeyboardInterrupt:
         raise RunInterrupted(saved(), n_trials) from None
     except BrokenProcessPool as exc:
-        raise RuntimeError(
-            f"a worker process died ({exc}); {saved()} of {n_trials} trials saved; rerun with --resume"
+        raise RunStopped(
+            f"a worker process died ({' '.join(str(exc).split())}; killed by the out-of-memory killer?); "
+            f"{saved()} of {n_trials} trials saved in '{out_path.parent}'; rerun with --resume"
         ) from None
     except ClusterError as exc:
-        raise RuntimeError(f"{exc}; {saved()} of {n_trials} trials saved; rerun with --resume") from None
+        raise RunStopped(f"{exc}; {saved()} of {n_trials} trials saved in '{out_path.parent}'; "
+                         "rerun with --resume") from None
+    except OSError as exc:
+        if not is_storage_error(exc):
+            raise
+        raise RunStopped(f"cannot write {exc.filename or out_path}: {exc.strerror}; {saved()} of {n_trials} "
+                         f"trials saved in '{out_path.parent}'; free space there and rerun with --resume") from None
     finally:
         bar.close()
     return [records[i] for i in range(n_trials)]

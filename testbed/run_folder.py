@@ -1,0 +1,169 @@
+"""The files of a run on disk: the trials file, its metadata sidecar, and the lock that keeps runs apart.
+
+* ``trials.jsonl``: one JSON object per finished trial (see testbed.runner); appended to, never rewritten.
+* ``trials.run.json`` (:func:`metadata_path`): seed, n_trials, config and the trial function's name,
+  written atomically (testbed.atomic).
+* ``trials.lock`` (:func:`lock_path`): held (``fcntl.flock`` through the ``filelock`` package) by the run
+  that writes the folder, from before it reads anything until its last trial is saved. A second run into
+  the same folder is refused at once (:class:`RunLocked`). The kernel drops the lock when its process
+  dies, so a lock left by a killed run (kill -9, the OOM killer, a lost node) never blocks the resume.
+
+Every refusal names the file (and the line) and says how to repair it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+import filelock
+
+from testbed.atomic import write_text_atomic
+
+FORMAT = 1  # version of the metadata sidecar
+_REPAIR = "delete that line (its trial is rerun by --resume) or restore the file"
+
+
+class RunLocked(ValueError):
+    """Another process is writing the run in this folder."""
+
+
+def metadata_path(out_path) -> Path:
+    """The metadata sidecar of a trials file: ``trials.jsonl`` -> ``trials.run.json``."""
+    out_path = Path(out_path)
+    return out_path.with_name(out_path.stem + ".run.json")
+
+
+def lock_path(out_path) -> Path:
+    """The lock file of a trials file: ``trials.jsonl`` -> ``trials.lock``."""
+    out_path = Path(out_path)
+    return out_path.with_name(out_path.stem + ".lock")
+
+
+def acquire(out_path) -> filelock.BaseFileLock:
+    """Take the run's lock, or raise :class:`RunLocked` at once if another process holds it."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    lock = filelock.FileLock(lock_path(out_path))
+    try:
+        lock.acquire(timeout=0)
+    except filelock.Timeout:
+        raise RunLocked(
+            f"'{out_path.parent}' is in use by another run (it holds {lock_path(out_path).name}); wait for that "
+            "run to finish, or choose another --out"
+        ) from None
+    return lock
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) -> dict[int, dict]:
+    """Records of a trials file by trial index (the last line for an index wins).
+
+    A truncated last line (a crash mid-write) is ignored; with ``repair=True`` it is also cut from the file
+    so that later appends start on a fresh line. Any other unreadable line is an error, as is a record
+    (other than an error record) that lacks one of the ``required`` fields.
+
+    Args:
+      out_path: the trials file; a missing file reads as empty.
+      repair: truncate the file after its last complete line.
+      required: fields every finished (non-error) record must have.
+
+    Returns:
+      ``{trial index: record}``.
+
+    Raises:
+      ValueError: ``FILE:LINE: ...`` with what is wrong and how to repair it.
+    """
+    out_path = Path(out_path)
+    if not out_path.exists():
+        return {}
+    data = out_path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline
+    required = tuple(required)
+    records: dict[int, dict] = {}
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            index = record["trial"]
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(
+                f"{out_path}:{number}: unreadable trial record ({_error_text(exc)}); {_REPAIR}") from None
+        if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+            raise ValueError(f"{out_path}:{number}: bad trial index {index!r}; {_REPAIR}")
+        missing = [k for k in required if k not in record] if "error" not in record else []
+        if missing:
+            raise ValueError(f"{out_path}:{number}: the record of trial {index} lacks the field"
+                             f"{'s' if len(missing) > 1 else ''} {', '.join(missing)}; {_REPAIR}")
+        records[index] = record
+    if tail and repair:
+        with open(out_path, "r+b") as f:
+            f.truncate(len(data) - len(tail))
+            f.flush()
+            os.fsync(f.fileno())
+    return records
+
+
+def read_metadata(meta_path) -> dict:
+    """The metadata sidecar as a dict, or ValueError naming the file and what to do."""
+    meta_path = Path(meta_path)
+    fix = "restore it, or start afresh with --overwrite (deletes the run's trials)"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"no metadata file {meta_path}") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{meta_path} is unreadable ({_error_text(exc)}); {fix}") from None
+    missing = [k for k in ("seed", "n_trials", "config") if not isinstance(meta, dict) or k not in meta]
+    if missing:
+        raise ValueError(f"{meta_path} is incomplete (no {', '.join(missing)}); {fix}")
+    if (isinstance(meta["n_trials"], bool) or not isinstance(meta["n_trials"], int) or meta["n_trials"] < 1
+            or isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int) or meta["seed"] < 0
+            or not isinstance(meta["config"], dict)):
+        raise ValueError(f"{meta_path} is damaged (seed, n_trials or config of the wrong type); {fix}")
+    return meta
+
+
+def prepare(out_path: Path, meta: dict, resume: bool, overwrite: bool, required=()) -> dict[int, dict]:
+    """Check the output against the requested mode, write the metadata, return the finished records.
+
+    Call with the run's lock held.
+    """
+    meta_path = metadata_path(out_path)
+    has_trials = out_path.exists() and out_path.stat().st_size > 0
+    if resume and has_trials:
+        if not meta_path.exists():
+            raise ValueError(f"cannot resume: {out_path} has trials but no metadata file {meta_path}")
+        try:
+            stored = read_metadata(meta_path)
+        except ValueError as exc:
+            raise ValueError(f"cannot resume: {exc}") from None
+        for key in ("seed", "config"):
+            if stored.get(key) != meta[key]:
+                raise ValueError(
+                    f"cannot resume: {key} differs from the stored run ({meta_path}): "
+                    f"stored {json.dumps(stored.get(key))}, requested {json.dumps(meta[key])}"
+                )
+        if meta["n_trials"] < stored["n_trials"]:
+            raise ValueError(
+                f"cannot resume with {meta['n_trials']} trials: the run in {meta_path} has {stored['n_trials']}, "
+                f"and a resume keeps every stored trial (give --trials {stored['n_trials']} or more)"
+            )
+        done = read_trials(out_path, repair=True, required=required)
+    elif has_trials and not resume and not overwrite:
+        raise ValueError(f"{out_path} already holds trials; continue them with --resume, or start afresh "
+                         "with --overwrite (deletes them)")
+    else:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(out_path, "wb") as f:  # empty, durable, before the metadata says a run is here
+            os.fsync(f.fileno())
+        done = {}
+    write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return done
