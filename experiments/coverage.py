@@ -117,8 +117,9 @@ def replicate(proc: HlipProcess, seed_seq: np.random.SeedSequence, trials: int, 
     """One replication: trials, audit, the three bounds (and the certificate's parts)."""
     s_trials, s_states, s_pushes, s_boot = seed_seq.spawn(4)
     traj = proc.run(trials, np.random.default_rng(s_trials))
-    audit = proc.audit(traj, draws, pushes, np.random.default_rng(s_states), np.random.default_rng(s_pushes))
     pred = proc.predictions(traj)
+    audit = proc.audit(traj, draws, pushes, np.random.default_rng(s_states), np.random.default_rng(s_pushes),
+                       pred)
     cert = certify_run(proc, traj, audit, pred, level)
     plug, est = plugin_bound(proc, traj, pred, level, seed=int(s_boot.generate_state(1)[0]))
     return {"unsafe": int(traj.unsafe.sum()), "trials": trials, "audited_states": int(audit.trial.size),

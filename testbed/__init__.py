@@ -1,1 +1,6 @@
-"""testbed package."""
+"""testbed package: the full-body biped validation of the Freedman bound.
+
+``classify_bound(bound, failures, trials, level=0.95)`` (testbed.verdict) is importable from here.
+"""
+
+from testbed.verdict import classify_bound  # noqa: F401

@@ -216,11 +216,12 @@ class HlipProcess:
         return failed
 
     def audit(self, traj: Trajectories, draws: int, pushes: int, rng_states: np.random.Generator,
-              rng_pushes: np.random.Generator):
+              rng_pushes: np.random.Generator, pred: np.ndarray | None = None):
         """`testbed.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh disturbances.
 
         The states are drawn uniformly without replacement from ``k = 1..K-1`` by ``rng_states`` (not the
-        trials' stream); those at or after a trial's stop (first unsafe step) are left out.
+        trials' stream); those at or after a trial's stop (first unsafe step) are left out. ``pred``: the
+        trials' `predictions` if already computed (the audited states' ``h_hat`` are taken from it).
         """
         from testbed.certify import AuditData
 
@@ -241,7 +242,7 @@ class HlipProcess:
         samples = self.h(self.step(xr, d)).reshape(m, pushes)
         fields = {"trial": trial, "h_now": traj.h[trial, ks], "samples": samples, "draws": draws}
         if "h_hat" in AuditData.__dataclass_fields__:  # the model's predicted mean at each audited state
-            fields["h_hat"] = self.h_hat(x) if m else np.zeros(0)
+            fields["h_hat"] = pred[trial, ks] if pred is not None else self.h_hat(x) if m else np.zeros(0)
         return AuditData(**fields)
 
     def predictions(self, traj: Trajectories) -> np.ndarray:
