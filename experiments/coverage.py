@@ -47,18 +47,23 @@ from testbed.validation import UsageError, _integer, check_out_dir, check_trials
 LEVEL = 0.95  # joint level of the certificate, level of every interval
 SEED = 20261216  # root of every SeedSequence of the study
 
-# (process, cell, spec). The cells and the variants' sizes were chosen by a scan (see report.md, "cells"):
-# A: alpha = 0.999, dmax = 1.2 m/s, the exact process's truth ~0.007 with non-vacuous analytic and plug-in
-# bounds (~0.85); B: alpha = 0.999, dmax = 0.3 m/s, the exact truth ~0 but a small plug-in bound (~0.05),
-# where the variants raise the truth into the informative range.
+# (process, cell, spec), chosen by the scan of `scan_cells` (scan.csv; see report.md, "Cells"):
+# A: alpha = 0.999, dmax = 1.2 m/s: the exact truth is moderate (~0.007) and the analytic and plug-in bounds
+#    are below 1 (~0.85); the variants raise the truth to ~0.02-0.06.
+# B: alpha = 0.999, dmax = 0.05 m/s: the exact truth is ~0, the certified bound is not vacuous (~0.2) and the
+#    plug-in bound is ~0; the variants raise the truth to ~0.001-0.05 there.
 STUDIES = (
     ("exact", "A", ProcessSpec("exact", 0.999, 1.2)),
-    ("exact", "B", ProcessSpec("exact", 0.999, 0.3)),
-    ("biased", "A", ProcessSpec("biased", 0.999, 1.2, bias=0.05, bias_below=0.3)),
-    ("biased", "B", ProcessSpec("biased", 0.999, 0.3, bias=0.03, bias_below=0.5)),
-    ("heavy", "A", ProcessSpec("heavy", 0.999, 1.2, heavy_prob=0.01, heavy_scale=4.0)),
-    ("heavy", "B", ProcessSpec("heavy", 0.999, 0.3, heavy_prob=1e-4, heavy_scale=40.0)),
+    ("exact", "B", ProcessSpec("exact", 0.999, 0.05)),
+    ("biased", "A", ProcessSpec("biased", 0.999, 1.2, bias=0.1, bias_below=0.5)),
+    ("biased", "B", ProcessSpec("biased", 0.999, 0.05, bias=0.03, bias_below=0.8)),
+    ("heavy", "A", ProcessSpec("heavy", 0.999, 1.2, heavy_prob=0.02, heavy_scale=8.0)),
+    ("heavy", "B", ProcessSpec("heavy", 0.999, 0.05, heavy_prob=3e-4, heavy_scale=200.0)),
+    ("heavy", "B+", ProcessSpec("heavy", 0.999, 0.05, heavy_prob=1.5e-3, heavy_scale=200.0)),
 )
+SCAN_ALPHAS = (0.9, 0.95, 0.99, 0.999)
+SCAN_DMAXS = (0.05, 0.3, 0.5, 1.2, 2.0)
+SCAN_TRIALS = 20_000
 QUICK = {"reps": 20, "trials": 100, "audit_states": 74, "audit_pushes": 16, "truth_trials": 200_000}
 
 
@@ -112,6 +117,20 @@ def _parts(cert) -> dict:
             "reason": str(d["reason"])}
 
 
+def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> dict:
+    """How the certificate's deficit budget is spent at its chosen b*: the median over trials of the discounted
+    deficit sum ``sum_k alpha^(K-1-k) max(0, b* - gap_k)``, against ``alpha^K h_0``, and the share of steps
+    whose model margin ``gap_k`` is below b* (NaN where the certificate has no b*)."""
+    if not np.isfinite(b):
+        return {"deficit_median": math.nan, "floor": math.nan, "share_gap_below_b": math.nan}
+    alpha, K = proc.spec.alpha, proc.K
+    gaps = proc.gaps(traj, pred)
+    sums = np.array([np.maximum(0.0, b - g) @ alpha ** (K - 1 - np.arange(g.size, dtype=float)) for g in gaps])
+    allg = np.concatenate(gaps) if gaps else np.zeros(0)
+    return {"deficit_median": float(np.median(sums)), "floor": float(alpha**K * proc.h0),
+            "share_gap_below_b": float(np.mean(allg < b)) if allg.size else math.nan}
+
+
 def replicate(proc: HlipProcess, seed_seq: np.random.SeedSequence, trials: int, draws: int, pushes: int,
               level: float = LEVEL) -> dict:
     """One replication: trials, audit, the three bounds (and the certificate's parts)."""
@@ -122,8 +141,11 @@ def replicate(proc: HlipProcess, seed_seq: np.random.SeedSequence, trials: int, 
                        pred)
     cert = certify_run(proc, traj, audit, pred, level)
     plug, est = plugin_bound(proc, traj, pred, level, seed=int(s_boot.generate_state(1)[0]))
+    parts = _parts(cert)
     return {"unsafe": int(traj.unsafe.sum()), "trials": trials, "audited_states": int(audit.trial.size),
-            **_parts(cert), "plugin": plug, "plugin_c": est.c_upper, "plugin_delta": est.delta_upper,
+            **parts, **deficit_diagnostics(proc, traj, pred, parts["cert_c"] if "deficit" in cert.to_dict()
+                                           else math.nan),
+            "plugin": plug, "plugin_c": est.c_upper, "plugin_delta": est.delta_upper,
             "plugin_sigma": est.sigma_upper, "analytic": analytic_bound(proc)}
 
 
@@ -183,8 +205,8 @@ def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth
                         f"vacuous_{name}": float(np.mean(b >= 1.0))})
         # Coverage of the truth's CI upper limit too: a bound below it is not clearly below the truth.
         summary[f"cov_{name}_vs_truth_high"] = float(np.mean(b >= hi))
-    for name in ("freedman", "jump_mass", "state_mass", "cert_c", "cert_delta", "cert_sigma", "cert_deficit",
-                 "plugin_c", "plugin_delta", "plugin_sigma"):
+    for name in ("freedman", "jump_mass", "state_mass", "deficit_median", "floor", "share_gap_below_b", "cert_c",
+                 "cert_delta", "cert_sigma", "cert_deficit", "plugin_c", "plugin_delta", "plugin_sigma"):
         summary[f"mean_{name}"] = float(np.mean([r[name] for r in rows]))
     summary["mean_empirical"] = float(np.mean([r["unsafe"] / r["trials"] for r in rows]))
     summary["mean_audited_states"] = float(np.mean([r["audited_states"] for r in rows]))
@@ -197,6 +219,55 @@ def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth
               f"{summary['cov_analytic']:.3f}; {t1 - t0:.0f} s truth, {t2 - t1:.0f} s reps", file=log,
               flush=True)
     return summary, rows
+
+
+def scan_cells(trials: int, rep_trials: int, draws: int, pushes: int, level: float = LEVEL) -> list[dict]:
+    """The scan the cells were chosen by: per (alpha, dmax) of the exact process, the truth from ``trials``
+    trials and one replication's certified and plug-in bounds, with the analytic bound."""
+    rows = []
+    for i, alpha in enumerate(SCAN_ALPHAS):
+        for j, dmax in enumerate(SCAN_DMAXS):
+            proc = HlipProcess(ProcessSpec("exact", alpha, dmax))
+            ss = np.random.SeedSequence(SEED, spawn_key=(10_000, i, j))
+            s_truth, s_rep = ss.spawn(2)
+            f, n, lo, hi = true_probability(proc, trials, s_truth, level)
+            r = replicate(proc, s_rep, rep_trials, draws, pushes, level)
+            rows.append({"alpha": alpha, "dmax": dmax, "truth": f / n, "truth_low": lo, "truth_high": hi,
+                         "truth_trials": n, "analytic": r["analytic"], "plugin": r["plugin"],
+                         "certified": r["certified"]})
+    return rows
+
+
+def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
+    """The "Cells" section of report.md, from the scan's numbers."""
+    lines = ["Scan of the exact process (scan.csv: truth from "
+             f"{scan[0]['truth_trials']} trials per cell; certified and plug-in bounds from one replication):", "",
+             "| alpha | dmax | truth | analytic | plug-in | certified |", "|---|---|---|---|---|---|"]
+    for r in scan:
+        lines.append(f"| {r['alpha']:g} | {r['dmax']:g} | {r['truth']:.4g} | {r['analytic']:.3g} | "
+                     f"{r['plugin']:.3g} | {r['certified']:.3g} |")
+    moderate = [r for r in scan if 0.005 <= r["truth"] <= 0.3]
+    informative = [r for r in moderate if r["analytic"] < 0.95]
+    lines += [""]
+    if moderate:
+        lines.append(
+            f"{len(moderate)} of {len(scan)} scanned cells have a moderate truth (0.005-0.3); in "
+            f"{len(moderate) - len(informative)} of them even the analytic bound is >= 0.95 (lowest analytic "
+            f"bound among them {min(r['analytic'] for r in moderate):.3g}), and the certified bound is "
+            f"{'1 in all' if all(r['certified'] >= 1 for r in moderate) else 'below 1 in some'} of them. "
+            f"The analytic bound is below 0.5 only where the truth is "
+            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=float('nan')):.2g} or less. So no "
+            "cell is both moderate in truth and tight in any bound; the study uses two kinds of cell:")
+    lines += ["",
+              "* A (moderate truth, the bounds below 1 but far above it): alpha 0.999 and a large dmax;",
+              "* B (tiny noise: the exact truth ~0, the certified bound not vacuous, the plug-in bound ~0): "
+              "there a variant that raises the truth shows whether a bound notices.",
+              "",
+              "The variants' sizes (bias b metres toward the centre where h < a threshold; a push's image "
+              "scaled by a factor with a small probability) were set per cell so that the truth rises above "
+              "the exact process's and stays estimable by the truth run: "
+              + "; ".join(f"{s['process']} {s['cell']}: {s['variant']}" for s in summaries) + "."]
+    return lines
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -226,7 +297,7 @@ def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     kinds = list(dict.fromkeys(s["process"] for s in summaries))
-    fig, axes = plt.subplots(1, len(kinds), figsize=(4.6 * len(kinds), 4.4), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5.2 * len(kinds), 4.8), squeeze=False, sharey=True)
     names = (("certified", "C3", "certified"), ("plugin", "C0", "plug-in"), ("analytic", "C2", "analytic"))
     rng = np.random.default_rng(0)  # jitter only
     for ax, kind in zip(axes[0], kinds):
@@ -245,14 +316,16 @@ def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
             ax.plot(xs, [max(s["truth"], 1e-6)] * 2, color="k", lw=1.2,
                     label="truth (CI)" if ci == 0 else None)
         ax.set_xticks([ci * 4 + 1 for ci in range(len(mine))],
-                      [f"cell {s['cell']}\n{s['variant']}" for s in mine], fontsize=7)
+                      [f"cell {s['cell']}\n" + s["variant"].replace(", ", "\n", 1).replace(", ", "\n", 1)
+                       for s in mine], fontsize=6.5)
         ax.set_yscale("log")
         ax.set_ylim(1e-6, 3.0)
         ax.set_title(f"{kind}: bound per replication vs truth", fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     axes[0, 0].set_ylabel("P(unsafe by K) (bounds floored at 1e-6)")
     axes[0, 0].legend(fontsize=7, loc="lower left", markerscale=2)
-    fig.text(0.5, 0.005, "numbers above the strips: coverage (fraction of replications with bound >= truth)",
+    fig.text(0.5, 0.005, "dots: one replication each (bounds below 1e-6 drawn at 1e-6); bars: medians; numbers: "
+             "coverage (fraction of replications with bound >= truth); black line and band: truth and its CI",
              ha="center", fontsize=7)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     tmp = path.with_name(f".{path.name}.tmp.png")
@@ -265,7 +338,7 @@ def _fmt_cov(s, name):
     return f"{s[f'cov_{name}']:.3f} [{s[f'cov_{name}_low']:.3f}, {s[f'cov_{name}_high']:.3f}]"
 
 
-def report(summaries: list[dict], meta: dict) -> str:
+def report(summaries: list[dict], meta: dict, scan: list[dict] | None = None) -> str:
     """report.md: the table, then findings generated from the numbers."""
     level = meta["level"]
     lines = ["# Coverage of the certified, plug-in and analytic bounds", "",
@@ -292,21 +365,9 @@ def report(summaries: list[dict], meta: dict) -> str:
                      f"{s['vacuous_plugin']:.2f} |")
     lines += ["", "## Findings", ""]
     lines += [f"- {t}" for t in findings(summaries, level)]
-    lines += ["", "## Cells", "", CELLS_NOTE, ""]
+    if scan:
+        lines += ["", "## Cells", ""] + cells_note(scan, summaries)
     return "\n".join(lines) + "\n"
-
-
-CELLS_NOTE = (
-    "A scan of the exact process (20,000 trials per cell, alpha in {0.9, 0.95, 0.99, 0.999}, dmax 0.2-2 m/s) "
-    "found no cell where the truth is moderate and any Freedman bound is far from 1: at alpha 0.9-0.95 the "
-    "truth is 0.03-0.37 but even the analytic bound is >= 0.997 (alpha^K h_0 is 0.02 m or less, below one "
-    "push's delta); at alpha 0.99-0.999 the truth reaches 0.005 only from dmax ~1.2 m/s, where the bounds are "
-    "~0.85. Cell A (alpha 0.999, dmax 1.2) is that cell: the truth is moderate and the analytic and plug-in "
-    "bounds are below 1. Cell B (alpha 0.999, dmax 0.3) has an exact truth of ~0 but a plug-in bound of ~0.05, "
-    "so a variant that raises the truth to 0.005-0.3 there tests whether the plug-in bound notices. The bias "
-    "(b metres toward the centre where h < the threshold) and the heavy tail (a push's image scaled by a "
-    "factor with a small probability) are sized per cell so that the truth rises clearly above the exact "
-    "process's and stays estimable by the truth run.")
 
 
 def findings(summaries: list[dict], level: float) -> list[str]:
@@ -323,17 +384,29 @@ def findings(summaries: list[dict], level: float) -> list[str]:
                    f"Clopper-Pearson upper limit is below {level:g}.")
     vac = [s for s in summaries if s["vacuous_certified"] > 0.5]
     if vac:
-        s0 = vac[0]
-        out.append(
-            f"It is vacuous (= 1) in most replications of {len(vac)} of {len(summaries)} process-cells "
-            f"({', '.join(s['process'] + ' ' + s['cell'] for s in vac)}). At its best grid point the parts "
-            f"average freedman {np.mean([s['mean_freedman'] for s in vac]):.3g}, jump/trial mass "
-            f"{np.mean([s['mean_jump_mass'] for s in vac]):.3g}, state mass "
-            f"{np.mean([s['mean_state_mass'] for s in vac]):.3g}: the Freedman term is what makes it vacuous, "
-            f"because the audit's per-state tests (one-sided t at {s0['audit_pushes']} pushes) confirm the mean "
-            f"condition only with a c (or b*) of the order of the per-state standard deviation, and its "
-            f"accumulation over K steps exceeds alpha^K h_0 (mean chosen c or b* "
-            f"{np.mean([s['mean_cert_c'] for s in vac]):.3g} m).")
+        out.append(f"It is vacuous (= 1) in most replications of {len(vac)} of {len(summaries)} process-cells; "
+                   "its parts at the best grid point (means): " + "; ".join(
+                       f"{s['process']} {s['cell']}: freedman {s['mean_freedman']:.3g}, trial (jump/deficit) mass "
+                       f"{s['mean_jump_mass']:.3g}, state mass {s['mean_state_mass']:.3g}" for s in vac) + ".")
+        deficit = [s for s in vac if s["mean_jump_mass"] >= 0.5 and np.isfinite(s["mean_deficit_median"])]
+        if deficit:
+            out.append(
+                "Where the trial mass is ~1 (" + ", ".join(f"{s['process']} {s['cell']}" for s in deficit) + "), "
+                f"the cause is the deficit budget: the audit's one-sided per-state t test at {deficit[0]['audit_pushes']} "
+                "pushes confirms E[h_(k+1)|x_k] >= h_hat - b* only for b* of the order of the per-state standard "
+                "deviation (chosen b* " + ", ".join(f"{s['mean_cert_c']:.3g} m" for s in deficit) + "), the deficit "
+                "max(0, b* - gap_k) accrues at every step whose model margin gap_k is below b* (the filter-active steps, where "
+                "gap_k is only the small Jensen gain; share of such steps: "
+                + ", ".join(f"{s['mean_share_gap_below_b']:.2f}" for s in deficit) + "), and the median trial's "
+                "discounted deficit sum (" + ", ".join(f"{s['mean_deficit_median']:.3g} m" for s in deficit)
+                + f") exceeds alpha^K h_0 = {deficit[0]['mean_floor']:.3g} m, so either the budget eats the whole "
+                "Freedman threshold or nearly every trial exceeds it.")
+        state = [s for s in vac if s["mean_state_mass"] >= 0.5]
+        if state:
+            out.append("Where the state mass is >= 0.5 (" + ", ".join(
+                f"{s['process']} {s['cell']}: {s['mean_state_mass']:.3g}" for s in state) + "), audited states "
+                "are flagged (a large push among the fresh pushes of a state fails its variance test), and each "
+                "flagged trial is paid (K - 1) / (S state_level) times.")
     nonvac = [s for s in summaries if s["vacuous_certified"] <= 0.5]
     if nonvac:
         out.append("Where it is not vacuous: " + "; ".join(
@@ -361,13 +434,17 @@ def findings(summaries: list[dict], level: float) -> list[str]:
     return out
 
 
-def write_outputs(out: Path, summaries: list[dict], reps: list[dict], meta: dict) -> list[Path]:
+def write_outputs(out: Path, summaries: list[dict], reps: list[dict], meta: dict,
+                  scan: list[dict] | None = None) -> list[Path]:
     paths = [out / "coverage.csv", out / "replications.csv", out / "coverage.png", out / "report.md",
              out / "study.json"]
+    if scan:
+        paths.append(out / "scan.csv")
+        _write_atomic(paths[-1], _csv_text(scan))
     _write_atomic(paths[0], _csv_text(summaries))
     _write_atomic(paths[1], _csv_text(reps))
     plot(paths[2], summaries, reps)
-    _write_atomic(paths[3], report(summaries, meta))
+    _write_atomic(paths[3], report(summaries, meta, scan))
     _write_atomic(paths[4], json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return paths
 
@@ -386,6 +463,7 @@ def parse_args(argv=None):
     p.add_argument("--out", default="results/coverage", help="output folder")
     p.add_argument("--quick", action="store_true",
                    help="small run: " + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in QUICK.items()))
+    p.add_argument("--no-scan", action="store_true", help="skip the exact process's cell scan (scan.csv)")
     p.add_argument("--only", default=None,
                    help="comma-separated process names or process:cell pairs (default: all of STUDIES)")
     return p.parse_args(argv)
@@ -425,12 +503,17 @@ def main(argv=None) -> int:
         s, rows = run_study(i, reps, trials, draws, pushes, truth_trials, LEVEL, log=sys.stderr)
         summaries.append(s)
         reps_rows.extend(rows)
+    scan = None
+    if not args.no_scan:
+        t0 = time.perf_counter()
+        scan = scan_cells(SCAN_TRIALS if not args.quick else 2000, trials, draws, pushes, LEVEL)
+        print(f"scan of {len(scan)} exact cells: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     meta = {"reps": reps, "trials": trials, "audit_states": draws, "audit_pushes": pushes,
             "truth_trials": truth_trials, "level": LEVEL, "seed": SEED, "K": K,
             "studies": [{"process": STUDIES[i][0], "cell": STUDIES[i][1], **dataclasses.asdict(STUDIES[i][2])}
                         for i in chosen],
             "wall_seconds": round(time.perf_counter() - wall, 1)}
-    paths = write_outputs(out, summaries, reps_rows, meta)
+    paths = write_outputs(out, summaries, reps_rows, meta, scan)
     print(json.dumps({"out": str(out), "files": [str(p) for p in paths], "wall_seconds": meta["wall_seconds"]}))
     return 0
 

@@ -68,6 +68,7 @@ class AuditData:
     h_hat: np.ndarray  # (M,) the model's predicted mean of h(x_{k+1}) at that state
     samples: np.ndarray  # (M, N) h(x_{k+1}) under N fresh pushes
     draws: int  # S: states drawn per trial (uniformly, without replacement, from 1..K-1)
+    missing: np.ndarray | None = None  # (n,) bool: a trial with a drawn, visited, unaudited state (flagged)
 
 
 @dataclass(frozen=True)
@@ -212,7 +213,11 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
             ok = _state_pass(audit.samples, audit.h_hat, biases, sigmas**2, state_level)
             bad_trial = np.zeros((biases.size, sigmas.size, n), dtype=bool)
             np.logical_or.at(bad_trial, (slice(None), slice(None), trial), ~ok)
-            flagged = bad_trial.sum(axis=2)
+        else:
+            bad_trial = np.zeros((biases.size, sigmas.size, n), dtype=bool)
+        if audit.missing is not None:
+            bad_trial |= np.asarray(audit.missing, dtype=bool)[None, None, :]
+        flagged = bad_trial.sum(axis=2)
         factor = (K - 1) / (min(audit.draws, K - 1) * state_level)
         state_mass = factor * _upper(flagged, n, SHARES["states"] * beta / n_bs)
 

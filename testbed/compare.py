@@ -60,27 +60,36 @@ def stopped_gaps(records: list[dict]) -> list[np.ndarray]:
 
 
 def audit_data(records: list[dict], draws: int) -> AuditData | None:
-    """The audited states of the stopped process (testbed.certify.AuditData), or None without any.
+    """The audited states of the stopped process (testbed.certify.AuditData), or None without an audit.
 
     A re-simulated push that ended in a fall stops the process: its ``h(x_{k+1})`` is ``h(x_k)``. States
-    at or after a trial's first unsafe step are stopped too and left out (the certificate counts them as
-    good). ``draws``: states drawn per trial (the config's ``audit_states``).
+    at or after a trial's first unsafe step, or beyond its last state, are stopped too and count as good.
+    A drawn state the trial visited but the audit did not re-simulate flags its trial (``missing``).
+    ``draws``: states drawn per trial (the config's ``audit_states``). Records without ``audit_draws``
+    (written before the certificate existed) give None: which states were drawn is not known.
     """
+    if draws < 1 or not all("audit_draws" in r for r in records):
+        return None
     trial, h_now, h_hat, samples = [], [], [], []
-    for i, r in enumerate(records):
-        for a in r.get("audit", []):
-            if r["first_unsafe"] is not None and a["k"] >= r["first_unsafe"]:
+    missing = np.zeros(len(records), dtype=bool)
+    for i, (r, path) in enumerate(zip(records, stopped_paths(records))):
+        audited = {a["k"]: a for a in r.get("audit", [])}
+        for k in r["audit_draws"]:
+            if k >= len(path) - (r["first_unsafe"] is not None):  # stopped before k, or unsafe at/before k
+                continue
+            a = audited.get(k)
+            if a is None:
+                missing[i] = True
                 continue
             y = np.asarray(a["samples"], dtype=float)
             trial.append(i)
             h_now.append(float(a["h_k"]))
             h_hat.append(float(a["h_hat"]))
             samples.append(np.where(np.isfinite(y), y, float(a["h_k"])))
-    if draws < 1:
-        return None
     if not samples:
-        return AuditData(np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws)
-    return AuditData(np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws))
+        return AuditData(np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws, missing)
+    return AuditData(np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws),
+                     missing)
 
 
 def _retimed_fraction(records: list[dict]) -> float:

@@ -210,7 +210,7 @@ def table(res: dict) -> str:
         ("  certified bound vs unsafe or fell", res["verdict_falls_as_failures"]),
         ("trials / falls / diverged / unsafe",
          f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}{errors}"),
-        (f"unsafe rate at K={res['K']}, falls competing ({lvl} CP)",
+        (f"unsafe rate at K={res['K']}, falls competing ({lvl} Clopper-Pearson)",
          _ci(res["failure_rate"], res["failure_ci"])),
         ("  counting falls as failures",
          _ci(res["failure_rate_falls_as_failures"], res["failure_ci_falls_as_failures"])),

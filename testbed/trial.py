@@ -361,7 +361,14 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         "step_duration": np.array([e.step_duration for e in ev]),
         "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
-    record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat, obstacle)
+    # The audit may have saved x_n, the state whose step ended the walk: predict that step too.
+    h_hat_audit = h_hat
+    if 1 <= n < K and n in snapshots:
+        e = ev[n - 1]
+        x_last = a_mat @ x[n] + b_mat @ (e.landed_xy - e.stance_xy)
+        h_hat_audit = np.append(h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, lam, t_ssp))
+    record["audit_draws"] = sorted(audit_ks)  # drawn states: the certificate needs the unaudited ones too
+    record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat_audit, obstacle)
     record["trial_seconds"] = time.perf_counter() - started  # walk and audit (the cost of a trial)
     return record
 
@@ -372,7 +379,7 @@ def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle
 
     out = []
     for k, snap in sorted(snapshots.items()):
-        if k >= len(h_hat):  # the walk ended during step k: no x_{k+1} to predict
+        if k >= len(h_hat):  # not reached (cannot happen: snapshots are of reached states)
             continue
         samples, outcomes = resimulate_step(walker, snap, k, config.audit_pushes, rng, obstacle)
         out.append({"k": k, "h_k": float(h[k]), "h_hat": float(h_hat[k]),

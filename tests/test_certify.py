@@ -107,3 +107,22 @@ def test_a_rare_large_jump_is_paid_in_the_trial_mass():
                    K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
     assert base.bound < 1.0 and cert.exceeding_trials >= 40 and cert.trial_mass >= 0.1
     assert cert.bound > base.bound
+
+
+def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
+    from testbed.compare import audit_data
+
+    h = np.linspace(0.9, 0.5, 6)  # x_0 .. x_5
+    base = {"first_unsafe": None, "h": h, "audit_draws": [2, 4]}
+    fell = {"k": 2, "h_k": h[2], "h_hat": h[3], "samples": [0.7, float("nan"), 0.71, 0.69, 0.7],
+            "outcomes": ["ok", "fall", "ok", "ok", "ok"]}
+    records = [
+        {**base, "audit": [fell, {**fell, "k": 4}]},  # both drawn states audited
+        {**base, "audit": [fell]},  # state 4 visited, never re-simulated: flagged
+        {**base, "h": h[:3], "audit": [fell]},  # the walk ended during step 2: state 4 never visited
+        {**base, "first_unsafe": 2, "h": h - 0.8, "audit": []},  # unsafe at 2: both draws stopped
+    ]
+    a = audit_data(records, 2)
+    assert list(a.missing) == [False, True, False, False]
+    assert list(a.trial) == [0, 0, 1, 2] and a.samples[0, 1] == h[2]  # a fallen push keeps h(x_k)
+    assert audit_data([{k: v for k, v in r.items() if k != "audit_draws"} for r in records], 2) is None

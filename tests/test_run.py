@@ -75,7 +75,9 @@ def test_same_records_for_one_and_two_workers(short_run, tmp_path):
     from testbed.trial import TrialConfig, trial_fn
 
     out, _ = short_run
-    cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5)
+    from testbed.run import AUDIT_STATES
+
+    cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5, audit_states=AUDIT_STATES)
     one = run_trials(functools.partial(trial_fn, cfg.to_dict()), 3, 4, tmp_path / "one.jsonl", workers=1,
                      progress=False)
     two = read_trials(out / "trials.jsonl")
@@ -226,4 +228,7 @@ def test_table_and_results_of_synthetic_records():
     res = aggregate(recs, TrialConfig(dmax=0.1, steps=K), seed=0, reduced_trials=100)["results"]
     assert res["unsafe"] == 1 and res["falls"] == 1 and res["failure_rate"] == pytest.approx(1 / 6)
     text = table(res)
-    assert "Ville" in text and "Clopper-Pearson" in text
+    assert text.splitlines()[1].lstrip().startswith("VERDICT") and "Clopper-Pearson" in text
+    # No audit_draws in these records: the certificate cannot be computed, and says so.
+    assert res["bound_certified"] == 1.0 and "no audited states" in res["certificate"]["reason"]
+    assert res["verdict"] == "vacuous" and res["verdicts"]["certified"]["verdict"] == "vacuous"

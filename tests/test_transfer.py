@@ -34,7 +34,9 @@ def test_quick_study_writes_cells_csv_figures_and_report(tmp_path):
     for r in rows:
         assert int(r["trials"]) == 3 and int(r["K"]) == 10
         assert int(r["falls"]) + int(r["unsafe"]) + int(r["safe"]) + int(r["diverged"]) <= 3
-        assert 0.0 <= float(r["bound_analytic"]) <= 1.0 and r["bound_holds"] in ("True", "False")
+        assert 0.0 <= float(r["bound_analytic"]) <= 1.0 and "bound_holds" not in r
+        assert r["verdict_analytic"] in ("violated", "vacuous", "untestable", "holds")
+        assert r["verdict"] == r["verdict_certified"] and 0.0 <= float(r["bound_certified"]) <= 1.0
         assert float(r["delta_analytic"]) > 0 and float(r["sigma_analytic"]) > 0
         assert 0.0 <= float(r["retimed_share"]) <= 1.0 and float(r["residual_sd_fixed"]) > 0
     for name in ("heatmap.png", "failure_vs_k.png", "delta_sigma.png", "retiming.png", "report.md"):
