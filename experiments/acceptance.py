@@ -23,7 +23,6 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core per worker
 
-import argparse  # noqa: E402
 import csv  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
@@ -32,7 +31,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.validation import UsageError, check_out_dir, check_workers, cli_main  # noqa: E402
+from testbed.validation import ArgumentParser, UsageError, check_out_dir, check_workers, cli_main, max_workers  # noqa: E402
 
 GAITS = {"in_place": (0.0, 0.0), "forward": (0.3, 0.0), "sideways": (0.0, 0.1), "diagonal": (0.1, 0.1)}  # m/s
 VARIANTS = {"nominal": ("nominal", True), "light": ("light", True), "heavy": ("heavy", True),
@@ -158,9 +157,9 @@ def plot(out: Path, rows: list[dict]) -> Path:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.acceptance", description=__doc__.split("\n")[0])
+    p = ArgumentParser(prog="python -m experiments.acceptance", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seconds", type=float, default=60.0, help="walk length, s")
+    p.add_argument("--seconds", type=float, default=60.0, help="walk length, s (at most 3600)")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), help=f"from {', '.join(VARIANTS)}")
     p.add_argument("--gaits", nargs="+", default=list(GAITS), help=f"from {', '.join(GAITS)}")
     p.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
@@ -176,9 +175,9 @@ def main(argv=None) -> int:
         if bad:
             raise UsageError(f"unknown {name} {bad[0]!r}; choose from {', '.join(known)}")
     seconds = 6.0 if args.quick else args.seconds
-    if not (np.isfinite(seconds) and seconds > 0):
-        raise UsageError(f"--seconds must be positive, got {seconds}")
-    workers = check_workers(args.workers) or os.cpu_count() or 1
+    if not (np.isfinite(seconds) and 0 < seconds <= 3600):
+        raise UsageError(f"--seconds must be in (0, 3600], got {seconds}")
+    workers = check_workers(args.workers, max_workers()) or os.cpu_count() or 1
     out = check_out_dir(args.out)
     wall = time.perf_counter()
     if not args.plot_only:

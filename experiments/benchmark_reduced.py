@@ -14,9 +14,7 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -51,14 +49,15 @@ def baseline_loop(scenario: reduced.ReducedScenario, alpha: float, dmax: float, 
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0])
+    from testbed.validation import ArgumentParser, _integer
+
+    parser = ArgumentParser(prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0])
     parser.add_argument("--trials", type=int, default=5000, help="trials per cell (>= 1)")
     parser.add_argument("--baseline-trials", type=int, default=40, help="trials of the per-trial loop (>= 1)")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (best is reported)")
     args = parser.parse_args(argv)
-    for name in ("trials", "baseline_trials", "repeats"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    for name, most in (("trials", 1_000_000), ("baseline_trials", 100_000), ("repeats", 100)):
+        _integer(f"--{name.replace('_', '-')}", getattr(args, name), 1, most)
 
     scenario = reduced.ReducedScenario()
     steps = scenario.steps
@@ -88,4 +87,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

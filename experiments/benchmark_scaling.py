@@ -146,7 +146,9 @@ def _cold_child(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0])
+    from testbed.validation import ArgumentParser, _integer, check_alpha, check_dmax, check_steps, check_trials
+
+    p = ArgumentParser(prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0])
     p.add_argument("--trials", type=int, default=16)
     p.add_argument("--steps", type=int, default=30)
     p.add_argument("--dmax", type=float, default=0.1)
@@ -156,6 +158,11 @@ def main(argv=None) -> int:
     p.add_argument("--_cold", type=int, help=argparse.SUPPRESS)
     p.add_argument("--_out", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    check_trials(args.trials)
+    check_steps(args.steps)
+    check_dmax(args.dmax)
+    check_alpha(args.alpha)
+    _integer("--cell", args.cell, 1, 1_000_000)
 
     from testbed import render
 
@@ -210,4 +217,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

@@ -15,9 +15,7 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core
 
-import argparse  # noqa: E402
 import json  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 
@@ -95,10 +93,15 @@ def main(argv=None) -> int:
     from models import load_biped
     from testbed.walk import WalkSpec, Walker
 
-    p = argparse.ArgumentParser(prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0])
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds timed, s")
+    from testbed.validation import ArgumentParser, UsageError, check_dmax
+
+    p = ArgumentParser(prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds timed, s (at most 3600)")
     p.add_argument("--dmax", type=float, default=0.1, help="push size, m/s (0: undisturbed)")
     args = p.parse_args(argv)
+    if not (np.isfinite(args.seconds) and 0 < args.seconds <= 3600):
+        raise UsageError(f"--seconds must be in (0, 3600], got {args.seconds}")
+    check_dmax(args.dmax, allow_zero=True)
 
     model = load_biped()
     warm = Walker(model, WalkSpec(seconds=1.5, dmax=args.dmax), np.random.default_rng(1))
@@ -145,4 +148,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

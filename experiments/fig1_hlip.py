@@ -10,9 +10,7 @@ of the first 100 trials per cell); ``DIR/fig1.png`` is then drawn from those fil
 
 from __future__ import annotations
 
-import argparse
 import csv
-import sys
 import time
 from pathlib import Path
 
@@ -125,7 +123,9 @@ def _positive_int(parser, value: int, name: str) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0])
+    from testbed.validation import ArgumentParser, check_out_dir, check_seed, check_trials
+
+    parser = ArgumentParser(prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--trials", type=int, default=5000, help="Monte-Carlo trials per cell (>= 1)")
     parser.add_argument("--dist", default="box", choices=DISTRIBUTIONS,
@@ -135,8 +135,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="root of the numpy SeedSequence")
     args = parser.parse_args(argv)
     _positive_int(parser, args.trials, "--trials")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
+    check_trials(args.trials)
+    check_seed(args.seed)
+    check_out_dir(args.out)
 
     t0 = time.perf_counter()
     grid = run(args.out, args.trials, args.dist, args.legacy_matrix, args.seed)
@@ -153,4 +154,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

@@ -6,7 +6,6 @@ Writes DIR/fig2.csv (one row per lambda and sigma) and DIR/fig2.png, plotted fro
 
 from __future__ import annotations
 
-import argparse
 import csv
 from pathlib import Path
 
@@ -99,13 +98,16 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from testbed.validation import ArgumentParser, check_out_dir, check_steps
+
+    parser = ArgumentParser(prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--K", type=int, default=100, help="horizon (the caption's 100; the paper code uses 10)")
     args = parser.parse_args(argv)
     if args.K < 1:
         parser.error("--K must be >= 1")
-    args.out.mkdir(parents=True, exist_ok=True)
+    check_steps(args.K)
+    check_out_dir(args.out)
     csv_path = args.out / "fig2.csv"
     write_csv(compute(args.K), csv_path)
     plot(read_csv(csv_path), args.out / "fig2.png")
@@ -113,4 +115,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

@@ -7,7 +7,6 @@ Writes DIR/fig3.csv (one row per K and eps) and DIR/fig3.png, plotted from the C
 
 from __future__ import annotations
 
-import argparse
 import csv
 from pathlib import Path
 
@@ -133,14 +132,18 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from testbed.validation import ArgumentParser, _integer, check_out_dir, check_seed
+
+    parser = ArgumentParser(prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--samples", type=int, default=1000, help="Monte-Carlo paths per distribution")
     parser.add_argument("--seed", type=int, default=0, help="root of the SeedSequence")
     args = parser.parse_args(argv)
     if args.samples < 1:
         parser.error("--samples must be >= 1")
-    args.out.mkdir(parents=True, exist_ok=True)
+    _integer("--samples", args.samples, 1, 1_000_000)
+    check_seed(args.seed)
+    check_out_dir(args.out)
     csv_path = args.out / "fig3.csv"
     write_csv(compute(args.samples, args.seed), csv_path)
     plot(read_csv(csv_path), args.out / "fig3.png", args.samples)
@@ -148,4 +151,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

@@ -7,7 +7,6 @@ lazily) into ``DIR``. Every stage runs even if an earlier one failed; the exit c
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 import traceback
@@ -17,13 +16,18 @@ from experiments import fig1_hlip
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.figures", description=__doc__.split("\n")[0])
+    from testbed.validation import ArgumentParser, check_out_dir, check_seed, check_trials
+
+    parser = ArgumentParser(prog="python -m experiments.figures", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--trials", type=int, default=5000, help="Figure 1 Monte-Carlo trials per cell (>= 1)")
     parser.add_argument("--seed", type=int, default=0, help="root of the numpy SeedSequence for Figure 1")
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error(f"--trials must be >= 1, got {args.trials}")
+    check_trials(args.trials)
+    check_seed(args.seed)
+    check_out_dir(args.out)
     fig1 = ["--trials", str(args.trials), "--seed", str(args.seed)]
     stages = [
         ("fig1 (exact)", lambda: fig1_hlip.main(["--out", str(args.out), *fig1])),
@@ -48,4 +52,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from testbed.validation import cli_main
+
+    cli_main(main)

@@ -28,7 +28,6 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core per worker
 
-import argparse  # noqa: E402
 import csv  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
@@ -39,8 +38,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.validation import UsageError, check_choice, check_dmax, check_out_dir, check_trials, \
-    check_workers, cli_main  # noqa: E402
+from testbed.validation import ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_dir, \
+    check_seed, check_trials, check_workers, cli_main, max_workers  # noqa: E402
 
 DMAX_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # m/s
 QUICK = dict(trials=4, seconds=5.0, dmax=(0.1, 0.3))  # --quick
@@ -194,7 +193,7 @@ def plot(out: Path) -> Path:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.push_study", description=__doc__.split("\n")[0])
+    p = ArgumentParser(prog="python -m experiments.push_study", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--trials", type=int, default=100, help="trials per dmax")
     p.add_argument("--seconds", type=float, default=30.0, help="walk length per trial, s")
@@ -208,6 +207,7 @@ def parse_args(argv):
     p.add_argument("--quick", action="store_true",
                    help=f"small run: {QUICK['trials']} trials x {QUICK['seconds']:g} s at dmax {QUICK['dmax']}")
     p.add_argument("--resume", action="store_true", help="keep finished trials and run the missing ones")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in --out (deletes its trials)")
     p.add_argument("--plot-only", action="store_true", help="redo summary and plot from DIR/trials.jsonl")
     return p.parse_args(argv)
 
@@ -221,10 +221,16 @@ def main(argv=None) -> int:
         args.trials, args.seconds, args.dmax = QUICK["trials"], QUICK["seconds"], list(QUICK["dmax"])
     trials = check_trials(args.trials)
     grid = tuple(sorted({check_dmax(d) for d in args.dmax}))
-    workers = check_workers(args.workers)
+    workers = check_workers(args.workers, max_workers())
     check_choice("model", args.model, MODEL_VARIANTS)
-    if not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise UsageError(f"--seconds must be positive, got {args.seconds}")
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
+        raise UsageError(f"--seconds must be in (0, 3600], got {args.seconds}")
+    check_number("vx", args.vx, -2.0, 2.0)
+    check_number("vy", args.vy, -2.0, 2.0)
+    check_seed(args.seed)
+    check_trials(trials * len(grid))
+    if args.resume and args.overwrite:
+        raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
     out = check_out_dir(args.out)
     label = f"{args.model}, {'ankle strategy' if args.ankle else 'CoP held'}, v = ({args.vx:g}, {args.vy:g})"
     config = {"grid": list(grid), "v_des": [args.vx, args.vy], "seconds": args.seconds,
@@ -236,8 +242,11 @@ def main(argv=None) -> int:
     else:
         fn = functools.partial(trial, grid=grid, v_des=(args.vx, args.vy), seconds=args.seconds,
                                hold_cop=not args.ankle, model_name=args.model)
-        records = run_trials(fn, trials * len(grid), args.seed, path, workers=workers, resume=args.resume,
-                             config=config)
+        try:
+            records = run_trials(fn, trials * len(grid), args.seed, path, workers=workers, resume=args.resume,
+                                 overwrite=args.overwrite, config=config, retry_errors=args.resume)
+        except ValueError as err:  # an existing run, a folder in use, a changed setting, a damaged file
+            raise UsageError(str(err)) from None
     rows = summarize(records, grid)
     summary = write_summary(out, rows, {"label": label, **config, "seed": args.seed,
                                         "trials_per_dmax": min((r["trials"] for r in rows), default=0),

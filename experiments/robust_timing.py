@@ -22,11 +22,9 @@ and the residual on them. Writes ``<arm>_timing.csv``, ``<arm>_timing.png`` and 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import functools
-import json
 import math
 import sys
 from pathlib import Path
@@ -66,6 +64,7 @@ def columns(arm: str) -> tuple[str, ...]:
 def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, progress: bool,
              arm: str = "robust") -> dict:
     """The fixed filter's and the arm's records of one cell (running what is not on disk)."""
+    from testbed.run_folder import read_metadata
     from testbed.runner import metadata_path, read_trials, run_trials
     from testbed.trial import trial_fn, warm_up
     from testbed.validation import UsageError
@@ -76,7 +75,10 @@ def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, prog
         path = cell_dir(out, *cell) / name / "trials.jsonl"
         if name == "fixed" and baseline is not None:
             path = cell_dir(baseline, *cell) / "trials.jsonl"
-            stored = json.loads(metadata_path(path).read_text())["config"]["trial"] if path.exists() else None
+            try:
+                stored = read_metadata(metadata_path(path))["config"].get("trial") if path.exists() else None
+            except ValueError as err:
+                raise UsageError(f"--baseline {baseline}: {err}") from None
             if stored != fixed_cfg.to_dict():
                 raise UsageError(f"--baseline {baseline}: {path} does not hold this cell's trials "
                                  f"(configuration {stored})")
@@ -85,13 +87,23 @@ def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, prog
                 raise UsageError(f"--baseline {baseline}: {path} has fewer than {study.trials} trials")
             records[name] = [done[i] for i in range(study.trials)]
             continue
-        on_disk = sum(1 for i in read_trials(path) if i < study.trials)
-        if on_disk < study.trials:
-            print(f"[robust_timing] {cell[0]}, dmax {cell[1]:g}, alpha {cell[2]:g}, {name} filter: {on_disk}/"
-                  f"{study.trials} on disk", file=sys.stderr, flush=True)
-        records[name] = run_trials(functools.partial(trial_fn, cfg.to_dict()), study.trials, study.seed, path,
-                                   workers=workers, resume=True, progress=progress, config={"trial": cfg.to_dict()},
-                                   warmup=functools.partial(warm_up, cfg.to_dict()))
+        try:
+            done = read_trials(path)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+        on_disk = sum(1 for i in range(study.trials) if i in done and "error" not in done[i])
+        if on_disk >= study.trials:  # nothing to run (the folder may hold more trials than asked for)
+            records[name] = [done[i] for i in range(study.trials)]
+            continue
+        print(f"[robust_timing] {cell[0]}, dmax {cell[1]:g}, alpha {cell[2]:g}, {name} filter: {on_disk}/"
+              f"{study.trials} on disk", file=sys.stderr, flush=True)
+        try:
+            records[name] = run_trials(functools.partial(trial_fn, cfg.to_dict()), study.trials, study.seed, path,
+                                       workers=workers, resume=True, progress=progress,
+                                       config={"trial": cfg.to_dict()}, retry_errors=True,
+                                       warmup=functools.partial(warm_up, cfg.to_dict()))
+        except ValueError as err:  # a folder in use, a changed setting, more trials on disk than asked for
+            raise UsageError(str(err)) from None
     return records
 
 
@@ -184,7 +196,9 @@ def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0])
+    from testbed.validation import ArgumentParser
+
+    p = ArgumentParser(prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0])
     p.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
     p.add_argument("--arm", default="robust", help="robust (timing-robust filter, default) or safe "
                                                    "(safety-aware timing adaptation)")
@@ -201,17 +215,17 @@ def parse_args(argv):
 def main(argv=None) -> int:
     from experiments.transfer import cells_from_args
     from testbed import render
-    from testbed.validation import _integer, check_choice, check_out_dir, check_steps, check_workers
+    from testbed.validation import check_choice, check_out_dir, check_steps, check_trials, check_workers, max_workers
 
     args = parse_args(argv)
     if args.quick:
         args.cells, args.trials, args.steps = QUICK["cells"], QUICK["trials"], QUICK["steps"]
-    study = Study(trials=_integer("trials", args.trials, 1),
+    study = Study(trials=check_trials(args.trials),
                   audit_pushes=QUICK["audit_pushes"] if args.quick else Study.audit_pushes)
     if args.steps is not None:
         study = dataclasses.replace(study, steps=check_steps(args.steps))
     cells = cells_from_args(args.cells)
-    workers = check_workers(args.workers)
+    workers = check_workers(args.workers, max_workers())
     arm = check_choice("arm", args.arm, ARMS)
     out = check_out_dir(args.out)
     baseline = Path(args.baseline) if args.baseline else None

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import dataclasses
 import functools
 import json
@@ -54,6 +55,7 @@ from experiments.transfer_study import (  # noqa: F401  (the grid, importable fr
     Study,
     cell_dir,
 )
+from testbed.atomic import append_line, replacing, write_text_atomic
 from testbed.runner import json_default
 
 
@@ -66,8 +68,10 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
     """Run (or resume, or extend) the trials of ``cells`` (None: every cell of the study)."""
     import contextlib
 
+    from testbed.run import RECORD_FIELDS
     from testbed.runner import run_trials
     from testbed.trial import trial_fn, warm_up
+    from testbed.validation import UsageError
 
     context = contextlib.nullcontext()
     if backend == "ray":  # one Ray instance for all cells
@@ -81,21 +85,29 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
             folder = cell_dir(out, variant, dmax, alpha)
             from testbed.runner import read_trials
 
-            before = len([i for i in read_trials(folder / "trials.jsonl") if i < study.trials])
+            try:
+                stored = read_trials(folder / "trials.jsonl", required=RECORD_FIELDS)
+            except ValueError as err:
+                raise UsageError(str(err)) from None
+            before = len([i for i, r in stored.items() if i < study.trials and "error" not in r])
             print(f"[transfer] cell {n}/{len(cells)}: {variant}, dmax {dmax:g}, alpha {alpha:g}: "
                   f"{before}/{study.trials} on disk", file=sys.stderr, flush=True)
             if before >= study.trials:
                 continue
             t0 = time.perf_counter()
-            run_trials(functools.partial(trial_fn, cfg.to_dict()), study.trials, study.seed,
-                       folder / "trials.jsonl", workers=workers, resume=True, progress=progress,
-                       config={"trial": cfg.to_dict()}, backend=backend, address=address,
-                       warmup=functools.partial(warm_up, cfg.to_dict()))
+            try:
+                run_trials(functools.partial(trial_fn, cfg.to_dict()), max(study.trials, max(stored, default=-1) + 1),
+                           study.seed, folder / "trials.jsonl", workers=workers, resume=True, progress=progress,
+                           config={"trial": cfg.to_dict()}, backend=backend, address=address,
+                           warmup=functools.partial(warm_up, cfg.to_dict()), retry_errors=True,
+                           required=RECORD_FIELDS)
+            except ValueError as err:  # a cell in use by another run, a damaged file, a changed setting
+                raise UsageError(str(err)) from None
             used = workers or os.cpu_count() or 1
-            with open(folder / "timing.jsonl", "a") as f:
-                f.write(json.dumps({"trials_run": study.trials - before, "seconds": time.perf_counter() - t0,
-                                    "workers": used, "backend": backend, "steps": study.steps,
-                                    "cluster": address is not None}) + "\n")
+            with open(folder / "timing.jsonl", "ab") as f:
+                append_line(f, (json.dumps({"trials_run": study.trials - before, "seconds": time.perf_counter() - t0,
+                                            "workers": used, "backend": backend, "steps": study.steps,
+                                            "cluster": address is not None}) + "\n").encode())
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -129,8 +141,9 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     cfg = study.trial_config(variant, dmax, alpha)
     agg = aggregate(records, cfg, study.seed, level=LEVEL, reduced_trials=study.reduced_trials)
     res, curves = agg["results"], agg["curves"]
-    (folder / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
-    np.savez_compressed(folder / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
+    write_text_atomic(folder / "results.json", json.dumps(res, indent=2, default=json_default) + "\n")
+    with replacing(folder / "curves.npz") as tmp:
+        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
     n = res["trials"]
     fall_lo, fall_hi = clopper_pearson(res["falls"], n, LEVEL)
     audit = res["audit"]
@@ -187,10 +200,11 @@ def aggregate_all(study: Study, out: Path) -> list[dict]:
             print(f"[transfer] no trials yet: {variant}, dmax {dmax:g}, alpha {alpha:g}", file=sys.stderr)
             continue
         rows.append(row)
-    with open(Path(out) / "transfer.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(Path(out) / "transfer.csv", text.getvalue())
     return rows
 
 
@@ -218,6 +232,8 @@ def read_csv(path) -> list[dict]:
 # ---------------------------------------------------------------------------------------------------
 # CLI.
 
+MAX_REDUCED_TRIALS = 10_000_000  # fresh-push reduced-order trials per cell (vectorized: ~1 s per million)
+
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
     from testbed.validation import UsageError
@@ -229,7 +245,9 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.transfer", description=__doc__.split("\n")[0],
+    from testbed.validation import ArgumentParser
+
+    p = ArgumentParser(prog="python -m experiments.transfer", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="runs/transfer", help="output folder (default runs/transfer)")
     p.add_argument("--quick", action="store_true",
@@ -256,7 +274,9 @@ def parse_args(argv):
 
 
 def study_from_args(args) -> Study:
-    from testbed.validation import UsageError, _integer, check_alpha, check_choice, check_dmax, check_steps
+    from testbed.run import MAX_AUDIT_PUSHES
+    from testbed.validation import (UsageError, _integer, check_alpha, check_choice, check_dmax, check_seed,
+                                    check_steps, check_trials)
 
     base = Study(**{k: v for k, v in QUICK.items()}) if args.quick else Study()
     kw = {}
@@ -267,14 +287,14 @@ def study_from_args(args) -> Study:
     if args.alpha is not None:
         kw["alpha"] = tuple(check_alpha(a) for a in _floats(args.alpha, "alpha"))
     if args.trials is not None:
-        kw["trials"] = _integer("trials", args.trials, 1)
+        kw["trials"] = check_trials(args.trials)
     if args.steps is not None:
         kw["steps"] = check_steps(args.steps)
     if args.audit_pushes is not None:
-        kw["audit_pushes"] = _integer("audit-pushes", args.audit_pushes, 5)
+        kw["audit_pushes"] = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
     if args.reduced_trials is not None:
-        kw["reduced_trials"] = _integer("reduced-trials", args.reduced_trials, 0)
-    kw["seed"] = _integer("seed", args.seed, 0)
+        kw["reduced_trials"] = _integer("reduced-trials", args.reduced_trials, 0, MAX_REDUCED_TRIALS)
+    kw["seed"] = check_seed(args.seed)
     study = dataclasses.replace(base, **kw)
     if not (study.variants and study.dmax and study.alpha):
         raise UsageError("need at least one variant, dmax and alpha")
@@ -306,17 +326,16 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 def main(argv=None) -> int:
     from testbed import render
     from testbed.run import check_backend
-    from testbed.validation import check_workers
+    from testbed.validation import check_out_dir, check_workers, max_workers
 
     args = parse_args(argv)
     study = study_from_args(args)
     cells = cells_from_args(args.cells)
-    workers = check_workers(args.workers)
     backend = check_backend(args.backend, args.address)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    workers = check_workers(args.workers, None if backend == "ray" else max_workers())
+    out = check_out_dir(args.out)
     render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
-    (out / "study.json").write_text(json.dumps(dataclasses.asdict(study), indent=2) + "\n")
+    write_text_atomic(out / "study.json", json.dumps(dataclasses.asdict(study), indent=2) + "\n")
     t0 = time.perf_counter()
     if not args.aggregate_only:
         simulate(study, out, workers, backend, args.address, progress=not args.quiet, cells=cells)

@@ -10,33 +10,40 @@ axis; ``..._xy`` give both), and the real-time factor.
 (``testbed.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the planned
 footstep (the controller's current swing target) and the last landed footsteps drawn as green markers
 (visual only; the physics is that of the robot-only model). If rendering fails, a one-line warning is
-printed, the walk is still simulated and its JSON printed, and the exit status is 2.
+printed, the walk is still simulated and its JSON printed, and the exit status is 2. That ``--video`` can be
+written (an .mp4 in a writable folder) is checked before the walk starts.
+
+The JSON line is strict JSON: a value that is not a number (an RMS over no steps) is ``null``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
+import math
 import sys
 
 import numpy as np
 
-from testbed.validation import UsageError, check_dmax, cli_main
+from testbed.validation import (ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_file,
+                                check_seed, cli_main)
 
 VIDEO_SIZE = (960, 540)  # px
+MAX_VIDEO_SIZE = (1280, 720)  # testbed.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
+MAX_SPEED = 2.0  # m/s, |--vx| and |--vy| (the walker falls well below it)
+MAX_SECONDS = 3600.0  # simulated seconds
 VIDEO_FPS = 30
 EXIT_VIDEO = 2  # the walk ran and its numbers are printed, but the video could not be made
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.walk", description=__doc__.split("\n")[0])
-    p.add_argument("--vx", type=float, default=0.0, help="desired forward velocity, m/s")
-    p.add_argument("--vy", type=float, default=0.0, help="desired lateral velocity, m/s")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated time, s")
+    p = ArgumentParser(prog="python -m experiments.walk", description=__doc__.split("\n")[0])
+    p.add_argument("--vx", type=float, default=0.0, help=f"desired forward velocity, m/s (|vx| <= {MAX_SPEED:g})")
+    p.add_argument("--vy", type=float, default=0.0, help=f"desired lateral velocity, m/s (|vy| <= {MAX_SPEED:g})")
+    p.add_argument("--seconds", type=float, default=20.0, help=f"simulated time, s (at most {MAX_SECONDS:g})")
     p.add_argument("--dmax", type=float, default=0.0,
                    help="push size: radius of the COM velocity change per step, m/s (0: no pushes)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the push sequence")
+    p.add_argument("--seed", default=0, help="seed of the push sequence (an integer >= 0)")
     p.add_argument("--ankle", action="store_true",
                    help="release the centre of pressure (ankle strategy) instead of holding it")
     p.add_argument("--model", default="nominal", help="leg-mass variant: light, nominal, heavy")
@@ -47,19 +54,34 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
+def check_args(args) -> None:
+    """Every argument, before the walk (and before a video file is opened)."""
+    for name in ("vx", "vy"):
+        check_number(name, getattr(args, name), -MAX_SPEED, MAX_SPEED)
+    check_dmax(args.dmax, allow_zero=True)
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= MAX_SECONDS):
+        raise UsageError(f"--seconds must be in (0, {MAX_SECONDS:g}], got {args.seconds}")
+    args.seed = check_seed(args.seed)
+    check_choice("model", args.model, ("light", "nominal", "heavy"))  # models.MODEL_VARIANTS
+    if args.video:
+        w, h = args.video_size
+        if not (0 < w <= MAX_VIDEO_SIZE[0] and 0 < h <= MAX_VIDEO_SIZE[1] and w % 2 == 0 and h % 2 == 0):
+            raise UsageError(f"--video-size must be even W H with W <= {MAX_VIDEO_SIZE[0]}, H <= {MAX_VIDEO_SIZE[1]}, "
+                             f"got {w} {h}")
+        check_choice("camera", args.camera, ("track", "overview"))
+        check_out_file(args.video, "--video")
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
-    if args.video:
-        from testbed import render
+    from testbed import render
 
-        render.configure_gl(probe=True)  # before anything imports mujoco
+    render.configure_gl(probe=bool(args.video))  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
+    check_args(args)
     from controllers.walking import WalkConfig
     from models import load_variant
     from testbed.walk import WalkSpec, mean_velocity, run_walk, step_residuals
 
-    check_dmax(args.dmax, allow_zero=True)
-    if not (np.isfinite(args.seconds) and args.seconds > 0):
-        raise UsageError(f"--seconds must be positive, got {args.seconds}")
     scale = _variant_scale(args.model)
     walk = dataclasses.replace(WalkConfig(), hold_cop=not args.ankle)
     spec = WalkSpec(v_des=(args.vx, args.vy), seconds=args.seconds, dmax=args.dmax, walk=walk)
@@ -100,7 +122,7 @@ def main(argv=None) -> int:
     }
     if args.video:
         report["video"] = None if video_error is not None else args.video
-    print(json.dumps(report))
+    print(json.dumps(_strict(report), allow_nan=False))
     return EXIT_VIDEO if video_error is not None else 0
 
 
@@ -133,6 +155,17 @@ class _Video:
 
     def close(self) -> None:
         self.recorder.close()
+
+
+def _strict(x):
+    """``x`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_strict(v) for v in x]
+    return x
 
 
 def _variant_scale(name: str) -> float:

@@ -128,14 +128,39 @@ def _set_ffmpeg() -> None:
 
 
 def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float) -> None:
-    """Writes frames as an H.264/yuv420p MP4 through mediapy and imageio-ffmpeg's ffmpeg binary."""
+    """Writes frames as an H.264/yuv420p MP4 through mediapy and imageio-ffmpeg's ffmpeg binary.
+
+    Atomically (testbed.atomic): ffmpeg writes a temporary file beside ``path``, which replaces ``path``
+    only once complete, so a full disk or a killed process never leaves a truncated video. Raises
+    ``RenderError`` when ffmpeg fails, or ``OSError(ENOSPC)`` when it failed on a full disk.
+    """
+    import errno
+
     import mediapy
+
+    from testbed.atomic import is_storage_error, replacing
 
     if len(frames) == 0:
         raise ValueError("no frames to write")
     _set_ffmpeg()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    mediapy.write_video(path, frames, fps=fps)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    try:
+        with replacing(path) as tmp:
+            mediapy.write_video(tmp, frames, fps=fps)
+    except (OSError, RuntimeError) as err:
+        if is_storage_error(err):
+            raise
+        if _disk_full(folder) or os.strerror(errno.ENOSPC) in str(err):  # ffmpeg died on the full disk
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(path)) from None
+        raise RenderError(f"ffmpeg could not write {os.fspath(path)}: {_one_line(err)}") from None
+
+
+def _disk_full(folder: str) -> bool:
+    try:
+        return os.statvfs(folder).f_bavail == 0
+    except OSError:
+        return False
 
 
 def read_video(path: str | os.PathLike) -> np.ndarray:

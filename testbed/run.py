@@ -17,13 +17,23 @@ writes ``results.json``, ``curves.npz``, ``summary.png``, ``paths.png`` and ``vi
 on a local Ray instance with ``--workers`` CPUs, or on an existing cluster with ``--address`` (``auto`` on a
 node where ``ray start`` ran). It needs the ``ray`` extra; a run can be resumed on either backend.
 
-Exit codes: 0 ok; 2 bad usage (one line on stderr), or the numbers are written but the video failed
-(a warning); 130 interrupted (finished trials are saved: rerun with --resume).
+Exit codes: 0 ok; 1 no trial finished (every one raised: one line with the first error); 2 bad usage (one
+line on stderr), or the numbers are written but the video failed (a warning); 75 stopped by the environment: a full disk, a killed worker process, a lost Ray node (one line;
+finished trials are saved, fix the cause and rerun with --resume); 130 interrupted (finished trials are
+saved: rerun with --resume).
+
+The folder: one run at a time (a second run into a folder in use is refused; a killed run's lock does not
+block its resume); every output file is written atomically (testbed.atomic), so a crash or a full disk
+leaves each file either as it was or complete. ``--resume`` retries the trials stored as errors (a trial is
+a pure function of its seed: a trial that failed for a reason outside it, e.g. a broken GL library,
+reruns; one that raised by itself raises again). ``--resume`` refuses a folder without a run, and fewer
+``--trials`` than the stored run (a resume never drops trials).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import functools
 import json
@@ -34,18 +44,25 @@ import time
 from pathlib import Path
 
 from testbed import render
+from testbed.atomic import is_storage_error, replacing, write_text_atomic
 from testbed.runner import json_default
-from testbed.validation import (UsageError, check_alpha, check_choice, check_dmax, check_out_dir, check_risk,
-                                check_steps, check_trials, check_workers, cli_main)
+from testbed.validation import (ArgumentParser, RunStopped, UsageError, check_alpha, check_choice, check_dmax,
+                                check_out_dir, check_risk, check_seed, check_steps, check_trials, check_workers,
+                                cli_main, max_workers)
 
 DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
 AUDIT_STATES, AUDIT_PUSHES = 1, 16  # the CLI's audit defaults (the resume hint repeats other values)
 MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
+MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = 1000, 10_000  # per trial; each audited push re-simulates one step
+# Fields of a finished trial record that testbed.compare.aggregate reads: a stored record without one of them
+# (a file edited by hand or by another program) is refused with its file and line.
+RECORD_FIELDS = ("outcome", "walk_outcome", "first_unsafe", "steps_completed", "h0", "h", "residual",
+                 "filter_gap", "filter_active", "filter_slack", "push_image")
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m testbed.run", description=__doc__.split("\n")[0],
+    p = ArgumentParser(prog="python -m testbed.run", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Example: python -m testbed.run --dmax 0.1 --trials 200 --out runs/big")
     p.add_argument("--dmax", default=0.1,
@@ -65,7 +82,9 @@ def parse_args(argv):
     p.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out: skip finished trials (same seed and settings required; a "
-                        "larger --trials extends the run)")
+                        "larger --trials extends the run; trials stored as errors are retried)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in --out even if it holds a run (deletes its trials)")
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
     p.add_argument("--video-failures", action="store_true",
                    help="also render the first unsafe trial (video_unsafe.mp4)")
@@ -104,17 +123,24 @@ def _check(args):
     from testbed.trial import SCENARIO
 
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
-    seed = _integer("seed", args.seed, 0)
-    workers = check_workers(args.workers)
+    seed = check_seed(args.seed)
     model = check_choice("model", args.model, MODELS)
-    audit_states = _integer("audit-states", args.audit_states, 0)
-    audit_pushes = _integer("audit-pushes", args.audit_pushes, 5)
+    audit_states = _integer("audit-states", args.audit_states, 0, MAX_AUDIT_STATES)
+    audit_pushes = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
     backend = check_backend(args.backend, args.address)
+    workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
+    if args.resume and args.overwrite:
+        raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
     out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    from testbed.run_folder import check_resumable, claim
+
+    if args.resume:
+        check_resumable(out)
     out = check_out_dir(out)
-    return dict(dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
+    lock = claim(out)  # held until main returns: the folder is this run's until its results are written
+    return dict(lock=lock, dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
                 model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
                 address=args.address, robust_timing=args.robust_timing, safe_timing=args.safe_timing)
 
@@ -244,9 +270,8 @@ def main(argv=None) -> int:
     workers = s["workers"] or os.cpu_count() or 1
     where = f"{workers} workers" if s["backend"] == "local" else (
         f"Ray cluster {s['address']}" if s["address"] else f"local Ray, {workers} CPUs")
-    print(f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
-          f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, "
-          f"{where}", file=sys.stderr)
+    banner = (f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
+              f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, {where}")
     t0 = time.perf_counter()
     try:
         records = run_trials(functools.partial(trial_fn, config.to_dict()), s["trials"], s["seed"],
@@ -254,11 +279,18 @@ def main(argv=None) -> int:
                              workers=s["workers"] if s["address"] else workers, resume=args.resume,
                              progress=not args.quiet, config={"trial": config.to_dict()},
                              backend=s["backend"], address=s["address"],
-                             warmup=functools.partial(warm_up, config.to_dict()))
-    except ValueError as err:  # resume mismatch or an existing run
+                             warmup=functools.partial(warm_up, config.to_dict()),
+                             overwrite=args.overwrite, retry_errors=args.resume, required=RECORD_FIELDS,
+                             on_start=lambda: print(banner, file=sys.stderr), lock=s["lock"])
+    except ValueError as err:  # resume mismatch, an existing run, a folder in use, a damaged file
         raise UsageError(str(err)) from None
     t_trials = time.perf_counter() - t0
     errors = [r for r in records if "error" in r]
+    if len(errors) == len(records):
+        print(f"error: no finished trials: all {len(records)} raised (first: trial {errors[0]['trial']}: "
+              f"{' '.join(errors[0]['error'].split())[:300]}); fix the cause, then rerun with --resume "
+              "(trials stored as errors are retried)", file=sys.stderr)
+        return 1
     if errors:
         print(f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: {errors[0]['error']}",
               file=sys.stderr)
@@ -280,23 +312,44 @@ def main(argv=None) -> int:
                           + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
                           + (" --robust-timing" if config.robust_timing else "")
                           + (" --safe-timing" if config.safe_timing else ""))
-    np.savez_compressed(out / "curves.npz", **{k: np.asarray(v) for k, v in curves.items()})
-    (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
+    with _saving(out / "curves.npz"), replacing(out / "curves.npz") as tmp:
+        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
+    _write_results(out, res)
     ok = [r for r in records if "error" not in r]
-    plots.summary_figure(res, curves, ok, out / "summary.png")
-    plots.paths_figure(res, curves, ok, out / "paths.png")
+    with _saving(out / "summary.png"), replacing(out / "summary.png") as tmp:
+        plots.summary_figure(res, curves, ok, tmp)
+    with _saving(out / "paths.png"), replacing(out / "paths.png") as tmp:
+        plots.paths_figure(res, curves, ok, tmp)
 
     code = 0
     if want_video:
         code = _videos(out, ok, args.video_failures, res)
-        (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
+        _write_results(out, res)
     res["seconds_total"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(res, indent=2, default=json_default) + "\n")
+    _write_results(out, res)
     print(table(res))
     print(f"  trials {t_trials:.0f} s ({where}), total {res['seconds_total']:.0f} s; files in {out}")
     print(f"  more trials (resumes this run): {res['more_trials']}")
     print(f"  watch trial N: python -m testbed.video {out} --trial N")
     return code
+
+
+@contextlib.contextmanager
+def _saving(path: Path):
+    """Write ``path`` atomically (testbed.atomic); a full disk is one line (RunStopped) with the resume hint."""
+    try:
+        yield
+    except OSError as exc:
+        if not is_storage_error(exc):
+            raise
+        raise RunStopped(f"cannot write {path}: {exc.strerror}; every finished trial is saved in '{path.parent}' "
+                         f"and {path.name} is as before: free space there and rerun with --resume") from None
+
+
+def _write_results(out: Path, res: dict) -> None:
+    """``results.json``, atomically."""
+    with _saving(out / "results.json"):
+        write_text_atomic(out / "results.json", json.dumps(res, indent=2, default=json_default) + "\n")
 
 
 def _videos(out: Path, records, failures: bool, res: dict) -> int:
@@ -314,9 +367,13 @@ def _videos(out: Path, records, failures: bool, res: dict) -> int:
         t = time.perf_counter()
         try:
             info = render_trial(out, trial, path)
-        except render.RenderError as err:
-            print(f"warning: no video ({' '.join(str(err).split())}); the numbers are written", file=sys.stderr)
-            res["video_error"] = " ".join(str(err).split())
+        except (render.RenderError, OSError) as err:
+            if isinstance(err, OSError) and not is_storage_error(err):
+                raise
+            why = " ".join(str(err).split()) if isinstance(err, render.RenderError) else \
+                f"cannot write {err.filename}: {err.strerror}"
+            print(f"warning: no video ({why}); the numbers are written", file=sys.stderr)
+            res["video_error"] = why
             return 2
         info["seconds"] = time.perf_counter() - t
         res["videos"].append(info)

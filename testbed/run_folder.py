@@ -57,6 +57,33 @@ def acquire(out_path) -> filelock.BaseFileLock:
     return lock
 
 
+def claim(folder) -> filelock.BaseFileLock:
+    """A CLI's :func:`acquire` of the run in ``folder``: a folder in use is a one-line UsageError."""
+    from testbed.validation import UsageError
+
+    try:
+        return acquire(Path(folder) / "trials.jsonl")
+    except RunLocked as err:
+        raise UsageError(str(err)) from None
+
+
+def check_resumable(folder) -> None:
+    """``--resume``: ``folder`` holds a run (a readable metadata file), so a mistyped ``--out`` is no new run."""
+    from testbed.validation import UsageError
+
+    folder = Path(folder)
+    meta = metadata_path(folder / "trials.jsonl")
+    if not folder.is_dir():
+        raise UsageError(f"--resume: there is no run folder '{folder}' (check --out, or drop --resume to start one)")
+    if not meta.exists():
+        raise UsageError(f"--resume: '{folder}' holds no run (no {meta.name}; check --out, or drop --resume to "
+                         "start one)")
+    try:
+        read_metadata(meta)
+    except ValueError as err:
+        raise UsageError(f"--resume: {err}") from None
+
+
 def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
@@ -151,12 +178,15 @@ def prepare(out_path: Path, meta: dict, resume: bool, overwrite: bool, required=
                     f"cannot resume: {key} differs from the stored run ({meta_path}): "
                     f"stored {json.dumps(stored.get(key))}, requested {json.dumps(meta[key])}"
                 )
-        if meta["n_trials"] < stored["n_trials"]:
-            raise ValueError(
-                f"cannot resume with {meta['n_trials']} trials: the run in {meta_path} has {stored['n_trials']}, "
-                f"and a resume keeps every stored trial (give --trials {stored['n_trials']} or more)"
-            )
         done = read_trials(out_path, repair=True, required=required)
+        beyond = [i for i in done if i >= meta["n_trials"]]
+        if beyond:
+            least = max(stored["n_trials"], max(beyond) + 1)
+            raise ValueError(
+                f"cannot resume with {meta['n_trials']} trials: {out_path} holds {len(beyond)} trials beyond them "
+                f"(of a {stored['n_trials']}-trial run), and a resume keeps every stored trial "
+                f"(give --trials {least} or more)"
+            )
     elif has_trials and not resume and not overwrite:
         raise ValueError(f"{out_path} already holds trials; continue them with --resume, or start afresh "
                          "with --overwrite (deletes them)")

@@ -172,6 +172,8 @@ def run_trials(
     address: str | None = None,
     warmup: Callable[[], object] | None = None,
     required: Iterable[str] = (),
+    on_start: Callable[[], object] | None = None,
+    lock=None,
 ) -> list[dict]:
     """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
 
@@ -202,6 +204,10 @@ def run_trials(
         record (and the worker's next trial tries again).
       required: fields every finished (non-error) record on disk must have; a stored record without them
         is refused with its file and line (a file damaged by hand or by another program).
+      on_start: called once the files are checked and prepared, before the first trial (so that a CLI
+        prints its banner only for a run that starts, and a refusal stays its only line).
+      lock: the run's lock (`testbed.run_folder.acquire`), already held by the caller for longer than
+        the trials (e.g. until the results are written); None: taken and released here.
 
     Returns:
       Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
@@ -245,16 +251,19 @@ def run_trials(
     if backend == "ray" or workers > 1:  # sent to other processes: checked before any file is touched
         _check_picklable(trial_fn)
         _check_picklable(warmup, "warmup")
-    lock = run_folder.acquire(out_path)
+    own = lock is None
+    if own:
+        lock = run_folder.acquire(out_path)
     try:
         return _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk,
-                           overwrite, meta, retry_errors, backend, address, warmup, tuple(required))
+                           overwrite, meta, retry_errors, backend, address, warmup, tuple(required), on_start)
     finally:
-        lock.release()
+        if own:
+            lock.release()
 
 
 def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk, overwrite, meta,
-                retry_errors, backend, address, warmup, required) -> list[dict]:
+                retry_errors, backend, address, warmup, required, on_start) -> list[dict]:
     if backend == "ray":
         from testbed import ray_backend
     try:
@@ -264,6 +273,8 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
             raise
         raise RunStopped(f"cannot write {exc.filename or out_path}: {exc.strerror}; no trial ran; "
                          f"free space in '{out_path.parent}' and rerun") from None
+    if on_start is not None:
+        on_start()
     warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
     children = Children(seed)
     todo = [

@@ -35,6 +35,7 @@ MAX_STEPS = 10_000  # horizon K (0.33 s steps: 55 simulated minutes per trial)
 MAX_DMAX = 10.0  # m/s of COM velocity change per push (the walker falls well below 1 m/s)
 MAX_SEED = 2**64 - 1
 WORKERS_PER_CPU = 4  # local processes per CPU at most (more only costs memory: trials are CPU-bound)
+MAX_WORKERS = 100_000  # any backend (a Ray cluster's concurrent trials included)
 
 
 class UsageError(ValueError):
@@ -107,7 +108,7 @@ def check_dmax(x, allow_zero: bool = False) -> float:
     x = _number("dmax", x)
     interval = f"{'[0' if allow_zero else '(0'}, {MAX_DMAX:g}] m/s"
     if x < 0 or (x == 0 and not allow_zero):
-        raise UsageError(f"dmax must be {'>= 0' if allow_zero else '> 0'}, got {x:g} (allowed: {interval})")
+        raise UsageError(f"dmax must be {'>= 0' if allow_zero else '> 0'}, got {x:g}")
     if x > MAX_DMAX:
         raise UsageError(f"dmax must be <= {MAX_DMAX:g} m/s, got {x:g} (allowed: {interval})")
     return x
@@ -140,13 +141,17 @@ def check_steps(k) -> int:
 
 
 def max_workers() -> int:
-    """The most local worker processes: ``WORKERS_PER_CPU`` per CPU."""
+    """The most local worker processes a CLI accepts: ``WORKERS_PER_CPU`` per CPU."""
     return WORKERS_PER_CPU * (os.cpu_count() or 1)
 
 
 def check_workers(w, maximum: int | None = None) -> int | None:
-    """Worker processes, an integer in [1, maximum] (default :func:`max_workers`), or None for one per CPU."""
-    return None if w is None else _integer("workers", w, 1, max_workers() if maximum is None else maximum)
+    """Worker processes, an integer in [1, maximum], or None for one per CPU.
+
+    ``maximum`` defaults to ``MAX_WORKERS``, a bound for any machine; the CLIs that start local processes
+    pass :func:`max_workers` (this machine's CPUs).
+    """
+    return None if w is None else _integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
 
 
 def check_choice(name: str, value, choices: Iterable):

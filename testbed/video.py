@@ -7,30 +7,42 @@ runner's child N of ``SeedSequence(seed)``, so the walk, its pushes and its foot
 recorded in ``trials.jsonl`` (the re-simulated ``h(x_k)`` is compared with the record and a mismatch is
 reported). Frames come from the scene's ``track`` camera, offscreen through EGL, or OSMesa with a notice
 (testbed.render); the footstep markers show the last placed footsteps and the current target.
+
+Every argument is checked before anything is rendered (the run folder and its metadata, the trial, the
+frame size against the scene's offscreen buffer, the fps, that ``--out`` can be written); a bad one is one
+line on stderr and exit code 2. A trial that the run has not recorded (yet) is rendered with a notice: its
+video cannot be checked against a record. The MP4 is written atomically (no truncated file on a failure).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
 from testbed import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
-from testbed.validation import UsageError, cli_main
+from testbed.validation import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
 
 WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
+MAX_SIZE = (1280, 720)  # testbed.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
+MAX_FPS = 120.0  # frames per simulated second (each frame is kept in memory until the MP4 is written)
+CAMERAS = ("track", "overview")
 
 
 def load_run(run_dir) -> tuple[dict, int, int]:
     """(trial config dict, seed, n_trials) of a run folder."""
-    from testbed.runner import metadata_path
+    from testbed.run_folder import metadata_path, read_metadata
 
     meta_path = metadata_path(Path(run_dir) / "trials.jsonl")
     if not meta_path.exists():
         raise UsageError(f"'{run_dir}' is not a run folder (no {meta_path.name})")
-    meta = json.loads(meta_path.read_text())
-    return meta["config"]["trial"], int(meta["seed"]), int(meta["n_trials"])
+    try:
+        meta = read_metadata(meta_path)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    trial = meta["config"].get("trial")
+    if not isinstance(trial, dict):
+        raise UsageError(f"{meta_path} has no trial configuration (not written by python -m testbed.run?)")
+    return trial, int(meta["seed"]), int(meta["n_trials"])
 
 
 def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int = HEIGHT, fps: float = FPS,
@@ -80,31 +92,47 @@ def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int 
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m testbed.video", description=__doc__.split("\n")[0])
+    p = ArgumentParser(prog="python -m testbed.video", description=__doc__.split("\n")[0])
     p.add_argument("run_dir", help="a run folder written by python -m testbed.run")
     p.add_argument("--trial", type=int, default=0, help="trial index (0-based)")
     p.add_argument("--out", default=None, help="output MP4 (default RUN_DIR/trial_NNNN.mp4)")
-    p.add_argument("--width", type=int, default=WIDTH, help="frame width, px (even)")
-    p.add_argument("--height", type=int, default=HEIGHT, help="frame height, px (even)")
-    p.add_argument("--fps", type=float, default=FPS, help="frames per simulated second")
+    p.add_argument("--width", type=int, default=WIDTH, help=f"frame width, px (even, at most {MAX_SIZE[0]})")
+    p.add_argument("--height", type=int, default=HEIGHT, help=f"frame height, px (even, at most {MAX_SIZE[1]})")
+    p.add_argument("--fps", type=float, default=FPS, help=f"frames per simulated second (0 to {MAX_FPS:g})")
     p.add_argument("--camera", default="track", help="scene camera: track (follows the COM) or overview")
     return p.parse_args(argv)
+
+
+def check_args(args) -> Path:
+    """Everything checked before rendering; returns the output path."""
+    from testbed.runner import read_trials
+
+    _, _, n_trials = load_run(args.run_dir)
+    if not 0 <= args.trial < n_trials:
+        raise UsageError(f"trial must be in [0, {n_trials}), got {args.trial}")
+    for name, most in zip(("width", "height"), MAX_SIZE):
+        v = getattr(args, name)
+        if v <= 0 or v % 2 or v > most:
+            raise UsageError(f"--{name} must be an even number of pixels from 2 to {most}, got {v}")
+    if not 0 < args.fps <= MAX_FPS:
+        raise UsageError(f"--fps must be in (0, {MAX_FPS:g}], got {args.fps}")
+    check_choice("camera", args.camera, CAMERAS)
+    out = Path(args.out) if args.out is not None else Path(args.run_dir) / f"trial_{args.trial:04d}.mp4"
+    check_out_file(out, "--out")
+    try:
+        recorded = args.trial in read_trials(Path(args.run_dir) / "trials.jsonl")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    if not recorded:
+        print(f"notice: trial {args.trial} is not recorded in {Path(args.run_dir) / 'trials.jsonl'} (yet); "
+              "rendering it anyway, without checking it against a record", file=sys.stderr)
+    return out
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     render.configure_gl(probe=True)
-    _, _, n_trials = load_run(args.run_dir)
-    if not 0 <= args.trial < n_trials:
-        raise UsageError(f"trial must be in [0, {n_trials}), got {args.trial}")
-    for name in ("width", "height"):
-        v = getattr(args, name)
-        if v <= 0 or v % 2:
-            raise UsageError(f"--{name} must be a positive even number of pixels, got {v}")
-    if not args.fps > 0:
-        raise UsageError(f"--fps must be positive, got {args.fps}")
-    if args.camera not in ("track", "overview"):
-        raise UsageError(f"unknown camera '{args.camera}'; choices are track, overview")
+    args.out = check_args(args)
     try:
         info = render_trial(args.run_dir, args.trial, args.out, args.width, args.height, args.fps, args.camera)
     except render.RenderError as err:
