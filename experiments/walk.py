@@ -74,10 +74,10 @@ def check_args(args) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    check_args(args)
     from testbed import render
 
     render.configure_gl(probe=bool(args.video))  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
-    check_args(args)
     from controllers.walking import WalkConfig
     from models import load_variant
     from testbed.walk import WalkSpec, mean_velocity, run_walk, step_residuals

@@ -58,13 +58,16 @@ def acquire(out_path) -> filelock.BaseFileLock:
 
 
 def claim(folder) -> filelock.BaseFileLock:
-    """A CLI's :func:`acquire` of the run in ``folder``: a folder in use is a one-line UsageError."""
-    from testbed.validation import UsageError
+    """A CLI's :func:`acquire` of the run in ``folder``, released when the CLI ends (``cli_main``; else when the
+    process ends); a folder in use is a one-line UsageError."""
+    from testbed.validation import UsageError, at_cli_exit
 
     try:
-        return acquire(Path(folder) / "trials.jsonl")
+        lock = acquire(Path(folder) / "trials.jsonl")
     except RunLocked as err:
         raise UsageError(str(err)) from None
+    at_cli_exit(lambda: lock.release(force=True))
+    return lock
 
 
 def check_resumable(folder) -> None:
@@ -141,7 +144,7 @@ def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) ->
 def read_metadata(meta_path) -> dict:
     """The metadata sidecar as a dict, or ValueError naming the file and what to do."""
     meta_path = Path(meta_path)
-    fix = "restore it, or start afresh with --overwrite (deletes the run's trials)"
+    fix = "restore it, or start the run afresh (python -m testbed.run ... --overwrite: deletes its trials)"
     try:
         meta = json.loads(meta_path.read_text())
     except FileNotFoundError:

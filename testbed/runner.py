@@ -311,7 +311,8 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
         raise RunInterrupted(saved(), n_trials) from None
     except BrokenProcessPool as exc:
         raise RunStopped(
-            f"a worker process died ({' '.join(str(exc).split())}; killed by the out-of-memory killer?); "
+            f"a worker process died ({' '.join(str(exc).split()).rstrip('.')}: killed, e.g. by the out-of-memory "
+            f"killer?); "
             f"{saved()} of {n_trials} trials saved in '{out_path.parent}'; rerun with --resume"
         ) from None
     except ClusterError as exc:

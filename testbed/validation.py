@@ -16,6 +16,7 @@ a killed worker process, a lost Ray node: finished trials are saved, fix the cau
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import numbers
 import os
@@ -169,6 +170,8 @@ def check_out_dir(path, option: str = "--out") -> Path:
     if str(path) == "":
         raise UsageError(f"{option} is empty; give an output folder")
     try:
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "it is a file, not a folder")
         folder.mkdir(parents=True, exist_ok=True)
         if not folder.is_dir():
             raise NotADirectoryError("not a folder")
@@ -190,6 +193,14 @@ def check_out_file(path, option: str, suffix: str = ".mp4") -> Path:
         raise UsageError(f"{option} '{out}' is a folder; give a {suffix} file name")
     check_out_dir(out.parent, option)
     return out
+
+
+_at_exit: list[Callable[[], object]] = []  # run when the CLI's main returns or raises (see cli_main)
+
+
+def at_cli_exit(fn: Callable[[], object]) -> None:
+    """Have :func:`cli_main` call ``fn()`` when the CLI's main ends, however it ends (e.g. release a run lock)."""
+    _at_exit.append(fn)
 
 
 def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
@@ -224,6 +235,8 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
         print(_one_line(exc) or "interrupted", file=sys.stderr)
         sys.exit(_EXIT_INTERRUPTED)
     finally:
+        while _at_exit:
+            _at_exit.pop()()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     sys.exit(0 if code is None else code)
