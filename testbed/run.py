@@ -18,9 +18,9 @@ on a local Ray instance with ``--workers`` CPUs, or on an existing cluster with 
 node where ``ray start`` ran). It needs the ``ray`` extra; a run can be resumed on either backend.
 
 Exit codes: 0 ok; 1 no trial finished (every one raised: one line with the first error); 2 bad usage (one
-line on stderr), or the numbers are written but the video failed (a warning); 75 stopped by the environment: a full disk, a killed worker process, a lost Ray node (one line;
-finished trials are saved, fix the cause and rerun with --resume); 130 interrupted (finished trials are
-saved: rerun with --resume).
+line on stderr), or the numbers are written but the video failed (a warning); 75 stopped by the
+environment: a full disk, a killed worker process, a lost Ray node (one line; finished trials are saved,
+fix the cause and rerun with --resume); 130 interrupted (finished trials are saved: rerun with --resume).
 
 The folder: one run at a time (a second run into a folder in use is refused; a killed run's lock does not
 block its resume); every output file is written atomically (testbed.atomic), so a crash or a full disk
@@ -140,7 +140,8 @@ def _check(args):
         check_resumable(out)
     out = check_out_dir(out)
     lock = claim(out)  # held until main returns: the folder is this run's until its results are written
-    return dict(lock=lock, dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
+    return dict(lock=lock, dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed,
+                workers=workers,
                 model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
                 address=args.address, robust_timing=args.robust_timing, safe_timing=args.safe_timing)
 
