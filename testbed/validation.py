@@ -16,6 +16,7 @@ a killed worker process, a lost Ray node: finished trials are saved, fix the cau
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import numbers
 import os
@@ -35,6 +36,7 @@ MAX_STEPS = 10_000  # horizon K (0.33 s steps: 55 simulated minutes per trial)
 MAX_DMAX = 10.0  # m/s of COM velocity change per push (the walker falls well below 1 m/s)
 MAX_SEED = 2**64 - 1
 WORKERS_PER_CPU = 4  # local processes per CPU at most (more only costs memory: trials are CPU-bound)
+MAX_WORKERS = 100_000  # any backend (a Ray cluster's concurrent trials included)
 
 
 class UsageError(ValueError):
@@ -107,7 +109,7 @@ def check_dmax(x, allow_zero: bool = False) -> float:
     x = _number("dmax", x)
     interval = f"{'[0' if allow_zero else '(0'}, {MAX_DMAX:g}] m/s"
     if x < 0 or (x == 0 and not allow_zero):
-        raise UsageError(f"dmax must be {'>= 0' if allow_zero else '> 0'}, got {x:g} (allowed: {interval})")
+        raise UsageError(f"dmax must be {'>= 0' if allow_zero else '> 0'}, got {x:g}")
     if x > MAX_DMAX:
         raise UsageError(f"dmax must be <= {MAX_DMAX:g} m/s, got {x:g} (allowed: {interval})")
     return x
@@ -140,13 +142,17 @@ def check_steps(k) -> int:
 
 
 def max_workers() -> int:
-    """The most local worker processes: ``WORKERS_PER_CPU`` per CPU."""
+    """The most local worker processes a CLI accepts: ``WORKERS_PER_CPU`` per CPU."""
     return WORKERS_PER_CPU * (os.cpu_count() or 1)
 
 
 def check_workers(w, maximum: int | None = None) -> int | None:
-    """Worker processes, an integer in [1, maximum] (default :func:`max_workers`), or None for one per CPU."""
-    return None if w is None else _integer("workers", w, 1, max_workers() if maximum is None else maximum)
+    """Worker processes, an integer in [1, maximum], or None for one per CPU.
+
+    ``maximum`` defaults to ``MAX_WORKERS``, a bound for any machine; the CLIs that start local processes
+    pass :func:`max_workers` (this machine's CPUs).
+    """
+    return None if w is None else _integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
 
 
 def check_choice(name: str, value, choices: Iterable):
@@ -164,6 +170,8 @@ def check_out_dir(path, option: str = "--out") -> Path:
     if str(path) == "":
         raise UsageError(f"{option} is empty; give an output folder")
     try:
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "it is a file, not a folder")
         folder.mkdir(parents=True, exist_ok=True)
         if not folder.is_dir():
             raise NotADirectoryError("not a folder")
@@ -185,6 +193,14 @@ def check_out_file(path, option: str, suffix: str = ".mp4") -> Path:
         raise UsageError(f"{option} '{out}' is a folder; give a {suffix} file name")
     check_out_dir(out.parent, option)
     return out
+
+
+_at_exit: list[Callable[[], object]] = []  # run when the CLI's main returns or raises (see cli_main)
+
+
+def at_cli_exit(fn: Callable[[], object]) -> None:
+    """Have :func:`cli_main` call ``fn()`` when the CLI's main ends, however it ends (e.g. release a run lock)."""
+    _at_exit.append(fn)
 
 
 def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
@@ -219,6 +235,8 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
         print(_one_line(exc) or "interrupted", file=sys.stderr)
         sys.exit(_EXIT_INTERRUPTED)
     finally:
+        while _at_exit:
+            _at_exit.pop()()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     sys.exit(0 if code is None else code)
