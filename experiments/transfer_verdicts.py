@@ -22,7 +22,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import sys
 import tempfile
 from pathlib import Path
 
@@ -222,15 +221,17 @@ def _study_report(out: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import UsageError
+    from testbed.validation import ArgumentParser, UsageError
 
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) > 1:
-        raise UsageError("usage: python -m experiments.transfer_verdicts [OUT] (one folder)")
-    out = Path(argv[0] if argv else "results/transfer")
+    p = ArgumentParser(prog="python -m experiments.transfer_verdicts", description=__doc__.split("\n")[0])
+    p.add_argument("out", nargs="?", default="results/transfer",
+                   help="the study's folder, with transfer.csv (default results/transfer)")
+    out = Path(p.parse_args(argv).out)
     path = out / "transfer.csv"
     if not path.is_file():
         raise UsageError(f"OUT: no transfer.csv in {out} (run python -m experiments.transfer first)")
+    if not os.access(out, os.W_OK):
+        raise UsageError(f"OUT: {out} is not writable (the CSV and the report are rewritten there)")
     rows = [upgrade(r) for r in read_rows(path)]
     write_rows(path, rows)
     _study_report(out)
