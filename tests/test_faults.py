@@ -39,7 +39,7 @@ def _errors(stderr):
 
 
 def _strip(records):
-    return {i: {k: v for k, v in r.items() if k != "wall_seconds"} for i, r in records.items()}
+    return {i: {k: v for k, v in r.items() if k not in ("wall_seconds", "trial_seconds")} for i, r in records.items()}
 
 
 @pytest.fixture(scope="module")
