@@ -43,6 +43,8 @@ CASES = [
     ("testbed.run", ["--trials", "5", "--max-trials", "9"], ["--max-trials", "--trials auto"]),
     ("testbed.run", ["--trials", "auto", "--decide", "best"], ["decide", "certified"]),
     ("experiments.transfer_verdicts", ["OUT"], ["OUT", "no transfer.csv"]),
+    ("experiments.certified_cells", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
+    ("experiments.certified_cells", [], ["the following arguments are required: runs"]),
     ("experiments.transfer_verdicts", ["RUN", "extra"], ["unrecognized arguments: extra"]),
     ("testbed.video", ["RUN"], ["not a run folder"]),
     ("testbed.video", ["OUT"], ["not a run folder"]),

@@ -148,6 +148,18 @@ def test_cli_bad_input_exits_2(argv, name, capsys, tmp_path):
 
 def test_cli_bad_input_subprocess(tmp_path):
     p = subprocess.run([sys.executable, "-m", "experiments.coverage", "--reps", "-3", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=60)
+                       check=False, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "reps" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.slow
+def test_cli_quick_end_to_end(tmp_path):
+    """``--quick`` on two studies through the CLI: the four result files, atomically written."""
+    p = subprocess.run([sys.executable, "-m", "experiments.coverage", "--quick", "--no-scan", "--only",
+                        "exact:B,biased:B", "--out", str(tmp_path)], check=False, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    for name in ("coverage.csv", "coverage.png", "report.md", "replications.csv"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "## Findings" in (tmp_path / "report.md").read_text()

@@ -4,6 +4,7 @@ The estimator's coverage of known delta and sigma on synthetic residuals is test
 tests/test_estimation.py (not repeated here).
 """
 
+import csv
 import functools
 import json
 import math
@@ -232,3 +233,17 @@ def test_table_and_results_of_synthetic_records():
     # No audit_draws in these records: the certificate cannot be computed, and says so.
     assert res["bound_certified"] == 1.0 and "no audited states" in res["certificate"]["reason"]
     assert res["verdict"] == "vacuous" and res["verdicts"]["certified"]["verdict"] == "vacuous"
+
+
+@pytest.mark.slow
+def test_certified_cells_table_from_a_run(short_run, tmp_path):
+    from experiments.certified_cells import main
+
+    out, _ = short_run
+    assert main([str(out), "--out", str(tmp_path / "cert")]) == 0
+    with open(tmp_path / "cert" / "certified.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    res = json.loads((out / "results.json").read_text())
+    assert len(rows) == 1 and float(rows[0]["bound_certified"]) == res["bound_certified"]
+    assert rows[0]["verdict_certified"] == res["verdict"] and int(rows[0]["trials"]) == 3
+    assert "What dominates" in (tmp_path / "cert" / "report.md").read_text()

@@ -1,0 +1,114 @@
+"""The certified bound on full-body cells: a table of the runs' certificates and verdicts.
+
+    python -m experiments.certified_cells RUN_DIR [RUN_DIR ...] [--out results/certified]
+
+Each RUN_DIR is a finished ``python -m testbed.run`` folder (``results.json``, schema 2). Writes
+``OUT/certified.csv`` (one row per run: the cell, the counts, the three bounds and their verdicts, the
+certificate's parts and chosen grid point) and ``OUT/report.md`` (the table first, then which part of the
+certificate dominates in each run), both generated from the runs' files, and copies each run's
+``results.json`` to ``OUT/<name>.results.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import shutil
+from pathlib import Path
+
+from testbed.atomic import write_text_atomic
+
+FIELDS = ("run", "model", "dmax", "alpha", "K", "trials", "unsafe", "falls", "audit_states", "audit_pushes",
+          "audited", "bound_certified", "verdict_certified", "freedman", "trial_mass", "state_mass", "delta",
+          "bias", "deficit", "sigma", "flagged_trials", "exceeding_trials", "bound_plugin", "verdict_plugin",
+          "bound_analytic", "verdict_analytic", "reason", "seconds_per_trial")
+
+
+def row(run: Path) -> dict:
+    """One CSV row from a run folder's results.json and its stored trial config."""
+    res = json.loads((run / "results.json").read_text())
+    if res.get("schema_version", 1) < 2 or res.get("certificate") is None:
+        raise ValueError(f"{run}: results.json has no certificate (schema 2 is needed)")
+    meta = json.loads((run / "trials.run.json").read_text())["config"]["trial"]
+    cert, v = res["certificate"], res["verdicts"]
+    return {
+        "run": run.name, "model": res["model"], "dmax": res["dmax"], "alpha": res["alpha"], "K": res["K"],
+        "trials": res["trials"], "unsafe": res["unsafe"], "falls": res["falls"],
+        "audit_states": meta["audit_states"], "audit_pushes": meta["audit_pushes"], "audited": cert["states"],
+        "bound_certified": cert["bound"], "verdict_certified": v["certified"]["verdict"],
+        **{k: cert[k] for k in ("freedman", "trial_mass", "state_mass", "delta", "bias", "deficit", "sigma",
+                                "flagged_trials", "exceeding_trials", "reason")},
+        "bound_plugin": res["bound_plugin"], "verdict_plugin": v["plugin"]["verdict"],
+        "bound_analytic": res["bound_analytic"], "verdict_analytic": v["analytic"]["verdict"],
+        "seconds_per_trial": res.get("seconds_per_trial"),
+    }
+
+
+def _g(x, digits=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
+
+
+def report(rows: list[dict]) -> str:
+    lines = ["# The certified bound on full-body cells", "",
+             "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% joint "
+             "confidence (docs/certified-bound.md); it is the sum of the Freedman term at the chosen grid "
+             "point, the trial tail (drops above delta or deficit sums above the budget) and the state tail "
+             "(trials with a flagged audited state, times (K - 1) / (0.9 S)).", "",
+             "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + trial + "
+             "state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget / sigma, m | "
+             "flagged trials |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['unsafe']} | "
+            f"{r['falls']} | {r['audit_states']} x {r['audit_pushes']} | {_g(r['bound_certified'])} = "
+            f"{_g(r['freedman'])} + {_g(r['trial_mass'])} + {_g(r['state_mass'])} | {r['verdict_certified']} | "
+            f"{_g(r['bound_plugin'])} ({r['verdict_plugin']}) | {_g(r['bound_analytic'])} "
+            f"({r['verdict_analytic']}) | {_g(r['delta'])} / {_g(r['bias'])} / {_g(r['deficit'])} / "
+            f"{_g(r['sigma'])} | {r['flagged_trials']} |")
+    lines += ["", "## What dominates", ""]
+    for r in rows:
+        parts = {"the Freedman term": r["freedman"], "the trial tail": r["trial_mass"],
+                 "the state tail": r["state_mass"]}
+        top = max(parts, key=parts.get)
+        lines.append(f"- {r['run']}: {top} ({_g(parts[top])} of {_g(r['bound_certified'])})"
+                     + (f"; {r['reason']}" if r["reason"] else ""))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    from testbed.validation import ArgumentParser, UsageError, check_out_dir
+
+    p = ArgumentParser(prog="python -m experiments.certified_cells", description=__doc__.split("\n")[0])
+    p.add_argument("runs", nargs="+", help="finished run folders (python -m testbed.run --out ...)")
+    p.add_argument("--out", default="results/certified", help="output folder (default results/certified)")
+    args = p.parse_args(argv)
+    runs = [Path(r) for r in args.runs]
+    for r in runs:
+        if not (r / "results.json").is_file() or not (r / "trials.run.json").is_file():
+            raise UsageError(f"RUN_DIR: {r} is not a finished run folder (no results.json / trials.run.json)")
+    try:
+        rows = [row(r) for r in runs]
+    except ValueError as err:
+        raise UsageError(f"RUN_DIR: {err}") from None
+    out = check_out_dir(Path(args.out))
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(out / "certified.csv", buf.getvalue())
+    text = report(rows)
+    write_text_atomic(out / "report.md", text)
+    for r in runs:
+        shutil.copyfile(r / "results.json", out / f"{r.name}.results.json")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    from testbed.validation import cli_main
+
+    cli_main(main)
