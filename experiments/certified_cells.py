@@ -22,7 +22,8 @@ from testbed.atomic import write_text_atomic
 
 FIELDS = ("run", "model", "dmax", "alpha", "K", "trials", "unsafe", "falls", "audit_states", "audit_pushes",
           "audited", "bound_certified", "verdict_certified", "freedman", "trial_mass", "state_mass", "delta",
-          "bias", "deficit", "sigma", "flagged_trials", "exceeding_trials", "bound_plugin", "verdict_plugin",
+          "bias", "deficit", "sigma", "flagged_trials", "exceeding_trials", "deficit_median", "gap_deficit_median",
+          "threshold", "bound_plugin", "verdict_plugin",
           "bound_analytic", "verdict_analytic", "reason", "seconds_per_trial")
 
 
@@ -38,8 +39,9 @@ def row(run: Path) -> dict:
         "trials": res["trials"], "unsafe": res["unsafe"], "falls": res["falls"],
         "audit_states": meta["audit_states"], "audit_pushes": meta["audit_pushes"], "audited": cert["states"],
         "bound_certified": cert["bound"], "verdict_certified": v["certified"]["verdict"],
-        **{k: cert[k] for k in ("freedman", "trial_mass", "state_mass", "delta", "bias", "deficit", "sigma",
-                                "flagged_trials", "exceeding_trials", "reason")},
+        **{k: cert.get(k) for k in ("freedman", "trial_mass", "state_mass", "delta", "bias", "deficit",
+                                    "sigma", "flagged_trials", "exceeding_trials", "reason", "deficit_median",
+                                    "gap_deficit_median", "threshold")},
         "bound_plugin": res["bound_plugin"], "verdict_plugin": v["plugin"]["verdict"],
         "bound_analytic": res["bound_analytic"], "verdict_analytic": v["analytic"]["verdict"],
         "seconds_per_trial": res.get("seconds_per_trial"),
@@ -74,7 +76,11 @@ def report(rows: list[dict]) -> str:
                  "the state tail": r["state_mass"]}
         top = max(parts, key=parts.get)
         lines.append(f"- {r['run']}: {top} ({_g(parts[top])} of {_g(r['bound_certified'])})"
-                     + (f"; {r['reason']}" if r["reason"] else ""))
+                     + (f"; {r['reason']}" if r["reason"] else "")
+                     + (f". The median trial's discounted deficit sum is {_g(r['gap_deficit_median'])} m from "
+                        f"the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m at the "
+                        f"chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = {_g(r['threshold'])} m"
+                        if r.get("threshold") is not None else ""))
     return "\n".join(lines) + "\n"
 
 

@@ -28,11 +28,8 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
 import csv  # noqa: E402
 import dataclasses  # noqa: E402
-import inspect  # noqa: E402
-import io  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
@@ -41,8 +38,16 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from experiments.coverage_report import write_outputs  # noqa: E402
 from testbed.processes import HlipProcess, ProcessSpec  # noqa: E402
-from testbed.validation import UsageError, _integer, check_out_dir, check_trials, cli_main  # noqa: E402
+from testbed.validation import (  # noqa: E402
+    ArgumentParser,
+    UsageError,
+    _integer,
+    check_out_dir,
+    check_trials,
+    cli_main,
+)
 
 LEVEL = 0.95  # joint level of the certificate, level of every interval
 SEED = 20261216  # root of every SeedSequence of the study
@@ -72,22 +77,12 @@ QUICK = {"reps": 20, "trials": 100, "audit_states": 74, "audit_pushes": 16, "tru
 
 
 def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float = LEVEL):
-    """`testbed.certify.certify` on one run's stopped paths, model margins and audit.
-
-    Passes the model's margins ``gap_k`` and its prediction ``h_hat(x_0)`` of ``h_1`` where certify's
-    signature asks for them (its interface has both forms: with and without the model's mean).
-    """
+    """`testbed.certify.certify` on one run's stopped paths, model margins ``gap_k`` and audit."""
     from testbed.certify import certify
 
-    params = inspect.signature(certify).parameters
-    args = [traj.stopped_paths()]
-    if "gaps" in params:
-        args.append(proc.gaps(traj, pred))
-    if "h1_hat" in params:
-        args.append(float(pred[0, 0]))
-    args.append(audit)
-    return certify(*args, alpha=proc.spec.alpha, K=proc.K, delta_ref=proc.delta_ref,
-                   sigma_ref=proc.sigma_ref, level=level)
+    return certify(traj.stopped_paths(), proc.gaps(traj, pred), float(pred[0, 0]), audit,
+                   alpha=proc.spec.alpha, K=proc.K, delta_ref=proc.delta_ref, sigma_ref=proc.sigma_ref,
+                   level=level)
 
 
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
@@ -108,13 +103,10 @@ def analytic_bound(proc: HlipProcess) -> float:
 
 
 def _parts(cert) -> dict:
-    d = cert.to_dict()
-    jump = d.get("jump_mass", d.get("trial_mass", math.nan))  # renamed trial_mass when deficits came in
-    return {"certified": float(d["bound"]), "freedman": float(d["freedman"]), "jump_mass": float(jump),
-            "state_mass": float(d["state_mass"]), "cert_delta": float(d["delta"]),
-            "cert_c": float(d.get("c", d.get("bias", math.nan))), "cert_sigma": float(d["sigma"]),
-            "cert_deficit": float(d.get("deficit", 0.0)), "flagged_trials": int(d["flagged_trials"]),
-            "reason": str(d["reason"])}
+    return {"certified": cert.bound, "freedman": cert.freedman, "trial_mass": cert.trial_mass,
+            "state_mass": cert.state_mass, "cert_delta": cert.delta, "cert_bias": cert.bias,
+            "cert_sigma": cert.sigma, "cert_deficit": cert.deficit, "flagged_trials": cert.flagged_trials,
+            "reason": cert.reason}
 
 
 def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> dict:
@@ -143,10 +135,48 @@ def replicate(proc: HlipProcess, seed_seq: np.random.SeedSequence, trials: int, 
     plug, est = plugin_bound(proc, traj, pred, level, seed=int(s_boot.generate_state(1)[0]))
     parts = _parts(cert)
     return {"unsafe": int(traj.unsafe.sum()), "trials": trials, "audited_states": int(audit.trial.size),
-            **parts, **deficit_diagnostics(proc, traj, pred, parts["cert_c"] if "deficit" in cert.to_dict()
+            **parts, **deficit_diagnostics(proc, traj, pred, parts["cert_bias"] if "deficit" in cert.to_dict()
                                            else math.nan),
             "plugin": plug, "plugin_c": est.c_upper, "plugin_delta": est.delta_upper,
             "plugin_sigma": est.sigma_upper, "analytic": analytic_bound(proc)}
+
+
+def premise_check(proc: HlipProcess, seed_seq: np.random.SeedSequence, sigma: float, b: float,
+                  states: int = 8, pushes: int = 50_000, audits: int = 4000, audit_pushes: int = 16,
+                  state_level: float = 0.9) -> dict:
+    """The certificate's state premises at a few visited states, measured with many fresh pushes.
+
+    ``states`` states ``x_k`` (trial i, k = 8 (i + 1)) are re-simulated under ``pushes`` pushes each: the
+    largest conditional standard deviation of ``h_{k+1}`` and the most negative model error
+    ``E[h_{k+1}|x_k] - h_hat`` among them, against the certificate's (median) chosen ``sigma`` and ``b*``.
+    At the state with the largest sd, ``audits`` independent audits of ``audit_pushes`` pushes give the rate
+    at which the certificate's per-state test flags it at (b*, sigma): >= ``state_level`` is what the
+    certificate assumes of a state whose premise fails.
+    """
+    try:
+        from testbed.certify import _state_pass  # the certificate's own per-state test
+    except ImportError:
+        _state_pass = None
+    s_run, s_push, s_audit = seed_seq.spawn(3)
+    traj = proc.run(states, np.random.default_rng(s_run))
+    ks = np.minimum(8 * (np.arange(states) + 1), proc.K - 1)
+    x = traj.states[ks, :, np.arange(states)].T  # (6, states)
+    rng = np.random.default_rng(s_push)
+    y = proc.h(proc.step(np.repeat(x, pushes, axis=1), proc.sample(rng, (states * pushes,)))).reshape(states, pushes)
+    sd = y.std(axis=1, ddof=1)
+    err = y.mean(axis=1) - proc.h_hat(x)
+    worst = int(np.argmax(sd))
+    flag = math.nan
+    if _state_pass is not None and np.isfinite(sigma) and np.isfinite(b):
+        xa = np.repeat(x[:, [worst]], audits * audit_pushes, axis=1)
+        ya = proc.h(proc.step(xa, proc.sample(np.random.default_rng(s_audit), (audits * audit_pushes,))))
+        ya = ya.reshape(audits, audit_pushes)
+        ok = _state_pass(ya, np.full(audits, proc.h_hat(x[:, [worst]])[0]), np.array([b]), np.array([sigma**2]),
+                         state_level)[0, 0]
+        flag = float(1.0 - ok.mean())
+    return {"true_sd_max": float(sd.max()), "model_error_min": float(err.min()), "sigma_chosen": float(sigma),
+            "b_chosen": float(b), "variance_premise_fails": bool(sd.max() > sigma),
+            "flag_rate_worst_state": flag}
 
 
 def true_probability(proc: HlipProcess, n: int, seed_seq: np.random.SeedSequence, level: float = LEVEL):
@@ -205,9 +235,13 @@ def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth
                         f"vacuous_{name}": float(np.mean(b >= 1.0))})
         # Coverage of the truth's CI upper limit too: a bound below it is not clearly below the truth.
         summary[f"cov_{name}_vs_truth_high"] = float(np.mean(b >= hi))
-    for name in ("freedman", "jump_mass", "state_mass", "deficit_median", "floor", "share_gap_below_b", "cert_c",
+    for name in ("freedman", "trial_mass", "state_mass", "deficit_median", "floor", "share_gap_below_b", "cert_bias",
                  "cert_delta", "cert_sigma", "cert_deficit", "plugin_c", "plugin_delta", "plugin_sigma"):
         summary[f"mean_{name}"] = float(np.mean([r[name] for r in rows]))
+    sig = float(np.median([r["cert_sigma"] for r in rows]))
+    bst = float(np.median([r["cert_bias"] for r in rows]))
+    premise = premise_check(proc, root.spawn(3)[2], sig, bst, audit_pushes=pushes)
+    summary.update({f"premise_{k}": v for k, v in premise.items()})
     summary["mean_empirical"] = float(np.mean([r["unsafe"] / r["trials"] for r in rows]))
     summary["mean_audited_states"] = float(np.mean([r["audited_states"] for r in rows]))
     summary["certified_reasons"] = "; ".join(sorted({r["reason"] for r in rows if r["reason"]}))
@@ -238,223 +272,37 @@ def scan_cells(trials: int, rep_trials: int, draws: int, pushes: int, level: flo
     return rows
 
 
-def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
-    """The "Cells" section of report.md, from the scan's numbers."""
-    lines = ["Scan of the exact process (scan.csv: truth from "
-             f"{scan[0]['truth_trials']} trials per cell; certified and plug-in bounds from one replication):", "",
-             "| alpha | dmax | truth | analytic | plug-in | certified |", "|---|---|---|---|---|---|"]
-    for r in scan:
-        lines.append(f"| {r['alpha']:g} | {r['dmax']:g} | {r['truth']:.4g} | {r['analytic']:.3g} | "
-                     f"{r['plugin']:.3g} | {r['certified']:.3g} |")
-    moderate = [r for r in scan if 0.005 <= r["truth"] <= 0.3]
-    informative = [r for r in moderate if r["analytic"] < 0.95]
-    lines += [""]
-    if moderate:
-        lines.append(
-            f"{len(moderate)} of {len(scan)} scanned cells have a moderate truth (0.005-0.3); in "
-            f"{len(moderate) - len(informative)} of them even the analytic bound is >= 0.95 (lowest analytic "
-            f"bound among them {min(r['analytic'] for r in moderate):.3g}), and the certified bound is "
-            f"{'1 in all' if all(r['certified'] >= 1 for r in moderate) else 'below 1 in some'} of them. "
-            f"The analytic bound is below 0.5 only where the truth is "
-            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=float('nan')):.2g} or less. So no "
-            "cell is both moderate in truth and tight in any bound; the study uses two kinds of cell:")
-    lines += ["",
-              "* A (moderate truth, the bounds below 1 but far above it): alpha 0.999 and a large dmax;",
-              "* B (tiny noise: the exact truth ~0, the certified bound not vacuous, the plug-in bound ~0): "
-              "there a variant that raises the truth shows whether a bound notices.",
-              "",
-              "The variants' sizes (bias b metres toward the centre where h < a threshold; a push's image "
-              "scaled by a factor with a small probability) were set per cell so that the truth rises above "
-              "the exact process's and stays estimable by the truth run: "
-              + "; ".join(f"{s['process']} {s['cell']}: {s['variant']}" for s in summaries) + "."]
-    return lines
-
-
-# ---------------------------------------------------------------------------------------------------
-# Outputs.
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _csv_text(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    return buf.getvalue()
-
-
-def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
-    """Bounds per replication (strips) against the truth (line and CI band), one panel per process."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    kinds = list(dict.fromkeys(s["process"] for s in summaries))
-    fig, axes = plt.subplots(1, len(kinds), figsize=(5.2 * len(kinds), 4.8), squeeze=False, sharey=True)
-    names = (("certified", "C3", "certified"), ("plugin", "C0", "plug-in"), ("analytic", "C2", "analytic"))
-    rng = np.random.default_rng(0)  # jitter only
-    for ax, kind in zip(axes[0], kinds):
-        mine = [s for s in summaries if s["process"] == kind]
-        for ci, s in enumerate(mine):
-            rows = [r for r in reps if r["process"] == kind and r["cell"] == s["cell"]]
-            for bi, (name, color, label) in enumerate(names):
-                x0 = ci * 4 + bi
-                y = np.array([r[name] for r in rows])
-                ax.scatter(x0 + rng.uniform(-0.3, 0.3, y.size), np.maximum(y, 1e-6), s=5, color=color,
-                           alpha=0.35, lw=0, label=label if ci == 0 else None)
-                ax.plot([x0 - 0.4, x0 + 0.4], [max(np.median(y), 1e-6)] * 2, color=color, lw=1.5)
-                ax.text(x0, 1.6, f"{s[f'cov_{name}']:.2f}", ha="center", fontsize=7, color=color)
-            xs = [ci * 4 - 0.6, ci * 4 + 2.6]
-            ax.fill_between(xs, max(s["truth_low"], 1e-6), max(s["truth_high"], 1e-6), color="k", alpha=0.15, lw=0)
-            ax.plot(xs, [max(s["truth"], 1e-6)] * 2, color="k", lw=1.2,
-                    label="truth (CI)" if ci == 0 else None)
-        ax.set_xticks([ci * 4 + 1 for ci in range(len(mine))],
-                      [f"cell {s['cell']}\n" + s["variant"].replace(", ", "\n", 1).replace(", ", "\n", 1)
-                       for s in mine], fontsize=6.5)
-        ax.set_yscale("log")
-        ax.set_ylim(1e-6, 3.0)
-        ax.set_title(f"{kind}: bound per replication vs truth", fontsize=10)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0, 0].set_ylabel("P(unsafe by K) (bounds floored at 1e-6)")
-    axes[0, 0].legend(fontsize=7, loc="lower left", markerscale=2)
-    fig.text(0.5, 0.005, "dots: one replication each (bounds below 1e-6 drawn at 1e-6); bars: medians; numbers: "
-             "coverage (fraction of replications with bound >= truth); black line and band: truth and its CI",
-             ha="center", fontsize=7)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=130)
-    plt.close(fig)
-    os.replace(tmp, path)
-
-
-def _fmt_cov(s, name):
-    return f"{s[f'cov_{name}']:.3f} [{s[f'cov_{name}_low']:.3f}, {s[f'cov_{name}_high']:.3f}]"
-
-
-def report(summaries: list[dict], meta: dict, scan: list[dict] | None = None) -> str:
-    """report.md: the table, then findings generated from the numbers."""
-    level = meta["level"]
-    lines = ["# Coverage of the certified, plug-in and analytic bounds", "",
-             f"{meta['reps']} replications of {meta['trials']} trials per process and cell, "
-             f"{meta['audit_states']} audited states per trial under {meta['audit_pushes']} fresh pushes, "
-             f"truth from {meta['truth_trials']} trials; every interval at {level:g} (Clopper-Pearson). "
-             f"Coverage: fraction of replications whose bound is >= the truth's point estimate. "
-             f"Generated by `python -m experiments.coverage` in {meta['wall_seconds']:.0f} s.", "",
-             "| process | cell | truth [CI] | coverage certified [CI] | coverage plug-in [CI] | "
-             "coverage analytic [CI] | mean certified | mean plug-in | analytic |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for s in summaries:
-        lines.append(f"| {s['process']} | {s['cell']}: {s['variant']} | {s['truth']:.4g} "
-                     f"[{s['truth_low']:.4g}, {s['truth_high']:.4g}] | {_fmt_cov(s, 'certified')} | "
-                     f"{_fmt_cov(s, 'plugin')} | {_fmt_cov(s, 'analytic')} | {s['mean_certified']:.3g} | "
-                     f"{s['mean_plugin']:.3g} | {s['mean_analytic']:.3g} |")
-    lines += ["", "Certificate parts (means over replications) and plug-in estimates:", "",
-              "| process | cell | vacuous certified | freedman | jump/trial mass | state mass | c or b* chosen | "
-              "plug-in c | plug-in delta | plug-in sigma | vacuous plug-in |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for s in summaries:
-        lines.append(f"| {s['process']} | {s['cell']} | {s['vacuous_certified']:.2f} | {s['mean_freedman']:.3g} | "
-                     f"{s['mean_jump_mass']:.3g} | {s['mean_state_mass']:.3g} | {s['mean_cert_c']:.3g} | "
-                     f"{s['mean_plugin_c']:.3g} | {s['mean_plugin_delta']:.3g} | {s['mean_plugin_sigma']:.3g} | "
-                     f"{s['vacuous_plugin']:.2f} |")
-    lines += ["", "## Findings", ""]
-    lines += [f"- {t}" for t in findings(summaries, level)]
-    if scan:
-        lines += ["", "## Cells", ""] + cells_note(scan, summaries)
-    return "\n".join(lines) + "\n"
-
-
-def findings(summaries: list[dict], level: float) -> list[str]:
-    out = []
-    under = [s for s in summaries if s["cov_certified_high"] < level]
-    worst = min(summaries, key=lambda s: s["cov_certified"])
-    if under:
-        out.append("The certified bound UNDER-COVERS in " + ", ".join(
-            f"{s['process']} {s['cell']} (coverage {_fmt_cov(s, 'certified')})" for s in under)
-            + f": its Clopper-Pearson upper limit is below {level:g}, a bug in the certificate or in its data.")
-    else:
-        out.append(f"The certified bound covers the truth everywhere: its lowest coverage is "
-                   f"{worst['cov_certified']:.3f} ({worst['process']} {worst['cell']}), and no cell's "
-                   f"Clopper-Pearson upper limit is below {level:g}.")
-    vac = [s for s in summaries if s["vacuous_certified"] > 0.5]
-    if vac:
-        out.append(f"It is vacuous (= 1) in most replications of {len(vac)} of {len(summaries)} process-cells; "
-                   "its parts at the best grid point (means): " + "; ".join(
-                       f"{s['process']} {s['cell']}: freedman {s['mean_freedman']:.3g}, trial (jump/deficit) mass "
-                       f"{s['mean_jump_mass']:.3g}, state mass {s['mean_state_mass']:.3g}" for s in vac) + ".")
-        deficit = [s for s in vac if s["mean_jump_mass"] >= 0.5 and np.isfinite(s["mean_deficit_median"])]
-        if deficit:
-            out.append(
-                "Where the trial mass is ~1 (" + ", ".join(f"{s['process']} {s['cell']}" for s in deficit) + "), "
-                f"the cause is the deficit budget: the audit's one-sided per-state t test at {deficit[0]['audit_pushes']} "
-                "pushes confirms E[h_(k+1)|x_k] >= h_hat - b* only for b* of the order of the per-state standard "
-                "deviation (chosen b* " + ", ".join(f"{s['mean_cert_c']:.3g} m" for s in deficit) + "), the deficit "
-                "max(0, b* - gap_k) accrues at every step whose model margin gap_k is below b* (the filter-active steps, where "
-                "gap_k is only the small Jensen gain; share of such steps: "
-                + ", ".join(f"{s['mean_share_gap_below_b']:.2f}" for s in deficit) + "), and the median trial's "
-                "discounted deficit sum (" + ", ".join(f"{s['mean_deficit_median']:.3g} m" for s in deficit)
-                + f") exceeds alpha^K h_0 = {deficit[0]['mean_floor']:.3g} m, so either the budget eats the whole "
-                "Freedman threshold or nearly every trial exceeds it.")
-        state = [s for s in vac if s["mean_state_mass"] >= 0.5]
-        if state:
-            out.append("Where the state mass is >= 0.5 (" + ", ".join(
-                f"{s['process']} {s['cell']}: {s['mean_state_mass']:.3g}" for s in state) + "), audited states "
-                "are flagged (a large push among the fresh pushes of a state fails its variance test), and each "
-                "flagged trial is paid (K - 1) / (S state_level) times.")
-    nonvac = [s for s in summaries if s["vacuous_certified"] <= 0.5]
-    if nonvac:
-        out.append("Where it is not vacuous: " + "; ".join(
-            f"{s['process']} {s['cell']} mean {s['mean_certified']:.3g} against truth {s['truth']:.3g}"
-            for s in nonvac) + ".")
-    for kind in ("biased", "heavy"):
-        mine = [s for s in summaries if s["process"] == kind]
-        if not mine:
-            continue
-        parts = []
-        for s in mine:
-            exact = next((e for e in summaries if e["process"] == "exact" and e["cell"] == s["cell"]), None)
-            rise = f" (exact: {exact['truth']:.3g})" if exact else ""
-            verdict = ("under-covers" if s["cov_plugin_high"] < level else
-                       "covers" if s["cov_plugin_low"] >= level or s["cov_plugin"] >= level else "is inconclusive")
-            parts.append(f"cell {s['cell']}: truth {s['truth']:.3g}{rise}, plug-in coverage "
-                         f"{_fmt_cov(s, 'plugin')} ({verdict}; mean plug-in bound {s['mean_plugin']:.3g}, "
-                         f"its c {s['mean_plugin_c']:.3g} m)")
-        out.append(f"{kind}: " + "; ".join(parts) + ".")
-    an_under = [s for s in summaries if s["cov_analytic"] < 1.0 - 1e-12]
-    out.append("The analytic bound (nominal delta, sigma, c = 0) is fixed before the data: it "
-               + ("misses the truth in " + ", ".join(f"{s['process']} {s['cell']} (analytic {s['mean_analytic']:.3g}"
-                                                    f" < truth {s['truth']:.3g})" for s in an_under)
-                  if an_under else "covers the truth in every process-cell") + ".")
-    return out
-
-
-def write_outputs(out: Path, summaries: list[dict], reps: list[dict], meta: dict,
-                  scan: list[dict] | None = None) -> list[Path]:
-    paths = [out / "coverage.csv", out / "replications.csv", out / "coverage.png", out / "report.md",
-             out / "study.json"]
-    if scan:
-        paths.append(out / "scan.csv")
-        _write_atomic(paths[-1], _csv_text(scan))
-    _write_atomic(paths[0], _csv_text(summaries))
-    _write_atomic(paths[1], _csv_text(reps))
-    plot(paths[2], summaries, reps)
-    _write_atomic(paths[3], report(summaries, meta, scan))
-    _write_atomic(paths[4], json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    return paths
-
-
 # ---------------------------------------------------------------------------------------------------
 # CLI.
 
 
+def _parse_value(v: str):
+    for cast in (int, float):
+        try:
+            return cast(v)
+        except ValueError:
+            pass
+    return {"True": True, "False": False}.get(v, v)
+
+
+def read_outputs(out: Path):
+    """(summaries, replications, meta, scan) as `write_outputs` wrote them (CSV values parsed back)."""
+    def rows(name):
+        path = out / name
+        if not path.exists():
+            return None
+        with open(path, newline="") as f:
+            return [{k: _parse_value(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+    for name in ("coverage.csv", "replications.csv", "study.json"):
+        if not (out / name).exists():
+            raise UsageError(f"--report-only: {out / name} is missing (run the study first)")
+    meta = json.loads((out / "study.json").read_text())
+    return rows("coverage.csv"), rows("replications.csv"), meta, rows("scan.csv")
+
+
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="python -m experiments.coverage", description=__doc__.split("\n")[0])
+    p = ArgumentParser(prog="python -m experiments.coverage", description=__doc__.split("\n")[0])
     p.add_argument("--reps", default="200", help="replications per process and cell (>= 2)")
     p.add_argument("--trials", default="200", help="trials per replication (>= 2)")
     p.add_argument("--audit-states", default="74", help="audited states per trial, 1..K-1 (K = 75)")
@@ -463,6 +311,8 @@ def parse_args(argv=None):
     p.add_argument("--out", default="results/coverage", help="output folder")
     p.add_argument("--quick", action="store_true",
                    help="small run: " + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in QUICK.items()))
+    p.add_argument("--report-only", action="store_true",
+                   help="redo report.md, coverage.png and the CSVs from the files in OUT (no simulation)")
     p.add_argument("--no-scan", action="store_true", help="skip the exact process's cell scan (scan.csv)")
     p.add_argument("--only", default=None,
                    help="comma-separated process names or process:cell pairs (default: all of STUDIES)")
@@ -497,6 +347,11 @@ def main(argv=None) -> int:
     truth_trials = _integer("truth-trials", args.truth_trials, 1)
     chosen = select(args.only)
     out = check_out_dir(args.out)
+    if args.report_only:
+        summaries, reps_rows, meta, scan = read_outputs(out)
+        paths = write_outputs(out, summaries, reps_rows, meta, scan)
+        print(json.dumps({"out": str(out), "files": [str(p) for p in paths]}))
+        return 0
     wall = time.perf_counter()
     summaries, reps_rows = [], []
     for i in chosen:

@@ -90,6 +90,9 @@ class Certificate:
     exceeding_trials: int  # trials with a drop above delta or a deficit sum above the budget
     initial_ok: bool  # the initial state passed its test at the chosen (b*, sigma)
     reason: str  # why the bound is 1, or "" when it is not
+    deficit_median: float  # median per-trial deficit sum at the chosen b*
+    gap_deficit_median: float  # the same at b* = 0: what the realized model margins alone cost
+    threshold: float  # alpha^K h_0, what the deficit budget is taken from
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -242,4 +245,6 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
         trial_mass=float(trial_mass[i, j, q]), state_mass=float(state_mass[j, k]),
         delta=float(deltas[i]), bias=float(biases[j]), deficit=float(budgets[q]),
         sigma=float(sigmas[k]), trials=n, states=states, flagged_trials=int(flagged[j, k]),
-        exceeding_trials=int(exceed_count[i, j, q]), initial_ok=bool(init_ok[j, k]), reason=reason)
+        exceeding_trials=int(exceed_count[i, j, q]), initial_ok=bool(init_ok[j, k]), reason=reason,
+        deficit_median=float(np.median(sums[j])), gap_deficit_median=float(np.median(sums[0])),
+        threshold=float(floor0))

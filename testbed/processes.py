@@ -133,11 +133,13 @@ class HlipProcess:
         q0, q1 = x[0] - self.rho[0], x[1] - self.rho[1]
         nrm = np.hypot(q0, q1)
         y = self.m_cl @ x + self.m0
-        gap = alpha * nrm - (q0 * (y[0] - self.rho[0]) + q1 * (y[1] - self.rho[1])) / nrm + (1.0 - alpha) * r
-        gap = np.maximum(gap, 0.0)
-        ax = q0 * self.b_p[0, 0] + q1 * self.b_p[1, 0]  # (B_P^T q) = ||q|| a
+        # Half-space DTCBF constraint a^T u >= b (controllers.dtcbf.project_footstep), e = q / ||q||:
+        # its violation by u_nom is alpha h + r - e^T (p_pred - rho), and du its minimum-norm correction.
+        short = alpha * nrm - (q0 * (y[0] - self.rho[0]) + q1 * (y[1] - self.rho[1])) / nrm + (1.0 - alpha) * r
+        short = np.maximum(short, 0.0)
+        ax = q0 * self.b_p[0, 0] + q1 * self.b_p[1, 0]  # B_P^T q = ||q|| a
         ay = q0 * self.b_p[0, 1] + q1 * self.b_p[1, 1]
-        scale = gap * nrm / (ax * ax + ay * ay)  # du = a gap / ||a||^2 with a = B_P^T q / nrm
+        scale = short * nrm / (ax * ax + ay * ay)  # du = a short / ||a||^2 with a = B_P^T q / ||q||
         return y + self.b_mat @ np.stack([ax * scale, ay * scale])
 
     def step(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -101,7 +101,7 @@ def test_certified_bound_covers(small_study, kind):
     ok = int(np.sum(bounds >= summary["truth"]))
     assert clopper_pearson(ok, len(rows), LEVEL)[1] >= LEVEL
     assert np.all(bounds >= summary["truth_high"])
-    parts = np.array([[r["freedman"], r["jump_mass"], r["state_mass"]] for r in rows])
+    parts = np.array([[r["freedman"], r["trial_mass"], r["state_mass"]] for r in rows])
     assert np.all(parts >= 0) and np.all(bounds <= 1.0)
 
 
@@ -130,6 +130,11 @@ def test_outputs_written(small_study, tmp_path):
     assert text.index("| process | cell | truth") < text.index("## Findings")
     assert len((tmp_path / "coverage.csv").read_text().strip().splitlines()) == 1 + len(summaries)
     assert not list(tmp_path.glob(".*.tmp*"))
+    # --report-only redraws the same report from the files.
+    with pytest.raises(SystemExit) as exc:
+        cli_main(coverage.main, ["--report-only", "--out", str(tmp_path)])
+    assert exc.value.code == 0
+    assert (tmp_path / "report.md").read_text().split("## Findings")[1] == text.split("## Findings")[1]
 
 
 @pytest.mark.parametrize("argv,name", [
