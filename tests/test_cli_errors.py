@@ -48,6 +48,7 @@ CASES = [
     ("experiments.coverage", ["--audit-states", "100", "--out", "OUT"], ["audit-states", "<= K - 1"]),
     ("experiments.coverage", ["--only", "nope", "--out", "OUT"], ["--only", "choices"]),
     ("experiments.coverage", ["--bogus"], ["unrecognized arguments: --bogus"]),
+    ("experiments.docs_results", ["--bogus"], ["unrecognized arguments: --bogus"]),
     ("experiments.certified_cells", [], ["the following arguments are required: runs"]),
     ("experiments.transfer_verdicts", ["RUN", "extra"], ["unrecognized arguments: extra"]),
     ("testbed.video", ["RUN"], ["not a run folder"]),
