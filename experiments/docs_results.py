@@ -92,19 +92,41 @@ def results_md(root: Path = ROOT) -> str:
     return "\n".join(parts)
 
 
+def _counts(rows: list[dict], kind: str) -> str:
+    """``analytic: 4 hold, 0 violated, 3 untestable, 9 vacuous``."""
+    got = [r[f"verdict_{kind}"] for r in rows]
+    if got.count("not computed") == len(got):
+        return f"{kind}: not computed"
+    return (f"{kind}: {got.count('holds')} hold, {got.count('violated')} violated, "
+            f"{got.count('untestable')} untestable, {got.count('vacuous')} vacuous")
+
+
+def _tightness(rows: list[dict]) -> str:
+    """Bound / rate in the cells where the analytic bound holds: the range with failures, and without."""
+    import numpy as np
+
+    held = [r for r in rows if r["verdict_analytic"] == "holds"]
+    seen = np.array([r["tightness_analytic"] for r in held if r["unsafe"] > 0])
+    none = np.array([r["tightness_low_analytic"] for r in held if r["unsafe"] == 0])
+    text = (f"{seen.size} cells with unsafe trials: {seen.min():.2g}x to {seen.max():.3g}x the rate (median "
+            f"{np.median(seen):.3g}x)" if seen.size else "no cell with unsafe trials")
+    if none.size:
+        text += f"; {none.size} cells without: >= {none.min():.3g}x (the lower end of the interval)"
+    return text
+
+
 def readme_block(root: Path = ROOT) -> str:
     """The README's headline table: one line per study, numbers from the stored results."""
     res = root / "results"
     lines = ["| study | result | details |", "|---|---|---|"]
     transfer = _rows(res / "transfer" / "transfer.csv")
     if transfer:
-        counts = {k: {v: sum(r[f"verdict_{k}"] == v for r in transfer)
-                      for v in ("violated", "holds", "untestable", "vacuous", "not computed")} for k in KINDS}
-        text = "; ".join(f"{k}: {c['holds']} hold, {c['violated']} violated, {c['untestable']} untestable, "
-                         f"{c['vacuous']} vacuous" + (f", {c['not computed']} not computed"
-                                                      if c["not computed"] else "")
-                         for k, c in counts.items())
-        lines.append(f"| transfer, {len(transfer)} cells x {int(transfer[0]['trials'])} trials | {text} | "
+        for variant in dict.fromkeys(r["variant"] for r in transfer):
+            mine = [r for r in transfer if r["variant"] == variant]
+            text = "; ".join(_counts(mine, k) for k in KINDS)
+            lines.append(f"| transfer, {variant}: {len(mine)} cells x {int(mine[0]['trials'])} trials | {text} | "
+                         "[verdicts](results/transfer/verdicts.md) |")
+        lines.append(f"| transfer, tightness where the analytic bound holds | {_tightness(transfer)} | "
                      "[verdicts](results/transfer/verdicts.md) |")
     coverage = _rows(res / "coverage" / "coverage.csv")
     if coverage:

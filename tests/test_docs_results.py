@@ -17,7 +17,7 @@ def test_generated_from_the_stored_results(tmp_path):
     assert "## Transfer study: 64 cells, 32000 trials" in text and "| nominal | analytic | 16 |" in text
     assert "Coverage" not in text  # no coverage results in this root: no section, no invented numbers
     block = readme_block(tmp_path)
-    assert block.count("\n") == 2 and "64 cells x 500 trials" in block
+    assert block.count("\n") == 6 and "nominal: 16 cells x 500 trials" in block and "tightness" in block
 
 
 def test_check_passes_on_the_repository_and_readme_has_the_block():
