@@ -10,7 +10,7 @@ for each variant: ``nominal`` (centre of pressure held), the leg-mass variants `
 * mean COM velocity over the last 20 s (the last third of 60 s) minus the desired one (goal: |error| <
   0.03 m/s per axis);
 * RMS of the measured pre-impact [c, v] minus the exact HLIP prediction from the previous pre-impact state
-  and the placed footstep (``testbed.walk.step_residuals``), per axis (goals: c < 1 cm, v < 0.05 m/s).
+  and the placed footstep (``testbed.sim.walk.step_residuals``), per axis (goals: c < 1 cm, v < 0.05 m/s).
 
 Staged: the runs write ``DIR/acceptance.csv``; ``DIR/acceptance.md`` (table) and ``DIR/acceptance.png``
 (residual per axis per variant and gait) are made from the CSV alone (``--plot-only`` redoes them).
@@ -31,7 +31,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.validation import ArgumentParser, UsageError, check_out_dir, check_workers, cli_main, max_workers  # noqa: E402
+from testbed.runner.cli import (  # noqa: E402
+    ArgumentParser, UsageError, check_out_dir, check_workers, cli_main, max_workers)
 
 GAITS = {"in_place": (0.0, 0.0), "forward": (0.3, 0.0), "sideways": (0.0, 0.1), "diagonal": (0.1, 0.1)}  # m/s
 VARIANTS = {"nominal": ("nominal", True), "light": ("light", True), "heavy": ("heavy", True),
@@ -51,7 +52,7 @@ def run_case(case: tuple[str, str, float]) -> dict:
 
     from controllers.walking import WalkConfig
     from models import load_variant
-    from testbed.walk import WalkSpec, mean_velocity, run_walk, step_residuals
+    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals
 
     variant, gait, seconds = case
     model_name, hold_cop = VARIANTS[variant]

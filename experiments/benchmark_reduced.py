@@ -19,8 +19,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed import reduced  # noqa: E402
-from testbed.disturbances import make_disturbance  # noqa: E402
+from testbed.reduced import model as reduced  # noqa: E402
+from testbed.reduced.disturbances import make_disturbance  # noqa: E402
 
 
 def baseline_loop(scenario: reduced.ReducedScenario, alpha: float, dmax: float, trials: int,
@@ -49,7 +49,7 @@ def baseline_loop(scenario: reduced.ReducedScenario, alpha: float, dmax: float, 
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, _integer
+    from testbed.runner.cli import ArgumentParser, _integer
 
     parser = ArgumentParser(prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0])
     parser.add_argument("--trials", type=int, default=5000, help="trials per cell (>= 1)")
@@ -87,6 +87,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

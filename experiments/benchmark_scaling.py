@@ -3,10 +3,10 @@
     python -m experiments.benchmark_scaling [--trials 16] [--steps 30] [--dmax 0.1] [--alpha 0.99]
                                             [--backend local|ray]
 
-Three measurements of the same batch of trials (same seed), through ``testbed.runner.run_trials``:
+Three measurements of the same batch of trials (same seed), through ``testbed.runner.pool.run_trials``:
 
 * steady state: ``workers=1`` in this process (warm: a warm-up trial ran first) against ``workers=2`` (a
-  spawn pool whose workers warm up with ``testbed.trial.warm_up`` before their first trial). Each trial
+  spawn pool whose workers warm up with ``testbed.study.trial.warm_up`` before their first trial). Each trial
   stamps its start and end; rate = trials / (last trial end - first trial start): what the runner
   sustains once running, i.e. over a study cell of minutes;
 * end to end, cold: each worker count in a fresh ``python`` process, timed from before its imports to the
@@ -41,8 +41,8 @@ from pathlib import Path  # noqa: E402
 
 
 def stamped_trial(config: dict, index: int, seed_seq) -> dict:
-    """testbed.trial.trial_fn with its wall-clock start and end (module level: picklable)."""
-    from testbed.trial import trial_fn
+    """testbed.study.trial.trial_fn with its wall-clock start and end (module level: picklable)."""
+    from testbed.study.trial import trial_fn
 
     start = time.time()
     record = trial_fn(config, index, seed_seq)
@@ -100,8 +100,8 @@ def _strip(records):
 
 def measure(config: dict, trials: int, workers: int, folder: Path, backend: str = "local") -> dict:
     """One warm batch: rates end to end and in steady state, and the records."""
-    from testbed.runner import run_trials
-    from testbed.trial import warm_up
+    from testbed.runner.pool import run_trials
+    from testbed.study.trial import warm_up
 
     t0 = time.perf_counter()
     w0 = time.time()
@@ -128,15 +128,15 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t0
-    from testbed.runner import read_trials
+    from testbed.runner.pool import read_trials
 
     return wall, [r for _, r in sorted(read_trials(out).items())]
 
 
 def _cold_child(args) -> int:
     """The batch as a user's run does it: imports, then run_trials (its pool and warm-up included)."""
-    from testbed.runner import run_trials
-    from testbed.trial import TrialConfig, warm_up
+    from testbed.runner.pool import run_trials
+    from testbed.study.trial import TrialConfig, warm_up
 
     config = TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps).to_dict()
     backend = args.backend if args._cold > 1 else "local"
@@ -146,7 +146,7 @@ def _cold_child(args) -> int:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, _integer, check_alpha, check_dmax, check_steps, check_trials
+    from testbed.runner.cli import ArgumentParser, _integer, check_alpha, check_dmax, check_steps, check_trials
 
     p = ArgumentParser(prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0])
     p.add_argument("--trials", type=int, default=16)
@@ -164,14 +164,14 @@ def main(argv=None) -> int:
     check_alpha(args.alpha)
     _integer("--cell", args.cell, 1, 1_000_000)
 
-    from testbed import render
+    from testbed.sim import render
 
     render.configure_gl(probe=False)
     if args._cold:
         return _cold_child(args)
     import numpy as np
 
-    from testbed.trial import TrialConfig
+    from testbed.study.trial import TrialConfig
 
     load = os.getloadavg()
     before = machine_ceiling()
@@ -217,6 +217,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

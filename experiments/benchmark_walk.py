@@ -31,11 +31,11 @@ def _time_bare(model, n_steps: int) -> float:
 
 
 def _time_trial_walk(seconds: float, dmax: float) -> float:
-    """Real-time factor of a study trial's walk (testbed.trial.make_walker: the footstep filter on),
+    """Real-time factor of a study trial's walk (testbed.study.trial.make_walker: the footstep filter on),
     without the trial's bookkeeping and audit, for ``seconds`` of walking."""
     import numpy as np
 
-    from testbed.trial import TrialConfig, make_walker
+    from testbed.study.trial import TrialConfig, make_walker
 
     steps = max(1, int(seconds / 0.33))
     config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
@@ -91,9 +91,9 @@ def main(argv=None) -> int:
     import numpy as np
 
     from models import load_biped
-    from testbed.walk import WalkSpec, Walker
+    from testbed.sim.walk import WalkSpec, Walker
 
-    from testbed.validation import ArgumentParser, UsageError, check_dmax
+    from testbed.runner.cli import ArgumentParser, UsageError, check_dmax
 
     p = ArgumentParser(prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds timed, s (at most 3600)")
@@ -148,6 +148,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

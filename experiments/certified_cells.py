@@ -18,7 +18,7 @@ import math
 import shutil
 from pathlib import Path
 
-from testbed.atomic import write_text_atomic
+from testbed.runner.atomic import write_text_atomic
 
 FIELDS = ("run", "model", "dmax", "alpha", "K", "trials", "unsafe", "falls", "audit_states", "audit_pushes",
           "audited", "bound_certified", "verdict_certified", "freedman", "trial_mass", "state_mass", "delta",
@@ -85,7 +85,7 @@ def report(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, UsageError, check_out_dir
+    from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
 
     p = ArgumentParser(prog="python -m experiments.certified_cells", description=__doc__.split("\n")[0])
     p.add_argument("runs", nargs="+", help="finished run folders (python -m testbed.run --out ...)")
@@ -115,6 +115,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

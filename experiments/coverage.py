@@ -3,7 +3,7 @@
 ``python -m experiments.coverage [--reps 200] [--trials 200] [--audit-states S] [--audit-pushes N]
 [--truth-trials 1000000] [--out results/coverage] [--quick]``
 
-Processes (testbed.processes): the reduced-order HLIP closed loop under the exact push images
+Processes (testbed.reduced.processes): the reduced-order HLIP closed loop under the exact push images
 ("exact"), the same with a state-dependent bias the model does not know ("biased"), and with heavy-
 tailed pushes ("heavy"), each at the cells of `STUDIES`. Per process and cell:
 
@@ -11,8 +11,8 @@ tailed pushes ("heavy"), each at the cells of `STUDIES`. Per process and cell:
 * per replication (``--reps``, one ``SeedSequence`` each, spawned from the study's): ``--trials`` trials,
   ``--audit-states`` audited states per trial (uniform without replacement from 1..K-1, from their own
   stream) under ``--audit-pushes`` fresh pushes, and three bounds on P(unsafe by K):
-  certified (`testbed.certify.certify`), plug-in (testbed.compare.aggregate's: the residual estimates of
-  `testbed.estimation.estimate_residual_stats` in Thm. 3) and analytic (Thm. 3 with the nominal push
+  certified (`testbed.stats.certify.certify`), plug-in (testbed.study.compare.aggregate's: the residual estimates of
+  `testbed.stats.estimation.estimate_residual_stats` in Thm. 3) and analytic (Thm. 3 with the nominal push
   distribution's analytic delta and sigma, c = 0);
 * coverage: the fraction of replications whose bound is >= the truth's point estimate, with its
   Clopper-Pearson interval.
@@ -39,8 +39,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiments.coverage_report import write_outputs  # noqa: E402
-from testbed.processes import HlipProcess, ProcessSpec  # noqa: E402
-from testbed.validation import (  # noqa: E402
+from testbed.reduced.processes import HlipProcess, ProcessSpec  # noqa: E402
+from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
     _integer,
@@ -77,8 +77,8 @@ QUICK = {"reps": 20, "trials": 100, "audit_states": 74, "audit_pushes": 16, "tru
 
 
 def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float = LEVEL):
-    """`testbed.certify.certify` on one run's stopped paths, model margins ``gap_k`` and audit."""
-    from testbed.certify import certify
+    """`testbed.stats.certify.certify` on one run's stopped paths, model margins ``gap_k`` and audit."""
+    from testbed.stats.certify import certify
 
     return certify(traj.stopped_paths(), proc.gaps(traj, pred), float(pred[0, 0]), audit,
                    alpha=proc.spec.alpha, K=proc.K, delta_ref=proc.delta_ref, sigma_ref=proc.sigma_ref,
@@ -86,9 +86,9 @@ def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float =
 
 
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
-    """testbed.compare.aggregate's estimated bound: residual estimates (trials as units) in Thm. 3."""
-    from testbed.compare import bound_curve
-    from testbed.estimation import estimate_residual_stats
+    """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in Thm. 3."""
+    from testbed.study.compare import bound_curve
+    from testbed.stats.estimation import estimate_residual_stats
 
     res, groups = proc.residuals(traj, pred)
     est = estimate_residual_stats(res, level=level, groups=groups, seed=seed)
@@ -97,7 +97,7 @@ def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL
 
 
 def analytic_bound(proc: HlipProcess) -> float:
-    from testbed.compare import bound_curve
+    from testbed.study.compare import bound_curve
 
     return float(bound_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K])
 
@@ -154,7 +154,7 @@ def premise_check(proc: HlipProcess, seed_seq: np.random.SeedSequence, sigma: fl
     certificate assumes of a state whose premise fails.
     """
     try:
-        from testbed.certify import _state_pass  # the certificate's own per-state test
+        from testbed.stats.certify import _state_pass  # the certificate's own per-state test
     except ImportError:
         _state_pass = None
     s_run, s_push, s_audit = seed_seq.spawn(3)
@@ -181,7 +181,7 @@ def premise_check(proc: HlipProcess, seed_seq: np.random.SeedSequence, sigma: fl
 
 def true_probability(proc: HlipProcess, n: int, seed_seq: np.random.SeedSequence, level: float = LEVEL):
     """(failures, n, low, high): P(unsafe by K) from ``n`` fresh trials, Clopper-Pearson ``level``."""
-    from testbed.stats import clopper_pearson
+    from testbed.stats.binomial import clopper_pearson
 
     f = proc.failure_count(n, np.random.default_rng(seed_seq))
     lo, hi = clopper_pearson(f, n, level)
@@ -199,7 +199,7 @@ def study_seed(index: int) -> np.random.SeedSequence:
 
 def coverage(bounds: np.ndarray, truth: float, level: float = LEVEL) -> tuple[float, float, float]:
     """(fraction of bounds >= truth, Clopper-Pearson low, high)."""
-    from testbed.stats import clopper_pearson
+    from testbed.stats.binomial import clopper_pearson
 
     ok = int(np.sum(np.asarray(bounds) >= truth))
     lo, hi = clopper_pearson(ok, len(bounds), level)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import replacing, write_text_atomic
 
 
 def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:

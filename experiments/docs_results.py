@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
-from testbed.atomic import write_text_atomic
+from testbed.runner.atomic import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -123,7 +123,7 @@ def readme_block(root: Path = ROOT) -> str:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser
+    from testbed.runner.cli import ArgumentParser
 
     p = ArgumentParser(prog="python -m experiments.docs_results", description=__doc__.split("\n")[0])
     p.add_argument("--check", action="store_true", help="exit 1 if docs/results.md or README.md is stale")
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)
 

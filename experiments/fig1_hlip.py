@@ -2,7 +2,7 @@
 
     python -m experiments.fig1_hlip --out DIR --trials N [--dist box|ball|truncnorm] [--legacy-matrix] [--seed S]
 
-Staged: the dmax x alpha grid is simulated (testbed.reduced) and written to ``DIR/fig1.csv`` (one row
+Staged: the dmax x alpha grid is simulated (testbed.reduced.model) and written to ``DIR/fig1.csv`` (one row
 per cell at K = 75), ``DIR/fig1_curves.csv`` (per-step curves) and ``DIR/fig1_paths.npz`` (COM paths
 of the first 100 trials per cell); ``DIR/fig1.png`` is then drawn from those files alone.
 ``--legacy-matrix`` runs the paper code's (buggy) HLIP matrices to reproduce its published numbers.
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed import reduced
-from testbed.disturbances import DISTRIBUTIONS
+from testbed.reduced import model as reduced
+from testbed.reduced.disturbances import DISTRIBUTIONS
 
 SUMMARY_COLUMNS = ("alpha", "dmax", "K", "trials", "failures", "failure_rate", "ci_low", "ci_high", "bound")
 CURVE_COLUMNS = ("alpha", "dmax", "k", "t", "failures", "failure_rate", "ci_low", "ci_high", "bound")
@@ -123,7 +123,7 @@ def _positive_int(parser, value: int, name: str) -> int:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, check_out_dir, check_seed, check_trials
+    from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
     parser = ArgumentParser(prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -154,6 +154,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

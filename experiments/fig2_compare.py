@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.bounds import PHI, fan_grama_liu, freedman, prop1_conditions
+from testbed.stats.bounds import PHI, fan_grama_liu, freedman, prop1_conditions
 
 _B = 10.0  # upper bound on h
 _DELTA = 1.0  # jump bound
@@ -98,7 +98,7 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import MAX_STEPS, ArgumentParser, _integer, check_out_dir
+    from testbed.runner.cli import MAX_STEPS, ArgumentParser, _integer, check_out_dir
 
     parser = ArgumentParser(prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -115,6 +115,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from testbed.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
-from testbed.stats import clopper_pearson
+from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
+from testbed.stats.binomial import clopper_pearson
 
 _ALPHA = 0.99  # DTCBF rate, E[h_{k+1} | F_k] = alpha h_k
 _H0 = 10.0  # initial safety value
@@ -132,7 +132,7 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, _integer, check_out_dir, check_seed
+    from testbed.runner.cli import ArgumentParser, _integer, check_out_dir, check_seed
 
     parser = ArgumentParser(prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -151,6 +151,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

@@ -16,7 +16,7 @@ from experiments import fig1_hlip
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, check_out_dir, check_seed, check_trials
+    from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
     parser = ArgumentParser(prog="python -m experiments.figures", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -52,6 +52,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

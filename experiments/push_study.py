@@ -5,9 +5,9 @@
                                      [--workers 2] [--quick] [--resume] [--plot-only]
 
 Each trial walks ``--seconds`` at ``(vx, vy)`` with one random push per single-support step (COM velocity
-change uniform in the disk of radius dmax, see ``testbed.pushes``). Staged:
+change uniform in the disk of radius dmax, see ``testbed.sim.pushes``). Staged:
 
-1. Simulation: one ``testbed.runner`` run over all cells, trial ``i`` belongs to grid cell
+1. Simulation: one ``testbed.runner.pool`` run over all cells, trial ``i`` belongs to grid cell
    ``i % len(grid)`` (interleaved, so an interrupted or shortened run still has balanced cells, and a
    later ``--resume`` with more ``--trials`` extends every cell). Seeding: one ``SeedSequence(seed)`` per
    run, spawned into one child per trial. Records go to ``DIR/trials.jsonl`` (+ ``trials.run.json``).
@@ -38,7 +38,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.validation import ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_dir, \
+from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_dir, \
     check_seed, check_trials, check_workers, cli_main, max_workers  # noqa: E402
 
 DMAX_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # m/s
@@ -57,7 +57,7 @@ def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: t
 
     from controllers.walking import WalkConfig
     from models import load_variant
-    from testbed.walk import WalkSpec, run_walk
+    from testbed.sim.walk import WalkSpec, run_walk
 
     if model_name not in _MODELS:
         _MODELS[model_name] = load_variant(model_name)
@@ -74,7 +74,7 @@ def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: t
 
 def summarize(records: list[dict], grid) -> list[dict]:
     """Per-dmax table from trial records."""
-    from testbed.stats import clopper_pearson
+    from testbed.stats.binomial import clopper_pearson
 
     rows = []
     for dmax in grid:
@@ -214,7 +214,7 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     from models import MODEL_VARIANTS
-    from testbed.runner import read_trials, run_trials
+    from testbed.runner.pool import read_trials, run_trials
 
     args = parse_args(argv)
     if args.quick:

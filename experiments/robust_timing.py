@@ -64,10 +64,10 @@ def columns(arm: str) -> tuple[str, ...]:
 def run_cell(study: Study, out: Path, cell, workers, baseline: Path | None, progress: bool,
              arm: str = "robust") -> dict:
     """The fixed filter's and the arm's records of one cell (running what is not on disk)."""
-    from testbed.run_folder import read_metadata
-    from testbed.runner import metadata_path, read_trials, run_trials
-    from testbed.trial import trial_fn, warm_up
-    from testbed.validation import UsageError
+    from testbed.runner.run_folder import read_metadata
+    from testbed.runner.pool import metadata_path, read_trials, run_trials
+    from testbed.study.trial import trial_fn, warm_up
+    from testbed.runner.cli import UsageError
 
     fixed_cfg = study.trial_config(*cell)
     records = {}
@@ -112,8 +112,8 @@ def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
     import numpy as np
     from scipy.stats import binomtest
 
-    from testbed.compare import residual_by_timing
-    from testbed.stats import clopper_pearson
+    from testbed.study.compare import residual_by_timing
+    from testbed.stats.binomial import clopper_pearson
 
     pairs = [(f, r) for f, r in zip(records["fixed"], records[arm]) if "error" not in f and "error" not in r]
     n = len(pairs)
@@ -196,7 +196,7 @@ def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
 
 
 def parse_args(argv):
-    from testbed.validation import ArgumentParser
+    from testbed.runner.cli import ArgumentParser
 
     p = ArgumentParser(prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0])
     p.add_argument("--out", default="runs/robust", help="output folder (default runs/robust)")
@@ -214,8 +214,8 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     from experiments.transfer import cells_from_args
-    from testbed import render
-    from testbed.validation import check_choice, check_out_dir, check_steps, check_trials, check_workers, max_workers
+    from testbed.sim import render
+    from testbed.runner.cli import check_choice, check_out_dir, check_steps, check_trials, check_workers, max_workers
 
     args = parse_args(argv)
     if args.quick:
@@ -241,6 +241,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

@@ -8,13 +8,13 @@
 
 Stages (each reads what the previous one wrote, so every stage can be rerun alone):
 
-1. Simulate: every cell (variant x dmax x alpha) is a run of the validation machinery (testbed.trial
-   through testbed.runner) in its own folder ``OUT/<variant>/dmax_<d>_alpha_<a>/trials.jsonl``, resumed on
+1. Simulate: every cell (variant x dmax x alpha) is a run of the validation machinery (testbed.study.trial
+   through testbed.runner.pool) in its own folder ``OUT/<variant>/dmax_<d>_alpha_<a>/trials.jsonl``, resumed on
    rerun (a preempted sweep loses at most the trials in flight; a larger ``--trials`` extends it, and
    ``--cells`` limits the simulation to the named cells while stages 2-3 still cover the grid). All cells
    use the same seed: trial i meets the same push stream in every cell (common random numbers). Each run's
    wall time is appended to the cell's ``timing.jsonl`` (the measured per-trial cost of the projection).
-2. Aggregate (testbed.compare.aggregate per cell, on whatever trials are on disk): ``results.json`` and
+2. Aggregate (testbed.study.compare.aggregate per cell, on whatever trials are on disk): ``results.json`` and
    ``curves.npz`` per cell, one row per cell in ``OUT/transfer.csv``.
 3. Figures and report from the CSV and curves: ``heatmap.png`` (bound - empirical failure per variant,
    violated cells marked), ``failure_vs_k.png`` (a few cells), ``delta_sigma.png`` (estimated vs analytic),
@@ -56,8 +56,8 @@ from experiments.transfer_study import (  # noqa: F401  (the grid, importable fr
     cell_dir,
 )
 from experiments.transfer_verdicts import KINDS, verdict_columns
-from testbed.atomic import append_line, replacing, write_text_atomic
-from testbed.runner import json_default
+from testbed.runner.atomic import append_line, replacing, write_text_atomic
+from testbed.runner.run_folder import json_default
 
 VERDICT_COLUMNS = ("verdict", *(f"{c}_{k}" for k in KINDS for c in (
     "verdict", "trials_to_test", "core_hours", "tightness", "tightness_low", "tightness_high")),
@@ -74,13 +74,13 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
     import contextlib
 
     from testbed.run import RECORD_FIELDS
-    from testbed.runner import run_trials
-    from testbed.trial import trial_fn, warm_up
-    from testbed.validation import UsageError
+    from testbed.runner.pool import run_trials
+    from testbed.study.trial import trial_fn, warm_up
+    from testbed.runner.cli import UsageError
 
     context = contextlib.nullcontext()
     if backend == "ray":  # one Ray instance for all cells
-        from testbed.ray_backend import session
+        from testbed.runner.ray_backend import session
 
         context = session(address, workers)
     with context:
@@ -88,7 +88,7 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
         for n, (variant, dmax, alpha) in enumerate(cells, start=1):
             cfg = study.trial_config(variant, dmax, alpha)
             folder = cell_dir(out, variant, dmax, alpha)
-            from testbed.runner import read_trials
+            from testbed.runner.pool import read_trials
 
             try:
                 stored = read_trials(folder / "trials.jsonl", required=RECORD_FIELDS)
@@ -136,9 +136,9 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     """One CSV row from the cell's trials on disk (None if it has none); writes results.json, curves.npz."""
     import numpy as np
 
-    from testbed.compare import aggregate
-    from testbed.runner import read_trials
-    from testbed.stats import clopper_pearson
+    from testbed.study.compare import aggregate
+    from testbed.runner.pool import read_trials
+    from testbed.stats.binomial import clopper_pearson
 
     folder = cell_dir(out, variant, dmax, alpha)
     records = [r for _, r in sorted(read_trials(folder / "trials.jsonl").items())]
@@ -240,7 +240,7 @@ MAX_REDUCED_TRIALS = 10_000_000  # fresh-push reduced-order trials per cell (vec
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
-    from testbed.validation import UsageError
+    from testbed.runner.cli import UsageError
 
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
@@ -249,7 +249,7 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
 
 
 def parse_args(argv):
-    from testbed.validation import ArgumentParser
+    from testbed.runner.cli import ArgumentParser
 
     p = ArgumentParser(prog="python -m experiments.transfer", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -279,7 +279,7 @@ def parse_args(argv):
 
 def study_from_args(args) -> Study:
     from testbed.run import MAX_AUDIT_PUSHES
-    from testbed.validation import (UsageError, _integer, check_alpha, check_choice, check_dmax, check_seed,
+    from testbed.runner.cli import (UsageError, _integer, check_alpha, check_choice, check_dmax, check_seed,
                                     check_steps, check_trials)
 
     base = Study(**{k: v for k, v in QUICK.items()}) if args.quick else Study()
@@ -307,7 +307,7 @@ def study_from_args(args) -> Study:
 
 def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
     """``--cells`` as (variant, dmax, alpha) triples, checked like the grid's own values."""
-    from testbed.validation import UsageError, check_alpha, check_choice, check_dmax
+    from testbed.runner.cli import UsageError, check_alpha, check_choice, check_dmax
 
     if text is None:
         return None
@@ -328,9 +328,9 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 
 
 def main(argv=None) -> int:
-    from testbed import render
+    from testbed.sim import render
     from testbed.run import check_backend
-    from testbed.validation import check_out_dir, check_workers, max_workers
+    from testbed.runner.cli import check_out_dir, check_workers, max_workers
 
     args = parse_args(argv)
     study = study_from_args(args)
@@ -368,6 +368,6 @@ def _wall_seconds(study: Study, out: Path) -> float:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

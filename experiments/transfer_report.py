@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 from experiments import transfer_retiming as retiming
+from experiments.transfer_retiming import _g, _pct  # the report's number formats (defined there: no cycle)
 from experiments.transfer_study import Study, cell_dir
 
 
@@ -146,14 +147,6 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
             "full_grid_minutes_on_256_cpus": total / 60 / 256}
 
 
-def _pct(x) -> str:
-    return "n/a" if not math.isfinite(x) else f"{100 * x:.0f}%"
-
-
-def _g(x, digits=2) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.{digits}g}"
-
-
 def findings(rows: list[dict]) -> list[str]:
     """Plain sentences with the numbers, one paragraph per variant, then comparisons."""
     import numpy as np
@@ -281,7 +274,7 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
                  f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
                  f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
                  f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
-                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.verdict, "
+                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.stats.verdict, "
                  f"docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe rate "
                  f"exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials have power "
                  f"< 0.8 against twice the bound, else 'holds'. Falls (the walk ended before any unsafe step) "

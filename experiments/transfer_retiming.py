@@ -13,6 +13,16 @@ from pathlib import Path
 MIN_RETIMED = 30  # re-timed steps a cell needs before their residual statistics are shown
 
 
+def _pct(x) -> str:
+    """A share as a whole percent (the transfer report's format too)."""
+    return "n/a" if not math.isfinite(x) else f"{100 * x:.0f}%"
+
+
+def _g(x, digits=2) -> str:
+    """A number to ``digits`` significant digits (the transfer report's format too)."""
+    return "n/a" if not math.isfinite(x) else f"{x:.{digits}g}"
+
+
 def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
     """Share of re-timed steps, and the residual's sd and mean on re-timed vs fixed-time steps, vs dmax."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
@@ -63,11 +73,6 @@ def sentences(rows: list[dict]) -> list[str]:
     """Per dmax, pooled over cells: how often steps are re-timed and what the HLIP residual is on them."""
     import numpy as np
 
-    from experiments.transfer_report import (  # the report's number formats (imported here: no cycle)
-        _g,
-        _pct,
-    )
-
     if not all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
         return []
     parts = []
@@ -104,7 +109,6 @@ def sentences(rows: list[dict]) -> list[str]:
 
 def _measured_duration_verdict(rows: list[dict]) -> str:
     """Does the HLIP map over the measured duration explain the re-timed steps (cells with enough of them)?"""
-    from experiments.transfer_report import _g
     many = [r for r in rows if r["steps_retimed"] >= MIN_RETIMED]
     if not many:
         return ""

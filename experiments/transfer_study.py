@@ -1,6 +1,6 @@
 """The transfer study's grid: robot variants x push sizes x DTCBF rates, each cell's trial set-up and folder.
 
-A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.trial through testbed.runner)
+A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.study.trial through testbed.runner.pool)
 in ``OUT/<variant>/dmax_<d>_alpha_<a>/``; every stage of experiments.transfer finds a cell's files here.
 """
 
@@ -41,7 +41,7 @@ class Study:
         return [(v, d, a) for v in self.variants for d in self.dmax for a in self.alpha]
 
     def trial_config(self, variant: str, dmax: float, alpha: float):
-        from testbed.trial import TrialConfig
+        from testbed.study.trial import TrialConfig
 
         model, hold_cop = VARIANTS[variant]
         return TrialConfig(dmax=dmax, alpha=alpha, steps=self.steps, model=model, hold_cop=hold_cop,

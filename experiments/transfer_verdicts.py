@@ -2,7 +2,7 @@
 
     python -m experiments.transfer_verdicts [OUT]     # default results/transfer
 
-Reads ``OUT/transfer.csv`` (stage 2 of experiments.transfer), adds the verdict columns (testbed.verdict:
+Reads ``OUT/transfer.csv`` (stage 2 of experiments.transfer), adds the verdict columns (testbed.stats.verdict:
 ``violated`` / ``vacuous`` / ``untestable`` / ``holds``, the trials a test would need and their cost at the
 cell's measured core-seconds per trial, the tightness where a bound holds) and writes the CSV back, with
 ``verdicts.md`` (the counts per variant and bound kind first, then the cells that hold and those that
@@ -34,7 +34,7 @@ LEVEL = 0.95
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:
     """Verdict columns of one CSV row (``bound_<kind>``, ``unsafe``, ``falls``, ``diverged``, ``trials``,
     ``core_seconds_per_trial``); a kind whose bound is missing gets ``not computed``."""
-    from testbed.verdict import judge
+    from testbed.stats.verdict import judge
 
     n, unsafe = int(row["trials"]), int(row["unsafe"])
     worst = unsafe + int(row["falls"]) + int(row["diverged"])
@@ -221,7 +221,7 @@ def _study_report(out: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.validation import ArgumentParser, UsageError
+    from testbed.runner.cli import ArgumentParser, UsageError
 
     p = ArgumentParser(prog="python -m experiments.transfer_verdicts", description=__doc__.split("\n")[0])
     p.add_argument("out", nargs="?", default="results/transfer",
@@ -249,6 +249,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     cli_main(main)

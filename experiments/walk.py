@@ -7,7 +7,7 @@ pre-impact ``[c, v]`` against the exact HLIP prediction per axis (``rms_residual
 axis; ``..._xy`` give both), and the real-time factor.
 
 ``--video FILE`` renders the walk offscreen (EGL, OSMesa as the fallback) on the scene model
-(``testbed.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the planned
+(``testbed.sim.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the planned
 footstep (the controller's current swing target) and the last landed footsteps drawn as green markers
 (visual only; the physics is that of the robot-only model). If rendering fails, a one-line warning is
 printed, the walk is still simulated and its JSON printed, and the exit status is 2. That ``--video`` can be
@@ -25,11 +25,11 @@ import sys
 
 import numpy as np
 
-from testbed.validation import (ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_file,
+from testbed.runner.cli import (ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_file,
                                 check_seed, cli_main)
 
 VIDEO_SIZE = (960, 540)  # px
-MAX_VIDEO_SIZE = (1280, 720)  # testbed.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
+MAX_VIDEO_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
 MAX_SPEED = 2.0  # m/s, |--vx| and |--vy| (the walker falls well below it)
 MAX_SECONDS = 3600.0  # simulated seconds
 VIDEO_FPS = 30
@@ -75,12 +75,12 @@ def check_args(args) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     check_args(args)
-    from testbed import render
+    from testbed.sim import render
 
     render.configure_gl(probe=bool(args.video))  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
     from controllers.walking import WalkConfig
     from models import load_variant
-    from testbed.walk import WalkSpec, mean_velocity, run_walk, step_residuals
+    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals
 
     scale = _variant_scale(args.model)
     walk = dataclasses.replace(WalkConfig(), hold_cop=not args.ankle)
@@ -132,15 +132,15 @@ class _Video:
     N_LANDED = 5  # landed footsteps drawn besides the current stance foot and the planned one
 
     def __init__(self, args, leg_mass_scale: float):
-        from testbed.render import VideoRecorder
-        from testbed.scene import build_scene
+        from testbed.sim.render import VideoRecorder
+        from testbed.sim.scene import build_scene
 
         width, height = args.video_size
         self.model = build_scene(leg_mass_scale=leg_mass_scale)
         self.recorder = VideoRecorder(self.model, width, height, VIDEO_FPS, camera=args.camera)
 
     def on_tick(self, data, controller) -> None:
-        from testbed.render import set_footstep_markers
+        from testbed.sim.render import set_footstep_markers
 
         steps = [e.landed_xy for e in controller.events[-self.N_LANDED:]]
         if not steps:  # before the first impact: where the feet stand

@@ -6,7 +6,7 @@ the mass *and* the rotational inertia of every leg body (hip links, thigh, shin,
 factor through ``mujoco.MjSpec``; the COM of each body stays where it is, so the ``stand`` keyframe stays
 valid (the robot's COM height moves a little with the factor).
 
-``scale_leg_mass`` is the one implementation of the knob; ``testbed.scene`` applies it to the composed
+``scale_leg_mass`` is the one implementation of the knob; ``testbed.sim.scene`` applies it to the composed
 scene spec as well.
 """
 

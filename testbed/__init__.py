@@ -1,6 +1,6 @@
 """testbed package: the full-body biped validation of the Freedman bound.
 
-``classify_bound(bound, failures, trials, level=0.95)`` (testbed.verdict) is importable from here.
+``classify_bound(bound, failures, trials, level=0.95)`` (testbed.stats.verdict) is importable from here.
 """
 
-from testbed.verdict import classify_bound  # noqa: F401
+from testbed.stats.verdict import classify_bound  # noqa: F401

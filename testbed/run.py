@@ -4,10 +4,10 @@
                           [--workers N] [--out runs/NAME] [--resume] [--no-video] [--video-failures]
                           [--model nominal] [--backend local|ray [--address ADDR]]
 
-Each trial walks the full-body biped from its initial COM toward the disk (testbed.trial) under one random
+Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial) under one random
 push per step; trials run in parallel (spawn workers, one SeedSequence child per trial, identical results
 for any number of workers) and each finished trial is appended to ``OUT/trials.jsonl`` at once
-(``--resume`` continues an interrupted run, or extends it to more ``--trials``). Then (testbed.compare)
+(``--resume`` continues an interrupted run, or extends it to more ``--trials``). Then (testbed.study.compare)
 the run estimates bias, delta and sigma from the step residuals with one-sided confidence bounds,
 evaluates Thm. 3's Freedman bound with them and with the push distribution's analytic values, runs the
 reduced-order HLIP under the very same pushes, audits the assumptions on re-simulated saved states, and
@@ -23,7 +23,7 @@ environment: a full disk, a killed worker process, a lost Ray node (one line; fi
 fix the cause and rerun with --resume); 130 interrupted (finished trials are saved: rerun with --resume).
 
 The folder: one run at a time (a second run into a folder in use is refused; a killed run's lock does not
-block its resume); every output file is written atomically (testbed.atomic), so a crash or a full disk
+block its resume); every output file is written atomically (testbed.runner.atomic), so a crash or a full disk
 leaves each file either as it was or complete. ``--resume`` retries the trials stored as errors (a trial is
 a pure function of its seed: a trial that failed for a reason outside it, e.g. a broken GL library,
 reruns; one that raised by itself raises again). ``--resume`` refuses a folder without a run, and fewer
@@ -43,12 +43,13 @@ import sys
 import time
 from pathlib import Path
 
-from testbed import render
-from testbed.atomic import is_storage_error, replacing, write_text_atomic
-from testbed.runner import json_default
-from testbed.validation import (ArgumentParser, RunStopped, UsageError, check_alpha, check_choice, check_dmax,
+from testbed.sim import render
+from testbed.runner.atomic import is_storage_error, replacing, write_text_atomic
+from testbed.runner.cli import (ArgumentParser, RunStopped, UsageError, check_alpha, check_choice, check_dmax,
                                 check_out_dir, check_risk, check_seed, check_steps, check_trials, check_workers,
                                 cli_main, max_workers)
+from testbed.runner.run_folder import json_default
+from testbed.study.table import _fmt, table
 
 DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
@@ -56,7 +57,7 @@ AUDIT_STATES, AUDIT_PUSHES = 5, 16  # the CLI's audit defaults (the resume hint 
 AUTO_START, AUTO_MAX = 20, 2000  # --trials auto: first batch and default budget
 MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
 MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = 1000, 10_000  # per trial; each audited push re-simulates one step
-# Fields of a finished trial record that testbed.compare.aggregate reads: a stored record without one of them
+# Fields of a finished trial record that testbed.study.compare.aggregate reads: a stored record without one of them
 # (a file edited by hand or by another program) is refused with its file and line.
 RECORD_FIELDS = ("outcome", "walk_outcome", "first_unsafe", "steps_completed", "h0", "h", "residual",
                  "filter_gap", "filter_active", "filter_slack", "push_image", "h_hat", "wall_seconds")
@@ -77,7 +78,7 @@ def parse_args(argv):
     p.add_argument("--trials", default=DEFAULT_TRIALS,
                    help=f"number of full-body trials (default {DEFAULT_TRIALS}), or 'auto': add trials in "
                         f"doubling batches from {AUTO_START} until the --decide bound's verdict is decided by "
-                        "an anytime-valid confidence sequence (testbed.sequential), or --max-trials is spent")
+                        "an anytime-valid confidence sequence (testbed.stats.sequential), or --max-trials is spent")
     p.add_argument("--max-trials", default=None,
                    help=f"with --trials auto: the budget of trials (default {AUTO_MAX})")
     p.add_argument("--decide", default="certified",
@@ -121,7 +122,7 @@ def parse_args(argv):
 
 def _check(args):
     """Validate everything before any file is touched; returns the normalized settings."""
-    from testbed.validation import MAX_TRIALS, _integer
+    from testbed.runner.cli import MAX_TRIALS, _integer
 
     dmax = check_dmax(args.dmax)
     if args.alpha is not None and args.risk is not None:
@@ -135,7 +136,7 @@ def _check(args):
     max_trials = _integer("max-trials", args.max_trials, 1, MAX_TRIALS) if args.max_trials is not None else AUTO_MAX
     trials = min(trials, max_trials)
     decide = check_choice("decide", args.decide, ("certified", "analytic", "plugin"))
-    from testbed.trial import SCENARIO
+    from testbed.study.trial import SCENARIO
 
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
     seed = check_seed(args.seed)
@@ -149,7 +150,7 @@ def _check(args):
     if args.resume and args.overwrite:
         raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
     out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    from testbed.run_folder import check_resumable, claim
+    from testbed.runner.run_folder import check_resumable, claim
 
     if args.resume:
         check_resumable(out)
@@ -165,13 +166,13 @@ def check_backend(backend: str, address: str | None) -> str:
     """``--backend`` is a known one, ``--address`` goes with ray, and Ray is importable when asked for."""
     import importlib.util
 
-    from testbed.runner import BACKENDS
+    from testbed.runner.pool import BACKENDS
 
     backend = check_choice("backend", backend, BACKENDS)
     if address is not None and backend != "ray":
         raise UsageError("--address is for --backend ray")
     if backend == "ray" and importlib.util.find_spec("ray") is None:
-        from testbed.ray_backend import INSTALL_HINT
+        from testbed.runner.ray_backend import INSTALL_HINT
 
         raise UsageError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}")
     return backend
@@ -179,8 +180,8 @@ def check_backend(backend: str, address: str | None) -> str:
 
 def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
     """Least conservative alpha whose Thm. 3 bound with the analytic delta, sigma (c = 0) is <= eps."""
-    from testbed import bounds
-    from testbed.compare import analytic_delta_sigma, reduced_scenario
+    from testbed.stats import bounds
+    from testbed.study.compare import analytic_delta_sigma, reduced_scenario
 
     scen = reduced_scenario(steps)
     h0 = float(scen.obstacle.signed_distance(scen.initial_state()[:2]))
@@ -189,107 +190,6 @@ def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
         return bounds.least_conservative_alpha(h0, steps, an["delta"], an["sigma"], eps)
     except ValueError as err:
         raise UsageError(f"--risk {eps:g} cannot be met at dmax {dmax:g}, K {steps}: {err}") from None
-
-
-def _fmt(x, digits=4):
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "n/a"
-        return f"{x:.{digits}g}"
-    return str(x)
-
-
-def _ci(x, ci, gap: str = "  ") -> str:
-    """``x  [lo, hi]``, the way the table writes a rate with its interval."""
-    return f"{_fmt(x)}{gap}[{_fmt(ci[0])}, {_fmt(ci[1])}]"
-
-
-def _m(key: str, res: dict) -> str:
-    return _fmt(res.get(key, math.nan))
-
-
-def _verdict_line(v: dict | None) -> str:
-    """``holds (bound 0.12; 3.4x the rate [1.2, 9.9])``, or what else the verdict says."""
-    if v is None:
-        return "not computed"
-    text = f"{v['verdict']} (bound {_fmt(v['bound'])}"
-    if v["verdict"] == "holds" and v["tightness"] is not None:
-        text += (f"; {_fmt(v['tightness'], 3)}x the rate "
-                 f"[{_fmt(v['tightness_low'], 3)}, {_fmt(v['tightness_high'], 3)}]")
-    elif v["verdict"] == "untestable" and v["trials_to_test"] is not None:
-        cost = f", {_fmt(v['core_hours'], 3)} core-h" if v.get("core_hours") is not None else ""
-        text += f"; needs {v['trials_to_test']} trials{cost}"
-    return text + ")"
-
-
-def table(res: dict) -> str:
-    """The comparison table printed at the end of a run: the verdicts first."""
-    lvl = f"{res['level']:.0%}"
-    errors = f"  ({res['errors']} errors)" if res["errors"] else ""
-    gap = res["filter_gap"]
-    delta_mass = f"(mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
-    v = res["verdicts"]
-    rows = [
-        ("VERDICT (certified bound vs unsafe, falls competing)", _verdict_line(v["certified"])),
-        ("  plug-in bound (heuristic)", _verdict_line(v["plugin"])),
-        ("  analytic bound (reduced-order model)", _verdict_line(v["analytic"])),
-        ("  certified bound vs unsafe or fell", res["verdict_falls_as_failures"]),
-        ("trials / falls / diverged / unsafe",
-         f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}{errors}"),
-        (f"unsafe rate at K={res['K']}, falls competing ({lvl} Clopper-Pearson)",
-         _ci(res["failure_rate"], res["failure_ci"])),
-        ("  counting falls as failures",
-         _ci(res["failure_rate_falls_as_failures"], res["failure_ci_falls_as_failures"])),
-    ]
-    cert = res.get("certificate")
-    if cert:
-        rows += [
-            (f"certified bound ({cert['level']:.0%} joint confidence)",
-             f"{_fmt(cert['bound'])} = Freedman {_fmt(cert['freedman'], 3)} + trial tail "
-             f"{_fmt(cert['trial_mass'], 3)} + state tail {_fmt(cert['state_mass'], 3)}"),
-            ("  at delta / b* / deficit budget / sigma",
-             f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} / "
-             f"{_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
-             f"{cert['flagged_trials']} trials flagged" + (f"; {cert['reason']}" if cert["reason"] else "")),
-        ]
-    rows += [
-        ("residual steps", str(res["steps_recorded"])),
-        ("  re-timed (footstep saturated, T_SSP not kept)",
-         f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps"),
-        (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m"),
-        ("  c of the general condition (plug-in)", f"{_fmt(res['c'])} m"),
-        (f"delta: max seen, {lvl} upper bound",
-         f"{_fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}"),
-        (f"sigma: sample, {lvl} upper bound (BCa)", f"{_fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m"),
-        ("plug-in bound at K (heuristic)", _fmt(res["bound_plugin"])),
-        ("  with point estimates", _fmt(res["bound_plugin_point"])),
-        ("  also with the worst filter gap in c",
-         f"{_fmt(gap['bound_with_gap'])} (c = {_fmt(gap['c_with_gap'])} m)"),
-        ("analytic bound at K (c = 0)",
-         f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
-         f"sigma {_fmt(res['sigma_analytic'])} m)"),
-        ("reduced-order HLIP failure rate, same pushes",
-         f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)"),
-    ]
-    if "reduced_fresh_failure_rate" in res:
-        rows.append((f"  {res['reduced_fresh_trials']} fresh pushes",
-                     _ci(res["reduced_fresh_failure_rate"], res["reduced_fresh_ci"], gap=" ")))
-    rows.append(("full-body min h over all trials", f"{_fmt(res['full_min_h'])} m"))
-    a = res["audit"]
-    if a.get("states", 0):
-        rows.append((f"audit: {a['states']} states x {a['pushes_per_state']} pushes",
-                     f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} "
-                     f"(with confidence {a['frac_mean_violated']:.0%}); "
-                     f"with c: {a['frac_mean_violated_with_c_point']:.0%}"))
-        for name, chk in a["sigma_checks"].items():
-            rows.append((f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
-                         f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})"))
-    width = max(len(r[0]) for r in rows)
-    lines = [f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
-             f"model {res['model']}"]
-    lines += [f"  {name:<{width}}  {value}" for name, value in rows]
-    lines.append("  (how each bound and verdict is made: docs/certified-bound.md)")
-    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -301,10 +201,10 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from testbed import plots
-    from testbed.compare import aggregate
-    from testbed.runner import run_trials
-    from testbed.trial import TrialConfig, trial_fn, warm_up
+    from testbed.study import plots
+    from testbed.study.compare import aggregate
+    from testbed.runner.pool import run_trials
+    from testbed.study.trial import TrialConfig, trial_fn, warm_up
 
     config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
                          audit_states=s["audit_states"], audit_pushes=s["audit_pushes"],
@@ -358,7 +258,7 @@ def main(argv=None) -> int:
     if s["auto"]:
         res["sequential"] = {"decide": s["decide"], "max_trials": s["max_trials"], "history": history,
                              "verdict": history[-1]["verdict"],
-                             "method": "Robbins beta-binomial mixture confidence sequence (testbed.sequential)"}
+                             "method": "Robbins beta-binomial mixture confidence sequence (testbed.stats.sequential)"}
     if s["risk"] is not None:
         res["risk"] = s["risk"]
     res["workers"] = workers
@@ -397,7 +297,7 @@ def main(argv=None) -> int:
 
 def sequential_step(res: dict, decide: str) -> dict:
     """The anytime-valid verdict of the ``decide`` bound at the run's current trials."""
-    from testbed.sequential import beta_binomial_cs, sequential_verdict
+    from testbed.stats.sequential import beta_binomial_cs, sequential_verdict
 
     bound = res[f"bound_{decide}"]
     low, high = beta_binomial_cs(res["unsafe"], res["trials"], res["level"])
@@ -409,7 +309,7 @@ def sequential_step(res: dict, decide: str) -> dict:
 
 @contextlib.contextmanager
 def _saving(path: Path):
-    """Write ``path`` atomically (testbed.atomic); a full disk is one line (RunStopped) with the resume hint."""
+    """Write ``path`` atomically (testbed.runner.atomic); a full disk is one line (RunStopped) with the resume hint."""
     try:
         yield
     except OSError as exc:

@@ -6,7 +6,7 @@ The trial is re-run from the run's seed and configuration (``RUN_DIR/trials.run.
 runner's child N of ``SeedSequence(seed)``, so the walk, its pushes and its footsteps are exactly those
 recorded in ``trials.jsonl`` (the re-simulated ``h(x_k)`` is compared with the record and a mismatch is
 reported). Frames come from the scene's ``track`` camera, offscreen through EGL, or OSMesa with a notice
-(testbed.render); the footstep markers show the last placed footsteps and the current target.
+(testbed.sim.render); the footstep markers show the last placed footsteps and the current target.
 
 Every argument is checked before anything is rendered (the run folder and its metadata, the trial, the
 frame size against the scene's offscreen buffer, the fps, that ``--out`` can be written); a bad one is one
@@ -19,18 +19,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from testbed import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
-from testbed.validation import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
+from testbed.sim import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
+from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
 
 WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
-MAX_SIZE = (1280, 720)  # testbed.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
+MAX_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
 MAX_FPS = 120.0  # frames per simulated second (each frame is kept in memory until the MP4 is written)
 CAMERAS = ("track", "overview")
 
 
 def load_run(run_dir) -> tuple[dict, int, int]:
     """(trial config dict, seed, n_trials) of a run folder."""
-    from testbed.run_folder import metadata_path, read_metadata
+    from testbed.runner.run_folder import metadata_path, read_metadata
 
     meta_path = metadata_path(Path(run_dir) / "trials.jsonl")
     if not meta_path.exists():
@@ -57,8 +57,8 @@ def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int 
     """
     import numpy as np
 
-    from testbed.runner import read_trials
-    from testbed.trial import TrialConfig, run_trial, scene_model
+    from testbed.runner.pool import read_trials
+    from testbed.study.trial import TrialConfig, run_trial, scene_model
 
     config_dict, seed, _ = load_run(run_dir)
     config = TrialConfig(**config_dict)
@@ -105,7 +105,7 @@ def parse_args(argv):
 
 def check_args(args) -> Path:
     """Everything checked before rendering; returns the output path."""
-    from testbed.runner import read_trials
+    from testbed.runner.pool import read_trials
 
     _, _, n_trials = load_run(args.run_dir)
     if not 0 <= args.trial < n_trials:

@@ -9,7 +9,8 @@ import copy
 import numpy as np
 import pytest
 
-from testbed import audit, trial
+from testbed.stats import audit
+from testbed.study import trial
 
 
 def _records(means, stds, h_k, n=40, seed=0):

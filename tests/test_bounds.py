@@ -5,8 +5,8 @@ import warnings
 import numpy as np
 import pytest
 
-from testbed import bounds
-from testbed.bounds import (
+from testbed.stats import bounds
+from testbed.stats.bounds import (
     PHI,
     ball_uniform_delta_sigma,
     box_uniform_delta_sigma,
@@ -24,7 +24,7 @@ from testbed.bounds import (
     triangle_delta_sigma,
     ville_bound,
 )
-from testbed.stats import clopper_pearson
+from testbed.stats.binomial import clopper_pearson
 
 SQRT3 = np.sqrt(3.0)
 R_OBSTACLE = np.sqrt(2.0) - 0.5  # smallest ||a|| in the delta/sigma checks (m)

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from testbed.bounds import (
+from testbed.stats.bounds import (
     corollary1_bound,
     fan_grama_liu,
     fan_grama_liu_bound,

@@ -1,9 +1,9 @@
-"""The certified bound (testbed.certify) on processes where the truth is known."""
+"""The certified bound (testbed.stats.certify) on processes where the truth is known."""
 
 import numpy as np
 import pytest
 
-from testbed.certify import AuditData, certify, deficit_sums, max_drops
+from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
 
 
 def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
@@ -110,7 +110,7 @@ def test_a_rare_large_jump_is_paid_in_the_trial_mass():
 
 
 def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
-    from testbed.compare import audit_data
+    from testbed.study.compare import audit_data
 
     h = np.linspace(0.9, 0.5, 6)  # x_0 .. x_5
     base = {"first_unsafe": None, "h": h, "audit_draws": [2, 4]}

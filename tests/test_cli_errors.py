@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed.validation import cli_main
+from testbed.runner.cli import cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -176,7 +176,7 @@ def test_video_checks_size_and_output_before_rendering(tmp_path, capsys):
     """A real run folder (metadata only is enough: every check comes before the first frame)."""
     import json
 
-    from testbed.trial import TrialConfig
+    from testbed.study.trial import TrialConfig
     from testbed.video import MAX_SIZE, main
 
     run = tmp_path / "run"
@@ -205,7 +205,7 @@ def test_video_checks_size_and_output_before_rendering(tmp_path, capsys):
 
 def test_the_scene_buffer_limits_match():
     from experiments.walk import MAX_VIDEO_SIZE
-    from testbed.scene import OFFSCREEN_SIZE
+    from testbed.sim.scene import OFFSCREEN_SIZE
     from testbed.video import MAX_SIZE
 
     assert tuple(MAX_SIZE) == tuple(MAX_VIDEO_SIZE) == tuple(OFFSCREEN_SIZE)

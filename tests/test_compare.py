@@ -1,4 +1,4 @@
-"""Aggregation helpers of testbed.compare against values computed directly."""
+"""Aggregation helpers of testbed.study.compare against values computed directly."""
 
 import math
 
@@ -6,8 +6,8 @@ import numpy as np
 
 from controllers import hlip
 from controllers.dtcbf import CircleObstacle
-from testbed.compare import residual_by_timing, residual_measured_duration
-from testbed.trial import SCENARIO, expected_h
+from testbed.study.compare import residual_by_timing, residual_measured_duration
+from testbed.study.trial import SCENARIO, expected_h
 
 
 def test_residual_by_timing_splits_steps_by_their_own_flag():

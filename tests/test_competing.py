@@ -8,7 +8,7 @@ import pytest
 from lifelines import AalenJohansenFitter
 from scipy import stats
 
-from testbed.competing import aalen_johansen, cumulative_incidence, event_times
+from testbed.stats.competing import aalen_johansen, cumulative_incidence, event_times
 
 
 def rec(outcome, steps, first=None):

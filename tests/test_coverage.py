@@ -1,4 +1,4 @@
-"""Known-truth processes (testbed.processes) and the coverage study (experiments.coverage), small version.
+"""Known-truth processes (testbed.reduced.processes) and the coverage study (experiments.coverage), small version.
 
 The full study (``python -m experiments.coverage``, results/coverage/) runs 200 replications of 200 trials
 per process and cell; here 20 replications of 100 trials of cell B of each process, against a truth from
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from experiments import coverage
-from testbed import reduced
-from testbed.compare import sample_push_images
-from testbed.processes import HlipProcess, ProcessSpec
-from testbed.stats import clopper_pearson
-from testbed.validation import cli_main
+from testbed.reduced import model as reduced
+from testbed.study.compare import sample_push_images
+from testbed.reduced.processes import HlipProcess, ProcessSpec
+from testbed.stats.binomial import clopper_pearson
+from testbed.runner.cli import cli_main
 
 LEVEL = 0.95
 
@@ -27,7 +27,7 @@ def _study(kind, cell):
 
 @pytest.mark.parametrize("alpha,dmax", [(0.95, 0.5), (0.999, 1.2), (0.9, 0.05)])
 def test_step_matches_reduced_simulate(alpha, dmax):
-    """Same disturbances => the same h paths as testbed.reduced.simulate, to 1e-12."""
+    """Same disturbances => the same h paths as testbed.reduced.model.simulate, to 1e-12."""
     proc = HlipProcess(ProcessSpec("exact", alpha, dmax))
     n = 300
     d = sample_push_images(np.random.default_rng(7), dmax, (n, proc.K), proc.lam, proc.t_ssp)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from testbed.audit import audit_conditional, bonett_variance_interval
-from testbed.estimation import binned_variance, estimate_residual_stats, order_statistic_index
-from testbed.stats import clopper_pearson
+from testbed.stats.audit import audit_conditional, bonett_variance_interval
+from testbed.stats.estimation import binned_variance, estimate_residual_stats, order_statistic_index
+from testbed.stats.binomial import clopper_pearson
 
 _LEVEL = 0.95
 _REPS = 200  # Monte-Carlo repetitions per coverage check

@@ -2,7 +2,7 @@
 stderr, every finished trial still on disk, and a resume that reproduces the uninterrupted run's records.
 
 Faults: a second run into a folder in use (and a killed run's stale lock), a full disk (a real 84 KB tmpfs where
-one can be mounted, else ENOSPC injected by testbed.atomic's test hook) during the trials and during the
+one can be mounted, else ENOSPC injected by testbed.runner.atomic's test hook) during the trials and during the
 outputs, a pool worker killed (as by the OOM killer), a broken GL backend, records and metadata damaged or
 incomplete, ``--resume`` on a folder without a run or with fewer trials. Kill -9, SIGINT and SIGTERM of the
 driver are in tests/test_runner.py, of the Ray driver in tests/test_ray.py.
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from testbed import atomic, run_folder
-from testbed.runner import read_trials, run_trials
-from testbed.validation import EXIT_STOPPED, cli_main
+from testbed.runner import atomic, run_folder
+from testbed.runner.pool import read_trials, run_trials
+from testbed.runner.cli import EXIT_STOPPED, cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["--steps", "2", "--trials", "3", "--seed", "3", "--audit-states", "0", "--workers", "1", "--quiet"]
@@ -142,7 +142,7 @@ def test_a_full_disk_during_the_trials_then_resume(tmp_path, monkeypatch):
     meta = run_folder.metadata_path(tmp_path / "ref.jsonl").stat().st_size  # same settings: same size
     monkeypatch.setenv("TESTBED_TEST_DISK_BYTES", str(meta + sum(lines[:3]) + lines[3] // 2))  # 3.5 lines fit
     monkeypatch.setattr(atomic, "_used", 0)
-    from testbed.validation import RunStopped
+    from testbed.runner.cli import RunStopped
 
     with pytest.raises(RunStopped, match=r"No space left on device; 3 of 8 trials saved in .*rerun with --resume"):
         run_trials(_ok, 8, 1, out, workers=1, progress=False)
@@ -199,8 +199,8 @@ _KILL_ONCE = """
 import os, signal, sys
 sys.path[:0] = [{root!r}, {tests!r}]
 from test_faults import die_once
-from testbed.runner import run_trials
-from testbed.validation import cli_main
+from testbed.runner.pool import run_trials
+from testbed.runner.cli import cli_main
 cli_main(run_trials, die_once, 6, 2, {out!r}, workers=2, progress=False, config={{"k": 1}})
 """
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import models
-from testbed import scene
+from testbed.sim import scene
 
 EXPECTED_AXES = {
     "hip_yaw": (0, 0, 1), "hip_roll": (1, 0, 0), "hip_pitch": (0, 1, 0),
@@ -236,7 +236,7 @@ def test_scene_options():
 
 
 def test_markers_do_not_change_dynamics(scene_model):
-    from testbed.render import set_footstep_markers
+    from testbed.sim.render import set_footstep_markers
 
     m = scene_model
     runs = []

@@ -8,7 +8,7 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 from controllers import hlip
-from testbed.pushes import Push, PushConfig, hlip_image, position_gain_range, push_force, sample_push
+from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, push_force, sample_push
 
 LAM = hlip.HlipConfig().lam  # 1/s, z0 = 0.62 m
 T_SSP = 0.33

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.runner import read_trials, run_trials
+from testbed.runner.pool import read_trials, run_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 HAS_RAY = importlib.util.find_spec("ray") is not None
@@ -38,7 +38,7 @@ def ray_cluster():
     """One real local Ray instance (2 CPUs) for the module; run_trials reuses it and leaves it running."""
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[test,ray]')")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
-    from testbed.ray_backend import session
+    from testbed.runner.ray_backend import session
 
     with session(workers=2) as cpus:
         yield cpus
@@ -141,7 +141,7 @@ def test_sigterm_during_a_ray_run_saves_trials_and_resume_completes(tmp_path):
 
 def test_without_ray_the_backend_is_a_one_line_error(tmp_path):
     code = ("import sys; sys.modules['ray'] = None\n"  # import ray raises ImportError
-            "from testbed.run import main\nfrom testbed.validation import cli_main\n"
+            "from testbed.run import main\nfrom testbed.runner.cli import cli_main\n"
             f"cli_main(main, ['--backend', 'ray', '--trials', '1', '--steps', '2', '--no-video', "
             f"'--out', {str(tmp_path / 'x')!r}])")
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)

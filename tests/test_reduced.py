@@ -7,7 +7,7 @@ import pytest
 from scipy import integrate, stats
 
 from controllers import dtcbf, hlip
-from testbed import disturbances, reduced
+from testbed.reduced import disturbances, model as reduced
 
 SC = reduced.ReducedScenario()
 K = SC.steps

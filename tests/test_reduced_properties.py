@@ -3,7 +3,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from testbed import disturbances, reduced
+from testbed.reduced import disturbances, model as reduced
 
 TRIALS = 500
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import models
-from testbed import render, scene
+from testbed.sim import render, scene
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.runner import read_trials
+from testbed.runner.pool import read_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--dmax", "0.1", "--trials", "3", "--steps", "6", "--seed", "4", "--audit-pushes", "5", "--quiet"]
@@ -64,7 +64,7 @@ def test_end_to_end_numbers_files_and_video(short_run):
     for name in ("summary.png", "paths.png", "video.mp4", "trials.jsonl", "curves.npz"):
         assert (out / name).stat().st_size > 0, name
     assert res.stdout.splitlines()[1].lstrip().startswith("VERDICT") and "--resume" in res.stdout
-    from testbed.render import read_video
+    from testbed.sim.render import read_video
 
     frames = read_video(out / "video.mp4")
     assert frames.shape[0] > 10 and frames.std() > 5  # frames, and not blank
@@ -72,8 +72,8 @@ def test_end_to_end_numbers_files_and_video(short_run):
 
 @pytest.mark.slow
 def test_same_records_for_one_and_two_workers(short_run, tmp_path):
-    from testbed.runner import run_trials
-    from testbed.trial import TrialConfig, trial_fn
+    from testbed.runner.pool import run_trials
+    from testbed.study.trial import TrialConfig, trial_fn
 
     out, _ = short_run
     from testbed.run import AUDIT_STATES
@@ -152,7 +152,7 @@ def test_timing_flags_reach_the_trials_and_the_resume_hint(tmp_path):
 
 def _usage(argv, capsys):
     from testbed.run import main
-    from testbed.validation import cli_main
+    from testbed.runner.cli import cli_main
 
     with pytest.raises(SystemExit) as exc:
         cli_main(main, argv)
@@ -190,10 +190,10 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 def test_risk_picks_the_least_conservative_alpha():
-    from testbed import bounds
-    from testbed.compare import analytic_delta_sigma
+    from testbed.stats import bounds
+    from testbed.study.compare import analytic_delta_sigma
     from testbed.run import alpha_for_risk
-    from testbed.trial import SCENARIO
+    from testbed.study.trial import SCENARIO
 
     alpha = alpha_for_risk(0.01, 0.1, 75)
     an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.t_ssp)
@@ -211,9 +211,9 @@ def test_help_explains_units():
 
 def test_table_and_results_of_synthetic_records():
     """Aggregation and the printed table on hand-made records (no simulation)."""
-    from testbed.compare import aggregate
-    from testbed.run import table
-    from testbed.trial import TrialConfig
+    from testbed.study.compare import aggregate
+    from testbed.study.table import table
+    from testbed.study.trial import TrialConfig
 
     K = 5
     rng = np.random.default_rng(0)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.runner import RunInterrupted, metadata_path, read_trials, run_trials
+from testbed.runner.pool import RunInterrupted, metadata_path, read_trials, run_trials
 
 _ROOT = Path(__file__).resolve().parents[1]
 _SLOW_S = 0.05  # seconds per slow trial
@@ -58,6 +58,18 @@ def test_same_results_for_any_worker_count_and_errors_recorded(tmp_path):
     assert sorted(lines(tmp_path / "two.jsonl"), key=lambda r: r["trial"]) == two
     meta = json.loads(metadata_path(tmp_path / "two.jsonl").read_text())
     assert meta["seed"] == 5 and meta["n_trials"] == 12 and meta["trial_fn"].endswith("draws")
+
+
+def test_a_run_stored_under_an_old_module_name_resumes(tmp_path):
+    # trials.run.json stores the trial function's dotted name, which moves with its module (issue 16:
+    # testbed.trial.trial_fn -> testbed.study.trial.trial_fn); a resume compares seed and config only.
+    out = tmp_path / "trials.jsonl"
+    short = run_trials(ok_draws, 4, 9, out, workers=1, progress=False)
+    meta = json.loads(metadata_path(out).read_text())
+    metadata_path(out).write_text(json.dumps({**meta, "trial_fn": "testbed.trial.trial_fn"}))
+    extended = run_trials(ok_draws, 6, 9, out, workers=1, progress=False, resume=True)
+    assert extended[:4] == short and len(extended) == 6
+    assert json.loads(metadata_path(out).read_text())["trial_fn"].endswith("ok_draws")
 
 
 def test_trial_i_gets_child_i_whatever_n_trials(tmp_path):
@@ -198,8 +210,8 @@ import signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)
 sys.path[:0] = [{root!r}, {tests!r}]
 from test_runner import slow_draws
-from testbed.runner import run_trials
-from testbed.validation import cli_main
+from testbed.runner.pool import run_trials
+from testbed.runner.cli import cli_main
 cli_main(run_trials, slow_draws, {n}, 4, {out!r}, workers={workers}, progress=False, config={{"k": 1}})
 """
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
-from testbed.sequential import (PRIOR_A, PRIOR_B, beta_binomial_cs, log_mixture_martingale,
+from testbed.stats.sequential import (PRIOR_A, PRIOR_B, beta_binomial_cs, log_mixture_martingale,
                                 running_cs, sequential_verdict)
-from testbed.stats import clopper_pearson
-from testbed.verdict import classify_bound
+from testbed.stats.binomial import clopper_pearson
+from testbed.stats.verdict import classify_bound
 
 LOG_BAR = np.log(20.0)  # log(1 / alpha) at level 0.95
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from testbed.stats import clopper_pearson
+from testbed.stats.binomial import clopper_pearson
 
 
 @pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (10, 10), (17, 5000), (0, 1)])

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from testbed import trial
-from testbed.compare import analytic_delta_sigma, push_gain_moments, sample_push_images
-from testbed.pushes import Push, PushConfig, hlip_image, position_gain_range, sample_push
+from testbed.study import trial
+from testbed.study.compare import analytic_delta_sigma, push_gain_moments, sample_push_images
+from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, sample_push
 
 LAM, T = trial.SCENARIO.hlip.lam, trial.SCENARIO.t_ssp
 
@@ -46,7 +46,7 @@ def test_analytic_delta_sigma_cover_sampled_pushes():
     assert abs(norm.mean() - an["mean_norm"]) < 4 * norm.std() / np.sqrt(norm.size)
     assert math.isclose(an["delta"], an["mean_norm"] + an["max_norm"])
     assert math.isclose(an["sigma"], math.sqrt(an["mean_sq_norm"]))
-    # The vectorized draw has the distribution of testbed.pushes (same moments of both parts).
+    # The vectorized draw has the distribution of testbed.sim.pushes (same moments of both parts).
     rng = np.random.default_rng(2)
     ref = np.array([hlip_image(sample_push(rng, PushConfig(0.1, t_ssp=T)), LAM, T) for _ in range(20000)])
     for part in (slice(0, 2), slice(2, 4)):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.validation import (
+from testbed.runner.cli import (
     UsageError,
     check_alpha,
     check_choice,
@@ -95,7 +95,7 @@ _CLI = """
 import sys
 sys.path.insert(0, {root!r})
 import time
-from testbed.validation import check_dmax, cli_main
+from testbed.runner.cli import check_dmax, cli_main
 
 def main(mode):
     if mode == "usage":

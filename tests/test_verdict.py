@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from testbed.stats import clopper_pearson
-from testbed.verdict import (POWER, RATIO, VACUOUS, classify_bound, judge, power, tightness,
+from testbed.stats.binomial import clopper_pearson
+from testbed.stats.verdict import (POWER, RATIO, VACUOUS, classify_bound, judge, power, tightness,
                              trials_to_test)
 
 

@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from models import load_biped
-from testbed.plant import Plant, PlantConfig
-from testbed.pushes import push_force
-from testbed.walk import WalkSpec, Walker, step_residuals
+from testbed.sim.plant import Plant, PlantConfig
+from testbed.sim.pushes import push_force
+from testbed.sim.walk import WalkSpec, Walker, step_residuals
 
 PUSH_SEED = 7  # checked once: 4 s at dmax 0.1 walks 10 steps with 11 pushes, no fall
 # The replay below records two physics steps per control tick, so it fixes the plant at two substeps.

@@ -8,7 +8,7 @@ import pytest
 from controllers.reduced_qp import ReducedQpBuilder
 from controllers.wholebody import QpBuilder, QpProblem, WholeBodyQP
 from models import load_biped
-from testbed.walk import WalkSpec, Walker
+from testbed.sim.walk import WalkSpec, Walker
 
 
 @pytest.fixture(scope="module")

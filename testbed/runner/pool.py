@@ -20,14 +20,14 @@ Files, written only by the parent process:
   the trial function's name, written atomically. A resume with a different seed or config, or with fewer
   trials than the stored run, is refused.
 * ``lock_path(out_path)`` (``trials.lock``): held for the whole run; a second run into the same files is
-  refused at once, and a killed run's lock never blocks its resume (testbed.run_folder).
+  refused at once, and a killed run's lock never blocks its resume (testbed.runner.run_folder).
 
 Faults: Ctrl-C or SIGTERM raise `RunInterrupted`; a full disk, a killed worker process or a lost Ray task
 raise `RunStopped` (a RuntimeError). Both say how many trials are saved; every finished trial is on disk
 and a resume continues from there, reproducing the uninterrupted run's records.
 
 Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the same
-trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see testbed.ray_backend.
+trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see testbed.runner.ray_backend.
 The records do not depend on the backend (the backend is not part of the metadata: a run can be resumed on
 the other one).
 """
@@ -51,11 +51,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from testbed import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
-from testbed import run_folder
-from testbed.atomic import append_line, is_storage_error
-from testbed.run_folder import RunLocked, lock_path, metadata_path, read_trials  # noqa: F401  (re-exported)
-from testbed.validation import RunStopped
+from testbed.sim import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
+from testbed.runner import ray_backend, run_folder
+from testbed.runner.atomic import append_line, is_storage_error
+from testbed.runner.cli import RunStopped
+from testbed.runner.ray_backend import ClusterError
+from testbed.runner.run_folder import RunLocked, lock_path, metadata_path, read_trials  # noqa: F401  (re-exported)
+from testbed.runner.run_folder import encode_error, encode_record, error_text, json_default
 
 BACKENDS = ("local", "ray")
 _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
@@ -83,38 +85,6 @@ class Children:
         return np.random.SeedSequence(self.seed, spawn_key=(int(i),))
 
 
-class ClusterError(RuntimeError):
-    """A Ray task failed for a reason other than its trial raising (worker or node lost, object lost)."""
-
-
-def json_default(obj):
-    """``json.dumps(default=...)`` for numpy scalars and arrays and paths."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
-
-
-def _error_text(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}"
-
-
-def _encode(index: int, result) -> bytes:
-    """One line for the trials file; a result that is not a JSON-able dict becomes an error record."""
-    try:
-        if not isinstance(result, dict):
-            raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
-        if "trial" in result:
-            raise ValueError("trial_fn's result must not contain the key 'trial'")
-        line = json.dumps({"trial": index, **result}, default=json_default)
-    except (TypeError, ValueError) as exc:
-        line = json.dumps({"trial": index, "error": _error_text(exc)})
-    return (line + "\n").encode()
-
-
 def _init_worker() -> None:
     """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g. SIGKILL)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -136,15 +106,20 @@ class RunWarmup:
     fn: Callable[[], object]
     token: str
 
+    def once(self) -> None:
+        """``fn()`` unless this worker process has already warmed up for this run (the Ray tasks call it too)."""
+        if self.token not in _warmed:
+            self.fn()  # if it raises, this trial's record is the error, and the next trial tries again
+            _warmed.add(self.token)
+
 
 _warmed: set[str] = set()  # tokens of the runs this worker process has warmed up for
 
 
 def worker_trial(warmup: RunWarmup | None, trial_fn, index: int, seed_seq):
     """``trial_fn(index, seed_seq)`` in a worker process, after ``warmup.fn()`` once per process and run."""
-    if warmup is not None and warmup.token not in _warmed:
-        warmup.fn()  # if it raises, this trial's record is the error, and the next trial tries again
-        _warmed.add(warmup.token)
+    if warmup is not None:
+        warmup.once()
     return trial_fn(index, seed_seq)
 
 
@@ -193,7 +168,7 @@ def run_trials(
       overwrite: start afresh even when ``out_path`` already holds trials.
       config: JSON-serializable description of the run, stored in the metadata; a resume must match it.
       retry_errors: on resume, rerun trials whose record is an error (otherwise they count as finished).
-      backend: "local" (process pool) or "ray" (testbed.ray_backend; needs the ``ray`` extra).
+      backend: "local" (process pool) or "ray" (testbed.runner.ray_backend; needs the ``ray`` extra).
       address: with ``backend="ray"``, an existing cluster's address ("auto", "ray://host:10001"); None
         starts a local Ray instance for the run.
       warmup: ``warmup()`` is called once in each worker process before its first trial (imports,
@@ -206,7 +181,7 @@ def run_trials(
         is refused with its file and line (a file damaged by hand or by another program).
       on_start: called once the files are checked and prepared, before the first trial (so that a CLI
         prints its banner only for a run that starts, and a refusal stays its only line).
-      lock: the run's lock (`testbed.run_folder.acquire`), already held by the caller for longer than
+      lock: the run's lock (`testbed.runner.run_folder.acquire`), already held by the caller for longer than
         the trials (e.g. until the results are written); None: taken and released here.
 
     Returns:
@@ -242,8 +217,6 @@ def run_trials(
         "trial_fn": _describe(trial_fn),
     }
     if backend == "ray":
-        from testbed import ray_backend
-
         try:
             ray_backend.require()  # before any file is touched
         except ImportError as exc:
@@ -264,8 +237,6 @@ def run_trials(
 
 def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk, overwrite, meta,
                 retry_errors, backend, address, warmup, required, on_start) -> list[dict]:
-    if backend == "ray":
-        from testbed import ray_backend
     try:
         records = run_folder.prepare(out_path, meta, resume, overwrite, required)
     except OSError as exc:
@@ -302,9 +273,9 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
                     try:
                         result = trial_fn(i, children[i])
                     except Exception as exc:  # noqa: BLE001 - recorded, the caller decides
-                        save(i, _encode_error(i, exc))
+                        save(i, encode_error(i, exc))
                     else:
-                        save(i, _encode(i, result))
+                        save(i, encode_record(i, result))
             else:
                 _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save, warm)
     except KeyboardInterrupt:
@@ -328,16 +299,12 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
     return [records[i] for i in range(n_trials)]
 
 
-def _encode_error(index: int, exc: BaseException) -> bytes:
-    return (json.dumps({"trial": index, "error": _error_text(exc)}) + "\n").encode()
-
-
 def _check_picklable(fn, name: str = "trial_fn") -> None:
     try:
         pickle.dumps(fn)
     except Exception as exc:  # noqa: BLE001 - pickling raises many types
         raise ValueError(
-            f"{name} cannot be sent to worker processes ({_error_text(exc)}); use a module-level "
+            f"{name} cannot be sent to worker processes ({error_text(exc)}); use a module-level "
             "function or a functools.partial of one, or workers=1"
         ) from None
 
@@ -369,7 +336,7 @@ def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int,
                     raise exc
                 if exc is not None and not isinstance(exc, Exception):
                     raise exc  # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
-                save(i, _encode_error(i, exc) if exc is not None else _encode(i, future.result()))
+                save(i, encode_error(i, exc) if exc is not None else encode_record(i, future.result()))
                 nxt = next(queue, None)
                 if nxt is not None:
                     pending[pool.submit(worker_trial, warmup, trial_fn, nxt, children[nxt])] = nxt

@@ -1,6 +1,6 @@
 """Ray backend of the Monte-Carlo runner: the same trials, the same seeds, the same trials file, on a cluster.
 
-``testbed.runner.run_trials(..., backend="ray")`` hands its missing trials to `run_ray`: each trial is one
+``testbed.runner.pool.run_trials(..., backend="ray")`` hands its missing trials to `run_ray`: each trial is one
 Ray task (``num_cpus=1``) that calls ``trial_fn(index, child_seed)`` with the runner's SeedSequence child
 and returns the encoded JSON line (an error line if the trial raised, exactly as the local backend writes
 it). The driver collects tasks with ``ray.wait`` as they finish and appends the lines to ``trials.jsonl``
@@ -27,11 +27,15 @@ import signal
 import threading
 from pathlib import Path
 
-from testbed.runner import ClusterError, _encode, _encode_error, worker_trial
+from testbed.runner.run_folder import encode_error, encode_record
 
-_ROOT = str(Path(__file__).resolve().parents[1])  # repository root: what workers must import from
+_ROOT = str(Path(__file__).resolve().parents[2])  # repository root: what workers must import from
 _MAX_RETRIES = 3  # re-runs of a task whose worker or node died
 INSTALL_HINT = "pip install -e '.[ray]'  (or: pip install 'ray[default]>=2.40')"
+
+
+class ClusterError(RuntimeError):
+    """A Ray task failed for a reason other than its trial raising (worker or node lost, object lost)."""
 
 
 def require():
@@ -46,13 +50,15 @@ def require():
 def encoded_trial(trial_fn, index: int, seed_seq, warmup=None) -> bytes:
     """One trial, run where the task runs, as the line the trials file gets (an error line if it raised).
 
-    ``warmup`` (a `testbed.runner.RunWarmup`) runs first, once per Ray worker process and run.
+    ``warmup`` (a `testbed.runner.pool.RunWarmup`) runs first, once per Ray worker process and run.
     """
     try:
-        result = worker_trial(warmup, trial_fn, index, seed_seq)
+        if warmup is not None:
+            warmup.once()
+        result = trial_fn(index, seed_seq)
     except Exception as exc:  # noqa: BLE001 - recorded, as the local backend does
-        return _encode_error(index, exc)
-    return _encode(index, result)
+        return encode_error(index, exc)
+    return encode_record(index, result)
 
 
 def _runtime_env() -> dict:
@@ -102,7 +108,7 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
       in_flight: most tasks submitted and not yet finished (None: twice the CPUs used).
       save: ``save(index, line)``, called in the driver as each trial finishes.
       address: an existing cluster's address, or None for a local instance.
-      warmup: a `testbed.runner.RunWarmup`, called once per worker process before its first trial.
+      warmup: a `testbed.runner.pool.RunWarmup`, called once per worker process before its first trial.
 
     Raises:
       ClusterError: a task failed for a reason other than its trial raising; finished trials are saved.

@@ -1,22 +1,22 @@
 """Aggregate full-body trials: failure rates, delta/sigma/bias estimates, Freedman bounds, reduced-order rates.
 
-Input: the trial records of testbed.trial (as stored in ``trials.jsonl``). Output: one JSON-able dict (what
+Input: the trial records of testbed.study.trial (as stored in ``trials.jsonl``). Output: one JSON-able dict (what
 ``results.json`` holds); curves over ``k = 0..K`` are kept under ``curves`` for the plots.
 
 * Failure (first passage, as in the paper): trial i has failed by step k if ``h(x_k') < 0`` for some
   ``k' <= k``. Falls and divergences are their own outcomes: a trial that fell (before any unsafe step)
   is not counted as unsafe; ``failure_rate_falls_as_failures`` counts them as failures too.
-* Estimates (testbed.estimation.estimate_residual_stats over all recorded steps, trials as the
+* Estimates (testbed.stats.estimation.estimate_residual_stats over all recorded steps, trials as the
   independent units): bias, ``c = c_upper``, ``delta_upper`` (order statistics), ``sigma_upper`` (BCa
   bootstrap), each a one-sided bound at ``level``.
-* ``bound_certified``: testbed.certify, a bound that holds with confidence ``level`` (every assumption
+* ``bound_certified``: testbed.stats.certify, a bound that holds with confidence ``level`` (every assumption
   checked or paid for; docs/certified-bound.md). ``bound_plugin`` (a heuristic): Thm. 3 with the
   estimated upper bounds and the general condition ``E[h_{k+1}|F_k] >= alpha h_k - c`` with
   ``c = c_upper`` (the bias's upper bound).
   ``bound_analytic``: Thm. 3 with the push distribution's analytic delta and sigma (appendix triangle
   construction on the exact HLIP image of the push) and c = 0, i.e. what the bound says if the HLIP model
-  were exact. ``verdicts``: each bound against the unsafe count (testbed.verdict.judge).
-* Reduced order: testbed.reduced.simulate (the exact HLIP with the closed-form DTCBF projection) under the
+  were exact. ``verdicts``: each bound against the unsafe count (testbed.stats.verdict.judge).
+* Reduced order: testbed.reduced.model.simulate (the exact HLIP with the closed-form DTCBF projection) under the
   very same pushes (their HLIP images, all K per trial, also those after a fall) and, for a tighter curve,
   under ``reduced_trials`` fresh draws of the same push distribution.
 """
@@ -27,15 +27,15 @@ import math
 
 import numpy as np
 
-from testbed import bounds
-from testbed.certify import AuditData, certify
-from testbed.estimation import estimate_residual_stats
-from testbed.stats import clopper_pearson
+from testbed.stats import bounds
+from testbed.stats.certify import AuditData, certify
+from testbed.stats.estimation import estimate_residual_stats
+from testbed.stats.binomial import clopper_pearson
 
 SCHEMA_VERSION = 2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
 LEVEL = 0.95  # confidence level of every interval and one-sided bound
 REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
-PUSH_DURATION = 0.05  # s (testbed.pushes.PushConfig default)
+PUSH_DURATION = 0.05  # s (testbed.sim.pushes.PushConfig default)
 BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is the first
 
 
@@ -60,7 +60,7 @@ def stopped_gaps(records: list[dict]) -> list[np.ndarray]:
 
 
 def audit_data(records: list[dict], draws: int) -> AuditData | None:
-    """The audited states of the stopped process (testbed.certify.AuditData), or None without an audit.
+    """The audited states of the stopped process (testbed.stats.certify.AuditData), or None without an audit.
 
     A re-simulated push that ended in a fall stops the process: its ``h(x_{k+1})`` is ``h(x_k)``. States
     at or after a trial's first unsafe step, or beyond its last state, are stopped too and count as good.
@@ -110,7 +110,7 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     """
     from controllers import hlip
     from controllers.dtcbf import CircleObstacle
-    from testbed.trial import SCENARIO, expected_h
+    from testbed.study.trial import SCENARIO, expected_h
 
     out = np.full(len(record["residual"]), np.nan)
     if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):
@@ -173,7 +173,7 @@ def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION,
 
     ``t0`` is uniform on ``[0, T - duration]``; Gauss-Legendre quadrature with ``n`` nodes (g is smooth).
     """
-    from testbed.pushes import PushConfig, position_gain_range
+    from testbed.sim.pushes import PushConfig, position_gain_range
 
     x, w = np.polynomial.legendre.leggauss(n)
     t0 = 0.5 * (x + 1.0) * (t_ssp - duration)
@@ -199,7 +199,7 @@ def analytic_delta_sigma(dmax: float, lam: float, t_ssp: float, duration: float 
 
 def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam: float, t_ssp: float,
                        duration: float = PUSH_DURATION) -> np.ndarray:
-    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as testbed.pushes."""
+    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as testbed.sim.pushes."""
     radius = dmax * np.sqrt(rng.uniform(size=shape))
     angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
     t0 = rng.uniform(0.0, t_ssp - duration, size=shape)
@@ -212,8 +212,8 @@ def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam:
 
 def verdicts(res: dict, records: list[dict], level: float) -> dict:
     """The verdict of each bound kind against the unsafe count (falls competing), the headline one
-    (the certified bound), and the certified bound against unsafe-or-fell (testbed.verdict.judge)."""
-    from testbed.verdict import judge
+    (the certified bound), and the certified bound against unsafe-or-fell (testbed.stats.verdict.judge)."""
+    from testbed.stats.verdict import judge
 
     secs = [r.get("trial_seconds", r["wall_seconds"]) for r in records]
     per_trial = float(np.mean(secs)) if secs else None
@@ -246,7 +246,7 @@ def bound_curve(h0: float, K: int, delta: float, sigma: float, alpha: float, c: 
 
 
 def reduced_scenario(steps: int):
-    from testbed.reduced import ReducedScenario
+    from testbed.reduced.model import ReducedScenario
 
     base = ReducedScenario()
     return ReducedScenario(duration=(steps + 0.5) * base.t_ssp)  # int(duration / T) = steps
@@ -258,14 +258,14 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
 
     Args:
       records: trial records ``{"trial": i, ...}`` (errors are counted apart).
-      config: the run's `testbed.trial.TrialConfig`.
+      config: the run's `testbed.study.trial.TrialConfig`.
       seed: the run's seed (also seeds the fresh-push reduced-order Monte-Carlo).
       level: confidence level.
       reduced_trials: fresh-push reduced-order trials (0: skip).
     """
-    from testbed.audit import summarize
-    from testbed.competing import cumulative_incidence
-    from testbed.reduced import simulate
+    from testbed.stats.audit import summarize
+    from testbed.stats.competing import cumulative_incidence
+    from testbed.reduced.model import simulate
 
     K, alpha, dmax = config.steps, config.alpha, config.dmax
     ok = [r for r in records if "error" not in r]

@@ -1,14 +1,14 @@
 """Offscreen rendering: single frames, frame sequences, MP4 video, footstep markers.
 
-The OpenGL backend is set up by testbed.gl_backend, which this module imports first: importing it sets
+The OpenGL backend is set up by testbed.sim.gl_backend, which this module imports first: importing it sets
 ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are unset (an existing ``MUJOCO_GL`` is kept),
 and MuJoCo is imported lazily inside the functions. A command-line entry point must therefore run
 
-    from testbed import render
-    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.scene, ...)
+    from testbed.sim import render
+    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.sim.scene, ...)
 
 first (``configure_gl``, ``gl_backend_available``, ``require_gl``, ``RenderError`` and the backend names
-are re-exported here from testbed.gl_backend). Every renderer here raises ``RenderError`` (a one-line
+are re-exported here from testbed.sim.gl_backend). Every renderer here raises ``RenderError`` (a one-line
 message) when no backend works, which a CLI can turn into a warning and carry on without video.
 
 Processes that render in parallel must be started with the ``spawn`` method and build their own renderer.
@@ -20,7 +20,7 @@ import os
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
-from testbed.gl_backend import (  # noqa: F401  (sets MUJOCO_GL defaults on import; re-exported from here)
+from testbed.sim.gl_backend import (  # noqa: F401  (sets MUJOCO_GL defaults on import; re-exported from here)
     DEFAULT_BACKEND,
     FALLBACK_BACKEND,
     RenderError,
@@ -130,7 +130,7 @@ def _set_ffmpeg() -> None:
 def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float) -> None:
     """Writes frames as an H.264/yuv420p MP4 through mediapy and imageio-ffmpeg's ffmpeg binary.
 
-    Atomically (testbed.atomic): ffmpeg writes a temporary file beside ``path``, which replaces ``path``
+    Atomically (testbed.runner.atomic): ffmpeg writes a temporary file beside ``path``, which replaces ``path``
     only once complete, so a full disk or a killed process never leaves a truncated video. Raises
     ``RenderError`` when ffmpeg fails, or ``OSError(ENOSPC)`` when it failed on a full disk.
     """
@@ -138,7 +138,7 @@ def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float
 
     import mediapy
 
-    from testbed.atomic import is_storage_error, replacing
+    from testbed.runner.atomic import is_storage_error, replacing
 
     if len(frames) == 0:
         raise ValueError("no frames to write")
@@ -261,7 +261,7 @@ def set_footstep_markers(model: mujoco.MjModel, data: mujoco.MjData, positions: 
     """
     import numpy as np
 
-    from testbed import scene
+    from testbed.sim import scene
 
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
     if positions.size == 0:

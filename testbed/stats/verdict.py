@@ -2,7 +2,7 @@
 
 A bound ``B`` on ``P(unsafe within K steps)`` is compared with ``failures`` out of ``trials`` i.i.d.
 trials. With ``[L(k, n), U(k, n)]`` the two-sided ``level`` Clopper-Pearson interval
-(:func:`testbed.stats.clopper_pearson`), the verdict is the first that applies of
+(:func:`testbed.stats.binomial.clopper_pearson`), the verdict is the first that applies of
 
 * ``"violated"``: ``L(failures, trials) > B``; the data contradict the bound at the one-sided error
   ``(1 - level) / 2``, whatever the size of ``B``;
@@ -32,8 +32,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
-from testbed.estimation import check_level
-from testbed.stats import clopper_pearson
+from testbed.stats.estimation import check_level
+from testbed.stats.binomial import clopper_pearson
 
 VACUOUS = 0.5  # bounds at or above this are not worth testing
 RATIO = 2.0  # the power is computed against a true rate of RATIO * bound (capped at 1)

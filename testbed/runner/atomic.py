@@ -4,7 +4,7 @@ Every output file of a run (``results.json``, ``curves.npz``, the PNGs, the vide
 written to a temporary file in the same folder (same filesystem), flushed and fsync'd, then renamed over
 the target with ``os.replace`` (atomic on POSIX), and the folder is fsync'd so that the rename survives a
 crash. When anything fails (a full disk, a killed process) the temporary file is removed and the target
-is left as it was. ``trials.jsonl`` is not rewritten but appended to (testbed.runner): :func:`append_line`.
+is left as it was. ``trials.jsonl`` is not rewritten but appended to (testbed.runner.pool): :func:`append_line`.
 
     write_text_atomic(path, text)
     write_bytes_atomic(path, data)

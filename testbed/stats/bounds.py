@@ -4,7 +4,7 @@ All functions broadcast over numpy arrays and return a float for all-scalar inpu
 ``delta`` and ``sigma`` share one unit (e.g. meters for a signed distance); ``K`` counts steps.
 Paper numbering: Thm. 1 (Ville), Thm. 2 (Freedman), Thm. 3 (main), Prop. 1 (Freedman vs Ville),
 Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf). The appendix's constructive delta and sigma live in
-testbed.delta_sigma and are re-exported here.
+testbed.stats.delta_sigma and are re-exported here.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize, special
 
-from testbed.delta_sigma import (  # noqa: F401  (the appendix's constructions, importable from here as before)
+from testbed.stats.delta_sigma import (  # noqa: F401  (the appendix's constructions, importable from here as before)
     ball_uniform_delta_sigma,
     box_uniform_delta_sigma,
     lipschitz_delta_sigma,

@@ -1,6 +1,6 @@
 """Falls as a competing risk: the cumulative incidence of "unsafe" when a fall ends the trial first.
 
-Events on the integer step axis k = 0..K of one trial (``records`` from :mod:`testbed.trial`):
+Events on the integer step axis k = 0..K of one trial (``records`` from :mod:`testbed.study.trial`):
 
 * ``"unsafe"``: event 1 at ``k = first_unsafe`` (``h(x_k) < 0``, possibly at k = 0);
 * ``"fall"`` / ``"diverged"``: event 2 at ``k = steps_completed + 1`` (the walk ends before it
@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from testbed.estimation import check_level
+from testbed.stats.estimation import check_level
 
 CENSORED, UNSAFE, FALL = 0, 1, 2  # event codes
 OUTCOMES = ("safe", "unsafe", "fall", "diverged", "short")

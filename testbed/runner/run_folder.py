@@ -1,8 +1,8 @@
 """The files of a run on disk: the trials file, its metadata sidecar, and the lock that keeps runs apart.
 
-* ``trials.jsonl``: one JSON object per finished trial (see testbed.runner); appended to, never rewritten.
+* ``trials.jsonl``: one JSON object per finished trial (see testbed.runner.pool); appended to, never rewritten.
 * ``trials.run.json`` (:func:`metadata_path`): seed, n_trials, config and the trial function's name,
-  written atomically (testbed.atomic).
+  written atomically (testbed.runner.atomic).
 * ``trials.lock`` (:func:`lock_path`): held (``fcntl.flock`` through the ``filelock`` package) by the run
   that writes the folder, from before it reads anything until its last trial is saved. A second run into
   the same folder is refused at once (:class:`RunLocked`). The kernel drops the lock when its process
@@ -19,8 +19,9 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import filelock
+import numpy as np
 
-from testbed.atomic import write_text_atomic
+from testbed.runner.atomic import write_text_atomic
 
 FORMAT = 1  # version of the metadata sidecar
 _REPAIR = "delete that line (its trial is rerun by --resume) or restore the file"
@@ -60,7 +61,7 @@ def acquire(out_path) -> filelock.BaseFileLock:
 def claim(folder) -> filelock.BaseFileLock:
     """A CLI's :func:`acquire` of the run in ``folder``, released when the CLI ends (``cli_main``; else when the
     process ends); a folder in use is a one-line UsageError."""
-    from testbed.validation import UsageError, at_cli_exit
+    from testbed.runner.cli import UsageError, at_cli_exit
 
     try:
         lock = acquire(Path(folder) / "trials.jsonl")
@@ -72,7 +73,7 @@ def claim(folder) -> filelock.BaseFileLock:
 
 def check_resumable(folder) -> None:
     """``--resume``: ``folder`` holds a run (a readable metadata file), so a mistyped ``--out`` is no new run."""
-    from testbed.validation import UsageError
+    from testbed.runner.cli import UsageError
 
     folder = Path(folder)
     meta = metadata_path(folder / "trials.jsonl")
@@ -87,8 +88,37 @@ def check_resumable(folder) -> None:
         raise UsageError(f"--resume: {err}") from None
 
 
-def _error_text(exc: BaseException) -> str:
+def error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
+
+
+def json_default(obj):
+    """``json.dumps(default=...)`` for numpy scalars and arrays and paths."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
+
+
+def encode_record(index: int, result) -> bytes:
+    """One line for the trials file; a result that is not a JSON-able dict becomes an error record."""
+    try:
+        if not isinstance(result, dict):
+            raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
+        if "trial" in result:
+            raise ValueError("trial_fn's result must not contain the key 'trial'")
+        line = json.dumps({"trial": index, **result}, default=json_default)
+    except (TypeError, ValueError) as exc:
+        line = json.dumps({"trial": index, "error": error_text(exc)})
+    return (line + "\n").encode()
+
+
+def encode_error(index: int, exc: BaseException) -> bytes:
+    """The error line of a trial that raised ``exc``."""
+    return (json.dumps({"trial": index, "error": error_text(exc)}) + "\n").encode()
 
 
 def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) -> dict[int, dict]:
@@ -125,7 +155,7 @@ def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) ->
             index = record["trial"]
         except (ValueError, TypeError, KeyError) as exc:
             raise ValueError(
-                f"{out_path}:{number}: unreadable trial record ({_error_text(exc)}); {_REPAIR}") from None
+                f"{out_path}:{number}: unreadable trial record ({error_text(exc)}); {_REPAIR}") from None
         if isinstance(index, bool) or not isinstance(index, int) or index < 0:
             raise ValueError(f"{out_path}:{number}: bad trial index {index!r}; {_REPAIR}")
         missing = [k for k in required if k not in record] if "error" not in record else []
@@ -150,7 +180,7 @@ def read_metadata(meta_path) -> dict:
     except FileNotFoundError:
         raise ValueError(f"no metadata file {meta_path}") from None
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{meta_path} is unreadable ({_error_text(exc)}); {fix}") from None
+        raise ValueError(f"{meta_path} is unreadable ({error_text(exc)}); {fix}") from None
     missing = [k for k in ("seed", "n_trials", "config") if not isinstance(meta, dict) or k not in meta]
     if missing:
         raise ValueError(f"{meta_path} is incomplete (no {', '.join(missing)}); {fix}")

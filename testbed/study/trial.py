@@ -1,9 +1,9 @@
 """One trial of the paper's obstacle scenario walked by the full-body biped, with its step-to-step record.
 
-Scenario (testbed.reduced.ReducedScenario, the paper's Figure 1): start at the robot's initial COM,
+Scenario (testbed.reduced.model.ReducedScenario, the paper's Figure 1): start at the robot's initial COM,
 ``v_des = (0.1, 0.1)`` m/s, a disk of radius ``r = sqrt 2 - 0.5`` m, ``K = 75`` steps at 3 steps/s. Each
 single-support step the HLIP planner proposes a footstep, the DTCBF filter (controllers.dtcbf, with
-``alpha``) corrects it within the gait's footstep limits, and one push (testbed.pushes, ``dv`` uniform in
+``alpha``) corrects it within the gait's footstep limits, and one push (testbed.sim.pushes, ``dv`` uniform in
 the disk of radius ``dmax`` m/s) disturbs the step.
 
 Indexing (the paper's): ``x_0`` is the robot's initial state (the ``stand`` keyframe, COM ``p0``, at rest);
@@ -19,7 +19,7 @@ Design decisions:
   filter and the safety check all use the shifted disk). Positions in the record are global (shifted).
 * ``h_hat_{k+1}``: the HLIP model's conditional mean of ``h(x_{k+1})`` from the measured ``x_k`` and the
   placed footstep ``u_k``: ``E h(A x_k + B u_k + D d)`` over the push distribution's exact HLIP image
-  ``d_p = g(t0) dv`` (testbed.pushes), by a fixed product quadrature (Gauss-Legendre in ``t0`` and in the
+  ``d_p = g(t0) dv`` (testbed.sim.pushes), by a fixed product quadrature (Gauss-Legendre in ``t0`` and in the
   radius, equally spaced angles; error < 1e-9 m here because h is smooth at these distances). The first
   step (``x_0 -> x_1``) is not an HLIP step (it contains the start-up double support): its prediction is
   ``h`` of the undisturbed walk's first pre-impact state (computed once per process) plus the same
@@ -40,7 +40,7 @@ from typing import Callable
 
 import numpy as np
 
-from testbed.reduced import ReducedScenario
+from testbed.reduced.model import ReducedScenario
 
 SCENARIO = ReducedScenario()
 PATH_EVERY = 0.05  # s, sampling of the recorded COM path
@@ -117,7 +117,7 @@ def physics_model(model_name: str):
 def scene_model(model_name: str):
     """The scene (robot, shifted obstacle, footstep markers) that videos render."""
     from models import MODEL_VARIANTS
-    from testbed.scene import build_scene
+    from testbed.sim.scene import build_scene
 
     obstacle = obstacle_for(model_name)
     return build_scene(obstacle_center=obstacle.center, obstacle_radius=obstacle.radius,
@@ -125,7 +125,7 @@ def scene_model(model_name: str):
 
 
 def walk_spec(config: TrialConfig):
-    from testbed.walk import WalkSpec
+    from testbed.sim.walk import WalkSpec
 
     t_ssp = SCENARIO.t_ssp
     # Long enough for K impacts with late touchdowns; the walk stops at K impacts.
@@ -169,7 +169,7 @@ class ControllerFilter:
 def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None,
                 model=None):
     """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push stream."""
-    from testbed.walk import Walker
+    from testbed.sim.walk import Walker
 
     spec = walk_spec(config)
     filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing)
@@ -196,7 +196,7 @@ def push_quadrature(lam: float, t_ssp: float, duration: float = 0.05) -> tuple[n
     Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles (exact for trigonometric
     polynomials of degree < 16).
     """
-    from testbed.pushes import Push, hlip_image
+    from testbed.sim.pushes import Push, hlip_image
 
     xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)
     t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
@@ -253,7 +253,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
       same stream: the reduced-order model gets the very same pushes), the COM path and the audit samples.
     """
     from controllers import hlip
-    from testbed.pushes import hlip_image, sample_push
+    from testbed.sim.pushes import hlip_image, sample_push
 
     started = time.perf_counter()
     K = config.steps
@@ -375,7 +375,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
 
 def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle) -> list[dict]:
     """Re-simulate step k from each saved ``x_k`` under ``config.audit_pushes`` fresh pushes."""
-    from testbed.audit import resimulate_step
+    from testbed.stats.audit import resimulate_step
 
     out = []
     for k, snap in sorted(snapshots.items()):

@@ -48,8 +48,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize, special
 
-from testbed.estimation import check_level
-from testbed.verdict import VACUOUS, _check_bound, _check_counts, _check_ratio
+from testbed.stats.estimation import check_level
+from testbed.stats.verdict import VACUOUS, _check_bound, _check_counts, _check_ratio
 
 PRIOR_A = 0.5  # Beta(a, b) mixing prior of the default confidence sequence
 PRIOR_B = 5.0
@@ -151,7 +151,7 @@ def running_cs(outcomes, level: float = 0.95, a: float = PRIOR_A, b: float = PRI
 
 def sequential_verdict(bound: float, successes: int, trials: int, level: float = 0.95,
                        ratio: float = 2.0, a: float = PRIOR_A, b: float = PRIOR_B) -> str:
-    """Anytime-valid analogue of :func:`testbed.verdict.classify_bound`, to check after each batch.
+    """Anytime-valid analogue of :func:`testbed.stats.verdict.classify_bound`, to check after each batch.
 
     With ``[low, high]`` the sequence's interval at ``(successes, trials)`` (pass the running
     intersection's ends through :func:`running_cs` for the same guarantee with a tighter set):

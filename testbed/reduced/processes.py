@@ -1,17 +1,17 @@
 """Known-truth processes for coverage studies: the reduced-order HLIP closed loop, vectorized over trials.
 
-The closed loop is that of `testbed.reduced.simulate` (exact HLIP matrices of
-``testbed.reduced.model(scenario)``, nominal footstep ``u = G x + g0``, the closed-form DTCBF projection of
+The closed loop is that of `testbed.reduced.model.simulate` (exact HLIP matrices of
+``testbed.reduced.model.model(scenario)``, nominal footstep ``u = G x + g0``, the closed-form DTCBF projection of
 the footstep onto the half-space constraint, ``x_{k+1} = y + B du + D d``), written as one map
 `HlipProcess.step` so that a trial and the audit's re-simulation from a saved state use the very same
 step. States are structure-of-arrays ``(6, n)`` in world coordinates (rows ``p (2), c (2), v (2)``);
 disturbances are ``(n, 4)`` rows ``[d_p (2), d_v (2)]``: ``d_p`` is added to ``p`` and ``c``, ``d_v`` to
-``v`` (the push's HLIP image, testbed.pushes).
+``v`` (the push's HLIP image, testbed.sim.pushes).
 
 Variants (`ProcessSpec.kind`):
 
 * ``"exact"``: the disturbances are the exact push images of the full-body testbed
-  (`testbed.compare.sample_push_images`, ``dv`` uniform in the disk of radius ``dmax``).
+  (`testbed.study.compare.sample_push_images`, ``dv`` uniform in the disk of radius ``dmax``).
 * ``"biased"``: as exact, plus a state-dependent bias the model does not know: in states with
   ``h(x_k) < bias_below`` the next COM position (``p`` and ``c``, as a position disturbance would) is
   moved by ``bias`` metres toward the obstacle centre, along the direction from the centre to the
@@ -21,7 +21,7 @@ Variants (`ProcessSpec.kind`):
   HLIP image, which is linear in ``dv``) is scaled by ``heavy_scale`` (a two-component scale mixture).
 
 The modeler's prediction for the plug-in bound is the *nominal* model's `HlipProcess.h_hat`:
-``testbed.trial.expected_h`` at the undisturbed, unbiased closed-loop next position with the nominal
+``testbed.study.trial.expected_h`` at the undisturbed, unbiased closed-loop next position with the nominal
 ``dmax`` (the modeler knows neither the bias nor the heavy tail).
 
 h is the signed distance ``||p - rho|| - r`` to the scenario's disk; "unsafe by K" is first passage
@@ -35,8 +35,8 @@ import dataclasses
 import numpy as np
 
 from controllers import hlip
-from testbed import reduced
-from testbed.compare import analytic_delta_sigma, sample_push_images
+from testbed.reduced import model as reduced
+from testbed.study.compare import analytic_delta_sigma, sample_push_images
 
 KINDS = ("exact", "biased", "heavy")
 
@@ -92,7 +92,7 @@ class Trajectories:
 
 
 class HlipProcess:
-    """The closed loop of `testbed.reduced.simulate` as a one-step map, plus the variant's randomness."""
+    """The closed loop of `testbed.reduced.model.simulate` as a one-step map, plus the variant's randomness."""
 
     def __init__(self, spec: ProcessSpec, scenario: reduced.ReducedScenario | None = None):
         self.spec = spec
@@ -171,7 +171,7 @@ class HlipProcess:
 
     def h_hat(self, x: np.ndarray) -> np.ndarray:
         """(n,) the nominal model's ``E h(x_{k+1})`` (no bias, nominal push distribution)."""
-        from testbed.trial import expected_h
+        from testbed.study.trial import expected_h
 
         p_mean = self.nominal(x)[hlip.P].T
         return expected_h(p_mean, self.obstacle, self.spec.dmax, self.lam, self.t_ssp)
@@ -219,13 +219,13 @@ class HlipProcess:
 
     def audit(self, traj: Trajectories, draws: int, pushes: int, rng_states: np.random.Generator,
               rng_pushes: np.random.Generator, pred: np.ndarray | None = None):
-        """`testbed.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh disturbances.
+        """`testbed.stats.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh disturbances.
 
         The states are drawn uniformly without replacement from ``k = 1..K-1`` by ``rng_states`` (not the
         trials' stream); those at or after a trial's stop (first unsafe step) are left out. ``pred``: the
         trials' `predictions` if already computed (the audited states' ``h_hat`` are taken from it).
         """
-        from testbed.certify import AuditData
+        from testbed.stats.certify import AuditData
 
         K = self.K
         n = traj.h.shape[0]
@@ -265,7 +265,7 @@ class HlipProcess:
         """(residuals, trial ids) of every step ``k = 0..K-1``: ``h(x_{k+1}) - h_hat(x_k)``.
 
         All K steps of each trial, also those after its first unsafe state, as the full-body records
-        (testbed.trial) keep them and testbed.compare.aggregate pools them.
+        (testbed.study.trial) keep them and testbed.study.compare.aggregate pools them.
         """
         pred = self.predictions(traj) if pred is None else pred
         n = pred.shape[0]

@@ -14,7 +14,7 @@ What pooled residuals can and cannot say (read before using the numbers):
 * The pooled mean residual estimates the *average* bias, not its infimum over states; the pooled variance
   estimates the *average* conditional variance (plus the spread of the bias), not its supremum. A state-
   dependent variance shows up in :func:`binned_variance`; the real check of the suprema is the audit
-  (re-simulating saved states under fresh pushes), summarized by :func:`testbed.audit.audit_conditional`.
+  (re-simulating saved states under fresh pushes), summarized by :func:`testbed.stats.audit.audit_conditional`.
 * No finite sample bounds a true maximum without assumptions. ``delta_upper`` is therefore a confidence
   bound on a high *quantile* of the downward deviation, and the probability mass above it (``delta_mass``)
   is reported with it.

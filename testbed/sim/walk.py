@@ -15,8 +15,8 @@ import numpy as np
 
 from controllers import hlip
 from controllers.walking import StepEvent, WalkConfig, WalkingController
-from testbed.plant import Plant, PlantConfig
-from testbed.pushes import Push, PushConfig, hlip_image, push_force, sample_push
+from testbed.sim.plant import Plant, PlantConfig
+from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
 
 
 @dataclasses.dataclass(frozen=True)

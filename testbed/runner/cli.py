@@ -224,7 +224,7 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(EXIT_STOPPED)
     except OSError as exc:
-        from testbed.atomic import is_storage_error
+        from testbed.runner.atomic import is_storage_error
 
         if not is_storage_error(exc):
             raise

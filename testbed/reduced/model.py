@@ -20,9 +20,9 @@ import numpy as np
 
 from controllers import hlip
 from controllers.dtcbf import CircleObstacle
-from testbed import bounds
-from testbed.disturbances import Disturbance, make_disturbance
-from testbed.stats import clopper_pearson
+from testbed.stats import bounds
+from testbed.reduced.disturbances import Disturbance, make_disturbance
+from testbed.stats.binomial import clopper_pearson
 
 ALPHAS = (0.9, 0.95, 0.999)  # DTCBF rates of the paper's Figure 1
 DMAXS = (0.001, 0.01, 0.05, 0.1)  # disturbance sizes of Figure 1, m and m/s
@@ -171,7 +171,7 @@ def simulate(scenario: ReducedScenario, alpha: float, dmax: float, trials: int, 
       alpha: DTCBF rate in (0, 1].
       dmax: disturbance size (>= 0, finite), m and m/s.
       trials: number of trials (>= 1).
-      dist: 'box', 'ball', 'truncnorm' or a disturbance object (testbed.disturbances).
+      dist: 'box', 'ball', 'truncnorm' or a disturbance object (testbed.reduced.disturbances).
       seed_seq: randomness of this cell (e.g. from `cell_seed`); step k draws ``(trials, 4)``.
         Required unless ``disturbances`` is given.
       legacy: use the paper code's matrices (reproduces its published numbers).

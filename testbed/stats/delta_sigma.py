@@ -2,7 +2,7 @@
 
 Thm. 3 needs ``E[h_{k+1} | F_k] - h_{k+1} <= delta`` and ``Var(h_{k+1} | F_k) <= sigma^2``; these give
 both from what is known about the disturbance: a Lipschitz constant of h, the norm moments of a zero-mean
-position disturbance, or its distribution (disk- or box-uniform). testbed.bounds turns (delta, sigma)
+position disturbance, or its distribution (disk- or box-uniform). testbed.stats.bounds turns (delta, sigma)
 into failure probabilities and re-exports these functions.
 
 All functions broadcast over numpy arrays and return floats for all-scalar input; delta and sigma are in
@@ -15,7 +15,7 @@ import numpy as np
 
 
 def _out(x):
-    """Returns a float for 0-d results, the array otherwise (as testbed.bounds does)."""
+    """Returns a float for 0-d results, the array otherwise (as testbed.stats.bounds does)."""
     x = np.asarray(x, dtype=float)
     return float(x) if x.ndim == 0 else x
 

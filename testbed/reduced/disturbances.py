@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from testbed import bounds
+from testbed.stats import bounds
 
 DISTRIBUTIONS = ("box", "ball", "truncnorm")
 

@@ -2,7 +2,7 @@
 
 Statement. With probability >= ``level`` over the simulated sample (the trials and the audit's fresh
 pushes), ``P(the stopped process is unsafe by K) <= bound``, where the process stops at its first fall
-(falls compete with unsafe: see testbed.competing). The derivation, with the theorem used at each step,
+(falls compete with unsafe: see testbed.stats.competing). The derivation, with the theorem used at each step,
 is ``docs/certified-bound.md``; in short:
 
 * The candidate supermartingale of Thm. 3's proof, with a per-step deficit ``c_i`` known at time
@@ -41,10 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from testbed import bounds
-from testbed.audit import bonett_variance_interval
-from testbed.estimation import check_level
-from testbed.stats import clopper_pearson
+from testbed.stats import bounds
+from testbed.stats.audit import bonett_variance_interval
+from testbed.stats.estimation import check_level
+from testbed.stats.binomial import clopper_pearson
 
 DELTA_FACTORS = 2.0 ** (np.arange(-2, 9) / 2)  # delta grid / analytic delta: 0.5 .. 16
 BIAS_FACTORS = np.concatenate([[0.0], 2.0 ** (np.arange(-6, 5) / 2)])  # b* / analytic sigma: 0, 1/8 .. 4
@@ -56,7 +56,7 @@ STATE_LEVEL = 0.9  # one-sided level of each audited state's tests
 
 @dataclass(frozen=True)
 class AuditData:
-    """Audited states of one run (testbed.audit): fresh-push samples of ``h(x_{k+1})`` per state.
+    """Audited states of one run (testbed.stats.audit): fresh-push samples of ``h(x_{k+1})`` per state.
 
     ``samples`` uses the stopped process: a re-simulated push that ended in a fall leaves
     ``h(x_{k+1}) = h(x_k)``. States at or after a trial's first unsafe step are stopped too and must be

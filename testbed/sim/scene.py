@@ -11,7 +11,7 @@ Added elements:
   * ``floor``: the robot's plane, given a checker material (friction 1.0, unchanged).
   * ``obstacle``: a vertical, semi-transparent red cylinder, visual only (contype = conaffinity = 0).
   * ``footstep_{i}``, i = 0..n-1: mocap bodies with a flat, visual-only box geom ``footstep_{i}`` each,
-    parked 1 m below the floor until ``testbed.render.set_footstep_markers`` moves them.
+    parked 1 m below the floor until ``testbed.sim.render.set_footstep_markers`` moves them.
   * cameras ``track`` (mode trackcom on ``pelvis``: follows the robot's COM, fixed orientation, from
     behind-right and above) and ``overview`` (fixed, the whole course from the start to past the obstacle).
   * skybox, lights, and an offscreen buffer of 1280 x 720.
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 
-from testbed.render import configure_gl
+from testbed.sim.gl_backend import configure_gl  # not testbed.sim.render: it imports this module (markers)
 
 configure_gl()  # dm_control and mujoco fix their GL backend at import: set MUJOCO_GL first (egl by default)
 

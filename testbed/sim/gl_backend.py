@@ -2,20 +2,20 @@
 
 MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported (dm_control the
 same, when ``dm_control.mjcf`` is). So this module imports no MuJoCo at module level: importing it (or
-testbed.render, which imports it first) sets ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are
+testbed.sim.render, which imports it first) sets ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are
 unset (an existing ``MUJOCO_GL`` is kept). A command-line entry point must therefore run
 
-    from testbed import render
-    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.scene, ...)
+    from testbed.sim import render
+    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.sim.scene, ...)
 
-first (importing it is enough for processes that only simulate; testbed.runner does). ``MUJOCO_GL`` set to a
+first (importing it is enough for processes that only simulate; testbed.runner.pool does). ``MUJOCO_GL`` set to a
 value that MuJoCo or dm_control does not know (``MUJOCO_GL=bogus``) would make ``import mujoco`` itself
 fail, and with it every trial, although trials need no GL: such a value is replaced by ``disable`` (physics
 only) and only rendering fails, with a message that names the value and the valid ones. ``probe=True``
 tries EGL in a subprocess and falls back to OSMesa (with a notice) when EGL does not
 work. ``gl_backend_available()`` checks the backend in this process and prints ``GL_RENDERER`` once per
 run; ``require_gl()`` raises ``RenderError`` (a one-line message) when no backend works, which a CLI can
-turn into a warning and carry on without video. testbed.render re-exports all of these.
+turn into a warning and carry on without video. testbed.sim.render re-exports all of these.
 """
 
 from __future__ import annotations

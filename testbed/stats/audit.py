@@ -1,7 +1,7 @@
 """Assumption audit: the true conditional mean and variance of h_{k+1} at saved states of the full body.
 
 Thm. 3 needs, at every step, ``E[h_{k+1} | F_k] >= alpha h_k - c`` and ``Var(h_{k+1} | F_k) <= sigma^2``.
-Pooled residuals only estimate averages over states (testbed.estimation); here a trial's full simulation
+Pooled residuals only estimate averages over states (testbed.stats.estimation); here a trial's full simulation
 state ``x_k`` (``Walker.snapshot``: ``mj_getState`` of the physics plus the controller's memory) is saved
 right after impact ``k - 1``, before the push of step ``k`` is drawn, and the step is re-simulated under
 ``N`` fresh pushes from the same distribution (``Walker.restore`` and a fresh push stream). The N values
@@ -19,14 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from testbed.estimation import check_level
+from testbed.stats.estimation import check_level
 
 
 def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generator, obstacle):
     """``h(x_{k+1})`` under ``n_pushes`` fresh pushes from the saved state ``snap`` of ``x_k``.
 
     Args:
-      walker: the trial's `testbed.walk.Walker` (its state is overwritten).
+      walker: the trial's `testbed.sim.walk.Walker` (its state is overwritten).
       snap: ``walker.snapshot()`` taken right after impact ``k - 1`` (``len(events) == k``).
       k: step index of the saved state.
       n_pushes: fresh pushes (one re-simulation each).
@@ -57,7 +57,7 @@ def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: fl
     """Audit summary over all audited states of all trials.
 
     Args:
-      records: trial records (testbed.trial.run_trial) with their ``audit`` lists.
+      records: trial records (testbed.study.trial.run_trial) with their ``audit`` lists.
       alpha: DTCBF rate.
       sigmas: named sigma bounds to check, e.g. ``{"estimated": 0.02, "analytic": 0.015}``.
       c: the general condition's drift; the condition checked is also ``E[h_{k+1}|F_k] >= alpha h_k - c``.

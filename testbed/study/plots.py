@@ -1,6 +1,6 @@
 """Figures of a run, drawn from the saved files only: ``summary.png`` and ``paths.png``.
 
-    python -m testbed.plots RUN_DIR      # redraw from RUN_DIR/results.json, curves.npz, trials.jsonl
+    python -m testbed.study.plots RUN_DIR      # redraw from RUN_DIR/results.json, curves.npz, trials.jsonl
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
         p0 = np.asarray(records[0]["p0"], dtype=float)
     else:
         center, p0 = np.array([1.5, 1.0]), np.zeros(2)
-    from testbed.trial import SCENARIO
+    from testbed.study.trial import SCENARIO
 
     r = SCENARIO.obstacle_radius
     ax.add_patch(plt.Circle(center, r, color="tab:red", alpha=0.25, lw=0))
@@ -134,7 +134,7 @@ def draw(run_dir) -> None:
     """Both figures from the files of a run folder."""
     import json
 
-    from testbed.runner import read_trials
+    from testbed.runner.pool import read_trials
 
     run_dir = Path(run_dir)
     results = json.loads((run_dir / "results.json").read_text())

@@ -1,0 +1,1 @@
+"""Running trials: the process pool, the Ray backend, the run folder on disk, atomic writes, the CLI checks."""
