@@ -133,12 +133,20 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
     return wall, [r for _, r in sorted(read_trials(out).items())]
 
 
+def _config(args) -> dict:
+    """The benchmark's trial config: one audited state of 20 pushes, the workload docs/performance.md measured
+    (TrialConfig's defaults before they became the CLI's 5 x 16)."""
+    from testbed.study.trial import TrialConfig
+
+    return TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps, audit_states=1, audit_pushes=20).to_dict()
+
+
 def _cold_child(args) -> int:
     """The batch as a user's run does it: imports, then run_trials (its pool and warm-up included)."""
     from testbed.runner.pool import run_trials
-    from testbed.study.trial import TrialConfig, warm_up
+    from testbed.study.trial import warm_up
 
-    config = TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps).to_dict()
+    config = _config(args)
     backend = args.backend if args._cold > 1 else "local"
     run_trials(functools.partial(stamped_trial, config), args.trials, 0, args._out, workers=args._cold,
                progress=False, overwrite=True, backend=backend, warmup=functools.partial(warm_up, config))
@@ -171,11 +179,9 @@ def main(argv=None) -> int:
         return _cold_child(args)
     import numpy as np
 
-    from testbed.study.trial import TrialConfig
-
     load = os.getloadavg()
     before = machine_ceiling()
-    config = TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps).to_dict()
+    config = _config(args)
     stamped_trial(config, 0, np.random.SeedSequence(12345))  # warm-up in this process
     with tempfile.TemporaryDirectory() as tmp:
         one = measure(config, args.trials, 1, Path(tmp), "local")

@@ -40,6 +40,7 @@ import numpy as np  # noqa: E402
 
 from experiments.coverage_report import write_outputs  # noqa: E402
 from testbed.reduced.processes import HlipProcess, ProcessSpec  # noqa: E402
+from testbed.stats import LEVEL  # noqa: E402  (joint level of the certificate, level of every interval)
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
@@ -49,7 +50,6 @@ from testbed.runner.cli import (  # noqa: E402
     cli_main,
 )
 
-LEVEL = 0.95  # joint level of the certificate, level of every interval
 SEED = 20261216  # root of every SeedSequence of the study
 
 # (process, cell, spec), chosen by the scan of `scan_cells` (scan.csv; see report.md, "Cells"):

@@ -9,6 +9,9 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from testbed.stats import LEVEL  # noqa: F401  (importable from here, as experiments.transfer does)
+from testbed.study.compare import REDUCED_TRIALS  # fresh-push reduced-order trials per cell
+
 VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
     "light": ("light", True),
     "nominal": ("nominal", True),
@@ -21,8 +24,6 @@ TRIALS = 500  # per cell
 STEPS = 75  # horizon K, steps
 QUICK = dict(variants=("nominal", "ankle"), dmax=(0.1, 0.3), alpha=(0.9, 0.999), trials=3, steps=10,
              audit_pushes=5, reduced_trials=500)
-REDUCED_TRIALS = 5000  # fresh-push reduced-order trials per cell
-LEVEL = 0.95
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,10 +25,11 @@ import os
 import tempfile
 from pathlib import Path
 
+from testbed.stats import LEVEL
+
 KINDS = ("certified", "plugin", "analytic")
 LEGACY = {"bound_estimated": "bound_plugin", "bound_estimated_point": "bound_plugin_point"}
 DROPPED = ("bound_holds", "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure")
-LEVEL = 0.95
 
 
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:

@@ -50,10 +50,10 @@ from testbed.runner.cli import (ArgumentParser, RunStopped, UsageError, check_al
                                 cli_main, max_workers)
 from testbed.runner.run_folder import json_default
 from testbed.study.table import _fmt, table
+from testbed.study.trial import AUDIT_PUSHES, AUDIT_STATES  # TrialConfig's defaults (the module imports no mujoco)
 
 DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
-AUDIT_STATES, AUDIT_PUSHES = 5, 16  # the CLI's audit defaults (the resume hint repeats other values)
 AUTO_START, AUTO_MAX = 20, 2000  # --trials auto: first batch and default budget
 MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
 MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = 1000, 10_000  # per trial; each audited push re-simulates one step

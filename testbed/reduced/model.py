@@ -20,8 +20,8 @@ import numpy as np
 
 from controllers import hlip
 from controllers.dtcbf import CircleObstacle
-from testbed.stats import bounds
 from testbed.reduced.disturbances import Disturbance, make_disturbance
+from testbed.stats import LEVEL, bounds
 from testbed.stats.binomial import clopper_pearson
 
 ALPHAS = (0.9, 0.95, 0.999)  # DTCBF rates of the paper's Figure 1
@@ -127,7 +127,7 @@ class ReducedResult:
     def failure_rate(self) -> np.ndarray:
         return self.failures / self.trials
 
-    def ci(self, level: float = 0.95):
+    def ci(self, level: float = LEVEL):
         """Clopper-Pearson interval ``(low, high)`` of the failure rate per k."""
         return clopper_pearson(self.failures, self.trials, level)
 

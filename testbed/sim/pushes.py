@@ -23,11 +23,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+PUSH_DURATION = 0.05  # s, how long each push's force acts
+
 
 @dataclasses.dataclass(frozen=True)
 class PushConfig:
     dmax: float  # radius of the COM velocity change, m/s
-    duration: float = 0.05  # s
+    duration: float = PUSH_DURATION  # s
     t_ssp: float = 0.33  # planned single-support duration, s
 
 

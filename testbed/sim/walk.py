@@ -18,6 +18,8 @@ from controllers.walking import StepEvent, WalkConfig, WalkingController
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
 
+PATH_SAMPLE = 0.01  # s, the walker's COM path sampling (one 100 Hz control tick; see PlantConfig.substeps)
+
 
 @dataclasses.dataclass(frozen=True)
 class WalkSpec:
@@ -75,7 +77,7 @@ class Walker:
         self._path: list[np.ndarray] = []
         self._ticks = 0
         self._n_ticks = int(round(spec.seconds / self.plant.dt))
-        self._sample_every = max(1, int(round(0.01 / self.plant.dt)))
+        self._sample_every = max(1, int(round(PATH_SAMPLE / self.plant.dt)))
         self.wall_seconds = 0.0
 
     @property

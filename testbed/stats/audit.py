@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from testbed.stats import LEVEL
 from testbed.stats.estimation import check_level
 
 
@@ -53,7 +54,7 @@ def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generato
 
 
 def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: float = 0.0,
-              level: float = 0.95) -> dict:
+              level: float = LEVEL) -> dict:
     """Audit summary over all audited states of all trials.
 
     Args:
@@ -139,7 +140,7 @@ class AuditResult:
     method: str
 
 
-def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+def bonett_variance_interval(samples, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
     """Two-sided kurtosis-adjusted interval for the variance along the last axis (Bonett 2006).
 
     Distribution-free to first order (it uses the sample kurtosis instead of assuming normality) and
@@ -170,7 +171,7 @@ def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, 
     return np.where(zero, 0.0, low), np.where(zero, 0.0, high)
 
 
-def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=0.95) -> AuditResult:
+def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=LEVEL) -> AuditResult:
     """Check the DTCBF expectation condition and the variance bound state by state.
 
     For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
+from testbed.stats import LEVEL
 
-def clopper_pearson(failures, trials, level: float = 0.95):
+
+def clopper_pearson(failures, trials, level: float = LEVEL):
     """Exact (Clopper-Pearson) two-sided interval for a binomial proportion, vectorized.
 
     Args:

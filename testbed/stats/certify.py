@@ -41,10 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from testbed.stats import bounds
+from testbed.stats import LEVEL, bounds
 from testbed.stats.audit import bonett_variance_interval
-from testbed.stats.estimation import check_level
 from testbed.stats.binomial import clopper_pearson
+from testbed.stats.estimation import check_level
 
 DELTA_FACTORS = 2.0 ** (np.arange(-2, 9) / 2)  # delta grid / analytic delta: 0.5 .. 16
 BIAS_FACTORS = np.concatenate([[0.0], 2.0 ** (np.arange(-6, 5) / 2)])  # b* / analytic sigma: 0, 1/8 .. 4
@@ -145,7 +145,7 @@ def _state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
 
 
 def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audit: AuditData | None,
-            *, alpha: float, K: int, delta_ref: float, sigma_ref: float, level: float = 0.95,
+            *, alpha: float, K: int, delta_ref: float, sigma_ref: float, level: float = LEVEL,
             state_level: float = STATE_LEVEL) -> Certificate:
     """The certified bound of the module doc from the stopped paths, their gaps and the audit.
 

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from testbed.stats import LEVEL
 from testbed.stats.estimation import check_level
 
 CENSORED, UNSAFE, FALL = 0, 1, 2  # event codes
@@ -156,7 +157,7 @@ def _lifelines_cif(times, events, K: int, cause: int, level: float, seed: int, v
     return cif, np.where(cif == 0.0, 0.0, low), np.where(cif == 0.0, np.nan, high)
 
 
-def cumulative_incidence(records, K: int, level: float = 0.95,
+def cumulative_incidence(records, K: int, level: float = LEVEL,
                          seed: int = 0) -> CumulativeIncidence:
     """Cumulative incidence of unsafe (falls competing), of falls, and of either, per step 0..K.
 

@@ -52,6 +52,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats
 
+from testbed.stats import LEVEL
+
 _N_BOOT = 2000  # bootstrap resamples
 _ROUNDING = 1e-12  # slack on binomial tail probabilities compared at exact equality
 _BATCH_ELEMENTS = 4_000_000  # resample-index elements per batch (bounds memory)
@@ -163,7 +165,7 @@ def order_statistic_index(m: int, mass: float, confidence: float) -> int:
 
 def estimate_residual_stats(
     residuals,
-    level: float = 0.95,
+    level: float = LEVEL,
     groups=None,
     *,
     delta_mass: float | None = None,

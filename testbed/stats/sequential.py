@@ -48,6 +48,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize, special
 
+from testbed.stats import LEVEL
 from testbed.stats.estimation import check_level
 from testbed.stats.verdict import VACUOUS, _check_bound, _check_counts, _check_ratio
 
@@ -98,7 +99,7 @@ def _ends(s: int, n: int, a: float, b: float, log_bar: float) -> tuple[float, fl
     return low, high
 
 
-def beta_binomial_cs(successes, trials, level: float = 0.95, a: float = PRIOR_A,
+def beta_binomial_cs(successes, trials, level: float = LEVEL, a: float = PRIOR_A,
                      b: float = PRIOR_B):
     """The confidence sequence's interval ``C_n = {p : M_n(p) < 1/(1 - level)}`` at ``(S_n, n)``.
 
@@ -130,7 +131,7 @@ def beta_binomial_cs(successes, trials, level: float = 0.95, a: float = PRIOR_A,
     return low, high
 
 
-def running_cs(outcomes, level: float = 0.95, a: float = PRIOR_A, b: float = PRIOR_B):
+def running_cs(outcomes, level: float = LEVEL, a: float = PRIOR_A, b: float = PRIOR_B):
     """Running intersection of ``C_1..C_n``, n = 1..N, for a 0/1 sequence in trial order.
 
     Args:
@@ -149,7 +150,7 @@ def running_cs(outcomes, level: float = 0.95, a: float = PRIOR_A, b: float = PRI
     return np.maximum.accumulate(low), np.minimum.accumulate(high)
 
 
-def sequential_verdict(bound: float, successes: int, trials: int, level: float = 0.95,
+def sequential_verdict(bound: float, successes: int, trials: int, level: float = LEVEL,
                        ratio: float = 2.0, a: float = PRIOR_A, b: float = PRIOR_B) -> str:
     """Anytime-valid analogue of :func:`testbed.stats.verdict.classify_bound`, to check after each batch.
 

@@ -32,8 +32,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
-from testbed.stats.estimation import check_level
+from testbed.stats import LEVEL
 from testbed.stats.binomial import clopper_pearson
+from testbed.stats.estimation import check_level
 
 VACUOUS = 0.5  # bounds at or above this are not worth testing
 RATIO = 2.0  # the power is computed against a true rate of RATIO * bound (capped at 1)
@@ -90,7 +91,7 @@ def _k_star(bound: float, n: np.ndarray, level: float) -> np.ndarray:
     return hi
 
 
-def power(bound: float, trials, level: float = 0.95, ratio: float = RATIO):
+def power(bound: float, trials, level: float = LEVEL, ratio: float = RATIO):
     """Power ``P(Binomial(n, q) >= k*(n))``, ``q = min(1, ratio * bound)``, of ``L(k, n) > bound``.
 
     Args:
@@ -112,7 +113,7 @@ def power(bound: float, trials, level: float = 0.95, ratio: float = RATIO):
     return float(out) if out.ndim == 0 else out
 
 
-def trials_to_test(bound: float, level: float = 0.95, ratio: float = RATIO,
+def trials_to_test(bound: float, level: float = LEVEL, ratio: float = RATIO,
                    power_target: float = POWER, n_max: int = 10**9) -> int | None:
     """Smallest ``n`` with ``power(bound, n) >= power_target``; None for ``bound`` outside (0, 0.5).
 
@@ -170,7 +171,7 @@ def trials_to_test(bound: float, level: float = 0.95, ratio: float = RATIO,
     return None
 
 
-def tightness(bound: float, failures: int, trials: int, level: float = 0.95):
+def tightness(bound: float, failures: int, trials: int, level: float = LEVEL):
     """How many times the bound exceeds the failure rate: ``(B / rate, B / U, B / L)``.
 
     ``rate = failures / trials`` and ``[L, U]`` its Clopper-Pearson interval, so the true ratio
@@ -190,7 +191,7 @@ def tightness(bound: float, failures: int, trials: int, level: float = 0.95):
     return ratio_of(failures / trials), ratio_of(high), ratio_of(low)
 
 
-def classify_bound(bound: float, failures: int, trials: int, level: float = 0.95) -> str:
+def classify_bound(bound: float, failures: int, trials: int, level: float = LEVEL) -> str:
     """One of ``VERDICTS`` for the bound ``B`` against ``failures / trials`` (see module doc)."""
     bound, level = _check_bound(bound), check_level(level)
     failures, trials = _check_counts(failures, trials)
@@ -231,7 +232,7 @@ class Verdict:
         return out
 
 
-def judge(bound: float, failures: int, trials: int, level: float = 0.95,
+def judge(bound: float, failures: int, trials: int, level: float = LEVEL,
           seconds_per_trial: float | None = None) -> Verdict:
     """The verdict with the rate, its interval, power, trials needed, tightness and cost.
 

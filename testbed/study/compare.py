@@ -27,15 +27,14 @@ import math
 
 import numpy as np
 
-from testbed.stats import bounds
+from testbed.sim.pushes import PUSH_DURATION
+from testbed.stats import LEVEL, bounds
 from testbed.stats.certify import AuditData, certify
 from testbed.stats.estimation import estimate_residual_stats
 from testbed.stats.binomial import clopper_pearson
 
 SCHEMA_VERSION = 2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
-LEVEL = 0.95  # confidence level of every interval and one-sided bound
 REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
-PUSH_DURATION = 0.05  # s (testbed.sim.pushes.PushConfig default)
 BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is the first
 
 

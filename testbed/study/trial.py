@@ -41,10 +41,12 @@ from typing import Callable
 import numpy as np
 
 from testbed.reduced.model import ReducedScenario
+from testbed.sim.pushes import PUSH_DURATION
 
 SCENARIO = ReducedScenario()
 PATH_EVERY = 0.05  # s, sampling of the recorded COM path
-AUDIT_PUSHES = 20  # fresh pushes per audited state
+AUDIT_STATES = 5  # states per trial re-simulated under fresh pushes (the CLI's default too)
+AUDIT_PUSHES = 16  # fresh pushes per audited state (the CLI's default too)
 _QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, angle
 
 
@@ -57,7 +59,7 @@ class TrialConfig:
     steps: int = SCENARIO.steps  # horizon K, steps
     model: str = "nominal"  # leg-mass variant (models.MODEL_VARIANTS)
     hold_cop: bool = True  # centre of pressure held at the sole centre; False: released (ankle strategy)
-    audit_states: int = 1  # states per trial re-simulated under fresh pushes (assumption audit)
+    audit_states: int = AUDIT_STATES  # states per trial re-simulated under fresh pushes (assumption audit)
     audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
     robust_timing: bool = False  # DTCBF row for every duration timing adaptation may give the next step
     safe_timing: bool = False  # timing adaptation prefers durations that keep h(x_k+1) >= alpha h(x_k)
@@ -189,7 +191,7 @@ def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequen
 
 
 @functools.lru_cache(maxsize=None)
-def push_quadrature(lam: float, t_ssp: float, duration: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def push_quadrature(lam: float, t_ssp: float, duration: float = PUSH_DURATION) -> tuple[np.ndarray, np.ndarray]:
     """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
 
     ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
@@ -254,6 +256,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     """
     from controllers import hlip
     from testbed.sim.pushes import hlip_image, sample_push
+    from testbed.sim.walk import PATH_SAMPLE
 
     started = time.perf_counter()
     K = config.steps
@@ -327,7 +330,7 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     else:
         outcome = "safe"
 
-    every = max(1, int(round(PATH_EVERY / 0.01)))
+    every = max(1, int(round(PATH_EVERY / PATH_SAMPLE)))
     record = {
         "outcome": outcome,
         "walk_outcome": result.outcome,
