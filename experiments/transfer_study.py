@@ -1,6 +1,6 @@
 """The transfer study's grid: robot variants x push sizes x DTCBF rates, each cell's trial set-up and folder.
 
-A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.trial through testbed.runner)
+A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.study.trial through testbed.runner.pool)
 in ``OUT/<variant>/dmax_<d>_alpha_<a>/``; every stage of experiments.transfer finds a cell's files here.
 """
 
@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+
+from testbed.stats import LEVEL  # noqa: F401  (importable from here, as experiments.transfer does)
+from testbed.study.compare import REDUCED_TRIALS  # fresh-push reduced-order trials per cell
 
 VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
     "light": ("light", True),
@@ -21,8 +24,6 @@ TRIALS = 500  # per cell
 STEPS = 75  # horizon K, steps
 QUICK = dict(variants=("nominal", "ankle"), dmax=(0.1, 0.3), alpha=(0.9, 0.999), trials=3, steps=10,
              audit_pushes=5, reduced_trials=500)
-REDUCED_TRIALS = 5000  # fresh-push reduced-order trials per cell
-LEVEL = 0.95
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +42,7 @@ class Study:
         return [(v, d, a) for v in self.variants for d in self.dmax for a in self.alpha]
 
     def trial_config(self, variant: str, dmax: float, alpha: float):
-        from testbed.trial import TrialConfig
+        from testbed.study.trial import TrialConfig
 
         model, hold_cop = VARIANTS[variant]
         return TrialConfig(dmax=dmax, alpha=alpha, steps=self.steps, model=model, hold_cop=hold_cop,

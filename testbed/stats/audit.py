@@ -1,7 +1,7 @@
 """Assumption audit: the true conditional mean and variance of h_{k+1} at saved states of the full body.
 
 Thm. 3 needs, at every step, ``E[h_{k+1} | F_k] >= alpha h_k - c`` and ``Var(h_{k+1} | F_k) <= sigma^2``.
-Pooled residuals only estimate averages over states (testbed.estimation); here a trial's full simulation
+Pooled residuals only estimate averages over states (testbed.stats.estimation); here a trial's full simulation
 state ``x_k`` (``Walker.snapshot``: ``mj_getState`` of the physics plus the controller's memory) is saved
 right after impact ``k - 1``, before the push of step ``k`` is drawn, and the step is re-simulated under
 ``N`` fresh pushes from the same distribution (``Walker.restore`` and a fresh push stream). The N values
@@ -19,14 +19,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from testbed.estimation import check_level
+from testbed.stats import LEVEL
+from testbed.stats.estimation import check_level
 
 
 def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generator, obstacle):
     """``h(x_{k+1})`` under ``n_pushes`` fresh pushes from the saved state ``snap`` of ``x_k``.
 
     Args:
-      walker: the trial's `testbed.walk.Walker` (its state is overwritten).
+      walker: the trial's `testbed.sim.walk.Walker` (its state is overwritten).
       snap: ``walker.snapshot()`` taken right after impact ``k - 1`` (``len(events) == k``).
       k: step index of the saved state.
       n_pushes: fresh pushes (one re-simulation each).
@@ -53,11 +54,11 @@ def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generato
 
 
 def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: float = 0.0,
-              level: float = 0.95) -> dict:
+              level: float = LEVEL) -> dict:
     """Audit summary over all audited states of all trials.
 
     Args:
-      records: trial records (testbed.trial.run_trial) with their ``audit`` lists.
+      records: trial records (testbed.study.trial.run_trial) with their ``audit`` lists.
       alpha: DTCBF rate.
       sigmas: named sigma bounds to check, e.g. ``{"estimated": 0.02, "analytic": 0.015}``.
       c: the general condition's drift; the condition checked is also ``E[h_{k+1}|F_k] >= alpha h_k - c``.
@@ -139,7 +140,7 @@ class AuditResult:
     method: str
 
 
-def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+def bonett_variance_interval(samples, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
     """Two-sided kurtosis-adjusted interval for the variance along the last axis (Bonett 2006).
 
     Distribution-free to first order (it uses the sample kurtosis instead of assuming normality) and
@@ -170,7 +171,7 @@ def bonett_variance_interval(samples, level: float = 0.95) -> tuple[np.ndarray, 
     return np.where(zero, 0.0, low), np.where(zero, 0.0, high)
 
 
-def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=0.95) -> AuditResult:
+def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=LEVEL) -> AuditResult:
     """Check the DTCBF expectation condition and the variance bound state by state.
 
     For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same

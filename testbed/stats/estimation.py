@@ -14,7 +14,7 @@ What pooled residuals can and cannot say (read before using the numbers):
 * The pooled mean residual estimates the *average* bias, not its infimum over states; the pooled variance
   estimates the *average* conditional variance (plus the spread of the bias), not its supremum. A state-
   dependent variance shows up in :func:`binned_variance`; the real check of the suprema is the audit
-  (re-simulating saved states under fresh pushes), summarized by :func:`testbed.audit.audit_conditional`.
+  (re-simulating saved states under fresh pushes), summarized by :func:`testbed.stats.audit.audit_conditional`.
 * No finite sample bounds a true maximum without assumptions. ``delta_upper`` is therefore a confidence
   bound on a high *quantile* of the downward deviation, and the probability mass above it (``delta_mass``)
   is reported with it.
@@ -51,6 +51,8 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy import stats
+
+from testbed.stats import LEVEL
 
 _N_BOOT = 2000  # bootstrap resamples
 _ROUNDING = 1e-12  # slack on binomial tail probabilities compared at exact equality
@@ -163,7 +165,7 @@ def order_statistic_index(m: int, mass: float, confidence: float) -> int:
 
 def estimate_residual_stats(
     residuals,
-    level: float = 0.95,
+    level: float = LEVEL,
     groups=None,
     *,
     delta_mass: float | None = None,
