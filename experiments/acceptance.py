@@ -31,6 +31,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from testbed.runner.atomic import replacing, write_text_atomic
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser, UsageError, check_out_dir, check_workers, cli_main, max_workers)
 
@@ -85,7 +86,7 @@ def simulate(out: Path, variants, gaits, seconds: float, workers: int) -> list[d
 
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             rows = list(pool.map(run_case, cases))
-    with open(out / "acceptance.csv", "w", newline="") as f:
+    with replacing(out / "acceptance.csv") as _tmp, open(_tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
         for r in rows:
@@ -152,7 +153,8 @@ def plot(out: Path, rows: list[dict]) -> Path:
     fig.suptitle("Undisturbed gaits vs exact HLIP (x: plain bars, y: hatched; dashed: goal)")
     fig.tight_layout()
     path = out / "acceptance.png"
-    fig.savefig(path, dpi=110)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=110)
     plt.close(fig)
     return path
 
@@ -184,7 +186,7 @@ def main(argv=None) -> int:
     if not args.plot_only:
         simulate(out, args.variants, args.gaits, seconds, workers)
     rows = read_rows(out)
-    (out / "acceptance.md").write_text(markdown(rows))
+    write_text_atomic(out / "acceptance.md", markdown(rows))
     plot(out, rows)
     print(markdown(rows), file=sys.stderr)
     print(json.dumps({"runs": len(rows), "passed": sum(r["passed"] for r in rows),

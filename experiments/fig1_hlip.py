@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from testbed.runner.atomic import replacing
 from testbed.reduced import model as reduced
 from testbed.reduced.disturbances import DISTRIBUTIONS
 
@@ -29,7 +30,8 @@ def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     scenario = reduced.ReducedScenario()
     grid = reduced.run_grid(scenario, reduced.ALPHAS, reduced.DMAXS, trials, dist, seed, legacy, N_PATHS)
-    with open(out / "fig1.csv", "w", newline="") as f_sum, open(out / "fig1_curves.csv", "w", newline="") as f_cur:
+    with replacing(out / "fig1.csv") as t_sum, replacing(out / "fig1_curves.csv") as t_cur, \
+            open(t_sum, "w", newline="") as f_sum, open(t_cur, "w", newline="") as f_cur:
         summary, curves = csv.writer(f_sum), csv.writer(f_cur)
         summary.writerow(SUMMARY_COLUMNS)
         curves.writerow(CURVE_COLUMNS)
@@ -111,7 +113,8 @@ def plot(out: Path) -> Path:
     fig.suptitle(f"HLIP + DTCBF obstacle avoidance: {model} model, {dist} disturbance, {trials} trials per cell")
     fig.tight_layout()
     png = out / "fig1.png"
-    fig.savefig(png, dpi=110)
+    with replacing(png) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=110)
     plt.close(fig)
     return png
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from testbed.runner.atomic import replacing
 from testbed.stats.bounds import PHI, fan_grama_liu, freedman, prop1_conditions
 
 _B = 10.0  # upper bound on h
@@ -42,7 +43,7 @@ def compute(K: int) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
-    with path.open("w", newline="") as f:
+    with replacing(path) as _tmp, open(_tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=_FIELDS)
         writer.writeheader()
         writer.writerows(rows)
@@ -93,7 +94,8 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
             ax.set_ylim(0, 1.02)
             ax.set_title(f"B = {_B:g}, $\\delta$ = {_DELTA:g}, K = {K}; shaded: $\\lambda \\leq B - \\delta/\\varphi$")
     axes[0].legend(loc="upper right", fontsize=8)
-    fig.savefig(path, dpi=130)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=130)
     plt.close(fig)
 
 

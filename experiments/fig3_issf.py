@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from testbed.runner.atomic import replacing
 from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
 from testbed.stats.binomial import clopper_pearson
 
@@ -77,7 +78,7 @@ def compute(samples: int, seed: int) -> list[dict]:
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
-    with path.open("w", newline="") as f:
+    with replacing(path) as _tmp, open(_tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
@@ -127,7 +128,8 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     axes[1, 0].set_ylabel(f"log scale (dashed: 1/{samples} samples)")
     handles, names = axes[0, -1].get_legend_handles_labels()
     fig.legend(handles, names, loc="outside lower center", ncol=3, fontsize=8)
-    fig.savefig(path, dpi=120)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
 
 

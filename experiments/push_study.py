@@ -38,6 +38,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from testbed.runner.atomic import replacing, write_text_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_dir, \
     check_seed, check_trials, check_workers, cli_main, max_workers  # noqa: E402
 
@@ -139,13 +140,13 @@ def dmax_at_target(rows: list[dict], target: float = TARGET_RATE) -> dict:
 
 
 def write_summary(out: Path, rows: list[dict], meta: dict) -> dict:
-    with open(out / "push_study.csv", "w", newline="") as f:
+    with replacing(out / "push_study.csv") as _tmp, open(_tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     summary = {**meta, "cells": rows, "dmax_at_10pct": dmax_at_target(rows)}
-    (out / "push_study.json").write_text(json.dumps(_nan_none(summary), indent=2, allow_nan=False) + "\n")
+    write_text_atomic(out / "push_study.json", json.dumps(_nan_none(summary), indent=2, allow_nan=False) + "\n")
     return summary
 
 
@@ -187,7 +188,8 @@ def plot(out: Path) -> Path:
     ax.legend(loc="upper left")
     fig.tight_layout()
     path = out / "push_study.png"
-    fig.savefig(path, dpi=120)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
     return path
 
@@ -231,6 +233,10 @@ def main(argv=None) -> int:
     check_trials(trials * len(grid))
     if args.resume and args.overwrite:
         raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
+    if args.resume:
+        from testbed.runner.run_folder import check_resumable
+
+        check_resumable(args.out)  # a mistyped --out is refused, not a new run
     out = check_out_dir(args.out)
     label = f"{args.model}, {'ankle strategy' if args.ankle else 'CoP held'}, v = ({args.vx:g}, {args.vy:g})"
     config = {"grid": list(grid), "v_des": [args.vx, args.vy], "seconds": args.seconds,

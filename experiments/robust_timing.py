@@ -22,6 +22,7 @@ and the residual on them. Writes ``<arm>_timing.csv``, ``<arm>_timing.png`` and 
 
 from __future__ import annotations
 
+from testbed.runner.atomic import replacing, write_text_atomic
 import csv
 import dataclasses
 import functools
@@ -167,7 +168,8 @@ def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     path = out / f"{arm}_timing.png"
-    fig.savefig(path, dpi=120)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
     return path
 
@@ -191,7 +193,7 @@ def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
             f"steps with slack ({arm}) {r[f'slack_steps_{arm}']}.")
     lines += ["", f"Figure: `{arm}_timing.png`; numbers: `{arm}_timing.csv`.", ""]
     path = out / f"{arm}_report.md"
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines))
     return path
 
 
@@ -231,7 +233,7 @@ def main(argv=None) -> int:
     baseline = Path(args.baseline) if args.baseline else None
     render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
     rows = [compare_cell(c, run_cell(study, out, c, workers, baseline, not args.quiet, arm), arm) for c in cells]
-    with open(out / f"{arm}_timing.csv", "w", newline="") as f:
+    with replacing(out / f"{arm}_timing.csv") as _tmp, open(_tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns(arm))
         writer.writeheader()
         writer.writerows(rows)

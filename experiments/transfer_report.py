@@ -6,6 +6,7 @@ so it can be rerun alone; ``python -m experiments.transfer --aggregate-only`` re
 
 from __future__ import annotations
 
+from testbed.runner.atomic import replacing, write_text_atomic
 import math
 import os
 from pathlib import Path
@@ -65,7 +66,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig.text(0.01, 0.005, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
              "dashed orange: violated only when falls count as failures; 'fall': trials that fell / trials", fontsize=8)
     paths.append(out / "heatmap.png")
-    fig.savefig(paths[-1], dpi=120)
+    with replacing(paths[-1]) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
 
     picks = _curve_cells(rows, variants)
@@ -94,7 +96,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     paths.append(out / "failure_vs_k.png")
-    fig.savefig(paths[-1], dpi=120)
+    with replacing(paths[-1]) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
 
     # delta and sigma: estimated (point and upper bound) vs the push distribution's analytic values.
@@ -118,7 +121,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         ax.legend(fontsize=7)
     fig.tight_layout()
     paths.append(out / "delta_sigma.png")
-    fig.savefig(paths[-1], dpi=120)
+    with replacing(paths[-1]) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
     if all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
         paths.append(retiming.figure(out, rows, variants, alphas, plt, np))
@@ -323,5 +327,5 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
               "fixed-time steps.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
               "`transfer.csv`.", ""]
     path = Path(out) / "report.md"
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines))
     return path

@@ -7,6 +7,7 @@ duration): `figure` writes ``retiming.png``, `sentences` the report's finding.
 
 from __future__ import annotations
 
+from testbed.runner.atomic import replacing
 import math
 from pathlib import Path
 
@@ -64,7 +65,8 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
         ax.set_xlabel("dmax (m/s)")
     fig.tight_layout()
     path = out / "retiming.png"
-    fig.savefig(path, dpi=120)
+    with replacing(path) as _tmp:
+        fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
     return path
 

@@ -222,6 +222,9 @@ def main(argv=None) -> int:
                             backend=s["backend"], address=s["address"],
                             warmup=functools.partial(warm_up, config.to_dict()), required=RECORD_FIELDS,
                             lock=s["lock"])
+    if args.overwrite:  # the old run's derived files go with its trials: nothing stale beside the new run
+        for name in ("results.json", "curves.npz", "summary.png", "paths.png", "video.mp4", "video_unsafe.mp4"):
+            (out / name).unlink(missing_ok=True)
     n, resume, history = s["trials"], args.resume, []
     while True:
         try:

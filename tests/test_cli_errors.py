@@ -81,6 +81,9 @@ CASES = [
     ("experiments.push_study", ["--out", "OUT", "--seed", "-1"], ["seed", ">= 0"]),
     ("experiments.push_study", ["--out", "OUT", "--seconds", "1e9"], ["--seconds", "3600"]),
     ("experiments.push_study", ["--out", "OUT", "--resume", "--overwrite"], ["--resume", "--overwrite"]),
+    ("experiments.push_study", ["--out", "OUT", "--resume"], ["--resume", "no run folder"]),
+    ("testbed.study.plots", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
+    ("testbed.study.plots", [], ["the following arguments are required: run_dir"]),
     ("experiments.acceptance", ["--out", "FILE"], ["output folder", "--out"]),
     ("experiments.acceptance", ["--out", "OUT", "--seconds", "1e9"], ["--seconds", "3600"]),
     ("experiments.acceptance", ["--out", "OUT", "--workers", "1000"], ["workers", "<= "]),
@@ -153,7 +156,7 @@ def test_every_cli_is_in_the_table():
 
     clis = {f"experiments.{m.name}" for m in pkgutil.iter_modules(experiments.__path__)
             if "cli_main" in (ROOT / "experiments" / f"{m.name}.py").read_text()}
-    assert clis | {"testbed.run", "testbed.video"} == set(CLIS)
+    assert clis | {"testbed.run", "testbed.video", "testbed.study.plots"} == set(CLIS)
 
 
 @pytest.mark.parametrize("module, argv, words", [

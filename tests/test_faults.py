@@ -327,3 +327,13 @@ def test_rerun_into_a_run_names_the_cli_options(reference, tmp_path, capsys):
     run = _copy(reference, tmp_path)
     code, err = _main([*RUN, "--no-video", "--out", str(run)], capsys)
     assert code == 2 and "--resume" in err and "--overwrite" in err and "resume=True" not in err
+
+
+def test_overwrite_leaves_nothing_of_the_old_run(tmp_path):
+    out = tmp_path / "run"
+    assert _cli([*RUN, "--no-video", "--out", str(out)]).returncode == 0
+    (out / "video.mp4").write_bytes(b"the old run's video")  # as if the old run had rendered one
+    res = _cli([*RUN, "--no-video", "--dmax", "0.2", "--overwrite", "--out", str(out)])
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert not (out / "video.mp4").exists()  # it showed the old run
+    assert json.loads((out / "results.json").read_text())["dmax"] == 0.2

@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -131,9 +130,10 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
 
 
 def draw(run_dir) -> None:
-    """Both figures from the files of a run folder."""
+    """Both figures from the files of a run folder, each written atomically."""
     import json
 
+    from testbed.runner.atomic import replacing
     from testbed.runner.pool import read_trials
 
     run_dir = Path(run_dir)
@@ -141,9 +141,30 @@ def draw(run_dir) -> None:
     curves = dict(np.load(run_dir / "curves.npz"))
     trials = read_trials(run_dir / "trials.jsonl")
     records = [trials[i] for i in sorted(trials) if "error" not in trials[i]]
-    summary_figure(results, curves, records, run_dir / "summary.png")
-    paths_figure(results, curves, records, run_dir / "paths.png")
+    for name, fn in (("summary.png", summary_figure), ("paths.png", paths_figure)):
+        with replacing(run_dir / name) as tmp:
+            fn(results, curves, records, tmp)
+
+
+def main(argv=None) -> int:
+    """``python -m testbed.study.plots RUN_DIR``: redraw a finished run's figures."""
+    import os
+
+    from testbed.runner.cli import ArgumentParser, UsageError
+
+    p = ArgumentParser(prog="python -m testbed.study.plots", description="redraw summary.png and paths.png")
+    p.add_argument("run_dir", help="a finished run folder (results.json, curves.npz, trials.jsonl)")
+    run_dir = Path(p.parse_args(argv).run_dir)
+    missing = [n for n in ("results.json", "curves.npz", "trials.jsonl") if not (run_dir / n).is_file()]
+    if missing:
+        raise UsageError(f"RUN_DIR: {run_dir} is not a finished run folder (no {', '.join(missing)})")
+    if not os.access(run_dir, os.W_OK):
+        raise UsageError(f"RUN_DIR: {run_dir} is not writable (the figures are rewritten there)")
+    draw(run_dir)
+    return 0
 
 
 if __name__ == "__main__":
-    draw(sys.argv[1])
+    from testbed.runner.cli import cli_main
+
+    cli_main(main)
