@@ -83,7 +83,7 @@ def test_a_folder_in_use_is_refused_and_left_alone(reference, tmp_path, capsys):
 
 
 def _hold(path, seconds):
-    code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed import run_folder; "
+    code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed.runner import run_folder; "
             f"lock = run_folder.acquire({str(path)!r}); print('held', flush=True); time.sleep({seconds})")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "held\n"

@@ -113,7 +113,7 @@ def test_no_backend_raises_render_error():
     import sys
 
     code = (
-        "from testbed import render\n"
+        "from testbed.sim import render\n"
         "ok, backend, info = render.gl_backend_available()\n"
         "import mujoco\n"
         "m = mujoco.MjModel.from_xml_string('<mujoco/>')\n"
