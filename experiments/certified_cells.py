@@ -45,6 +45,7 @@ def row(run: Path) -> dict:
         "bound_plugin": res["bound_plugin"], "verdict_plugin": v["plugin"]["verdict"],
         "bound_analytic": res["bound_analytic"], "verdict_analytic": v["analytic"]["verdict"],
         "seconds_per_trial": res.get("seconds_per_trial"),
+        "profile": cert.get("profile", []),
     }
 
 
@@ -81,6 +82,18 @@ def report(rows: list[dict]) -> str:
                         f"the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m at the "
                         f"chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = {_g(r['threshold'])} m"
                         if r.get("threshold") is not None else ""))
+    lines += ["", "## What each model-error allowance b* costs", "",
+              "The audit confirms the model's mean error is >= -b* at the audited states only for b* large "
+              "enough (flagged trials: at the best sigma); the deficit each step then pays is max(0, b* - "
+              "gap_k), summed (discounted) per trial, against alpha^K h_0.", ""]
+    for r in rows:
+        prof = r.get("profile") or []
+        if not prof:
+            continue
+        lines += [f"**{r['run']}** (alpha^K h_0 = {_g(r['threshold'])} m)", "",
+                  "| b* (m) | flagged trials | median deficit sum (m) |", "|---|---|---|"]
+        lines += [f"| {_g(p['bias'])} | {p['flagged_trials']} | {_g(p['deficit_median'])} |" for p in prof]
+        lines.append("")
     return "\n".join(lines) + "\n"
 
 
@@ -102,7 +115,7 @@ def main(argv=None) -> int:
     out = check_out_dir(Path(args.out))
     out.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=FIELDS)
+    writer = csv.DictWriter(buf, fieldnames=FIELDS, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomic(out / "certified.csv", buf.getvalue())

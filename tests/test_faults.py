@@ -329,6 +329,7 @@ def test_rerun_into_a_run_names_the_cli_options(reference, tmp_path, capsys):
     assert code == 2 and "--resume" in err and "--overwrite" in err and "resume=True" not in err
 
 
+@pytest.mark.slow
 def test_overwrite_leaves_nothing_of_the_old_run(tmp_path):
     out = tmp_path / "run"
     assert _cli([*RUN, "--no-video", "--out", str(out)]).returncode == 0

@@ -93,9 +93,12 @@ class Certificate:
     deficit_median: float  # median per-trial deficit sum at the chosen b*
     gap_deficit_median: float  # the same at b* = 0: what the realized model margins alone cost
     threshold: float  # alpha^K h_0, what the deficit budget is taken from
+    profile: tuple = ()  # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out["profile"] = [dict(zip(("bias", "flagged_trials", "deficit_median"), p)) for p in self.profile]
+        return out
 
 
 def max_drops(paths: list[np.ndarray], alpha: float) -> np.ndarray:
@@ -247,4 +250,6 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
         sigma=float(sigmas[k]), trials=n, states=states, flagged_trials=int(flagged[j, k]),
         exceeding_trials=int(exceed_count[i, j, q]), initial_ok=bool(init_ok[j, k]), reason=reason,
         deficit_median=float(np.median(sums[j])), gap_deficit_median=float(np.median(sums[0])),
-        threshold=float(floor0))
+        threshold=float(floor0),
+        profile=tuple((float(b), int(flagged[m].min()), float(np.median(sums[m])))
+                      for m, b in enumerate(biases)))
