@@ -13,9 +13,36 @@ from numba import njit
 
 
 @njit(cache=True)
-def assemble(jac, foot_acc, rot, hold_cop, sole, mass, bias, act, task_jac, task_acc, task_w,
-             w_qdd, w_force, wrench_rows, tau_lo, tau_hi, inf,
-             x_map, t0b, G, g0, E, e0, P, q, A, lo, hi):
+def assemble(
+    jac,
+    foot_acc,
+    rot,
+    hold_cop,
+    sole,
+    mass,
+    bias,
+    act,
+    task_jac,
+    task_acc,
+    task_w,
+    w_qdd,
+    w_force,
+    wrench_rows,
+    tau_lo,
+    tau_hi,
+    inf,
+    x_map,
+    t0b,
+    G,
+    g0,
+    E,
+    e0,
+    P,
+    q,
+    A,
+    lo,
+    hi,
+):
     """Fill the reduced QP (P, q, A, lo, hi) and the maps qdd = T z + t0, w = G z + g0, tau = E z + e0.
 
     ``wrench_rows`` (10, 6) holds the constant friction and torsion rows (rows 0-3 and 8-9); rows 4-7

@@ -36,10 +36,34 @@ def _orientation_error(rot, rot_des, out):
 
 
 @njit(cache=True)
-def fill_tasks(qvel, com_jac, com, com_vel, ref_com, com_bias, com_gains,
-               torso_jac, torso_jdot, torso_rot, rot_des, torso_gains,
-               has_swing, swing_jac, swing_jdot, swing_pos, swing_rot, ref_swing, swing_gains,
-               q_joint, qd_joint, q_nominal, posture_gains, jac, acc, w):
+def fill_tasks(
+    qvel,
+    com_jac,
+    com,
+    com_vel,
+    ref_com,
+    com_bias,
+    com_gains,
+    torso_jac,
+    torso_jdot,
+    torso_rot,
+    rot_des,
+    torso_gains,
+    has_swing,
+    swing_jac,
+    swing_jdot,
+    swing_pos,
+    swing_rot,
+    ref_swing,
+    swing_gains,
+    q_joint,
+    qd_joint,
+    q_nominal,
+    posture_gains,
+    jac,
+    acc,
+    w,
+):
     """Write the stacked task rows: COM (0-2), torso (3-5), swing foot (6-11), posture (12-).
 
     ``ref_com``/``ref_swing`` are (3, 3) [pos; vel; acc]. Gains are [kp, kd, weight] (COM:
@@ -50,8 +74,12 @@ def fill_tasks(qvel, com_jac, com, com_vel, ref_com, com_bias, com_gains,
     for a in range(3):
         for j in range(nv):
             jac[a, j] = com_jac[a, j]
-        acc[a] = (ref_com[2, a] + kp * (ref_com[0, a] - com[a]) + kd * (ref_com[1, a] - com_vel[a])
-                  - com_bias[a])
+        acc[a] = (
+            ref_com[2, a]
+            + kp * (ref_com[0, a] - com[a])
+            + kd * (ref_com[1, a] - com_vel[a])
+            - com_bias[a]
+        )
     w[0], w[1], w[2] = com_gains[2], com_gains[2], com_gains[3]
     err = np.empty(3)
     _orientation_error(torso_rot, rot_des, err)
@@ -59,8 +87,9 @@ def fill_tasks(qvel, com_jac, com, com_vel, ref_com, com_bias, com_gains,
     for a in range(3):
         for j in range(nv):
             jac[3 + a, j] = torso_jac[3 + a, j]
-        acc[3 + a] = (kp * err[a] - kd * _dot_row(torso_jac, 3 + a, qvel)
-                      - _dot_row(torso_jdot, 3 + a, qvel))
+        acc[3 + a] = (
+            kp * err[a] - kd * _dot_row(torso_jac, 3 + a, qvel) - _dot_row(torso_jdot, 3 + a, qvel)
+        )
         w[3 + a] = torso_gains[2]
     if has_swing:
         _orientation_error(swing_rot, rot_des, err)
@@ -70,7 +99,11 @@ def fill_tasks(qvel, com_jac, com, com_vel, ref_com, com_bias, com_gains,
                 jac[6 + a, j] = swing_jac[a, j]
             vel = _dot_row(swing_jac, a, qvel)
             if a < 3:
-                target = ref_swing[2, a] + kp * (ref_swing[0, a] - swing_pos[a]) + kd * (ref_swing[1, a] - vel)
+                target = (
+                    ref_swing[2, a]
+                    + kp * (ref_swing[0, a] - swing_pos[a])
+                    + kd * (ref_swing[1, a] - vel)
+                )
             else:
                 target = kp * err[a - 3] - kd * vel
             acc[6 + a] = target - _dot_row(swing_jdot, a, qvel)

@@ -140,7 +140,9 @@ class FootstepLimits:
         if self.step_min > self.step_max:
             raise ValueError(f"need step_min <= step_max, got {self.step_min} > {self.step_max}")
         if not 0 <= self.width_min <= self.width_max:
-            raise ValueError(f"need 0 <= width_min <= width_max, got {self.width_min}, {self.width_max}")
+            raise ValueError(
+                f"need 0 <= width_min <= width_max, got {self.width_min}, {self.width_max}"
+            )
 
     def lateral_range(self, stance: str) -> tuple[float, float]:
         """Allowed lateral step (heading frame, + = left) for a given stance foot.
@@ -165,14 +167,16 @@ class FootstepQP(NamedTuple):
     P: np.ndarray  # (2, 2)
     q: np.ndarray  # (2,)
     A: np.ndarray  # (3, 2)
-    l: np.ndarray  # (3,)
+    l: np.ndarray  # (3,)  # noqa: E741  (OSQP's name for the lower bounds)
     u_up: np.ndarray  # (3,)
     slack: float  # smallest relaxation of the DTCBF row that the limits allow, m (0: feasible)
 
 
 class FilterResult(NamedTuple):
     u: np.ndarray  # filtered footstep (2,), global frame, m
-    slack: float  # > 0: the DTCBF condition could not be met within the limits; shortfall of a^T u, m
+    slack: (
+        float  # > 0: the DTCBF condition could not be met within the limits; shortfall of a^T u, m
+    )
     active: bool  # the filter changed the nominal step (DTCBF row or a limit binding)
     status: str  # "solved", or why not; "exact fallback (...)" when OSQP's answer was rejected
 
@@ -187,7 +191,9 @@ def _heading_box(heading: float, stance: str, limits: FootstepLimits):
     return c, s, (limits.step_min, lat_lo), (limits.step_max, lat_hi)
 
 
-def required_slack(halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits) -> float:
+def required_slack(
+    halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits
+) -> float:
     """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give way.
 
     Exact: a linear function on the footstep rectangle is maximal at a vertex.
@@ -202,8 +208,9 @@ def _slack(a0: float, a1: float, b: float, c: float, s: float, lo, hi) -> float:
     return max(0.0, b - best)
 
 
-def footstep_qp(halfspace: Halfspace, u_nom, heading: float, stance: str,
-                limits: FootstepLimits) -> FootstepQP:
+def footstep_qp(
+    halfspace: Halfspace, u_nom, heading: float, stance: str, limits: FootstepLimits
+) -> FootstepQP:
     """Build the footstep QP (no solver); the slack is fixed first by `required_slack`."""
     a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
     c, s, lo, hi = _heading_box(heading, stance, limits)
@@ -233,8 +240,9 @@ def solve_footstep_exact(qp: FootstepQP) -> np.ndarray:
     return _exact_in_box(a0, a1, b, c, s, (lo0, lo1), (hi0, hi1), un0, un1)
 
 
-def _exact_in_box(a0: float, a1: float, b: float, c: float, s: float, lo, hi, un0: float,
-                  un1: float) -> np.ndarray:
+def _exact_in_box(
+    a0: float, a1: float, b: float, c: float, s: float, lo, hi, un0: float, un1: float
+) -> np.ndarray:
     """The scalar core of `solve_footstep_exact`: the DTCBF row ``a^T u >= b`` (slack applied), the
     heading's cosine and sine, the heading-frame box ``lo``, ``hi`` and the nominal step."""
     ms, mc = -s, c
@@ -252,8 +260,13 @@ def _exact_in_box(a0: float, a1: float, b: float, c: float, s: float, lo, hi, un
     g_prev = aw0 * w[0] + aw1 * w[1]
     if g_prev >= b:
         return to_global(w)
-    bps = sorted(mu for a_i, wn, lo, hi in ((aw0, wn0, lo0, hi0), (aw1, wn1, lo1, hi1)) if a_i != 0.0
-                 for mu in ((lo - wn) / a_i, (hi - wn) / a_i) if mu > 0.0)
+    bps = sorted(
+        mu
+        for a_i, wn, lo, hi in ((aw0, wn0, lo0, hi0), (aw1, wn1, lo1, hi1))
+        if a_i != 0.0
+        for mu in ((lo - wn) / a_i, (hi - wn) / a_i)
+        if mu > 0.0
+    )
     mu_prev = 0.0
     for mu in bps:
         w = w_of(mu)
@@ -294,15 +307,26 @@ class FootstepFilter:
         none: the nominal model only, the paper's filter).
     """
 
-    def __init__(self, obstacle: CircleObstacle, a_mat, b_mat, limits: FootstepLimits = FootstepLimits(),
-                 backend: str = "exact", eps: float = 1e-9, max_iter: int = 400, step_models=()):
+    def __init__(
+        self,
+        obstacle: CircleObstacle,
+        a_mat,
+        b_mat,
+        limits: FootstepLimits = FootstepLimits(),
+        backend: str = "exact",
+        eps: float = 1e-9,
+        max_iter: int = 400,
+        step_models=(),
+    ):
         if backend not in ("osqp", "exact"):
             raise ValueError(f"unknown backend {backend!r}; backends are 'osqp', 'exact'")
         self.obstacle = obstacle
         self.a_mat = np.asarray(a_mat, dtype=float)
         self.b_mat = np.asarray(b_mat, dtype=float)
         if self.a_mat.shape != (6, 6) or self.b_mat.shape != (6, 2):
-            raise ValueError(f"need A (6, 6) and B (6, 2), got {self.a_mat.shape}, {self.b_mat.shape}")
+            raise ValueError(
+                f"need A (6, 6) and B (6, 2), got {self.a_mat.shape}, {self.b_mat.shape}"
+            )
         self.limits = limits
         self.backend = backend
         self._a_p = self.a_mat[P].copy()  # (2, 6)
@@ -311,12 +335,24 @@ class FootstepFilter:
         self._robust = _step_model_rows(self._b_p, step_models) if step_models else None
         self._solver = None
         if backend == "osqp":
-            a_csc = sparse.csc_matrix((np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])),
-                                      shape=(3, 2))
+            a_csc = sparse.csc_matrix(
+                (np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])), shape=(3, 2)
+            )
             self._solver = osqp.OSQP()
-            self._solver.setup(sparse.csc_matrix(2.0 * np.eye(2)), np.zeros(2), a_csc, np.full(3, -1.0),
-                               np.ones(3), eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
-                               check_termination=5, verbose=False, max_iter=max_iter)
+            self._solver.setup(
+                sparse.csc_matrix(2.0 * np.eye(2)),
+                np.zeros(2),
+                a_csc,
+                np.full(3, -1.0),
+                np.ones(3),
+                eps_abs=eps,
+                eps_rel=eps,
+                polishing=False,
+                warm_starting=True,
+                check_termination=5,
+                verbose=False,
+                max_iter=max_iter,
+            )
 
     def halfspace(self, x, alpha: float) -> Halfspace:
         """The DTCBF row ``a^T u >= b`` at state ``x`` (6,)."""
@@ -327,17 +363,27 @@ class FootstepFilter:
         e = np.array([dx / n, dy / n]) if n > 0 else np.array([1.0, 0.0])
         drift = self._a_p.dot(x) - rho  # ndarray.dot: the BLAS call of @ with less overhead
         b = alpha * (n - self.obstacle.radius) + self.obstacle.radius - float(e.dot(drift))
-        if self._robust is not None:  # the tightest row over the step models, in the nominal row's scale
+        if (
+            self._robust is not None
+        ):  # the tightest row over the step models, in the nominal row's scale
             a_ps, ratio = self._robust
-            b_j = alpha * (n - self.obstacle.radius) + self.obstacle.radius - (a_ps.dot(x) - rho).dot(e)
+            b_j = (
+                alpha * (n - self.obstacle.radius)
+                + self.obstacle.radius
+                - (a_ps.dot(x) - rho).dot(e)
+            )
             b = max(b, float((b_j * ratio).max()))
         return Halfspace(e.dot(self._b_p), b)
 
-    def problem(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FootstepQP:
+    def problem(
+        self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right"
+    ) -> FootstepQP:
         """The QP a call with these arguments solves (for inspection and tests)."""
         return footstep_qp(self.halfspace(x, alpha), u_nom, heading, stance, self.limits)
 
-    def __call__(self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right") -> FilterResult:
+    def __call__(
+        self, x, u_nom, alpha: float, heading: float = 0.0, stance: str = "right"
+    ) -> FilterResult:
         """Filter one nominal footstep.
 
         Args:
@@ -349,7 +395,9 @@ class FootstepFilter:
           `FilterResult`.
         """
         u_nom = np.asarray(u_nom, dtype=float)
-        if self._solver is None:  # the exact solve on scalars: the same numbers as problem() + solve
+        if (
+            self._solver is None
+        ):  # the exact solve on scalars: the same numbers as problem() + solve
             u, slack = self._exact(self.halfspace(x, alpha), u_nom, heading, stance)
             return FilterResult(u, slack, _changed(u, u_nom), "solved")
         qp = self.problem(x, u_nom, alpha, heading, stance)
@@ -382,15 +430,21 @@ def _step_model_rows(b_p: np.ndarray, step_models) -> tuple[np.ndarray, np.ndarr
     is ``beta_j I`` with the sign of the nominal ``beta`` (so all rows share the direction ``e``)."""
     beta = float(b_p[0, 0])
     if not np.allclose(b_p, beta * np.eye(2)) or beta == 0.0:
-        raise ValueError("timing-robust rows need the nominal B[P] to be a nonzero multiple of the identity")
+        raise ValueError(
+            "timing-robust rows need the nominal B[P] to be a nonzero multiple of the identity"
+        )
     a_ps, ratios = [], []
     for a_mat, b_mat in step_models:
         a_mat, b_mat = np.asarray(a_mat, dtype=float), np.asarray(b_mat, dtype=float)
         if a_mat.shape != (6, 6) or b_mat.shape != (6, 2):
-            raise ValueError(f"need step models A (6, 6) and B (6, 2), got {a_mat.shape}, {b_mat.shape}")
+            raise ValueError(
+                f"need step models A (6, 6) and B (6, 2), got {a_mat.shape}, {b_mat.shape}"
+            )
         beta_j = float(b_mat[P][0, 0])
         if not np.allclose(b_mat[P], beta_j * np.eye(2)) or beta_j * beta <= 0.0:
-            raise ValueError("each step model's B[P] must be a multiple of the identity with the nominal sign")
+            raise ValueError(
+                "each step model's B[P] must be a multiple of the identity with the nominal sign"
+            )
         a_ps.append(a_mat[P])
         ratios.append(beta / beta_j)
     return np.array(a_ps), np.array(ratios)

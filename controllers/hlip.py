@@ -176,8 +176,9 @@ def period1_orbit(velocity: float, z0: float, t_ssp: float, t_dsp: float = 0.0, 
     return x_star, u_star
 
 
-def period2_orbit(velocity: float, width: float, z0: float, t_ssp: float, t_dsp: float = 0.0,
-                  g: float = 9.81):
+def period2_orbit(
+    velocity: float, width: float, z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81
+):
     """Period-2 orbit: alternating steps ``u1, u2`` with mean velocity ``velocity`` and ``u1 - u2 = 2 width``.
 
     Lateral walking uses it: in place (``velocity = 0``) the steps alternate ``u1 = +width`` and
@@ -236,7 +237,9 @@ def _stack_planar(a: np.ndarray, b: np.ndarray, legacy: bool):
     return big_a, big_b, big_d
 
 
-def velocity_tracking_step(x: np.ndarray, v_des: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def velocity_tracking_step(
+    x: np.ndarray, v_des: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> np.ndarray:
     """Per-axis footstep that makes the next pre-impact velocity equal ``v_des`` (the paper's nominal).
 
     Args:

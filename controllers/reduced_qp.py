@@ -35,8 +35,17 @@ class ReducedQpBuilder:
 
     n_feet = 1
 
-    def __init__(self, nv: int, act_dofs: np.ndarray, tau_lo: np.ndarray, tau_hi: np.ndarray,
-                 mu: float, mu_torsion: float = 0.02, w_qdd: float = 1e-4, w_force: float = 1e-6):
+    def __init__(
+        self,
+        nv: int,
+        act_dofs: np.ndarray,
+        tau_lo: np.ndarray,
+        tau_hi: np.ndarray,
+        mu: float,
+        mu_torsion: float = 0.02,
+        w_qdd: float = 1e-4,
+        w_force: float = 1e-6,
+    ):
         self.nv = nv
         self.act_dofs = np.asarray(act_dofs)
         if sorted(self.act_dofs.tolist()) != list(range(6, nv)):
@@ -58,7 +67,9 @@ class ReducedQpBuilder:
         self.A = np.zeros((self.m, self.n))
         self.l = np.zeros(self.m)
         self.u = np.zeros(self.m)
-        self.A[self._acc_rows] = np.eye(self.nz)  # joint acceleration bounds (joint-limit avoidance)
+        self.A[self._acc_rows] = np.eye(
+            self.nz
+        )  # joint acceleration bounds (joint-limit avoidance)
         self.l[self._acc_rows], self.u[self._acc_rows] = -_INF, _INF
         # Map of the last build, to recover qdd, w and tau from z.
         self.T = np.zeros((nv, self.nz))
@@ -68,12 +79,23 @@ class ReducedQpBuilder:
         self.g0 = np.zeros(6)
         self.E = np.zeros((len(act_dofs), self.nz))
         self.e0 = np.zeros(len(act_dofs))
-        self._t_base, self._t0_base = self.T[:6], self.t0[:6]  # base rows of the map: the kernel writes them
+        self._t_base, self._t0_base = (
+            self.T[:6],
+            self.t0[:6],
+        )  # base rows of the map: the kernel writes them
         self._sole_key, self._sole = None, np.zeros(3)
         self.act_dofs = self.act_dofs.astype(np.int64)
 
-    def build(self, mass: np.ndarray, bias: np.ndarray, task_jac: np.ndarray, task_acc: np.ndarray,
-              task_weight: np.ndarray, contacts: list[Contact], joint_acc_bounds=None) -> QpProblem:
+    def build(
+        self,
+        mass: np.ndarray,
+        bias: np.ndarray,
+        task_jac: np.ndarray,
+        task_acc: np.ndarray,
+        task_weight: np.ndarray,
+        contacts: list[Contact],
+        joint_acc_bounds=None,
+    ) -> QpProblem:
         """One tick's reduced problem (same arguments as ``QpBuilder.build``, one contact).
 
         ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint limits).
@@ -82,10 +104,36 @@ class ReducedQpBuilder:
         sole = (c.x_front, c.x_back, c.y_half)
         if sole != self._sole_key:
             self._sole_key, self._sole = sole, np.array(sole)
-        assemble(c.jac, c.acc, c.rot, c.hold_cop, self._sole, mass, bias, self.act_dofs, task_jac, task_acc,
-                 task_weight, self.w_qdd, self.w_force, self._c, self.tau_lo, self.tau_hi, _INF,
-                 self._t_base, self._t0_base, self.G, self.g0, self.E, self.e0, self.P, self.q, self.A,
-                 self.l, self.u)
+        assemble(
+            c.jac,
+            c.acc,
+            c.rot,
+            c.hold_cop,
+            self._sole,
+            mass,
+            bias,
+            self.act_dofs,
+            task_jac,
+            task_acc,
+            task_weight,
+            self.w_qdd,
+            self.w_force,
+            self._c,
+            self.tau_lo,
+            self.tau_hi,
+            _INF,
+            self._t_base,
+            self._t0_base,
+            self.G,
+            self.g0,
+            self.E,
+            self.e0,
+            self.P,
+            self.q,
+            self.A,
+            self.l,
+            self.u,
+        )
         A, lo, hi = self.A, self.l, self.u
         if joint_acc_bounds is not None:
             lo[self._acc_rows], hi[self._acc_rows] = joint_acc_bounds
@@ -106,4 +154,3 @@ class ReducedQpBuilder:
         a_mask = np.ones((self.m, self.n), dtype=bool)
         a_mask[self._acc_rows] = np.eye(self.nz, dtype=bool)
         return np.triu(np.ones((self.n, self.n), dtype=bool)), a_mask
-

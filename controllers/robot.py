@@ -54,7 +54,9 @@ class RobotModel:
                 raise ValueError(f"corner geoms of foot '{side}' must be consecutive in the model")
             self._corner_range[side] = (ids[0], ids[-1])
         self.joint_names = tuple(f"{s}_{j}" for s in SIDES for j in _LEG_JOINTS)
-        self.actuators = np.array([_id(model, obj.mjOBJ_ACTUATOR, prefix + n) for n in self.joint_names])
+        self.actuators = np.array(
+            [_id(model, obj.mjOBJ_ACTUATOR, prefix + n) for n in self.joint_names]
+        )
         joints = model.actuator_trnid[self.actuators, 0]
         self.act_dofs = model.jnt_dofadr[joints].copy()
         self.act_qpos = model.jnt_qposadr[joints].copy()
@@ -78,7 +80,9 @@ class RobotModel:
         mujoco.mju_quat2Mat(site_rot, m.site_quat[site])
         corners = []
         for g in geoms:
-            lowest = m.geom_pos[g] - np.array([0.0, 0.0, m.geom_size[g, 0]])  # sphere bottom, body frame
+            lowest = m.geom_pos[g] - np.array(
+                [0.0, 0.0, m.geom_size[g, 0]]
+            )  # sphere bottom, body frame
             corners.append(site_rot.reshape(3, 3).T @ (lowest - site_pos))
         return FootIds(body, site, geoms, np.array(corners))
 
@@ -94,7 +98,9 @@ class RobotModel:
         return data.qfrc_bias - data.qfrc_passive
 
     # --- frames ---------------------------------------------------------------------------------
-    def site_jacobian(self, data: mujoco.MjData, site: int, out: np.ndarray | None = None) -> np.ndarray:
+    def site_jacobian(
+        self, data: mujoco.MjData, site: int, out: np.ndarray | None = None
+    ) -> np.ndarray:
         """(6, nv) [translational; rotational] Jacobian of a site (written into ``out`` if given)."""
         out = np.zeros((6, self.nv)) if out is None else out
         mujoco.mj_jacSite(self.model, data, out[:3], out[3:], site)

@@ -44,7 +44,9 @@ class GaitConfig:
     step_max: float = 0.35  # largest sagittal step (either direction), m
     pole_sagittal: float = 0.3  # closed-loop eigenvalue of the sagittal stepping law (0: deadbeat)
     pole_lateral: float = 0.0  # closed-loop eigenvalue of the lateral stepping law
-    adapt_timing: bool = True  # re-choose the step time while the footstep saturates (see module doc)
+    adapt_timing: bool = (
+        True  # re-choose the step time while the footstep saturates (see module doc)
+    )
     t_min: float = 0.20  # shortest adapted single-support duration, s
     min_remaining: float = 0.10  # an adapted step leaves the swing foot at least this long, s
     timing_candidates: int = 9  # candidate durations per adaptation
@@ -83,8 +85,12 @@ class StepPlanner:
         self.config = config
         h = config.hlip
         self.A, self.B = hlip.step_matrices(h.z0, h.t_ssp, h.t_dsp, h.g)
-        self.gains = np.stack([hlip.stepping_gain(h.z0, h.t_ssp, h.t_dsp, h.g, p)
-                               for p in (config.pole_sagittal, config.pole_lateral)])  # (axis, 2)
+        self.gains = np.stack(
+            [
+                hlip.stepping_gain(h.z0, h.t_ssp, h.t_dsp, h.g, p)
+                for p in (config.pole_sagittal, config.pole_lateral)
+            ]
+        )  # (axis, 2)
         self._cache: dict = {}  # desired orbit per (v_heading, swing side)
 
     def predict(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float) -> np.ndarray:
@@ -106,7 +112,9 @@ class StepPlanner:
         key = (float(v_heading[0]), float(v_heading[1]))
         out = self._cache.get(key)
         if out is None:
-            if len(self._cache) >= 32:  # the command changes (ramps, integral action): keep it bounded
+            if (
+                len(self._cache) >= 32
+            ):  # the command changes (ramps, integral action): keep it bounded
                 self._cache.clear()
             out = self._cache[key] = self._desired(v_heading)
         return out[swing_side]
@@ -117,8 +125,10 @@ class StepPlanner:
         x_sag, u_sag = hlip.period1_orbit(v_heading[0], h.z0, h.t_ssp, h.t_dsp, h.g)
         x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h.z0, h.t_ssp, h.t_dsp, h.g)
         # u1 = mean + width moves the swing foot to the left: the left foot's step.
-        return {side: (np.stack([x_sag, x_lat]), np.array([u_sag, u_lat]))
-                for side, x_lat, u_lat in (("l", x1, u1), ("r", x2, u2))}
+        return {
+            side: (np.stack([x_sag, x_lat]), np.array([u_sag, u_lat]))
+            for side, x_lat, u_lat in (("l", x1, u1), ("r", x2, u2))
+        }
 
     def clip(self, u_heading: np.ndarray, swing_side: str) -> np.ndarray:
         """Footstep limits in the heading frame."""
@@ -126,7 +136,11 @@ class StepPlanner:
 
     def _clip_xy(self, ux: float, uy: float, swing_side: str) -> tuple[float, float]:
         cfg = self.config
-        lo, hi = (cfg.width_min, cfg.width_max) if swing_side == "l" else (-cfg.width_max, -cfg.width_min)
+        lo, hi = (
+            (cfg.width_min, cfg.width_max)
+            if swing_side == "l"
+            else (-cfg.width_max, -cfg.width_min)
+        )
         return min(max(ux, -cfg.step_max), cfg.step_max), min(max(uy, lo), hi)
 
     def _law_xy(self, c_h, v_h, swing_side: str, v_heading):
@@ -135,7 +149,10 @@ class StepPlanner:
         (xs, vs), (xl, vl) = x_des.tolist()
         (gs_c, gs_v), (gl_c, gl_v) = self.gains.tolist()
         us, ul = u_des.tolist()
-        raw = (us + (c_h[0] - xs) * gs_c + (v_h[0] - vs) * gs_v, ul + (c_h[1] - xl) * gl_c + (v_h[1] - vl) * gl_v)
+        raw = (
+            us + (c_h[0] - xs) * gs_c + (v_h[0] - vs) * gs_v,
+            ul + (c_h[1] - xl) * gl_c + (v_h[1] - vl) * gl_v,
+        )
         return raw, self._clip_xy(raw[0], raw[1], swing_side)
 
     def _clip_rows(self, u: np.ndarray, swing_side: str) -> np.ndarray:
@@ -143,18 +160,33 @@ class StepPlanner:
         cfg = self.config
         u = u.copy()
         np.clip(u[:, 0], -cfg.step_max, cfg.step_max, out=u[:, 0])
-        lo, hi = (cfg.width_min, cfg.width_max) if swing_side == "l" else (-cfg.width_max, -cfg.width_min)
+        lo, hi = (
+            (cfg.width_min, cfg.width_max)
+            if swing_side == "l"
+            else (-cfg.width_max, -cfg.width_min)
+        )
         np.clip(u[:, 1], lo, hi, out=u[:, 1])
         return u
 
-    def _policy_rows(self, c: np.ndarray, v: np.ndarray, x_des: np.ndarray, u_des: np.ndarray,
-                     swing_side: str) -> np.ndarray:
+    def _policy_rows(
+        self, c: np.ndarray, v: np.ndarray, x_des: np.ndarray, u_des: np.ndarray, swing_side: str
+    ) -> np.ndarray:
         """Clipped stepping law for (n, 2) heading-frame pre-impact states."""
         u = u_des + (c - x_des[:, 0]) * self.gains[:, 0] + (v - x_des[:, 1]) * self.gains[:, 1]
         return self._clip_rows(u, swing_side)
 
-    def adapt_duration(self, com_xy, com_vel_xy, stance_xy, t_in: float, duration: float,
-                       swing_side: str, v_des_global, yaw: float = 0.0, allowed=None) -> float:
+    def adapt_duration(
+        self,
+        com_xy,
+        com_vel_xy,
+        stance_xy,
+        t_in: float,
+        duration: float,
+        swing_side: str,
+        v_des_global,
+        yaw: float = 0.0,
+        allowed=None,
+    ) -> float:
         """Planned single-support duration after timing adaptation (``duration`` if the step is not clipped).
 
         Args:
@@ -195,9 +227,11 @@ class StepPlanner:
         c2, v2 = a[0, 0] * c1 + a[0, 1] * v1 + b[0] * u1, a[1, 0] * c1 + a[1, 1] * v1 + b[1] * u1
         u2 = self._policy_rows(c2, v2, x_des2, u_des2, other)
         c3, v3 = a[0, 0] * c2 + a[0, 1] * v2 + b[0] * u2, a[1, 0] * c2 + a[1, 1] * v2 + b[1] * u2
-        cost = ((c3 - x_des[:, 0])**2 + ((v3 - x_des[:, 1]) / lam)**2).sum(axis=1)
+        cost = ((c3 - x_des[:, 0]) ** 2 + ((v3 - x_des[:, 1]) / lam) ** 2).sum(axis=1)
         if allowed is not None:
-            p1 = np.column_stack([px + cos * c1[:, 0] - sin * c1[:, 1], py + sin * c1[:, 0] + cos * c1[:, 1]])
+            p1 = np.column_stack(
+                [px + cos * c1[:, 0] - sin * c1[:, 1], py + sin * c1[:, 0] + cos * c1[:, 1]]
+            )
             ok = np.asarray(allowed(p1), dtype=bool)
             if ok.any() and not ok.all():
                 cost = np.where(ok, cost, np.inf)
@@ -207,8 +241,16 @@ class StepPlanner:
         best = int(near[np.argmax(remaining[near])])
         return float(t_in + remaining[best])
 
-    def plan(self, com_xy, com_vel_xy, stance_xy, time_to_impact: float, swing_side: str,
-             v_des_global, yaw: float = 0.0) -> StepPlan:
+    def plan(
+        self,
+        com_xy,
+        com_vel_xy,
+        stance_xy,
+        time_to_impact: float,
+        swing_side: str,
+        v_des_global,
+        yaw: float = 0.0,
+    ) -> StepPlan:
         """Nominal next footstep from the measured COM state.
 
         Args:
@@ -222,7 +264,11 @@ class StepPlanner:
         x_pre = self.predict(com_xy, com_vel_xy, stance_xy, time_to_impact)
         _, _, cx, cy, vx, vy = x_pre.tolist()
         cos, sin = math.cos(yaw), math.sin(yaw)
-        _, (ux, uy) = self._law_xy(_to_heading(cos, sin, cx, cy), _to_heading(cos, sin, vx, vy), swing_side,
-                                   _to_heading(cos, sin, float(v_des_global[0]), float(v_des_global[1])))
+        _, (ux, uy) = self._law_xy(
+            _to_heading(cos, sin, cx, cy),
+            _to_heading(cos, sin, vx, vy),
+            swing_side,
+            _to_heading(cos, sin, float(v_des_global[0]), float(v_des_global[1])),
+        )
         u_global = np.array([cos * ux - sin * uy, sin * ux + cos * uy])
         return StepPlan(x_pre, u_global, np.array([ux, uy]), time_to_impact)

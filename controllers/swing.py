@@ -23,15 +23,21 @@ class SwingReference(NamedTuple):
 
 def _quintic(s: float) -> tuple[float, float, float]:
     s2 = s * s
-    return (s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - 2.0 * s + s2),
-            60.0 * s * (1.0 - 3.0 * s + 2.0 * s2))
+    return (
+        s2 * s * (10.0 - 15.0 * s + 6.0 * s2),
+        30.0 * s2 * (1.0 - 2.0 * s + s2),
+        60.0 * s * (1.0 - 3.0 * s + 2.0 * s2),
+    )
 
 
 def _bump(s: float) -> tuple[float, float, float]:
     # 64 s^3 (1-s)^3 and its derivatives in s.
     a, b = s, 1.0 - s
-    return (64.0 * a**3 * b**3, 192.0 * a * a * b * b * (b - a),
-            64.0 * (6.0 * a * b**3 - 18.0 * a * a * b * b + 6.0 * a**3 * b))
+    return (
+        64.0 * a**3 * b**3,
+        192.0 * a * a * b * b * (b - a),
+        64.0 * (6.0 * a * b**3 - 18.0 * a * a * b * b + 6.0 * a**3 * b),
+    )
 
 
 def _landing(s: float) -> tuple[float, float, float]:
@@ -42,15 +48,27 @@ def _landing(s: float) -> tuple[float, float, float]:
     return g, dg, ddg
 
 
-def swing_reference(start: np.ndarray, target: np.ndarray, t: float, duration: float,
-                    height: float, touchdown_speed: float = 0.0) -> SwingReference:
+def swing_reference(
+    start: np.ndarray,
+    target: np.ndarray,
+    t: float,
+    duration: float,
+    height: float,
+    touchdown_speed: float = 0.0,
+) -> SwingReference:
     """Swing-foot position, velocity and acceleration at time ``t`` after lift-off (arguments as in
     :func:`swing_rows`)."""
     return SwingReference(*swing_rows(start, target, t, duration, height, touchdown_speed))
 
 
-def swing_rows(start: np.ndarray, target: np.ndarray, t: float, duration: float,
-               height: float, touchdown_speed: float = 0.0) -> np.ndarray:
+def swing_rows(
+    start: np.ndarray,
+    target: np.ndarray,
+    t: float,
+    duration: float,
+    height: float,
+    touchdown_speed: float = 0.0,
+) -> np.ndarray:
     """:func:`swing_reference` as one (3, 3) array, rows [pos; vel; acc] (what the whole-body
     controller takes; the per-tick path skips the tuple).
 
@@ -66,12 +84,19 @@ def swing_rows(start: np.ndarray, target: np.ndarray, t: float, duration: float,
     b, db, ddb = _quintic(s)
     bump, dbump, ddbump = _bump(s)
     g, dg, ddg = _landing(s)
-    (sx, sy, sz), (tx, ty, tz) = np.asarray(start, dtype=float).tolist(), np.asarray(target, dtype=float).tolist()
+    (sx, sy, sz), (tx, ty, tz) = (
+        np.asarray(start, dtype=float).tolist(),
+        np.asarray(target, dtype=float).tolist(),
+    )
     dx, dy, dz = tx - sx, ty - sy, tz - sz
     drop = touchdown_speed * duration  # m per unit phase
     rate, rate2 = db / duration, ddb / duration**2
     # Scalar math on the three axes (numpy's per-call cost dominates on 3-vectors).
-    out = np.array([[sx + dx * b, sy + dy * b, sz + dz * b + (height * bump + drop * g)],
-                    [dx * rate, dy * rate, dz * rate + (height * dbump + drop * dg) / duration],
-                    [dx * rate2, dy * rate2, dz * rate2 + (height * ddbump + drop * ddg) / duration**2]])
+    out = np.array(
+        [
+            [sx + dx * b, sy + dy * b, sz + dz * b + (height * bump + drop * g)],
+            [dx * rate, dy * rate, dz * rate + (height * dbump + drop * dg) / duration],
+            [dx * rate2, dy * rate2, dz * rate2 + (height * ddbump + drop * ddg) / duration**2],
+        ]
+    )
     return out

@@ -22,7 +22,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -42,12 +43,18 @@ class WalkConfig:
     freeze_phase: float = 0.85  # footstep frozen after this fraction of the swing
     touchdown_phase: float = 0.5  # earliest swing phase at which a contact counts as touchdown
     accel_limit: float = 0.25  # how fast the commanded velocity follows v_des, m/s^2
-    velocity_integral_gain: float = 0.1  # per step; integral action on the step-average velocity error
+    velocity_integral_gain: float = (
+        0.1  # per step; integral action on the step-average velocity error
+    )
     velocity_integral_limit: float = 0.05  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
-    late_speed: float = 0.4  # descent speed of a swing foot that has not touched down by the plan, m/s
-    replan_every: int = 3  # control ticks between footstep re-plans (30 ms; the filter runs with the plan)
+    late_speed: float = (
+        0.4  # descent speed of a swing foot that has not touched down by the plan, m/s
+    )
+    replan_every: int = (
+        3  # control ticks between footstep re-plans (30 ms; the filter runs with the plan)
+    )
     gains: WbcGains = WbcGains()
 
 
@@ -102,9 +109,17 @@ class WalkingController:
       first_stance: the foot that carries the first single-support step.
     """
 
-    def __init__(self, model: mujoco.MjModel, config: WalkConfig = WalkConfig(), v_des=(0.0, 0.0),
-                 footstep_filter: FootstepFilter | None = None, prefix: str = "", yaw: float = 0.0,
-                 first_stance: str = "r", timing_guard=None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        config: WalkConfig = WalkConfig(),
+        v_des=(0.0, 0.0),
+        footstep_filter: FootstepFilter | None = None,
+        prefix: str = "",
+        yaw: float = 0.0,
+        first_stance: str = "r",
+        timing_guard=None,
+    ):
         self.config = config
         self.robot = RobotModel(model, prefix)
         self.planner = StepPlanner(config.gait)
@@ -115,12 +130,19 @@ class WalkingController:
         self.first_stance = first_stance
         corners = self.robot.feet["l"].corners_local
         # Centre-of-pressure rectangle: 90% of the corner polygon (margin for the contact spheres).
-        self._sole = dict(x_front=0.9 * corners[:, 0].max(), x_back=-0.9 * corners[:, 0].min(),
-                          y_half=0.9 * corners[:, 1].max())
-        self.wbc: WholeBodyController | None = None  # built at the first tick (needs the stand pose)
+        self._sole = dict(
+            x_front=0.9 * corners[:, 0].max(),
+            x_back=-0.9 * corners[:, 0].min(),
+            y_half=0.9 * corners[:, 1].max(),
+        )
+        self.wbc: WholeBodyController | None = (
+            None  # built at the first tick (needs the stand pose)
+        )
         self._com_jac = np.zeros((3, model.nv))
         self._lam2 = config.gait.hlip.lam**2
-        self._com_ref = np.zeros((3, 3))  # single-support COM reference [pos; vel; acc], filled per tick
+        self._com_ref = np.zeros(
+            (3, 3)
+        )  # single-support COM reference [pos; vel; acc], filled per tick
         self._com_ref[0, 2] = config.gait.hlip.z0
         self._ticks = 0
         self.events: list[StepEvent] = []
@@ -139,8 +161,9 @@ class WalkingController:
         self.stance = self.first_stance
         com, _ = self.robot.com(data)
         self.com_start = com.copy()
-        self.wbc = WholeBodyController(self.robot, self.config.gains, self.robot.joint_positions(data),
-                                       self._sole)
+        self.wbc = WholeBodyController(
+            self.robot, self.config.gains, self.robot.joint_positions(data), self._sole
+        )
         self.feet_start = {s: self.robot.foot_pose(data, s)[0] for s in "lr"}
         self._startup_coef = self._startup_path()
 
@@ -155,8 +178,9 @@ class WalkingController:
         self.__dict__.update(copy.deepcopy(state))
         if wbc_state is not None:
             if self.wbc is None:
-                self.wbc = WholeBodyController(self.robot, self.config.gains, wbc_state["q_nominal"],
-                                               self._sole)
+                self.wbc = WholeBodyController(
+                    self.robot, self.config.gains, wbc_state["q_nominal"], self._sole
+                )
             self.wbc.restore(wbc_state)
 
     @property
@@ -172,8 +196,13 @@ class WalkingController:
         self.u_cmd = None
         self.filter_active, self.filter_slack = False, 0.0
         self.x_pre_planned = np.zeros(6)
-        self.duration = self.config.gait.hlip.t_ssp  # planned single-support time (timing adaptation)
-        self._phase_anchor = (0.0, 0.0)  # (time in step, swing phase) where the duration last changed
+        self.duration = (
+            self.config.gait.hlip.t_ssp
+        )  # planned single-support time (timing adaptation)
+        self._phase_anchor = (
+            0.0,
+            0.0,
+        )  # (time in step, swing phase) where the duration last changed
 
     def swing_phase(self, t_in: float) -> float:
         """Swing phase ``s`` (0 at lift-off, 1 at the planned touchdown; above 1 when late).
@@ -212,7 +241,9 @@ class WalkingController:
         self._jac_com_time = data.time
         if self.phase == "startup" and data.time - self.t0 >= cfg.startup_time:
             self._begin_step(data)
-        if self.phase == "single" and (self.v_cmd[0] != self.v_des[0] or self.v_cmd[1] != self.v_des[1]):
+        if self.phase == "single" and (
+            self.v_cmd[0] != self.v_des[0] or self.v_cmd[1] != self.v_des[1]
+        ):
             lim = cfg.accel_limit * (data.time - self._last_tick)
             self.v_cmd = self.v_cmd + np.minimum(np.maximum(self.v_des - self.v_cmd, -lim), lim)
         self._last_tick = data.time
@@ -233,13 +264,27 @@ class WalkingController:
         v_goal = self.v_cmd + self.v_int
         if cfg.gait.adapt_timing:
             allowed = None
-            if self.timing_guard is not None and self.events:  # the step began at the last impact's x_pre
+            if (
+                self.timing_guard is not None and self.events
+            ):  # the step began at the last impact's x_pre
                 allowed = functools.partial(self.timing_guard, self.events[-1].x_pre)
-            self._set_duration(t_in, self.planner.adapt_duration(com[:2], com_vel[:2], stance_xy, t_in,
-                                                                 self.duration, self.swing, v_goal, self.yaw,
-                                                                 allowed))
-        plan = self.planner.plan(com[:2], com_vel[:2], stance_xy, self.duration - t_in, self.swing,
-                                 v_goal, self.yaw)
+            self._set_duration(
+                t_in,
+                self.planner.adapt_duration(
+                    com[:2],
+                    com_vel[:2],
+                    stance_xy,
+                    t_in,
+                    self.duration,
+                    self.swing,
+                    v_goal,
+                    self.yaw,
+                    allowed,
+                ),
+            )
+        plan = self.planner.plan(
+            com[:2], com_vel[:2], stance_xy, self.duration - t_in, self.swing, v_goal, self.yaw
+        )
         u = plan.u_nom
         active, slack = False, 0.0
         if self.footstep_filter is not None:
@@ -259,10 +304,24 @@ class WalkingController:
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2]
         landed_xy = self.robot.foot_pose(data, self.swing)[0][:2]
         x_pre = np.concatenate([com[:2], com[:2] - stance_xy, com_vel[:2]])
-        self.events.append(StepEvent(len(self.events), data.time, self.stance, x_pre, stance_xy,
-                                     landed_xy, self.u_nom.copy(), self.u_cmd.copy(), self.filter_active,
-                                     self.filter_slack, self.x_pre_planned.copy(),
-                                     data.time - self.t_step, self.duration, self.retimed))
+        self.events.append(
+            StepEvent(
+                len(self.events),
+                data.time,
+                self.stance,
+                x_pre,
+                stance_xy,
+                landed_xy,
+                self.u_nom.copy(),
+                self.u_cmd.copy(),
+                self.filter_active,
+                self.filter_slack,
+                self.x_pre_planned.copy(),
+                data.time - self.t_step,
+                self.duration,
+                self.retimed,
+            )
+        )
         self._integrate_velocity_error(data.time, com[:2])
         self.stance = self.swing
         self._begin_step(data)
@@ -278,7 +337,9 @@ class WalkingController:
             t_prev, p_prev = self._last_impact
             v_step = (com_xy - p_prev) / max(time - t_prev, 1e-3)
             lim = cfg.velocity_integral_limit
-            self.v_int = np.clip(self.v_int + cfg.velocity_integral_gain * (self.v_cmd - v_step), -lim, lim)
+            self.v_int = np.clip(
+                self.v_int + cfg.velocity_integral_gain * (self.v_cmd - v_step), -lim, lim
+            )
         self._last_impact = (time, com_xy.copy())
 
     # --- whole-body references -----------------------------------------------------------------
@@ -289,8 +350,19 @@ class WalkingController:
     def _whole_body(self, data, com, com_vel, jac_com) -> np.ndarray:
         cfg = self.config
         if self.phase == "startup":
-            return self.wbc.torques(data, ["l", "r"], False, jac_com, self._com_bias, com, com_vel,
-                                    self._startup_reference(data), 10.0, None, self.yaw)
+            return self.wbc.torques(
+                data,
+                ["l", "r"],
+                False,
+                jac_com,
+                self._com_bias,
+                com,
+                com_vel,
+                self._startup_reference(data),
+                10.0,
+                None,
+                self.yaw,
+            )
         stance = data.site_xpos[self.robot.feet[self.stance].site]
         lam2 = self._lam2
         # Horizontally the measured state with the pendulum's own acceleration; the height held at z0.
@@ -302,10 +374,23 @@ class WalkingController:
         # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
         # offset CoP drives a steady drift (-0.4 m/s measured with 30).
         w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
-        w_z = cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z  # re-timed: height first
-        return self.wbc.torques(data, [self.stance], cfg.hold_cop, jac_com, self._com_bias, com,
-                                com_vel, com_ref, w_xy,
-                                (self.swing, self._swing_reference(data)), self.yaw, w_z)
+        w_z = (
+            cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z
+        )  # re-timed: height first
+        return self.wbc.torques(
+            data,
+            [self.stance],
+            cfg.hold_cop,
+            jac_com,
+            self._com_bias,
+            com,
+            com_vel,
+            com_ref,
+            w_xy,
+            (self.swing, self._swing_reference(data)),
+            self.yaw,
+            w_z,
+        )
 
     def _startup_path(self) -> np.ndarray:
         """Hermite coefficients of the initial double support's COM path: from the stand pose to the
@@ -331,8 +416,14 @@ class WalkingController:
         t_in = data.time - self.t_step
         t_a, s_a = self._phase_anchor
         virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
-        ref = swing_rows(self.swing_start, self.target, self.swing_phase(t_in) * virtual, virtual,
-                         cfg.swing_height, cfg.touchdown_speed)
+        ref = swing_rows(
+            self.swing_start,
+            self.target,
+            self.swing_phase(t_in) * virtual,
+            virtual,
+            cfg.swing_height,
+            cfg.touchdown_speed,
+        )
         if t_in <= self.duration:
             return ref
         # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands late

@@ -19,9 +19,9 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from controllers.robot import RobotModel
 from controllers._task_kernel import fill_tasks, foot_acceleration, joint_acc_bounds
 from controllers.reduced_qp import ReducedQpBuilder
+from controllers.robot import RobotModel
 from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
 
 
@@ -45,7 +45,9 @@ class WbcGains:
     wn_posture: float = 8.0
     foot_drift_damping: float = 20.0  # 1/s, stance-foot velocity feedback in the no-slip rows
     w_com_xy: float = 30.0  # centre of pressure held: the pendulum's acceleration is only a guide
-    w_com_xy_ankle: float = 3000.0  # centre of pressure free: the ankle makes the COM follow the LIP
+    w_com_xy_ankle: float = (
+        3000.0  # centre of pressure free: the ankle makes the COM follow the LIP
+    )
     w_com_z: float = 100.0
     w_com_z_rescue: float = 1000.0  # in re-timed steps: above the swing task (see the class note)
     w_torso: float = 30.0
@@ -108,7 +110,10 @@ class WholeBodyController:
         self._posture_gains = np.array([*_pd(gains.wn_posture), gains.w_posture])
         self._zero3, self._eye3, self._zero33 = np.zeros(3), np.eye(3), np.zeros((3, 3))
         self._acc_lo, self._acc_hi = np.zeros(nv - 6), np.zeros(nv - 6)
-        self._contact_data, self._contacts = None, {}  # Contact per (side, hold_cop), for one MjData
+        self._contact_data, self._contacts = (
+            None,
+            {},
+        )  # Contact per (side, hold_cop), for one MjData
         self.failures = 0
         self.last_status = ""
         self._tau_prev: np.ndarray | None = None
@@ -116,7 +121,9 @@ class WholeBodyController:
         model = robot.model
         dof_joint = model.dof_jntid[6:]
         self._q_adr = model.jnt_qposadr[dof_joint]
-        if np.array_equal(self._q_adr, np.arange(self._q_adr[0], self._q_adr[0] + len(self._q_adr))):
+        if np.array_equal(
+            self._q_adr, np.arange(self._q_adr[0], self._q_adr[0] + len(self._q_adr))
+        ):
             self._q_adr = slice(int(self._q_adr[0]), int(self._q_adr[0]) + len(self._q_adr))
         self._q_lo = model.jnt_range[dof_joint, 0] + gains.limit_margin
         self._q_hi = model.jnt_range[dof_joint, 1] - gains.limit_margin
@@ -124,10 +131,21 @@ class WholeBodyController:
             if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid).endswith("knee"):
                 self._q_lo[j] = max(self._q_lo[j], gains.knee_min)
 
-    def torques(self, data: mujoco.MjData, stance: list[str], hold_cop: bool, com_jac: np.ndarray,
-                com_bias: np.ndarray, com: np.ndarray, com_vel: np.ndarray, com_ref: Reference | None,
-                com_xy_weight: float, swing: tuple[str, Reference] | None, yaw: float,
-                com_z_weight: float | None = None) -> np.ndarray:
+    def torques(
+        self,
+        data: mujoco.MjData,
+        stance: list[str],
+        hold_cop: bool,
+        com_jac: np.ndarray,
+        com_bias: np.ndarray,
+        com: np.ndarray,
+        com_vel: np.ndarray,
+        com_ref: Reference | None,
+        com_xy_weight: float,
+        swing: tuple[str, Reference] | None,
+        yaw: float,
+        com_z_weight: float | None = None,
+    ) -> np.ndarray:
         """Torques (nu,) for one tick.
 
         Args:
@@ -153,19 +171,45 @@ class WholeBodyController:
             side, ref = swing
             site = robot.feet[side].site
             self._site_jacobians(data, site, self._swing_jac, self._swing_jdot)
-            swing_pos, swing_rot, ref_swing = data.site_xpos[site], data.site_xmat[site], np.asarray(ref)
+            swing_pos, swing_rot, ref_swing = (
+                data.site_xpos[site],
+                data.site_xmat[site],
+                np.asarray(ref),
+            )
         else:
             swing_pos, swing_rot, ref_swing = self._zero3, self._eye3.reshape(-1), self._zero33
         self._com_gains[2] = com_xy_weight
         self._com_gains[3] = g.w_com_z if com_z_weight is None else com_z_weight
         if yaw != self._yaw:
             self._yaw, self._rot_des = yaw, yaw_frame(yaw)
-        fill_tasks(qvel, com_jac, com, com_vel, np.asarray(com_ref), com_bias, self._com_gains,
-                   self._torso_jac, self._torso_jdot, data.site_xmat[torso].reshape(3, 3), self._rot_des,
-                   self._torso_gains, has_swing, self._swing_jac, self._swing_jdot, swing_pos,
-                   swing_rot.reshape(3, 3), ref_swing, self._swing_gains, robot.joint_positions(data),
-                   robot.joint_velocities(data), self.q_nominal, self._posture_gains, self._jac,
-                   self._acc, self._w)
+        fill_tasks(
+            qvel,
+            com_jac,
+            com,
+            com_vel,
+            np.asarray(com_ref),
+            com_bias,
+            self._com_gains,
+            self._torso_jac,
+            self._torso_jdot,
+            data.site_xmat[torso].reshape(3, 3),
+            self._rot_des,
+            self._torso_gains,
+            has_swing,
+            self._swing_jac,
+            self._swing_jdot,
+            swing_pos,
+            swing_rot.reshape(3, 3),
+            ref_swing,
+            self._swing_gains,
+            robot.joint_positions(data),
+            robot.joint_velocities(data),
+            self.q_nominal,
+            self._posture_gains,
+            self._jac,
+            self._acc,
+            self._w,
+        )
         if data is not self._contact_data:  # the Contacts hold views into this data's site frames
             self._contact_data, self._contacts = data, {}
         contacts = []
@@ -175,15 +219,19 @@ class WholeBodyController:
             self._site_jacobians(data, site, fj, fjd)
             foot_acceleration(qvel, fj, fjd, g.foot_drift_damping, facc)
             contact = self._contacts.get((side, hold_cop))
-            if contact is None:  # made once: its arrays are the buffers above and a view of site_xmat
+            if (
+                contact is None
+            ):  # made once: its arrays are the buffers above and a view of site_xmat
                 contact = self._contacts[side, hold_cop] = Contact(
-                    fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole)
+                    fj, facc, data.site_xmat[site].reshape(3, 3), hold_cop, **self.sole
+                )
             contacts.append(contact)
         self._last_contacts = contacts  # kept for inspection (tests rebuild the tick's QP)
         return self._solve(data, contacts)
 
-    def _site_jacobians(self, data, site: int, jac: np.ndarray, jdot: np.ndarray,
-                        rotation_only: bool = False) -> None:
+    def _site_jacobians(
+        self, data, site: int, jac: np.ndarray, jdot: np.ndarray, rotation_only: bool = False
+    ) -> None:
         """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers (``rotation_only``: the
         rotational rows 3-5 only, the translational rows are left as they are; the torso task needs
         no more)."""
@@ -194,15 +242,26 @@ class WholeBodyController:
 
     def _joint_acc_bounds(self, data) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations that stop each joint before its soft limit within the horizon."""
-        joint_acc_bounds(data.qpos[self._q_adr], data.qvel[6:], self._q_lo, self._q_hi,
-                         self.gains.limit_horizon, self._acc_lo, self._acc_hi)
+        joint_acc_bounds(
+            data.qpos[self._q_adr],
+            data.qvel[6:],
+            self._q_lo,
+            self._q_hi,
+            self.gains.limit_horizon,
+            self._acc_lo,
+            self._acc_hi,
+        )
         return self._acc_lo, self._acc_hi
 
     def snapshot(self) -> dict:
         """Counters, last torques and each OSQP problem's warm start."""
-        return dict(q_nominal=self.q_nominal.copy(), failures=self.failures, last_status=self.last_status,
-                    tau_prev=None if self._tau_prev is None else self._tau_prev.copy(),
-                    warm={n: s.warm_state() for n, s in self._solvers.items()})
+        return dict(
+            q_nominal=self.q_nominal.copy(),
+            failures=self.failures,
+            last_status=self.last_status,
+            tau_prev=None if self._tau_prev is None else self._tau_prev.copy(),
+            warm={n: s.warm_state() for n, s in self._solvers.items()},
+        )
 
     def restore(self, state: dict) -> None:
         self.failures, self.last_status = state["failures"], state["last_status"]
@@ -216,7 +275,11 @@ class WholeBodyController:
         mass, bias = robot.mass_matrix(data), robot.bias(data)
         bounds = self._joint_acc_bounds(data) if len(contacts) == 1 else None
         args = (mass, bias, self._jac, self._acc, self._w, contacts)
-        problem = builder.build(*args, joint_acc_bounds=bounds) if bounds is not None else builder.build(*args)
+        problem = (
+            builder.build(*args, joint_acc_bounds=bounds)
+            if bounds is not None
+            else builder.build(*args)
+        )
         x, status, _ = solver.solve(problem)
         self.last_status = status
         if status not in ("solved", "solved inaccurate") and self._tau_prev is not None:

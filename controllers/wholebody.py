@@ -52,7 +52,7 @@ class QpProblem(NamedTuple):
     P: np.ndarray  # (n, n)
     q: np.ndarray  # (n,)
     A: np.ndarray  # (m, n)
-    l: np.ndarray  # (m,)
+    l: np.ndarray  # (m,)  # noqa: E741  (OSQP's name for the lower bounds)
     u: np.ndarray  # (m,)
 
 
@@ -69,9 +69,18 @@ class QpBuilder:
       w_qdd, w_force: Tikhonov regularization weights.
     """
 
-    def __init__(self, nv: int, n_feet: int, act_dofs: np.ndarray, tau_lo: np.ndarray,
-                 tau_hi: np.ndarray, mu: float, mu_torsion: float = 0.02, w_qdd: float = 1e-4,
-                 w_force: float = 1e-6):
+    def __init__(
+        self,
+        nv: int,
+        n_feet: int,
+        act_dofs: np.ndarray,
+        tau_lo: np.ndarray,
+        tau_hi: np.ndarray,
+        mu: float,
+        mu_torsion: float = 0.02,
+        w_qdd: float = 1e-4,
+        w_force: float = 1e-6,
+    ):
         self.nv, self.n_feet = nv, n_feet
         self.act_dofs = np.asarray(act_dofs)
         self.tau_lo, self.tau_hi = np.asarray(tau_lo, float), np.asarray(tau_hi, float)
@@ -92,14 +101,21 @@ class QpBuilder:
                 self.A[row + 6 + j, f + 2] = mu
             self.A[row + 14, f + 5], self.A[row + 14, f + 2] = -1.0, mu_torsion
             self.A[row + 15, f + 5], self.A[row + 15, f + 2] = 1.0, mu_torsion
-            self.l[row + 6:row + 16], self.u[row + 6:row + 16] = 0.0, _INF
+            self.l[row + 6 : row + 16], self.u[row + 6 : row + 16] = 0.0, _INF
 
     @staticmethod
     def _foot_row(i: int) -> int:
         return 6 + ROWS_PER_FOOT * i
 
-    def build(self, mass: np.ndarray, bias: np.ndarray, task_jac: np.ndarray, task_acc: np.ndarray,
-              task_weight: np.ndarray, contacts: list[Contact]) -> QpProblem:
+    def build(
+        self,
+        mass: np.ndarray,
+        bias: np.ndarray,
+        task_jac: np.ndarray,
+        task_acc: np.ndarray,
+        task_weight: np.ndarray,
+        contacts: list[Contact],
+    ) -> QpProblem:
         """One tick's problem.
 
         Args:
@@ -119,24 +135,24 @@ class QpBuilder:
         self.q[:nv] = -(wj.T @ task_acc)
         A, lo, hi, jc = self.A, self.l, self.u, self._jc
         for i, c in enumerate(contacts):
-            jc[6 * i:6 * i + 6] = c.jac
+            jc[6 * i : 6 * i + 6] = c.jac
         # Floating-base Newton-Euler rows: M_u qdd - J_u^T w = -h_u.
         A[:6, :nv] = mass[:6]
         A[:6, nv:] = -jc[:, :6].T
         lo[:6] = hi[:6] = -bias[:6]
         for i, c in enumerate(contacts):
             row, f = self._foot_row(i), nv + 6 * i
-            A[row:row + 6, :nv] = c.jac  # no slip: the sole frame does not accelerate
-            lo[row:row + 6] = hi[row:row + 6] = c.acc
+            A[row : row + 6, :nv] = c.jac  # no slip: the sole frame does not accelerate
+            lo[row : row + 6] = hi[row : row + 6] = c.acc
             # Centre of pressure: foot-frame moments M' = R^T M within the (shrunken) sole rectangle.
             xf, xb, yh = (0.0, 0.0, 0.0) if c.hold_cop else (c.x_front, c.x_back, c.y_half)
             mx, my = c.rot[:, 0], c.rot[:, 1]  # M'_x = mx . M, M'_y = my . M
             cop = row + 10
-            A[cop, f + 3:f + 6], A[cop, f + 2] = -my, xf  # -M'_y <= x_front F_z
-            A[cop + 1, f + 3:f + 6], A[cop + 1, f + 2] = my, xb  # M'_y <= x_back F_z
-            A[cop + 2, f + 3:f + 6], A[cop + 2, f + 2] = -mx, yh  # M'_x <= y_half F_z
-            A[cop + 3, f + 3:f + 6], A[cop + 3, f + 2] = mx, yh  # -M'_x <= y_half F_z
-            lo[cop:cop + 4], hi[cop:cop + 4] = 0.0, _INF
+            A[cop, f + 3 : f + 6], A[cop, f + 2] = -my, xf  # -M'_y <= x_front F_z
+            A[cop + 1, f + 3 : f + 6], A[cop + 1, f + 2] = my, xb  # M'_y <= x_back F_z
+            A[cop + 2, f + 3 : f + 6], A[cop + 2, f + 2] = -mx, yh  # M'_x <= y_half F_z
+            A[cop + 3, f + 3 : f + 6], A[cop + 3, f + 2] = mx, yh  # -M'_x <= y_half F_z
+            lo[cop : cop + 4], hi[cop : cop + 4] = 0.0, _INF
         # Torque limits: tau = M_a qdd + h_a - J_a^T w.
         row = self._foot_row(self.n_feet)
         A[row:, :nv] = mass[act]
@@ -147,7 +163,7 @@ class QpBuilder:
     def torques(self, x: np.ndarray, mass: np.ndarray, bias: np.ndarray) -> np.ndarray:
         """Actuator torques ``M_a qdd + h_a - J_a^T w`` of a solution ``x`` (uses the last build's J)."""
         act = self.act_dofs
-        return mass[act] @ x[:self.nv] + bias[act] - self._jc[:, act].T @ x[self.nv:]
+        return mass[act] @ x[: self.nv] + bias[act] - self._jc[:, act].T @ x[self.nv :]
 
     def sparsity(self) -> tuple[np.ndarray, np.ndarray]:
         """Boolean masks of every entry of ``P`` (upper triangle) and ``A`` that can be nonzero."""
@@ -159,11 +175,11 @@ class QpBuilder:
         a_mask[:6] = True
         for i in range(self.n_feet):
             row, f = self._foot_row(i), nv + 6 * i
-            a_mask[row:row + 6, :nv] = True
-            a_mask[row + 6:row + 10, f:f + 3] = True
-            a_mask[row + 10:row + 14, f + 2:f + 6] = True
-            a_mask[row + 14:row + 16, [f + 2, f + 5]] = True
-        a_mask[self._foot_row(self.n_feet):] = True
+            a_mask[row : row + 6, :nv] = True
+            a_mask[row + 6 : row + 10, f : f + 3] = True
+            a_mask[row + 10 : row + 14, f + 2 : f + 6] = True
+            a_mask[row + 14 : row + 16, [f + 2, f + 5]] = True
+        a_mask[self._foot_row(self.n_feet) :] = True
         return p_mask, a_mask
 
 
@@ -185,8 +201,16 @@ class WholeBodyQP:
         # pass suffices for these small problems (~25% faster ticks). Unscaled (scaling=0) would make a
         # restored snapshot repeat bit for bit (scaling depends on the update history) but fails to
         # converge within max_iter on several ticks per step, so restored branches agree to ~1e-10.
-        self._settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
-                              polishing=False, warm_starting=True, adaptive_rho=True, scaling=1)
+        self._settings = dict(
+            verbose=False,
+            eps_abs=eps,
+            eps_rel=eps,
+            max_iter=max_iter,
+            polishing=False,
+            warm_starting=True,
+            adaptive_rho=True,
+            scaling=1,
+        )
         self._solver = None
         self._last = None  # (x, y) of the last solve: the next warm start
         self.n = builder.n
@@ -210,19 +234,29 @@ class WholeBodyQP:
         ax = problem.A.take(self._a_flat)
         if self._solver is None:
             self._solver = osqp.OSQP()
-            self._solver.setup(P=_csc(px, self._p_idx, self._p_shape), q=problem.q,
-                               A=_csc(ax, self._a_idx, self._a_shape), l=problem.l, u=problem.u,
-                               **self._settings)
+            self._solver.setup(
+                P=_csc(px, self._p_idx, self._p_shape),
+                q=problem.q,
+                A=_csc(ax, self._a_idx, self._a_shape),
+                l=problem.l,
+                u=problem.u,
+                **self._settings,
+            )
         else:  # the extension's own update: the wrapper's bookkeeping costs more than the update
             self._solver._solver.update_data_vec(q=problem.q, l=problem.l, u=problem.u)
             self._solver._solver.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
         # The extension's solve: the wrapper's result object and deprecation warning cost ~30 us a call.
         ext = self._solver._solver
-        if self._last is not None:  # explicit warm start: the iterate is a function of (x, y) alone,
+        if (
+            self._last is not None
+        ):  # explicit warm start: the iterate is a function of (x, y) alone,
             ext.warm_start(x=self._last[0], y=self._last[1])  # so a restored branch repeats exactly
         ext.solve()
         solution, info = ext.solution, ext.info
-        x, y = solution.x, solution.y  # fresh arrays on every access (the extension copies them out)
+        x, y = (
+            solution.x,
+            solution.y,
+        )  # fresh arrays on every access (the extension copies them out)
         self._last = (x.copy(), y)  # x is also returned: the warm start keeps its own copy
         if not math.isfinite(x.dot(x)):  # a NaN anywhere makes it NaN; far cheaper than isfinite
             x = np.zeros(self.n)

@@ -31,20 +31,54 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import replacing, write_text_atomic  # noqa: E402
 from testbed.runner.cli import (  # noqa: E402
-    ArgumentParser, UsageError, check_out_dir, check_workers, cli_main, max_workers)
+    ArgumentParser,
+    UsageError,
+    check_out_dir,
+    check_workers,
+    cli_main,
+    max_workers,
+)
 
-GAITS = {"in_place": (0.0, 0.0), "forward": (0.3, 0.0), "sideways": (0.0, 0.1), "diagonal": (0.1, 0.1)}  # m/s
-VARIANTS = {"nominal": ("nominal", True), "light": ("light", True), "heavy": ("heavy", True),
-            "ankle": ("nominal", False)}  # name: (leg-mass model, hold_cop)
+GAITS = {
+    "in_place": (0.0, 0.0),
+    "forward": (0.3, 0.0),
+    "sideways": (0.0, 0.1),
+    "diagonal": (0.1, 0.1),
+}  # m/s
+VARIANTS = {
+    "nominal": ("nominal", True),
+    "light": ("light", True),
+    "heavy": ("heavy", True),
+    "ankle": ("nominal", False),
+}  # name: (leg-mass model, hold_cop)
 GOAL_VELOCITY = 0.03  # m/s, per axis, mean over the averaging window
 GOAL_C = 0.01  # m, RMS pre-impact c residual per axis
 GOAL_V = 0.05  # m/s, RMS pre-impact v residual per axis
 AVERAGE_SECONDS = 20.0  # s, velocity averaging window at the end of the walk
-COLUMNS = ("variant", "gait", "vx_des", "vy_des", "seconds", "outcome", "fell", "steps", "vx", "vy",
-           "vel_err_x", "vel_err_y", "rms_cx", "rms_cy", "rms_vx", "rms_vy", "qp_failures",
-           "max_ctrl_ratio", "passed", "wall_seconds")
+COLUMNS = (
+    "variant",
+    "gait",
+    "vx_des",
+    "vy_des",
+    "seconds",
+    "outcome",
+    "fell",
+    "steps",
+    "vx",
+    "vy",
+    "vel_err_x",
+    "vel_err_y",
+    "rms_cx",
+    "rms_cy",
+    "rms_vx",
+    "rms_vy",
+    "qp_failures",
+    "max_ctrl_ratio",
+    "passed",
+    "wall_seconds",
+)
 
 
 def run_case(case: tuple[str, str, float]) -> dict:
@@ -66,14 +100,34 @@ def run_case(case: tuple[str, str, float]) -> dict:
     rms = np.sqrt(np.mean(res**2, axis=0)) if len(res) else np.full(4, np.nan)
     err = vel - np.asarray(v_des)
     fell = result.outcome != "ok"
-    passed = (not fell and bool(np.all(np.abs(err) < GOAL_VELOCITY)) and bool(np.all(rms[:2] < GOAL_C))
-              and bool(np.all(rms[2:] < GOAL_V)))
-    return {"variant": variant, "gait": gait, "vx_des": v_des[0], "vy_des": v_des[1], "seconds": seconds,
-            "outcome": result.outcome, "fell": fell, "steps": len(result.events),
-            "vx": vel[0], "vy": vel[1], "vel_err_x": err[0], "vel_err_y": err[1],
-            "rms_cx": rms[0], "rms_cy": rms[1], "rms_vx": rms[2], "rms_vy": rms[3],
-            "qp_failures": result.qp_failures, "max_ctrl_ratio": float(result.audit.max_ctrl_ratio),
-            "passed": passed, "wall_seconds": round(result.wall_seconds, 2)}
+    passed = (
+        not fell
+        and bool(np.all(np.abs(err) < GOAL_VELOCITY))
+        and bool(np.all(rms[:2] < GOAL_C))
+        and bool(np.all(rms[2:] < GOAL_V))
+    )
+    return {
+        "variant": variant,
+        "gait": gait,
+        "vx_des": v_des[0],
+        "vy_des": v_des[1],
+        "seconds": seconds,
+        "outcome": result.outcome,
+        "fell": fell,
+        "steps": len(result.events),
+        "vx": vel[0],
+        "vy": vel[1],
+        "vel_err_x": err[0],
+        "vel_err_y": err[1],
+        "rms_cx": rms[0],
+        "rms_cy": rms[1],
+        "rms_vx": rms[2],
+        "rms_vy": rms[3],
+        "qp_failures": result.qp_failures,
+        "max_ctrl_ratio": float(result.audit.max_ctrl_ratio),
+        "passed": passed,
+        "wall_seconds": round(result.wall_seconds, 2),
+    }
 
 
 def simulate(out: Path, variants, gaits, seconds: float, workers: int) -> list[dict]:
@@ -106,8 +160,10 @@ def read_rows(out: Path) -> list[dict]:
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ("| variant | gait | v_des (m/s) | fell | mean v last 20 s (m/s) | v error (m/s) | "
-            "RMS c x / y (cm) | RMS v x / y (m/s) | pass |")
+    head = (
+        "| variant | gait | v_des (m/s) | fell | mean v last 20 s (m/s) | v error (m/s) | "
+        "RMS c x / y (cm) | RMS v x / y (m/s) | pass |"
+    )
     lines = [head, "|" + "---|" * 9]
     for r in rows:
         lines.append(
@@ -115,12 +171,17 @@ def markdown(rows: list[dict]) -> str:
             f"{'**yes**' if r['fell'] else 'no'} | ({r['vx']:.3f}, {r['vy']:.3f}) | "
             f"({r['vel_err_x']:+.3f}, {r['vel_err_y']:+.3f}) | "
             f"{100 * r['rms_cx']:.2f} / {100 * r['rms_cy']:.2f} | {r['rms_vx']:.3f} / {r['rms_vy']:.3f} | "
-            f"{'yes' if r['passed'] else '**no**'} |")
+            f"{'yes' if r['passed'] else '**no**'} |"
+        )
     lines.append("")
-    lines.append(f"Goals: not fallen; |mean velocity error| < {GOAL_VELOCITY} m/s per axis over the last "
-                 f"{AVERAGE_SECONDS:g} s; RMS pre-impact residual against the exact HLIP < {100 * GOAL_C:g} cm "
-                 f"(c) and < {GOAL_V} m/s (v) per axis. Walk length {rows[0]['seconds']:g} s, 3 steps/s, "
-                 "no pushes." if rows else "")
+    lines.append(
+        f"Goals: not fallen; |mean velocity error| < {GOAL_VELOCITY} m/s per axis over the last "
+        f"{AVERAGE_SECONDS:g} s; RMS pre-impact residual against the exact HLIP < {100 * GOAL_C:g} cm "
+        f"(c) and < {GOAL_V} m/s (v) per axis. Walk length {rows[0]['seconds']:g} s, 3 steps/s, "
+        "no pushes."
+        if rows
+        else ""
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -134,18 +195,28 @@ def plot(out: Path, rows: list[dict]) -> Path:
     gaits = list(dict.fromkeys(r["gait"] for r in rows))
     table = {(r["variant"], r["gait"]): r for r in rows}
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    panels = [(("rms_cx", "rms_cy"), 100.0, "RMS c residual (cm)", 100 * GOAL_C),
-              (("rms_vx", "rms_vy"), 1.0, "RMS v residual (m/s)", GOAL_V),
-              (("vel_err_x", "vel_err_y"), 1.0, "|mean velocity error| (m/s)", GOAL_VELOCITY)]
+    panels = [
+        (("rms_cx", "rms_cy"), 100.0, "RMS c residual (cm)", 100 * GOAL_C),
+        (("rms_vx", "rms_vy"), 1.0, "RMS v residual (m/s)", GOAL_V),
+        (("vel_err_x", "vel_err_y"), 1.0, "|mean velocity error| (m/s)", GOAL_VELOCITY),
+    ]
     width = 0.8 / (2 * len(variants))
     x = np.arange(len(gaits))
     for ax, (keys, scale, label, goal) in zip(axes, panels):
         for i, v in enumerate(variants):
             for j, key in enumerate(keys):
-                vals = [scale * abs(table[(v, g)][key]) if (v, g) in table else np.nan for g in gaits]
-                ax.bar(x + (2 * i + j - len(variants) + 0.5) * width, vals, width, color=f"C{i}",
-                       hatch="//" if j else None, edgecolor="white",
-                       label=f"{v} {'y' if j else 'x'}" if ax is axes[0] else None)
+                vals = [
+                    scale * abs(table[(v, g)][key]) if (v, g) in table else np.nan for g in gaits
+                ]
+                ax.bar(
+                    x + (2 * i + j - len(variants) + 0.5) * width,
+                    vals,
+                    width,
+                    color=f"C{i}",
+                    hatch="//" if j else None,
+                    edgecolor="white",
+                    label=f"{v} {'y' if j else 'x'}" if ax is axes[0] else None,
+                )
         ax.axhline(goal, color="k", ls="--", lw=1)
         ax.set_xticks(x, gaits)
         ax.set_ylabel(label)
@@ -163,11 +234,17 @@ def parse_args(argv):
     p = ArgumentParser(prog="python -m experiments.acceptance", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seconds", type=float, default=60.0, help="walk length, s (at most 3600)")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), help=f"from {', '.join(VARIANTS)}")
+    p.add_argument(
+        "--variants", nargs="+", default=list(VARIANTS), help=f"from {', '.join(VARIANTS)}"
+    )
     p.add_argument("--gaits", nargs="+", default=list(GAITS), help=f"from {', '.join(GAITS)}")
     p.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
-    p.add_argument("--quick", action="store_true", help="6 s walks (a smoke test, not the acceptance)")
-    p.add_argument("--plot-only", action="store_true", help="remake the table and plot from DIR/acceptance.csv")
+    p.add_argument(
+        "--quick", action="store_true", help="6 s walks (a smoke test, not the acceptance)"
+    )
+    p.add_argument(
+        "--plot-only", action="store_true", help="remake the table and plot from DIR/acceptance.csv"
+    )
     return p.parse_args(argv)
 
 
@@ -189,9 +266,17 @@ def main(argv=None) -> int:
     write_text_atomic(out / "acceptance.md", markdown(rows))
     plot(out, rows)
     print(markdown(rows), file=sys.stderr)
-    print(json.dumps({"runs": len(rows), "passed": sum(r["passed"] for r in rows),
-                      "fell": sum(r["fell"] for r in rows), "wall_seconds": round(time.perf_counter() - wall, 1),
-                      "out": str(out)}))
+    print(
+        json.dumps(
+            {
+                "runs": len(rows),
+                "passed": sum(r["passed"] for r in rows),
+                "fell": sum(r["fell"] for r in rows),
+                "wall_seconds": round(time.perf_counter() - wall, 1),
+                "out": str(out),
+            }
+        )
+    )
     return 0
 
 

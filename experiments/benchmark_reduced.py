@@ -23,8 +23,13 @@ from testbed.reduced import model as reduced  # noqa: E402
 from testbed.reduced.disturbances import make_disturbance  # noqa: E402
 
 
-def baseline_loop(scenario: reduced.ReducedScenario, alpha: float, dmax: float, trials: int,
-                  rng: np.random.Generator) -> int:
+def baseline_loop(
+    scenario: reduced.ReducedScenario,
+    alpha: float,
+    dmax: float,
+    trials: int,
+    rng: np.random.Generator,
+) -> int:
     """Per-trial, per-step loop with small numpy ops; returns the number of failed trials."""
     m = reduced.model(scenario)
     rho, r = np.asarray(scenario.obstacle_center), scenario.obstacle_radius
@@ -51,9 +56,13 @@ def baseline_loop(scenario: reduced.ReducedScenario, alpha: float, dmax: float, 
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, _integer
 
-    parser = ArgumentParser(prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(
+        prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--trials", type=int, default=5000, help="trials per cell (>= 1)")
-    parser.add_argument("--baseline-trials", type=int, default=40, help="trials of the per-trial loop (>= 1)")
+    parser.add_argument(
+        "--baseline-trials", type=int, default=40, help="trials of the per-trial loop (>= 1)"
+    )
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (best is reported)")
     args = parser.parse_args(argv)
     for name, most in (("trials", 1_000_000), ("baseline_trials", 100_000), ("repeats", 100)):
@@ -69,20 +78,32 @@ def main(argv=None) -> int:
         reduced.run_grid(scenario, trials=args.trials, seed=rep, n_paths=100)
         best = min(best, time.perf_counter() - t0)
     rate = cells * args.trials * steps / best
-    print(f"vectorized: {cells} cells x {args.trials} trials x {steps} steps in {best:.3f} s "
-          f"(best of {args.repeats}): {rate / 1e6:.2f} M trial-steps/s")
+    print(
+        f"vectorized: {cells} cells x {args.trials} trials x {steps} steps in {best:.3f} s "
+        f"(best of {args.repeats}): {rate / 1e6:.2f} M trial-steps/s"
+    )
 
     rng = np.random.default_rng(0)
     t0 = time.perf_counter()
     baseline_loop(scenario, 0.95, 0.05, args.baseline_trials, rng)
     base_s = time.perf_counter() - t0
     base_rate = args.baseline_trials * steps / base_s
-    print(f"per-trial loop: {args.baseline_trials} trials x {steps} steps in {base_s:.3f} s: "
-          f"{base_rate / 1e3:.1f} k trial-steps/s; ratio {rate / base_rate:.0f}x")
+    print(
+        f"per-trial loop: {args.baseline_trials} trials x {steps} steps in {base_s:.3f} s: "
+        f"{base_rate / 1e3:.1f} k trial-steps/s; ratio {rate / base_rate:.0f}x"
+    )
     threads = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     print(f"threads: {threads}")
-    print(json.dumps({"trial_steps_per_s": round(rate), "baseline_trial_steps_per_s": round(base_rate),
-                      "ratio": round(rate / base_rate, 1), "seconds_12_cells_5000": round(best, 4)}))
+    print(
+        json.dumps(
+            {
+                "trial_steps_per_s": round(rate),
+                "baseline_trial_steps_per_s": round(base_rate),
+                "ratio": round(rate / base_rate, 1),
+                "seconds_12_cells_5000": round(best, 4),
+            }
+        )
+    )
     return 0
 
 

@@ -105,26 +105,57 @@ def measure(config: dict, trials: int, workers: int, folder: Path, backend: str 
 
     t0 = time.perf_counter()
     w0 = time.time()
-    records = run_trials(functools.partial(stamped_trial, config), trials, 0, folder / f"w{workers}.jsonl",
-                         workers=workers, progress=False, overwrite=True, backend=backend,
-                         warmup=functools.partial(warm_up, config))
+    records = run_trials(
+        functools.partial(stamped_trial, config),
+        trials,
+        0,
+        folder / f"w{workers}.jsonl",
+        workers=workers,
+        progress=False,
+        overwrite=True,
+        backend=backend,
+        warmup=functools.partial(warm_up, config),
+    )
     wall = time.perf_counter() - t0
     errors = [r for r in records if "error" in r]
     if errors:
         raise RuntimeError(f"trial {errors[0]['trial']} raised: {errors[0]['error']}")
     first, last = min(r["t_start"] for r in records), max(r["t_end"] for r in records)
     busy = sum(r["t_end"] - r["t_start"] for r in records)
-    return {"workers": workers, "wall_s": wall, "startup_s": first - w0, "span_s": last - first,
-            "rate_end_to_end": trials / wall, "rate_steady": trials / (last - first),
-            "trial_s_mean": busy / trials, "records": records}
+    return {
+        "workers": workers,
+        "wall_s": wall,
+        "startup_s": first - w0,
+        "span_s": last - first,
+        "rate_end_to_end": trials / wall,
+        "rate_steady": trials / (last - first),
+        "trial_s_mean": busy / trials,
+        "records": records,
+    }
 
 
 def cold(args, workers: int, folder: Path) -> tuple[float, list]:
     """Wall time of the batch in a fresh Python process (imports included) and its records."""
     out = folder / f"cold{workers}.jsonl"
-    cmd = [sys.executable, "-m", "experiments.benchmark_scaling", "--_cold", str(workers), "--_out", str(out),
-           "--trials", str(args.trials), "--steps", str(args.steps), "--dmax", str(args.dmax),
-           "--alpha", str(args.alpha), "--backend", args.backend]
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.benchmark_scaling",
+        "--_cold",
+        str(workers),
+        "--_out",
+        str(out),
+        "--trials",
+        str(args.trials),
+        "--steps",
+        str(args.steps),
+        "--dmax",
+        str(args.dmax),
+        "--alpha",
+        str(args.alpha),
+        "--backend",
+        args.backend,
+    ]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t0
@@ -138,7 +169,9 @@ def _config(args) -> dict:
     (TrialConfig's defaults before they became the CLI's 5 x 16)."""
     from testbed.study.trial import TrialConfig
 
-    return TrialConfig(dmax=args.dmax, alpha=args.alpha, steps=args.steps, audit_states=1, audit_pushes=20).to_dict()
+    return TrialConfig(
+        dmax=args.dmax, alpha=args.alpha, steps=args.steps, audit_states=1, audit_pushes=20
+    ).to_dict()
 
 
 def _cold_child(args) -> int:
@@ -148,21 +181,41 @@ def _cold_child(args) -> int:
 
     config = _config(args)
     backend = args.backend if args._cold > 1 else "local"
-    run_trials(functools.partial(stamped_trial, config), args.trials, 0, args._out, workers=args._cold,
-               progress=False, overwrite=True, backend=backend, warmup=functools.partial(warm_up, config))
+    run_trials(
+        functools.partial(stamped_trial, config),
+        args.trials,
+        0,
+        args._out,
+        workers=args._cold,
+        progress=False,
+        overwrite=True,
+        backend=backend,
+        warmup=functools.partial(warm_up, config),
+    )
     return 0
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, _integer, check_alpha, check_dmax, check_steps, check_trials
+    from testbed.runner.cli import (
+        ArgumentParser,
+        _integer,
+        check_alpha,
+        check_dmax,
+        check_steps,
+        check_trials,
+    )
 
-    p = ArgumentParser(prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0])
+    p = ArgumentParser(
+        prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0]
+    )
     p.add_argument("--trials", type=int, default=16)
     p.add_argument("--steps", type=int, default=30)
     p.add_argument("--dmax", type=float, default=0.1)
     p.add_argument("--alpha", type=float, default=0.99)
     p.add_argument("--backend", default="local", choices=("local", "ray"))
-    p.add_argument("--cell", type=int, default=500, help="trials of the run whose cold efficiency is projected")
+    p.add_argument(
+        "--cell", type=int, default=500, help="trials of the run whose cold efficiency is projected"
+    )
     p.add_argument("--_cold", type=int, help=argparse.SUPPRESS)
     p.add_argument("--_out", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -193,32 +246,70 @@ def main(argv=None) -> int:
     same = all(ref == _strip(r) for r in (two.pop("records"), cold_one_records, cold_two_records))
     eff = {k: (two[k] / one[k]) / 2 for k in ("rate_end_to_end", "rate_steady")}
     eff["cold"] = (cold_one / cold_two) / 2
-    fixed = {1: cold_one - args.trials / one["rate_steady"], 2: cold_two - args.trials / two["rate_steady"]}
+    fixed = {
+        1: cold_one - args.trials / one["rate_steady"],
+        2: cold_two - args.trials / two["rate_steady"],
+    }
     cell_s = {w: fixed[w] + args.cell / (one if w == 1 else two)["rate_steady"] for w in (1, 2)}
     eff["cell"] = (cell_s[1] / cell_s[2]) / 2
     ceiling = {k: (before[k] + after[k]) / 2 for k in before}
     for m in (one, two):
-        print(f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, {m['trial_s_mean']:.2f} s per "
-              f"trial; warm batch {m['wall_s']:.1f} s (start-up {m['startup_s']:.1f} s)", file=sys.stderr)
-    print(f"cold batch (fresh process, imports included): {cold_one:.1f} s with 1 worker, {cold_two:.1f} s "
-          f"with 2", file=sys.stderr)
-    print(f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end to end "
-          f"cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: {same}; "
-          f"load average before: {load[0]:.2f}", file=sys.stderr)
-    print(f"start-up of a cold run: {fixed[1]:.1f} s with 1 worker, {fixed[2]:.1f} s with 2; projected end to "
-          f"end for {args.cell} trials: {cell_s[1]:.0f} s vs {cell_s[2]:.0f} s, {eff['cell']:.1%}", file=sys.stderr)
-    print(f"machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
-          f"{before['mj_step']:.1%} / {after['mj_step']:.1%}, pure Python {before['python']:.1%} / "
-          f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} of the "
-          f"mj_step ceiling in steady state", file=sys.stderr)
-    print(json.dumps({"trials": args.trials, "steps": args.steps, "backend_2": args.backend, "cpus": os.cpu_count(),
-                      "load_before": load, "one": one, "two": two, "cold_s": {"1": cold_one, "2": cold_two},
-                      "efficiency_steady": eff["rate_steady"], "efficiency_end_to_end_cold": eff["cold"],
-                      "efficiency_warm_batch": eff["rate_end_to_end"], "records_equal": same,
-                      "cold_startup_s": fixed, "projected_cell": {"trials": args.cell, "seconds": cell_s,
-                                                                  "efficiency": eff["cell"]},
-                      "ceiling_before": before, "ceiling_after": after, "machine_efficiency": ceiling["mj_step"],
-                      "runner_share_of_ceiling": eff["rate_steady"] / ceiling["mj_step"]}))
+        print(
+            f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, {m['trial_s_mean']:.2f} s per "
+            f"trial; warm batch {m['wall_s']:.1f} s (start-up {m['startup_s']:.1f} s)",
+            file=sys.stderr,
+        )
+    print(
+        f"cold batch (fresh process, imports included): {cold_one:.1f} s with 1 worker, {cold_two:.1f} s "
+        f"with 2",
+        file=sys.stderr,
+    )
+    print(
+        f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end to end "
+        f"cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: {same}; "
+        f"load average before: {load[0]:.2f}",
+        file=sys.stderr,
+    )
+    print(
+        f"start-up of a cold run: {fixed[1]:.1f} s with 1 worker, {fixed[2]:.1f} s with 2; projected end to "
+        f"end for {args.cell} trials: {cell_s[1]:.0f} s vs {cell_s[2]:.0f} s, {eff['cell']:.1%}",
+        file=sys.stderr,
+    )
+    print(
+        f"machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
+        f"{before['mj_step']:.1%} / {after['mj_step']:.1%}, pure Python {before['python']:.1%} / "
+        f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} of the "
+        f"mj_step ceiling in steady state",
+        file=sys.stderr,
+    )
+    print(
+        json.dumps(
+            {
+                "trials": args.trials,
+                "steps": args.steps,
+                "backend_2": args.backend,
+                "cpus": os.cpu_count(),
+                "load_before": load,
+                "one": one,
+                "two": two,
+                "cold_s": {"1": cold_one, "2": cold_two},
+                "efficiency_steady": eff["rate_steady"],
+                "efficiency_end_to_end_cold": eff["cold"],
+                "efficiency_warm_batch": eff["rate_end_to_end"],
+                "records_equal": same,
+                "cold_startup_s": fixed,
+                "projected_cell": {
+                    "trials": args.cell,
+                    "seconds": cell_s,
+                    "efficiency": eff["cell"],
+                },
+                "ceiling_before": before,
+                "ceiling_after": after,
+                "machine_efficiency": ceiling["mj_step"],
+                "runner_share_of_ceiling": eff["rate_steady"] / ceiling["mj_step"],
+            }
+        )
+    )
     return 0 if same else 1
 
 

@@ -39,7 +39,9 @@ def _time_trial_walk(seconds: float, dmax: float) -> float:
 
     steps = max(1, int(seconds / 0.33))
     config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
-    make_walker(config, np.random.SeedSequence(1)).run_until(3)  # warm-up (builds the nominal model)
+    make_walker(config, np.random.SeedSequence(1)).run_until(
+        3
+    )  # warm-up (builds the nominal model)
     walker = make_walker(config, np.random.SeedSequence(0))
     start = time.perf_counter()
     walker.run_until(steps)
@@ -66,6 +68,7 @@ def _profile_controller(walker) -> dict:
             out = solve(problem)
             spent["osqp"] += time.perf_counter() - start
             return out
+
         return wrapper
 
     plant = walker.plant
@@ -80,23 +83,29 @@ def _profile_controller(walker) -> dict:
         ticks += 1
     total = time.perf_counter() - start
     per_tick = 1e6 / max(ticks, 1)
-    return {"ticks": ticks, "controller_share": spent["controller"] / total,
-            "controller_us_per_tick": per_tick * spent["controller"],
-            "osqp_us_per_tick": per_tick * spent["osqp"],
-            "plant_us_per_tick": per_tick * (total - spent["controller"]),
-            "loop_us_per_tick": per_tick * total}
+    return {
+        "ticks": ticks,
+        "controller_share": spent["controller"] / total,
+        "controller_us_per_tick": per_tick * spent["controller"],
+        "osqp_us_per_tick": per_tick * spent["osqp"],
+        "plant_us_per_tick": per_tick * (total - spent["controller"]),
+        "loop_us_per_tick": per_tick * total,
+    }
 
 
 def main(argv=None) -> int:
     import numpy as np
 
     from models import load_biped
-    from testbed.sim.walk import WalkSpec, Walker
-
     from testbed.runner.cli import ArgumentParser, UsageError, check_dmax
+    from testbed.sim.walk import Walker, WalkSpec
 
-    p = ArgumentParser(prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0])
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated seconds timed, s (at most 3600)")
+    p = ArgumentParser(
+        prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0]
+    )
+    p.add_argument(
+        "--seconds", type=float, default=20.0, help="simulated seconds timed, s (at most 3600)"
+    )
     p.add_argument("--dmax", type=float, default=0.1, help="push size, m/s (0: undisturbed)")
     args = p.parse_args(argv)
     if not (np.isfinite(args.seconds) and 0 < args.seconds <= 3600):
@@ -107,8 +116,11 @@ def main(argv=None) -> int:
     warm = Walker(model, WalkSpec(seconds=1.5, dmax=args.dmax), np.random.default_rng(1))
     warm.run_until()  # compiles and caches the kernels; not timed
 
-    walker = Walker(model, WalkSpec(v_des=(0.1, 0.1), seconds=args.seconds, dmax=args.dmax),
-                    np.random.default_rng(0))
+    walker = Walker(
+        model,
+        WalkSpec(v_des=(0.1, 0.1), seconds=args.seconds, dmax=args.dmax),
+        np.random.default_rng(0),
+    )
     start = time.perf_counter()
     walker.run_until()
     wall = time.perf_counter() - start
@@ -117,33 +129,49 @@ def main(argv=None) -> int:
     bare = _time_bare(model, n_steps)
 
     trial_rtf = _time_trial_walk(args.seconds, args.dmax)
-    profile = _profile_controller(Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax),
-                                         np.random.default_rng(2)))
+    profile = _profile_controller(
+        Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax), np.random.default_rng(2))
+    )
     control_hz = 1.0 / walker.plant.dt
-    print(f"closed loop: {sim:.1f} s simulated in {wall:.2f} s wall -> {sim / wall:.1f}x real time "
-          f"(control {control_hz:.0f} Hz, physics {1 / model.opt.timestep:.0f} Hz, outcome "
-          f"{walker.plant.outcome or 'ok'})")
-    print(f"closed loop of a study trial (the same, plus the DTCBF footstep filter toward the obstacle, "
-          f"alpha 0.999): {trial_rtf:.1f}x real time")
-    print(f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
-          f"{sim / bare:.0f}x real time)")
+    print(
+        f"closed loop: {sim:.1f} s simulated in {wall:.2f} s wall -> {sim / wall:.1f}x real time "
+        f"(control {control_hz:.0f} Hz, physics {1 / model.opt.timestep:.0f} Hz, outcome "
+        f"{walker.plant.outcome or 'ok'})"
+    )
+    print(
+        f"closed loop of a study trial (the same, plus the DTCBF footstep filter toward the obstacle, "
+        f"alpha 0.999): {trial_rtf:.1f}x real time"
+    )
+    print(
+        f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
+        f"{sim / bare:.0f}x real time)"
+    )
     print(f"closed loop / bare mj_step: {wall / bare:.1f}")
-    print(f"per control tick: {profile['loop_us_per_tick']:.0f} us = plant (physics, pushes, checks) "
-          f"{profile['plant_us_per_tick']:.0f} us + controller {profile['controller_us_per_tick']:.0f} us "
-          f"({100 * profile['controller_share']:.0f}%; OSQP {profile['osqp_us_per_tick']:.0f} us of it, the "
-          f"rest task/QP assembly, planner and references)")
-    print(json.dumps({
-        "real_time_factor": round(sim / wall, 3),
-        "trial_real_time_factor": round(trial_rtf, 3),
-        "ratio_to_mj_step": round(wall / bare, 3),
-        "sim_seconds": round(sim, 3),
-        "wall_seconds": round(wall, 3),
-        "bare_mj_step_seconds": round(bare, 4),
-        "control_hz": control_hz,
-        "controller_share": round(profile["controller_share"], 3),
-        "us_per_tick": {k: round(profile[f"{k}_us_per_tick"], 1) for k in ("loop", "plant", "controller", "osqp")},
-        "outcome": walker.plant.outcome or "ok",
-    }))
+    print(
+        f"per control tick: {profile['loop_us_per_tick']:.0f} us = plant (physics, pushes, checks) "
+        f"{profile['plant_us_per_tick']:.0f} us + controller {profile['controller_us_per_tick']:.0f} us "
+        f"({100 * profile['controller_share']:.0f}%; OSQP {profile['osqp_us_per_tick']:.0f} us of it, the "
+        f"rest task/QP assembly, planner and references)"
+    )
+    print(
+        json.dumps(
+            {
+                "real_time_factor": round(sim / wall, 3),
+                "trial_real_time_factor": round(trial_rtf, 3),
+                "ratio_to_mj_step": round(wall / bare, 3),
+                "sim_seconds": round(sim, 3),
+                "wall_seconds": round(wall, 3),
+                "bare_mj_step_seconds": round(bare, 4),
+                "control_hz": control_hz,
+                "controller_share": round(profile["controller_share"], 3),
+                "us_per_tick": {
+                    k: round(profile[f"{k}_us_per_tick"], 1)
+                    for k in ("loop", "plant", "controller", "osqp")
+                },
+                "outcome": walker.plant.outcome or "ok",
+            }
+        )
+    )
     return 0
 
 

@@ -20,11 +20,39 @@ from pathlib import Path
 
 from testbed.runner.atomic import write_text_atomic
 
-FIELDS = ("run", "model", "dmax", "alpha", "K", "trials", "unsafe", "falls", "audit_states", "audit_pushes",
-          "audited", "bound_certified", "verdict_certified", "freedman", "trial_mass", "state_mass", "delta",
-          "bias", "deficit", "sigma", "flagged_trials", "exceeding_trials", "deficit_median", "gap_deficit_median",
-          "threshold", "bound_plugin", "verdict_plugin",
-          "bound_analytic", "verdict_analytic", "reason", "seconds_per_trial")
+FIELDS = (
+    "run",
+    "model",
+    "dmax",
+    "alpha",
+    "K",
+    "trials",
+    "unsafe",
+    "falls",
+    "audit_states",
+    "audit_pushes",
+    "audited",
+    "bound_certified",
+    "verdict_certified",
+    "freedman",
+    "trial_mass",
+    "state_mass",
+    "delta",
+    "bias",
+    "deficit",
+    "sigma",
+    "flagged_trials",
+    "exceeding_trials",
+    "deficit_median",
+    "gap_deficit_median",
+    "threshold",
+    "bound_plugin",
+    "verdict_plugin",
+    "bound_analytic",
+    "verdict_analytic",
+    "reason",
+    "seconds_per_trial",
+)
 
 
 def row(run: Path) -> dict:
@@ -35,15 +63,41 @@ def row(run: Path) -> dict:
     meta = json.loads((run / "trials.run.json").read_text())["config"]["trial"]
     cert, v = res["certificate"], res["verdicts"]
     return {
-        "run": run.name, "model": res["model"], "dmax": res["dmax"], "alpha": res["alpha"], "K": res["K"],
-        "trials": res["trials"], "unsafe": res["unsafe"], "falls": res["falls"],
-        "audit_states": meta["audit_states"], "audit_pushes": meta["audit_pushes"], "audited": cert["states"],
-        "bound_certified": cert["bound"], "verdict_certified": v["certified"]["verdict"],
-        **{k: cert.get(k) for k in ("freedman", "trial_mass", "state_mass", "delta", "bias", "deficit",
-                                    "sigma", "flagged_trials", "exceeding_trials", "reason", "deficit_median",
-                                    "gap_deficit_median", "threshold")},
-        "bound_plugin": res["bound_plugin"], "verdict_plugin": v["plugin"]["verdict"],
-        "bound_analytic": res["bound_analytic"], "verdict_analytic": v["analytic"]["verdict"],
+        "run": run.name,
+        "model": res["model"],
+        "dmax": res["dmax"],
+        "alpha": res["alpha"],
+        "K": res["K"],
+        "trials": res["trials"],
+        "unsafe": res["unsafe"],
+        "falls": res["falls"],
+        "audit_states": meta["audit_states"],
+        "audit_pushes": meta["audit_pushes"],
+        "audited": cert["states"],
+        "bound_certified": cert["bound"],
+        "verdict_certified": v["certified"]["verdict"],
+        **{
+            k: cert.get(k)
+            for k in (
+                "freedman",
+                "trial_mass",
+                "state_mass",
+                "delta",
+                "bias",
+                "deficit",
+                "sigma",
+                "flagged_trials",
+                "exceeding_trials",
+                "reason",
+                "deficit_median",
+                "gap_deficit_median",
+                "threshold",
+            )
+        },
+        "bound_plugin": res["bound_plugin"],
+        "verdict_plugin": v["plugin"]["verdict"],
+        "bound_analytic": res["bound_analytic"],
+        "verdict_analytic": v["analytic"]["verdict"],
         "seconds_per_trial": res.get("seconds_per_trial"),
         "profile": cert.get("profile", []),
     }
@@ -54,15 +108,19 @@ def _g(x, digits=3) -> str:
 
 
 def report(rows: list[dict]) -> str:
-    lines = ["# The certified bound on full-body cells", "",
-             "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% joint "
-             "confidence (docs/certified-bound.md); it is the sum of the Freedman term at the chosen grid "
-             "point, the trial tail (drops above delta or deficit sums above the budget) and the state tail "
-             "(trials with a flagged audited state, times (K - 1) / (0.9 S)).", "",
-             "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + trial + "
-             "state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget / sigma, m | "
-             "flagged trials |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# The certified bound on full-body cells",
+        "",
+        "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% joint "
+        "confidence (docs/certified-bound.md); it is the sum of the Freedman term at the chosen grid "
+        "point, the trial tail (drops above delta or deficit sums above the budget) and the state tail "
+        "(trials with a flagged audited state, times (K - 1) / (0.9 S)).",
+        "",
+        "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + trial + "
+        "state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget / sigma, m | "
+        "flagged trials |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lines.append(
             f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['unsafe']} | "
@@ -70,29 +128,49 @@ def report(rows: list[dict]) -> str:
             f"{_g(r['freedman'])} + {_g(r['trial_mass'])} + {_g(r['state_mass'])} | {r['verdict_certified']} | "
             f"{_g(r['bound_plugin'])} ({r['verdict_plugin']}) | {_g(r['bound_analytic'])} "
             f"({r['verdict_analytic']}) | {_g(r['delta'])} / {_g(r['bias'])} / {_g(r['deficit'])} / "
-            f"{_g(r['sigma'])} | {r['flagged_trials']} |")
+            f"{_g(r['sigma'])} | {r['flagged_trials']} |"
+        )
     lines += ["", "## What dominates", ""]
     for r in rows:
-        parts = {"the Freedman term": r["freedman"], "the trial tail": r["trial_mass"],
-                 "the state tail": r["state_mass"]}
+        parts = {
+            "the Freedman term": r["freedman"],
+            "the trial tail": r["trial_mass"],
+            "the state tail": r["state_mass"],
+        }
         top = max(parts, key=parts.get)
-        lines.append(f"- {r['run']}: {top} ({_g(parts[top])} of {_g(r['bound_certified'])})"
-                     + (f"; {r['reason']}" if r["reason"] else "")
-                     + (f". The median trial's discounted deficit sum is {_g(r['gap_deficit_median'])} m from "
-                        f"the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m at the "
-                        f"chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = {_g(r['threshold'])} m"
-                        if r.get("threshold") is not None else ""))
-    lines += ["", "## What each model-error allowance b* costs", "",
-              "The audit confirms the model's mean error is >= -b* at the audited states only for b* large "
-              "enough (flagged trials: at the best sigma); the deficit each step then pays is max(0, b* - "
-              "gap_k), summed (discounted) per trial, against alpha^K h_0.", ""]
+        lines.append(
+            f"- {r['run']}: {top} ({_g(parts[top])} of {_g(r['bound_certified'])})"
+            + (f"; {r['reason']}" if r["reason"] else "")
+            + (
+                f". The median trial's discounted deficit sum is {_g(r['gap_deficit_median'])} m from "
+                f"the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m at the "
+                f"chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = {_g(r['threshold'])} m"
+                if r.get("threshold") is not None
+                else ""
+            )
+        )
+    lines += [
+        "",
+        "## What each model-error allowance b* costs",
+        "",
+        "The audit confirms the model's mean error is >= -b* at the audited states only for b* large "
+        "enough (flagged trials: at the best sigma); the deficit each step then pays is max(0, b* - "
+        "gap_k), summed (discounted) per trial, against alpha^K h_0.",
+        "",
+    ]
     for r in rows:
         prof = r.get("profile") or []
         if not prof:
             continue
-        lines += [f"**{r['run']}** (alpha^K h_0 = {_g(r['threshold'])} m)", "",
-                  "| b* (m) | flagged trials | median deficit sum (m) |", "|---|---|---|"]
-        lines += [f"| {_g(p['bias'])} | {p['flagged_trials']} | {_g(p['deficit_median'])} |" for p in prof]
+        lines += [
+            f"**{r['run']}** (alpha^K h_0 = {_g(r['threshold'])} m)",
+            "",
+            "| b* (m) | flagged trials | median deficit sum (m) |",
+            "|---|---|---|",
+        ]
+        lines += [
+            f"| {_g(p['bias'])} | {p['flagged_trials']} | {_g(p['deficit_median'])} |" for p in prof
+        ]
         lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -100,14 +178,20 @@ def report(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
 
-    p = ArgumentParser(prog="python -m experiments.certified_cells", description=__doc__.split("\n")[0])
+    p = ArgumentParser(
+        prog="python -m experiments.certified_cells", description=__doc__.split("\n")[0]
+    )
     p.add_argument("runs", nargs="+", help="finished run folders (python -m testbed.run --out ...)")
-    p.add_argument("--out", default="results/certified", help="output folder (default results/certified)")
+    p.add_argument(
+        "--out", default="results/certified", help="output folder (default results/certified)"
+    )
     args = p.parse_args(argv)
     runs = [Path(r) for r in args.runs]
     for r in runs:
         if not (r / "results.json").is_file() or not (r / "trials.run.json").is_file():
-            raise UsageError(f"RUN_DIR: {r} is not a finished run folder (no results.json / trials.run.json)")
+            raise UsageError(
+                f"RUN_DIR: {r} is not a finished run folder (no results.json / trials.run.json)"
+            )
     try:
         rows = [row(r) for r in runs]
     except ValueError as err:

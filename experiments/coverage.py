@@ -40,7 +40,6 @@ import numpy as np  # noqa: E402
 
 from experiments.coverage_report import write_outputs  # noqa: E402
 from testbed.reduced.processes import HlipProcess, ProcessSpec  # noqa: E402
-from testbed.stats import LEVEL  # noqa: E402  (joint level of the certificate, level of every interval)
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
@@ -49,6 +48,7 @@ from testbed.runner.cli import (  # noqa: E402
     check_trials,
     cli_main,
 )
+from testbed.stats import LEVEL  # noqa: E402  (joint level of the certificate, level of every interval)
 
 SEED = 20261216  # root of every SeedSequence of the study
 
@@ -80,33 +80,53 @@ def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float =
     """`testbed.stats.certify.certify` on one run's stopped paths, model margins ``gap_k`` and audit."""
     from testbed.stats.certify import certify
 
-    return certify(traj.stopped_paths(), proc.gaps(traj, pred), float(pred[0, 0]), audit,
-                   alpha=proc.spec.alpha, K=proc.K, delta_ref=proc.delta_ref, sigma_ref=proc.sigma_ref,
-                   level=level)
+    return certify(
+        traj.stopped_paths(),
+        proc.gaps(traj, pred),
+        float(pred[0, 0]),
+        audit,
+        alpha=proc.spec.alpha,
+        K=proc.K,
+        delta_ref=proc.delta_ref,
+        sigma_ref=proc.sigma_ref,
+        level=level,
+    )
 
 
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
     """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in Thm. 3."""
-    from testbed.study.compare import bound_curve
     from testbed.stats.estimation import estimate_residual_stats
+    from testbed.study.compare import bound_curve
 
     res, groups = proc.residuals(traj, pred)
     est = estimate_residual_stats(res, level=level, groups=groups, seed=seed)
-    bound = bound_curve(proc.h0, proc.K, est.delta_upper, est.sigma_upper, proc.spec.alpha, est.c_upper)
+    bound = bound_curve(
+        proc.h0, proc.K, est.delta_upper, est.sigma_upper, proc.spec.alpha, est.c_upper
+    )
     return float(bound[proc.K]), est
 
 
 def analytic_bound(proc: HlipProcess) -> float:
     from testbed.study.compare import bound_curve
 
-    return float(bound_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K])
+    return float(
+        bound_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K]
+    )
 
 
 def _parts(cert) -> dict:
-    return {"certified": cert.bound, "freedman": cert.freedman, "trial_mass": cert.trial_mass,
-            "state_mass": cert.state_mass, "cert_delta": cert.delta, "cert_bias": cert.bias,
-            "cert_sigma": cert.sigma, "cert_deficit": cert.deficit, "flagged_trials": cert.flagged_trials,
-            "reason": cert.reason}
+    return {
+        "certified": cert.bound,
+        "freedman": cert.freedman,
+        "trial_mass": cert.trial_mass,
+        "state_mass": cert.state_mass,
+        "cert_delta": cert.delta,
+        "cert_bias": cert.bias,
+        "cert_sigma": cert.sigma,
+        "cert_deficit": cert.deficit,
+        "flagged_trials": cert.flagged_trials,
+        "reason": cert.reason,
+    }
 
 
 def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> dict:
@@ -117,33 +137,62 @@ def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> 
         return {"deficit_median": math.nan, "floor": math.nan, "share_gap_below_b": math.nan}
     alpha, K = proc.spec.alpha, proc.K
     gaps = proc.gaps(traj, pred)
-    sums = np.array([np.maximum(0.0, b - g) @ alpha ** (K - 1 - np.arange(g.size, dtype=float)) for g in gaps])
+    sums = np.array(
+        [np.maximum(0.0, b - g) @ alpha ** (K - 1 - np.arange(g.size, dtype=float)) for g in gaps]
+    )
     allg = np.concatenate(gaps) if gaps else np.zeros(0)
-    return {"deficit_median": float(np.median(sums)), "floor": float(alpha**K * proc.h0),
-            "share_gap_below_b": float(np.mean(allg < b)) if allg.size else math.nan}
+    return {
+        "deficit_median": float(np.median(sums)),
+        "floor": float(alpha**K * proc.h0),
+        "share_gap_below_b": float(np.mean(allg < b)) if allg.size else math.nan,
+    }
 
 
-def replicate(proc: HlipProcess, seed_seq: np.random.SeedSequence, trials: int, draws: int, pushes: int,
-              level: float = LEVEL) -> dict:
+def replicate(
+    proc: HlipProcess,
+    seed_seq: np.random.SeedSequence,
+    trials: int,
+    draws: int,
+    pushes: int,
+    level: float = LEVEL,
+) -> dict:
     """One replication: trials, audit, the three bounds (and the certificate's parts)."""
     s_trials, s_states, s_pushes, s_boot = seed_seq.spawn(4)
     traj = proc.run(trials, np.random.default_rng(s_trials))
     pred = proc.predictions(traj)
-    audit = proc.audit(traj, draws, pushes, np.random.default_rng(s_states), np.random.default_rng(s_pushes),
-                       pred)
+    audit = proc.audit(
+        traj, draws, pushes, np.random.default_rng(s_states), np.random.default_rng(s_pushes), pred
+    )
     cert = certify_run(proc, traj, audit, pred, level)
     plug, est = plugin_bound(proc, traj, pred, level, seed=int(s_boot.generate_state(1)[0]))
     parts = _parts(cert)
-    return {"unsafe": int(traj.unsafe.sum()), "trials": trials, "audited_states": int(audit.trial.size),
-            **parts, **deficit_diagnostics(proc, traj, pred, parts["cert_bias"] if "deficit" in cert.to_dict()
-                                           else math.nan),
-            "plugin": plug, "plugin_c": est.c_upper, "plugin_delta": est.delta_upper,
-            "plugin_sigma": est.sigma_upper, "analytic": analytic_bound(proc)}
+    return {
+        "unsafe": int(traj.unsafe.sum()),
+        "trials": trials,
+        "audited_states": int(audit.trial.size),
+        **parts,
+        **deficit_diagnostics(
+            proc, traj, pred, parts["cert_bias"] if "deficit" in cert.to_dict() else math.nan
+        ),
+        "plugin": plug,
+        "plugin_c": est.c_upper,
+        "plugin_delta": est.delta_upper,
+        "plugin_sigma": est.sigma_upper,
+        "analytic": analytic_bound(proc),
+    }
 
 
-def premise_check(proc: HlipProcess, seed_seq: np.random.SeedSequence, sigma: float, b: float,
-                  states: int = 8, pushes: int = 50_000, audits: int = 4000, audit_pushes: int = 16,
-                  state_level: float = 0.9) -> dict:
+def premise_check(
+    proc: HlipProcess,
+    seed_seq: np.random.SeedSequence,
+    sigma: float,
+    b: float,
+    states: int = 8,
+    pushes: int = 50_000,
+    audits: int = 4000,
+    audit_pushes: int = 16,
+    state_level: float = 0.9,
+) -> dict:
     """The certificate's state premises at a few visited states, measured with many fresh pushes.
 
     ``states`` states ``x_k`` (trial i, k = 8 (i + 1)) are re-simulated under ``pushes`` pushes each: the
@@ -162,24 +211,40 @@ def premise_check(proc: HlipProcess, seed_seq: np.random.SeedSequence, sigma: fl
     ks = np.minimum(8 * (np.arange(states) + 1), proc.K - 1)
     x = traj.states[ks, :, np.arange(states)].T  # (6, states)
     rng = np.random.default_rng(s_push)
-    y = proc.h(proc.step(np.repeat(x, pushes, axis=1), proc.sample(rng, (states * pushes,)))).reshape(states, pushes)
+    y = proc.h(
+        proc.step(np.repeat(x, pushes, axis=1), proc.sample(rng, (states * pushes,)))
+    ).reshape(states, pushes)
     sd = y.std(axis=1, ddof=1)
     err = y.mean(axis=1) - proc.h_hat(x)
     worst = int(np.argmax(sd))
     flag = math.nan
     if _state_pass is not None and np.isfinite(sigma) and np.isfinite(b):
         xa = np.repeat(x[:, [worst]], audits * audit_pushes, axis=1)
-        ya = proc.h(proc.step(xa, proc.sample(np.random.default_rng(s_audit), (audits * audit_pushes,))))
+        ya = proc.h(
+            proc.step(xa, proc.sample(np.random.default_rng(s_audit), (audits * audit_pushes,)))
+        )
         ya = ya.reshape(audits, audit_pushes)
-        ok = _state_pass(ya, np.full(audits, proc.h_hat(x[:, [worst]])[0]), np.array([b]), np.array([sigma**2]),
-                         state_level)[0, 0]
+        ok = _state_pass(
+            ya,
+            np.full(audits, proc.h_hat(x[:, [worst]])[0]),
+            np.array([b]),
+            np.array([sigma**2]),
+            state_level,
+        )[0, 0]
         flag = float(1.0 - ok.mean())
-    return {"true_sd_max": float(sd.max()), "model_error_min": float(err.min()), "sigma_chosen": float(sigma),
-            "b_chosen": float(b), "variance_premise_fails": bool(sd.max() > sigma),
-            "flag_rate_worst_state": flag}
+    return {
+        "true_sd_max": float(sd.max()),
+        "model_error_min": float(err.min()),
+        "sigma_chosen": float(sigma),
+        "b_chosen": float(b),
+        "variance_premise_fails": bool(sd.max() > sigma),
+        "flag_rate_worst_state": flag,
+    }
 
 
-def true_probability(proc: HlipProcess, n: int, seed_seq: np.random.SeedSequence, level: float = LEVEL):
+def true_probability(
+    proc: HlipProcess, n: int, seed_seq: np.random.SeedSequence, level: float = LEVEL
+):
     """(failures, n, low, high): P(unsafe by K) from ``n`` fresh trials, Clopper-Pearson ``level``."""
     from testbed.stats.binomial import clopper_pearson
 
@@ -206,8 +271,16 @@ def coverage(bounds: np.ndarray, truth: float, level: float = LEVEL) -> tuple[fl
     return ok / len(bounds), float(lo), float(hi)
 
 
-def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth_trials: int,
-              level: float = LEVEL, log=None) -> tuple[dict, list[dict]]:
+def run_study(
+    index: int,
+    reps: int,
+    trials: int,
+    draws: int,
+    pushes: int,
+    truth_trials: int,
+    level: float = LEVEL,
+    log=None,
+) -> tuple[dict, list[dict]]:
     """One (process, cell) of `STUDIES`: its summary row and its replications."""
     kind, cell, spec = STUDIES[index]
     proc = HlipProcess(spec)
@@ -222,21 +295,57 @@ def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth
         r = replicate(proc, ss, trials, draws, pushes, level)
         rows.append({"process": kind, "cell": cell, "rep": j, **r})
     t2 = time.perf_counter()
-    summary = {"process": kind, "cell": cell, "alpha": spec.alpha, "dmax": spec.dmax,
-               "variant": spec.label, "bias": spec.bias, "bias_below": spec.bias_below,
-               "heavy_prob": spec.heavy_prob, "heavy_scale": spec.heavy_scale,
-               "truth": truth, "truth_low": lo, "truth_high": hi, "truth_failures": f, "truth_trials": n,
-               "reps": reps, "trials": trials, "audit_states": draws, "audit_pushes": pushes, "level": level}
+    summary = {
+        "process": kind,
+        "cell": cell,
+        "alpha": spec.alpha,
+        "dmax": spec.dmax,
+        "variant": spec.label,
+        "bias": spec.bias,
+        "bias_below": spec.bias_below,
+        "heavy_prob": spec.heavy_prob,
+        "heavy_scale": spec.heavy_scale,
+        "truth": truth,
+        "truth_low": lo,
+        "truth_high": hi,
+        "truth_failures": f,
+        "truth_trials": n,
+        "reps": reps,
+        "trials": trials,
+        "audit_states": draws,
+        "audit_pushes": pushes,
+        "level": level,
+    }
     for name in ("certified", "plugin", "analytic"):
         b = np.array([r[name] for r in rows])
         cov, clo, chi = coverage(b, truth, level)
-        summary.update({f"cov_{name}": cov, f"cov_{name}_low": clo, f"cov_{name}_high": chi,
-                        f"mean_{name}": float(b.mean()), f"median_{name}": float(np.median(b)),
-                        f"vacuous_{name}": float(np.mean(b >= 1.0))})
+        summary.update(
+            {
+                f"cov_{name}": cov,
+                f"cov_{name}_low": clo,
+                f"cov_{name}_high": chi,
+                f"mean_{name}": float(b.mean()),
+                f"median_{name}": float(np.median(b)),
+                f"vacuous_{name}": float(np.mean(b >= 1.0)),
+            }
+        )
         # Coverage of the truth's CI upper limit too: a bound below it is not clearly below the truth.
         summary[f"cov_{name}_vs_truth_high"] = float(np.mean(b >= hi))
-    for name in ("freedman", "trial_mass", "state_mass", "deficit_median", "floor", "share_gap_below_b", "cert_bias",
-                 "cert_delta", "cert_sigma", "cert_deficit", "plugin_c", "plugin_delta", "plugin_sigma"):
+    for name in (
+        "freedman",
+        "trial_mass",
+        "state_mass",
+        "deficit_median",
+        "floor",
+        "share_gap_below_b",
+        "cert_bias",
+        "cert_delta",
+        "cert_sigma",
+        "cert_deficit",
+        "plugin_c",
+        "plugin_delta",
+        "plugin_sigma",
+    ):
         summary[f"mean_{name}"] = float(np.mean([r[name] for r in rows]))
     sig = float(np.median([r["cert_sigma"] for r in rows]))
     bst = float(np.median([r["cert_bias"] for r in rows]))
@@ -248,14 +357,19 @@ def run_study(index: int, reps: int, trials: int, draws: int, pushes: int, truth
     summary["seconds_truth"] = round(t1 - t0, 2)
     summary["seconds_reps"] = round(t2 - t1, 2)
     if log is not None:
-        print(f"{kind} {cell} ({spec.label}): truth {truth:.4g} [{lo:.4g}, {hi:.4g}]; coverage certified "
-              f"{summary['cov_certified']:.3f}, plug-in {summary['cov_plugin']:.3f}, analytic "
-              f"{summary['cov_analytic']:.3f}; {t1 - t0:.0f} s truth, {t2 - t1:.0f} s reps", file=log,
-              flush=True)
+        print(
+            f"{kind} {cell} ({spec.label}): truth {truth:.4g} [{lo:.4g}, {hi:.4g}]; coverage certified "
+            f"{summary['cov_certified']:.3f}, plug-in {summary['cov_plugin']:.3f}, analytic "
+            f"{summary['cov_analytic']:.3f}; {t1 - t0:.0f} s truth, {t2 - t1:.0f} s reps",
+            file=log,
+            flush=True,
+        )
     return summary, rows
 
 
-def scan_cells(trials: int, rep_trials: int, draws: int, pushes: int, level: float = LEVEL) -> list[dict]:
+def scan_cells(
+    trials: int, rep_trials: int, draws: int, pushes: int, level: float = LEVEL
+) -> list[dict]:
     """The scan the cells were chosen by: per (alpha, dmax) of the exact process, the truth from ``trials``
     trials and one replication's certified and plug-in bounds, with the analytic bound."""
     rows = []
@@ -266,9 +380,19 @@ def scan_cells(trials: int, rep_trials: int, draws: int, pushes: int, level: flo
             s_truth, s_rep = ss.spawn(2)
             f, n, lo, hi = true_probability(proc, trials, s_truth, level)
             r = replicate(proc, s_rep, rep_trials, draws, pushes, level)
-            rows.append({"alpha": alpha, "dmax": dmax, "truth": f / n, "truth_low": lo, "truth_high": hi,
-                         "truth_trials": n, "analytic": r["analytic"], "plugin": r["plugin"],
-                         "certified": r["certified"]})
+            rows.append(
+                {
+                    "alpha": alpha,
+                    "dmax": dmax,
+                    "truth": f / n,
+                    "truth_low": lo,
+                    "truth_high": hi,
+                    "truth_trials": n,
+                    "analytic": r["analytic"],
+                    "plugin": r["plugin"],
+                    "certified": r["certified"],
+                }
+            )
     return rows
 
 
@@ -287,6 +411,7 @@ def _parse_value(v: str):
 
 def read_outputs(out: Path):
     """(summaries, replications, meta, scan) as `write_outputs` wrote them (CSV values parsed back)."""
+
     def rows(name):
         path = out / name
         if not path.exists():
@@ -307,15 +432,28 @@ def parse_args(argv=None):
     p.add_argument("--trials", default="200", help="trials per replication (>= 2)")
     p.add_argument("--audit-states", default="74", help="audited states per trial, 1..K-1 (K = 75)")
     p.add_argument("--audit-pushes", default="16", help="fresh pushes per audited state (>= 5)")
-    p.add_argument("--truth-trials", default="1000000", help="trials of the truth run per process and cell")
+    p.add_argument(
+        "--truth-trials", default="1000000", help="trials of the truth run per process and cell"
+    )
     p.add_argument("--out", default="results/coverage", help="output folder")
-    p.add_argument("--quick", action="store_true",
-                   help="small run: " + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in QUICK.items()))
-    p.add_argument("--report-only", action="store_true",
-                   help="redo report.md, coverage.png and the CSVs from the files in OUT (no simulation)")
-    p.add_argument("--no-scan", action="store_true", help="skip the exact process's cell scan (scan.csv)")
-    p.add_argument("--only", default=None,
-                   help="comma-separated process names or process:cell pairs (default: all of STUDIES)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="small run: " + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in QUICK.items()),
+    )
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="redo report.md, coverage.png and the CSVs from the files in OUT (no simulation)",
+    )
+    p.add_argument(
+        "--no-scan", action="store_true", help="skip the exact process's cell scan (scan.csv)"
+    )
+    p.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated process names or process:cell pairs (default: all of STUDIES)",
+    )
     return p.parse_args(argv)
 
 
@@ -362,14 +500,36 @@ def main(argv=None) -> int:
     if not args.no_scan:
         t0 = time.perf_counter()
         scan = scan_cells(SCAN_TRIALS if not args.quick else 2000, trials, draws, pushes, LEVEL)
-        print(f"scan of {len(scan)} exact cells: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    meta = {"reps": reps, "trials": trials, "audit_states": draws, "audit_pushes": pushes,
-            "truth_trials": truth_trials, "level": LEVEL, "seed": SEED, "K": K,
-            "studies": [{"process": STUDIES[i][0], "cell": STUDIES[i][1], **dataclasses.asdict(STUDIES[i][2])}
-                        for i in chosen],
-            "wall_seconds": round(time.perf_counter() - wall, 1)}
+        print(
+            f"scan of {len(scan)} exact cells: {time.perf_counter() - t0:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+    meta = {
+        "reps": reps,
+        "trials": trials,
+        "audit_states": draws,
+        "audit_pushes": pushes,
+        "truth_trials": truth_trials,
+        "level": LEVEL,
+        "seed": SEED,
+        "K": K,
+        "studies": [
+            {"process": STUDIES[i][0], "cell": STUDIES[i][1], **dataclasses.asdict(STUDIES[i][2])}
+            for i in chosen
+        ],
+        "wall_seconds": round(time.perf_counter() - wall, 1),
+    }
     paths = write_outputs(out, summaries, reps_rows, meta, scan)
-    print(json.dumps({"out": str(out), "files": [str(p) for p in paths], "wall_seconds": meta["wall_seconds"]}))
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                "files": [str(p) for p in paths],
+                "wall_seconds": meta["wall_seconds"],
+            }
+        )
+    )
     return 0
 
 

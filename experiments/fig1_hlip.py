@@ -16,12 +16,32 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.runner.atomic import replacing
 from testbed.reduced import model as reduced
 from testbed.reduced.disturbances import DISTRIBUTIONS
+from testbed.runner.atomic import replacing
 
-SUMMARY_COLUMNS = ("alpha", "dmax", "K", "trials", "failures", "failure_rate", "ci_low", "ci_high", "bound")
-CURVE_COLUMNS = ("alpha", "dmax", "k", "t", "failures", "failure_rate", "ci_low", "ci_high", "bound")
+SUMMARY_COLUMNS = (
+    "alpha",
+    "dmax",
+    "K",
+    "trials",
+    "failures",
+    "failure_rate",
+    "ci_low",
+    "ci_high",
+    "bound",
+)
+CURVE_COLUMNS = (
+    "alpha",
+    "dmax",
+    "k",
+    "t",
+    "failures",
+    "failure_rate",
+    "ci_low",
+    "ci_high",
+    "bound",
+)
 N_PATHS = 100  # COM paths per cell in the figure
 
 
@@ -29,9 +49,15 @@ def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
     """Simulates the grid and writes the CSV and path files; returns the results by (alpha, dmax)."""
     out.mkdir(parents=True, exist_ok=True)
     scenario = reduced.ReducedScenario()
-    grid = reduced.run_grid(scenario, reduced.ALPHAS, reduced.DMAXS, trials, dist, seed, legacy, N_PATHS)
-    with replacing(out / "fig1.csv") as t_sum, replacing(out / "fig1_curves.csv") as t_cur, \
-            open(t_sum, "w", newline="") as f_sum, open(t_cur, "w", newline="") as f_cur:
+    grid = reduced.run_grid(
+        scenario, reduced.ALPHAS, reduced.DMAXS, trials, dist, seed, legacy, N_PATHS
+    )
+    with (
+        replacing(out / "fig1.csv") as t_sum,
+        replacing(out / "fig1_curves.csv") as t_cur,
+        open(t_sum, "w", newline="") as f_sum,
+        open(t_cur, "w", newline="") as f_cur,
+    ):
         summary, curves = csv.writer(f_sum), csv.writer(f_cur)
         summary.writerow(SUMMARY_COLUMNS)
         curves.writerow(CURVE_COLUMNS)
@@ -39,15 +65,40 @@ def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
             low, high = res.ci()
             bound, rate = res.bound(), res.failure_rate()
             kk = res.steps
-            summary.writerow([alpha, dmax, kk, res.trials, int(res.failures[kk]), f"{rate[kk]:.6g}",
-                              f"{low[kk]:.6g}", f"{high[kk]:.6g}", f"{bound[kk]:.6g}"])
+            summary.writerow(
+                [
+                    alpha,
+                    dmax,
+                    kk,
+                    res.trials,
+                    int(res.failures[kk]),
+                    f"{rate[kk]:.6g}",
+                    f"{low[kk]:.6g}",
+                    f"{high[kk]:.6g}",
+                    f"{bound[kk]:.6g}",
+                ]
+            )
             for k in range(kk + 1):
-                curves.writerow([alpha, dmax, k, f"{k * scenario.t_ssp:.4f}", int(res.failures[k]),
-                                 f"{rate[k]:.6g}", f"{low[k]:.6g}", f"{high[k]:.6g}", f"{bound[k]:.6g}"])
+                curves.writerow(
+                    [
+                        alpha,
+                        dmax,
+                        k,
+                        f"{k * scenario.t_ssp:.4f}",
+                        int(res.failures[k]),
+                        f"{rate[k]:.6g}",
+                        f"{low[k]:.6g}",
+                        f"{high[k]:.6g}",
+                        f"{bound[k]:.6g}",
+                    ]
+                )
     np.savez_compressed(
         out / "fig1_paths.npz",
-        alphas=np.array(reduced.ALPHAS), dmaxs=np.array(reduced.DMAXS),
-        paths=np.stack([np.stack([grid[(a, d)].paths for d in reduced.DMAXS]) for a in reduced.ALPHAS]),
+        alphas=np.array(reduced.ALPHAS),
+        dmaxs=np.array(reduced.DMAXS),
+        paths=np.stack(
+            [np.stack([grid[(a, d)].paths for d in reduced.DMAXS]) for a in reduced.ALPHAS]
+        ),
         obstacle=np.array([*scenario.obstacle_center, scenario.obstacle_radius]),
         meta=np.array([dist, "legacy" if legacy else "exact", str(trials), str(seed)]),
     )
@@ -69,13 +120,19 @@ def plot(out: Path) -> Path:
     from matplotlib.patches import Circle
 
     saved = np.load(out / "fig1_paths.npz")
-    alphas, dmaxs, paths, obstacle = saved["alphas"], saved["dmaxs"], saved["paths"], saved["obstacle"]
+    alphas, dmaxs, paths, obstacle = (
+        saved["alphas"],
+        saved["dmaxs"],
+        saved["paths"],
+        saved["obstacle"],
+    )
     dist, model, trials, _ = saved["meta"]
     curves = _read_csv(out / "fig1_curves.csv")
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(dmaxs)))
 
-    fig, axes = plt.subplots(len(alphas), 2, figsize=(11, 3.6 * len(alphas)),
-                             gridspec_kw={"width_ratios": [1, 1.5]})
+    fig, axes = plt.subplots(
+        len(alphas), 2, figsize=(11, 3.6 * len(alphas)), gridspec_kw={"width_ratios": [1, 1.5]}
+    )
     for i, alpha in enumerate(alphas):
         ax_p, ax_r = axes[i]
         for j in reversed(range(len(dmaxs))):  # small disturbances on top
@@ -85,10 +142,21 @@ def plot(out: Path) -> Path:
         for j, dmax in enumerate(dmaxs):
             rows = [r for r in curves if r["alpha"] == alpha and r["dmax"] == dmax]
             t = np.array([r["t"] for r in rows])
-            ax_r.fill_between(t, [r["ci_low"] for r in rows], [r["ci_high"] for r in rows],
-                              color=colors[j], alpha=0.25, lw=0)
-            ax_r.plot(t, [r["failure_rate"] for r in rows], color=colors[j], lw=1.8,
-                      label=f"MC, $d_{{max}}$={dmax:g}")
+            ax_r.fill_between(
+                t,
+                [r["ci_low"] for r in rows],
+                [r["ci_high"] for r in rows],
+                color=colors[j],
+                alpha=0.25,
+                lw=0,
+            )
+            ax_r.plot(
+                t,
+                [r["failure_rate"] for r in rows],
+                color=colors[j],
+                lw=1.8,
+                label=f"MC, $d_{{max}}$={dmax:g}",
+            )
             ax_r.plot(t, [r["bound"] for r in rows], color=colors[j], lw=1.5, ls="--")
             top = max(top, max(r["bound"] for r in rows), max(r["ci_high"] for r in rows))
         ax_p.add_patch(Circle(obstacle[:2], obstacle[2], color="0.3", alpha=0.45, lw=0))
@@ -102,15 +170,21 @@ def plot(out: Path) -> Path:
         ax_r.set_ylim(-0.02 * top, 1.02 * top)
         ax_r.set_xlim(0, t[-1])
         ax_r.set_ylabel("P(unsafe by t)")
-        ax_r.set_title(rf"$\alpha$ = {alpha:g}: failure rate (solid, 95% CP band) vs Freedman bound (dashed)",
-                       fontsize=10)
+        ax_r.set_title(
+            rf"$\alpha$ = {alpha:g}: failure rate (solid, 95% CP band) vs Freedman bound (dashed)",
+            fontsize=10,
+        )
         ax_r.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("x (m)")
     axes[-1, 1].set_xlabel("time (s)")
     handles, _ = axes[0, 1].get_legend_handles_labels()
-    handles.append(matplotlib.lines.Line2D([], [], color="k", ls="--", label="Freedman bound (Thm. 3)"))
+    handles.append(
+        matplotlib.lines.Line2D([], [], color="k", ls="--", label="Freedman bound (Thm. 3)")
+    )
     axes[0, 1].legend(handles=handles, fontsize=8, loc="upper left")
-    fig.suptitle(f"HLIP + DTCBF obstacle avoidance: {model} model, {dist} disturbance, {trials} trials per cell")
+    fig.suptitle(
+        f"HLIP + DTCBF obstacle avoidance: {model} model, {dist} disturbance, {trials} trials per cell"
+    )
     fig.tight_layout()
     png = out / "fig1.png"
     with replacing(png) as _tmp:
@@ -128,13 +202,24 @@ def _positive_int(parser, value: int, name: str) -> int:
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
-    parser = ArgumentParser(prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(
+        prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--trials", type=int, default=5000, help="Monte-Carlo trials per cell (>= 1)")
-    parser.add_argument("--dist", default="box", choices=DISTRIBUTIONS,
-                        help="disturbance distribution (default: box, as the paper's code)")
-    parser.add_argument("--legacy-matrix", action="store_true",
-                        help="use the paper code's buggy HLIP matrices (reproduces its published numbers)")
+    parser.add_argument(
+        "--trials", type=int, default=5000, help="Monte-Carlo trials per cell (>= 1)"
+    )
+    parser.add_argument(
+        "--dist",
+        default="box",
+        choices=DISTRIBUTIONS,
+        help="disturbance distribution (default: box, as the paper's code)",
+    )
+    parser.add_argument(
+        "--legacy-matrix",
+        action="store_true",
+        help="use the paper code's buggy HLIP matrices (reproduces its published numbers)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="root of the numpy SeedSequence")
     args = parser.parse_args(argv)
     _positive_int(parser, args.trials, "--trials")
@@ -150,8 +235,10 @@ def main(argv=None) -> int:
     print(f"{'alpha':>6} {'dmax':>6} {'failure rate':>13} {'95% CI':>19} {'Freedman bound':>15}")
     for (alpha, dmax), res in grid.items():
         low, high = res.ci()
-        print(f"{alpha:6g} {dmax:6g} {res.failure_rate()[-1]:13.4f}   [{low[-1]:.4f}, {high[-1]:.4f}] "
-              f"{res.bound()[-1]:15.4g}")
+        print(
+            f"{alpha:6g} {dmax:6g} {res.failure_rate()[-1]:13.4f}   [{low[-1]:.4f}, {high[-1]:.4f}] "
+            f"{res.bound()[-1]:15.4g}"
+        )
     print(f"wrote {plot(args.out)}")
     return 0
 

@@ -37,8 +37,17 @@ def compute(K: int) -> list[dict]:
         fgl = fan_grama_liu(_LAMBDAS / _DELTA, xi, K)
         ok = prop1_conditions(_LAMBDAS, _DELTA, sigma, K, _B)
         for lam, hv, gv, okv in zip(_LAMBDAS, h, fgl, ok):
-            rows.append(dict(lam=lam, sigma=sigma, K=K, freedman=hv, fan_grama_liu=gv,
-                             ville=1.0 - lam / _B, prop1=int(okv)))
+            rows.append(
+                dict(
+                    lam=lam,
+                    sigma=sigma,
+                    K=K,
+                    freedman=hv,
+                    fan_grama_liu=gv,
+                    ville=1.0 - lam / _B,
+                    prop1=int(okv),
+                )
+            )
     return rows
 
 
@@ -77,12 +86,29 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
             ax.plot([], [], color="k", ls=style, label=f"Freedman, $\\sigma$ = {sigma:g}")
             start = sigma**2 * K / _DELTA  # Prop. 1's lower end, lambda delta = sigma^2 K
             if start <= lam_max:
-                ax.plot(start, np.interp(start, lam, h), "o", ms=4, color="tab:green", mec="k", mew=0.5)
+                ax.plot(
+                    start, np.interp(start, lam, h), "o", ms=4, color="tab:green", mec="k", mew=0.5
+                )
         first = data["sigma"] == data["sigma"][0]
-        ax.plot(data["lam"][first], data["ville"][first], color="tab:red", lw=2.2, label="Ville: $1 - \\lambda/B$")
+        ax.plot(
+            data["lam"][first],
+            data["ville"][first],
+            color="tab:red",
+            lw=2.2,
+            label="Ville: $1 - \\lambda/B$",
+        )
         ax.plot([], [], color="tab:green", lw=2.2, label="Prop. 1 holds")
         ax.plot([], [], color="tab:blue", lw=1.6, label="Prop. 1 does not hold")
-        ax.plot([], [], "o", ms=4, color="tab:green", mec="k", mew=0.5, label="$\\lambda\\delta = \\sigma^2 K$")
+        ax.plot(
+            [],
+            [],
+            "o",
+            ms=4,
+            color="tab:green",
+            mec="k",
+            mew=0.5,
+            label="$\\lambda\\delta = \\sigma^2 K$",
+        )
         ax.set_xlabel("$\\lambda = \\alpha^K h(x_0)$")
         ax.set_ylabel("bound on $P_u(K, x_0)$")
         ax.set_xlim(0, _B)
@@ -92,7 +118,9 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
             ax.set_title("log scale")
         else:
             ax.set_ylim(0, 1.02)
-            ax.set_title(f"B = {_B:g}, $\\delta$ = {_DELTA:g}, K = {K}; shaded: $\\lambda \\leq B - \\delta/\\varphi$")
+            ax.set_title(
+                f"B = {_B:g}, $\\delta$ = {_DELTA:g}, K = {K}; shaded: $\\lambda \\leq B - \\delta/\\varphi$"
+            )
     axes[0].legend(loc="upper right", fontsize=8)
     with replacing(path) as _tmp:
         fig.savefig(_tmp, format="png", dpi=130)
@@ -102,9 +130,13 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
 def main(argv=None) -> int:
     from testbed.runner.cli import MAX_STEPS, ArgumentParser, _integer, check_out_dir
 
-    parser = ArgumentParser(prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(
+        prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--K", type=int, default=100, help="horizon (the caption's 100; the paper code uses 10)")
+    parser.add_argument(
+        "--K", type=int, default=100, help="horizon (the caption's 100; the paper code uses 10)"
+    )
     args = parser.parse_args(argv)
     if args.K < 1:
         parser.error("--K must be >= 1")

@@ -14,8 +14,8 @@ import numpy as np
 from scipy import stats
 
 from testbed.runner.atomic import replacing
-from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
 from testbed.stats.binomial import clopper_pearson
+from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
 
 _ALPHA = 0.99  # DTCBF rate, E[h_{k+1} | F_k] = alpha h_k
 _H0 = 10.0  # initial safety value
@@ -58,8 +58,10 @@ def simulate_minima(draw, rng, samples: int) -> np.ndarray:
 def compute(samples: int, seed: int) -> list[dict]:
     """Monte-Carlo failure rates, Cor. 1 and ISSf for every (K, eps)."""
     children = np.random.SeedSequence(seed).spawn(len(_DISTRIBUTIONS))
-    minima = {name: simulate_minima(draw, np.random.default_rng(child), samples)
-              for (name, draw), child in zip(_DISTRIBUTIONS.items(), children)}
+    minima = {
+        name: simulate_minima(draw, np.random.default_rng(child), samples)
+        for (name, draw), child in zip(_DISTRIBUTIONS.items(), children)
+    }
     rows = []
     for i, K in enumerate(_HORIZONS):
         floor = float(issf_floor(_H0, K, _DELTA, _ALPHA))
@@ -68,7 +70,9 @@ def compute(samples: int, seed: int) -> list[dict]:
         fgl = fan_grama_liu_bound(_H0 + _EPS, K, _DELTA, _SIGMA, alpha=_ALPHA, pqv="geometric")
         fgl = np.where(-_EPS >= min(_H0, floor), fgl, 0.0)
         for j, eps in enumerate(_EPS):
-            row = dict(K=K, eps=eps, cor1=cor1[j], cor1_fgl=fgl[j], issf=float(-eps >= floor), floor=floor)
+            row = dict(
+                K=K, eps=eps, cor1=cor1[j], cor1_fgl=fgl[j], issf=float(-eps >= floor), floor=floor
+            )
             for name, m in minima.items():
                 fails = int(np.sum(m[i] < -eps))
                 row[f"p_{name}"] = fails / samples
@@ -98,19 +102,47 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     import matplotlib.pyplot as plt
 
     colors = {"uniform": "tab:pink", "truncnorm": "tab:green", "categorical": "goldenrod"}
-    labels = {"uniform": "MC uniform[-1, 1]", "truncnorm": "MC truncated normal", "categorical": "MC categorical"}
+    labels = {
+        "uniform": "MC uniform[-1, 1]",
+        "truncnorm": "MC truncated normal",
+        "categorical": "MC categorical",
+    }
     horizons = np.unique(data["K"]).astype(int)
-    fig, axes = plt.subplots(2, len(horizons), figsize=(3.2 * len(horizons), 6.4), sharey="row",
-                             sharex=True, constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(
+        2,
+        len(horizons),
+        figsize=(3.2 * len(horizons), 6.4),
+        sharey="row",
+        sharex=True,
+        constrained_layout=True,
+        squeeze=False,
+    )
     for col, K in enumerate(horizons):
         sel = data["K"] == K
         x, floor = -data["eps"][sel], data["floor"][sel][0]
         for ax in axes[:, col]:
-            ax.plot(x, data["issf"][sel], color="tab:red", lw=2.0,
-                    label="ISSf (Prop. 2): 0 below the a.s. floor, else 1")
-            ax.plot(x, data["cor1"][sel], color="tab:blue", lw=2.0,
-                    label="Cor. 1 bound ($\\sigma = 1/\\sqrt{3}$, geometric PQV)")
-            ax.plot(x, data["cor1_fgl"][sel], color="tab:blue", lw=1.2, ls="--", label="Cor. 1 with Fan-Grama-Liu")
+            ax.plot(
+                x,
+                data["issf"][sel],
+                color="tab:red",
+                lw=2.0,
+                label="ISSf (Prop. 2): 0 below the a.s. floor, else 1",
+            )
+            ax.plot(
+                x,
+                data["cor1"][sel],
+                color="tab:blue",
+                lw=2.0,
+                label="Cor. 1 bound ($\\sigma = 1/\\sqrt{3}$, geometric PQV)",
+            )
+            ax.plot(
+                x,
+                data["cor1_fgl"][sel],
+                color="tab:blue",
+                lw=1.2,
+                ls="--",
+                label="Cor. 1 with Fan-Grama-Liu",
+            )
             for name, color in colors.items():
                 ax.plot(x, data[f"p_{name}"][sel], color=color, lw=1.5, label=labels[name])
             ax.axvline(floor, color="tab:red", lw=0.7, ls=":")
@@ -136,9 +168,13 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, _integer, check_out_dir, check_seed
 
-    parser = ArgumentParser(prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(
+        prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--samples", type=int, default=1000, help="Monte-Carlo paths per distribution")
+    parser.add_argument(
+        "--samples", type=int, default=1000, help="Monte-Carlo paths per distribution"
+    )
     parser.add_argument("--seed", type=int, default=0, help="root of the SeedSequence")
     args = parser.parse_args(argv)
     if args.samples < 1:

@@ -18,10 +18,16 @@ from experiments import fig1_hlip
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
-    parser = ArgumentParser(prog="python -m experiments.figures", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(
+        prog="python -m experiments.figures", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--trials", type=int, default=5000, help="Figure 1 Monte-Carlo trials per cell (>= 1)")
-    parser.add_argument("--seed", type=int, default=0, help="root of the numpy SeedSequence for Figure 1")
+    parser.add_argument(
+        "--trials", type=int, default=5000, help="Figure 1 Monte-Carlo trials per cell (>= 1)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="root of the numpy SeedSequence for Figure 1"
+    )
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error(f"--trials must be >= 1, got {args.trials}")
@@ -31,9 +37,20 @@ def main(argv=None) -> int:
     fig1 = ["--trials", str(args.trials), "--seed", str(args.seed)]
     stages = [
         ("fig1 (exact)", lambda: fig1_hlip.main(["--out", str(args.out), *fig1])),
-        ("fig1 (legacy matrix)", lambda: fig1_hlip.main(["--out", str(args.out / "legacy"), "--legacy-matrix", *fig1])),
-        ("fig2", lambda: importlib.import_module("experiments.fig2_compare").main(["--out", str(args.out)])),
-        ("fig3", lambda: importlib.import_module("experiments.fig3_issf").main(["--out", str(args.out)])),
+        (
+            "fig1 (legacy matrix)",
+            lambda: fig1_hlip.main(["--out", str(args.out / "legacy"), "--legacy-matrix", *fig1]),
+        ),
+        (
+            "fig2",
+            lambda: importlib.import_module("experiments.fig2_compare").main(
+                ["--out", str(args.out)]
+            ),
+        ),
+        (
+            "fig3",
+            lambda: importlib.import_module("experiments.fig3_issf").main(["--out", str(args.out)]),
+        ),
     ]
     failed = []
     for name, stage in stages:

@@ -38,21 +38,52 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.runner.atomic import replacing, write_text_atomic
-from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_dir, \
-    check_seed, check_trials, check_workers, cli_main, max_workers  # noqa: E402
+from testbed.runner.atomic import replacing, write_text_atomic  # noqa: E402
+from testbed.runner.cli import (  # noqa: E402
+    ArgumentParser,
+    UsageError,
+    check_choice,
+    check_dmax,
+    check_number,
+    check_out_dir,
+    check_seed,
+    check_trials,
+    check_workers,
+    cli_main,
+    max_workers,
+)  # noqa: E402
 
 DMAX_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # m/s
 QUICK = dict(trials=4, seconds=5.0, dmax=(0.1, 0.3))  # --quick
 TARGET_RATE = 0.10  # fall rate whose dmax is reported
-COLUMNS = ("dmax", "trials", "falls", "diverged", "fall_rate", "ci_low", "ci_high", "failure_rate",
-           "mean_steps_before_fall", "mean_steps", "retimed_fraction", "errors")
+COLUMNS = (
+    "dmax",
+    "trials",
+    "falls",
+    "diverged",
+    "fall_rate",
+    "ci_low",
+    "ci_high",
+    "failure_rate",
+    "mean_steps_before_fall",
+    "mean_steps",
+    "retimed_fraction",
+    "errors",
+)
 
 _MODELS: dict = {}  # per-process cache of compiled models
 
 
-def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: tuple, seconds: float,
-          hold_cop: bool, model_name: str) -> dict:
+def trial(
+    index: int,
+    seed_seq: np.random.SeedSequence,
+    *,
+    grid: tuple,
+    v_des: tuple,
+    seconds: float,
+    hold_cop: bool,
+    model_name: str,
+) -> dict:
     """One pushed walk at grid cell ``index % len(grid)`` (module level: picklable for the pool)."""
     import dataclasses
 
@@ -66,11 +97,16 @@ def trial(index: int, seed_seq: np.random.SeedSequence, *, grid: tuple, v_des: t
     walk = dataclasses.replace(WalkConfig(), hold_cop=hold_cop)
     spec = WalkSpec(v_des=tuple(v_des), seconds=seconds, dmax=dmax, walk=walk)
     result = run_walk(_MODELS[model_name], spec, np.random.default_rng(seed_seq))
-    return {"dmax": dmax, "outcome": result.outcome, "steps": len(result.events),
-            "seconds_walked": round(result.seconds_walked, 4), "qp_failures": result.qp_failures,
-            "retimed_steps": sum(e.retimed for e in result.events),
-            "max_ctrl_ratio": round(float(result.audit.max_ctrl_ratio), 6),
-            "wall_seconds": round(result.wall_seconds, 3)}
+    return {
+        "dmax": dmax,
+        "outcome": result.outcome,
+        "steps": len(result.events),
+        "seconds_walked": round(result.seconds_walked, 4),
+        "qp_failures": result.qp_failures,
+        "retimed_steps": sum(e.retimed for e in result.events),
+        "max_ctrl_ratio": round(float(result.audit.max_ctrl_ratio), 6),
+        "wall_seconds": round(result.wall_seconds, 3),
+    }
 
 
 def summarize(records: list[dict], grid) -> list[dict]:
@@ -80,24 +116,38 @@ def summarize(records: list[dict], grid) -> list[dict]:
     rows = []
     for dmax in grid:
         cell = [r for r in records if "error" not in r and abs(r["dmax"] - dmax) < 1e-12]
-        errors = sum(1 for r in records if "error" in r and r["trial"] % len(grid) == list(grid).index(dmax))
+        errors = sum(
+            1 for r in records if "error" in r and r["trial"] % len(grid) == list(grid).index(dmax)
+        )
         n = len(cell)
         if n == 0:
             continue
         falls = [r for r in cell if r["outcome"] == "fall"]
         diverged = sum(1 for r in cell if r["outcome"] == "diverged")
         low, high = clopper_pearson(len(falls), n)
-        rows.append({
-            "dmax": dmax, "trials": n, "falls": len(falls), "diverged": diverged,
-            "fall_rate": len(falls) / n, "ci_low": float(low), "ci_high": float(high),
-            "failure_rate": (len(falls) + diverged) / n,
-            "mean_steps_before_fall": float(np.mean([r["steps"] for r in falls])) if falls else float("nan"),
-            "mean_steps": float(np.mean([r["steps"] for r in cell])),
-            # share of steps that timing adaptation shortened (nan for records from before it existed)
-            "retimed_fraction": (sum(r["retimed_steps"] for r in cell) / max(sum(r["steps"] for r in cell), 1)
-                                 if all("retimed_steps" in r for r in cell) else float("nan")),
-            "errors": errors,
-        })
+        rows.append(
+            {
+                "dmax": dmax,
+                "trials": n,
+                "falls": len(falls),
+                "diverged": diverged,
+                "fall_rate": len(falls) / n,
+                "ci_low": float(low),
+                "ci_high": float(high),
+                "failure_rate": (len(falls) + diverged) / n,
+                "mean_steps_before_fall": float(np.mean([r["steps"] for r in falls]))
+                if falls
+                else float("nan"),
+                "mean_steps": float(np.mean([r["steps"] for r in cell])),
+                # share of steps that timing adaptation shortened (nan for records from before it existed)
+                "retimed_fraction": (
+                    sum(r["retimed_steps"] for r in cell) / max(sum(r["steps"] for r in cell), 1)
+                    if all("retimed_steps" in r for r in cell)
+                    else float("nan")
+                ),
+                "errors": errors,
+            }
+        )
     return rows
 
 
@@ -129,11 +179,15 @@ def dmax_at_target(rows: list[dict], target: float = TARGET_RATE) -> dict:
     hi = crossing(d, [r["ci_low"] for r in rows], target)
     note = []
     if rows and rows[0]["ci_high"] >= target:
-        note.append(f"the interval's upper bound is already >= {target:g} at the smallest dmax: the low end "
-                    "of the bracket lies at or below the grid")
+        note.append(
+            f"the interval's upper bound is already >= {target:g} at the smallest dmax: the low end "
+            "of the bracket lies at or below the grid"
+        )
     if math.isnan(hi):
-        note.append("the interval's lower bound never reaches the target on the grid: the high end of the "
-                    "bracket lies beyond the grid")
+        note.append(
+            "the interval's lower bound never reaches the target on the grid: the high end of the "
+            "bracket lies beyond the grid"
+        )
     if math.isnan(est):
         note.append("the fall rate does not cross the target inside the grid")
     return {"target_rate": target, "dmax": est, "bracket": [lo, hi], "notes": note}
@@ -146,7 +200,9 @@ def write_summary(out: Path, rows: list[dict], meta: dict) -> dict:
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
     summary = {**meta, "cells": rows, "dmax_at_10pct": dmax_at_target(rows)}
-    write_text_atomic(out / "push_study.json", json.dumps(_nan_none(summary), indent=2, allow_nan=False) + "\n")
+    write_text_atomic(
+        out / "push_study.json", json.dumps(_nan_none(summary), indent=2, allow_nan=False) + "\n"
+    )
     return summary
 
 
@@ -182,9 +238,12 @@ def plot(out: Path) -> Path:
     if hit["dmax"] is not None:
         ax.axvline(hit["dmax"], color="C3", ls=":", lw=1, label=f"10% at dmax = {hit['dmax']:.3f}")
     n = int(rows[0]["trials"]) if rows else 0
-    ax.set(xlabel="dmax (m/s, COM velocity change per step)", ylabel="fall rate",
-           title=f"{summary.get('label', '')}: {n} trials x {summary.get('seconds', '?')} s per dmax",
-           ylim=(-0.02, 1.02))
+    ax.set(
+        xlabel="dmax (m/s, COM velocity change per step)",
+        ylabel="fall rate",
+        title=f"{summary.get('label', '')}: {n} trials x {summary.get('seconds', '?')} s per dmax",
+        ylim=(-0.02, 1.02),
+    )
     ax.legend(loc="upper left")
     fig.tight_layout()
     path = out / "push_study.png"
@@ -202,15 +261,26 @@ def parse_args(argv):
     p.add_argument("--dmax", type=float, nargs="+", default=list(DMAX_GRID), help="push sizes, m/s")
     p.add_argument("--vx", type=float, default=0.0, help="desired forward velocity, m/s")
     p.add_argument("--vy", type=float, default=0.0, help="desired lateral velocity, m/s")
-    p.add_argument("--ankle", action="store_true", help="ankle strategy (WalkConfig(hold_cop=False))")
+    p.add_argument(
+        "--ankle", action="store_true", help="ankle strategy (WalkConfig(hold_cop=False))"
+    )
     p.add_argument("--model", default="nominal", help="leg-mass variant: light, nominal, heavy")
     p.add_argument("--seed", type=int, default=0, help="seed of the run's SeedSequence")
     p.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
-    p.add_argument("--quick", action="store_true",
-                   help=f"small run: {QUICK['trials']} trials x {QUICK['seconds']:g} s at dmax {QUICK['dmax']}")
-    p.add_argument("--resume", action="store_true", help="keep finished trials and run the missing ones")
-    p.add_argument("--overwrite", action="store_true", help="start afresh in --out (deletes its trials)")
-    p.add_argument("--plot-only", action="store_true", help="redo summary and plot from DIR/trials.jsonl")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"small run: {QUICK['trials']} trials x {QUICK['seconds']:g} s at dmax {QUICK['dmax']}",
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="keep finished trials and run the missing ones"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="start afresh in --out (deletes its trials)"
+    )
+    p.add_argument(
+        "--plot-only", action="store_true", help="redo summary and plot from DIR/trials.jsonl"
+    )
     return p.parse_args(argv)
 
 
@@ -220,7 +290,11 @@ def main(argv=None) -> int:
 
     args = parse_args(argv)
     if args.quick:
-        args.trials, args.seconds, args.dmax = QUICK["trials"], QUICK["seconds"], list(QUICK["dmax"])
+        args.trials, args.seconds, args.dmax = (
+            QUICK["trials"],
+            QUICK["seconds"],
+            list(QUICK["dmax"]),
+        )
     trials = check_trials(args.trials)
     grid = tuple(sorted({check_dmax(d) for d in args.dmax}))
     workers = check_workers(args.workers, max_workers())
@@ -239,29 +313,62 @@ def main(argv=None) -> int:
         check_resumable(args.out)  # a mistyped --out is refused, not a new run
     out = check_out_dir(args.out)
     label = f"{args.model}, {'ankle strategy' if args.ankle else 'CoP held'}, v = ({args.vx:g}, {args.vy:g})"
-    config = {"grid": list(grid), "v_des": [args.vx, args.vy], "seconds": args.seconds,
-              "hold_cop": not args.ankle, "model": args.model}
+    config = {
+        "grid": list(grid),
+        "v_des": [args.vx, args.vy],
+        "seconds": args.seconds,
+        "hold_cop": not args.ankle,
+        "model": args.model,
+    }
     path = out / "trials.jsonl"
     wall = time.perf_counter()
     if args.plot_only:
         records = list(read_trials(path).values())
     else:
-        fn = functools.partial(trial, grid=grid, v_des=(args.vx, args.vy), seconds=args.seconds,
-                               hold_cop=not args.ankle, model_name=args.model)
+        fn = functools.partial(
+            trial,
+            grid=grid,
+            v_des=(args.vx, args.vy),
+            seconds=args.seconds,
+            hold_cop=not args.ankle,
+            model_name=args.model,
+        )
         try:
-            records = run_trials(fn, trials * len(grid), args.seed, path, workers=workers, resume=args.resume,
-                                 overwrite=args.overwrite, config=config, retry_errors=args.resume)
-        except ValueError as err:  # an existing run, a folder in use, a changed setting, a damaged file
+            records = run_trials(
+                fn,
+                trials * len(grid),
+                args.seed,
+                path,
+                workers=workers,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                config=config,
+                retry_errors=args.resume,
+            )
+        except (
+            ValueError
+        ) as err:  # an existing run, a folder in use, a changed setting, a damaged file
             raise UsageError(str(err)) from None
     rows = summarize(records, grid)
-    summary = write_summary(out, rows, {"label": label, **config, "seed": args.seed,
-                                        "trials_per_dmax": min((r["trials"] for r in rows), default=0),
-                                        "wall_seconds": round(time.perf_counter() - wall, 1)})
+    summary = write_summary(
+        out,
+        rows,
+        {
+            "label": label,
+            **config,
+            "seed": args.seed,
+            "trials_per_dmax": min((r["trials"] for r in rows), default=0),
+            "wall_seconds": round(time.perf_counter() - wall, 1),
+        },
+    )
     plot(out)
     for r in rows:
-        print(f"dmax {r['dmax']:.3f}: {r['falls']}/{r['trials']} falls ({r['fall_rate']:.3f}, 95% CI "
-              f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}]), diverged {r['diverged']}, mean steps before a fall "
-              f"{r['mean_steps_before_fall']:.1f}", file=sys.stderr)
+        print(
+            f"dmax {r['dmax']:.3f}: {r['falls']}/{r['trials']} falls ({r['fall_rate']:.3f}, 95% CI "
+            f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}]), diverged {r['diverged']}, mean steps before a fall "
+            f"{r['mean_steps_before_fall']:.1f}",
+            file=sys.stderr,
+        )
     print(json.dumps(_nan_none({"dmax_at_10pct": summary["dmax_at_10pct"], "out": str(out)})))
     return 0
 

@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import dataclasses
 import functools
+import io
 import json
 import math
 import os
@@ -59,24 +59,44 @@ from experiments.transfer_verdicts import KINDS, verdict_columns
 from testbed.runner.atomic import append_line, replacing, write_text_atomic
 from testbed.runner.run_folder import json_default
 
-VERDICT_COLUMNS = ("verdict", *(f"{c}_{k}" for k in KINDS for c in (
-    "verdict", "trials_to_test", "core_hours", "tightness", "tightness_low", "tightness_high")),
-    *(f"verdict_{k}_falls_as_failures" for k in KINDS))
+VERDICT_COLUMNS = (
+    "verdict",
+    *(
+        f"{c}_{k}"
+        for k in KINDS
+        for c in (
+            "verdict",
+            "trials_to_test",
+            "core_hours",
+            "tightness",
+            "tightness_low",
+            "tightness_high",
+        )
+    ),
+    *(f"verdict_{k}_falls_as_failures" for k in KINDS),
+)
 
 
 # ---------------------------------------------------------------------------------------------------
 # Stage 1: simulate.
 
 
-def simulate(study: Study, out: Path, workers: int | None, backend: str = "local", address: str | None = None,
-             progress: bool = True, cells: list[tuple[str, float, float]] | None = None) -> None:
+def simulate(
+    study: Study,
+    out: Path,
+    workers: int | None,
+    backend: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    cells: list[tuple[str, float, float]] | None = None,
+) -> None:
     """Run (or resume, or extend) the trials of ``cells`` (None: every cell of the study)."""
     import contextlib
 
     from testbed.run import RECORD_FIELDS
+    from testbed.runner.cli import UsageError
     from testbed.runner.pool import run_trials
     from testbed.study.trial import trial_fn, warm_up
-    from testbed.runner.cli import UsageError
 
     context = contextlib.nullcontext()
     if backend == "ray":  # one Ray instance for all cells
@@ -95,50 +115,123 @@ def simulate(study: Study, out: Path, workers: int | None, backend: str = "local
             except ValueError as err:
                 raise UsageError(str(err)) from None
             before = len([i for i, r in stored.items() if i < study.trials and "error" not in r])
-            print(f"[transfer] cell {n}/{len(cells)}: {variant}, dmax {dmax:g}, alpha {alpha:g}: "
-                  f"{before}/{study.trials} on disk", file=sys.stderr, flush=True)
+            print(
+                f"[transfer] cell {n}/{len(cells)}: {variant}, dmax {dmax:g}, alpha {alpha:g}: "
+                f"{before}/{study.trials} on disk",
+                file=sys.stderr,
+                flush=True,
+            )
             if before >= study.trials:
                 continue
             t0 = time.perf_counter()
             try:
-                run_trials(functools.partial(trial_fn, cfg.to_dict()), max(study.trials, max(stored, default=-1) + 1),
-                           study.seed, folder / "trials.jsonl", workers=workers, resume=True, progress=progress,
-                           config={"trial": cfg.to_dict()}, backend=backend, address=address,
-                           warmup=functools.partial(warm_up, cfg.to_dict()), retry_errors=True,
-                           required=RECORD_FIELDS)
-            except ValueError as err:  # a cell in use by another run, a damaged file, a changed setting
+                run_trials(
+                    functools.partial(trial_fn, cfg.to_dict()),
+                    max(study.trials, max(stored, default=-1) + 1),
+                    study.seed,
+                    folder / "trials.jsonl",
+                    workers=workers,
+                    resume=True,
+                    progress=progress,
+                    config={"trial": cfg.to_dict()},
+                    backend=backend,
+                    address=address,
+                    warmup=functools.partial(warm_up, cfg.to_dict()),
+                    retry_errors=True,
+                    required=RECORD_FIELDS,
+                )
+            except (
+                ValueError
+            ) as err:  # a cell in use by another run, a damaged file, a changed setting
                 raise UsageError(str(err)) from None
             used = workers or os.cpu_count() or 1
             with open(folder / "timing.jsonl", "ab") as f:
-                append_line(f, (json.dumps({"trials_run": study.trials - before, "seconds": time.perf_counter() - t0,
-                                            "workers": used, "backend": backend, "steps": study.steps,
-                                            "cluster": address is not None}) + "\n").encode())
+                append_line(
+                    f,
+                    (
+                        json.dumps(
+                            {
+                                "trials_run": study.trials - before,
+                                "seconds": time.perf_counter() - t0,
+                                "workers": used,
+                                "backend": backend,
+                                "steps": study.steps,
+                                "cluster": address is not None,
+                            }
+                        )
+                        + "\n"
+                    ).encode(),
+                )
 
 
 # ---------------------------------------------------------------------------------------------------
 # Stage 2: aggregate.
 
-COLUMNS = ("variant", "model", "hold_cop", "dmax", "alpha", "K", "trials", "errors", "safe", "unsafe", "falls",
-           "diverged", "fall_rate", "fall_ci_low", "fall_ci_high", "failure_rate", "failure_ci_low",
-           "failure_ci_high", "failure_rate_falls_as_failures", "reduced_same_failure_rate",
-           "reduced_fresh_failure_rate", "reduced_fresh_ci_low", "reduced_fresh_ci_high", "bias_hat", "bias_lower",
-           "bias_analytic", "c", "delta_hat", "delta_upper", "delta_analytic", "sigma_hat", "sigma_upper",
-           "sigma_analytic", "audit_states", "expectation_violated", "expectation_violated_confident",
-           "filter_gap_negative", "bound_certified", "bound_plugin", "bound_plugin_point", "bound_analytic",
-           "steps_recorded",
-           "retimed_share", "steps_retimed", "residual_mean_retimed", "residual_sd_retimed", "residual_mean_fixed",
-           "residual_sd_fixed", "residual_mean_retimed_measured", "residual_sd_retimed_measured", "residual_mean_fixed_measured",
-           "residual_sd_fixed_measured", "core_seconds_per_trial",
-           *VERDICT_COLUMNS)
+COLUMNS = (
+    "variant",
+    "model",
+    "hold_cop",
+    "dmax",
+    "alpha",
+    "K",
+    "trials",
+    "errors",
+    "safe",
+    "unsafe",
+    "falls",
+    "diverged",
+    "fall_rate",
+    "fall_ci_low",
+    "fall_ci_high",
+    "failure_rate",
+    "failure_ci_low",
+    "failure_ci_high",
+    "failure_rate_falls_as_failures",
+    "reduced_same_failure_rate",
+    "reduced_fresh_failure_rate",
+    "reduced_fresh_ci_low",
+    "reduced_fresh_ci_high",
+    "bias_hat",
+    "bias_lower",
+    "bias_analytic",
+    "c",
+    "delta_hat",
+    "delta_upper",
+    "delta_analytic",
+    "sigma_hat",
+    "sigma_upper",
+    "sigma_analytic",
+    "audit_states",
+    "expectation_violated",
+    "expectation_violated_confident",
+    "filter_gap_negative",
+    "bound_certified",
+    "bound_plugin",
+    "bound_plugin_point",
+    "bound_analytic",
+    "steps_recorded",
+    "retimed_share",
+    "steps_retimed",
+    "residual_mean_retimed",
+    "residual_sd_retimed",
+    "residual_mean_fixed",
+    "residual_sd_fixed",
+    "residual_mean_retimed_measured",
+    "residual_sd_retimed_measured",
+    "residual_mean_fixed_measured",
+    "residual_sd_fixed_measured",
+    "core_seconds_per_trial",
+    *VERDICT_COLUMNS,
+)
 
 
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
     """One CSV row from the cell's trials on disk (None if it has none); writes results.json, curves.npz."""
     import numpy as np
 
-    from testbed.study.compare import aggregate
     from testbed.runner.pool import read_trials
     from testbed.stats.binomial import clopper_pearson
+    from testbed.study.compare import aggregate
 
     folder = cell_dir(out, variant, dmax, alpha)
     records = [r for _, r in sorted(read_trials(folder / "trials.jsonl").items())]
@@ -147,7 +240,9 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     cfg = study.trial_config(variant, dmax, alpha)
     agg = aggregate(records, cfg, study.seed, level=LEVEL, reduced_trials=study.reduced_trials)
     res, curves = agg["results"], agg["curves"]
-    write_text_atomic(folder / "results.json", json.dumps(res, indent=2, default=json_default) + "\n")
+    write_text_atomic(
+        folder / "results.json", json.dumps(res, indent=2, default=json_default) + "\n"
+    )
     with replacing(folder / "curves.npz") as tmp:
         np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
     n = res["trials"]
@@ -155,32 +250,62 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     audit = res["audit"]
     model, hold_cop = VARIANTS[variant]
     row = {
-        "variant": variant, "model": model, "hold_cop": hold_cop, "dmax": dmax, "alpha": alpha, "K": res["K"],
-        "trials": n, "errors": res["errors"], "safe": res["safe"], "unsafe": res["unsafe"], "falls": res["falls"],
-        "diverged": res["diverged"], "fall_rate": res["falls"] / n, "fall_ci_low": float(fall_lo),
-        "fall_ci_high": float(fall_hi), "failure_rate": res["failure_rate"],
-        "failure_ci_low": res["failure_ci"][0], "failure_ci_high": res["failure_ci"][1],
+        "variant": variant,
+        "model": model,
+        "hold_cop": hold_cop,
+        "dmax": dmax,
+        "alpha": alpha,
+        "K": res["K"],
+        "trials": n,
+        "errors": res["errors"],
+        "safe": res["safe"],
+        "unsafe": res["unsafe"],
+        "falls": res["falls"],
+        "diverged": res["diverged"],
+        "fall_rate": res["falls"] / n,
+        "fall_ci_low": float(fall_lo),
+        "fall_ci_high": float(fall_hi),
+        "failure_rate": res["failure_rate"],
+        "failure_ci_low": res["failure_ci"][0],
+        "failure_ci_high": res["failure_ci"][1],
         "failure_rate_falls_as_failures": res["failure_rate_falls_as_failures"],
         "reduced_same_failure_rate": res["reduced_failure_rate"],
         "reduced_fresh_failure_rate": res.get("reduced_fresh_failure_rate", math.nan),
         "reduced_fresh_ci_low": res.get("reduced_fresh_ci", [math.nan] * 2)[0],
         "reduced_fresh_ci_high": res.get("reduced_fresh_ci", [math.nan] * 2)[1],
-        "bias_hat": res["bias_hat"], "bias_lower": res.get("bias_lower", math.nan), "bias_analytic": 0.0,
-        "c": res["c"], "delta_hat": res["delta_hat"], "delta_upper": res.get("delta_upper", math.nan),
-        "delta_analytic": res["delta_analytic"], "sigma_hat": res["sigma_hat"],
-        "sigma_upper": res.get("sigma_upper", math.nan), "sigma_analytic": res["sigma_analytic"],
+        "bias_hat": res["bias_hat"],
+        "bias_lower": res.get("bias_lower", math.nan),
+        "bias_analytic": 0.0,
+        "c": res["c"],
+        "delta_hat": res["delta_hat"],
+        "delta_upper": res.get("delta_upper", math.nan),
+        "delta_analytic": res["delta_analytic"],
+        "sigma_hat": res["sigma_hat"],
+        "sigma_upper": res.get("sigma_upper", math.nan),
+        "sigma_analytic": res["sigma_analytic"],
         "audit_states": audit.get("states", 0),
         "expectation_violated": audit.get("frac_mean_violated_point", math.nan),
         "expectation_violated_confident": audit.get("frac_mean_violated", math.nan),
         "filter_gap_negative": res["filter_gap"]["frac_negative"],
-        "bound_certified": res["bound_certified"], "bound_plugin": res["bound_plugin"],
-        "bound_plugin_point": res["bound_plugin_point"], "bound_analytic": res["bound_analytic"],
-        "steps_recorded": res["steps_recorded"], "core_seconds_per_trial": _cost_per_trial(folder),
+        "bound_certified": res["bound_certified"],
+        "bound_plugin": res["bound_plugin"],
+        "bound_plugin_point": res["bound_plugin_point"],
+        "bound_analytic": res["bound_analytic"],
+        "steps_recorded": res["steps_recorded"],
+        "core_seconds_per_trial": _cost_per_trial(folder),
     }
     timing = res["residual_by_timing"]
     row.update({"retimed_share": timing["share"], "steps_retimed": timing["retimed"]["n"]})
-    for key in ("retimed", "fixed", "retimed_measured", "fixed_measured"):  # measured: the step's own duration
-        row[f"residual_mean_{key}"], row[f"residual_sd_{key}"] = timing[key]["mean"], timing[key]["sd"]
+    for key in (
+        "retimed",
+        "fixed",
+        "retimed_measured",
+        "fixed_measured",
+    ):  # measured: the step's own duration
+        row[f"residual_mean_{key}"], row[f"residual_sd_{key}"] = (
+            timing[key]["mean"],
+            timing[key]["sd"],
+        )
     row.update(verdict_columns(row, LEVEL))
     return row
 
@@ -201,7 +326,10 @@ def aggregate_all(study: Study, out: Path) -> list[dict]:
     for variant, dmax, alpha in study.cells():
         row = aggregate_cell(study, out, variant, dmax, alpha)
         if row is None:
-            print(f"[transfer] no trials yet: {variant}, dmax {dmax:g}, alpha {alpha:g}", file=sys.stderr)
+            print(
+                f"[transfer] no trials yet: {variant}, dmax {dmax:g}, alpha {alpha:g}",
+                file=sys.stderr,
+            )
             continue
         rows.append(row)
     text = io.StringIO(newline="")
@@ -225,8 +353,18 @@ def read_csv(path) -> list[dict]:
                     parsed[k] = v == "True"
                 else:
                     parsed[k] = float(v) if v not in ("", "nan") else math.nan
-            for k in ("K", "trials", "errors", "safe", "unsafe", "falls", "diverged", "audit_states",
-                      "steps_recorded", "steps_retimed"):
+            for k in (
+                "K",
+                "trials",
+                "errors",
+                "safe",
+                "unsafe",
+                "falls",
+                "diverged",
+                "audit_states",
+                "steps_recorded",
+                "steps_retimed",
+            ):
                 if k in parsed:
                     parsed[k] = int(parsed[k])
             out.append(parsed)
@@ -236,7 +374,9 @@ def read_csv(path) -> list[dict]:
 # ---------------------------------------------------------------------------------------------------
 # CLI.
 
-MAX_REDUCED_TRIALS = 10_000_000  # fresh-push reduced-order trials per cell (vectorized: ~1 s per million)
+MAX_REDUCED_TRIALS = (
+    10_000_000  # fresh-push reduced-order trials per cell (vectorized: ~1 s per million)
+)
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
@@ -245,47 +385,90 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise UsageError(f"--{name} must be a comma-separated list of numbers, got {text!r}") from None
+        raise UsageError(
+            f"--{name} must be a comma-separated list of numbers, got {text!r}"
+        ) from None
 
 
 def parse_args(argv):
     from testbed.runner.cli import ArgumentParser
 
-    p = ArgumentParser(prog="python -m experiments.transfer", description=__doc__.split("\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(
+        prog="python -m experiments.transfer",
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--out", default="runs/transfer", help="output folder (default runs/transfer)")
-    p.add_argument("--quick", action="store_true",
-                   help="CI setting: nominal and ankle x dmax 0.1, 0.3 x alpha 0.9, 0.999 x 3 trials x 10 steps")
-    p.add_argument("--variants", default=None, help=f"comma-separated, from {', '.join(VARIANTS)} (default all)")
-    p.add_argument("--dmax", default=None, help="comma-separated push sizes, m/s (default 0.05,0.1,0.2,0.3)")
-    p.add_argument("--alpha", default=None, help="comma-separated DTCBF rates (default 0.9,0.95,0.99,0.999)")
-    p.add_argument("--cells", default=None,
-                   help="simulate only these cells, e.g. nominal:0.2:0.999,heavy:0.1:0.99 (variant:dmax:alpha); "
-                        "the report still covers the grid of --variants/--dmax/--alpha")
-    p.add_argument("--trials", default=None, help=f"trials per cell (default {TRIALS}; a larger value extends)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="CI setting: nominal and ankle x dmax 0.1, 0.3 x alpha 0.9, 0.999 x 3 trials x 10 steps",
+    )
+    p.add_argument(
+        "--variants",
+        default=None,
+        help=f"comma-separated, from {', '.join(VARIANTS)} (default all)",
+    )
+    p.add_argument(
+        "--dmax", default=None, help="comma-separated push sizes, m/s (default 0.05,0.1,0.2,0.3)"
+    )
+    p.add_argument(
+        "--alpha", default=None, help="comma-separated DTCBF rates (default 0.9,0.95,0.99,0.999)"
+    )
+    p.add_argument(
+        "--cells",
+        default=None,
+        help="simulate only these cells, e.g. nominal:0.2:0.999,heavy:0.1:0.99 (variant:dmax:alpha); "
+        "the report still covers the grid of --variants/--dmax/--alpha",
+    )
+    p.add_argument(
+        "--trials", default=None, help=f"trials per cell (default {TRIALS}; a larger value extends)"
+    )
     p.add_argument("--steps", default=None, help=f"horizon K, steps of 0.33 s (default {STEPS})")
     p.add_argument("--seed", default=0, help="seed of every cell (default 0)")
-    p.add_argument("--workers", default=None, help="worker processes / Ray CPUs (default: all cores)")
+    p.add_argument(
+        "--workers", default=None, help="worker processes / Ray CPUs (default: all cores)"
+    )
     p.add_argument("--backend", default="local", help="local (default) or ray")
-    p.add_argument("--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)")
-    p.add_argument("--audit-pushes", default=None, help="fresh pushes per audited state (default 16)")
-    p.add_argument("--reduced-trials", default=None, help=f"fresh-push reduced-order trials per cell "
-                                                          f"(default {REDUCED_TRIALS})")
-    p.add_argument("--aggregate-only", action="store_true",
-                   help="no simulation: aggregate the trials on disk, redraw the figures and the report")
+    p.add_argument(
+        "--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)"
+    )
+    p.add_argument(
+        "--audit-pushes", default=None, help="fresh pushes per audited state (default 16)"
+    )
+    p.add_argument(
+        "--reduced-trials",
+        default=None,
+        help=f"fresh-push reduced-order trials per cell (default {REDUCED_TRIALS})",
+    )
+    p.add_argument(
+        "--aggregate-only",
+        action="store_true",
+        help="no simulation: aggregate the trials on disk, redraw the figures and the report",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p.parse_args(argv)
 
 
 def study_from_args(args) -> Study:
     from testbed.run import MAX_AUDIT_PUSHES
-    from testbed.runner.cli import (UsageError, _integer, check_alpha, check_choice, check_dmax, check_seed,
-                                    check_steps, check_trials)
+    from testbed.runner.cli import (
+        UsageError,
+        _integer,
+        check_alpha,
+        check_choice,
+        check_dmax,
+        check_seed,
+        check_steps,
+        check_trials,
+    )
 
     base = Study(**{k: v for k, v in QUICK.items()}) if args.quick else Study()
     kw = {}
     if args.variants is not None:
-        kw["variants"] = tuple(check_choice("variant", v.strip(), VARIANTS) for v in args.variants.split(","))
+        kw["variants"] = tuple(
+            check_choice("variant", v.strip(), VARIANTS) for v in args.variants.split(",")
+        )
     if args.dmax is not None:
         kw["dmax"] = tuple(check_dmax(d) for d in _floats(args.dmax, "dmax"))
     if args.alpha is not None:
@@ -297,7 +480,9 @@ def study_from_args(args) -> Study:
     if args.audit_pushes is not None:
         kw["audit_pushes"] = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
     if args.reduced_trials is not None:
-        kw["reduced_trials"] = _integer("reduced-trials", args.reduced_trials, 0, MAX_REDUCED_TRIALS)
+        kw["reduced_trials"] = _integer(
+            "reduced-trials", args.reduced_trials, 0, MAX_REDUCED_TRIALS
+        )
     kw["seed"] = check_seed(args.seed)
     study = dataclasses.replace(base, **kw)
     if not (study.variants and study.dmax and study.alpha):
@@ -328,9 +513,9 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 
 
 def main(argv=None) -> int:
-    from testbed.sim import render
     from testbed.run import check_backend
     from testbed.runner.cli import check_out_dir, check_workers, max_workers
+    from testbed.sim import render
 
     args = parse_args(argv)
     study = study_from_args(args)
@@ -353,8 +538,10 @@ def main(argv=None) -> int:
     wall = _wall_seconds(study, out)
     path = report(out, rows, study, wall={"seconds": wall} if wall else None, cores=workers)
     print(path.read_text().split("## Cells")[0])
-    print(f"[transfer] simulate {t_sim:.0f} s, total {time.perf_counter() - t0:.0f} s; files in {out}",
-          file=sys.stderr)
+    print(
+        f"[transfer] simulate {t_sim:.0f} s, total {time.perf_counter() - t0:.0f} s; files in {out}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -363,7 +550,9 @@ def _wall_seconds(study: Study, out: Path) -> float:
     for v, d, a in study.cells():
         path = cell_dir(out, v, d, a) / "timing.jsonl"
         if path.exists():
-            total += sum(json.loads(x)["seconds"] for x in path.read_text().splitlines() if x.strip())
+            total += sum(
+                json.loads(x)["seconds"] for x in path.read_text().splitlines() if x.strip()
+            )
     return total
 
 

@@ -6,14 +6,17 @@ so it can be rerun alone; ``python -m experiments.transfer --aggregate-only`` re
 
 from __future__ import annotations
 
-from testbed.runner.atomic import replacing, write_text_atomic
 import math
 import os
 from pathlib import Path
 
 from experiments import transfer_retiming as retiming
-from experiments.transfer_retiming import _g, _pct  # the report's number formats (defined there: no cycle)
+from experiments.transfer_retiming import (
+    _g,
+    _pct,
+)  # the report's number formats (defined there: no cycle)
 from experiments.transfer_study import Study, cell_dir
+from testbed.runner.atomic import replacing, write_text_atomic
 
 
 def figures(out: Path, rows: list[dict]) -> list[Path]:
@@ -36,7 +39,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     nrow = -(-len(variants) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.6 * ncol + 1.2, 4.4 * nrow), squeeze=False)
     norm = SymLogNorm(linthresh=1e-3, vmin=-1, vmax=1)
-    for ax in axes.flat[len(variants):]:
+    for ax in axes.flat[len(variants) :]:
         ax.axis("off")
     for ax, variant in zip(axes.flat, variants):
         grid = np.full((len(alphas), len(dmaxs)), np.nan)
@@ -52,7 +55,11 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
                 ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="k", lw=2.5))
                 ax.plot(j, i, "x", color="k", ms=22, mew=1.5, alpha=0.5)
             elif r.get("verdict_plugin_falls_as_failures") == "violated":
-                ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=2.5, ls="--"))
+                ax.add_patch(
+                    plt.Rectangle(
+                        (j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=2.5, ls="--"
+                    )
+                )
         im = ax.imshow(grid, origin="lower", cmap="RdBu", norm=norm, aspect="auto")
         ax.set_xticks(range(len(dmaxs)), [f"{d:g}" for d in dmaxs])
         ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
@@ -63,8 +70,13 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         ax.set_title(f"{variant}: bound - failure at K (n = {n} per cell)", fontsize=10)
     fig.subplots_adjust(hspace=0.4, wspace=0.3, bottom=0.1)
     fig.colorbar(im, ax=axes.ravel().tolist(), label="estimated bound - empirical failure (symlog)")
-    fig.text(0.01, 0.005, "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
-             "dashed orange: violated only when falls count as failures; 'fall': trials that fell / trials", fontsize=8)
+    fig.text(
+        0.01,
+        0.005,
+        "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
+        "dashed orange: violated only when falls count as failures; 'fall': trials that fell / trials",
+        fontsize=8,
+    )
     paths.append(out / "heatmap.png")
     with replacing(paths[-1]) as _tmp:
         fig.savefig(_tmp, format="png", dpi=120)
@@ -73,8 +85,10 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     picks = _curve_cells(rows, variants)
     ncol = min(3, len(picks))
     nrow = -(-len(picks) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False, sharey=True)
-    for ax in axes.flat[len(picks):]:
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False, sharey=True
+    )
+    for ax in axes.flat[len(picks) :]:
         ax.axis("off")
     for ax, r in zip(axes.flat, picks):
         c = np.load(cell_dir(out, r["variant"], r["dmax"], r["alpha"]) / "curves.npz")
@@ -84,13 +98,20 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         if "reduced_fresh" in c:
             ax.plot(k, c["reduced_fresh"], color="C1", label="reduced-order HLIP")
         ax.plot(k, c["falls"], color="C7", ls=":", label="falls (apart)")
-        ax.plot(k, c["bound_plugin"] if "bound_plugin" in c else c["bound_estimated"], color="C3",
-                label="bound, plug-in")
+        ax.plot(
+            k,
+            c["bound_plugin"] if "bound_plugin" in c else c["bound_estimated"],
+            color="C3",
+            label="bound, plug-in",
+        )
         ax.plot(k, c["bound_analytic"], color="C3", ls="--", label="bound, analytic")
         ax.set_yscale("symlog", linthresh=1e-5)
         ax.set_ylim(0, 1.05)
         ax.set_xlabel("step k")
-        ax.set_title(f"{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g} (n={r['trials']})", fontsize=9)
+        ax.set_title(
+            f"{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g} (n={r['trials']})",
+            fontsize=9,
+        )
     for row in axes:
         row[0].set_ylabel("P(failed by k)")
     axes[0][0].legend(fontsize=7, loc="lower right")
@@ -104,7 +125,9 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, name in zip(axes, ("delta", "sigma")):
         an = sorted({(r["dmax"], r[f"{name}_analytic"]) for r in rows})
-        ax.plot([a[0] for a in an], [a[1] for a in an], "k-", lw=2, label="analytic (push distribution)")
+        ax.plot(
+            [a[0] for a in an], [a[1] for a in an], "k-", lw=2, label="analytic (push distribution)"
+        )
         for n, variant in enumerate(variants):
             mine = [r for r in rows if r["variant"] == variant]
             for m, a in enumerate(alphas):
@@ -112,9 +135,17 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
                 x = np.array([r["dmax"] for r in pts]) * (1 + 0.015 * (n * len(alphas) + m - 6))
                 hat = np.array([r[f"{name}_hat"] for r in pts])
                 up = np.array([r[f"{name}_upper"] for r in pts])
-                ax.errorbar(x, hat, yerr=[np.zeros_like(hat), np.clip(up - hat, 0, None)], fmt="o", ms=3,
-                            color=f"C{n}", alpha=0.4 + 0.6 * m / max(1, len(alphas) - 1), capsize=2,
-                            label=variant if m == len(alphas) - 1 else None)
+                ax.errorbar(
+                    x,
+                    hat,
+                    yerr=[np.zeros_like(hat), np.clip(up - hat, 0, None)],
+                    fmt="o",
+                    ms=3,
+                    color=f"C{n}",
+                    alpha=0.4 + 0.6 * m / max(1, len(alphas) - 1),
+                    capsize=2,
+                    label=variant if m == len(alphas) - 1 else None,
+                )
         ax.set_xlabel("dmax (m/s)")
         ax.set_ylabel(f"{name} (m)")
         ax.set_title(f"{name}: estimate (dot), 95% upper bound (bar), every alpha", fontsize=10)
@@ -142,13 +173,22 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
     per_trial = float(np.mean(costs[ok]))
     per_trial_full = per_trial * full.steps / k
     total = per_trial_full * len(full.cells()) * full.trials
-    shape = (f"{len(full.variants)} variants x {len(full.dmax) * len(full.alpha)} cells x {full.trials} trials x "
-             f"{full.steps} steps")
-    return {"measured_core_s_per_trial": per_trial, "measured_K": k, "core_s_per_trial_full_K": per_trial_full,
-            "full_K": full.steps, "full_grid_shape": shape,
-            "full_grid_trials": len(full.cells()) * full.trials, "full_grid_core_hours": total / 3600,
-            "full_grid_hours_here": total / 3600 / cores, "cores_here": cores,
-            "full_grid_minutes_on_256_cpus": total / 60 / 256}
+    shape = (
+        f"{len(full.variants)} variants x {len(full.dmax) * len(full.alpha)} cells x {full.trials} trials x "
+        f"{full.steps} steps"
+    )
+    return {
+        "measured_core_s_per_trial": per_trial,
+        "measured_K": k,
+        "core_s_per_trial_full_K": per_trial_full,
+        "full_K": full.steps,
+        "full_grid_shape": shape,
+        "full_grid_trials": len(full.cells()) * full.trials,
+        "full_grid_core_hours": total / 3600,
+        "full_grid_hours_here": total / 3600 / cores,
+        "cores_here": cores,
+        "full_grid_minutes_on_256_cpus": total / 60 / 256,
+    }
 
 
 def findings(rows: list[dict]) -> list[str]:
@@ -167,33 +207,47 @@ def findings(rows: list[dict]) -> list[str]:
         pooled = float(np.average(viol[ok], weights=aud[ok])) if ok.any() else math.nan
         falls = sum(r["falls"] for r in mine)
         worst_fall = max(mine, key=lambda r: r["fall_rate"])
-        violated = sorted((r["dmax"], r["alpha"]) for r in mine if r["verdict_plugin"] == "violated")
-        violated_an = sorted((r["dmax"], r["alpha"]) for r in mine if r["verdict_analytic"] == "violated")
+        violated = sorted(
+            (r["dmax"], r["alpha"]) for r in mine if r["verdict_plugin"] == "violated"
+        )
+        violated_an = sorted(
+            (r["dmax"], r["alpha"]) for r in mine if r["verdict_analytic"] == "violated"
+        )
         unsafe = sum(r["unsafe"] for r in mine)
-        s = (f"**{variant}** ({len(mine)} cells, {n} trials, {min(r['trials'] for r in mine)}-"
-             f"{max(r['trials'] for r in mine)} per cell): the residual bias (mean of h - h_hat; 0 if the HLIP "
-             f"model were exact) ranges from {_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m "
-             f"(median {_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition "
-             f"E[h_k+1 | x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
-             f"(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
-             f"{_pct(float(np.nanmean(gap)))} of recorded steps. ")
-        s += (f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; worst cell "
-              f"dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: {_pct(worst_fall['fall_rate'])} "
-              f"of {worst_fall['trials']}). ")
+        s = (
+            f"**{variant}** ({len(mine)} cells, {n} trials, {min(r['trials'] for r in mine)}-"
+            f"{max(r['trials'] for r in mine)} per cell): the residual bias (mean of h - h_hat; 0 if the HLIP "
+            f"model were exact) ranges from {_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m "
+            f"(median {_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition "
+            f"E[h_k+1 | x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
+            f"(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
+            f"{_pct(float(np.nanmean(gap)))} of recorded steps. "
+        )
+        s += (
+            f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; worst cell "
+            f"dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: {_pct(worst_fall['fall_rate'])} "
+            f"of {worst_fall['trials']}). "
+        )
         if violated:
-            s += (f"The bound with estimated parameters is violated in {len(violated)} cells, the first at "
-                  f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). ")
+            s += (
+                f"The bound with estimated parameters is violated in {len(violated)} cells, the first at "
+                f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). "
+            )
         else:
             s += "The bound with estimated parameters holds in every cell. "
         with_falls = [r for r in mine if r.get("verdict_plugin_falls_as_failures") == "violated"]
         if with_falls:
-            s += (f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} "
-                  f"cell{'s' if len(with_falls) > 1 else ''} "
-                  f"({', '.join(_dmax_alpha(r) for r in with_falls)}): the robot falls more "
-                  f"often than the bound allows unsafe steps. ")
+            s += (
+                f"Counting falls as failures, the estimated bound is violated in {len(with_falls)} "
+                f"cell{'s' if len(with_falls) > 1 else ''} "
+                f"({', '.join(_dmax_alpha(r) for r in with_falls)}): the robot falls more "
+                f"often than the bound allows unsafe steps. "
+            )
         if violated_an:
-            s += (f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
-                  f"{violated_an[0][0]:g}.")
+            s += (
+                f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
+                f"{violated_an[0][0]:g}."
+            )
         else:
             s += "With the analytic parameters (c = 0) and falls apart it holds in every cell."
         out.append(s)
@@ -207,24 +261,33 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
     out = []
     worse = [r for r in rows if r["failure_ci_low"] > r["reduced_fresh_ci_high"]]
     better = [r for r in rows if r["failure_ci_high"] < r["reduced_fresh_ci_low"]]
-    out.append(f"**Full body vs reduced-order HLIP** (failure at K, 95% intervals apart): the full body fails more "
-               f"often in {len(worse)} of {len(rows)} cells"
-               + (f" ({', '.join(_cell(r) for r in worse)})" if worse else "")
-               + f", less often in {len(better)}"
-               + (f" ({', '.join(_cell(r) for r in better)})" if better else "") + "; the rest overlap.")
+    out.append(
+        f"**Full body vs reduced-order HLIP** (failure at K, 95% intervals apart): the full body fails more "
+        f"often in {len(worse)} of {len(rows)} cells"
+        + (f" ({', '.join(_cell(r) for r in worse)})" if worse else "")
+        + f", less often in {len(better)}"
+        + (f" ({', '.join(_cell(r) for r in better)})" if better else "")
+        + "; the rest overlap."
+    )
     for r in extended_cells(rows):
-        verdict = "is VIOLATED" if r["verdict_plugin"] == "violated" else f"is {r['verdict_plugin']}"
+        verdict = (
+            "is VIOLATED" if r["verdict_plugin"] == "violated" else f"is {r['verdict_plugin']}"
+        )
         if r.get("verdict_plugin_falls_as_failures") == "violated":
-            verdict += (f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
-                        f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)")
-        out.append(f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
-                   f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
-                   f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
-                   f"plug-in bound {_g(r['bound_plugin'], 2)} (delta "
-                   f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
-                   f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
-                   f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
-                   f"audited steps.")
+            verdict += (
+                f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
+                f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)"
+            )
+        out.append(
+            f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
+            f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
+            f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
+            f"plug-in bound {_g(r['bound_plugin'], 2)} (delta "
+            f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
+            f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
+            f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
+            f"audited steps."
+        )
     return out
 
 
@@ -246,8 +309,17 @@ def _curve_cells(rows: list[dict], variants) -> list[dict]:
         mine = [r for r in pool if r["variant"] == variant]
         mine = [r for r in mine if r["bound_analytic"] < _INFORMATIVE] or mine
         if mine:
-            picks.append(max(mine, key=lambda r: (r["failure_rate"], r["failure_rate_falls_as_failures"],
-                                                  r["dmax"], r["alpha"])))
+            picks.append(
+                max(
+                    mine,
+                    key=lambda r: (
+                        r["failure_rate"],
+                        r["failure_rate_falls_as_failures"],
+                        r["dmax"],
+                        r["alpha"],
+                    ),
+                )
+            )
     failing = [r for r in pool if r["failure_rate"] > 0] or pool
     picks += sorted(failing, key=lambda r: r["bound_analytic"] - r["failure_rate"])
     return list({(p["variant"], p["dmax"], p["alpha"]): p for p in picks}.values())[:6]
@@ -267,46 +339,72 @@ def _cell(r: dict) -> str:
     return f"{r['variant']} dmax {r['dmax']:g} alpha {r['alpha']:g}"
 
 
-def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, cores: int | None = None) -> Path:
+def report(
+    out: Path, rows: list[dict], study: Study, wall: dict | None = None, cores: int | None = None
+) -> Path:
     """``report.md``: findings, the projection, the per-cell table, the figures."""
     cores = cores or os.cpu_count() or 1
     proj = projection(rows, Study(), cores)
     total = sum(r["trials"] for r in rows)
     lines = ["# Transfer study: the Freedman bound on the full-body biped", ""]
-    lines.append(f"{len(rows)} cells (variants {', '.join(dict.fromkeys(r['variant'] for r in rows))}; dmax "
-                 f"{', '.join(f'{d:g}' for d in sorted({r['dmax'] for r in rows}))} m/s; alpha "
-                 f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
-                 f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
-                 f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
-                 f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.stats.verdict, "
-                 f"docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe rate "
-                 f"exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials have power "
-                 f"< 0.8 against twice the bound, else 'holds'. Falls (the walk ended before any unsafe step) "
-                 f"compete with unsafe steps and are counted apart.")
+    lines.append(
+        f"{len(rows)} cells (variants {', '.join(dict.fromkeys(r['variant'] for r in rows))}; dmax "
+        f"{', '.join(f'{d:g}' for d in sorted({r['dmax'] for r in rows}))} m/s; alpha "
+        f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
+        f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
+        f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
+        f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.stats.verdict, "
+        f"docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe rate "
+        f"exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials have power "
+        f"< 0.8 against twice the bound, else 'holds'. Falls (the walk ended before any unsafe step) "
+        f"compete with unsafe steps and are counted apart."
+    )
     from experiments.transfer_verdicts import counts_table, holds_table
 
-    lines += ["", "## Verdicts", "", counts_table(rows), "",
-              "Where the analytic bound holds (tightness = bound / unsafe rate, with its interval):", "",
-              holds_table(rows, "analytic"), ""]
+    lines += [
+        "",
+        "## Verdicts",
+        "",
+        counts_table(rows),
+        "",
+        "Where the analytic bound holds (tightness = bound / unsafe rate, with its interval):",
+        "",
+        holds_table(rows, "analytic"),
+        "",
+    ]
     lines += ["", "## Findings", ""] + [f"- {s}" for s in findings(rows)]
     if proj:
-        lines += ["", "## Time", "",
-                  f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at K = "
-                  f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up, mean over "
-                  f"cells)" + ("." if proj["measured_K"] == proj["full_K"] else
-                               f", i.e. {proj['core_s_per_trial_full_K']:.2f} core-s per trial at K = "
-                               f"{proj['full_K']} (linear in K)."),
-                  f"- Full default grid ({proj['full_grid_trials']} trials: {proj['full_grid_shape']}): "
-                  f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on "
-                  f"{cores} core{'s' if cores != 1 else ''} (this run's workers), about "
-                  f"{proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU Ray cluster."]
+        lines += [
+            "",
+            "## Time",
+            "",
+            f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at K = "
+            f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up, mean over "
+            f"cells)"
+            + (
+                "."
+                if proj["measured_K"] == proj["full_K"]
+                else f", i.e. {proj['core_s_per_trial_full_K']:.2f} core-s per trial at K = "
+                f"{proj['full_K']} (linear in K)."
+            ),
+            f"- Full default grid ({proj['full_grid_trials']} trials: {proj['full_grid_shape']}): "
+            f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on "
+            f"{cores} core{'s' if cores != 1 else ''} (this run's workers), about "
+            f"{proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU Ray cluster.",
+        ]
     if wall:
-        lines.append(f"- This run: {wall['seconds'] / 60:.1f} min of wall time for the trials on disk.")
-    lines += ["", "## Cells", "",
-              "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order [95%] | "
-              "plug-in | analytic | verdict (plug-in/analytic) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
-              "E-cond. fails |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"- This run: {wall['seconds'] / 60:.1f} min of wall time for the trials on disk."
+        )
+    lines += [
+        "",
+        "## Cells",
+        "",
+        "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order [95%] | "
+        "plug-in | analytic | verdict (plug-in/analytic) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
+        "E-cond. fails |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['falls']} "
@@ -316,16 +414,27 @@ def report(out: Path, rows: list[dict], study: Study, wall: dict | None = None, 
             f"{r['verdict_plugin']}/{r['verdict_analytic']} | "
             f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | {_g(r['delta_hat'])}/{_g(r['delta_upper'])}/"
             f"{_g(r['delta_analytic'])} | {_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
-            f"{_pct(r['expectation_violated'])} of {r['audit_states']} |")
-    lines += ["", "## Figures", "", "- `heatmap.png`: plug-in bound - empirical failure at K per variant, "
-              "with the plug-in verdict.", "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
-              f"worst cell (among the extended ones, if some were) with an analytic bound below "
-              f"{_INFORMATIVE:g}, then where the analytic "
-              "bound is closest to the failure rate; full body with its interval, reduced order, falls, "
-              "both bounds).", "- `delta_sigma.png`: delta and sigma, estimated "
-              "vs analytic.", "- `retiming.png`: share of re-timed steps, and the residual's sd and mean on re-timed vs "
-              "fixed-time steps.", "", "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
-              "`transfer.csv`.", ""]
+            f"{_pct(r['expectation_violated'])} of {r['audit_states']} |"
+        )
+    lines += [
+        "",
+        "## Figures",
+        "",
+        "- `heatmap.png`: plug-in bound - empirical failure at K per variant, "
+        "with the plug-in verdict.",
+        "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
+        f"worst cell (among the extended ones, if some were) with an analytic bound below "
+        f"{_INFORMATIVE:g}, then where the analytic "
+        "bound is closest to the failure rate; full body with its interval, reduced order, falls, "
+        "both bounds).",
+        "- `delta_sigma.png`: delta and sigma, estimated vs analytic.",
+        "- `retiming.png`: share of re-timed steps, and the residual's sd and mean on re-timed vs "
+        "fixed-time steps.",
+        "",
+        "Per-cell details: `<variant>/dmax_<d>_alpha_<a>/results.json`; all numbers: "
+        "`transfer.csv`.",
+        "",
+    ]
     path = Path(out) / "report.md"
     write_text_atomic(path, "\n".join(lines))
     return path

@@ -22,8 +22,15 @@ DMAX = (0.05, 0.1, 0.2, 0.3)  # push sizes, m/s
 ALPHA = (0.9, 0.95, 0.99, 0.999)  # DTCBF rates
 TRIALS = 500  # per cell
 STEPS = 75  # horizon K, steps
-QUICK = dict(variants=("nominal", "ankle"), dmax=(0.1, 0.3), alpha=(0.9, 0.999), trials=3, steps=10,
-             audit_pushes=5, reduced_trials=500)
+QUICK = dict(
+    variants=("nominal", "ankle"),
+    dmax=(0.1, 0.3),
+    alpha=(0.9, 0.999),
+    trials=3,
+    steps=10,
+    audit_pushes=5,
+    reduced_trials=500,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,8 +52,15 @@ class Study:
         from testbed.study.trial import TrialConfig
 
         model, hold_cop = VARIANTS[variant]
-        return TrialConfig(dmax=dmax, alpha=alpha, steps=self.steps, model=model, hold_cop=hold_cop,
-                           audit_states=self.audit_states, audit_pushes=self.audit_pushes)
+        return TrialConfig(
+            dmax=dmax,
+            alpha=alpha,
+            steps=self.steps,
+            model=model,
+            hold_cop=hold_cop,
+            audit_states=self.audit_states,
+            audit_pushes=self.audit_pushes,
+        )
 
 
 def cell_dir(out: Path, variant: str, dmax: float, alpha: float) -> Path:

@@ -29,7 +29,12 @@ from testbed.stats import LEVEL
 
 KINDS = ("certified", "plugin", "analytic")
 LEGACY = {"bound_estimated": "bound_plugin", "bound_estimated_point": "bound_plugin_point"}
-DROPPED = ("bound_holds", "bound_holds_analytic", "bound_holds_falls_as_failures", "bound_minus_failure")
+DROPPED = (
+    "bound_holds",
+    "bound_holds_analytic",
+    "bound_holds_falls_as_failures",
+    "bound_minus_failure",
+)
 
 
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:
@@ -46,19 +51,32 @@ def verdict_columns(row: dict, level: float = LEVEL) -> dict:
         b = row.get(f"bound_{kind}", math.nan)
         b = math.nan if b in (None, "") else float(b)
         if not math.isfinite(b):
-            out.update({f"verdict_{kind}": "not computed", f"verdict_{kind}_falls_as_failures": "not computed",
-                        f"trials_to_test_{kind}": math.nan, f"core_hours_{kind}": math.nan,
-                        f"tightness_{kind}": math.nan, f"tightness_low_{kind}": math.nan,
-                        f"tightness_high_{kind}": math.nan})
+            out.update(
+                {
+                    f"verdict_{kind}": "not computed",
+                    f"verdict_{kind}_falls_as_failures": "not computed",
+                    f"trials_to_test_{kind}": math.nan,
+                    f"core_hours_{kind}": math.nan,
+                    f"tightness_{kind}": math.nan,
+                    f"tightness_low_{kind}": math.nan,
+                    f"tightness_high_{kind}": math.nan,
+                }
+            )
             continue
         v = judge(b, unsafe, n, level, secs)
-        out.update({
-            f"verdict_{kind}": v.verdict,
-            f"verdict_{kind}_falls_as_failures": judge(b, worst, n, level).verdict,
-            f"trials_to_test_{kind}": math.nan if v.trials_to_test is None else v.trials_to_test,
-            f"core_hours_{kind}": math.nan if v.core_hours is None else v.core_hours,
-            f"tightness_{kind}": v.tightness, f"tightness_low_{kind}": v.tightness_low,
-            f"tightness_high_{kind}": v.tightness_high})
+        out.update(
+            {
+                f"verdict_{kind}": v.verdict,
+                f"verdict_{kind}_falls_as_failures": judge(b, worst, n, level).verdict,
+                f"trials_to_test_{kind}": math.nan
+                if v.trials_to_test is None
+                else v.trials_to_test,
+                f"core_hours_{kind}": math.nan if v.core_hours is None else v.core_hours,
+                f"tightness_{kind}": v.tightness,
+                f"tightness_low_{kind}": v.tightness_low,
+                f"tightness_high_{kind}": v.tightness_high,
+            }
+        )
     out["verdict"] = out["verdict_certified"]
     return out
 
@@ -112,63 +130,99 @@ def _g(x, digits=2) -> str:
 def counts_table(rows: list[dict]) -> str:
     """Markdown: per variant and bound kind, how many cells got each verdict."""
     names = ("violated", "holds", "untestable", "vacuous", "not computed")
-    lines = ["| variant | bound | cells | " + " | ".join(names) + " |",
-             "|---|---|---|" + "---|" * len(names)]
+    lines = [
+        "| variant | bound | cells | " + " | ".join(names) + " |",
+        "|---|---|---|" + "---|" * len(names),
+    ]
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = [r for r in rows if r["variant"] == variant]
         for kind in KINDS:
             got = [r[f"verdict_{kind}"] for r in mine]
-            lines.append(f"| {variant} | {kind} | {len(mine)} | "
-                         + " | ".join(str(got.count(x)) for x in names) + " |")
+            lines.append(
+                f"| {variant} | {kind} | {len(mine)} | "
+                + " | ".join(str(got.count(x)) for x in names)
+                + " |"
+            )
     return "\n".join(lines)
 
 
 def holds_table(rows: list[dict], kind: str) -> str:
     """Markdown: the cells whose ``kind`` bound holds, with its tightness (bound / rate) and interval."""
-    lines = ["| variant | dmax | alpha | trials | unsafe | rate | bound | bound / rate [interval] |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| variant | dmax | alpha | trials | unsafe | rate | bound | bound / rate [interval] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r[f"verdict_{kind}"] != "holds":
             continue
-        lines.append(f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-                     f"{int(r['unsafe'])} | {_g(r['unsafe'] / r['trials'], 3)} | {_g(r[f'bound_{kind}'], 3)} | "
-                     f"{_g(r[f'tightness_{kind}'], 3)} [{_g(r[f'tightness_low_{kind}'], 3)}, "
-                     f"{_g(r[f'tightness_high_{kind}'], 3)}] |")
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{int(r['unsafe'])} | {_g(r['unsafe'] / r['trials'], 3)} | {_g(r[f'bound_{kind}'], 3)} | "
+            f"{_g(r[f'tightness_{kind}'], 3)} [{_g(r[f'tightness_low_{kind}'], 3)}, "
+            f"{_g(r[f'tightness_high_{kind}'], 3)}] |"
+        )
     return "\n".join(lines) if len(lines) > 2 else "(none)"
 
 
 def untestable_table(rows: list[dict], kind: str) -> str:
     """Markdown: the cells whose ``kind`` bound cannot be tested, and what a test would cost."""
-    lines = ["| variant | dmax | alpha | trials | bound | trials to test | core-hours |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| variant | dmax | alpha | trials | bound | trials to test | core-hours |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r[f"verdict_{kind}"] != "untestable":
             continue
         need = r[f"trials_to_test_{kind}"]
-        lines.append(f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-                     f"{_g(r[f'bound_{kind}'], 3)} | {_g(need, 3) if math.isfinite(need) else '> 1e9'} | "
-                     f"{_g(r[f'core_hours_{kind}'], 3)} |")
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{_g(r[f'bound_{kind}'], 3)} | {_g(need, 3) if math.isfinite(need) else '> 1e9'} | "
+            f"{_g(r[f'core_hours_{kind}'], 3)} |"
+        )
     return "\n".join(lines) if len(lines) > 2 else "(none)"
 
 
 def report(rows: list[dict]) -> str:
     """``verdicts.md``: tables first, generated from the rows."""
     have_cert = sum(r["verdict_certified"] != "not computed" for r in rows)
-    parts = ["# Transfer study: verdicts", "",
-             f"{len(rows)} cells. Verdict of each bound against the unsafe count (falls competing), two-sided "
-             f"{LEVEL:.0%} Clopper-Pearson; `untestable`: power < 0.8 against twice the bound "
-             "(docs/certified-bound.md, section 7).", "", "## Verdict counts", "", counts_table(rows), "",
-             "## Cells where the analytic bound holds (tightness = bound / unsafe rate)", "",
-             holds_table(rows, "analytic"), "",
-             "## Cells where the plug-in bound (a heuristic) holds", "", holds_table(rows, "plugin"), "",
-             "## Analytic bound: cells too rare to test with these trials", "", untestable_table(rows, "analytic"),
-             "", "## The certified bound", ""]
+    parts = [
+        "# Transfer study: verdicts",
+        "",
+        f"{len(rows)} cells. Verdict of each bound against the unsafe count (falls competing), two-sided "
+        f"{LEVEL:.0%} Clopper-Pearson; `untestable`: power < 0.8 against twice the bound "
+        "(docs/certified-bound.md, section 7).",
+        "",
+        "## Verdict counts",
+        "",
+        counts_table(rows),
+        "",
+        "## Cells where the analytic bound holds (tightness = bound / unsafe rate)",
+        "",
+        holds_table(rows, "analytic"),
+        "",
+        "## Cells where the plug-in bound (a heuristic) holds",
+        "",
+        holds_table(rows, "plugin"),
+        "",
+        "## Analytic bound: cells too rare to test with these trials",
+        "",
+        untestable_table(rows, "analytic"),
+        "",
+        "## The certified bound",
+        "",
+    ]
     if have_cert:
         parts += [holds_table(rows, "certified"), ""]
-    parts.append(f"Computed in {have_cert} of {len(rows)} cells. " + (
-        "The others' trial files are not in the repository, and the certified bound needs them (the "
-        "stopped h paths, the per-step model margins) and the new audit (several states per trial, "
-        "fallen pushes kept): rerun their cells to get it." if have_cert < len(rows) else ""))
+    parts.append(
+        f"Computed in {have_cert} of {len(rows)} cells. "
+        + (
+            "The others' trial files are not in the repository, and the certified bound needs them (the "
+            "stopped h paths, the per-step model margins) and the new audit (several states per trial, "
+            "fallen pushes kept): rerun their cells to get it."
+            if have_cert < len(rows)
+            else ""
+        )
+    )
     return "\n".join(parts) + "\n"
 
 
@@ -186,18 +240,34 @@ def figure(rows: list[dict], path: Path) -> None:
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     dmaxs = sorted({r["dmax"] for r in rows})
     alphas = sorted({r["alpha"] for r in rows})
-    fig, axes = plt.subplots(len(KINDS), len(variants), figsize=(3.2 * len(variants), 2.8 * len(KINDS)),
-                             squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(
+        len(KINDS),
+        len(variants),
+        figsize=(3.2 * len(variants), 2.8 * len(KINDS)),
+        squeeze=False,
+        constrained_layout=True,
+    )
     for i, kind in enumerate(KINDS):
         for j, variant in enumerate(variants):
             ax = axes[i, j]
             grid = np.full((len(alphas), len(dmaxs)), len(names) - 1)
             for r in rows:
                 if r["variant"] == variant:
-                    grid[alphas.index(r["alpha"]), dmaxs.index(r["dmax"])] = names.index(r[f"verdict_{kind}"])
-            ax.imshow(grid, cmap=ListedColormap(colors), vmin=0, vmax=len(names) - 1, origin="lower")
+                    grid[alphas.index(r["alpha"]), dmaxs.index(r["dmax"])] = names.index(
+                        r[f"verdict_{kind}"]
+                    )
+            ax.imshow(
+                grid, cmap=ListedColormap(colors), vmin=0, vmax=len(names) - 1, origin="lower"
+            )
             for (a, d), v in np.ndenumerate(grid):
-                ax.text(d, a, names[v].replace("not computed", "n/c"), ha="center", va="center", fontsize=6.5)
+                ax.text(
+                    d,
+                    a,
+                    names[v].replace("not computed", "n/c"),
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                )
             ax.set_xticks(range(len(dmaxs)), [f"{d:g}" for d in dmaxs])
             ax.set_yticks(range(len(alphas)), [f"{a:g}" for a in alphas])
             ax.set_title(f"{variant}: {kind} bound", fontsize=9)
@@ -224,13 +294,21 @@ def _study_report(out: Path) -> None:
 def main(argv=None) -> int:
     from testbed.runner.cli import ArgumentParser, UsageError
 
-    p = ArgumentParser(prog="python -m experiments.transfer_verdicts", description=__doc__.split("\n")[0])
-    p.add_argument("out", nargs="?", default="results/transfer",
-                   help="the study's folder, with transfer.csv (default results/transfer)")
+    p = ArgumentParser(
+        prog="python -m experiments.transfer_verdicts", description=__doc__.split("\n")[0]
+    )
+    p.add_argument(
+        "out",
+        nargs="?",
+        default="results/transfer",
+        help="the study's folder, with transfer.csv (default results/transfer)",
+    )
     out = Path(p.parse_args(argv).out)
     path = out / "transfer.csv"
     if not path.is_file():
-        raise UsageError(f"OUT: no transfer.csv in {out} (run python -m experiments.transfer first)")
+        raise UsageError(
+            f"OUT: no transfer.csv in {out} (run python -m experiments.transfer first)"
+        )
     if not os.access(out, os.W_OK):
         raise UsageError(f"OUT: {out} is not writable (the CSV and the report are rewritten there)")
     rows = [upgrade(r) for r in read_rows(path)]

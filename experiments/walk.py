@@ -25,11 +25,22 @@ import sys
 
 import numpy as np
 
-from testbed.runner.cli import (ArgumentParser, UsageError, check_choice, check_dmax, check_number, check_out_file,
-                                check_seed, cli_main)
+from testbed.runner.cli import (
+    ArgumentParser,
+    UsageError,
+    check_choice,
+    check_dmax,
+    check_number,
+    check_out_file,
+    check_seed,
+    cli_main,
+)
 
 VIDEO_SIZE = (960, 540)  # px
-MAX_VIDEO_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
+MAX_VIDEO_SIZE = (
+    1280,
+    720,
+)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
 MAX_SPEED = 2.0  # m/s, |--vx| and |--vy| (the walker falls well below it)
 MAX_SECONDS = 3600.0  # simulated seconds
 VIDEO_FPS = 30
@@ -38,19 +49,46 @@ EXIT_VIDEO = 2  # the walk ran and its numbers are printed, but the video could 
 
 def parse_args(argv):
     p = ArgumentParser(prog="python -m experiments.walk", description=__doc__.split("\n")[0])
-    p.add_argument("--vx", type=float, default=0.0, help=f"desired forward velocity, m/s (|vx| <= {MAX_SPEED:g})")
-    p.add_argument("--vy", type=float, default=0.0, help=f"desired lateral velocity, m/s (|vy| <= {MAX_SPEED:g})")
-    p.add_argument("--seconds", type=float, default=20.0, help=f"simulated time, s (at most {MAX_SECONDS:g})")
-    p.add_argument("--dmax", type=float, default=0.0,
-                   help="push size: radius of the COM velocity change per step, m/s (0: no pushes)")
+    p.add_argument(
+        "--vx",
+        type=float,
+        default=0.0,
+        help=f"desired forward velocity, m/s (|vx| <= {MAX_SPEED:g})",
+    )
+    p.add_argument(
+        "--vy",
+        type=float,
+        default=0.0,
+        help=f"desired lateral velocity, m/s (|vy| <= {MAX_SPEED:g})",
+    )
+    p.add_argument(
+        "--seconds", type=float, default=20.0, help=f"simulated time, s (at most {MAX_SECONDS:g})"
+    )
+    p.add_argument(
+        "--dmax",
+        type=float,
+        default=0.0,
+        help="push size: radius of the COM velocity change per step, m/s (0: no pushes)",
+    )
     p.add_argument("--seed", default=0, help="seed of the push sequence (an integer >= 0)")
-    p.add_argument("--ankle", action="store_true",
-                   help="release the centre of pressure (ankle strategy) instead of holding it")
+    p.add_argument(
+        "--ankle",
+        action="store_true",
+        help="release the centre of pressure (ankle strategy) instead of holding it",
+    )
     p.add_argument("--model", default="nominal", help="leg-mass variant: light, nominal, heavy")
     p.add_argument("--video", default=None, help="write an MP4 of the walk to this file")
-    p.add_argument("--video-size", type=int, nargs=2, default=list(VIDEO_SIZE), metavar=("W", "H"),
-                   help="video frame size, px (even, at most 1280x720)")
-    p.add_argument("--camera", default="track", help="scene camera: track (follows the robot) or overview")
+    p.add_argument(
+        "--video-size",
+        type=int,
+        nargs=2,
+        default=list(VIDEO_SIZE),
+        metavar=("W", "H"),
+        help="video frame size, px (even, at most 1280x720)",
+    )
+    p.add_argument(
+        "--camera", default="track", help="scene camera: track (follows the robot) or overview"
+    )
     return p.parse_args(argv)
 
 
@@ -65,9 +103,13 @@ def check_args(args) -> None:
     check_choice("model", args.model, ("light", "nominal", "heavy"))  # models.MODEL_VARIANTS
     if args.video:
         w, h = args.video_size
-        if not (0 < w <= MAX_VIDEO_SIZE[0] and 0 < h <= MAX_VIDEO_SIZE[1] and w % 2 == 0 and h % 2 == 0):
-            raise UsageError(f"--video-size must be even W H with W <= {MAX_VIDEO_SIZE[0]}, H <= {MAX_VIDEO_SIZE[1]}, "
-                             f"got {w} {h}")
+        if not (
+            0 < w <= MAX_VIDEO_SIZE[0] and 0 < h <= MAX_VIDEO_SIZE[1] and w % 2 == 0 and h % 2 == 0
+        ):
+            raise UsageError(
+                f"--video-size must be even W H with W <= {MAX_VIDEO_SIZE[0]}, H <= {MAX_VIDEO_SIZE[1]}, "
+                f"got {w} {h}"
+            )
         check_choice("camera", args.camera, ("track", "overview"))
         check_out_file(args.video, "--video")
 
@@ -77,7 +119,9 @@ def main(argv=None) -> int:
     check_args(args)
     from testbed.sim import render
 
-    render.configure_gl(probe=bool(args.video))  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
+    render.configure_gl(
+        probe=bool(args.video)
+    )  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
     from controllers.walking import WalkConfig
     from models import load_variant
     from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals
@@ -102,8 +146,10 @@ def main(argv=None) -> int:
         finally:
             video.close()
     if video_error is not None:
-        print(f"warning: no video ({type(video_error).__name__}: {' '.join(str(video_error).split())[:300]})",
-              file=sys.stderr)
+        print(
+            f"warning: no video ({type(video_error).__name__}: {' '.join(str(video_error).split())[:300]})",
+            file=sys.stderr,
+        )
     res = step_residuals(result, walk.gait.hlip)
     rms = np.sqrt(np.mean(res**2, axis=0)) if len(res) else np.full(4, np.nan)
     report = {
@@ -142,7 +188,7 @@ class _Video:
     def on_tick(self, data, controller) -> None:
         from testbed.sim.render import set_footstep_markers
 
-        steps = [e.landed_xy for e in controller.events[-self.N_LANDED:]]
+        steps = [e.landed_xy for e in controller.events[-self.N_LANDED :]]
         if not steps:  # before the first impact: where the feet stand
             steps = [controller.robot.foot_pose(data, s)[0][:2] for s in "lr"]
         if controller.phase == "single" and getattr(controller, "target", None) is not None:
@@ -170,6 +216,7 @@ def _strict(x):
 
 def _variant_scale(name: str) -> float:
     from models import MODEL_VARIANTS
+
     if name not in MODEL_VARIANTS:
         raise UsageError(f"unknown model '{name}'; choose from {', '.join(MODEL_VARIANTS)}")
     return MODEL_VARIANTS[name]

@@ -41,7 +41,9 @@ def load_biped_spec() -> mujoco.MjSpec:
     return mujoco.MjSpec.from_file(BIPED_XML)
 
 
-def scale_leg_mass(spec: mujoco.MjSpec, leg_mass_scale: float, bodies: Iterable[str] = LEG_BODIES) -> None:
+def scale_leg_mass(
+    spec: mujoco.MjSpec, leg_mass_scale: float, bodies: Iterable[str] = LEG_BODIES
+) -> None:
     """Scales mass and inertia of the leg bodies of ``spec`` in place.
 
     Args:
@@ -57,7 +59,9 @@ def scale_leg_mass(spec: mujoco.MjSpec, leg_mass_scale: float, bodies: Iterable[
     for name in bodies:
         body = spec.body(name)
         if body is None:
-            raise ValueError(f"unknown body '{name}' in spec; leg bodies are {', '.join(LEG_BODIES)}")
+            raise ValueError(
+                f"unknown body '{name}' in spec; leg bodies are {', '.join(LEG_BODIES)}"
+            )
         if not body.explicitinertial:
             raise ValueError(f"body '{name}' has no explicit <inertial>; cannot scale it")
         body.mass = body.mass * leg_mass_scale

@@ -43,79 +43,172 @@ import sys
 import time
 from pathlib import Path
 
-from testbed.sim import render
 from testbed.runner.atomic import is_storage_error, replacing, write_text_atomic
-from testbed.runner.cli import (ArgumentParser, RunStopped, UsageError, check_alpha, check_choice, check_dmax,
-                                check_out_dir, check_risk, check_seed, check_steps, check_trials, check_workers,
-                                cli_main, max_workers)
+from testbed.runner.cli import (
+    ArgumentParser,
+    RunStopped,
+    UsageError,
+    check_alpha,
+    check_choice,
+    check_dmax,
+    check_out_dir,
+    check_risk,
+    check_seed,
+    check_steps,
+    check_trials,
+    check_workers,
+    cli_main,
+    max_workers,
+)
 from testbed.runner.run_folder import json_default
+from testbed.sim import render
 from testbed.study.table import _fmt, table
-from testbed.study.trial import AUDIT_PUSHES, AUDIT_STATES  # TrialConfig's defaults (the module imports no mujoco)
+from testbed.study.trial import (
+    AUDIT_PUSHES,
+    AUDIT_STATES,
+)  # TrialConfig's defaults (the module imports no mujoco)
 
-DEFAULT_TRIALS = 20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
+DEFAULT_TRIALS = (
+    20  # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
+)
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
 AUTO_START, AUTO_MAX = 20, 2000  # --trials auto: first batch and default budget
-MODELS = ("light", "nominal", "heavy")  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
-MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = 1000, 10_000  # per trial; each audited push re-simulates one step
+MODELS = (
+    "light",
+    "nominal",
+    "heavy",
+)  # models.MODEL_VARIANTS (not imported here: it imports mujoco)
+MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = (
+    1000,
+    10_000,
+)  # per trial; each audited push re-simulates one step
 # Fields of a finished trial record that testbed.study.compare.aggregate reads: a stored record without one of them
 # (a file edited by hand or by another program) is refused with its file and line.
-RECORD_FIELDS = ("outcome", "walk_outcome", "first_unsafe", "steps_completed", "h0", "h", "residual",
-                 "filter_gap", "filter_active", "filter_slack", "push_image", "h_hat", "wall_seconds")
+RECORD_FIELDS = (
+    "outcome",
+    "walk_outcome",
+    "first_unsafe",
+    "steps_completed",
+    "h0",
+    "h",
+    "residual",
+    "filter_gap",
+    "filter_active",
+    "filter_slack",
+    "push_image",
+    "h_hat",
+    "wall_seconds",
+)
 
 
 def parse_args(argv):
-    p = ArgumentParser(prog="python -m testbed.run", description=__doc__.split("\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="Example: python -m testbed.run --dmax 0.1 --trials 200 --out runs/big")
-    p.add_argument("--dmax", default=0.1,
-                   help="push size: each step's push changes the COM velocity by a vector uniform in the disk "
-                        "of this radius, m/s (> 0; default 0.1)")
-    p.add_argument("--alpha", default=None,
-                   help=f"DTCBF rate alpha in (0, 1] of the footstep filter (dimensionless; default {DEFAULT_ALPHA})")
-    p.add_argument("--risk", default=None, metavar="EPS",
-                   help="instead of --alpha: use the least conservative alpha whose Freedman bound at K, with "
-                        "the push distribution's analytic delta and sigma, is <= EPS (a probability in (0, 1))")
-    p.add_argument("--trials", default=DEFAULT_TRIALS,
-                   help=f"number of full-body trials (default {DEFAULT_TRIALS}), or 'auto': add trials in "
-                        f"doubling batches from {AUTO_START} until the --decide bound's verdict is decided by "
-                        "an anytime-valid confidence sequence (testbed.stats.sequential), or --max-trials is spent")
-    p.add_argument("--max-trials", default=None,
-                   help=f"with --trials auto: the budget of trials (default {AUTO_MAX})")
-    p.add_argument("--decide", default="certified",
-                   help="with --trials auto: the bound whose verdict ends the run: certified (default), "
-                        "analytic or plugin")
-    p.add_argument("--steps", default=None,
-                   help="horizon K, steps of 0.33 s (default 75 = 25 s, the paper's)")
+    p = ArgumentParser(
+        prog="python -m testbed.run",
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example: python -m testbed.run --dmax 0.1 --trials 200 --out runs/big",
+    )
+    p.add_argument(
+        "--dmax",
+        default=0.1,
+        help="push size: each step's push changes the COM velocity by a vector uniform in the disk "
+        "of this radius, m/s (> 0; default 0.1)",
+    )
+    p.add_argument(
+        "--alpha",
+        default=None,
+        help=f"DTCBF rate alpha in (0, 1] of the footstep filter (dimensionless; default {DEFAULT_ALPHA})",
+    )
+    p.add_argument(
+        "--risk",
+        default=None,
+        metavar="EPS",
+        help="instead of --alpha: use the least conservative alpha whose Freedman bound at K, with "
+        "the push distribution's analytic delta and sigma, is <= EPS (a probability in (0, 1))",
+    )
+    p.add_argument(
+        "--trials",
+        default=DEFAULT_TRIALS,
+        help=f"number of full-body trials (default {DEFAULT_TRIALS}), or 'auto': add trials in "
+        f"doubling batches from {AUTO_START} until the --decide bound's verdict is decided by "
+        "an anytime-valid confidence sequence (testbed.stats.sequential), or --max-trials is spent",
+    )
+    p.add_argument(
+        "--max-trials",
+        default=None,
+        help=f"with --trials auto: the budget of trials (default {AUTO_MAX})",
+    )
+    p.add_argument(
+        "--decide",
+        default="certified",
+        help="with --trials auto: the bound whose verdict ends the run: certified (default), "
+        "analytic or plugin",
+    )
+    p.add_argument(
+        "--steps", default=None, help="horizon K, steps of 0.33 s (default 75 = 25 s, the paper's)"
+    )
     p.add_argument("--seed", default=0, help="integer seed of the run (default 0)")
-    p.add_argument("--workers", default=None,
-                   help="worker processes (default: all cores); results do not depend on it")
+    p.add_argument(
+        "--workers",
+        default=None,
+        help="worker processes (default: all cores); results do not depend on it",
+    )
     p.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the run in --out: skip finished trials (same seed and settings required; a "
-                        "larger --trials extends the run; trials stored as errors are retried)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh in --out even if it holds a run (deletes its trials)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out: skip finished trials (same seed and settings required; a "
+        "larger --trials extends the run; trials stored as errors are retried)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh in --out even if it holds a run (deletes its trials)",
+    )
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
-    p.add_argument("--video-failures", action="store_true",
-                   help="also render the first unsafe trial (video_unsafe.mp4)")
-    p.add_argument("--model", default="nominal", help="leg-mass variant: light (x0.5), nominal, heavy (x2)")
-    p.add_argument("--audit-states", default=AUDIT_STATES,
-                   help="saved states per trial re-simulated under fresh pushes for the assumption audit "
-                        f"(default {AUDIT_STATES}; 0: no audit)")
-    p.add_argument("--audit-pushes", default=AUDIT_PUSHES,
-                   help=f"fresh pushes per audited state (>= 5; default {AUDIT_PUSHES})")
-    p.add_argument("--robust-timing", action="store_true",
-                   help="DTCBF filter robust to step re-timing: its row holds for every duration timing "
-                        "adaptation may give the next step (experiments.robust_timing: fewer unsafe, more falls)")
-    p.add_argument("--safe-timing", action="store_true",
-                   help="safety-aware timing adaptation: a re-timed step chooses among the durations whose "
-                        "predicted pre-impact COM keeps h >= alpha h(x_k) (experiments.robust_timing --arm safe)")
-    p.add_argument("--backend", default="local",
-                   help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
-                        "results do not depend on it")
-    p.add_argument("--address", default=None,
-                   help="with --backend ray: address of an existing Ray cluster (auto, HOST:6379, ray://HOST:10001); "
-                        "default: start a local Ray instance for the run")
+    p.add_argument(
+        "--video-failures",
+        action="store_true",
+        help="also render the first unsafe trial (video_unsafe.mp4)",
+    )
+    p.add_argument(
+        "--model", default="nominal", help="leg-mass variant: light (x0.5), nominal, heavy (x2)"
+    )
+    p.add_argument(
+        "--audit-states",
+        default=AUDIT_STATES,
+        help="saved states per trial re-simulated under fresh pushes for the assumption audit "
+        f"(default {AUDIT_STATES}; 0: no audit)",
+    )
+    p.add_argument(
+        "--audit-pushes",
+        default=AUDIT_PUSHES,
+        help=f"fresh pushes per audited state (>= 5; default {AUDIT_PUSHES})",
+    )
+    p.add_argument(
+        "--robust-timing",
+        action="store_true",
+        help="DTCBF filter robust to step re-timing: its row holds for every duration timing "
+        "adaptation may give the next step (experiments.robust_timing: fewer unsafe, more falls)",
+    )
+    p.add_argument(
+        "--safe-timing",
+        action="store_true",
+        help="safety-aware timing adaptation: a re-timed step chooses among the durations whose "
+        "predicted pre-impact COM keeps h >= alpha h(x_k) (experiments.robust_timing --arm safe)",
+    )
+    p.add_argument(
+        "--backend",
+        default="local",
+        help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
+        "results do not depend on it",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: address of an existing Ray cluster (auto, HOST:6379, ray://HOST:10001); "
+        "default: start a local Ray instance for the run",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -133,7 +226,11 @@ def _check(args):
     trials = AUTO_START if auto else check_trials(args.trials)
     if args.max_trials is not None and not auto:
         raise UsageError("--max-trials goes with --trials auto")
-    max_trials = _integer("max-trials", args.max_trials, 1, MAX_TRIALS) if args.max_trials is not None else AUTO_MAX
+    max_trials = (
+        _integer("max-trials", args.max_trials, 1, MAX_TRIALS)
+        if args.max_trials is not None
+        else AUTO_MAX
+    )
     trials = min(trials, max_trials)
     decide = check_choice("decide", args.decide, ("certified", "analytic", "plugin"))
     from testbed.study.trial import SCENARIO
@@ -149,17 +246,40 @@ def _check(args):
         raise UsageError("--resume needs --out (the folder of the run to continue)")
     if args.resume and args.overwrite:
         raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
-    out = Path(args.out) if args.out is not None else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = (
+        Path(args.out)
+        if args.out is not None
+        else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    )
     from testbed.runner.run_folder import check_resumable, claim
 
     if args.resume:
         check_resumable(out)
     out = check_out_dir(out)
-    lock = claim(out)  # held until main returns: the folder is this run's until its results are written
-    return dict(lock=lock, auto=auto, max_trials=max_trials, decide=decide,
-                dmax=dmax, alpha=alpha, risk=risk, trials=trials, steps=steps, seed=seed, workers=workers,
-                model=model, audit_states=audit_states, audit_pushes=audit_pushes, out=out, backend=backend,
-                address=args.address, robust_timing=args.robust_timing, safe_timing=args.safe_timing)
+    lock = claim(
+        out
+    )  # held until main returns: the folder is this run's until its results are written
+    return dict(
+        lock=lock,
+        auto=auto,
+        max_trials=max_trials,
+        decide=decide,
+        dmax=dmax,
+        alpha=alpha,
+        risk=risk,
+        trials=trials,
+        steps=steps,
+        seed=seed,
+        workers=workers,
+        model=model,
+        audit_states=audit_states,
+        audit_pushes=audit_pushes,
+        out=out,
+        backend=backend,
+        address=args.address,
+        robust_timing=args.robust_timing,
+        safe_timing=args.safe_timing,
+    )
 
 
 def check_backend(backend: str, address: str | None) -> str:
@@ -189,7 +309,9 @@ def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
     try:
         return bounds.least_conservative_alpha(h0, steps, an["delta"], an["sigma"], eps)
     except ValueError as err:
-        raise UsageError(f"--risk {eps:g} cannot be met at dmax {dmax:g}, K {steps}: {err}") from None
+        raise UsageError(
+            f"--risk {eps:g} cannot be met at dmax {dmax:g}, K {steps}: {err}"
+        ) from None
 
 
 def main(argv=None) -> int:
@@ -197,71 +319,121 @@ def main(argv=None) -> int:
     s = _check(args)
     want_video = not args.no_video
     render.configure_gl(probe=want_video)  # before anything imports mujoco
-    alpha = alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
+    alpha = (
+        alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
+    )
 
     import numpy as np
 
+    from testbed.runner.pool import run_trials
     from testbed.study import plots
     from testbed.study.compare import aggregate
-    from testbed.runner.pool import run_trials
     from testbed.study.trial import TrialConfig, trial_fn, warm_up
 
-    config = TrialConfig(dmax=s["dmax"], alpha=alpha, steps=s["steps"], model=s["model"],
-                         audit_states=s["audit_states"], audit_pushes=s["audit_pushes"],
-                         robust_timing=s["robust_timing"], safe_timing=s["safe_timing"])
+    config = TrialConfig(
+        dmax=s["dmax"],
+        alpha=alpha,
+        steps=s["steps"],
+        model=s["model"],
+        audit_states=s["audit_states"],
+        audit_pushes=s["audit_pushes"],
+        robust_timing=s["robust_timing"],
+        safe_timing=s["safe_timing"],
+    )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
-    where = f"{workers} workers" if s["backend"] == "local" else (
-        f"Ray cluster {s['address']}" if s["address"] else f"local Ray, {workers} CPUs")
-    banner = (f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
-              f"alpha {alpha:.6g}{' (from --risk %g)' % s['risk'] if s['risk'] is not None else ''}, {where}")
+    where = (
+        f"{workers} workers"
+        if s["backend"] == "local"
+        else (f"Ray cluster {s['address']}" if s["address"] else f"local Ray, {workers} CPUs")
+    )
+    from_risk = f" (from --risk {s['risk']:g})" if s["risk"] is not None else ""
+    banner = (
+        f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
+        f"alpha {alpha:.6g}{from_risk}, {where}"
+    )
     t0 = time.perf_counter()
-    run = functools.partial(run_trials, functools.partial(trial_fn, config.to_dict()), seed=s["seed"],
-                            out_path=out / "trials.jsonl", workers=s["workers"] if s["address"] else workers,
-                            progress=not args.quiet, config={"trial": config.to_dict()},
-                            backend=s["backend"], address=s["address"],
-                            warmup=functools.partial(warm_up, config.to_dict()), required=RECORD_FIELDS,
-                            lock=s["lock"])
-    if args.overwrite:  # the old run's derived files go with its trials: nothing stale beside the new run
-        for name in ("results.json", "curves.npz", "summary.png", "paths.png", "video.mp4", "video_unsafe.mp4"):
+    run = functools.partial(
+        run_trials,
+        functools.partial(trial_fn, config.to_dict()),
+        seed=s["seed"],
+        out_path=out / "trials.jsonl",
+        workers=s["workers"] if s["address"] else workers,
+        progress=not args.quiet,
+        config={"trial": config.to_dict()},
+        backend=s["backend"],
+        address=s["address"],
+        warmup=functools.partial(warm_up, config.to_dict()),
+        required=RECORD_FIELDS,
+        lock=s["lock"],
+    )
+    if (
+        args.overwrite
+    ):  # the old run's derived files go with its trials: nothing stale beside the new run
+        for name in (
+            "results.json",
+            "curves.npz",
+            "summary.png",
+            "paths.png",
+            "video.mp4",
+            "video_unsafe.mp4",
+        ):
             (out / name).unlink(missing_ok=True)
     n, resume, history = s["trials"], args.resume, []
     while True:
         try:
             first = not history
-            records = run(n_trials=n, resume=resume, overwrite=args.overwrite and first,
-                          retry_errors=resume and first,
-                          on_start=(lambda: print(banner, file=sys.stderr)) if first else None)
-        except ValueError as err:  # resume mismatch, an existing run, a folder in use, a damaged file
+            records = run(
+                n_trials=n,
+                resume=resume,
+                overwrite=args.overwrite and first,
+                retry_errors=resume and first,
+                on_start=(lambda: print(banner, file=sys.stderr)) if first else None,
+            )
+        except (
+            ValueError
+        ) as err:  # resume mismatch, an existing run, a folder in use, a damaged file
             raise UsageError(str(err)) from None
         resume = True
         errors = [r for r in records if "error" in r]
         if len(errors) == len(records):
-            print(f"error: no finished trials: all {len(records)} raised (first: trial {errors[0]['trial']}: "
-                  f"{' '.join(errors[0]['error'].split())[:300]}); fix the cause, then rerun with --resume "
-                  "(trials stored as errors are retried)", file=sys.stderr)
+            print(
+                f"error: no finished trials: all {len(records)} raised (first: trial {errors[0]['trial']}: "
+                f"{' '.join(errors[0]['error'].split())[:300]}); fix the cause, then rerun with --resume "
+                "(trials stored as errors are retried)",
+                file=sys.stderr,
+            )
             return 1
         if errors:
-            print(f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: "
-                  f"{errors[0]['error']}", file=sys.stderr)
+            print(
+                f"warning: {len(errors)} trials raised; first: trial {errors[0]['trial']}: "
+                f"{errors[0]['error']}",
+                file=sys.stderr,
+            )
         t1 = time.perf_counter()
         agg = aggregate(records, config, s["seed"])
         if not s["auto"]:
             break
         step = sequential_step(agg["results"], s["decide"])
         history.append(step)
-        print(f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound {_fmt(step['bound'])}, "
-              f"confidence sequence [{_fmt(step['cs'][0])}, {_fmt(step['cs'][1])}]: {step['verdict']}",
-              file=sys.stderr)
+        print(
+            f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound {_fmt(step['bound'])}, "
+            f"confidence sequence [{_fmt(step['cs'][0])}, {_fmt(step['cs'][1])}]: {step['verdict']}",
+            file=sys.stderr,
+        )
         if step["verdict"] in ("violated", "holds") or n >= s["max_trials"]:
             break
         n = min(2 * n, s["max_trials"])
     t_trials = t1 - t0
     res, curves = agg["results"], agg["curves"]
     if s["auto"]:
-        res["sequential"] = {"decide": s["decide"], "max_trials": s["max_trials"], "history": history,
-                             "verdict": history[-1]["verdict"],
-                             "method": "Robbins beta-binomial mixture confidence sequence (testbed.stats.sequential)"}
+        res["sequential"] = {
+            "decide": s["decide"],
+            "max_trials": s["max_trials"],
+            "history": history,
+            "verdict": history[-1]["verdict"],
+            "method": "Robbins beta-binomial mixture confidence sequence (testbed.stats.sequential)",
+        }
     if s["risk"] is not None:
         res["risk"] = s["risk"]
     res["workers"] = workers
@@ -270,12 +442,14 @@ def main(argv=None) -> int:
         res["address"] = s["address"]
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
-    res["more_trials"] = (f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
-                          f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * res['trials']}"
-                          + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
-                          + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
-                          + (" --robust-timing" if config.robust_timing else "")
-                          + (" --safe-timing" if config.safe_timing else ""))
+    res["more_trials"] = (
+        f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
+        f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * res['trials']}"
+        + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
+        + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
+        + (" --robust-timing" if config.robust_timing else "")
+        + (" --safe-timing" if config.safe_timing else "")
+    )
     with _saving(out / "curves.npz"), replacing(out / "curves.npz") as tmp:
         np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
     _write_results(out, res)
@@ -292,7 +466,9 @@ def main(argv=None) -> int:
     res["seconds_total"] = time.perf_counter() - t0
     _write_results(out, res)
     print(table(res))
-    print(f"  trials {t_trials:.0f} s ({where}), total {res['seconds_total']:.0f} s; files in {out}")
+    print(
+        f"  trials {t_trials:.0f} s ({where}), total {res['seconds_total']:.0f} s; files in {out}"
+    )
     print(f"  more trials (resumes this run): {res['more_trials']}")
     print(f"  watch trial N: python -m testbed.video {out} --trial N")
     return code
@@ -304,10 +480,18 @@ def sequential_step(res: dict, decide: str) -> dict:
 
     bound = res[f"bound_{decide}"]
     low, high = beta_binomial_cs(res["unsafe"], res["trials"], res["level"])
-    verdict = sequential_verdict(bound, res["unsafe"], res["trials"], res["level"]) \
-        if math.isfinite(bound) else "undecided"
-    return {"trials": res["trials"], "unsafe": res["unsafe"], "bound": bound, "cs": [float(low), float(high)],
-            "verdict": verdict}
+    verdict = (
+        sequential_verdict(bound, res["unsafe"], res["trials"], res["level"])
+        if math.isfinite(bound)
+        else "undecided"
+    )
+    return {
+        "trials": res["trials"],
+        "unsafe": res["unsafe"],
+        "bound": bound,
+        "cs": [float(low), float(high)],
+        "verdict": verdict,
+    }
 
 
 @contextlib.contextmanager
@@ -318,14 +502,18 @@ def _saving(path: Path):
     except OSError as exc:
         if not is_storage_error(exc):
             raise
-        raise RunStopped(f"cannot write {path}: {exc.strerror}; every finished trial is saved in '{path.parent}' "
-                         f"and {path.name} is as before: free space there and rerun with --resume") from None
+        raise RunStopped(
+            f"cannot write {path}: {exc.strerror}; every finished trial is saved in '{path.parent}' "
+            f"and {path.name} is as before: free space there and rerun with --resume"
+        ) from None
 
 
 def _write_results(out: Path, res: dict) -> None:
     """``results.json``, atomically."""
     with _saving(out / "results.json"):
-        write_text_atomic(out / "results.json", json.dumps(res, indent=2, default=json_default) + "\n")
+        write_text_atomic(
+            out / "results.json", json.dumps(res, indent=2, default=json_default) + "\n"
+        )
 
 
 def _videos(out: Path, records, failures: bool, res: dict) -> int:
@@ -346,8 +534,11 @@ def _videos(out: Path, records, failures: bool, res: dict) -> int:
         except (render.RenderError, OSError) as err:
             if isinstance(err, OSError) and not is_storage_error(err):
                 raise
-            why = " ".join(str(err).split()) if isinstance(err, render.RenderError) else \
-                f"cannot write {err.filename}: {err.strerror}"
+            why = (
+                " ".join(str(err).split())
+                if isinstance(err, render.RenderError)
+                else f"cannot write {err.filename}: {err.strerror}"
+            )
             print(f"warning: no video ({why}); the numbers are written", file=sys.stderr)
             res["video_error"] = why
             return 2
@@ -356,8 +547,6 @@ def _videos(out: Path, records, failures: bool, res: dict) -> int:
         if info["matches_record"] is False:
             print(f"warning: video of trial {trial} differs from the record", file=sys.stderr)
     return 0
-
-
 
 
 if __name__ == "__main__":

@@ -19,12 +19,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from testbed.sim import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
 from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
+from testbed.sim import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
 
 WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
 MAX_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
-MAX_FPS = 120.0  # frames per simulated second (each frame is kept in memory until the MP4 is written)
+MAX_FPS = (
+    120.0  # frames per simulated second (each frame is kept in memory until the MP4 is written)
+)
 CAMERAS = ("track", "overview")
 
 
@@ -41,12 +43,21 @@ def load_run(run_dir) -> tuple[dict, int, int]:
         raise UsageError(str(err)) from None
     trial = meta["config"].get("trial")
     if not isinstance(trial, dict):
-        raise UsageError(f"{meta_path} has no trial configuration (not written by python -m testbed.run?)")
+        raise UsageError(
+            f"{meta_path} has no trial configuration (not written by python -m testbed.run?)"
+        )
     return trial, int(meta["seed"]), int(meta["n_trials"])
 
 
-def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int = HEIGHT, fps: float = FPS,
-                 camera: str = "track") -> dict:
+def render_trial(
+    run_dir,
+    trial: int,
+    out=None,
+    width: int = WIDTH,
+    height: int = HEIGHT,
+    fps: float = FPS,
+    camera: str = "track",
+) -> dict:
     """Re-simulate trial ``trial`` of a run and write its MP4.
 
     Returns:
@@ -65,7 +76,9 @@ def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int 
     out = Path(out) if out is not None else Path(run_dir) / f"trial_{trial:04d}.mp4"
     render.require_gl()
     model = scene_model(config.model)
-    recorder = render.VideoRecorder(model, width=width, height=height, fps=fps, camera=camera, shadows=False)
+    recorder = render.VideoRecorder(
+        model, width=width, height=height, fps=fps, camera=camera, shadows=False
+    )
 
     def on_tick(data, controller):
         if recorder.capture(data):
@@ -88,7 +101,12 @@ def render_trial(run_dir, trial: int, out=None, width: int = WIDTH, height: int 
     if stored is not None and "h" in stored:
         a, b = np.asarray(stored["h"], dtype=float), np.asarray(record["h"], dtype=float)
         matches = bool(a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-9))
-    return {"path": str(out), "frames": frames, "outcome": record["outcome"], "matches_record": matches}
+    return {
+        "path": str(out),
+        "frames": frames,
+        "outcome": record["outcome"],
+        "matches_record": matches,
+    }
 
 
 def parse_args(argv):
@@ -96,10 +114,18 @@ def parse_args(argv):
     p.add_argument("run_dir", help="a run folder written by python -m testbed.run")
     p.add_argument("--trial", type=int, default=0, help="trial index (0-based)")
     p.add_argument("--out", default=None, help="output MP4 (default RUN_DIR/trial_NNNN.mp4)")
-    p.add_argument("--width", type=int, default=WIDTH, help=f"frame width, px (even, at most {MAX_SIZE[0]})")
-    p.add_argument("--height", type=int, default=HEIGHT, help=f"frame height, px (even, at most {MAX_SIZE[1]})")
-    p.add_argument("--fps", type=float, default=FPS, help=f"frames per simulated second (0 to {MAX_FPS:g})")
-    p.add_argument("--camera", default="track", help="scene camera: track (follows the COM) or overview")
+    p.add_argument(
+        "--width", type=int, default=WIDTH, help=f"frame width, px (even, at most {MAX_SIZE[0]})"
+    )
+    p.add_argument(
+        "--height", type=int, default=HEIGHT, help=f"frame height, px (even, at most {MAX_SIZE[1]})"
+    )
+    p.add_argument(
+        "--fps", type=float, default=FPS, help=f"frames per simulated second (0 to {MAX_FPS:g})"
+    )
+    p.add_argument(
+        "--camera", default="track", help="scene camera: track (follows the COM) or overview"
+    )
     return p.parse_args(argv)
 
 
@@ -117,15 +143,22 @@ def check_args(args) -> Path:
     if not 0 < args.fps <= MAX_FPS:
         raise UsageError(f"--fps must be in (0, {MAX_FPS:g}], got {args.fps}")
     check_choice("camera", args.camera, CAMERAS)
-    out = Path(args.out) if args.out is not None else Path(args.run_dir) / f"trial_{args.trial:04d}.mp4"
+    out = (
+        Path(args.out)
+        if args.out is not None
+        else Path(args.run_dir) / f"trial_{args.trial:04d}.mp4"
+    )
     check_out_file(out, "--out")
     try:
         recorded = args.trial in read_trials(Path(args.run_dir) / "trials.jsonl")
     except ValueError as err:
         raise UsageError(str(err)) from None
     if not recorded:
-        print(f"notice: trial {args.trial} is not recorded in {Path(args.run_dir) / 'trials.jsonl'} (yet); "
-              "rendering it anyway, without checking it against a record", file=sys.stderr)
+        print(
+            f"notice: trial {args.trial} is not recorded in {Path(args.run_dir) / 'trials.jsonl'} (yet); "
+            "rendering it anyway, without checking it against a record",
+            file=sys.stderr,
+        )
     return out
 
 
@@ -134,13 +167,17 @@ def main(argv=None) -> int:
     render.configure_gl(probe=True)
     args.out = check_args(args)
     try:
-        info = render_trial(args.run_dir, args.trial, args.out, args.width, args.height, args.fps, args.camera)
+        info = render_trial(
+            args.run_dir, args.trial, args.out, args.width, args.height, args.fps, args.camera
+        )
     except render.RenderError as err:
         raise UsageError(str(err)) from None
     print(f"trial {args.trial}: {info['outcome']}, {info['frames']} frames -> {info['path']}")
     if info["matches_record"] is False:
-        print("warning: the re-simulation differs from the recorded trial (different code or model?)",
-              file=sys.stderr)
+        print(
+            "warning: the re-simulation differs from the recorded trial (different code or model?)",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -15,16 +15,30 @@ from testbed.study import trial
 
 def _records(means, stds, h_k, n=40, seed=0):
     rng = np.random.default_rng(seed)
-    rows = [{"k": i + 1, "h_k": h, "h_hat": m, "samples": (m + s * rng.standard_normal(n)).tolist(),
-             "outcomes": ["ok"] * n} for i, (m, s, h) in enumerate(zip(means, stds, h_k))]
-    return [{"trial": 0, "audit": rows[:3]}, {"trial": 1, "audit": rows[3:]}, {"trial": 2, "error": "x"}]
+    rows = [
+        {
+            "k": i + 1,
+            "h_k": h,
+            "h_hat": m,
+            "samples": (m + s * rng.standard_normal(n)).tolist(),
+            "outcomes": ["ok"] * n,
+        }
+        for i, (m, s, h) in enumerate(zip(means, stds, h_k))
+    ]
+    return [
+        {"trial": 0, "audit": rows[:3]},
+        {"trial": 1, "audit": rows[3:]},
+        {"trial": 2, "error": "x"},
+    ]
 
 
 def test_summary_flags_the_constructed_violations():
     # 6 states with h_k = 1, alpha = 0.9: two have E[h'] = 0.5 (violated), the rest 1.0; two have std 0.3.
     means = [0.5, 0.5, 1.0, 1.0, 1.0, 1.0]
     stds = [0.01, 0.01, 0.01, 0.3, 0.3, 0.01]
-    out = audit.summarize(_records(means, stds, [1.0] * 6), 0.9, {"tight": 0.05, "loose": 1.0}, c=0.0)
+    out = audit.summarize(
+        _records(means, stds, [1.0] * 6), 0.9, {"tight": 0.05, "loose": 1.0}, c=0.0
+    )
     assert out["states"] == 6 and out["pushes_per_state"] == 40 and out["resimulated_falls"] == 0
     assert out["frac_mean_violated"] == pytest.approx(2 / 6)
     assert out["sigma_checks"]["tight"]["frac_var_exceeded"] == pytest.approx(2 / 6)

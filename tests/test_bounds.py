@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from testbed.stats import bounds
+from testbed.stats.binomial import clopper_pearson
 from testbed.stats.bounds import (
     PHI,
     ball_uniform_delta_sigma,
@@ -24,7 +25,6 @@ from testbed.stats.bounds import (
     triangle_delta_sigma,
     ville_bound,
 )
-from testbed.stats.binomial import clopper_pearson
 
 SQRT3 = np.sqrt(3.0)
 R_OBSTACLE = np.sqrt(2.0) - 0.5  # smallest ||a|| in the delta/sigma checks (m)
@@ -36,9 +36,15 @@ def test_freedman_at_xi_squared_equal_lam(lam):
     assert freedman(lam, np.sqrt(lam)) == pytest.approx(0.5 ** (2 * lam) * np.exp(lam), rel=1e-12)
 
 
-@pytest.mark.parametrize("lam,xi,expected", [
-    (1.0, 1.0, np.e / 4), (2.0, 1.0, np.e**2 / 27), (1.0, 2.0, 0.8**5 * np.e), (3.0, 0.5, (1 / 13) ** 3.25 * np.e**3),
-])
+@pytest.mark.parametrize(
+    "lam,xi,expected",
+    [
+        (1.0, 1.0, np.e / 4),
+        (2.0, 1.0, np.e**2 / 27),
+        (1.0, 2.0, 0.8**5 * np.e),
+        (3.0, 0.5, (1 / 13) ** 3.25 * np.e**3),
+    ],
+)
 def test_freedman_hand_computed(lam, xi, expected):
     assert freedman(lam, xi) == pytest.approx(expected, rel=1e-12)
 
@@ -60,7 +66,9 @@ def test_freedman_huge_and_tiny_arguments_no_warnings():
         fgl = fan_grama_liu(lam[:, None], xi[None, :], 1e3)
     for arr in (out, fgl):
         assert np.all(np.isfinite(arr)) and np.all((arr >= 0) & (arr <= 1))
-    assert out[-1, -1] == pytest.approx(np.exp(-0.5), rel=1e-9)  # lam = 1e12, xi^2 = 1e24: Gaussian regime
+    assert out[-1, -1] == pytest.approx(
+        np.exp(-0.5), rel=1e-9
+    )  # lam = 1e12, xi^2 = 1e24: Gaussian regime
 
 
 def test_freedman_gaussian_and_poisson_limits():
@@ -94,7 +102,9 @@ def test_fan_grama_liu_hlip_gain():
 def test_thm3_dtcbf_closed_form():
     h0, K, delta, sigma, alpha = 2.0, 50, 0.5, 0.1, 0.99
     lam, xi = alpha**K * h0 / delta, sigma * np.sqrt(K) / delta
-    assert freedman_bound(h0, K, delta, sigma, alpha=alpha) == pytest.approx(freedman(lam, xi), rel=1e-13)
+    assert freedman_bound(h0, K, delta, sigma, alpha=alpha) == pytest.approx(
+        freedman(lam, xi), rel=1e-13
+    )
     xi_geo = sigma / delta * np.sqrt((1 - alpha ** (2 * K)) / (1 - alpha**2))
     geo = freedman_bound(h0, K, delta, sigma, alpha=alpha, pqv="geometric")
     assert geo == pytest.approx(freedman(lam, xi_geo), rel=1e-13)
@@ -104,8 +114,12 @@ def test_thm3_cases_agree_with_general_form():
     h0, K, delta, sigma = 3.0, 40, 0.7, 0.2
     general = freedman_bound(h0, K, delta, sigma, alpha=1.0, c=0.01)
     assert freedman_bound(h0, K, delta, sigma, c=0.01) == general
-    assert general == pytest.approx(freedman((h0 - 0.01 * K) / delta, sigma * np.sqrt(K) / delta), rel=1e-13)
-    assert freedman_bound(h0, K, delta, sigma, alpha=0.98) == freedman_bound(h0, K, delta, sigma, alpha=0.98, c=0.0)
+    assert general == pytest.approx(
+        freedman((h0 - 0.01 * K) / delta, sigma * np.sqrt(K) / delta), rel=1e-13
+    )
+    assert freedman_bound(h0, K, delta, sigma, alpha=0.98) == freedman_bound(
+        h0, K, delta, sigma, alpha=0.98, c=0.0
+    )
     both = freedman_bound(h0, K, delta, sigma, alpha=0.98, c=0.01)
     lam = (0.98**K * h0 - 0.01 * sum(0.98 ** (K - i) for i in range(1, K + 1))) / delta
     assert both == pytest.approx(freedman(lam, sigma * np.sqrt(K) / delta), rel=1e-12)
@@ -113,20 +127,33 @@ def test_thm3_cases_agree_with_general_form():
 
 def test_geometric_pqv_limit_at_alpha_one():
     lin = freedman_bound(1.0, 100, 0.5, 0.05, alpha=1.0)
-    assert freedman_bound(1.0, 100, 0.5, 0.05, alpha=1.0, pqv="geometric") == pytest.approx(lin, rel=1e-14)
+    assert freedman_bound(1.0, 100, 0.5, 0.05, alpha=1.0, pqv="geometric") == pytest.approx(
+        lin, rel=1e-14
+    )
     near = freedman_bound(1.0, 100, 0.5, 0.05, alpha=1 - 1e-13, pqv="geometric")
     assert near == pytest.approx(lin, rel=1e-9)
 
 
 def test_thm3_broadcasts():
-    out = freedman_bound(np.array([1.0, 2.0])[:, None], np.array([1, 10, 100]), 0.5, 0.1, alpha=0.99)
+    out = freedman_bound(
+        np.array([1.0, 2.0])[:, None], np.array([1, 10, 100]), 0.5, 0.1, alpha=0.99
+    )
     assert out.shape == (2, 3) and np.all(np.diff(out, axis=1) >= 0)
 
 
-@pytest.mark.parametrize("kwargs,name", [
-    (dict(delta=0.0), "delta"), (dict(sigma=-0.1), "sigma"), (dict(K=0), "K"), (dict(K=2.5), "K"),
-    (dict(alpha=0.0), "alpha"), (dict(alpha=1.1), "alpha"), (dict(c=-1.0), "c"), (dict(pqv="square"), "pqv"),
-])
+@pytest.mark.parametrize(
+    "kwargs,name",
+    [
+        (dict(delta=0.0), "delta"),
+        (dict(sigma=-0.1), "sigma"),
+        (dict(K=0), "K"),
+        (dict(K=2.5), "K"),
+        (dict(alpha=0.0), "alpha"),
+        (dict(alpha=1.1), "alpha"),
+        (dict(c=-1.0), "c"),
+        (dict(pqv="square"), "pqv"),
+    ],
+)
 def test_bad_input_names_the_argument(kwargs, name):
     args = dict(h0=1.0, K=10, delta=0.5, sigma=0.1) | kwargs
     with pytest.raises(ValueError, match=name):
@@ -166,20 +193,27 @@ def test_issf_floor_recursion_and_level():
 def test_corollary1_indicator_and_value():
     h0, delta, sigma, alpha = 10.0, 1.0, 1 / SQRT3, 0.99
     floor = issf_floor(h0, 100, delta, alpha)  # -59.7
-    assert corollary1_bound(h0, 100, delta, sigma, alpha, -floor + 1e-9) == 0.0  # below the a.s. floor
+    assert (
+        corollary1_bound(h0, 100, delta, sigma, alpha, -floor + 1e-9) == 0.0
+    )  # below the a.s. floor
     assert corollary1_bound(h0, 100, delta, sigma, alpha, -floor - 1e-9) > 0.0
     eps = 5.0
     xi = sigma / delta * np.sqrt((1 - alpha**200) / (1 - alpha**2))
     assert corollary1_bound(h0, 100, delta, sigma, alpha, eps) == pytest.approx(
-        freedman(alpha**100 * (h0 + eps) / delta, xi), rel=1e-13)
+        freedman(alpha**100 * (h0 + eps) / delta, xi), rel=1e-13
+    )
     assert corollary1_bound(h0, 1, delta, sigma, alpha, 0.0) == 0.0  # floor 8.9 > 0
 
 
 def test_prop1_conditions_boundaries():
     B, delta = 10.0, 1.0
     edge = B - delta / PHI
-    assert prop1_conditions(edge, delta, 0.1, 100, B) and not prop1_conditions(edge + 1e-9, delta, 0.1, 100, B)
-    assert prop1_conditions(1.5625, delta, 0.125, 100, B) and not prop1_conditions(1.56, delta, 0.125, 100, B)
+    assert prop1_conditions(edge, delta, 0.1, 100, B) and not prop1_conditions(
+        edge + 1e-9, delta, 0.1, 100, B
+    )
+    assert prop1_conditions(1.5625, delta, 0.125, 100, B) and not prop1_conditions(
+        1.56, delta, 0.125, 100, B
+    )
     assert prop1_conditions(np.array([0.5, 2.0]), delta, 0.1, 100, B).tolist() == [False, True]
 
 
@@ -193,7 +227,9 @@ def _first_passage_rate(rng, h0, alpha, K, n, draw, level=0.0):
     return int(failed.sum())
 
 
-@pytest.mark.parametrize("h0,alpha,K", [(3.0, 1.0, 50), (2.0, 0.99, 100), (1.0, 0.95, 30), (5.0, 0.995, 200)])
+@pytest.mark.parametrize(
+    "h0,alpha,K", [(3.0, 1.0, 50), (2.0, 0.99, 100), (1.0, 0.95, 30), (5.0, 0.995, 200)]
+)
 def test_monte_carlo_never_exceeds_bounds(h0, alpha, K):
     rng = np.random.default_rng(1234)
     n = 20_000
@@ -204,7 +240,8 @@ def test_monte_carlo_never_exceeds_bounds(h0, alpha, K):
     for pqv in ("linear", "geometric"):
         assert low <= fan_grama_liu_bound(h0, K, delta, sigma, alpha=alpha, pqv=pqv)
         assert fan_grama_liu_bound(h0, K, delta, sigma, alpha=alpha, pqv=pqv) <= freedman_bound(
-            h0, K, delta, sigma, alpha=alpha, pqv=pqv)
+            h0, K, delta, sigma, alpha=alpha, pqv=pqv
+        )
 
 
 def test_monte_carlo_corollary1_categorical():
@@ -221,7 +258,9 @@ def test_monte_carlo_corollary1_categorical():
 def test_least_conservative_alpha_hits_eps():
     for pqv in ("linear", "geometric"):
         a = least_conservative_alpha(0.88856, 75, 0.2, 0.1 / SQRT3, 0.35, pqv=pqv)
-        assert freedman_bound(0.88856, 75, 0.2, 0.1 / SQRT3, alpha=a, pqv=pqv) == pytest.approx(0.35, rel=1e-9)
+        assert freedman_bound(0.88856, 75, 0.2, 0.1 / SQRT3, alpha=a, pqv=pqv) == pytest.approx(
+            0.35, rel=1e-9
+        )
         assert freedman_bound(0.88856, 75, 0.2, 0.1 / SQRT3, alpha=a * (1 - 1e-6), pqv=pqv) > 0.35
     with pytest.raises(ValueError, match="alpha = 1"):
         least_conservative_alpha(0.88856, 75, 0.2, 0.1 / SQRT3, 0.01)
@@ -229,12 +268,18 @@ def test_least_conservative_alpha_hits_eps():
         least_conservative_alpha(1.0, 10, 1.0, 0.1, 1.5)
 
 
-@pytest.mark.parametrize("kwargs", [dict(alpha=0.999), dict(c=0.001), dict(alpha=0.999, c=0.0005, pqv="geometric")])
+@pytest.mark.parametrize(
+    "kwargs", [dict(alpha=0.999), dict(c=0.001), dict(alpha=0.999, c=0.0005, pqv="geometric")]
+)
 def test_largest_horizon_is_the_last_k_meeting_eps(kwargs):
     args = (0.88856, 0.2, 0.1 / SQRT3)
     k = largest_horizon(*args, 0.3, **kwargs)
     assert 1 <= k < 10**6
-    assert freedman_bound(args[0], k, *args[1:], **kwargs) <= 0.3 < freedman_bound(args[0], k + 1, *args[1:], **kwargs)
+    assert (
+        freedman_bound(args[0], k, *args[1:], **kwargs)
+        <= 0.3
+        < freedman_bound(args[0], k + 1, *args[1:], **kwargs)
+    )
     assert largest_horizon(*args, 1e-9, **kwargs) == 0
     assert largest_horizon(*args, 1.0, k_max=1000, **kwargs) == 1000
 
@@ -258,7 +303,9 @@ def _dist_check(sample_b, min_norm_fn, delta, sigma, rng, n=200_000, radii=(R_OB
 def test_box_values_by_monte_carlo(dmax):
     delta, sigma = box_uniform_delta_sigma(dmax)
     box_min = lambda a: np.linalg.norm(a + np.clip(-a, -dmax, dmax))  # noqa: E731, distance from -a to the box
-    _dist_check(lambda g, n: g.uniform(-dmax, dmax, (n, 2)), box_min, delta, sigma, np.random.default_rng(3))
+    _dist_check(
+        lambda g, n: g.uniform(-dmax, dmax, (n, 2)), box_min, delta, sigma, np.random.default_rng(3)
+    )
 
 
 @pytest.mark.parametrize("dmax", [0.02, 0.1])
@@ -273,9 +320,13 @@ def test_box_values_by_quadrature(dmax):
             mean = np.sum(weight * h)
             ratios.append(np.sum(weight * (h - mean) ** 2) / (dmax**2 / 3))
             a = radius * np.array([np.cos(theta), np.sin(theta)])
-            assert mean - np.linalg.norm(a + np.clip(-a, -dmax, dmax)) <= np.sqrt(2) * dmax + dmax**2 / (3 * radius)
+            assert mean - np.linalg.norm(a + np.clip(-a, -dmax, dmax)) <= np.sqrt(
+                2
+            ) * dmax + dmax**2 / (3 * radius)
     assert max(ratios) < 1.0
-    assert max(ratios) > 1.0 - (dmax / R_OBSTACLE) ** 2 / 30  # holds, but barely: the linear term is tight
+    assert (
+        max(ratios) > 1.0 - (dmax / R_OBSTACLE) ** 2 / 30
+    )  # holds, but barely: the linear term is tight
 
 
 def _disk(rng, n, dmax):
@@ -289,7 +340,14 @@ def test_ball_values_by_monte_carlo(dmax):
     assert (delta, sigma) == pytest.approx((5 / 3 * dmax, dmax / np.sqrt(2)))
     radii = (0.0, 0.5 * dmax, R_OBSTACLE, 3.0)  # the triangle argument needs no ||a|| >= r
     disk_min = lambda a: max(np.linalg.norm(a) - dmax, 0.0)  # noqa: E731
-    _dist_check(lambda g, n: _disk(g, n, dmax), disk_min, delta, sigma, np.random.default_rng(4), radii=radii)
+    _dist_check(
+        lambda g, n: _disk(g, n, dmax),
+        disk_min,
+        delta,
+        sigma,
+        np.random.default_rng(4),
+        radii=radii,
+    )
 
 
 def test_triangle_matches_ball_and_holds_for_truncated_gaussian():
@@ -300,8 +358,15 @@ def test_triangle_matches_ball_and_holds_for_truncated_gaussian():
     b = b[np.linalg.norm(b, axis=1) <= dmax][:200_000]  # radially truncated, still zero mean
     norms = np.linalg.norm(b, axis=1)
     delta, sigma = triangle_delta_sigma(norms.mean(), dmax, np.mean(norms**2))
-    _dist_check(lambda g, n: b, lambda a: max(np.linalg.norm(a) - dmax, 0.0), delta, sigma, rng,
-                n=len(b), radii=(0.0, 0.05, R_OBSTACLE))
+    _dist_check(
+        lambda g, n: b,
+        lambda a: max(np.linalg.norm(a) - dmax, 0.0),
+        delta,
+        sigma,
+        rng,
+        n=len(b),
+        radii=(0.0, 0.05, R_OBSTACLE),
+    )
 
 
 def test_lipschitz_values_by_monte_carlo():
@@ -313,7 +378,10 @@ def test_lipschitz_values_by_monte_carlo():
     d = np.where(rng.random(200_000) < 0.5, -dmax, dmax)
     h = L * d
     assert h.var() == pytest.approx(sigma**2, rel=1e-3) and h.mean() - h.min() <= delta
-    for fn in (lambda x: L * np.abs(x[:, 0] - 0.03), lambda x: L * np.sin(x[:, 0] + x[:, 1]) / np.sqrt(2)):
+    for fn in (
+        lambda x: L * np.abs(x[:, 0] - 0.03),
+        lambda x: L * np.sin(x[:, 0] + x[:, 1]) / np.sqrt(2),
+    ):
         x = _disk(rng, 200_000, dmax)
         h = fn(x)
         assert h.mean() - h.min() <= delta and h.var() <= sigma**2
@@ -322,10 +390,16 @@ def test_lipschitz_values_by_monte_carlo():
 def test_box_delta_below_triangle_value():
     e_norm = 0.1 * (np.sqrt(2) + np.arcsinh(1.0)) / 3  # E||b|| on the box, ~0.765 dmax
     rng = np.random.default_rng(8)
-    assert np.linalg.norm(rng.uniform(-0.1, 0.1, (400_000, 2)), axis=1).mean() == pytest.approx(e_norm, rel=2e-3)
+    assert np.linalg.norm(rng.uniform(-0.1, 0.1, (400_000, 2)), axis=1).mean() == pytest.approx(
+        e_norm, rel=2e-3
+    )
     delta_tri, sigma_tri = triangle_delta_sigma(e_norm, np.sqrt(2) * 0.1, 2 / 3 * 0.01)
     delta_box, sigma_box = box_uniform_delta_sigma(0.1)
-    assert delta_tri == pytest.approx(0.21794, abs=1e-4) and delta_box < delta_tri and sigma_box < sigma_tri
+    assert (
+        delta_tri == pytest.approx(0.21794, abs=1e-4)
+        and delta_box < delta_tri
+        and sigma_box < sigma_tri
+    )
 
 
 def test_module_is_self_contained():

@@ -44,7 +44,13 @@ def test_fan_grama_liu_limit_is_freedman(lam, xi):
 
 
 @FAST
-@given(st.floats(1e-3, 1e3), st.floats(1e-3, 1e2), st.floats(1e-4, 1e2), st.integers(1, 10**4), st.floats(1e-2, 1e3))
+@given(
+    st.floats(1e-3, 1e3),
+    st.floats(1e-3, 1e2),
+    st.floats(1e-4, 1e2),
+    st.integers(1, 10**4),
+    st.floats(1e-2, 1e3),
+)
 def test_prop1_freedman_beats_ville(lam, delta, sigma, K, B):
     if prop1_conditions(lam, delta, sigma, K, B):
         assert freedman(lam / delta, sigma * np.sqrt(K) / delta) <= 1 - lam / B + 1e-12
@@ -56,7 +62,10 @@ def test_geometric_pqv_never_looser(h0, K, delta, sigma, alpha):
     lin = freedman_bound(h0, K, delta, sigma, alpha=alpha)
     geo = freedman_bound(h0, K, delta, sigma, alpha=alpha, pqv="geometric")
     assert geo <= lin * (1 + 1e-12)
-    assert fan_grama_liu_bound(h0, K, delta, sigma, alpha=alpha, pqv="geometric") <= geo * (1 + 1e-12) + 1e-300
+    assert (
+        fan_grama_liu_bound(h0, K, delta, sigma, alpha=alpha, pqv="geometric")
+        <= geo * (1 + 1e-12) + 1e-300
+    )
 
 
 @FAST
@@ -70,15 +79,25 @@ def test_bound_nondecreasing_in_K_and_nonincreasing_in_h0(h0, K, delta, sigma, a
 @FAST
 @given(st.floats(0.0, 1e3), steps, pos, st.floats(0.0, 1e3), st.floats(0.0, 1.0))
 def test_special_cases_match_general_form(h0, K, delta, sigma, c):
-    assert freedman_bound(h0, K, delta, sigma, c=c) == freedman_bound(h0, K, delta, sigma, alpha=1.0, c=c)
-    assert freedman_bound(h0, K, delta, sigma) == freedman_bound(h0, K, delta, sigma, alpha=1.0, c=0.0)
+    assert freedman_bound(h0, K, delta, sigma, c=c) == freedman_bound(
+        h0, K, delta, sigma, alpha=1.0, c=c
+    )
+    assert freedman_bound(h0, K, delta, sigma) == freedman_bound(
+        h0, K, delta, sigma, alpha=1.0, c=0.0
+    )
     expected = freedman((h0 - c * K) / delta, sigma * np.sqrt(K) / delta)
     assert np.isclose(freedman_bound(h0, K, delta, sigma, c=c), expected, rtol=1e-9, atol=1e-300)
 
 
 @FAST
-@given(st.floats(0.0, 1e3), st.integers(1, 2000), st.floats(0.1, 10.0), st.floats(0.0, 10.0), st.floats(0.5, 0.9999),
-       st.floats(0.0, 1e3))
+@given(
+    st.floats(0.0, 1e3),
+    st.integers(1, 2000),
+    st.floats(0.1, 10.0),
+    st.floats(0.0, 10.0),
+    st.floats(0.5, 0.9999),
+    st.floats(0.0, 1e3),
+)
 def test_corollary1_is_geometric_thm3_or_zero(h0, K, delta, sigma, alpha, eps):
     bound = corollary1_bound(h0, K, delta, sigma, alpha, eps)
     thm3 = freedman_bound(h0 + eps, K, delta, sigma, alpha=alpha, pqv="geometric")
@@ -87,8 +106,10 @@ def test_corollary1_is_geometric_thm3_or_zero(h0, K, delta, sigma, alpha, eps):
 
 
 @FAST
-@given(st.lists(st.floats(-1e12, 1e12), min_size=1, max_size=20),
-       st.lists(st.floats(0.0, 1e12), min_size=1, max_size=20))
+@given(
+    st.lists(st.floats(-1e12, 1e12), min_size=1, max_size=20),
+    st.lists(st.floats(0.0, 1e12), min_size=1, max_size=20),
+)
 def test_always_finite_probabilities(lams, xis):
     out = freedman(np.array(lams)[:, None], np.array(xis)[None, :])
     assert np.all(np.isfinite(out)) and np.all((out >= 0) & (out <= 1))

@@ -20,7 +20,11 @@ def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
         sel = np.nonzero(alive & (ks == k).any(axis=1))[0] if k >= 1 else np.zeros(0, int)
         if sel.size:
             xs = x[sel]
-            ay.append(alpha * xs[:, None] - bias * (xs[:, None] < below) + rng.uniform(-s, s, (sel.size, N)))
+            ay.append(
+                alpha * xs[:, None]
+                - bias * (xs[:, None] < below)
+                + rng.uniform(-s, s, (sel.size, N))
+            )
             at.append(sel)
             ah.append(xs)
         x = np.where(alive, alpha * x - bias * (x < below) + rng.uniform(-s, s, n), x)
@@ -54,12 +58,25 @@ def test_certified_bound_covers_the_truth(bias):
     bounds = []
     for _ in range(8):
         paths, gaps, audit = ar_runs(rng, 400, **CASE, S=CASE["K"] - 1, N=256, bias=bias, below=3.0)
-        cert = certify(paths, gaps, CASE["alpha"] * CASE["h0"], audit, alpha=CASE["alpha"], K=CASE["K"],
-                       delta_ref=CASE["s"], sigma_ref=CASE["s"] / np.sqrt(3))
-        assert cert.freedman + cert.trial_mass + cert.state_mass == pytest.approx(min(cert.bound, 10), abs=1e-12) \
+        cert = certify(
+            paths,
+            gaps,
+            CASE["alpha"] * CASE["h0"],
+            audit,
+            alpha=CASE["alpha"],
+            K=CASE["K"],
+            delta_ref=CASE["s"],
+            sigma_ref=CASE["s"] / np.sqrt(3),
+        )
+        assert (
+            cert.freedman + cert.trial_mass + cert.state_mass
+            == pytest.approx(min(cert.bound, 10), abs=1e-12)
             or cert.bound == 1.0
+        )
         bounds.append(cert.bound)
-    assert min(bounds) >= p  # 8 of 8 cover (the construction is conservative; a miss would be a bug)
+    assert (
+        min(bounds) >= p
+    )  # 8 of 8 cover (the construction is conservative; a miss would be a bug)
     if bias == 0.0:
         assert np.median(bounds) < 1.0  # and it says something: informative on the exact process
 
@@ -67,8 +84,16 @@ def test_certified_bound_covers_the_truth(bias):
 def test_biased_states_are_flagged_and_paid_for():
     rng = np.random.default_rng(3)
     paths, gaps, audit = ar_runs(rng, 300, **CASE, S=CASE["K"] - 1, N=256, bias=0.6, below=4.0)
-    cert = certify(paths, gaps, CASE["alpha"] * CASE["h0"], audit, alpha=CASE["alpha"], K=CASE["K"],
-                   delta_ref=CASE["s"], sigma_ref=CASE["s"] / np.sqrt(3))
+    cert = certify(
+        paths,
+        gaps,
+        CASE["alpha"] * CASE["h0"],
+        audit,
+        alpha=CASE["alpha"],
+        K=CASE["K"],
+        delta_ref=CASE["s"],
+        sigma_ref=CASE["s"] / np.sqrt(3),
+    )
     # The bias (0.6 = 1.04 sigma) must either be covered by the chosen b* or paid as flagged trials.
     assert cert.bias >= 0.6 or cert.flagged_trials > 0
 
@@ -80,7 +105,9 @@ def test_no_audit_or_too_few_trials_is_vacuous_with_a_reason():
     assert cert.bound == 1.0 and "no audited states" in cert.reason
     few = audit.trial < 4
     small = AuditData(audit.trial[few], audit.h_now[few], audit.h_hat[few], audit.samples[few], 3)
-    cert = certify(paths[:4], gaps[:4], 5.94, small, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    cert = certify(
+        paths[:4], gaps[:4], 5.94, small, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577
+    )
     assert cert.bound == 1.0 and "fewer than 5 trials" in cert.reason
     with pytest.raises(ValueError):
         certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=0.0, sigma_ref=0.577)
@@ -98,13 +125,23 @@ def test_drops_and_deficit_sums_closed_forms():
 def test_a_rare_large_jump_is_paid_in_the_trial_mass():
     rng = np.random.default_rng(5)
     paths, gaps, audit = ar_runs(rng, 400, **CASE, S=CASE["K"] - 1, N=256)
-    base = certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    base = certify(
+        paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577
+    )
     jumped = [p.copy() for p in paths]
     for p in jumped[:40]:  # 10% of the trials drop by 30 at step 2 (beyond every delta of the grid)
         p[2] = 0.99 * p[1] - 30.0
         p.resize(3, refcheck=False)  # and stop there: unsafe
-    cert = certify(jumped, [g[: len(p) - 1] for g, p in zip(gaps, jumped)], 5.94, audit, alpha=0.99,
-                   K=CASE["K"], delta_ref=1.0, sigma_ref=0.577)
+    cert = certify(
+        jumped,
+        [g[: len(p) - 1] for g, p in zip(gaps, jumped)],
+        5.94,
+        audit,
+        alpha=0.99,
+        K=CASE["K"],
+        delta_ref=1.0,
+        sigma_ref=0.577,
+    )
     assert base.bound < 1.0 and cert.exceeding_trials >= 40 and cert.trial_mass >= 0.1
     assert cert.bound > base.bound
 
@@ -114,15 +151,26 @@ def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
 
     h = np.linspace(0.9, 0.5, 6)  # x_0 .. x_5
     base = {"first_unsafe": None, "h": h, "audit_draws": [2, 4]}
-    fell = {"k": 2, "h_k": h[2], "h_hat": h[3], "samples": [0.7, float("nan"), 0.71, 0.69, 0.7],
-            "outcomes": ["ok", "fall", "ok", "ok", "ok"]}
+    fell = {
+        "k": 2,
+        "h_k": h[2],
+        "h_hat": h[3],
+        "samples": [0.7, float("nan"), 0.71, 0.69, 0.7],
+        "outcomes": ["ok", "fall", "ok", "ok", "ok"],
+    }
     records = [
         {**base, "audit": [fell, {**fell, "k": 4}]},  # both drawn states audited
         {**base, "audit": [fell]},  # state 4 visited, never re-simulated: flagged
-        {**base, "h": h[:3], "audit": [fell]},  # the walk ended during step 2: state 4 never visited
+        {
+            **base,
+            "h": h[:3],
+            "audit": [fell],
+        },  # the walk ended during step 2: state 4 never visited
         {**base, "first_unsafe": 2, "h": h - 0.8, "audit": []},  # unsafe at 2: both draws stopped
     ]
     a = audit_data(records, 2)
     assert list(a.missing) == [False, True, False, False]
     assert list(a.trial) == [0, 0, 1, 2] and a.samples[0, 1] == h[2]  # a fallen push keeps h(x_k)
-    assert audit_data([{k: v for k, v in r.items() if k != "audit_draws"} for r in records], 2) is None
+    assert (
+        audit_data([{k: v for k, v in r.items() if k != "audit_draws"} for r in records], 2) is None
+    )

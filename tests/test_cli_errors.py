@@ -45,7 +45,11 @@ CASES = [
     ("experiments.transfer_verdicts", ["OUT"], ["OUT", "no transfer.csv"]),
     ("experiments.certified_cells", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
     ("experiments.coverage", ["--reps", "1", "--out", "OUT"], ["reps", ">= 2"]),
-    ("experiments.coverage", ["--audit-states", "100", "--out", "OUT"], ["audit-states", "<= K - 1"]),
+    (
+        "experiments.coverage",
+        ["--audit-states", "100", "--out", "OUT"],
+        ["audit-states", "<= K - 1"],
+    ),
     ("experiments.coverage", ["--only", "nope", "--out", "OUT"], ["--only", "choices"]),
     ("experiments.coverage", ["--bogus"], ["unrecognized arguments: --bogus"]),
     ("experiments.docs_results", ["--bogus"], ["unrecognized arguments: --bogus"]),
@@ -63,8 +67,16 @@ CASES = [
     ("experiments.walk", ["--model", "giant"], ["model", "light, nominal, heavy"]),
     ("experiments.walk", ["--video", "OUT/w.avi"], ["--video", ".mp4"]),
     ("experiments.walk", ["--video", "FILE/w.mp4"], ["--video", "output folder"]),
-    ("experiments.walk", ["--video", "OUT/w.mp4", "--video-size", "4000", "4000"], ["--video-size", "1280"]),
-    ("experiments.walk", ["--video", "OUT/w.mp4", "--camera", "top"], ["camera", "track, overview"]),
+    (
+        "experiments.walk",
+        ["--video", "OUT/w.mp4", "--video-size", "4000", "4000"],
+        ["--video-size", "1280"],
+    ),
+    (
+        "experiments.walk",
+        ["--video", "OUT/w.mp4", "--camera", "top"],
+        ["camera", "track, overview"],
+    ),
     ("experiments.transfer", ["--quick", "--out", "FILE"], ["output folder", "--out"]),
     ("experiments.transfer", ["--quick", "--out", "FILE/sub"], ["output folder", "--out"]),
     ("experiments.transfer", ["--trials", "10000000", "--out", "OUT"], ["trials", "<= 1000000"]),
@@ -73,14 +85,26 @@ CASES = [
     ("experiments.transfer", ["--dmax", "1e300", "--out", "OUT"], ["dmax", "<= 10"]),
     ("experiments.transfer", ["--variants", "giant", "--out", "OUT"], ["variant", "nominal"]),
     ("experiments.robust_timing", ["--out", "FILE"], ["output folder", "--out"]),
-    ("experiments.robust_timing", ["--trials", "10000000", "--out", "OUT"], ["trials", "<= 1000000"]),
+    (
+        "experiments.robust_timing",
+        ["--trials", "10000000", "--out", "OUT"],
+        ["trials", "<= 1000000"],
+    ),
     ("experiments.robust_timing", ["--workers", "1000", "--out", "OUT"], ["workers", "<= "]),
     ("experiments.push_study", ["--out", "FILE"], ["output folder", "--out"]),
-    ("experiments.push_study", ["--out", "OUT", "--trials", "1000000000"], ["trials", "<= 1000000"]),
+    (
+        "experiments.push_study",
+        ["--out", "OUT", "--trials", "1000000000"],
+        ["trials", "<= 1000000"],
+    ),
     ("experiments.push_study", ["--out", "OUT", "--vx", "nan"], ["vx", "finite"]),
     ("experiments.push_study", ["--out", "OUT", "--seed", "-1"], ["seed", ">= 0"]),
     ("experiments.push_study", ["--out", "OUT", "--seconds", "1e9"], ["--seconds", "3600"]),
-    ("experiments.push_study", ["--out", "OUT", "--resume", "--overwrite"], ["--resume", "--overwrite"]),
+    (
+        "experiments.push_study",
+        ["--out", "OUT", "--resume", "--overwrite"],
+        ["--resume", "--overwrite"],
+    ),
     ("experiments.push_study", ["--out", "OUT", "--resume"], ["--resume", "no run folder"]),
     ("testbed.study.plots", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
     ("testbed.study.plots", [], ["the following arguments are required: run_dir"]),
@@ -95,7 +119,11 @@ CASES = [
     ("experiments.fig2_compare", ["--out", "FILE"], ["output folder", "--out"]),
     ("experiments.fig2_compare", ["--out", "OUT", "--K", "1000000"], ["--K", "<= 10000"]),
     ("experiments.fig3_issf", ["--out", "FILE"], ["output folder", "--out"]),
-    ("experiments.fig3_issf", ["--out", "OUT", "--samples", "100000000"], ["--samples", "<= 1000000"]),
+    (
+        "experiments.fig3_issf",
+        ["--out", "OUT", "--samples", "100000000"],
+        ["--samples", "<= 1000000"],
+    ),
     ("experiments.fig3_issf", ["--out", "OUT", "--seed", "-5"], ["seed", ">= 0"]),
     ("experiments.figures", ["--out", "FILE"], ["output folder", "--out"]),
     ("experiments.figures", ["--out", "OUT", "--trials", "1000000000"], ["trials", "<= 1000000"]),
@@ -123,7 +151,7 @@ def _fill(argv, places):
     for a in argv:
         for key, path in places.items():
             if a == key or a.startswith(key + "/"):
-                a = str(path) + a[len(key):]
+                a = str(path) + a[len(key) :]
         out.append(a)
     return out
 
@@ -134,7 +162,9 @@ def _untouched(places):
     assert list(places["RUN"].iterdir()) == []
 
 
-@pytest.mark.parametrize("module, argv, words", CASES, ids=[f"{m.split('.')[-1]}:{' '.join(a)}" for m, a, _ in CASES])
+@pytest.mark.parametrize(
+    "module, argv, words", CASES, ids=[f"{m.split('.')[-1]}:{' '.join(a)}" for m, a, _ in CASES]
+)
 def test_bad_input_is_one_line_and_exit_2(module, argv, words, tmp_path, capsys):
     places = _places(tmp_path)
     main = importlib.import_module(module).main
@@ -154,21 +184,32 @@ def test_every_cli_is_in_the_table():
 
     import experiments
 
-    clis = {f"experiments.{m.name}" for m in pkgutil.iter_modules(experiments.__path__)
-            if "cli_main" in (ROOT / "experiments" / f"{m.name}.py").read_text()}
+    clis = {
+        f"experiments.{m.name}"
+        for m in pkgutil.iter_modules(experiments.__path__)
+        if "cli_main" in (ROOT / "experiments" / f"{m.name}.py").read_text()
+    }
     assert clis | {"testbed.run", "testbed.video", "testbed.study.plots"} == set(CLIS)
 
 
-@pytest.mark.parametrize("module, argv, words", [
-    ("testbed.run", ["--dmax", "1e300", "--out", "OUT"], ["dmax", "<= 10"]),
-    ("testbed.video", ["RUN", "--width", "4000", "--height", "4000"], ["not a run folder"]),
-    ("experiments.walk", ["--seed", "-1"], ["seed", ">= 0"]),
-    ("experiments.transfer", ["--quick", "--out", "FILE"], ["output folder", "--out"]),
-])
+@pytest.mark.parametrize(
+    "module, argv, words",
+    [
+        ("testbed.run", ["--dmax", "1e300", "--out", "OUT"], ["dmax", "<= 10"]),
+        ("testbed.video", ["RUN", "--width", "4000", "--height", "4000"], ["not a run folder"]),
+        ("experiments.walk", ["--seed", "-1"], ["seed", ">= 0"]),
+        ("experiments.transfer", ["--quick", "--out", "FILE"], ["output folder", "--out"]),
+    ],
+)
 def test_the_real_entry_points(module, argv, words, tmp_path):
     places = _places(tmp_path)
-    res = subprocess.run([sys.executable, "-m", module, *_fill(argv, places)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", module, *_fill(argv, places)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     lines = res.stderr.splitlines()
     assert res.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), res.stderr
     assert all(w in lines[0] for w in words), lines[0]
@@ -184,20 +225,34 @@ def test_video_checks_size_and_output_before_rendering(tmp_path, capsys):
 
     run = tmp_path / "run"
     run.mkdir()
-    (run / "trials.run.json").write_text(json.dumps({"format": 1, "seed": 0, "n_trials": 2, "trial_fn": "x",
-                                                     "config": {"trial": TrialConfig(steps=2).to_dict()}}))
+    (run / "trials.run.json").write_text(
+        json.dumps(
+            {
+                "format": 1,
+                "seed": 0,
+                "n_trials": 2,
+                "trial_fn": "x",
+                "config": {"trial": TrialConfig(steps=2).to_dict()},
+            }
+        )
+    )
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    for argv, words in [(["--width", "4000", "--height", "4000"], ["--width", str(MAX_SIZE[0])]),
-                        (["--fps", "inf"], ["--fps", "120"]),
-                        (["--trial", "2"], ["trial", "[0, 2)"]),
-                        (["--out", str(blocker / "v.mp4")], ["output folder", "--out"]),
-                        (["--out", str(run)], ["--out", ".mp4"]),
-                        (["--camera", "top"], ["camera", "track, overview"])]:
+    for argv, words in [
+        (["--width", "4000", "--height", "4000"], ["--width", str(MAX_SIZE[0])]),
+        (["--fps", "inf"], ["--fps", "120"]),
+        (["--trial", "2"], ["trial", "[0, 2)"]),
+        (["--out", str(blocker / "v.mp4")], ["output folder", "--out"]),
+        (["--out", str(run)], ["--out", ".mp4"]),
+        (["--camera", "top"], ["camera", "track, overview"]),
+    ]:
         with pytest.raises(SystemExit) as exc:
             cli_main(main, [str(run), *argv])
         lines = capsys.readouterr().err.splitlines()
-        assert exc.value.code == 2 and len(lines) == 1 and all(w in lines[0] for w in words), (argv, lines)
+        assert exc.value.code == 2 and len(lines) == 1 and all(w in lines[0] for w in words), (
+            argv,
+            lines,
+        )
     (run / "trials.run.json").write_text('{"seed": 0}')
     with pytest.raises(SystemExit) as exc:
         cli_main(main, [str(run)])
@@ -218,8 +273,15 @@ def test_walk_json_is_strict():
     """No bare NaN: a walk too short for a step reports its RMS residuals as null."""
     import json
 
-    res = subprocess.run([sys.executable, "-m", "experiments.walk", "--seconds", "0.1"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "experiments.walk", "--seconds", "0.1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
-    report = json.loads(res.stdout.strip().splitlines()[-1], parse_constant=lambda c: pytest.fail(f"bare {c}"))
+    report = json.loads(
+        res.stdout.strip().splitlines()[-1], parse_constant=lambda c: pytest.fail(f"bare {c}")
+    )
     assert report["rms_residual_c"] is None and report["steps"] == 0

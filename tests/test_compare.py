@@ -16,36 +16,58 @@ def test_residual_by_timing_splits_steps_by_their_own_flag():
     for n in (7, 12, 3):
         res = rng.normal(size=n)
         res[1] = np.nan  # a step without a prediction is left out
-        records.append({"residual": res.tolist(), "retimed": (rng.random(n + 1) < 0.4).tolist()})  # a longer flag list
+        records.append(
+            {"residual": res.tolist(), "retimed": (rng.random(n + 1) < 0.4).tolist()}
+        )  # a longer flag list
     records.append({"residual": [0.5, -0.25], "retimed": []})  # no flags: no steps of it are paired
-    res = np.concatenate([np.asarray(r["residual"])[:len(r["retimed"])] for r in records])
-    flags = np.concatenate([np.asarray(r["retimed"][:len(r["residual"])], dtype=bool) for r in records])
+    res = np.concatenate([np.asarray(r["residual"])[: len(r["retimed"])] for r in records])
+    flags = np.concatenate(
+        [np.asarray(r["retimed"][: len(r["residual"])], dtype=bool) for r in records]
+    )
     keep = np.isfinite(res)
     out = residual_by_timing(records)
     assert math.isclose(out["share"], flags[keep].mean())
     for name, sel in (("retimed", flags & keep), ("fixed", ~flags & keep)):
         x = res[sel]
         assert out[name]["n"] == x.size
-        assert math.isclose(out[name]["mean"], x.mean()) and math.isclose(out[name]["sd"], x.std(ddof=1))
+        assert math.isclose(out[name]["mean"], x.mean()) and math.isclose(
+            out[name]["sd"], x.std(ddof=1)
+        )
 
 
 def test_residual_by_timing_with_too_few_steps():
     out = residual_by_timing([{"residual": [0.1, 0.2, 0.3], "retimed": [False, True, False]}])
-    assert out["retimed"]["n"] == 1 and math.isnan(out["retimed"]["mean"]) and math.isnan(out["retimed"]["sd"])
+    assert (
+        out["retimed"]["n"] == 1
+        and math.isnan(out["retimed"]["mean"])
+        and math.isnan(out["retimed"]["sd"])
+    )
     assert out["fixed"]["n"] == 2 and math.isclose(out["fixed"]["mean"], 0.2)
     assert math.isnan(residual_by_timing([])["share"])
 
 
 def _record(rng, n, durations):
     """A trial record of n steps with random states, footsteps and measured h (not a walk: a map check)."""
-    x = np.column_stack([rng.normal(0.5, 0.3, (n + 1, 2)), rng.normal(0, 0.05, (n + 1, 2)),
-                         rng.normal(0.1, 0.2, (n + 1, 2))])
+    x = np.column_stack(
+        [
+            rng.normal(0.5, 0.3, (n + 1, 2)),
+            rng.normal(0, 0.05, (n + 1, 2)),
+            rng.normal(0.1, 0.2, (n + 1, 2)),
+        ]
+    )
     obstacle = [1.5, 1.0]
     h = np.hypot(x[:, 0] - obstacle[0], x[:, 1] - obstacle[1]) - SCENARIO.obstacle_radius
     u = rng.normal(0, 0.2, (n, 2))
     u[0] = np.nan  # the start-up has no footstep
-    return {"x": x.tolist(), "u": u.tolist(), "h": h.tolist(), "obstacle": obstacle, "residual": [0.0] * n,
-            "step_duration": list(durations), "retimed": [d < 0.3 for d in durations]}
+    return {
+        "x": x.tolist(),
+        "u": u.tolist(),
+        "h": h.tolist(),
+        "obstacle": obstacle,
+        "residual": [0.0] * n,
+        "step_duration": list(durations),
+        "retimed": [d < 0.3 for d in durations],
+    }
 
 
 def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_duration():
@@ -56,12 +78,16 @@ def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_durat
     got = residual_measured_duration(record, dmax, base)
     obstacle = CircleObstacle(tuple(record["obstacle"]), SCENARIO.obstacle_radius)
     assert np.isnan(got[0])
-    for k in range(1, 9):  # the 6-D model's matrices for that duration, and the recorded h_hat's push mean
+    for k in range(
+        1, 9
+    ):  # the 6-D model's matrices for that duration, and the recorded h_hat's push mean
         a, b, _ = hlip.planar_matrices(hlip.HlipConfig(t_ssp=float(durations[k])))
         p_next = (a @ np.asarray(record["x"][k]) + b @ np.asarray(record["u"][k]))[hlip.P]
         want = record["h"][k + 1] - expected_h(p_next, obstacle, dmax, base.lam, base.t_ssp)
         assert math.isclose(got[k], want, rel_tol=0, abs_tol=1e-12)
     split = residual_by_timing([{**record, "residual": got.tolist()}], dmax, base)
     assert split["retimed_measured"]["n"] + split["fixed_measured"]["n"] == 8
-    bare = {k: v for k, v in record.items() if k != "x"}  # e.g. hand-made records: no states, all nan
+    bare = {
+        k: v for k, v in record.items() if k != "x"
+    }  # e.g. hand-made records: no states, all nan
     assert np.all(np.isnan(residual_measured_duration(bare, dmax, base)))

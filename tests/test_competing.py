@@ -152,17 +152,30 @@ def test_deterministic_no_warning_and_rng_untouched():
 
 def test_event_coding():
     K = 5
-    records = [rec("unsafe", 5, 0), rec("diverged", 1), rec("fall", 7), rec("unsafe", 9, 8),
-               rec("short", 9), rec("safe", 5)]
+    records = [
+        rec("unsafe", 5, 0),
+        rec("diverged", 1),
+        rec("fall", 7),
+        rec("unsafe", 9, 8),
+        rec("short", 9),
+        rec("safe", 5),
+    ]
     times, events = event_times(records, K)
     np.testing.assert_array_equal(times, [0, 2, 5, 5, 5, 5])  # events after K: censored at K
     np.testing.assert_array_equal(events, [1, 2, 0, 0, 0, 0])
 
 
-@pytest.mark.parametrize("records", [
-    [], [rec("ok", 3)], [rec("unsafe", 3, None)], [rec("safe", -1)], [rec("unsafe", 3, -2)],
-    [{"outcome": "safe"}],
-])
+@pytest.mark.parametrize(
+    "records",
+    [
+        [],
+        [rec("ok", 3)],
+        [rec("unsafe", 3, None)],
+        [rec("safe", -1)],
+        [rec("unsafe", 3, -2)],
+        [{"outcome": "safe"}],
+    ],
+)
 def test_input_validation(records):
     with pytest.raises(ValueError):
         cumulative_incidence(records, 5)

@@ -13,10 +13,10 @@ import pytest
 
 from experiments import coverage
 from testbed.reduced import model as reduced
-from testbed.study.compare import sample_push_images
 from testbed.reduced.processes import HlipProcess, ProcessSpec
-from testbed.stats.binomial import clopper_pearson
 from testbed.runner.cli import cli_main
+from testbed.stats.binomial import clopper_pearson
+from testbed.study.compare import sample_push_images
 
 LEVEL = 0.95
 
@@ -35,7 +35,9 @@ def test_step_matches_reduced_simulate(alpha, dmax):
     ref = reduced.simulate(proc.scenario, alpha, dmax, n, disturbances=d, n_paths=n)
     assert np.max(np.abs(traj.h - ref.h)) < 1e-12
     assert int(traj.unsafe.sum()) == int(ref.failures[-1])
-    np.testing.assert_allclose(traj.states[:, 0:2].transpose(2, 0, 1), ref.paths, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        traj.states[:, 0:2].transpose(2, 0, 1), ref.paths, rtol=0, atol=1e-12
+    )
 
 
 def test_audit_resimulates_with_the_same_step():
@@ -57,7 +59,9 @@ def test_audit_resimulates_with_the_same_step():
     x = np.repeat(traj.states[k0][:, [first]], 8, axis=1)
     np.testing.assert_array_equal(proc.h(proc.step(x, d)), audit.samples[0])
     if hasattr(audit, "h_hat"):
-        np.testing.assert_allclose(audit.h_hat[0], proc.h_hat(traj.states[k0][:, [first]])[0], atol=1e-12)
+        np.testing.assert_allclose(
+            audit.h_hat[0], proc.h_hat(traj.states[k0][:, [first]])[0], atol=1e-12
+        )
 
 
 def test_variants_do_what_they_say():
@@ -73,8 +77,14 @@ def test_variants_do_what_they_say():
     np.testing.assert_array_equal(drop[~below], 0.0)
     heavy = HlipProcess(ProcessSpec("heavy", 0.999, 0.05, heavy_prob=0.1, heavy_scale=10.0))
     d = heavy.sample(np.random.default_rng(5), (20000,))
-    big = np.hypot(d[:, 2], d[:, 3]) > np.hypot(*sample_push_images(
-        np.random.default_rng(6), 0.05, (200000,), heavy.lam, heavy.t_ssp)[:, 2:].T).max()
+    big = (
+        np.hypot(d[:, 2], d[:, 3])
+        > np.hypot(
+            *sample_push_images(np.random.default_rng(6), 0.05, (200000,), heavy.lam, heavy.t_ssp)[
+                :, 2:
+            ].T
+        ).max()
+    )
     assert 0.08 < big.mean() < 0.1  # scaled pushes beyond the nominal support: ~q (most of the 0.1)
 
 
@@ -84,7 +94,9 @@ def small_study():
     out = {}
     for kind in ("exact", "biased", "heavy"):
         i = _study(kind, "B")
-        summary, rows = coverage.run_study(i, reps=20, trials=100, draws=74, pushes=16, truth_trials=50_000)
+        summary, rows = coverage.run_study(
+            i, reps=20, trials=100, draws=74, pushes=16, truth_trials=50_000
+        )
         out[kind] = (summary, rows)
     return out
 
@@ -115,15 +127,24 @@ def test_plugin_undercovers_under_bias(small_study):
     # Reported for the heavy-tailed process (no assertion: its coverage depends on how many scaled pushes a
     # replication happens to see).
     heavy, _ = small_study["heavy"]
-    print(f"plug-in coverage: biased {summary['cov_plugin']:.2f}, heavy {heavy['cov_plugin']:.2f}, "
-          f"exact {small_study['exact'][0]['cov_plugin']:.2f}")
+    print(
+        f"plug-in coverage: biased {summary['cov_plugin']:.2f}, heavy {heavy['cov_plugin']:.2f}, "
+        f"exact {small_study['exact'][0]['cov_plugin']:.2f}"
+    )
 
 
 def test_outputs_written(small_study, tmp_path):
     summaries = [s for s, _ in small_study.values()]
     reps = [r for _, rows in small_study.values() for r in rows]
-    meta = {"reps": 20, "trials": 100, "audit_states": 74, "audit_pushes": 16, "truth_trials": 50_000,
-            "level": LEVEL, "wall_seconds": 0.0}
+    meta = {
+        "reps": 20,
+        "trials": 100,
+        "audit_states": 74,
+        "audit_pushes": 16,
+        "truth_trials": 50_000,
+        "level": LEVEL,
+        "wall_seconds": 0.0,
+    }
     paths = coverage.write_outputs(tmp_path, summaries, reps, meta)
     assert all(p.exists() and p.stat().st_size > 0 for p in paths)
     text = (tmp_path / "report.md").read_text()
@@ -134,15 +155,24 @@ def test_outputs_written(small_study, tmp_path):
     with pytest.raises(SystemExit) as exc:
         cli_main(coverage.main, ["--report-only", "--out", str(tmp_path)])
     assert exc.value.code == 0
-    assert (tmp_path / "report.md").read_text().split("## Findings")[1] == text.split("## Findings")[1]
+    assert (tmp_path / "report.md").read_text().split("## Findings")[1] == text.split(
+        "## Findings"
+    )[1]
 
 
-@pytest.mark.parametrize("argv,name", [
-    (["--reps", "0"], "reps"), (["--reps", "x"], "reps"), (["--trials", "1"], "trials"),
-    (["--audit-states", "75"], "audit-states"), (["--audit-states", "0"], "audit-states"),
-    (["--audit-pushes", "4"], "audit-pushes"), (["--truth-trials", "1.5"], "truth-trials"),
-    (["--only", "nonsense"], "--only"),
-])
+@pytest.mark.parametrize(
+    "argv,name",
+    [
+        (["--reps", "0"], "reps"),
+        (["--reps", "x"], "reps"),
+        (["--trials", "1"], "trials"),
+        (["--audit-states", "75"], "audit-states"),
+        (["--audit-states", "0"], "audit-states"),
+        (["--audit-pushes", "4"], "audit-pushes"),
+        (["--truth-trials", "1.5"], "truth-trials"),
+        (["--only", "nonsense"], "--only"),
+    ],
+)
 def test_cli_bad_input_exits_2(argv, name, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         cli_main(coverage.main, argv + ["--out", str(tmp_path)])
@@ -152,8 +182,13 @@ def test_cli_bad_input_exits_2(argv, name, capsys, tmp_path):
 
 
 def test_cli_bad_input_subprocess(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "experiments.coverage", "--reps", "-3", "--out", str(tmp_path)],
-                       check=False, capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.coverage", "--reps", "-3", "--out", str(tmp_path)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "reps" in p.stderr and "Traceback" not in p.stderr
 
@@ -161,9 +196,23 @@ def test_cli_bad_input_subprocess(tmp_path):
 @pytest.mark.slow
 def test_cli_quick_end_to_end(tmp_path):
     """``--quick`` on two studies through the CLI: the four result files, atomically written."""
-    p = subprocess.run([sys.executable, "-m", "experiments.coverage", "--quick", "--no-scan", "--only",
-                        "exact:B,biased:B", "--out", str(tmp_path)], check=False, capture_output=True, text=True,
-                       timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.coverage",
+            "--quick",
+            "--no-scan",
+            "--only",
+            "exact:B,biased:B",
+            "--out",
+            str(tmp_path),
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     for name in ("coverage.csv", "coverage.png", "report.md", "replications.csv"):
         assert (tmp_path / name).stat().st_size > 0

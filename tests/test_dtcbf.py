@@ -2,7 +2,8 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controllers import dtcbf, hlip
 
@@ -13,8 +14,9 @@ WIDE = dtcbf.FootstepLimits(step_min=-50.0, step_max=50.0, width_min=0.0, width_
 
 
 def _states(rng, n):
-    return np.column_stack([rng.uniform(-0.5, 2.5, (n, 2)), rng.normal(0, 0.03, (n, 2)),
-                            rng.normal(0.1, 0.1, (n, 2))])
+    return np.column_stack(
+        [rng.uniform(-0.5, 2.5, (n, 2)), rng.normal(0, 0.03, (n, 2)), rng.normal(0.1, 0.1, (n, 2))]
+    )
 
 
 def _nominal(x):
@@ -30,8 +32,12 @@ def _hbar_next_mean(x, u):
 
 def test_signed_distance_and_obstacle_checks():
     np.testing.assert_allclose(OBS.signed_distance(np.zeros(2)), 0.88856, atol=1e-5)
-    np.testing.assert_allclose(OBS.signed_distance(np.array([[1.5, 1.0], [1.5, 3.0]])), [-OBS.radius, 2 - OBS.radius])
-    np.testing.assert_allclose(OBS.normal(np.array([1.5, 1.0])), [1.0, 0.0])  # defined at the centre
+    np.testing.assert_allclose(
+        OBS.signed_distance(np.array([[1.5, 1.0], [1.5, 3.0]])), [-OBS.radius, 2 - OBS.radius]
+    )
+    np.testing.assert_allclose(
+        OBS.normal(np.array([1.5, 1.0])), [1.0, 0.0]
+    )  # defined at the centre
     with pytest.raises(ValueError, match="radius"):
         dtcbf.CircleObstacle((0.0, 0.0), -1.0)
 
@@ -60,13 +66,22 @@ def test_projection_unchanged_when_safe_and_corrected_when_not():
     assert safe.any() and (~safe).any()
     np.testing.assert_array_equal(active, ~safe)
     np.testing.assert_array_equal(u[safe], u_nom[safe])
-    np.testing.assert_allclose(np.einsum("ni,ni->n", a, u)[~safe], b[~safe], atol=1e-12)  # on the boundary
+    np.testing.assert_allclose(
+        np.einsum("ni,ni->n", a, u)[~safe], b[~safe], atol=1e-12
+    )  # on the boundary
 
 
 @settings(max_examples=200, deadline=None)
-@given(px=st.floats(-1.0, 4.0), py=st.floats(-1.0, 4.0), c=st.floats(-0.1, 0.1), v=st.floats(-0.5, 0.5),
-       alpha=st.floats(0.01, 1.0), ux=st.floats(-1.0, 1.0), uy=st.floats(-1.0, 1.0),
-       probe=st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)))
+@given(
+    px=st.floats(-1.0, 4.0),
+    py=st.floats(-1.0, 4.0),
+    c=st.floats(-0.1, 0.1),
+    v=st.floats(-0.5, 0.5),
+    alpha=st.floats(0.01, 1.0),
+    ux=st.floats(-1.0, 1.0),
+    uy=st.floats(-1.0, 1.0),
+    probe=st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)),
+)
 def test_projection_property(px, py, c, v, alpha, ux, uy, probe):
     """Filtered u satisfies the halfspace and is its Euclidean projection: (u_nom - u)^T (w - u) <= 0."""
     x = np.array([px, py, c, -c, v, 0.5 * v])
@@ -109,7 +124,9 @@ def test_unchanged_when_safe_and_within_limits():
     heading = np.arctan2(u_nom[1], u_nom[0])  # step straight ahead: lateral component 0
     lim = dtcbf.FootstepLimits(width_min=0.0)
     for backend in ("exact", "osqp"):
-        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(x, u_nom, 0.9, heading, "right")
+        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
+            x, u_nom, 0.9, heading, "right"
+        )
         assert not res.active and res.slack == 0.0
         np.testing.assert_allclose(res.u, u_nom, atol=1e-7)
 
@@ -128,11 +145,16 @@ def test_limits_respected_and_dtcbf_holds_with_limits():
         c, s = np.cos(heading), np.sin(heading)
         w = np.array([[c, s], [-s, c]]) @ re.u
         lat_lo, lat_hi = lim.lateral_range(stance)
-        assert lim.step_min - 1e-12 <= w[0] <= lim.step_max + 1e-12 and lat_lo - 1e-12 <= w[1] <= lat_hi + 1e-12
+        assert (
+            lim.step_min - 1e-12 <= w[0] <= lim.step_max + 1e-12
+            and lat_lo - 1e-12 <= w[1] <= lat_hi + 1e-12
+        )
         a, b = fe.halfspace(x[i], 0.9)
         assert a @ re.u >= b - re.slack - 1e-12
         n_slack += re.slack > 0
-        np.testing.assert_allclose(ro.u, re.u, atol=1e-6)  # OSQP (or its fallback) finds the same optimum
+        np.testing.assert_allclose(
+            ro.u, re.u, atol=1e-6
+        )  # OSQP (or its fallback) finds the same optimum
         assert ro.slack == re.slack
     assert n_slack > 0  # some random problems are infeasible within the limits
 
@@ -141,7 +163,9 @@ def test_exact_solver_is_optimal_against_brute_force():
     """Minimal distance among feasible grid points of the rotated box never beats the exact solution."""
     rng = np.random.default_rng(5)
     lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
-    grid = np.stack(np.meshgrid(np.linspace(-0.3, 0.3, 121), np.linspace(0.05, 0.4, 71)), -1).reshape(-1, 2)
+    grid = np.stack(
+        np.meshgrid(np.linspace(-0.3, 0.3, 121), np.linspace(0.05, 0.4, 71)), -1
+    ).reshape(-1, 2)
     for _ in range(40):
         hs = dtcbf.Halfspace(rng.normal(size=2), rng.normal(0, 0.2))
         u_nom, heading = rng.normal(0, 0.3, 2), rng.uniform(-np.pi, np.pi)
@@ -154,7 +178,9 @@ def test_exact_solver_is_optimal_against_brute_force():
             assert hs.a @ u == pytest.approx(qp.l[0], abs=1e-9)
             assert np.all(pts @ hs.a <= qp.l[0] + 1e-9)  # slack is the exact shortfall
         if ok.any():
-            assert np.linalg.norm(u - u_nom) <= np.min(np.linalg.norm(pts[ok] - u_nom, axis=1)) + 1e-9
+            assert (
+                np.linalg.norm(u - u_nom) <= np.min(np.linalg.norm(pts[ok] - u_nom, axis=1)) + 1e-9
+            )
 
 
 def test_slack_reported_when_infeasible():
@@ -162,7 +188,9 @@ def test_slack_reported_when_infeasible():
     x = np.array([0.55, 1.0, 0.0, 0.0, 0.6, 0.0])  # 0.036 m from the disk, 0.6 m/s towards it
     lim = dtcbf.FootstepLimits(step_min=-0.02, step_max=0.02, width_min=0.0, width_max=0.02)
     for backend in ("exact", "osqp"):
-        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(x, _nominal(x), 0.9, 0.0, "right")
+        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
+            x, _nominal(x), 0.9, 0.0, "right"
+        )
         a, b = dtcbf.dtcbf_halfspace(x, OBS, 0.9, A, B)
         assert res.slack > 0.01
         assert a @ res.u == pytest.approx(b - res.slack, abs=1e-9)
@@ -198,7 +226,9 @@ def test_timing_robust_filter_meets_every_duration_and_is_the_multi_row_qp_optim
     rng = np.random.default_rng(11)
     lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
     robust = dtcbf.FootstepFilter(OBS, A, B, limits=lim, step_models=STEP_MODELS)
-    grid = np.stack(np.meshgrid(np.linspace(-0.3, 0.3, 241), np.linspace(0.05, 0.4, 141)), -1).reshape(-1, 2)
+    grid = np.stack(
+        np.meshgrid(np.linspace(-0.3, 0.3, 241), np.linspace(0.05, 0.4, 141)), -1
+    ).reshape(-1, 2)
     checked = 0
     for x in _states(rng, 300):
         u_nom, alpha = _nominal(x), rng.uniform(0.9, 1.0)
@@ -210,7 +240,10 @@ def test_timing_robust_filter_meets_every_duration_and_is_the_multi_row_qp_optim
             assert a @ res.u >= b - 1e-9
         feasible = np.all([grid @ a >= b - 1e-12 for a, b in rows], axis=0)
         if feasible.any():  # no feasible grid point is nearer the nominal step
-            assert np.linalg.norm(res.u - u_nom) <= np.min(np.linalg.norm(grid[feasible] - u_nom, axis=1)) + 1e-9
+            assert (
+                np.linalg.norm(res.u - u_nom)
+                <= np.min(np.linalg.norm(grid[feasible] - u_nom, axis=1)) + 1e-9
+            )
             checked += 1
     assert checked > 100
 

@@ -5,8 +5,8 @@ import pytest
 from scipy import stats
 
 from testbed.stats.audit import audit_conditional, bonett_variance_interval
-from testbed.stats.estimation import binned_variance, estimate_residual_stats, order_statistic_index
 from testbed.stats.binomial import clopper_pearson
+from testbed.stats.estimation import binned_variance, estimate_residual_stats, order_statistic_index
 
 _LEVEL = 0.95
 _REPS = 200  # Monte-Carlo repetitions per coverage check
@@ -23,7 +23,11 @@ def _covers(hits: int, reps: int, level: float = _LEVEL) -> bool:
 
 _NOISES = {
     # name: (sampler, true std, true (1 - p)-quantile of the downward deviation -noise)
-    "uniform": (lambda rng, size: rng.uniform(-1.0, 1.0, size), 1.0 / np.sqrt(3.0), lambda p: 1.0 - 2.0 * p),
+    "uniform": (
+        lambda rng, size: rng.uniform(-1.0, 1.0, size),
+        1.0 / np.sqrt(3.0),
+        lambda p: 1.0 - 2.0 * p,
+    ),
     "truncnorm": (
         lambda rng, size: stats.truncnorm.rvs(-1.0, 1.0, size=size, random_state=rng),
         stats.truncnorm.std(-1.0, 1.0),
@@ -121,7 +125,9 @@ def test_default_mass_bounds_the_sample_minimum_at_every_sample_size():
         s = estimate_residual_stats(r, n_boot=200)
         assert np.isfinite(s.delta_upper) and s.delta_upper >= s.delta_hat, m
         assert "order statistic 1 of" in s.delta_method
-    grouped = estimate_residual_stats(rng.normal(size=500 * 75), n_boot=200, groups=np.repeat(np.arange(500), 75))
+    grouped = estimate_residual_stats(
+        rng.normal(size=500 * 75), n_boot=200, groups=np.repeat(np.arange(500), 75)
+    )
     assert np.isfinite(grouped.delta_upper) and grouped.delta_scope == "trial"
 
 
@@ -130,7 +136,9 @@ def test_pure_function_and_input_checks():
     assert estimate_residual_stats(r) == estimate_residual_stats(r.copy())
     assert estimate_residual_stats(r, seed=1) != estimate_residual_stats(r, seed=2)
     s = estimate_residual_stats(r)
-    assert "BCa" in s.sigma_method and "order statistic" in s.delta_method and s.delta_scope == "step"
+    assert (
+        "BCa" in s.sigma_method and "order statistic" in s.delta_method and s.delta_scope == "step"
+    )
     with pytest.raises(ValueError, match="finite"):
         estimate_residual_stats(np.r_[r, np.nan])
     with pytest.raises(ValueError, match="at least 2"):
@@ -151,7 +159,9 @@ def test_binned_variance_shows_state_dependence():
     assert binned.edges.shape == (5,) and binned.count.sum() == x.size
     assert np.all(np.abs(binned.count - 5000) <= 1)  # equal-count bins
     a, b = 0.1 + binned.edges[:-1], 0.1 + binned.edges[1:]
-    assert np.allclose(binned.var, (b**3 - a**3) / (3 * (b - a)), rtol=0.06)  # bin average of (0.1 + x)^2
+    assert np.allclose(
+        binned.var, (b**3 - a**3) / (3 * (b - a)), rtol=0.06
+    )  # bin average of (0.1 + x)^2
     assert np.all(binned.var_upper > binned.var)
     assert np.all(np.diff(binned.var) > 0)
     fixed = binned_variance(r, x, bins=[0.0, 0.5, 2.0, 3.0])

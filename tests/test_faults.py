@@ -21,16 +21,34 @@ from pathlib import Path
 import pytest
 
 from testbed.runner import atomic, run_folder
-from testbed.runner.pool import read_trials, run_trials
 from testbed.runner.cli import EXIT_STOPPED, cli_main
+from testbed.runner.pool import read_trials, run_trials
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN = ["--steps", "2", "--trials", "3", "--seed", "3", "--audit-states", "0", "--workers", "1", "--quiet"]
+RUN = [
+    "--steps",
+    "2",
+    "--trials",
+    "3",
+    "--seed",
+    "3",
+    "--audit-states",
+    "0",
+    "--workers",
+    "1",
+    "--quiet",
+]
 
 
 def _cli(args, env=None, module="testbed.run"):
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300, env=dict(os.environ, **(env or {})))
+    return subprocess.run(
+        [sys.executable, "-m", module, *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, **(env or {})),
+    )
 
 
 def _errors(stderr):
@@ -39,7 +57,10 @@ def _errors(stderr):
 
 
 def _strip(records):
-    return {i: {k: v for k, v in r.items() if k not in ("wall_seconds", "trial_seconds")} for i, r in records.items()}
+    return {
+        i: {k: v for k, v in r.items() if k not in ("wall_seconds", "trial_seconds")}
+        for i, r in records.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -76,15 +97,21 @@ def test_a_folder_in_use_is_refused_and_left_alone(reference, tmp_path, capsys):
     try:
         for extra in ([], ["--resume"], ["--overwrite"], ["--dmax", "0.3"]):
             code, err = _main([*RUN, "--no-video", "--out", str(run), *extra], capsys)
-            assert code == 2 and err.splitlines() == [err.strip()] and "is in use by another run" in err, err
+            assert (
+                code == 2
+                and err.splitlines() == [err.strip()]
+                and "is in use by another run" in err
+            ), err
     finally:
         lock.release()
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
 
 
 def _hold(path, seconds):
-    code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed.runner import run_folder; "
-            f"lock = run_folder.acquire({str(path)!r}); print('held', flush=True); time.sleep({seconds})")
+    code = (
+        f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed.runner import run_folder; "
+        f"lock = run_folder.acquire({str(path)!r}); print('held', flush=True); time.sleep({seconds})"
+    )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "held\n"
     return proc
@@ -105,7 +132,8 @@ def test_two_processes_never_share_a_trials_file_and_a_killed_runs_lock_is_stale
     holder.send_signal(signal.SIGKILL)  # killed: the kernel drops its lock
     holder.wait()
     assert run_trials(_ok, 4, 0, out, workers=1, progress=False) == run_trials(
-        _ok, 4, 0, tmp_path / "ref.jsonl", workers=1, progress=False)
+        _ok, 4, 0, tmp_path / "ref.jsonl", workers=1, progress=False
+    )
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -117,7 +145,9 @@ def _tiny_disk(path, size="84k"):
     path.mkdir(parents=True, exist_ok=True)
     if os.geteuid() != 0 or shutil.which("mount") is None:
         return False
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    res = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True
+    )
     return res.returncode == 0
 
 
@@ -129,7 +159,9 @@ def test_atomic_write_on_a_full_disk_keeps_the_old_file(tmp_path, monkeypatch):
     with pytest.raises(OSError) as exc:
         atomic.write_text_atomic(path, '{"v": 2, "much": "longer"}\n')
     assert exc.value.errno == errno.ENOSPC and exc.value.filename == str(path)
-    assert path.read_text() == '{"v": 1}\n' and [p.name for p in tmp_path.iterdir()] == ["results.json"]
+    assert path.read_text() == '{"v": 1}\n' and [p.name for p in tmp_path.iterdir()] == [
+        "results.json"
+    ]
     with pytest.raises(OSError), atomic.replacing(tmp_path / "curves.npz") as tmp:
         tmp.write_bytes(b"x" * 100)
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary file left
@@ -139,12 +171,18 @@ def test_a_full_disk_during_the_trials_then_resume(tmp_path, monkeypatch):
     out = tmp_path / "t.jsonl"
     ref = run_trials(_ok, 8, 1, tmp_path / "ref.jsonl", workers=1, progress=False)
     lines = [len(x) + 1 for x in (tmp_path / "ref.jsonl").read_bytes().splitlines()]
-    meta = run_folder.metadata_path(tmp_path / "ref.jsonl").stat().st_size  # same settings: same size
-    monkeypatch.setenv("TESTBED_TEST_DISK_BYTES", str(meta + sum(lines[:3]) + lines[3] // 2))  # 3.5 lines fit
+    meta = (
+        run_folder.metadata_path(tmp_path / "ref.jsonl").stat().st_size
+    )  # same settings: same size
+    monkeypatch.setenv(
+        "TESTBED_TEST_DISK_BYTES", str(meta + sum(lines[:3]) + lines[3] // 2)
+    )  # 3.5 lines fit
     monkeypatch.setattr(atomic, "_used", 0)
     from testbed.runner.cli import RunStopped
 
-    with pytest.raises(RunStopped, match=r"No space left on device; 3 of 8 trials saved in .*rerun with --resume"):
+    with pytest.raises(
+        RunStopped, match=r"No space left on device; 3 of 8 trials saved in .*rerun with --resume"
+    ):
         run_trials(_ok, 8, 1, out, workers=1, progress=False)
     monkeypatch.delenv("TESTBED_TEST_DISK_BYTES")
     assert sorted(read_trials(out)) == [0, 1, 2]  # the half line is not a record
@@ -168,23 +206,40 @@ def test_a_full_disk_through_the_cli_then_resume(reference, tmp_path, disk_kind)
         assert 0 < len(saved) < 30
         if mounted:
             subprocess.run(["mount", "-o", "remount,size=4m", str(disk)], check=True)
-        res = _cli([*RUN[:2], "--trials", "30", *RUN[4:], "--no-video", "--out", str(run), "--resume"])
+        res = _cli(
+            [*RUN[:2], "--trials", "30", *RUN[4:], "--no-video", "--out", str(run), "--resume"]
+        )
         assert res.returncode == 0, res.stderr[-2000:]
         resumed = _strip(read_trials(run / "trials.jsonl"))
-        assert all(resumed[i] == v for i, v in _strip(saved).items())  # nothing already written changed
+        assert all(
+            resumed[i] == v for i, v in _strip(saved).items()
+        )  # nothing already written changed
         assert {i: resumed[i] for i in reference[1]} == reference[1]  # same seed: same first trials
         results = json.loads((run / "results.json").read_text())
         assert results["trials"] == 30
         if mounted:  # the outputs, rewritten on a disk too small for them: the old ones stay whole
             used = sum(p.stat().st_size for p in run.iterdir())
-            subprocess.run(["mount", "-o", f"remount,size={used // 1024 + 40}k", str(disk)], check=True)
+            subprocess.run(
+                ["mount", "-o", f"remount,size={used // 1024 + 40}k", str(disk)], check=True
+            )
             before = {p.name: p.read_bytes() for p in run.iterdir() if p.name != "results.json"}
             res = _cli([*RUN[:2], "--trials", "30", *RUN[4:], "--out", str(run), "--resume"])
-            assert res.returncode in (EXIT_STOPPED, 2), res.stderr[-2000:]  # an image or the video did not fit
-            assert len(_errors(res.stderr)) == 1 and "No space left on device" in _errors(res.stderr)[0]
+            assert res.returncode in (EXIT_STOPPED, 2), res.stderr[
+                -2000:
+            ]  # an image or the video did not fit
+            assert (
+                len(_errors(res.stderr)) == 1
+                and "No space left on device" in _errors(res.stderr)[0]
+            )
             after = {p.name: p.read_bytes() for p in run.iterdir() if p.name != "results.json"}
-            assert all(after[k] == v for k, v in before.items() if k in after and k.endswith((".jsonl", ".json")))
-            assert not [p for p in run.iterdir() if ".tmp" in p.name]  # no temporary or truncated file left
+            assert all(
+                after[k] == v
+                for k, v in before.items()
+                if k in after and k.endswith((".jsonl", ".json"))
+            )
+            assert not [
+                p for p in run.iterdir() if ".tmp" in p.name
+            ]  # no temporary or truncated file left
             assert set(after) <= set(before)  # no video written in part
             assert json.loads((run / "results.json").read_text())["trials"] == 30
     finally:
@@ -218,15 +273,26 @@ def die_once(index, seed_seq):
 def test_a_killed_worker_is_one_line_then_resume(tmp_path, monkeypatch):
     out = tmp_path / "t.jsonl"
     code = _KILL_ONCE.format(root=str(ROOT), tests=str(ROOT / "tests"), out=str(out))
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env=dict(os.environ, DIE_ONCE=str(tmp_path / "died")))
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, DIE_ONCE=str(tmp_path / "died")),
+    )
     assert res.returncode == EXIT_STOPPED, res.stderr
     (line,) = res.stderr.splitlines()
-    assert line.startswith("error: a worker process died") and "trials saved" in line and "--resume" in line
+    assert (
+        line.startswith("error: a worker process died")
+        and "trials saved" in line
+        and "--resume" in line
+    )
     saved = read_trials(out)
     assert 3 not in saved
     monkeypatch.setenv("DIE_ONCE", str(tmp_path / "died"))
-    resumed = run_trials(die_once, 6, 2, out, workers=1, progress=False, resume=True, config={"k": 1})
+    resumed = run_trials(
+        die_once, 6, 2, out, workers=1, progress=False, resume=True, config={"k": 1}
+    )
     assert resumed == run_trials(_ok, 6, 2, tmp_path / "ref.jsonl", workers=1, progress=False)
     assert all(resumed[i] == r for i, r in saved.items())
 
@@ -239,10 +305,14 @@ def test_a_killed_worker_is_one_line_then_resume(tmp_path, monkeypatch):
 def test_a_bogus_gl_backend_costs_only_the_video(reference, tmp_path):
     out = tmp_path / "gl"
     res = _cli([*RUN, "--workers", "2", "--out", str(out)], env={"MUJOCO_GL": "bogus"})
-    assert res.returncode == 2, res.stderr[-2000:]  # documented: the numbers are written, the video failed
+    assert res.returncode == 2, res.stderr[
+        -2000:
+    ]  # documented: the numbers are written, the video failed
     (warning,) = [ln for ln in _errors(res.stderr) if ln.startswith("warning")]
     assert "MUJOCO_GL='bogus'" in warning and "egl, osmesa, glfw" in warning
-    assert _strip(read_trials(out / "trials.jsonl")) == reference[1]  # no error record, the same numbers
+    assert (
+        _strip(read_trials(out / "trials.jsonl")) == reference[1]
+    )  # no error record, the same numbers
     assert json.loads((out / "results.json").read_text())["trials"] == 3
 
 
@@ -250,7 +320,9 @@ def test_error_records_are_retried_on_resume(reference, tmp_path):
     """Stored as errors by an earlier failure (e.g. before this fix, MUJOCO_GL=bogus): rerun by --resume."""
     run = _copy(reference, tmp_path)
     lines = (run / "trials.jsonl").read_text().splitlines()
-    lines[1] = json.dumps({"trial": 1, "error": "RuntimeError: invalid value for environment variable MUJOCO_GL"})
+    lines[1] = json.dumps(
+        {"trial": 1, "error": "RuntimeError: invalid value for environment variable MUJOCO_GL"}
+    )
     (run / "trials.jsonl").write_text("\n".join(lines) + "\n")
     res = _cli([*RUN, "--no-video", "--out", str(run), "--resume"])
     assert res.returncode == 0, res.stderr[-2000:]
@@ -271,16 +343,30 @@ def _damage_line(run, text, number=None):
     return len(lines) if number is None else number
 
 
-@pytest.mark.parametrize("damage, words", [
-    (lambda run: _damage_line(run, '{"trial": 2}'), ["lacks the fields outcome", "delete that line"]),
-    (lambda run: _damage_line(run, '{"trial": 1, "outco', 2), ["unreadable trial record", "delete that line"]),
-    (lambda run: _damage_line(run, '{"trial": -4, "outcome": "safe"}', 1), ["bad trial index", "delete that line"]),
-    (lambda run: _meta(run, '{"seed": 3, "n_tr'), ["trials.run.json is unreadable"]),
-    (lambda run: _meta(run, '{"seed": 3}'), ["trials.run.json is incomplete"]),
-    (lambda run: _meta(run, "[]"), ["trials.run.json is incomplete"]),
-    (lambda run: (run / "trials.run.json").unlink(), ["holds no run", "--out"]),
-])
-def test_damaged_files_are_refused_with_the_file_and_a_repair(reference, tmp_path, capsys, damage, words):
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        (
+            lambda run: _damage_line(run, '{"trial": 2}'),
+            ["lacks the fields outcome", "delete that line"],
+        ),
+        (
+            lambda run: _damage_line(run, '{"trial": 1, "outco', 2),
+            ["unreadable trial record", "delete that line"],
+        ),
+        (
+            lambda run: _damage_line(run, '{"trial": -4, "outcome": "safe"}', 1),
+            ["bad trial index", "delete that line"],
+        ),
+        (lambda run: _meta(run, '{"seed": 3, "n_tr'), ["trials.run.json is unreadable"]),
+        (lambda run: _meta(run, '{"seed": 3}'), ["trials.run.json is incomplete"]),
+        (lambda run: _meta(run, "[]"), ["trials.run.json is incomplete"]),
+        (lambda run: (run / "trials.run.json").unlink(), ["holds no run", "--out"]),
+    ],
+)
+def test_damaged_files_are_refused_with_the_file_and_a_repair(
+    reference, tmp_path, capsys, damage, words
+):
     run = _copy(reference, tmp_path)
     number = damage(run)
     before = {p.name: p.read_bytes() for p in run.iterdir()}
@@ -293,7 +379,9 @@ def test_damaged_files_are_refused_with_the_file_and_a_repair(reference, tmp_pat
     if isinstance(number, int) and number == len((run / "trials.jsonl").read_text().splitlines()):
         _damage_line_delete(run, number)  # the repair the message names: delete that line, resume
         res = _cli([*RUN, "--no-video", "--out", str(run), "--resume"])
-        assert res.returncode == 0 and _strip(read_trials(run / "trials.jsonl")) == reference[1], res.stderr
+        assert res.returncode == 0 and _strip(read_trials(run / "trials.jsonl")) == reference[1], (
+            res.stderr
+        )
 
 
 def _meta(run, text):
@@ -309,7 +397,9 @@ def _damage_line_delete(run, number):
 def test_resume_never_drops_stored_trials(reference, tmp_path, capsys):
     run = _copy(reference, tmp_path)
     before = {p.name: p.read_bytes() for p in run.iterdir()}
-    code, err = _main([*RUN[:2], "--trials", "2", *RUN[4:], "--no-video", "--out", str(run), "--resume"], capsys)
+    code, err = _main(
+        [*RUN[:2], "--trials", "2", *RUN[4:], "--no-video", "--out", str(run), "--resume"], capsys
+    )
     assert code == 2 and len(err.splitlines()) == 1 and "a resume keeps every stored trial" in err
     assert "--trials 3 or more" in err
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before

@@ -14,8 +14,14 @@ def _integrate_step(x, u, z0, t_ssp, t_dsp, g):
     lam2 = g / z0
     c, v = x[0] - u, x[1]
     c += v * t_dsp
-    sol = solve_ivp(lambda t, s: [s[1], lam2 * s[0]], (0.0, t_ssp), [c, v], rtol=1e-12, atol=1e-13,
-                    method="DOP853")
+    sol = solve_ivp(
+        lambda t, s: [s[1], lam2 * s[0]],
+        (0.0, t_ssp),
+        [c, v],
+        rtol=1e-12,
+        atol=1e-13,
+        method="DOP853",
+    )
     return sol.y[:, -1]
 
 
@@ -26,8 +32,9 @@ def test_step_map_matches_integration(z0, t_ssp, t_dsp):
     rng = np.random.default_rng(0)
     for _ in range(5):
         x, u = rng.normal(size=2) * 0.2, rng.normal() * 0.2
-        np.testing.assert_allclose(a @ x + b[:, 0] * u, _integrate_step(x, u, z0, t_ssp, t_dsp, G),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            a @ x + b[:, 0] * u, _integrate_step(x, u, z0, t_ssp, t_dsp, G), atol=1e-9
+        )
 
 
 def test_paper_code_matrix_is_the_documented_bug():
@@ -47,8 +54,9 @@ def test_paper_code_matrix_is_the_documented_bug():
 def test_eigenvalues_are_exp_plus_minus_lambda_t():
     a, _ = hlip.step_matrices(Z0, T_SSP)
     lam = np.sqrt(G / Z0)
-    np.testing.assert_allclose(np.sort(np.linalg.eigvals(a).real),
-                               np.exp([-lam * T_SSP, lam * T_SSP]), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.sort(np.linalg.eigvals(a).real), np.exp([-lam * T_SSP, lam * T_SSP]), rtol=1e-12
+    )
 
 
 @pytest.mark.parametrize("t_dsp", [0.0, 0.1])

@@ -10,8 +10,12 @@ import models
 from testbed.sim import scene
 
 EXPECTED_AXES = {
-    "hip_yaw": (0, 0, 1), "hip_roll": (1, 0, 0), "hip_pitch": (0, 1, 0),
-    "knee": (0, 1, 0), "ankle_pitch": (0, 1, 0), "ankle_roll": (1, 0, 0),
+    "hip_yaw": (0, 0, 1),
+    "hip_roll": (1, 0, 0),
+    "hip_pitch": (0, 1, 0),
+    "knee": (0, 1, 0),
+    "ankle_pitch": (0, 1, 0),
+    "ankle_roll": (1, 0, 0),
 }
 CORNERS = {f"{s}_foot_c{i}" for s in "lr" for i in range(4)}
 KP, KD = 300.0, 10.0  # N m/rad, N m s/rad: the test's PD hold on the joint angles
@@ -35,7 +39,9 @@ def _at_stand(m):
 
 
 def _contact_pairs(m, d):
-    return {tuple(sorted((m.geom(c.geom[0]).name, m.geom(c.geom[1]).name))) for c in d.contact[: d.ncon]}
+    return {
+        tuple(sorted((m.geom(c.geom[0]).name, m.geom(c.geom[1]).name))) for c in d.contact[: d.ncon]
+    }
 
 
 def _check_contacts(m, d):
@@ -146,7 +152,9 @@ def test_stand_keyframe(model):
     for s in "lr":
         site = d.site(f"{s}_foot")
         assert abs(site.xpos[2]) < 1e-3  # sole centre on the ground
-        np.testing.assert_allclose(site.xmat.reshape(3, 3), np.eye(3), atol=1e-9)  # foot flat, facing +x
+        np.testing.assert_allclose(
+            site.xmat.reshape(3, 3), np.eye(3), atol=1e-9
+        )  # foot flat, facing +x
     np.testing.assert_allclose(d.xmat[model.body("torso").id].reshape(3, 3), np.eye(3), atol=1e-9)
     # COM over the support polygon (between the feet, within the foot length).
     assert abs(com[0] - left[0]) < 0.02 and abs(com[1]) < 1e-9
@@ -184,8 +192,12 @@ def test_leg_mass_scale(model, scale):
         assert scaled.body(name).mass[0] == model.body(name).mass[0]
         np.testing.assert_array_equal(scaled.body(name).inertia, model.body(name).inertia)
     for name in models.LEG_BODIES:
-        assert scaled.body(name).mass[0] == pytest.approx(scale * model.body(name).mass[0], rel=1e-12)
-        np.testing.assert_allclose(scaled.body(name).inertia, scale * model.body(name).inertia, rtol=1e-12)
+        assert scaled.body(name).mass[0] == pytest.approx(
+            scale * model.body(name).mass[0], rel=1e-12
+        )
+        np.testing.assert_allclose(
+            scaled.body(name).inertia, scale * model.body(name).inertia, rtol=1e-12
+        )
         np.testing.assert_array_equal(scaled.body(name).ipos, model.body(name).ipos)
     d = _at_stand(scaled)  # the keyframe stays valid
     _check_contacts(scaled, d)
@@ -195,7 +207,9 @@ def test_leg_mass_scale(model, scale):
 def test_variants():
     assert models.MODEL_VARIANTS == {"light": 0.5, "nominal": 1.0, "heavy": 2.0}
     heavy = models.load_variant("heavy")
-    assert models.leg_mass(heavy) == pytest.approx(2 * models.leg_mass(models.load_variant("nominal")))
+    assert models.leg_mass(heavy) == pytest.approx(
+        2 * models.leg_mass(models.load_variant("nominal"))
+    )
     with pytest.raises(ValueError, match=r"unknown model 'foo'; choose from light, nominal, heavy"):
         models.load_variant("foo")
     with pytest.raises(ValueError):
@@ -207,7 +221,9 @@ def test_scene_structure(scene_model, model):
     assert (m.nq, m.nv, m.nu) == (model.nq, model.nv, model.nu)
     assert sum(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE) == 1 and m.joint("root").id == 0
     for name in [*models.JOINTS, "pelvis", "torso", "l_foot", "r_foot"]:
-        assert name in {m.joint(i).name for i in range(m.njnt)} | {m.body(i).name for i in range(m.nbody)}
+        assert name in {m.joint(i).name for i in range(m.njnt)} | {
+            m.body(i).name for i in range(m.nbody)
+        }
     np.testing.assert_array_equal(m.body_mass[: model.nbody], model.body_mass)
     obstacle = m.geom("obstacle")
     assert obstacle.contype[0] == 0 and obstacle.conaffinity[0] == 0 and obstacle.rgba[3] < 1
@@ -219,7 +235,10 @@ def test_scene_structure(scene_model, model):
         assert m.geom(name).contype[0] == 0 and m.geom(name).conaffinity[0] == 0
     assert m.key_qpos.shape == (1, m.nq) and m.key_mpos.shape == (1, 3 * m.nmocap)
     cam = m.camera("track")
-    assert cam.mode[0] == mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM and m.body(cam.bodyid[0]).name == "pelvis"
+    assert (
+        cam.mode[0] == mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+        and m.body(cam.bodyid[0]).name == "pelvis"
+    )
     assert m.vis.global_.offwidth >= 1280 and m.vis.global_.offheight >= 720
     assert m.geom("floor").friction[0] == 1.0
     d = _at_stand(m)
@@ -228,8 +247,9 @@ def test_scene_structure(scene_model, model):
 
 
 def test_scene_options():
-    m = scene.build_scene(obstacle_center=(2.0, -1.0), obstacle_radius=0.5, n_footstep_markers=3,
-                          leg_mass_scale=2.0)
+    m = scene.build_scene(
+        obstacle_center=(2.0, -1.0), obstacle_radius=0.5, n_footstep_markers=3, leg_mass_scale=2.0
+    )
     assert m.nmocap == 3 and m.geom("obstacle").size[0] == 0.5
     assert models.leg_mass(m) == pytest.approx(2 * models.leg_mass(models.load_biped()), rel=1e-12)
     assert m.body("torso").mass[0] == models.load_biped().body("torso").mass[0]

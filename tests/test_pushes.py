@@ -8,7 +8,14 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 from controllers import hlip
-from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, push_force, sample_push
+from testbed.sim.pushes import (
+    Push,
+    PushConfig,
+    hlip_image,
+    position_gain_range,
+    push_force,
+    sample_push,
+)
 
 LAM = hlip.HlipConfig().lam  # 1/s, z0 = 0.62 m
 T_SSP = 0.33
@@ -38,23 +45,29 @@ def test_hlip_image_matches_integration(seed):
     config = PushConfig(dmax=0.3, t_ssp=T_SSP)
     for _ in range(4):
         push = sample_push(rng, config)
-        np.testing.assert_allclose(hlip_image(push, LAM, T_SSP), _integrated_image(push, LAM, T_SSP),
-                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            hlip_image(push, LAM, T_SSP), _integrated_image(push, LAM, T_SSP), rtol=0, atol=1e-9
+        )
 
 
 def test_hlip_image_edge_starts_and_linearity():
     dv = np.array([0.2, -0.1])
     for start in (0.0, T_SSP - 0.05):  # earliest start, and a push ending exactly at the impact
         push = Push(start, 0.05, dv)
-        np.testing.assert_allclose(hlip_image(push, LAM, T_SSP), _integrated_image(push, LAM, T_SSP),
-                                   rtol=0, atol=1e-9)
-    a, b = hlip_image(Push(0.1, 0.05, dv), LAM, T_SSP), hlip_image(Push(0.1, 0.05, 2 * dv), LAM, T_SSP)
+        np.testing.assert_allclose(
+            hlip_image(push, LAM, T_SSP), _integrated_image(push, LAM, T_SSP), rtol=0, atol=1e-9
+        )
+    a, b = (
+        hlip_image(Push(0.1, 0.05, dv), LAM, T_SSP),
+        hlip_image(Push(0.1, 0.05, 2 * dv), LAM, T_SSP),
+    )
     np.testing.assert_allclose(b, 2 * a, rtol=1e-15)
     # A vanishing duration is an impulse dv at t0: dc = dv sinh(lam (T - t0)) / lam, dv' = dv cosh(...)
     imp = hlip_image(Push(0.1, 1e-7, dv), LAM, T_SSP)
     tau = T_SSP - 0.1
-    np.testing.assert_allclose(imp, np.concatenate([dv * np.sinh(LAM * tau) / LAM, dv * np.cosh(LAM * tau)]),
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        imp, np.concatenate([dv * np.sinh(LAM * tau) / LAM, dv * np.cosh(LAM * tau)]), rtol=1e-5
+    )
 
 
 def test_push_force_impulse_is_m_dv():
@@ -65,7 +78,9 @@ def test_push_force_impulse_is_m_dv():
             push = sample_push(rng, config)
             force = push_force(push, mass)
             assert force.shape == (3,) and force[2] == 0.0
-            np.testing.assert_allclose(force[:2] * push.duration, mass * push.dv, rtol=4e-16, atol=0)
+            np.testing.assert_allclose(
+                force[:2] * push.duration, mass * push.dv, rtol=4e-16, atol=0
+            )
 
 
 N_MC = 40_000
@@ -92,7 +107,9 @@ def test_sample_push_moments(samples):
     # Components: mean 0, var dmax^2 / 4, uncorrelated.
     sd_comp = dmax / 2
     assert np.all(np.abs(dv.mean(axis=0)) < 5 * sd_comp / np.sqrt(n))
-    np.testing.assert_allclose(dv.var(axis=0), dmax**2 / 4, rtol=5 * np.sqrt(2 / 3) * 2 / np.sqrt(n) + 0.01)
+    np.testing.assert_allclose(
+        dv.var(axis=0), dmax**2 / 4, rtol=5 * np.sqrt(2 / 3) * 2 / np.sqrt(n) + 0.01
+    )
     assert abs(np.mean(dv[:, 0] * dv[:, 1])) < 5 * dmax**2 / 6 / np.sqrt(n)
     # Uniform angle: the first circular moments vanish (sd of cos(k theta) is 1/sqrt(2)).
     theta = np.arctan2(dv[:, 1], dv[:, 0])

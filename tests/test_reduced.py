@@ -7,17 +7,25 @@ import pytest
 from scipy import integrate, stats
 
 from controllers import dtcbf, hlip
-from testbed.reduced import disturbances, model as reduced
+from testbed.reduced import disturbances
+from testbed.reduced import model as reduced
 
 SC = reduced.ReducedScenario()
 K = SC.steps
 
 # The paper code's published Figure 1 numbers at K = 75, 1000 trials (reference-facts.md), legacy model.
 PUBLISHED = {  # (alpha, dmax): (failure rate, Freedman bound)
-    (0.9, 0.001): (0.0, 0.998), (0.9, 0.01): (0.297, 1.0), (0.9, 0.05): (0.840, 1.0), (0.9, 0.1): (0.883, 1.0),
-    (0.95, 0.001): (0.0, 0.0065), (0.95, 0.01): (0.001, 0.934), (0.95, 0.05): (0.458, 0.997),
+    (0.9, 0.001): (0.0, 0.998),
+    (0.9, 0.01): (0.297, 1.0),
+    (0.9, 0.05): (0.840, 1.0),
+    (0.9, 0.1): (0.883, 1.0),
+    (0.95, 0.001): (0.0, 0.0065),
+    (0.95, 0.01): (0.001, 0.934),
+    (0.95, 0.05): (0.458, 0.997),
     (0.95, 0.1): (0.658, 0.999),
-    (0.999, 0.001): (0.0, 0.0), (0.999, 0.01): (0.0, 1.3e-24), (0.999, 0.05): (0.0, 0.0193),
+    (0.999, 0.001): (0.0, 0.0),
+    (0.999, 0.01): (0.0, 1.3e-24),
+    (0.999, 0.05): (0.0, 0.0193),
     (0.999, 0.1): (0.032, 0.323),
 }
 
@@ -64,8 +72,14 @@ def test_vectorized_equals_reference_loop(legacy, dist):
 def test_internal_randomness_is_sample_disturbances():
     ss = np.random.SeedSequence(11)
     a = reduced.simulate(SC, 0.9, 0.05, 300, "truncnorm", ss)
-    b = reduced.simulate(SC, 0.9, 0.05, 300, "truncnorm",
-                         disturbances=reduced.sample_disturbances("truncnorm", 0.05, 300, K, ss))
+    b = reduced.simulate(
+        SC,
+        0.9,
+        0.05,
+        300,
+        "truncnorm",
+        disturbances=reduced.sample_disturbances("truncnorm", 0.05, 300, K, ss),
+    )
     np.testing.assert_array_equal(a.failures, b.failures)
     np.testing.assert_array_equal(a.paths, b.paths)
 
@@ -81,7 +95,9 @@ def test_undisturbed_never_fails_and_hbar_condition_holds(legacy):
     assert np.all(hbar_next >= 0.9 * h[:-1] - 1e-12)
     assert np.all(h[1:] >= hbar_next - 1e-12)  # the halfspace is conservative
     assert res.active.max() > 0  # the filter did act (the nominal walks into the obstacle)
-    assert p[-1, 1] > SC.obstacle_center[1] + 0.5  # and the robot slides around the disk's upper side
+    assert (
+        p[-1, 1] > SC.obstacle_center[1] + 0.5
+    )  # and the robot slides around the disk's upper side
 
 
 def test_exact_and_legacy_differ():
@@ -97,7 +113,9 @@ def test_exact_and_legacy_differ():
     sigma1, _ = hlip.orbit_constants(SC.z0, SC.t_ssp)
     first_active = int(np.argmax(ex0.active > 0))
     assert first_active >= 3
-    np.testing.assert_allclose(np.diff(ex0.paths[0, 1:first_active + 1], axis=0), 2 * 0.1 / sigma1, rtol=1e-9)
+    np.testing.assert_allclose(
+        np.diff(ex0.paths[0, 1 : first_active + 1], axis=0), 2 * 0.1 / sigma1, rtol=1e-9
+    )
 
 
 def test_same_seed_same_numbers_and_cells_independent_of_order():
@@ -165,22 +183,27 @@ def test_disturbance_support_mean_and_moments(name):
         assert r.mean() == pytest.approx(mean, rel=5e-3)
         assert (r**2).mean() == pytest.approx(mean_sq, rel=1e-2)
     delta, sigma = d.delta_sigma()
-    expected = {"box": (0.2, 0.1 / np.sqrt(3)), "ball": (0.5 / 3, 0.1 / np.sqrt(2)),
-                "truncnorm": (mean + 0.1, np.sqrt(mean_sq))}[name]
+    expected = {
+        "box": (0.2, 0.1 / np.sqrt(3)),
+        "ball": (0.5 / 3, 0.1 / np.sqrt(2)),
+        "truncnorm": (mean + 0.1, np.sqrt(mean_sq)),
+    }[name]
     np.testing.assert_allclose((delta, sigma), expected, rtol=1e-12)
 
 
 def test_truncnorm_moments_by_quadrature_and_shape():
     s, radius = 0.05, 0.1
-    pdf = lambda r: r * np.exp(-r**2 / (2 * s**2))  # noqa: E731 (unnormalized truncated Rayleigh)
+    pdf = lambda r: r * np.exp(-(r**2) / (2 * s**2))  # noqa: E731 (unnormalized truncated Rayleigh)
     z = integrate.quad(pdf, 0, radius)[0]
     mean, mean_sq = disturbances.truncated_rayleigh_moments(s, radius)
     assert mean == pytest.approx(integrate.quad(lambda r: r * pdf(r), 0, radius)[0] / z, rel=1e-12)
-    assert mean_sq == pytest.approx(integrate.quad(lambda r: r * r * pdf(r), 0, radius)[0] / z, rel=1e-12)
+    assert mean_sq == pytest.approx(
+        integrate.quad(lambda r: r * r * pdf(r), 0, radius)[0] / z, rel=1e-12
+    )
     # Each component of the (untruncated) Gaussian has std dmax / 2: check one quantile of a component.
     x = disturbances.make_disturbance("truncnorm", 0.1).sample(np.random.default_rng(1), 200_000)
     r = np.hypot(x[:, 0], x[:, 1])
-    cdf_half = (1 - np.exp(-0.05**2 / (2 * s**2))) / (1 - np.exp(-2.0))  # P(r <= dmax / 2)
+    cdf_half = (1 - np.exp(-(0.05**2) / (2 * s**2))) / (1 - np.exp(-2.0))  # P(r <= dmax / 2)
     assert (r <= 0.05).mean() == pytest.approx(cdf_half, abs=5e-3)
 
 
@@ -192,5 +215,7 @@ def test_disturbance_validation():
             disturbances.make_disturbance("box", bad)
     with pytest.raises(ValueError, match="dmax"):
         disturbances.BallDisturbance(-1.0)
-    assert disturbances.make_disturbance("ball", 0.0).sample(np.random.default_rng(0), 3).max() == 0.0
+    assert (
+        disturbances.make_disturbance("ball", 0.0).sample(np.random.default_rng(0), 3).max() == 0.0
+    )
     assert dataclasses.is_dataclass(disturbances.make_disturbance("ball", 0.1))

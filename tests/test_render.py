@@ -68,7 +68,9 @@ def test_video_one_second(gl, scene_model, tmp_path):
     m = scene_model
     d = _stand(m)
     fps = 15
-    with render.VideoRecorder(m, width=160, height=120, fps=fps, camera="track", shadows=False) as rec:
+    with render.VideoRecorder(
+        m, width=160, height=120, fps=fps, camera="track", shadows=False
+    ) as rec:
         rec.capture(d)
         while d.time < 1.0 - 1e-9:
             mujoco.mj_step(m, d)
@@ -77,7 +79,9 @@ def test_video_one_second(gl, scene_model, tmp_path):
         assert len(rec.frames) == fps
         path = tmp_path / "one_second.mp4"
         rec.save(path)
-    video = render.read_video(path)  # mediapy.read_video, or imageio-ffmpeg where ffmpeg 9 breaks it
+    video = render.read_video(
+        path
+    )  # mediapy.read_video, or imageio-ffmpeg where ffmpeg 9 breaks it
     assert video.shape == (fps, 120, 160, 3)
     assert video.std() > 10
 
@@ -88,7 +92,9 @@ def test_render_frames_qpos_and_state(gl, scene_model):
     render.set_footstep_markers(m, d, [(0.3, 0.3)])
     state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    frames = render.render_frames(m, [d.qpos.copy(), state], width=160, height=120, camera="overview")
+    frames = render.render_frames(
+        m, [d.qpos.copy(), state], width=160, height=120, camera="overview"
+    )
     assert len(frames) == 2 and frames[0].shape == (120, 160, 3)
     assert np.any(frames[0] != frames[1])  # the state carries the marker, the bare qpos does not
     with pytest.raises(ValueError, match="expected qpos"):
@@ -126,10 +132,20 @@ def test_no_backend_raises_render_error():
         "    assert ok\n"
         "    print('RENDERED')\n"
     )
-    env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl",
-               __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json")
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
-                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(
+        os.environ,
+        MUJOCO_GL="egl",
+        PYOPENGL_PLATFORM="egl",
+        __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json",
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    )
     assert res.returncode == 0, res.stderr
     # Where some other EGL/OSMesa path still works, rendering simply succeeds.
     assert "RENDER_ERROR offscreen rendering unavailable" in res.stdout or "RENDERED" in res.stdout

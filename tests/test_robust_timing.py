@@ -11,8 +11,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli(args):
-    return subprocess.run([sys.executable, "-m", "experiments.robust_timing", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.robust_timing", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 @pytest.mark.slow
@@ -30,8 +35,13 @@ def test_quick_study_pairs_the_two_filters_and_resumes(tmp_path):
     assert int(row["trials"]) == 4
     for name in ("fixed", "robust"):
         assert int(row[f"unsafe_{name}"]) + int(row[f"falls_{name}"]) <= 4
-    assert int(row["unsafe_only_fixed"]) <= int(row["unsafe_fixed"]) and 0 <= float(row["unsafe_p"]) <= 1
-    assert (out / "robust_timing.png").stat().st_size > 0 and "paired" in (out / "robust_report.md").read_text()
+    assert (
+        int(row["unsafe_only_fixed"]) <= int(row["unsafe_fixed"])
+        and 0 <= float(row["unsafe_p"]) <= 1
+    )
+    assert (out / "robust_timing.png").stat().st_size > 0 and "paired" in (
+        out / "robust_report.md"
+    ).read_text()
     again = _cli(["--quick", "--workers", "1", "--quiet", "--out", str(out)])
     assert again.returncode == 0 and "filter" not in again.stderr  # nothing simulated again
     with open(out / "robust_timing.csv", newline="") as f:
@@ -47,10 +57,15 @@ def test_quick_study_pairs_the_two_filters_and_resumes(tmp_path):
     assert srow["unsafe_fixed"] == row["unsafe_fixed"] and int(srow["unsafe_safe"]) <= 4
 
 
-@pytest.mark.parametrize("args, message", [(["--cells", "bogus:0.1:0.9"], "unknown variant"),
-                                           (["--arm", "magic"], "unknown arm"),
-                                           (["--trials", "0"], "trials"),
-                                           (["--baseline", "nowhere", "--quick"], "does not hold this cell")])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--cells", "bogus:0.1:0.9"], "unknown variant"),
+        (["--arm", "magic"], "unknown arm"),
+        (["--trials", "0"], "trials"),
+        (["--baseline", "nowhere", "--quick"], "does not hold this cell"),
+    ],
+)
 def test_bad_input_is_a_one_line_error(tmp_path, args, message):
     res = _cli([*args, "--out", str(tmp_path / "o")])
     assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr

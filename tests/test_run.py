@@ -21,16 +21,56 @@ import pytest
 from testbed.runner.pool import read_trials
 
 ROOT = Path(__file__).resolve().parents[1]
-SHORT = ["--dmax", "0.1", "--trials", "3", "--steps", "6", "--seed", "4", "--audit-pushes", "5", "--quiet"]
-KEYS = ("dmax", "alpha", "K", "trials", "falls", "diverged", "unsafe", "failure_rate", "failure_ci", "bias_hat",
-        "delta_hat", "sigma_hat", "bound_plugin", "bound_analytic", "bound_certified", "reduced_failure_rate",
-        "verdict", "verdicts", "trials_to_test", "confidence", "schema_version", "seed")
+SHORT = [
+    "--dmax",
+    "0.1",
+    "--trials",
+    "3",
+    "--steps",
+    "6",
+    "--seed",
+    "4",
+    "--audit-pushes",
+    "5",
+    "--quiet",
+]
+KEYS = (
+    "dmax",
+    "alpha",
+    "K",
+    "trials",
+    "falls",
+    "diverged",
+    "unsafe",
+    "failure_rate",
+    "failure_ci",
+    "bias_hat",
+    "delta_hat",
+    "sigma_hat",
+    "bound_plugin",
+    "bound_analytic",
+    "bound_certified",
+    "reduced_failure_rate",
+    "verdict",
+    "verdicts",
+    "trials_to_test",
+    "confidence",
+    "schema_version",
+    "seed",
+)
 _TIMING = ("wall_seconds", "trial_seconds")
 
 
 def _cli(args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "testbed.run", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300, env=env, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "testbed.run", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        **kw,
+    )
 
 
 def _strip(records):
@@ -51,15 +91,34 @@ def test_end_to_end_numbers_files_and_video(short_run):
     results = json.loads((out / "results.json").read_text())
     for key in KEYS:
         assert key in results, key
-    assert results["trials"] == 3 and results["K"] == 6 and results["dmax"] == 0.1 and results["seed"] == 4
-    assert len(results["failure_ci"]) == 2 and 0 <= results["failure_ci"][0] <= results["failure_ci"][1] <= 1
-    for key in ("bound_plugin", "bound_analytic", "bound_certified", "reduced_failure_rate", "bias_hat",
-                "sigma_hat"):
+    assert (
+        results["trials"] == 3
+        and results["K"] == 6
+        and results["dmax"] == 0.1
+        and results["seed"] == 4
+    )
+    assert (
+        len(results["failure_ci"]) == 2
+        and 0 <= results["failure_ci"][0] <= results["failure_ci"][1] <= 1
+    )
+    for key in (
+        "bound_plugin",
+        "bound_analytic",
+        "bound_certified",
+        "reduced_failure_rate",
+        "bias_hat",
+        "sigma_hat",
+    ):
         assert math.isfinite(results[key]), key
     assert 0 <= results["bound_analytic"] <= 1 and results["schema_version"] == 2
     # 3 trials cannot certify anything: the certified bound is 1 and says so.
     assert results["bound_certified"] == 1.0 and results["verdict"] == "vacuous"
-    assert {v["verdict"] for v in results["verdicts"].values()} <= {"violated", "vacuous", "untestable", "holds"}
+    assert {v["verdict"] for v in results["verdicts"].values()} <= {
+        "violated",
+        "vacuous",
+        "untestable",
+        "holds",
+    }
     assert not [k for k in results if k.endswith("_note") or k == "ville"]  # prose lives in docs/
     for name in ("summary.png", "paths.png", "video.mp4", "trials.jsonl", "curves.npz"):
         assert (out / name).stat().st_size > 0, name
@@ -79,8 +138,14 @@ def test_same_records_for_one_and_two_workers(short_run, tmp_path):
     from testbed.run import AUDIT_STATES
 
     cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5, audit_states=AUDIT_STATES)
-    one = run_trials(functools.partial(trial_fn, cfg.to_dict()), 3, 4, tmp_path / "one.jsonl", workers=1,
-                     progress=False)
+    one = run_trials(
+        functools.partial(trial_fn, cfg.to_dict()),
+        3,
+        4,
+        tmp_path / "one.jsonl",
+        workers=1,
+        progress=False,
+    )
     two = read_trials(out / "trials.jsonl")
     assert _strip(one) == _strip([two[i] for i in range(3)])
 
@@ -90,8 +155,13 @@ def test_resume_after_a_killed_run(short_run, tmp_path):
     out, _ = short_run
     run_dir = tmp_path / "killed"
     args = [*SHORT, "--workers", "1", "--no-video", "--out", str(run_dir)]
-    proc = subprocess.Popen([sys.executable, "-m", "testbed.run", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "testbed.run", *args],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     trials = run_dir / "trials.jsonl"
     deadline = time.time() + 120
     while time.time() < deadline and not (trials.exists() and read_trials(trials)):
@@ -105,7 +175,9 @@ def test_resume_after_a_killed_run(short_run, tmp_path):
     lines = [json.loads(x) for x in trials.read_text().splitlines() if x.strip()]
     assert sorted(r["trial"] for r in lines) == [0, 1, 2]  # nothing lost, nothing twice
     ref = read_trials(out / "trials.jsonl")
-    assert _strip([r for r in sorted(lines, key=lambda r: r["trial"])]) == _strip([ref[i] for i in range(3)])
+    assert _strip([r for r in sorted(lines, key=lambda r: r["trial"])]) == _strip(
+        [ref[i] for i in range(3)]
+    )
     assert json.loads((run_dir / "results.json").read_text())["trials"] == 3
 
 
@@ -121,10 +193,30 @@ def test_video_cli_resimulates_a_recorded_trial(short_run, tmp_path):
 
 @pytest.mark.slow
 def test_missing_gl_backend_warns_and_still_writes_numbers(tmp_path):
-    env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl",
-               __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json")
-    res = _cli(["--dmax", "0.1", "--trials", "1", "--steps", "2", "--audit-states", "0", "--quiet", "--workers", "1",
-                "--out", str(tmp_path / "nogl")], env=env)
+    env = dict(
+        os.environ,
+        MUJOCO_GL="egl",
+        PYOPENGL_PLATFORM="egl",
+        __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json",
+    )
+    res = _cli(
+        [
+            "--dmax",
+            "0.1",
+            "--trials",
+            "1",
+            "--steps",
+            "2",
+            "--audit-states",
+            "0",
+            "--quiet",
+            "--workers",
+            "1",
+            "--out",
+            str(tmp_path / "nogl"),
+        ],
+        env=env,
+    )
     results = json.loads((tmp_path / "nogl" / "results.json").read_text())
     assert results["trials"] == 1 and "failure_rate" in results
     if "video_error" in results:  # EGL broken and no OSMesa: a warning and exit code 2
@@ -138,14 +230,37 @@ def test_missing_gl_backend_warns_and_still_writes_numbers(tmp_path):
 @pytest.mark.slow
 def test_timing_flags_reach_the_trials_and_the_resume_hint(tmp_path):
     out = tmp_path / "robust"
-    res = _cli(["--dmax", "0.2", "--trials", "2", "--steps", "4", "--audit-states", "0", "--quiet", "--workers", "1",
-                "--no-video", "--robust-timing", "--safe-timing", "--out", str(out)])
+    res = _cli(
+        [
+            "--dmax",
+            "0.2",
+            "--trials",
+            "2",
+            "--steps",
+            "4",
+            "--audit-states",
+            "0",
+            "--quiet",
+            "--workers",
+            "1",
+            "--no-video",
+            "--robust-timing",
+            "--safe-timing",
+            "--out",
+            str(out),
+        ]
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     meta = json.loads((out / "trials.run.json").read_text())
-    assert meta["config"]["trial"]["robust_timing"] is True and meta["config"]["trial"]["safe_timing"] is True
+    assert (
+        meta["config"]["trial"]["robust_timing"] is True
+        and meta["config"]["trial"]["safe_timing"] is True
+    )
     hint = json.loads((out / "results.json").read_text())["more_trials"]
     assert "--robust-timing" in hint and "--safe-timing" in hint and "--audit-states 0" in hint
-    again = _cli([*hint.split()[3:], "--quiet", "--workers", "1", "--no-video"])  # the hint resumes this run
+    again = _cli(
+        [*hint.split()[3:], "--quiet", "--workers", "1", "--no-video"]
+    )  # the hint resumes this run
     assert again.returncode == 0, again.stderr[-2000:]
     assert len(read_trials(out / "trials.jsonl")) == 8
 
@@ -160,23 +275,26 @@ def _usage(argv, capsys):
     return exc.value.code, err
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--dmax", "-0.1"], "dmax must be > 0"),
-    (["--dmax", "0"], "dmax must be > 0"),
-    (["--dmax", "nan"], "dmax must be finite"),
-    (["--dmax", "abc"], "dmax must be a number"),
-    (["--alpha", "0"], "alpha must be in (0, 1]"),
-    (["--alpha", "1.5"], "alpha must be in (0, 1]"),
-    (["--alpha", "nan"], "alpha must be finite"),
-    (["--risk", "1.2"], "risk must be in (0, 1)"),
-    (["--alpha", "0.9", "--risk", "0.1"], "not both"),
-    (["--trials", "0"], "trials must be >= 1"),
-    (["--trials", "2.5"], "trials must be an integer"),
-    (["--steps", "0"], "steps must be >= 1"),
-    (["--workers", "0"], "workers must be >= 1"),
-    (["--model", "giant"], "unknown model 'giant'"),
-    (["--resume"], "--resume needs --out"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--dmax", "-0.1"], "dmax must be > 0"),
+        (["--dmax", "0"], "dmax must be > 0"),
+        (["--dmax", "nan"], "dmax must be finite"),
+        (["--dmax", "abc"], "dmax must be a number"),
+        (["--alpha", "0"], "alpha must be in (0, 1]"),
+        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
+        (["--alpha", "nan"], "alpha must be finite"),
+        (["--risk", "1.2"], "risk must be in (0, 1)"),
+        (["--alpha", "0.9", "--risk", "0.1"], "not both"),
+        (["--trials", "0"], "trials must be >= 1"),
+        (["--trials", "2.5"], "trials must be an integer"),
+        (["--steps", "0"], "steps must be >= 1"),
+        (["--workers", "0"], "workers must be >= 1"),
+        (["--model", "giant"], "unknown model 'giant'"),
+        (["--resume"], "--resume needs --out"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_code_2(argv, message, capsys):
     code, err = _usage(argv + ["--no-video"], capsys)
     assert code == 2 and err.startswith("error: ") and message in err and "\n" not in err
@@ -190,33 +308,47 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 def test_risk_picks_the_least_conservative_alpha():
+    from testbed.run import alpha_for_risk
     from testbed.stats import bounds
     from testbed.study.compare import analytic_delta_sigma
-    from testbed.run import alpha_for_risk
     from testbed.study.trial import SCENARIO
 
     alpha = alpha_for_risk(0.01, 0.1, 75)
     an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.t_ssp)
     h0 = math.hypot(1.5, 1.0) - SCENARIO.obstacle_radius
-    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha) == pytest.approx(0.01, rel=1e-6)
+    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha) == pytest.approx(
+        0.01, rel=1e-6
+    )
     assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha * 0.999) > 0.01
 
 
 def test_help_explains_units():
     res = _cli(["--help"])
     assert res.returncode == 0
-    for text in ("m/s", "--risk", "--resume", "--model", "--video-failures", "--workers", "--no-video"):
+    for text in (
+        "m/s",
+        "--risk",
+        "--resume",
+        "--model",
+        "--video-failures",
+        "--workers",
+        "--no-video",
+    ):
         assert text in res.stdout
 
 
 def test_cli_audit_defaults_are_trialconfigs_and_no_mujoco_before_configure_gl():
     # The CLI takes its audit defaults from TrialConfig (one source of truth); importing testbed.run (and with
     # it testbed.study.trial) must not import mujoco, which fixes its GL backend at import: configure_gl first.
-    code = ("import sys; from testbed.run import parse_args; from testbed.study.trial import TrialConfig; "
-            "a = parse_args(['--dmax', '0.1']); c = TrialConfig(); "
-            "assert (int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, 16); "
-            "assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco imported'")
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    code = (
+        "import sys; from testbed.run import parse_args; from testbed.study.trial import TrialConfig; "
+        "a = parse_args(['--dmax', '0.1']); c = TrialConfig(); "
+        "assert (int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, 16); "
+        "assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco imported'"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 0, res.stderr
 
 
@@ -231,12 +363,26 @@ def test_table_and_results_of_synthetic_records():
     recs = []
     for i in range(6):
         h = 0.88856 - 0.2 * np.arange(K + 1) * (i == 0)  # trial 0 ends unsafe at k = 5
-        recs.append({"trial": i, "outcome": "unsafe" if i == 0 else ("fall" if i == 1 else "safe"),
-                     "walk_outcome": "fall" if i == 1 else "ok", "first_unsafe": 5 if i == 0 else None,
-                     "steps_completed": K, "h0": 0.88856, "h": h, "residual": rng.normal(0, 0.01, K),
-                     "h_hat": h[1:], "filter_gap": np.zeros(K), "filter_active": np.ones(K, bool),
-                     "filter_slack": np.zeros(K), "push_image": rng.uniform(-0.01, 0.01, (K, 4)), "audit": [],
-                     "wall_seconds": 1.0, "sim_seconds": 2.0})
+        recs.append(
+            {
+                "trial": i,
+                "outcome": "unsafe" if i == 0 else ("fall" if i == 1 else "safe"),
+                "walk_outcome": "fall" if i == 1 else "ok",
+                "first_unsafe": 5 if i == 0 else None,
+                "steps_completed": K,
+                "h0": 0.88856,
+                "h": h,
+                "residual": rng.normal(0, 0.01, K),
+                "h_hat": h[1:],
+                "filter_gap": np.zeros(K),
+                "filter_active": np.ones(K, bool),
+                "filter_slack": np.zeros(K),
+                "push_image": rng.uniform(-0.01, 0.01, (K, 4)),
+                "audit": [],
+                "wall_seconds": 1.0,
+                "sim_seconds": 2.0,
+            }
+        )
     res = aggregate(recs, TrialConfig(dmax=0.1, steps=K), seed=0, reduced_trials=100)["results"]
     assert res["unsafe"] == 1 and res["falls"] == 1 and res["failure_rate"] == pytest.approx(1 / 6)
     text = table(res)

@@ -39,7 +39,9 @@ def expected(fn, n, seed):
     out = []
     for i, child in enumerate(np.random.SeedSequence(seed).spawn(n)):
         try:
-            out.append(json.loads(json.dumps({"trial": i, **fn(i, child)}, default=lambda a: a.tolist())))
+            out.append(
+                json.loads(json.dumps({"trial": i, **fn(i, child)}, default=lambda a: a.tolist()))
+            )
         except RuntimeError as exc:
             out.append({"trial": i, "error": f"RuntimeError: {exc}"})
     return out
@@ -76,18 +78,24 @@ def test_trial_i_gets_child_i_whatever_n_trials(tmp_path):
     short = run_trials(ok_draws, 4, 9, tmp_path / "a.jsonl", workers=1, progress=False)
     long = run_trials(ok_draws, 9, 9, tmp_path / "b.jsonl", workers=1, progress=False)
     assert long[:4] == short
-    extended = run_trials(ok_draws, 9, 9, tmp_path / "a.jsonl", workers=1, progress=False, resume=True)
+    extended = run_trials(
+        ok_draws, 9, 9, tmp_path / "a.jsonl", workers=1, progress=False, resume=True
+    )
     assert extended == long
 
 
 def test_resume_after_crash_with_truncated_last_line(tmp_path):
-    ref = run_trials(ok_draws, 10, 2, tmp_path / "ref.jsonl", workers=1, progress=False, config={"dmax": 0.1})
+    ref = run_trials(
+        ok_draws, 10, 2, tmp_path / "ref.jsonl", workers=1, progress=False, config={"dmax": 0.1}
+    )
     crashed = tmp_path / "trials.jsonl"
     text = (tmp_path / "ref.jsonl").read_text().splitlines(keepends=True)
     crashed.write_text("".join(text[:4]) + text[4][: len(text[4]) // 2])  # died mid-write of line 5
     metadata_path(crashed).write_text(metadata_path(tmp_path / "ref.jsonl").read_text())
     assert sorted(read_trials(crashed)) == [0, 1, 2, 3]
-    resumed = run_trials(ok_draws, 10, 2, crashed, workers=1, progress=False, resume=True, config={"dmax": 0.1})
+    resumed = run_trials(
+        ok_draws, 10, 2, crashed, workers=1, progress=False, resume=True, config={"dmax": 0.1}
+    )
     assert resumed == ref
     on_disk = lines(crashed)  # every line parses: the fragment was cut before appending
     assert sorted(r["trial"] for r in on_disk) == list(range(10))
@@ -108,9 +116,13 @@ def test_existing_output_and_mismatched_resume_are_refused(tmp_path):
     with pytest.raises(ValueError, match="already holds trials"):
         run_trials(ok_draws, 3, 1, out, workers=1, progress=False, config={"alpha": 0.9})
     with pytest.raises(ValueError, match="config differs"):
-        run_trials(ok_draws, 3, 1, out, workers=1, progress=False, resume=True, config={"alpha": 0.95})
+        run_trials(
+            ok_draws, 3, 1, out, workers=1, progress=False, resume=True, config={"alpha": 0.95}
+        )
     with pytest.raises(ValueError, match="seed differs"):
-        run_trials(ok_draws, 3, 2, out, workers=1, progress=False, resume=True, config={"alpha": 0.9})
+        run_trials(
+            ok_draws, 3, 2, out, workers=1, progress=False, resume=True, config={"alpha": 0.9}
+        )
     fresh = run_trials(ok_draws, 2, 2, out, workers=1, progress=False, overwrite=True)
     assert fresh == expected(ok_draws, 2, 2) and len(lines(out)) == 2
     metadata_path(out).unlink()
@@ -144,7 +156,9 @@ def test_retry_errors(tmp_path):
     assert "error" in first[3]
     again = run_trials(ok_draws, 5, 0, out, workers=1, progress=False, resume=True)
     assert again == first  # errors count as finished by default
-    retried = run_trials(ok_draws, 5, 0, out, workers=1, progress=False, resume=True, retry_errors=True)
+    retried = run_trials(
+        ok_draws, 5, 0, out, workers=1, progress=False, resume=True, retry_errors=True
+    )
     assert retried[3] == expected(ok_draws, 5, 0)[3] and retried[:3] == first[:3]
 
 
@@ -169,23 +183,45 @@ def test_warmup_once_per_worker_before_its_first_trial_and_results_unchanged(tmp
     marks = tmp_path / "marks"
     marks.mkdir()
     fn = functools.partial(warm_draws, marks)
-    two = run_trials(fn, 9, 4, tmp_path / "two.jsonl", workers=2, progress=False, chunk=3,
-                     warmup=functools.partial(mark_warm, marks))
+    two = run_trials(
+        fn,
+        9,
+        4,
+        tmp_path / "two.jsonl",
+        workers=2,
+        progress=False,
+        chunk=3,
+        warmup=functools.partial(mark_warm, marks),
+    )
     assert all(r["warm"] for r in two)  # every trial, the first of each worker included, ran warm
     calls = [p.read_text().count("warm") for p in marks.iterdir()]
     assert calls and all(c == 1 for c in calls) and len(calls) <= 2  # once per worker process
-    one = run_trials(fn, 9, 4, tmp_path / "one.jsonl", workers=1, progress=False,
-                     warmup=functools.partial(mark_warm, marks))
+    one = run_trials(
+        fn,
+        9,
+        4,
+        tmp_path / "one.jsonl",
+        workers=1,
+        progress=False,
+        warmup=functools.partial(mark_warm, marks),
+    )
     assert not any(r["warm"] for r in one)  # in this process: no warm-up
-    assert [{**r, "warm": None} for r in one] == [{**r, "warm": None} for r in two] == [
-        {**r, "warm": None} for r in expected(ok_draws, 9, 4)]
+    assert (
+        [{**r, "warm": None} for r in one]
+        == [{**r, "warm": None} for r in two]
+        == [{**r, "warm": None} for r in expected(ok_draws, 9, 4)]
+    )
 
 
 def test_a_failing_or_unpicklable_warmup(tmp_path):
-    records = run_trials(ok_draws, 4, 0, tmp_path / "a.jsonl", workers=2, progress=False, warmup=_no_kernels)
+    records = run_trials(
+        ok_draws, 4, 0, tmp_path / "a.jsonl", workers=2, progress=False, warmup=_no_kernels
+    )
     assert records == [{"trial": i, "error": "RuntimeError: no kernels"} for i in range(4)]
     with pytest.raises(ValueError, match="warmup cannot be sent"):
-        run_trials(ok_draws, 4, 0, tmp_path / "b.jsonl", workers=2, progress=False, warmup=lambda: None)
+        run_trials(
+            ok_draws, 4, 0, tmp_path / "b.jsonl", workers=2, progress=False, warmup=lambda: None
+        )
     assert not (tmp_path / "b.jsonl").exists()  # refused before any file is touched
 
 
@@ -197,7 +233,9 @@ def _interrupt_at_3(index, seed_seq):
 
 def test_keyboard_interrupt_in_process_keeps_finished(tmp_path):
     out = tmp_path / "t.jsonl"
-    with pytest.raises(RunInterrupted, match="interrupted: 3 of 6 trials saved; rerun with --resume"):
+    with pytest.raises(
+        RunInterrupted, match="interrupted: 3 of 6 trials saved; rerun with --resume"
+    ):
         run_trials(_interrupt_at_3, 6, 0, out, workers=1, progress=False)
     assert [r["trial"] for r in lines(out)] == [0, 1, 2]
 
@@ -230,8 +268,12 @@ def _alive(pid):
 
 def _start_and_kill(tmp_path, workers, sig, group=False, n=30, min_lines=4):
     out = tmp_path / "trials.jsonl"
-    code = _CHILD.format(root=str(_ROOT), tests=str(_ROOT / "tests"), n=n, out=str(out), workers=workers)
-    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True, start_new_session=True)
+    code = _CHILD.format(
+        root=str(_ROOT), tests=str(_ROOT / "tests"), n=n, out=str(out), workers=workers
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and proc.poll() is None:
         if out.exists() and out.read_bytes().count(b"\n") >= min_lines:
@@ -243,7 +285,9 @@ def _start_and_kill(tmp_path, workers, sig, group=False, n=30, min_lines=4):
         os.killpg(proc.pid, sig)
     else:
         os.kill(proc.pid, sig)
-    _, stderr = proc.communicate(timeout=60)  # no hang (workers inherit the pipe; slow on a loaded machine)
+    _, stderr = proc.communicate(
+        timeout=60
+    )  # no hang (workers inherit the pipe; slow on a loaded machine)
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and any(_alive(c) for c in children):
         time.sleep(0.05)
@@ -254,7 +298,9 @@ def _start_and_kill(tmp_path, workers, sig, group=False, n=30, min_lines=4):
 def _resume_and_check(out, n=30):
     before = read_trials(out)
     assert 0 < len(before) < n
-    resumed = run_trials(slow_draws, n, 4, out, workers=1, progress=False, resume=True, config={"k": 1})
+    resumed = run_trials(
+        slow_draws, n, 4, out, workers=1, progress=False, resume=True, config={"k": 1}
+    )
     assert resumed == expected(ok_draws, n, 4)
     assert sorted(r["trial"] for r in lines(out)) == list(range(n))  # each trial once
 
@@ -272,5 +318,7 @@ def test_interrupt_stops_pool_cleanly_then_resume(tmp_path, sig, group):
     out, code, stderr = _start_and_kill(tmp_path, workers=2, sig=sig, group=group)
     assert code == 130, stderr
     saved = len(read_trials(out))
-    assert stderr.strip().splitlines() == [f"interrupted: {saved} of 30 trials saved; rerun with --resume"]
+    assert stderr.strip().splitlines() == [
+        f"interrupted: {saved} of 30 trials saved; rerun with --resume"
+    ]
     _resume_and_check(out)

@@ -4,9 +4,15 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
-from testbed.stats.sequential import (PRIOR_A, PRIOR_B, beta_binomial_cs, log_mixture_martingale,
-                                running_cs, sequential_verdict)
 from testbed.stats.binomial import clopper_pearson
+from testbed.stats.sequential import (
+    PRIOR_A,
+    PRIOR_B,
+    beta_binomial_cs,
+    log_mixture_martingale,
+    running_cs,
+    sequential_verdict,
+)
 from testbed.stats.verdict import classify_bound
 
 LOG_BAR = np.log(20.0)  # log(1 / alpha) at level 0.95
@@ -63,17 +69,24 @@ def test_running_cs_matches_direct_exclusion():
     assert seen == {True, False}
 
 
-@pytest.mark.parametrize("s,n", [(1, 10), (5, 500), (30, 100), (1, 10**7), (0, 500), (0, 10**6),
-                                 (150, 500), (20, 20), (7, 9)])
+@pytest.mark.parametrize(
+    "s,n",
+    [(1, 10), (5, 500), (30, 100), (1, 10**7), (0, 500), (0, 10**6), (150, 500), (20, 20), (7, 9)],
+)
 def test_ends_solve_the_boundary(s, n):
     low, high = beta_binomial_cs(s, n)
     assert 0.0 <= low <= s / n <= high <= 1.0 and low < high
-    for end, inside, outside in ((low, low * (1 + 1e-6), low * (1 - 1e-6)),
-                                 (high, high * (1 - 1e-6), min(1.0, high * (1 + 1e-6)))):
+    for end, inside, outside in (
+        (low, low * (1 + 1e-6), low * (1 - 1e-6)),
+        (high, high * (1 - 1e-6), min(1.0, high * (1 + 1e-6))),
+    ):
         if 0.0 < end < 1.0:
             assert log_mixture_martingale(end, s, n) == pytest.approx(LOG_BAR, abs=1e-9)
-            assert log_mixture_martingale(inside, s, n) < LOG_BAR < log_mixture_martingale(
-                outside, s, n)
+            assert (
+                log_mixture_martingale(inside, s, n)
+                < LOG_BAR
+                < log_mixture_martingale(outside, s, n)
+            )
     assert (low == 0.0) == (s == 0) and (high == 1.0) == (s == n)
 
 
@@ -90,15 +103,18 @@ def test_vectorized_and_wider_than_clopper_pearson():
     assert np.all(low90 >= low) and np.all(high90 <= high)
 
 
-@pytest.mark.parametrize("bound,s,n,expected", [
-    (0.1, 30, 100, "violated"),
-    (0.6, 95, 100, "violated"),
-    (0.05, 0, 500, "holds"),  # high ~ 0.0106 < 0.1
-    (1e-5, 0, 500, "undecided"),
-    (0.01, 5, 500, "undecided"),
-    (0.99, 3, 100, "vacuous"),
-    (0.5, 0, 10, "vacuous"),
-])
+@pytest.mark.parametrize(
+    "bound,s,n,expected",
+    [
+        (0.1, 30, 100, "violated"),
+        (0.6, 95, 100, "violated"),
+        (0.05, 0, 500, "holds"),  # high ~ 0.0106 < 0.1
+        (1e-5, 0, 500, "undecided"),
+        (0.01, 5, 500, "undecided"),
+        (0.99, 3, 100, "vacuous"),
+        (0.5, 0, 10, "vacuous"),
+    ],
+)
 def test_verdict_cases(bound, s, n, expected):
     assert sequential_verdict(bound, s, n) == expected
 

@@ -28,7 +28,9 @@ def _lookahead_cost(planner, c0, v0, remaining, swing):
     other = "r" if swing == "l" else "l"
 
     def flow(c, v, t):
-        sol = solve_ivp(lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c, v], rtol=1e-11, atol=1e-12)
+        sol = solve_ivp(
+            lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c, v], rtol=1e-11, atol=1e-12
+        )
         return sol.y[0, -1], sol.y[1, -1]
 
     state = [flow(c0[i], v0[i], remaining) for i in range(2)]
@@ -36,13 +38,17 @@ def _lookahead_cost(planner, c0, v0, remaining, swing):
         x_des, u_des = planner.desired(np.zeros(2), side)
         c = np.array([s[0] for s in state])
         v = np.array([s[1] for s in state])
-        u = u_des + (c - x_des[:, 0]) * planner.gains[:, 0] + (v - x_des[:, 1]) * planner.gains[:, 1]
+        u = (
+            u_des
+            + (c - x_des[:, 0]) * planner.gains[:, 0]
+            + (v - x_des[:, 1]) * planner.gains[:, 1]
+        )
         u = planner.clip(u, side)
         state = [flow(c[i] - u[i], v[i], T) for i in range(2)]
     x_des, _ = planner.desired(np.zeros(2), swing)
     c = np.array([s[0] for s in state])
     v = np.array([s[1] for s in state])
-    return float(((c - x_des[:, 0])**2 + ((v - x_des[:, 1]) / LAM)**2).sum())
+    return float(((c - x_des[:, 0]) ** 2 + ((v - x_des[:, 1]) / LAM) ** 2).sum())
 
 
 def test_on_orbit_plan_is_the_orbit_step_and_keeps_the_nominal_time():
@@ -51,7 +57,9 @@ def test_on_orbit_plan_is_the_orbit_step_and_keeps_the_nominal_time():
         sag, lat = _orbit_state(planner, swing)
         c0, v0 = np.array([sag[0], lat[0]]), np.array([sag[1], lat[1]])
         plan = planner.plan(c0, v0, np.zeros(2), 0.5 * T, swing, np.zeros(2))
-        np.testing.assert_allclose(plan.u_heading, planner.desired(np.zeros(2), swing)[1], atol=1e-9)
+        np.testing.assert_allclose(
+            plan.u_heading, planner.desired(np.zeros(2), swing)[1], atol=1e-9
+        )
         assert planner.adapt_duration(c0, v0, np.zeros(2), 0.5 * T, T, swing, np.zeros(2)) == T
 
 
@@ -92,7 +100,9 @@ def _simulate_lip(planner, pushes, steps, adapt, dt=1.0 / 167.0, freeze=0.85):
                 v, pushed = v + dv, True
             if u is None or t < freeze * duration:
                 if adapt:
-                    duration = planner.adapt_duration(c, v, np.zeros(2), t, duration, swing, np.zeros(2))
+                    duration = planner.adapt_duration(
+                        c, v, np.zeros(2), t, duration, swing, np.zeros(2)
+                    )
                 u = planner.plan(c, v, np.zeros(2), duration - t, swing, np.zeros(2)).u_heading
             h = min(dt, duration - t)
             e = hlip.lip_flow(LAM, h)
@@ -122,27 +132,56 @@ def test_timing_adaptation_rescues_the_lip_from_pushes_toward_the_stance_foot():
 
 
 @settings(max_examples=200, deadline=None)
-@given(cy=st.floats(-0.3, 0.3), cx=st.floats(-0.2, 0.2), vx=st.floats(-1.0, 1.0), vy=st.floats(-1.5, 1.5),
-       t_in=st.floats(0.0, 0.3), duration=st.floats(0.2, 0.33), swing=st.sampled_from("lr"),
-       yaw=st.floats(-np.pi, np.pi))
-def test_adapted_duration_only_shortens_respects_its_bounds_and_the_heading(cy, cx, vx, vy, t_in, duration, swing, yaw):
+@given(
+    cy=st.floats(-0.3, 0.3),
+    cx=st.floats(-0.2, 0.2),
+    vx=st.floats(-1.0, 1.0),
+    vy=st.floats(-1.5, 1.5),
+    t_in=st.floats(0.0, 0.3),
+    duration=st.floats(0.2, 0.33),
+    swing=st.sampled_from("lr"),
+    yaw=st.floats(-np.pi, np.pi),
+)
+def test_adapted_duration_only_shortens_respects_its_bounds_and_the_heading(
+    cy, cx, vx, vy, t_in, duration, swing, yaw
+):
     planner = StepPlanner(CFG)
     rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    new = planner.adapt_duration(rot @ [cx, cy], rot @ [vx, vy], np.zeros(2), t_in, duration, swing,
-                                 np.zeros(2), yaw)
+    new = planner.adapt_duration(
+        rot @ [cx, cy], rot @ [vx, vy], np.zeros(2), t_in, duration, swing, np.zeros(2), yaw
+    )
     assert new <= duration + 1e-12
     # The heading frame: the same state rotated with the heading gives the same step time.
-    assert new == pytest.approx(planner.adapt_duration(np.array([cx, cy]), np.array([vx, vy]), np.zeros(2),
-                                                       t_in, duration, swing, np.zeros(2), 0.0), abs=1e-9)
+    assert new == pytest.approx(
+        planner.adapt_duration(
+            np.array([cx, cy]),
+            np.array([vx, vy]),
+            np.zeros(2),
+            t_in,
+            duration,
+            swing,
+            np.zeros(2),
+            0.0,
+        ),
+        abs=1e-9,
+    )
     if new < duration:
         assert new >= CFG.t_min - 1e-9 and new - t_in >= CFG.min_remaining - 1e-9
 
 
 @settings(max_examples=40, deadline=None)
-@given(c=st.tuples(*[st.floats(-0.3, 0.3)] * 2), v=st.tuples(*[st.floats(-1.0, 1.0)] * 2),
-       stance=st.tuples(*[st.floats(-5.0, 5.0)] * 2), t=st.floats(0.0, 0.4),
-       yaw=st.floats(-np.pi, np.pi), v_des=st.tuples(*[st.floats(-0.3, 0.3)] * 2), swing=st.sampled_from("lr"))
-def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(c, v, stance, t, yaw, v_des, swing):
+@given(
+    c=st.tuples(*[st.floats(-0.3, 0.3)] * 2),
+    v=st.tuples(*[st.floats(-1.0, 1.0)] * 2),
+    stance=st.tuples(*[st.floats(-5.0, 5.0)] * 2),
+    t=st.floats(0.0, 0.4),
+    yaw=st.floats(-np.pi, np.pi),
+    v_des=st.tuples(*[st.floats(-0.3, 0.3)] * 2),
+    swing=st.sampled_from("lr"),
+)
+def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(
+    c, v, stance, t, yaw, v_des, swing
+):
     """predict = the LIP ODE integrated by solve_ivp; plan = u_des + K (x - x_des) per heading axis, clipped,
     rotated back (written out here with numpy matrices, independently of the planner's scalar code)."""
     planner = StepPlanner(CFG)
@@ -150,13 +189,21 @@ def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(c, v
     com = stance + np.array(c)
     plan = planner.plan(com, np.array(v), stance, t, swing, np.array(v_des), yaw)
     for axis in range(2):
-        sol = solve_ivp(lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c[axis], v[axis]], rtol=1e-11, atol=1e-12)
-        np.testing.assert_allclose(plan.x_pre[[2 + axis, 4 + axis]], sol.y[:, -1], rtol=1e-8, atol=1e-9)
+        sol = solve_ivp(
+            lambda _, x: [x[1], LAM**2 * x[0]], (0.0, t), [c[axis], v[axis]], rtol=1e-11, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            plan.x_pre[[2 + axis, 4 + axis]], sol.y[:, -1], rtol=1e-8, atol=1e-9
+        )
     np.testing.assert_allclose(plan.x_pre[:2], stance + plan.x_pre[2:4], atol=1e-12)
     rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
     x_des, u_des = planner.desired(rot.T @ np.array(v_des), swing)
     c_h, v_h = rot.T @ plan.x_pre[2:4], rot.T @ plan.x_pre[4:6]
-    u = u_des + (c_h - x_des[:, 0]) * planner.gains[:, 0] + (v_h - x_des[:, 1]) * planner.gains[:, 1]
+    u = (
+        u_des
+        + (c_h - x_des[:, 0]) * planner.gains[:, 0]
+        + (v_h - x_des[:, 1]) * planner.gains[:, 1]
+    )
     lo, hi = (CFG.width_min, CFG.width_max) if swing == "l" else (-CFG.width_max, -CFG.width_min)
     u = np.array([np.clip(u[0], -CFG.step_max, CFG.step_max), np.clip(u[1], lo, hi)])
     np.testing.assert_allclose(plan.u_heading, u, atol=1e-12)
@@ -174,17 +221,45 @@ def test_safety_aware_adaptation_chooses_among_the_allowed_durations_only():
         seen.append(p.copy())
         return np.ones(len(p), dtype=bool)
 
-    assert planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2), allowed=record) == free
-    none = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2),
-                                  allowed=lambda p: np.zeros(len(p), dtype=bool))
+    assert (
+        planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2), allowed=record)
+        == free
+    )
+    none = planner.adapt_duration(
+        c0,
+        v0,
+        np.zeros(2),
+        t_in,
+        T,
+        "r",
+        np.zeros(2),
+        allowed=lambda p: np.zeros(len(p), dtype=bool),
+    )
     assert none == free
-    (p,) = seen  # candidate 0 is the current plan; the positions are the exact LIP flow to each duration
-    remaining = np.append(T - t_in, np.linspace(max(CFG.t_min - t_in, CFG.min_remaining), T - t_in,
-                                                CFG.timing_candidates, endpoint=False))
+    (p,) = (
+        seen  # candidate 0 is the current plan; the positions are the exact LIP flow to each duration
+    )
+    remaining = np.append(
+        T - t_in,
+        np.linspace(
+            max(CFG.t_min - t_in, CFG.min_remaining),
+            T - t_in,
+            CFG.timing_candidates,
+            endpoint=False,
+        ),
+    )
     lam = CFG.hlip.lam
     want_y = np.sinh(lam * remaining) / lam * v0[1]  # c0 = 0: the lateral position of the flow
     assert np.allclose(p[:, 1], want_y, atol=1e-12) and np.allclose(p[:, 0], 0.0, atol=1e-12)
     # Forbid the free choice (and every duration at least as short): the answer moves to a longer one.
-    chosen = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2),
-                                    allowed=lambda p: p[:, 1] > np.sinh(lam * (free - t_in)) / lam * v0[1] + 1e-9)
+    chosen = planner.adapt_duration(
+        c0,
+        v0,
+        np.zeros(2),
+        t_in,
+        T,
+        "r",
+        np.zeros(2),
+        allowed=lambda p: p[:, 1] > np.sinh(lam * (free - t_in)) / lam * v0[1] + 1e-9,
+    )
     assert free < chosen <= T

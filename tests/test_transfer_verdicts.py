@@ -12,9 +12,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _row(**kw):
-    base = {"variant": "nominal", "dmax": 0.1, "alpha": 0.99, "trials": 500, "unsafe": 0, "falls": 0,
-            "diverged": 0, "core_seconds_per_trial": 2.0, "bound_certified": math.nan,
-            "bound_plugin": 0.05, "bound_analytic": 1e-5}
+    base = {
+        "variant": "nominal",
+        "dmax": 0.1,
+        "alpha": 0.99,
+        "trials": 500,
+        "unsafe": 0,
+        "falls": 0,
+        "diverged": 0,
+        "core_seconds_per_trial": 2.0,
+        "bound_certified": math.nan,
+        "bound_plugin": 0.05,
+        "bound_analytic": 1e-5,
+    }
     base.update(kw)
     return base
 
@@ -23,8 +33,13 @@ def test_verdict_columns_follow_classify_bound():
     v = verdict_columns(_row())
     assert v["verdict_plugin"] == "holds" and v["verdict_analytic"] == "untestable"
     assert v["verdict_certified"] == "not computed" and v["verdict"] == "not computed"
-    assert v["trials_to_test_analytic"] > 1e5 and v["core_hours_analytic"] == v["trials_to_test_analytic"] * 2 / 3600
-    assert math.isinf(v["tightness_plugin"]) and v["tightness_low_plugin"] > 1  # 0 failures: only a lower end
+    assert (
+        v["trials_to_test_analytic"] > 1e5
+        and v["core_hours_analytic"] == v["trials_to_test_analytic"] * 2 / 3600
+    )
+    assert (
+        math.isinf(v["tightness_plugin"]) and v["tightness_low_plugin"] > 1
+    )  # 0 failures: only a lower end
     v = verdict_columns(_row(unsafe=30, trials=100, bound_plugin=0.1, falls=40, bound_analytic=0.6))
     assert v["verdict_plugin"] == "violated" and v["verdict_analytic"] == "vacuous"
     # falls as failures: 70/100 against 0.6 is not violated (lower limit 0.60), 30/100 against 0.1 is
@@ -32,15 +47,26 @@ def test_verdict_columns_follow_classify_bound():
 
 
 def test_a_legacy_csv_is_upgraded_and_reported(tmp_path):
-    legacy = {**_row(), "bound_estimated": 0.05, "bound_estimated_point": 0.01, "bound_holds": "True",
-              "bound_holds_analytic": "True", "bound_minus_failure": 0.05}
+    legacy = {
+        **_row(),
+        "bound_estimated": 0.05,
+        "bound_estimated_point": 0.01,
+        "bound_holds": "True",
+        "bound_holds_analytic": "True",
+        "bound_minus_failure": 0.05,
+    }
     del legacy["bound_plugin"], legacy["bound_certified"]
     with open(tmp_path / "transfer.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(legacy))
         w.writeheader()
         w.writerow(legacy)
-    res = subprocess.run([sys.executable, "-m", "experiments.transfer_verdicts", str(tmp_path)], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "experiments.transfer_verdicts", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     rows = read_rows(tmp_path / "transfer.csv")
     assert "bound_holds" not in rows[0] and "bound_estimated" not in rows[0]
@@ -52,6 +78,11 @@ def test_a_legacy_csv_is_upgraded_and_reported(tmp_path):
 
 
 def test_missing_folder_is_a_one_line_error(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "experiments.transfer_verdicts", str(tmp_path / "none")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-m", "experiments.transfer_verdicts", str(tmp_path / "none")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and "OUT" in res.stderr

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, sample_push
 from testbed.study import trial
 from testbed.study.compare import analytic_delta_sigma, push_gain_moments, sample_push_images
-from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, sample_push
 
 LAM, T = trial.SCENARIO.hlip.lam, trial.SCENARIO.t_ssp
 
@@ -48,10 +48,14 @@ def test_analytic_delta_sigma_cover_sampled_pushes():
     assert math.isclose(an["sigma"], math.sqrt(an["mean_sq_norm"]))
     # The vectorized draw has the distribution of testbed.sim.pushes (same moments of both parts).
     rng = np.random.default_rng(2)
-    ref = np.array([hlip_image(sample_push(rng, PushConfig(0.1, t_ssp=T)), LAM, T) for _ in range(20000)])
+    ref = np.array(
+        [hlip_image(sample_push(rng, PushConfig(0.1, t_ssp=T)), LAM, T) for _ in range(20000)]
+    )
     for part in (slice(0, 2), slice(2, 4)):
         a, b = np.linalg.norm(img[:, part], axis=1), np.linalg.norm(ref[:, part], axis=1)
-        assert abs(a.mean() - b.mean()) < 5 * np.hypot(a.std() / np.sqrt(a.size), b.std() / np.sqrt(b.size))
+        assert abs(a.mean() - b.mean()) < 5 * np.hypot(
+            a.std() / np.sqrt(a.size), b.std() / np.sqrt(b.size)
+        )
 
 
 def test_filter_adapter_passes_the_stance_side():
@@ -71,7 +75,10 @@ def test_filter_adapter_passes_the_stance_side():
 
 def test_child_seed_is_the_spawned_child_and_pure():
     s = np.random.SeedSequence(7).spawn(3)[2]
-    assert trial.child_seed(s, 1).generate_state(4).tolist() == s.spawn(2)[1].generate_state(4).tolist()
+    assert (
+        trial.child_seed(s, 1).generate_state(4).tolist()
+        == s.spawn(2)[1].generate_state(4).tolist()
+    )
     a = trial.child_seed(s, 0).generate_state(2)
     assert trial.child_seed(s, 0).generate_state(2).tolist() == a.tolist()
 
@@ -97,6 +104,8 @@ def test_short_trial_record_and_indexing():
 
     a_mat, b_mat, _ = hlip.planar_matrices(trial.SCENARIO.hlip)
     for k in range(1, n):
-        assert np.allclose(np.asarray(rec["x_pred"][k]), a_mat @ x[k] + b_mat @ np.asarray(rec["u"][k]))
+        assert np.allclose(
+            np.asarray(rec["x_pred"][k]), a_mat @ x[k] + b_mat @ np.asarray(rec["u"][k])
+        )
     if n == cfg.steps:
         assert len(rec["audit"]) == 1 and len(rec["audit"][0]["samples"]) == 5

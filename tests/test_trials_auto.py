@@ -13,8 +13,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "testbed.run", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "testbed.run", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_sequential_step_decides_on_the_confidence_sequence():
@@ -23,15 +28,37 @@ def test_sequential_step_decides_on_the_confidence_sequence():
     assert step["verdict"] == "holds" and step["cs"][0] == 0.0 and step["cs"][1] < 0.2
     assert sequential_step({**res, "unsafe": 60}, "analytic")["verdict"] == "violated"
     assert sequential_step({**res, "trials": 5}, "analytic")["verdict"] == "undecided"
-    assert sequential_step({**res, "bound_analytic": float("nan")}, "analytic")["verdict"] == "undecided"
+    assert (
+        sequential_step({**res, "bound_analytic": float("nan")}, "analytic")["verdict"]
+        == "undecided"
+    )
 
 
 @pytest.mark.slow
 def test_auto_run_stops_at_its_budget_and_records_its_history(tmp_path):
     out = tmp_path / "auto"
-    res = _cli("--dmax", "0.1", "--trials", "auto", "--max-trials", "4", "--steps", "3", "--no-video",
-               "--workers", "1", "--audit-states", "1", "--audit-pushes", "5", "--decide", "analytic",
-               "--quiet", "--out", str(out))
+    res = _cli(
+        "--dmax",
+        "0.1",
+        "--trials",
+        "auto",
+        "--max-trials",
+        "4",
+        "--steps",
+        "3",
+        "--no-video",
+        "--workers",
+        "1",
+        "--audit-states",
+        "1",
+        "--audit-pushes",
+        "5",
+        "--decide",
+        "analytic",
+        "--quiet",
+        "--out",
+        str(out),
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     seq = json.loads((out / "results.json").read_text())["sequential"]
     assert seq["decide"] == "analytic" and [h["trials"] for h in seq["history"]] == [4]
@@ -43,4 +70,6 @@ def test_max_trials_needs_auto_and_decide_is_checked():
     res = _cli("--dmax", "0.1", "--trials", "3", "--max-trials", "5")
     assert res.returncode == 2 and "--max-trials goes with --trials auto" in res.stderr
     res = _cli("--dmax", "0.1", "--trials", "auto", "--decide", "best")
-    assert res.returncode == 2 and "decide" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert (
+        res.returncode == 2 and "decide" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    )

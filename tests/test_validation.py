@@ -32,16 +32,21 @@ def test_dmax_rejects(bad):
 
 
 def test_dmax_accepts():
-    assert check_dmax(0.05) == 0.05 and check_dmax("0.1") == 0.1 and check_dmax(np.float32(0.5)) == 0.5
+    assert (
+        check_dmax(0.05) == 0.05 and check_dmax("0.1") == 0.1 and check_dmax(np.float32(0.5)) == 0.5
+    )
     assert check_dmax(0, allow_zero=True) == 0.0
     with pytest.raises(UsageError, match=">= 0"):
         check_dmax(-1, allow_zero=True)
 
 
-@pytest.mark.parametrize("check,good,bad", [
-    (check_alpha, [1.0, 0.9, 1e-9], [0.0, 1.0001, -0.5, math.nan]),
-    (check_risk, [0.5, 1e-6], [0.0, 1.0, math.nan, 2]),
-])
+@pytest.mark.parametrize(
+    "check,good,bad",
+    [
+        (check_alpha, [1.0, 0.9, 1e-9], [0.0, 1.0001, -0.5, math.nan]),
+        (check_risk, [0.5, 1e-6], [0.0, 1.0, math.nan, 2]),
+    ],
+)
 def test_unit_interval_checks(check, good, bad):
     for value in good:
         assert check(value) == value
@@ -50,7 +55,9 @@ def test_unit_interval_checks(check, good, bad):
             check(value)
 
 
-@pytest.mark.parametrize("check,name", [(check_trials, "trials"), (check_steps, "steps"), (check_workers, "workers")])
+@pytest.mark.parametrize(
+    "check,name", [(check_trials, "trials"), (check_steps, "steps"), (check_workers, "workers")]
+)
 def test_integer_checks(check, name):
     assert check(1) == 1 and check(np.int64(75)) == 75 and check("12") == 12
     for bad in (0, -3, 2.5, 3.0, "x", True):
@@ -115,7 +122,10 @@ cli_main(main, sys.argv[1])
 
 def _run_cli(mode):
     return subprocess.run(
-        [sys.executable, "-c", _CLI.format(root=str(_ROOT)), mode], capture_output=True, text=True, timeout=30
+        [sys.executable, "-c", _CLI.format(root=str(_ROOT)), mode],
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
 
 
@@ -136,8 +146,10 @@ def test_cli_interrupt_exit_130_and_other_codes():
 
 def test_cli_sigterm_is_an_interrupt():
     proc = subprocess.Popen(
-        [sys.executable, "-c", _CLI.format(root=str(_ROOT)), "wait"], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True,
+        [sys.executable, "-c", _CLI.format(root=str(_ROOT)), "wait"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     assert proc.stdout.readline() == "ready\n"
     proc.terminate()

@@ -9,8 +9,16 @@ import pytest
 from scipy import stats
 
 from testbed.stats.binomial import clopper_pearson
-from testbed.stats.verdict import (POWER, RATIO, VACUOUS, classify_bound, judge, power, tightness,
-                             trials_to_test)
+from testbed.stats.verdict import (
+    POWER,
+    RATIO,
+    VACUOUS,
+    classify_bound,
+    judge,
+    power,
+    tightness,
+    trials_to_test,
+)
 
 
 def brute_power(bound, n, level=0.95, ratio=RATIO):
@@ -20,18 +28,21 @@ def brute_power(bound, n, level=0.95, ratio=RATIO):
     return float(stats.binom.pmf(k[reject], n, min(1.0, ratio * bound)).sum())
 
 
-@pytest.mark.parametrize("bound,failures,trials,expected", [
-    (0.1, 30, 100, "violated"),  # CP lower limit of 0.3 is ~0.21
-    (0.6, 90, 100, "violated"),  # a violation is reported even for a vacuous bound
-    (1e-5, 0, 500, "untestable"),
-    (0.05, 0, 500, "holds"),
-    (0.99, 3, 100, "vacuous"),
-    (0.99, 100, 100, "vacuous"),  # L(100, 100) = 0.025^(1/100) ~ 0.964 < 0.99
-    (VACUOUS, 0, 10, "vacuous"),
-    (0.05, 0, 20, "untestable"),
-    (0.0, 1, 1000, "violated"),
-    (0.0, 0, 1000, "untestable"),  # power against rate 0 is 0
-])
+@pytest.mark.parametrize(
+    "bound,failures,trials,expected",
+    [
+        (0.1, 30, 100, "violated"),  # CP lower limit of 0.3 is ~0.21
+        (0.6, 90, 100, "violated"),  # a violation is reported even for a vacuous bound
+        (1e-5, 0, 500, "untestable"),
+        (0.05, 0, 500, "holds"),
+        (0.99, 3, 100, "vacuous"),
+        (0.99, 100, 100, "vacuous"),  # L(100, 100) = 0.025^(1/100) ~ 0.964 < 0.99
+        (VACUOUS, 0, 10, "vacuous"),
+        (0.05, 0, 20, "untestable"),
+        (0.0, 1, 1000, "violated"),
+        (0.0, 0, 1000, "untestable"),  # power against rate 0 is 0
+    ],
+)
 def test_issue_cases(bound, failures, trials, expected):
     assert classify_bound(bound, failures, trials) == expected
 
@@ -169,10 +180,20 @@ def test_judge_bundle_and_json():
         bad.verdict = "holds"
 
 
-@pytest.mark.parametrize("args", [
-    (-0.1, 0, 10), (1.1, 0, 10), (float("nan"), 0, 10), (float("inf"), 0, 10),
-    (0.1, 11, 10), (0.1, -1, 10), (0.1, 0, 0), (0.1, 2.5, 10), (0.1, 1, 10.0),
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        (-0.1, 0, 10),
+        (1.1, 0, 10),
+        (float("nan"), 0, 10),
+        (float("inf"), 0, 10),
+        (0.1, 11, 10),
+        (0.1, -1, 10),
+        (0.1, 0, 0),
+        (0.1, 2.5, 10),
+        (0.1, 1, 10.0),
+    ],
+)
 def test_input_validation(args):
     with pytest.raises(ValueError):
         classify_bound(*args)

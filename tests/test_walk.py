@@ -25,7 +25,7 @@ import pytest
 from models import load_biped
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import push_force
-from testbed.sim.walk import WalkSpec, Walker, step_residuals
+from testbed.sim.walk import Walker, WalkSpec, step_residuals
 
 PUSH_SEED = 7  # checked once: 4 s at dmax 0.1 walks 10 steps with 11 pushes, no fall
 # The replay below records two physics steps per control tick, so it fixes the plant at two substeps.
@@ -57,8 +57,12 @@ def _recorded_walk(model, seed):
     sees the state after the second substep, whose xfrc_applied was set before it and left alone.
     """
     calls, ticks = [], []
-    walker = Walker(model, PUSH_SPEC, np.random.default_rng(seed),
-                    on_tick=lambda d, c: ticks.append((d.ctrl.copy(), d.xfrc_applied.copy())))
+    walker = Walker(
+        model,
+        PUSH_SPEC,
+        np.random.default_rng(seed),
+        on_tick=lambda d, c: ticks.append((d.ctrl.copy(), d.xfrc_applied.copy())),
+    )
     assert walker.plant.config.substeps == 2
     walker.controller = _Recorder(walker.controller, calls)
     walker.run_until()
@@ -83,7 +87,9 @@ def pushed(model):
 def test_robot_model_has_no_constraints_or_mocap(model):
     assert model.neq == 0  # no equality constraints (welds, connects) holding the robot
     assert model.nmocap == 0
-    assert model.njnt == 13 and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE  # free base + 12 joints
+    assert (
+        model.njnt == 13 and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+    )  # free base + 12 joints
 
 
 def test_pushed_walk_does_not_fall(pushed):
@@ -102,7 +108,9 @@ def test_replay_with_plain_mj_step_is_bitwise(model, pushed):
     mujoco.mj_forward(model, data)  # as Plant.reset
     for i, (ctrl, xfrc) in enumerate(steps):
         if i % 2 == 0:  # the controller saw exactly this state
-            assert np.array_equal(data.qpos, calls[i // 2][2]), f"state differs before tick {i // 2}"
+            assert np.array_equal(data.qpos, calls[i // 2][2]), (
+                f"state differs before tick {i // 2}"
+            )
         data.ctrl[:] = ctrl
         data.xfrc_applied[:] = xfrc
         mujoco.mj_step(model, data)
@@ -122,17 +130,23 @@ def test_push_impulse_and_forces(model, pushed):
     assert mass == pytest.approx(float(model.body_subtreemass[model.body("pelvis").id]))
     expected = sum(mass * np.append(p.dv, 0.0) for p in result.pushes)
     np.testing.assert_allclose(result.audit.push_impulse, expected, rtol=0, atol=1e-12)
-    assert result.audit.push_force_time == pytest.approx(sum(p.duration for p in result.pushes), abs=1e-9)
+    assert result.audit.push_force_time == pytest.approx(
+        sum(p.duration for p in result.pushes), abs=1e-9
+    )
     torso = model.body("torso").id
     xfrc = np.array([x for _, x in steps])  # (n, nbody, 6)
     others = np.delete(xfrc, torso, axis=1)
     assert not others.any() and not xfrc[:, torso, 3:].any()  # only a force, only on the torso
     forces = {tuple(push_force(p, mass)) for p in result.pushes}
     on = np.flatnonzero(np.abs(xfrc[:, torso, :3]).sum(axis=1) > 0)
-    assert all(tuple(xfrc[i, torso, :3]) in forces for i in on)  # each push's exact force, nothing else
+    assert all(
+        tuple(xfrc[i, torso, :3]) in forces for i in on
+    )  # each push's exact force, nothing else
     dt = model.opt.timestep
     assert len(on) == int(round(sum(p.duration for p in result.pushes) / dt))
-    assert not xfrc[on[-1] + 1:].any() and not walker.plant.data.xfrc_applied.any()  # zero after the last
+    assert (
+        not xfrc[on[-1] + 1 :].any() and not walker.plant.data.xfrc_applied.any()
+    )  # zero after the last
 
 
 def test_actuator_forces_within_ctrlrange(model, pushed):
@@ -210,11 +224,19 @@ def _branch(model, dmax):
     walker.run_until(4)
     snap, rng_state = walker.snapshot(), copy.deepcopy(walker.rng.bit_generator.state)
     walker.run_until(8)
-    first = (walker.plant.data.qpos.copy(), [e.time for e in walker.controller.events], list(walker.pushes))
+    first = (
+        walker.plant.data.qpos.copy(),
+        [e.time for e in walker.controller.events],
+        list(walker.pushes),
+    )
     walker.restore(snap)
     walker.rng.bit_generator.state = rng_state
     walker.run_until(8)
-    second = (walker.plant.data.qpos.copy(), [e.time for e in walker.controller.events], list(walker.pushes))
+    second = (
+        walker.plant.data.qpos.copy(),
+        [e.time for e in walker.controller.events],
+        list(walker.pushes),
+    )
     return first, second
 
 
@@ -283,15 +305,24 @@ def test_every_push_is_applied_whole_when_steps_are_retimed(model):
     ev = result.events
     assert sum(e.planned_duration < walker.t_ssp - 1e-9 for e in ev) > 0
     step_start = [walker.controller.config.startup_time] + [e.time for e in ev]
-    windows = [(step_start[j] + p.start, step_start[j] + p.start + p.duration) for j, p in enumerate(result.pushes)]
+    windows = [
+        (step_start[j] + p.start, step_start[j] + p.start + p.duration)
+        for j, p in enumerate(result.pushes)
+    ]
     assert all(b[0] >= a[1] - 1e-12 for a, b in zip(windows, windows[1:]))
     assert any(w[1] > e.time for w, e in zip(windows, ev))  # a push outlasted its (shortened) step
     dt = model.opt.timestep
     finished = [p for p, w in zip(result.pushes, windows) if w[1] <= walker.plant.data.time + 1e-9]
     mass = walker.controller.robot.mass
-    np.testing.assert_allclose(result.audit.push_impulse, sum(mass * np.append(p.dv, 0.0) for p in finished),
-                               rtol=0, atol=1e-9)
-    assert result.audit.push_force_time == pytest.approx(len(finished) * dt * round(0.05 / dt), abs=1e-9)
+    np.testing.assert_allclose(
+        result.audit.push_impulse,
+        sum(mass * np.append(p.dv, 0.0) for p in finished),
+        rtol=0,
+        atol=1e-9,
+    )
+    assert result.audit.push_force_time == pytest.approx(
+        len(finished) * dt * round(0.05 / dt), abs=1e-9
+    )
 
 
 def test_contact_check_agrees_with_mujocos_contact_list_through_a_walk():
@@ -303,10 +334,15 @@ def test_contact_check_agrees_with_mujocos_contact_list_through_a_walk():
         robot = controller.robot
         for side in "lr":
             corners = set(robot.feet[side].corner_geoms)
-            expected = any((data.contact[i].geom[0] in corners or data.contact[i].geom[1] in corners)
-                           and data.contact[i].dist <= 1e-4 for i in range(data.ncon))
+            expected = any(
+                (data.contact[i].geom[0] in corners or data.contact[i].geom[1] in corners)
+                and data.contact[i].dist <= 1e-4
+                for i in range(data.ncon)
+            )
             assert robot.in_contact(data, side) == expected
             seen[(side, expected)] += 1
 
-    Walker(load_biped(), WalkSpec(seconds=2.0, dmax=0.1), np.random.default_rng(3), on_tick=check).run_until()
+    Walker(
+        load_biped(), WalkSpec(seconds=2.0, dmax=0.1), np.random.default_rng(3), on_tick=check
+    ).run_until()
     assert min(seen.values()) > 10, seen  # both feet were seen on and off the ground

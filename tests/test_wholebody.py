@@ -1,6 +1,5 @@
 """The whole-body QP against ground truth: MuJoCo's own dynamics, the full QP, and its constraints."""
 
-
 import mujoco
 import numpy as np
 import pytest
@@ -8,7 +7,7 @@ import pytest
 from controllers.reduced_qp import ReducedQpBuilder
 from controllers.wholebody import QpBuilder, QpProblem, WholeBodyQP
 from models import load_biped
-from testbed.sim.walk import WalkSpec, Walker
+from testbed.sim.walk import Walker, WalkSpec
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +28,19 @@ def _capture(model, walker, hold_cop=True):
     mujoco.mj_forward(model, data)
     wbc = ctrl.wbc
     robot = ctrl.robot
-    wbc.torques(data, [ctrl.stance], hold_cop, robot.com_jacobian(data), np.zeros(3),
-                robot.com(data)[0], robot.com_jacobian(data) @ data.qvel,
-                np.array([robot.com(data)[0], np.zeros(3), np.zeros(3)]), 30.0,
-                (ctrl.swing, ctrl._swing_reference(data)), 0.0)
+    wbc.torques(
+        data,
+        [ctrl.stance],
+        hold_cop,
+        robot.com_jacobian(data),
+        np.zeros(3),
+        robot.com(data)[0],
+        robot.com_jacobian(data) @ data.qvel,
+        np.array([robot.com(data)[0], np.zeros(3), np.zeros(3)]),
+        30.0,
+        (ctrl.swing, ctrl._swing_reference(data)),
+        0.0,
+    )
     contacts = [wbc._last_contacts[0]]
     mass, bias = robot.mass_matrix(data).copy(), robot.bias(data).copy()
     tasks = (wbc._jac.copy(), wbc._acc.copy(), wbc._w.copy())
@@ -54,8 +62,8 @@ def test_reduced_qp_equals_full_qp(single_support):
     x_full = _solve_tight(full, full.build(mass, bias, jac, acc, w, contacts))
     reduced = ReducedQpBuilder(model.nv, *limits)
     z = _solve_tight(reduced, reduced.build(mass, bias, jac, acc, w, contacts))
-    np.testing.assert_allclose(reduced.qdd(z), x_full[:model.nv], atol=1e-5)
-    np.testing.assert_allclose(reduced.wrench(z), x_full[model.nv:], atol=1e-4)
+    np.testing.assert_allclose(reduced.qdd(z), x_full[: model.nv], atol=1e-5)
+    np.testing.assert_allclose(reduced.wrench(z), x_full[model.nv :], atol=1e-4)
     np.testing.assert_allclose(reduced.torques(z), full.torques(x_full, mass, bias), atol=1e-4)
 
 
@@ -86,6 +94,7 @@ def test_qp_torques_reproduce_its_accelerations_through_mujoco(single_support):
 
 def _xml_without_contacts() -> str:
     import models
+
     spec = mujoco.MjSpec.from_file(models.BIPED_XML)
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     return spec.to_xml()
@@ -95,7 +104,9 @@ def test_constraints_hold_along_a_walk():
     """Every QP solution of a pushed walk respects the friction pyramid, the centre of pressure at the
     sole centre, the torsion and torque limits; MuJoCo's contact forces lie in its friction cone."""
     model = load_biped()
-    walker = Walker(model, WalkSpec(v_des=(0.1, 0.1), seconds=3.0, dmax=0.1), np.random.default_rng(3))
+    walker = Walker(
+        model, WalkSpec(v_des=(0.1, 0.1), seconds=3.0, dmax=0.1), np.random.default_rng(3)
+    )
     wbc_solutions = []
     ctrl = walker.controller
     walker.run_until(1)
@@ -104,8 +115,14 @@ def test_constraints_hold_along_a_walk():
 
     def spy(problem):
         out = original(problem)
-        wbc_solutions.append((builder.wrench(out[0]), builder.torques(out[0]),
-                              builder.A @ out[0] - builder.l, builder.u - builder.A @ out[0]))
+        wbc_solutions.append(
+            (
+                builder.wrench(out[0]),
+                builder.torques(out[0]),
+                builder.A @ out[0] - builder.l,
+                builder.u - builder.A @ out[0],
+            )
+        )
         return out
 
     ctrl.wbc._solvers[1].solve = spy
@@ -123,7 +140,9 @@ def test_constraints_hold_along_a_walk():
     for wrench, tau, slack_lo, slack_hi in wbc_solutions:
         fz = wrench[2]
         assert fz > 0
-        assert abs(wrench[0]) <= 0.6 * fz * 1.001 + 1e-3 and abs(wrench[1]) <= 0.6 * fz * 1.001 + 1e-3
+        assert (
+            abs(wrench[0]) <= 0.6 * fz * 1.001 + 1e-3 and abs(wrench[1]) <= 0.6 * fz * 1.001 + 1e-3
+        )
         assert abs(wrench[3]) <= 1e-3 * fz and abs(wrench[4]) <= 1e-3 * fz  # CoP at the sole centre
         assert np.all(tau >= ctrl.robot.tau_lo - 1e-2) and np.all(tau <= ctrl.robot.tau_hi + 1e-2)
         assert slack_lo.min() >= -1e-2 and slack_hi.min() >= -1e-2

@@ -55,8 +55,11 @@ class BoxDisturbance:
     def position_moments(self) -> tuple[float, float, float]:
         """``(E||b||, max||b||, E||b||^2)`` of the position part: ||b|| reaches sqrt(2) dmax."""
         # E||b|| for b uniform on [-1, 1]^2: (sqrt 2 + asinh 1) / 3.
-        return (self.dmax * (math.sqrt(2.0) + math.asinh(1.0)) / 3.0, math.sqrt(2.0) * self.dmax,
-                2.0 * self.dmax**2 / 3.0)
+        return (
+            self.dmax * (math.sqrt(2.0) + math.asinh(1.0)) / 3.0,
+            math.sqrt(2.0) * self.dmax,
+            2.0 * self.dmax**2 / 3.0,
+        )
 
 
 def _disk(rng: np.random.Generator, n: int, radius_unit: np.ndarray, scale: float, out: np.ndarray):
@@ -108,8 +111,10 @@ def truncated_rayleigh_moments(std: float, radius: float) -> tuple[float, float]
         return 0.0, 0.0
     t = radius**2 / (2.0 * std**2)
     z = -math.expm1(-t)
-    mean = (std * math.sqrt(math.pi / 2.0) * math.erf(radius / (std * math.sqrt(2.0)))
-            - radius * math.exp(-t)) / z
+    mean = (
+        std * math.sqrt(math.pi / 2.0) * math.erf(radius / (std * math.sqrt(2.0)))
+        - radius * math.exp(-t)
+    ) / z
     mean_sq = 2.0 * std**2 * (1.0 - (1.0 + t) * math.exp(-t)) / z
     return mean, mean_sq
 

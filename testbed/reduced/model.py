@@ -89,7 +89,9 @@ def model(scenario: ReducedScenario, legacy: bool = False) -> Model:
         a, b = hlip.step_matrices(cfg.z0, cfg.t_ssp, cfg.t_dsp, cfg.g)
     # hlip.velocity_tracking_step is affine in x: u = (v_des - a10 c - a11 v) / b1.
     g0 = hlip.velocity_tracking_step(np.zeros(6), np.asarray(scenario.v_des), a, b)
-    gain = np.stack([hlip.velocity_tracking_step(col, np.zeros(2), a, b) for col in np.eye(6)], axis=1)
+    gain = np.stack(
+        [hlip.velocity_tracking_step(col, np.zeros(2), a, b) for col in np.eye(6)], axis=1
+    )
     return Model(big_a, big_b, big_d, a, b, gain, g0)
 
 
@@ -98,8 +100,9 @@ def cell_seed(root: np.random.SeedSequence, alpha: float, dmax: float) -> np.ran
     key = (round(alpha * 1e9), round(dmax * 1e9))
     if min(key) < 0:
         raise ValueError(f"alpha and dmax must be >= 0, got {alpha}, {dmax}")
-    return np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + key,
-                                  pool_size=root.pool_size)
+    return np.random.SeedSequence(
+        root.entropy, spawn_key=tuple(root.spawn_key) + key, pool_size=root.pool_size
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,8 +153,9 @@ def _as_disturbance(dist, dmax: float) -> Disturbance:
     return make_disturbance(dist, dmax) if isinstance(dist, str) else dist
 
 
-def sample_disturbances(dist, dmax: float, trials: int, steps: int,
-                        seed_seq: np.random.SeedSequence) -> np.ndarray:
+def sample_disturbances(
+    dist, dmax: float, trials: int, steps: int, seed_seq: np.random.SeedSequence
+) -> np.ndarray:
     """The disturbances `simulate` draws from ``seed_seq``, as an array (trials, K, 4)."""
     d = _as_disturbance(dist, dmax)
     rng = np.random.default_rng(seed_seq)
@@ -161,9 +165,17 @@ def sample_disturbances(dist, dmax: float, trials: int, steps: int,
     return out
 
 
-def simulate(scenario: ReducedScenario, alpha: float, dmax: float, trials: int, dist="box",
-             seed_seq: np.random.SeedSequence | None = None, legacy: bool = False,
-             disturbances: np.ndarray | None = None, n_paths: int = 100) -> ReducedResult:
+def simulate(
+    scenario: ReducedScenario,
+    alpha: float,
+    dmax: float,
+    trials: int,
+    dist="box",
+    seed_seq: np.random.SeedSequence | None = None,
+    legacy: bool = False,
+    disturbances: np.ndarray | None = None,
+    n_paths: int = 100,
+) -> ReducedResult:
     """Monte-Carlo of one cell, vectorized over trials.
 
     Args:
@@ -191,7 +203,9 @@ def simulate(scenario: ReducedScenario, alpha: float, dmax: float, trials: int, 
     if disturbances is not None:
         disturbances = np.asarray(disturbances, dtype=float)
         if disturbances.shape != (trials, steps, 4):
-            raise ValueError(f"disturbances must have shape {(trials, steps, 4)}, got {disturbances.shape}")
+            raise ValueError(
+                f"disturbances must have shape {(trials, steps, 4)}, got {disturbances.shape}"
+            )
         rng = None
     elif seed_seq is None:
         raise ValueError("give seed_seq (numpy SeedSequence) or disturbances")
@@ -288,14 +302,39 @@ def simulate(scenario: ReducedScenario, alpha: float, dmax: float, trials: int, 
     h_min -= r
     h_keep -= r
     delta, sigma = dist.delta_sigma()
-    return ReducedResult(float(alpha), float(dmax), dist.name, bool(legacy), int(trials),
-                         float(scenario.obstacle.signed_distance(scenario.initial_state()[hlip.P])),
-                         float(delta), float(sigma), failures, active, paths, h_keep, h_min)
+    return ReducedResult(
+        float(alpha),
+        float(dmax),
+        dist.name,
+        bool(legacy),
+        int(trials),
+        float(scenario.obstacle.signed_distance(scenario.initial_state()[hlip.P])),
+        float(delta),
+        float(sigma),
+        failures,
+        active,
+        paths,
+        h_keep,
+        h_min,
+    )
 
 
-def run_grid(scenario: ReducedScenario, alphas=ALPHAS, dmaxs=DMAXS, trials: int = 5000, dist="box",
-             seed: int = 0, legacy: bool = False, n_paths: int = 100) -> dict[tuple[float, float], ReducedResult]:
+def run_grid(
+    scenario: ReducedScenario,
+    alphas=ALPHAS,
+    dmaxs=DMAXS,
+    trials: int = 5000,
+    dist="box",
+    seed: int = 0,
+    legacy: bool = False,
+    n_paths: int = 100,
+) -> dict[tuple[float, float], ReducedResult]:
     """All ``(alpha, dmax)`` cells, each with its own `cell_seed` of ``SeedSequence(seed)``."""
     root = np.random.SeedSequence(seed)
-    return {(a, d): simulate(scenario, a, d, trials, dist, cell_seed(root, a, d), legacy, n_paths=n_paths)
-            for a in alphas for d in dmaxs}
+    return {
+        (a, d): simulate(
+            scenario, a, d, trials, dist, cell_seed(root, a, d), legacy, n_paths=n_paths
+        )
+        for a in alphas
+        for d in dmaxs
+    }

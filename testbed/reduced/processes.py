@@ -135,7 +135,11 @@ class HlipProcess:
         y = self.m_cl @ x + self.m0
         # Half-space DTCBF constraint a^T u >= b (controllers.dtcbf.project_footstep), e = q / ||q||:
         # its violation by u_nom is alpha h + r - e^T (p_pred - rho), and du its minimum-norm correction.
-        short = alpha * nrm - (q0 * (y[0] - self.rho[0]) + q1 * (y[1] - self.rho[1])) / nrm + (1.0 - alpha) * r
+        short = (
+            alpha * nrm
+            - (q0 * (y[0] - self.rho[0]) + q1 * (y[1] - self.rho[1])) / nrm
+            + (1.0 - alpha) * r
+        )
         short = np.maximum(short, 0.0)
         ax = q0 * self.b_p[0, 0] + q1 * self.b_p[1, 0]  # B_P^T q = ||q|| a
         ay = q0 * self.b_p[0, 1] + q1 * self.b_p[1, 1]
@@ -178,14 +182,21 @@ class HlipProcess:
 
     # ---- trials ------------------------------------------------------------------------------------
 
-    def run(self, n: int, rng: np.random.Generator | None = None, disturbances: np.ndarray | None = None,
-            keep_states: bool = True) -> Trajectories:
+    def run(
+        self,
+        n: int,
+        rng: np.random.Generator | None = None,
+        disturbances: np.ndarray | None = None,
+        keep_states: bool = True,
+    ) -> Trajectories:
         """``n`` trials over K steps; step k draws ``(n, 4)`` from ``rng`` unless ``disturbances`` (n, K, 4)."""
         K = self.K
         if disturbances is not None:
             disturbances = np.asarray(disturbances, dtype=float)
             if disturbances.shape != (n, K, 4):
-                raise ValueError(f"disturbances must have shape {(n, K, 4)}, got {disturbances.shape}")
+                raise ValueError(
+                    f"disturbances must have shape {(n, K, 4)}, got {disturbances.shape}"
+                )
         elif rng is None:
             raise ValueError("give rng or disturbances")
         x = self.initial(n)
@@ -217,8 +228,15 @@ class HlipProcess:
             failed += int(bad.sum())
         return failed
 
-    def audit(self, traj: Trajectories, draws: int, pushes: int, rng_states: np.random.Generator,
-              rng_pushes: np.random.Generator, pred: np.ndarray | None = None):
+    def audit(
+        self,
+        traj: Trajectories,
+        draws: int,
+        pushes: int,
+        rng_states: np.random.Generator,
+        rng_pushes: np.random.Generator,
+        pred: np.ndarray | None = None,
+    ):
         """`testbed.stats.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh disturbances.
 
         The states are drawn uniformly without replacement from ``k = 1..K-1`` by ``rng_states`` (not the
@@ -232,7 +250,9 @@ class HlipProcess:
         if traj.states is None:
             raise ValueError("the audit needs the trials' states (run with keep_states=True)")
         draws = min(int(draws), K - 1)
-        order = np.argsort(rng_states.uniform(size=(n, K - 1)), axis=1)[:, :draws] + 1  # (n, S) in 1..K-1
+        order = (
+            np.argsort(rng_states.uniform(size=(n, K - 1)), axis=1)[:, :draws] + 1
+        )  # (n, S) in 1..K-1
         trial = np.repeat(np.arange(n), draws)
         ks = order.ravel()
         keep = ks < traj.stop[trial]
@@ -243,8 +263,12 @@ class HlipProcess:
         d = self.sample(rng_pushes, (m * pushes,))
         samples = self.h(self.step(xr, d)).reshape(m, pushes)
         fields = {"trial": trial, "h_now": traj.h[trial, ks], "samples": samples, "draws": draws}
-        if "h_hat" in AuditData.__dataclass_fields__:  # the model's predicted mean at each audited state
-            fields["h_hat"] = pred[trial, ks] if pred is not None else self.h_hat(x) if m else np.zeros(0)
+        if (
+            "h_hat" in AuditData.__dataclass_fields__
+        ):  # the model's predicted mean at each audited state
+            fields["h_hat"] = (
+                pred[trial, ks] if pred is not None else self.h_hat(x) if m else np.zeros(0)
+            )
         return AuditData(**fields)
 
     def predictions(self, traj: Trajectories) -> np.ndarray:

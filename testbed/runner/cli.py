@@ -22,8 +22,8 @@ import numbers
 import os
 import signal
 import sys
-import threading
 import tempfile
+import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -35,7 +35,9 @@ MAX_TRIALS = 1_000_000  # trials of one run (a run stores and aggregates every r
 MAX_STEPS = 10_000  # horizon K (0.33 s steps: 55 simulated minutes per trial)
 MAX_DMAX = 10.0  # m/s of COM velocity change per push (the walker falls well below 1 m/s)
 MAX_SEED = 2**64 - 1
-WORKERS_PER_CPU = 4  # local processes per CPU at most (more only costs memory: trials are CPU-bound)
+WORKERS_PER_CPU = (
+    4  # local processes per CPU at most (more only costs memory: trials are CPU-bound)
+)
 MAX_WORKERS = 100_000  # any backend (a Ray cluster's concurrent trials included)
 
 
@@ -83,7 +85,9 @@ def _integer(name: str, n, minimum: int, maximum: int | None = None) -> int:
     if isinstance(n, bool) or not isinstance(n, numbers.Integral):
         raise UsageError(f"{name} must be an integer, got {n!r}")
     n = int(n)
-    allowed = f"integers from {minimum} to {maximum}" if maximum is not None else f"integers >= {minimum}"
+    allowed = (
+        f"integers from {minimum} to {maximum}" if maximum is not None else f"integers >= {minimum}"
+    )
     if n < minimum:
         raise UsageError(f"{name} must be >= {minimum}, got {n} (allowed: {allowed})")
     if maximum is not None and n > maximum:
@@ -152,7 +156,11 @@ def check_workers(w, maximum: int | None = None) -> int | None:
     ``maximum`` defaults to ``MAX_WORKERS``, a bound for any machine; the CLIs that start local processes
     pass :func:`max_workers` (this machine's CPUs).
     """
-    return None if w is None else _integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
+    return (
+        None
+        if w is None
+        else _integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
+    )
 
 
 def check_choice(name: str, value, choices: Iterable):
@@ -195,7 +203,9 @@ def check_out_file(path, option: str, suffix: str = ".mp4") -> Path:
     return out
 
 
-_at_exit: list[Callable[[], object]] = []  # run when the CLI's main returns or raises (see cli_main)
+_at_exit: list[
+    Callable[[], object]
+] = []  # run when the CLI's main returns or raises (see cli_main)
 
 
 def at_cli_exit(fn: Callable[[], object]) -> None:
@@ -229,7 +239,10 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
         if not is_storage_error(exc):
             raise
         where = f"'{exc.filename}'" if exc.filename else "the output"
-        print(f"error: cannot write {where}: {exc.strerror}; files written before are intact", file=sys.stderr)
+        print(
+            f"error: cannot write {where}: {exc.strerror}; files written before are intact",
+            file=sys.stderr,
+        )
         sys.exit(EXIT_STOPPED)
     except KeyboardInterrupt as exc:
         print(_one_line(exc) or "interrupted", file=sys.stderr)

@@ -51,13 +51,21 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from testbed.sim import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
 from testbed.runner import ray_backend, run_folder
 from testbed.runner.atomic import append_line, is_storage_error
 from testbed.runner.cli import RunStopped
 from testbed.runner.ray_backend import ClusterError
-from testbed.runner.run_folder import RunLocked, lock_path, metadata_path, read_trials  # noqa: F401  (re-exported)
-from testbed.runner.run_folder import encode_error, encode_record, error_text, json_default
+from testbed.runner.run_folder import (  # noqa: F401  (re-exported)
+    RunLocked,
+    encode_error,
+    encode_record,
+    error_text,
+    json_default,
+    lock_path,
+    metadata_path,
+    read_trials,
+)
+from testbed.sim import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
 
 BACKENDS = ("local", "ray")
 _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
@@ -213,7 +221,9 @@ def run_trials(
         "format": run_folder.FORMAT,
         "seed": seed,
         "n_trials": n_trials,
-        "config": json.loads(json.dumps(config if config is not None else {}, default=json_default)),
+        "config": json.loads(
+            json.dumps(config if config is not None else {}, default=json_default)
+        ),
         "trial_fn": _describe(trial_fn),
     }
     if backend == "ray":
@@ -221,29 +231,67 @@ def run_trials(
             ray_backend.require()  # before any file is touched
         except ImportError as exc:
             raise ValueError(str(exc)) from None
-    if backend == "ray" or workers > 1:  # sent to other processes: checked before any file is touched
+    if (
+        backend == "ray" or workers > 1
+    ):  # sent to other processes: checked before any file is touched
         _check_picklable(trial_fn)
         _check_picklable(warmup, "warmup")
     own = lock is None
     if own:
         lock = run_folder.acquire(out_path)
     try:
-        return _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk,
-                           overwrite, meta, retry_errors, backend, address, warmup, tuple(required), on_start)
+        return _run_locked(
+            trial_fn,
+            n_trials,
+            seed,
+            out_path,
+            workers,
+            ray_workers,
+            resume,
+            progress,
+            chunk,
+            overwrite,
+            meta,
+            retry_errors,
+            backend,
+            address,
+            warmup,
+            tuple(required),
+            on_start,
+        )
     finally:
         if own:
             lock.release()
 
 
-def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume, progress, chunk, overwrite, meta,
-                retry_errors, backend, address, warmup, required, on_start) -> list[dict]:
+def _run_locked(
+    trial_fn,
+    n_trials,
+    seed,
+    out_path,
+    workers,
+    ray_workers,
+    resume,
+    progress,
+    chunk,
+    overwrite,
+    meta,
+    retry_errors,
+    backend,
+    address,
+    warmup,
+    required,
+    on_start,
+) -> list[dict]:
     try:
         records = run_folder.prepare(out_path, meta, resume, overwrite, required)
     except OSError as exc:
         if not is_storage_error(exc):
             raise
-        raise RunStopped(f"cannot write {exc.filename or out_path}: {exc.strerror}; no trial ran; "
-                         f"free space in '{out_path.parent}' and rerun") from None
+        raise RunStopped(
+            f"cannot write {exc.filename or out_path}: {exc.strerror}; no trial ran; "
+            f"free space in '{out_path.parent}' and rerun"
+        ) from None
     if on_start is not None:
         on_start()
     warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
@@ -252,7 +300,9 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
         i for i in range(n_trials) if i not in records or (retry_errors and "error" in records[i])
     ]
     total_done = n_trials - len(todo)
-    bar = tqdm(total=n_trials, initial=total_done, file=sys.stderr, disable=not progress, unit="trial")
+    bar = tqdm(
+        total=n_trials, initial=total_done, file=sys.stderr, disable=not progress, unit="trial"
+    )
 
     def saved() -> int:  # from the file itself, which is what a resume will see
         return sum(1 for i in read_trials(out_path) if i < n_trials)
@@ -267,7 +317,9 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
 
             if backend == "ray":
                 if todo:
-                    ray_backend.run_ray(trial_fn, todo, children, ray_workers, chunk, save, address, warm)
+                    ray_backend.run_ray(
+                        trial_fn, todo, children, ray_workers, chunk, save, address, warm
+                    )
             elif workers == 1 or len(todo) <= 1:
                 for i in todo:
                     try:
@@ -287,13 +339,17 @@ def _run_locked(trial_fn, n_trials, seed, out_path, workers, ray_workers, resume
             f"{saved()} of {n_trials} trials saved in '{out_path.parent}'; rerun with --resume"
         ) from None
     except ClusterError as exc:
-        raise RunStopped(f"{exc}; {saved()} of {n_trials} trials saved in '{out_path.parent}'; "
-                         "rerun with --resume") from None
+        raise RunStopped(
+            f"{exc}; {saved()} of {n_trials} trials saved in '{out_path.parent}'; "
+            "rerun with --resume"
+        ) from None
     except OSError as exc:
         if not is_storage_error(exc):
             raise
-        raise RunStopped(f"cannot write {exc.filename or out_path}: {exc.strerror}; {saved()} of {n_trials} "
-                         f"trials saved in '{out_path.parent}'; free space there and rerun with --resume") from None
+        raise RunStopped(
+            f"cannot write {exc.filename or out_path}: {exc.strerror}; {saved()} of {n_trials} "
+            f"trials saved in '{out_path.parent}'; free space there and rerun with --resume"
+        ) from None
     finally:
         bar.close()
     return [records[i] for i in range(n_trials)]
@@ -314,11 +370,20 @@ def _describe(fn) -> str:
     return f"{getattr(inner, '__module__', '?')}.{getattr(inner, '__qualname__', repr(inner))}"
 
 
-def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int, save,
-              warmup: RunWarmup | None = None) -> None:
+def _run_pool(
+    trial_fn,
+    todo: list[int],
+    children,
+    workers: int,
+    in_flight: int,
+    save,
+    warmup: RunWarmup | None = None,
+) -> None:
     """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker)
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker
+    )
     pending: dict[Future, int] = {}
     queue = iter(todo)
     clean = False
@@ -336,7 +401,10 @@ def _run_pool(trial_fn, todo: list[int], children, workers: int, in_flight: int,
                     raise exc
                 if exc is not None and not isinstance(exc, Exception):
                     raise exc  # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
-                save(i, encode_error(i, exc) if exc is not None else encode_record(i, future.result()))
+                save(
+                    i,
+                    encode_error(i, exc) if exc is not None else encode_record(i, future.result()),
+                )
                 nxt = next(queue, None)
                 if nxt is not None:
                     pending[pool.submit(worker_trial, warmup, trial_fn, nxt, children[nxt])] = nxt

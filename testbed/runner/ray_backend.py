@@ -43,7 +43,9 @@ def require():
     try:
         import ray
     except ImportError as exc:
-        raise ImportError(f"the ray backend needs Ray, which is not installed ({exc}); {INSTALL_HINT}") from None
+        raise ImportError(
+            f"the ray backend needs Ray, which is not installed ({exc}); {INSTALL_HINT}"
+        ) from None
     return ray
 
 
@@ -95,8 +97,16 @@ def session(address: str | None = None, workers: int | None = None):
             ray.shutdown()
 
 
-def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight: int | None, save,
-            address: str | None = None, warmup=None) -> None:
+def run_ray(
+    trial_fn,
+    todo: list[int],
+    children,
+    workers: int | None,
+    in_flight: int | None,
+    save,
+    address: str | None = None,
+    warmup=None,
+) -> None:
     """Run trials ``todo`` as Ray tasks, at most ``in_flight`` submitted at a time; ``save`` each line.
 
     Args:
@@ -139,7 +149,9 @@ def run_ray(trial_fn, todo: list[int], children, workers: int | None, in_flight:
                 try:
                     line = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    raise ClusterError(f"Ray task of trial {i} failed: {' '.join(str(exc).split())[:500]}") from None
+                    raise ClusterError(
+                        f"Ray task of trial {i} failed: {' '.join(str(exc).split())[:500]}"
+                    ) from None
                 save(i, line)
                 nxt = next(queue, None)
                 if nxt is not None:

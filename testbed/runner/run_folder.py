@@ -78,10 +78,14 @@ def check_resumable(folder) -> None:
     folder = Path(folder)
     meta = metadata_path(folder / "trials.jsonl")
     if not folder.is_dir():
-        raise UsageError(f"--resume: there is no run folder '{folder}' (check --out, or drop --resume to start one)")
+        raise UsageError(
+            f"--resume: there is no run folder '{folder}' (check --out, or drop --resume to start one)"
+        )
     if not meta.exists():
-        raise UsageError(f"--resume: '{folder}' holds no run (no {meta.name}; check --out, or drop --resume to "
-                         "start one)")
+        raise UsageError(
+            f"--resume: '{folder}' holds no run (no {meta.name}; check --out, or drop --resume to "
+            "start one)"
+        )
     try:
         read_metadata(meta)
     except ValueError as err:
@@ -155,13 +159,16 @@ def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) ->
             index = record["trial"]
         except (ValueError, TypeError, KeyError) as exc:
             raise ValueError(
-                f"{out_path}:{number}: unreadable trial record ({error_text(exc)}); {_REPAIR}") from None
+                f"{out_path}:{number}: unreadable trial record ({error_text(exc)}); {_REPAIR}"
+            ) from None
         if isinstance(index, bool) or not isinstance(index, int) or index < 0:
             raise ValueError(f"{out_path}:{number}: bad trial index {index!r}; {_REPAIR}")
         missing = [k for k in required if k not in record] if "error" not in record else []
         if missing:
-            raise ValueError(f"{out_path}:{number}: the record of trial {index} lacks the field"
-                             f"{'s' if len(missing) > 1 else ''} {', '.join(missing)}; {_REPAIR}")
+            raise ValueError(
+                f"{out_path}:{number}: the record of trial {index} lacks the field"
+                f"{'s' if len(missing) > 1 else ''} {', '.join(missing)}; {_REPAIR}"
+            )
         records[index] = record
     if tail and repair:
         with open(out_path, "r+b") as f:
@@ -181,17 +188,29 @@ def read_metadata(meta_path) -> dict:
         raise ValueError(f"no metadata file {meta_path}") from None
     except (OSError, ValueError) as exc:
         raise ValueError(f"{meta_path} is unreadable ({error_text(exc)}); {fix}") from None
-    missing = [k for k in ("seed", "n_trials", "config") if not isinstance(meta, dict) or k not in meta]
+    missing = [
+        k for k in ("seed", "n_trials", "config") if not isinstance(meta, dict) or k not in meta
+    ]
     if missing:
         raise ValueError(f"{meta_path} is incomplete (no {', '.join(missing)}); {fix}")
-    if (isinstance(meta["n_trials"], bool) or not isinstance(meta["n_trials"], int) or meta["n_trials"] < 1
-            or isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int) or meta["seed"] < 0
-            or not isinstance(meta["config"], dict)):
-        raise ValueError(f"{meta_path} is damaged (seed, n_trials or config of the wrong type); {fix}")
+    if (
+        isinstance(meta["n_trials"], bool)
+        or not isinstance(meta["n_trials"], int)
+        or meta["n_trials"] < 1
+        or isinstance(meta["seed"], bool)
+        or not isinstance(meta["seed"], int)
+        or meta["seed"] < 0
+        or not isinstance(meta["config"], dict)
+    ):
+        raise ValueError(
+            f"{meta_path} is damaged (seed, n_trials or config of the wrong type); {fix}"
+        )
     return meta
 
 
-def prepare(out_path: Path, meta: dict, resume: bool, overwrite: bool, required=()) -> dict[int, dict]:
+def prepare(
+    out_path: Path, meta: dict, resume: bool, overwrite: bool, required=()
+) -> dict[int, dict]:
     """Check the output against the requested mode, write the metadata, return the finished records.
 
     Call with the run's lock held.
@@ -200,7 +219,9 @@ def prepare(out_path: Path, meta: dict, resume: bool, overwrite: bool, required=
     has_trials = out_path.exists() and out_path.stat().st_size > 0
     if resume and has_trials:
         if not meta_path.exists():
-            raise ValueError(f"cannot resume: {out_path} has trials but no metadata file {meta_path}")
+            raise ValueError(
+                f"cannot resume: {out_path} has trials but no metadata file {meta_path}"
+            )
         try:
             stored = read_metadata(meta_path)
         except ValueError as exc:
@@ -221,8 +242,10 @@ def prepare(out_path: Path, meta: dict, resume: bool, overwrite: bool, required=
                 f"(give --trials {least} or more)"
             )
     elif has_trials and not resume and not overwrite:
-        raise ValueError(f"{out_path} already holds trials; continue them with --resume, or start afresh "
-                         "with --overwrite (deletes them)")
+        raise ValueError(
+            f"{out_path} already holds trials; continue them with --resume, or start afresh "
+            "with --overwrite (deletes them)"
+        )
     else:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         with open(out_path, "wb") as f:  # empty, durable, before the metadata says a run is here

@@ -29,7 +29,11 @@ FALLBACK_BACKEND = "osmesa"
 _PYOPENGL_PLATFORM = {"egl": "egl", "osmesa": "osmesa"}  # glfw/glx: leave PyOpenGL's default
 _PROBE_TIMEOUT = 60.0  # s, for the subprocess probe of a backend
 _GL_PRESET = "MUJOCO_GL" in os.environ  # chosen by the user (or a test conftest) before this import
-VALID_BACKENDS = ("egl", "osmesa", "glfw")  # known to both MuJoCo and dm_control (which the scene imports)
+VALID_BACKENDS = (
+    "egl",
+    "osmesa",
+    "glfw",
+)  # known to both MuJoCo and dm_control (which the scene imports)
 _DISABLED = ("disable", "disabled", "off", "false", "0")  # physics only, for both
 _invalid_gl: str | None = None  # an unknown MUJOCO_GL given by the user, replaced by "disable"
 
@@ -66,15 +70,22 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
     chosen_by_user = backend is not None or _GL_PRESET
     if backend is not None:
         if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") != backend:
-            print(f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
-                  "processes", file=sys.stderr)
+            print(
+                f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
+                "processes",
+                file=sys.stderr,
+            )
         os.environ["MUJOCO_GL"] = backend
     backend = os.environ.setdefault("MUJOCO_GL", DEFAULT_BACKEND).strip().lower()
     if backend not in VALID_BACKENDS + _DISABLED and "mujoco" not in sys.modules:
         _invalid_gl = os.environ["MUJOCO_GL"]
-        backend = os.environ["MUJOCO_GL"] = "disable"  # else `import mujoco` raises, and every trial with it
+        backend = os.environ["MUJOCO_GL"] = (
+            "disable"  # else `import mujoco` raises, and every trial with it
+        )
     elif backend in VALID_BACKENDS:
-        os.environ["MUJOCO_GL"] = backend  # dm_control compares the value as given ("EGL" fails there)
+        os.environ["MUJOCO_GL"] = (
+            backend  # dm_control compares the value as given ("EGL" fails there)
+        )
     if backend in _PYOPENGL_PLATFORM:
         os.environ.setdefault("PYOPENGL_PLATFORM", _PYOPENGL_PLATFORM[backend])
     if probe and not chosen_by_user and "mujoco" not in sys.modules:
@@ -82,8 +93,11 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
         if not ok and backend != FALLBACK_BACKEND:
             ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
             if ok_fb:
-                print(f"[render] notice: MUJOCO_GL={backend} does not work ({info}); falling back to "
-                      f"{FALLBACK_BACKEND} ({info_fb})", file=sys.stderr)
+                print(
+                    f"[render] notice: MUJOCO_GL={backend} does not work ({info}); falling back to "
+                    f"{FALLBACK_BACKEND} ({info_fb})",
+                    file=sys.stderr,
+                )
                 backend = FALLBACK_BACKEND
                 os.environ["MUJOCO_GL"] = backend
                 os.environ["PYOPENGL_PLATFORM"] = _PYOPENGL_PLATFORM[backend]
@@ -98,8 +112,13 @@ def _probe_subprocess(backend: str) -> tuple[bool, str]:
     else:
         env.pop("PYOPENGL_PLATFORM", None)
     try:
-        res = subprocess.run([sys.executable, "-c", _PROBE_CODE], env=env, capture_output=True, text=True,
-                             timeout=_PROBE_TIMEOUT)
+        res = subprocess.run(
+            [sys.executable, "-c", _PROBE_CODE],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=_PROBE_TIMEOUT,
+        )
     except (OSError, subprocess.TimeoutExpired) as err:
         return False, _one_line(err)
     if res.returncode == 0 and res.stdout.strip():
@@ -144,8 +163,10 @@ def gl_backend_available() -> tuple[bool, str, str]:
     backend = os.environ.get("MUJOCO_GL", "")
     if _invalid_gl is not None or backend in _DISABLED:
         given = _invalid_gl if _invalid_gl is not None else backend
-        reason = (f"MUJOCO_GL={given!r} is {'not a known backend' if _invalid_gl is not None else 'set to disable GL'}"
-                  f" (valid: {', '.join(VALID_BACKENDS)}); trials ran without GL")
+        reason = (
+            f"MUJOCO_GL={given!r} is {'not a known backend' if _invalid_gl is not None else 'set to disable GL'}"
+            f" (valid: {', '.join(VALID_BACKENDS)}); trials ran without GL"
+        )
         _backend_status = (False, given, reason)
         print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
         return _backend_status
@@ -154,7 +175,8 @@ def gl_backend_available() -> tuple[bool, str, str]:
         from OpenGL import GL
 
         m = mujoco.MjModel.from_xml_string(
-            '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
+            '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>'
+        )
         with mujoco.Renderer(m, 16, 16) as r:
             r.update_scene(mujoco.MjData(m))
             r.render()
@@ -166,8 +188,11 @@ def gl_backend_available() -> tuple[bool, str, str]:
         reason = f"MUJOCO_GL={backend} failed: {_one_line(err)}{_library_hint(backend)}"
         if backend != FALLBACK_BACKEND:
             ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
-            reason += (f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set MUJOCO_GL={FALLBACK_BACKEND}"
-                       if ok_fb else f"; {FALLBACK_BACKEND} fails too ({info_fb})")
+            reason += (
+                f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set MUJOCO_GL={FALLBACK_BACKEND}"
+                if ok_fb
+                else f"; {FALLBACK_BACKEND} fails too ({info_fb})"
+            )
         _backend_status = (False, backend, reason)
         print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
     return _backend_status

@@ -16,7 +16,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -53,7 +53,9 @@ class Plant:
       prefix: name prefix of the robot in the model.
     """
 
-    def __init__(self, model: mujoco.MjModel, config: PlantConfig = PlantConfig(), prefix: str = ""):
+    def __init__(
+        self, model: mujoco.MjModel, config: PlantConfig = PlantConfig(), prefix: str = ""
+    ):
         self.model = model
         self.config = config
         self.data = mujoco.MjData(model)
@@ -93,7 +95,9 @@ class Plant:
         self._badctrl = self.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
         self.audit = Audit()
         self._pushes, self._push_end = [], -np.inf
-        self._acting = None  # the push force in xfrc_applied (one of the schedule's arrays), or None
+        self._acting = (
+            None  # the push force in xfrc_applied (one of the schedule's arrays), or None
+        )
         self.outcome = None  # None while running, else "fall" or "diverged"
 
     _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -102,7 +106,9 @@ class Plant:
         """Full integration state (mj_getState) plus the push schedule, audit and outcome."""
         state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
         mujoco.mj_getState(self.model, self.data, state, self._STATE)
-        return state, copy.deepcopy((self._pushes, self._push_end, self._acting, self.audit, self.outcome))
+        return state, copy.deepcopy(
+            (self._pushes, self._push_end, self._acting, self.audit, self.outcome)
+        )
 
     def restore(self, snap) -> None:
         """Return to a :meth:`snapshot` (used by the assumption audit to branch a trial)."""
@@ -119,7 +125,9 @@ class Plant:
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
         if start < self._push_end:
-            raise ValueError(f"push at {start} s overlaps the one scheduled to end at {self._push_end} s")
+            raise ValueError(
+                f"push at {start} s overlaps the one scheduled to end at {self._push_end} s"
+            )
         steps = int(round(duration / self.model.opt.timestep))
         self._pushes.append([float(start), np.asarray(force, dtype=float), steps])
         self._push_end = float(start + duration)

@@ -64,6 +64,10 @@ def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
 def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
     """Range over push start times of ``|d_p| / |dv|`` (how much of a push reaches the COM position)."""
     starts = np.array([0.0, config.t_ssp - config.duration])
-    gains = [np.linalg.norm(hlip_image(Push(s, config.duration, np.array([1.0, 0.0])), lam,
-                                       config.t_ssp)[:2]) for s in starts]
+    gains = [
+        np.linalg.norm(
+            hlip_image(Push(s, config.duration, np.array([1.0, 0.0])), lam, config.t_ssp)[:2]
+        )
+        for s in starts
+    ]
     return min(gains), max(gains)

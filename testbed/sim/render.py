@@ -40,8 +40,10 @@ def _check_size(model: mujoco.MjModel, width: int, height: int) -> None:
         raise ValueError(f"frame size must be positive and even (yuv420p), got {width}x{height}")
     bw, bh = model.vis.global_.offwidth, model.vis.global_.offheight
     if width > bw or height > bh:
-        raise ValueError(f"frame {width}x{height} exceeds the model's offscreen buffer {bw}x{bh} "
-                         "(<visual><global offwidth offheight>)")
+        raise ValueError(
+            f"frame {width}x{height} exceeds the model's offscreen buffer {bw}x{bh} "
+            "(<visual><global offwidth offheight>)"
+        )
 
 
 def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
@@ -52,14 +54,18 @@ def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
         cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam < 0:
             names = [model.camera(i).name for i in range(model.ncam)]
-            raise ValueError(f"unknown camera '{camera}'; cameras are {', '.join(names) or '(none)'}")
+            raise ValueError(
+                f"unknown camera '{camera}'; cameras are {', '.join(names) or '(none)'}"
+            )
         return cam
     if not -1 <= camera < model.ncam:
         raise ValueError(f"camera id {camera} out of range [-1, {model.ncam})")
     return int(camera)
 
 
-def _make_renderer(model: mujoco.MjModel, width: int, height: int, shadows: bool = True) -> mujoco.Renderer:
+def _make_renderer(
+    model: mujoco.MjModel, width: int, height: int, shadows: bool = True
+) -> mujoco.Renderer:
     import mujoco
 
     _check_size(model, width, height)
@@ -68,12 +74,20 @@ def _make_renderer(model: mujoco.MjModel, width: int, height: int, shadows: bool
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as err:  # noqa: BLE001
         raise RenderError(f"cannot create a {width}x{height} renderer: {_one_line(err)}") from err
-    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows  # shadows about double software-GL cost
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = (
+        shadows  # shadows about double software-GL cost
+    )
     return renderer
 
 
-def render_frame(model: mujoco.MjModel, data: mujoco.MjData, width: int = 640, height: int = 480,
-                 camera: str | int = "track", shadows: bool = True) -> np.ndarray:
+def render_frame(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    width: int = 640,
+    height: int = 480,
+    camera: str | int = "track",
+    shadows: bool = True,
+) -> np.ndarray:
     """Renders one RGB frame (height, width, 3) uint8 of ``data`` as it is (call mj_forward first)."""
     cam = _camera_id(model, camera)
     with _make_renderer(model, width, height, shadows) as renderer:
@@ -81,8 +95,14 @@ def render_frame(model: mujoco.MjModel, data: mujoco.MjData, width: int = 640, h
         return renderer.render()
 
 
-def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: int = 640, height: int = 480,
-                  camera: str | int = "track", shadows: bool = True) -> list[np.ndarray]:
+def render_frames(
+    model: mujoco.MjModel,
+    states: Iterable[np.ndarray],
+    width: int = 640,
+    height: int = 480,
+    camera: str | int = "track",
+    shadows: bool = True,
+) -> list[np.ndarray]:
     """Renders a sequence of states with one renderer.
 
     Args:
@@ -112,8 +132,10 @@ def render_frames(model: mujoco.MjModel, states: Iterable[np.ndarray], width: in
             elif state.shape == (n_state,):
                 mujoco.mj_setState(model, data, state, spec)
             else:
-                raise ValueError(f"state of shape {state.shape}: expected qpos ({model.nq},) or an "
-                                 f"mjSTATE_INTEGRATION vector ({n_state},)")
+                raise ValueError(
+                    f"state of shape {state.shape}: expected qpos ({model.nq},) or an "
+                    f"mjSTATE_INTEGRATION vector ({n_state},)"
+                )
             mujoco.mj_forward(model, data)
             renderer.update_scene(data, camera=cam)
             frames.append(renderer.render())
@@ -151,7 +173,9 @@ def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float
     except (OSError, RuntimeError) as err:
         if is_storage_error(err):
             raise
-        if _disk_full(folder) or os.strerror(errno.ENOSPC) in str(err):  # ffmpeg died on the full disk
+        if _disk_full(folder) or os.strerror(errno.ENOSPC) in str(
+            err
+        ):  # ffmpeg died on the full disk
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(path)) from None
         raise RenderError(f"ffmpeg could not write {os.fspath(path)}: {_one_line(err)}") from None
 
@@ -204,8 +228,15 @@ class VideoRecorder:
     ``shadows=False`` about halves the cost per frame with software GL.
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = 1280, height: int = 720, fps: float = 30,
-                 camera: str | int = "track", shadows: bool = True) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        width: int = 1280,
+        height: int = 720,
+        fps: float = 30,
+        camera: str | int = "track",
+        shadows: bool = True,
+    ) -> None:
         if not fps > 0:
             raise ValueError(f"fps must be positive, got {fps!r}")
         self.model = model
@@ -246,8 +277,12 @@ class VideoRecorder:
         self.close()
 
 
-def set_footstep_markers(model: mujoco.MjModel, data: mujoco.MjData, positions: np.ndarray,
-                         yaws: np.ndarray | None = None) -> int:
+def set_footstep_markers(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    positions: np.ndarray,
+    yaws: np.ndarray | None = None,
+) -> int:
     """Places the footstep marker mocap bodies ``footstep_0..`` (visual only; no effect on dynamics).
 
     Args:

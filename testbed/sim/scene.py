@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import math
 
-from testbed.sim.gl_backend import configure_gl  # not testbed.sim.render: it imports this module (markers)
+from testbed.sim.gl_backend import (
+    configure_gl,
+)  # not testbed.sim.render: it imports this module (markers)
 
 configure_gl()  # dm_control and mujoco fix their GL backend at import: set MUJOCO_GL first (egl by default)
 
@@ -38,7 +40,11 @@ N_FOOTSTEP_MARKERS = 8
 MARKER_SIZE = (0.10, 0.05, 0.002)  # m, half sizes of a marker box (the foot's footprint)
 MARKER_PARK = (0.0, 0.0, -1.0)  # m, where unused markers wait (below the floor, out of sight)
 OFFSCREEN_SIZE = (1280, 720)  # px, width x height
-TRACK_CAMERA_OFFSET = (-1.7, -1.5, 0.8)  # m, from the robot's COM (behind-right and above for +x, +y walking)
+TRACK_CAMERA_OFFSET = (
+    -1.7,
+    -1.5,
+    0.8,
+)  # m, from the robot's COM (behind-right and above for +x, +y walking)
 
 
 def _look_at_xyaxes(offset: np.ndarray, target: np.ndarray) -> str:
@@ -77,20 +83,43 @@ def build_scene_mjcf(
 
     glob = root.visual.get_children("global")
     glob.offwidth, glob.offheight = OFFSCREEN_SIZE
-    root.visual.get_children("quality").shadowsize = 2048  # one shadow light; software GL pays per texel
+    root.visual.get_children(
+        "quality"
+    ).shadowsize = 2048  # one shadow light; software GL pays per texel
     headlight = root.visual.get_children("headlight")
     headlight.ambient = (0.3, 0.3, 0.3)
     headlight.diffuse = (0.5, 0.5, 0.5)
 
     root.asset.add(
-        "texture", name="skybox", type="skybox", builtin="gradient", rgb1=(0.55, 0.7, 0.9), rgb2=(0.1, 0.15, 0.25),
-        width=512, height=512,
+        "texture",
+        name="skybox",
+        type="skybox",
+        builtin="gradient",
+        rgb1=(0.55, 0.7, 0.9),
+        rgb2=(0.1, 0.15, 0.25),
+        width=512,
+        height=512,
     )
     root.asset.add(
-        "texture", name="checker", type="2d", builtin="checker", rgb1=(0.32, 0.36, 0.42), rgb2=(0.22, 0.25, 0.3),
-        width=512, height=512, mark="edge", markrgb=(0.6, 0.6, 0.6),
+        "texture",
+        name="checker",
+        type="2d",
+        builtin="checker",
+        rgb1=(0.32, 0.36, 0.42),
+        rgb2=(0.22, 0.25, 0.3),
+        width=512,
+        height=512,
+        mark="edge",
+        markrgb=(0.6, 0.6, 0.6),
     )
-    root.asset.add("material", name="checker", texture="checker", texrepeat=(1, 1), texuniform=True, reflectance=0.0)
+    root.asset.add(
+        "material",
+        name="checker",
+        texture="checker",
+        texrepeat=(1, 1),
+        texuniform=True,
+        reflectance=0.0,
+    )
 
     floor = root.find("geom", "floor")
     floor.material = "checker"
@@ -98,16 +127,36 @@ def build_scene_mjcf(
     floor.size = (0, 0, 0.05)
 
     wb = root.worldbody
-    wb.add("light", name="key", pos=(-2.0, -3.0, 5.0), dir=(0.4, 0.6, -1.0), diffuse=(0.6, 0.6, 0.6), castshadow=True)
+    wb.add(
+        "light",
+        name="key",
+        pos=(-2.0, -3.0, 5.0),
+        dir=(0.4, 0.6, -1.0),
+        diffuse=(0.6, 0.6, 0.6),
+        castshadow=True,
+    )
     cx, cy = obstacle_center
     wb.add(
-        "geom", name="obstacle", type="cylinder", size=(obstacle_radius, OBSTACLE_HEIGHT / 2),
-        pos=(cx, cy, OBSTACLE_HEIGHT / 2), rgba=(0.9, 0.1, 0.1, 0.35), contype=0, conaffinity=0, group=2,
+        "geom",
+        name="obstacle",
+        type="cylinder",
+        size=(obstacle_radius, OBSTACLE_HEIGHT / 2),
+        pos=(cx, cy, OBSTACLE_HEIGHT / 2),
+        rgba=(0.9, 0.1, 0.1, 0.35),
+        contype=0,
+        conaffinity=0,
+        group=2,
     )
     for name in marker_body_names(n_footstep_markers):
         body = wb.add("body", name=name, mocap=True, pos=MARKER_PARK)
         body.add(
-            "geom", name=name, type="box", size=MARKER_SIZE, rgba=(0.1, 0.8, 0.3, 0.6), contype=0, conaffinity=0,
+            "geom",
+            name=name,
+            type="box",
+            size=MARKER_SIZE,
+            rgba=(0.1, 0.8, 0.3, 0.6),
+            contype=0,
+            conaffinity=0,
             group=2,
         )
 
@@ -120,7 +169,14 @@ def build_scene_mjcf(
     pelvis = root.find("body", models.ROOT_BODY)
     offset = np.array(TRACK_CAMERA_OFFSET)
     aim = np.array([0.25, 0.25, -0.25])  # relative to the COM: ahead (+x, +y) and lower
-    pelvis.add("camera", name="track", mode="trackcom", pos=offset, xyaxes=_look_at_xyaxes(offset, aim), fovy=45)
+    pelvis.add(
+        "camera",
+        name="track",
+        mode="trackcom",
+        pos=offset,
+        xyaxes=_look_at_xyaxes(offset, aim),
+        fovy=45,
+    )
     return root
 
 
@@ -155,4 +211,6 @@ def build_scene(
     Returns:
         The compiled model; the robot's names are unprefixed and its ``stand`` keyframe is kept.
     """
-    return scene_spec(obstacle_center, obstacle_radius, n_footstep_markers, leg_mass_scale).compile()
+    return scene_spec(
+        obstacle_center, obstacle_radius, n_footstep_markers, leg_mass_scale
+    ).compile()

@@ -8,7 +8,7 @@ own random generator) and scheduled on the plant. Nothing else touches the simul
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -18,7 +18,9 @@ from controllers.walking import StepEvent, WalkConfig, WalkingController
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
 
-PATH_SAMPLE = 0.01  # s, the walker's COM path sampling (one 100 Hz control tick; see PlantConfig.substeps)
+PATH_SAMPLE = (
+    0.01  # s, the walker's COM path sampling (one 100 Hz control tick; see PlantConfig.substeps)
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,14 +63,26 @@ class Walker:
       on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
     """
 
-    def __init__(self, model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
-                 footstep_filter=None,
-                 on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None, timing_guard=None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        spec: WalkSpec,
+        rng: np.random.Generator,
+        prefix: str = "",
+        footstep_filter=None,
+        on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None,
+        timing_guard=None,
+    ):
         self.spec, self.rng, self.on_tick = spec, rng, on_tick
         self.plant = Plant(model, spec.plant, prefix)
-        self.controller = WalkingController(model, spec.walk, v_des=spec.v_des,
-                                            footstep_filter=footstep_filter, prefix=prefix,
-                                            timing_guard=timing_guard)
+        self.controller = WalkingController(
+            model,
+            spec.walk,
+            v_des=spec.v_des,
+            footstep_filter=footstep_filter,
+            prefix=prefix,
+            timing_guard=timing_guard,
+        )
         self.lam, self.t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
         self.push_config = PushConfig(spec.dmax, t_ssp=self.t_ssp)
         self.pushes: list[Push] = []
@@ -83,8 +97,11 @@ class Walker:
     @property
     def done(self) -> bool:
         max_steps = self.spec.max_steps
-        return (self.plant.outcome is not None or self._ticks >= self._n_ticks
-                or (max_steps is not None and len(self.controller.events) >= max_steps))
+        return (
+            self.plant.outcome is not None
+            or self._ticks >= self._n_ticks
+            or (max_steps is not None and len(self.controller.events) >= max_steps)
+        )
 
     def run_until(self, n_events: int | None = None) -> None:
         """Advance until ``n_events`` impacts have happened (None: to the end) or the walk ends."""
@@ -114,8 +131,15 @@ class Walker:
         self.wall_seconds += time.perf_counter() - wall
 
     def snapshot(self):
-        return (self.plant.snapshot(), self.controller.snapshot(), list(self.pushes), self._step_seen,
-                list(self._times), list(self._path), self._ticks)
+        return (
+            self.plant.snapshot(),
+            self.controller.snapshot(),
+            list(self.pushes),
+            self._step_seen,
+            list(self._times),
+            list(self._path),
+            self._ticks,
+        )
 
     def restore(self, snap) -> None:
         plant, controller, pushes, seen, times, path, ticks = snap
@@ -126,14 +150,28 @@ class Walker:
 
     def result(self) -> WalkResult:
         images = np.array([hlip_image(p, self.lam, self.t_ssp) for p in self.pushes]).reshape(-1, 4)
-        return WalkResult(self.plant.outcome or "ok", float(self.plant.data.time),
-                          list(self.controller.events), list(self.pushes), images,
-                          np.array(self._times), np.array(self._path).reshape(-1, 3), self.plant.audit,
-                          self.controller.qp_failures, self.wall_seconds)
+        return WalkResult(
+            self.plant.outcome or "ok",
+            float(self.plant.data.time),
+            list(self.controller.events),
+            list(self.pushes),
+            images,
+            np.array(self._times),
+            np.array(self._path).reshape(-1, 3),
+            self.plant.audit,
+            self.controller.qp_failures,
+            self.wall_seconds,
+        )
 
 
-def run_walk(model: mujoco.MjModel, spec: WalkSpec, rng: np.random.Generator, prefix: str = "",
-             footstep_filter=None, on_tick=None) -> WalkResult:
+def run_walk(
+    model: mujoco.MjModel,
+    spec: WalkSpec,
+    rng: np.random.Generator,
+    prefix: str = "",
+    footstep_filter=None,
+    on_tick=None,
+) -> WalkResult:
     """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step (see Walker)."""
     walker = Walker(model, spec, rng, prefix, footstep_filter, on_tick)
     walker.run_until()
@@ -161,7 +199,9 @@ def step_residuals(result: WalkResult, config: hlip.HlipConfig, skip: int = 2) -
         if j + 1 < len(result.pushes):
             d = result.push_images[j + 1]
             c_next, v_next = c_next + d[:2], v_next + d[2:]
-        out.append(np.concatenate([ev[j + 1].x_pre[hlip.C] - c_next, ev[j + 1].x_pre[hlip.V] - v_next]))
+        out.append(
+            np.concatenate([ev[j + 1].x_pre[hlip.C] - c_next, ev[j + 1].x_pre[hlip.V] - v_next])
+        )
     return np.array(out).reshape(-1, 4)
 
 

@@ -53,8 +53,13 @@ def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generato
     return samples, outcomes
 
 
-def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: float = 0.0,
-              level: float = LEVEL) -> dict:
+def summarize(
+    records: list[dict],
+    alpha: float,
+    sigmas: dict[str, float],
+    c: float = 0.0,
+    level: float = LEVEL,
+) -> dict:
     """Audit summary over all audited states of all trials.
 
     Args:
@@ -72,12 +77,20 @@ def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: fl
     rows = [a for r in records if "error" not in r for a in r.get("audit", [])]
     base = {"states": 0, "pushes_per_state": 0, "resimulated_falls": 0, "level": level}
     if not rows:
-        return {**base, "note": "no audited states (dmax = 0, K < 2, or every audited trial ended early)"}
+        return {
+            **base,
+            "note": "no audited states (dmax = 0, K < 2, or every audited trial ended early)",
+        }
     samples = np.array([a["samples"] for a in rows], dtype=float)
     falls = int(np.sum(~np.isfinite(samples)))
     keep = np.all(np.isfinite(samples), axis=1)
-    out = {**base, "states": int(keep.sum()), "states_with_falls": int((~keep).sum()),
-           "pushes_per_state": int(samples.shape[1]), "resimulated_falls": falls}
+    out = {
+        **base,
+        "states": int(keep.sum()),
+        "states_with_falls": int((~keep).sum()),
+        "pushes_per_state": int(samples.shape[1]),
+        "resimulated_falls": falls,
+    }
     if keep.sum() == 0 or samples.shape[1] < 5:
         out["note"] = "too few complete audited states (need >= 5 pushes per state)"
         return out
@@ -90,27 +103,31 @@ def summarize(records: list[dict], alpha: float, sigmas: dict[str, float], c: fl
         if not (np.isfinite(sigma) and sigma > 0):
             continue
         res = audit_conditional(y, h_now, alpha, pred, sigma, level)
-        checks[name] = {"sigma": float(sigma),
-                        "frac_var_exceeded": res.frac_var_exceeded,
-                        "frac_var_exceeded_point": res.frac_var_exceeded_point}
+        checks[name] = {
+            "sigma": float(sigma),
+            "frac_var_exceeded": res.frac_var_exceeded,
+            "frac_var_exceeded_point": res.frac_var_exceeded_point,
+        }
     mean = first.mean
     half = first.mean_high - first.mean
-    out.update({
-        "ks": [int(a["k"]) for a, ok in zip(rows, keep) if ok],
-        "frac_mean_violated": first.frac_mean_violated,
-        "frac_mean_violated_point": first.frac_mean_violated_point,
-        "frac_mean_violated_with_c": float(np.mean(mean + half < alpha * h_now - c)),
-        "frac_mean_violated_with_c_point": float(np.mean(mean < alpha * h_now - c)),
-        "c": float(c),
-        "bias_mean": float(np.mean(first.bias)),
-        "bias_min": float(np.min(first.bias)),
-        "bias_max": float(np.max(first.bias)),
-        "std_mean": float(np.mean(np.sqrt(first.var))),
-        "std_max": float(np.max(np.sqrt(first.var))),
-        "max_down": first.max_down_overall,
-        "sigma_checks": checks,
-        "method": first.method,
-    })
+    out.update(
+        {
+            "ks": [int(a["k"]) for a, ok in zip(rows, keep) if ok],
+            "frac_mean_violated": first.frac_mean_violated,
+            "frac_mean_violated_point": first.frac_mean_violated_point,
+            "frac_mean_violated_with_c": float(np.mean(mean + half < alpha * h_now - c)),
+            "frac_mean_violated_with_c_point": float(np.mean(mean < alpha * h_now - c)),
+            "c": float(c),
+            "bias_mean": float(np.mean(first.bias)),
+            "bias_min": float(np.min(first.bias)),
+            "bias_max": float(np.max(first.bias)),
+            "std_mean": float(np.mean(np.sqrt(first.var))),
+            "std_max": float(np.max(np.sqrt(first.var))),
+            "max_down": first.max_down_overall,
+            "sigma_checks": checks,
+            "method": first.method,
+        }
+    )
     return out
 
 
@@ -171,7 +188,9 @@ def bonett_variance_interval(samples, level: float = LEVEL) -> tuple[np.ndarray,
     return np.where(zero, 0.0, low), np.where(zero, 0.0, high)
 
 
-def audit_conditional(samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=LEVEL) -> AuditResult:
+def audit_conditional(
+    samples_per_state, h_now, alpha, predicted_mean, sigma_bound, level=LEVEL
+) -> AuditResult:
     """Check the DTCBF expectation condition and the variance bound state by state.
 
     For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same

@@ -71,7 +71,9 @@ def freedman(lam, xi):
     Returns:
       H in [0, 1], a float for scalar input, else an array of the broadcast shape.
     """
-    lam, v = np.broadcast_arrays(np.asarray(lam, dtype=float), np.square(np.asarray(xi, dtype=float)))
+    lam, v = np.broadcast_arrays(
+        np.asarray(lam, dtype=float), np.square(np.asarray(xi, dtype=float))
+    )
     pos = lam > 0
     lp = np.where(pos, lam, 1.0)
     with np.errstate(divide="ignore", over="ignore"):
@@ -97,8 +99,11 @@ def fan_grama_liu(lam, xi, n):
     Returns:
       H_n in [0, 1], a float for scalar input, else an array.
     """
-    lam, v, n = np.broadcast_arrays(np.asarray(lam, dtype=float), np.square(np.asarray(xi, dtype=float)),
-                                    np.asarray(n, dtype=float))
+    lam, v, n = np.broadcast_arrays(
+        np.asarray(lam, dtype=float),
+        np.square(np.asarray(xi, dtype=float)),
+        np.asarray(n, dtype=float),
+    )
     _check("n", n, n > 0, "> 0 (a number of steps)")
     pos = lam > 0
     lp = np.where(pos, lam, 1.0)
@@ -317,11 +322,17 @@ def least_conservative_alpha(h0, K, delta, sigma, eps, pqv="linear"):
         raise ValueError(f"h0 must be > 0 (else the bound is 1 for every alpha); got {h0!r}")
 
     def excess(alpha):  # log bound - log eps, floored so that log never sees 0
-        return np.log(max(freedman_bound(h0, K, delta, sigma, alpha=alpha, pqv=pqv), 1e-300)) - np.log(eps)
+        return np.log(
+            max(freedman_bound(h0, K, delta, sigma, alpha=alpha, pqv=pqv), 1e-300)
+        ) - np.log(eps)
 
     if excess(1.0) > 0:
-        raise ValueError(f"even alpha = 1 gives bound {freedman_bound(h0, K, delta, sigma, pqv=pqv):.4g} > eps = {eps}")
-    grid = np.exp(-np.logspace(3, -10, 400) / K)  # ascending in alpha, K log(alpha) from -1e3 to -1e-10
+        raise ValueError(
+            f"even alpha = 1 gives bound {freedman_bound(h0, K, delta, sigma, pqv=pqv):.4g} > eps = {eps}"
+        )
+    grid = np.exp(
+        -np.logspace(3, -10, 400) / K
+    )  # ascending in alpha, K log(alpha) from -1e3 to -1e-10
     grid = np.append(grid[grid < 1.0], 1.0)
     values = np.array([excess(a) for a in grid])
     first = int(np.argmax(values <= 0))

@@ -47,7 +47,9 @@ from testbed.stats.binomial import clopper_pearson
 from testbed.stats.estimation import check_level
 
 DELTA_FACTORS = 2.0 ** (np.arange(-2, 9) / 2)  # delta grid / analytic delta: 0.5 .. 16
-BIAS_FACTORS = np.concatenate([[0.0], 2.0 ** (np.arange(-6, 5) / 2)])  # b* / analytic sigma: 0, 1/8 .. 4
+BIAS_FACTORS = np.concatenate(
+    [[0.0], 2.0 ** (np.arange(-6, 5) / 2)]
+)  # b* / analytic sigma: 0, 1/8 .. 4
 DEFICIT_FRACTIONS = np.arange(20) / 20  # C_q / (alpha^K h_0): 0, 0.05 .. 0.95
 SIGMA_FACTORS = 2.0 ** (np.arange(-2, 9) / 4)  # sigma grid / analytic sigma: 0.71 .. 4
 SHARES = {"trial": 0.6, "states": 0.3, "initial": 0.1}  # split of 1 - level over the statements
@@ -68,7 +70,9 @@ class AuditData:
     h_hat: np.ndarray  # (M,) the model's predicted mean of h(x_{k+1}) at that state
     samples: np.ndarray  # (M, N) h(x_{k+1}) under N fresh pushes
     draws: int  # S: states drawn per trial (uniformly, without replacement, from 1..K-1)
-    missing: np.ndarray | None = None  # (n,) bool: a trial with a drawn, visited, unaudited state (flagged)
+    missing: np.ndarray | None = (
+        None  # (n,) bool: a trial with a drawn, visited, unaudited state (flagged)
+    )
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,9 @@ class Certificate:
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        out["profile"] = [dict(zip(("bias", "flagged_trials", "deficit_median"), p)) for p in self.profile]
+        out["profile"] = [
+            dict(zip(("bias", "flagged_trials", "deficit_median"), p)) for p in self.profile
+        ]
         return out
 
 
@@ -147,9 +153,19 @@ def _state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
     return ok_mean[:, None, :] & ok_var[None, :, :]
 
 
-def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audit: AuditData | None,
-            *, alpha: float, K: int, delta_ref: float, sigma_ref: float, level: float = LEVEL,
-            state_level: float = STATE_LEVEL) -> Certificate:
+def certify(
+    paths: list[np.ndarray],
+    gaps: list[np.ndarray],
+    h1_hat: float,
+    audit: AuditData | None,
+    *,
+    alpha: float,
+    K: int,
+    delta_ref: float,
+    sigma_ref: float,
+    level: float = LEVEL,
+    state_level: float = STATE_LEVEL,
+) -> Certificate:
     """The certified bound of the module doc from the stopped paths, their gaps and the audit.
 
     Args:
@@ -171,9 +187,13 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
     state_level = check_level(state_level)
     n = len(paths)
     if n < 2 or len(gaps) != n:
-        raise ValueError(f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}")
+        raise ValueError(
+            f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}"
+        )
     if not (delta_ref > 0 and sigma_ref > 0 and np.isfinite(delta_ref) and np.isfinite(sigma_ref)):
-        raise ValueError(f"delta_ref and sigma_ref must be finite and > 0, got {delta_ref}, {sigma_ref}")
+        raise ValueError(
+            f"delta_ref and sigma_ref must be finite and > 0, got {delta_ref}, {sigma_ref}"
+        )
     h0 = float(np.asarray(paths[0], dtype=float)[0])
     beta = 1.0 - level
     deltas = delta_ref * DELTA_FACTORS
@@ -186,16 +206,18 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
     # Per-trial statements (delta, b*, C_q): a drop above delta, or a deficit sum above its budget.
     drops = max_drops(paths, alpha)
     sums = deficit_sums(gaps, alpha, K, biases)  # (B, n)
-    exceed = (drops[None, None, None, :] > deltas[:, None, None, None]) | \
-        (sums[None, :, None, :] > budgets[None, None, :, None] * (1 + 1e-12))
+    exceed = (drops[None, None, None, :] > deltas[:, None, None, None]) | (
+        sums[None, :, None, :] > budgets[None, None, :, None] * (1 + 1e-12)
+    )
     exceed_count = exceed.sum(axis=3)  # (D, B, Q)
     trial_mass = _upper(exceed_count, n, SHARES["trial"] * beta / exceed_count.size)
 
     # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps h_0).
     h1 = np.array([float(np.asarray(h, dtype=float)[1]) if len(h) > 1 else h0 for h in paths])
     if n >= 5:  # the variance interval needs 5 samples
-        init_ok = _state_pass(h1[None, :], [h1_hat], biases, sigmas**2,
-                              1.0 - SHARES["initial"] * beta / n_bs)[:, :, 0]  # (B, S)
+        init_ok = _state_pass(
+            h1[None, :], [h1_hat], biases, sigmas**2, 1.0 - SHARES["initial"] * beta / n_bs
+        )[:, :, 0]  # (B, S)
     else:
         init_ok = np.zeros((biases.size, sigmas.size), dtype=bool)
 
@@ -212,7 +234,9 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
         trial = np.asarray(audit.trial, dtype=int)
         states = int(trial.size)
         if states and (trial.min() < 0 or trial.max() >= n):
-            raise ValueError(f"audit.trial must index the {n} trials, got {trial.min()}..{trial.max()}")
+            raise ValueError(
+                f"audit.trial must index the {n} trials, got {trial.min()}..{trial.max()}"
+            )
         if states:
             if audit.samples.shape[1] < 5:
                 raise ValueError("the audit needs at least 5 pushes per state")
@@ -239,17 +263,34 @@ def certify(paths: list[np.ndarray], gaps: list[np.ndarray], h1_hat: float, audi
     i, j, q, k = np.unravel_index(int(np.argmin(total)), total.shape)
     best = float(min(1.0, total[i, j, q, k]))
     if not np.isfinite(total[i, j, q, k]):
-        reason = reason or ("the initial state's test failed at every (b*, sigma) of the grid" if n >= 5
-                            else "fewer than 5 trials: the initial state cannot be tested")
+        reason = reason or (
+            "the initial state's test failed at every (b*, sigma) of the grid"
+            if n >= 5
+            else "fewer than 5 trials: the initial state cannot be tested"
+        )
     elif best >= 1.0 and not reason:
         reason = "every point of the grid gives a bound >= 1"
     return Certificate(
-        bound=best, level=level, freedman=float(freedman[i, q, k]),
-        trial_mass=float(trial_mass[i, j, q]), state_mass=float(state_mass[j, k]),
-        delta=float(deltas[i]), bias=float(biases[j]), deficit=float(budgets[q]),
-        sigma=float(sigmas[k]), trials=n, states=states, flagged_trials=int(flagged[j, k]),
-        exceeding_trials=int(exceed_count[i, j, q]), initial_ok=bool(init_ok[j, k]), reason=reason,
-        deficit_median=float(np.median(sums[j])), gap_deficit_median=float(np.median(sums[0])),
+        bound=best,
+        level=level,
+        freedman=float(freedman[i, q, k]),
+        trial_mass=float(trial_mass[i, j, q]),
+        state_mass=float(state_mass[j, k]),
+        delta=float(deltas[i]),
+        bias=float(biases[j]),
+        deficit=float(budgets[q]),
+        sigma=float(sigmas[k]),
+        trials=n,
+        states=states,
+        flagged_trials=int(flagged[j, k]),
+        exceeding_trials=int(exceed_count[i, j, q]),
+        initial_ok=bool(init_ok[j, k]),
+        reason=reason,
+        deficit_median=float(np.median(sums[j])),
+        gap_deficit_median=float(np.median(sums[0])),
         threshold=float(floor0),
-        profile=tuple((float(b), int(flagged[m].min()), float(np.median(sums[m])))
-                      for m, b in enumerate(biases)))
+        profile=tuple(
+            (float(b), int(flagged[m].min()), float(np.median(sums[m])))
+            for m, b in enumerate(biases)
+        ),
+    )

@@ -157,8 +157,9 @@ def _lifelines_cif(times, events, K: int, cause: int, level: float, seed: int, v
     return cif, np.where(cif == 0.0, 0.0, low), np.where(cif == 0.0, np.nan, high)
 
 
-def cumulative_incidence(records, K: int, level: float = LEVEL,
-                         seed: int = 0) -> CumulativeIncidence:
+def cumulative_incidence(
+    records, K: int, level: float = LEVEL, seed: int = 0
+) -> CumulativeIncidence:
     """Cumulative incidence of unsafe (falls competing), of falls, and of either, per step 0..K.
 
     Args:
@@ -173,11 +174,22 @@ def cumulative_incidence(records, K: int, level: float = LEVEL,
     f1, f2, surv = aalen_johansen(times, events, K)
     unsafe, low, high = _lifelines_cif(times, events, K, UNSAFE, level, seed, True)
     fall = _lifelines_cif(times, events, K, FALL, level, seed, False)[0]
-    if not (np.allclose(unsafe, f1, rtol=0, atol=_EXACT_TOL)
-            and np.allclose(fall, f2, rtol=0, atol=_EXACT_TOL)):
+    if not (
+        np.allclose(unsafe, f1, rtol=0, atol=_EXACT_TOL)
+        and np.allclose(fall, f2, rtol=0, atol=_EXACT_TOL)
+    ):
         raise RuntimeError("lifelines' Aalen-Johansen estimate differs from the closed form")
     return CumulativeIncidence(
-        K=int(K), trials=int(times.size), level=level, steps=np.arange(int(K) + 1), unsafe=unsafe,
-        unsafe_low=low, unsafe_high=high, fall=fall, falls_as_failures=1.0 - surv,
-        n_unsafe=int(np.sum(events == UNSAFE)), n_fall=int(np.sum(events == FALL)),
-        n_censored_early=int(np.sum((events == CENSORED) & (times < K))))
+        K=int(K),
+        trials=int(times.size),
+        level=level,
+        steps=np.arange(int(K) + 1),
+        unsafe=unsafe,
+        unsafe_low=low,
+        unsafe_high=high,
+        fall=fall,
+        falls_as_failures=1.0 - surv,
+        n_unsafe=int(np.sum(events == UNSAFE)),
+        n_fall=int(np.sum(events == FALL)),
+        n_censored_early=int(np.sum((events == CENSORED) & (times < K))),
+    )

@@ -69,8 +69,11 @@ def ball_uniform_delta_sigma(dmax):
     Returns:
       (delta, sigma) in units of h.
     """
-    return triangle_delta_sigma(2.0 / 3.0 * np.asarray(dmax, dtype=float), dmax,
-                                np.square(np.asarray(dmax, dtype=float)) / 2.0)
+    return triangle_delta_sigma(
+        2.0 / 3.0 * np.asarray(dmax, dtype=float),
+        dmax,
+        np.square(np.asarray(dmax, dtype=float)) / 2.0,
+    )
 
 
 def box_uniform_delta_sigma(dmax):

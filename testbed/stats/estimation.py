@@ -68,10 +68,16 @@ class ResidualStats:
     level: float  # confidence level of each bound
     bias_hat: float  # mean residual
     bias_lower: float  # one-sided lower confidence bound of the mean residual
-    c_upper: float  # max(0, -bias_lower): the c of E[h_{k+1}|F_k] >= alpha h_k - c, for the average bias
+    c_upper: (
+        float  # max(0, -bias_lower): the c of E[h_{k+1}|F_k] >= alpha h_k - c, for the average bias
+    )
     delta_hat: float  # max(mean - r): largest downward deviation seen
-    delta_upper: float  # upper confidence bound of the (1 - delta_mass)-quantile of the deviation, or inf
-    delta_mass: float  # probability mass (per step or per trial, see delta_scope) allowed above delta_upper
+    delta_upper: (
+        float  # upper confidence bound of the (1 - delta_mass)-quantile of the deviation, or inf
+    )
+    delta_mass: (
+        float  # probability mass (per step or per trial, see delta_scope) allowed above delta_upper
+    )
     delta_scope: str  # "step" (ungrouped) or "trial" (grouped: the worst step of a trial)
     sigma_hat: float  # sample standard deviation of the residuals
     sigma_upper: float  # primary upper bound: BCa bootstrap
@@ -115,7 +121,9 @@ def _mean_std(n, s1, s2):
     return mean, np.sqrt(var)
 
 
-def _bca_bound(theta_hat: float, boot: np.ndarray, jack: np.ndarray, level: float, upper: bool) -> float:
+def _bca_bound(
+    theta_hat: float, boot: np.ndarray, jack: np.ndarray, level: float, upper: bool
+) -> float:
     """One-sided BCa bound (Efron 1987) from bootstrap replicates and jackknife (leave-one-unit-out) values."""
     frac = np.mean(boot < theta_hat) + 0.5 * np.mean(boot == theta_hat)
     frac = np.clip(frac, 1.0 / (boot.size + 1), boot.size / (boot.size + 1))
@@ -278,7 +286,9 @@ def binned_variance(residuals, covariate, bins=10) -> BinnedVariance:
     else:
         edges = np.asarray(bins, dtype=float)
         if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
-            raise ValueError("bin edges must be a strictly increasing 1-D array of at least 2 values")
+            raise ValueError(
+                "bin edges must be a strictly increasing 1-D array of at least 2 values"
+            )
     which = np.searchsorted(edges, x, side="right") - 1
     which[x == edges[-1]] = edges.size - 2
     keep = (which >= 0) & (which < edges.size - 1)

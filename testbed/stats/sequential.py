@@ -99,8 +99,9 @@ def _ends(s: int, n: int, a: float, b: float, log_bar: float) -> tuple[float, fl
     return low, high
 
 
-def beta_binomial_cs(successes, trials, level: float = LEVEL, a: float = PRIOR_A,
-                     b: float = PRIOR_B):
+def beta_binomial_cs(
+    successes, trials, level: float = LEVEL, a: float = PRIOR_A, b: float = PRIOR_B
+):
     """The confidence sequence's interval ``C_n = {p : M_n(p) < 1/(1 - level)}`` at ``(S_n, n)``.
 
     Args:
@@ -150,8 +151,15 @@ def running_cs(outcomes, level: float = LEVEL, a: float = PRIOR_A, b: float = PR
     return np.maximum.accumulate(low), np.minimum.accumulate(high)
 
 
-def sequential_verdict(bound: float, successes: int, trials: int, level: float = LEVEL,
-                       ratio: float = 2.0, a: float = PRIOR_A, b: float = PRIOR_B) -> str:
+def sequential_verdict(
+    bound: float,
+    successes: int,
+    trials: int,
+    level: float = LEVEL,
+    ratio: float = 2.0,
+    a: float = PRIOR_A,
+    b: float = PRIOR_B,
+) -> str:
     """Anytime-valid analogue of :func:`testbed.stats.verdict.classify_bound`, to check after each batch.
 
     With ``[low, high]`` the sequence's interval at ``(successes, trials)`` (pass the running

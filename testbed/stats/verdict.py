@@ -113,8 +113,13 @@ def power(bound: float, trials, level: float = LEVEL, ratio: float = RATIO):
     return float(out) if out.ndim == 0 else out
 
 
-def trials_to_test(bound: float, level: float = LEVEL, ratio: float = RATIO,
-                   power_target: float = POWER, n_max: int = 10**9) -> int | None:
+def trials_to_test(
+    bound: float,
+    level: float = LEVEL,
+    ratio: float = RATIO,
+    power_target: float = POWER,
+    n_max: int = 10**9,
+) -> int | None:
     """Smallest ``n`` with ``power(bound, n) >= power_target``; None for ``bound`` outside (0, 0.5).
 
     The power is not monotone in n (the binomial is discrete), so the search runs over "teeth": with
@@ -232,8 +237,13 @@ class Verdict:
         return out
 
 
-def judge(bound: float, failures: int, trials: int, level: float = LEVEL,
-          seconds_per_trial: float | None = None) -> Verdict:
+def judge(
+    bound: float,
+    failures: int,
+    trials: int,
+    level: float = LEVEL,
+    seconds_per_trial: float | None = None,
+) -> Verdict:
     """The verdict with the rate, its interval, power, trials needed, tightness and cost.
 
     Args:
@@ -249,7 +259,19 @@ def judge(bound: float, failures: int, trials: int, level: float = LEVEL,
     hours = None
     if need is not None and seconds_per_trial is not None:
         hours = need * float(seconds_per_trial) / 3600.0
-    return Verdict(verdict=verdict, bound=float(bound), failures=int(failures), trials=int(trials),
-                   level=float(level), rate=failures / trials, ci_low=low, ci_high=high,
-                   power=power(bound, trials, level), trials_to_test=need, tightness=ratio,
-                   tightness_low=t_low, tightness_high=t_high, core_hours=hours)
+    return Verdict(
+        verdict=verdict,
+        bound=float(bound),
+        failures=int(failures),
+        trials=int(trials),
+        level=float(level),
+        rate=failures / trials,
+        ci_low=low,
+        ci_high=high,
+        power=power(bound, trials, level),
+        trials_to_test=need,
+        tightness=ratio,
+        tightness_low=t_low,
+        tightness_high=t_high,
+        core_hours=hours,
+    )

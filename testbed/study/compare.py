@@ -29,11 +29,13 @@ import numpy as np
 
 from testbed.sim.pushes import PUSH_DURATION
 from testbed.stats import LEVEL, bounds
+from testbed.stats.binomial import clopper_pearson
 from testbed.stats.certify import AuditData, certify
 from testbed.stats.estimation import estimate_residual_stats
-from testbed.stats.binomial import clopper_pearson
 
-SCHEMA_VERSION = 2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
+SCHEMA_VERSION = (
+    2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
+)
 REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
 BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is the first
 
@@ -74,7 +76,9 @@ def audit_data(records: list[dict], draws: int) -> AuditData | None:
     for i, (r, path) in enumerate(zip(records, stopped_paths(records))):
         audited = {a["k"]: a for a in r.get("audit", [])}
         for k in r["audit_draws"]:
-            if k >= len(path) - (r["first_unsafe"] is not None):  # stopped before k, or unsafe at/before k
+            if k >= len(path) - (
+                r["first_unsafe"] is not None
+            ):  # stopped before k, or unsafe at/before k
                 continue
             a = audited.get(k)
             if a is None:
@@ -86,9 +90,12 @@ def audit_data(records: list[dict], draws: int) -> AuditData | None:
             h_hat.append(float(a["h_hat"]))
             samples.append(np.where(np.isfinite(y), y, float(a["h_k"])))
     if not samples:
-        return AuditData(np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws, missing)
-    return AuditData(np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws),
-                     missing)
+        return AuditData(
+            np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws, missing
+        )
+    return AuditData(
+        np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws), missing
+    )
 
 
 def _retimed_fraction(records: list[dict]) -> float:
@@ -122,10 +129,12 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     x, u, dur = x[1:n], u[1:n], dur[1:n]
     e = hlip.lip_flow(config.lam, dur)  # (n - 1, 2, 2)
     p, c, v = x[:, hlip.P], x[:, hlip.C], x[:, hlip.V]
-    c_next = e[:, 0, 0, None] * (c + config.t_dsp * v - u) + e[:, 0, 1, None] * v  # exact HLIP, per axis
+    c_next = (
+        e[:, 0, 0, None] * (c + config.t_dsp * v - u) + e[:, 0, 1, None] * v
+    )  # exact HLIP, per axis
     p_next = p - c + u + c_next
     obstacle = CircleObstacle(tuple(record["obstacle"]), SCENARIO.obstacle_radius)
-    h_next = np.asarray(record["h"], dtype=float)[2:n + 1]
+    h_next = np.asarray(record["h"], dtype=float)[2 : n + 1]
     out[1:n] = h_next - expected_h(p_next, obstacle, dmax, config.lam, config.t_ssp)
     return out
 
@@ -147,7 +156,9 @@ def residual_by_timing(records: list[dict], dmax: float | None = None, config=No
         m = min(x.size, f.size)
         res.append(x[:m])
         flag.append(f[:m])
-        res_t.append(residual_measured_duration(r, dmax, config)[:m] if measured else np.full(m, np.nan))
+        res_t.append(
+            residual_measured_duration(r, dmax, config)[:m] if measured else np.full(m, np.nan)
+        )
     res = np.concatenate(res) if res else np.zeros(0)
     flag = np.concatenate(flag) if flag else np.zeros(0, dtype=bool)
     res_t = np.concatenate(res_t) if res_t else np.zeros(0)
@@ -156,8 +167,11 @@ def residual_by_timing(records: list[dict], dmax: float | None = None, config=No
     both = np.isfinite(res_t)
 
     def stats(x):
-        return {"n": int(x.size), "mean": float(x.mean()) if x.size >= 2 else math.nan,
-                "sd": float(x.std(ddof=1)) if x.size >= 2 else math.nan}
+        return {
+            "n": int(x.size),
+            "mean": float(x.mean()) if x.size >= 2 else math.nan,
+            "sd": float(x.std(ddof=1)) if x.size >= 2 else math.nan,
+        }
 
     out = {"share": float(flag.mean()) if flag.size else math.nan}
     for name, sel in (("retimed", flag), ("fixed", ~flag)):
@@ -182,7 +196,9 @@ def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION,
     return float(w @ g / 2.0), float(w @ g**2 / 2.0), float(g_max)
 
 
-def analytic_delta_sigma(dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION) -> dict:
+def analytic_delta_sigma(
+    dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION
+) -> dict:
     """Appendix (triangle inequality) delta and sigma for the push's position image ``d_p = g(t0) dv``.
 
     ``dv`` uniform in the disk of radius dmax: ``E||dv|| = 2/3 dmax``, ``E||dv||^2 = dmax^2 / 2``; with
@@ -192,12 +208,26 @@ def analytic_delta_sigma(dmax: float, lam: float, t_ssp: float, duration: float 
     eg, eg2, gmax = push_gain_moments(lam, t_ssp, duration)
     mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
     delta, sigma = bounds.triangle_delta_sigma(mean_norm, max_norm, mean_sq)
-    return {"delta": float(delta), "sigma": float(sigma), "mean_norm": mean_norm, "max_norm": max_norm,
-            "mean_sq_norm": mean_sq, "gain_mean": eg, "gain_sq_mean": eg2, "gain_max": gmax}
+    return {
+        "delta": float(delta),
+        "sigma": float(sigma),
+        "mean_norm": mean_norm,
+        "max_norm": max_norm,
+        "mean_sq_norm": mean_sq,
+        "gain_mean": eg,
+        "gain_sq_mean": eg2,
+        "gain_max": gmax,
+    }
 
 
-def sample_push_images(rng: np.random.Generator, dmax: float, shape: tuple, lam: float, t_ssp: float,
-                       duration: float = PUSH_DURATION) -> np.ndarray:
+def sample_push_images(
+    rng: np.random.Generator,
+    dmax: float,
+    shape: tuple,
+    lam: float,
+    t_ssp: float,
+    duration: float = PUSH_DURATION,
+) -> np.ndarray:
     """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as testbed.sim.pushes."""
     radius = dmax * np.sqrt(rng.uniform(size=shape))
     angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
@@ -219,21 +249,32 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
     out = {}
     for kind in BOUND_KINDS:
         b = res[f"bound_{kind}"]
-        out[kind] = judge(b, res["unsafe"], res["trials"], level, per_trial).to_dict() \
-            if np.isfinite(b) else None
+        out[kind] = (
+            judge(b, res["unsafe"], res["trials"], level, per_trial).to_dict()
+            if np.isfinite(b)
+            else None
+        )
     worst = res["unsafe"] + res["falls"] + res["diverged"]
     b = res["bound_certified"]
     falls = judge(b, worst, res["trials"], level, per_trial).to_dict() if np.isfinite(b) else None
     head = out["certified"]
-    return {"verdict": head["verdict"] if head else "not computed", "verdicts": out,
-            "verdict_falls_as_failures": falls["verdict"] if falls else "not computed",
-            "trials_to_test": head["trials_to_test"] if head else None,
-            "seconds_per_trial": per_trial,
-            "confidence": {"certified_bound": level, "verdict_test": level,
-                           "derivation": "docs/certified-bound.md"}}
+    return {
+        "verdict": head["verdict"] if head else "not computed",
+        "verdicts": out,
+        "verdict_falls_as_failures": falls["verdict"] if falls else "not computed",
+        "trials_to_test": head["trials_to_test"] if head else None,
+        "seconds_per_trial": per_trial,
+        "confidence": {
+            "certified_bound": level,
+            "verdict_test": level,
+            "derivation": "docs/certified-bound.md",
+        },
+    }
 
 
-def bound_curve(h0: float, K: int, delta: float, sigma: float, alpha: float, c: float = 0.0) -> np.ndarray:
+def bound_curve(
+    h0: float, K: int, delta: float, sigma: float, alpha: float, c: float = 0.0
+) -> np.ndarray:
     """Thm. 3 bound at ``k = 0..K`` (1 where delta is infinite or undefined)."""
     out = np.zeros(K + 1)
     if not (np.isfinite(delta) and np.isfinite(sigma)) or h0 <= 0:
@@ -251,8 +292,13 @@ def reduced_scenario(steps: int):
     return ReducedScenario(duration=(steps + 0.5) * base.t_ssp)  # int(duration / T) = steps
 
 
-def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
-              reduced_trials: int = REDUCED_TRIALS) -> dict:
+def aggregate(
+    records: list[dict],
+    config,
+    seed: int,
+    level: float = LEVEL,
+    reduced_trials: int = REDUCED_TRIALS,
+) -> dict:
     """Everything ``results.json`` holds (see the module doc).
 
     Args:
@@ -262,24 +308,30 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
       level: confidence level.
       reduced_trials: fresh-push reduced-order trials (0: skip).
     """
+    from testbed.reduced.model import simulate
     from testbed.stats.audit import summarize
     from testbed.stats.competing import cumulative_incidence
-    from testbed.reduced.model import simulate
 
     K, alpha, dmax = config.steps, config.alpha, config.dmax
     ok = [r for r in records if "error" not in r]
     errors = [r for r in records if "error" in r]
     n = len(ok)
     if n == 0:
-        raise ValueError(f"no finished trials ({len(errors)} errors: {errors[0]['error'] if errors else ''})")
+        raise ValueError(
+            f"no finished trials ({len(errors)} errors: {errors[0]['error'] if errors else ''})"
+        )
     scen = reduced_scenario(K)
     lam, t_ssp = scen.hlip.lam, scen.t_ssp
     outcomes = [r["outcome"] for r in ok]
     count = {o: outcomes.count(o) for o in ("safe", "unsafe", "fall", "diverged", "short")}
     first = np.array([r["first_unsafe"] if r["first_unsafe"] is not None else K + 1 for r in ok])
     failures_k = np.array([(first <= k).sum() for k in range(K + 1)])
-    ended = np.array([r["steps_completed"] + 1 if r["outcome"] in ("fall", "diverged") else K + 1 for r in ok])
-    falls_k = np.array([((ended <= k) & (first > k)).sum() for k in range(K + 1)])  # fell, not unsafe
+    ended = np.array(
+        [r["steps_completed"] + 1 if r["outcome"] in ("fall", "diverged") else K + 1 for r in ok]
+    )
+    falls_k = np.array(
+        [((ended <= k) & (first > k)).sum() for k in range(K + 1)]
+    )  # fell, not unsafe
     lo, hi = clopper_pearson(failures_k, n, level)
     worst = count["unsafe"] + count["fall"] + count["diverged"]
     worst_lo, worst_hi = clopper_pearson(worst, n, level)
@@ -300,10 +352,18 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     gaps = gaps[np.isfinite(gaps)]
     out = {
         "schema_version": SCHEMA_VERSION,
-        "dmax": dmax, "alpha": alpha, "K": K, "trials": n, "seed": seed, "model": config.model,
+        "dmax": dmax,
+        "alpha": alpha,
+        "K": K,
+        "trials": n,
+        "seed": seed,
+        "model": config.model,
         "errors": len(errors),
-        "safe": count["safe"], "unsafe": count["unsafe"], "falls": count["fall"],
-        "diverged": count["diverged"], "short": count["short"],
+        "safe": count["safe"],
+        "unsafe": count["unsafe"],
+        "falls": count["fall"],
+        "diverged": count["diverged"],
+        "short": count["short"],
         "falls_total": sum(1 for r in ok if r["walk_outcome"] == "fall"),
         "failure_rate": float(failures_k[K] / n),
         "failure_ci": [float(lo[K]), float(hi[K])],
@@ -315,52 +375,89 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     }
     if est is not None:
         c = est.c_upper
-        out.update({
-            "bias_hat": est.bias_hat, "bias_lower": est.bias_lower, "c": c,
-            "delta_hat": est.delta_hat, "delta_upper": est.delta_upper, "delta_mass": est.delta_mass,
-            "delta_scope": est.delta_scope,
-            "sigma_hat": est.sigma_hat, "sigma_upper": est.sigma_upper, "sigma_upper_chi2": est.sigma_upper_chi2,
-        })
+        out.update(
+            {
+                "bias_hat": est.bias_hat,
+                "bias_lower": est.bias_lower,
+                "c": c,
+                "delta_hat": est.delta_hat,
+                "delta_upper": est.delta_upper,
+                "delta_mass": est.delta_mass,
+                "delta_scope": est.delta_scope,
+                "sigma_hat": est.sigma_hat,
+                "sigma_upper": est.sigma_upper,
+                "sigma_upper_chi2": est.sigma_upper_chi2,
+            }
+        )
         b_est = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
         b_point = bound_curve(h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat))
         # Conservative variant: also the worst filter gap (measured state vs the filter's planned one).
         c_gap = c + max(0.0, -float(gaps.min())) if gaps.size else c
         b_gap = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
     else:
-        out.update({"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan})
+        out.update(
+            {"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan}
+        )
         b_est = b_point = b_gap = np.ones(K + 1)
         b_est[0] = b_point[0] = b_gap[0] = 0.0
         c_gap = math.nan
-    b_an = bound_curve(h0, K, analytic["delta"], analytic["sigma"], alpha) if dmax > 0 else np.zeros(K + 1)
+    b_an = (
+        bound_curve(h0, K, analytic["delta"], analytic["sigma"], alpha)
+        if dmax > 0
+        else np.zeros(K + 1)
+    )
     cert = None
     if dmax > 0 and n >= 2:
-        cert = certify(stopped_paths(ok), stopped_gaps(ok), float(ok[0]["h_hat"][0]),
-                       audit_data(ok, min(config.audit_states, K - 1)), alpha=alpha, K=K,
-                       delta_ref=analytic["delta"], sigma_ref=analytic["sigma"], level=level)
-    out.update({
-        "bound_certified": cert.bound if cert is not None else math.nan,
-        "bound_plugin": float(b_est[K]),
-        "bound_plugin_point": float(b_point[K]),
-        "bound_analytic": float(b_an[K]),
-        "certificate": cert.to_dict() if cert is not None else None,
-        "delta_analytic": analytic["delta"], "sigma_analytic": analytic["sigma"], "analytic": analytic,
-        "filter_gap": {"mean": float(gaps.mean()) if gaps.size else math.nan,
-                       "min": float(gaps.min()) if gaps.size else math.nan,
-                       "frac_negative": float(np.mean(gaps < 0)) if gaps.size else math.nan,
-                       "c_with_gap": c_gap, "bound_with_gap": float(b_gap[K])},
-        "filter_active_fraction": float(np.mean(np.concatenate([r["filter_active"][1:] for r in ok])))
-        if any(len(r["filter_active"]) > 1 for r in ok) else 0.0,
-        "filter_slack_max": float(max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)),
-        "retimed_fraction": _retimed_fraction(ok),
-        "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
-    })
+        cert = certify(
+            stopped_paths(ok),
+            stopped_gaps(ok),
+            float(ok[0]["h_hat"][0]),
+            audit_data(ok, min(config.audit_states, K - 1)),
+            alpha=alpha,
+            K=K,
+            delta_ref=analytic["delta"],
+            sigma_ref=analytic["sigma"],
+            level=level,
+        )
+    out.update(
+        {
+            "bound_certified": cert.bound if cert is not None else math.nan,
+            "bound_plugin": float(b_est[K]),
+            "bound_plugin_point": float(b_point[K]),
+            "bound_analytic": float(b_an[K]),
+            "certificate": cert.to_dict() if cert is not None else None,
+            "delta_analytic": analytic["delta"],
+            "sigma_analytic": analytic["sigma"],
+            "analytic": analytic,
+            "filter_gap": {
+                "mean": float(gaps.mean()) if gaps.size else math.nan,
+                "min": float(gaps.min()) if gaps.size else math.nan,
+                "frac_negative": float(np.mean(gaps < 0)) if gaps.size else math.nan,
+                "c_with_gap": c_gap,
+                "bound_with_gap": float(b_gap[K]),
+            },
+            "filter_active_fraction": float(
+                np.mean(np.concatenate([r["filter_active"][1:] for r in ok]))
+            )
+            if any(len(r["filter_active"]) > 1 for r in ok)
+            else 0.0,
+            "filter_slack_max": float(
+                max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)
+            ),
+            "retimed_fraction": _retimed_fraction(ok),
+            "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
+        }
+    )
     out.update(verdicts(out, ok, level))
     cif = cumulative_incidence(ok, K, level)
     out["competing"] = {
-        "unsafe_cif": float(cif.unsafe[K]), "unsafe_cif_ci": [float(cif.unsafe_low[K]), float(cif.unsafe_high[K])],
-        "fall_cif": float(cif.fall[K]), "falls_as_failures": float(cif.falls_as_failures[K]),
+        "unsafe_cif": float(cif.unsafe[K]),
+        "unsafe_cif_ci": [float(cif.unsafe_low[K]), float(cif.unsafe_high[K])],
+        "fall_cif": float(cif.fall[K]),
+        "falls_as_failures": float(cif.falls_as_failures[K]),
         "censored_early": cif.n_censored_early,
-        "verdict_rate": "unsafe_cif"}
+        "verdict_rate": "unsafe_cif",
+    }
 
     # Reduced order under the very same pushes, and under fresh ones.
     same = np.array([np.asarray(r["push_image"], dtype=float).reshape(-1, 4)[:K] for r in ok])
@@ -369,11 +466,21 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     red = simulate(scen, alpha, dmax, n, disturbances=same, n_paths=n)
     out["reduced_failure_rate"] = float(red.failure_rate()[K])
     out["reduced_unsafe"] = int(red.failures[K])
-    curves = {"k": np.arange(K + 1), "full_failure": failures_k / n, "full_low": lo, "full_high": hi,
-              "falls": falls_k / n, "reduced_same": red.failure_rate(),
-              "unsafe_cif": cif.unsafe, "fall_cif": cif.fall,
-              "bound_plugin": b_est, "bound_plugin_point": b_point, "bound_analytic": b_an,
-              "reduced_h": red.h, "reduced_paths": red.paths}
+    curves = {
+        "k": np.arange(K + 1),
+        "full_failure": failures_k / n,
+        "full_low": lo,
+        "full_high": hi,
+        "falls": falls_k / n,
+        "reduced_same": red.failure_rate(),
+        "unsafe_cif": cif.unsafe,
+        "fall_cif": cif.fall,
+        "bound_plugin": b_est,
+        "bound_plugin_point": b_point,
+        "bound_analytic": b_an,
+        "reduced_h": red.h,
+        "reduced_paths": red.paths,
+    }
     if reduced_trials > 0:
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
         fresh = sample_push_images(rng, dmax, (reduced_trials, K), lam, t_ssp)
@@ -387,13 +494,18 @@ def aggregate(records: list[dict], config, seed: int, level: float = LEVEL,
     out["reduced_min_h"] = float(red.h_min.min())
     hmins = [float(np.min(r["h"])) for r in ok]
     out["full_min_h"] = float(min(hmins))
-    out["full_final_h_mean"] = float(np.mean([r["h"][-1] for r in ok if r["outcome"] == "safe"])) \
-        if count["safe"] else math.nan
+    out["full_final_h_mean"] = (
+        float(np.mean([r["h"][-1] for r in ok if r["outcome"] == "safe"]))
+        if count["safe"]
+        else math.nan
+    )
 
     sigmas = {"analytic": analytic["sigma"]}
     if est is not None:
         sigmas["estimated"] = est.sigma_upper
-    out["audit"] = summarize(ok, alpha, sigmas, c=out.get("c", 0.0) if est is not None else 0.0, level=level)
+    out["audit"] = summarize(
+        ok, alpha, sigmas, c=out.get("c", 0.0) if est is not None else 0.0, level=level
+    )
     out["wall_seconds_trials"] = float(sum(r["wall_seconds"] for r in ok))
     out["sim_seconds_trials"] = float(sum(r["sim_seconds"] for r in ok))
     return {"results": out, "curves": curves}

@@ -1,6 +1,6 @@
 """Figures of a run, drawn from the saved files only: ``summary.png`` and ``paths.png``.
 
-    python -m testbed.study.plots RUN_DIR      # redraw from RUN_DIR/results.json, curves.npz, trials.jsonl
+python -m testbed.study.plots RUN_DIR      # redraw from RUN_DIR/results.json, curves.npz, trials.jsonl
 """
 
 from __future__ import annotations
@@ -24,57 +24,124 @@ def verdict_banner(results: dict) -> str:
         x = v.get(kind)
         return "not computed" if x is None else f"{x['verdict']} ({x['bound']:.3g})"
 
-    return (f"VERDICT: certified bound {one('certified')}  |  analytic {one('analytic')}  |  "
-            f"plug-in {one('plugin')}  |  unsafe {results['unsafe']}/{results['trials']}")
+    return (
+        f"VERDICT: certified bound {one('certified')}  |  analytic {one('analytic')}  |  "
+        f"plug-in {one('plugin')}  |  unsafe {results['unsafe']}/{results['trials']}"
+    )
 
 
 def summary_figure(results: dict, curves: dict, records: list[dict], path) -> None:
     """Failure probability vs step k (left) and h(x_k) of every trial (right)."""
     k = curves["k"]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 4.8), constrained_layout=True)
-    ax.fill_between(k, curves["full_low"], curves["full_high"], step="post", color=_FULL, alpha=0.2,
-                    label=f"full body, {results['level']:.0%} Clopper-Pearson")
-    ax.step(k, curves["full_failure"], where="post", color=_FULL, lw=2,
-            label=f"full body ({results['trials']} trials)")
+    ax.fill_between(
+        k,
+        curves["full_low"],
+        curves["full_high"],
+        step="post",
+        color=_FULL,
+        alpha=0.2,
+        label=f"full body, {results['level']:.0%} Clopper-Pearson",
+    )
+    ax.step(
+        k,
+        curves["full_failure"],
+        where="post",
+        color=_FULL,
+        lw=2,
+        label=f"full body ({results['trials']} trials)",
+    )
     if np.any(curves["falls"] > 0):
-        ax.step(k, curves["falls"], where="post", color="0.4", lw=1, ls=":", label="full body: fell (not unsafe)")
-    ax.step(k, curves["reduced_same"], where="post", color=_RED, lw=1.5, ls="--",
-            label="reduced-order HLIP, same pushes")
+        ax.step(
+            k,
+            curves["falls"],
+            where="post",
+            color="0.4",
+            lw=1,
+            ls=":",
+            label="full body: fell (not unsafe)",
+        )
+    ax.step(
+        k,
+        curves["reduced_same"],
+        where="post",
+        color=_RED,
+        lw=1.5,
+        ls="--",
+        label="reduced-order HLIP, same pushes",
+    )
     if "reduced_fresh" in curves:
-        ax.step(k, curves["reduced_fresh"], where="post", color=_RED, lw=1,
-                label=f"reduced-order HLIP, {results.get('reduced_fresh_trials', 0)} fresh pushes")
+        ax.step(
+            k,
+            curves["reduced_fresh"],
+            where="post",
+            color=_RED,
+            lw=1,
+            label=f"reduced-order HLIP, {results.get('reduced_fresh_trials', 0)} fresh pushes",
+        )
     delta_est = results["delta_upper"] if "delta_upper" in results else results["delta_hat"]
-    ax.plot(k, curves["bound_plugin"], color=_EST, lw=1.5, ls="--",
-            label=f"plug-in (heuristic), $\\delta$={delta_est:.3g}, "
-                  f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, c={results.get('c', float('nan')):.2g}")
+    ax.plot(
+        k,
+        curves["bound_plugin"],
+        color=_EST,
+        lw=1.5,
+        ls="--",
+        label=f"plug-in (heuristic), $\\delta$={delta_est:.3g}, "
+        f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, c={results.get('c', float('nan')):.2g}",
+    )
     cert = results.get("bound_certified", float("nan"))
     if np.isfinite(cert):
-        ax.plot([k[-1]], [cert], marker="D", ms=9, color="k", ls="none", zorder=5,
-                label=f"certified at K: {cert:.3g} ({results['level']:.0%} confidence)")
-    ax.plot(k, curves["bound_analytic"], color=_AN, lw=2, ls="-.",
-            label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, "
-                  f"$\\sigma$={results['sigma_analytic']:.3g}, c=0")
+        ax.plot(
+            [k[-1]],
+            [cert],
+            marker="D",
+            ms=9,
+            color="k",
+            ls="none",
+            zorder=5,
+            label=f"certified at K: {cert:.3g} ({results['level']:.0%} confidence)",
+        )
+    ax.plot(
+        k,
+        curves["bound_analytic"],
+        color=_AN,
+        lw=2,
+        ls="-.",
+        label=f"Freedman, analytic $\\delta$={results['delta_analytic']:.3g}, "
+        f"$\\sigma$={results['sigma_analytic']:.3g}, c=0",
+    )
     ax.set_yscale("symlog", linthresh=1e-5)  # linear below 1e-5 (zero is drawn)
     ax.set_ylim(0, 1.05)
     ax.set_xlim(0, k[-1])
     ax.set_xlabel("step k")
     ax.set_ylabel(r"P(unsafe at some $k' \leq k$)")
-    ax.set_title(f"dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}, K = {results['K']}: "
-                 f"unsafe {results['unsafe']}, falls {results['falls']}, diverged {results['diverged']}",
-                 fontsize=9)
+    ax.set_title(
+        f"dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}, K = {results['K']}: "
+        f"unsafe {results['unsafe']}, falls {results['falls']}, diverged {results['diverged']}",
+        fontsize=9,
+    )
     fig.suptitle(verdict_banner(results), fontsize=12, fontweight="bold")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7.5, loc="upper left")
 
     for r in records:
         h = np.asarray(r["h"], dtype=float)
-        color = {"unsafe": "tab:red", "fall": "0.5", "diverged": "tab:purple"}.get(r["outcome"], _FULL)
+        color = {"unsafe": "tab:red", "fall": "0.5", "diverged": "tab:purple"}.get(
+            r["outcome"], _FULL
+        )
         bx.plot(np.arange(len(h)), h, color=color, lw=0.8, alpha=0.7)
         if r["outcome"] in ("fall", "diverged"):
             bx.plot(len(h) - 1, h[-1], "x", color=color)
     red_h = np.asarray(curves.get("reduced_h", np.zeros((0, len(k)))))
     for i, h in enumerate(red_h[:50]):
-        bx.plot(k, h, color=_RED, lw=0.6, alpha=0.5, label="reduced order (same pushes)" if i == 0 else None)
+        bx.plot(
+            k,
+            h,
+            color=_RED,
+            lw=0.6,
+            alpha=0.5,
+            label="reduced order (same pushes)" if i == 0 else None,
+        )
     a, h0 = results["alpha"], results["h0"]
     bx.plot(k, a**k * h0, "k--", lw=1, label=r"$\alpha^k h_0$")
     bx.axhline(0, color="k", lw=0.8)
@@ -103,16 +170,32 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
     ax.add_patch(plt.Circle(center, r, color="tab:red", fill=False, lw=1.5))
     red_paths = np.asarray(curves.get("reduced_paths", np.zeros((0, 1, 2))))
     for i, pth in enumerate(red_paths[:50]):
-        ax.plot(pth[:, 0] + p0[0], pth[:, 1] + p0[1], color=_RED, lw=0.6, alpha=0.5,
-                label="reduced order, same pushes" if i == 0 else None)
+        ax.plot(
+            pth[:, 0] + p0[0],
+            pth[:, 1] + p0[1],
+            color=_RED,
+            lw=0.6,
+            alpha=0.5,
+            label="reduced order, same pushes" if i == 0 else None,
+        )
     for i, rec in enumerate(records):
         com = np.asarray(rec["com_path"], dtype=float).reshape(-1, 2)
-        color = {"unsafe": "tab:red", "fall": "0.45", "diverged": "tab:purple"}.get(rec["outcome"], _FULL)
+        color = {"unsafe": "tab:red", "fall": "0.45", "diverged": "tab:purple"}.get(
+            rec["outcome"], _FULL
+        )
         ax.plot(com[:, 0], com[:, 1], color=color, lw=0.8, alpha=0.8)
         feet = np.asarray(rec["footsteps"], dtype=float).reshape(-1, 2)
         if i < 5:
-            ax.plot(feet[:, 0], feet[:, 1], "s", ms=2.5, mfc="none", color=color, alpha=0.6,
-                    label="footsteps (first 5 trials)" if i == 0 else None)
+            ax.plot(
+                feet[:, 0],
+                feet[:, 1],
+                "s",
+                ms=2.5,
+                mfc="none",
+                color=color,
+                alpha=0.6,
+                label="footsteps (first 5 trials)" if i == 0 else None,
+            )
         if rec["outcome"] in ("fall", "diverged") and len(com):
             ax.plot(com[-1, 0], com[-1, 1], "x", color=color, ms=7)
         x = np.asarray(rec["x"], dtype=float)
@@ -122,7 +205,9 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"COM paths: {results['trials']} trials, dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}")
+    ax.set_title(
+        f"COM paths: {results['trials']} trials, dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}"
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     fig.savefig(path, dpi=110)
@@ -152,12 +237,18 @@ def main(argv=None) -> int:
 
     from testbed.runner.cli import ArgumentParser, UsageError
 
-    p = ArgumentParser(prog="python -m testbed.study.plots", description="redraw summary.png and paths.png")
+    p = ArgumentParser(
+        prog="python -m testbed.study.plots", description="redraw summary.png and paths.png"
+    )
     p.add_argument("run_dir", help="a finished run folder (results.json, curves.npz, trials.jsonl)")
     run_dir = Path(p.parse_args(argv).run_dir)
-    missing = [n for n in ("results.json", "curves.npz", "trials.jsonl") if not (run_dir / n).is_file()]
+    missing = [
+        n for n in ("results.json", "curves.npz", "trials.jsonl") if not (run_dir / n).is_file()
+    ]
     if missing:
-        raise UsageError(f"RUN_DIR: {run_dir} is not a finished run folder (no {', '.join(missing)})")
+        raise UsageError(
+            f"RUN_DIR: {run_dir} is not a finished run folder (no {', '.join(missing)})"
+        )
     if not os.access(run_dir, os.W_OK):
         raise UsageError(f"RUN_DIR: {run_dir} is not writable (the figures are rewritten there)")
     draw(run_dir)

@@ -31,8 +31,10 @@ def _verdict_line(v: dict | None) -> str:
         return "not computed"
     text = f"{v['verdict']} (bound {_fmt(v['bound'])}"
     if v["verdict"] == "holds" and v["tightness"] is not None:
-        text += (f"; {_fmt(v['tightness'], 3)}x the rate "
-                 f"[{_fmt(v['tightness_low'], 3)}, {_fmt(v['tightness_high'], 3)}]")
+        text += (
+            f"; {_fmt(v['tightness'], 3)}x the rate "
+            f"[{_fmt(v['tightness_low'], 3)}, {_fmt(v['tightness_high'], 3)}]"
+        )
     elif v["verdict"] == "untestable" and v["trials_to_test"] is not None:
         cost = f", {_fmt(v['core_hours'], 3)} core-h" if v.get("core_hours") is not None else ""
         text += f"; needs {v['trials_to_test']} trials{cost}"
@@ -44,66 +46,109 @@ def table(res: dict) -> str:
     lvl = f"{res['level']:.0%}"
     errors = f"  ({res['errors']} errors)" if res["errors"] else ""
     gap = res["filter_gap"]
-    delta_mass = f"(mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
+    delta_mass = (
+        f"(mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
+    )
     v = res["verdicts"]
     rows = [
         ("VERDICT (certified bound vs unsafe, falls competing)", _verdict_line(v["certified"])),
         ("  plug-in bound (heuristic)", _verdict_line(v["plugin"])),
         ("  analytic bound (reduced-order model)", _verdict_line(v["analytic"])),
         ("  certified bound vs unsafe or fell", res["verdict_falls_as_failures"]),
-        ("trials / falls / diverged / unsafe",
-         f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}{errors}"),
-        (f"unsafe rate at K={res['K']}, falls competing ({lvl} Clopper-Pearson)",
-         _ci(res["failure_rate"], res["failure_ci"])),
-        ("  counting falls as failures",
-         _ci(res["failure_rate_falls_as_failures"], res["failure_ci_falls_as_failures"])),
+        (
+            "trials / falls / diverged / unsafe",
+            f"{res['trials']} / {res['falls']} / {res['diverged']} / {res['unsafe']}{errors}",
+        ),
+        (
+            f"unsafe rate at K={res['K']}, falls competing ({lvl} Clopper-Pearson)",
+            _ci(res["failure_rate"], res["failure_ci"]),
+        ),
+        (
+            "  counting falls as failures",
+            _ci(res["failure_rate_falls_as_failures"], res["failure_ci_falls_as_failures"]),
+        ),
     ]
     cert = res.get("certificate")
     if cert:
         rows += [
-            (f"certified bound ({cert['level']:.0%} joint confidence)",
-             f"{_fmt(cert['bound'])} = Freedman {_fmt(cert['freedman'], 3)} + trial tail "
-             f"{_fmt(cert['trial_mass'], 3)} + state tail {_fmt(cert['state_mass'], 3)}"),
-            ("  at delta / b* / deficit budget / sigma",
-             f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} / "
-             f"{_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
-             f"{cert['flagged_trials']} trials flagged" + (f"; {cert['reason']}" if cert["reason"] else "")),
+            (
+                f"certified bound ({cert['level']:.0%} joint confidence)",
+                f"{_fmt(cert['bound'])} = Freedman {_fmt(cert['freedman'], 3)} + trial tail "
+                f"{_fmt(cert['trial_mass'], 3)} + state tail {_fmt(cert['state_mass'], 3)}",
+            ),
+            (
+                "  at delta / b* / deficit budget / sigma",
+                f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} / "
+                f"{_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
+                f"{cert['flagged_trials']} trials flagged"
+                + (f"; {cert['reason']}" if cert["reason"] else ""),
+            ),
         ]
     rows += [
         ("residual steps", str(res["steps_recorded"])),
-        ("  re-timed (footstep saturated, T_SSP not kept)",
-         f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps"),
-        (f"bias (mean residual), {lvl} lower bound", f"{_fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m"),
+        (
+            "  re-timed (footstep saturated, T_SSP not kept)",
+            f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps",
+        ),
+        (
+            f"bias (mean residual), {lvl} lower bound",
+            f"{_fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m",
+        ),
         ("  c of the general condition (plug-in)", f"{_fmt(res['c'])} m"),
-        (f"delta: max seen, {lvl} upper bound",
-         f"{_fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}"),
-        (f"sigma: sample, {lvl} upper bound (BCa)", f"{_fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m"),
+        (
+            f"delta: max seen, {lvl} upper bound",
+            f"{_fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}",
+        ),
+        (
+            f"sigma: sample, {lvl} upper bound (BCa)",
+            f"{_fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m",
+        ),
         ("plug-in bound at K (heuristic)", _fmt(res["bound_plugin"])),
         ("  with point estimates", _fmt(res["bound_plugin_point"])),
-        ("  also with the worst filter gap in c",
-         f"{_fmt(gap['bound_with_gap'])} (c = {_fmt(gap['c_with_gap'])} m)"),
-        ("analytic bound at K (c = 0)",
-         f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
-         f"sigma {_fmt(res['sigma_analytic'])} m)"),
-        ("reduced-order HLIP failure rate, same pushes",
-         f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)"),
+        (
+            "  also with the worst filter gap in c",
+            f"{_fmt(gap['bound_with_gap'])} (c = {_fmt(gap['c_with_gap'])} m)",
+        ),
+        (
+            "analytic bound at K (c = 0)",
+            f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
+            f"sigma {_fmt(res['sigma_analytic'])} m)",
+        ),
+        (
+            "reduced-order HLIP failure rate, same pushes",
+            f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)",
+        ),
     ]
     if "reduced_fresh_failure_rate" in res:
-        rows.append((f"  {res['reduced_fresh_trials']} fresh pushes",
-                     _ci(res["reduced_fresh_failure_rate"], res["reduced_fresh_ci"], gap=" ")))
+        rows.append(
+            (
+                f"  {res['reduced_fresh_trials']} fresh pushes",
+                _ci(res["reduced_fresh_failure_rate"], res["reduced_fresh_ci"], gap=" "),
+            )
+        )
     rows.append(("full-body min h over all trials", f"{_fmt(res['full_min_h'])} m"))
     a = res["audit"]
     if a.get("states", 0):
-        rows.append((f"audit: {a['states']} states x {a['pushes_per_state']} pushes",
-                     f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} "
-                     f"(with confidence {a['frac_mean_violated']:.0%}); "
-                     f"with c: {a['frac_mean_violated_with_c_point']:.0%}"))
+        rows.append(
+            (
+                f"audit: {a['states']} states x {a['pushes_per_state']} pushes",
+                f"E[h'] < alpha h: {a['frac_mean_violated_point']:.0%} "
+                f"(with confidence {a['frac_mean_violated']:.0%}); "
+                f"with c: {a['frac_mean_violated_with_c_point']:.0%}",
+            )
+        )
         for name, chk in a["sigma_checks"].items():
-            rows.append((f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
-                         f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})"))
+            rows.append(
+                (
+                    f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
+                    f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})",
+                )
+            )
     width = max(len(r[0]) for r in rows)
-    lines = [f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
-             f"model {res['model']}"]
+    lines = [
+        f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
+        f"model {res['model']}"
+    ]
     lines += [f"  {name:<{width}}  {value}" for name, value in rows]
     lines.append("  (how each bound and verdict is made: docs/certified-bound.md)")
     return "\n".join(lines)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -58,11 +58,19 @@ class TrialConfig:
     alpha: float = 0.999  # DTCBF rate in (0, 1]
     steps: int = SCENARIO.steps  # horizon K, steps
     model: str = "nominal"  # leg-mass variant (models.MODEL_VARIANTS)
-    hold_cop: bool = True  # centre of pressure held at the sole centre; False: released (ankle strategy)
-    audit_states: int = AUDIT_STATES  # states per trial re-simulated under fresh pushes (assumption audit)
+    hold_cop: bool = (
+        True  # centre of pressure held at the sole centre; False: released (ankle strategy)
+    )
+    audit_states: int = (
+        AUDIT_STATES  # states per trial re-simulated under fresh pushes (assumption audit)
+    )
     audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
-    robust_timing: bool = False  # DTCBF row for every duration timing adaptation may give the next step
-    safe_timing: bool = False  # timing adaptation prefers durations that keep h(x_k+1) >= alpha h(x_k)
+    robust_timing: bool = (
+        False  # DTCBF row for every duration timing adaptation may give the next step
+    )
+    safe_timing: bool = (
+        False  # timing adaptation prefers durations that keep h(x_k+1) >= alpha h(x_k)
+    )
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when set, so runs stored before they existed resume."""
@@ -77,7 +85,7 @@ class TrialConfig:
 # Scenario pieces, built once per process.
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def initial_com(model_name: str) -> tuple[float, float]:
     """Planar COM (x, y) of the robot in its ``stand`` keyframe, m."""
     import mujoco
@@ -102,7 +110,7 @@ def obstacle_for(model_name: str):
     return CircleObstacle((rho[0] + p0[0], rho[1] + p0[1]), SCENARIO.obstacle_radius)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def physics_model(model_name: str):
     """The robot alone (``models.load_variant``): what trials simulate.
 
@@ -115,15 +123,18 @@ def physics_model(model_name: str):
     return load_variant(model_name)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def scene_model(model_name: str):
     """The scene (robot, shifted obstacle, footstep markers) that videos render."""
     from models import MODEL_VARIANTS
     from testbed.sim.scene import build_scene
 
     obstacle = obstacle_for(model_name)
-    return build_scene(obstacle_center=obstacle.center, obstacle_radius=obstacle.radius,
-                       leg_mass_scale=MODEL_VARIANTS[model_name])
+    return build_scene(
+        obstacle_center=obstacle.center,
+        obstacle_radius=obstacle.radius,
+        leg_mass_scale=MODEL_VARIANTS[model_name],
+    )
 
 
 def walk_spec(config: TrialConfig):
@@ -147,14 +158,23 @@ class ControllerFilter:
         from controllers.dtcbf import FootstepFilter, FootstepLimits
 
         a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
-        limits = FootstepLimits(step_min=-gait.step_max, step_max=gait.step_max, width_min=gait.width_min,
-                                width_max=gait.width_max)
+        limits = FootstepLimits(
+            step_min=-gait.step_max,
+            step_max=gait.step_max,
+            width_min=gait.width_min,
+            width_max=gait.width_max,
+        )
         self.alpha = alpha
         models = ()
         if robust_timing:  # the durations timing adaptation chooses among: t_min to T_SSP
             durations = np.linspace(gait.t_min, gait.hlip.t_ssp, gait.timing_candidates)
-            models = [hlip.planar_matrices(dataclasses.replace(gait.hlip, t_ssp=float(t)))[:2] for t in durations]
-        self.filter = FootstepFilter(obstacle, a_mat, b_mat, limits, backend="exact", step_models=models)
+            models = [
+                hlip.planar_matrices(dataclasses.replace(gait.hlip, t_ssp=float(t)))[:2]
+                for t in durations
+            ]
+        self.filter = FootstepFilter(
+            obstacle, a_mat, b_mat, limits, backend="exact", step_models=models
+        )
 
     def __call__(self, x_pre, u_nom, yaw, swing_side):
         stance = "right" if swing_side == "l" else "left"
@@ -168,30 +188,45 @@ class ControllerFilter:
         return self.filter.obstacle.signed_distance(p_candidates) >= self.alpha * h_start
 
 
-def make_walker(config: TrialConfig, seed_seq: np.random.SeedSequence, on_tick: Callable | None = None,
-                model=None):
+def make_walker(
+    config: TrialConfig,
+    seed_seq: np.random.SeedSequence,
+    on_tick: Callable | None = None,
+    model=None,
+):
     """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push stream."""
     from testbed.sim.walk import Walker
 
     spec = walk_spec(config)
-    filt = ControllerFilter(obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing)
+    filt = ControllerFilter(
+        obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing
+    )
     model = physics_model(config.model) if model is None else model
-    return Walker(model, spec, np.random.default_rng(child_seed(seed_seq, 0)), footstep_filter=filt,
-                  on_tick=on_tick, timing_guard=filt.timing_guard if config.safe_timing else None)
+    return Walker(
+        model,
+        spec,
+        np.random.default_rng(child_seed(seed_seq, 0)),
+        footstep_filter=filt,
+        on_tick=on_tick,
+        timing_guard=filt.timing_guard if config.safe_timing else None,
+    )
 
 
 def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
     """Child j of a trial's seed (0: the pushes, 1: the audit), without mutating ``seed_seq``."""
-    return np.random.SeedSequence(seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (j,),
-                                  pool_size=seed_seq.pool_size)
+    return np.random.SeedSequence(
+        seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (j,), pool_size=seed_seq.pool_size
+    )
 
 
 # ---------------------------------------------------------------------------------------------------
 # The model's prediction.
 
 
-@functools.lru_cache(maxsize=None)
-def push_quadrature(lam: float, t_ssp: float, duration: float = PUSH_DURATION) -> tuple[np.ndarray, np.ndarray]:
+@functools.cache
+def push_quadrature(
+    lam: float, t_ssp: float, duration: float = PUSH_DURATION
+) -> tuple[np.ndarray, np.ndarray]:
     """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
 
     ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
@@ -202,7 +237,9 @@ def push_quadrature(lam: float, t_ssp: float, duration: float = PUSH_DURATION) -
 
     xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)
     t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
-    gain = np.array([hlip_image(Push(t, duration, np.array([1.0, 0.0])), lam, t_ssp)[0] for t in t0])
+    gain = np.array(
+        [hlip_image(Push(t, duration, np.array([1.0, 0.0])), lam, t_ssp)[0] for t in t0]
+    )
     xs, ws = np.polynomial.legendre.leggauss(_QUAD_R)
     radius = 0.5 * (xs + 1.0)
     ws = ws * 2.0 * radius  # density 2 rho of the radius of a disk-uniform point
@@ -220,12 +257,25 @@ def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: flo
     return obstacle.signed_distance(p) @ w
 
 
-@functools.lru_cache(maxsize=None)
-def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True, robust_timing: bool = False,
-                           safe_timing: bool = False) -> tuple[float, float]:
+@functools.cache
+def nominal_first_position(
+    model_name: str,
+    alpha: float,
+    hold_cop: bool = True,
+    robust_timing: bool = False,
+    safe_timing: bool = False,
+) -> tuple[float, float]:
     """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
-    config = TrialConfig(dmax=0.0, alpha=alpha, steps=1, model=model_name, audit_states=0, hold_cop=hold_cop,
-                         robust_timing=robust_timing, safe_timing=safe_timing)
+    config = TrialConfig(
+        dmax=0.0,
+        alpha=alpha,
+        steps=1,
+        model=model_name,
+        audit_states=0,
+        hold_cop=hold_cop,
+        robust_timing=robust_timing,
+        safe_timing=safe_timing,
+    )
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(1)
     ev = walker.controller.events
@@ -238,8 +288,14 @@ def nominal_first_position(model_name: str, alpha: float, hold_cop: bool = True,
 # One trial.
 
 
-def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence, on_tick=None,
-              audit: bool = True, model=None) -> dict:
+def run_trial(
+    config: TrialConfig,
+    index: int,
+    seed_seq: np.random.SeedSequence,
+    on_tick=None,
+    audit: bool = True,
+    model=None,
+) -> dict:
     """Walk one trial and return its JSON-able record (see the module doc for the indexing).
 
     Args:
@@ -286,8 +342,11 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     if config.dmax > 0:
         while len(pushes) < K:
             pushes.append(sample_push(walker.rng, walker.push_config))
-    images = (np.array([hlip_image(p, lam, t_ssp) for p in pushes[:K]]).reshape(-1, 4)
-              if config.dmax > 0 else np.zeros((K, 4)))
+    images = (
+        np.array([hlip_image(p, lam, t_ssp) for p in pushes[:K]]).reshape(-1, 4)
+        if config.dmax > 0
+        else np.zeros((K, 4))
+    )
 
     p0 = np.array(initial_com(config.model))
     stance0 = walker.controller.feet_start[walker.controller.first_stance][:2]
@@ -310,8 +369,15 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
         x_pred[k] = a_mat @ x[k] + b_mat @ u[k]
     h_hat = np.full(n, np.nan)  # h_hat_{k+1}
     if n >= 1:
-        p_first = np.array(nominal_first_position(config.model, config.alpha, config.hold_cop,
-                                                  config.robust_timing, config.safe_timing))
+        p_first = np.array(
+            nominal_first_position(
+                config.model,
+                config.alpha,
+                config.hold_cop,
+                config.robust_timing,
+                config.safe_timing,
+            )
+        )
         x_pred[0, hlip.P] = p_first
         h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
     if n >= 2:
@@ -369,8 +435,12 @@ def run_trial(config: TrialConfig, index: int, seed_seq: np.random.SeedSequence,
     if 1 <= n < K and n in snapshots:
         e = ev[n - 1]
         x_last = a_mat @ x[n] + b_mat @ (e.landed_xy - e.stance_xy)
-        h_hat_audit = np.append(h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, lam, t_ssp))
-    record["audit_draws"] = sorted(audit_ks)  # drawn states: the certificate needs the unaudited ones too
+        h_hat_audit = np.append(
+            h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, lam, t_ssp)
+        )
+    record["audit_draws"] = sorted(
+        audit_ks
+    )  # drawn states: the certificate needs the unaudited ones too
     record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat_audit, obstacle)
     record["trial_seconds"] = time.perf_counter() - started  # walk and audit (the cost of a trial)
     return record
@@ -385,8 +455,15 @@ def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle
         if k >= len(h_hat):  # not reached (cannot happen: snapshots are of reached states)
             continue
         samples, outcomes = resimulate_step(walker, snap, k, config.audit_pushes, rng, obstacle)
-        out.append({"k": k, "h_k": float(h[k]), "h_hat": float(h_hat[k]),
-                    "samples": samples, "outcomes": outcomes})
+        out.append(
+            {
+                "k": k,
+                "h_k": float(h[k]),
+                "h_hat": float(h_hat[k]),
+                "samples": samples,
+                "outcomes": outcomes,
+            }
+        )
     return out
 
 
