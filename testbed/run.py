@@ -380,6 +380,12 @@ def main(argv=None) -> int:
         ):
             (out / name).unlink(missing_ok=True)
     n, resume, history = s["trials"], args.resume, []
+    if (
+        s["auto"] and args.resume
+    ):  # continue an auto run from the trials it has (a resume never drops one)
+        from testbed.runner.pool import read_trials
+
+        n = min(max(n, len(read_trials(out / "trials.jsonl"))), s["max_trials"])
     while True:
         try:
             first = not history

@@ -390,6 +390,8 @@ def test_table_and_results_of_synthetic_records():
     # No audit_draws in these records: the certificate cannot be computed, and says so.
     assert res["bound_certified"] == 1.0 and "no audited states" in res["certificate"]["reason"]
     assert res["verdict"] == "vacuous" and res["verdicts"]["certified"]["verdict"] == "vacuous"
+    # 1 unsafe of 6 against an analytic bound of ~1e-30 at K = 5: a known violation is "violated"
+    assert res["bound_analytic"] < 1e-6 and res["verdicts"]["analytic"]["verdict"] == "violated"
 
 
 @pytest.mark.slow

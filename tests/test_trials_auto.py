@@ -64,6 +64,35 @@ def test_auto_run_stops_at_its_budget_and_records_its_history(tmp_path):
     assert seq["decide"] == "analytic" and [h["trials"] for h in seq["history"]] == [4]
     assert seq["verdict"] in ("undecided", "holds", "violated", "vacuous")
     assert "--trials auto: 4 trials" in res.stderr
+    # resumed with a larger budget: it keeps the 4 trials it has and adds the rest
+    before = (out / "trials.jsonl").read_text().splitlines()
+    res = _cli(
+        "--dmax",
+        "0.1",
+        "--trials",
+        "auto",
+        "--max-trials",
+        "8",
+        "--steps",
+        "3",
+        "--no-video",
+        "--workers",
+        "1",
+        "--audit-states",
+        "1",
+        "--audit-pushes",
+        "5",
+        "--decide",
+        "analytic",
+        "--quiet",
+        "--resume",
+        "--out",
+        str(out),
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    seq = json.loads((out / "results.json").read_text())["sequential"]
+    assert [h["trials"] for h in seq["history"]] == [8]
+    assert (out / "trials.jsonl").read_text().splitlines()[:4] == before
 
 
 def test_max_trials_needs_auto_and_decide_is_checked():
@@ -73,3 +102,27 @@ def test_max_trials_needs_auto_and_decide_is_checked():
     assert (
         res.returncode == 2 and "decide" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     )
+
+
+@pytest.mark.slow
+def test_auto_resume_starts_from_the_trials_on_disk(tmp_path):
+    out = tmp_path / "more"
+    base = [
+        "--dmax",
+        "0.1",
+        "--steps",
+        "2",
+        "--no-video",
+        "--workers",
+        "2",
+        "--audit-states",
+        "0",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
+    assert _cli(*base, "--trials", "24").returncode == 0  # more than auto's first batch of 20
+    res = _cli(*base, "--trials", "auto", "--max-trials", "30", "--decide", "analytic", "--resume")
+    assert res.returncode == 0, res.stderr[-2000:]
+    seq = json.loads((out / "results.json").read_text())["sequential"]
+    assert seq["history"][0]["trials"] == 24
