@@ -181,7 +181,7 @@ def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
     from scipy.stats import binomtest
 
     from testbed.stats.binomial import clopper_pearson
-    from testbed.study.compare import residual_by_timing
+    from testbed.study.retiming import residual_by_timing
 
     pairs = [
         (f, r)

@@ -93,9 +93,9 @@ def simulate(
     """Run (or resume, or extend) the trials of ``cells`` (None: every cell of the study)."""
     import contextlib
 
-    from testbed.run import RECORD_FIELDS
     from testbed.runner.cli import UsageError
     from testbed.runner.pool import run_trials
+    from testbed.study.run_options import RECORD_FIELDS
     from testbed.study.trial import trial_fn, warm_up
 
     context = contextlib.nullcontext()
@@ -451,7 +451,6 @@ def parse_args(argv):
 
 
 def study_from_args(args) -> Study:
-    from testbed.run import MAX_AUDIT_PUSHES
     from testbed.runner.cli import (
         UsageError,
         _integer,
@@ -462,6 +461,7 @@ def study_from_args(args) -> Study:
         check_steps,
         check_trials,
     )
+    from testbed.study.run_options import MAX_AUDIT_PUSHES
 
     base = Study(**{k: v for k, v in QUICK.items()}) if args.quick else Study()
     kw = {}
@@ -513,9 +513,9 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 
 
 def main(argv=None) -> int:
-    from testbed.run import check_backend
     from testbed.runner.cli import check_out_dir, check_workers, max_workers
     from testbed.sim import render
+    from testbed.study.run_options import check_backend
 
     args = parse_args(argv)
     study = study_from_args(args)

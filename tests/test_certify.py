@@ -147,7 +147,7 @@ def test_a_rare_large_jump_is_paid_in_the_trial_mass():
 
 
 def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
-    from testbed.study.compare import audit_data
+    from testbed.study.certificate_inputs import audit_data
 
     h = np.linspace(0.9, 0.5, 6)  # x_0 .. x_5
     base = {"first_unsafe": None, "h": h, "audit_draws": [2, 4]}

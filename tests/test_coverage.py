@@ -15,8 +15,8 @@ from experiments import coverage
 from testbed.reduced import model as reduced
 from testbed.reduced.processes import HlipProcess, ProcessSpec
 from testbed.runner.cli import cli_main
+from testbed.sim.pushes import sample_push_images
 from testbed.stats.binomial import clopper_pearson
-from testbed.study.compare import sample_push_images
 
 LEVEL = 0.95
 

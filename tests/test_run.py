@@ -135,7 +135,7 @@ def test_same_records_for_one_and_two_workers(short_run, tmp_path):
     from testbed.study.trial import TrialConfig, trial_fn
 
     out, _ = short_run
-    from testbed.run import AUDIT_STATES
+    from testbed.study.trial import AUDIT_STATES
 
     cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5, audit_states=AUDIT_STATES)
     one = run_trials(
@@ -309,8 +309,8 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 def test_risk_picks_the_least_conservative_alpha():
     from testbed.run import alpha_for_risk
+    from testbed.sim.pushes import analytic_delta_sigma
     from testbed.stats import bounds
-    from testbed.study.compare import analytic_delta_sigma
     from testbed.study.trial import SCENARIO
 
     alpha = alpha_for_risk(0.01, 0.1, 75)
@@ -341,7 +341,7 @@ def test_cli_audit_defaults_are_trialconfigs_and_no_mujoco_before_configure_gl()
     # The CLI takes its audit defaults from TrialConfig (one source of truth); importing testbed.run (and with
     # it testbed.study.trial) must not import mujoco, which fixes its GL backend at import: configure_gl first.
     code = (
-        "import sys; from testbed.run import parse_args; from testbed.study.trial import TrialConfig; "
+        "import sys; from testbed.study.run_options import parse_args; from testbed.study.trial import TrialConfig; "
         "a = parse_args(['--dmax', '0.1']); c = TrialConfig(); "
         "assert (int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, 16); "
         "assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco imported'"

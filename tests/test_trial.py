@@ -5,15 +5,23 @@ import math
 import numpy as np
 import pytest
 
-from testbed.sim.pushes import Push, PushConfig, hlip_image, position_gain_range, sample_push
-from testbed.study import trial
-from testbed.study.compare import analytic_delta_sigma, push_gain_moments, sample_push_images
+from testbed.sim.pushes import (
+    Push,
+    PushConfig,
+    analytic_delta_sigma,
+    hlip_image,
+    position_gain_range,
+    push_gain_moments,
+    sample_push,
+    sample_push_images,
+)
+from testbed.study import footstep_filter, prediction, trial
 
 LAM, T = trial.SCENARIO.hlip.lam, trial.SCENARIO.t_ssp
 
 
 def test_quadrature_reproduces_the_push_image_moments():
-    nodes, w = trial.push_quadrature(LAM, T)
+    nodes, w = prediction.push_quadrature(LAM, T)
     assert math.isclose(w.sum(), 1.0, rel_tol=1e-12)
     norm = np.linalg.norm(nodes, axis=1)
     eg, eg2, gmax = push_gain_moments(LAM, T)
@@ -33,7 +41,7 @@ def test_expected_h_matches_monte_carlo_of_the_real_pushes():
     d = np.array([hlip_image(sample_push(rng, cfg), LAM, T)[:2] for _ in range(20000)])
     p = np.array([1.5 - 0.6, 1.0 - 0.25])  # near the disk, where curvature matters most
     mc = obstacle.signed_distance(p + d)
-    quad = trial.expected_h(p, obstacle, 0.1, LAM, T)
+    quad = prediction.expected_h(p, obstacle, 0.1, LAM, T)
     assert abs(quad - mc.mean()) < 4 * mc.std() / np.sqrt(mc.size)
     assert quad > obstacle.signed_distance(p)  # Jensen: E||a + b|| >= ||a||
 
@@ -64,7 +72,7 @@ def test_filter_adapter_passes_the_stance_side():
     gait = GaitConfig()
     from controllers.dtcbf import CircleObstacle
 
-    filt = trial.ControllerFilter(CircleObstacle((50.0, 50.0), 0.5), 0.999, gait)
+    filt = footstep_filter.ControllerFilter(CircleObstacle((50.0, 50.0), 0.5), 0.999, gait)
     x = np.array([0.0, 0.0, 0.0, 0.05, 0.0, 0.2])
     # Swinging the left foot (standing on the right): the step must go left, within the width limits.
     u, active, slack = filt(x, np.array([0.0, 0.02]), 0.0, "l")

@@ -11,7 +11,7 @@ disturbances are ``(n, 4)`` rows ``[d_p (2), d_v (2)]``: ``d_p`` is added to ``p
 Variants (`ProcessSpec.kind`):
 
 * ``"exact"``: the disturbances are the exact push images of the full-body testbed
-  (`testbed.study.compare.sample_push_images`, ``dv`` uniform in the disk of radius ``dmax``).
+  (`testbed.sim.pushes.sample_push_images`, ``dv`` uniform in the disk of radius ``dmax``).
 * ``"biased"``: as exact, plus a state-dependent bias the model does not know: in states with
   ``h(x_k) < bias_below`` the next COM position (``p`` and ``c``, as a position disturbance would) is
   moved by ``bias`` metres toward the obstacle centre, along the direction from the centre to the
@@ -21,7 +21,7 @@ Variants (`ProcessSpec.kind`):
   HLIP image, which is linear in ``dv``) is scaled by ``heavy_scale`` (a two-component scale mixture).
 
 The modeler's prediction for the plug-in bound is the *nominal* model's `HlipProcess.h_hat`:
-``testbed.study.trial.expected_h`` at the undisturbed, unbiased closed-loop next position with the nominal
+``testbed.study.prediction.expected_h`` at the undisturbed, unbiased closed-loop next position with the nominal
 ``dmax`` (the modeler knows neither the bias nor the heavy tail).
 
 h is the signed distance ``||p - rho|| - r`` to the scenario's disk; "unsafe by K" is first passage
@@ -36,7 +36,7 @@ import numpy as np
 
 from controllers import hlip
 from testbed.reduced import model as reduced
-from testbed.study.compare import analytic_delta_sigma, sample_push_images
+from testbed.sim.pushes import analytic_delta_sigma, sample_push_images
 
 KINDS = ("exact", "biased", "heavy")
 
@@ -175,7 +175,7 @@ class HlipProcess:
 
     def h_hat(self, x: np.ndarray) -> np.ndarray:
         """(n,) the nominal model's ``E h(x_{k+1})`` (no bias, nominal push distribution)."""
-        from testbed.study.trial import expected_h
+        from testbed.study.prediction import expected_h
 
         p_mean = self.nominal(x)[hlip.P].T
         return expected_h(p_mean, self.obstacle, self.spec.dmax, self.lam, self.t_ssp)

@@ -23,6 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from testbed.stats.delta_sigma import triangle_delta_sigma
+
 PUSH_DURATION = 0.05  # s, how long each push's force acts
 
 
@@ -71,3 +73,66 @@ def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
         for s in starts
     ]
     return min(gains), max(gains)
+
+
+def image_gains(lam: float, t_ssp: float, t0, duration: float = PUSH_DURATION):
+    """Per unit ``dv``, the position and velocity parts of a push's HLIP image for start times ``t0``:
+    ``(cosh(lam (T - t0)) - cosh(lam (T - t1))) / (lam^2 duration)`` and the same with sinh over
+    ``lam duration`` (the module doc's formula, vectorized; `hlip_image` is the per-push form)."""
+    t1 = t0 + duration
+    gp = (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / (lam**2 * duration)
+    gv = (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / (lam * duration)
+    return gp, gv
+
+
+def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
+    """``E[g]``, ``E[g^2]`` and ``max g`` of the position gain ``g(t0) = |d_p| / |dv|`` of a push.
+
+    ``t0`` is uniform on ``[0, T - duration]``; Gauss-Legendre quadrature with ``n`` nodes (g is smooth).
+    """
+    x, w = np.polynomial.legendre.leggauss(n)
+    t0 = 0.5 * (x + 1.0) * (t_ssp - duration)
+    g, _ = image_gains(lam, t_ssp, t0, duration)
+    _, g_max = position_gain_range(lam, PushConfig(1.0, duration, t_ssp))
+    return float(w @ g / 2.0), float(w @ g**2 / 2.0), float(g_max)
+
+
+def analytic_delta_sigma(
+    dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION
+) -> dict:
+    """Appendix (triangle inequality) delta and sigma for the push's position image ``d_p = g(t0) dv``.
+
+    ``dv`` uniform in the disk of radius dmax: ``E||dv|| = 2/3 dmax``, ``E||dv||^2 = dmax^2 / 2``; with
+    ``t0`` independent, ``E||d_p|| = E[g] 2/3 dmax``, ``max||d_p|| = max g dmax``,
+    ``E||d_p||^2 = E[g^2] dmax^2 / 2``, and ``testbed.stats.delta_sigma.triangle_delta_sigma`` gives (delta, sigma).
+    """
+    eg, eg2, gmax = push_gain_moments(lam, t_ssp, duration)
+    mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
+    delta, sigma = triangle_delta_sigma(mean_norm, max_norm, mean_sq)
+    return {
+        "delta": float(delta),
+        "sigma": float(sigma),
+        "mean_norm": mean_norm,
+        "max_norm": max_norm,
+        "mean_sq_norm": mean_sq,
+        "gain_mean": eg,
+        "gain_sq_mean": eg2,
+        "gain_max": gmax,
+    }
+
+
+def sample_push_images(
+    rng: np.random.Generator,
+    dmax: float,
+    shape: tuple,
+    lam: float,
+    t_ssp: float,
+    duration: float = PUSH_DURATION,
+) -> np.ndarray:
+    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as `sample_push` + `hlip_image`."""
+    radius = dmax * np.sqrt(rng.uniform(size=shape))
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
+    t0 = rng.uniform(0.0, t_ssp - duration, size=shape)
+    gp, gv = image_gains(lam, t_ssp, t0, duration)
+    dv = radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    return np.concatenate([gp[..., None] * dv, gv[..., None] * dv], axis=-1)

@@ -41,13 +41,13 @@ from collections.abc import Callable
 import numpy as np
 
 from testbed.reduced.model import ReducedScenario
-from testbed.sim.pushes import PUSH_DURATION
+from testbed.study.footstep_filter import ControllerFilter
+from testbed.study.prediction import expected_h
 
 SCENARIO = ReducedScenario()
 PATH_EVERY = 0.05  # s, sampling of the recorded COM path
 AUDIT_STATES = 5  # states per trial re-simulated under fresh pushes (the CLI's default too)
 AUDIT_PUSHES = 16  # fresh pushes per audited state (the CLI's default too)
-_QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, angle
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,47 +147,6 @@ def walk_spec(config: TrialConfig):
     return dataclasses.replace(spec, walk=dataclasses.replace(spec.walk, hold_cop=config.hold_cop))
 
 
-class ControllerFilter:
-    """Adapter from the walking controller's ``footstep_filter`` to ``controllers.dtcbf.FootstepFilter``.
-
-    The controller passes the swing side ("l"/"r"); the DTCBF filter wants the stance side.
-    """
-
-    def __init__(self, obstacle, alpha: float, gait, robust_timing: bool = False):
-        from controllers import hlip
-        from controllers.dtcbf import FootstepFilter, FootstepLimits
-
-        a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
-        limits = FootstepLimits(
-            step_min=-gait.step_max,
-            step_max=gait.step_max,
-            width_min=gait.width_min,
-            width_max=gait.width_max,
-        )
-        self.alpha = alpha
-        models = ()
-        if robust_timing:  # the durations timing adaptation chooses among: t_min to T_SSP
-            durations = np.linspace(gait.t_min, gait.hlip.t_ssp, gait.timing_candidates)
-            models = [
-                hlip.planar_matrices(dataclasses.replace(gait.hlip, t_ssp=float(t)))[:2]
-                for t in durations
-            ]
-        self.filter = FootstepFilter(
-            obstacle, a_mat, b_mat, limits, backend="exact", step_models=models
-        )
-
-    def __call__(self, x_pre, u_nom, yaw, swing_side):
-        stance = "right" if swing_side == "l" else "left"
-        res = self.filter(x_pre, u_nom, self.alpha, heading=yaw, stance=stance)
-        return res.u, res.active, res.slack
-
-    def timing_guard(self, x_start, p_candidates):
-        """Safety-aware timing adaptation: the candidate pre-impact COM positions with
-        ``h(p) >= alpha h(x_start)``, the DTCBF condition of the step that began at ``x_start``."""
-        h_start = float(self.filter.obstacle.signed_distance(np.asarray(x_start)[:2]))
-        return self.filter.obstacle.signed_distance(p_candidates) >= self.alpha * h_start
-
-
 def make_walker(
     config: TrialConfig,
     seed_seq: np.random.SeedSequence,
@@ -220,41 +179,7 @@ def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequen
 
 
 # ---------------------------------------------------------------------------------------------------
-# The model's prediction.
-
-
-@functools.cache
-def push_quadrature(
-    lam: float, t_ssp: float, duration: float = PUSH_DURATION
-) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
-
-    ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
-    Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles (exact for trigonometric
-    polynomials of degree < 16).
-    """
-    from testbed.sim.pushes import Push, hlip_image
-
-    xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)
-    t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
-    gain = np.array(
-        [hlip_image(Push(t, duration, np.array([1.0, 0.0])), lam, t_ssp)[0] for t in t0]
-    )
-    xs, ws = np.polynomial.legendre.leggauss(_QUAD_R)
-    radius = 0.5 * (xs + 1.0)
-    ws = ws * 2.0 * radius  # density 2 rho of the radius of a disk-uniform point
-    ang = 2.0 * np.pi * (np.arange(_QUAD_A) + 0.5) / _QUAD_A
-    g, rr, aa = np.meshgrid(gain, radius, ang, indexing="ij")
-    w = (wt[:, None, None] * ws[None, :, None] * np.ones(_QUAD_A)) / (4.0 * _QUAD_A)
-    nodes = np.stack([g * rr * np.cos(aa), g * rr * np.sin(aa)], axis=-1)
-    return nodes.reshape(-1, 2), w.ravel()
-
-
-def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: float) -> np.ndarray:
-    """``E h(p_mean + d_p)`` (...,) over the push image for mean positions ``p_mean`` (..., 2)."""
-    nodes, w = push_quadrature(lam, t_ssp)
-    p = np.asarray(p_mean, dtype=float)[..., None, :] + dmax * nodes
-    return obstacle.signed_distance(p) @ w
+# The model of step 0 (the start-up is not an HLIP step; testbed.study.prediction has the others).
 
 
 @functools.cache

@@ -1,0 +1,93 @@
+"""Steps that timing adaptation re-timed: their share and the residual h - h_hat on them, also with the HLIP
+map over each step's measured duration instead of the nominal T_SSP (the transfer study's finding that the
+fixed-timing assumption is what breaks at large pushes)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _retimed_fraction(records: list[dict]) -> float:
+    """Share of the full body's steps that timing adaptation shortened (nan if no record has steps)."""
+    flags = [np.asarray(r["retimed"], dtype=bool) for r in records if "retimed" in r]
+    flags = [f for f in flags if f.size]
+    return float(np.mean(np.concatenate(flags))) if flags else math.nan
+
+
+def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
+    """``h_k+1 - h_hat_k+1`` with each step's HLIP map over its measured duration instead of ``T_SSP``.
+
+    The recorded ``residual`` takes every step at the nominal ``config.t_ssp``; here step ``k`` (from
+    ``x_k``, footstep ``u_k``) uses ``step_duration[k]``, the same push model (the position image over
+    ``T_SSP``) and the same ``h_hat`` otherwise. Entry 0 (the start-up, not an HLIP step) and steps without
+    a footstep are nan, and so is every entry of a record without the states, footsteps, durations and
+    obstacle this needs. ``config``: the gait's `controllers.hlip.HlipConfig`.
+    """
+    from controllers import hlip
+    from controllers.dtcbf import CircleObstacle
+    from testbed.study.prediction import expected_h
+    from testbed.study.trial import SCENARIO
+
+    out = np.full(len(record["residual"]), np.nan)
+    if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):
+        return out
+    x, u = np.asarray(record["x"], dtype=float), np.asarray(record["u"], dtype=float)
+    dur = np.asarray(record["step_duration"], dtype=float)
+    n = min(len(u), len(dur), len(x) - 1)
+    if n < 2:
+        return out
+    x, u, dur = x[1:n], u[1:n], dur[1:n]
+    e = hlip.lip_flow(config.lam, dur)  # (n - 1, 2, 2)
+    p, c, v = x[:, hlip.P], x[:, hlip.C], x[:, hlip.V]
+    c_next = (
+        e[:, 0, 0, None] * (c + config.t_dsp * v - u) + e[:, 0, 1, None] * v
+    )  # exact HLIP, per axis
+    p_next = p - c + u + c_next
+    obstacle = CircleObstacle(tuple(record["obstacle"]), SCENARIO.obstacle_radius)
+    h_next = np.asarray(record["h"], dtype=float)[2 : n + 1]
+    out[1:n] = h_next - expected_h(p_next, obstacle, dmax, config.lam, config.t_ssp)
+    return out
+
+
+def residual_by_timing(records: list[dict], dmax: float | None = None, config=None) -> dict:
+    """Residual ``h - h_hat`` statistics on the steps timing adaptation shortened and on the others.
+
+    ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by impact
+    ``j``); steps without a finite residual are left out. Returns, for ``"retimed"`` and ``"fixed"``:
+    ``n``, ``mean`` and ``sd`` (nan where there are fewer than 2 steps), and the ``"share"`` of re-timed
+    steps. With ``dmax`` and ``config`` (the gait's HlipConfig), also ``"retimed_measured"`` and
+    ``"fixed_measured"``: the same with the HLIP map over each step's measured duration
+    (`residual_measured_duration`), over the steps that have both residuals.
+    """
+    measured = dmax is not None and config is not None
+    res, flag, res_t = [], [], []
+    for r in records:
+        x, f = np.asarray(r["residual"], dtype=float), np.asarray(r.get("retimed", []), dtype=bool)
+        m = min(x.size, f.size)
+        res.append(x[:m])
+        flag.append(f[:m])
+        res_t.append(
+            residual_measured_duration(r, dmax, config)[:m] if measured else np.full(m, np.nan)
+        )
+    res = np.concatenate(res) if res else np.zeros(0)
+    flag = np.concatenate(flag) if flag else np.zeros(0, dtype=bool)
+    res_t = np.concatenate(res_t) if res_t else np.zeros(0)
+    keep = np.isfinite(res)
+    res, flag, res_t = res[keep], flag[keep], res_t[keep]
+    both = np.isfinite(res_t)
+
+    def stats(x):
+        return {
+            "n": int(x.size),
+            "mean": float(x.mean()) if x.size >= 2 else math.nan,
+            "sd": float(x.std(ddof=1)) if x.size >= 2 else math.nan,
+        }
+
+    out = {"share": float(flag.mean()) if flag.size else math.nan}
+    for name, sel in (("retimed", flag), ("fixed", ~flag)):
+        out[name] = stats(res[sel])
+        if measured:
+            out[f"{name}_measured"] = stats(res_t[sel & both])
+    return out
