@@ -1,9 +1,10 @@
 """Compiled (numba) assembly of the reduced single-support QP of :mod:`controllers.reduced_qp`.
 
-Assembling the problem takes a few dozen products of matrices no larger than 24 x 18; from numpy each
-costs microseconds of call overhead, which made the assembly the most expensive part of a control tick.
-This kernel does the same arithmetic in one compiled call (cached on disk after the first compile). The
-math is documented in :mod:`controllers.reduced_qp`; tests check the result against the full QP.
+Assembling the problem takes a few dozen products of matrices no larger than 24 x 18; from numpy
+each costs microseconds of call overhead, which made the assembly the most expensive part of a
+control tick. This kernel does the same arithmetic in one compiled call (cached on disk after the
+first compile). The math is documented in :mod:`controllers.reduced_qp`; tests check the result
+against the full QP.
 """
 
 from __future__ import annotations
@@ -43,11 +44,12 @@ def assemble(
     lo,
     hi,
 ):
-    """Fill the reduced QP (P, q, A, lo, hi) and the maps qdd = T z + t0, w = G z + g0, tau = E z + e0.
+    """Fill the reduced QP (P, q, A, lo, hi) and the maps qdd = T z + t0, w = G z + g0, tau = E z +
+    e0.
 
-    ``wrench_rows`` (10, 6) holds the constant friction and torsion rows (rows 0-3 and 8-9); rows 4-7
-    (centre of pressure) are written here. ``A``'s rows 10.. are torques then joint accelerations; the
-    joint-acceleration rows and their bounds are left to the caller.
+    ``wrench_rows`` (10, 6) holds the constant friction and torsion rows (rows 0-3 and 8-9); rows
+    4-7 (centre of pressure) are written here. ``A``'s rows 10.. are torques then joint
+    accelerations; the joint-acceleration rows and their bounds are left to the caller.
     """
     nv = mass.shape[0]
     nz = nv - 6

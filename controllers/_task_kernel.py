@@ -1,9 +1,9 @@
 """Compiled (numba) arithmetic of one control tick's tasks, for :mod:`controllers.wbc`.
 
 Each task's desired acceleration is a critically damped PD on its error plus the reference's
-feed-forward, minus ``Jdot qd``; from numpy every such line costs several microseconds of call overhead
-on 3-vectors, so the arithmetic lives here (cached on disk after the first compile). The layout of the
-stacked task rows is documented in :mod:`controllers.wbc`.
+feed-forward, minus ``Jdot qd``; from numpy every such line costs several microseconds of call
+overhead on 3-vectors, so the arithmetic lives here (cached on disk after the first compile). The
+layout of the stacked task rows is documented in :mod:`controllers.wbc`.
 """
 
 from __future__ import annotations
@@ -129,7 +129,8 @@ def foot_acceleration(qvel, foot_jac, foot_jdot, damping, out):
 
 @njit(cache=True)
 def joint_acc_bounds(q, qd, q_lo, q_hi, horizon, lo, hi):
-    """Accelerations keeping ``q + qd T + a T^2 / 2`` inside ``[q_lo, q_hi]`` (loose far from limits)."""
+    """Accelerations keeping ``q + qd T + a T^2 / 2`` inside ``[q_lo, q_hi]`` (loose far from
+    limits)."""
     scale = 2.0 / (horizon * horizon)
     for i in range(q.shape[0]):
         a_lo = scale * (q_lo[i] - q[i] - qd[i] * horizon)

@@ -1,19 +1,20 @@
 """Discrete-time CBF footstep filter for a circular obstacle (pure functions, no simulation).
 
-Safety is the signed distance of the global COM position ``p`` to a disk, ``h(x) = ||p - rho|| - r``.
-Since ``h`` is not concave, the filter constrains its halfspace convexification about the current
-position (Cosner, Culbertson, Ames, Sec. "Case Study"):
+Safety is the signed distance of the global COM position ``p`` to a disk,
+``h(x) = ||p - rho|| - r``. Since ``h`` is not concave, the filter constrains its halfspace
+convexification about the current position (Cosner, Culbertson, Ames, Sec. "Case Study"):
 
     h_bar(x_{k+1}) = e^T (p_{k+1} - rho) - r <= h(x_{k+1}),     e = (p_k - rho) / ||p_k - rho||,
 
 and ``h_bar(x_k) = h(x_k)`` because ``e`` is evaluated at ``p_k``, so the paper's condition
-``E[h_bar(x_{k+1}) | F_k] >= alpha h_bar(x_k)`` is ``E[h_bar(x_{k+1}) | F_k] >= alpha h(x_k)``. With the
-linear model ``p_{k+1} = (A x + B u)[P] + d_p`` and zero-mean ``d_p`` it is affine in the footstep:
+``E[h_bar(x_{k+1}) | F_k] >= alpha h_bar(x_k)`` is ``E[h_bar(x_{k+1}) | F_k] >= alpha h(x_k)``. With
+the linear model ``p_{k+1} = (A x + B u)[P] + d_p`` and zero-mean ``d_p`` it is affine in the
+footstep:
 
     a^T u >= b,   a = B[P]^T e,   b = alpha h(x_k) + r - e^T ((A x)[P] - rho).
 
-It implies the DTCBF condition on ``h`` itself, ``E[h(x_{k+1}) | F_k] >= alpha h(x_k)``, which is what
-the Freedman bound needs.
+It implies the DTCBF condition on ``h`` itself, ``E[h(x_{k+1}) | F_k] >= alpha h(x_k)``, which is
+what the Freedman bound needs.
 
 Two filters: `project_footstep` is the closed-form minimum-norm correction (no input limits),
 vectorized over trials; `FootstepFilter` solves the QP with footstep limits in the heading frame (in
@@ -59,7 +60,8 @@ class CircleObstacle:
         return np.hypot(d[..., 0], d[..., 1]) - self.radius
 
     def normal(self, p) -> np.ndarray:
-        """Unit outward direction ``e = (p - rho) / ||p - rho||`` (..., 2); ``(1, 0)`` at the centre."""
+        """Unit outward direction ``e = (p - rho) / ||p - rho||`` (..., 2); ``(1, 0)`` at the
+        centre."""
         d = np.asarray(p, dtype=float) - self.rho
         n = np.hypot(d[..., 0], d[..., 1])[..., None]
         safe = n > 0
@@ -103,8 +105,8 @@ def dtcbf_halfspace(x, obstacle: CircleObstacle, alpha: float, a_mat, b_mat) -> 
 def project_footstep(x, u_nom, obstacle: CircleObstacle, alpha: float, a_mat, b_mat) -> Projection:
     """Closed-form minimum-norm footstep satisfying the halfspace DTCBF condition (no input limits).
 
-    ``u = u_nom`` where ``a^T u_nom >= b``, else ``u_nom + a (b - a^T u_nom) / ||a||^2``, the Euclidean
-    projection of ``u_nom`` onto the halfspace. Vectorized over leading dimensions.
+    ``u = u_nom`` where ``a^T u_nom >= b``, else ``u_nom + a (b - a^T u_nom) / ||a||^2``, the
+    Euclidean projection of ``u_nom`` onto the halfspace. Vectorized over leading dimensions.
 
     Args:
       x: states (..., 6); u_nom: nominal footsteps (..., 2), m; the rest as in `dtcbf_halfspace`.
@@ -120,7 +122,7 @@ def project_footstep(x, u_nom, obstacle: CircleObstacle, alpha: float, a_mat, b_
     return Projection(u_nom + a * scale[..., None], active)
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # QP filter with footstep limits.
 
 
@@ -158,10 +160,11 @@ class FootstepLimits:
 
 
 class FootstepQP(NamedTuple):
-    """``min ||u - u_nom||^2  s.t.  l <= A u <= u_up`` (OSQP form ``1/2 u^T P u + q^T u``, dense arrays).
+    """``min ||u - u_nom||^2  s.t.  l <= A u <= u_up`` (OSQP form ``1/2 u^T P u + q^T u``, dense
+    arrays).
 
-    Rows: the DTCBF halfspace relaxed by ``slack`` (``a^T u >= b - slack``), then the sagittal and the
-    lateral step in the heading frame.
+    Rows: the DTCBF halfspace relaxed by ``slack`` (``a^T u >= b - slack``), then the sagittal and
+    the lateral step in the heading frame.
     """
 
     P: np.ndarray  # (2, 2)
@@ -194,7 +197,8 @@ def _heading_box(heading: float, stance: str, limits: FootstepLimits):
 def required_slack(
     halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits
 ) -> float:
-    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give way.
+    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give
+    way.
 
     Exact: a linear function on the footstep rectangle is maximal at a vertex.
     """
@@ -228,10 +232,10 @@ def footstep_qp(
 def solve_footstep_exact(qp: FootstepQP) -> np.ndarray:
     """Exact minimizer of a `FootstepQP` (2 variables, a halfspace and a rotated box).
 
-    In the heading frame the box is axis-aligned; the optimum is ``clip(w_nom + mu a_w)`` for the least
-    ``mu >= 0`` with ``a_w^T w >= b`` (the KKT conditions of projecting onto a box cut by a halfspace),
-    and ``a_w^T clip(w_nom + mu a_w)`` is piecewise linear and nondecreasing in ``mu``. Scalar code:
-    this runs once per footstep and numpy's per-call overhead dominates at this size.
+    In the heading frame the box is axis-aligned; the optimum is ``clip(w_nom + mu a_w)`` for the
+    least ``mu >= 0`` with ``a_w^T w >= b`` (the KKT conditions of projecting onto a box cut by a
+    halfspace), and ``a_w^T clip(w_nom + mu a_w)`` is piecewise linear and nondecreasing in ``mu``.
+    Scalar code: this runs once per footstep and numpy's per-call overhead dominates at this size.
     """
     (a0, a1), (c, s), _ = qp.A.tolist()  # rows: DTCBF, sagittal axis, lateral axis (-s, c)
     b, lo0, lo1 = qp.l.tolist()
@@ -282,20 +286,22 @@ def _exact_in_box(
 class FootstepFilter:
     """Footstep safety filter with heading-frame limits, set up once and called once per footstep.
 
-    Per call it finds the smallest slack the limits force on the DTCBF row (exactly, `required_slack`),
-    then solves ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and the footstep limits, either in
-    closed form (``backend="exact"``, `solve_footstep_exact`, the default: about 70 us a call and exact)
-    or with OSQP (``backend="osqp"``: one problem with fixed sparsity, ``update(q, l, u, Ax)`` and warm
-    start per call; about 180 us a call, mostly wrapper overhead). If OSQP does not report "solved"
-    within ``max_iter`` (it can stall when the limits leave a single feasible vertex) or its answer
-    violates a constraint by more than ``1e-7``, the exact answer is returned and ``status`` says so.
-    OSQP's polishing is off: its C code prints to stdout even with ``verbose=False``.
+    Per call it finds the smallest slack the limits force on the DTCBF row (exactly,
+    `required_slack`), then solves ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and the
+    footstep limits, either in closed form (``backend="exact"``, `solve_footstep_exact`, the
+    default: about 70 us a call and exact) or with OSQP (``backend="osqp"``: one problem with fixed
+    sparsity, ``update(q, l, u, Ax)`` and warm start per call; about 180 us a call, mostly wrapper
+    overhead). If OSQP does not report "solved" within ``max_iter`` (it can stall when the limits
+    leave a single feasible vertex) or its answer violates a constraint by more than ``1e-7``, the
+    exact answer is returned and ``status`` says so. OSQP's polishing is off: its C code prints to
+    stdout even with ``verbose=False``.
 
-    Timing-robust variant (``step_models``): the DTCBF row must hold for the next step under each of the
-    given planar models too (the HLIP map over each duration that timing adaptation may give that step).
-    In this model ``B[P] = beta I`` for every duration, so every row is ``beta_j e^T u >= b_j`` with the
-    same direction ``e``: their intersection is the one row of the tightest ``b_j / beta_j``, written with
-    the nominal ``beta`` (the slack keeps its meaning) and solved as before.
+    Timing-robust variant (``step_models``): the DTCBF row must hold for the next step under each of
+    the given planar models too (the HLIP map over each duration that timing adaptation may give
+    that step). In this model ``B[P] = beta I`` for every duration, so every row is
+    ``beta_j e^T u >= b_j`` with the same direction ``e``: their intersection is the one row of the
+    tightest ``b_j / beta_j``, written with the nominal ``beta`` (the slack keeps its meaning) and
+    solved as before.
 
     Args:
       obstacle: the disk to avoid.
@@ -303,8 +309,8 @@ class FootstepFilter:
       limits: footstep limits in the heading frame.
       backend: 'exact' or 'osqp'.
       eps: OSQP absolute and relative tolerances; max_iter: OSQP iteration cap.
-      step_models: extra ``(A, B)`` planar models the next step must also satisfy the row under (default
-        none: the nominal model only, the paper's filter).
+      step_models: extra ``(A, B)`` planar models the next step must also satisfy the row under
+        (default none: the nominal model only, the paper's filter).
     """
 
     def __init__(
@@ -415,8 +421,8 @@ class FootstepFilter:
         return FilterResult(u, qp.slack, _changed(u, u_nom), status)
 
     def _exact(self, halfspace: Halfspace, u_nom: np.ndarray, heading: float, stance: str):
-        """(u, slack) of the exact backend: `footstep_qp` and `solve_footstep_exact` without building
-        the QP's arrays (they were ~half of a call's 60 us)."""
+        """(u, slack) of the exact backend: `footstep_qp` and `solve_footstep_exact` without
+        building the QP's arrays (they were ~half of a call's 60 us)."""
         c, s, lo, hi = _heading_box(heading, stance, self.limits)
         a0, a1 = halfspace.a.tolist()
         b = float(halfspace.b)
@@ -426,8 +432,9 @@ class FootstepFilter:
 
 
 def _step_model_rows(b_p: np.ndarray, step_models) -> tuple[np.ndarray, np.ndarray]:
-    """``(A_j[P] (m, 2, 6), beta / beta_j (m,))`` of the step models, after checking that each ``B_j[P]``
-    is ``beta_j I`` with the sign of the nominal ``beta`` (so all rows share the direction ``e``)."""
+    """``(A_j[P] (m, 2, 6), beta / beta_j (m,))`` of the step models, after checking that each
+    ``B_j[P]`` is ``beta_j I`` with the sign of the nominal ``beta`` (so all rows share the
+    direction ``e``)."""
     beta = float(b_p[0, 0])
     if not np.allclose(b_p, beta * np.eye(2)) or beta == 0.0:
         raise ValueError(
@@ -451,7 +458,7 @@ def _step_model_rows(b_p: np.ndarray, step_models) -> tuple[np.ndarray, np.ndarr
 
 
 def _changed(u: np.ndarray, u_nom: np.ndarray) -> bool:
-    """Whether a filtered step differs from the nominal one (as ``max |u - u_nom| > 1e-9``; False with
-    a NaN, like the ufunc), on scalars."""
+    """Whether a filtered step differs from the nominal one (as ``max |u - u_nom| > 1e-9``; False
+    with a NaN, like the ufunc), on scalars."""
     (u0, u1), (n0, n1) = u.tolist(), u_nom.tolist()
     return abs(u0 - n0) > 1e-9 or abs(u1 - n1) > 1e-9

@@ -1,22 +1,24 @@
 """Hybrid linear inverted pendulum (HLIP): exact step-to-step maps, stepping gains and orbits.
 
-Per horizontal axis the HLIP state is ``[c, v]`` just before impact: ``c`` is the COM position relative
-to the stance foot (m) and ``v`` the COM velocity (m/s). In single support (SSP) the COM follows the
-linear inverted pendulum ``c'' = lam^2 c`` with ``lam = sqrt(g / z0)``; in double support (DSP) the COM
-velocity is constant. At impact the new stance foot is placed ``u`` (m) ahead of the old one, so
-``c+ = c - u``. The pre-impact to pre-impact map is
+Per horizontal axis the HLIP state is ``[c, v]`` just before impact: ``c`` is the COM position
+relative to the stance foot (m) and ``v`` the COM velocity (m/s). In single support (SSP) the COM
+follows the linear inverted pendulum ``c'' = lam^2 c`` with ``lam = sqrt(g / z0)``; in double
+support (DSP) the COM velocity is constant. At impact the new stance foot is placed ``u`` (m) ahead
+of the old one, so ``c+ = c - u``. The pre-impact to pre-impact map is
 
     x_{k+1} = A x_k + B u_k,   A = E(T_SSP) [[1, T_DSP], [0, 1]],   B = E(T_SSP) [-1, 0]^T,
 
-with ``E(t) = exp([[0, 1], [lam^2, 0]] t) = [[cosh, sinh / lam], [lam sinh, cosh]]`` (Xiong and Ames, 2022).
+with ``E(t) = exp([[0, 1], [lam^2, 0]] t) = [[cosh, sinh / lam], [lam sinh, cosh]]`` (Xiong and
+Ames, 2022).
 
 The planar model of the paper stacks two axes with the global COM position ``p``:
-``x = [p_x, p_y, c_x, c_y, v_x, v_y]`` (the paper's ordering) and ``p_{k+1} = p_k - c_k + u_k + c_{k+1}``
-(the COM moves with the foot plus the change of its offset from the foot).
+``x = [p_x, p_y, c_x, c_y, v_x, v_y]`` (the paper's ordering) and
+``p_{k+1} = p_k - c_k + u_k + c_{k+1}`` (the COM moves with the foot plus the change of its offset
+from the foot).
 
 The paper's public code (rkcosner/freedman, ``generate_figure1.py``) has a misplaced parenthesis and
-``lam * cosh`` where ``lam * sinh`` belongs in its closed form of ``E(T_SSP)``, and integrates the global
-position as ``p_{k+1} = p_k + c_{k+1}``. Both are kept only behind the explicitly named
+``lam * cosh`` where ``lam * sinh`` belongs in its closed form of ``E(T_SSP)``, and integrates the
+global position as ``p_{k+1} = p_k + c_{k+1}``. Both are kept only behind the explicitly named
 ``paper_code_*`` functions so its published Figure 1 can be reproduced and contrasted; nothing else
 uses them.
 """
@@ -109,9 +111,9 @@ def _step_matrices(z0: float, t_ssp: float, t_dsp: float, g: float):
 def paper_code_step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):
     """LEGACY, non-physical: the step matrices exactly as the paper's public code computes them.
 
-    Reproduces the code's closed form of ``exp(A_SSP T_SSP)``, which has a misplaced parenthesis in the
-    (0, 1) entry and ``lam * cosh`` in place of ``lam * sinh`` in the (1, 0) entry (det(A) = -0.875 at
-    the paper's constants instead of 1). Use only to reproduce the published Figure 1.
+    Reproduces the code's closed form of ``exp(A_SSP T_SSP)``, which has a misplaced parenthesis in
+    the (0, 1) entry and ``lam * cosh`` in place of ``lam * sinh`` in the (1, 0) entry (det(A) =
+    -0.875 at the paper's constants instead of 1). Use only to reproduce the published Figure 1.
     """
     _check(z0, t_ssp, t_dsp, g)
     lam = np.sqrt(g / z0)
@@ -140,9 +142,10 @@ def deadbeat_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81) 
 def stepping_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81, pole: float = 0.0):
     """Stepping gain ``K`` placing both eigenvalues of ``A + B K`` at ``pole`` (0: deadbeat).
 
-    With ``u = u_des + K (x - x_des)`` an orbit deviation decays as ``(A + B K)^k``; a pole in (0, 1)
-    trades the two-step deadbeat recovery for smaller footstep corrections (gentler on a full-body robot).
-    From ``tr(A + B K) = 2 pole`` and ``det(A + B K) = pole^2`` (both linear in K since det A = 1).
+    With ``u = u_des + K (x - x_des)`` an orbit deviation decays as ``(A + B K)^k``; a pole in (0,
+    1) trades the two-step deadbeat recovery for smaller footstep corrections (gentler on a
+    full-body robot). From ``tr(A + B K) = 2 pole`` and ``det(A + B K) = pole^2`` (both linear in K
+    since det A = 1).
 
     Returns:
       Array (2,).
@@ -157,7 +160,8 @@ def stepping_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81, 
 
 
 def orbit_constants(z0: float, t_ssp: float, g: float = 9.81) -> tuple[float, float]:
-    """Slopes ``v = sigma c`` of the period-1 and period-2 orbits: ``(lam coth(lam T/2), lam tanh(lam T/2))``."""
+    """Slopes ``v = sigma c`` of the period-1 and period-2 orbits:
+    ``(lam coth(lam T/2), lam tanh(lam T/2))``."""
     _check(z0, t_ssp, 0.0, g)
     lam = np.sqrt(g / z0)
     half = lam * t_ssp / 2.0
@@ -179,13 +183,15 @@ def period1_orbit(velocity: float, z0: float, t_ssp: float, t_dsp: float = 0.0, 
 def period2_orbit(
     velocity: float, width: float, z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81
 ):
-    """Period-2 orbit: alternating steps ``u1, u2`` with mean velocity ``velocity`` and ``u1 - u2 = 2 width``.
+    """Period-2 orbit: alternating steps ``u1, u2`` with mean velocity ``velocity`` and
+    ``u1 - u2 = 2 width``.
 
     Lateral walking uses it: in place (``velocity = 0``) the steps alternate ``u1 = +width`` and
     ``u2 = -width`` (m), so the feet stay ``width`` apart.
 
     Returns:
-      ``(x1, x2, u1, u2)``: ``x1`` is the pre-impact state before step ``u1`` and ``x2`` before ``u2``.
+      ``(x1, x2, u1, u2)``: ``x1`` is the pre-impact state before step ``u1`` and ``x2`` before
+        ``u2``.
     """
     a, b = step_matrices(z0, t_ssp, t_dsp, g)
     mean = velocity * (t_ssp + t_dsp)
@@ -199,8 +205,8 @@ def period2_orbit(
 def planar_matrices(config: HlipConfig = HlipConfig()):
     """Exact 6-D model ``x_{k+1} = A x_k + B u_k + D d_k`` with ``x = [p, c, v]`` (each planar).
 
-    The disturbance ``d = [d_p (2), d_v (2)]`` adds ``d_p`` to the global and relative COM position and
-    ``d_v`` to the COM velocity (the paper's D matrix).
+    The disturbance ``d = [d_p (2), d_v (2)]`` adds ``d_p`` to the global and relative COM position
+    and ``d_v`` to the COM velocity (the paper's D matrix).
 
     Returns:
       ``(A (6, 6), B (6, 2), D (6, 4))``.
@@ -210,7 +216,8 @@ def planar_matrices(config: HlipConfig = HlipConfig()):
 
 
 def paper_code_planar_matrices(config: HlipConfig = HlipConfig()):
-    """LEGACY, non-physical: the paper code's 6-D model (buggy E(T_SSP) and ``p_{k+1} = p_k + c_{k+1}``)."""
+    """LEGACY, non-physical: the paper code's 6-D model (buggy E(T_SSP) and
+    ``p_{k+1} = p_k + c_{k+1}``)."""
     a, b = paper_code_step_matrices(config.z0, config.t_ssp, config.t_dsp, config.g)
     return _stack_planar(a, b, legacy=True)
 
@@ -240,7 +247,8 @@ def _stack_planar(a: np.ndarray, b: np.ndarray, legacy: bool):
 def velocity_tracking_step(
     x: np.ndarray, v_des: np.ndarray, a: np.ndarray, b: np.ndarray
 ) -> np.ndarray:
-    """Per-axis footstep that makes the next pre-impact velocity equal ``v_des`` (the paper's nominal).
+    """Per-axis footstep that makes the next pre-impact velocity equal ``v_des`` (the paper's
+    nominal).
 
     Args:
       x: planar states (..., 6).

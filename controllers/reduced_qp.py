@@ -1,19 +1,20 @@
 """The single-support whole-body QP with its equality constraints eliminated exactly.
 
 With one foot in contact the QP of :mod:`controllers.wholebody` has 18 + 6 variables and 12 equality
-rows (6 no-slip, 6 floating-base). Both sets can be solved for in closed form, which leaves a QP in the
-12 joint accelerations ``z = qdd_j`` alone:
+rows (6 no-slip, 6 floating-base). Both sets can be solved for in closed form, which leaves a QP in
+the 12 joint accelerations ``z = qdd_j`` alone:
 
-* no slip, ``J_b qdd_b + J_j z = a_f`` with ``J_b`` the (invertible) floating-base block of the stance
-  sole's Jacobian, gives ``qdd = T z + t0``, ``T = [-J_b^-1 J_j; I]``, ``t0 = [J_b^-1 a_f; 0]``;
+* no slip, ``J_b qdd_b + J_j z = a_f`` with ``J_b`` the (invertible) floating-base block of the
+  stance sole's Jacobian, gives ``qdd = T z + t0``, ``T = [-J_b^-1 J_j; I]``,
+  ``t0 = [J_b^-1 a_f; 0]``;
 * the floating-base rows ``M_u qdd + h_u = J_b^T w`` give the sole wrench ``w = G z + g0`` with
   ``G = J_b^-T M_u T`` and ``g0 = J_b^-T (M_u t0 + h_u)``;
 * the torques are ``tau = M_a qdd + h_a - J_j^T w = E z + e0``.
 
 The objective is the full QP's objective (tasks, and the same regularization of ``qdd`` and ``w``)
-expressed in ``z``; friction, centre-of-pressure, torsion and torque limits are rows on ``z``. So the
-solution is the full QP's solution, with a 12-variable, 22-row problem that OSQP factors and solves
-several times faster (tests compare the two).
+expressed in ``z``; friction, centre-of-pressure, torsion and torque limits are rows on ``z``. So
+the solution is the full QP's solution, with a 12-variable, 22-row problem that OSQP factors and
+solves several times faster (tests compare the two).
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ _FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
 class ReducedQpBuilder:
     """Assembles the reduced single-support QP into preallocated arrays.
 
-    Args: as :class:`controllers.wholebody.QpBuilder` with one foot; ``act_dofs`` must be dofs 6..nv-1
-    in some order (every joint actuated).
+    Args: as :class:`controllers.wholebody.QpBuilder` with one foot; ``act_dofs`` must be dofs
+    6..nv-1 in some order (every joint actuated).
     """
 
     n_feet = 1
@@ -98,7 +99,8 @@ class ReducedQpBuilder:
     ) -> QpProblem:
         """One tick's reduced problem (same arguments as ``QpBuilder.build``, one contact).
 
-        ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint limits).
+        ``joint_acc_bounds``: optional ``(lo, hi)`` (nz,) on ``qdd[6:]`` in dof order (joint
+        limits).
         """
         (c,) = contacts
         sole = (c.x_front, c.x_back, c.y_half)

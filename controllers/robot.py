@@ -1,8 +1,8 @@
 """Read-only kinematic and dynamic queries on a biped's MjModel/MjData, names resolved once to ids.
 
 The controller reads the plant's ``MjData`` after the plant has run the position and velocity stages
-(``mj_step1``): Jacobians, the inertia matrix and bias forces are computed here from that state; nothing
-here steps or writes the simulation state.
+(``mj_step1``): Jacobians, the inertia matrix and bias forces are computed here from that state;
+nothing here steps or writes the simulation state.
 """
 
 from __future__ import annotations
@@ -101,7 +101,8 @@ class RobotModel:
     def site_jacobian(
         self, data: mujoco.MjData, site: int, out: np.ndarray | None = None
     ) -> np.ndarray:
-        """(6, nv) [translational; rotational] Jacobian of a site (written into ``out`` if given)."""
+        """(6, nv) [translational; rotational] Jacobian of a site (written into ``out`` if
+        given)."""
         out = np.zeros((6, self.nv)) if out is None else out
         mujoco.mj_jacSite(self.model, data, out[:3], out[3:], site)
         return out
@@ -117,7 +118,8 @@ class RobotModel:
         return data.subtree_com[self.root_body].copy()
 
     def com(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Whole-robot COM position and velocity (3,), (3,); the velocity needs ``mj_subtreeVel``."""
+        """Whole-robot COM position and velocity (3,), (3,); the velocity needs
+        ``mj_subtreeVel``."""
         return self.com_position(data), data.subtree_linvel[self.root_body].copy()
 
     def foot_pose(self, data: mujoco.MjData, side: str) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +134,8 @@ class RobotModel:
             return False
         contact = data.contact
         lo, hi = self._corner_range[side]
-        # A handful of contacts: a Python loop over the lists beats numpy's per-call cost (~3 vs ~20 us).
+        # A handful of contacts: a Python loop over the lists beats numpy's per-call cost (~3 vs ~20
+        # us).
         for (g1, g2), dist in zip(contact.geom[:n].tolist(), contact.dist[:n].tolist()):
             if dist <= 1e-4 and (lo <= g1 <= hi or lo <= g2 <= hi):
                 return True

@@ -1,25 +1,28 @@
 """HLIP stepping: predict the pre-impact state from the measured COM and choose the next footstep.
 
 Each control tick of a step the planner
-  1. predicts the pre-impact COM state with the exact LIP solution ``[c, v](T) = E(T - t) [c, v](t)``
-     (``c`` relative to the stance foot's sole centre, the HLIP pivot), per horizontal axis;
-  2. rotates it into the heading frame and applies ``u = u_des + K (x - x_des)`` per axis: the period-1
-     orbit in the sagittal axis, the period-2 orbit in the lateral axis (steps alternate left/right);
-  3. clips the step to the footstep limits (step length box; lateral step width between ``width_min``
-     and ``width_max`` on the swing foot's side, so the legs never cross);
-  4. returns the footstep in the global frame, with the predicted 6-D HLIP state ``[p, c, v]`` that the
-     DTCBF filter needs.
+  1. predicts the pre-impact COM state with the exact LIP solution
+     ``[c, v](T) = E(T - t) [c, v](t)`` (``c`` relative to the stance foot's sole centre, the HLIP
+     pivot), per horizontal axis;
+  2. rotates it into the heading frame and applies ``u = u_des + K (x - x_des)`` per axis: the
+     period-1 orbit in the sagittal axis, the period-2 orbit in the lateral axis (steps alternate
+     left/right);
+  3. clips the step to the footstep limits (step length box; lateral step width between
+     ``width_min`` and ``width_max`` on the swing foot's side, so the legs never cross);
+  4. returns the footstep in the global frame, with the predicted 6-D HLIP state ``[p, c, v]`` that
+     the DTCBF filter needs.
 
-Step-timing adaptation (``adapt_timing``): the step time is the one lever the fixed-timing HLIP lacks. A
-lateral push toward the stance foot needs a cross-over step, which the width limit forbids; with the
-timing fixed the next steps saturate and the COM runs away (the reduced LIP with these limits, re-planned
-like the controller, runs away in 12% of 30 s walks at dmax = 0.2, the full body fell in 40%; with the
-adaptation the LIP in ~0.1% at dmax 0.25, the full body 0/100 at 0.2). So while the footstep for the planned duration
-is clipped by the limits, :meth:`StepPlanner.adapt_duration` shortens the remaining step time (down to
-``t_min``): for each candidate it predicts the clipped footstep, the next (nominal-time, clipped)
-step, and scores the pre-impact state two steps ahead against the orbit (``c`` and ``v / lam``, in the
-heading frame). Unsaturated steps keep the nominal ``T_SSP``, so the undisturbed gait and small pushes
-are the paper's fixed-timing HLIP; only the rescue steps leave it (their step-to-step residual shows it).
+Step-timing adaptation (``adapt_timing``): the step time is the one lever the fixed-timing HLIP
+lacks. A lateral push toward the stance foot needs a cross-over step, which the width limit forbids;
+with the timing fixed the next steps saturate and the COM runs away (the reduced LIP with these
+limits, re-planned like the controller, runs away in 12% of 30 s walks at dmax = 0.2, the full body
+fell in 40%; with the adaptation the LIP in ~0.1% at dmax 0.25, the full body 0/100 at 0.2). So
+while the footstep for the planned duration is clipped by the limits,
+:meth:`StepPlanner.adapt_duration` shortens the remaining step time (down to ``t_min``): for each
+candidate it predicts the clipped footstep, the next (nominal-time, clipped) step, and scores the
+pre-impact state two steps ahead against the orbit (``c`` and ``v / lam``, in the heading frame).
+Unsaturated steps keep the nominal ``T_SSP``, so the undisturbed gait and small pushes are the
+paper's fixed-timing HLIP; only the rescue steps leave it (their step-to-step residual shows it).
 """
 
 from __future__ import annotations
@@ -187,7 +190,8 @@ class StepPlanner:
         yaw: float = 0.0,
         allowed=None,
     ) -> float:
-        """Planned single-support duration after timing adaptation (``duration`` if the step is not clipped).
+        """Planned single-support duration after timing adaptation (``duration`` if the step is not
+        clipped).
 
         Args:
           com_xy, com_vel_xy, stance_xy: as in :meth:`plan` (global frame).
@@ -196,9 +200,10 @@ class StepPlanner:
           swing_side: the foot that will land.
           v_des_global: desired velocity (2,), m/s.
           yaw: heading, rad.
-          allowed: optional ``allowed(p (n, 2)) -> (n,) bool`` on the candidates' predicted pre-impact COM
-            positions (global): if some but not all are allowed, the choice is made among the allowed
-            ones (a safety-aware adaptation; None: every candidate, the default behaviour).
+          allowed: optional ``allowed(p (n, 2)) -> (n,) bool`` on the candidates' predicted
+            pre-impact COM positions (global): if some but not all are allowed, the choice is made
+            among the allowed ones (a safety-aware adaptation; None: every candidate, the default
+            behaviour).
         """
         cfg, lam = self.config, self.config.hlip.lam
         lo = max(cfg.t_min - t_in, cfg.min_remaining)
@@ -217,8 +222,9 @@ class StepPlanner:
         x_des, u_des = self.desired(v_h, swing_side)
         other = "r" if swing_side == "l" else "l"
         x_des2, u_des2 = self.desired(v_h, other)
-        # Only shorter: a step is never lengthened, so the planned duration only falls within a step (the
-        # reduced LIP gains nothing from longer steps: 0.1% vs 0.1% runaways at dmax 0.25 with or without).
+        # Only shorter: a step is never lengthened, so the planned duration only falls within a step
+        # (the reduced LIP gains nothing from longer steps: 0.1% vs 0.1% runaways at dmax 0.25 with
+        # or without).
         remaining = np.append(rem, np.linspace(lo, rem, cfg.timing_candidates, endpoint=False))
         ch, sh = np.cosh(lam * remaining)[:, None], np.sinh(lam * remaining)[:, None]
         c1, v1 = ch * c0 + sh / lam * v0, lam * sh * c0 + ch * v0  # pre-impact, per candidate
@@ -235,8 +241,8 @@ class StepPlanner:
             ok = np.asarray(allowed(p1), dtype=bool)
             if ok.any() and not ok.all():
                 cost = np.where(ok, cost, np.inf)
-        # Several durations often recover exactly (cost ~1e-32): take the longest of the near-best ones
-        # (closest to T_SSP, gentlest swing), not whichever rounding favours.
+        # Several durations often recover exactly (cost ~1e-32): take the longest of the near-best
+        # ones (closest to T_SSP, gentlest swing), not whichever rounding favours.
         near = np.flatnonzero(cost <= cost.min() + _COST_TIE)
         best = int(near[np.argmax(remaining[near])])
         return float(t_in + remaining[best])

@@ -1,11 +1,12 @@
 """Swing-foot reference: a smooth path from lift-off to the planned footstep.
 
-Horizontal motion follows the quintic ``b(s) = 10 s^3 - 15 s^4 + 6 s^5`` (zero velocity and acceleration
-at both ends); the height adds a bump ``height * 64 s^3 (1 - s)^3`` that peaks at mid-swing, so the foot
-lifts off and touches down with zero velocity and acceleration. ``s = t / T`` is the swing phase.
-With ``touchdown_speed > 0`` a term ``touchdown_speed * T * s^3 (1 - s)(4 - 3 s)`` makes the foot meet the
-target with that downward speed (and zero acceleration): touchdown timing is then insensitive to
-millimetre errors in height, which a zero-speed landing is not (the foot would hover above the ground).
+Horizontal motion follows the quintic ``b(s) = 10 s^3 - 15 s^4 + 6 s^5`` (zero velocity and
+acceleration at both ends); the height adds a bump ``height * 64 s^3 (1 - s)^3`` that peaks at
+mid-swing, so the foot lifts off and touches down with zero velocity and acceleration. ``s = t / T``
+is the swing phase. With ``touchdown_speed > 0`` a term
+``touchdown_speed * T * s^3 (1 - s)(4 - 3 s)`` makes the foot meet the target with that downward
+speed (and zero acceleration): touchdown timing is then insensitive to millimetre errors in height,
+which a zero-speed landing is not (the foot would hover above the ground).
 """
 
 from __future__ import annotations

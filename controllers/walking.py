@@ -1,20 +1,22 @@
 """HLIP walking controller: stepping planner + DTCBF footstep filter + whole-body QP.
 
-The controller reads the plant's state (``MjData`` after ``mj_step1``) and returns actuator torques; it
-never steps the simulation. A walk starts with a short double-support phase that shifts the COM onto the
-HLIP orbit's post-impact velocity, then alternates single-support steps of planned duration ``T_SSP``:
+The controller reads the plant's state (``MjData`` after ``mj_step1``) and returns actuator torques;
+it never steps the simulation. A walk starts with a short double-support phase that shifts the COM
+onto the HLIP orbit's post-impact velocity, then alternates single-support steps of planned duration
+``T_SSP``:
 
-* every tick the stepping planner predicts the pre-impact state and proposes a footstep, which passes
-  through the optional footstep filter (the DTCBF), until the footstep is frozen late in the swing;
-* while the footstep saturates at its limits the planner may re-time the step (``GaitConfig.adapt_timing``,
-  see :mod:`controllers.stepping`); the swing phase is then re-scaled so the swing path stays continuous
-  and reaches the footstep at the new time;
-* the swing foot follows a smooth path to that footstep; touchdown is detected by contact (early contact
-  after half the swing is accepted; a late foot keeps descending at ``late_speed``), and at touchdown the
-  stance switches and a :class:`StepEvent` records the step-to-step data;
-* the whole-body QP tracks COM height, torso orientation, the swing foot and a posture, with the stance
-  foot fixed, its centre of pressure held at the sole centre (``hold_cop``) so the robot behaves like the
-  HLIP's point foot, friction cones and torque limits.
+* every tick the stepping planner predicts the pre-impact state and proposes a footstep, which
+  passes through the optional footstep filter (the DTCBF), until the footstep is frozen late in the
+  swing;
+* while the footstep saturates at its limits the planner may re-time the step
+  (``GaitConfig.adapt_timing``, see :mod:`controllers.stepping`); the swing phase is then re-scaled
+  so the swing path stays continuous and reaches the footstep at the new time;
+* the swing foot follows a smooth path to that footstep; touchdown is detected by contact (early
+  contact after half the swing is accepted; a late foot keeps descending at ``late_speed``), and at
+  touchdown the stance switches and a :class:`StepEvent` records the step-to-step data;
+* the whole-body QP tracks COM height, torso orientation, the swing foot and a posture, with the
+  stance foot fixed, its centre of pressure held at the sole centre (``hold_cop``) so the robot
+  behaves like the HLIP's point foot, friction cones and torque limits.
 """
 
 from __future__ import annotations
@@ -86,7 +88,8 @@ def _hermite_coef(p0, v0, p1, v1, T) -> np.ndarray:
 
 
 def _hermite(coef, t, T):
-    """Position, velocity and acceleration at time ``t`` of the path with `_hermite_coef` ``coef``."""
+    """Position, velocity and acceleration at time ``t`` of the path with `_hermite_coef`
+    ``coef``."""
     s = np.clip(t / T, 0.0, 1.0)
     h = np.array([2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2])
     dh = np.array([6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s]) / T
@@ -101,9 +104,10 @@ class WalkingController:
       model: compiled model.
       config: walking parameters.
       v_des: desired walking velocity (2,), m/s, global frame (may be changed between ticks).
-      footstep_filter: optional ``f(x_pre (6,), u_nom (2,), yaw, swing_side) -> (u, active, slack)``.
-      timing_guard: optional ``g(x_start (6,), p (n, 2)) -> (n,) bool``: which candidate pre-impact COM
-        positions timing adaptation may choose in a step that began at ``x_start`` (see
+      footstep_filter: optional
+        ``f(x_pre (6,), u_nom (2,), yaw, swing_side) -> (u, active, slack)``.
+      timing_guard: optional ``g(x_start (6,), p (n, 2)) -> (n,) bool``: which candidate pre-impact
+        COM positions timing adaptation may choose in a step that began at ``x_start`` (see
         `StepPlanner.adapt_duration`'s ``allowed``); None: all.
       prefix: name prefix of the robot in ``model``.
       first_stance: the foot that carries the first single-support step.
@@ -168,7 +172,8 @@ class WalkingController:
         self._startup_coef = self._startup_path()
 
     def snapshot(self):
-        """The controller's state (phase, plan, integrators, events, QP warm starts) for :meth:`restore`."""
+        """The controller's state (phase, plan, integrators, events, QP warm starts) for
+        :meth:`restore`."""
         fixed = ("robot", "planner", "wbc", "footstep_filter", "timing_guard", "config")
         state = {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in fixed}
         return state, (self.wbc.snapshot() if self.wbc is not None else None)
@@ -229,9 +234,11 @@ class WalkingController:
         robot, cfg = self.robot, self.config
         com, jac_com = robot.com_position(data), robot.com_jacobian(data, self._com_jac)
         qvel = data.qvel
-        # ndarray.dot, not @: the same BLAS call (bit for bit) without the matmul ufunc's ~2 us overhead
+        # ndarray.dot, not @: the same BLAS call (bit for bit) without the matmul ufunc's ~2 us
+        # overhead
         com_vel = jac_com.dot(qvel)
-        # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree jacDot).
+        # Jdot qd of the COM by a backward difference of its Jacobian (MuJoCo has no subtree
+        # jacDot).
         dt = data.time - self._jac_com_time if self._jac_com_prev is not None else 0.0
         if dt > 0:
             self._com_bias = (com_vel - self._jac_com_prev.dot(qvel)) / dt
@@ -327,7 +334,8 @@ class WalkingController:
         self._begin_step(data)
 
     def _integrate_velocity_error(self, time: float, com_xy: np.ndarray) -> None:
-        """Integral action on the step-average COM velocity (removes the full body's steady drift)."""
+        """Integral action on the step-average COM velocity (removes the full body's steady
+        drift)."""
         cfg = self.config
         ramping = np.any(np.abs(self.v_des - self.v_cmd) > 1e-9)
         # Anti-windup: no integration while the command ramps or while the footstep filter (or the
@@ -365,14 +373,15 @@ class WalkingController:
             )
         stance = data.site_xpos[self.robot.feet[self.stance].site]
         lam2 = self._lam2
-        # Horizontally the measured state with the pendulum's own acceleration; the height held at z0.
+        # Horizontally the measured state with the pendulum's own acceleration; the height held at
+        # z0.
         com_ref = self._com_ref  # rows [pos; vel; acc], height z0 and zero vertical rows set once
         com_ref[0, :2], com_ref[1, :2] = com[:2], com_vel[:2]
         com_ref[2, 0], com_ref[2, 1] = lam2 * (com[0] - stance[0]), lam2 * (com[1] - stance[1])
-        # With the centre of pressure released (ankle strategy) the horizontal COM rows dominate: the
-        # ankle torque then makes the COM follow the HLIP about the sole centre, compensating the legs'
-        # angular momentum; with a weak weight the QP spends the ankle on the other tasks and the
-        # offset CoP drives a steady drift (-0.4 m/s measured with 30).
+        # With the centre of pressure released (ankle strategy) the horizontal COM rows dominate:
+        # the ankle torque then makes the COM follow the HLIP about the sole centre, compensating
+        # the legs' angular momentum; with a weak weight the QP spends the ankle on the other tasks
+        # and the offset CoP drives a steady drift (-0.4 m/s measured with 30).
         w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
         w_z = (
             cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z
@@ -426,8 +435,9 @@ class WalkingController:
         )
         if t_in <= self.duration:
             return ref
-        # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands late
-        # loses the time it was shortened for; 3 vs 4 falls of 100 at dmax 0.2 against 0.15 m/s).
+        # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands
+        # late loses the time it was shortened for; 3 vs 4 falls of 100 at dmax 0.2 against 0.15
+        # m/s).
         late = np.array([0.0, 0.0, cfg.late_speed])
         ref[0] = ref[0] - late * (t_in - self.duration)
         ref[1], ref[2] = -late, 0.0

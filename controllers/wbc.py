@@ -1,11 +1,11 @@
 """Whole-body control tick: task references -> stacked tasks -> QP -> actuator torques.
 
-Tasks (rows of the stacked least-squares objective), each a critically damped PD on its error plus the
-reference's feed-forward acceleration, minus ``Jdot qd``:
+Tasks (rows of the stacked least-squares objective), each a critically damped PD on its error plus
+the reference's feed-forward acceleration, minus ``Jdot qd``:
 
-* COM (3 rows): height held at ``z0``; horizontally the LIP's own acceleration ``lam^2 (com - foot)`` in
-  single support (no horizontal tracking: the pendulum is passive, footsteps steer it) or a reference
-  trajectory in double support;
+* COM (3 rows): height held at ``z0``; horizontally the LIP's own acceleration
+  ``lam^2 (com - foot)`` in single support (no horizontal tracking: the pendulum is passive,
+  footsteps steer it) or a reference trajectory in double support;
 * torso orientation (3): upright, facing the heading;
 * swing foot (6): position and orientation along the swing path (single support only);
 * posture (12): a weak pull to the stand pose, which only resolves redundancy.
@@ -29,14 +29,14 @@ from controllers.wholebody import Contact, QpBuilder, WholeBodyQP
 class WbcGains:
     """Task natural frequencies (rad/s, critically damped) and weights.
 
-    ``w_com_z_rescue`` (used in re-timed rescue steps) sits above ``w_swing``: in those fast steps the
-    swing foot lags its path by 5-9 cm, and with the height weight below the swing weight (100 vs 300)
-    the QP bought swing tracking by straightening the stance knee, lifting the COM from 0.62 to 0.78 m
-    within two steps; the pendulum then no longer followed the LIP (0.3 m/s lateral residual in one
-    step) and the robot fell where the reduced LIP under the same pushes recovered (1/50 falls at dmax
-    0.25 with 1000 everywhere against 7/50 with 100). Normal steps keep 100: 1000 there costs sagittal
-    fidelity in forward walking (RMS c 0.85 -> 1.15 cm at 0.3 m/s) and the ankle mode's velocity
-    tracking (-0.043 m/s error).
+    ``w_com_z_rescue`` (used in re-timed rescue steps) sits above ``w_swing``: in those fast steps
+    the swing foot lags its path by 5-9 cm, and with the height weight below the swing weight (100
+    vs 300) the QP bought swing tracking by straightening the stance knee, lifting the COM from 0.62
+    to 0.78 m within two steps; the pendulum then no longer followed the LIP (0.3 m/s lateral
+    residual in one step) and the robot fell where the reduced LIP under the same pushes recovered
+    (1/50 falls at dmax 0.25 with 1000 everywhere against 7/50 with 100). Normal steps keep 100:
+    1000 there costs sagittal fidelity in forward walking (RMS c 0.85 -> 1.15 cm at 0.3 m/s) and the
+    ankle mode's velocity tracking (-0.043 m/s error).
     """
 
     wn_com: float = 12.0
@@ -76,7 +76,8 @@ def yaw_frame(yaw: float) -> np.ndarray:
 
 
 class WholeBodyController:
-    """Turns task references into torques through the whole-body QP (one OSQP problem per foot count).
+    """Turns task references into torques through the whole-body QP (one OSQP problem per foot
+    count).
 
     Args:
       robot: the robot's ids and queries.
@@ -232,9 +233,9 @@ class WholeBodyController:
     def _site_jacobians(
         self, data, site: int, jac: np.ndarray, jdot: np.ndarray, rotation_only: bool = False
     ) -> None:
-        """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers (``rotation_only``: the
-        rotational rows 3-5 only, the translational rows are left as they are; the torso task needs
-        no more)."""
+        """A site's 6-D Jacobian and its time derivative, into (6, nv) buffers (``rotation_only``:
+        the rotational rows 3-5 only, the translational rows are left as they are; the torso task
+        needs no more)."""
         m = self.robot.model
         jacp, jdotp = (None, None) if rotation_only else (jac[:3], jdot[:3])
         mujoco.mj_jacSite(m, data, jacp, jac[3:], site)

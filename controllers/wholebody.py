@@ -1,24 +1,25 @@
 """Task-space inverse-dynamics QP for a floating-base robot, solved with OSQP.
 
-Decision variables ``x = [qdd (nv), w_1, ..., w_nf]``: generalized accelerations and, for each foot in
-contact, the ground wrench ``w = [F (3), M (3)]`` (world frame) acting at its sole centre. Torques are not
-variables: they follow from the actuated rows of the equations of motion,
+Decision variables ``x = [qdd (nv), w_1, ..., w_nf]``: generalized accelerations and, for each foot
+in contact, the ground wrench ``w = [F (3), M (3)]`` (world frame) acting at its sole centre.
+Torques are not variables: they follow from the actuated rows of the equations of motion,
 ``tau = M_a qdd + h_a - J_a^T w``, so torque limits are linear inequalities on ``x``. The QP is
 
     min  ||W^(1/2) (J qdd - a)||^2 + w_qdd ||qdd||^2 + w_f ||w||^2      (stacked tasks J, a, W)
     s.t. M_u qdd + h_u = J_u^T w              floating-base rows (Newton-Euler of the whole robot)
          J_foot qdd = a_foot                  each stance foot does not accelerate (no slip)
          |F_x|, |F_y| <= mu F_z               linearized friction pyramid (unilateral: F_z >= 0)
-         centre of pressure in the sole       -x_back F_z <= -M_y' <= x_front F_z, |M_x'| <= y_half F_z
-                                              (M' = moment in the foot frame); ``hold_cop`` shrinks the
-                                              rectangle to the sole centre: the HLIP's point foot
+         centre of pressure in the sole       -x_back F_z <= -M_y' <= x_front F_z,
+                                              |M_x'| <= y_half F_z (M' = moment in the foot
+                                              frame); ``hold_cop`` shrinks the rectangle to
+                                              the sole centre: the HLIP's point foot
          |M_z| <= mu_torsion F_z              torsional friction
          tau_min <= M_a qdd + h_a - J_a^T w <= tau_max
 
 ``h = qfrc_bias - qfrc_passive`` (Coriolis, gravity, joint damping). For a given number of feet the
-sparsity pattern is fixed: :class:`QpBuilder` writes each tick's numbers into preallocated dense arrays
-(the problem stays inspectable by tests), and :class:`WholeBodyQP` sets OSQP up once, then only updates
-``Px``, ``q``, ``Ax``, ``l``, ``u`` and warm-starts from the previous solution.
+sparsity pattern is fixed: :class:`QpBuilder` writes each tick's numbers into preallocated dense
+arrays (the problem stays inspectable by tests), and :class:`WholeBodyQP` sets OSQP up once, then
+only updates ``Px``, ``q``, ``Ax``, ``l``, ``u`` and warm-starts from the previous solution.
 """
 
 from __future__ import annotations
@@ -144,7 +145,8 @@ class QpBuilder:
             row, f = self._foot_row(i), nv + 6 * i
             A[row : row + 6, :nv] = c.jac  # no slip: the sole frame does not accelerate
             lo[row : row + 6] = hi[row : row + 6] = c.acc
-            # Centre of pressure: foot-frame moments M' = R^T M within the (shrunken) sole rectangle.
+            # Centre of pressure: foot-frame moments M' = R^T M within the (shrunken) sole
+            # rectangle.
             xf, xb, yh = (0.0, 0.0, 0.0) if c.hold_cop else (c.x_front, c.x_back, c.y_half)
             mx, my = c.rot[:, 0], c.rot[:, 1]  # M'_x = mx . M, M'_y = my . M
             cop = row + 10
@@ -161,7 +163,8 @@ class QpBuilder:
         return QpProblem(self.P, self.q, A, lo, hi)
 
     def torques(self, x: np.ndarray, mass: np.ndarray, bias: np.ndarray) -> np.ndarray:
-        """Actuator torques ``M_a qdd + h_a - J_a^T w`` of a solution ``x`` (uses the last build's J)."""
+        """Actuator torques ``M_a qdd + h_a - J_a^T w`` of a solution ``x`` (uses the last build's
+        J)."""
         act = self.act_dofs
         return mass[act] @ x[: self.nv] + bias[act] - self._jc[:, act].T @ x[self.nv :]
 
@@ -186,8 +189,8 @@ class QpBuilder:
 class WholeBodyQP:
     """OSQP solver for one :class:`QpBuilder`'s problems (fixed sparsity pattern).
 
-    Every entry that can be nonzero is stored (explicit zeros included), so the pattern never changes:
-    OSQP is set up on the first call, afterwards only updated and warm-started.
+    Every entry that can be nonzero is stored (explicit zeros included), so the pattern never
+    changes: OSQP is set up on the first call, afterwards only updated and warm-started.
     """
 
     def __init__(self, builder: QpBuilder, eps: float = 1e-4, max_iter: int = 400):
@@ -198,9 +201,10 @@ class WholeBodyQP:
         self._p_flat = np.ravel_multi_index(self._p_idx, p_mask.shape)
         self._a_flat = np.ravel_multi_index(self._a_idx, a_mask.shape)
         # One Ruiz scaling pass instead of OSQP's default ten: each matrix update re-scales, and one
-        # pass suffices for these small problems (~25% faster ticks). Unscaled (scaling=0) would make a
-        # restored snapshot repeat bit for bit (scaling depends on the update history) but fails to
-        # converge within max_iter on several ticks per step, so restored branches agree to ~1e-10.
+        # pass suffices for these small problems (~25% faster ticks). Unscaled (scaling=0) would
+        # make a restored snapshot repeat bit for bit (scaling depends on the update history) but
+        # fails to converge within max_iter on several ticks per step, so restored branches agree to
+        # ~1e-10.
         self._settings = dict(
             verbose=False,
             eps_abs=eps,
@@ -229,7 +233,8 @@ class WholeBodyQP:
             self._last = (x.copy(), y.copy())
 
     def solve(self, problem: QpProblem) -> tuple[np.ndarray, str, int]:
-        """Solve one tick; returns ``(x, status, iterations)``; ``x`` is zeros if OSQP returned none."""
+        """Solve one tick; returns ``(x, status, iterations)``; ``x`` is zeros if OSQP returned
+        none."""
         px = problem.P.take(self._p_flat)
         ax = problem.A.take(self._a_flat)
         if self._solver is None:
@@ -245,7 +250,8 @@ class WholeBodyQP:
         else:  # the extension's own update: the wrapper's bookkeeping costs more than the update
             self._solver._solver.update_data_vec(q=problem.q, l=problem.l, u=problem.u)
             self._solver._solver.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
-        # The extension's solve: the wrapper's result object and deprecation warning cost ~30 us a call.
+        # The extension's solve: the wrapper's result object and deprecation warning cost ~30 us a
+        # call.
         ext = self._solver._solver
         if (
             self._last is not None

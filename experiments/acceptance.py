@@ -2,18 +2,21 @@
 
     python -m experiments.acceptance --out DIR [--seconds 60] [--workers 2] [--quick] [--plot-only]
 
-Runs every gait (in place (0, 0), forward (0.3, 0), sideways (0, 0.1), diagonal (0.1, 0.1) m/s, 3 steps/s)
-for each variant: ``nominal`` (centre of pressure held), the leg-mass variants ``light`` and ``heavy``
-(``models.MODEL_VARIANTS``) and ``ankle`` (nominal model, ``WalkConfig(hold_cop=False)``). Per run:
+Runs every gait (in place (0, 0), forward (0.3, 0), sideways (0, 0.1), diagonal (0.1, 0.1) m/s, 3
+steps/s) for each variant: ``nominal`` (centre of pressure held), the leg-mass variants ``light``
+and ``heavy`` (``models.MODEL_VARIANTS``) and ``ankle`` (nominal model,
+``WalkConfig(hold_cop=False)``). Per run:
 
 * fell? (the plant's outcome);
-* mean COM velocity over the last 20 s (the last third of 60 s) minus the desired one (goal: |error| <
-  0.03 m/s per axis);
-* RMS of the measured pre-impact [c, v] minus the exact HLIP prediction from the previous pre-impact state
-  and the placed footstep (``testbed.sim.walk.step_residuals``), per axis (goals: c < 1 cm, v < 0.05 m/s).
+* mean COM velocity over the last 20 s (the last third of 60 s) minus the desired one (goal: |error|
+  < 0.03 m/s per axis);
+* RMS of the measured pre-impact [c, v] minus the exact HLIP prediction from the previous pre-impact
+  state and the placed footstep (``testbed.sim.walk.step_residuals``), per axis (goals: c < 1 cm, v
+  < 0.05 m/s).
 
-Staged: the runs write ``DIR/acceptance.csv``; ``DIR/acceptance.md`` (table) and ``DIR/acceptance.png``
-(residual per axis per variant and gait) are made from the CSV alone (``--plot-only`` redoes them).
+Staged: the runs write ``DIR/acceptance.csv``; ``DIR/acceptance.md`` (table) and
+``DIR/acceptance.png`` (residual per axis per variant and gait) are made from the CSV alone
+(``--plot-only`` redoes them).
 """
 
 from __future__ import annotations
@@ -169,16 +172,16 @@ def markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['variant']} | {r['gait']} | ({r['vx_des']:g}, {r['vy_des']:g}) | "
             f"{'**yes**' if r['fell'] else 'no'} | ({r['vx']:.3f}, {r['vy']:.3f}) | "
-            f"({r['vel_err_x']:+.3f}, {r['vel_err_y']:+.3f}) | "
-            f"{100 * r['rms_cx']:.2f} / {100 * r['rms_cy']:.2f} | {r['rms_vx']:.3f} / {r['rms_vy']:.3f} | "
+            f"({r['vel_err_x']:+.3f}, {r['vel_err_y']:+.3f}) | {100 * r['rms_cx']:.2f} / "
+            f"{100 * r['rms_cy']:.2f} | {r['rms_vx']:.3f} / {r['rms_vy']:.3f} | "
             f"{'yes' if r['passed'] else '**no**'} |"
         )
     lines.append("")
     lines.append(
         f"Goals: not fallen; |mean velocity error| < {GOAL_VELOCITY} m/s per axis over the last "
-        f"{AVERAGE_SECONDS:g} s; RMS pre-impact residual against the exact HLIP < {100 * GOAL_C:g} cm "
-        f"(c) and < {GOAL_V} m/s (v) per axis. Walk length {rows[0]['seconds']:g} s, 3 steps/s, "
-        "no pushes."
+        f"{AVERAGE_SECONDS:g} s; RMS pre-impact residual against the exact HLIP < "
+        f"{100 * GOAL_C:g} cm (c) and < {GOAL_V} m/s (v) per axis. Walk length "
+        f"{rows[0]['seconds']:g} s, 3 steps/s, no pushes."
         if rows
         else ""
     )

@@ -1,4 +1,5 @@
-"""Throughput of the reduced-order Figure 1 Monte-Carlo: ``python -m experiments.benchmark_reduced``.
+"""Throughput of the reduced-order Figure 1 Monte-Carlo: ``python -m \
+experiments.benchmark_reduced``.
 
 Times all 12 (alpha, dmax) cells at 5000 trials x 75 steps (best of ``--repeats``), and a plain
 per-trial Python loop (small numpy ops per trial and step, the paper code's structure run per trial)

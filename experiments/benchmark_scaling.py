@@ -3,24 +3,25 @@
     python -m experiments.benchmark_scaling [--trials 16] [--steps 30] [--dmax 0.1] [--alpha 0.99]
                                             [--backend local|ray]
 
-Three measurements of the same batch of trials (same seed), through ``testbed.runner.pool.run_trials``:
+Three measurements of the same batch of trials (same seed), through
+``testbed.runner.pool.run_trials``:
 
-* steady state: ``workers=1`` in this process (warm: a warm-up trial ran first) against ``workers=2`` (a
-  spawn pool whose workers warm up with ``testbed.study.trial.warm_up`` before their first trial). Each trial
-  stamps its start and end; rate = trials / (last trial end - first trial start): what the runner
-  sustains once running, i.e. over a study cell of minutes;
-* end to end, cold: each worker count in a fresh ``python`` process, timed from before its imports to the
-  end of ``run_trials`` (what a user waits for: imports, pool start-up and warm-up included);
-* the machine's own ceiling, without the runner: a loop run for a fixed time in one process, then in two
-  concurrent processes, ``machine_efficiency = (work/s of the pair) / (2 x work/s of one)``, for bare
-  ``mj_step`` on the biped and for a pure-Python loop (no memory traffic: what the two vCPUs themselves
-  give); measured before and after the trials, and averaged.
+* steady state: ``workers=1`` in this process (warm: a warm-up trial ran first) against
+  ``workers=2`` (a spawn pool whose workers warm up with ``testbed.study.trial.warm_up`` before
+  their first trial). Each trial stamps its start and end; rate = trials / (last trial end - first
+  trial start): what the runner sustains once running, i.e. over a study cell of minutes;
+* end to end, cold: each worker count in a fresh ``python`` process, timed from before its imports
+  to the end of ``run_trials`` (what a user waits for: imports, pool start-up and warm-up included);
+* the machine's own ceiling, without the runner: a loop run for a fixed time in one process, then in
+  two concurrent processes, ``machine_efficiency = (work/s of the pair) / (2 x work/s of one)``, for
+  bare ``mj_step`` on the biped and for a pure-Python loop (no memory traffic: what the two vCPUs
+  themselves give); measured before and after the trials, and averaged.
 
-``efficiency = (rate_2 / rate_1) / 2``; ``efficiency_steady / machine_efficiency`` is the share of the
-machine's ceiling that the runner keeps. The cold runs also give each worker count's fixed start-up cost
-(cold wall time - trials / steady rate), from which the end-to-end efficiency of a run of ``--cell``
-trials (a study cell, default 500) is projected. The records of all runs are checked to be equal. Ends with one
-JSON line.
+``efficiency = (rate_2 / rate_1) / 2``; ``efficiency_steady / machine_efficiency`` is the share of
+the machine's ceiling that the runner keeps. The cold runs also give each worker count's fixed
+start-up cost (cold wall time - trials / steady rate), from which the end-to-end efficiency of a run
+of ``--cell`` trials (a study cell, default 500) is projected. The records of all runs are checked
+to be equal. Ends with one JSON line.
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def _bare_steps(seconds: float) -> int:
 
 
 def _spin(seconds: float) -> int:
-    """Rounds of a pure-Python integer loop in ``seconds`` of wall time (no memory traffic to share)."""
+    """Rounds of a pure-Python integer loop in ``seconds`` of wall time (no memory traffic to
+    share)."""
     n, end = 0, time.perf_counter() + seconds
     while time.perf_counter() < end:
         x = 0
@@ -80,7 +82,8 @@ def _spin(seconds: float) -> int:
 
 
 def machine_ceiling(seconds: float = 4.0) -> dict:
-    """Work/s of bare mj_step and of a pure-Python loop, alone and in two concurrent spawned processes."""
+    """Work/s of bare mj_step and of a pure-Python loop, alone and in two concurrent spawned
+    processes."""
     import multiprocessing as mp
 
     out = {}
@@ -165,8 +168,8 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
 
 
 def _config(args) -> dict:
-    """The benchmark's trial config: one audited state of 20 pushes, the workload docs/performance.md measured
-    (TrialConfig's defaults before they became the CLI's 5 x 16)."""
+    """The benchmark's trial config: one audited state of 20 pushes, the workload
+    docs/performance.md measured (TrialConfig's defaults before they became the CLI's 5 x 16)."""
     from testbed.study.trial import TrialConfig
 
     return TrialConfig(
@@ -175,7 +178,8 @@ def _config(args) -> dict:
 
 
 def _cold_child(args) -> int:
-    """The batch as a user's run does it: imports, then run_trials (its pool and warm-up included)."""
+    """The batch as a user's run does it: imports, then run_trials (its pool and warm-up
+    included)."""
     from testbed.runner.pool import run_trials
     from testbed.study.trial import warm_up
 
@@ -255,31 +259,33 @@ def main(argv=None) -> int:
     ceiling = {k: (before[k] + after[k]) / 2 for k in before}
     for m in (one, two):
         print(
-            f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, {m['trial_s_mean']:.2f} s per "
-            f"trial; warm batch {m['wall_s']:.1f} s (start-up {m['startup_s']:.1f} s)",
+            f"workers {m['workers']}: {m['rate_steady']:.3f} trials/s steady, "
+            f"{m['trial_s_mean']:.2f} s per trial; warm batch {m['wall_s']:.1f} s (start-up "
+            f"{m['startup_s']:.1f} s)",
             file=sys.stderr,
         )
     print(
-        f"cold batch (fresh process, imports included): {cold_one:.1f} s with 1 worker, {cold_two:.1f} s "
-        f"with 2",
+        f"cold batch (fresh process, imports included): {cold_one:.1f} s with 1 worker, "
+        f"{cold_two:.1f} s with 2",
         file=sys.stderr,
     )
     print(
-        f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end to end "
-        f"cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: {same}; "
-        f"load average before: {load[0]:.2f}",
+        f"efficiency 1 -> 2 workers: {eff['rate_steady']:.1%} steady state, {eff['cold']:.1%} end "
+        f"to end cold, {eff['rate_end_to_end']:.1%} warm batch (goal >= 90%); records equal: "
+        f"{same}; load average before: {load[0]:.2f}",
         file=sys.stderr,
     )
     print(
-        f"start-up of a cold run: {fixed[1]:.1f} s with 1 worker, {fixed[2]:.1f} s with 2; projected end to "
-        f"end for {args.cell} trials: {cell_s[1]:.0f} s vs {cell_s[2]:.0f} s, {eff['cell']:.1%}",
+        f"start-up of a cold run: {fixed[1]:.1f} s with 1 worker, {fixed[2]:.1f} s with 2; "
+        f"projected end to end for {args.cell} trials: {cell_s[1]:.0f} s vs {cell_s[2]:.0f} s, "
+        f"{eff['cell']:.1%}",
         file=sys.stderr,
     )
     print(
-        f"machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
+        "machine ceiling (1 vs 2 concurrent processes, before / after): bare mj_step "
         f"{before['mj_step']:.1%} / {after['mj_step']:.1%}, pure Python {before['python']:.1%} / "
-        f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} of the "
-        f"mj_step ceiling in steady state",
+        f"{after['python']:.1%}; the runner keeps {eff['rate_steady'] / ceiling['mj_step']:.1%} "
+        "of the mj_step ceiling in steady state",
         file=sys.stderr,
     )
     print(

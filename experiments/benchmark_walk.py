@@ -4,8 +4,8 @@
 
 Runs, in one process on one core: a warm-up walk (compiles the numba kernels), a timed walk of
 ``--seconds`` simulated seconds, and bare ``mj_step`` for the same number of physics steps from the
-stand pose with zero torques (the baseline). Prints where the closed loop's time goes and ends with one
-JSON line: ``real_time_factor``, ``ratio_to_mj_step``, ``sim_seconds``, ``wall_seconds``, ...
+stand pose with zero torques (the baseline). Prints where the closed loop's time goes and ends with
+one JSON line: ``real_time_factor``, ``ratio_to_mj_step``, ``sim_seconds``, ``wall_seconds``, ...
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ def _time_bare(model, n_steps: int) -> float:
 
 
 def _time_trial_walk(seconds: float, dmax: float) -> float:
-    """Real-time factor of a study trial's walk (testbed.study.trial.make_walker: the footstep filter on),
-    without the trial's bookkeeping and audit, for ``seconds`` of walking."""
+    """Real-time factor of a study trial's walk (testbed.study.trial.make_walker: the footstep
+    filter on), without the trial's bookkeeping and audit, for ``seconds`` of walking."""
     import numpy as np
 
     from testbed.study.trial import TrialConfig, make_walker
@@ -49,8 +49,8 @@ def _time_trial_walk(seconds: float, dmax: float) -> float:
 
 
 def _profile_controller(walker) -> dict:
-    """Where a tick's wall time goes: the plant (physics, pushes, checks), the controller, and within the
-    controller OSQP (update + warm start + solve of the whole-body QP)."""
+    """Where a tick's wall time goes: the plant (physics, pushes, checks), the controller, and
+    within the controller OSQP (update + warm start + solve of the whole-body QP)."""
     controller = walker.controller
     spent = {"controller": 0.0, "osqp": 0.0}
     original = controller.__call__
@@ -139,8 +139,8 @@ def main(argv=None) -> int:
         f"{walker.plant.outcome or 'ok'})"
     )
     print(
-        f"closed loop of a study trial (the same, plus the DTCBF footstep filter toward the obstacle, "
-        f"alpha 0.999): {trial_rtf:.1f}x real time"
+        "closed loop of a study trial (the same, plus the DTCBF footstep filter toward the "
+        f"obstacle, alpha 0.999): {trial_rtf:.1f}x real time"
     )
     print(
         f"bare mj_step: {n_steps} steps in {bare:.3f} s ({1e6 * bare / n_steps:.1f} us/step, "
@@ -148,10 +148,11 @@ def main(argv=None) -> int:
     )
     print(f"closed loop / bare mj_step: {wall / bare:.1f}")
     print(
-        f"per control tick: {profile['loop_us_per_tick']:.0f} us = plant (physics, pushes, checks) "
-        f"{profile['plant_us_per_tick']:.0f} us + controller {profile['controller_us_per_tick']:.0f} us "
-        f"({100 * profile['controller_share']:.0f}%; OSQP {profile['osqp_us_per_tick']:.0f} us of it, the "
-        f"rest task/QP assembly, planner and references)"
+        f"per control tick: {profile['loop_us_per_tick']:.0f} us = plant (physics, pushes, "
+        f"checks) {profile['plant_us_per_tick']:.0f} us + controller "
+        f"{profile['controller_us_per_tick']:.0f} us ({100 * profile['controller_share']:.0f}%; "
+        f"OSQP {profile['osqp_us_per_tick']:.0f} us of it, the rest task/QP assembly, planner and "
+        "references)"
     )
     print(
         json.dumps(

@@ -3,10 +3,10 @@
     python -m experiments.certified_cells RUN_DIR [RUN_DIR ...] [--out results/certified]
 
 Each RUN_DIR is a finished ``python -m testbed.run`` folder (``results.json``, schema 2). Writes
-``OUT/certified.csv`` (one row per run: the cell, the counts, the three bounds and their verdicts, the
-certificate's parts and chosen grid point) and ``OUT/report.md`` (the table first, then which part of the
-certificate dominates in each run), both generated from the runs' files, and copies each run's
-``results.json`` to ``OUT/<name>.results.json``.
+``OUT/certified.csv`` (one row per run: the cell, the counts, the three bounds and their verdicts,
+the certificate's parts and chosen grid point) and ``OUT/report.md`` (the table first, then which
+part of the certificate dominates in each run), both generated from the runs' files, and copies each
+run's ``results.json`` to ``OUT/<name>.results.json``.
 """
 
 from __future__ import annotations
@@ -111,24 +111,25 @@ def report(rows: list[dict]) -> str:
     lines = [
         "# The certified bound on full-body cells",
         "",
-        "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% joint "
-        "confidence (docs/certified-bound.md); it is the sum of the Freedman term at the chosen grid "
-        "point, the trial tail (drops above delta or deficit sums above the budget) and the state tail "
-        "(trials with a flagged audited state, times (K - 1) / (0.9 S)).",
+        "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% "
+        "joint confidence (docs/certified-bound.md); it is the sum of the Freedman term at the "
+        "chosen grid point, the trial tail (drops above delta or deficit sums above the budget) "
+        "and the state tail (trials with a flagged audited state, times (K - 1) / (0.9 S)).",
         "",
-        "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + trial + "
-        "state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget / sigma, m | "
-        "flagged trials |",
+        "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + "
+        "trial + state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget "
+        "/ sigma, m | flagged trials |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['unsafe']} | "
-            f"{r['falls']} | {r['audit_states']} x {r['audit_pushes']} | {_g(r['bound_certified'])} = "
-            f"{_g(r['freedman'])} + {_g(r['trial_mass'])} + {_g(r['state_mass'])} | {r['verdict_certified']} | "
-            f"{_g(r['bound_plugin'])} ({r['verdict_plugin']}) | {_g(r['bound_analytic'])} "
-            f"({r['verdict_analytic']}) | {_g(r['delta'])} / {_g(r['bias'])} / {_g(r['deficit'])} / "
-            f"{_g(r['sigma'])} | {r['flagged_trials']} |"
+            f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | "
+            f"{r['unsafe']} | {r['falls']} | {r['audit_states']} x {r['audit_pushes']} | "
+            f"{_g(r['bound_certified'])} = {_g(r['freedman'])} + {_g(r['trial_mass'])} + "
+            f"{_g(r['state_mass'])} | {r['verdict_certified']} | {_g(r['bound_plugin'])} "
+            f"({r['verdict_plugin']}) | {_g(r['bound_analytic'])} ({r['verdict_analytic']}) | "
+            f"{_g(r['delta'])} / {_g(r['bias'])} / {_g(r['deficit'])} / {_g(r['sigma'])} | "
+            f"{r['flagged_trials']} |"
         )
     lines += ["", "## What dominates", ""]
     for r in rows:
@@ -142,9 +143,10 @@ def report(rows: list[dict]) -> str:
             f"- {r['run']}: {top} ({_g(parts[top])} of {_g(r['bound_certified'])})"
             + (f"; {r['reason']}" if r["reason"] else "")
             + (
-                f". The median trial's discounted deficit sum is {_g(r['gap_deficit_median'])} m from "
-                f"the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m at the "
-                f"chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = {_g(r['threshold'])} m"
+                f". The median trial's discounted deficit sum is {_g(r['gap_deficit_median'])} m "
+                f"from the realized model margins alone (b* = 0) and {_g(r['deficit_median'])} m "
+                f"at the chosen b* = {_g(r['bias'])} m, against alpha^K h_0 = "
+                f"{_g(r['threshold'])} m"
                 if r.get("threshold") is not None
                 else ""
             )
@@ -153,9 +155,9 @@ def report(rows: list[dict]) -> str:
         "",
         "## What each model-error allowance b* costs",
         "",
-        "The audit confirms the model's mean error is >= -b* at the audited states only for b* large "
-        "enough (flagged trials: at the best sigma); the deficit each step then pays is max(0, b* - "
-        "gap_k), summed (discounted) per trial, against alpha^K h_0.",
+        "The audit confirms the model's mean error is >= -b* at the audited states only for b* "
+        "large enough (flagged trials: at the best sigma); the deficit each step then pays is "
+        "max(0, b* - gap_k), summed (discounted) per trial, against alpha^K h_0.",
         "",
     ]
     for r in rows:

@@ -3,17 +3,17 @@
 ``python -m experiments.coverage [--reps 200] [--trials 200] [--audit-states S] [--audit-pushes N]
 [--truth-trials 1000000] [--out results/coverage] [--quick]``
 
-Processes (testbed.reduced.processes): the reduced-order HLIP closed loop under the exact push images
-("exact"), the same with a state-dependent bias the model does not know ("biased"), and with heavy-
-tailed pushes ("heavy"), each at the cells of `STUDIES`. Per process and cell:
+Processes (testbed.reduced.processes): the reduced-order HLIP closed loop under the exact push
+images ("exact"), the same with a state-dependent bias the model does not know ("biased"), and with
+heavy- tailed pushes ("heavy"), each at the cells of `STUDIES`. Per process and cell:
 
 * truth: P(unsafe by K) from ``--truth-trials`` fresh trials (Clopper-Pearson interval);
-* per replication (``--reps``, one ``SeedSequence`` each, spawned from the study's): ``--trials`` trials,
-  ``--audit-states`` audited states per trial (uniform without replacement from 1..K-1, from their own
-  stream) under ``--audit-pushes`` fresh pushes, and three bounds on P(unsafe by K):
-  certified (`testbed.stats.certify.certify`), plug-in (testbed.study.compare.aggregate's: the residual estimates of
-  `testbed.stats.estimation.estimate_residual_stats` in Thm. 3) and analytic (Thm. 3 with the nominal push
-  distribution's analytic delta and sigma, c = 0);
+* per replication (``--reps``, one ``SeedSequence`` each, spawned from the study's): ``--trials``
+  trials, ``--audit-states`` audited states per trial (uniform without replacement from 1..K-1, from
+  their own stream) under ``--audit-pushes`` fresh pushes, and three bounds on P(unsafe by K):
+  certified (`testbed.stats.certify.certify`), plug-in (testbed.study.compare.aggregate's: the
+  residual estimates of `testbed.stats.estimation.estimate_residual_stats` in Thm. 3) and analytic
+  (Thm. 3 with the nominal push distribution's analytic delta and sigma, c = 0);
 * coverage: the fraction of replications whose bound is >= the truth's point estimate, with its
   Clopper-Pearson interval.
 
@@ -52,10 +52,12 @@ from testbed.stats import LEVEL  # noqa: E402  (joint level of the certificate, 
 
 SEED = 20261216  # root of every SeedSequence of the study
 
-# (process, cell, spec), chosen by the scan of `scan_cells` (scan.csv; see report.md, "Cells"):
-# A: alpha = 0.999, dmax = 1.2 m/s: the exact truth is moderate (~0.007) and the analytic and plug-in bounds
+# (process, cell, spec), chosen by the scan of `scan_cells` (scan.csv; see report.md, "Cells"): A:
+# alpha = 0.999, dmax = 1.2 m/s: the exact truth is moderate (~0.007) and the analytic and plug-in
+# bounds
 #    are below 1 (~0.85); the variants raise the truth to ~0.02-0.06.
-# B: alpha = 0.999, dmax = 0.05 m/s: the exact truth is ~0, the certified bound is not vacuous (~0.2) and the
+# B: alpha = 0.999, dmax = 0.05 m/s: the exact truth is ~0, the certified bound is not vacuous
+# (~0.2) and the
 #    plug-in bound is ~0; the variants raise the truth to ~0.001-0.05 there.
 STUDIES = (
     ("exact", "A", ProcessSpec("exact", 0.999, 1.2)),
@@ -72,12 +74,13 @@ SCAN_TRIALS = 20_000
 QUICK = {"reps": 20, "trials": 100, "audit_states": 74, "audit_pushes": 16, "truth_trials": 200_000}
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # One replication.
 
 
 def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float = LEVEL):
-    """`testbed.stats.certify.certify` on one run's stopped paths, model margins ``gap_k`` and audit."""
+    """`testbed.stats.certify.certify` on one run's stopped paths, model margins ``gap_k`` and
+    audit."""
     from testbed.stats.certify import certify
 
     return certify(
@@ -94,7 +97,8 @@ def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float =
 
 
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
-    """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in Thm. 3."""
+    """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in
+    Thm. 3."""
     from testbed.stats.estimation import estimate_residual_stats
     from testbed.study.compare import bound_curve
 
@@ -130,9 +134,10 @@ def _parts(cert) -> dict:
 
 
 def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> dict:
-    """How the certificate's deficit budget is spent at its chosen b*: the median over trials of the discounted
-    deficit sum ``sum_k alpha^(K-1-k) max(0, b* - gap_k)``, against ``alpha^K h_0``, and the share of steps
-    whose model margin ``gap_k`` is below b* (NaN where the certificate has no b*)."""
+    """How the certificate's deficit budget is spent at its chosen b*: the median over trials of the
+    discounted deficit sum ``sum_k alpha^(K-1-k) max(0, b* - gap_k)``, against ``alpha^K h_0``, and
+    the share of steps whose model margin ``gap_k`` is below b* (NaN where the certificate has no
+    b*)."""
     if not np.isfinite(b):
         return {"deficit_median": math.nan, "floor": math.nan, "share_gap_below_b": math.nan}
     alpha, K = proc.spec.alpha, proc.K
@@ -195,12 +200,12 @@ def premise_check(
 ) -> dict:
     """The certificate's state premises at a few visited states, measured with many fresh pushes.
 
-    ``states`` states ``x_k`` (trial i, k = 8 (i + 1)) are re-simulated under ``pushes`` pushes each: the
-    largest conditional standard deviation of ``h_{k+1}`` and the most negative model error
-    ``E[h_{k+1}|x_k] - h_hat`` among them, against the certificate's (median) chosen ``sigma`` and ``b*``.
-    At the state with the largest sd, ``audits`` independent audits of ``audit_pushes`` pushes give the rate
-    at which the certificate's per-state test flags it at (b*, sigma): >= ``state_level`` is what the
-    certificate assumes of a state whose premise fails.
+    ``states`` states ``x_k`` (trial i, k = 8 (i + 1)) are re-simulated under ``pushes`` pushes
+    each: the largest conditional standard deviation of ``h_{k+1}`` and the most negative model
+    error ``E[h_{k+1}|x_k] - h_hat`` among them, against the certificate's (median) chosen ``sigma``
+    and ``b*``. At the state with the largest sd, ``audits`` independent audits of ``audit_pushes``
+    pushes give the rate at which the certificate's per-state test flags it at (b*, sigma): >=
+    ``state_level`` is what the certificate assumes of a state whose premise fails.
     """
     try:
         from testbed.stats.certify import _state_pass  # the certificate's own per-state test
@@ -245,7 +250,8 @@ def premise_check(
 def true_probability(
     proc: HlipProcess, n: int, seed_seq: np.random.SeedSequence, level: float = LEVEL
 ):
-    """(failures, n, low, high): P(unsafe by K) from ``n`` fresh trials, Clopper-Pearson ``level``."""
+    """(failures, n, low, high): P(unsafe by K) from ``n`` fresh trials, Clopper-Pearson
+    ``level``."""
     from testbed.stats.binomial import clopper_pearson
 
     f = proc.failure_count(n, np.random.default_rng(seed_seq))
@@ -253,7 +259,7 @@ def true_probability(
     return f, n, float(lo), float(hi)
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # The study.
 
 
@@ -329,7 +335,8 @@ def run_study(
                 f"vacuous_{name}": float(np.mean(b >= 1.0)),
             }
         )
-        # Coverage of the truth's CI upper limit too: a bound below it is not clearly below the truth.
+        # Coverage of the truth's CI upper limit too: a bound below it is not clearly below the
+        # truth.
         summary[f"cov_{name}_vs_truth_high"] = float(np.mean(b >= hi))
     for name in (
         "freedman",
@@ -358,9 +365,9 @@ def run_study(
     summary["seconds_reps"] = round(t2 - t1, 2)
     if log is not None:
         print(
-            f"{kind} {cell} ({spec.label}): truth {truth:.4g} [{lo:.4g}, {hi:.4g}]; coverage certified "
-            f"{summary['cov_certified']:.3f}, plug-in {summary['cov_plugin']:.3f}, analytic "
-            f"{summary['cov_analytic']:.3f}; {t1 - t0:.0f} s truth, {t2 - t1:.0f} s reps",
+            f"{kind} {cell} ({spec.label}): truth {truth:.4g} [{lo:.4g}, {hi:.4g}]; coverage "
+            f"certified {summary['cov_certified']:.3f}, plug-in {summary['cov_plugin']:.3f}, "
+            f"analytic {summary['cov_analytic']:.3f}; {t1 - t0:.0f} s truth, {t2 - t1:.0f} s reps",
             file=log,
             flush=True,
         )
@@ -370,8 +377,9 @@ def run_study(
 def scan_cells(
     trials: int, rep_trials: int, draws: int, pushes: int, level: float = LEVEL
 ) -> list[dict]:
-    """The scan the cells were chosen by: per (alpha, dmax) of the exact process, the truth from ``trials``
-    trials and one replication's certified and plug-in bounds, with the analytic bound."""
+    """The scan the cells were chosen by: per (alpha, dmax) of the exact process, the truth from
+    ``trials`` trials and one replication's certified and plug-in bounds, with the analytic
+    bound."""
     rows = []
     for i, alpha in enumerate(SCAN_ALPHAS):
         for j, dmax in enumerate(SCAN_DMAXS):
@@ -396,7 +404,7 @@ def scan_cells(
     return rows
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # CLI.
 
 
@@ -410,7 +418,8 @@ def _parse_value(v: str):
 
 
 def read_outputs(out: Path):
-    """(summaries, replications, meta, scan) as `write_outputs` wrote them (CSV values parsed back)."""
+    """(summaries, replications, meta, scan) as `write_outputs` wrote them (CSV values parsed
+    back)."""
 
     def rows(name):
         path = out / name

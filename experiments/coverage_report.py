@@ -20,8 +20,8 @@ def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
     """The "Cells" section of report.md, from the scan's numbers."""
     lines = [
         (
-            "Scan of the exact process (scan.csv: truth from "
-            f"{scan[0]['truth_trials']} trials per cell; certified and plug-in bounds from one replication):"
+            f"Scan of the exact process (scan.csv: truth from {scan[0]['truth_trials']} trials "
+            "per cell; certified and plug-in bounds from one replication):"
         ),
         "",
         "| alpha | dmax | truth | analytic | plug-in | certified |",
@@ -38,31 +38,34 @@ def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
     if moderate:
         lines.append(
             f"{len(moderate)} of {len(scan)} scanned cells have a moderate truth (0.005-0.3); in "
-            f"{len(moderate) - len(informative)} of them even the analytic bound is >= 0.95 (lowest analytic "
-            f"bound among them {min(r['analytic'] for r in moderate):.3g}), and the certified bound is "
-            f"{'1 in all' if all(r['certified'] >= 1 for r in moderate) else 'below 1 in some'} of them. "
-            f"The analytic bound is below 0.5 only in cells whose scanned truth is at most "
-            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=float('nan')):.2g}. So no cell is "
-            "both moderate in truth and tight in any bound; the study uses two kinds of cell:"
+            f"{len(moderate) - len(informative)} of them even the analytic bound is >= 0.95 "
+            f"(lowest analytic bound among them {min(r['analytic'] for r in moderate):.3g}), and "
+            "the certified bound is "
+            f"{'1 in all' if all(r['certified'] >= 1 for r in moderate) else 'below 1 in some'} "
+            "of them. The analytic bound is below 0.5 only in cells whose scanned truth is at "
+            "most "
+            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=float('nan')):.2g}. "
+            "So no cell is both moderate in truth and tight in any bound; the study uses two "
+            "kinds of cell:"
         )
     lines += [
         "",
         "* A (moderate truth, the bounds below 1 but far above it): alpha 0.999 and a large dmax;",
         (
-            "* B (tiny noise: the exact truth ~0, the certified bound not vacuous, the plug-in bound ~0): "
-            "there a variant that raises the truth shows whether a bound notices."
+            "* B (tiny noise: the exact truth ~0, the certified bound not vacuous, the plug-in "
+            "bound ~0): there a variant that raises the truth shows whether a bound notices."
         ),
         "",
-        "The variants' sizes (bias b metres toward the centre where h < a threshold; a push's image "
-        "scaled by a factor with a small probability) were set per cell so that the truth rises above "
-        "the exact process's and stays estimable by the truth run: "
+        "The variants' sizes (bias b metres toward the centre where h < a threshold; a push's "
+        "image scaled by a factor with a small probability) were set per cell so that the truth "
+        "rises above the exact process's and stays estimable by the truth run: "
         + "; ".join(f"{s['process']} {s['cell']}: {s['variant']}" for s in summaries)
         + ".",
     ]
     return lines
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Outputs.
 
 
@@ -76,7 +79,8 @@ def _csv_text(rows: list[dict]) -> str:
 
 
 def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
-    """Bounds per replication (strips) against the truth (line and CI band), one panel per process."""
+    """Bounds per replication (strips) against the truth (line and CI band), one panel per
+    process."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -144,7 +148,8 @@ def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
         0.5,
         0.005,
         "dots: one replication each (bounds below 1e-6 drawn at 1e-6); bars: medians; numbers: "
-        "coverage (fraction of replications with bound >= truth); black line and band: truth and its CI",
+        "coverage (fraction of replications with bound >= truth); black line and band: truth and "
+        "its CI",
         ha="center",
         fontsize=7,
     )
@@ -166,10 +171,11 @@ def report(summaries: list[dict], meta: dict, scan: list[dict] | None = None) ->
         "",
         (
             f"{meta['reps']} replications of {meta['trials']} trials per process and cell, "
-            f"{meta['audit_states']} audited states per trial under {meta['audit_pushes']} fresh pushes, "
-            f"truth from {meta['truth_trials']} trials; every interval at {level:g} (Clopper-Pearson). "
-            f"Coverage: fraction of replications whose bound is >= the truth's point estimate. "
-            f"Generated by `python -m experiments.coverage` in {meta['wall_seconds']:.0f} s."
+            f"{meta['audit_states']} audited states per trial under {meta['audit_pushes']} fresh "
+            f"pushes, truth from {meta['truth_trials']} trials; every interval at {level:g} "
+            "(Clopper-Pearson). Coverage: fraction of replications whose bound is >= the truth's "
+            "point estimate. Generated by `python -m experiments.coverage` in "
+            f"{meta['wall_seconds']:.0f} s."
         ),
         "",
         (
@@ -190,16 +196,17 @@ def report(summaries: list[dict], meta: dict, scan: list[dict] | None = None) ->
         "Certificate parts (means over replications) and plug-in estimates:",
         "",
         (
-            "| process | cell | vacuous certified | freedman | jump/trial mass | state mass | c or b* chosen | "
-            "plug-in c | plug-in delta | plug-in sigma | vacuous plug-in |"
+            "| process | cell | vacuous certified | freedman | jump/trial mass | state mass | c "
+            "or b* chosen | plug-in c | plug-in delta | plug-in sigma | vacuous plug-in |"
         ),
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         lines.append(
-            f"| {s['process']} | {s['cell']} | {s['vacuous_certified']:.2f} | {s['mean_freedman']:.3g} | "
-            f"{s['mean_trial_mass']:.3g} | {s['mean_state_mass']:.3g} | {s['mean_cert_bias']:.3g} | "
-            f"{s['mean_plugin_c']:.3g} | {s['mean_plugin_delta']:.3g} | {s['mean_plugin_sigma']:.3g} | "
+            f"| {s['process']} | {s['cell']} | {s['vacuous_certified']:.2f} | "
+            f"{s['mean_freedman']:.3g} | {s['mean_trial_mass']:.3g} | {s['mean_state_mass']:.3g} "
+            f"| {s['mean_cert_bias']:.3g} | {s['mean_plugin_c']:.3g} | "
+            f"{s['mean_plugin_delta']:.3g} | {s['mean_plugin_sigma']:.3g} | "
             f"{s['vacuous_plugin']:.2f} |"
         )
     lines += ["", "## Findings", ""]
@@ -223,12 +230,13 @@ def findings(summaries: list[dict], level: float) -> list[str]:
     vac = [s for s in summaries if s["vacuous_certified"] > 0.5]
     nonvac = [s for s in summaries if s["vacuous_certified"] <= 0.5]
     first = (
-        f"The certified bound UNDER-COVERS in {_names(under, lambda s: '(' + _fmt_cov(s, 'certified') + ')')}: "
-        f"its Clopper-Pearson upper limit is below {level:g}, a bug in the certificate or in its data"
+        "The certified bound UNDER-COVERS in "
+        f"{_names(under, lambda s: '(' + _fmt_cov(s, 'certified') + ')')}: its Clopper-Pearson "
+        f"upper limit is below {level:g}, a bug in the certificate or in its data"
         if under
-        else f"The certified bound covers the truth in every process-cell (lowest coverage "
-        f"{worst['cov_certified']:.3f}, {worst['process']} {worst['cell']}; no Clopper-Pearson upper limit "
-        f"below {level:g})"
+        else "The certified bound covers the truth in every process-cell (lowest coverage "
+        f"{worst['cov_certified']:.3f}, {worst['process']} {worst['cell']}; no "
+        f"Clopper-Pearson upper limit below {level:g})"
     )
     if nonvac:
         first += "; it is below 1 in " + _names(
@@ -244,9 +252,11 @@ def findings(summaries: list[dict], level: float) -> list[str]:
     why = []
     if deficit:
         why.append(
-            f"where the trial (jump/deficit) mass is ~1 ({_names(deficit, lambda s: format(s['mean_trial_mass'], '.3g'))}) "
-            f"the audit's one-sided per-state t test at {deficit[0]['audit_pushes']} pushes confirms E[h_(k+1)|x_k] "
-            f">= h_hat - b* only for b* of the order of the per-state sd (chosen b* "
+            "where the trial (jump/deficit) mass is ~1 "
+            f"({_names(deficit, lambda s: format(s['mean_trial_mass'], '.3g'))}) the audit's "
+            f"one-sided per-state t test at {deficit[0]['audit_pushes']} pushes confirms "
+            "E[h_(k+1)|x_k] >= h_hat - b* only for b* of the order of the per-state sd (chosen "
+            "b* "
             + ", ".join(f"{s['mean_cert_bias']:.3g} m" for s in deficit)
             + "), the deficit max(0, b* - gap_k) accrues "
             "on the steps whose model margin is below b* (the filter-active ones; shares "
@@ -254,15 +264,16 @@ def findings(summaries: list[dict], level: float) -> list[str]:
             + "), and the median trial's "
             "discounted deficit sum ("
             + ", ".join(f"{s['mean_deficit_median']:.3g} m" for s in deficit)
-            + f") exceeds alpha^K h_0 = {deficit[0]['mean_floor']:.3g} m, so either the budget takes the whole "
-            "Freedman threshold (freedman "
+            + f") exceeds alpha^K h_0 = {deficit[0]['mean_floor']:.3g} m, so either the budget "
+            "takes the whole Freedman threshold (freedman "
             + ", ".join(f"{s['mean_freedman']:.3g}" for s in deficit)
             + ") or nearly every trial exceeds it"
         )
     if state:
         why.append(
-            f"where the state mass is >= 0.5 ({_names(state, lambda s: format(s['mean_state_mass'], '.3g'))}) "
-            "audited states are flagged because a large push is among their fresh pushes"
+            "where the state mass is >= 0.5 "
+            f"({_names(state, lambda s: format(s['mean_state_mass'], '.3g'))}) audited states are "
+            "flagged because a large push is among their fresh pushes"
         )
     if why:
         out.append(
@@ -275,15 +286,16 @@ def findings(summaries: list[dict], level: float) -> list[str]:
         out.append(
             "Its variance premise fails at the chosen sigma in "
             + "; ".join(
-                f"{s['process']} {s['cell']} (true conditional sd up to {s['premise_true_sd_max']:.3g} m at 8 states "
-                f"measured with 50,000 pushes each, chosen sigma {s['premise_sigma_chosen']:.3g} m, and a "
-                f"{s['audit_pushes']}-push audit flags that state at rate {s['premise_flag_rate_worst_state']:.3f}, "
-                f"not >= 0.9)"
+                f"{s['process']} {s['cell']} (true conditional sd up to "
+                f"{s['premise_true_sd_max']:.3g} m at 8 states measured with 50,000 pushes each, "
+                f"chosen sigma {s['premise_sigma_chosen']:.3g} m, and a {s['audit_pushes']}-push "
+                f"audit flags that state at rate {s['premise_flag_rate_worst_state']:.3f}, not >= "
+                "0.9)"
                 for s in broken
             )
-            + ": the asymptotic per-state Bonett test misses a rare heavy component, so 'a bad state is flagged "
-            "with probability >= state_level' does not hold there, and coverage survives only because the bound "
-            "is far above the truth ("
+            + ": the asymptotic per-state Bonett test misses a rare heavy component, so 'a bad "
+            "state is flagged with probability >= state_level' does not hold there, and "
+            "coverage survives only because the bound is far above the truth ("
             + ", ".join(f"{s['mean_certified']:.3g} vs {s['truth']:.3g}" for s in broken)
             + ") and failures by large pushes are drops above delta, paid in the trial mass."
         )
@@ -305,8 +317,8 @@ def findings(summaries: list[dict], level: float) -> list[str]:
                 else "inconclusive"
             )
             parts.append(
-                f"cell {s['cell']}, truth {s['truth']:.3g}{rise}: {_fmt_cov(s, 'plugin')}, {verdict} "
-                f"(mean bound {s['mean_plugin']:.3g}, its c {s['mean_plugin_c']:.3g} m)"
+                f"cell {s['cell']}, truth {s['truth']:.3g}{rise}: {_fmt_cov(s, 'plugin')}, "
+                f"{verdict} (mean bound {s['mean_plugin']:.3g}, its c {s['mean_plugin_c']:.3g} m)"
             )
         out.append(f"Plug-in coverage, {kind}: " + "; ".join(parts) + ".")
     an_under = [s for s in summaries if s["cov_analytic"] < 1.0 - 1e-12]

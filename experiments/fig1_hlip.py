@@ -1,10 +1,12 @@
-"""Figure 1: HLIP obstacle avoidance with the DTCBF filter, Monte-Carlo failure rate vs Freedman's bound.
+"""Figure 1: HLIP obstacle avoidance with the DTCBF filter, Monte-Carlo failure rate vs \
+Freedman's bound.
 
-    python -m experiments.fig1_hlip --out DIR --trials N [--dist box|ball|truncnorm] [--legacy-matrix] [--seed S]
+    python -m experiments.fig1_hlip --out DIR --trials N [--dist box|ball|truncnorm]
+                                    [--legacy-matrix] [--seed S]
 
-Staged: the dmax x alpha grid is simulated (testbed.reduced.model) and written to ``DIR/fig1.csv`` (one row
-per cell at K = 75), ``DIR/fig1_curves.csv`` (per-step curves) and ``DIR/fig1_paths.npz`` (COM paths
-of the first 100 trials per cell); ``DIR/fig1.png`` is then drawn from those files alone.
+Staged: the dmax x alpha grid is simulated (testbed.reduced.model) and written to ``DIR/fig1.csv``
+(one row per cell at K = 75), ``DIR/fig1_curves.csv`` (per-step curves) and ``DIR/fig1_paths.npz``
+(COM paths of the first 100 trials per cell); ``DIR/fig1.png`` is then drawn from those files alone.
 ``--legacy-matrix`` runs the paper code's (buggy) HLIP matrices to reproduce its published numbers.
 """
 
@@ -46,7 +48,8 @@ N_PATHS = 100  # COM paths per cell in the figure
 
 
 def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
-    """Simulates the grid and writes the CSV and path files; returns the results by (alpha, dmax)."""
+    """Simulates the grid and writes the CSV and path files; returns the results by (alpha,
+    dmax)."""
     out.mkdir(parents=True, exist_ok=True)
     scenario = reduced.ReducedScenario()
     grid = reduced.run_grid(
@@ -183,7 +186,8 @@ def plot(out: Path) -> Path:
     )
     axes[0, 1].legend(handles=handles, fontsize=8, loc="upper left")
     fig.suptitle(
-        f"HLIP + DTCBF obstacle avoidance: {model} model, {dist} disturbance, {trials} trials per cell"
+        f"HLIP + DTCBF obstacle avoidance: {model} model, {dist} disturbance, {trials} trials per "
+        "cell"
     )
     fig.tight_layout()
     png = out / "fig1.png"
@@ -236,8 +240,8 @@ def main(argv=None) -> int:
     for (alpha, dmax), res in grid.items():
         low, high = res.ci()
         print(
-            f"{alpha:6g} {dmax:6g} {res.failure_rate()[-1]:13.4f}   [{low[-1]:.4f}, {high[-1]:.4f}] "
-            f"{res.bound()[-1]:15.4g}"
+            f"{alpha:6g} {dmax:6g} {res.failure_rate()[-1]:13.4f}   [{low[-1]:.4f}, "
+            f"{high[-1]:.4f}] {res.bound()[-1]:15.4g}"
         )
     print(f"wrote {plot(args.out)}")
     return 0

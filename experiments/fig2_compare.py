@@ -119,7 +119,8 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
         else:
             ax.set_ylim(0, 1.02)
             ax.set_title(
-                f"B = {_B:g}, $\\delta$ = {_DELTA:g}, K = {K}; shaded: $\\lambda \\leq B - \\delta/\\varphi$"
+                f"B = {_B:g}, $\\delta$ = {_DELTA:g}, K = {K}; shaded: $\\lambda \\leq B - "
+                "\\delta/\\varphi$"
             )
     axes[0].legend(loc="upper right", fontsize=8)
     with replacing(path) as _tmp:

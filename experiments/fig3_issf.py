@@ -1,4 +1,5 @@
-"""Figure 3: Cor. 1's risk-graded bound against ISSf's almost-sure floor (Prop. 2), with Monte-Carlo.
+"""Figure 3: Cor. 1's risk-graded bound against ISSf's almost-sure floor (Prop. 2), with \
+Monte-Carlo.
 
 System x_{k+1} = 0.99 x_k + d_k, h(x) = x, h0 = 10, three zero-mean disturbances with |d| <= 1.
 Usage: python -m experiments.fig3_issf --out DIR [--samples 1000] [--seed 0]

@@ -1,7 +1,7 @@
 """All of the paper's figures: ``python -m experiments.figures --out DIR [--trials N]``.
 
-Runs Figure 1 with the exact HLIP model into ``DIR``, Figure 1 with the paper code's legacy matrix into
-``DIR/legacy``, then Figures 2 and 3 (experiments.fig2_compare, experiments.fig3_issf, imported
+Runs Figure 1 with the exact HLIP model into ``DIR``, Figure 1 with the paper code's legacy matrix
+into ``DIR/legacy``, then Figures 2 and 3 (experiments.fig2_compare, experiments.fig3_issf, imported
 lazily) into ``DIR``. Every stage runs even if an earlier one failed; the exit code is 1 if any did.
 """
 

@@ -4,21 +4,22 @@
                                      [--vx 0] [--vy 0] [--ankle] [--model nominal] [--seed 0]
                                      [--workers 2] [--quick] [--resume] [--plot-only]
 
-Each trial walks ``--seconds`` at ``(vx, vy)`` with one random push per single-support step (COM velocity
-change uniform in the disk of radius dmax, see ``testbed.sim.pushes``). Staged:
+Each trial walks ``--seconds`` at ``(vx, vy)`` with one random push per single-support step (COM
+velocity change uniform in the disk of radius dmax, see ``testbed.sim.pushes``). Staged:
 
 1. Simulation: one ``testbed.runner.pool`` run over all cells, trial ``i`` belongs to grid cell
-   ``i % len(grid)`` (interleaved, so an interrupted or shortened run still has balanced cells, and a
-   later ``--resume`` with more ``--trials`` extends every cell). Seeding: one ``SeedSequence(seed)`` per
-   run, spawned into one child per trial. Records go to ``DIR/trials.jsonl`` (+ ``trials.run.json``).
-2. Summary from that file alone: ``DIR/push_study.csv`` (per dmax: trials, falls, diverged, fall rate,
-   Clopper-Pearson 95% interval, mean steps before a fall) and ``DIR/push_study.json`` (the table plus
-   the dmax where the fall rate reaches 10%, linearly interpolated, with an uncertainty bracket from the
-   same interpolation of the interval's bounds).
+   ``i % len(grid)`` (interleaved, so an interrupted or shortened run still has balanced cells, and
+   a later ``--resume`` with more ``--trials`` extends every cell). Seeding: one
+   ``SeedSequence(seed)`` per run, spawned into one child per trial. Records go to
+   ``DIR/trials.jsonl`` (+ ``trials.run.json``).
+2. Summary from that file alone: ``DIR/push_study.csv`` (per dmax: trials, falls, diverged, fall
+   rate, Clopper-Pearson 95% interval, mean steps before a fall) and ``DIR/push_study.json`` (the
+   table plus the dmax where the fall rate reaches 10%, linearly interpolated, with an uncertainty
+   bracket from the same interpolation of the interval's bounds).
 3. Plot from the CSV: ``DIR/push_study.png``.
 
-A "fall" is the plant's fall outcome (pelvis low or torso tilted); a "diverged" simulation is counted
-apart (and also as a failure in ``failure_rate``).
+A "fall" is the plant's fall outcome (pelvis low or torso tilted); a "diverged" simulation is
+counted apart (and also as a failure in ``failure_rate``).
 """
 
 from __future__ import annotations
@@ -139,7 +140,8 @@ def summarize(records: list[dict], grid) -> list[dict]:
                 if falls
                 else float("nan"),
                 "mean_steps": float(np.mean([r["steps"] for r in cell])),
-                # share of steps that timing adaptation shortened (nan for records from before it existed)
+                # share of steps that timing adaptation shortened (nan for records from before it
+                # existed)
                 "retimed_fraction": (
                     sum(r["retimed_steps"] for r in cell) / max(sum(r["steps"] for r in cell), 1)
                     if all("retimed_steps" in r for r in cell)
@@ -152,10 +154,11 @@ def summarize(records: list[dict], grid) -> list[dict]:
 
 
 def crossing(dmax, rate, target: float = TARGET_RATE) -> float:
-    """Smallest dmax where the piecewise-linear curve ``rate(dmax)`` reaches ``target`` (nan if never).
+    """Smallest dmax where the piecewise-linear curve ``rate(dmax)`` reaches ``target`` (nan if
+    never).
 
-    Below the first grid point the curve is not extrapolated (returns nan if the first point is already
-    at or above the target: the crossing lies below the grid).
+    Below the first grid point the curve is not extrapolated (returns nan if the first point is
+    already at or above the target: the crossing lies below the grid).
     """
     dmax, rate = np.asarray(dmax, float), np.asarray(rate, float)
     if len(rate) == 0 or rate[0] >= target:
@@ -168,10 +171,12 @@ def crossing(dmax, rate, target: float = TARGET_RATE) -> float:
 
 
 def dmax_at_target(rows: list[dict], target: float = TARGET_RATE) -> dict:
-    """The 10% dmax (interpolated fall rate) and a bracket from the Clopper-Pearson bounds' crossings.
+    """The 10% dmax (interpolated fall rate) and a bracket from the Clopper-Pearson bounds'
+    crossings.
 
     The upper bound of the interval reaches the target first (the low end of the bracket), the lower
-    bound last (the high end). The bracket is pointwise-95% per cell, not a joint confidence interval.
+    bound last (the high end). The bracket is pointwise-95% per cell, not a joint confidence
+    interval.
     """
     d = [r["dmax"] for r in rows]
     est = crossing(d, [r["fall_rate"] for r in rows], target)
@@ -180,8 +185,8 @@ def dmax_at_target(rows: list[dict], target: float = TARGET_RATE) -> dict:
     note = []
     if rows and rows[0]["ci_high"] >= target:
         note.append(
-            f"the interval's upper bound is already >= {target:g} at the smallest dmax: the low end "
-            "of the bracket lies at or below the grid"
+            f"the interval's upper bound is already >= {target:g} at the smallest dmax: the low "
+            "end of the bracket lies at or below the grid"
         )
     if math.isnan(hi):
         note.append(
@@ -270,7 +275,8 @@ def parse_args(argv):
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"small run: {QUICK['trials']} trials x {QUICK['seconds']:g} s at dmax {QUICK['dmax']}",
+        help=f"small run: {QUICK['trials']} trials x {QUICK['seconds']:g} s at dmax "
+        f"{QUICK['dmax']}",
     )
     p.add_argument(
         "--resume", action="store_true", help="keep finished trials and run the missing ones"
@@ -312,7 +318,10 @@ def main(argv=None) -> int:
 
         check_resumable(args.out)  # a mistyped --out is refused, not a new run
     out = check_out_dir(args.out)
-    label = f"{args.model}, {'ankle strategy' if args.ankle else 'CoP held'}, v = ({args.vx:g}, {args.vy:g})"
+    label = (
+        f"{args.model}, {'ankle strategy' if args.ankle else 'CoP held'}, "
+        f"v = ({args.vx:g}, {args.vy:g})"
+    )
     config = {
         "grid": list(grid),
         "v_des": [args.vx, args.vy],
@@ -364,9 +373,9 @@ def main(argv=None) -> int:
     plot(out)
     for r in rows:
         print(
-            f"dmax {r['dmax']:.3f}: {r['falls']}/{r['trials']} falls ({r['fall_rate']:.3f}, 95% CI "
-            f"[{r['ci_low']:.3f}, {r['ci_high']:.3f}]), diverged {r['diverged']}, mean steps before a fall "
-            f"{r['mean_steps_before_fall']:.1f}",
+            f"dmax {r['dmax']:.3f}: {r['falls']}/{r['trials']} falls ({r['fall_rate']:.3f}, 95% "
+            f"CI [{r['ci_low']:.3f}, {r['ci_high']:.3f}]), diverged {r['diverged']}, mean steps "
+            f"before a fall {r['mean_steps_before_fall']:.1f}",
             file=sys.stderr,
         )
     print(json.dumps(_nan_none({"dmax_at_10pct": summary["dmax_at_10pct"], "out": str(out)})))

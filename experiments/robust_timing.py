@@ -1,23 +1,27 @@
-"""Timing-aware variants of the footstep filter against the paper's fixed-timing one, paired trial by trial.
+"""Timing-aware variants of the footstep filter against the paper's fixed-timing one, paired \
+trial by trial.
 
-    python -m experiments.robust_timing --out runs/robust [--arm robust|safe] [--cells light:0.2:0.99,...]
-                                        [--trials 200] [--baseline runs/transfer] [--workers W] [--quick]
+    python -m experiments.robust_timing --out runs/robust [--arm robust|safe]
+                                        [--cells light:0.2:0.99,...] [--trials 200]
+                                        [--baseline runs/transfer] [--workers W] [--quick]
 
-Why: the transfer study found that the steps timing adaptation shortens leave the fixed-T_SSP HLIP model
-that the filter's DTCBF row assumes (and fit it again with their measured duration). The timing-robust
-arm (``--arm robust``: ``TrialConfig(robust_timing=True)``, `controllers.dtcbf.FootstepFilter` with
-``step_models``) imposes the row for every duration the adaptation can pick for the next step (t_min to
-T_SSP, its 9 candidates). The safe-timing arm (``--arm safe``: ``TrialConfig(safe_timing=True)``) keeps the
-paper's filter and makes the adaptation itself safety-aware: when it re-times a step it chooses among the
-candidate durations whose predicted pre-impact COM keeps ``h >= alpha h(x_k)`` (all, if none or all do).
+Why: the transfer study found that the steps timing adaptation shortens leave the fixed-T_SSP HLIP
+model that the filter's DTCBF row assumes (and fit it again with their measured duration). The
+timing-robust arm (``--arm robust``: ``TrialConfig(robust_timing=True)``,
+`controllers.dtcbf.FootstepFilter` with ``step_models``) imposes the row for every duration the
+adaptation can pick for the next step (t_min to T_SSP, its 9 candidates). The safe-timing arm
+(``--arm safe``: ``TrialConfig(safe_timing=True)``) keeps the paper's filter and makes the
+adaptation itself safety-aware: when it re-times a step it chooses among the candidate durations
+whose predicted pre-impact COM keeps ``h >= alpha h(x_k)`` (all, if none or all do).
 
-For each cell (``variant:dmax:alpha``, the transfer study's set-up, seed 0) the trials run with the arm
-into ``OUT/<variant>/dmax_<d>_alpha_<a>/<arm>/``, and with the fixed-timing filter into ``.../fixed/``
-unless ``--baseline`` names a transfer-study folder whose cell already holds them (its configuration is
-checked; the first ``--trials`` are used). Trial i gets the same seed under both filters, so the same
-push draws: the comparison is paired. Per cell: unsafe and fall rates (Clopper-Pearson), McNemar's exact
-test on the trials where the two disagree, the median of each trial's least h, the share of re-timed steps
-and the residual on them. Writes ``<arm>_timing.csv``, ``<arm>_timing.png`` and ``<arm>_report.md``.
+For each cell (``variant:dmax:alpha``, the transfer study's set-up, seed 0) the trials run with the
+arm into ``OUT/<variant>/dmax_<d>_alpha_<a>/<arm>/``, and with the fixed-timing filter into
+``.../fixed/`` unless ``--baseline`` names a transfer-study folder whose cell already holds them
+(its configuration is checked; the first ``--trials`` are used). Trial i gets the same seed under
+both filters, so the same push draws: the comparison is paired. Per cell: unsafe and fall rates
+(Clopper-Pearson), McNemar's exact test on the trials where the two disagree, the median of each
+trial's least h, the share of re-timed steps and the residual on them. Writes ``<arm>_timing.csv``,
+``<arm>_timing.png`` and ``<arm>_report.md``.
 """
 
 from __future__ import annotations
@@ -47,7 +51,8 @@ ARMS = {
     "robust": Arm(
         {"robust_timing": True},
         "timing-robust filter",
-        "the timing-robust filter (the row for every duration timing adaptation may give the next step)",
+        "the timing-robust filter (the row for every duration timing adaptation may give the "
+        "next step)",
     ),
     "safe": Arm(
         {"safe_timing": True},
@@ -150,8 +155,8 @@ def run_cell(
             records[name] = [done[i] for i in range(study.trials)]
             continue
         print(
-            f"[robust_timing] {cell[0]}, dmax {cell[1]:g}, alpha {cell[2]:g}, {name} filter: {on_disk}/"
-            f"{study.trials} on disk",
+            f"[robust_timing] {cell[0]}, dmax {cell[1]:g}, alpha {cell[2]:g}, {name} filter: "
+            f"{on_disk}/{study.trials} on disk",
             file=sys.stderr,
             flush=True,
         )
@@ -267,23 +272,25 @@ def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
     lines = [
         f"# {ARMS[arm].label.capitalize()} vs the fixed-timing filter (paired trials)",
         "",
-        "Same trials (seed 0, trial i gets the same seed: the same push draws) with the paper's filter "
-        f"(one DTCBF row for the next step at T_SSP) and with {ARMS[arm].text}. McNemar's exact test on "
-        "the trials where the two disagree.",
+        "Same trials (seed 0, trial i gets the same seed: the same push draws) with the paper's "
+        f"filter (one DTCBF row for the next step at T_SSP) and with {ARMS[arm].text}. McNemar's "
+        "exact test on the trials where the two disagree.",
         "",
     ]
     for r in rows:
         lines.append(
-            f"- **{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g}** ({r['trials']} trials): unsafe "
-            f"{r['unsafe_fixed']} -> {r[f'unsafe_{arm}']} (only with the fixed filter {r['unsafe_only_fixed']}, "
-            f"only with the {arm} arm {r[f'unsafe_only_{arm}']}, p = {r['unsafe_p']:.2g}; the fixed filter's "
-            f"unsafe trials are safe in {r[f'unsafe_fixed_{arm}_safe']} and fall in "
-            f"{r[f'unsafe_fixed_{arm}_fall']} with the {arm} arm); falls "
-            f"{r['falls_fixed']} -> {r[f'falls_{arm}']} (p = {r['fall_p']:.2g}); median least h "
-            f"{r['min_h_median_fixed']:.3f} -> {r[f'min_h_median_{arm}']:.3f} m; re-timed steps "
-            f"{r['retimed_share_fixed']:.1%} -> {r[f'retimed_share_{arm}']:.1%}, their residual mean "
-            f"{r['residual_mean_retimed_fixed'] * 1e3:+.1f} -> {r[f'residual_mean_retimed_{arm}'] * 1e3:+.1f} mm; "
-            f"steps with slack ({arm}) {r[f'slack_steps_{arm}']}."
+            f"- **{r['variant']}, dmax {r['dmax']:g}, alpha {r['alpha']:g}** ({r['trials']} "
+            f"trials): unsafe {r['unsafe_fixed']} -> {r[f'unsafe_{arm}']} (only with the fixed "
+            f"filter {r['unsafe_only_fixed']}, only with the {arm} arm {r[f'unsafe_only_{arm}']}, "
+            f"p = {r['unsafe_p']:.2g}; the fixed filter's unsafe trials are safe in "
+            f"{r[f'unsafe_fixed_{arm}_safe']} and fall in {r[f'unsafe_fixed_{arm}_fall']} with "
+            f"the {arm} arm); falls {r['falls_fixed']} -> {r[f'falls_{arm}']} (p = "
+            f"{r['fall_p']:.2g}); median least h {r['min_h_median_fixed']:.3f} -> "
+            f"{r[f'min_h_median_{arm}']:.3f} m; re-timed steps {r['retimed_share_fixed']:.1%} -> "
+            f"{r[f'retimed_share_{arm}']:.1%}, their residual mean "
+            f"{r['residual_mean_retimed_fixed'] * 1e3:+.1f} -> "
+            f"{r[f'residual_mean_retimed_{arm}'] * 1e3:+.1f} mm; steps with slack ({arm}) "
+            f"{r[f'slack_steps_{arm}']}."
         )
     lines += ["", f"Figure: `{arm}_timing.png`; numbers: `{arm}_timing.csv`.", ""]
     path = out / f"{arm}_report.md"

@@ -1,4 +1,5 @@
-"""Transfer study: where Thm. 3's Freedman bound holds on the full-body biped, over push size, rate and robot.
+"""Transfer study: where Thm. 3's Freedman bound holds on the full-body biped, over push size, \
+rate and robot.
 
     python -m experiments.transfer [--quick] [--out runs/transfer] [--trials 500] [--steps 75]
                                    [--variants nominal,ankle,light,heavy] [--dmax 0.05,0.1,0.2,0.3]
@@ -8,24 +9,27 @@
 
 Stages (each reads what the previous one wrote, so every stage can be rerun alone):
 
-1. Simulate: every cell (variant x dmax x alpha) is a run of the validation machinery (testbed.study.trial
-   through testbed.runner.pool) in its own folder ``OUT/<variant>/dmax_<d>_alpha_<a>/trials.jsonl``, resumed on
-   rerun (a preempted sweep loses at most the trials in flight; a larger ``--trials`` extends it, and
-   ``--cells`` limits the simulation to the named cells while stages 2-3 still cover the grid). All cells
-   use the same seed: trial i meets the same push stream in every cell (common random numbers). Each run's
-   wall time is appended to the cell's ``timing.jsonl`` (the measured per-trial cost of the projection).
-2. Aggregate (testbed.study.compare.aggregate per cell, on whatever trials are on disk): ``results.json`` and
-   ``curves.npz`` per cell, one row per cell in ``OUT/transfer.csv``.
-3. Figures and report from the CSV and curves: ``heatmap.png`` (bound - empirical failure per variant,
-   violated cells marked), ``failure_vs_k.png`` (a few cells), ``delta_sigma.png`` (estimated vs analytic),
-   ``report.md`` (findings in sentences with the numbers, the per-cell table, trial counts, wall times).
+1. Simulate: every cell (variant x dmax x alpha) is a run of the validation machinery
+   (testbed.study.trial through testbed.runner.pool) in its own folder
+   ``OUT/<variant>/dmax_<d>_alpha_<a>/trials.jsonl``, resumed on rerun (a preempted sweep loses at
+   most the trials in flight; a larger ``--trials`` extends it, and ``--cells`` limits the
+   simulation to the named cells while stages 2-3 still cover the grid). All cells use the same
+   seed: trial i meets the same push stream in every cell (common random numbers). Each run's wall
+   time is appended to the cell's ``timing.jsonl`` (the measured per-trial cost of the projection).
+2. Aggregate (testbed.study.compare.aggregate per cell, on whatever trials are on disk):
+   ``results.json`` and ``curves.npz`` per cell, one row per cell in ``OUT/transfer.csv``.
+3. Figures and report from the CSV and curves: ``heatmap.png`` (bound - empirical failure per
+   variant, violated cells marked), ``failure_vs_k.png`` (a few cells), ``delta_sigma.png``
+   (estimated vs analytic), ``report.md`` (findings in sentences with the numbers, the per-cell
+   table, trial counts, wall times).
 
-Variants: ``light`` / ``nominal`` / ``heavy`` leg mass (models.MODEL_VARIANTS, centre of pressure held at the
-sole centre), and ``ankle``: nominal legs with the centre of pressure released (ankle strategy,
-``WalkConfig(hold_cop=False)``). Falls are their own outcome, reported apart from safety failures.
+Variants: ``light`` / ``nominal`` / ``heavy`` leg mass (models.MODEL_VARIANTS, centre of pressure
+held at the sole centre), and ``ankle``: nominal legs with the centre of pressure released (ankle
+strategy, ``WalkConfig(hold_cop=False)``). Falls are their own outcome, reported apart from safety
+failures.
 
-Modules: the grid (variants, cells, folders) is experiments.transfer_study; stage 3 (figures, report) is
-experiments.transfer_report. This module runs stages 1-2 and the CLI.
+Modules: the grid (variants, cells, folders) is experiments.transfer_study; stage 3 (figures,
+report) is experiments.transfer_report. This module runs stages 1-2 and the CLI.
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ VERDICT_COLUMNS = (
 )
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Stage 1: simulate.
 
 
@@ -164,7 +168,7 @@ def simulate(
                 )
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Stage 2: aggregate.
 
 COLUMNS = (
@@ -226,7 +230,8 @@ COLUMNS = (
 
 
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
-    """One CSV row from the cell's trials on disk (None if it has none); writes results.json, curves.npz."""
+    """One CSV row from the cell's trials on disk (None if it has none); writes results.json,
+    curves.npz."""
     import numpy as np
 
     from testbed.runner.pool import read_trials
@@ -371,7 +376,7 @@ def read_csv(path) -> list[dict]:
     return out
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # CLI.
 
 MAX_REDUCED_TRIALS = (
@@ -402,7 +407,8 @@ def parse_args(argv):
     p.add_argument(
         "--quick",
         action="store_true",
-        help="CI setting: nominal and ankle x dmax 0.1, 0.3 x alpha 0.9, 0.999 x 3 trials x 10 steps",
+        help="CI setting: nominal and ankle x dmax 0.1, 0.3 x alpha 0.9, 0.999 x 3 trials x 10 "
+        "steps",
     )
     p.add_argument(
         "--variants",
@@ -418,8 +424,8 @@ def parse_args(argv):
     p.add_argument(
         "--cells",
         default=None,
-        help="simulate only these cells, e.g. nominal:0.2:0.999,heavy:0.1:0.99 (variant:dmax:alpha); "
-        "the report still covers the grid of --variants/--dmax/--alpha",
+        help="simulate only these cells, e.g. nominal:0.2:0.999,heavy:0.1:0.99 "
+        "(variant:dmax:alpha); the report still covers the grid of --variants/--dmax/--alpha",
     )
     p.add_argument(
         "--trials", default=None, help=f"trials per cell (default {TRIALS}; a larger value extends)"
@@ -539,7 +545,8 @@ def main(argv=None) -> int:
     path = report(out, rows, study, wall={"seconds": wall} if wall else None, cores=workers)
     print(path.read_text().split("## Cells")[0])
     print(
-        f"[transfer] simulate {t_sim:.0f} s, total {time.perf_counter() - t0:.0f} s; files in {out}",
+        f"[transfer] simulate {t_sim:.0f} s, total {time.perf_counter() - t0:.0f} s; files in "
+        f"{out}",
         file=sys.stderr,
     )
     return 0

@@ -1,7 +1,9 @@
-"""Stage 3 of the transfer study: figures and ``report.md``, drawn from the saved CSV rows and curves.
+"""Stage 3 of the transfer study: figures and ``report.md``, drawn from the saved CSV rows and
+curves.
 
-Reads only what stages 1-2 of experiments.transfer wrote (``transfer.csv`` rows, each cell's ``curves.npz``),
-so it can be rerun alone; ``python -m experiments.transfer --aggregate-only`` redraws everything.
+Reads only what stages 1-2 of experiments.transfer wrote (``transfer.csv`` rows, each cell's
+``curves.npz``), so it can be rerun alone; ``python -m experiments.transfer --aggregate-only``
+redraws everything.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     alphas = sorted({r["alpha"] for r in rows})
     paths = []
 
-    # Heat map of (bound - empirical failure) per variant; violated cells (CP lower limit > bound) marked.
-    # Two columns of panels, so four variants stay readable; cell text white on the dark end of the map.
+    # Heat map of (bound - empirical failure) per variant; violated cells (CP lower limit > bound)
+    # marked. Two columns of panels, so four variants stay readable; cell text white on the dark end
+    # of the map.
     ncol = min(2, len(variants))
     nrow = -(-len(variants) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.6 * ncol + 1.2, 4.4 * nrow), squeeze=False)
@@ -74,7 +77,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         0.01,
         0.005,
         "boxed x: bound violated (Clopper-Pearson lower limit of the failure rate > bound); "
-        "dashed orange: violated only when falls count as failures; 'fall': trials that fell / trials",
+        "dashed orange: violated only when falls count as failures; 'fall': trials that fell / "
+        "trials",
         fontsize=8,
     )
     paths.append(out / "heatmap.png")
@@ -161,7 +165,8 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
 
 
 def projection(rows: list[dict], full: Study, cores: int) -> dict:
-    """Wall time of the full default grid from the measured core-seconds per trial (scaled to K linearly)."""
+    """Wall time of the full default grid from the measured core-seconds per trial (scaled to K
+    linearly)."""
     import numpy as np
 
     costs = np.array([r["core_seconds_per_trial"] for r in rows])
@@ -169,13 +174,14 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
     if not ok.any():
         return {}
     k = rows[0]["K"]
-    # Cells weigh equally, as in the default grid (weighting by trials would let extended cells speak for all).
+    # Cells weigh equally, as in the default grid (weighting by trials would let extended cells
+    # speak for all).
     per_trial = float(np.mean(costs[ok]))
     per_trial_full = per_trial * full.steps / k
     total = per_trial_full * len(full.cells()) * full.trials
     shape = (
-        f"{len(full.variants)} variants x {len(full.dmax) * len(full.alpha)} cells x {full.trials} trials x "
-        f"{full.steps} steps"
+        f"{len(full.variants)} variants x {len(full.dmax) * len(full.alpha)} cells x "
+        f"{full.trials} trials x {full.steps} steps"
     )
     return {
         "measured_core_s_per_trial": per_trial,
@@ -215,23 +221,25 @@ def findings(rows: list[dict]) -> list[str]:
         )
         unsafe = sum(r["unsafe"] for r in mine)
         s = (
-            f"**{variant}** ({len(mine)} cells, {n} trials, {min(r['trials'] for r in mine)}-"
-            f"{max(r['trials'] for r in mine)} per cell): the residual bias (mean of h - h_hat; 0 if the HLIP "
-            f"model were exact) ranges from {_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m "
-            f"(median {_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition "
-            f"E[h_k+1 | x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
-            f"(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
+            f"**{variant}** ({len(mine)} cells, {n} trials, "
+            f"{min(r['trials'] for r in mine)}-{max(r['trials'] for r in mine)} per cell): the "
+            "residual bias (mean of h - h_hat; 0 if the HLIP model were exact) ranges from "
+            f"{_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m (median "
+            f"{_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition E[h_k+1 | "
+            f"x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
+            "(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
             f"{_pct(float(np.nanmean(gap)))} of recorded steps. "
         )
         s += (
-            f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; worst cell "
-            f"dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: {_pct(worst_fall['fall_rate'])} "
-            f"of {worst_fall['trials']}). "
+            f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; "
+            f"worst cell dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: "
+            f"{_pct(worst_fall['fall_rate'])} of {worst_fall['trials']}). "
         )
         if violated:
             s += (
-                f"The bound with estimated parameters is violated in {len(violated)} cells, the first at "
-                f"dmax >= {violated[0][0]:g} (cells: {', '.join(f'({d:g}, {a:g})' for d, a in violated)}). "
+                f"The bound with estimated parameters is violated in {len(violated)} cells, the "
+                f"first at dmax >= {violated[0][0]:g} (cells: "
+                f"{', '.join(f'({d:g}, {a:g})' for d, a in violated)}). "
             )
         else:
             s += "The bound with estimated parameters holds in every cell. "
@@ -245,8 +253,8 @@ def findings(rows: list[dict]) -> list[str]:
             )
         if violated_an:
             s += (
-                f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} cells, from dmax >= "
-                f"{violated_an[0][0]:g}."
+                f"With the analytic parameters (c = 0) it is violated in {len(violated_an)} "
+                f"cells, from dmax >= {violated_an[0][0]:g}."
             )
         else:
             s += "With the analytic parameters (c = 0) and falls apart it holds in every cell."
@@ -257,13 +265,14 @@ def findings(rows: list[dict]) -> list[str]:
 
 
 def _transfer_sentences(rows: list[dict]) -> list[str]:
-    """Full body against the reduced-order model under the same pushes, and the cells run longest."""
+    """Full body against the reduced-order model under the same pushes, and the cells run
+    longest."""
     out = []
     worse = [r for r in rows if r["failure_ci_low"] > r["reduced_fresh_ci_high"]]
     better = [r for r in rows if r["failure_ci_high"] < r["reduced_fresh_ci_low"]]
     out.append(
-        f"**Full body vs reduced-order HLIP** (failure at K, 95% intervals apart): the full body fails more "
-        f"often in {len(worse)} of {len(rows)} cells"
+        "**Full body vs reduced-order HLIP** (failure at K, 95% intervals apart): the full body "
+        f"fails more often in {len(worse)} of {len(rows)} cells"
         + (f" ({', '.join(_cell(r) for r in worse)})" if worse else "")
         + f", less often in {len(better)}"
         + (f" ({', '.join(_cell(r) for r in better)})" if better else "")
@@ -275,18 +284,18 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
         )
         if r.get("verdict_plugin_falls_as_failures") == "violated":
             verdict += (
-                f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures (the "
-                f"Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)"
+                f" with falls apart, and is VIOLATED counting the {r['falls']} falls as failures "
+                f"(the Clopper-Pearson lower limit of {r['falls']}/{r['trials']} exceeds it)"
             )
         out.append(
-            f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; full-body "
-            f"failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
-            f"{_g(r['failure_ci_high'], 2)}], reduced order {_g(r['reduced_fresh_failure_rate'], 2)}; "
-            f"plug-in bound {_g(r['bound_plugin'], 2)} (delta "
-            f"{_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c {_g(r['c'], 2)} m), "
-            f"{_g(r['bound_analytic'], 2)} analytic; the estimated bound {verdict}; the expectation "
-            f"condition fails in {_pct(r['expectation_violated'])} of {int(r['audit_states'])} "
-            f"audited steps."
+            f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; "
+            f"full-body failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
+            f"{_g(r['failure_ci_high'], 2)}], reduced order "
+            f"{_g(r['reduced_fresh_failure_rate'], 2)}; plug-in bound {_g(r['bound_plugin'], 2)} "
+            f"(delta {_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c "
+            f"{_g(r['c'], 2)} m), {_g(r['bound_analytic'], 2)} analytic; the estimated bound "
+            f"{verdict}; the expectation condition fails in {_pct(r['expectation_violated'])} of "
+            f"{int(r['audit_states'])} audited steps."
         )
     return out
 
@@ -295,13 +304,13 @@ _INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel 
 
 
 def _curve_cells(rows: list[dict], variants) -> list[dict]:
-    """Up to 6 cells for the failure-vs-k panels, among the extended cells (more trials than the rest)
-    or, when every cell has the same count, among all cells.
+    """Up to 6 cells for the failure-vs-k panels, among the extended cells (more trials than the
+    rest) or, when every cell has the same count, among all cells.
 
-    Each variant's cell with the highest full-body failure rate (then falls, dmax, alpha) among those
-    whose analytic bound says something (below ``_INFORMATIVE``; a panel under a bound of ~1 shows only
-    the failure curve), then the cells with failures where the analytic (reduced-order) bound is closest
-    to, or below, the failure rate.
+    Each variant's cell with the highest full-body failure rate (then falls, dmax, alpha) among
+    those whose analytic bound says something (below ``_INFORMATIVE``; a panel under a bound of ~1
+    shows only the failure curve), then the cells with failures where the analytic (reduced-order)
+    bound is closest to, or below, the failure rate.
     """
     pool = extended_cells(rows) or rows
     picks = []
@@ -326,7 +335,8 @@ def _curve_cells(rows: list[dict], variants) -> list[dict]:
 
 
 def extended_cells(rows: list[dict]) -> list[dict]:
-    """The cells run with the most trials, when some cells were extended beyond the rest (else none)."""
+    """The cells run with the most trials, when some cells were extended beyond the rest (else
+    none)."""
     most = max(r["trials"] for r in rows)
     return [r for r in rows if r["trials"] == most] if most > min(r["trials"] for r in rows) else []
 
@@ -348,16 +358,17 @@ def report(
     total = sum(r["trials"] for r in rows)
     lines = ["# Transfer study: the Freedman bound on the full-body biped", ""]
     lines.append(
-        f"{len(rows)} cells (variants {', '.join(dict.fromkeys(r['variant'] for r in rows))}; dmax "
-        f"{', '.join(f'{d:g}' for d in sorted({r['dmax'] for r in rows}))} m/s; alpha "
-        f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} steps, "
-        f"{total} trials in all ({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per "
-        f"cell), seed {study.seed} in every cell (common push streams). Intervals are 95%: "
-        f"Clopper-Pearson for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.stats.verdict, "
-        f"docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe rate "
-        f"exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials have power "
-        f"< 0.8 against twice the bound, else 'holds'. Falls (the walk ended before any unsafe step) "
-        f"compete with unsafe steps and are counted apart."
+        f"{len(rows)} cells (variants {', '.join(dict.fromkeys(r['variant'] for r in rows))}; "
+        f"dmax {', '.join(f'{d:g}' for d in sorted({r['dmax'] for r in rows}))} m/s; alpha "
+        f"{', '.join(f'{a:g}' for a in sorted({r['alpha'] for r in rows}))}), K = {rows[0]['K']} "
+        f"steps, {total} trials in all "
+        f"({min(r['trials'] for r in rows)}-{max(r['trials'] for r in rows)} per cell), seed "
+        f"{study.seed} in every cell (common push streams). Intervals are 95%: Clopper-Pearson "
+        "for rates, one-sided bounds for bias/delta/sigma. Verdicts (testbed.stats.verdict, "
+        "docs/certified-bound.md): 'violated' if the Clopper-Pearson lower limit of the unsafe "
+        "rate exceeds the bound, 'vacuous' if the bound is >= 0.5, 'untestable' if the trials "
+        "have power < 0.8 against twice the bound, else 'holds'. Falls (the walk ended before "
+        "any unsafe step) compete with unsafe steps and are counted apart."
     )
     from experiments.transfer_verdicts import counts_table, holds_table
 
@@ -378,9 +389,9 @@ def report(
             "",
             "## Time",
             "",
-            f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at K = "
-            f"{proj['measured_K']} (wall time x workers / trials, incl. audit and pool start-up, mean over "
-            f"cells)"
+            f"- Measured cost: {proj['measured_core_s_per_trial']:.2f} core-seconds per trial at "
+            f"K = {proj['measured_K']} (wall time x workers / trials, incl. audit and pool "
+            "start-up, mean over cells)"
             + (
                 "."
                 if proj["measured_K"] == proj["full_K"]
@@ -388,8 +399,8 @@ def report(
                 f"{proj['full_K']} (linear in K)."
             ),
             f"- Full default grid ({proj['full_grid_trials']} trials: {proj['full_grid_shape']}): "
-            f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} h on "
-            f"{cores} core{'s' if cores != 1 else ''} (this run's workers), about "
+            f"{proj['full_grid_core_hours']:.1f} core-hours = {proj['full_grid_hours_here']:.1f} "
+            f"h on {cores} core{'s' if cores != 1 else ''} (this run's workers), about "
             f"{proj['full_grid_minutes_on_256_cpus']:.0f} min on a 256-CPU Ray cluster.",
         ]
     if wall:
@@ -400,20 +411,22 @@ def report(
         "",
         "## Cells",
         "",
-        "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order [95%] | "
-        "plug-in | analytic | verdict (plug-in/analytic) | bias (lower) m | delta est/up/an m | sigma est/up/an m | "
-        "E-cond. fails |",
+        "| variant | dmax | alpha | n | falls | unsafe | full-body failure [95%] | reduced-order "
+        "[95%] | plug-in | analytic | verdict (plug-in/analytic) | bias (lower) m | delta "
+        "est/up/an m | sigma est/up/an m | E-cond. fails |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['falls']} "
-            f"({_pct(r['fall_rate'])}) | {r['unsafe']} | {_g(r['failure_rate'])} [{_g(r['failure_ci_low'])}, "
-            f"{_g(r['failure_ci_high'])}] | {_g(r['reduced_fresh_failure_rate'])} [{_g(r['reduced_fresh_ci_low'])}, "
-            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_plugin'])} | {_g(r['bound_analytic'])} | "
-            f"{r['verdict_plugin']}/{r['verdict_analytic']} | "
-            f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | {_g(r['delta_hat'])}/{_g(r['delta_upper'])}/"
-            f"{_g(r['delta_analytic'])} | {_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
+            f"({_pct(r['fall_rate'])}) | {r['unsafe']} | {_g(r['failure_rate'])} "
+            f"[{_g(r['failure_ci_low'])}, {_g(r['failure_ci_high'])}] | "
+            f"{_g(r['reduced_fresh_failure_rate'])} [{_g(r['reduced_fresh_ci_low'])}, "
+            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_plugin'])} | "
+            f"{_g(r['bound_analytic'])} | {r['verdict_plugin']}/{r['verdict_analytic']} | "
+            f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | "
+            f"{_g(r['delta_hat'])}/{_g(r['delta_upper'])}/{_g(r['delta_analytic'])} | "
+            f"{_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
             f"{_pct(r['expectation_violated'])} of {r['audit_states']} |"
         )
     lines += [

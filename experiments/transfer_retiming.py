@@ -1,8 +1,9 @@
-"""The transfer study's re-timing analysis: the HLIP residual on the steps timing adaptation shortened.
+"""The transfer study's re-timing analysis: the HLIP residual on the steps timing adaptation
+shortened.
 
-Drawn from the CSV rows of experiments.transfer (``retimed_share``, ``steps_retimed``, the residual's mean
-and sd on re-timed and fixed-time steps, and on re-timed steps with the HLIP map over their measured
-duration): `figure` writes ``retiming.png``, `sentences` the report's finding.
+Drawn from the CSV rows of experiments.transfer (``retimed_share``, ``steps_retimed``, the
+residual's mean and sd on re-timed and fixed-time steps, and on re-timed steps with the HLIP map
+over their measured duration): `figure` writes ``retiming.png``, `sentences` the report's finding.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ def _g(x, digits=2) -> str:
 
 
 def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
-    """Share of re-timed steps, and the residual's sd and mean on re-timed vs fixed-time steps, vs dmax."""
+    """Share of re-timed steps, and the residual's sd and mean on re-timed vs fixed-time steps, vs
+    dmax."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     an = sorted({(r["dmax"], r["sigma_analytic"]) for r in rows})
     axes[1].plot(
@@ -111,7 +113,8 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
 
 
 def sentences(rows: list[dict]) -> list[str]:
-    """Per dmax, pooled over cells: how often steps are re-timed and what the HLIP residual is on them."""
+    """Per dmax, pooled over cells: how often steps are re-timed and what the HLIP residual is on
+    them."""
     import numpy as np
 
     if not all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
@@ -127,10 +130,11 @@ def sentences(rows: list[dict]) -> list[str]:
         ratio = np.array([r["residual_sd_fixed"] / r["sigma_analytic"] for r in mine])
         mean_fx = np.array([r["residual_mean_fixed"] for r in mine])
         text = (
-            f"at dmax {d:g}, {_pct(float(share.min()))}-{_pct(float(share.max()))} of steps are re-timed; "
-            f"on fixed-time steps the residual sd is {_g(float(ratio.min()), 2)}-{_g(float(ratio.max()), 2)} "
-            f"x the analytic sigma ({_g(mine[0]['sigma_analytic'], 2)} m) and the mean "
-            f"{_g(float(mean_fx.min()), 2)} to {_g(float(mean_fx.max()), 2)} m"
+            f"at dmax {d:g}, {_pct(float(share.min()))}-{_pct(float(share.max()))} of steps are "
+            "re-timed; on fixed-time steps the residual sd is "
+            f"{_g(float(ratio.min()), 2)}-{_g(float(ratio.max()), 2)} x the analytic sigma "
+            f"({_g(mine[0]['sigma_analytic'], 2)} m) and the mean {_g(float(mean_fx.min()), 2)} "
+            f"to {_g(float(mean_fx.max()), 2)} m"
         )
         many = [r for r in mine if r["steps_retimed"] >= MIN_RETIMED]
         if many:
@@ -143,17 +147,19 @@ def sentences(rows: list[dict]) -> list[str]:
             text += (
                 f"; on re-timed steps ({len(many)} cells with >= {MIN_RETIMED}) "
                 f"{_g(float(ratio_rt.min()), 2)}-{_g(float(ratio_rt.max()), 2)} x and "
-                f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m, and with the HLIP map "
-                f"over their measured duration {_g(float(ratio_ms.min()), 2)}-{_g(float(ratio_ms.max()), 2)} x "
-                f"and {_g(float(mean_ms.min()), 2)} to {_g(float(mean_ms.max()), 2)} m"
+                f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m, and with the "
+                "HLIP map over their measured duration "
+                f"{_g(float(ratio_ms.min()), 2)}-{_g(float(ratio_ms.max()), 2)} x and "
+                f"{_g(float(mean_ms.min()), 2)} to {_g(float(mean_ms.max()), 2)} m"
             )
         parts.append(text)
     return [
-        "**Where the fixed-timing HLIP model stops describing the robot: re-timed steps** (ranges over the "
-        "cells of each dmax; `retiming.png`). The filter and h_hat predict every step with the nominal "
-        "T_SSP; on the steps that keep it the residual's spread is of the size the push's HLIP image gives; the "
-        f"steps that timing adaptation shortens leave that model (a negative mean, i.e. nearer the obstacle "
-        f"than predicted, in {negative} of {counted} cells with >= {MIN_RETIMED} of them): "
+        "**Where the fixed-timing HLIP model stops describing the robot: re-timed steps** "
+        "(ranges over the cells of each dmax; `retiming.png`). The filter and h_hat predict "
+        "every step with the nominal T_SSP; on the steps that keep it the residual's spread is "
+        "of the size the push's HLIP image gives; the steps that timing adaptation shortens "
+        "leave that model (a negative mean, i.e. nearer the obstacle than predicted, in "
+        f"{negative} of {counted} cells with >= {MIN_RETIMED} of them): "
         + "; ".join(parts)
         + ". "
         + _measured_duration_verdict(rows)
@@ -161,7 +167,8 @@ def sentences(rows: list[dict]) -> list[str]:
 
 
 def _measured_duration_verdict(rows: list[dict]) -> str:
-    """Does the HLIP map over the measured duration explain the re-timed steps (cells with enough of them)?"""
+    """Does the HLIP map over the measured duration explain the re-timed steps (cells with enough of
+    them)?"""
     many = [r for r in rows if r["steps_retimed"] >= MIN_RETIMED]
     if not many:
         return ""
@@ -169,13 +176,13 @@ def _measured_duration_verdict(rows: list[dict]) -> str:
     floor = min(r["residual_mean_retimed_measured"] for r in many)
     spread = sum(r["residual_sd_retimed_measured"] < r["residual_sd_retimed"] for r in many)
     text = (
-        f"The measured duration raises the re-timed steps' mean (away from the obstacle) in {raised} and "
-        f"lowers their sd in {spread} of those {len(many)} cells; their lowest mean is then "
-        f"{_g(floor, 2)} m"
+        "The measured duration raises the re-timed steps' mean (away from the obstacle) in "
+        f"{raised} and lowers their sd in {spread} of those {len(many)} cells; their lowest mean "
+        f"is then {_g(floor, 2)} m"
     )
     if min(raised, spread) >= 0.9 * len(many):
         text += (
-            ": the reduced-order model describes these steps too once it is given their duration; what "
-            "breaks is the fixed-timing assumption that the filter and h_hat make"
+            ": the reduced-order model describes these steps too once it is given their "
+            "duration; what breaks is the fixed-timing assumption that the filter and h_hat make"
         )
     return text + "."

@@ -1,7 +1,9 @@
-"""The transfer study's grid: robot variants x push sizes x DTCBF rates, each cell's trial set-up and folder.
+"""The transfer study's grid: robot variants x push sizes x DTCBF rates, each cell's trial set-up
+and folder.
 
-A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.study.trial through testbed.runner.pool)
-in ``OUT/<variant>/dmax_<d>_alpha_<a>/``; every stage of experiments.transfer finds a cell's files here.
+A cell (variant, dmax, alpha) is one run of the validation machinery (testbed.study.trial through
+testbed.runner.pool) in ``OUT/<variant>/dmax_<d>_alpha_<a>/``; every stage of experiments.transfer
+finds a cell's files here.
 """
 
 from __future__ import annotations

@@ -2,19 +2,20 @@
 
     python -m experiments.transfer_verdicts [OUT]     # default results/transfer
 
-Reads ``OUT/transfer.csv`` (stage 2 of experiments.transfer), adds the verdict columns (testbed.stats.verdict:
-``violated`` / ``vacuous`` / ``untestable`` / ``holds``, the trials a test would need and their cost at the
-cell's measured core-seconds per trial, the tightness where a bound holds) and writes the CSV back, with
-``verdicts.md`` (the counts per variant and bound kind first, then the cells that hold and those that
-cannot be tested) and ``verdicts.png``. A CSV written before the verdicts existed is upgraded: its
-``bound_estimated*`` columns are the plug-in bound (renamed ``bound_plugin*``) and its ``bound_holds*``
-columns, true by construction wherever nothing failed or the bound was ~1, are dropped. A cell whose trials
-are not on this machine keeps ``bound_certified`` empty: the certified bound needs the trials and the new
-audit (``python -m experiments.transfer --aggregate-only`` on the trial files computes it).
+Reads ``OUT/transfer.csv`` (stage 2 of experiments.transfer), adds the verdict columns
+(testbed.stats.verdict: ``violated`` / ``vacuous`` / ``untestable`` / ``holds``, the trials a test
+would need and their cost at the cell's measured core-seconds per trial, the tightness where a bound
+holds) and writes the CSV back, with ``verdicts.md`` (the counts per variant and bound kind first,
+then the cells that hold and those that cannot be tested) and ``verdicts.png``. A CSV written before
+the verdicts existed is upgraded: its ``bound_estimated*`` columns are the plug-in bound (renamed
+``bound_plugin*``) and its ``bound_holds*`` columns, true by construction wherever nothing failed or
+the bound was ~1, are dropped. A cell whose trials are not on this machine keeps ``bound_certified``
+empty: the certified bound needs the trials and the new audit
+(``python -m experiments.transfer --aggregate-only`` on the trial files computes it).
 
-The verdicts compare the unsafe count (falls competing: a fall ends a trial before it can be unsafe) with
-each bound; ``verdict_*_falls_as_failures`` counts falls as failures too (an upper bound on the rate, and
-a statement Thm. 3 does not make: h does not measure falls).
+The verdicts compare the unsafe count (falls competing: a fall ends a trial before it can be unsafe)
+with each bound; ``verdict_*_falls_as_failures`` counts falls as failures too (an upper bound on the
+rate, and a statement Thm. 3 does not make: h does not measure falls).
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ DROPPED = (
 
 
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:
-    """Verdict columns of one CSV row (``bound_<kind>``, ``unsafe``, ``falls``, ``diverged``, ``trials``,
-    ``core_seconds_per_trial``); a kind whose bound is missing gets ``not computed``."""
+    """Verdict columns of one CSV row (``bound_<kind>``, ``unsafe``, ``falls``, ``diverged``,
+    ``trials``, ``core_seconds_per_trial``); a kind whose bound is missing gets ``not computed``."""
     from testbed.stats.verdict import judge
 
     n, unsafe = int(row["trials"]), int(row["unsafe"])
@@ -147,7 +148,8 @@ def counts_table(rows: list[dict]) -> str:
 
 
 def holds_table(rows: list[dict], kind: str) -> str:
-    """Markdown: the cells whose ``kind`` bound holds, with its tightness (bound / rate) and interval."""
+    """Markdown: the cells whose ``kind`` bound holds, with its tightness (bound / rate) and
+    interval."""
     lines = [
         "| variant | dmax | alpha | trials | unsafe | rate | bound | bound / rate [interval] |",
         "|---|---|---|---|---|---|---|---|",
@@ -157,9 +159,9 @@ def holds_table(rows: list[dict], kind: str) -> str:
             continue
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{int(r['unsafe'])} | {_g(r['unsafe'] / r['trials'], 3)} | {_g(r[f'bound_{kind}'], 3)} | "
-            f"{_g(r[f'tightness_{kind}'], 3)} [{_g(r[f'tightness_low_{kind}'], 3)}, "
-            f"{_g(r[f'tightness_high_{kind}'], 3)}] |"
+            f"{int(r['unsafe'])} | {_g(r['unsafe'] / r['trials'], 3)} | "
+            f"{_g(r[f'bound_{kind}'], 3)} | {_g(r[f'tightness_{kind}'], 3)} "
+            f"[{_g(r[f'tightness_low_{kind}'], 3)}, {_g(r[f'tightness_high_{kind}'], 3)}] |"
         )
     return "\n".join(lines) if len(lines) > 2 else "(none)"
 
@@ -188,9 +190,9 @@ def report(rows: list[dict]) -> str:
     parts = [
         "# Transfer study: verdicts",
         "",
-        f"{len(rows)} cells. Verdict of each bound against the unsafe count (falls competing), two-sided "
-        f"{LEVEL:.0%} Clopper-Pearson; `untestable`: power < 0.8 against twice the bound "
-        "(docs/certified-bound.md, section 7).",
+        f"{len(rows)} cells. Verdict of each bound against the unsafe count (falls competing), "
+        f"two-sided {LEVEL:.0%} Clopper-Pearson; `untestable`: power < 0.8 against twice the "
+        "bound (docs/certified-bound.md, section 7).",
         "",
         "## Verdict counts",
         "",
@@ -216,9 +218,9 @@ def report(rows: list[dict]) -> str:
     parts.append(
         f"Computed in {have_cert} of {len(rows)} cells. "
         + (
-            "The others' trial files are not in the repository, and the certified bound needs them (the "
-            "stopped h paths, the per-step model margins) and the new audit (several states per trial, "
-            "fallen pushes kept): rerun their cells to get it."
+            "The others' trial files are not in the repository, and the certified bound needs "
+            "them (the stopped h paths, the per-step model margins) and the new audit (several "
+            "states per trial, fallen pushes kept): rerun their cells to get it."
             if have_cert < len(rows)
             else ""
         )
@@ -278,8 +280,8 @@ def figure(rows: list[dict], path: Path) -> None:
 
 
 def _study_report(out: Path) -> None:
-    """Regenerate the study's ``report.md`` from the upgraded CSV (its figures need the trials' curves
-    and are left as they are)."""
+    """Regenerate the study's ``report.md`` from the upgraded CSV (its figures need the trials'
+    curves and are left as they are)."""
     import json
 
     from experiments.transfer import read_csv

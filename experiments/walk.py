@@ -1,17 +1,19 @@
 """Walk the full-body biped and report how it went, as one JSON line at the end.
 
-    python -m experiments.walk --vx 0.3 --vy 0 --seconds 60 [--dmax 0.2] [--seed 0] [--video walk.mp4]
+    python -m experiments.walk --vx 0.3 --vy 0 --seconds 60 [--dmax 0.2] [--seed 0]
+                               [--video walk.mp4]
 
 Reports ``fell``, ``seconds_walked``, ``mean_velocity`` (COM, last third), the RMS of the measured
-pre-impact ``[c, v]`` against the exact HLIP prediction per axis (``rms_residual_c``/``_v`` are the worst
-axis; ``..._xy`` give both), and the real-time factor.
+pre-impact ``[c, v]`` against the exact HLIP prediction per axis (``rms_residual_c``/``_v`` are the
+worst axis; ``..._xy`` give both), and the real-time factor.
 
 ``--video FILE`` renders the walk offscreen (EGL, OSMesa as the fallback) on the scene model
-(``testbed.sim.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the planned
-footstep (the controller's current swing target) and the last landed footsteps drawn as green markers
-(visual only; the physics is that of the robot-only model). If rendering fails, a one-line warning is
-printed, the walk is still simulated and its JSON printed, and the exit status is 2. That ``--video`` can be
-written (an .mp4 in a writable folder) is checked before the walk starts.
+(``testbed.sim.scene``: obstacle, checker floor, tracking camera) to an MP4 at 30 frames/s, with the
+planned footstep (the controller's current swing target) and the last landed footsteps drawn as
+green markers (visual only; the physics is that of the robot-only model). If rendering fails, a
+one-line warning is printed, the walk is still simulated and its JSON printed, and the exit status
+is 2. That ``--video`` can be written (an .mp4 in a writable folder) is checked before the walk
+starts.
 
 The JSON line is strict JSON: a value that is not a number (an RMS over no steps) is ``null``.
 """
@@ -107,8 +109,8 @@ def check_args(args) -> None:
             0 < w <= MAX_VIDEO_SIZE[0] and 0 < h <= MAX_VIDEO_SIZE[1] and w % 2 == 0 and h % 2 == 0
         ):
             raise UsageError(
-                f"--video-size must be even W H with W <= {MAX_VIDEO_SIZE[0]}, H <= {MAX_VIDEO_SIZE[1]}, "
-                f"got {w} {h}"
+                f"--video-size must be even W H with W <= {MAX_VIDEO_SIZE[0]}, H <= "
+                f"{MAX_VIDEO_SIZE[1]}, got {w} {h}"
             )
         check_choice("camera", args.camera, ("track", "overview"))
         check_out_file(args.video, "--video")
@@ -147,7 +149,8 @@ def main(argv=None) -> int:
             video.close()
     if video_error is not None:
         print(
-            f"warning: no video ({type(video_error).__name__}: {' '.join(str(video_error).split())[:300]})",
+            f"warning: no video ({type(video_error).__name__}: "
+            f"{' '.join(str(video_error).split())[:300]})",
             file=sys.stderr,
         )
     res = step_residuals(result, walk.gait.hlip)
@@ -173,7 +176,8 @@ def main(argv=None) -> int:
 
 
 class _Video:
-    """Scene model, recorder and footstep markers for ``--video`` (physics identical to the robot model)."""
+    """Scene model, recorder and footstep markers for ``--video`` (physics identical to the robot
+    model)."""
 
     N_LANDED = 5  # landed footsteps drawn besides the current stance foot and the planned one
 

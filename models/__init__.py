@@ -1,13 +1,13 @@
 """The biped model: its MJCF file, loading, and the leg-mass knob.
 
-``models/biped.xml`` is a 31 kg, 12-joint 3-D biped (free base ``root`` on body ``pelvis``, torso welded
-to the pelvis, two 6-joint legs, flat feet with 4 corner contact spheres each). The leg-mass knob scales
-the mass *and* the rotational inertia of every leg body (hip links, thigh, shin, ankle link, foot) by one
-factor through ``mujoco.MjSpec``; the COM of each body stays where it is, so the ``stand`` keyframe stays
-valid (the robot's COM height moves a little with the factor).
+``models/biped.xml`` is a 31 kg, 12-joint 3-D biped (free base ``root`` on body ``pelvis``, torso
+welded to the pelvis, two 6-joint legs, flat feet with 4 corner contact spheres each). The leg-mass
+knob scales the mass *and* the rotational inertia of every leg body (hip links, thigh, shin, ankle
+link, foot) by one factor through ``mujoco.MjSpec``; the COM of each body stays where it is, so the
+``stand`` keyframe stays valid (the robot's COM height moves a little with the factor).
 
-``scale_leg_mass`` is the one implementation of the knob; ``testbed.sim.scene`` applies it to the composed
-scene spec as well.
+``scale_leg_mass`` is the one implementation of the knob; ``testbed.sim.scene`` applies it to the
+composed scene spec as well.
 """
 
 from __future__ import annotations
@@ -72,7 +72,8 @@ def scale_leg_mass(
 
 
 def load_biped(leg_mass_scale: float = 1.0) -> mujoco.MjModel:
-    """Compiles the biped alone (with its plain floor) with the leg masses scaled by ``leg_mass_scale``."""
+    """Compiles the biped alone (with its plain floor) with the leg masses scaled by
+    ``leg_mass_scale``."""
     spec = load_biped_spec()
     if leg_mass_scale != 1.0:
         scale_leg_mass(spec, leg_mass_scale)

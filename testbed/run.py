@@ -1,33 +1,38 @@
-"""Validation run: the Freedman bound against full-body failure rates in the paper's obstacle scenario.
+"""Validation run: the Freedman bound against full-body failure rates in the paper's obstacle
+scenario.
 
-    python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75] [--seed 0]
-                          [--workers N] [--out runs/NAME] [--resume] [--no-video] [--video-failures]
-                          [--model nominal] [--backend local|ray [--address ADDR]]
+    python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75]
+                          [--seed 0] [--workers N] [--out runs/NAME] [--resume] [--no-video]
+                          [--video-failures] [--model nominal]
+                          [--backend local|ray [--address ADDR]]
 
-Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial) under one random
-push per step; trials run in parallel (spawn workers, one SeedSequence child per trial, identical results
-for any number of workers) and each finished trial is appended to ``OUT/trials.jsonl`` at once
-(``--resume`` continues an interrupted run, or extends it to more ``--trials``). Then (testbed.study.compare)
-the run estimates bias, delta and sigma from the step residuals with one-sided confidence bounds,
-evaluates Thm. 3's Freedman bound with them and with the push distribution's analytic values, runs the
-reduced-order HLIP under the very same pushes, audits the assumptions on re-simulated saved states, and
-writes ``results.json``, ``curves.npz``, ``summary.png``, ``paths.png`` and ``video.mp4`` (trial 0).
+Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial)
+under one random push per step; trials run in parallel (spawn workers, one SeedSequence child per
+trial, identical results for any number of workers) and each finished trial is appended to
+``OUT/trials.jsonl`` at once (``--resume`` continues an interrupted run, or extends it to more
+``--trials``). Then (testbed.study.compare) the run estimates bias, delta and sigma from the step
+residuals with one-sided confidence bounds, evaluates Thm. 3's Freedman bound with them and with the
+push distribution's analytic values, runs the reduced-order HLIP under the very same pushes, audits
+the assumptions on re-simulated saved states, and writes ``results.json``, ``curves.npz``,
+``summary.png``, ``paths.png`` and ``video.mp4`` (trial 0).
 
-``--backend ray`` runs the same trials (same seeds, same ``trials.jsonl``, identical records) as Ray tasks:
-on a local Ray instance with ``--workers`` CPUs, or on an existing cluster with ``--address`` (``auto`` on a
-node where ``ray start`` ran). It needs the ``ray`` extra; a run can be resumed on either backend.
+``--backend ray`` runs the same trials (same seeds, same ``trials.jsonl``, identical records) as Ray
+tasks: on a local Ray instance with ``--workers`` CPUs, or on an existing cluster with ``--address``
+(``auto`` on a node where ``ray start`` ran). It needs the ``ray`` extra; a run can be resumed on
+either backend.
 
-Exit codes: 0 ok; 1 no trial finished (every one raised: one line with the first error); 2 bad usage (one
-line on stderr), or the numbers are written but the video failed (a warning); 75 stopped by the
-environment: a full disk, a killed worker process, a lost Ray node (one line; finished trials are saved,
-fix the cause and rerun with --resume); 130 interrupted (finished trials are saved: rerun with --resume).
+Exit codes: 0 ok; 1 no trial finished (every one raised: one line with the first error); 2 bad usage
+(one line on stderr), or the numbers are written but the video failed (a warning); 75 stopped by the
+environment: a full disk, a killed worker process, a lost Ray node (one line; finished trials are
+saved, fix the cause and rerun with --resume); 130 interrupted (finished trials are saved: rerun
+with --resume).
 
-The folder: one run at a time (a second run into a folder in use is refused; a killed run's lock does not
-block its resume); every output file is written atomically (testbed.runner.atomic), so a crash or a full disk
-leaves each file either as it was or complete. ``--resume`` retries the trials stored as errors (a trial is
-a pure function of its seed: a trial that failed for a reason outside it, e.g. a broken GL library,
-reruns; one that raised by itself raises again). ``--resume`` refuses a folder without a run, and fewer
-``--trials`` than the stored run (a resume never drops trials).
+The folder: one run at a time (a second run into a folder in use is refused; a killed run's lock
+does not block its resume); every output file is written atomically (testbed.runner.atomic), so a
+crash or a full disk leaves each file either as it was or complete. ``--resume`` retries the trials
+stored as errors (a trial is a pure function of its seed: a trial that failed for a reason outside
+it, e.g. a broken GL library, reruns; one that raised by itself raises again). ``--resume`` refuses
+a folder without a run, and fewer ``--trials`` than the stored run (a resume never drops trials).
 """
 
 from __future__ import annotations
@@ -60,7 +65,8 @@ from testbed.study.table import _fmt, table
 
 
 def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
-    """Least conservative alpha whose Thm. 3 bound with the analytic delta, sigma (c = 0) is <= eps."""
+    """Least conservative alpha whose Thm. 3 bound with the analytic delta, sigma (c = 0) is <=
+    eps."""
     from testbed.sim.pushes import analytic_delta_sigma
     from testbed.stats import bounds
     from testbed.study.compare import reduced_scenario
@@ -166,9 +172,9 @@ def main(argv=None) -> int:
         errors = [r for r in records if "error" in r]
         if len(errors) == len(records):
             print(
-                f"error: no finished trials: all {len(records)} raised (first: trial {errors[0]['trial']}: "
-                f"{' '.join(errors[0]['error'].split())[:300]}); fix the cause, then rerun with --resume "
-                "(trials stored as errors are retried)",
+                f"error: no finished trials: all {len(records)} raised (first: trial "
+                f"{errors[0]['trial']}: {' '.join(errors[0]['error'].split())[:300]}); fix the "
+                "cause, then rerun with --resume (trials stored as errors are retried)",
                 file=sys.stderr,
             )
             return 1
@@ -185,8 +191,9 @@ def main(argv=None) -> int:
         step = sequential_step(agg["results"], s["decide"])
         history.append(step)
         print(
-            f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound {_fmt(step['bound'])}, "
-            f"confidence sequence [{_fmt(step['cs'][0])}, {_fmt(step['cs'][1])}]: {step['verdict']}",
+            f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound "
+            f"{_fmt(step['bound'])}, confidence sequence [{_fmt(step['cs'][0])}, "
+            f"{_fmt(step['cs'][1])}]: {step['verdict']}",
             file=sys.stderr,
         )
         if step["verdict"] in ("violated", "holds") or n >= s["max_trials"]:
@@ -200,7 +207,8 @@ def main(argv=None) -> int:
             "max_trials": s["max_trials"],
             "history": history,
             "verdict": history[-1]["verdict"],
-            "method": "Robbins beta-binomial mixture confidence sequence (testbed.stats.sequential)",
+            "method": "Robbins beta-binomial mixture confidence sequence "
+            "(testbed.stats.sequential)",
         }
     if s["risk"] is not None:
         res["risk"] = s["risk"]
@@ -211,8 +219,9 @@ def main(argv=None) -> int:
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
     res["more_trials"] = (
-        f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps {config.steps} "
-        f"--seed {s['seed']} --model {config.model} --out {out} --resume --trials {4 * res['trials']}"
+        f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps "
+        f"{config.steps} --seed {s['seed']} --model {config.model} --out {out} --resume --trials "
+        f"{4 * res['trials']}"
         + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
         + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
         + (" --robust-timing" if config.robust_timing else "")
@@ -264,15 +273,17 @@ def sequential_step(res: dict, decide: str) -> dict:
 
 @contextlib.contextmanager
 def _saving(path: Path):
-    """Write ``path`` atomically (testbed.runner.atomic); a full disk is one line (RunStopped) with the resume hint."""
+    """Write ``path`` atomically (testbed.runner.atomic); a full disk is one line (RunStopped) with
+    the resume hint."""
     try:
         yield
     except OSError as exc:
         if not is_storage_error(exc):
             raise
         raise RunStopped(
-            f"cannot write {path}: {exc.strerror}; every finished trial is saved in '{path.parent}' "
-            f"and {path.name} is as before: free space there and rerun with --resume"
+            f"cannot write {path}: {exc.strerror}; every finished trial is saved in "
+            f"'{path.parent}' and {path.name} is as before: free space there and rerun with "
+            "--resume"
         ) from None
 
 

@@ -2,16 +2,18 @@
 
     python -m testbed.video RUN_DIR --trial N [--out FILE.mp4] [--width 640 --height 360 --fps 20]
 
-The trial is re-run from the run's seed and configuration (``RUN_DIR/trials.run.json``): trial N gets the
-runner's child N of ``SeedSequence(seed)``, so the walk, its pushes and its footsteps are exactly those
-recorded in ``trials.jsonl`` (the re-simulated ``h(x_k)`` is compared with the record and a mismatch is
-reported). Frames come from the scene's ``track`` camera, offscreen through EGL, or OSMesa with a notice
-(testbed.sim.render); the footstep markers show the last placed footsteps and the current target.
+The trial is re-run from the run's seed and configuration (``RUN_DIR/trials.run.json``): trial N
+gets the runner's child N of ``SeedSequence(seed)``, so the walk, its pushes and its footsteps are
+exactly those recorded in ``trials.jsonl`` (the re-simulated ``h(x_k)`` is compared with the record
+and a mismatch is reported). Frames come from the scene's ``track`` camera, offscreen through EGL,
+or OSMesa with a notice (testbed.sim.render); the footstep markers show the last placed footsteps
+and the current target.
 
-Every argument is checked before anything is rendered (the run folder and its metadata, the trial, the
-frame size against the scene's offscreen buffer, the fps, that ``--out`` can be written); a bad one is one
-line on stderr and exit code 2. A trial that the run has not recorded (yet) is rendered with a notice: its
-video cannot be checked against a record. The MP4 is written atomically (no truncated file on a failure).
+Every argument is checked before anything is rendered (the run folder and its metadata, the trial,
+the frame size against the scene's offscreen buffer, the fps, that ``--out`` can be written); a bad
+one is one line on stderr and exit code 2. A trial that the run has not recorded (yet) is rendered
+with a notice: its video cannot be checked against a record. The MP4 is written atomically (no
+truncated file on a failure).
 """
 
 from __future__ import annotations
@@ -82,7 +84,8 @@ def render_trial(
 
     def on_tick(data, controller):
         if recorder.capture(data):
-            # Markers are visual-only mocap bodies (no contact, no mass): they do not change the dynamics.
+            # Markers are visual-only mocap bodies (no contact, no mass): they do not change the
+            # dynamics.
             feet = [e.landed_xy for e in controller.events[-(7):]]
             target = getattr(controller, "target", None)
             if controller.phase == "single" and target is not None:
@@ -155,8 +158,8 @@ def check_args(args) -> Path:
         raise UsageError(str(err)) from None
     if not recorded:
         print(
-            f"notice: trial {args.trial} is not recorded in {Path(args.run_dir) / 'trials.jsonl'} (yet); "
-            "rendering it anyway, without checking it against a record",
+            f"notice: trial {args.trial} is not recorded in {Path(args.run_dir) / 'trials.jsonl'} "
+            "(yet); rendering it anyway, without checking it against a record",
             file=sys.stderr,
         )
     return out

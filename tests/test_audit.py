@@ -1,4 +1,5 @@
-"""Assumption audit: branching a saved state reproduces the trial; the summary flags constructed violations.
+"""Assumption audit: branching a saved state reproduces the trial; the summary flags constructed
+violations.
 
 The estimator's coverage on synthetic residuals (known delta and sigma) is tested in
 tests/test_estimation.py; here only what the testbed adds.
@@ -33,7 +34,8 @@ def _records(means, stds, h_k, n=40, seed=0):
 
 
 def test_summary_flags_the_constructed_violations():
-    # 6 states with h_k = 1, alpha = 0.9: two have E[h'] = 0.5 (violated), the rest 1.0; two have std 0.3.
+    # 6 states with h_k = 1, alpha = 0.9: two have E[h'] = 0.5 (violated), the rest 1.0; two have
+    # std 0.3.
     means = [0.5, 0.5, 1.0, 1.0, 1.0, 1.0]
     stds = [0.01, 0.01, 0.01, 0.3, 0.3, 0.01]
     out = audit.summarize(
@@ -70,7 +72,8 @@ def test_branch_from_a_snapshot_reproduces_the_trial():
     rng = np.random.default_rng()
     rng.bit_generator.state = rng_state
     samples, outcomes = audit.resimulate_step(walker, snap, 2, 1, rng, obstacle)
-    # Restoring is exact to ~1e-8 m (not bitwise: see the report), far below the push effects (~1e-2 m).
+    # Restoring is exact to ~1e-8 m (not bitwise: see the report), far below the push effects (~1e-2
+    # m).
     assert outcomes == ["ok"] and abs(samples[0] - h_next) < 1e-6
     # Fresh pushes give a spread of h(x_{k+1}).
     samples, _ = audit.resimulate_step(walker, snap, 2, 5, np.random.default_rng(5), obstacle)

@@ -30,7 +30,7 @@ SQRT3 = np.sqrt(3.0)
 R_OBSTACLE = np.sqrt(2.0) - 0.5  # smallest ||a|| in the delta/sigma checks (m)
 
 
-# ---------------------------------------------------------------- Freedman's H: closed forms and edges
+# ------------------------------------------------------------- Freedman's H: closed forms and edges
 @pytest.mark.parametrize("lam", [0.1, 1.0, 2.5, 10.0, 300.0])
 def test_freedman_at_xi_squared_equal_lam(lam):
     assert freedman(lam, np.sqrt(lam)) == pytest.approx(0.5 ** (2 * lam) * np.exp(lam), rel=1e-12)
@@ -217,7 +217,7 @@ def test_prop1_conditions_boundaries():
     assert prop1_conditions(np.array([0.5, 2.0]), delta, 0.1, 100, B).tolist() == [False, True]
 
 
-# ---------------------------------------------------------------- Monte-Carlo of h_{k+1} = alpha h_k + d
+# ----------------------------------------------------------- Monte-Carlo of h_{k+1} = alpha h_k + d
 def _first_passage_rate(rng, h0, alpha, K, n, draw, level=0.0):
     h = np.full(n, float(h0))
     failed = h < level
@@ -286,7 +286,8 @@ def test_largest_horizon_is_the_last_k_meeting_eps(kwargs):
 
 # ---------------------------------------------------------------- constructive delta and sigma
 def _dist_check(sample_b, min_norm_fn, delta, sigma, rng, n=200_000, radii=(R_OBSTACLE, 1.3, 3.0)):
-    """Max over positions a of E[h] - min h and of Var(h) for h = ||a + b|| - r, with MC error bars."""
+    """Max over positions a of E[h] - min h and of Var(h) for h = ||a + b|| - r, with MC error
+    bars."""
     b = sample_b(rng, n)  # (n, 2)
     for radius in radii:
         for theta in np.linspace(0.0, np.pi / 2, 13):
@@ -310,7 +311,8 @@ def test_box_values_by_monte_carlo(dmax):
 
 @pytest.mark.parametrize("dmax", [0.02, 0.1])
 def test_box_values_by_quadrature(dmax):
-    """Gauss-Legendre on the box resolves Var(h) to ~1e-15; the margin below dmax^2/3 is ~(dmax/||a||)^2/60."""
+    """Gauss-Legendre on the box resolves Var(h) to ~1e-15; the margin below dmax^2/3 is
+    ~(dmax/||a||)^2/60."""
     x, w = np.polynomial.legendre.leggauss(60)
     b1, b2, weight = dmax * x[:, None], dmax * x[None, :], np.outer(w, w) / 4
     ratios = []

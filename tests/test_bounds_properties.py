@@ -1,4 +1,5 @@
-"""Property-based checks of the bounds: monotonicity, orderings, Prop. 1, consistency of special cases."""
+"""Property-based checks of the bounds: monotonicity, orderings, Prop. 1, consistency of special
+cases."""
 
 import numpy as np
 from hypothesis import given, settings

@@ -8,8 +8,9 @@ from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
 
 def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
     """``h_{k+1} = alpha h_k - bias 1{h_k < below} + U(-s, s)``: E[h'|h] = alpha h exactly where
-    ``h >= below`` (the paper's Fig. 3 process), stopped at the first h < 0, with S audited states per
-    trial (drawn from 1..K-1 without replacement, independently of the noise) under N fresh draws."""
+    ``h >= below`` (the paper's Fig. 3 process), stopped at the first h < 0, with S audited states
+    per trial (drawn from 1..K-1 without replacement, independently of the noise) under N fresh
+    draws."""
     x = np.full(n, float(h0))
     H = np.empty((n, K + 1))
     H[:, 0] = h0

@@ -1,8 +1,10 @@
-"""Every CLI, every bad input: one line on stderr naming the option and the allowed values, exit 2, nothing written.
+"""Every CLI, every bad input: one line on stderr naming the option and the allowed values, exit 2,
+nothing written.
 
-Table-driven over all command-line tools (testbed.run, testbed.video and every CLI in experiments/). The cases
-run in-process through ``cli_main`` (each fails in its argument checks, before any simulation); a few run as
-``python -m`` to check the real entry point. See tests/test_faults.py for faults during a run.
+Table-driven over all command-line tools (testbed.run, testbed.video and every CLI in experiments/).
+The cases run in-process through ``cli_main`` (each fails in its argument checks, before any
+simulation); a few run as ``python -m`` to check the real entry point. See tests/test_faults.py for
+faults during a run.
 """
 
 import importlib
@@ -16,8 +18,9 @@ from testbed.runner.cli import cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# (module, argv, words the one line must contain). OUT, FILE, RUN are replaced per test: a fresh folder that must
-# stay uncreated, an existing regular file that must stay unchanged, and a folder that is not a run.
+# (module, argv, words the one line must contain). OUT, FILE, RUN are replaced per test: a fresh
+# folder that must stay uncreated, an existing regular file that must stay unchanged, and a folder
+# that is not a run.
 CASES = [
     ("testbed.run", ["--trials", "1000000000000"], ["trials", "<= 1000000"]),
     ("testbed.run", ["--trials", "0"], ["trials", ">= 1"]),

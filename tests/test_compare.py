@@ -48,7 +48,8 @@ def test_residual_by_timing_with_too_few_steps():
 
 
 def _record(rng, n, durations):
-    """A trial record of n steps with random states, footsteps and measured h (not a walk: a map check)."""
+    """A trial record of n steps with random states, footsteps and measured h (not a walk: a map
+    check)."""
     x = np.column_stack(
         [
             rng.normal(0.5, 0.3, (n + 1, 2)),

@@ -1,8 +1,9 @@
-"""Known-truth processes (testbed.reduced.processes) and the coverage study (experiments.coverage), small version.
+"""Known-truth processes (testbed.reduced.processes) and the coverage study (experiments.coverage),
+small version.
 
-The full study (``python -m experiments.coverage``, results/coverage/) runs 200 replications of 200 trials
-per process and cell; here 20 replications of 100 trials of cell B of each process, against a truth from
-50,000 trials.
+The full study (``python -m experiments.coverage``, results/coverage/) runs 200 replications of 200
+trials per process and cell; here 20 replications of 100 trials of cell B of each process, against a
+truth from 50,000 trials.
 """
 
 import subprocess
@@ -41,7 +42,8 @@ def test_step_matches_reduced_simulate(alpha, dmax):
 
 
 def test_audit_resimulates_with_the_same_step():
-    """Audited states: drawn from 1..K-1 without replacement, none at or after the stop, samples = step()."""
+    """Audited states: drawn from 1..K-1 without replacement, none at or after the stop, samples =
+    step()."""
     proc = HlipProcess(coverage.STUDIES[_study("biased", "B")][2])
     traj = proc.run(60, np.random.default_rng(1))
     audit = proc.audit(traj, 20, 8, np.random.default_rng(2), np.random.default_rng(3))
@@ -65,7 +67,8 @@ def test_audit_resimulates_with_the_same_step():
 
 
 def test_variants_do_what_they_say():
-    """The bias lowers E h(x_{k+1}) by ~b below the threshold only; the heavy tail scales a share q of pushes."""
+    """The bias lowers E h(x_{k+1}) by ~b below the threshold only; the heavy tail scales a share q
+    of pushes."""
     spec = coverage.STUDIES[_study("biased", "B")][2]
     biased, exact = HlipProcess(spec), HlipProcess(ProcessSpec("exact", spec.alpha, spec.dmax))
     traj = exact.run(200, np.random.default_rng(4))
@@ -105,8 +108,8 @@ def small_study():
 def test_certified_bound_covers(small_study, kind):
     """No evidence of undercoverage: the Clopper-Pearson upper limit of the coverage is >= level.
 
-    Stronger, as the full study shows with a wide margin (certified >= 0.1 in every replication of cell B,
-    truths <= 0.06): every replication's bound is above the truth's upper confidence limit.
+    Stronger, as the full study shows with a wide margin (certified >= 0.1 in every replication of
+    cell B, truths <= 0.06): every replication's bound is above the truth's upper confidence limit.
     """
     summary, rows = small_study[kind]
     bounds = np.array([r["certified"] for r in rows])
@@ -118,14 +121,15 @@ def test_certified_bound_covers(small_study, kind):
 
 
 def test_plugin_undercovers_under_bias(small_study):
-    """The plug-in bound misses the biased process's truth (the full study: coverage 0 of 200 in cell B)."""
+    """The plug-in bound misses the biased process's truth (the full study: coverage 0 of 200 in
+    cell B)."""
     summary, rows = small_study["biased"]
     assert 0.02 < summary["truth"] < 0.1  # the bias raised the truth from ~0 to ~0.05
     plug = np.array([r["plugin"] for r in rows])
     ok = int(np.sum(plug >= summary["truth"]))
     assert clopper_pearson(ok, len(rows), LEVEL)[1] < LEVEL
-    # Reported for the heavy-tailed process (no assertion: its coverage depends on how many scaled pushes a
-    # replication happens to see).
+    # Reported for the heavy-tailed process (no assertion: its coverage depends on how many scaled
+    # pushes a replication happens to see).
     heavy, _ = small_study["heavy"]
     print(
         f"plug-in coverage: biased {summary['cov_plugin']:.2f}, heavy {heavy['cov_plugin']:.2f}, "

@@ -1,4 +1,5 @@
-"""docs/results.md and the README's results block are generated from results/, and CI checks them."""
+"""docs/results.md and the README's results block are generated from results/, and CI checks
+them."""
 
 import shutil
 import subprocess

@@ -1,4 +1,5 @@
-"""DTCBF footstep filter: halfspace algebra, closed-form projection, and the QP with footstep limits."""
+"""DTCBF footstep filter: halfspace algebra, closed-form projection, and the QP with footstep
+limits."""
 
 import numpy as np
 import pytest
@@ -50,7 +51,8 @@ def test_halfspace_is_the_expected_hbar_condition():
     lhs = np.einsum("ni,ni->n", a, u) - b
     rhs = _hbar_next_mean(x, u) - 0.9 * OBS.signed_distance(x[:, hlip.P])
     np.testing.assert_allclose(lhs, rhs, atol=1e-12)
-    # h_bar(x_k) = h(x_k) since e is evaluated at p_k, and h_bar <= h (halfspace under the disk's complement).
+    # h_bar(x_k) = h(x_k) since e is evaluated at p_k, and h_bar <= h (halfspace under the disk's
+    # complement).
     p_next = (x @ A.T + u @ B.T)[:, hlip.P]
     hbar = np.einsum("ni,ni->n", OBS.normal(x[:, hlip.P]), p_next - OBS.rho) - OBS.radius
     assert np.all(hbar <= OBS.signed_distance(p_next) + 1e-12)
@@ -83,7 +85,8 @@ def test_projection_unchanged_when_safe_and_corrected_when_not():
     probe=st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)),
 )
 def test_projection_property(px, py, c, v, alpha, ux, uy, probe):
-    """Filtered u satisfies the halfspace and is its Euclidean projection: (u_nom - u)^T (w - u) <= 0."""
+    """Filtered u satisfies the halfspace and is its Euclidean projection: (u_nom - u)^T (w - u) <=
+    0."""
     x = np.array([px, py, c, -c, v, 0.5 * v])
     if np.hypot(px - 1.5, py - 1.0) < 1e-6:
         return
@@ -101,7 +104,8 @@ def test_projection_property(px, py, c, v, alpha, ux, uy, probe):
 
 
 def test_qp_matches_closed_form_when_limits_inactive():
-    """Heading 0, huge box on both sides of the lateral sign: pick the stance that admits the projection."""
+    """Heading 0, huge box on both sides of the lateral sign: pick the stance that admits the
+    projection."""
     rng = np.random.default_rng(3)
     x = _states(rng, 300)
     u_nom = _nominal(x) + rng.normal(0, 0.1, (300, 2))
@@ -160,7 +164,8 @@ def test_limits_respected_and_dtcbf_holds_with_limits():
 
 
 def test_exact_solver_is_optimal_against_brute_force():
-    """Minimal distance among feasible grid points of the rotated box never beats the exact solution."""
+    """Minimal distance among feasible grid points of the rotated box never beats the exact
+    solution."""
     rng = np.random.default_rng(5)
     lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
     grid = np.stack(
@@ -201,8 +206,8 @@ def test_slack_reported_when_infeasible():
 
 
 def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
-    """The exact backend's scalar path (no QP arrays) gives the very numbers of problem() followed by
-    solve_footstep_exact, and `active` means max |u - u_nom| > 1e-9."""
+    """The exact backend's scalar path (no QP arrays) gives the very numbers of problem() followed
+    by solve_footstep_exact, and `active` means max |u - u_nom| > 1e-9."""
     rng = np.random.default_rng(11)
     lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
     f = dtcbf.FootstepFilter(OBS, A, B, limits=lim)

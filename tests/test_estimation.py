@@ -1,4 +1,5 @@
-"""Coverage of the residual bounds on synthetic residuals with known truth, and the conditional audit."""
+"""Coverage of the residual bounds on synthetic residuals with known truth, and the conditional
+audit."""
 
 import numpy as np
 import pytest
@@ -16,7 +17,8 @@ _N_BOOT = 1000
 
 
 def _covers(hits: int, reps: int, level: float = _LEVEL) -> bool:
-    """Coverage >= level is not rejected: the 99% Clopper-Pearson interval of the hit rate reaches it."""
+    """Coverage >= level is not rejected: the 99% Clopper-Pearson interval of the hit rate reaches
+    it."""
     _, high = clopper_pearson(hits, reps, level=0.99)
     return bool(high >= level)
 
@@ -53,7 +55,8 @@ def test_ungrouped_bounds_cover(name):
 
 
 def _clustered(rng, n_trials, steps):
-    """Residuals with a per-trial offset: steps within a trial are correlated (intra-class corr. 0.5)."""
+    """Residuals with a per-trial offset: steps within a trial are correlated (intra-class corr.
+    0.5)."""
     offset = rng.uniform(-1.0, 1.0, (n_trials, 1))
     noise = rng.uniform(-1.0, 1.0, (n_trials, steps))
     groups = np.repeat(np.arange(n_trials), steps)
@@ -63,7 +66,8 @@ def _clustered(rng, n_trials, steps):
 def test_grouped_bounds_cover_where_step_bootstrap_fails():
     n_trials, steps = 100, 20
     sigma = np.sqrt(2.0 / 3.0)
-    # True (1 - p)-quantile of a trial's worst downward deviation -offset - min(noise), by simulation.
+    # True (1 - p)-quantile of a trial's worst downward deviation -offset - min(noise), by
+    # simulation.
     ref = np.random.default_rng(0)
     worst = -ref.uniform(-1, 1, 200_000) + (1.0 - 2.0 * ref.beta(1, steps, 200_000))
     rng = np.random.default_rng(11)
@@ -100,7 +104,8 @@ def test_chi_square_alternative_undercovers_heavy_kurtosis():
 
 
 def test_delta_mass_and_order_statistic():
-    # Brute force: the j-th smallest of m draws is below the p-quantile with probability P(Bin(m, p) >= j).
+    # Brute force: the j-th smallest of m draws is below the p-quantile with probability P(Bin(m, p)
+    # >= j).
     m, p, conf = 100, 0.05, 0.9
     j = order_statistic_index(m, p, conf)
     assert stats.binom.sf(j - 1, m, p) >= conf > stats.binom.sf(j, m, p)
@@ -115,8 +120,9 @@ def test_delta_mass_and_order_statistic():
 
 
 def test_default_mass_bounds_the_sample_minimum_at_every_sample_size():
-    """At the default (smallest boundable) mass the sample minimum is the bound for every m: rounding once
-    made the tail-probability comparison fail at about half of all m >= 53 (delta_upper = inf at 500)."""
+    """At the default (smallest boundable) mass the sample minimum is the bound for every m:
+    rounding once made the tail-probability comparison fail at about half of all m >= 53
+    (delta_upper = inf at 500)."""
     for m in range(1, 3001):
         assert order_statistic_index(m, 1.0 - 0.025 ** (1.0 / m), 0.975) == 1, m
     rng = np.random.default_rng(4)

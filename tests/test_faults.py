@@ -1,11 +1,13 @@
-"""Fault injection: a run folder that nothing corrupts. Each fault ends with the documented exit code, one line on
-stderr, every finished trial still on disk, and a resume that reproduces the uninterrupted run's records.
+"""Fault injection: a run folder that nothing corrupts. Each fault ends with the documented exit
+code, one line on stderr, every finished trial still on disk, and a resume that reproduces the
+uninterrupted run's records.
 
-Faults: a second run into a folder in use (and a killed run's stale lock), a full disk (a real 84 KB tmpfs where
-one can be mounted, else ENOSPC injected by testbed.runner.atomic's test hook) during the trials and during the
-outputs, a pool worker killed (as by the OOM killer), a broken GL backend, records and metadata damaged or
-incomplete, ``--resume`` on a folder without a run or with fewer trials. Kill -9, SIGINT and SIGTERM of the
-driver are in tests/test_runner.py, of the Ray driver in tests/test_ray.py.
+Faults: a second run into a folder in use (and a killed run's stale lock), a full disk (a real 84 KB
+tmpfs where one can be mounted, else ENOSPC injected by testbed.runner.atomic's test hook) during
+the trials and during the outputs, a pool worker killed (as by the OOM killer), a broken GL backend,
+records and metadata damaged or incomplete, ``--resume`` on a folder without a run or with fewer
+trials. Kill -9, SIGINT and SIGTERM of the driver are in tests/test_runner.py, of the Ray driver in
+tests/test_ray.py.
 """
 
 import errno
@@ -86,7 +88,7 @@ def _main(argv, capsys):
     return exc.value.code, capsys.readouterr().err
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # One run per folder.
 
 
@@ -109,8 +111,9 @@ def test_a_folder_in_use_is_refused_and_left_alone(reference, tmp_path, capsys):
 
 def _hold(path, seconds):
     code = (
-        f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed.runner import run_folder; "
-        f"lock = run_folder.acquire({str(path)!r}); print('held', flush=True); time.sleep({seconds})"
+        f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from testbed.runner import "
+        f"run_folder; lock = run_folder.acquire({str(path)!r}); print('held', flush=True); "
+        f"time.sleep({seconds})"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "held\n"
@@ -136,7 +139,7 @@ def test_two_processes_never_share_a_trials_file_and_a_killed_runs_lock_is_stale
     )
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # A full disk.
 
 
@@ -192,7 +195,8 @@ def test_a_full_disk_during_the_trials_then_resume(tmp_path, monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("disk_kind", ["tmpfs", "injected"])
 def test_a_full_disk_through_the_cli_then_resume(reference, tmp_path, disk_kind):
-    """A real 84 KB tmpfs (where it can be mounted; else injected ENOSPC), then the outputs on a disk too small."""
+    """A real 84 KB tmpfs (where it can be mounted; else injected ENOSPC), then the outputs on a
+    disk too small."""
     disk = tmp_path / "disk"
     mounted = disk_kind == "tmpfs" and _tiny_disk(disk)
     env = {} if mounted else {"TESTBED_TEST_DISK_BYTES": str(84 * 1024)}
@@ -247,7 +251,7 @@ def test_a_full_disk_through_the_cli_then_resume(reference, tmp_path, disk_kind)
             subprocess.run(["umount", str(disk)], check=False)
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # A killed worker.
 
 _KILL_ONCE = """
@@ -297,7 +301,7 @@ def test_a_killed_worker_is_one_line_then_resume(tmp_path, monkeypatch):
     assert all(resumed[i] == r for i, r in saved.items())
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # GL: trials never depend on it.
 
 
@@ -317,7 +321,8 @@ def test_a_bogus_gl_backend_costs_only_the_video(reference, tmp_path):
 
 
 def test_error_records_are_retried_on_resume(reference, tmp_path):
-    """Stored as errors by an earlier failure (e.g. before this fix, MUJOCO_GL=bogus): rerun by --resume."""
+    """Stored as errors by an earlier failure (e.g. before this fix, MUJOCO_GL=bogus): rerun by
+    --resume."""
     run = _copy(reference, tmp_path)
     lines = (run / "trials.jsonl").read_text().splitlines()
     lines[1] = json.dumps(
@@ -329,7 +334,7 @@ def test_error_records_are_retried_on_resume(reference, tmp_path):
     assert _strip(read_trials(run / "trials.jsonl")) == reference[1]
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Damaged and incomplete files, mistaken resumes: refused with one line, nothing changed.
 
 

@@ -62,7 +62,8 @@ def test_hlip_image_edge_starts_and_linearity():
         hlip_image(Push(0.1, 0.05, 2 * dv), LAM, T_SSP),
     )
     np.testing.assert_allclose(b, 2 * a, rtol=1e-15)
-    # A vanishing duration is an impulse dv at t0: dc = dv sinh(lam (T - t0)) / lam, dv' = dv cosh(...)
+    # A vanishing duration is an impulse dv at t0: dc = dv sinh(lam (T - t0)) / lam, dv' = dv
+    # cosh(...)
     imp = hlip_image(Push(0.1, 1e-7, dv), LAM, T_SSP)
     tau = T_SSP - 0.1
     np.testing.assert_allclose(

@@ -1,7 +1,8 @@
-"""Ray backend: the same records as the local backend on a real local Ray cluster, resume across backends.
+"""Ray backend: the same records as the local backend on a real local Ray cluster, resume across
+backends.
 
-Skipped only when Ray is not importable (install the extra: ``pip install -e '.[test,ray]'``); the test of
-the one-line error without Ray runs everywhere.
+Skipped only when Ray is not importable (install the extra: ``pip install -e '.[test,ray]'``); the
+test of the one-line error without Ray runs everywhere.
 """
 
 import functools
@@ -37,7 +38,8 @@ def draws(index, seed_seq):
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    """One real local Ray instance (2 CPUs) for the module; run_trials reuses it and leaves it running."""
+    """One real local Ray instance (2 CPUs) for the module; run_trials reuses it and leaves it
+    running."""
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[test,ray]')")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
     from testbed.runner.ray_backend import session
@@ -113,7 +115,8 @@ def test_resume_across_backends(ray_cluster, tmp_path):
 @needs_ray
 @pytest.mark.slow
 def test_cli_biped_trials_equal_on_ray_and_local(tmp_path):
-    """Real short biped trials through the CLI: its own local Ray instance (started and shut down)."""
+    """Real short biped trials through the CLI: its own local Ray instance (started and shut
+    down)."""
     args = [
         "--dmax",
         "0.1",

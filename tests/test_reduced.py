@@ -1,4 +1,5 @@
-"""Reduced-order Figure 1 Monte-Carlo: against a per-trial reference loop, seeds, and the published numbers."""
+"""Reduced-order Figure 1 Monte-Carlo: against a per-trial reference loop, seeds, and the published
+numbers."""
 
 import dataclasses
 
@@ -13,7 +14,8 @@ from testbed.reduced import model as reduced
 SC = reduced.ReducedScenario()
 K = SC.steps
 
-# The paper code's published Figure 1 numbers at K = 75, 1000 trials (reference-facts.md), legacy model.
+# The paper code's published Figure 1 numbers at K = 75, 1000 trials (reference-facts.md), legacy
+# model.
 PUBLISHED = {  # (alpha, dmax): (failure rate, Freedman bound)
     (0.9, 0.001): (0.0, 0.998),
     (0.9, 0.01): (0.297, 1.0),
@@ -31,7 +33,8 @@ PUBLISHED = {  # (alpha, dmax): (failure rate, Freedman bound)
 
 
 def _reference_loop(scenario, alpha, d, legacy):
-    """Plain per-trial loop with the library's small functions: nominal, projection, x' = Ax + Bu + Dd."""
+    """Plain per-trial loop with the library's small functions: nominal, projection, x' = Ax + Bu +
+    Dd."""
     m = reduced.model(scenario, legacy)
     obs = scenario.obstacle
     trials, steps, _ = d.shape
@@ -108,8 +111,9 @@ def test_exact_and_legacy_differ():
     ex0 = reduced.simulate(SC, 0.9, 0.0, 1, "box", np.random.SeedSequence(0))
     lg0 = reduced.simulate(SC, 0.9, 0.0, 1, "box", np.random.SeedSequence(0), legacy=True)
     assert np.abs(ex0.paths - lg0.paths).max() > 0.05
-    # Before the filter acts, exact undisturbed walking is on the period-1 orbit with pre-impact velocity
-    # v_des: steps of u* = 2 v_des / sigma1 (mean speed 0.088 m/s, below the pre-impact 0.1 m/s).
+    # Before the filter acts, exact undisturbed walking is on the period-1 orbit with pre-impact
+    # velocity v_des: steps of u* = 2 v_des / sigma1 (mean speed 0.088 m/s, below the pre-impact 0.1
+    # m/s).
     sigma1, _ = hlip.orbit_constants(SC.z0, SC.t_ssp)
     first_active = int(np.argmax(ex0.active > 0))
     assert first_active >= 3
@@ -135,7 +139,8 @@ def test_same_seed_same_numbers_and_cells_independent_of_order():
 
 
 def test_legacy_reproduces_published_numbers():
-    """All 12 cells at 1000 trials: rates compatible with the published ones, bounds to ~3 digits."""
+    """All 12 cells at 1000 trials: rates compatible with the published ones, bounds to ~3
+    digits."""
     grid = reduced.run_grid(SC, trials=1000, seed=0, legacy=True, n_paths=1)
     for (alpha, dmax), (rate, bound) in PUBLISHED.items():
         res = grid[(alpha, dmax)]
@@ -166,7 +171,7 @@ def test_freedman_curve_and_validation():
         reduced.simulate(SC, 0.9, 0.1, 5, "box")
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Disturbance distributions.
 
 
@@ -200,7 +205,8 @@ def test_truncnorm_moments_by_quadrature_and_shape():
     assert mean_sq == pytest.approx(
         integrate.quad(lambda r: r * r * pdf(r), 0, radius)[0] / z, rel=1e-12
     )
-    # Each component of the (untruncated) Gaussian has std dmax / 2: check one quantile of a component.
+    # Each component of the (untruncated) Gaussian has std dmax / 2: check one quantile of a
+    # component.
     x = disturbances.make_disturbance("truncnorm", 0.1).sample(np.random.default_rng(1), 200_000)
     r = np.hypot(x[:, 0], x[:, 1])
     cdf_half = (1 - np.exp(-(0.05**2) / (2 * s**2))) / (1 - np.exp(-2.0))  # P(r <= dmax / 2)

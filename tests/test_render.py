@@ -1,4 +1,5 @@
-"""Offscreen rendering of the scene, MP4 writing, footstep markers (skipped only without any GL backend)."""
+"""Offscreen rendering of the scene, MP4 writing, footstep markers (skipped only without any GL
+backend)."""
 
 import mujoco
 import numpy as np
@@ -113,7 +114,8 @@ def test_argument_errors(scene_model):
 
 
 def test_no_backend_raises_render_error():
-    """With EGL broken (no vendor library) and no OSMesa, rendering raises a one-line RenderError."""
+    """With EGL broken (no vendor library) and no OSMesa, rendering raises a one-line
+    RenderError."""
     import os
     import subprocess
     import sys

@@ -1,4 +1,5 @@
-"""The timing-robust filter study in its --quick setting: both filters' trials, the paired table, resume."""
+"""The timing-robust filter study in its --quick setting: both filters' trials, the paired table,
+resume."""
 
 import csv
 import subprocess

@@ -338,13 +338,15 @@ def test_help_explains_units():
 
 
 def test_cli_audit_defaults_are_trialconfigs_and_no_mujoco_before_configure_gl():
-    # The CLI takes its audit defaults from TrialConfig (one source of truth); importing testbed.run (and with
-    # it testbed.study.trial) must not import mujoco, which fixes its GL backend at import: configure_gl first.
+    # The CLI takes its audit defaults from TrialConfig (one source of truth); importing testbed.run
+    # (and with it testbed.study.trial) must not import mujoco, which fixes its GL backend at
+    # import: configure_gl first.
     code = (
-        "import sys; from testbed.study.run_options import parse_args; from testbed.study.trial import TrialConfig; "
-        "a = parse_args(['--dmax', '0.1']); c = TrialConfig(); "
-        "assert (int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, 16); "
-        "assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco imported'"
+        "import sys; from testbed.study.run_options import parse_args; from testbed.study.trial "
+        "import TrialConfig; a = parse_args(['--dmax', '0.1']); c = TrialConfig(); assert "
+        "(int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, "
+        "16); assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco "
+        "imported'"
     )
     res = subprocess.run(
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120

@@ -63,8 +63,9 @@ def test_same_results_for_any_worker_count_and_errors_recorded(tmp_path):
 
 
 def test_a_run_stored_under_an_old_module_name_resumes(tmp_path):
-    # trials.run.json stores the trial function's dotted name, which moves with its module (issue 16:
-    # testbed.trial.trial_fn -> testbed.study.trial.trial_fn); a resume compares seed and config only.
+    # trials.run.json stores the trial function's dotted name, which moves with its module (issue
+    # 16: testbed.trial.trial_fn -> testbed.study.trial.trial_fn); a resume compares seed and config
+    # only.
     out = tmp_path / "trials.jsonl"
     short = run_trials(ok_draws, 4, 9, out, workers=1, progress=False)
     meta = json.loads(metadata_path(out).read_text())
@@ -240,9 +241,10 @@ def test_keyboard_interrupt_in_process_keeps_finished(tmp_path):
     assert [r["trial"] for r in lines(out)] == [0, 1, 2]
 
 
-# The child stands for a run started from a terminal: Ctrl-C raises KeyboardInterrupt. Set explicitly, since a
-# process started in the background by a non-interactive shell (``cmd &``, e.g. CI launched that way)
-# inherits SIGINT ignored, and Python then keeps it ignored: the run would finish instead of stopping.
+# The child stands for a run started from a terminal: Ctrl-C raises KeyboardInterrupt. Set
+# explicitly, since a process started in the background by a non-interactive shell (``cmd &``, e.g.
+# CI launched that way) inherits SIGINT ignored, and Python then keeps it ignored: the run would
+# finish instead of stopping.
 _CHILD = """
 import signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -250,7 +252,8 @@ sys.path[:0] = [{root!r}, {tests!r}]
 from test_runner import slow_draws
 from testbed.runner.pool import run_trials
 from testbed.runner.cli import cli_main
-cli_main(run_trials, slow_draws, {n}, 4, {out!r}, workers={workers}, progress=False, config={{"k": 1}})
+cli_main(run_trials, slow_draws, {n}, 4, {out!r}, workers={workers}, progress=False,
+         config={{"k": 1}})
 """
 
 

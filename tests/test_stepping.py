@@ -1,4 +1,5 @@
-"""HLIP stepping planner: the stepping law, its limits, and step-timing adaptation (against the exact LIP)."""
+"""HLIP stepping planner: the stepping law, its limits, and step-timing adaptation (against the
+exact LIP)."""
 
 import dataclasses
 
@@ -24,7 +25,8 @@ def _orbit_state(planner, swing):
 
 
 def _lookahead_cost(planner, c0, v0, remaining, swing):
-    """Pre-impact error two steps ahead, integrated with solve_ivp (independent of the planner's maps)."""
+    """Pre-impact error two steps ahead, integrated with solve_ivp (independent of the planner's
+    maps)."""
     other = "r" if swing == "l" else "l"
 
     def flow(c, v, t):
@@ -65,8 +67,8 @@ def test_on_orbit_plan_is_the_orbit_step_and_keeps_the_nominal_time():
 
 def test_clipped_step_is_retimed_within_bounds_and_lowers_the_exact_lookahead_cost():
     planner = StepPlanner(CFG)
-    # Left foot in stance (the right foot swings), COM right above it moving left: the right foot would
-    # have to cross over, the width limit clips it.
+    # Left foot in stance (the right foot swings), COM right above it moving left: the right foot
+    # would have to cross over, the width limit clips it.
     c0, v0, t_in = np.array([0.0, 0.0]), np.array([0.0, 0.45]), 0.1
     plan = planner.plan(c0, v0, np.zeros(2), T - t_in, "r", np.zeros(2))
     assert plan.u_heading[1] == pytest.approx(-CFG.width_min)  # saturated
@@ -84,8 +86,8 @@ def test_adaptation_off_is_the_fixed_timing_planner():
 
 
 def _simulate_lip(planner, pushes, steps, adapt, dt=1.0 / 167.0, freeze=0.85):
-    """Exact point-foot LIP walking in place under ``planner``; ``pushes[k] = (t0, dv (2,))`` is a velocity
-    jump during step k. Returns the pre-impact lateral |c| per step."""
+    """Exact point-foot LIP walking in place under ``planner``; ``pushes[k] = (t0, dv (2,))`` is a
+    velocity jump during step k. Returns the pre-impact lateral |c| per step."""
     swing = "r"
     x_des, _ = planner.desired(np.zeros(2), swing)
     back = hlip.lip_flow(LAM, -T)
@@ -117,10 +119,11 @@ def _simulate_lip(planner, pushes, steps, adapt, dt=1.0 / 167.0, freeze=0.85):
 
 
 def test_timing_adaptation_rescues_the_lip_from_pushes_toward_the_stance_foot():
-    """Two lateral pushes toward the stance side (the full-body failure mode): with the fixed step time
-    the clipped steps let the LIP run away; with timing adaptation it returns to its orbit."""
+    """Two lateral pushes toward the stance side (the full-body failure mode): with the fixed step
+    time the clipped steps let the LIP run away; with timing adaptation it returns to its orbit."""
     planner = StepPlanner(CFG)
-    # Lateral parts of a push sequence that made the fixed-timing LIP fall in a random 30 s walk at dmax 0.2.
+    # Lateral parts of a push sequence that made the fixed-timing LIP fall in a random 30 s walk at
+    # dmax 0.2.
     seq = [(0.28, -0.13), (0.09, -0.17), (0.23, 0.13), (0.24, 0.02), (0.03, -0.08)]
     pushes = {2 + i: (t0, np.array([0.0, dv])) for i, (t0, dv) in enumerate(seq)}
     fixed = _simulate_lip(planner, pushes, 12, adapt=False)
@@ -182,8 +185,9 @@ def test_adapted_duration_only_shortens_respects_its_bounds_and_the_heading(
 def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(
     c, v, stance, t, yaw, v_des, swing
 ):
-    """predict = the LIP ODE integrated by solve_ivp; plan = u_des + K (x - x_des) per heading axis, clipped,
-    rotated back (written out here with numpy matrices, independently of the planner's scalar code)."""
+    """predict = the LIP ODE integrated by solve_ivp; plan = u_des + K (x - x_des) per heading axis,
+    clipped, rotated back (written out here with numpy matrices, independently of the planner's
+    scalar code)."""
     planner = StepPlanner(CFG)
     stance = np.array(stance)
     com = stance + np.array(c)
@@ -211,7 +215,8 @@ def test_plan_matches_the_lip_ode_and_the_stepping_law_in_the_heading_frame(
 
 
 def test_safety_aware_adaptation_chooses_among_the_allowed_durations_only():
-    """``allowed`` masks candidates by their predicted pre-impact COM; all or none allowed: unchanged."""
+    """``allowed`` masks candidates by their predicted pre-impact COM; all or none allowed:
+    unchanged."""
     planner = StepPlanner(CFG)
     c0, v0, t_in = np.array([0.0, 0.0]), np.array([0.0, 0.45]), 0.1  # the saturated case above
     free = planner.adapt_duration(c0, v0, np.zeros(2), t_in, T, "r", np.zeros(2))
@@ -237,7 +242,8 @@ def test_safety_aware_adaptation_chooses_among_the_allowed_durations_only():
     )
     assert none == free
     (p,) = (
-        seen  # candidate 0 is the current plan; the positions are the exact LIP flow to each duration
+        # candidate 0 is the current plan; the positions are the exact LIP flow to each duration
+        seen
     )
     remaining = np.append(
         T - t_in,
@@ -251,7 +257,8 @@ def test_safety_aware_adaptation_chooses_among_the_allowed_durations_only():
     lam = CFG.hlip.lam
     want_y = np.sinh(lam * remaining) / lam * v0[1]  # c0 = 0: the lateral position of the flow
     assert np.allclose(p[:, 1], want_y, atol=1e-12) and np.allclose(p[:, 0], 0.0, atol=1e-12)
-    # Forbid the free choice (and every duration at least as short): the answer moves to a longer one.
+    # Forbid the free choice (and every duration at least as short): the answer moves to a longer
+    # one.
     chosen = planner.adapt_duration(
         c0,
         v0,

@@ -1,4 +1,5 @@
-"""The transfer study end to end in its --quick setting: cells on disk, resume, CSV, figures, report."""
+"""The transfer study end to end in its --quick setting: cells on disk, resume, CSV, figures,
+report."""
 
 import csv
 import json

@@ -42,7 +42,8 @@ def test_verdict_columns_follow_classify_bound():
     )  # 0 failures: only a lower end
     v = verdict_columns(_row(unsafe=30, trials=100, bound_plugin=0.1, falls=40, bound_analytic=0.6))
     assert v["verdict_plugin"] == "violated" and v["verdict_analytic"] == "vacuous"
-    # falls as failures: 70/100 against 0.6 is not violated (lower limit 0.60), 30/100 against 0.1 is
+    # falls as failures: 70/100 against 0.6 is not violated (lower limit 0.60), 30/100 against 0.1
+    # is
     assert v["verdict_plugin_falls_as_failures"] == "violated"
 
 

@@ -1,4 +1,5 @@
-"""One full-body trial: the model's prediction (push-image quadrature), the filter adapter, the record."""
+"""One full-body trial: the model's prediction (push-image quadrature), the filter adapter, the
+record."""
 
 import math
 
@@ -74,7 +75,8 @@ def test_filter_adapter_passes_the_stance_side():
 
     filt = footstep_filter.ControllerFilter(CircleObstacle((50.0, 50.0), 0.5), 0.999, gait)
     x = np.array([0.0, 0.0, 0.0, 0.05, 0.0, 0.2])
-    # Swinging the left foot (standing on the right): the step must go left, within the width limits.
+    # Swinging the left foot (standing on the right): the step must go left, within the width
+    # limits.
     u, active, slack = filt(x, np.array([0.0, 0.02]), 0.0, "l")
     assert gait.width_min - 1e-12 <= u[1] <= gait.width_max + 1e-12 and slack == 0
     u, _, _ = filt(x, np.array([0.0, -0.02]), 0.0, "r")

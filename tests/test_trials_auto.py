@@ -1,4 +1,5 @@
-"""``--trials auto``: batches until the anytime-valid verdict is decided, resumable, with a history."""
+"""``--trials auto``: batches until the anytime-valid verdict is decided, resumable, with a
+history."""
 
 import json
 import subprocess

@@ -1,14 +1,16 @@
-"""Ground truth for the full-body walk: it stands pushes, is deterministic, and gets no help from outside.
+"""Ground truth for the full-body walk: it stands pushes, is deterministic, and gets no help from
+outside.
 
 * a short pushed walk (dmax 0.1 m/s, seed 7, checked once) does not fall;
 * the same seed gives the bitwise-identical trajectory and events, another seed a different one;
 * a diverging simulation ends as "diverged" through ``Plant.step``, never as an exception;
-* "no help from outside": the ctrl and xfrc_applied recorded at every physics step, replayed with plain
-  ``mj_step`` on a fresh MjData from the same keyframe, reproduce the final qpos bitwise (so nothing else
-  acted: no qpos/qvel writes, no helper forces); the audited push impulse is sum(m dv); actuator forces
-  stay inside ctrlrange; xfrc_applied is zero outside the pushes; the robot model has no equality
-  constraints or mocap bodies;
-* undisturbed walking in place meets the HLIP-fidelity goals (regression test against the exact HLIP);
+* "no help from outside": the ctrl and xfrc_applied recorded at every physics step, replayed with
+  plain ``mj_step`` on a fresh MjData from the same keyframe, reproduce the final qpos bitwise (so
+  nothing else acted: no qpos/qvel writes, no helper forces); the audited push impulse is sum(m dv);
+  actuator forces stay inside ctrlrange; xfrc_applied is zero outside the pushes; the robot model
+  has no equality constraints or mocap bodies;
+* undisturbed walking in place meets the HLIP-fidelity goals (regression test against the exact
+  HLIP);
 * snapshot/restore reruns the same ticks (see the tolerances below);
 * with re-timed steps (dmax 0.3) every push still acts whole and pushes never overlap;
 * a re-timed swing keeps its path continuous.
@@ -28,14 +30,17 @@ from testbed.sim.pushes import push_force
 from testbed.sim.walk import Walker, WalkSpec, step_residuals
 
 PUSH_SEED = 7  # checked once: 4 s at dmax 0.1 walks 10 steps with 11 pushes, no fall
-# The replay below records two physics steps per control tick, so it fixes the plant at two substeps.
+# The replay below records two physics steps per control tick, so it fixes the plant at two
+# substeps.
 PUSH_SPEC = WalkSpec(seconds=4.0, dmax=0.1, plant=PlantConfig(substeps=2))
 
 
 class _Recorder:
-    """Wraps the controller: logs what it returns and the push force at the tick's first physics step.
+    """Wraps the controller: logs what it returns and the push force at the tick's first physics
+    step.
 
-    Every other attribute is the controller's own, so the Walker runs exactly as without the wrapper.
+    Every other attribute is the controller's own, so the Walker runs exactly as without the
+    wrapper.
     """
 
     def __init__(self, inner, log):
@@ -53,8 +58,9 @@ class _Recorder:
 def _recorded_walk(model, seed):
     """A pushed walk with ctrl and xfrc_applied of every physics step (Plant's substeps = 2).
 
-    The controller runs in the first substep (after the push of that substep is applied); ``on_tick``
-    sees the state after the second substep, whose xfrc_applied was set before it and left alone.
+    The controller runs in the first substep (after the push of that substep is applied);
+    ``on_tick`` sees the state after the second substep, whose xfrc_applied was set before it and
+    left alone.
     """
     calls, ticks = [], []
     walker = Walker(
@@ -194,8 +200,8 @@ def test_crazy_timestep_is_diverged_not_an_exception(timestep):
 
 
 def test_nan_torques_are_diverged(model):
-    # MuJoCo would replace a NaN ctrl by zero (mjWARN_BADCTRL) and the robot would merely collapse; the
-    # plant reports the controller's non-finite output as a divergence at once.
+    # MuJoCo would replace a NaN ctrl by zero (mjWARN_BADCTRL) and the robot would merely collapse;
+    # the plant reports the controller's non-finite output as a divergence at once.
     plant, _ = _run_plant(model, lambda d: np.full(model.nu, np.nan))
     assert plant.outcome == "diverged"
 
@@ -244,7 +250,8 @@ def _branch(model, dmax):
 @pytest.mark.parametrize("dmax", [0.0, 0.1])
 def test_snapshot_restore_reruns_the_same_ticks(model, dmax):
     """Measured here: 7e-11 (undisturbed) and 9e-6 (pushed) in qpos after 4 steps, not bitwise: the
-    OSQP solvers' adapted rho and ADMM iterate z are not part of the snapshot (see the bitwise test)."""
+    OSQP solvers' adapted rho and ADMM iterate z are not part of the snapshot (see the bitwise
+    test)."""
     (q1, ev1, p1), (q2, ev2, p2) = _branch(model, dmax)
     assert ev1 == ev2  # same impact times, to the tick
     assert len(p1) == len(p2) and all(np.array_equal(a.dv, b.dv) for a, b in zip(p1, p2))
@@ -254,15 +261,17 @@ def test_snapshot_restore_reruns_the_same_ticks(model, dmax):
 @pytest.mark.slow
 def test_snapshot_restore_repeats_to_solver_precision(model):
     # The controller, the plant (mj_getState/mj_setState) and each OSQP problem's (x, y, rho) are
-    # restored; OSQP's one-pass data scaling depends on the update history, so a restored branch agrees
-    # to ~1e-10 rather than bit for bit (scaling=0 would be bitwise but fails to converge on some ticks).
+    # restored; OSQP's one-pass data scaling depends on the update history, so a restored branch
+    # agrees to ~1e-10 rather than bit for bit (scaling=0 would be bitwise but fails to converge on
+    # some ticks).
     (q1, _, _), (q2, _, _) = _branch(model, 0.1)
     np.testing.assert_allclose(q1, q2, rtol=0, atol=1e-8)
 
 
 def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
-    """Timing adaptation changes the planned duration mid-swing: the swing phase (hence the swing path)
-    stays continuous, reaches 1 at the new touchdown time, and the reference velocity scales with it."""
+    """Timing adaptation changes the planned duration mid-swing: the swing phase (hence the swing
+    path) stays continuous, reaches 1 at the new touchdown time, and the reference velocity scales
+    with it."""
     from controllers.walking import WalkingController
 
     ctrl = WalkingController(model)
@@ -295,9 +304,10 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
 
 
 def test_every_push_is_applied_whole_when_steps_are_retimed(model):
-    """At dmax 0.3 steps get shortened, and a push can outlast its step: it still acts whole, the next one
-    waits for it (no overlap), and the audited impulse is exactly sum(m dv) (seed 0: 6 re-timed steps,
-    one push crossing an impact; before the push queue, 1.44 s of 1.5 s of push force were applied)."""
+    """At dmax 0.3 steps get shortened, and a push can outlast its step: it still acts whole, the
+    next one waits for it (no overlap), and the audited impulse is exactly sum(m dv) (seed 0: 6
+    re-timed steps, one push crossing an impact; before the push queue, 1.44 s of 1.5 s of push
+    force were applied)."""
     walker = Walker(model, WalkSpec(seconds=12.0, dmax=0.3, max_steps=30), np.random.default_rng(0))
     walker.run_until()
     result = walker.result()
@@ -326,8 +336,9 @@ def test_every_push_is_applied_whole_when_steps_are_retimed(model):
 
 
 def test_contact_check_agrees_with_mujocos_contact_list_through_a_walk():
-    """RobotModel.in_contact (a loop over the raw contact arrays) against the per-contact objects: a corner
-    geom of that foot in a contact with distance <= 1e-4 m, at every tick of a pushed walk with steps."""
+    """RobotModel.in_contact (a loop over the raw contact arrays) against the per-contact objects: a
+    corner geom of that foot in a contact with distance <= 1e-4 m, at every tick of a pushed walk
+    with steps."""
     seen = {(side, hit): 0 for side in "lr" for hit in (True, False)}
 
     def check(data, controller):

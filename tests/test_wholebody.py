@@ -1,4 +1,5 @@
-"""The whole-body QP against ground truth: MuJoCo's own dynamics, the full QP, and its constraints."""
+"""The whole-body QP against ground truth: MuJoCo's own dynamics, the full QP, and its
+constraints."""
 
 import mujoco
 import numpy as np
@@ -101,8 +102,9 @@ def _xml_without_contacts() -> str:
 
 
 def test_constraints_hold_along_a_walk():
-    """Every QP solution of a pushed walk respects the friction pyramid, the centre of pressure at the
-    sole centre, the torsion and torque limits; MuJoCo's contact forces lie in its friction cone."""
+    """Every QP solution of a pushed walk respects the friction pyramid, the centre of pressure at
+    the sole centre, the torsion and torque limits; MuJoCo's contact forces lie in its friction
+    cone."""
     model = load_biped()
     walker = Walker(
         model, WalkSpec(v_des=(0.1, 0.1), seconds=3.0, dmax=0.1), np.random.default_rng(3)

@@ -1,1 +1,2 @@
-"""The reduced-order (HLIP) model: the Monte-Carlo simulation, disturbance laws, known-truth processes."""
+"""The reduced-order (HLIP) model: the Monte-Carlo simulation, disturbance laws, known-truth
+processes."""

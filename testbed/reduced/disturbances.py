@@ -6,11 +6,11 @@ only sees the position part ``b = d_p`` (see testbed/delta_sigma.py for the deri
 
 - ``box``: each of the four components uniform on ``[-dmax, dmax]`` (the paper's code);
   ``(2 dmax, dmax / sqrt 3)``, the code's first-order values.
-- ``ball``: ``d_p`` uniform on the disk of radius ``dmax`` and, independently, ``d_v`` too (the paper's
-  text); ``(5/3 dmax, dmax / sqrt 2)`` from the appendix.
-- ``truncnorm``: each part isotropic Gaussian, std ``dmax / 2`` per component, truncated to the disk of
-  radius ``dmax``; the appendix's triangle-inequality values ``(E||b|| + dmax, sqrt(E||b||^2))`` with
-  the truncated-Rayleigh moments in closed form.
+- ``ball``: ``d_p`` uniform on the disk of radius ``dmax`` and, independently, ``d_v`` too (the
+  paper's text); ``(5/3 dmax, dmax / sqrt 2)`` from the appendix.
+- ``truncnorm``: each part isotropic Gaussian, std ``dmax / 2`` per component, truncated to the disk
+  of radius ``dmax``; the appendix's triangle-inequality values ``(E||b|| + dmax, sqrt(E||b||^2))``
+  with the truncated-Rayleigh moments in closed form.
 """
 
 from __future__ import annotations
@@ -94,14 +94,16 @@ class BallDisturbance:
         return 2.0 * self.dmax / 3.0, self.dmax, self.dmax**2 / 2.0
 
 
-# Truncated isotropic Gaussian on the disk: std s = dmax / 2 per component, so the truncation radius is
-# R = 2 s and t = R^2 / (2 s^2) = 2. The radius has density r e^{-r^2 / (2 s^2)} / (s^2 (1 - e^{-t})).
+# Truncated isotropic Gaussian on the disk: std s = dmax / 2 per component, so the truncation radius
+# is R = 2 s and t = R^2 / (2 s^2) = 2. The radius has density r e^{-r^2 / (2 s^2)} / (s^2 (1 -
+# e^{-t})).
 _TN_STD = 0.5  # per-component std, in units of dmax
 _TN_T = 1.0 / (2.0 * _TN_STD**2)  # R^2 / (2 s^2)
 
 
 def truncated_rayleigh_moments(std: float, radius: float) -> tuple[float, float]:
-    """``(E r, E r^2)`` of a 2-D isotropic Gaussian (per-component ``std``) truncated to ``r <= radius``.
+    """``(E r, E r^2)`` of a 2-D isotropic Gaussian (per-component ``std``) truncated to
+    ``r <= radius``.
 
     Closed form: with ``t = R^2 / (2 s^2)`` and ``Z = 1 - e^{-t}``,
     ``E r = (s sqrt(pi / 2) erf(R / (s sqrt 2)) - R e^{-t}) / Z`` and
@@ -121,7 +123,8 @@ def truncated_rayleigh_moments(std: float, radius: float) -> tuple[float, float]
 
 @dataclasses.dataclass(frozen=True)
 class TruncNormDisturbance:
-    """Each 2-D part isotropic Gaussian (std ``dmax / 2`` per component) truncated to radius ``dmax``."""
+    """Each 2-D part isotropic Gaussian (std ``dmax / 2`` per component) truncated to radius
+    ``dmax``."""
 
     dmax: float  # truncation radius, m (position part) and m/s (velocity part)
     name = "truncnorm"
@@ -153,7 +156,8 @@ _CLASSES = {"box": BoxDisturbance, "ball": BallDisturbance, "truncnorm": TruncNo
 
 
 def make_disturbance(name: str, dmax: float) -> Disturbance:
-    """The distribution called ``name`` ('box', 'ball' or 'truncnorm') with size ``dmax`` (finite, >= 0)."""
+    """The distribution called ``name`` ('box', 'ball' or 'truncnorm') with size ``dmax`` (finite,
+    >= 0)."""
     if name not in _CLASSES:
         raise ValueError(f"unknown disturbance {name!r}; choices are {', '.join(DISTRIBUTIONS)}")
     return _CLASSES[name](_check_dmax(dmax))

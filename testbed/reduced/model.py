@@ -2,8 +2,9 @@
 
 Per step every trial takes the nominal per-axis velocity-tracking footstep, the closed-form DTCBF
 projection (controllers.dtcbf.project_footstep, written out here on a (6, N) structure-of-arrays
-state so that a step is a handful of in-place array operations), and a disturbance ``D d_k``. Failure
-is first passage: trial ``i`` has failed by step ``k`` if ``h(x_k') < 0`` for some ``k' <= k``.
+state so that a step is a handful of in-place array operations), and a disturbance ``D d_k``.
+Failure is first passage: trial ``i`` has failed by step ``k`` if ``h(x_k') < 0`` for some
+``k' <= k``.
 
 Randomness: `simulate` draws from one ``numpy.random.SeedSequence``; `cell_seed` derives one per
 ``(alpha, dmax)`` cell from the run's root sequence, keyed by the cell's values, so cells are
@@ -96,7 +97,8 @@ def model(scenario: ReducedScenario, legacy: bool = False) -> Model:
 
 
 def cell_seed(root: np.random.SeedSequence, alpha: float, dmax: float) -> np.random.SeedSequence:
-    """The child of ``root`` for one ``(alpha, dmax)`` cell, keyed by the values (in units of 1e-9)."""
+    """The child of ``root`` for one ``(alpha, dmax)`` cell, keyed by the values (in units of
+    1e-9)."""
     key = (round(alpha * 1e9), round(dmax * 1e9))
     if min(key) < 0:
         raise ValueError(f"alpha and dmax must be >= 0, got {alpha}, {dmax}")
@@ -135,7 +137,8 @@ class ReducedResult:
         return clopper_pearson(self.failures, self.trials, level)
 
     def bound(self) -> np.ndarray:
-        """Freedman Thm. 3 bound per k (``k = 0``: 0 since h0 > 0; dmax = 0: 0, nothing is random)."""
+        """Freedman Thm. 3 bound per k (``k = 0``: 0 since h0 > 0; dmax = 0: 0, nothing is
+        random)."""
         return freedman_curve(self.h0, self.steps, self.delta, self.sigma, self.alpha)
 
 
@@ -188,7 +191,8 @@ def simulate(
         Required unless ``disturbances`` is given.
       legacy: use the paper code's matrices (reproduces its published numbers).
       disturbances: optional externally supplied ``d`` (trials, K, 4), e.g. the very pushes of the
-        full-body testbed; then ``seed_seq`` is not used and ``dmax``, ``dist`` only set delta, sigma.
+        full-body testbed; then ``seed_seq`` is not used and ``dmax``, ``dist`` only set delta,
+        sigma.
       n_paths: trials whose paths and h are kept for plotting.
 
     Returns:
@@ -260,7 +264,8 @@ def simulate(
         h_keep[:, k] = nrm[:n_paths]
         if k == steps:
             break
-        # Nominal prediction; DTCBF gap b - a^T u_nom = alpha h + r - e^T (p_pred - rho), e = (p - rho) / n.
+        # Nominal prediction; DTCBF gap b - a^T u_nom = alpha h + r - e^T (p_pred - rho), e = (p -
+        # rho) / n.
         np.matmul(m_cl, x, out=y)
         y += m0
         np.multiply(x[0], y[0], out=gap)

@@ -1,28 +1,30 @@
-"""Known-truth processes for coverage studies: the reduced-order HLIP closed loop, vectorized over trials.
+"""Known-truth processes for coverage studies: the reduced-order HLIP closed loop, vectorized over
+trials.
 
 The closed loop is that of `testbed.reduced.model.simulate` (exact HLIP matrices of
-``testbed.reduced.model.model(scenario)``, nominal footstep ``u = G x + g0``, the closed-form DTCBF projection of
-the footstep onto the half-space constraint, ``x_{k+1} = y + B du + D d``), written as one map
-`HlipProcess.step` so that a trial and the audit's re-simulation from a saved state use the very same
-step. States are structure-of-arrays ``(6, n)`` in world coordinates (rows ``p (2), c (2), v (2)``);
-disturbances are ``(n, 4)`` rows ``[d_p (2), d_v (2)]``: ``d_p`` is added to ``p`` and ``c``, ``d_v`` to
-``v`` (the push's HLIP image, testbed.sim.pushes).
+``testbed.reduced.model.model(scenario)``, nominal footstep ``u = G x + g0``, the closed-form DTCBF
+projection of the footstep onto the half-space constraint, ``x_{k+1} = y + B du + D d``), written as
+one map `HlipProcess.step` so that a trial and the audit's re-simulation from a saved state use the
+very same step. States are structure-of-arrays ``(6, n)`` in world coordinates (rows
+``p (2), c (2), v (2)``); disturbances are ``(n, 4)`` rows ``[d_p (2), d_v (2)]``: ``d_p`` is added
+to ``p`` and ``c``, ``d_v`` to ``v`` (the push's HLIP image, testbed.sim.pushes).
 
 Variants (`ProcessSpec.kind`):
 
 * ``"exact"``: the disturbances are the exact push images of the full-body testbed
   (`testbed.sim.pushes.sample_push_images`, ``dv`` uniform in the disk of radius ``dmax``).
 * ``"biased"``: as exact, plus a state-dependent bias the model does not know: in states with
-  ``h(x_k) < bias_below`` the next COM position (``p`` and ``c``, as a position disturbance would) is
-  moved by ``bias`` metres toward the obstacle centre, along the direction from the centre to the
+  ``h(x_k) < bias_below`` the next COM position (``p`` and ``c``, as a position disturbance would)
+  is moved by ``bias`` metres toward the obstacle centre, along the direction from the centre to the
   nominal next position. There ``E[h_{k+1} | x_k]`` drops by about ``bias`` below the model's value,
   and below ``alpha h_k`` wherever the filter is active.
 * ``"heavy"``: heavy-tailed pushes: with probability ``heavy_prob`` a push's ``dv`` (hence its whole
-  HLIP image, which is linear in ``dv``) is scaled by ``heavy_scale`` (a two-component scale mixture).
+  HLIP image, which is linear in ``dv``) is scaled by ``heavy_scale`` (a two-component scale
+  mixture).
 
 The modeler's prediction for the plug-in bound is the *nominal* model's `HlipProcess.h_hat`:
-``testbed.study.prediction.expected_h`` at the undisturbed, unbiased closed-loop next position with the nominal
-``dmax`` (the modeler knows neither the bias nor the heavy tail).
+``testbed.study.prediction.expected_h`` at the undisturbed, unbiased closed-loop next position with
+the nominal ``dmax`` (the modeler knows neither the bias nor the heavy tail).
 
 h is the signed distance ``||p - rho|| - r`` to the scenario's disk; "unsafe by K" is first passage
 ``min_{k <= K} h(x_k) < 0``.
@@ -75,7 +77,8 @@ class ProcessSpec:
 
 @dataclasses.dataclass(frozen=True)
 class Trajectories:
-    """Trials of a process over ``k = 0..K`` (not stopped: the arrays run on after a first unsafe step)."""
+    """Trials of a process over ``k = 0..K`` (not stopped: the arrays run on after a first unsafe
+    step)."""
 
     h: np.ndarray  # (n, K + 1) h(x_k)
     states: np.ndarray | None  # (K + 1, 6, n) x_k, or None when not kept
@@ -92,7 +95,8 @@ class Trajectories:
 
 
 class HlipProcess:
-    """The closed loop of `testbed.reduced.model.simulate` as a one-step map, plus the variant's randomness."""
+    """The closed loop of `testbed.reduced.model.simulate` as a one-step map, plus the variant's
+    randomness."""
 
     def __init__(self, spec: ProcessSpec, scenario: reduced.ReducedScenario | None = None):
         self.spec = spec
@@ -117,7 +121,7 @@ class HlipProcess:
         an = analytic_delta_sigma(spec.dmax, self.lam, self.t_ssp)
         self.delta_ref, self.sigma_ref = float(an["delta"]), float(an["sigma"])
 
-    # ---- the map -----------------------------------------------------------------------------------
+    # ---- the map ---------------------------------------------------------------------------------
 
     def initial(self, n: int) -> np.ndarray:
         """(6, n) copies of x_0."""
@@ -128,13 +132,15 @@ class HlipProcess:
         return np.hypot(x[0] - self.rho[0], x[1] - self.rho[1]) - self.r
 
     def nominal(self, x: np.ndarray) -> np.ndarray:
-        """(6, n) the undisturbed, unbiased closed-loop next state ``y + B du`` (filtered footstep)."""
+        """(6, n) the undisturbed, unbiased closed-loop next state ``y + B du`` (filtered
+        footstep)."""
         alpha, r = self.spec.alpha, self.r
         q0, q1 = x[0] - self.rho[0], x[1] - self.rho[1]
         nrm = np.hypot(q0, q1)
         y = self.m_cl @ x + self.m0
-        # Half-space DTCBF constraint a^T u >= b (controllers.dtcbf.project_footstep), e = q / ||q||:
-        # its violation by u_nom is alpha h + r - e^T (p_pred - rho), and du its minimum-norm correction.
+        # Half-space DTCBF constraint a^T u >= b (controllers.dtcbf.project_footstep), e = q /
+        # ||q||: its violation by u_nom is alpha h + r - e^T (p_pred - rho), and du its minimum-norm
+        # correction.
         short = (
             alpha * nrm
             - (q0 * (y[0] - self.rho[0]) + q1 * (y[1] - self.rho[1])) / nrm
@@ -147,7 +153,8 @@ class HlipProcess:
         return y + self.b_mat @ np.stack([ax * scale, ay * scale])
 
     def step(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """x_{k+1} (6, n) from states x (6, n) and disturbances d (n, 4), with the variant's bias."""
+        """x_{k+1} (6, n) from states x (6, n) and disturbances d (n, 4), with the variant's
+        bias."""
         out = self.nominal(x)
         spec = self.spec
         if spec.kind == "biased" and spec.bias > 0:
@@ -180,7 +187,7 @@ class HlipProcess:
         p_mean = self.nominal(x)[hlip.P].T
         return expected_h(p_mean, self.obstacle, self.spec.dmax, self.lam, self.t_ssp)
 
-    # ---- trials ------------------------------------------------------------------------------------
+    # ---- trials ----------------------------------------------------------------------------------
 
     def run(
         self,
@@ -189,7 +196,8 @@ class HlipProcess:
         disturbances: np.ndarray | None = None,
         keep_states: bool = True,
     ) -> Trajectories:
-        """``n`` trials over K steps; step k draws ``(n, 4)`` from ``rng`` unless ``disturbances`` (n, K, 4)."""
+        """``n`` trials over K steps; step k draws ``(n, 4)`` from ``rng`` unless ``disturbances``
+        (n, K, 4)."""
         K = self.K
         if disturbances is not None:
             disturbances = np.asarray(disturbances, dtype=float)
@@ -216,7 +224,8 @@ class HlipProcess:
         return Trajectories(h, states, stop)
 
     def failure_count(self, n: int, rng: np.random.Generator, chunk: int = 200_000) -> int:
-        """Trials (of ``n``) unsafe by K, in chunks of ``chunk`` trials (for the large truth run)."""
+        """Trials (of ``n``) unsafe by K, in chunks of ``chunk`` trials (for the large truth
+        run)."""
         failed = 0
         for start in range(0, n, chunk):
             m = min(chunk, n - start)
@@ -237,11 +246,13 @@ class HlipProcess:
         rng_pushes: np.random.Generator,
         pred: np.ndarray | None = None,
     ):
-        """`testbed.stats.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh disturbances.
+        """`testbed.stats.certify.AuditData` of ``draws`` states per trial under ``pushes`` fresh
+        disturbances.
 
-        The states are drawn uniformly without replacement from ``k = 1..K-1`` by ``rng_states`` (not the
-        trials' stream); those at or after a trial's stop (first unsafe step) are left out. ``pred``: the
-        trials' `predictions` if already computed (the audited states' ``h_hat`` are taken from it).
+        The states are drawn uniformly without replacement from ``k = 1..K-1`` by ``rng_states``
+        (not the trials' stream); those at or after a trial's stop (first unsafe step) are left out.
+        ``pred``: the trials' `predictions` if already computed (the audited states' ``h_hat`` are
+        taken from it).
         """
         from testbed.stats.certify import AuditData
 
@@ -272,7 +283,8 @@ class HlipProcess:
         return AuditData(**fields)
 
     def predictions(self, traj: Trajectories) -> np.ndarray:
-        """(n, K) the model's ``h_hat(x_k)`` (its prediction of ``h(x_{k+1})``) along every trial."""
+        """(n, K) the model's ``h_hat(x_k)`` (its prediction of ``h(x_{k+1})``) along every
+        trial."""
         if traj.states is None:
             raise ValueError("predictions need the trials' states (run with keep_states=True)")
         K, n = self.K, traj.h.shape[0]
@@ -280,7 +292,8 @@ class HlipProcess:
         return self.h_hat(x).reshape(K, n).T
 
     def gaps(self, traj: Trajectories, pred: np.ndarray | None = None) -> list[np.ndarray]:
-        """Per trial, the model's margin ``h_hat(x_k) - alpha h_k`` over the stopped path's steps ``k < T``."""
+        """Per trial, the model's margin ``h_hat(x_k) - alpha h_k`` over the stopped path's steps
+        ``k < T``."""
         pred = self.predictions(traj) if pred is None else pred
         gap = pred - self.spec.alpha * traj.h[:, : self.K]
         return [gap[i, : traj.stop[i]] for i in range(gap.shape[0])]

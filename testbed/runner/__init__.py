@@ -1,1 +1,2 @@
-"""Running trials: the process pool, the Ray backend, the run folder on disk, atomic writes, the CLI checks."""
+"""Running trials: the process pool, the Ray backend, the run folder on disk, atomic writes, the CLI
+checks."""

@@ -1,20 +1,23 @@
 """Atomic file output: a file is either its old version or its complete new one, never a fragment.
 
-Every output file of a run (``results.json``, ``curves.npz``, the PNGs, the videos, ``trials.run.json``) is
-written to a temporary file in the same folder (same filesystem), flushed and fsync'd, then renamed over
-the target with ``os.replace`` (atomic on POSIX), and the folder is fsync'd so that the rename survives a
-crash. When anything fails (a full disk, a killed process) the temporary file is removed and the target
-is left as it was. ``trials.jsonl`` is not rewritten but appended to (testbed.runner.pool): :func:`append_line`.
+Every output file of a run (``results.json``, ``curves.npz``, the PNGs, the videos,
+``trials.run.json``) is written to a temporary file in the same folder (same filesystem), flushed
+and fsync'd, then renamed over the target with ``os.replace`` (atomic on POSIX), and the folder is
+fsync'd so that the rename survives a crash. When anything fails (a full disk, a killed process) the
+temporary file is removed and the target is left as it was. ``trials.jsonl`` is not rewritten but
+appended to (testbed.runner.pool): :func:`append_line`.
 
     write_text_atomic(path, text)
     write_bytes_atomic(path, data)
-    with replacing(path) as tmp:        # for writers that want a file name (numpy, matplotlib, ffmpeg)
-        np.savez_compressed(tmp, ...)   # tmp keeps the suffix, so formats chosen by extension still work
+    # for writers that want a file name (numpy, matplotlib, ffmpeg); tmp keeps the suffix, so
+    # formats chosen by extension still work
+    with replacing(path) as tmp:
+        np.savez_compressed(tmp, ...)
 
-Fault injection for tests (where a tiny filesystem cannot be mounted): with ``TESTBED_TEST_DISK_BYTES=N``
-in the environment, the writes made through this module in one process behave as if the disk held only
-``N`` bytes: the write that would pass it raises ``OSError(ENOSPC)`` (an append writes what fits first, as
-a real disk does). Without the variable nothing is counted.
+Fault injection for tests (where a tiny filesystem cannot be mounted): with
+``TESTBED_TEST_DISK_BYTES=N`` in the environment, the writes made through this module in one process
+behave as if the disk held only ``N`` bytes: the write that would pass it raises ``OSError(ENOSPC)``
+(an append writes what fits first, as a real disk does). Without the variable nothing is counted.
 """
 
 from __future__ import annotations
@@ -52,7 +55,8 @@ def _temp_name(path: Path) -> Path:
 
 
 def fsync_dir(folder: os.PathLike | str) -> None:
-    """Make a rename or a new file in ``folder`` durable (a no-op where folders cannot be opened)."""
+    """Make a rename or a new file in ``folder`` durable (a no-op where folders cannot be
+    opened)."""
     try:
         fd = os.open(folder, os.O_RDONLY)
     except OSError:
@@ -79,7 +83,8 @@ def _commit(tmp: Path, path: Path) -> None:
 def replacing(path: os.PathLike | str) -> Iterator[Path]:
     """A temporary name beside ``path``; on a clean exit the file written there replaces ``path``.
 
-    On an exception the temporary file is removed and ``path`` is untouched. An OSError names ``path``.
+    On an exception the temporary file is removed and ``path`` is untouched. An OSError names
+    ``path``.
     """
     path = Path(path)
     tmp = _temp_name(path)
@@ -124,7 +129,8 @@ def append_line(f, data: bytes) -> None:
 
 
 def is_storage_error(exc: BaseException) -> bool:
-    """A full disk, a quota, a read-only or failing filesystem: the environment's fault, not the code's."""
+    """A full disk, a quota, a read-only or failing filesystem: the environment's fault, not the
+    code's."""
     return isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS
 
 

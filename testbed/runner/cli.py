@@ -1,16 +1,19 @@
-"""Argument checks for the command-line tools: one clear line per mistake, exit code 2, no traceback.
+"""Argument checks for the command-line tools: one clear line per mistake, exit code 2, no
+traceback.
 
-Call the checks after argparse has parsed the arguments (not as argparse ``type=`` callables: argparse
-replaces a ValueError's message with its own). Each check returns the normalized value. Every range is
-bounded on both sides (a huge ``--trials`` would otherwise hang allocating memory, a huge ``--dmax``
-overflow the analytic bounds), and the message names the option and the allowed range.
+Call the checks after argparse has parsed the arguments (not as argparse ``type=`` callables:
+argparse replaces a ValueError's message with its own). Each check returns the normalized value.
+Every range is bounded on both sides (a huge ``--trials`` would otherwise hang allocating memory, a
+huge ``--dmax`` overflow the analytic bounds), and the message names the option and the allowed
+range.
 
-:class:`ArgumentParser` is argparse's parser with one-line errors (``error: argument --seed: invalid int
-value: 'x'``, exit 2) instead of the usage block; :func:`cli_main` turns the CLI's own errors into one line.
+:class:`ArgumentParser` is argparse's parser with one-line errors
+(``error: argument --seed: invalid int value: 'x'``, exit 2) instead of the usage block;
+:func:`cli_main` turns the CLI's own errors into one line.
 
-Exit codes of every CLI: 0 ok; 2 bad usage (one line on stderr); 75 stopped by the environment (a full disk,
-a killed worker process, a lost Ray node: finished trials are saved, fix the cause and rerun with
-``--resume``); 130 interrupted (Ctrl-C or SIGTERM; finished trials are saved).
+Exit codes of every CLI: 0 ok; 2 bad usage (one line on stderr); 75 stopped by the environment (a
+full disk, a killed worker process, a lost Ray node: finished trials are saved, fix the cause and
+rerun with ``--resume``); 130 interrupted (Ctrl-C or SIGTERM; finished trials are saved).
 """
 
 from __future__ import annotations
@@ -46,9 +49,11 @@ class UsageError(ValueError):
 
 
 class RunStopped(RuntimeError):
-    """The environment stopped a run (a full disk, a killed worker, a lost node); finished trials are saved.
+    """The environment stopped a run (a full disk, a killed worker, a lost node); finished trials
+    are saved.
 
-    ``str(exc)`` is one line for the user, with what to do (typically: fix the cause, rerun with --resume).
+    ``str(exc)`` is one line for the user, with what to do (typically: fix the cause, rerun with
+    --resume).
     """
 
 
@@ -153,8 +158,8 @@ def max_workers() -> int:
 def check_workers(w, maximum: int | None = None) -> int | None:
     """Worker processes, an integer in [1, maximum], or None for one per CPU.
 
-    ``maximum`` defaults to ``MAX_WORKERS``, a bound for any machine; the CLIs that start local processes
-    pass :func:`max_workers` (this machine's CPUs).
+    ``maximum`` defaults to ``MAX_WORKERS``, a bound for any machine; the CLIs that start local
+    processes pass :func:`max_workers` (this machine's CPUs).
     """
     return (
         None
@@ -173,7 +178,8 @@ def check_choice(name: str, value, choices: Iterable):
 
 
 def check_out_dir(path, option: str = "--out") -> Path:
-    """Output folder: created if missing and proven writable by writing (and removing) a temporary file."""
+    """Output folder: created if missing and proven writable by writing (and removing) a temporary
+    file."""
     folder = Path(path)
     if str(path) == "":
         raise UsageError(f"{option} is empty; give an output folder")
@@ -193,7 +199,8 @@ def check_out_dir(path, option: str = "--out") -> Path:
 
 
 def check_out_file(path, option: str, suffix: str = ".mp4") -> Path:
-    """Output file: ends in ``suffix``, is not a folder, and its folder is writable (created if missing)."""
+    """Output file: ends in ``suffix``, is not a folder, and its folder is writable (created if
+    missing)."""
     out = Path(path)
     if out.suffix.lower() != suffix:
         raise UsageError(f"{option} must be a {suffix} file, got '{out}'")
@@ -209,18 +216,20 @@ _at_exit: list[
 
 
 def at_cli_exit(fn: Callable[[], object]) -> None:
-    """Have :func:`cli_main` call ``fn()`` when the CLI's main ends, however it ends (e.g. release a run lock)."""
+    """Have :func:`cli_main` call ``fn()`` when the CLI's main ends, however it ends (e.g. release a
+    run lock)."""
     _at_exit.append(fn)
 
 
 def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
     """Run a CLI's ``main_fn(*args, **kwargs)`` and exit with its return code (None means 0).
 
-    A :class:`UsageError` prints ``error: <message>`` (one line) on stderr and exits 2; a :class:`RunStopped`,
-    or an OSError of the storage (full disk, quota, read-only or failing filesystem), prints one line and
-    exits 75; a KeyboardInterrupt prints its message (or ``interrupted``) and exits 130. None of them shows
-    a traceback; any other exception propagates. SIGTERM (what batch schedulers send) is treated as Ctrl-C, so a run stopped that way also
-    saves its finished trials and exits 130.
+    A :class:`UsageError` prints ``error: <message>`` (one line) on stderr and exits 2; a
+    :class:`RunStopped`, or an OSError of the storage (full disk, quota, read-only or failing
+    filesystem), prints one line and exits 75; a KeyboardInterrupt prints its message (or
+    ``interrupted``) and exits 130. None of them shows a traceback; any other exception propagates.
+    SIGTERM (what batch schedulers send) is treated as Ctrl-C, so a run stopped that way also saves
+    its finished trials and exits 130.
     """
     previous = None
     if threading.current_thread() is threading.main_thread():

@@ -1,35 +1,39 @@
 """Parallel, deterministic, resumable Monte-Carlo trials written to a JSON-lines file.
 
-Determinism: one ``numpy.random.SeedSequence(seed)`` per run, spawned into one child per trial; trial i
-always receives child i (``spawn_key == (i,)``), so results do not depend on the number of workers, on
-completion order, on resuming, or on ``n_trials`` (a run can be extended later with the same seed).
+Determinism: one ``numpy.random.SeedSequence(seed)`` per run, spawned into one child per trial;
+trial i always receives child i (``spawn_key == (i,)``), so results do not depend on the number of
+workers, on completion order, on resuming, or on ``n_trials`` (a run can be extended later with the
+same seed).
 
-``trial_fn(index, seed_seq) -> dict`` must be picklable for ``workers > 1``: a module-level function, or a
-``functools.partial`` of one with picklable arguments (no lambdas, closures or functions defined under
-``if __name__ == "__main__"`` of a script run as ``python script.py``: spawned workers re-import modules by
-name). Workers use the ``spawn`` start method (safe with MuJoCo, OpenGL and threads), ignore SIGINT and
-SIGTERM (a Ctrl-C or a scheduler's SIGTERM to the process group is handled by the parent alone), and exit on
-their own within a second if the parent dies.
+``trial_fn(index, seed_seq) -> dict`` must be picklable for ``workers > 1``: a module-level
+function, or a ``functools.partial`` of one with picklable arguments (no lambdas, closures or
+functions defined under ``if __name__ == "__main__"`` of a script run as ``python script.py``:
+spawned workers re-import modules by name). Workers use the ``spawn`` start method (safe with
+MuJoCo, OpenGL and threads), ignore SIGINT and SIGTERM (a Ctrl-C or a scheduler's SIGTERM to the
+process group is handled by the parent alone), and exit on their own within a second if the parent
+dies.
 
 Files, written only by the parent process:
 
-* ``out_path`` (e.g. ``trials.jsonl``): one JSON object per finished trial, ``{"trial": i, **result}``,
-  or ``{"trial": i, "error": "<Type>: <message>"}`` when the trial raised. Each line is flushed and
-  fsync'd as soon as the trial finishes. When an index appears twice, the last line wins.
-* ``metadata_path(out_path)`` (``trials.run.json`` next to ``trials.jsonl``): seed, n_trials, config and
-  the trial function's name, written atomically. A resume with a different seed or config, or with fewer
-  trials than the stored run, is refused.
-* ``lock_path(out_path)`` (``trials.lock``): held for the whole run; a second run into the same files is
-  refused at once, and a killed run's lock never blocks its resume (testbed.runner.run_folder).
+* ``out_path`` (e.g. ``trials.jsonl``): one JSON object per finished trial,
+  ``{"trial": i, **result}``, or ``{"trial": i, "error": "<Type>: <message>"}`` when the trial
+  raised. Each line is flushed and fsync'd as soon as the trial finishes. When an index appears
+  twice, the last line wins.
+* ``metadata_path(out_path)`` (``trials.run.json`` next to ``trials.jsonl``): seed, n_trials, config
+  and the trial function's name, written atomically. A resume with a different seed or config, or
+  with fewer trials than the stored run, is refused.
+* ``lock_path(out_path)`` (``trials.lock``): held for the whole run; a second run into the same
+  files is refused at once, and a killed run's lock never blocks its resume
+  (testbed.runner.run_folder).
 
-Faults: Ctrl-C or SIGTERM raise `RunInterrupted`; a full disk, a killed worker process or a lost Ray task
-raise `RunStopped` (a RuntimeError). Both say how many trials are saved; every finished trial is on disk
-and a resume continues from there, reproducing the uninterrupted run's records.
+Faults: Ctrl-C or SIGTERM raise `RunInterrupted`; a full disk, a killed worker process or a lost Ray
+task raise `RunStopped` (a RuntimeError). Both say how many trials are saved; every finished trial
+is on disk and a resume continues from there, reproducing the uninterrupted run's records.
 
-Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the same
-trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see testbed.runner.ray_backend.
-The records do not depend on the backend (the backend is not part of the metadata: a run can be resumed on
-the other one).
+Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the
+same trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see
+testbed.runner.ray_backend. The records do not depend on the backend (the backend is not part of the
+metadata: a run can be resumed on the other one).
 """
 
 from __future__ import annotations
@@ -72,7 +76,8 @@ _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run; finished trials are on disk. ``str(exc)`` is the message for the user."""
+    """Ctrl-C during a run; finished trials are on disk. ``str(exc)`` is the message for the
+    user."""
 
     def __init__(self, saved: int, total: int):
         super().__init__(f"interrupted: {saved} of {total} trials saved; rerun with --resume")
@@ -81,9 +86,11 @@ class RunInterrupted(KeyboardInterrupt):
 
 
 class Children:
-    """The run's SeedSequence children, made on demand: ``Children(seed)[i] == SeedSequence(seed).spawn(n)[i]``.
+    """The run's SeedSequence children, made on demand:
+    ``Children(seed)[i] == SeedSequence(seed).spawn(n)[i]``.
 
-    (``spawn`` gives child i ``spawn_key=(i,)``; building them lazily keeps a large run's memory flat.)
+    (``spawn`` gives child i ``spawn_key=(i,)``; building them lazily keeps a large run's memory
+    flat.)
     """
 
     def __init__(self, seed: int):
@@ -94,7 +101,8 @@ class Children:
 
 
 def _init_worker() -> None:
-    """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g. SIGKILL)."""
+    """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g.
+    SIGKILL)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
@@ -109,15 +117,18 @@ def _init_worker() -> None:
 
 @dataclasses.dataclass(frozen=True)
 class RunWarmup:
-    """A run's ``warmup`` and a token of the run: a worker that serves several runs warms up once for each."""
+    """A run's ``warmup`` and a token of the run: a worker that serves several runs warms up once
+    for each."""
 
     fn: Callable[[], object]
     token: str
 
     def once(self) -> None:
-        """``fn()`` unless this worker process has already warmed up for this run (the Ray tasks call it too)."""
+        """``fn()`` unless this worker process has already warmed up for this run (the Ray tasks
+        call it too)."""
         if self.token not in _warmed:
-            self.fn()  # if it raises, this trial's record is the error, and the next trial tries again
+            # if it raises, this trial's record is the error, and the next trial tries again
+            self.fn()
             _warmed.add(self.token)
 
 
@@ -125,14 +136,16 @@ _warmed: set[str] = set()  # tokens of the runs this worker process has warmed u
 
 
 def worker_trial(warmup: RunWarmup | None, trial_fn, index: int, seed_seq):
-    """``trial_fn(index, seed_seq)`` in a worker process, after ``warmup.fn()`` once per process and run."""
+    """``trial_fn(index, seed_seq)`` in a worker process, after ``warmup.fn()`` once per process and
+    run."""
     if warmup is not None:
         warmup.once()
     return trial_fn(index, seed_seq)
 
 
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
-    """Kill the pool's processes so shutdown does not wait for running trials (SIGTERM is ignored there)."""
+    """Kill the pool's processes so shutdown does not wait for running trials (SIGTERM is ignored
+    there)."""
     for process in list(getattr(pool, "_processes", {}).values()):
         if process.is_alive():
             process.kill()
@@ -158,50 +171,55 @@ def run_trials(
     on_start: Callable[[], object] | None = None,
     lock=None,
 ) -> list[dict]:
-    """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it finishes.
+    """Run trials 0..n_trials-1 (those not yet on disk), appending each record as soon as it
+    finishes.
 
     Args:
-      trial_fn: ``trial_fn(index, seed_seq) -> dict`` of JSON-serializable values (numpy scalars and arrays
-        are converted); picklable when ``workers > 1`` (see the module doc).
+      trial_fn: ``trial_fn(index, seed_seq) -> dict`` of JSON-serializable values (numpy scalars and
+        arrays are converted); picklable when ``workers > 1`` (see the module doc).
       n_trials: number of trials (>= 1).
       seed: integer entropy of the run's SeedSequence.
       out_path: the trials JSON-lines file; its parent folder is created.
-      workers: processes; None: ``os.cpu_count()``; 1: run in this process, no pool (same results). With
-        ``backend="ray"``: the CPUs of the local Ray instance, or the most concurrent trials on a cluster
-        (None: all its CPUs).
+      workers: processes; None: ``os.cpu_count()``; 1: run in this process, no pool (same results).
+        With ``backend="ray"``: the CPUs of the local Ray instance, or the most concurrent trials on
+        a cluster (None: all its CPUs).
       resume: keep the finished trials in ``out_path`` and run only the missing ones.
       progress: show a tqdm bar on stderr.
-      chunk: most trials submitted to the pool and not yet finished (default ``2 * workers``); what a
-        Ctrl-C cancels.
+      chunk: most trials submitted to the pool and not yet finished (default ``2 * workers``); what
+        a Ctrl-C cancels.
       overwrite: start afresh even when ``out_path`` already holds trials.
-      config: JSON-serializable description of the run, stored in the metadata; a resume must match it.
-      retry_errors: on resume, rerun trials whose record is an error (otherwise they count as finished).
-      backend: "local" (process pool) or "ray" (testbed.runner.ray_backend; needs the ``ray`` extra).
-      address: with ``backend="ray"``, an existing cluster's address ("auto", "ray://host:10001"); None
-        starts a local Ray instance for the run.
+      config: JSON-serializable description of the run, stored in the metadata; a resume must match
+        it.
+      retry_errors: on resume, rerun trials whose record is an error (otherwise they count as
+        finished).
+      backend: "local" (process pool) or "ray" (testbed.runner.ray_backend; needs the ``ray``
+        extra).
+      address: with ``backend="ray"``, an existing cluster's address ("auto", "ray://host:10001");
+        None starts a local Ray instance for the run.
       warmup: ``warmup()`` is called once in each worker process before its first trial (imports,
-        compiled kernels, per-process caches), so a worker's first trial costs what the others cost and
-        trial timings measure trials; picklable like ``trial_fn``; it must not change what trials compute.
-        Not called when trials run in this process (``workers=1``, or one trial left), where the first
-        trial pays that cost as any serial loop does. If it raises, the trial it preceded gets the error
-        record (and the worker's next trial tries again).
-      required: fields every finished (non-error) record on disk must have; a stored record without them
-        is refused with its file and line (a file damaged by hand or by another program).
-      on_start: called once the files are checked and prepared, before the first trial (so that a CLI
-        prints its banner only for a run that starts, and a refusal stays its only line).
-      lock: the run's lock (`testbed.runner.run_folder.acquire`), already held by the caller for longer than
-        the trials (e.g. until the results are written); None: taken and released here.
+        compiled kernels, per-process caches), so a worker's first trial costs what the others cost
+        and trial timings measure trials; picklable like ``trial_fn``; it must not change what
+        trials compute. Not called when trials run in this process (``workers=1``, or one trial
+        left), where the first trial pays that cost as any serial loop does. If it raises, the trial
+        it preceded gets the error record (and the worker's next trial tries again).
+      required: fields every finished (non-error) record on disk must have; a stored record without
+        them is refused with its file and line (a file damaged by hand or by another program).
+      on_start: called once the files are checked and prepared, before the first trial (so that a
+        CLI prints its banner only for a run that starts, and a refusal stays its only line).
+      lock: the run's lock (`testbed.runner.run_folder.acquire`), already held by the caller for
+        longer than the trials (e.g. until the results are written); None: taken and released here.
 
     Returns:
-      Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on disk.
+      Records ``{"trial": i, ...}`` for i in 0..n_trials-1, sorted by index, exactly as stored on
+        disk.
 
     Raises:
       RunInterrupted: on Ctrl-C (a KeyboardInterrupt); finished trials are saved.
-      RunStopped: (a RuntimeError) a worker process died (a segfault, the OOM killer), a Ray task was
-        lost, or the disk is full; finished trials are saved.
+      RunStopped: (a RuntimeError) a worker process died (a segfault, the OOM killer), a Ray task
+        was lost, or the disk is full; finished trials are saved.
       RunLocked: (a ValueError) another process is writing this run.
-      ValueError: bad arguments, existing output without resume/overwrite, a resume mismatch, a damaged
-        trials or metadata file, or ``backend="ray"`` without Ray installed.
+      ValueError: bad arguments, existing output without resume/overwrite, a resume mismatch, a
+        damaged trials or metadata file, or ``backend="ray"`` without Ray installed.
     """
     if isinstance(n_trials, bool) or not isinstance(n_trials, (int, np.integer)) or n_trials < 1:
         raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
@@ -334,9 +352,9 @@ def _run_locked(
         raise RunInterrupted(saved(), n_trials) from None
     except BrokenProcessPool as exc:
         raise RunStopped(
-            f"a worker process died ({' '.join(str(exc).split()).rstrip('.')}: killed, e.g. by the out-of-memory "
-            f"killer?); "
-            f"{saved()} of {n_trials} trials saved in '{out_path.parent}'; rerun with --resume"
+            f"a worker process died ({' '.join(str(exc).split()).rstrip('.')}: killed, e.g. by "
+            f"the out-of-memory killer?); {saved()} of {n_trials} trials saved in "
+            f"'{out_path.parent}'; rerun with --resume"
         ) from None
     except ClusterError as exc:
         raise RunStopped(
@@ -400,7 +418,8 @@ def _run_pool(
                 if isinstance(exc, BrokenProcessPool):
                     raise exc
                 if exc is not None and not isinstance(exc, Exception):
-                    raise exc  # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
+                    # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
+                    raise exc
                 save(
                     i,
                     encode_error(i, exc) if exc is not None else encode_record(i, future.result()),

@@ -1,22 +1,25 @@
-"""Ray backend of the Monte-Carlo runner: the same trials, the same seeds, the same trials file, on a cluster.
+"""Ray backend of the Monte-Carlo runner: the same trials, the same seeds, the same trials file, on
+a cluster.
 
-``testbed.runner.pool.run_trials(..., backend="ray")`` hands its missing trials to `run_ray`: each trial is one
-Ray task (``num_cpus=1``) that calls ``trial_fn(index, child_seed)`` with the runner's SeedSequence child
-and returns the encoded JSON line (an error line if the trial raised, exactly as the local backend writes
-it). The driver collects tasks with ``ray.wait`` as they finish and appends the lines to ``trials.jsonl``
-itself, so the file format, the resume and the results are those of the local backend; a run started on
-a cluster can be resumed locally and vice versa.
+``testbed.runner.pool.run_trials(..., backend="ray")`` hands its missing trials to `run_ray`: each
+trial is one Ray task (``num_cpus=1``) that calls ``trial_fn(index, child_seed)`` with the runner's
+SeedSequence child and returns the encoded JSON line (an error line if the trial raised, exactly as
+the local backend writes it). The driver collects tasks with ``ray.wait`` as they finish and appends
+the lines to ``trials.jsonl`` itself, so the file format, the resume and the results are those of
+the local backend; a run started on a cluster can be resumed locally and vice versa.
 
-Cluster: ``address=None`` starts a local Ray instance with ``num_cpus=workers`` and shuts it down after the
-run; ``address="auto"`` (a node where ``ray start`` ran) or ``"ray://host:10001"`` / ``"host:6379"``
-connects to an existing cluster and leaves it running. If Ray is already initialized in this process
-(e.g. `session` around several runs), that instance is used and left alone. Workers must be able to
-import this package: on a local instance and on clusters with a shared filesystem (e.g. Slurm) the
-repository root is put on the workers' ``PYTHONPATH``; otherwise install the package on every node.
+Cluster: ``address=None`` starts a local Ray instance with ``num_cpus=workers`` and shuts it down
+after the run; ``address="auto"`` (a node where ``ray start`` ran) or ``"ray://host:10001"`` /
+``"host:6379"`` connects to an existing cluster and leaves it running. If Ray is already initialized
+in this process (e.g. `session` around several runs), that instance is used and left alone. Workers
+must be able to import this package: on a local instance and on clusters with a shared filesystem
+(e.g. Slurm) the repository root is put on the workers' ``PYTHONPATH``; otherwise install the
+package on every node.
 
-A lost worker or node: Ray re-runs the task (``max_retries``; a trial is a pure function of its seed, so
-a re-run gives the same record). If it still fails, `ClusterError` is raised with the finished trials
-saved (``--resume`` continues). ``import ray`` happens only here, only when this backend is used.
+A lost worker or node: Ray re-runs the task (``max_retries``; a trial is a pure function of its
+seed, so a re-run gives the same record). If it still fails, `ClusterError` is raised with the
+finished trials saved (``--resume`` continues). ``import ray`` happens only here, only when this
+backend is used.
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ INSTALL_HINT = "pip install -e '.[ray]'  (or: pip install 'ray[default]>=2.40')"
 
 
 class ClusterError(RuntimeError):
-    """A Ray task failed for a reason other than its trial raising (worker or node lost, object lost)."""
+    """A Ray task failed for a reason other than its trial raising (worker or node lost, object
+    lost)."""
 
 
 def require():
@@ -50,7 +54,8 @@ def require():
 
 
 def encoded_trial(trial_fn, index: int, seed_seq, warmup=None) -> bytes:
-    """One trial, run where the task runs, as the line the trials file gets (an error line if it raised).
+    """One trial, run where the task runs, as the line the trials file gets (an error line if it
+    raised).
 
     ``warmup`` (a `testbed.runner.pool.RunWarmup`) runs first, once per Ray worker process and run.
     """
@@ -86,9 +91,9 @@ def session(address: str | None = None, workers: int | None = None):
         else:
             ray.init(address=address, **kwargs)
         if main and previous is not None:
-            # ray.init turns SIGTERM into sys.exit; keep the caller's handler (the CLI's: SIGTERM is a
-            # Ctrl-C, so a scheduler's SIGTERM saves the finished trials and exits 130). Ray is shut down
-            # on the way out of this block either way.
+            # ray.init turns SIGTERM into sys.exit; keep the caller's handler (the CLI's: SIGTERM is
+            # a Ctrl-C, so a scheduler's SIGTERM saves the finished trials and exits 130). Ray is
+            # shut down on the way out of this block either way.
             signal.signal(signal.SIGTERM, previous)
     try:
         yield max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -107,7 +112,8 @@ def run_ray(
     address: str | None = None,
     warmup=None,
 ) -> None:
-    """Run trials ``todo`` as Ray tasks, at most ``in_flight`` submitted at a time; ``save`` each line.
+    """Run trials ``todo`` as Ray tasks, at most ``in_flight`` submitted at a time; ``save`` each
+    line.
 
     Args:
       trial_fn: ``trial_fn(index, seed_seq) -> dict`` (sent once to the object store).
@@ -118,10 +124,12 @@ def run_ray(
       in_flight: most tasks submitted and not yet finished (None: twice the CPUs used).
       save: ``save(index, line)``, called in the driver as each trial finishes.
       address: an existing cluster's address, or None for a local instance.
-      warmup: a `testbed.runner.pool.RunWarmup`, called once per worker process before its first trial.
+      warmup: a `testbed.runner.pool.RunWarmup`, called once per worker process before its first
+        trial.
 
     Raises:
-      ClusterError: a task failed for a reason other than its trial raising; finished trials are saved.
+      ClusterError: a task failed for a reason other than its trial raising; finished trials are
+        saved.
     """
     ray = require()
     with session(address, workers) as cpus:
@@ -131,12 +139,13 @@ def run_ray(
         fn_ref, warm_ref = ray.put(trial_fn), ray.put(warmup)
         pending: dict = {}
         queue = iter(todo)
-        # On an interrupt or a ClusterError the tasks still pending are not cancelled: leaving `session`
-        # disconnects this driver, and Ray then kills the job's workers (on a local instance and on a cluster
-        # alike; in a session the caller keeps open, they run to the end and are discarded). ray.cancel is avoided
-        # on purpose: in Ray 2.61 a cancel racing with the task's reply aborts the driver ("Check failed: it !=
-        # submissible_tasks_.end() Tried to complete task that was not pending", task_manager.cc), exit 1 instead
-        # of the CLI's 130; reproduced in 1 of 12 interrupted runs on a loaded 2-core machine (ray-project/ray PR
+        # On an interrupt or a ClusterError the tasks still pending are not cancelled: leaving
+        # `session` disconnects this driver, and Ray then kills the job's workers (on a local
+        # instance and on a cluster alike; in a session the caller keeps open, they run to the end
+        # and are discarded). ray.cancel is avoided on purpose: in Ray 2.61 a cancel racing with the
+        # task's reply aborts the driver ("Check failed: it != submissible_tasks_.end() Tried to
+        # complete task that was not pending", task_manager.cc), exit 1 instead of the CLI's 130;
+        # reproduced in 1 of 12 interrupted runs on a loaded 2-core machine (ray-project/ray PR
         # #54798 fixes the retry path of the same race, not this one).
         for i in queue:
             pending[task.remote(fn_ref, i, children[i], warm_ref)] = i

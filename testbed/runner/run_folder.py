@@ -1,12 +1,15 @@
-"""The files of a run on disk: the trials file, its metadata sidecar, and the lock that keeps runs apart.
+"""The files of a run on disk: the trials file, its metadata sidecar, and the lock that keeps runs
+apart.
 
-* ``trials.jsonl``: one JSON object per finished trial (see testbed.runner.pool); appended to, never rewritten.
+* ``trials.jsonl``: one JSON object per finished trial (see testbed.runner.pool); appended to, never
+  rewritten.
 * ``trials.run.json`` (:func:`metadata_path`): seed, n_trials, config and the trial function's name,
   written atomically (testbed.runner.atomic).
-* ``trials.lock`` (:func:`lock_path`): held (``fcntl.flock`` through the ``filelock`` package) by the run
-  that writes the folder, from before it reads anything until its last trial is saved. A second run into
-  the same folder is refused at once (:class:`RunLocked`). The kernel drops the lock when its process
-  dies, so a lock left by a killed run (kill -9, the OOM killer, a lost node) never blocks the resume.
+* ``trials.lock`` (:func:`lock_path`): held (``fcntl.flock`` through the ``filelock`` package) by
+  the run that writes the folder, from before it reads anything until its last trial is saved. A
+  second run into the same folder is refused at once (:class:`RunLocked`). The kernel drops the lock
+  when its process dies, so a lock left by a killed run (kill -9, the OOM killer, a lost node) never
+  blocks the resume.
 
 Every refusal names the file (and the line) and says how to repair it.
 """
@@ -52,15 +55,15 @@ def acquire(out_path) -> filelock.BaseFileLock:
         lock.acquire(timeout=0)
     except filelock.Timeout:
         raise RunLocked(
-            f"'{out_path.parent}' is in use by another run (it holds {lock_path(out_path).name}); wait for that "
-            "run to finish, or choose another --out"
+            f"'{out_path.parent}' is in use by another run (it holds {lock_path(out_path).name}); "
+            "wait for that run to finish, or choose another --out"
         ) from None
     return lock
 
 
 def claim(folder) -> filelock.BaseFileLock:
-    """A CLI's :func:`acquire` of the run in ``folder``, released when the CLI ends (``cli_main``; else when the
-    process ends); a folder in use is a one-line UsageError."""
+    """A CLI's :func:`acquire` of the run in ``folder``, released when the CLI ends (``cli_main``;
+    else when the process ends); a folder in use is a one-line UsageError."""
     from testbed.runner.cli import UsageError, at_cli_exit
 
     try:
@@ -72,14 +75,16 @@ def claim(folder) -> filelock.BaseFileLock:
 
 
 def check_resumable(folder) -> None:
-    """``--resume``: ``folder`` holds a run (a readable metadata file), so a mistyped ``--out`` is no new run."""
+    """``--resume``: ``folder`` holds a run (a readable metadata file), so a mistyped ``--out`` is
+    no new run."""
     from testbed.runner.cli import UsageError
 
     folder = Path(folder)
     meta = metadata_path(folder / "trials.jsonl")
     if not folder.is_dir():
         raise UsageError(
-            f"--resume: there is no run folder '{folder}' (check --out, or drop --resume to start one)"
+            f"--resume: there is no run folder '{folder}' (check --out, or drop --resume to start "
+            "one)"
         )
     if not meta.exists():
         raise UsageError(
@@ -108,7 +113,8 @@ def json_default(obj):
 
 
 def encode_record(index: int, result) -> bytes:
-    """One line for the trials file; a result that is not a JSON-able dict becomes an error record."""
+    """One line for the trials file; a result that is not a JSON-able dict becomes an error
+    record."""
     try:
         if not isinstance(result, dict):
             raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
@@ -128,9 +134,9 @@ def encode_error(index: int, exc: BaseException) -> bytes:
 def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) -> dict[int, dict]:
     """Records of a trials file by trial index (the last line for an index wins).
 
-    A truncated last line (a crash mid-write) is ignored; with ``repair=True`` it is also cut from the file
-    so that later appends start on a fresh line. Any other unreadable line is an error, as is a record
-    (other than an error record) that lacks one of the ``required`` fields.
+    A truncated last line (a crash mid-write) is ignored; with ``repair=True`` it is also cut from
+    the file so that later appends start on a fresh line. Any other unreadable line is an error, as
+    is a record (other than an error record) that lacks one of the ``required`` fields.
 
     Args:
       out_path: the trials file; a missing file reads as empty.
@@ -181,7 +187,10 @@ def read_trials(out_path, repair: bool = False, required: Iterable[str] = ()) ->
 def read_metadata(meta_path) -> dict:
     """The metadata sidecar as a dict, or ValueError naming the file and what to do."""
     meta_path = Path(meta_path)
-    fix = "restore it, or start the run afresh (python -m testbed.run ... --overwrite: deletes its trials)"
+    fix = (
+        "restore it, or start the run afresh "
+        "(python -m testbed.run ... --overwrite: deletes its trials)"
+    )
     try:
         meta = json.loads(meta_path.read_text())
     except FileNotFoundError:
@@ -237,9 +246,9 @@ def prepare(
         if beyond:
             least = max(stored["n_trials"], max(beyond) + 1)
             raise ValueError(
-                f"cannot resume with {meta['n_trials']} trials: {out_path} holds {len(beyond)} trials beyond them "
-                f"(of a {stored['n_trials']}-trial run), and a resume keeps every stored trial "
-                f"(give --trials {least} or more)"
+                f"cannot resume with {meta['n_trials']} trials: {out_path} holds {len(beyond)} "
+                f"trials beyond them (of a {stored['n_trials']}-trial run), and a resume keeps "
+                f"every stored trial (give --trials {least} or more)"
             )
     elif has_trials and not resume and not overwrite:
         raise ValueError(

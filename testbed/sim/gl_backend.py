@@ -1,21 +1,25 @@
-"""OpenGL backend for MuJoCo's offscreen rendering: ``MUJOCO_GL`` set-up, a subprocess probe, OSMesa fallback.
+"""OpenGL backend for MuJoCo's offscreen rendering: ``MUJOCO_GL`` set-up, a subprocess probe, OSMesa
+fallback.
 
-MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported (dm_control the
-same, when ``dm_control.mjcf`` is). So this module imports no MuJoCo at module level: importing it (or
-testbed.sim.render, which imports it first) sets ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are
-unset (an existing ``MUJOCO_GL`` is kept). A command-line entry point must therefore run
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported
+(dm_control the same, when ``dm_control.mjcf`` is). So this module imports no MuJoCo at module
+level: importing it (or testbed.sim.render, which imports it first) sets ``MUJOCO_GL=egl`` and
+``PYOPENGL_PLATFORM=egl`` when they are unset (an existing ``MUJOCO_GL`` is kept). A command-line
+entry point must therefore run
 
     from testbed.sim import render
-    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.sim.scene, ...)
+    # before anything imports mujoco (models, testbed.sim.scene, ...)
+    render.configure_gl(probe=True)
 
-first (importing it is enough for processes that only simulate; testbed.runner.pool does). ``MUJOCO_GL`` set to a
-value that MuJoCo or dm_control does not know (``MUJOCO_GL=bogus``) would make ``import mujoco`` itself
-fail, and with it every trial, although trials need no GL: such a value is replaced by ``disable`` (physics
-only) and only rendering fails, with a message that names the value and the valid ones. ``probe=True``
-tries EGL in a subprocess and falls back to OSMesa (with a notice) when EGL does not
-work. ``gl_backend_available()`` checks the backend in this process and prints ``GL_RENDERER`` once per
-run; ``require_gl()`` raises ``RenderError`` (a one-line message) when no backend works, which a CLI can
-turn into a warning and carry on without video. testbed.sim.render re-exports all of these.
+first (importing it is enough for processes that only simulate; testbed.runner.pool does).
+``MUJOCO_GL`` set to a value that MuJoCo or dm_control does not know (``MUJOCO_GL=bogus``) would
+make ``import mujoco`` itself fail, and with it every trial, although trials need no GL: such a
+value is replaced by ``disable`` (physics only) and only rendering fails, with a message that names
+the value and the valid ones. ``probe=True`` tries EGL in a subprocess and falls back to OSMesa
+(with a notice) when EGL does not work. ``gl_backend_available()`` checks the backend in this
+process and prints ``GL_RENDERER`` once per run; ``require_gl()`` raises ``RenderError`` (a one-line
+message) when no backend works, which a CLI can turn into a warning and carry on without video.
+testbed.sim.render re-exports all of these.
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ _invalid_gl: str | None = None  # an unknown MUJOCO_GL given by the user, replac
 _PROBE_CODE = """
 import mujoco
 from OpenGL import GL
-m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
+xml = '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>'
+m = mujoco.MjModel.from_xml_string(xml)
 d = mujoco.MjData(m)
 with mujoco.Renderer(m, 16, 16) as r:
     r.update_scene(d)
@@ -59,8 +64,9 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
 
     Args:
         backend: "egl", "osmesa", "glfw", ...; None keeps an existing ``MUJOCO_GL`` or sets "egl".
-        probe: when True, and ``MUJOCO_GL`` was neither given nor preset, and MuJoCo is not imported yet,
-            try the backend in a subprocess and fall back to OSMesa (printing a notice) if it fails.
+        probe: when True, and ``MUJOCO_GL`` was neither given nor preset, and MuJoCo is not imported
+            yet, try the backend in a subprocess and fall back to OSMesa (printing a notice) if it
+            fails.
 
     Returns:
         The backend now in ``MUJOCO_GL``. Once MuJoCo is imported, changing it has no effect in this
@@ -71,8 +77,8 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
     if backend is not None:
         if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") != backend:
             print(
-                f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect only in new "
-                "processes",
+                f"[render] notice: mujoco is already imported; MUJOCO_GL={backend} takes effect "
+                "only in new processes",
                 file=sys.stderr,
             )
         os.environ["MUJOCO_GL"] = backend
@@ -105,7 +111,8 @@ def configure_gl(backend: str | None = None, probe: bool = False) -> str:
 
 
 def _probe_subprocess(backend: str) -> tuple[bool, str]:
-    """Renders a tiny model with ``backend`` in a fresh interpreter; returns (ok, GL_RENDERER or error)."""
+    """Renders a tiny model with ``backend`` in a fresh interpreter; returns (ok, GL_RENDERER or
+    error)."""
     env = dict(os.environ, MUJOCO_GL=backend)
     if backend in _PYOPENGL_PLATFORM:
         env["PYOPENGL_PLATFORM"] = _PYOPENGL_PLATFORM[backend]
@@ -152,8 +159,9 @@ def gl_backend_available() -> tuple[bool, str, str]:
     """Checks, once per process, that offscreen rendering works here.
 
     Returns:
-        (ok, backend, renderer): ``renderer`` is the ``GL_RENDERER`` string when ok, else a one-line reason
-        (naming OSMesa as the way out when it works in a fresh process). Prints the result once per run.
+        (ok, backend, renderer): ``renderer`` is the ``GL_RENDERER`` string when ok, else a one-line
+        reason (naming OSMesa as the way out when it works in a fresh process). Prints the result
+        once per run.
     """
     global _backend_status
     if _backend_status is not None:
@@ -164,8 +172,9 @@ def gl_backend_available() -> tuple[bool, str, str]:
     if _invalid_gl is not None or backend in _DISABLED:
         given = _invalid_gl if _invalid_gl is not None else backend
         reason = (
-            f"MUJOCO_GL={given!r} is {'not a known backend' if _invalid_gl is not None else 'set to disable GL'}"
-            f" (valid: {', '.join(VALID_BACKENDS)}); trials ran without GL"
+            f"MUJOCO_GL={given!r} is "
+            f"{'not a known backend' if _invalid_gl is not None else 'set to disable GL'} (valid: "
+            f"{', '.join(VALID_BACKENDS)}); trials ran without GL"
         )
         _backend_status = (False, given, reason)
         print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
@@ -189,7 +198,8 @@ def gl_backend_available() -> tuple[bool, str, str]:
         if backend != FALLBACK_BACKEND:
             ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
             reason += (
-                f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set MUJOCO_GL={FALLBACK_BACKEND}"
+                f"; {FALLBACK_BACKEND} works in a fresh process ({info_fb}): set "
+                f"MUJOCO_GL={FALLBACK_BACKEND}"
                 if ok_fb
                 else f"; {FALLBACK_BACKEND} fails too ({info_fb})"
             )

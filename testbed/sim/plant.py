@@ -1,14 +1,13 @@
 """The plant: owns MjModel/MjData and ``mj_step``, the control rate, and trial-ending outcomes.
 
-Each control tick runs ``mj_step1`` (positions, velocities, contacts, inertia, bias forces), hands the
-state to the controller, writes the returned torques to ``ctrl`` and finishes with ``mj_step2``; with
-``substeps > 1`` the torques are held for that many physics steps (the extra steps are plain
+Each control tick runs ``mj_step1`` (positions, velocities, contacts, inertia, bias forces), hands
+the state to the controller, writes the returned torques to ``ctrl`` and finishes with ``mj_step2``;
+with ``substeps > 1`` the torques are held for that many physics steps (the extra steps are plain
 ``mj_step``). The plant also applies the pushes (``xfrc_applied`` on the torso, zeroed when the push
 ends) and detects the outcomes that end a trial: a fall (pelvis too low or torso too tilted) and a
 divergence (MuJoCo's bad-acceleration or bad-control warning, a non-finite controller output, NaN or
-huge state). It keeps an audit of everything
-applied from outside (push impulse, peak actuator force against the declared limits) so tests can check
-that the robot walked on its own.
+huge state). It keeps an audit of everything applied from outside (push impulse, peak actuator force
+against the declared limits) so tests can check that the robot walked on its own.
 """
 
 from __future__ import annotations
@@ -24,10 +23,10 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    # Physics steps per control tick: 100 Hz control, exactly 33 ticks per 0.33 s step. Against 167 Hz
-    # (3 substeps) it measured as robust (falls per 100 trials at dmax 0.3 on the same seeds: 9 vs 8; 0 vs
-    # 0 at 0.2), as faithful to the HLIP (forward 0.3 m/s: RMS c 0.74 vs 0.85 cm, v 0.040 vs 0.043 m/s)
-    # and 1.45x faster.
+    # Physics steps per control tick: 100 Hz control, exactly 33 ticks per 0.33 s step. Against 167
+    # Hz (3 substeps) it measured as robust (falls per 100 trials at dmax 0.3 on the same seeds: 9
+    # vs 8; 0 vs 0 at 0.2), as faithful to the HLIP (forward 0.3 m/s: RMS c 0.74 vs 0.85 cm, v 0.040
+    # vs 0.043 m/s) and 1.45x faster.
     substeps: int = 5
     keyframe: str = "stand"
     min_pelvis_height: float = 0.35  # m: below this the robot has fallen
@@ -48,7 +47,8 @@ class Plant:
     """Simulation wrapper.
 
     Args:
-      model: compiled model; the robot's root body is ``prefix + "pelvis"``, torso ``prefix + "torso"``.
+      model: compiled model; the robot's root body is ``prefix + "pelvis"``, torso
+        ``prefix + "torso"``.
       config: plant settings.
       prefix: name prefix of the robot in the model.
     """
@@ -69,16 +69,17 @@ class Plant:
         self._cos_max_tilt = math.cos(config.max_tilt)
         self._tick_span = model.opt.timestep * config.substeps  # s, a tick's physics steps
         self._inv_ctrl_limit = 1.0 / np.maximum(np.abs(model.actuator_ctrlrange).max(axis=1), 1e-9)
-        # Views into self.data, made once (each attribute access builds a new numpy view, ~0.3 us); MjData
-        # never reallocates, so they stay valid across reset, mj_setState and stepping.
+        # Views into self.data, made once (each attribute access builds a new numpy view, ~0.3 us);
+        # MjData never reallocates, so they stay valid across reset, mj_setState and stepping.
         d = self.data
         self._qvel, self._act_force, self._ctrl = d.qvel, d.actuator_force, d.ctrl
         self._root_pos, self._torso_mat = d.xpos[self.root], d.xmat[self.torso]
         self._push_force = d.xfrc_applied[self.torso, :3]
         self._ratio = np.zeros(model.nu)
-        # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A push acts
-        # on exactly round(duration / timestep) physics steps from the first one at or after its start
-        # (counted, not compared with an end time: on-grid starts would otherwise gain a step to rounding).
+        # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A
+        # push acts on exactly round(duration / timestep) physics steps from the first one at or
+        # after its start (counted, not compared with an end time: on-grid starts would otherwise
+        # gain a step to rounding).
         self._pushes: list[list] = []
         self._push_end = -np.inf
         self.reset()
@@ -133,8 +134,8 @@ class Plant:
         self._push_end = float(start + duration)
 
     def _push_in_step(self, time: float) -> np.ndarray | None:
-        """Advance the push schedule by the physics step that starts at ``time``: the force acting in it
-        (None if no push does)."""
+        """Advance the push schedule by the physics step that starts at ``time``: the force acting
+        in it (None if no push does)."""
         pushes = self._pushes
         while pushes and pushes[0][2] == 0:  # finished
             pushes.pop(0)
@@ -155,8 +156,9 @@ class Plant:
             self.audit.push_force_time += span
 
     def _pushed_substeps(self, n: int) -> None:
-        """``n`` physics steps of a tick that a push overlaps: one ``mj_step(nstep)`` call per run of
-        steps with the same force. The step start times repeat MuJoCo's own ``time += timestep``."""
+        """``n`` physics steps of a tick that a push overlaps: one ``mj_step(nstep)`` call per run
+        of steps with the same force. The step start times repeat MuJoCo's own
+        ``time += timestep``."""
         m, d = self.model, self.data
         time, dt = d.time, m.opt.timestep
         run_force, run = self._acting, 0
@@ -201,8 +203,8 @@ class Plant:
             self._pushed_substeps(rest)
         elif rest:  # no push in this tick: the remaining substeps in one call
             mujoco.mj_step(m, d, rest)
-        # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and a
-        # fall seen up to two physics steps late changes nothing.
+        # Checked once per tick: NaN and MuJoCo's warning counters persist across the substeps, and
+        # a fall seen up to two physics steps late changes nothing.
         self.outcome = self._check()
         if self.outcome is not None:
             d.xfrc_applied[:] = 0.0

@@ -1,19 +1,19 @@
 """Random planar pushes on the torso, and their exact image in the HLIP step-to-step model.
 
-One push per step: a horizontal force on the torso's COM, constant for ``duration`` seconds, starting
-at a uniformly random time of the single-support phase (it always ends before the planned impact), sized
-so that the robot's COM velocity changes by ``dv``, a vector uniform in the disk of radius ``dmax``
-(m/s): ``F = m_robot dv / duration``.
+One push per step: a horizontal force on the torso's COM, constant for ``duration`` seconds,
+starting at a uniformly random time of the single-support phase (it always ends before the planned
+impact), sized so that the robot's COM velocity changes by ``dv``, a vector uniform in the disk of
+radius ``dmax`` (m/s): ``F = m_robot dv / duration``.
 
-HLIP image: in the LIP a constant force adds ``a = F / m`` to ``c''`` over ``[t0, t1]``; propagated to the
-planned impact ``T`` it changes the pre-impact state by
+HLIP image: in the LIP a constant force adds ``a = F / m`` to ``c''`` over ``[t0, t1]``; propagated
+to the planned impact ``T`` it changes the pre-impact state by
 
     dc = a (cosh(lam (T - t0)) - cosh(lam (T - t1))) / lam^2
     dv = a (sinh(lam (T - t0)) - sinh(lam (T - t1))) / lam
 
 and the global COM position by the same ``dc`` (the stance foot does not move). That is the paper's
-disturbance ``d = [d_p, d_v]`` with ``d_p = dc``, so the reduced-order model can be disturbed by the very
-same pushes as the full body.
+disturbance ``d = [d_p, d_v]`` with ``d_p = dc``, so the reduced-order model can be disturbed by the
+very same pushes as the full body.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ class Push(NamedTuple):
 
 
 def sample_push(rng: np.random.Generator, config: PushConfig) -> Push:
-    """One push: ``dv`` uniform in the disk of radius ``dmax``, start uniform in ``[0, T - duration]``."""
+    """One push: ``dv`` uniform in the disk of radius ``dmax``, start uniform in
+    ``[0, T - duration]``."""
     radius = config.dmax * np.sqrt(rng.uniform())
     angle = rng.uniform(0.0, 2.0 * np.pi)
     start = rng.uniform(0.0, config.t_ssp - config.duration)
@@ -64,7 +65,8 @@ def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
 
 
 def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
-    """Range over push start times of ``|d_p| / |dv|`` (how much of a push reaches the COM position)."""
+    """Range over push start times of ``|d_p| / |dv|`` (how much of a push reaches the COM
+    position)."""
     starts = np.array([0.0, config.t_ssp - config.duration])
     gains = [
         np.linalg.norm(
@@ -76,9 +78,10 @@ def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
 
 
 def image_gains(lam: float, t_ssp: float, t0, duration: float = PUSH_DURATION):
-    """Per unit ``dv``, the position and velocity parts of a push's HLIP image for start times ``t0``:
-    ``(cosh(lam (T - t0)) - cosh(lam (T - t1))) / (lam^2 duration)`` and the same with sinh over
-    ``lam duration`` (the module doc's formula, vectorized; `hlip_image` is the per-push form)."""
+    """Per unit ``dv``, the position and velocity parts of a push's HLIP image for start times
+    ``t0``: ``(cosh(lam (T - t0)) - cosh(lam (T - t1))) / (lam^2 duration)`` and the same with sinh
+    over ``lam duration`` (the module doc's formula, vectorized; `hlip_image` is the per-push
+    form)."""
     t1 = t0 + duration
     gp = (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / (lam**2 * duration)
     gv = (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / (lam * duration)
@@ -88,7 +91,8 @@ def image_gains(lam: float, t_ssp: float, t0, duration: float = PUSH_DURATION):
 def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
     """``E[g]``, ``E[g^2]`` and ``max g`` of the position gain ``g(t0) = |d_p| / |dv|`` of a push.
 
-    ``t0`` is uniform on ``[0, T - duration]``; Gauss-Legendre quadrature with ``n`` nodes (g is smooth).
+    ``t0`` is uniform on ``[0, T - duration]``; Gauss-Legendre quadrature with ``n`` nodes (g is
+    smooth).
     """
     x, w = np.polynomial.legendre.leggauss(n)
     t0 = 0.5 * (x + 1.0) * (t_ssp - duration)
@@ -100,11 +104,13 @@ def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION,
 def analytic_delta_sigma(
     dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION
 ) -> dict:
-    """Appendix (triangle inequality) delta and sigma for the push's position image ``d_p = g(t0) dv``.
+    """Appendix (triangle inequality) delta and sigma for the push's position image
+    ``d_p = g(t0) dv``.
 
-    ``dv`` uniform in the disk of radius dmax: ``E||dv|| = 2/3 dmax``, ``E||dv||^2 = dmax^2 / 2``; with
-    ``t0`` independent, ``E||d_p|| = E[g] 2/3 dmax``, ``max||d_p|| = max g dmax``,
-    ``E||d_p||^2 = E[g^2] dmax^2 / 2``, and ``testbed.stats.delta_sigma.triangle_delta_sigma`` gives (delta, sigma).
+    ``dv`` uniform in the disk of radius dmax: ``E||dv|| = 2/3 dmax``, ``E||dv||^2 = dmax^2 / 2``;
+    with ``t0`` independent, ``E||d_p|| = E[g] 2/3 dmax``, ``max||d_p|| = max g dmax``,
+    ``E||d_p||^2 = E[g^2] dmax^2 / 2``, and ``testbed.stats.delta_sigma.triangle_delta_sigma`` gives
+    (delta, sigma).
     """
     eg, eg2, gmax = push_gain_moments(lam, t_ssp, duration)
     mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
@@ -129,7 +135,8 @@ def sample_push_images(
     t_ssp: float,
     duration: float = PUSH_DURATION,
 ) -> np.ndarray:
-    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as `sample_push` + `hlip_image`."""
+    """Vectorized draws of the push's HLIP image ``[d_p, d_v]`` (shape + (4,)), as `sample_push` +
+    `hlip_image`."""
     radius = dmax * np.sqrt(rng.uniform(size=shape))
     angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
     t0 = rng.uniform(0.0, t_ssp - duration, size=shape)

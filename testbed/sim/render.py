@@ -1,17 +1,21 @@
 """Offscreen rendering: single frames, frame sequences, MP4 video, footstep markers.
 
-The OpenGL backend is set up by testbed.sim.gl_backend, which this module imports first: importing it sets
-``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are unset (an existing ``MUJOCO_GL`` is kept),
-and MuJoCo is imported lazily inside the functions. A command-line entry point must therefore run
+The OpenGL backend is set up by testbed.sim.gl_backend, which this module imports first: importing
+it sets ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are unset (an existing
+``MUJOCO_GL`` is kept), and MuJoCo is imported lazily inside the functions. A command-line entry
+point must therefore run
 
     from testbed.sim import render
-    render.configure_gl(probe=True)   # before anything imports mujoco (models, testbed.sim.scene, ...)
+    # before anything imports mujoco (models, testbed.sim.scene, ...)
+    render.configure_gl(probe=True)
 
-first (``configure_gl``, ``gl_backend_available``, ``require_gl``, ``RenderError`` and the backend names
-are re-exported here from testbed.sim.gl_backend). Every renderer here raises ``RenderError`` (a one-line
-message) when no backend works, which a CLI can turn into a warning and carry on without video.
+first (``configure_gl``, ``gl_backend_available``, ``require_gl``, ``RenderError`` and the backend
+names are re-exported here from testbed.sim.gl_backend). Every renderer here raises ``RenderError``
+(a one-line message) when no backend works, which a CLI can turn into a warning and carry on without
+video.
 
-Processes that render in parallel must be started with the ``spawn`` method and build their own renderer.
+Processes that render in parallel must be started with the ``spawn`` method and build their own
+renderer.
 """
 
 from __future__ import annotations
@@ -88,7 +92,8 @@ def render_frame(
     camera: str | int = "track",
     shadows: bool = True,
 ) -> np.ndarray:
-    """Renders one RGB frame (height, width, 3) uint8 of ``data`` as it is (call mj_forward first)."""
+    """Renders one RGB frame (height, width, 3) uint8 of ``data`` as it is (call mj_forward
+    first)."""
     cam = _camera_id(model, camera)
     with _make_renderer(model, width, height, shadows) as renderer:
         renderer.update_scene(data, camera=cam)
@@ -107,8 +112,9 @@ def render_frames(
 
     Args:
         model: the (scene) model.
-        states: each either a qpos vector (nq,) or a ``mj_getState(..., mjSTATE_INTEGRATION)`` vector (which
-            also carries mocap poses, i.e. footstep markers). Kinematics are recomputed for each.
+        states: each either a qpos vector (nq,) or a ``mj_getState(..., mjSTATE_INTEGRATION)``
+            vector (which also carries mocap poses, i.e. footstep markers). Kinematics are
+            recomputed for each.
         width, height: frame size, px (even).
         camera: camera name or id (-1: free camera).
         shadows: draw shadows (about twice the cost per frame with software GL).
@@ -152,9 +158,10 @@ def _set_ffmpeg() -> None:
 def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float) -> None:
     """Writes frames as an H.264/yuv420p MP4 through mediapy and imageio-ffmpeg's ffmpeg binary.
 
-    Atomically (testbed.runner.atomic): ffmpeg writes a temporary file beside ``path``, which replaces ``path``
-    only once complete, so a full disk or a killed process never leaves a truncated video. Raises
-    ``RenderError`` when ffmpeg fails, or ``OSError(ENOSPC)`` when it failed on a full disk.
+    Atomically (testbed.runner.atomic): ffmpeg writes a temporary file beside ``path``, which
+    replaces ``path`` only once complete, so a full disk or a killed process never leaves a
+    truncated video. Raises ``RenderError`` when ffmpeg fails, or ``OSError(ENOSPC)`` when it failed
+    on a full disk.
     """
     import errno
 
@@ -191,7 +198,8 @@ def read_video(path: str | os.PathLike) -> np.ndarray:
     """Decodes a video to a (frames, height, width, 3) uint8 array.
 
     ``mediapy.read_video`` (1.2.7) passes ffmpeg's ``-vsync`` option, which ffmpeg 9 (bundled with
-    imageio-ffmpeg 0.8) removed (google/mediapy PR #88); on that failure this decodes with imageio-ffmpeg.
+    imageio-ffmpeg 0.8) removed (google/mediapy PR #88); on that failure this decodes with
+    imageio-ffmpeg.
     """
     import mediapy
     import numpy as np
@@ -217,15 +225,17 @@ class VideoRecorder:
     Usage::
 
         rec = VideoRecorder(model, width=1280, height=720, fps=30, camera="track")
-        rec.capture(data)            # after mj_forward / each mj_step; renders only when a frame is due
+        # after mj_forward / each mj_step; renders only when a frame is due
+        rec.capture(data)
         ...
         rec.save("out/trial.mp4")
         rec.close()                  # or use it as a context manager
 
-    A frame is taken at the first ``capture`` in each frame period ``[t0 + k / fps, t0 + (k + 1) / fps)``
-    (t0: sim time of the first call), so a 1 s run captured every physics step gives ``fps`` frames (plus
-    one if t = t0 + 1 s itself is captured). Periods without any ``capture`` call are skipped, not filled.
-    ``shadows=False`` about halves the cost per frame with software GL.
+    A frame is taken at the first ``capture`` in each frame period
+    ``[t0 + k / fps, t0 + (k + 1) / fps)`` (t0: sim time of the first call), so a 1 s run captured
+    every physics step gives ``fps`` frames (plus one if t = t0 + 1 s itself is captured). Periods
+    without any ``capture`` call are skipped, not filled. ``shadows=False`` about halves the cost
+    per frame with software GL.
     """
 
     def __init__(
@@ -248,7 +258,8 @@ class VideoRecorder:
         self._next_period = 0  # index of the first frame period not yet captured
 
     def capture(self, data: mujoco.MjData, force: bool = False) -> bool:
-        """Renders a frame if one is due at ``data.time`` (or if ``force``); returns whether it did."""
+        """Renders a frame if one is due at ``data.time`` (or if ``force``); returns whether it
+        did."""
         if self._renderer is None:
             raise RenderError("VideoRecorder is closed")
         if self._t0 is None:
@@ -283,12 +294,13 @@ def set_footstep_markers(
     positions: np.ndarray,
     yaws: np.ndarray | None = None,
 ) -> int:
-    """Places the footstep marker mocap bodies ``footstep_0..`` (visual only; no effect on dynamics).
+    """Places the footstep marker mocap bodies ``footstep_0..`` (visual only; no effect on
+    dynamics).
 
     Args:
         model, data: the scene model and its data.
-        positions: (k, 2) or (k, 3) marker centres, m; z defaults to resting on the floor. k may be less
-            than the number of markers; the rest are parked out of sight.
+        positions: (k, 2) or (k, 3) marker centres, m; z defaults to resting on the floor. k may be
+            less than the number of markers; the rest are parked out of sight.
         yaws: optional (k,) marker headings, rad.
 
     Returns:

@@ -1,19 +1,22 @@
 """The simulation scene: the biped on a checker floor, the obstacle, footstep markers and cameras.
 
-The scene is composed with ``dm_control.mjcf`` using the robot's own MJCF as the root model and adding
-the scene elements to it. So nothing is attached and nothing gets a prefix: every robot name in the scene
-model is exactly the name in ``models/biped.xml`` (``model.body("pelvis")``, ``model.site("l_foot")``,
-``model.joint("l_knee")``, actuator ``"l_knee"``, free joint ``"root"``), there is exactly one free joint,
-and the ``stand`` keyframe carries over (the markers are mocap bodies without joints: ``nq`` and ``nv``
-are those of the robot alone; ``key_mpos`` holds the markers' parked positions).
+The scene is composed with ``dm_control.mjcf`` using the robot's own MJCF as the root model and
+adding the scene elements to it. So nothing is attached and nothing gets a prefix: every robot name
+in the scene model is exactly the name in ``models/biped.xml`` (``model.body("pelvis")``,
+``model.site("l_foot")``, ``model.joint("l_knee")``, actuator ``"l_knee"``, free joint ``"root"``),
+there is exactly one free joint, and the ``stand`` keyframe carries over (the markers are mocap
+bodies without joints: ``nq`` and ``nv`` are those of the robot alone; ``key_mpos`` holds the
+markers' parked positions).
 
 Added elements:
   * ``floor``: the robot's plane, given a checker material (friction 1.0, unchanged).
-  * ``obstacle``: a vertical, semi-transparent red cylinder, visual only (contype = conaffinity = 0).
-  * ``footstep_{i}``, i = 0..n-1: mocap bodies with a flat, visual-only box geom ``footstep_{i}`` each,
-    parked 1 m below the floor until ``testbed.sim.render.set_footstep_markers`` moves them.
+  * ``obstacle``: a vertical, semi-transparent red cylinder, visual only (contype = conaffinity =
+    0).
+  * ``footstep_{i}``, i = 0..n-1: mocap bodies with a flat, visual-only box geom ``footstep_{i}``
+    each, parked 1 m below the floor until ``testbed.sim.render.set_footstep_markers`` moves them.
   * cameras ``track`` (mode trackcom on ``pelvis``: follows the robot's COM, fixed orientation, from
-    behind-right and above) and ``overview`` (fixed, the whole course from the start to past the obstacle).
+    behind-right and above) and ``overview`` (fixed, the whole course from the start to past the
+    obstacle).
   * skybox, lights, and an offscreen buffer of 1280 x 720.
 """
 
@@ -25,7 +28,8 @@ from testbed.sim.gl_backend import (
     configure_gl,
 )  # not testbed.sim.render: it imports this module (markers)
 
-configure_gl()  # dm_control and mujoco fix their GL backend at import: set MUJOCO_GL first (egl by default)
+# dm_control and mujoco fix their GL backend at import: set MUJOCO_GL first (egl by default)
+configure_gl()
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -160,12 +164,14 @@ def build_scene_mjcf(
             group=2,
         )
 
-    # Overview: the course from the start (0, 0) past the obstacle, seen from the right side and above.
+    # Overview: the course from the start (0, 0) past the obstacle, seen from the right side and
+    # above.
     course = np.array([1.4, 1.2, 0.3])
     eye = np.array([1.4, -3.6, 3.4])
     wb.add("camera", name="overview", pos=eye, xyaxes=_look_at_xyaxes(eye, course), fovy=50)
 
-    # Track: constant offset from the robot's COM, fixed orientation, aimed a bit ahead of the robot.
+    # Track: constant offset from the robot's COM, fixed orientation, aimed a bit ahead of the
+    # robot.
     pelvis = root.find("body", models.ROOT_BODY)
     offset = np.array(TRACK_CAMERA_OFFSET)
     aim = np.array([0.25, 0.25, -0.25])  # relative to the COM: ahead (+x, +y) and lower
@@ -206,7 +212,8 @@ def build_scene(
         obstacle_center: (x, y) of the obstacle's axis, m.
         obstacle_radius: obstacle radius, m.
         n_footstep_markers: number of footstep marker mocap bodies.
-        leg_mass_scale: factor on the mass and inertia of every leg body (``models.scale_leg_mass``).
+        leg_mass_scale: factor on the mass and inertia of every leg body
+          (``models.scale_leg_mass``).
 
     Returns:
         The compiled model; the robot's names are unprefixed and its ``stand`` keyframe is kept.

@@ -1,8 +1,9 @@
-"""One walk of the full-body biped: plant + walking controller + pushes, with its step-to-step record.
+"""One walk of the full-body biped: plant + walking controller + pushes, with its step-to-step
+record.
 
-The loop is the only place where the pieces meet: the plant steps the physics, the controller turns the
-state into torques, and at the start of every single-support step one push is drawn (from the trial's
-own random generator) and scheduled on the plant. Nothing else touches the simulation.
+The loop is the only place where the pieces meet: the plant steps the physics, the controller turns
+the state into torques, and at the start of every single-support step one push is drawn (from the
+trial's own random generator) and scheduled on the plant. Nothing else touches the simulation.
 """
 
 from __future__ import annotations
@@ -113,9 +114,10 @@ class Walker:
             step_now = len(controller.events) if controller.phase == "single" else -1
             if step_now > self._step_seen and self.spec.dmax > 0:
                 push = sample_push(self.rng, self.push_config)
-                # The step began inside the last tick: a push drawn to start before now starts now. A step
-                # cut short by timing adaptation may end before its push is over: that push completes,
-                # and this step's push waits for it. Either way it acts whole, recorded at its actual start.
+                # The step began inside the last tick: a push drawn to start before now starts now.
+                # A step cut short by timing adaptation may end before its push is over: that push
+                # completes, and this step's push waits for it. Either way it acts whole, recorded
+                # at its actual start.
                 start = max(controller.t_step + push.start, plant.push_end, plant.data.time)
                 push = push._replace(start=start - controller.t_step)
                 plant.schedule_push(start, push.duration, push_force(push, controller.robot.mass))
@@ -172,14 +174,16 @@ def run_walk(
     footstep_filter=None,
     on_tick=None,
 ) -> WalkResult:
-    """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step (see Walker)."""
+    """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step (see
+    Walker)."""
     walker = Walker(model, spec, rng, prefix, footstep_filter, on_tick)
     walker.run_until()
     return walker.result()
 
 
 def step_residuals(result: WalkResult, config: hlip.HlipConfig, skip: int = 2) -> np.ndarray:
-    """Measured minus HLIP-predicted pre-impact ``[c_x, c_y, v_x, v_y]`` for each step after ``skip``.
+    """Measured minus HLIP-predicted pre-impact ``[c_x, c_y, v_x, v_y]`` for each step after
+    ``skip``.
 
     The prediction is ``A x_j + B u_j + D d_{j+1}``: the exact HLIP map from the measured pre-impact
     state and the footstep actually placed at impact j, plus the HLIP image of the push that acted

@@ -1,13 +1,15 @@
-"""Assumption audit: the true conditional mean and variance of h_{k+1} at saved states of the full body.
+"""Assumption audit: the true conditional mean and variance of h_{k+1} at saved states of the full
+body.
 
-Thm. 3 needs, at every step, ``E[h_{k+1} | F_k] >= alpha h_k - c`` and ``Var(h_{k+1} | F_k) <= sigma^2``.
-Pooled residuals only estimate averages over states (testbed.stats.estimation); here a trial's full simulation
-state ``x_k`` (``Walker.snapshot``: ``mj_getState`` of the physics plus the controller's memory) is saved
-right after impact ``k - 1``, before the push of step ``k`` is drawn, and the step is re-simulated under
-``N`` fresh pushes from the same distribution (``Walker.restore`` and a fresh push stream). The N values
-of ``h(x_{k+1})`` estimate the conditional mean and variance at that very state; ``summarize`` checks
-them state by state against the DTCBF condition and the sigma bounds (`audit_conditional`: t intervals
-for the mean, Bonett intervals for the variance).
+Thm. 3 needs, at every step, ``E[h_{k+1} | F_k] >= alpha h_k - c`` and
+``Var(h_{k+1} | F_k) <= sigma^2``. Pooled residuals only estimate averages over states
+(testbed.stats.estimation); here a trial's full simulation state ``x_k`` (``Walker.snapshot``:
+``mj_getState`` of the physics plus the controller's memory) is saved right after impact ``k - 1``,
+before the push of step ``k`` is drawn, and the step is re-simulated under ``N`` fresh pushes from
+the same distribution (``Walker.restore`` and a fresh push stream). The N values of ``h(x_{k+1})``
+estimate the conditional mean and variance at that very state; ``summarize`` checks them state by
+state against the DTCBF condition and the sigma bounds (`audit_conditional`: t intervals for the
+mean, Bonett intervals for the variance).
 
 A re-simulated step that ends in a fall has no ``x_{k+1}``; it is recorded as NaN and counted apart.
 """
@@ -35,8 +37,8 @@ def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generato
       obstacle: the disk of h.
 
     Returns:
-      (samples, outcomes): ``h(x_{k+1})`` per push (NaN where the robot fell), and the walk outcome per
-      push ("ok", "fall", "diverged").
+      (samples, outcomes): ``h(x_{k+1})`` per push (NaN where the robot fell), and the walk outcome
+      per push ("ok", "fall", "diverged").
     """
     samples, outcomes = [], []
     for _ in range(n_pushes):
@@ -66,13 +68,14 @@ def summarize(
       records: trial records (testbed.study.trial.run_trial) with their ``audit`` lists.
       alpha: DTCBF rate.
       sigmas: named sigma bounds to check, e.g. ``{"estimated": 0.02, "analytic": 0.015}``.
-      c: the general condition's drift; the condition checked is also ``E[h_{k+1}|F_k] >= alpha h_k - c``.
+      c: the general condition's drift; the condition checked is also
+        ``E[h_{k+1}|F_k] >= alpha h_k - c``.
       level: confidence level of the per-state intervals.
 
     Returns:
-      JSON-able dict: number of states and of pushes, the re-simulated falls, and per check the fraction
-      of states that violate it (point estimate, and "with confidence"), plus the largest bias and
-      downward deviation seen.
+      JSON-able dict: number of states and of pushes, the re-simulated falls, and per check the
+      fraction of states that violate it (point estimate, and "with confidence"), plus the largest
+      bias and downward deviation seen.
     """
     rows = [a for r in records if "error" not in r for a in r.get("audit", [])]
     base = {"states": 0, "pushes_per_state": 0, "resimulated_falls": 0, "level": level}
@@ -133,7 +136,8 @@ def summarize(
 
 @dataclass(frozen=True)
 class AuditResult:
-    """Per-state conditional mean/variance of h_{k+1} from fresh-push re-simulation, and summaries."""
+    """Per-state conditional mean/variance of h_{k+1} from fresh-push re-simulation, and
+    summaries."""
 
     level: float
     n_samples: int  # N fresh pushes per state
@@ -193,11 +197,11 @@ def audit_conditional(
 ) -> AuditResult:
     """Check the DTCBF expectation condition and the variance bound state by state.
 
-    For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the same
-    saved state. The condition is E[h_{k+1} | F_k] >= alpha h_k; the variance bound is
-    Var(h_{k+1} | F_k) <= sigma_bound^2. "With confidence" flags use two-sided ``level`` intervals (t for
-    the mean, Bonett for the variance), so a state that satisfies the condition is flagged with
-    probability at most (1 - level)/2; over M states expect about M (1 - level)/2 false flags.
+    For each audited state k, ``samples_per_state[k]`` holds h_{k+1} under N fresh pushes from the
+    same saved state. The condition is E[h_{k+1} | F_k] >= alpha h_k; the variance bound is
+    Var(h_{k+1} | F_k) <= sigma_bound^2. "With confidence" flags use two-sided ``level`` intervals
+    (t for the mean, Bonett for the variance), so a state that satisfies the condition is flagged
+    with probability at most (1 - level)/2; over M states expect about M (1 - level)/2 false flags.
 
     Args:
       samples_per_state: (M, N) samples of h_{k+1}.

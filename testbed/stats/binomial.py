@@ -17,8 +17,8 @@ def clopper_pearson(failures, trials, level: float = LEVEL):
       level: confidence level in (0, 1).
 
     Returns:
-      ``(low, high)`` arrays of the broadcast shape; ``low = 0`` at zero failures and ``high = 1`` when
-      every trial failed.
+      ``(low, high)`` arrays of the broadcast shape; ``low = 0`` at zero failures and ``high = 1``
+      when every trial failed.
     """
     k, n = np.broadcast_arrays(np.asarray(failures, dtype=float), np.asarray(trials, dtype=float))
     if np.any(n < 1) or np.any(k < 0) or np.any(k > n):

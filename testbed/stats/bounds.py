@@ -1,10 +1,10 @@
 """Probability bounds of Cosner, Culbertson and Ames (Freedman's inequality with DTCBFs).
 
-All functions broadcast over numpy arrays and return a float for all-scalar input. Safety values ``h``,
-``delta`` and ``sigma`` share one unit (e.g. meters for a signed distance); ``K`` counts steps.
-Paper numbering: Thm. 1 (Ville), Thm. 2 (Freedman), Thm. 3 (main), Prop. 1 (Freedman vs Ville),
-Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf). The appendix's constructive delta and sigma live in
-testbed.stats.delta_sigma and are re-exported here.
+All functions broadcast over numpy arrays and return a float for all-scalar input. Safety values
+``h``, ``delta`` and ``sigma`` share one unit (e.g. meters for a signed distance); ``K`` counts
+steps. Paper numbering: Thm. 1 (Ville), Thm. 2 (Freedman), Thm. 3 (main), Prop. 1 (Freedman vs
+Ville), Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf). The appendix's constructive delta and sigma live
+in testbed.stats.delta_sigma and are re-exported here.
 """
 
 from __future__ import annotations
@@ -84,12 +84,11 @@ def freedman(lam, xi):
 def fan_grama_liu(lam, xi, n):
     """Fan, Grama and Liu's (2012, Thm. 2.1) sharpening of Freedman's inequality.
 
-    For a supermartingale W with W_0 = 0, differences <= 1 and predictable quadratic variation
-    <W>_n <= xi^2 (the assumptions of Freedman's Thm. 2, with n = K steps),
-    P{max_{k<=n} W_k >= lam} <= H_n(lam, xi) =
-    [(xi^2 / (lam + xi^2))^(lam + xi^2) (n / (n - lam))^(n - lam)]^(n / (n + xi^2)) for 0 <= lam <= n
-    and 0 for lam > n (W_k <= k). This is Hoeffding's (1963, eq. 2.8) bound with per-step variance
-    xi^2 / n, and H_n <= H (Freedman) with equality in the limit n -> inf.
+    For a supermartingale W with W_0 = 0, differences <= 1 and predictable quadratic variation <W>_n
+    <= xi^2 (the assumptions of Freedman's Thm. 2, with n = K steps), P{max_{k<=n} W_k >= lam} <=
+    H_n(lam, xi) = [(xi^2 / (lam + xi^2))^(lam + xi^2) (n / (n - lam))^(n - lam)]^(n / (n + xi^2))
+    for 0 <= lam <= n and 0 for lam > n (W_k <= k). This is Hoeffding's (1963, eq. 2.8) bound with
+    per-step variance xi^2 / n, and H_n <= H (Freedman) with equality in the limit n -> inf.
 
     Args:
       lam: threshold (dimensionless); lam <= 0 gives 1.
@@ -160,10 +159,10 @@ def _lam_xi(h0, K, delta, sigma, alpha, c, pqv):
 def freedman_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
     """Thm. 3: P{min_{k<=K} h_k < 0} <= H(lam, xi).
 
-    Holds if E[h_{k+1} | F_k] >= alpha h_k - c, E[h_k | F_{k-1}] - h_k <= delta and
-    Var(h_{k+1} | F_k) <= sigma^2 for all k <= K. Then lam = (alpha^K h0 - sum_{i=1}^K alpha^(K-i) c) / delta
-    and xi^2 = K sigma^2 / delta^2 ("linear", the theorem) or
-    xi^2 = sigma^2 (1 - alpha^(2K)) / (delta^2 (1 - alpha^2)) ("geometric", the tighter sum of the proof).
+    Holds if E[h_{k+1} | F_k] >= alpha h_k - c, E[h_k | F_{k-1}] - h_k <= delta and Var(h_{k+1} |
+    F_k) <= sigma^2 for all k <= K. Then lam = (alpha^K h0 - sum_{i=1}^K alpha^(K-i) c) / delta and
+    xi^2 = K sigma^2 / delta^2 ("linear", the theorem) or xi^2 = sigma^2 (1 - alpha^(2K)) / (delta^2
+    (1 - alpha^2)) ("geometric", the tighter sum of the proof).
 
     Args:
       h0: initial safety value h(x_0) (units of h).
@@ -181,7 +180,8 @@ def freedman_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
 
 
 def fan_grama_liu_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
-    """Thm. 3 with Fan-Grama-Liu's H_n (n = K) in place of Freedman's H; same assumptions and arguments.
+    """Thm. 3 with Fan-Grama-Liu's H_n (n = K) in place of Freedman's H; same assumptions and
+    arguments.
 
     Valid because the martingale of Thm. 3's proof satisfies FGL's hypotheses: differences
     alpha^(K-k) (E[h_k | F_{k-1}] - h_k) / delta <= 1 and PQV <= xi^2 over n = K steps.
@@ -196,14 +196,16 @@ def fan_grama_liu_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
 def ville_bound(h0, K, B, alpha=None, c=None):
     """Thm. 1 (Ville): P{min_{k<=K} h_k < 0} <= 1 - lam / B for h <= B.
 
-    lam = alpha^K h0 under the DTCBF condition E[h_{k+1} | F_k] >= alpha h_k, or lam = h0 - c K under the
-    c-martingale condition E[h_{k+1} | F_k] >= h_k - c. The paper states no Ville bound for both at once.
+    lam = alpha^K h0 under the DTCBF condition E[h_{k+1} | F_k] >= alpha h_k, or lam = h0 - c K
+    under the c-martingale condition E[h_{k+1} | F_k] >= h_k - c. The paper states no Ville bound
+    for both at once.
 
     Args:
       h0: initial safety value (units of h, <= B).
       K: horizon in steps, integer >= 1.
       B: upper bound on h (units of h, > 0).
-      alpha: DTCBF rate in (0, 1] (give alpha or c, not both; neither means a supermartingale-type h).
+      alpha: DTCBF rate in (0, 1] (give alpha or c, not both; neither means a supermartingale-type
+        h).
       c: c-martingale drift per step (>= 0).
 
     Returns:
@@ -249,7 +251,8 @@ def issf_floor(h0, k, delta, alpha):
 
 
 def issf_safe_level(delta, alpha):
-    """Prop. 2: the set {h >= -delta / (1 - alpha)} is forward invariant a.s. (-inf at alpha = 1)."""
+    """Prop. 2: the set {h >= -delta / (1 - alpha)} is forward invariant a.s. (-inf at alpha =
+    1)."""
     delta, alpha = np.asarray(delta, dtype=float), np.asarray(alpha, dtype=float)
     with np.errstate(divide="ignore"):
         return _out(-delta / (1.0 - alpha))
@@ -259,9 +262,9 @@ def corollary1_bound(h0, K, delta, sigma, alpha, eps):
     """Cor. 1: P{min_{k<=K} h_k < -eps} <= H(alpha^K (h0 + eps) / delta, xi_geo) * 1{-eps >= floor}.
 
     xi_geo = (sigma / delta) sqrt((1 - alpha^(2K)) / (1 - alpha^2)); the indicator uses Prop. 2's
-    almost-sure floor min(h0, issf_floor(h0, K, ...)) (the floor is monotone in k, so this is its minimum
-    over k <= K; it equals the paper's alpha^K h0 - sum_{i<K} alpha^i delta whenever h0 >= -delta/(1-alpha)).
-    Same hypotheses as Thm. 3 with c = 0.
+    almost-sure floor min(h0, issf_floor(h0, K, ...)) (the floor is monotone in k, so this is its
+    minimum over k <= K; it equals the paper's alpha^K h0 - sum_{i<K} alpha^i delta whenever h0 >=
+    -delta/(1-alpha)). Same hypotheses as Thm. 3 with c = 0.
 
     Args:
       h0, K, delta, sigma, alpha: as in ``freedman_bound``.
@@ -301,10 +304,11 @@ def prop1_conditions(lam, delta, sigma, K, B):
 def least_conservative_alpha(h0, K, delta, sigma, eps, pqv="linear"):
     """Smallest DTCBF rate alpha in (0, 1] whose Thm. 3 bound (c = 0) is <= eps (scalar arguments).
 
-    With pqv="linear" the bound decreases in alpha (lam = alpha^K h0 / delta grows, xi is fixed), so the
-    answer solves bound(alpha) = eps. With pqv="geometric" xi grows with alpha too; a random scan of
-    3000 parameter sets found the bound decreasing there as well, but to be safe the crossing is
-    bracketed on a grid in K log(alpha) and the first (smallest-alpha) crossing is returned.
+    With pqv="linear" the bound decreases in alpha (lam = alpha^K h0 / delta grows, xi is fixed), so
+    the answer solves bound(alpha) = eps. With pqv="geometric" xi grows with alpha too; a random
+    scan of 3000 parameter sets found the bound decreasing there as well, but to be safe the
+    crossing is bracketed on a grid in K log(alpha) and the first (smallest-alpha) crossing is
+    returned.
 
     Args:
       h0, K, delta, sigma, pqv: as in ``freedman_bound`` (h0 > 0).
@@ -328,7 +332,8 @@ def least_conservative_alpha(h0, K, delta, sigma, eps, pqv="linear"):
 
     if excess(1.0) > 0:
         raise ValueError(
-            f"even alpha = 1 gives bound {freedman_bound(h0, K, delta, sigma, pqv=pqv):.4g} > eps = {eps}"
+            f"even alpha = 1 gives bound {freedman_bound(h0, K, delta, sigma, pqv=pqv):.4g} > eps "
+            f"= {eps}"
         )
     grid = np.exp(
         -np.logspace(3, -10, 400) / K
@@ -344,9 +349,10 @@ def least_conservative_alpha(h0, K, delta, sigma, eps, pqv="linear"):
 def largest_horizon(h0, delta, sigma, eps, alpha=None, c=None, pqv="linear", k_max=10**6):
     """Largest K <= k_max whose Thm. 3 bound is <= eps (scalar arguments), by integer bisection.
 
-    The bound is nondecreasing in K for every supported case: lam(K) = (alpha^K h0 - c sum_{j<K} alpha^j)
-    / delta is nonincreasing when h0 >= 0 (when h0 < 0, lam < 0 and the bound is 1 for every K), xi^2(K)
-    is nondecreasing for both PQV forms, and H decreases in lam and increases in xi.
+    The bound is nondecreasing in K for every supported case: lam(K) = (alpha^K h0 - c sum_{j<K}
+    alpha^j) / delta is nonincreasing when h0 >= 0 (when h0 < 0, lam < 0 and the bound is 1 for
+    every K), xi^2(K) is nondecreasing for both PQV forms, and H decreases in lam and increases in
+    xi.
 
     Args:
       h0, delta, sigma, alpha, c, pqv: as in ``freedman_bound``.

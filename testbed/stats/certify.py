@@ -1,31 +1,33 @@
 """A certified Freedman bound from simulated data: every assumption of Thm. 3 checked or paid for.
 
 Statement. With probability >= ``level`` over the simulated sample (the trials and the audit's fresh
-pushes), ``P(the stopped process is unsafe by K) <= bound``, where the process stops at its first fall
-(falls compete with unsafe: see testbed.stats.competing). The derivation, with the theorem used at each step,
-is ``docs/certified-bound.md``; in short:
+pushes), ``P(the stopped process is unsafe by K) <= bound``, where the process stops at its first
+fall (falls compete with unsafe: see testbed.stats.competing). The derivation, with the theorem used
+at each step, is ``docs/certified-bound.md``; in short:
 
 * The candidate supermartingale of Thm. 3's proof, with a per-step deficit ``c_i`` known at time
-  ``i - 1``: ``W_k = -a^(K-k) h_k / d + a^K h_0 / d - sum_{i<=k} a^(K-i) c_i / d``, is a supermartingale
-  if ``E[h_i | F_{i-1}] >= a h_{i-1} - c_i`` in every visited state, and Freedman's inequality (the paper's
-  Thm. 2, stated for supermartingales with the conditional variance) applies to it directly, without
-  Doob's decomposition. Its increments are at most the *observable* drop ``g_k = a h_{k-1} - h_k``
-  over d, so the jump assumption needs no unknown conditional mean.
-* Write ``E[h_{k+1} | F_k] = h_hat_{k+1} + b(x_k)``: the model's mean plus its error. With the model's
-  margin ``gap_k = h_hat_{k+1} - a h_k`` (recorded at every step) and ``b >= -b*`` in every state, the
-  deficit ``c_{k+1} = max(0, b* - gap_k)`` is observable, and so is its discounted sum per trial.
+  ``i - 1``: ``W_k = -a^(K-k) h_k / d + a^K h_0 / d - sum_{i<=k} a^(K-i) c_i / d``, is a
+  supermartingale if ``E[h_i | F_{i-1}] >= a h_{i-1} - c_i`` in every visited state, and Freedman's
+  inequality (the paper's Thm. 2, stated for supermartingales with the conditional variance) applies
+  to it directly, without Doob's decomposition. Its increments are at most the *observable* drop
+  ``g_k = a h_{k-1} - h_k`` over d, so the jump assumption needs no unknown conditional mean.
+* Write ``E[h_{k+1} | F_k] = h_hat_{k+1} + b(x_k)``: the model's mean plus its error. With the
+  model's margin ``gap_k = h_hat_{k+1} - a h_k`` (recorded at every step) and ``b >= -b*`` in every
+  state, the deficit ``c_{k+1} = max(0, b* - gap_k)`` is observable, and so is its discounted sum
+  per trial.
 * Tail split: clip the increments at 1 (a 1-Lipschitz map: still a supermartingale, variance not
   larger). Where no ``g_k`` exceeds ``delta`` and the deficit sum stays within a budget ``C``, the
   clipped process equals W and unsafe implies ``max W >= (a^K h_0 - C) / d``; so
-  ``P(unsafe) <= H((a^K h_0 - C) / delta, sigma sqrt(K) / delta) + P(a trial exceeds) + P(bad)``, the
-  middle term a Clopper-Pearson upper limit over trials.
-* The state conditions (``b >= -b*``, variance <= ``sigma^2``) cannot be checked in every state. A trial
-  is *bad* if it visits a state where either fails. The audit re-simulates ``S`` states per trial, drawn
-  uniformly without replacement from ``1..K-1`` independently of the pushes, under ``N`` fresh pushes
-  each; a state is *flagged* unless one-sided ``state_level`` tests confirm both. A bad state is flagged
-  with probability >= ``state_level`` and drawn with probability >= ``S / (K - 1)``, so ``P(bad) <=
-  P(flagged trial) (K - 1) / (S state_level)``, bounded by a Clopper-Pearson upper limit over trials.
-  The initial state is common to all trials: it is tested on the ``h_1`` of every trial.
+  ``P(unsafe) <= H((a^K h_0 - C) / delta, sigma sqrt(K) / delta) + P(a trial exceeds) + P(bad)``,
+  the middle term a Clopper-Pearson upper limit over trials.
+* The state conditions (``b >= -b*``, variance <= ``sigma^2``) cannot be checked in every state. A
+  trial is *bad* if it visits a state where either fails. The audit re-simulates ``S`` states per
+  trial, drawn uniformly without replacement from ``1..K-1`` independently of the pushes, under
+  ``N`` fresh pushes each; a state is *flagged* unless one-sided ``state_level`` tests confirm both.
+  A bad state is flagged with probability >= ``state_level`` and drawn with probability >=
+  ``S / (K - 1)``, so ``P(bad) <= P(flagged trial) (K - 1) / (S state_level)``, bounded by a
+  Clopper-Pearson upper limit over trials. The initial state is common to all trials: it is tested
+  on the ``h_1`` of every trial.
 * ``(delta, b*, C, sigma)`` is chosen from a grid fixed before the data (multiples of the push
   distribution's analytic delta and sigma, fractions of ``a^K h_0``); every statement on the grid is
   made at its Bonferroni share of ``1 - level``, so the minimum over the grid is valid.
@@ -58,11 +60,12 @@ STATE_LEVEL = 0.9  # one-sided level of each audited state's tests
 
 @dataclass(frozen=True)
 class AuditData:
-    """Audited states of one run (testbed.stats.audit): fresh-push samples of ``h(x_{k+1})`` per state.
+    """Audited states of one run (testbed.stats.audit): fresh-push samples of ``h(x_{k+1})`` per
+    state.
 
     ``samples`` uses the stopped process: a re-simulated push that ended in a fall leaves
-    ``h(x_{k+1}) = h(x_k)``. States at or after a trial's first unsafe step are stopped too and must be
-    left out by the caller (the certificate counts them as good).
+    ``h(x_{k+1}) = h(x_k)``. States at or after a trial's first unsafe step are stopped too and must
+    be left out by the caller (the certificate counts them as good).
     """
 
     trial: np.ndarray  # (M,) trial index of each audited state
@@ -97,7 +100,8 @@ class Certificate:
     deficit_median: float  # median per-trial deficit sum at the chosen b*
     gap_deficit_median: float  # the same at b* = 0: what the realized model margins alone cost
     threshold: float  # alpha^K h_0, what the deficit budget is taken from
-    profile: tuple = ()  # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
+    # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
+    profile: tuple = ()
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -108,10 +112,11 @@ class Certificate:
 
 
 def max_drops(paths: list[np.ndarray], alpha: float) -> np.ndarray:
-    """Per trial, ``max_k (alpha h_{k-1} - h_k)`` over the stopped path (-inf for a path of one state).
+    """Per trial, ``max_k (alpha h_{k-1} - h_k)`` over the stopped path (-inf for a path of one
+    state).
 
-    Each path is ``h_0 .. h_T`` of the stopped process: it ends at the first unsafe state, at the last
-    state before a fall, or at K.
+    Each path is ``h_0 .. h_T`` of the stopped process: it ends at the first unsafe state, at the
+    last state before a fall, or at K.
     """
     out = np.full(len(paths), -np.inf)
     for i, h in enumerate(paths):
@@ -124,8 +129,9 @@ def max_drops(paths: list[np.ndarray], alpha: float) -> np.ndarray:
 def deficit_sums(gaps: list[np.ndarray], alpha: float, K: int, biases: np.ndarray) -> np.ndarray:
     """(B, n): per trial, ``sum_k alpha^(K-1-k) max(0, b - gap_k)`` over its steps ``k = 0..T-1``.
 
-    ``gap_k = h_hat_{k+1} - alpha h_k`` is the model's margin over the DTCBF floor at step k (known at
-    time k); with the model's mean error >= -b, the true deficit of step k is at most ``max(0, b - gap_k)``.
+    ``gap_k = h_hat_{k+1} - alpha h_k`` is the model's margin over the DTCBF floor at step k (known
+    at time k); with the model's mean error >= -b, the true deficit of step k is at most
+    ``max(0, b - gap_k)``.
     """
     out = np.zeros((len(biases), len(gaps)))
     for i, g in enumerate(gaps):
@@ -175,8 +181,8 @@ def certify(
       audit: the audited states (None or no draws: the state conditions cannot be certified).
       alpha: DTCBF rate in (0, 1].
       K: horizon, steps (>= 1).
-      delta_ref, sigma_ref: the push distribution's analytic delta and sigma (> 0): the grid's scale,
-        known before the data.
+      delta_ref, sigma_ref: the push distribution's analytic delta and sigma (> 0): the grid's
+        scale, known before the data.
       level: joint confidence over the sample.
       state_level: one-sided level of each audited state's tests.
 
@@ -212,7 +218,8 @@ def certify(
     exceed_count = exceed.sum(axis=3)  # (D, B, Q)
     trial_mass = _upper(exceed_count, n, SHARES["trial"] * beta / exceed_count.size)
 
-    # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps h_0).
+    # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps
+    # h_0).
     h1 = np.array([float(np.asarray(h, dtype=float)[1]) if len(h) > 1 else h0 for h in paths])
     if n >= 5:  # the variance interval needs 5 samples
         init_ok = _state_pass(

@@ -1,8 +1,10 @@
-"""Bias, delta and sigma of Thm. 3 estimated from step-to-step residuals, with one-sided confidence bounds.
+"""Bias, delta and sigma of Thm. 3 estimated from step-to-step residuals, with one-sided confidence
+bounds.
 
-Notation. At step k the model predicts the conditional mean ``h_hat_{k+1}`` of ``h(x_{k+1})`` and the
-simulation realizes ``h(x_{k+1})``; the residual is ``r_k = h(x_{k+1}) - h_hat_{k+1}``. Write
-``b_k = E[h_{k+1} | F_k] - h_hat_{k+1}`` for the model's bias at step k. The quantities Thm. 3 needs are
+Notation. At step k the model predicts the conditional mean ``h_hat_{k+1}`` of ``h(x_{k+1})`` and
+the simulation realizes ``h(x_{k+1})``; the residual is ``r_k = h(x_{k+1}) - h_hat_{k+1}``. Write
+``b_k = E[h_{k+1} | F_k] - h_hat_{k+1}`` for the model's bias at step k. The quantities Thm. 3 needs
+are
 
 * ``c``: since the controller enforces ``h_hat_{k+1} >= alpha h_k``, the general condition
   ``E[h_{k+1} | F_k] >= alpha h_k - c`` holds with ``c = max(0, -inf_k b_k)``;
@@ -11,35 +13,38 @@ simulation realizes ``h(x_{k+1})``; the residual is ``r_k = h(x_{k+1}) - h_hat_{
 
 What pooled residuals can and cannot say (read before using the numbers):
 
-* The pooled mean residual estimates the *average* bias, not its infimum over states; the pooled variance
-  estimates the *average* conditional variance (plus the spread of the bias), not its supremum. A state-
-  dependent variance shows up in :func:`binned_variance`; the real check of the suprema is the audit
-  (re-simulating saved states under fresh pushes), summarized by :func:`testbed.stats.audit.audit_conditional`.
-* No finite sample bounds a true maximum without assumptions. ``delta_upper`` is therefore a confidence
-  bound on a high *quantile* of the downward deviation, and the probability mass above it (``delta_mass``)
-  is reported with it.
-* With ``groups`` (trial ids) every bound treats trials, not steps, as the independent units, because steps
-  within a trial are dependent in general.
+* The pooled mean residual estimates the *average* bias, not its infimum over states; the pooled
+  variance estimates the *average* conditional variance (plus the spread of the bias), not its
+  supremum. A state- dependent variance shows up in :func:`binned_variance`; the real check of the
+  suprema is the audit (re-simulating saved states under fresh pushes), summarized by
+  :func:`testbed.stats.audit.audit_conditional`.
+* No finite sample bounds a true maximum without assumptions. ``delta_upper`` is therefore a
+  confidence bound on a high *quantile* of the downward deviation, and the probability mass above it
+  (``delta_mass``) is reported with it.
+* With ``groups`` (trial ids) every bound treats trials, not steps, as the independent units,
+  because steps within a trial are dependent in general.
 
 Methods (each bound holds at ``level`` on its own; for a joint statement over the three, Bonferroni:
 pass ``level = 1 - (1 - joint) / 3``):
 
-* bias: one-sided Student-t bound on the pooled mean with a cluster-robust (CR1) standard error over trials
-  when grouped (``m - 1`` degrees of freedom, m units), the usual ``s / sqrt(n)`` otherwise; ``bias_lower``
-  is the lower bound and ``c_upper = max(0, -bias_lower)``. (The t bound was preferred to the bootstrap
-  here: same asymptotics, slightly better small-sample coverage.)
+* bias: one-sided Student-t bound on the pooled mean with a cluster-robust (CR1) standard error over
+  trials when grouped (``m - 1`` degrees of freedom, m units), the usual ``s / sqrt(n)`` otherwise;
+  ``bias_lower`` is the lower bound and ``c_upper = max(0, -bias_lower)``. (The t bound was
+  preferred to the bootstrap here: same asymptotics, slightly better small-sample coverage.)
 * sigma: BCa bootstrap of the pooled standard deviation (primary, distribution-free, asymptotic);
-  ``sigma_upper_chi2 = sqrt((n-1) s^2 / chi2.ppf(1-level, n-1))`` is reported as the alternative, exact only
-  for i.i.d. normal residuals (it undercovers for heavy-tailed residuals and ignores grouping).
-* delta: distribution-free order statistics. The downward deviation of unit u (a step, or a whole trial
-  when grouped: its worst step) is ``D_u = b - min r`` over the unit. With ``p = delta_mass``,
-  ``delta_upper = mean_upper - X_(j)``, where ``mean_upper`` is the level-(1 - beta/2) t upper bound of
-  the mean and ``X_(j)`` is the j-th smallest of the units' minimum residuals, j the largest index with
-  ``P(Binomial(m, p) >= j) >= 1 - beta/2`` (beta = 1 - level). Then, with confidence >= level,
-  ``P(D_u > delta_upper) <= p``, for any distribution of i.i.d. units (a constant bias is assumed; a
-  state-dependent bias is what the audit measures). The default ``delta_mass=None`` picks the smallest
-  boundable mass ``p* = 1 - (beta/2)^(1/m)`` (about ``3.7 / m`` at level 0.95), at which ``X_(1)`` is the
-  sample minimum; a smaller mass is not boundable and gives ``delta_upper = inf``.
+  ``sigma_upper_chi2 = sqrt((n-1) s^2 / chi2.ppf(1-level, n-1))`` is reported as the alternative,
+  exact only for i.i.d. normal residuals (it undercovers for heavy-tailed residuals and ignores
+  grouping).
+* delta: distribution-free order statistics. The downward deviation of unit u (a step, or a whole
+  trial when grouped: its worst step) is ``D_u = b - min r`` over the unit. With ``p = delta_mass``,
+  ``delta_upper = mean_upper - X_(j)``, where ``mean_upper`` is the level-(1 - beta/2) t upper bound
+  of the mean and ``X_(j)`` is the j-th smallest of the units' minimum residuals, j the largest
+  index with ``P(Binomial(m, p) >= j) >= 1 - beta/2`` (beta = 1 - level). Then, with confidence >=
+  level, ``P(D_u > delta_upper) <= p``, for any distribution of i.i.d. units (a constant bias is
+  assumed; a state-dependent bias is what the audit measures). The default ``delta_mass=None`` picks
+  the smallest boundable mass ``p* = 1 - (beta/2)^(1/m)`` (about ``3.7 / m`` at level 0.95), at
+  which ``X_(1)`` is the sample minimum; a smaller mass is not boundable and gives
+  ``delta_upper = inf``.
 
 The bootstrap draws from a fixed ``seed``, so the estimator is a pure function of its inputs.
 """
@@ -61,7 +66,8 @@ _BATCH_ELEMENTS = 4_000_000  # resample-index elements per batch (bounds memory)
 
 @dataclass(frozen=True)
 class ResidualStats:
-    """Point estimates and one-sided upper/lower confidence bounds from residuals (see module doc)."""
+    """Point estimates and one-sided upper/lower confidence bounds from residuals (see module
+    doc)."""
 
     n: int  # residuals used
     n_units: int  # independent units: trials when grouped, else steps
@@ -96,7 +102,8 @@ def check_level(level: float) -> float:
 
 
 def _group_sums(r: np.ndarray, groups) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per-unit count, sum, sum of squares and minimum of ``r`` (one unit per residual when ungrouped)."""
+    """Per-unit count, sum, sum of squares and minimum of ``r`` (one unit per residual when
+    ungrouped)."""
     if groups is None:
         return np.ones_like(r), r, r * r, r
     g = np.asarray(groups).ravel()
@@ -124,7 +131,8 @@ def _mean_std(n, s1, s2):
 def _bca_bound(
     theta_hat: float, boot: np.ndarray, jack: np.ndarray, level: float, upper: bool
 ) -> float:
-    """One-sided BCa bound (Efron 1987) from bootstrap replicates and jackknife (leave-one-unit-out) values."""
+    """One-sided BCa bound (Efron 1987) from bootstrap replicates and jackknife (leave-one-unit-out)
+    values."""
     frac = np.mean(boot < theta_hat) + 0.5 * np.mean(boot == theta_hat)
     frac = np.clip(frac, 1.0 / (boot.size + 1), boot.size / (boot.size + 1))
     z0 = stats.norm.ppf(frac)
@@ -160,13 +168,14 @@ def _jackknife(count, s1, s2) -> tuple[np.ndarray, np.ndarray]:
 def order_statistic_index(m: int, mass: float, confidence: float) -> int:
     """Largest j (1-based) with P(Binomial(m, mass) >= j) >= confidence, or 0 if none exists.
 
-    The j-th smallest of m i.i.d. draws is then a lower confidence bound, at ``confidence``, of their
-    ``mass``-quantile, whatever their distribution.
+    The j-th smallest of m i.i.d. draws is then a lower confidence bound, at ``confidence``, of
+    their ``mass``-quantile, whatever their distribution.
     """
     j = np.arange(1, m + 1)
-    # At the smallest boundable mass p* = 1 - (1 - confidence)^(1/m) the probability for j = 1 equals the
-    # confidence exactly, and rounding in p* and in binom.sf decided the comparison either way (0 for 1380 of
-    # m = 1..3000: delta_upper = inf at e.g. 500 trials). A 1e-12 slack on the confidence settles the ties.
+    # At the smallest boundable mass p* = 1 - (1 - confidence)^(1/m) the probability for j = 1
+    # equals the confidence exactly, and rounding in p* and in binom.sf decided the comparison
+    # either way (0 for 1380 of m = 1..3000: delta_upper = inf at e.g. 500 trials). A 1e-12 slack on
+    # the confidence settles the ties.
     ok = stats.binom.sf(j - 1, m, mass) >= confidence - _ROUNDING
     return int(j[ok].max()) if ok.any() else 0
 
@@ -180,13 +189,15 @@ def estimate_residual_stats(
     n_boot: int = _N_BOOT,
     seed: int = 0,
 ) -> ResidualStats:
-    """Estimate bias, c, delta and sigma with one-sided confidence bounds (methods in the module doc).
+    """Estimate bias, c, delta and sigma with one-sided confidence bounds (methods in the module
+    doc).
 
     Args:
       residuals: realized minus predicted ``h``, any shape (flattened); must be finite.
       level: confidence level of each bound, in (0, 1).
       groups: optional trial id per residual (same size); trials become the independent units.
-      delta_mass: probability mass (per unit) allowed above ``delta_upper``; None: the smallest boundable.
+      delta_mass: probability mass (per unit) allowed above ``delta_upper``; None: the smallest
+        boundable.
       n_boot: bootstrap resamples.
       seed: bootstrap seed (fixed, so the result is a function of the inputs).
 
@@ -241,14 +252,16 @@ def estimate_residual_stats(
         sigma_hat=float(std),
         sigma_upper=float(sigma_upper),
         sigma_upper_chi2=sigma_chi2,
-        bias_method=f"one-sided {level:g} Student-t bound, cluster-robust standard error over {m} {unit}",
+        bias_method=f"one-sided {level:g} Student-t bound, cluster-robust standard error over {m} "
+        f"{unit}",
         delta_method=(
-            f"order statistic {j} of {m} per-{scope} minimum residuals (binomial, distribution-free) "
-            f"below a {1 - beta / 2:g} t upper bound of the mean; mass {delta_mass:.3g} per {scope} above"
+            f"order statistic {j} of {m} per-{scope} minimum residuals (binomial, "
+            f"distribution-free) below a {1 - beta / 2:g} t upper bound of the mean; mass "
+            f"{delta_mass:.3g} per {scope} above"
         ),
         sigma_method=(
-            f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the pooled std; "
-            "chi-square alternative assumes i.i.d. normal residuals"
+            f"one-sided {level:g} BCa bootstrap ({n_boot} resamples over {m} {unit}) of the "
+            "pooled std; chi-square alternative assumes i.i.d. normal residuals"
         ),
     )
 

@@ -160,7 +160,8 @@ def sequential_verdict(
     a: float = PRIOR_A,
     b: float = PRIOR_B,
 ) -> str:
-    """Anytime-valid analogue of :func:`testbed.stats.verdict.classify_bound`, to check after each batch.
+    """Anytime-valid analogue of :func:`testbed.stats.verdict.classify_bound`, to check after each
+    batch.
 
     With ``[low, high]`` the sequence's interval at ``(successes, trials)`` (pass the running
     intersection's ends through :func:`running_cs` for the same guarantee with a tighter set):

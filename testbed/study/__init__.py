@@ -1,1 +1,2 @@
-"""A full-body study: one trial, its comparison with the reduced-order model, the results table, the plots."""
+"""A full-body study: one trial, its comparison with the reduced-order model, the results table, the
+plots."""

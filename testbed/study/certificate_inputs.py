@@ -1,6 +1,6 @@
-"""What the certificate (testbed.stats.certify) reads from trial records: the stopped paths of h, the
-model's margin at each of their steps, and the audited states, with the conventions of the stopped
-process (docs/certified-bound.md, sections 0 and 3)."""
+"""What the certificate (testbed.stats.certify) reads from trial records: the stopped paths of h,
+the model's margin at each of their steps, and the audited states, with the conventions of the
+stopped process (docs/certified-bound.md, sections 0 and 3)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from testbed.stats.certify import AuditData
 
 
 def stopped_paths(records: list[dict]) -> list[np.ndarray]:
-    """Per trial, ``h_0 .. h_T`` of the stopped process: up to the first unsafe state, else every state
-    reached (a fall ends the path at the last pre-impact state before it)."""
+    """Per trial, ``h_0 .. h_T`` of the stopped process: up to the first unsafe state, else every
+    state reached (a fall ends the path at the last pre-impact state before it)."""
     out = []
     for r in records:
         h = np.asarray(r["h"], dtype=float)
@@ -30,13 +30,15 @@ def stopped_gaps(records: list[dict]) -> list[np.ndarray]:
 
 
 def audit_data(records: list[dict], draws: int) -> AuditData | None:
-    """The audited states of the stopped process (testbed.stats.certify.AuditData), or None without an audit.
+    """The audited states of the stopped process (testbed.stats.certify.AuditData), or None without
+    an audit.
 
-    A re-simulated push that ended in a fall stops the process: its ``h(x_{k+1})`` is ``h(x_k)``. States
-    at or after a trial's first unsafe step, or beyond its last state, are stopped too and count as good.
-    A drawn state the trial visited but the audit did not re-simulate flags its trial (``missing``).
-    ``draws``: states drawn per trial (the config's ``audit_states``). Records without ``audit_draws``
-    (written before the certificate existed) give None: which states were drawn is not known.
+    A re-simulated push that ended in a fall stops the process: its ``h(x_{k+1})`` is ``h(x_k)``.
+    States at or after a trial's first unsafe step, or beyond its last state, are stopped too and
+    count as good. A drawn state the trial visited but the audit did not re-simulate flags its trial
+    (``missing``). ``draws``: states drawn per trial (the config's ``audit_states``). Records
+    without ``audit_draws`` (written before the certificate existed) give None: which states were
+    drawn is not known.
     """
     if draws < 1 or not all("audit_draws" in r for r in records):
         return None

@@ -1,24 +1,27 @@
-"""Aggregate full-body trials: failure rates, delta/sigma/bias estimates, Freedman bounds, reduced-order rates.
+"""Aggregate full-body trials: failure rates, delta/sigma/bias estimates, Freedman bounds,
+reduced-order rates.
 
-Input: the trial records of testbed.study.trial (as stored in ``trials.jsonl``). Output: one JSON-able dict (what
-``results.json`` holds); curves over ``k = 0..K`` are kept under ``curves`` for the plots.
+Input: the trial records of testbed.study.trial (as stored in ``trials.jsonl``). Output: one
+JSON-able dict (what ``results.json`` holds); curves over ``k = 0..K`` are kept under ``curves`` for
+the plots.
 
 * Failure (first passage, as in the paper): trial i has failed by step k if ``h(x_k') < 0`` for some
-  ``k' <= k``. Falls and divergences are their own outcomes: a trial that fell (before any unsafe step)
-  is not counted as unsafe; ``failure_rate_falls_as_failures`` counts them as failures too.
+  ``k' <= k``. Falls and divergences are their own outcomes: a trial that fell (before any unsafe
+  step) is not counted as unsafe; ``failure_rate_falls_as_failures`` counts them as failures too.
 * Estimates (testbed.stats.estimation.estimate_residual_stats over all recorded steps, trials as the
-  independent units): bias, ``c = c_upper``, ``delta_upper`` (order statistics), ``sigma_upper`` (BCa
-  bootstrap), each a one-sided bound at ``level``.
-* ``bound_certified``: testbed.stats.certify, a bound that holds with confidence ``level`` (every assumption
-  checked or paid for; docs/certified-bound.md). ``bound_plugin`` (a heuristic): Thm. 3 with the
-  estimated upper bounds and the general condition ``E[h_{k+1}|F_k] >= alpha h_k - c`` with
-  ``c = c_upper`` (the bias's upper bound).
-  ``bound_analytic``: Thm. 3 with the push distribution's analytic delta and sigma (appendix triangle
-  construction on the exact HLIP image of the push) and c = 0, i.e. what the bound says if the HLIP model
-  were exact. ``verdicts``: each bound against the unsafe count (testbed.stats.verdict.judge).
-* Reduced order: testbed.reduced.model.simulate (the exact HLIP with the closed-form DTCBF projection) under the
-  very same pushes (their HLIP images, all K per trial, also those after a fall) and, for a tighter curve,
-  under ``reduced_trials`` fresh draws of the same push distribution.
+  independent units): bias, ``c = c_upper``, ``delta_upper`` (order statistics), ``sigma_upper``
+  (BCa bootstrap), each a one-sided bound at ``level``.
+* ``bound_certified``: testbed.stats.certify, a bound that holds with confidence ``level`` (every
+  assumption checked or paid for; docs/certified-bound.md). ``bound_plugin`` (a heuristic): Thm. 3
+  with the estimated upper bounds and the general condition ``E[h_{k+1}|F_k] >= alpha h_k - c`` with
+  ``c = c_upper`` (the bias's upper bound). ``bound_analytic``: Thm. 3 with the push distribution's
+  analytic delta and sigma (appendix triangle construction on the exact HLIP image of the push) and
+  c = 0, i.e. what the bound says if the HLIP model were exact. ``verdicts``: each bound against the
+  unsafe count (testbed.stats.verdict.judge).
+* Reduced order: testbed.reduced.model.simulate (the exact HLIP with the closed-form DTCBF
+  projection) under the very same pushes (their HLIP images, all K per trial, also those after a
+  fall) and, for a tighter curve, under ``reduced_trials`` fresh draws of the same push
+  distribution.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is t
 
 def verdicts(res: dict, records: list[dict], level: float) -> dict:
     """The verdict of each bound kind against the unsafe count (falls competing), the headline one
-    (the certified bound), and the certified bound against unsafe-or-fell (testbed.stats.verdict.judge)."""
+    (the certified bound), and the certified bound against unsafe-or-fell
+    (testbed.stats.verdict.judge)."""
     from testbed.stats.verdict import judge
 
     secs = [r.get("trial_seconds", r["wall_seconds"]) for r in records]
@@ -194,7 +198,8 @@ def aggregate(
         )
         b_est = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
         b_point = bound_curve(h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat))
-        # Conservative variant: also the worst filter gap (measured state vs the filter's planned one).
+        # Conservative variant: also the worst filter gap (measured state vs the filter's planned
+        # one).
         c_gap = c + max(0.0, -float(gaps.min())) if gaps.size else c
         b_gap = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
     else:

@@ -1,5 +1,5 @@
-"""The DTCBF footstep filter as the walking controller calls it (controllers.dtcbf behind the controller's
-``footstep_filter`` and ``timing_guard`` hooks)."""
+"""The DTCBF footstep filter as the walking controller calls it (controllers.dtcbf behind the
+controller's ``footstep_filter`` and ``timing_guard`` hooks)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 
 
 class ControllerFilter:
-    """Adapter from the walking controller's ``footstep_filter`` to ``controllers.dtcbf.FootstepFilter``.
+    """Adapter from the walking controller's ``footstep_filter`` to
+    ``controllers.dtcbf.FootstepFilter``.
 
     The controller passes the swing side ("l"/"r"); the DTCBF filter wants the stance side.
     """

@@ -1,6 +1,6 @@
 """Figures of a run, drawn from the saved files only: ``summary.png`` and ``paths.png``.
 
-python -m testbed.study.plots RUN_DIR      # redraw from RUN_DIR/results.json, curves.npz, trials.jsonl
+python -m testbed.study.plots RUN_DIR    # from RUN_DIR/results.json, curves.npz, trials.jsonl
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
         lw=1.5,
         ls="--",
         label=f"plug-in (heuristic), $\\delta$={delta_est:.3g}, "
-        f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, c={results.get('c', float('nan')):.2g}",
+        f"$\\sigma$={results.get('sigma_upper', float('nan')):.3g}, "
+        f"c={results.get('c', float('nan')):.2g}",
     )
     cert = results.get("bound_certified", float("nan"))
     if np.isfinite(cert):
@@ -156,7 +157,8 @@ def summary_figure(results: dict, curves: dict, records: list[dict], path) -> No
 
 
 def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None:
-    """COM paths and footsteps of the full body around the (shifted) obstacle, and reduced-order paths."""
+    """COM paths and footsteps of the full body around the (shifted) obstacle, and reduced-order
+    paths."""
     fig, ax = plt.subplots(figsize=(7.5, 6.5), constrained_layout=True)
     if records:
         center = np.asarray(records[0]["obstacle"], dtype=float)
@@ -206,7 +208,8 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(
-        f"COM paths: {results['trials']} trials, dmax = {results['dmax']:g} m/s, alpha = {results['alpha']:g}"
+        f"COM paths: {results['trials']} trials, dmax = {results['dmax']:g} m/s, alpha = "
+        f"{results['alpha']:g}"
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")

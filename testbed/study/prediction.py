@@ -1,7 +1,7 @@
 """The HLIP model's prediction of ``h``: ``h_hat_{k+1} = E h(A x_k + B u_k + D d)`` over the push
-distribution's exact position image ``d_p = g(t0) dv`` (testbed.sim.pushes), by a fixed product quadrature
-(Gauss-Legendre in the push start and in the radius, equally spaced angles; error < 1e-9 m at the
-scenario's distances, where h is smooth)."""
+distribution's exact position image ``d_p = g(t0) dv`` (testbed.sim.pushes), by a fixed product
+quadrature (Gauss-Legendre in the push start and in the radius, equally spaced angles; error < 1e-9
+m at the scenario's distances, where h is smooth)."""
 
 from __future__ import annotations
 
@@ -18,11 +18,12 @@ _QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, an
 def push_quadrature(
     lam: float, t_ssp: float, duration: float = PUSH_DURATION
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position image.
+    """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position
+    image.
 
-    ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk: Gauss-
-    Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles (exact for trigonometric
-    polynomials of degree < 16).
+    ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk:
+    Gauss- Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles
+    (exact for trigonometric polynomials of degree < 16).
     """
     from testbed.sim.pushes import Push, hlip_image
 

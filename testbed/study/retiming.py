@@ -1,6 +1,6 @@
-"""Steps that timing adaptation re-timed: their share and the residual h - h_hat on them, also with the HLIP
-map over each step's measured duration instead of the nominal T_SSP (the transfer study's finding that the
-fixed-timing assumption is what breaks at large pushes)."""
+"""Steps that timing adaptation re-timed: their share and the residual h - h_hat on them, also with
+the HLIP map over each step's measured duration instead of the nominal T_SSP (the transfer study's
+finding that the fixed-timing assumption is what breaks at large pushes)."""
 
 from __future__ import annotations
 
@@ -10,20 +10,23 @@ import numpy as np
 
 
 def _retimed_fraction(records: list[dict]) -> float:
-    """Share of the full body's steps that timing adaptation shortened (nan if no record has steps)."""
+    """Share of the full body's steps that timing adaptation shortened (nan if no record has
+    steps)."""
     flags = [np.asarray(r["retimed"], dtype=bool) for r in records if "retimed" in r]
     flags = [f for f in flags if f.size]
     return float(np.mean(np.concatenate(flags))) if flags else math.nan
 
 
 def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
-    """``h_k+1 - h_hat_k+1`` with each step's HLIP map over its measured duration instead of ``T_SSP``.
+    """``h_k+1 - h_hat_k+1`` with each step's HLIP map over its measured duration instead of
+    ``T_SSP``.
 
-    The recorded ``residual`` takes every step at the nominal ``config.t_ssp``; here step ``k`` (from
-    ``x_k``, footstep ``u_k``) uses ``step_duration[k]``, the same push model (the position image over
-    ``T_SSP``) and the same ``h_hat`` otherwise. Entry 0 (the start-up, not an HLIP step) and steps without
-    a footstep are nan, and so is every entry of a record without the states, footsteps, durations and
-    obstacle this needs. ``config``: the gait's `controllers.hlip.HlipConfig`.
+    The recorded ``residual`` takes every step at the nominal ``config.t_ssp``; here step ``k``
+    (from ``x_k``, footstep ``u_k``) uses ``step_duration[k]``, the same push model (the position
+    image over ``T_SSP``) and the same ``h_hat`` otherwise. Entry 0 (the start-up, not an HLIP step)
+    and steps without a footstep are nan, and so is every entry of a record without the states,
+    footsteps, durations and obstacle this needs. ``config``: the gait's
+    `controllers.hlip.HlipConfig`.
     """
     from controllers import hlip
     from controllers.dtcbf import CircleObstacle
@@ -54,12 +57,12 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
 def residual_by_timing(records: list[dict], dmax: float | None = None, config=None) -> dict:
     """Residual ``h - h_hat`` statistics on the steps timing adaptation shortened and on the others.
 
-    ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by impact
-    ``j``); steps without a finite residual are left out. Returns, for ``"retimed"`` and ``"fixed"``:
-    ``n``, ``mean`` and ``sd`` (nan where there are fewer than 2 steps), and the ``"share"`` of re-timed
-    steps. With ``dmax`` and ``config`` (the gait's HlipConfig), also ``"retimed_measured"`` and
-    ``"fixed_measured"``: the same with the HLIP map over each step's measured duration
-    (`residual_measured_duration`), over the steps that have both residuals.
+    ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by
+    impact ``j``); steps without a finite residual are left out. Returns, for ``"retimed"`` and
+    ``"fixed"``: ``n``, ``mean`` and ``sd`` (nan where there are fewer than 2 steps), and the
+    ``"share"`` of re-timed steps. With ``dmax`` and ``config`` (the gait's HlipConfig), also
+    ``"retimed_measured"`` and ``"fixed_measured"``: the same with the HLIP map over each step's
+    measured duration (`residual_measured_duration`), over the steps that have both residuals.
     """
     measured = dmax is not None and config is not None
     res, flag, res_t = [], [], []

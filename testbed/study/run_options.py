@@ -1,7 +1,8 @@
 """The options of ``python -m testbed.run``: parsed, checked before any file is touched, normalized.
 
-``parse_args`` (argparse with one-line errors) and ``check_options`` (every value in its range, the run
-folder claimed) give testbed.run its settings; ``check_backend`` is shared with experiments.transfer.
+``parse_args`` (argparse with one-line errors) and ``check_options`` (every value in its range, the
+run folder claimed) give testbed.run its settings; ``check_backend`` is shared with
+experiments.transfer.
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ from testbed.study.trial import (  # TrialConfig's defaults (no mujoco import)
     AUDIT_STATES,
 )
 
-DESCRIPTION = "Validation run: the Freedman bound against full-body failure rates in the paper's obstacle scenario."
+DESCRIPTION = (
+    "Validation run: the Freedman bound against full-body failure rates in the paper's obstacle "
+    "scenario."
+)
 # fits the 5-minute budget on 2 cores at the walker's current speed (~2x real time)
 DEFAULT_TRIALS = 20
 DEFAULT_ALPHA = 0.999  # the paper's least conservative Figure 1 rate
@@ -38,8 +42,9 @@ AUTO_START, AUTO_MAX = 20, 2000  # --trials auto: first batch and default budget
 MODELS = ("light", "nominal", "heavy")
 # per trial; each audited push re-simulates one step
 MAX_AUDIT_STATES, MAX_AUDIT_PUSHES = 1000, 10_000
-# Fields of a finished trial record that testbed.study.compare.aggregate reads: a stored record without one of them
-# (a file edited by hand or by another program) is refused with its file and line.
+# Fields of a finished trial record that testbed.study.compare.aggregate reads: a stored record
+# without one of them (a file edited by hand or by another program) is refused with its file and
+# line.
 RECORD_FIELDS = (
     "outcome",
     "walk_outcome",
@@ -73,7 +78,8 @@ def parse_args(argv):
     p.add_argument(
         "--alpha",
         default=None,
-        help=f"DTCBF rate alpha in (0, 1] of the footstep filter (dimensionless; default {DEFAULT_ALPHA})",
+        help="DTCBF rate alpha in (0, 1] of the footstep filter (dimensionless; default "
+        f"{DEFAULT_ALPHA})",
     )
     p.add_argument(
         "--risk",
@@ -156,14 +162,14 @@ def parse_args(argv):
     p.add_argument(
         "--backend",
         default="local",
-        help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e '.[ray]'); "
-        "results do not depend on it",
+        help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
+        "'.[ray]'); results do not depend on it",
     )
     p.add_argument(
         "--address",
         default=None,
-        help="with --backend ray: address of an existing Ray cluster (auto, HOST:6379, ray://HOST:10001); "
-        "default: start a local Ray instance for the run",
+        help="with --backend ray: address of an existing Ray cluster (auto, HOST:6379, "
+        "ray://HOST:10001); default: start a local Ray instance for the run",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
@@ -239,7 +245,8 @@ def check_options(args):
 
 
 def check_backend(backend: str, address: str | None) -> str:
-    """``--backend`` is a known one, ``--address`` goes with ray, and Ray is importable when asked for."""
+    """``--backend`` is a known one, ``--address`` goes with ray, and Ray is importable when asked
+    for."""
     import importlib.util
 
     from testbed.runner.pool import BACKENDS

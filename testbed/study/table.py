@@ -1,4 +1,5 @@
-"""The comparison table a run prints at its end (``python -m testbed.run``): the verdicts first, then the bounds.
+"""The comparison table a run prints at its end (``python -m testbed.run``): the verdicts first,
+then the bounds.
 
 ``table(res)`` formats a run's ``results.json`` dict; nothing here computes a number.
 """
@@ -78,8 +79,8 @@ def table(res: dict) -> str:
             ),
             (
                 "  at delta / b* / deficit budget / sigma",
-                f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} / "
-                f"{_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
+                f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} "
+                f"/ {_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
                 f"{cert['flagged_trials']} trials flagged"
                 + (f"; {cert['reason']}" if cert["reason"] else ""),
             ),
@@ -141,7 +142,8 @@ def table(res: dict) -> str:
             rows.append(
                 (
                     f"  Var > sigma^2 ({name}, {chk['sigma']:.3g} m)",
-                    f"{chk['frac_var_exceeded_point']:.0%} (with confidence {chk['frac_var_exceeded']:.0%})",
+                    f"{chk['frac_var_exceeded_point']:.0%} (with confidence "
+                    f"{chk['frac_var_exceeded']:.0%})",
                 )
             )
     width = max(len(r[0]) for r in rows)

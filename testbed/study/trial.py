@@ -1,34 +1,38 @@
-"""One trial of the paper's obstacle scenario walked by the full-body biped, with its step-to-step record.
+"""One trial of the paper's obstacle scenario walked by the full-body biped, with its step-to-step
+record.
 
-Scenario (testbed.reduced.model.ReducedScenario, the paper's Figure 1): start at the robot's initial COM,
-``v_des = (0.1, 0.1)`` m/s, a disk of radius ``r = sqrt 2 - 0.5`` m, ``K = 75`` steps at 3 steps/s. Each
-single-support step the HLIP planner proposes a footstep, the DTCBF filter (controllers.dtcbf, with
-``alpha``) corrects it within the gait's footstep limits, and one push (testbed.sim.pushes, ``dv`` uniform in
-the disk of radius ``dmax`` m/s) disturbs the step.
+Scenario (testbed.reduced.model.ReducedScenario, the paper's Figure 1): start at the robot's initial
+COM, ``v_des = (0.1, 0.1)`` m/s, a disk of radius ``r = sqrt 2 - 0.5`` m, ``K = 75`` steps at 3
+steps/s. Each single-support step the HLIP planner proposes a footstep, the DTCBF filter
+(controllers.dtcbf, with ``alpha``) corrects it within the gait's footstep limits, and one push
+(testbed.sim.pushes, ``dv`` uniform in the disk of radius ``dmax`` m/s) disturbs the step.
 
-Indexing (the paper's): ``x_0`` is the robot's initial state (the ``stand`` keyframe, COM ``p0``, at rest);
-``x_k`` for ``k >= 1`` is the measured pre-impact state ``[p, c, v]`` of impact ``k - 1`` (``events[k-1]``).
-The footstep ``u_k`` (k >= 1) is the one placed at that impact (chosen by the filter from the planner's
-prediction of ``x_k``); the push ``d_k = pushes[k]`` acts during the step from ``x_k`` to ``x_{k+1}``
-(``d_0`` during the start-up's first single-support step).
+Indexing (the paper's): ``x_0`` is the robot's initial state (the ``stand`` keyframe, COM ``p0``, at
+rest); ``x_k`` for ``k >= 1`` is the measured pre-impact state ``[p, c, v]`` of impact ``k - 1``
+(``events[k-1]``). The footstep ``u_k`` (k >= 1) is the one placed at that impact (chosen by the
+filter from the planner's prediction of ``x_k``); the push ``d_k = pushes[k]`` acts during the step
+from ``x_k`` to ``x_{k+1}`` (``d_0`` during the start-up's first single-support step).
 
 Design decisions:
 
-* ``h0``: the obstacle is shifted by the robot's initial COM offset, ``rho' = rho + p0``, so the geometry
-  relative to the start and ``h(x_0) = ||rho|| - r = 0.88856`` m are exactly the paper's (the scene, the
-  filter and the safety check all use the shifted disk). Positions in the record are global (shifted).
-* ``h_hat_{k+1}``: the HLIP model's conditional mean of ``h(x_{k+1})`` from the measured ``x_k`` and the
-  placed footstep ``u_k``: ``E h(A x_k + B u_k + D d)`` over the push distribution's exact HLIP image
-  ``d_p = g(t0) dv`` (testbed.sim.pushes), by a fixed product quadrature (Gauss-Legendre in ``t0`` and in the
-  radius, equally spaced angles; error < 1e-9 m here because h is smooth at these distances). The first
-  step (``x_0 -> x_1``) is not an HLIP step (it contains the start-up double support): its prediction is
-  ``h`` of the undisturbed walk's first pre-impact state (computed once per process) plus the same
-  push-image curvature term, i.e. the full-body simulation itself is the model for that one step.
-* The filter's own condition is on the planner's predicted pre-impact state and the commanded footstep;
-  ``filter_gap_k = h_hat_{k+1} - alpha h_k`` records how far that guarantee carries over to the measured
-  state and the placed footstep (negative: the condition the bound assumes fails by that much).
-* Outcome: "unsafe" (``h(x_k) < 0`` at some ``k <= K`` before any fall), else "fall" / "diverged" (the walk
-  ended early), else "safe".
+* ``h0``: the obstacle is shifted by the robot's initial COM offset, ``rho' = rho + p0``, so the
+  geometry relative to the start and ``h(x_0) = ||rho|| - r = 0.88856`` m are exactly the paper's
+  (the scene, the filter and the safety check all use the shifted disk). Positions in the record are
+  global (shifted).
+* ``h_hat_{k+1}``: the HLIP model's conditional mean of ``h(x_{k+1})`` from the measured ``x_k`` and
+  the placed footstep ``u_k``: ``E h(A x_k + B u_k + D d)`` over the push distribution's exact HLIP
+  image ``d_p = g(t0) dv`` (testbed.sim.pushes), by a fixed product quadrature (Gauss-Legendre in
+  ``t0`` and in the radius, equally spaced angles; error < 1e-9 m here because h is smooth at these
+  distances). The first step (``x_0 -> x_1``) is not an HLIP step (it contains the start-up double
+  support): its prediction is ``h`` of the undisturbed walk's first pre-impact state (computed once
+  per process) plus the same push-image curvature term, i.e. the full-body simulation itself is the
+  model for that one step.
+* The filter's own condition is on the planner's predicted pre-impact state and the commanded
+  footstep; ``filter_gap_k = h_hat_{k+1} - alpha h_k`` records how far that guarantee carries over
+  to the measured state and the placed footstep (negative: the condition the bound assumes fails by
+  that much).
+* Outcome: "unsafe" (``h(x_k) < 0`` at some ``k <= K`` before any fall), else "fall" / "diverged"
+  (the walk ended early), else "safe".
 """
 
 from __future__ import annotations
@@ -73,7 +77,8 @@ class TrialConfig:
     )
 
     def to_dict(self) -> dict:
-        """The fields as a dict; the later options only when set, so runs stored before they existed resume."""
+        """The fields as a dict; the later options only when set, so runs stored before they existed
+        resume."""
         out = dataclasses.asdict(self)
         for later in ("robust_timing", "safe_timing"):
             if not out[later]:
@@ -81,7 +86,7 @@ class TrialConfig:
         return out
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # Scenario pieces, built once per process.
 
 
@@ -115,8 +120,8 @@ def physics_model(model_name: str):
     """The robot alone (``models.load_variant``): what trials simulate.
 
     Its physics is bitwise that of `scene_model` (the scene adds only visual, contact-free elements;
-    tests/test_run.py re-simulates a trial in the scene and compares), and it needs no OpenGL: building
-    the scene imports dm_control, which initializes the GL backend at import.
+    tests/test_run.py re-simulates a trial in the scene and compares), and it needs no OpenGL:
+    building the scene imports dm_control, which initializes the GL backend at import.
     """
     from models import load_variant
 
@@ -153,7 +158,8 @@ def make_walker(
     on_tick: Callable | None = None,
     model=None,
 ):
-    """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push stream."""
+    """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push
+    stream."""
     from testbed.sim.walk import Walker
 
     spec = walk_spec(config)
@@ -178,7 +184,7 @@ def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequen
     )
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # The model of step 0 (the start-up is not an HLIP step; testbed.study.prediction has the others).
 
 
@@ -209,7 +215,7 @@ def nominal_first_position(
     return float(ev[0].x_pre[0]), float(ev[0].x_pre[1])
 
 
-# ---------------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------------------------
 # One trial.
 
 
@@ -232,8 +238,9 @@ def run_trial(
       model: compiled model to walk in (default `physics_model`; the video passes `scene_model`).
 
     Returns:
-      dict with the outcome, per-step arrays, the pushes (all K, also those after a fall, drawn from the
-      same stream: the reduced-order model gets the very same pushes), the COM path and the audit samples.
+      dict with the outcome, per-step arrays, the pushes (all K, also those after a fall, drawn from
+      the same stream: the reduced-order model gets the very same pushes), the COM path and the
+      audit samples.
     """
     from controllers import hlip
     from testbed.sim.pushes import hlip_image, sample_push
@@ -351,7 +358,8 @@ def run_trial(
         "sim_seconds": result.seconds_walked,
         "wall_seconds": result.wall_seconds,
         "qp_failures": result.qp_failures,
-        # Steps the planner re-timed (footstep saturated; the HLIP's fixed T_SSP did not hold there).
+        # Steps the planner re-timed (footstep saturated; the HLIP's fixed T_SSP did not hold
+        # there).
         "step_duration": np.array([e.step_duration for e in ev]),
         "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
@@ -400,9 +408,9 @@ def trial_fn(config: dict, index: int, seed_seq: np.random.SeedSequence) -> dict
 def warm_up(config: dict) -> None:
     """The runner's ``warmup`` for `trial_fn` (``functools.partial(warm_up, config.to_dict())``).
 
-    Walks one audited step of the same robot: imports the controllers, loads the numba kernels from their
-    cache and builds this process's cached scenario pieces (about 1 s, which a worker's first trial would
-    otherwise pay). Trials do not depend on it: their randomness is all in their seeds, and the per-process
-    caches hold functions of the config only.
+    Walks one audited step of the same robot: imports the controllers, loads the numba kernels from
+    their cache and builds this process's cached scenario pieces (about 1 s, which a worker's first
+    trial would otherwise pay). Trials do not depend on it: their randomness is all in their seeds,
+    and the per-process caches hold functions of the config only.
     """
     run_trial(TrialConfig(**{**config, "steps": 1}), 0, np.random.SeedSequence(0))
