@@ -284,7 +284,7 @@ def _study_report(out: Path) -> None:
     curves and are left as they are)."""
     import json
 
-    from experiments.transfer import read_csv
+    from experiments.transfer_aggregate import read_csv
     from experiments.transfer_report import report as study_report
     from experiments.transfer_study import Study
 

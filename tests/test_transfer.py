@@ -117,7 +117,7 @@ def _row(variant, dmax, alpha, trials, failure, bound):
 
 
 def test_failure_curve_panels_prefer_extended_cells_with_an_informative_bound():
-    from experiments.transfer_report import _curve_cells
+    from experiments.transfer_figures import _curve_cells
 
     rows = [
         _row("nominal", 0.2, 0.9, 500, 0.6, 1.0),  # worst, but its bound says nothing
