@@ -325,3 +325,24 @@ def test_interrupt_stops_pool_cleanly_then_resume(tmp_path, sig, group):
         f"interrupted: {saved} of 30 trials saved; rerun with --resume"
     ]
     _resume_and_check(out)
+
+
+def test_workers_exit_when_the_parent_dies_while_they_start(tmp_path):
+    """A parent killed before its workers have run their setup: none of them may outlive it."""
+    out = tmp_path / "trials.jsonl"
+    code = _CHILD.format(root=str(_ROOT), tests=str(_ROOT / "tests"), n=30, out=str(out), workers=2)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.monotonic() + 30
+    while (
+        time.monotonic() < deadline and len(_children(proc.pid)) < 3
+    ):  # 2 workers + resource tracker
+        time.sleep(0.002)
+    children = _children(proc.pid)
+    os.kill(proc.pid, signal.SIGKILL)  # the workers are still importing: their setup has not run
+    proc.communicate(timeout=60)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(c) for c in children):
+        time.sleep(0.05)
+    assert len(children) >= 3 and not any(_alive(c) for c in children), "a worker outlived its run"

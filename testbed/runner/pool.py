@@ -100,12 +100,16 @@ class Children:
         return np.random.SeedSequence(self.seed, spawn_key=(int(i),))
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int) -> None:
     """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g.
-    SIGKILL)."""
+    SIGKILL).
+
+    ``parent`` is the pool owner's pid, passed in rather than read here: a parent killed while
+    this worker was still starting up has already left it to another parent, and a watchdog that
+    took that one for its own would never fire (the worker then waited forever on its task queue).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent = os.getppid()
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -400,7 +404,10 @@ def _run_pool(
     """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker
+        max_workers=min(workers, len(todo)),
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(os.getpid(),),
     )
     pending: dict[Future, int] = {}
     queue = iter(todo)
