@@ -38,15 +38,11 @@ metadata: a run can be resumed on the other one).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import multiprocessing
 import os
 import pickle
-import signal
 import sys
-import threading
-import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -69,10 +65,10 @@ from testbed.runner.run_folder import (  # noqa: F401  (re-exported)
     metadata_path,
     read_trials,
 )
+from testbed.runner.worker import RunWarmup, _init_worker, worker_trial
 from testbed.sim import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
 
 BACKENDS = ("local", "ray")
-_WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -98,53 +94,6 @@ class Children:
 
     def __getitem__(self, i: int) -> np.random.SeedSequence:
         return np.random.SeedSequence(self.seed, spawn_key=(int(i),))
-
-
-def _init_worker(parent: int) -> None:
-    """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g.
-    SIGKILL).
-
-    ``parent`` is the pool owner's pid, passed in rather than read here: a parent killed while
-    this worker was still starting up has already left it to another parent, and a watchdog that
-    took that one for its own would never fire (the worker then waited forever on its task queue).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(_WATCHDOG_S)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="parent-watchdog").start()
-
-
-@dataclasses.dataclass(frozen=True)
-class RunWarmup:
-    """A run's ``warmup`` and a token of the run: a worker that serves several runs warms up once
-    for each."""
-
-    fn: Callable[[], object]
-    token: str
-
-    def once(self) -> None:
-        """``fn()`` unless this worker process has already warmed up for this run (the Ray tasks
-        call it too)."""
-        if self.token not in _warmed:
-            # if it raises, this trial's record is the error, and the next trial tries again
-            self.fn()
-            _warmed.add(self.token)
-
-
-_warmed: set[str] = set()  # tokens of the runs this worker process has warmed up for
-
-
-def worker_trial(warmup: RunWarmup | None, trial_fn, index: int, seed_seq):
-    """``trial_fn(index, seed_seq)`` in a worker process, after ``warmup.fn()`` once per process and
-    run."""
-    if warmup is not None:
-        warmup.once()
-    return trial_fn(index, seed_seq)
 
 
 def _kill_workers(pool: ProcessPoolExecutor) -> None:

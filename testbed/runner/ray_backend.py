@@ -57,7 +57,8 @@ def encoded_trial(trial_fn, index: int, seed_seq, warmup=None) -> bytes:
     """One trial, run where the task runs, as the line the trials file gets (an error line if it
     raised).
 
-    ``warmup`` (a `testbed.runner.pool.RunWarmup`) runs first, once per Ray worker process and run.
+    ``warmup`` (a `testbed.runner.worker.RunWarmup`) runs first, once per Ray worker process and
+    run.
     """
     try:
         if warmup is not None:
@@ -124,7 +125,7 @@ def run_ray(
       in_flight: most tasks submitted and not yet finished (None: twice the CPUs used).
       save: ``save(index, line)``, called in the driver as each trial finishes.
       address: an existing cluster's address, or None for a local instance.
-      warmup: a `testbed.runner.pool.RunWarmup`, called once per worker process before its first
+      warmup: a `testbed.runner.worker.RunWarmup`, called once per worker process before its first
         trial.
 
     Raises:
