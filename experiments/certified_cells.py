@@ -20,6 +20,20 @@ from pathlib import Path
 
 from testbed.runner.atomic import write_text_atomic
 
+CERT_FIELDS = (  # copied from the certificate (testbed.stats.certify.Certificate)
+    "freedman",
+    "trial_mass",
+    "state_mass",
+    "delta",
+    "bias",
+    "deficit",
+    "sigma",
+    "flagged_trials",
+    "exceeding_trials",
+    "deficit_median",
+    "gap_deficit_median",
+    "threshold",
+)
 FIELDS = (
     "run",
     "model",
@@ -34,18 +48,7 @@ FIELDS = (
     "audited",
     "bound_certified",
     "verdict_certified",
-    "freedman",
-    "trial_mass",
-    "state_mass",
-    "delta",
-    "bias",
-    "deficit",
-    "sigma",
-    "flagged_trials",
-    "exceeding_trials",
-    "deficit_median",
-    "gap_deficit_median",
-    "threshold",
+    *CERT_FIELDS,
     "bound_plugin",
     "verdict_plugin",
     "bound_analytic",
@@ -76,24 +79,7 @@ def row(run: Path) -> dict:
         "audited": cert["states"],
         "bound_certified": cert["bound"],
         "verdict_certified": v["certified"]["verdict"],
-        **{
-            k: cert.get(k)
-            for k in (
-                "freedman",
-                "trial_mass",
-                "state_mass",
-                "delta",
-                "bias",
-                "deficit",
-                "sigma",
-                "flagged_trials",
-                "exceeding_trials",
-                "reason",
-                "deficit_median",
-                "gap_deficit_median",
-                "threshold",
-            )
-        },
+        **{k: cert.get(k) for k in (*CERT_FIELDS, "reason")},
         "bound_plugin": res["bound_plugin"],
         "verdict_plugin": v["plugin"]["verdict"],
         "bound_analytic": res["bound_analytic"],

@@ -27,8 +27,8 @@ import tempfile
 from pathlib import Path
 
 from testbed.stats import LEVEL
+from testbed.stats.verdict import BOUND_KINDS as KINDS
 
-KINDS = ("certified", "plugin", "analytic")
 LEGACY = {"bound_estimated": "bound_plugin", "bound_estimated_point": "bound_plugin_point"}
 DROPPED = (
     "bound_holds",

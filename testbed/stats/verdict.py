@@ -39,6 +39,7 @@ from testbed.stats.estimation import check_level
 VACUOUS = 0.5  # bounds at or above this are not worth testing
 RATIO = 2.0  # the power is computed against a true rate of RATIO * bound (capped at 1)
 POWER = 0.8  # power below which a bound counts as untestable with the trials at hand
+BOUND_KINDS = ("certified", "plugin", "analytic")  # the bounds each run judges; the headline first
 VERDICTS = ("violated", "vacuous", "untestable", "holds")
 
 

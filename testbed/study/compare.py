@@ -35,6 +35,7 @@ from testbed.stats import LEVEL, bounds
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.certify import certify
 from testbed.stats.estimation import estimate_residual_stats
+from testbed.stats.verdict import BOUND_KINDS
 from testbed.study.certificate_inputs import audit_data, stopped_gaps, stopped_paths
 from testbed.study.retiming import _retimed_fraction, residual_by_timing
 
@@ -42,7 +43,6 @@ SCHEMA_VERSION = (
     2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
 )
 REDUCED_TRIALS = 5000  # fresh-push reduced-order trials
-BOUND_KINDS = ("certified", "plugin", "analytic")  # the verdict's headline is the first
 
 
 def verdicts(res: dict, records: list[dict], level: float) -> dict:
