@@ -7,10 +7,14 @@ is the swing phase. With ``touchdown_speed > 0`` a term
 ``touchdown_speed * T * s^3 (1 - s)(4 - 3 s)`` makes the foot meet the target with that downward
 speed (and zero acceleration): touchdown timing is then insensitive to millimetre errors in height,
 which a zero-speed landing is not (the foot would hover above the ground).
+
+:class:`SwingClock` runs the path in a step whose planned duration may change mid-swing (timing
+adaptation) and keeps the foot descending when it is late.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -101,3 +105,54 @@ def swing_rows(
         ]
     )
     return out
+
+
+@dataclasses.dataclass
+class SwingClock:
+    """Swing phase ``s`` of one step (0 at lift-off, 1 at the planned touchdown; above 1 when late).
+
+    Piecewise linear in time: a change of the planned duration keeps ``s`` continuous (the swing
+    path does not jump) and makes it reach 1 at the new touchdown time.
+
+    Attributes:
+      duration: planned single-support time, s.
+      anchor: (time in step (s), phase) where the duration last changed.
+    """
+
+    duration: float
+    anchor: tuple[float, float] = (0.0, 0.0)
+
+    def phase(self, t_in: float) -> float:
+        """Swing phase at ``t_in`` seconds into the step."""
+        t_a, s_a = self.anchor
+        return s_a + (1.0 - s_a) * (t_in - t_a) / (self.duration - t_a)
+
+    def set_duration(self, t_in: float, duration: float) -> None:
+        """Plan the touchdown at ``duration`` seconds into the step, changed at ``t_in``."""
+        if duration != self.duration:
+            self.anchor = (t_in, min(self.phase(t_in), 1.0))
+            self.duration = duration
+
+    def reference(
+        self,
+        start: np.ndarray,
+        target: np.ndarray,
+        t_in: float,
+        height: float,
+        touchdown_speed: float,
+        late_speed: float,
+    ) -> np.ndarray:
+        """The swing foot's reference at ``t_in`` seconds into the step: (3, 3) rows [pos; vel; acc]
+        of the path of :func:`swing_rows` from ``start`` to ``target`` at this clock's phase; after
+        the planned touchdown the foot keeps descending at ``late_speed`` (m/s) until contact."""
+        t_a, s_a = self.anchor
+        virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
+        ref = swing_rows(
+            start, target, self.phase(t_in) * virtual, virtual, height, touchdown_speed
+        )
+        if t_in <= self.duration:
+            return ref
+        late = np.array([0.0, 0.0, late_speed])
+        ref[0] = ref[0] - late * (t_in - self.duration)
+        ref[1], ref[2] = -late, 0.0
+        return ref

@@ -30,10 +30,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from controllers import hlip
 from controllers.robot import RobotModel
-from controllers.stepping import GaitConfig, StepPlanner, heading_rotation
-from controllers.swing import swing_rows
+from controllers.startup import hermite, startup_com_path
+from controllers.stepping import GaitConfig, StepPlanner
+from controllers.swing import SwingClock
 from controllers.wbc import Reference, WbcGains, WholeBodyController
 
 
@@ -80,21 +80,6 @@ class StepEvent(NamedTuple):
 
 
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
-
-
-def _hermite_coef(p0, v0, p1, v1, T) -> np.ndarray:
-    """(4, 3) coefficients of the cubic Hermite path from (p0, v0) to (p1, v1) in time ``T``."""
-    return np.stack([p0, v0 * T, p1, v1 * T])
-
-
-def _hermite(coef, t, T):
-    """Position, velocity and acceleration at time ``t`` of the path with `_hermite_coef`
-    ``coef``."""
-    s = np.clip(t / T, 0.0, 1.0)
-    h = np.array([2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2])
-    dh = np.array([6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s]) / T
-    ddh = np.array([12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2]) / T**2
-    return h @ coef, dh @ coef, ddh @ coef
 
 
 class WalkingController:
@@ -169,7 +154,14 @@ class WalkingController:
             self.robot, self.config.gains, self.robot.joint_positions(data), self._sole
         )
         self.feet_start = {s: self.robot.foot_pose(data, s)[0] for s in "lr"}
-        self._startup_coef = self._startup_path()
+        self._startup_coef = startup_com_path(
+            self.com_start,
+            self.feet_start,
+            self.config.gait,
+            self.config.startup_time,
+            self.first_stance,
+            self.yaw,
+        )
 
     def snapshot(self):
         """The controller's state (phase, plan, integrators, events, QP warm starts) for
@@ -201,32 +193,12 @@ class WalkingController:
         self.u_cmd = None
         self.filter_active, self.filter_slack = False, 0.0
         self.x_pre_planned = np.zeros(6)
-        self.duration = (
-            self.config.gait.hlip.t_ssp
-        )  # planned single-support time (timing adaptation)
-        self._phase_anchor = (
-            0.0,
-            0.0,
-        )  # (time in step, swing phase) where the duration last changed
-
-    def swing_phase(self, t_in: float) -> float:
-        """Swing phase ``s`` (0 at lift-off, 1 at the planned touchdown; above 1 when late).
-
-        Piecewise linear in time: a change of the planned duration keeps ``s`` continuous (the swing
-        path does not jump) and makes it reach 1 at the new touchdown time.
-        """
-        t_a, s_a = self._phase_anchor
-        return s_a + (1.0 - s_a) * (t_in - t_a) / (self.duration - t_a)
+        self.clock = SwingClock(self.config.gait.hlip.t_ssp)  # the planned duration may change
 
     @property
     def retimed(self) -> bool:
         """Whether timing adaptation has shortened the current step."""
-        return self.duration < self.config.gait.hlip.t_ssp
-
-    def _set_duration(self, t_in: float, duration: float) -> None:
-        if duration != self.duration:
-            self._phase_anchor = (t_in, min(self.swing_phase(t_in), 1.0))
-            self.duration = duration
+        return self.clock.duration < self.config.gait.hlip.t_ssp
 
     def __call__(self, data: mujoco.MjData) -> np.ndarray:
         if not self._started:
@@ -275,14 +247,14 @@ class WalkingController:
                 self.timing_guard is not None and self.events
             ):  # the step began at the last impact's x_pre
                 allowed = functools.partial(self.timing_guard, self.events[-1].x_pre)
-            self._set_duration(
+            self.clock.set_duration(
                 t_in,
                 self.planner.adapt_duration(
                     com[:2],
                     com_vel[:2],
                     stance_xy,
                     t_in,
-                    self.duration,
+                    self.clock.duration,
                     self.swing,
                     v_goal,
                     self.yaw,
@@ -290,7 +262,13 @@ class WalkingController:
                 ),
             )
         plan = self.planner.plan(
-            com[:2], com_vel[:2], stance_xy, self.duration - t_in, self.swing, v_goal, self.yaw
+            com[:2],
+            com_vel[:2],
+            stance_xy,
+            self.clock.duration - t_in,
+            self.swing,
+            v_goal,
+            self.yaw,
         )
         u = plan.u_nom
         active, slack = False, 0.0
@@ -300,11 +278,11 @@ class WalkingController:
         self.filter_active, self.filter_slack = bool(active), float(slack)
         self.x_pre_planned = plan.x_pre
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
-        if t_in >= cfg.freeze_phase * self.duration:
+        if t_in >= cfg.freeze_phase * self.clock.duration:
             self.frozen = True
 
     def _touchdown(self, data) -> bool:
-        early_ok = self.swing_phase(data.time - self.t_step) >= self.config.touchdown_phase
+        early_ok = self.clock.phase(data.time - self.t_step) >= self.config.touchdown_phase
         return early_ok and self.robot.in_contact(data, self.swing)
 
     def _impact(self, data, com, com_vel) -> None:
@@ -325,7 +303,7 @@ class WalkingController:
                 self.filter_slack,
                 self.x_pre_planned.copy(),
                 data.time - self.t_step,
-                self.duration,
+                self.clock.duration,
                 self.retimed,
             )
         )
@@ -357,19 +335,17 @@ class WalkingController:
 
     def _whole_body(self, data, com, com_vel, jac_com) -> np.ndarray:
         cfg = self.config
+        com_state = dict(com_jac=jac_com, com_bias=self._com_bias, com=com, com_vel=com_vel)
         if self.phase == "startup":
             return self.wbc.torques(
                 data,
-                ["l", "r"],
-                False,
-                jac_com,
-                self._com_bias,
-                com,
-                com_vel,
-                self._startup_reference(data),
-                10.0,
-                None,
-                self.yaw,
+                stance=("l", "r"),
+                hold_cop=False,
+                **com_state,
+                com_ref=self._startup_reference(data),
+                com_xy_weight=cfg.gains.w_com_xy_startup,
+                com_z_weight=cfg.gains.w_com_z,
+                yaw=self.yaw,
             )
         stance = data.site_xpos[self.robot.feet[self.stance].site]
         lam2 = self._lam2
@@ -383,62 +359,32 @@ class WalkingController:
         # the legs' angular momentum; with a weak weight the QP spends the ankle on the other tasks
         # and the offset CoP drives a steady drift (-0.4 m/s measured with 30).
         w_xy = cfg.gains.w_com_xy if cfg.hold_cop else cfg.gains.w_com_xy_ankle
-        w_z = (
-            cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z
-        )  # re-timed: height first
+        w_z = cfg.gains.w_com_z_rescue if self.retimed else cfg.gains.w_com_z  # re-timed: height
         return self.wbc.torques(
             data,
-            [self.stance],
-            cfg.hold_cop,
-            jac_com,
-            self._com_bias,
-            com,
-            com_vel,
-            com_ref,
-            w_xy,
-            (self.swing, self._swing_reference(data)),
-            self.yaw,
-            w_z,
+            stance=(self.stance,),
+            hold_cop=cfg.hold_cop,
+            **com_state,
+            com_ref=com_ref,
+            com_xy_weight=w_xy,
+            com_z_weight=w_z,
+            yaw=self.yaw,
+            swing=(self.swing, self.swing_reference(data)),
         )
-
-    def _startup_path(self) -> np.ndarray:
-        """Hermite coefficients of the initial double support's COM path: from the stand pose to the
-        feet's midpoint at height ``z0``, arriving with the period-2 orbit's post-impact lateral
-        velocity toward the first stance foot (fixed at the start: made once, not every tick)."""
-        cfg = self.config
-        z0, t_ssp = cfg.gait.hlip.z0, cfg.gait.hlip.t_ssp
-        mid = 0.5 * (self.feet_start["l"] + self.feet_start["r"])
-        _, x2, _, _ = hlip.period2_orbit(0.0, cfg.gait.width, z0, t_ssp)
-        v_lat = x2[1] if self.first_stance == "r" else -x2[1]
-        v_end = np.append(heading_rotation(self.yaw) @ np.array([0.0, v_lat]), 0.0)
-        p1 = np.array([mid[0], mid[1], z0])
-        return _hermite_coef(self.com_start, np.zeros(3), p1, v_end, cfg.startup_time)
 
     def _startup_reference(self, data) -> Reference:
-        """COM reference of the initial double support now (the path of `_startup_path`)."""
-        pos, vel, acc = _hermite(self._startup_coef, data.time - self.t0, self.config.startup_time)
+        """COM reference of the initial double support now (the path of `startup_com_path`)."""
+        pos, vel, acc = hermite(self._startup_coef, data.time - self.t0, self.config.startup_time)
         return Reference(pos, vel, acc)
 
-    def _swing_reference(self, data) -> np.ndarray:
-        """The swing foot's reference now: (3, 3) rows [pos; vel; acc]."""
+    def swing_reference(self, data) -> np.ndarray:
+        """The swing foot's reference now: (3, 3) rows [pos; vel; acc] (single support only)."""
         cfg = self.config
-        t_in = data.time - self.t_step
-        t_a, s_a = self._phase_anchor
-        virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
-        ref = swing_rows(
+        return self.clock.reference(
             self.swing_start,
             self.target,
-            self.swing_phase(t_in) * virtual,
-            virtual,
+            data.time - self.t_step,
             cfg.swing_height,
             cfg.touchdown_speed,
+            cfg.late_speed,
         )
-        if t_in <= self.duration:
-            return ref
-        # Late: keep descending at late_speed until contact (0.4 m/s: a re-timed step that lands
-        # late loses the time it was shortened for; 3 vs 4 falls of 100 at dmax 0.2 against 0.15
-        # m/s).
-        late = np.array([0.0, 0.0, cfg.late_speed])
-        ref[0] = ref[0] - late * (t_in - self.duration)
-        ref[1], ref[2] = -late, 0.0
-        return ref

@@ -73,7 +73,7 @@ def _profile_controller(walker) -> dict:
 
     plant = walker.plant
     plant.step(controller)  # the first tick builds the whole-body controller (not timed)
-    for qp in controller.wbc._solvers.values():
+    for qp in controller.wbc.solvers.values():
         qp.solve = timed_solve(qp.solve)
     timed = Timed()
     start = time.perf_counter()

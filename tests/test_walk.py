@@ -272,27 +272,29 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
     """Timing adaptation changes the planned duration mid-swing: the swing phase (hence the swing
     path) stays continuous, reaches 1 at the new touchdown time, and the reference velocity scales
     with it."""
-    from controllers.walking import WalkingController
+    from controllers.robot import RobotModel
+    from controllers.swing import SwingClock
+    from controllers.walking import WalkConfig
 
-    ctrl = WalkingController(model)
+    cfg = WalkConfig()
+    t_ssp = cfg.gait.hlip.t_ssp
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
     mujoco.mj_forward(model, data)
-    ctrl(data)  # builds the whole-body controller
-    ctrl._begin_step(data)
-    ctrl.target = ctrl.swing_start + np.array([0.05, -0.2, 0.0])
-    t_ssp = ctrl.config.gait.hlip.t_ssp
-    assert ctrl.swing_phase(0.1) == pytest.approx(0.1 / t_ssp)
+    start = RobotModel(model).foot_pose(data, "l")[0]  # the first swing foot at lift-off
+    target = start + np.array([0.05, -0.2, 0.0])
+    clock = SwingClock(t_ssp)  # as the walking controller starts each step
+    assert clock.phase(0.1) == pytest.approx(0.1 / t_ssp)
 
     def ref_at(t_in):
-        data.time = ctrl.t_step + t_in
-        return ctrl._swing_reference(data)
+        args = (cfg.swing_height, cfg.touchdown_speed, cfg.late_speed)
+        return clock.reference(start, target, t_in, *args)
 
     before = ref_at(0.1)
-    ctrl._set_duration(0.1, 0.2)
+    clock.set_duration(0.1, 0.2)
     after = ref_at(0.1)
-    assert ctrl.swing_phase(0.1) == pytest.approx(0.1 / t_ssp)
-    assert ctrl.swing_phase(0.2) == pytest.approx(1.0)
+    assert clock.phase(0.1) == pytest.approx(0.1 / t_ssp)
+    assert clock.phase(0.2) == pytest.approx(1.0)
     # Horizontal path continuous; the height moves by the touchdown-speed term's rescaling (< 2 mm).
     (pos0, vel0, _), (pos1, vel1, _) = before, after  # rows [pos; vel; acc]
     np.testing.assert_allclose(pos1[:2], pos0[:2], atol=1e-12)
@@ -300,7 +302,7 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
     # The remaining path is covered faster: horizontal velocity scales by the phase-rate ratio.
     rate = (1.0 - 0.1 / t_ssp) / (0.2 - 0.1) * t_ssp
     np.testing.assert_allclose(vel1[:2], rate * vel0[:2], rtol=1e-9)
-    np.testing.assert_allclose(ref_at(0.2)[0, :2], ctrl.target[:2], atol=1e-12)
+    np.testing.assert_allclose(ref_at(0.2)[0, :2], target[:2], atol=1e-12)
 
 
 def test_every_push_is_applied_whole_when_steps_are_retimed(model):

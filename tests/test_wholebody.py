@@ -5,8 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.reduced_qp import ReducedQpBuilder
-from controllers.wholebody import QpBuilder, QpProblem, WholeBodyQP
+from controllers.wbc import Objective, QpBuilder, QpProblem, ReducedQpBuilder, WholeBodyQP
 from models import load_biped
 from testbed.sim.walk import Walker, WalkSpec
 
@@ -31,21 +30,22 @@ def _capture(model, walker, hold_cop=True):
     robot = ctrl.robot
     wbc.torques(
         data,
-        [ctrl.stance],
-        hold_cop,
-        robot.com_jacobian(data),
-        np.zeros(3),
-        robot.com(data)[0],
-        robot.com_jacobian(data) @ data.qvel,
-        np.array([robot.com(data)[0], np.zeros(3), np.zeros(3)]),
-        30.0,
-        (ctrl.swing, ctrl._swing_reference(data)),
-        0.0,
+        stance=(ctrl.stance,),
+        hold_cop=hold_cop,
+        com_jac=robot.com_jacobian(data),
+        com_bias=np.zeros(3),
+        com=robot.com(data)[0],
+        com_vel=robot.com_jacobian(data) @ data.qvel,
+        com_ref=np.array([robot.com(data)[0], np.zeros(3), np.zeros(3)]),
+        com_xy_weight=30.0,
+        com_z_weight=wbc.gains.w_com_z,
+        yaw=0.0,
+        swing=(ctrl.swing, ctrl.swing_reference(data)),
     )
-    contacts = [wbc._last_contacts[0]]
+    contacts = wbc.contacts[:1]
     mass, bias = robot.mass_matrix(data).copy(), robot.bias(data).copy()
-    tasks = (wbc._jac.copy(), wbc._acc.copy(), wbc._w.copy())
-    return data, robot, mass, bias, tasks, contacts
+    objective = Objective(*(a.copy() for a in wbc.objective))
+    return data, robot, mass, bias, objective, contacts
 
 
 def _solve_tight(builder, problem):
@@ -57,12 +57,13 @@ def _solve_tight(builder, problem):
 
 def test_reduced_qp_equals_full_qp(single_support):
     model, walker = single_support
-    data, robot, mass, bias, (jac, acc, w), contacts = _capture(model, walker)
+    data, robot, mass, bias, objective, contacts = _capture(model, walker)
     limits = (robot.act_dofs, robot.tau_lo, robot.tau_hi, 0.6)
+    problem = dict(mass=mass, bias=bias, objective=objective, contacts=contacts)
     full = QpBuilder(model.nv, 1, *limits)
-    x_full = _solve_tight(full, full.build(mass, bias, jac, acc, w, contacts))
+    x_full = _solve_tight(full, full.build(**problem))
     reduced = ReducedQpBuilder(model.nv, *limits)
-    z = _solve_tight(reduced, reduced.build(mass, bias, jac, acc, w, contacts))
+    z = _solve_tight(reduced, reduced.build(**problem))
     np.testing.assert_allclose(reduced.qdd(z), x_full[: model.nv], atol=1e-5)
     np.testing.assert_allclose(reduced.wrench(z), x_full[model.nv :], atol=1e-4)
     np.testing.assert_allclose(reduced.torques(z), full.torques(x_full, mass, bias), atol=1e-4)
@@ -72,9 +73,10 @@ def test_qp_torques_reproduce_its_accelerations_through_mujoco(single_support):
     """Apply the QP's torques and its ground wrench (as an external force, contacts off): MuJoCo's
     forward dynamics gives back the QP's accelerations."""
     model, walker = single_support
-    data, robot, mass, bias, (jac, acc, w), contacts = _capture(model, walker)
+    data, robot, mass, bias, objective, contacts = _capture(model, walker)
     reduced = ReducedQpBuilder(model.nv, robot.act_dofs, robot.tau_lo, robot.tau_hi, 0.6)
-    z = _solve_tight(reduced, reduced.build(mass, bias, jac, acc, w, contacts))
+    problem = dict(mass=mass, bias=bias, objective=objective, contacts=contacts)
+    z = _solve_tight(reduced, reduced.build(**problem))
     qdd, wrench, tau = reduced.qdd(z), reduced.wrench(z), reduced.torques(z)
     free = mujoco.MjModel.from_xml_string(_xml_without_contacts())
     d2 = mujoco.MjData(free)
@@ -112,8 +114,8 @@ def test_constraints_hold_along_a_walk():
     wbc_solutions = []
     ctrl = walker.controller
     walker.run_until(1)
-    builder = ctrl.wbc._builders[1]
-    original = ctrl.wbc._solvers[1].solve
+    builder, solver = ctrl.wbc.builders[1], ctrl.wbc.solvers[1]
+    original = solver.solve
 
     def spy(problem):
         out = original(problem)
@@ -127,7 +129,7 @@ def test_constraints_hold_along_a_walk():
         )
         return out
 
-    ctrl.wbc._solvers[1].solve = spy
+    solver.solve = spy
     cone_ok = []
     for _ in range(int(2.0 / walker.plant.dt)):
         walker.plant.step(ctrl)

@@ -1,6 +1,6 @@
 """The single-support whole-body QP with its equality constraints eliminated exactly.
 
-With one foot in contact the QP of :mod:`controllers.wholebody` has 18 + 6 variables and 12 equality
+With one foot in contact the QP of :mod:`controllers.wbc.qp` has 18 + 6 variables and 12 equality
 rows (6 no-slip, 6 floating-base). Both sets can be solved for in closed form, which leaves a QP in
 the 12 joint accelerations ``z = qdd_j`` alone:
 
@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers._reduced_kernel import assemble
-from controllers.wholebody import _INF, Contact, QpProblem
+from controllers.wbc._reduced_kernel import assemble
+from controllers.wbc.qp import INF, Contact, QpProblem
+from controllers.wbc.tasks import Objective
 
 _FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
 
@@ -30,7 +31,7 @@ _FOOT_ROWS = 10  # friction 4, centre of pressure 4, torsion 2
 class ReducedQpBuilder:
     """Assembles the reduced single-support QP into preallocated arrays.
 
-    Args: as :class:`controllers.wholebody.QpBuilder` with one foot; ``act_dofs`` must be dofs
+    Args: as :class:`controllers.wbc.qp.QpBuilder` with one foot; ``act_dofs`` must be dofs
     6..nv-1 in some order (every joint actuated).
     """
 
@@ -71,7 +72,7 @@ class ReducedQpBuilder:
         self.A[self._acc_rows] = np.eye(
             self.nz
         )  # joint acceleration bounds (joint-limit avoidance)
-        self.l[self._acc_rows], self.u[self._acc_rows] = -_INF, _INF
+        self.l[self._acc_rows], self.u[self._acc_rows] = -INF, INF
         # Map of the last build, to recover qdd, w and tau from z.
         self.T = np.zeros((nv, self.nz))
         self.T[6:, :] = np.eye(self.nz)  # z is qdd[6:] in dof order
@@ -89,11 +90,10 @@ class ReducedQpBuilder:
 
     def build(
         self,
+        *,
         mass: np.ndarray,
         bias: np.ndarray,
-        task_jac: np.ndarray,
-        task_acc: np.ndarray,
-        task_weight: np.ndarray,
+        objective: Objective,
         contacts: list[Contact],
         joint_acc_bounds=None,
     ) -> QpProblem:
@@ -107,34 +107,34 @@ class ReducedQpBuilder:
         if sole != self._sole_key:
             self._sole_key, self._sole = sole, np.array(sole)
         assemble(
-            c.jac,
-            c.acc,
-            c.rot,
-            c.hold_cop,
-            self._sole,
-            mass,
-            bias,
-            self.act_dofs,
-            task_jac,
-            task_acc,
-            task_weight,
-            self.w_qdd,
-            self.w_force,
-            self._c,
-            self.tau_lo,
-            self.tau_hi,
-            _INF,
-            self._t_base,
-            self._t0_base,
-            self.G,
-            self.g0,
-            self.E,
-            self.e0,
-            self.P,
-            self.q,
-            self.A,
-            self.l,
-            self.u,
+            jac=c.jac,
+            foot_acc=c.acc,
+            rot=c.rot,
+            hold_cop=c.hold_cop,
+            sole=self._sole,
+            mass=mass,
+            bias=bias,
+            act=self.act_dofs,
+            task_jac=objective.jacobian,
+            task_acc=objective.acc,
+            task_w=objective.weight,
+            w_qdd=self.w_qdd,
+            w_force=self.w_force,
+            wrench_rows=self._c,
+            tau_lo=self.tau_lo,
+            tau_hi=self.tau_hi,
+            inf=INF,
+            x_map=self._t_base,
+            t0b=self._t0_base,
+            G=self.G,
+            g0=self.g0,
+            E=self.E,
+            e0=self.e0,
+            P=self.P,
+            q=self.q,
+            A=self.A,
+            lo=self.l,
+            hi=self.u,
         )
         A, lo, hi = self.A, self.l, self.u
         if joint_acc_bounds is not None:

@@ -1,9 +1,9 @@
-"""Compiled (numba) assembly of the reduced single-support QP of :mod:`controllers.reduced_qp`.
+"""Compiled (numba) assembly of the reduced single-support QP of :mod:`controllers.wbc.reduced`.
 
 Assembling the problem takes a few dozen products of matrices no larger than 24 x 18; from numpy
 each costs microseconds of call overhead, which made the assembly the most expensive part of a
 control tick. This kernel does the same arithmetic in one compiled call (cached on disk after the
-first compile). The math is documented in :mod:`controllers.reduced_qp`; tests check the result
+first compile). The math is documented in :mod:`controllers.wbc.reduced`; tests check the result
 against the full QP.
 """
 
@@ -15,6 +15,7 @@ from numba import njit
 
 @njit(cache=True)
 def assemble(
+    *,
     jac,
     foot_acc,
     rot,
