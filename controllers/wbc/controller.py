@@ -26,7 +26,6 @@ from controllers.wbc.tasks import (
     Objective,
     OrientationTask,
     PostureTask,
-    Task,
     TaskStack,
 )
 from controllers.wbc.tasks.task import site_jacobians
@@ -158,11 +157,6 @@ class WholeBodyController:
         )
         self._objective = self._stack.objective()
         return self._solve(data, self._stance_contacts(data, stance, hold_cop))
-
-    @property
-    def tasks(self) -> dict[str, Task]:
-        """The named tasks' rows of the last tick (the controller's own arrays: read only)."""
-        return self._stack.tasks
 
     @property
     def objective(self) -> Objective | None:

@@ -28,6 +28,8 @@ class FootTask:
         self.rows, self.model, self._weight = rows, model, weight
         rows.kp[:], rows.kd[:] = kp, kd
         self._jdot = np.zeros((6, model.nv))
+        jac, jdot = rows.jacobian, self._jdot
+        self._parts = (jac[:3], jac[3:], jdot[:3], jdot[3:])  # translational, rotational
         self.active = False
 
     def update(
@@ -36,16 +38,15 @@ class FootTask:
         """This tick's rows for the sole ``site`` along ``reference`` (3, 3) [pos; vel; acc],
         turning toward ``rot_des`` (3, 3)."""
         r = self.rows
-        jac, jdot = r.jacobian, self._jdot
-        site_jacobians(self.model, data, site, jac[:3], jac[3:], jdot[:3], jdot[3:])
+        site_jacobians(self.model, data, site, *self._parts)
         foot_rows(
             qvel=data.qvel,
             pos=data.site_xpos[site],
             rot=data.site_xmat[site].reshape(3, 3),
             ref=reference,
             rot_des=rot_des,
-            jac=jac,
-            jdot=jdot,
+            jac=r.jacobian,
+            jdot=self._jdot,
             error=r.error,
             velocity_error=r.velocity_error,
             feedforward=r.feedforward,
