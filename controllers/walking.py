@@ -2,21 +2,22 @@
 
 The controller reads the plant's state (``MjData`` after ``mj_step1``) and returns actuator torques;
 it never steps the simulation. A walk starts with a short double-support phase that shifts the COM
-onto the HLIP orbit's post-impact velocity, then alternates single-support steps of planned duration
-``T_SSP``:
+onto the HLIP orbit's post-impact velocity (:mod:`controllers.startup`), then alternates
+single-support steps of planned duration ``T_SSP``:
 
 * every tick the stepping planner predicts the pre-impact state and proposes a footstep, which
   passes through the optional footstep filter (the DTCBF), until the footstep is frozen late in the
   swing;
 * while the footstep saturates at its limits the planner may re-time the step
   (``GaitConfig.adapt_timing``, see :mod:`controllers.stepping`); the swing phase is then re-scaled
-  so the swing path stays continuous and reaches the footstep at the new time;
+  so the swing path stays continuous and reaches the footstep at the new time
+  (:class:`controllers.swing.SwingClock`);
 * the swing foot follows a smooth path to that footstep; touchdown is detected by contact (early
   contact after half the swing is accepted; a late foot keeps descending at ``late_speed``), and at
   touchdown the stance switches and a :class:`StepEvent` records the step-to-step data;
-* the whole-body QP tracks COM height, torso orientation, the swing foot and a posture, with the
-  stance foot fixed, its centre of pressure held at the sole centre (``hold_cop``) so the robot
-  behaves like the HLIP's point foot, friction cones and torque limits.
+* the whole-body QP (:mod:`controllers.wbc`) tracks COM height, torso orientation, the swing foot
+  and a posture, with the stance foot fixed, its centre of pressure held at the sole centre
+  (``hold_cop``) so the robot behaves like the HLIP's point foot, friction cones and torque limits.
 """
 
 from __future__ import annotations

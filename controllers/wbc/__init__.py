@@ -8,7 +8,7 @@
 * :mod:`.controller`: one control tick from task references to actuator torques.
 """
 
-from controllers.wbc.controller import Reference, WholeBodyController, yaw_frame
+from controllers.wbc.controller import Reference, WholeBodyController
 from controllers.wbc.gains import WbcGains
 from controllers.wbc.qp import Contact, QpBuilder, QpProblem
 from controllers.wbc.reduced import ReducedQpBuilder
@@ -26,5 +26,4 @@ __all__ = [
     "WbcGains",
     "WholeBodyController",
     "WholeBodyQP",
-    "yaw_frame",
 ]
