@@ -32,6 +32,8 @@ from controllers.wbc.tasks.task import site_jacobians
 
 
 class Reference(NamedTuple):
+    """A point of a reference path (the start-up COM path)."""
+
     pos: np.ndarray  # (3,) m
     vel: np.ndarray  # (3,) m/s
     acc: np.ndarray  # (3,) m/s^2
