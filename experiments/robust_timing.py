@@ -8,8 +8,8 @@ trial by trial.
 Why: the transfer study found that the steps timing adaptation shortens leave the fixed-T_SSP HLIP
 model that the filter's DTCBF row assumes (and fit it again with their measured duration). The
 timing-robust arm (``--arm robust``: ``TrialConfig(robust_timing=True)``,
-`controllers.dtcbf.FootstepFilter` with ``step_models``) imposes the row for every duration the
-adaptation can pick for the next step (t_min to T_SSP, its 9 candidates). The safe-timing arm
+`controllers.footstep_qp.FootstepFilter` with ``step_models``) imposes the row for every duration
+the adaptation can pick for the next step (t_min to T_SSP, its 9 candidates). The safe-timing arm
 (``--arm safe``: ``TrialConfig(safe_timing=True)``) keeps the paper's filter and makes the
 adaptation itself safety-aware: when it re-times a step it chooses among the candidate durations
 whose predicted pre-impact COM keeps ``h >= alpha h(x_k)`` (all, if none or all do).

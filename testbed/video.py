@@ -71,7 +71,8 @@ def render_trial(
     import numpy as np
 
     from testbed.runner.pool import read_trials
-    from testbed.study.trial import TrialConfig, run_trial, scene_model
+    from testbed.study.scenario import scene_model
+    from testbed.study.trial import TrialConfig, run_trial
 
     config_dict, seed, _ = load_run(run_dir)
     config = TrialConfig(**config_dict)

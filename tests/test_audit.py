@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from testbed.stats import audit
-from testbed.study import trial
+from testbed.study import scenario, trial
 
 
 def _records(means, stds, h_k, n=40, seed=0):
@@ -63,7 +63,7 @@ def test_branch_from_a_snapshot_reproduces_the_trial():
     """Restoring x_k and replaying the same push stream gives the trial's own h(x_{k+1}) exactly."""
     cfg = trial.TrialConfig(dmax=0.1, steps=3, audit_states=0)
     walker = trial.make_walker(cfg, np.random.SeedSequence(11))
-    obstacle = trial.obstacle_for(cfg.model)
+    obstacle = scenario.obstacle_for(cfg.model)
     walker.run_until(2)
     assert len(walker.controller.events) == 2
     snap, rng_state = walker.snapshot(), copy.deepcopy(walker.rng.bit_generator.state)

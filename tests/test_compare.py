@@ -8,7 +8,7 @@ from controllers import hlip
 from controllers.dtcbf import CircleObstacle
 from testbed.study.prediction import expected_h
 from testbed.study.retiming import residual_by_timing, residual_measured_duration
-from testbed.study.trial import SCENARIO
+from testbed.study.scenario import SCENARIO
 
 
 def test_residual_by_timing_splits_steps_by_their_own_flag():

@@ -6,12 +6,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers import dtcbf, hlip
+from controllers import dtcbf, footstep_qp, hlip
 
 A, B, _ = hlip.planar_matrices()
 A_AXIS, B_AXIS = hlip.step_matrices(0.62, 0.33)
 OBS = dtcbf.CircleObstacle((1.5, 1.0), np.sqrt(2) - 0.5)
-WIDE = dtcbf.FootstepLimits(step_min=-50.0, step_max=50.0, width_min=0.0, width_max=50.0)
+WIDE = footstep_qp.FootstepLimits(step_min=-50.0, step_max=50.0, width_min=0.0, width_max=50.0)
 
 
 def _states(rng, n):
@@ -112,7 +112,7 @@ def test_qp_matches_closed_form_when_limits_inactive():
     closed, active = dtcbf.project_footstep(x, u_nom, OBS, 0.9, A, B)
     assert active.sum() > 50
     for backend in ("exact", "osqp"):
-        f = dtcbf.FootstepFilter(OBS, A, B, limits=WIDE, backend=backend)
+        f = footstep_qp.FootstepFilter(OBS, A, B, limits=WIDE, backend=backend)
         for i in range(300):
             stance = "right" if closed[i, 1] >= 0 else "left"
             if not (u_nom[i, 1] >= 0) == (stance == "right"):
@@ -126,9 +126,9 @@ def test_unchanged_when_safe_and_within_limits():
     x = np.array([0.0, 0.0, 0.0165, 0.0165, 0.0378, 0.0378])
     u_nom = _nominal(x)
     heading = np.arctan2(u_nom[1], u_nom[0])  # step straight ahead: lateral component 0
-    lim = dtcbf.FootstepLimits(width_min=0.0)
+    lim = footstep_qp.FootstepLimits(width_min=0.0)
     for backend in ("exact", "osqp"):
-        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
+        res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
             x, u_nom, 0.9, heading, "right"
         )
         assert not res.active and res.slack == 0.0
@@ -137,9 +137,9 @@ def test_unchanged_when_safe_and_within_limits():
 
 def test_limits_respected_and_dtcbf_holds_with_limits():
     rng = np.random.default_rng(4)
-    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
-    fe = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend="exact")
-    fo = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend="osqp")
+    lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    fe = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend="exact")
+    fo = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend="osqp")
     x = _states(rng, 400)
     u_nom = _nominal(x)
     n_slack = 0
@@ -167,15 +167,15 @@ def test_exact_solver_is_optimal_against_brute_force():
     """Minimal distance among feasible grid points of the rotated box never beats the exact
     solution."""
     rng = np.random.default_rng(5)
-    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
     grid = np.stack(
         np.meshgrid(np.linspace(-0.3, 0.3, 121), np.linspace(0.05, 0.4, 71)), -1
     ).reshape(-1, 2)
     for _ in range(40):
         hs = dtcbf.Halfspace(rng.normal(size=2), rng.normal(0, 0.2))
         u_nom, heading = rng.normal(0, 0.3, 2), rng.uniform(-np.pi, np.pi)
-        qp = dtcbf.footstep_qp(hs, u_nom, heading, "right", lim)
-        u = dtcbf.solve_footstep_exact(qp)
+        qp = footstep_qp.footstep_qp(hs, u_nom, heading, "right", lim)
+        u = footstep_qp.solve_footstep_exact(qp)
         c, s = np.cos(heading), np.sin(heading)
         pts = grid @ np.array([[c, s], [-s, c]])  # heading frame -> global
         ok = pts @ hs.a >= qp.l[0] - 1e-12
@@ -191,9 +191,9 @@ def test_exact_solver_is_optimal_against_brute_force():
 def test_slack_reported_when_infeasible():
     """Walking straight at the obstacle with tiny steps allowed: the DTCBF row cannot be met."""
     x = np.array([0.55, 1.0, 0.0, 0.0, 0.6, 0.0])  # 0.036 m from the disk, 0.6 m/s towards it
-    lim = dtcbf.FootstepLimits(step_min=-0.02, step_max=0.02, width_min=0.0, width_max=0.02)
+    lim = footstep_qp.FootstepLimits(step_min=-0.02, step_max=0.02, width_min=0.0, width_max=0.02)
     for backend in ("exact", "osqp"):
-        res = dtcbf.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
+        res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
             x, _nominal(x), 0.9, 0.0, "right"
         )
         a, b = dtcbf.dtcbf_halfspace(x, OBS, 0.9, A, B)
@@ -202,22 +202,22 @@ def test_slack_reported_when_infeasible():
     with pytest.raises(ValueError, match="stances are"):
         lim.lateral_range("middle")
     with pytest.raises(ValueError, match="backends are"):
-        dtcbf.FootstepFilter(OBS, A, B, backend="cvx")
+        footstep_qp.FootstepFilter(OBS, A, B, backend="cvx")
 
 
 def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
     """The exact backend's scalar path (no QP arrays) gives the very numbers of problem() followed
     by solve_footstep_exact, and `active` means max |u - u_nom| > 1e-9."""
     rng = np.random.default_rng(11)
-    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
-    f = dtcbf.FootstepFilter(OBS, A, B, limits=lim)
+    lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    f = footstep_qp.FootstepFilter(OBS, A, B, limits=lim)
     x_all = _states(rng, 2000)
     for x in x_all:
         u_nom, alpha = _nominal(x) + rng.normal(0, 0.1, 2), rng.uniform(0.5, 1.0)
         heading, stance = rng.uniform(-np.pi, np.pi), ("left", "right")[rng.integers(2)]
         res = f(x, u_nom, alpha, heading, stance)
         qp = f.problem(x, u_nom, alpha, heading, stance)
-        u = dtcbf.solve_footstep_exact(qp)
+        u = footstep_qp.solve_footstep_exact(qp)
         assert np.array_equal(res.u, u) and res.slack == qp.slack
         assert res.active == bool(np.max(np.abs(u - u_nom)) > 1e-9) and res.status == "solved"
 
@@ -229,8 +229,8 @@ STEP_MODELS = [hlip.planar_matrices(hlip.HlipConfig(t_ssp=float(t)))[:2] for t i
 def test_timing_robust_filter_meets_every_duration_and_is_the_multi_row_qp_optimum():
     """Against the QP with one DTCBF row per duration, brute force on a grid of the footstep box."""
     rng = np.random.default_rng(11)
-    lim = dtcbf.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
-    robust = dtcbf.FootstepFilter(OBS, A, B, limits=lim, step_models=STEP_MODELS)
+    lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
+    robust = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, step_models=STEP_MODELS)
     grid = np.stack(
         np.meshgrid(np.linspace(-0.3, 0.3, 241), np.linspace(0.05, 0.4, 141)), -1
     ).reshape(-1, 2)
@@ -255,8 +255,8 @@ def test_timing_robust_filter_meets_every_duration_and_is_the_multi_row_qp_optim
 
 def test_timing_robust_rows_contain_the_nominal_one_and_bad_models_are_refused():
     rng = np.random.default_rng(12)
-    plain = dtcbf.FootstepFilter(OBS, A, B)
-    robust = dtcbf.FootstepFilter(OBS, A, B, step_models=STEP_MODELS)
+    plain = footstep_qp.FootstepFilter(OBS, A, B)
+    robust = footstep_qp.FootstepFilter(OBS, A, B, step_models=STEP_MODELS)
     for x in _states(rng, 50):
         a0, b0 = plain.halfspace(x, 0.99)
         a1, b1 = robust.halfspace(x, 0.99)
@@ -264,4 +264,4 @@ def test_timing_robust_rows_contain_the_nominal_one_and_bad_models_are_refused()
     bad_a, bad_b = A.copy(), B.copy()
     bad_b[0, 1] = 0.1  # B[P] no longer a multiple of the identity
     with pytest.raises(ValueError, match="multiple of the identity"):
-        dtcbf.FootstepFilter(OBS, A, B, step_models=[(bad_a, bad_b)])
+        footstep_qp.FootstepFilter(OBS, A, B, step_models=[(bad_a, bad_b)])

@@ -135,7 +135,7 @@ def test_same_records_for_one_and_two_workers(short_run, tmp_path):
     from testbed.study.trial import TrialConfig, trial_fn
 
     out, _ = short_run
-    from testbed.study.trial import AUDIT_STATES
+    from testbed.study.trial_audit import AUDIT_STATES
 
     cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5, audit_states=AUDIT_STATES)
     one = run_trials(
@@ -311,7 +311,7 @@ def test_risk_picks_the_least_conservative_alpha():
     from testbed.run import alpha_for_risk
     from testbed.sim.pushes import analytic_delta_sigma
     from testbed.stats import bounds
-    from testbed.study.trial import SCENARIO
+    from testbed.study.scenario import SCENARIO
 
     alpha = alpha_for_risk(0.01, 0.1, 75)
     an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.t_ssp)

@@ -16,9 +16,9 @@ from testbed.sim.pushes import (
     sample_push,
     sample_push_images,
 )
-from testbed.study import footstep_filter, prediction, trial
+from testbed.study import footstep_filter, prediction, scenario, trial
 
-LAM, T = trial.SCENARIO.hlip.lam, trial.SCENARIO.t_ssp
+LAM, T = scenario.SCENARIO.hlip.lam, scenario.SCENARIO.t_ssp
 
 
 def test_quadrature_reproduces_the_push_image_moments():
@@ -112,7 +112,7 @@ def test_short_trial_record_and_indexing():
     # The model's prediction uses the measured state and the placed footstep.
     from controllers import hlip
 
-    a_mat, b_mat, _ = hlip.planar_matrices(trial.SCENARIO.hlip)
+    a_mat, b_mat, _ = hlip.planar_matrices(scenario.SCENARIO.hlip)
     for k in range(1, n):
         assert np.allclose(
             np.asarray(rec["x_pred"][k]), a_mat @ x[k] + b_mat @ np.asarray(rec["u"][k])

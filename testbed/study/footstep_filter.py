@@ -1,4 +1,4 @@
-"""The DTCBF footstep filter as the walking controller calls it (controllers.dtcbf behind the
+"""The DTCBF footstep filter as the walking controller calls it (controllers.footstep_qp behind the
 controller's ``footstep_filter`` and ``timing_guard`` hooks)."""
 
 from __future__ import annotations
@@ -10,14 +10,14 @@ import numpy as np
 
 class ControllerFilter:
     """Adapter from the walking controller's ``footstep_filter`` to
-    ``controllers.dtcbf.FootstepFilter``.
+    ``controllers.footstep_qp.FootstepFilter``.
 
     The controller passes the swing side ("l"/"r"); the DTCBF filter wants the stance side.
     """
 
     def __init__(self, obstacle, alpha: float, gait, robust_timing: bool = False):
         from controllers import hlip
-        from controllers.dtcbf import FootstepFilter, FootstepLimits
+        from controllers.footstep_qp import FootstepFilter, FootstepLimits
 
         a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
         limits = FootstepLimits(

@@ -165,7 +165,7 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
         p0 = np.asarray(records[0]["p0"], dtype=float)
     else:
         center, p0 = np.array([1.5, 1.0]), np.zeros(2)
-    from testbed.study.trial import SCENARIO
+    from testbed.study.scenario import SCENARIO
 
     r = SCENARIO.obstacle_radius
     ax.add_patch(plt.Circle(center, r, color="tab:red", alpha=0.25, lw=0))

@@ -31,7 +31,7 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     from controllers import hlip
     from controllers.dtcbf import CircleObstacle
     from testbed.study.prediction import expected_h
-    from testbed.study.trial import SCENARIO
+    from testbed.study.scenario import SCENARIO
 
     out = np.full(len(record["residual"]), np.nan)
     if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):

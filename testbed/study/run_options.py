@@ -25,10 +25,7 @@ from testbed.runner.cli import (
     check_workers,
     max_workers,
 )
-from testbed.study.trial import (  # TrialConfig's defaults (no mujoco import)
-    AUDIT_PUSHES,
-    AUDIT_STATES,
-)
+from testbed.study.trial_audit import AUDIT_PUSHES, AUDIT_STATES  # (no mujoco import)
 
 DESCRIPTION = (
     "Validation run: the Freedman bound against full-body failure rates in the paper's obstacle "
@@ -195,7 +192,7 @@ def check_options(args):
     )
     trials = min(trials, max_trials)
     decide = check_choice("decide", args.decide, ("certified", "analytic", "plugin"))
-    from testbed.study.trial import SCENARIO
+    from testbed.study.scenario import SCENARIO
 
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
     seed = check_seed(args.seed)

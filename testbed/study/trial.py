@@ -44,14 +44,18 @@ from collections.abc import Callable
 
 import numpy as np
 
-from testbed.reduced.model import ReducedScenario
 from testbed.study.footstep_filter import ControllerFilter
 from testbed.study.prediction import expected_h
+from testbed.study.scenario import SCENARIO, initial_com, obstacle_for, physics_model
+from testbed.study.trial_audit import (
+    AUDIT_PUSHES,
+    AUDIT_STATES,
+    audit_snapshots,
+    draw_states,
+    snapshot_states,
+)
 
-SCENARIO = ReducedScenario()
 PATH_EVERY = 0.05  # s, sampling of the recorded COM path
-AUDIT_STATES = 5  # states per trial re-simulated under fresh pushes (the CLI's default too)
-AUDIT_PUSHES = 16  # fresh pushes per audited state (the CLI's default too)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,59 +91,7 @@ class TrialConfig:
 
 
 # --------------------------------------------------------------------------------------------------
-# Scenario pieces, built once per process.
-
-
-@functools.cache
-def initial_com(model_name: str) -> tuple[float, float]:
-    """Planar COM (x, y) of the robot in its ``stand`` keyframe, m."""
-    import mujoco
-
-    from controllers.robot import RobotModel
-    from models import load_variant
-
-    model = load_variant(model_name)
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
-    mujoco.mj_forward(model, data)
-    com = data.subtree_com[RobotModel(model).root_body]
-    return float(com[0]), float(com[1])
-
-
-def obstacle_for(model_name: str):
-    """The paper's disk shifted by the robot's initial COM offset (so that h(x_0) = 0.88856 m)."""
-    from controllers.dtcbf import CircleObstacle
-
-    p0 = initial_com(model_name)
-    rho = SCENARIO.obstacle_center
-    return CircleObstacle((rho[0] + p0[0], rho[1] + p0[1]), SCENARIO.obstacle_radius)
-
-
-@functools.cache
-def physics_model(model_name: str):
-    """The robot alone (``models.load_variant``): what trials simulate.
-
-    Its physics is bitwise that of `scene_model` (the scene adds only visual, contact-free elements;
-    tests/test_run.py re-simulates a trial in the scene and compares), and it needs no OpenGL:
-    building the scene imports dm_control, which initializes the GL backend at import.
-    """
-    from models import load_variant
-
-    return load_variant(model_name)
-
-
-@functools.cache
-def scene_model(model_name: str):
-    """The scene (robot, shifted obstacle, footstep markers) that videos render."""
-    from models import MODEL_VARIANTS
-    from testbed.sim.scene import build_scene
-
-    obstacle = obstacle_for(model_name)
-    return build_scene(
-        obstacle_center=obstacle.center,
-        obstacle_radius=obstacle.radius,
-        leg_mass_scale=MODEL_VARIANTS[model_name],
-    )
+# The trial's walker and its seeds.
 
 
 def walk_spec(config: TrialConfig):
@@ -254,15 +206,9 @@ def run_trial(
     obstacle = obstacle_for(config.model)
     audit_rng = np.random.default_rng(child_seed(seed_seq, 1))
     audit_ks = set()
-    if audit and config.audit_states > 0 and config.dmax > 0 and K >= 2:
-        n = min(config.audit_states, K - 1)
-        audit_ks = set(int(k) for k in audit_rng.choice(np.arange(1, K), size=n, replace=False))
-    snapshots = {}
-    # Snapshot x_k right after impact k - 1 (its push not yet drawn): the audit branches from there.
-    for k in sorted(audit_ks):
-        walker.run_until(k)
-        if len(walker.controller.events) == k and walker.plant.outcome is None:
-            snapshots[k] = walker.snapshot()
+    if audit and config.dmax > 0:
+        audit_ks = draw_states(audit_rng, config.audit_states, K)
+    snapshots = snapshot_states(walker, audit_ks)
     walker.run_until()
     result = walker.result()
     ev = result.events
@@ -374,30 +320,11 @@ def run_trial(
     record["audit_draws"] = sorted(
         audit_ks
     )  # drawn states: the certificate needs the unaudited ones too
-    record["audit"] = _audit(walker, snapshots, config, audit_rng, h, h_hat_audit, obstacle)
+    record["audit"] = audit_snapshots(
+        walker, snapshots, config.audit_pushes, audit_rng, h, h_hat_audit, obstacle
+    )
     record["trial_seconds"] = time.perf_counter() - started  # walk and audit (the cost of a trial)
     return record
-
-
-def _audit(walker, snapshots: dict, config: TrialConfig, rng, h, h_hat, obstacle) -> list[dict]:
-    """Re-simulate step k from each saved ``x_k`` under ``config.audit_pushes`` fresh pushes."""
-    from testbed.stats.audit import resimulate_step
-
-    out = []
-    for k, snap in sorted(snapshots.items()):
-        if k >= len(h_hat):  # not reached (cannot happen: snapshots are of reached states)
-            continue
-        samples, outcomes = resimulate_step(walker, snap, k, config.audit_pushes, rng, obstacle)
-        out.append(
-            {
-                "k": k,
-                "h_k": float(h[k]),
-                "h_hat": float(h_hat[k]),
-                "samples": samples,
-                "outcomes": outcomes,
-            }
-        )
-    return out
 
 
 def trial_fn(config: dict, index: int, seed_seq: np.random.SeedSequence) -> dict:
