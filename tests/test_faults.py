@@ -5,9 +5,8 @@ uninterrupted run's records.
 Faults: a second run into a folder in use (and a killed run's stale lock), a full disk (a real 84 KB
 tmpfs where one can be mounted, else ENOSPC injected by testbed.runner.atomic's test hook) during
 the trials and during the outputs, a pool worker killed (as by the OOM killer), a broken GL backend,
-records and metadata damaged or incomplete, ``--resume`` on a folder without a run or with fewer
-trials. Kill -9, SIGINT and SIGTERM of the driver are in tests/test_runner.py, of the Ray driver in
-tests/test_ray.py.
+error records. Damaged files and mistaken resumes are in tests/test_damaged_runs.py; kill -9, SIGINT
+and SIGTERM of the driver in tests/test_runner.py, of the Ray driver in tests/test_ray.py.
 """
 
 import errno
@@ -21,84 +20,23 @@ import time
 from pathlib import Path
 
 import pytest
+from short_run import ROOT, RUN, copy_run, run_cli, run_main, stderr_errors, strip_timing
 
 from testbed.runner import atomic, run_folder
-from testbed.runner.cli import EXIT_STOPPED, cli_main
+from testbed.runner.cli import EXIT_STOPPED
 from testbed.runner.pool import read_trials, run_trials
-
-ROOT = Path(__file__).resolve().parents[1]
-RUN = [
-    "--steps",
-    "2",
-    "--trials",
-    "3",
-    "--seed",
-    "3",
-    "--audit-states",
-    "0",
-    "--workers",
-    "1",
-    "--quiet",
-]
-
-
-def _cli(args, env=None, module="testbed.run"):
-    return subprocess.run(
-        [sys.executable, "-m", module, *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=dict(os.environ, **(env or {})),
-    )
-
-
-def _errors(stderr):
-    """The lines that are not the run's banner or rendering diagnostics."""
-    return [ln for ln in stderr.splitlines() if not ln.startswith(("[run]", "[render]"))]
-
-
-def _strip(records):
-    return {
-        i: {k: v for k, v in r.items() if k not in ("wall_seconds", "trial_seconds")}
-        for i, r in records.items()
-    }
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """An uninterrupted run: what every fault's resume must reproduce."""
-    out = tmp_path_factory.mktemp("ref") / "run"
-    res = _cli([*RUN, "--no-video", "--out", str(out)])
-    assert res.returncode == 0, res.stderr[-2000:]
-    return out, _strip(read_trials(out / "trials.jsonl"))
-
-
-def _copy(reference, tmp_path, name="run"):
-    dst = tmp_path / name
-    shutil.copytree(reference[0], dst)
-    return dst
-
-
-def _main(argv, capsys):
-    from testbed.run import main
-
-    with pytest.raises(SystemExit) as exc:
-        cli_main(main, argv)
-    return exc.value.code, capsys.readouterr().err
-
 
 # --------------------------------------------------------------------------------------------------
 # One run per folder.
 
 
 def test_a_folder_in_use_is_refused_and_left_alone(reference, tmp_path, capsys):
-    run = _copy(reference, tmp_path)
+    run = copy_run(reference, tmp_path)
     before = {p.name: p.read_bytes() for p in run.iterdir()}
     lock = run_folder.acquire(run / "trials.jsonl")  # another run holds the folder
     try:
         for extra in ([], ["--resume"], ["--overwrite"], ["--dmax", "0.3"]):
-            code, err = _main([*RUN, "--no-video", "--out", str(run), *extra], capsys)
+            code, err = run_main([*RUN, "--no-video", "--out", str(run), *extra], capsys)
             assert (
                 code == 2
                 and err.splitlines() == [err.strip()]
@@ -202,21 +140,21 @@ def test_a_full_disk_through_the_cli_then_resume(reference, tmp_path, disk_kind)
     env = {} if mounted else {"TESTBED_TEST_DISK_BYTES": str(84 * 1024)}
     run = disk / "run"
     try:
-        res = _cli([*RUN[:2], "--trials", "30", *RUN[4:], "--no-video", "--out", str(run)], env)
+        res = run_cli([*RUN[:2], "--trials", "30", *RUN[4:], "--no-video", "--out", str(run)], env)
         assert res.returncode == EXIT_STOPPED, res.stderr[-2000:]
-        (err,) = _errors(res.stderr)
+        (err,) = stderr_errors(res.stderr)
         assert "No space left on device" in err and str(run) in err and "--resume" in err, err
         saved = read_trials(run / "trials.jsonl")
         assert 0 < len(saved) < 30
         if mounted:
             subprocess.run(["mount", "-o", "remount,size=4m", str(disk)], check=True)
-        res = _cli(
+        res = run_cli(
             [*RUN[:2], "--trials", "30", *RUN[4:], "--no-video", "--out", str(run), "--resume"]
         )
         assert res.returncode == 0, res.stderr[-2000:]
-        resumed = _strip(read_trials(run / "trials.jsonl"))
+        resumed = strip_timing(read_trials(run / "trials.jsonl"))
         assert all(
-            resumed[i] == v for i, v in _strip(saved).items()
+            resumed[i] == v for i, v in strip_timing(saved).items()
         )  # nothing already written changed
         assert {i: resumed[i] for i in reference[1]} == reference[1]  # same seed: same first trials
         results = json.loads((run / "results.json").read_text())
@@ -227,13 +165,13 @@ def test_a_full_disk_through_the_cli_then_resume(reference, tmp_path, disk_kind)
                 ["mount", "-o", f"remount,size={used // 1024 + 40}k", str(disk)], check=True
             )
             before = {p.name: p.read_bytes() for p in run.iterdir() if p.name != "results.json"}
-            res = _cli([*RUN[:2], "--trials", "30", *RUN[4:], "--out", str(run), "--resume"])
+            res = run_cli([*RUN[:2], "--trials", "30", *RUN[4:], "--out", str(run), "--resume"])
             assert res.returncode in (EXIT_STOPPED, 2), res.stderr[
                 -2000:
             ]  # an image or the video did not fit
             assert (
-                len(_errors(res.stderr)) == 1
-                and "No space left on device" in _errors(res.stderr)[0]
+                len(stderr_errors(res.stderr)) == 1
+                and "No space left on device" in stderr_errors(res.stderr)[0]
             )
             after = {p.name: p.read_bytes() for p in run.iterdir() if p.name != "results.json"}
             assert all(
@@ -308,14 +246,14 @@ def test_a_killed_worker_is_one_line_then_resume(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_a_bogus_gl_backend_costs_only_the_video(reference, tmp_path):
     out = tmp_path / "gl"
-    res = _cli([*RUN, "--workers", "2", "--out", str(out)], env={"MUJOCO_GL": "bogus"})
+    res = run_cli([*RUN, "--workers", "2", "--out", str(out)], env={"MUJOCO_GL": "bogus"})
     assert res.returncode == 2, res.stderr[
         -2000:
     ]  # documented: the numbers are written, the video failed
-    (warning,) = [ln for ln in _errors(res.stderr) if ln.startswith("warning")]
+    (warning,) = [ln for ln in stderr_errors(res.stderr) if ln.startswith("warning")]
     assert "MUJOCO_GL='bogus'" in warning and "egl, osmesa, glfw" in warning
     assert (
-        _strip(read_trials(out / "trials.jsonl")) == reference[1]
+        strip_timing(read_trials(out / "trials.jsonl")) == reference[1]
     )  # no error record, the same numbers
     assert json.loads((out / "results.json").read_text())["trials"] == 3
 
@@ -323,113 +261,12 @@ def test_a_bogus_gl_backend_costs_only_the_video(reference, tmp_path):
 def test_error_records_are_retried_on_resume(reference, tmp_path):
     """Stored as errors by an earlier failure (e.g. before this fix, MUJOCO_GL=bogus): rerun by
     --resume."""
-    run = _copy(reference, tmp_path)
+    run = copy_run(reference, tmp_path)
     lines = (run / "trials.jsonl").read_text().splitlines()
     lines[1] = json.dumps(
         {"trial": 1, "error": "RuntimeError: invalid value for environment variable MUJOCO_GL"}
     )
     (run / "trials.jsonl").write_text("\n".join(lines) + "\n")
-    res = _cli([*RUN, "--no-video", "--out", str(run), "--resume"])
+    res = run_cli([*RUN, "--no-video", "--out", str(run), "--resume"])
     assert res.returncode == 0, res.stderr[-2000:]
-    assert _strip(read_trials(run / "trials.jsonl")) == reference[1]
-
-
-# --------------------------------------------------------------------------------------------------
-# Damaged and incomplete files, mistaken resumes: refused with one line, nothing changed.
-
-
-def _damage_line(run, text, number=None):
-    lines = (run / "trials.jsonl").read_text().splitlines()
-    if number is None:
-        lines.append(text)
-    else:
-        lines[number - 1] = text
-    (run / "trials.jsonl").write_text("\n".join(lines) + "\n")
-    return len(lines) if number is None else number
-
-
-@pytest.mark.parametrize(
-    "damage, words",
-    [
-        (
-            lambda run: _damage_line(run, '{"trial": 2}'),
-            ["lacks the fields outcome", "delete that line"],
-        ),
-        (
-            lambda run: _damage_line(run, '{"trial": 1, "outco', 2),
-            ["unreadable trial record", "delete that line"],
-        ),
-        (
-            lambda run: _damage_line(run, '{"trial": -4, "outcome": "safe"}', 1),
-            ["bad trial index", "delete that line"],
-        ),
-        (lambda run: _meta(run, '{"seed": 3, "n_tr'), ["trials.run.json is unreadable"]),
-        (lambda run: _meta(run, '{"seed": 3}'), ["trials.run.json is incomplete"]),
-        (lambda run: _meta(run, "[]"), ["trials.run.json is incomplete"]),
-        (lambda run: (run / "trials.run.json").unlink(), ["holds no run", "--out"]),
-    ],
-)
-def test_damaged_files_are_refused_with_the_file_and_a_repair(
-    reference, tmp_path, capsys, damage, words
-):
-    run = _copy(reference, tmp_path)
-    number = damage(run)
-    before = {p.name: p.read_bytes() for p in run.iterdir()}
-    code, err = _main([*RUN, "--no-video", "--out", str(run), "--resume"], capsys)
-    assert code == 2 and len(err.splitlines()) == 1 and err.startswith("error: "), err
-    assert all(w in err for w in words), err
-    if isinstance(number, int):
-        assert f"trials.jsonl:{number}:" in err
-    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
-    if isinstance(number, int) and number == len((run / "trials.jsonl").read_text().splitlines()):
-        _damage_line_delete(run, number)  # the repair the message names: delete that line, resume
-        res = _cli([*RUN, "--no-video", "--out", str(run), "--resume"])
-        assert res.returncode == 0 and _strip(read_trials(run / "trials.jsonl")) == reference[1], (
-            res.stderr
-        )
-
-
-def _meta(run, text):
-    (run / "trials.run.json").write_text(text)
-
-
-def _damage_line_delete(run, number):
-    lines = (run / "trials.jsonl").read_text().splitlines()
-    del lines[number - 1]
-    (run / "trials.jsonl").write_text("\n".join(lines) + "\n")
-
-
-def test_resume_never_drops_stored_trials(reference, tmp_path, capsys):
-    run = _copy(reference, tmp_path)
-    before = {p.name: p.read_bytes() for p in run.iterdir()}
-    code, err = _main(
-        [*RUN[:2], "--trials", "2", *RUN[4:], "--no-video", "--out", str(run), "--resume"], capsys
-    )
-    assert code == 2 and len(err.splitlines()) == 1 and "a resume keeps every stored trial" in err
-    assert "--trials 3 or more" in err
-    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
-
-
-def test_resume_of_a_missing_or_empty_folder_is_refused(tmp_path, capsys):
-    code, err = _main([*RUN, "--no-video", "--out", str(tmp_path / "typo"), "--resume"], capsys)
-    assert code == 2 and "no run folder" in err and not (tmp_path / "typo").exists()
-    (tmp_path / "empty").mkdir()
-    code, err = _main([*RUN, "--no-video", "--out", str(tmp_path / "empty"), "--resume"], capsys)
-    assert code == 2 and "holds no run" in err and list((tmp_path / "empty").iterdir()) == []
-
-
-def test_rerun_into_a_run_names_the_cli_options(reference, tmp_path, capsys):
-    run = _copy(reference, tmp_path)
-    code, err = _main([*RUN, "--no-video", "--out", str(run)], capsys)
-    assert code == 2 and "--resume" in err and "--overwrite" in err and "resume=True" not in err
-
-
-@pytest.mark.slow
-def test_overwrite_leaves_nothing_of_the_old_run(tmp_path):
-    out = tmp_path / "run"
-    assert _cli([*RUN, "--no-video", "--out", str(out)]).returncode == 0
-    (out / "video.mp4").write_bytes(b"the old run's video")  # as if the old run had rendered one
-    res = _cli([*RUN, "--no-video", "--dmax", "0.2", "--overwrite", "--out", str(out)])
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert not (out / "video.mp4").exists()  # it showed the old run
-    assert json.loads((out / "results.json").read_text())["dmax"] == 0.2
+    assert strip_timing(read_trials(run / "trials.jsonl")) == reference[1]

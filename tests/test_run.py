@@ -1,4 +1,5 @@
-"""The validation CLI: end to end, resume after a kill, worker-count determinism, video, bad input.
+"""The validation CLI end to end: numbers and files, resume after a kill, worker-count determinism,
+video (its options and table without simulation: tests/test_run_cli.py).
 
 The estimator's coverage of known delta and sigma on synthetic residuals is tested in
 tests/test_estimation.py (not repeated here).
@@ -15,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from testbed.runner.pool import read_trials
@@ -263,137 +263,6 @@ def test_timing_flags_reach_the_trials_and_the_resume_hint(tmp_path):
     )  # the hint resumes this run
     assert again.returncode == 0, again.stderr[-2000:]
     assert len(read_trials(out / "trials.jsonl")) == 8
-
-
-def _usage(argv, capsys):
-    from testbed.run import main
-    from testbed.runner.cli import cli_main
-
-    with pytest.raises(SystemExit) as exc:
-        cli_main(main, argv)
-    err = capsys.readouterr().err.strip()
-    return exc.value.code, err
-
-
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["--dmax", "-0.1"], "dmax must be > 0"),
-        (["--dmax", "0"], "dmax must be > 0"),
-        (["--dmax", "nan"], "dmax must be finite"),
-        (["--dmax", "abc"], "dmax must be a number"),
-        (["--alpha", "0"], "alpha must be in (0, 1]"),
-        (["--alpha", "1.5"], "alpha must be in (0, 1]"),
-        (["--alpha", "nan"], "alpha must be finite"),
-        (["--risk", "1.2"], "risk must be in (0, 1)"),
-        (["--alpha", "0.9", "--risk", "0.1"], "not both"),
-        (["--trials", "0"], "trials must be >= 1"),
-        (["--trials", "2.5"], "trials must be an integer"),
-        (["--steps", "0"], "steps must be >= 1"),
-        (["--workers", "0"], "workers must be >= 1"),
-        (["--model", "giant"], "unknown model 'giant'"),
-        (["--resume"], "--resume needs --out"),
-    ],
-)
-def test_bad_input_is_one_line_and_exit_code_2(argv, message, capsys):
-    code, err = _usage(argv + ["--no-video"], capsys)
-    assert code == 2 and err.startswith("error: ") and message in err and "\n" not in err
-
-
-def test_unwritable_output_folder(tmp_path, capsys):
-    blocker = tmp_path / "file"
-    blocker.write_text("x")
-    code, err = _usage(["--out", str(blocker / "sub"), "--no-video"], capsys)
-    assert code == 2 and "cannot write to output folder" in err and "\n" not in err
-
-
-def test_risk_picks_the_least_conservative_alpha():
-    from testbed.run import alpha_for_risk
-    from testbed.sim.pushes import analytic_delta_sigma
-    from testbed.stats import bounds
-    from testbed.study.scenario import SCENARIO
-
-    alpha = alpha_for_risk(0.01, 0.1, 75)
-    an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.t_ssp)
-    h0 = math.hypot(1.5, 1.0) - SCENARIO.obstacle_radius
-    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha) == pytest.approx(
-        0.01, rel=1e-6
-    )
-    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha * 0.999) > 0.01
-
-
-def test_help_explains_units():
-    res = _cli(["--help"])
-    assert res.returncode == 0
-    for text in (
-        "m/s",
-        "--risk",
-        "--resume",
-        "--model",
-        "--video-failures",
-        "--workers",
-        "--no-video",
-    ):
-        assert text in res.stdout
-
-
-def test_cli_audit_defaults_are_trialconfigs_and_no_mujoco_before_configure_gl():
-    # The CLI takes its audit defaults from TrialConfig (one source of truth); importing testbed.run
-    # (and with it testbed.study.trial) must not import mujoco, which fixes its GL backend at
-    # import: configure_gl first.
-    code = (
-        "import sys; from testbed.study.run_options import parse_args; from testbed.study.trial "
-        "import TrialConfig; a = parse_args(['--dmax', '0.1']); c = TrialConfig(); assert "
-        "(int(a.audit_states), int(a.audit_pushes)) == (c.audit_states, c.audit_pushes) == (5, "
-        "16); assert 'mujoco' not in sys.modules and 'dm_control' not in sys.modules, 'mujoco "
-        "imported'"
-    )
-    res = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
-    assert res.returncode == 0, res.stderr
-
-
-def test_table_and_results_of_synthetic_records():
-    """Aggregation and the printed table on hand-made records (no simulation)."""
-    from testbed.study.compare import aggregate
-    from testbed.study.table import table
-    from testbed.study.trial import TrialConfig
-
-    K = 5
-    rng = np.random.default_rng(0)
-    recs = []
-    for i in range(6):
-        h = 0.88856 - 0.2 * np.arange(K + 1) * (i == 0)  # trial 0 ends unsafe at k = 5
-        recs.append(
-            {
-                "trial": i,
-                "outcome": "unsafe" if i == 0 else ("fall" if i == 1 else "safe"),
-                "walk_outcome": "fall" if i == 1 else "ok",
-                "first_unsafe": 5 if i == 0 else None,
-                "steps_completed": K,
-                "h0": 0.88856,
-                "h": h,
-                "residual": rng.normal(0, 0.01, K),
-                "h_hat": h[1:],
-                "filter_gap": np.zeros(K),
-                "filter_active": np.ones(K, bool),
-                "filter_slack": np.zeros(K),
-                "push_image": rng.uniform(-0.01, 0.01, (K, 4)),
-                "audit": [],
-                "wall_seconds": 1.0,
-                "sim_seconds": 2.0,
-            }
-        )
-    res = aggregate(recs, TrialConfig(dmax=0.1, steps=K), seed=0, reduced_trials=100)["results"]
-    assert res["unsafe"] == 1 and res["falls"] == 1 and res["failure_rate"] == pytest.approx(1 / 6)
-    text = table(res)
-    assert text.splitlines()[1].lstrip().startswith("VERDICT") and "Clopper-Pearson" in text
-    # No audit_draws in these records: the certificate cannot be computed, and says so.
-    assert res["bound_certified"] == 1.0 and "no audited states" in res["certificate"]["reason"]
-    assert res["verdict"] == "vacuous" and res["verdicts"]["certified"]["verdict"] == "vacuous"
-    # 1 unsafe of 6 against an analytic bound of ~1e-30 at K = 5: a known violation is "violated"
-    assert res["bound_analytic"] < 1e-6 and res["verdicts"]["analytic"]["verdict"] == "violated"
 
 
 @pytest.mark.slow

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from testbed.stats import bounds
+from testbed.stats import delta_sigma
 
 DISTRIBUTIONS = ("box", "ball", "truncnorm")
 
@@ -50,7 +50,7 @@ class BoxDisturbance:
         return out.T
 
     def delta_sigma(self) -> tuple[float, float]:
-        return bounds.box_uniform_delta_sigma(self.dmax)
+        return delta_sigma.box_uniform_delta_sigma(self.dmax)
 
     def position_moments(self) -> tuple[float, float, float]:
         """``(E||b||, max||b||, E||b||^2)`` of the position part: ||b|| reaches sqrt(2) dmax."""
@@ -88,7 +88,7 @@ class BallDisturbance:
         return out.T
 
     def delta_sigma(self) -> tuple[float, float]:
-        return bounds.ball_uniform_delta_sigma(self.dmax)
+        return delta_sigma.ball_uniform_delta_sigma(self.dmax)
 
     def position_moments(self) -> tuple[float, float, float]:
         return 2.0 * self.dmax / 3.0, self.dmax, self.dmax**2 / 2.0
@@ -148,7 +148,7 @@ class TruncNormDisturbance:
         return mean, self.dmax, mean_sq
 
     def delta_sigma(self) -> tuple[float, float]:
-        return bounds.triangle_delta_sigma(*self.position_moments())
+        return delta_sigma.triangle_delta_sigma(*self.position_moments())
 
 
 Disturbance = BoxDisturbance | BallDisturbance | TruncNormDisturbance

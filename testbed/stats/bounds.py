@@ -3,21 +3,14 @@
 All functions broadcast over numpy arrays and return a float for all-scalar input. Safety values
 ``h``, ``delta`` and ``sigma`` share one unit (e.g. meters for a signed distance); ``K`` counts
 steps. Paper numbering: Thm. 1 (Ville), Thm. 2 (Freedman), Thm. 3 (main), Prop. 1 (Freedman vs
-Ville), Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf). The appendix's constructive delta and sigma live
-in testbed.stats.delta_sigma and are re-exported here.
+Ville), Prop. 2 (ISSf), Cor. 1 (Freedman vs ISSf). The appendix's constructive delta and sigma are
+in testbed.stats.delta_sigma.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy import optimize, special
-
-from testbed.stats.delta_sigma import (  # noqa: F401  (the appendix's constructions, importable from here as before)
-    ball_uniform_delta_sigma,
-    box_uniform_delta_sigma,
-    lipschitz_delta_sigma,
-    triangle_delta_sigma,
-)
 
 PHI = 2.0 * np.log(2.0) - 1.0  # Prop. 1's constant, 2 ln 2 - 1 ~ 0.386
 _SERIES_T = 1e-3  # below this argument the rate functions use their Taylor series

@@ -88,7 +88,7 @@ def box_uniform_delta_sigma(dmax):
     [1/180, 4/45] (diagonal to axis-aligned e): it holds, with a relative margin of only
     ~(dmax / ||a||)^2 / 60
     along the diagonals. For the linear halfspace h_bar = e^T (a + b) - r both values hold exactly
-    (sigma with equality). tests/test_bounds.py checks them by quadrature and Monte-Carlo for
+    (sigma with equality). tests/test_delta_sigma.py checks them by quadrature and Monte-Carlo for
     ||a|| >= sqrt(2) - 0.5 and dmax <= 0.1.
 
     Args:
