@@ -32,22 +32,22 @@ def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float =
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
     """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in
     Thm. 3."""
+    from testbed.stats.bounds import freedman_curve
     from testbed.stats.estimation import estimate_residual_stats
-    from testbed.study.compare import bound_curve
 
     res, groups = proc.residuals(traj, pred)
     est = estimate_residual_stats(res, level=level, groups=groups, seed=seed)
-    bound = bound_curve(
+    bound = freedman_curve(
         proc.h0, proc.K, est.delta_upper, est.sigma_upper, proc.spec.alpha, est.c_upper
     )
     return float(bound[proc.K]), est
 
 
 def analytic_bound(proc: HlipProcess) -> float:
-    from testbed.study.compare import bound_curve
+    from testbed.stats.bounds import freedman_curve
 
     return float(
-        bound_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K]
+        freedman_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K]
     )
 
 

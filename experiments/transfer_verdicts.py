@@ -41,17 +41,19 @@ DROPPED = (
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:
     """Verdict columns of one CSV row (``bound_<kind>``, ``unsafe``, ``falls``, ``diverged``,
     ``trials``, ``core_seconds_per_trial``); a kind whose bound is missing gets ``not computed``."""
-    from testbed.stats.verdict import judge
+    from testbed.stats.verdict import judge_kinds
 
     n, unsafe = int(row["trials"]), int(row["unsafe"])
     worst = unsafe + int(row["falls"]) + int(row["diverged"])
     secs = row.get("core_seconds_per_trial", math.nan)
     secs = float(secs) if secs is not None and math.isfinite(float(secs)) else None
-    out = {}
+    bounds = {}
     for kind in KINDS:
         b = row.get(f"bound_{kind}", math.nan)
-        b = math.nan if b in (None, "") else float(b)
-        if not math.isfinite(b):
+        bounds[kind] = math.nan if b in (None, "") else float(b)
+    out = {}
+    for kind, judged in judge_kinds(bounds, unsafe, worst, n, level, secs).items():
+        if judged is None:
             out.update(
                 {
                     f"verdict_{kind}": "not computed",
@@ -64,11 +66,11 @@ def verdict_columns(row: dict, level: float = LEVEL) -> dict:
                 }
             )
             continue
-        v = judge(b, unsafe, n, level, secs)
+        v, falls = judged
         out.update(
             {
                 f"verdict_{kind}": v.verdict,
-                f"verdict_{kind}_falls_as_failures": judge(b, worst, n, level).verdict,
+                f"verdict_{kind}_falls_as_failures": falls.verdict,
                 f"trials_to_test_{kind}": math.nan
                 if v.trials_to_test is None
                 else v.trials_to_test,

@@ -15,6 +15,7 @@ from testbed.stats.bounds import (
     fan_grama_liu_bound,
     freedman,
     freedman_bound,
+    freedman_curve,
     issf_floor,
     issf_safe_level,
     largest_horizon,
@@ -278,6 +279,30 @@ def test_largest_horizon_is_the_last_k_meeting_eps(kwargs):
     )
     assert largest_horizon(*args, 1e-9, **kwargs) == 0
     assert largest_horizon(*args, 1.0, k_max=1000, **kwargs) == 1000
+
+
+# ---------------------------------------------------------------- the curve over k = 0..K
+def test_freedman_curve_is_the_bound_at_each_horizon():
+    curve = freedman_curve(0.88856, 75, 0.2, 0.05, 0.999, c=0.001)
+    expected = [freedman_bound(0.88856, k, 0.2, 0.05, alpha=0.999, c=0.001) for k in range(1, 76)]
+    assert curve.shape == (76,) and curve[0] == 0.0 and curve[1:].tolist() == expected
+
+
+@pytest.mark.parametrize(
+    "h0, K, delta, sigma, expected",
+    [
+        (-0.1, 3, 0.2, 0.05, [1.0, 1.0, 1.0, 1.0]),  # unsafe at the start
+        (0.0, 3, 0.2, 0.05, [0.0, 1.0, 1.0, 1.0]),  # on the boundary: no bound
+        (0.5, 2, np.inf, 0.05, [0.0, 1.0, 1.0]),  # delta unknown
+        (0.5, 2, np.nan, 0.05, [0.0, 1.0, 1.0]),
+        (0.5, 2, 0.2, np.inf, [0.0, 1.0, 1.0]),  # sigma unknown
+        (0.5, 2, 0.0, 0.0, [0.0, 0.0, 0.0]),  # delta = 0: nothing random (dmax = 0)
+        (0.5, 0, 0.2, 0.05, [0.0]),  # K = 0
+        (-0.5, 0, 0.2, 0.05, [1.0]),
+    ],
+)
+def test_freedman_curve_edge_cases(h0, K, delta, sigma, expected):
+    assert freedman_curve(h0, K, delta, sigma, 0.999).tolist() == expected
 
 
 def test_module_is_self_contained():

@@ -10,11 +10,13 @@ from scipy import stats
 
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.verdict import (
+    BOUND_KINDS,
     POWER,
     RATIO,
     VACUOUS,
     classify_bound,
     judge,
+    judge_kinds,
     power,
     tightness,
     trials_to_test,
@@ -211,3 +213,14 @@ def test_input_validation_level_ratio():
         power(0.1, 0)
     with pytest.raises(ValueError, match="power_target"):
         trials_to_test(0.1, power_target=1.0)
+
+
+def test_judge_kinds_judges_each_kind_against_both_counts():
+    bounds = {"certified": 0.02, "plugin": 0.3, "analytic": math.nan}
+    out = judge_kinds(bounds, unsafe=1, worst=4, trials=200, level=0.95, seconds_per_trial=2.0)
+    assert set(out) == set(BOUND_KINDS) and out["analytic"] is None
+    for kind in ("certified", "plugin"):
+        assert out[kind] == (
+            judge(bounds[kind], 1, 200, 0.95, 2.0),
+            judge(bounds[kind], 4, 200, 0.95, 2.0),
+        )

@@ -139,17 +139,7 @@ class ReducedResult:
     def bound(self) -> np.ndarray:
         """Freedman Thm. 3 bound per k (``k = 0``: 0 since h0 > 0; dmax = 0: 0, nothing is
         random)."""
-        return freedman_curve(self.h0, self.steps, self.delta, self.sigma, self.alpha)
-
-
-def freedman_curve(h0: float, steps: int, delta: float, sigma: float, alpha: float) -> np.ndarray:
-    """Thm. 3's bound at ``K = 0..steps`` with ``E[h_{k+1} | F_k] >= alpha h_k`` (c = 0)."""
-    out = np.zeros(steps + 1)
-    if h0 < 0:
-        return np.ones(steps + 1)
-    if delta > 0 and steps > 0:
-        out[1:] = bounds.freedman_bound(h0, np.arange(1, steps + 1), delta, sigma, alpha=alpha)
-    return out
+        return bounds.freedman_curve(self.h0, self.steps, self.delta, self.sigma, self.alpha)
 
 
 def _as_disturbance(dist, dmax: float) -> Disturbance:

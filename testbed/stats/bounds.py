@@ -172,6 +172,32 @@ def freedman_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
     return freedman(*_lam_xi(h0, K, delta, sigma, alpha, c, pqv))
 
 
+def freedman_curve(h0, K, delta, sigma, alpha, c=0.0) -> np.ndarray:
+    """Thm. 3's bound at every horizon ``k = 0..K`` (`freedman_bound`), with its edge cases.
+
+    ``curve[0]`` is 1 if ``h0 < 0`` (unsafe at the start) and 0 otherwise. For ``k >= 1`` it is 1
+    if ``h0 <= 0`` or delta or sigma is infinite or NaN (no bound known), 0 if ``delta == 0``
+    (Thm. 3 needs ``delta > 0``; the studies pass 0 only at ``dmax = 0``, where nothing is random),
+    else ``freedman_bound(h0, k, delta, sigma, alpha, c)``. ``K = 0`` gives ``[curve[0]]``.
+
+    Args:
+      h0: initial safety value h(x_0) (units of h); K: horizon in steps, integer >= 0.
+      delta, sigma, alpha, c: as in `freedman_bound` (c = 0: the DTCBF condition).
+
+    Returns:
+      Array (K + 1,) of bounds in [0, 1].
+    """
+    if h0 < 0:
+        return np.ones(K + 1)
+    out = np.zeros(K + 1)
+    if not (np.isfinite(delta) and np.isfinite(sigma)) or h0 <= 0:
+        out[1:] = 1.0
+        return out
+    if delta > 0 and K > 0:
+        out[1:] = freedman_bound(h0, np.arange(1, K + 1), delta, sigma, alpha=alpha, c=c)
+    return out
+
+
 def fan_grama_liu_bound(h0, K, delta, sigma, alpha=None, c=None, pqv="linear"):
     """Thm. 3 with Fan-Grama-Liu's H_n (n = K) in place of Freedman's H; same assumptions and
     arguments.

@@ -276,3 +276,37 @@ def judge(
         tightness_high=t_high,
         core_hours=hours,
     )
+
+
+def judge_kinds(
+    bounds: dict,
+    unsafe: int,
+    worst: int,
+    trials: int,
+    level: float = LEVEL,
+    seconds_per_trial: float | None = None,
+) -> dict[str, tuple[Verdict, Verdict] | None]:
+    """`judge` for each bound kind of one run or cell, against two counts.
+
+    Args:
+      bounds: ``{kind: bound}`` for every kind in ``BOUND_KINDS``; a bound that is not finite (NaN:
+        not computed) gives None for its kind.
+      unsafe: the unsafe count (falls competing: a fall ends a trial before it can be unsafe).
+      worst: unsafe, falls and divergences together (falls counted as failures).
+      trials, level, seconds_per_trial: as in `judge`.
+
+    Returns:
+      ``{kind: (verdict against unsafe, verdict against worst) or None}``.
+    """
+    out = {}
+    for kind in BOUND_KINDS:
+        b = float(bounds[kind])
+        out[kind] = (
+            (
+                judge(b, unsafe, trials, level, seconds_per_trial),
+                judge(b, worst, trials, level, seconds_per_trial),
+            )
+            if math.isfinite(b)
+            else None
+        )
+    return out

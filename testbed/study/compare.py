@@ -49,26 +49,25 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
     """The verdict of each bound kind against the unsafe count (falls competing), the headline one
     (the certified bound), and the certified bound against unsafe-or-fell
     (testbed.stats.verdict.judge)."""
-    from testbed.stats.verdict import judge
+    from testbed.stats.verdict import judge_kinds
 
     secs = [r.get("trial_seconds", r["wall_seconds"]) for r in records]
     per_trial = float(np.mean(secs)) if secs else None
-    out = {}
-    for kind in BOUND_KINDS:
-        b = res[f"bound_{kind}"]
-        out[kind] = (
-            judge(b, res["unsafe"], res["trials"], level, per_trial).to_dict()
-            if np.isfinite(b)
-            else None
-        )
     worst = res["unsafe"] + res["falls"] + res["diverged"]
-    b = res["bound_certified"]
-    falls = judge(b, worst, res["trials"], level, per_trial).to_dict() if np.isfinite(b) else None
-    head = out["certified"]
+    judged = judge_kinds(
+        {kind: res[f"bound_{kind}"] for kind in BOUND_KINDS},
+        res["unsafe"],
+        worst,
+        res["trials"],
+        level,
+        per_trial,
+    )
+    out = {kind: v[0].to_dict() if v else None for kind, v in judged.items()}
+    head, falls = out["certified"], judged["certified"]
     return {
         "verdict": head["verdict"] if head else "not computed",
         "verdicts": out,
-        "verdict_falls_as_failures": falls["verdict"] if falls else "not computed",
+        "verdict_falls_as_failures": falls[1].verdict if falls else "not computed",
         "trials_to_test": head["trials_to_test"] if head else None,
         "seconds_per_trial": per_trial,
         "confidence": {
@@ -77,19 +76,6 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
             "derivation": "docs/certified-bound.md",
         },
     }
-
-
-def bound_curve(
-    h0: float, K: int, delta: float, sigma: float, alpha: float, c: float = 0.0
-) -> np.ndarray:
-    """Thm. 3 bound at ``k = 0..K`` (1 where delta is infinite or undefined)."""
-    out = np.zeros(K + 1)
-    if not (np.isfinite(delta) and np.isfinite(sigma)) or h0 <= 0:
-        out[1:] = 1.0
-        return out
-    if delta > 0 and K > 0:
-        out[1:] = bounds.freedman_bound(h0, np.arange(1, K + 1), delta, sigma, alpha=alpha, c=c)
-    return out
 
 
 def reduced_scenario(steps: int):
@@ -196,12 +182,14 @@ def aggregate(
                 "sigma_upper_chi2": est.sigma_upper_chi2,
             }
         )
-        b_est = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
-        b_point = bound_curve(h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat))
+        b_est = bounds.freedman_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c)
+        b_point = bounds.freedman_curve(
+            h0, K, est.delta_hat, est.sigma_hat, alpha, max(0.0, -est.bias_hat)
+        )
         # Conservative variant: also the worst filter gap (measured state vs the filter's planned
         # one).
         c_gap = c + max(0.0, -float(gaps.min())) if gaps.size else c
-        b_gap = bound_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
+        b_gap = bounds.freedman_curve(h0, K, est.delta_upper, est.sigma_upper, alpha, c_gap)
     else:
         out.update(
             {"bias_hat": math.nan, "delta_hat": math.nan, "sigma_hat": math.nan, "c": math.nan}
@@ -210,7 +198,7 @@ def aggregate(
         b_est[0] = b_point[0] = b_gap[0] = 0.0
         c_gap = math.nan
     b_an = (
-        bound_curve(h0, K, analytic["delta"], analytic["sigma"], alpha)
+        bounds.freedman_curve(h0, K, analytic["delta"], analytic["sigma"], alpha)
         if dmax > 0
         else np.zeros(K + 1)
     )
