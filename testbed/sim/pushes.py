@@ -55,13 +55,25 @@ def push_force(push: Push, robot_mass: float) -> np.ndarray:
     return np.append(robot_mass * push.dv / push.duration, 0.0)
 
 
+def _time_parts(lam: float, t_ssp: float, t0, t1):
+    """``cosh(lam (T - t0)) - cosh(lam (T - t1))`` and the same with sinh: the module doc's formula
+    without its factors ``a / lam^2`` and ``a / lam``."""
+    return (
+        np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1)),
+        np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1)),
+    )
+
+
 def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
-    """The push's disturbance ``d = [d_p (2), d_v (2)]`` on the next pre-impact HLIP state."""
+    """The push's disturbance ``d = [d_p (2), d_v (2)]`` on the next pre-impact HLIP state.
+
+    Not `image_gains` times ``dv``: that rounds differently from ``(dv / duration) (...) / lam^2``,
+    the order the stored trial records were computed in.
+    """
     t0, t1 = push.start, push.start + push.duration
     a = push.dv / push.duration
-    dc = a * (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / lam**2
-    dv = a * (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / lam
-    return np.concatenate([dc, dv])
+    cosh_part, sinh_part = _time_parts(lam, t_ssp, t0, t1)
+    return np.concatenate([a * cosh_part / lam**2, a * sinh_part / lam])
 
 
 def position_gain_range(lam: float, config: PushConfig) -> tuple[float, float]:
@@ -82,10 +94,8 @@ def image_gains(lam: float, t_ssp: float, t0, duration: float = PUSH_DURATION):
     ``t0``: ``(cosh(lam (T - t0)) - cosh(lam (T - t1))) / (lam^2 duration)`` and the same with sinh
     over ``lam duration`` (the module doc's formula, vectorized; `hlip_image` is the per-push
     form)."""
-    t1 = t0 + duration
-    gp = (np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1))) / (lam**2 * duration)
-    gv = (np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1))) / (lam * duration)
-    return gp, gv
+    cosh_part, sinh_part = _time_parts(lam, t_ssp, t0, t0 + duration)
+    return cosh_part / (lam**2 * duration), sinh_part / (lam * duration)
 
 
 def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION, n: int = 64):
