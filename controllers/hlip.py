@@ -87,14 +87,16 @@ def lip_flow(lam: float, t):
     return out
 
 
-def step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):
+def step_matrices(config: HlipConfig):
     """Exact per-axis pre-impact step-to-step map ``x_{k+1} = A x_k + B u_k``, state ``[c, v]``.
 
     Returns:
       ``(A, B)`` with shapes (2, 2) and (2, 1), read-only (cached: the planner's desired orbits call
       this at every change of the velocity command).
     """
-    return _step_matrices(float(z0), float(t_ssp), float(t_dsp), float(g))
+    return _step_matrices(
+        float(config.z0), float(config.t_ssp), float(config.t_dsp), float(config.g)
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -108,13 +110,14 @@ def _step_matrices(z0: float, t_ssp: float, t_dsp: float, g: float):
     return a, b
 
 
-def paper_code_step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):
+def paper_code_step_matrices(config: HlipConfig):
     """LEGACY, non-physical: the step matrices exactly as the paper's public code computes them.
 
     Reproduces the code's closed form of ``exp(A_SSP T_SSP)``, which has a misplaced parenthesis in
     the (0, 1) entry and ``lam * cosh`` in place of ``lam * sinh`` in the (1, 0) entry (det(A) =
     -0.875 at the paper's constants instead of 1). Use only to reproduce the published Figure 1.
     """
+    z0, t_ssp, t_dsp, g = config.z0, config.t_ssp, config.t_dsp, config.g
     _check(z0, t_ssp, t_dsp, g)
     lam = np.sqrt(g / z0)
     ep, em = np.exp(lam * t_ssp), np.exp(-lam * t_ssp)
@@ -128,18 +131,19 @@ def paper_code_step_matrices(z0: float, t_ssp: float, t_dsp: float = 0.0, g: flo
     return e_ssp @ dsp, e_ssp @ np.array([[-1.0], [0.0]])
 
 
-def deadbeat_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81) -> np.ndarray:
+def deadbeat_gain(config: HlipConfig) -> np.ndarray:
     """Deadbeat stepping gain ``K`` with ``u = u_des + K (x - x_des)``: ``A + B K`` is nilpotent.
 
     Returns:
       Array (2,) ``[1, T_DSP + coth(lam T_SSP) / lam]``.
     """
+    z0, t_ssp, t_dsp, g = config.z0, config.t_ssp, config.t_dsp, config.g
     _check(z0, t_ssp, t_dsp, g)
     lam = np.sqrt(g / z0)
     return np.array([1.0, t_dsp + 1.0 / (lam * np.tanh(lam * t_ssp))])
 
 
-def stepping_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81, pole: float = 0.0):
+def stepping_gain(config: HlipConfig, pole: float = 0.0):
     """Stepping gain ``K`` placing both eigenvalues of ``A + B K`` at ``pole`` (0: deadbeat).
 
     With ``u = u_des + K (x - x_des)`` an orbit deviation decays as ``(A + B K)^k``; a pole in (0,
@@ -152,30 +156,31 @@ def stepping_gain(z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81, 
     """
     if not (np.isfinite(pole) and 0.0 <= pole < 1.0):
         raise ValueError(f"pole must be in [0, 1), got {pole}")
-    a, b = step_matrices(z0, t_ssp, t_dsp, g)
+    a, b = step_matrices(config)
     b1, b2 = b[:, 0]
     lhs = np.array([[b1, b2], [b1 * a[1, 1] - b2 * a[0, 1], b2 * a[0, 0] - b1 * a[1, 0]]])
     rhs = np.array([2.0 * pole - np.trace(a), pole**2 - np.linalg.det(a)])
     return np.linalg.solve(lhs, rhs)
 
 
-def orbit_constants(z0: float, t_ssp: float, g: float = 9.81) -> tuple[float, float]:
-    """Slopes ``v = sigma c`` of the period-1 and period-2 orbits:
-    ``(lam coth(lam T/2), lam tanh(lam T/2))``."""
+def orbit_constants(config: HlipConfig) -> tuple[float, float]:
+    """Slopes ``v = sigma c`` of the period-1 and period-2 orbits without double support:
+    ``(lam coth(lam T/2), lam tanh(lam T/2))`` with ``T = T_SSP`` (``config.t_dsp`` is not used)."""
+    z0, t_ssp, g = config.z0, config.t_ssp, config.g
     _check(z0, t_ssp, 0.0, g)
     lam = np.sqrt(g / z0)
     half = lam * t_ssp / 2.0
     return lam / np.tanh(half), lam * np.tanh(half)
 
 
-def period1_orbit(velocity: float, z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81):
+def period1_orbit(velocity: float, config: HlipConfig):
     """Period-1 orbit walking at mean velocity ``velocity`` (m/s).
 
     Returns:
       ``(x_star, u_star)``: the pre-impact fixed point ``[c, v]`` (2,) and the step length (m).
     """
-    a, b = step_matrices(z0, t_ssp, t_dsp, g)
-    u_star = velocity * (t_ssp + t_dsp)
+    a, b = step_matrices(config)
+    u_star = velocity * (config.t_ssp + config.t_dsp)
     x_star = np.linalg.solve(np.eye(2) - a, b[:, 0] * u_star)
     return x_star, u_star
 
@@ -193,7 +198,7 @@ def period2_orbit(
       ``(x1, x2, u1, u2)``: ``x1`` is the pre-impact state before step ``u1`` and ``x2`` before
         ``u2``.
     """
-    a, b = step_matrices(z0, t_ssp, t_dsp, g)
+    a, b = step_matrices(HlipConfig(z0, t_ssp, t_dsp, g))
     mean = velocity * (t_ssp + t_dsp)
     u1, u2 = mean + width, mean - width
     # x1 = A (A x1 + B u1) + B u2
@@ -211,14 +216,14 @@ def planar_matrices(config: HlipConfig = HlipConfig()):
     Returns:
       ``(A (6, 6), B (6, 2), D (6, 4))``.
     """
-    a, b = step_matrices(config.z0, config.t_ssp, config.t_dsp, config.g)
+    a, b = step_matrices(config)
     return _stack_planar(a, b, legacy=False)
 
 
 def paper_code_planar_matrices(config: HlipConfig = HlipConfig()):
     """LEGACY, non-physical: the paper code's 6-D model (buggy E(T_SSP) and
     ``p_{k+1} = p_k + c_{k+1}``)."""
-    a, b = paper_code_step_matrices(config.z0, config.t_ssp, config.t_dsp, config.g)
+    a, b = paper_code_step_matrices(config)
     return _stack_planar(a, b, legacy=True)
 
 

@@ -87,12 +87,9 @@ class StepPlanner:
     def __init__(self, config: GaitConfig = GaitConfig()):
         self.config = config
         h = config.hlip
-        self.A, self.B = hlip.step_matrices(h.z0, h.t_ssp, h.t_dsp, h.g)
+        self.A, self.B = hlip.step_matrices(h)
         self.gains = np.stack(
-            [
-                hlip.stepping_gain(h.z0, h.t_ssp, h.t_dsp, h.g, p)
-                for p in (config.pole_sagittal, config.pole_lateral)
-            ]
+            [hlip.stepping_gain(h, p) for p in (config.pole_sagittal, config.pole_lateral)]
         )  # (axis, 2)
         self._cache: dict = {}  # desired orbit per (v_heading, swing side)
 
@@ -125,7 +122,7 @@ class StepPlanner:
     def _desired(self, v_heading) -> dict:
         """:meth:`desired` for both swing sides (one period-1 and one period-2 orbit serve both)."""
         h, cfg = self.config.hlip, self.config
-        x_sag, u_sag = hlip.period1_orbit(v_heading[0], h.z0, h.t_ssp, h.t_dsp, h.g)
+        x_sag, u_sag = hlip.period1_orbit(v_heading[0], h)
         x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h.z0, h.t_ssp, h.t_dsp, h.g)
         # u1 = mean + width moves the swing foot to the left: the left foot's step.
         return {

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from controllers import dtcbf, footstep_qp, hlip
 
 A, B, _ = hlip.planar_matrices()
-A_AXIS, B_AXIS = hlip.step_matrices(0.62, 0.33)
+A_AXIS, B_AXIS = hlip.step_matrices(hlip.HlipConfig(0.62, 0.33))
 OBS = dtcbf.CircleObstacle((1.5, 1.0), np.sqrt(2) - 0.5)
 WIDE = footstep_qp.FootstepLimits(step_min=-50.0, step_max=50.0, width_min=0.0, width_max=50.0)
 

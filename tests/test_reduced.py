@@ -114,7 +114,7 @@ def test_exact_and_legacy_differ():
     # Before the filter acts, exact undisturbed walking is on the period-1 orbit with pre-impact
     # velocity v_des: steps of u* = 2 v_des / sigma1 (mean speed 0.088 m/s, below the pre-impact 0.1
     # m/s).
-    sigma1, _ = hlip.orbit_constants(SC.z0, SC.t_ssp)
+    sigma1, _ = hlip.orbit_constants(SC.hlip)
     first_active = int(np.argmax(ex0.active > 0))
     assert first_active >= 3
     np.testing.assert_allclose(

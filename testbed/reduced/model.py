@@ -63,7 +63,7 @@ class ReducedScenario:
         lam coth(lam T_SSP / 2)); the deadbeat nominal removes the difference after one step.
         """
         c0 = self.v_start * self.t_ssp / 2.0
-        _, sigma2 = hlip.orbit_constants(self.z0, self.t_ssp, self.g)
+        _, sigma2 = hlip.orbit_constants(self.hlip)
         return np.array([0.0, 0.0, c0, c0, sigma2 * c0, sigma2 * c0])
 
 
@@ -84,10 +84,10 @@ def model(scenario: ReducedScenario, legacy: bool = False) -> Model:
     cfg = scenario.hlip
     if legacy:
         big_a, big_b, big_d = hlip.paper_code_planar_matrices(cfg)
-        a, b = hlip.paper_code_step_matrices(cfg.z0, cfg.t_ssp, cfg.t_dsp, cfg.g)
+        a, b = hlip.paper_code_step_matrices(cfg)
     else:
         big_a, big_b, big_d = hlip.planar_matrices(cfg)
-        a, b = hlip.step_matrices(cfg.z0, cfg.t_ssp, cfg.t_dsp, cfg.g)
+        a, b = hlip.step_matrices(cfg)
     # hlip.velocity_tracking_step is affine in x: u = (v_des - a10 c - a11 v) / b1.
     g0 = hlip.velocity_tracking_step(np.zeros(6), np.asarray(scenario.v_des), a, b)
     gain = np.stack(

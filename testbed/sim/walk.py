@@ -192,7 +192,7 @@ def step_residuals(result: WalkResult, config: hlip.HlipConfig, skip: int = 2) -
     Returns:
       (n, 4) residuals in the global frame.
     """
-    a, b = hlip.step_matrices(config.z0, config.t_ssp, config.t_dsp, config.g)
+    a, b = hlip.step_matrices(config)
     ev = result.events
     out = []
     for j in range(skip, len(ev) - 1):
