@@ -162,7 +162,7 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t0
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
 
     return wall, [r for _, r in sorted(read_trials(out).items())]
 

@@ -292,7 +292,8 @@ def parse_args(argv):
 
 def main(argv=None) -> int:
     from models import MODEL_VARIANTS
-    from testbed.runner.pool import read_trials, run_trials
+    from testbed.runner.pool import run_trials
+    from testbed.runner.run_folder import read_trials
 
     args = parse_args(argv)
     if args.quick:

@@ -111,8 +111,8 @@ def run_cell(
 ) -> dict:
     """The fixed filter's and the arm's records of one cell (running what is not on disk)."""
     from testbed.runner.cli import UsageError
-    from testbed.runner.pool import metadata_path, read_trials, run_trials
-    from testbed.runner.run_folder import read_metadata
+    from testbed.runner.pool import run_trials
+    from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
     from testbed.study.trial import trial_fn, warm_up
 
     fixed_cfg = study.trial_config(*cell)

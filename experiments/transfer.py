@@ -89,7 +89,7 @@ def simulate(
         for n, (variant, dmax, alpha) in enumerate(cells, start=1):
             cfg = study.trial_config(variant, dmax, alpha)
             folder = cell_dir(out, variant, dmax, alpha)
-            from testbed.runner.pool import read_trials
+            from testbed.runner.run_folder import read_trials
 
             try:
                 stored = read_trials(folder / "trials.jsonl", required=RECORD_FIELDS)

@@ -99,7 +99,7 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     curves.npz."""
     import numpy as np
 
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
     from testbed.stats.binomial import clopper_pearson
     from testbed.study.compare import aggregate
 

@@ -151,7 +151,7 @@ def main(argv=None) -> int:
     if (
         s["auto"] and args.resume
     ):  # continue an auto run from the trials it has (a resume never drops one)
-        from testbed.runner.pool import read_trials
+        from testbed.runner.run_folder import read_trials
 
         n = min(max(n, len(read_trials(out / "trials.jsonl"))), s["max_trials"])
     while True:

@@ -70,7 +70,7 @@ def render_trial(
     """
     import numpy as np
 
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
     from testbed.study.scenario import scene_model
     from testbed.study.trial import TrialConfig, run_trial
 
@@ -135,7 +135,7 @@ def parse_args(argv):
 
 def check_args(args) -> Path:
     """Everything checked before rendering; returns the output path."""
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
 
     _, _, n_trials = load_run(args.run_dir)
     if not 0 <= args.trial < n_trials:

@@ -13,7 +13,7 @@ def reference(tmp_path_factory):
     """An uninterrupted short run (tests/short_run.py): what every fault's resume must reproduce."""
     from short_run import RUN, run_cli, strip_timing
 
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
 
     out = tmp_path_factory.mktemp("ref") / "run"
     res = run_cli([*RUN, "--no-video", "--out", str(out)])

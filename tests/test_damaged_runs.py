@@ -7,7 +7,7 @@ import json
 import pytest
 from short_run import RUN, copy_run, run_cli, run_main, strip_timing
 
-from testbed.runner.pool import read_trials
+from testbed.runner.run_folder import read_trials
 
 # --------------------------------------------------------------------------------------------------
 # Damaged and incomplete files, mistaken resumes: refused with one line, nothing changed.

@@ -24,7 +24,8 @@ from short_run import ROOT, RUN, copy_run, run_cli, run_main, stderr_errors, str
 
 from testbed.runner import atomic, run_folder
 from testbed.runner.cli import EXIT_STOPPED
-from testbed.runner.pool import read_trials, run_trials
+from testbed.runner.pool import run_trials
+from testbed.runner.run_folder import read_trials
 
 # --------------------------------------------------------------------------------------------------
 # One run per folder.

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.runner.pool import read_trials, run_trials
+from testbed.runner.pool import run_trials
+from testbed.runner.run_folder import read_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 HAS_RAY = importlib.util.find_spec("ray") is not None

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed.runner.pool import read_trials
+from testbed.runner.run_folder import read_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = [

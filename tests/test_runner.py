@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbed.runner.pool import RunInterrupted, metadata_path, read_trials, run_trials
+from testbed.runner.pool import RunInterrupted, run_trials
+from testbed.runner.run_folder import metadata_path, read_trials
 
 _ROOT = Path(__file__).resolve().parents[1]
 _SLOW_S = 0.05  # seconds per slow trial

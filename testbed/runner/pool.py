@@ -30,21 +30,21 @@ Faults: Ctrl-C or SIGTERM raise `RunInterrupted`; a full disk, a killed worker p
 task raise `RunStopped` (a RuntimeError). Both say how many trials are saved; every finished trial
 is on disk and a resume continues from there, reproducing the uninterrupted run's records.
 
-Backends: ``backend="local"`` (default) is the spawn process pool above; ``backend="ray"`` runs the
-same trials as Ray tasks on a local Ray instance or an existing cluster (``address``), see
-testbed.runner.ray_backend. The records do not depend on the backend (the backend is not part of the
-metadata: a run can be resumed on the other one).
+Backends: ``backend="local"`` (default) is the spawn process pool above
+(testbed.runner.local_backend); ``backend="ray"`` runs the same trials as Ray tasks on a local Ray
+instance or an existing cluster (``address``), see testbed.runner.ray_backend. The records do not
+depend on the backend (the backend is not part of the metadata: a run can be resumed on the other
+one).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import multiprocessing
 import os
 import pickle
 import sys
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -54,18 +54,16 @@ from tqdm import tqdm
 from testbed.runner import ray_backend, run_folder
 from testbed.runner.atomic import append_line, is_storage_error
 from testbed.runner.cli import RunStopped
+from testbed.runner.local_backend import run_local
 from testbed.runner.ray_backend import ClusterError
-from testbed.runner.run_folder import (  # noqa: F401  (re-exported)
-    RunLocked,
+from testbed.runner.run_folder import (
     encode_error,
     encode_record,
     error_text,
     json_default,
-    lock_path,
-    metadata_path,
     read_trials,
 )
-from testbed.runner.worker import RunWarmup, _init_worker, worker_trial
+from testbed.runner.worker import RunWarmup
 from testbed.sim import gl_backend  # noqa: F401  (first: a bad MUJOCO_GL must not break the trials, see there)
 
 BACKENDS = ("local", "ray")
@@ -94,14 +92,6 @@ class Children:
 
     def __getitem__(self, i: int) -> np.random.SeedSequence:
         return np.random.SeedSequence(self.seed, spawn_key=(int(i),))
-
-
-def _kill_workers(pool: ProcessPoolExecutor) -> None:
-    """Kill the pool's processes so shutdown does not wait for running trials (SIGTERM is ignored
-    there)."""
-    for process in list(getattr(pool, "_processes", {}).values()):
-        if process.is_alive():
-            process.kill()
 
 
 def run_trials(
@@ -212,50 +202,59 @@ def run_trials(
         lock = run_folder.acquire(out_path)
     try:
         return _run_locked(
-            trial_fn,
-            n_trials,
-            seed,
-            out_path,
-            workers,
-            ray_workers,
-            resume,
-            progress,
-            chunk,
-            overwrite,
-            meta,
-            retry_errors,
-            backend,
-            address,
-            warmup,
-            tuple(required),
-            on_start,
+            _Run(
+                trial_fn=trial_fn,
+                n_trials=n_trials,
+                seed=seed,
+                out_path=out_path,
+                workers=workers,
+                ray_workers=ray_workers,
+                resume=resume,
+                progress=progress,
+                chunk=chunk,
+                overwrite=overwrite,
+                meta=meta,
+                retry_errors=retry_errors,
+                backend=backend,
+                address=address,
+                warmup=warmup,
+                required=tuple(required),
+                on_start=on_start,
+            )
         )
     finally:
         if own:
             lock.release()
 
 
-def _run_locked(
-    trial_fn,
-    n_trials,
-    seed,
-    out_path,
-    workers,
-    ray_workers,
-    resume,
-    progress,
-    chunk,
-    overwrite,
-    meta,
-    retry_errors,
-    backend,
-    address,
-    warmup,
-    required,
-    on_start,
-) -> list[dict]:
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    """`run_trials`'s arguments once checked (``workers`` resolved, ``ray_workers`` as given,
+    ``meta`` the metadata a resume must match)."""
+
+    trial_fn: Callable[[int, np.random.SeedSequence], dict]
+    n_trials: int
+    seed: int
+    out_path: Path
+    workers: int
+    ray_workers: int | None
+    resume: bool
+    progress: bool
+    chunk: int | None
+    overwrite: bool
+    meta: dict
+    retry_errors: bool
+    backend: str
+    address: str | None
+    warmup: Callable[[], object] | None
+    required: tuple[str, ...]
+    on_start: Callable[[], object] | None
+
+
+def _run_locked(run: _Run) -> list[dict]:
+    trial_fn, n_trials, out_path, workers = run.trial_fn, run.n_trials, run.out_path, run.workers
     try:
-        records = run_folder.prepare(out_path, meta, resume, overwrite, required)
+        records = run_folder.prepare(out_path, run.meta, run.resume, run.overwrite, run.required)
     except OSError as exc:
         if not is_storage_error(exc):
             raise
@@ -263,16 +262,18 @@ def _run_locked(
             f"cannot write {exc.filename or out_path}: {exc.strerror}; no trial ran; "
             f"free space in '{out_path.parent}' and rerun"
         ) from None
-    if on_start is not None:
-        on_start()
-    warm = RunWarmup(warmup, os.urandom(8).hex()) if warmup is not None else None
-    children = Children(seed)
+    if run.on_start is not None:
+        run.on_start()
+    warm = RunWarmup(run.warmup, os.urandom(8).hex()) if run.warmup is not None else None
+    children = Children(run.seed)
     todo = [
-        i for i in range(n_trials) if i not in records or (retry_errors and "error" in records[i])
+        i
+        for i in range(n_trials)
+        if i not in records or (run.retry_errors and "error" in records[i])
     ]
     total_done = n_trials - len(todo)
     bar = tqdm(
-        total=n_trials, initial=total_done, file=sys.stderr, disable=not progress, unit="trial"
+        total=n_trials, initial=total_done, file=sys.stderr, disable=not run.progress, unit="trial"
     )
 
     def saved() -> int:  # from the file itself, which is what a resume will see
@@ -286,10 +287,17 @@ def _run_locked(
                 records[index] = json.loads(line)
                 bar.update(1)
 
-            if backend == "ray":
+            if run.backend == "ray":
                 if todo:
                     ray_backend.run_ray(
-                        trial_fn, todo, children, ray_workers, chunk, save, address, warm
+                        trial_fn,
+                        todo,
+                        children,
+                        run.ray_workers,
+                        run.chunk,
+                        save,
+                        run.address,
+                        warm,
                     )
             elif workers == 1 or len(todo) <= 1:
                 for i in todo:
@@ -300,7 +308,7 @@ def _run_locked(
                     else:
                         save(i, encode_record(i, result))
             else:
-                _run_pool(trial_fn, todo, children, workers, chunk or 2 * workers, save, warm)
+                run_local(trial_fn, todo, children, workers, run.chunk or 2 * workers, save, warm)
     except KeyboardInterrupt:
         raise RunInterrupted(saved(), n_trials) from None
     except BrokenProcessPool as exc:
@@ -339,54 +347,3 @@ def _check_picklable(fn, name: str = "trial_fn") -> None:
 def _describe(fn) -> str:
     inner = getattr(fn, "func", fn)  # functools.partial
     return f"{getattr(inner, '__module__', '?')}.{getattr(inner, '__qualname__', repr(inner))}"
-
-
-def _run_pool(
-    trial_fn,
-    todo: list[int],
-    children,
-    workers: int,
-    in_flight: int,
-    save,
-    warmup: RunWarmup | None = None,
-) -> None:
-    """Submit at most ``in_flight`` trials at a time to a spawn pool; save each as it completes."""
-    context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(todo)),
-        mp_context=context,
-        initializer=_init_worker,
-        initargs=(os.getpid(),),
-    )
-    pending: dict[Future, int] = {}
-    queue = iter(todo)
-    clean = False
-    try:
-        for i in queue:
-            pending[pool.submit(worker_trial, warmup, trial_fn, i, children[i])] = i
-            if len(pending) >= in_flight:
-                break
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                i = pending.pop(future)
-                exc = future.exception()
-                if isinstance(exc, BrokenProcessPool):
-                    raise exc
-                if exc is not None and not isinstance(exc, Exception):
-                    # KeyboardInterrupt or SystemExit inside the trial: not the trial's error
-                    raise exc
-                save(
-                    i,
-                    encode_error(i, exc) if exc is not None else encode_record(i, future.result()),
-                )
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending[pool.submit(worker_trial, warmup, trial_fn, nxt, children[nxt])] = nxt
-        clean = True
-    finally:
-        if not clean:
-            for future in pending:
-                future.cancel()
-            _kill_workers(pool)
-        pool.shutdown(wait=True, cancel_futures=True)

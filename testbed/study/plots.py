@@ -222,7 +222,7 @@ def draw(run_dir) -> None:
     import json
 
     from testbed.runner.atomic import replacing
-    from testbed.runner.pool import read_trials
+    from testbed.runner.run_folder import read_trials
 
     run_dir = Path(run_dir)
     results = json.loads((run_dir / "results.json").read_text())
