@@ -60,7 +60,9 @@ def main(argv=None) -> int:
     parser = ArgumentParser(
         prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("--trials", type=int, default=5000, help="trials per cell (>= 1)")
+    parser.add_argument(
+        "--trials", type=int, default=reduced.FIGURE1_TRIALS, help="trials per cell (>= 1)"
+    )
     parser.add_argument(
         "--baseline-trials", type=int, default=40, help="trials of the per-trial loop (>= 1)"
     )

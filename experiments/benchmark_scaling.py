@@ -169,7 +169,7 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
 
 def _config(args) -> dict:
     """The benchmark's trial config: one audited state of 20 pushes, the workload
-    docs/performance.md measured (TrialConfig's defaults before they became the CLI's 5 x 16)."""
+    docs/performance.md measured."""
     from testbed.study.trial import TrialConfig
 
     return TrialConfig(

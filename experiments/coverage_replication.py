@@ -9,6 +9,7 @@ import numpy as np
 
 from testbed.reduced.processes import HlipProcess
 from testbed.stats import LEVEL
+from testbed.stats.certify import STATE_LEVEL
 
 
 def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float = LEVEL):
@@ -128,8 +129,9 @@ def premise_check(
     states: int = 8,
     pushes: int = 50_000,
     audits: int = 4000,
-    audit_pushes: int = 16,
-    state_level: float = 0.9,
+    *,
+    audit_pushes: int,
+    state_level: float = STATE_LEVEL,
 ) -> dict:
     """The certificate's state premises at a few visited states, measured with many fresh pushes.
 

@@ -211,7 +211,10 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
-        "--trials", type=int, default=5000, help="Monte-Carlo trials per cell (>= 1)"
+        "--trials",
+        type=int,
+        default=reduced.FIGURE1_TRIALS,
+        help="Monte-Carlo trials per cell (>= 1)",
     )
     parser.add_argument(
         "--dist",

@@ -13,6 +13,7 @@ import traceback
 from pathlib import Path
 
 from experiments import fig1_hlip
+from testbed.reduced.model import FIGURE1_TRIALS
 
 
 def main(argv=None) -> int:
@@ -23,7 +24,10 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
-        "--trials", type=int, default=5000, help="Figure 1 Monte-Carlo trials per cell (>= 1)"
+        "--trials",
+        type=int,
+        default=FIGURE1_TRIALS,
+        help="Figure 1 Monte-Carlo trials per cell (>= 1)",
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="root of the numpy SeedSequence for Figure 1"

@@ -49,7 +49,6 @@ from experiments.transfer_figures import figures
 from experiments.transfer_report import report
 from experiments.transfer_study import (
     QUICK,
-    REDUCED_TRIALS,
     STEPS,
     TRIALS,
     VARIANTS,
@@ -57,6 +56,7 @@ from experiments.transfer_study import (
     cell_dir,
 )
 from testbed.runner.atomic import append_line, write_text_atomic
+from testbed.study.compare import REDUCED_TRIALS
 
 # --------------------------------------------------------------------------------------------------
 # Stage 1: simulate.
@@ -209,7 +209,9 @@ def parse_args(argv):
         "--address", default=None, help="with --backend ray: an existing cluster (e.g. auto)"
     )
     p.add_argument(
-        "--audit-pushes", default=None, help="fresh pushes per audited state (default 16)"
+        "--audit-pushes",
+        default=None,
+        help=f"fresh pushes per audited state (default {Study.audit_pushes})",
     )
     p.add_argument(
         "--reduced-trials",

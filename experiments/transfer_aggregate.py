@@ -13,10 +13,10 @@ import math
 import sys
 from pathlib import Path
 
-from experiments.transfer_study import LEVEL, VARIANTS, Study, cell_dir
+from experiments.transfer_study import VARIANTS, Study, cell_dir
 from experiments.transfer_verdicts import KINDS, verdict_columns
-from testbed.runner.atomic import replacing, write_text_atomic
-from testbed.runner.run_folder import json_default
+from testbed.runner.atomic import write_text_atomic
+from testbed.stats import LEVEL
 
 VERDICT_COLUMNS = (
     "verdict",
@@ -97,11 +97,11 @@ COLUMNS = (
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
     """One CSV row from the cell's trials on disk (None if it has none); writes results.json,
     curves.npz."""
-    import numpy as np
 
     from testbed.runner.run_folder import read_trials
     from testbed.stats.binomial import clopper_pearson
     from testbed.study.compare import aggregate
+    from testbed.study.results_files import write_curves, write_results
 
     folder = cell_dir(out, variant, dmax, alpha)
     records = [r for _, r in sorted(read_trials(folder / "trials.jsonl").items())]
@@ -110,11 +110,8 @@ def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: fl
     cfg = study.trial_config(variant, dmax, alpha)
     agg = aggregate(records, cfg, study.seed, level=LEVEL, reduced_trials=study.reduced_trials)
     res, curves = agg["results"], agg["curves"]
-    write_text_atomic(
-        folder / "results.json", json.dumps(res, indent=2, default=json_default) + "\n"
-    )
-    with replacing(folder / "curves.npz") as tmp:
-        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
+    write_results(folder, res)
+    write_curves(folder, curves)
     n = res["trials"]
     fall_lo, fall_hi = clopper_pearson(res["falls"], n, LEVEL)
     audit = res["audit"]

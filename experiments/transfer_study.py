@@ -11,8 +11,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from testbed.stats import LEVEL  # noqa: F401  (importable from here, as experiments.transfer does)
 from testbed.study.compare import REDUCED_TRIALS  # fresh-push reduced-order trials per cell
+from testbed.study.trial_audit import AUDIT_PUSHES
 
 VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
     "light": ("light", True),
@@ -44,7 +44,7 @@ class Study:
     steps: int = STEPS  # horizon K
     seed: int = 0
     audit_states: int = 1  # re-simulated states per trial
-    audit_pushes: int = 16  # fresh pushes per audited state
+    audit_pushes: int = AUDIT_PUSHES  # fresh pushes per audited state
     reduced_trials: int = REDUCED_TRIALS
 
     def cells(self):

@@ -39,21 +39,20 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
 
-from testbed.runner.atomic import is_storage_error, replacing, write_text_atomic
+from testbed.runner.atomic import is_storage_error, replacing
 from testbed.runner.cli import (
     RunStopped,
     UsageError,
     cli_main,
 )
-from testbed.runner.run_folder import json_default
 from testbed.sim import render
+from testbed.study.results_files import write_curves, write_results
 from testbed.study.run_options import (
     AUDIT_PUSHES,
     AUDIT_STATES,
@@ -90,8 +89,6 @@ def main(argv=None) -> int:
     alpha = (
         alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
     )
-
-    import numpy as np
 
     from testbed.runner.pool import run_trials
     from testbed.study import plots
@@ -227,9 +224,9 @@ def main(argv=None) -> int:
         + (" --robust-timing" if config.robust_timing else "")
         + (" --safe-timing" if config.safe_timing else "")
     )
-    with _saving(out / "curves.npz"), replacing(out / "curves.npz") as tmp:
-        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in curves.items()})
-    _write_results(out, res)
+    with _saving(out / "curves.npz"):
+        write_curves(out, curves)
+    _write_results(out, res)  # the numbers on disk before the figures and videos, which may fail
     ok = [r for r in records if "error" not in r]
     with _saving(out / "summary.png"), replacing(out / "summary.png") as tmp:
         plots.summary_figure(res, curves, ok, tmp)
@@ -239,7 +236,6 @@ def main(argv=None) -> int:
     code = 0
     if want_video:
         code = _videos(out, ok, args.video_failures, res)
-        _write_results(out, res)
     res["seconds_total"] = time.perf_counter() - t0
     _write_results(out, res)
     print(table(res))
@@ -290,9 +286,7 @@ def _saving(path: Path):
 def _write_results(out: Path, res: dict) -> None:
     """``results.json``, atomically."""
     with _saving(out / "results.json"):
-        write_text_atomic(
-            out / "results.json", json.dumps(res, indent=2, default=json_default) + "\n"
-        )
+        write_results(out, res)
 
 
 def _videos(out: Path, records, failures: bool, res: dict) -> int:

@@ -27,6 +27,7 @@ from testbed.stats.binomial import clopper_pearson
 
 ALPHAS = (0.9, 0.95, 0.999)  # DTCBF rates of the paper's Figure 1
 DMAXS = (0.001, 0.01, 0.05, 0.1)  # disturbance sizes of Figure 1, m and m/s
+FIGURE1_TRIALS = 5000  # Monte-Carlo trials per Figure 1 cell
 
 
 @dataclasses.dataclass(frozen=True)
@@ -318,7 +319,7 @@ def run_grid(
     scenario: ReducedScenario,
     alphas=ALPHAS,
     dmaxs=DMAXS,
-    trials: int = 5000,
+    trials: int = FIGURE1_TRIALS,
     dist="box",
     seed: int = 0,
     legacy: bool = False,

@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers.hlip import HlipConfig
 from testbed.stats.delta_sigma import triangle_delta_sigma
 
 PUSH_DURATION = 0.05  # s, how long each push's force acts
@@ -32,7 +33,7 @@ PUSH_DURATION = 0.05  # s, how long each push's force acts
 class PushConfig:
     dmax: float  # radius of the COM velocity change, m/s
     duration: float = PUSH_DURATION  # s
-    t_ssp: float = 0.33  # planned single-support duration, s
+    t_ssp: float = HlipConfig.t_ssp  # planned single-support duration, s
 
 
 class Push(NamedTuple):

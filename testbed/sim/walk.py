@@ -19,10 +19,6 @@ from controllers.walking import StepEvent, WalkConfig, WalkingController
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
 
-PATH_SAMPLE = (
-    0.01  # s, the walker's COM path sampling (one 100 Hz control tick; see PlantConfig.substeps)
-)
-
 
 @dataclasses.dataclass(frozen=True)
 class WalkSpec:
@@ -41,7 +37,7 @@ class WalkResult:
     events: list[StepEvent]
     pushes: list[Push]  # pushes[j] acted during single-support step j (step j ends at events[j])
     push_images: np.ndarray  # (len(pushes), 4) HLIP image of each push
-    com_times: np.ndarray  # (n,) s, sampled every 10 ms
+    com_times: np.ndarray  # (n,) s, sampled every control tick (Plant.dt)
     com_path: np.ndarray  # (n, 3) m
     audit: object
     qp_failures: int
@@ -92,7 +88,6 @@ class Walker:
         self._path: list[np.ndarray] = []
         self._ticks = 0
         self._n_ticks = int(round(spec.seconds / self.plant.dt))
-        self._sample_every = max(1, int(round(PATH_SAMPLE / self.plant.dt)))
         self.wall_seconds = 0.0
 
     @property
@@ -124,9 +119,8 @@ class Walker:
                 self.pushes.append(push)
                 self._step_seen = step_now
             plant.step(controller)
-            if self._ticks % self._sample_every == 0:
-                self._times.append(plant.data.time)
-                self._path.append(controller.robot.com_position(plant.data))
+            self._times.append(plant.data.time)
+            self._path.append(controller.robot.com_position(plant.data))
             self._ticks += 1
             if self.on_tick is not None:
                 self.on_tick(plant.data, controller)

@@ -196,7 +196,6 @@ def run_trial(
     """
     from controllers import hlip
     from testbed.sim.pushes import hlip_image, sample_push
-    from testbed.sim.walk import PATH_SAMPLE
 
     started = time.perf_counter()
     K = config.steps
@@ -274,7 +273,7 @@ def run_trial(
     else:
         outcome = "safe"
 
-    every = max(1, int(round(PATH_EVERY / PATH_SAMPLE)))
+    every = max(1, int(round(PATH_EVERY / walker.plant.dt)))  # com_path: one sample per tick
     record = {
         "outcome": outcome,
         "walk_outcome": result.outcome,
