@@ -229,9 +229,9 @@ def main(argv=None) -> int:
     check_alpha(args.alpha)
     _integer("--cell", args.cell, 1, 1_000_000)
 
-    from testbed.sim import render
+    from testbed.sim import gl_backend
 
-    render.configure_gl(probe=False)
+    gl_backend.configure_gl(probe=False)
     if args._cold:
         return _cold_child(args)
     import numpy as np

@@ -336,7 +336,7 @@ def main(argv=None) -> int:
         check_workers,
         max_workers,
     )
-    from testbed.sim import render
+    from testbed.sim import gl_backend
 
     args = parse_args(argv)
     if args.quick:
@@ -352,7 +352,7 @@ def main(argv=None) -> int:
     arm = check_choice("arm", args.arm, ARMS)
     out = check_out_dir(args.out)
     baseline = Path(args.baseline) if args.baseline else None
-    render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
+    gl_backend.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
     rows = [
         compare_cell(c, run_cell(study, out, c, workers, baseline, not args.quiet, arm), arm)
         for c in cells

@@ -291,7 +291,7 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 
 def main(argv=None) -> int:
     from testbed.runner.cli import check_out_dir, check_workers, max_workers
-    from testbed.sim import render
+    from testbed.sim import gl_backend
     from testbed.study.run_options import check_backend
 
     args = parse_args(argv)
@@ -300,7 +300,7 @@ def main(argv=None) -> int:
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     out = check_out_dir(args.out)
-    render.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
+    gl_backend.configure_gl(probe=False)  # before anything imports mujoco (no rendering here)
     write_text_atomic(out / "study.json", json.dumps(dataclasses.asdict(study), indent=2) + "\n")
     t0 = time.perf_counter()
     if not args.aggregate_only:

@@ -119,9 +119,9 @@ def check_args(args) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     check_args(args)
-    from testbed.sim import render
+    from testbed.sim import gl_backend
 
-    render.configure_gl(
+    gl_backend.configure_gl(
         probe=bool(args.video)
     )  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
     from controllers.walking import WalkConfig

@@ -51,7 +51,7 @@ from testbed.runner.cli import (
     UsageError,
     cli_main,
 )
-from testbed.sim import render
+from testbed.sim import gl_backend
 from testbed.study.results_files import write_curves, write_results
 from testbed.study.run_options import (
     AUDIT_PUSHES,
@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     s = check_options(args)
     want_video = not args.no_video
-    render.configure_gl(probe=want_video)  # before anything imports mujoco
+    gl_backend.configure_gl(probe=want_video)  # before anything imports mujoco
     alpha = (
         alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
     )
@@ -304,12 +304,12 @@ def _videos(out: Path, records, failures: bool, res: dict) -> int:
         t = time.perf_counter()
         try:
             info = render_trial(out, trial, path)
-        except (render.RenderError, OSError) as err:
+        except (gl_backend.RenderError, OSError) as err:
             if isinstance(err, OSError) and not is_storage_error(err):
                 raise
             why = (
                 " ".join(str(err).split())
-                if isinstance(err, render.RenderError)
+                if isinstance(err, gl_backend.RenderError)
                 else f"cannot write {err.filename}: {err.strerror}"
             )
             print(f"warning: no video ({why}); the numbers are written", file=sys.stderr)

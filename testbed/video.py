@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
-from testbed.sim import render  # noqa: F401  (sets MUJOCO_GL defaults before mujoco is imported)
+from testbed.sim import gl_backend, render  # gl_backend sets the MUJOCO_GL defaults on import
 
 WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
 MAX_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
@@ -66,7 +66,7 @@ def render_trial(
       ``{"path", "frames", "outcome", "matches_record"}`` (None when the trial is not on disk).
 
     Raises:
-      render.RenderError: no offscreen GL backend.
+      gl_backend.RenderError: no offscreen GL backend.
     """
     import numpy as np
 
@@ -77,7 +77,7 @@ def render_trial(
     config_dict, seed, _ = load_run(run_dir)
     config = TrialConfig(**config_dict)
     out = Path(out) if out is not None else Path(run_dir) / f"trial_{trial:04d}.mp4"
-    render.require_gl()
+    gl_backend.require_gl()
     model = scene_model(config.model)
     recorder = render.VideoRecorder(
         model, width=width, height=height, fps=fps, camera=camera, shadows=False
@@ -168,13 +168,13 @@ def check_args(args) -> Path:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    render.configure_gl(probe=True)
+    gl_backend.configure_gl(probe=True)
     args.out = check_args(args)
     try:
         info = render_trial(
             args.run_dir, args.trial, args.out, args.width, args.height, args.fps, args.camera
         )
-    except render.RenderError as err:
+    except gl_backend.RenderError as err:
         raise UsageError(str(err)) from None
     print(f"trial {args.trial}: {info['outcome']}, {info['frames']} frames -> {info['path']}")
     if info["matches_record"] is False:

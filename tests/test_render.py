@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import models
-from testbed.sim import render, scene
+from testbed.sim import gl_backend, render, scene
 
 
 @pytest.fixture(scope="module")
 def gl():
-    ok, backend, info = render.gl_backend_available()
+    ok, backend, info = gl_backend.gl_backend_available()
     if not ok:
         pytest.skip(f"no OpenGL backend for offscreen rendering ({backend}): {info}")
     return info
@@ -32,7 +32,7 @@ def _stand(m):
 def test_configure_gl_respects_existing_backend(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
-    assert render.configure_gl() == "osmesa"
+    assert gl_backend.configure_gl() == "osmesa"
     import os
 
     assert os.environ["PYOPENGL_PLATFORM"] == "osmesa"
@@ -110,7 +110,7 @@ def test_argument_errors(scene_model):
         render.render_frame(m, mujoco.MjData(m), 1920, 1080)
     with pytest.raises(ValueError, match="unknown camera 'nope'; cameras are overview, track"):
         render.render_frame(m, mujoco.MjData(m), 320, 240, "nope")
-    assert issubclass(render.RenderError, RuntimeError)
+    assert issubclass(gl_backend.RenderError, RuntimeError)
 
 
 def test_no_backend_raises_render_error():
@@ -121,13 +121,13 @@ def test_no_backend_raises_render_error():
     import sys
 
     code = (
-        "from testbed.sim import render\n"
-        "ok, backend, info = render.gl_backend_available()\n"
+        "from testbed.sim import gl_backend, render\n"
+        "ok, backend, info = gl_backend.gl_backend_available()\n"
         "import mujoco\n"
         "m = mujoco.MjModel.from_xml_string('<mujoco/>')\n"
         "try:\n"
         "    render.VideoRecorder(m, 16, 16, camera=-1)\n"
-        "except render.RenderError as err:\n"
+        "except gl_backend.RenderError as err:\n"
         "    assert not ok and '\\n' not in str(err), err\n"
         "    print('RENDER_ERROR', err)\n"
         "else:\n"

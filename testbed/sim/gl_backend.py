@@ -7,9 +7,9 @@ level: importing it (or testbed.sim.render, which imports it first) sets ``MUJOC
 ``PYOPENGL_PLATFORM=egl`` when they are unset (an existing ``MUJOCO_GL`` is kept). A command-line
 entry point must therefore run
 
-    from testbed.sim import render
+    from testbed.sim import gl_backend
     # before anything imports mujoco (models, testbed.sim.scene, ...)
-    render.configure_gl(probe=True)
+    gl_backend.configure_gl(probe=True)
 
 first (importing it is enough for processes that only simulate; testbed.runner.pool does).
 ``MUJOCO_GL`` set to a value that MuJoCo or dm_control does not know (``MUJOCO_GL=bogus``) would

@@ -5,14 +5,12 @@ it sets ``MUJOCO_GL=egl`` and ``PYOPENGL_PLATFORM=egl`` when they are unset (an 
 ``MUJOCO_GL`` is kept), and MuJoCo is imported lazily inside the functions. A command-line entry
 point must therefore run
 
-    from testbed.sim import render
+    from testbed.sim import gl_backend
     # before anything imports mujoco (models, testbed.sim.scene, ...)
-    render.configure_gl(probe=True)
+    gl_backend.configure_gl(probe=True)
 
-first (``configure_gl``, ``gl_backend_available``, ``require_gl``, ``RenderError`` and the backend
-names are re-exported here from testbed.sim.gl_backend). Every renderer here raises ``RenderError``
-(a one-line message) when no backend works, which a CLI can turn into a warning and carry on without
-video.
+first. Every renderer here raises ``testbed.sim.gl_backend.RenderError`` (a one-line message) when
+no backend works, which a CLI can turn into a warning and carry on without video.
 
 Processes that render in parallel must be started with the ``spawn`` method and build their own
 renderer.
@@ -24,15 +22,7 @@ import os
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
-from testbed.sim.gl_backend import (  # noqa: F401  (sets MUJOCO_GL defaults on import; re-exported from here)
-    DEFAULT_BACKEND,
-    FALLBACK_BACKEND,
-    RenderError,
-    _one_line,
-    configure_gl,
-    gl_backend_available,
-    require_gl,
-)
+from testbed.sim.gl_backend import RenderError, _one_line, require_gl  # sets MUJOCO_GL on import
 
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco
