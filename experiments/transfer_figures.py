@@ -16,7 +16,7 @@ from testbed.runner.atomic import replacing
 _INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
 
 
-def _curve_cells(rows: list[dict], variants) -> list[dict]:
+def curve_cells(rows: list[dict], variants) -> list[dict]:
     """Up to 6 cells for the failure-vs-k panels, among the extended cells (more trials than the
     rest) or, when every cell has the same count, among all cells.
 
@@ -119,7 +119,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         fig.savefig(_tmp, format="png", dpi=120)
     plt.close(fig)
 
-    picks = _curve_cells(rows, variants)
+    picks = curve_cells(rows, variants)
     ncol = min(3, len(picks))
     nrow = -(-len(picks) // ncol)
     fig, axes = plt.subplots(

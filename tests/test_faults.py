@@ -97,7 +97,7 @@ def test_atomic_write_on_a_full_disk_keeps_the_old_file(tmp_path, monkeypatch):
     path = tmp_path / "results.json"
     atomic.write_text_atomic(path, '{"v": 1}\n')
     monkeypatch.setenv("TESTBED_TEST_DISK_BYTES", "4")
-    monkeypatch.setattr(atomic, "_used", 0)
+    monkeypatch.setattr(atomic, "disk_used", 0)
     with pytest.raises(OSError) as exc:
         atomic.write_text_atomic(path, '{"v": 2, "much": "longer"}\n')
     assert exc.value.errno == errno.ENOSPC and exc.value.filename == str(path)
@@ -119,7 +119,7 @@ def test_a_full_disk_during_the_trials_then_resume(tmp_path, monkeypatch):
     monkeypatch.setenv(
         "TESTBED_TEST_DISK_BYTES", str(meta + sum(lines[:3]) + lines[3] // 2)
     )  # 3.5 lines fit
-    monkeypatch.setattr(atomic, "_used", 0)
+    monkeypatch.setattr(atomic, "disk_used", 0)
     from testbed.runner.cli import RunStopped
 
     with pytest.raises(

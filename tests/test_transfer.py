@@ -117,7 +117,7 @@ def _row(variant, dmax, alpha, trials, failure, bound):
 
 
 def test_failure_curve_panels_prefer_extended_cells_with_an_informative_bound():
-    from experiments.transfer_figures import _curve_cells
+    from experiments.transfer_figures import curve_cells
 
     rows = [
         _row("nominal", 0.2, 0.9, 500, 0.6, 1.0),  # worst, but its bound says nothing
@@ -126,15 +126,11 @@ def test_failure_curve_panels_prefer_extended_cells_with_an_informative_bound():
         _row("heavy", 0.3, 0.9, 500, 0.4, 1.0),  # heavy has no informative extended cell
         _row("heavy", 0.1, 0.9, 16, 0.9, 0.2),
     ]  # not extended
-    picks = [
-        (r["variant"], r["dmax"], r["alpha"]) for r in _curve_cells(rows, ["nominal", "heavy"])
-    ]
+    picks = [(r["variant"], r["dmax"], r["alpha"]) for r in curve_cells(rows, ["nominal", "heavy"])]
     assert picks[:2] == [("nominal", 0.2, 0.99), ("heavy", 0.3, 0.9)]
     assert ("heavy", 0.1, 0.9) not in picks  # only extended cells when some are
     assert len(picks) == len(set(picks)) <= 6
     # Every cell with the same count (the full grid): the same rule over all cells.
     rows[-1]["trials"] = 500
-    picks = [
-        (r["variant"], r["dmax"], r["alpha"]) for r in _curve_cells(rows, ["nominal", "heavy"])
-    ]
+    picks = [(r["variant"], r["dmax"], r["alpha"]) for r in curve_cells(rows, ["nominal", "heavy"])]
     assert picks[:2] == [("nominal", 0.2, 0.99), ("heavy", 0.1, 0.9)]

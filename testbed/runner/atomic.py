@@ -18,6 +18,7 @@ Fault injection for tests (where a tiny filesystem cannot be mounted): with
 ``TESTBED_TEST_DISK_BYTES=N`` in the environment, the writes made through this module in one process
 behave as if the disk held only ``N`` bytes: the write that would pass it raises ``OSError(ENOSPC)``
 (an append writes what fits first, as a real disk does). Without the variable nothing is counted.
+``disk_used`` holds the bytes counted so far; a test sets it to 0 to start a fresh budget.
 """
 
 from __future__ import annotations
@@ -29,19 +30,19 @@ from collections.abc import Iterator
 from pathlib import Path
 
 _DISK_ENV = "TESTBED_TEST_DISK_BYTES"
-_used = 0  # bytes written through this module in this process (counted only under _DISK_ENV)
+disk_used = 0  # bytes written through this module in this process (counted only under _DISK_ENV)
 
 STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
 
 
 def _room(path: os.PathLike | str, n: int) -> int:
     """How many of ``n`` bytes fit under the test disk budget (``n`` without one)."""
-    global _used
+    global disk_used
     budget = os.environ.get(_DISK_ENV)
     if budget is None:
         return n
-    fit = max(0, min(n, int(budget) - _used))
-    _used += fit
+    fit = max(0, min(n, int(budget) - disk_used))
+    disk_used += fit
     return fit
 
 
