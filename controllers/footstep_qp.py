@@ -1,9 +1,9 @@
 """Footstep QP with limits: the DTCBF row of `controllers.dtcbf` plus footstep limits in the
-heading frame, solved per footstep by `FootstepFilter` (in closed form or with OSQP).
+heading frame, solved per footstep in closed form by `FootstepFilter`.
 
 ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and the sagittal and lateral step limits. The
 slack is by how much the DTCBF condition had to be given up when the limits made it infeasible
-(fixed first, exactly, by `required_slack`).
+(fixed first, exactly: a linear function on the footstep rectangle is maximal at a vertex).
 """
 
 from __future__ import annotations
@@ -13,8 +13,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import osqp
-from scipy import sparse
 
 from controllers.dtcbf import CircleObstacle, Halfspace
 from controllers.hlip import P
@@ -75,7 +73,6 @@ class FilterResult(NamedTuple):
         float  # > 0: the DTCBF condition could not be met within the limits; shortfall of a^T u, m
     )
     active: bool  # the filter changed the nominal step (DTCBF row or a limit binding)
-    status: str  # "solved", or why not; "exact fallback (...)" when OSQP's answer was rejected
 
 
 _TWO_EYE = 2.0 * np.eye(2)
@@ -88,19 +85,10 @@ def _heading_box(heading: float, stance: str, limits: FootstepLimits):
     return c, s, (limits.step_min, lat_lo), (limits.step_max, lat_hi)
 
 
-def required_slack(
-    halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits
-) -> float:
-    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give
-    way.
-
-    Exact: a linear function on the footstep rectangle is maximal at a vertex.
-    """
-    c, s, lo, hi = _heading_box(heading, stance, limits)
-    return _slack(float(halfspace.a[0]), float(halfspace.a[1]), float(halfspace.b), c, s, lo, hi)
-
-
 def _slack(a0: float, a1: float, b: float, c: float, s: float, lo, hi) -> float:
+    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row
+    ``a^T u >= b`` to give way (exact: a linear function on the footstep rectangle, heading cosine
+    ``c`` and sine ``s``, heading-frame corners ``lo`` and ``hi``, is maximal at a vertex)."""
     aw = (c * a0 + s * a1, -s * a0 + c * a1)  # a in the heading frame
     best = sum(aw[i] * (hi[i] if aw[i] > 0 else lo[i]) for i in range(2))
     return max(0.0, b - best)
@@ -109,10 +97,11 @@ def _slack(a0: float, a1: float, b: float, c: float, s: float, lo, hi) -> float:
 def footstep_qp(
     halfspace: Halfspace, u_nom, heading: float, stance: str, limits: FootstepLimits
 ) -> FootstepQP:
-    """Build the footstep QP (no solver); the slack is fixed first by `required_slack`."""
+    """Build the footstep QP (no solver); the slack is fixed first (exactly, at a vertex of the
+    footstep rectangle)."""
     a0, a1 = float(halfspace.a[0]), float(halfspace.a[1])
     c, s, lo, hi = _heading_box(heading, stance, limits)
-    slack = _slack(a0, a1, float(halfspace.b), c, s, lo, hi)  # required_slack, box made once
+    slack = _slack(a0, a1, float(halfspace.b), c, s, lo, hi)  # the box made once
     return FootstepQP(
         P=_TWO_EYE,
         q=-2.0 * np.asarray(u_nom, dtype=float),
@@ -180,15 +169,9 @@ def _exact_in_box(
 class FootstepFilter:
     """Footstep safety filter with heading-frame limits, set up once and called once per footstep.
 
-    Per call it finds the smallest slack the limits force on the DTCBF row (exactly,
-    `required_slack`), then solves ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and the
-    footstep limits, either in closed form (``backend="exact"``, `solve_footstep_exact`, the
-    default: about 70 us a call and exact) or with OSQP (``backend="osqp"``: one problem with fixed
-    sparsity, ``update(q, l, u, Ax)`` and warm start per call; about 180 us a call, mostly wrapper
-    overhead). If OSQP does not report "solved" within ``max_iter`` (it can stall when the limits
-    leave a single feasible vertex) or its answer violates a constraint by more than ``1e-7``, the
-    exact answer is returned and ``status`` says so. OSQP's polishing is off: its C code prints to
-    stdout even with ``verbose=False``.
+    Per call it finds the smallest slack the limits force on the DTCBF row (exactly, at a vertex
+    of the limits' rectangle), then solves ``min ||u - u_nom||^2  s.t.  a^T u >= b - slack`` and
+    the footstep limits in closed form (`solve_footstep_exact` on scalars, about 70 us a call).
 
     Timing-robust variant (``step_models``): the DTCBF row must hold for the next step under each of
     the given planar models too (the HLIP map over each duration that timing adaptation may give
@@ -201,8 +184,6 @@ class FootstepFilter:
       obstacle: the disk to avoid.
       a_mat, b_mat: planar HLIP model (6, 6), (6, 2).
       limits: footstep limits in the heading frame.
-      backend: 'exact' or 'osqp'.
-      eps: OSQP absolute and relative tolerances; max_iter: OSQP iteration cap.
       step_models: extra ``(A, B)`` planar models the next step must also satisfy the row under
         (default none: the nominal model only, the paper's filter).
     """
@@ -213,13 +194,8 @@ class FootstepFilter:
         a_mat,
         b_mat,
         limits: FootstepLimits = FootstepLimits(),
-        backend: str = "exact",
-        eps: float = 1e-9,
-        max_iter: int = 400,
         step_models=(),
     ):
-        if backend not in ("osqp", "exact"):
-            raise ValueError(f"unknown backend {backend!r}; backends are 'osqp', 'exact'")
         self.obstacle = obstacle
         self.a_mat = np.asarray(a_mat, dtype=float)
         self.b_mat = np.asarray(b_mat, dtype=float)
@@ -228,31 +204,10 @@ class FootstepFilter:
                 f"need A (6, 6) and B (6, 2), got {self.a_mat.shape}, {self.b_mat.shape}"
             )
         self.limits = limits
-        self.backend = backend
         self._a_p = self.a_mat[P].copy()  # (2, 6)
         self._b_p = self.b_mat[P].copy()  # (2, 2)
         self._rho = obstacle.rho  # (2,), made once (the tuple would be converted at every call)
         self._robust = _step_model_rows(self._b_p, step_models) if step_models else None
-        self._solver = None
-        if backend == "osqp":
-            a_csc = sparse.csc_matrix(
-                (np.ones(6), np.array([0, 1, 2, 0, 1, 2]), np.array([0, 3, 6])), shape=(3, 2)
-            )
-            self._solver = osqp.OSQP()
-            self._solver.setup(
-                sparse.csc_matrix(2.0 * np.eye(2)),
-                np.zeros(2),
-                a_csc,
-                np.full(3, -1.0),
-                np.ones(3),
-                eps_abs=eps,
-                eps_rel=eps,
-                polishing=False,
-                warm_starting=True,
-                check_termination=5,
-                verbose=False,
-                max_iter=max_iter,
-            )
 
     def halfspace(self, x, alpha: float) -> Halfspace:
         """The DTCBF row ``a^T u >= b`` at state ``x`` (6,)."""
@@ -295,28 +250,12 @@ class FootstepFilter:
           `FilterResult`.
         """
         u_nom = np.asarray(u_nom, dtype=float)
-        if (
-            self._solver is None
-        ):  # the exact solve on scalars: the same numbers as problem() + solve
-            u, slack = self._exact(self.halfspace(x, alpha), u_nom, heading, stance)
-            return FilterResult(u, slack, _changed(u, u_nom), "solved")
-        qp = self.problem(x, u_nom, alpha, heading, stance)
-        self._solver.update(q=qp.q, l=qp.l, u=qp.u_up, Ax=qp.A.T.ravel())
-        res = self._solver.solve(raise_error=False)
-        u = None if res.x is None else np.array(res.x)
-        ok = res.info.status == "solved" and u is not None and np.all(np.isfinite(u))
-        if ok:
-            au = qp.A @ u
-            ok = bool(np.all(au >= qp.l - 1e-7) and np.all(au <= qp.u_up + 1e-7))
-        status = "solved"
-        if not ok:
-            status = f"exact fallback (osqp: {res.info.status})"
-            u = solve_footstep_exact(qp)
-        return FilterResult(u, qp.slack, _changed(u, u_nom), status)
+        u, slack = self._exact(self.halfspace(x, alpha), u_nom, heading, stance)
+        return FilterResult(u, slack, _changed(u, u_nom))
 
     def _exact(self, halfspace: Halfspace, u_nom: np.ndarray, heading: float, stance: str):
-        """(u, slack) of the exact backend: `footstep_qp` and `solve_footstep_exact` without
-        building the QP's arrays (they were ~half of a call's 60 us)."""
+        """(u, slack): the numbers of `footstep_qp` and `solve_footstep_exact` without building the
+        QP's arrays."""
         c, s, lo, hi = _heading_box(heading, stance, self.limits)
         a0, a1 = halfspace.a.tolist()
         b = float(halfspace.b)

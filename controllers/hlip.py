@@ -50,11 +50,6 @@ class HlipConfig:
         """Pendulum constant sqrt(g / z0), 1/s."""
         return float(np.sqrt(self.g / self.z0))
 
-    @property
-    def step_period(self) -> float:
-        """Time from one impact to the next, s."""
-        return self.t_ssp + self.t_dsp
-
 
 def _check(z0: float, t_ssp: float, t_dsp: float, g: float) -> None:
     if not (np.isfinite(z0) and z0 > 0):
@@ -265,15 +260,3 @@ def velocity_tracking_step(
     """
     x = np.asarray(x)
     return (np.asarray(v_des) - a[1, 0] * x[..., C] - a[1, 1] * x[..., V]) / b[1, 0]
-
-
-def orbit_tracking_step(x_cv: np.ndarray, x_des: np.ndarray, u_des, gain: np.ndarray) -> np.ndarray:
-    """Stepping controller ``u = u_des + K (x - x_des)`` per axis.
-
-    Args:
-      x_cv: pre-impact ``[c, v]`` (..., 2) on one axis.
-      x_des: desired pre-impact ``[c, v]`` (..., 2).
-      u_des: desired step (...,), m.
-      gain: (2,) stepping gain.
-    """
-    return np.asarray(u_des) + (np.asarray(x_cv) - np.asarray(x_des)) @ gain

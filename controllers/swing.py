@@ -15,15 +15,8 @@ adaptation) and keeps the foot descending when it is late.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
 
 import numpy as np
-
-
-class SwingReference(NamedTuple):
-    pos: np.ndarray  # (3,) m
-    vel: np.ndarray  # (3,) m/s
-    acc: np.ndarray  # (3,) m/s^2
 
 
 def _quintic(s: float) -> tuple[float, float, float]:
@@ -53,19 +46,6 @@ def _landing(s: float) -> tuple[float, float, float]:
     return g, dg, ddg
 
 
-def swing_reference(
-    start: np.ndarray,
-    target: np.ndarray,
-    t: float,
-    duration: float,
-    height: float,
-    touchdown_speed: float = 0.0,
-) -> SwingReference:
-    """Swing-foot position, velocity and acceleration at time ``t`` after lift-off (arguments as in
-    :func:`swing_rows`)."""
-    return SwingReference(*swing_rows(start, target, t, duration, height, touchdown_speed))
-
-
 def swing_rows(
     start: np.ndarray,
     target: np.ndarray,
@@ -74,8 +54,8 @@ def swing_rows(
     height: float,
     touchdown_speed: float = 0.0,
 ) -> np.ndarray:
-    """:func:`swing_reference` as one (3, 3) array, rows [pos; vel; acc] (what the whole-body
-    controller takes; the per-tick path skips the tuple).
+    """Swing-foot position, velocity and acceleration at time ``t`` after lift-off, as one (3, 3)
+    array with rows [pos (m); vel (m/s); acc (m/s^2)] (what the whole-body controller takes).
 
     Args:
       start: (3,) sole position at lift-off, m.

@@ -54,18 +54,18 @@ def _bare_steps(seconds: float) -> int:
     """mj_step calls on the biped from its stand pose in ``seconds`` of wall time (one core)."""
     import mujoco
 
-    from models import load_biped
+    from models import STAND_KEY, load_biped
 
     model = load_biped()
     data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
     n, end = 0, time.perf_counter() + seconds
     while time.perf_counter() < end:
         for _ in range(100):
             mujoco.mj_step(model, data)
         n += 100
         if n % 20000 == 0:  # stay near the stand pose (a falling robot costs more contacts)
-            mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+            mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
     return n
 
 

@@ -22,8 +22,10 @@ import time  # noqa: E402
 def _time_bare(model, n_steps: int) -> float:
     import mujoco
 
+    from models import STAND_KEY
+
     data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
     start = time.perf_counter()
     for _ in range(n_steps):
         mujoco.mj_step(model, data)

@@ -29,7 +29,6 @@ JOINTS = tuple(
     for side in "lr"
     for j in ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
 )  # actuated joints, also the actuator names, in qpos order
-FOOT_SITES = ("l_foot", "r_foot")
 STAND_KEY = "stand"
 
 # Leg mass scale per named variant.

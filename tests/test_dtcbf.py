@@ -111,15 +111,14 @@ def test_qp_matches_closed_form_when_limits_inactive():
     u_nom = _nominal(x) + rng.normal(0, 0.1, (300, 2))
     closed, active = dtcbf.project_footstep(x, u_nom, OBS, 0.9, A, B)
     assert active.sum() > 50
-    for backend in ("exact", "osqp"):
-        f = footstep_qp.FootstepFilter(OBS, A, B, limits=WIDE, backend=backend)
-        for i in range(300):
-            stance = "right" if closed[i, 1] >= 0 else "left"
-            if not (u_nom[i, 1] >= 0) == (stance == "right"):
-                continue  # the nominal itself violates the lateral sign; the limits would bind
-            res = f(x[i], u_nom[i], 0.9, heading=0.0, stance=stance)
-            np.testing.assert_allclose(res.u, closed[i], atol=1e-6)
-            assert res.slack == 0.0 and res.active == bool(active[i])
+    f = footstep_qp.FootstepFilter(OBS, A, B, limits=WIDE)
+    for i in range(300):
+        stance = "right" if closed[i, 1] >= 0 else "left"
+        if not (u_nom[i, 1] >= 0) == (stance == "right"):
+            continue  # the nominal itself violates the lateral sign; the limits would bind
+        res = f(x[i], u_nom[i], 0.9, heading=0.0, stance=stance)
+        np.testing.assert_allclose(res.u, closed[i], atol=1e-6)
+        assert res.slack == 0.0 and res.active == bool(active[i])
 
 
 def test_unchanged_when_safe_and_within_limits():
@@ -127,25 +126,21 @@ def test_unchanged_when_safe_and_within_limits():
     u_nom = _nominal(x)
     heading = np.arctan2(u_nom[1], u_nom[0])  # step straight ahead: lateral component 0
     lim = footstep_qp.FootstepLimits(width_min=0.0)
-    for backend in ("exact", "osqp"):
-        res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
-            x, u_nom, 0.9, heading, "right"
-        )
-        assert not res.active and res.slack == 0.0
-        np.testing.assert_allclose(res.u, u_nom, atol=1e-7)
+    res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim)(x, u_nom, 0.9, heading, "right")
+    assert not res.active and res.slack == 0.0
+    np.testing.assert_allclose(res.u, u_nom, atol=1e-7)
 
 
 def test_limits_respected_and_dtcbf_holds_with_limits():
     rng = np.random.default_rng(4)
     lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
-    fe = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend="exact")
-    fo = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend="osqp")
+    fe = footstep_qp.FootstepFilter(OBS, A, B, limits=lim)
     x = _states(rng, 400)
     u_nom = _nominal(x)
     n_slack = 0
     for i in range(400):
         heading, stance = rng.uniform(-np.pi, np.pi), ("left", "right")[i % 2]
-        re, ro = fe(x[i], u_nom[i], 0.9, heading, stance), fo(x[i], u_nom[i], 0.9, heading, stance)
+        re = fe(x[i], u_nom[i], 0.9, heading, stance)
         c, s = np.cos(heading), np.sin(heading)
         w = np.array([[c, s], [-s, c]]) @ re.u
         lat_lo, lat_hi = lim.lateral_range(stance)
@@ -156,10 +151,6 @@ def test_limits_respected_and_dtcbf_holds_with_limits():
         a, b = fe.halfspace(x[i], 0.9)
         assert a @ re.u >= b - re.slack - 1e-12
         n_slack += re.slack > 0
-        np.testing.assert_allclose(
-            ro.u, re.u, atol=1e-6
-        )  # OSQP (or its fallback) finds the same optimum
-        assert ro.slack == re.slack
     assert n_slack > 0  # some random problems are infeasible within the limits
 
 
@@ -192,21 +183,16 @@ def test_slack_reported_when_infeasible():
     """Walking straight at the obstacle with tiny steps allowed: the DTCBF row cannot be met."""
     x = np.array([0.55, 1.0, 0.0, 0.0, 0.6, 0.0])  # 0.036 m from the disk, 0.6 m/s towards it
     lim = footstep_qp.FootstepLimits(step_min=-0.02, step_max=0.02, width_min=0.0, width_max=0.02)
-    for backend in ("exact", "osqp"):
-        res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim, backend=backend)(
-            x, _nominal(x), 0.9, 0.0, "right"
-        )
-        a, b = dtcbf.dtcbf_halfspace(x, OBS, 0.9, A, B)
-        assert res.slack > 0.01
-        assert a @ res.u == pytest.approx(b - res.slack, abs=1e-9)
+    res = footstep_qp.FootstepFilter(OBS, A, B, limits=lim)(x, _nominal(x), 0.9, 0.0, "right")
+    a, b = dtcbf.dtcbf_halfspace(x, OBS, 0.9, A, B)
+    assert res.slack > 0.01
+    assert a @ res.u == pytest.approx(b - res.slack, abs=1e-9)
     with pytest.raises(ValueError, match="stances are"):
         lim.lateral_range("middle")
-    with pytest.raises(ValueError, match="backends are"):
-        footstep_qp.FootstepFilter(OBS, A, B, backend="cvx")
 
 
 def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
-    """The exact backend's scalar path (no QP arrays) gives the very numbers of problem() followed
+    """The filter's scalar path (no QP arrays) gives the very numbers of problem() followed
     by solve_footstep_exact, and `active` means max |u - u_nom| > 1e-9."""
     rng = np.random.default_rng(11)
     lim = footstep_qp.FootstepLimits(step_min=-0.3, step_max=0.3, width_min=0.05, width_max=0.4)
@@ -219,7 +205,7 @@ def test_exact_filter_repeats_problem_and_exact_solve_bit_for_bit():
         qp = f.problem(x, u_nom, alpha, heading, stance)
         u = footstep_qp.solve_footstep_exact(qp)
         assert np.array_equal(res.u, u) and res.slack == qp.slack
-        assert res.active == bool(np.max(np.abs(u - u_nom)) > 1e-9) and res.status == "solved"
+        assert res.active == bool(np.max(np.abs(u - u_nom)) > 1e-9)
 
 
 DURATIONS = np.linspace(0.20, 0.33, 9)  # the timing adaptation's range: t_min to T_SSP

@@ -32,6 +32,17 @@ PUBLISHED = {  # (alpha, dmax): (failure rate, Freedman bound)
 }
 
 
+def _draws(dist, dmax, trials, steps, seed_seq):
+    """The disturbances (trials, K, 4) `simulate` draws from ``seed_seq``: one ``sample`` of all
+    trials per step, in step order."""
+    d = disturbances.make_disturbance(dist, dmax)
+    rng = np.random.default_rng(seed_seq)
+    out = np.empty((trials, steps, 4))
+    for k in range(steps):
+        out[:, k] = d.sample(rng, trials)
+    return out
+
+
 def _reference_loop(scenario, alpha, d, legacy):
     """Plain per-trial loop with the library's small functions: nominal, projection, x' = Ax + Bu +
     Dd."""
@@ -62,7 +73,7 @@ def test_scenario_constants():
 @pytest.mark.parametrize("legacy", [False, True])
 @pytest.mark.parametrize("dist", ["box", "ball"])
 def test_vectorized_equals_reference_loop(legacy, dist):
-    d = reduced.sample_disturbances(dist, 0.05, 6, K, np.random.SeedSequence(7))
+    d = _draws(dist, 0.05, 6, K, np.random.SeedSequence(7))
     res = reduced.simulate(SC, 0.95, 0.05, 6, dist, disturbances=d, legacy=legacy)
     ref = _reference_loop(SC, 0.95, d, legacy)
     np.testing.assert_allclose(res.paths, ref, rtol=0, atol=1e-12)
@@ -72,7 +83,7 @@ def test_vectorized_equals_reference_loop(legacy, dist):
     np.testing.assert_array_equal(res.failures, first.sum(axis=0))
 
 
-def test_internal_randomness_is_sample_disturbances():
+def test_internal_randomness_is_one_draw_per_step():
     ss = np.random.SeedSequence(11)
     a = reduced.simulate(SC, 0.9, 0.05, 300, "truncnorm", ss)
     b = reduced.simulate(
@@ -81,7 +92,7 @@ def test_internal_randomness_is_sample_disturbances():
         0.05,
         300,
         "truncnorm",
-        disturbances=reduced.sample_disturbances("truncnorm", 0.05, 300, K, ss),
+        disturbances=_draws("truncnorm", 0.05, 300, K, ss),
     )
     np.testing.assert_array_equal(a.failures, b.failures)
     np.testing.assert_array_equal(a.paths, b.paths)
@@ -104,7 +115,7 @@ def test_undisturbed_never_fails_and_hbar_condition_holds(legacy):
 
 
 def test_exact_and_legacy_differ():
-    d = reduced.sample_disturbances("box", 0.01, 200, K, np.random.SeedSequence(3))
+    d = _draws("box", 0.01, 200, K, np.random.SeedSequence(3))
     ex = reduced.simulate(SC, 0.9, 0.01, 200, "box", disturbances=d)
     lg = reduced.simulate(SC, 0.9, 0.01, 200, "box", disturbances=d, legacy=True)
     assert np.abs(ex.paths - lg.paths).max() > 0.1

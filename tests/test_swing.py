@@ -2,39 +2,40 @@
 
 import numpy as np
 
-from controllers.swing import swing_reference
+from controllers.swing import swing_rows
 
 START, TARGET, T, H = np.array([0.0, 0.1, 0.0]), np.array([0.2, 0.3, 0.01]), 0.33, 0.08
+POS, VEL, ACC = 0, 1, 2  # the rows of swing_rows
 
 
 def test_boundary_conditions():
-    a, b = swing_reference(START, TARGET, 0.0, T, H), swing_reference(START, TARGET, T, T, H)
-    np.testing.assert_allclose(a.pos, START, atol=1e-15)
-    np.testing.assert_allclose(b.pos, TARGET, atol=1e-15)
+    a, b = swing_rows(START, TARGET, 0.0, T, H), swing_rows(START, TARGET, T, T, H)
+    np.testing.assert_allclose(a[POS], START, atol=1e-15)
+    np.testing.assert_allclose(b[POS], TARGET, atol=1e-15)
     for ref in (a, b):
-        np.testing.assert_allclose(ref.vel, 0.0, atol=1e-12)
-        np.testing.assert_allclose(ref.acc, 0.0, atol=1e-9)
-    mid = swing_reference(START, TARGET, T / 2, T, H)
-    assert mid.pos[2] == np.float64(0.5 * (START[2] + TARGET[2]) + H)
+        np.testing.assert_allclose(ref[VEL], 0.0, atol=1e-12)
+        np.testing.assert_allclose(ref[ACC], 0.0, atol=1e-9)
+    mid = swing_rows(START, TARGET, T / 2, T, H)
+    assert mid[POS][2] == np.float64(0.5 * (START[2] + TARGET[2]) + H)
 
 
 def test_derivatives_match_finite_differences():
     eps = 1e-6
     for t in np.linspace(0.02, T - 0.02, 7):
-        lo, mid, hi = (swing_reference(START, TARGET, t + d, T, H) for d in (-eps, 0.0, eps))
-        np.testing.assert_allclose((hi.pos - lo.pos) / (2 * eps), mid.vel, atol=1e-6)
-        np.testing.assert_allclose((hi.vel - lo.vel) / (2 * eps), mid.acc, atol=1e-4)
+        lo, mid, hi = (swing_rows(START, TARGET, t + d, T, H) for d in (-eps, 0.0, eps))
+        np.testing.assert_allclose((hi[POS] - lo[POS]) / (2 * eps), mid[VEL], atol=1e-6)
+        np.testing.assert_allclose((hi[VEL] - lo[VEL]) / (2 * eps), mid[ACC], atol=1e-4)
 
 
 def test_touchdown_speed_is_met_at_the_target():
-    ref = swing_reference(START, TARGET, T, T, H, touchdown_speed=0.2)
-    np.testing.assert_allclose(ref.pos, TARGET, atol=1e-15)
-    np.testing.assert_allclose(ref.vel, [0.0, 0.0, -0.2], atol=1e-12)
-    np.testing.assert_allclose(ref.acc, 0.0, atol=1e-9)
-    lift_off = swing_reference(START, TARGET, 0.0, T, H, touchdown_speed=0.2)
-    np.testing.assert_allclose(lift_off.vel, 0.0, atol=1e-12)
+    ref = swing_rows(START, TARGET, T, T, H, touchdown_speed=0.2)
+    np.testing.assert_allclose(ref[POS], TARGET, atol=1e-15)
+    np.testing.assert_allclose(ref[VEL], [0.0, 0.0, -0.2], atol=1e-12)
+    np.testing.assert_allclose(ref[ACC], 0.0, atol=1e-9)
+    lift_off = swing_rows(START, TARGET, 0.0, T, H, touchdown_speed=0.2)
+    np.testing.assert_allclose(lift_off[VEL], 0.0, atol=1e-12)
     eps = 1e-6
     for t in np.linspace(0.02, T - 0.02, 5):
-        lo, mid, hi = (swing_reference(START, TARGET, t + d, T, H, 0.2) for d in (-eps, 0.0, eps))
-        np.testing.assert_allclose((hi.pos - lo.pos) / (2 * eps), mid.vel, atol=1e-6)
-        np.testing.assert_allclose((hi.vel - lo.vel) / (2 * eps), mid.acc, atol=1e-4)
+        lo, mid, hi = (swing_rows(START, TARGET, t + d, T, H, 0.2) for d in (-eps, 0.0, eps))
+        np.testing.assert_allclose((hi[POS] - lo[POS]) / (2 * eps), mid[VEL], atol=1e-6)
+        np.testing.assert_allclose((hi[VEL] - lo[VEL]) / (2 * eps), mid[ACC], atol=1e-4)

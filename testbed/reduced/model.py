@@ -147,18 +147,6 @@ def _as_disturbance(dist, dmax: float) -> Disturbance:
     return make_disturbance(dist, dmax) if isinstance(dist, str) else dist
 
 
-def sample_disturbances(
-    dist, dmax: float, trials: int, steps: int, seed_seq: np.random.SeedSequence
-) -> np.ndarray:
-    """The disturbances `simulate` draws from ``seed_seq``, as an array (trials, K, 4)."""
-    d = _as_disturbance(dist, dmax)
-    rng = np.random.default_rng(seed_seq)
-    out = np.empty((trials, steps, 4))
-    for k in range(steps):
-        out[:, k] = d.sample(rng, trials)
-    return out
-
-
 def simulate(
     scenario: ReducedScenario,
     alpha: float,

@@ -20,15 +20,15 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from models import STAND_KEY
+
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    # Physics steps per control tick: 100 Hz control, exactly 33 ticks per 0.33 s step. Against 167
-    # Hz (3 substeps) it measured as robust (falls per 100 trials at dmax 0.3 on the same seeds: 9
-    # vs 8; 0 vs 0 at 0.2), as faithful to the HLIP (forward 0.3 m/s: RMS c 0.74 vs 0.85 cm, v 0.040
-    # vs 0.043 m/s) and 1.45x faster.
+    # Physics steps per control tick: 100 Hz control, exactly 33 ticks per 0.33 s step (why 100 Hz:
+    # docs/decisions.md).
     substeps: int = 5
-    keyframe: str = "stand"
+    keyframe: str = STAND_KEY
     min_pelvis_height: float = 0.35  # m: below this the robot has fallen
     max_tilt: float = 0.8  # rad: torso tilt from vertical beyond which the robot has fallen
     max_qvel: float = 1e3  # a state beyond this is a divergence
@@ -47,23 +47,19 @@ class Plant:
     """Simulation wrapper.
 
     Args:
-      model: compiled model; the robot's root body is ``prefix + "pelvis"``, torso
-        ``prefix + "torso"``.
+      model: compiled model; the robot's root body is ``pelvis``, its torso ``torso``.
       config: plant settings.
-      prefix: name prefix of the robot in the model.
     """
 
-    def __init__(
-        self, model: mujoco.MjModel, config: PlantConfig = PlantConfig(), prefix: str = ""
-    ):
+    def __init__(self, model: mujoco.MjModel, config: PlantConfig = PlantConfig()):
         self.model = model
         self.config = config
         self.data = mujoco.MjData(model)
-        self.root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "pelvis")
-        self.torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, prefix + "torso")
+        self.root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+        self.torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
         self.key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, config.keyframe)
         if min(self.root, self.torso) < 0:
-            raise ValueError(f"model lacks bodies '{prefix}pelvis' / '{prefix}torso'")
+            raise ValueError("model lacks bodies 'pelvis' / 'torso'")
         if self.key < 0:
             raise ValueError(f"model has no keyframe '{config.keyframe}'")
         self._cos_max_tilt = math.cos(config.max_tilt)

@@ -54,7 +54,6 @@ class Walker:
       model: compiled robot or scene model.
       spec: what to walk.
       rng: random generator of the pushes.
-      prefix: robot name prefix in ``model``.
       footstep_filter: optional DTCBF filter passed to the controller.
       timing_guard: optional safety-aware timing adaptation passed to the controller.
       on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
@@ -65,19 +64,17 @@ class Walker:
         model: mujoco.MjModel,
         spec: WalkSpec,
         rng: np.random.Generator,
-        prefix: str = "",
         footstep_filter=None,
         on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None,
         timing_guard=None,
     ):
         self.spec, self.rng, self.on_tick = spec, rng, on_tick
-        self.plant = Plant(model, spec.plant, prefix)
+        self.plant = Plant(model, spec.plant)
         self.controller = WalkingController(
             model,
             spec.walk,
             v_des=spec.v_des,
             footstep_filter=footstep_filter,
-            prefix=prefix,
             timing_guard=timing_guard,
         )
         self.lam, self.t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
@@ -164,13 +161,12 @@ def run_walk(
     model: mujoco.MjModel,
     spec: WalkSpec,
     rng: np.random.Generator,
-    prefix: str = "",
     footstep_filter=None,
     on_tick=None,
 ) -> WalkResult:
     """Walk for ``spec.seconds`` (or ``spec.max_steps`` impacts), pushed once per step (see
     Walker)."""
-    walker = Walker(model, spec, rng, prefix, footstep_filter, on_tick)
+    walker = Walker(model, spec, rng, footstep_filter, on_tick)
     walker.run_until()
     return walker.result()
 

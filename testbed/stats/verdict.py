@@ -40,7 +40,6 @@ VACUOUS = 0.5  # bounds at or above this are not worth testing
 RATIO = 2.0  # the power is computed against a true rate of RATIO * bound (capped at 1)
 POWER = 0.8  # power below which a bound counts as untestable with the trials at hand
 BOUND_KINDS = ("certified", "plugin", "analytic")  # the bounds each run judges; the headline first
-VERDICTS = ("violated", "vacuous", "untestable", "holds")
 
 
 def _check_bound(bound: float) -> float:
@@ -198,7 +197,8 @@ def tightness(bound: float, failures: int, trials: int, level: float = LEVEL):
 
 
 def classify_bound(bound: float, failures: int, trials: int, level: float = LEVEL) -> str:
-    """One of ``VERDICTS`` for the bound ``B`` against ``failures / trials`` (see module doc)."""
+    """The verdict (violated, vacuous, untestable or holds) on the bound ``B`` against
+    ``failures / trials`` (see the module doc)."""
     bound, level = _check_bound(bound), check_level(level)
     failures, trials = _check_counts(failures, trials)
     if float(_cp_low(failures, trials, level)) > bound:
@@ -214,7 +214,7 @@ def classify_bound(bound: float, failures: int, trials: int, level: float = LEVE
 class Verdict:
     """Everything :func:`judge` decides and measures (rates per trial, core_hours in hours)."""
 
-    verdict: str  # one of VERDICTS
+    verdict: str  # violated, vacuous, untestable or holds
     bound: float
     failures: int
     trials: int

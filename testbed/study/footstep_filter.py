@@ -34,9 +34,7 @@ class ControllerFilter:
                 hlip.planar_matrices(dataclasses.replace(gait.hlip, t_ssp=float(t)))[:2]
                 for t in durations
             ]
-        self.filter = FootstepFilter(
-            obstacle, a_mat, b_mat, limits, backend="exact", step_models=models
-        )
+        self.filter = FootstepFilter(obstacle, a_mat, b_mat, limits, step_models=models)
 
     def __call__(self, x_pre, u_nom, yaw, swing_side):
         stance = "right" if swing_side == "l" else "left"

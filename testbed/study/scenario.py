@@ -20,11 +20,11 @@ def initial_com(model_name: str) -> tuple[float, float]:
     import mujoco
 
     from controllers.robot import RobotModel
-    from models import load_variant
+    from models import STAND_KEY, load_variant
 
     model = load_variant(model_name)
     data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("stand").id)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
     mujoco.mj_forward(model, data)
     com = data.subtree_com[RobotModel(model).root_body]
     return float(com[0]), float(com[1])
