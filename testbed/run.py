@@ -54,11 +54,10 @@ from testbed.runner.cli import (
 from testbed.sim import gl_backend
 from testbed.study.results_files import write_curves, write_results
 from testbed.study.run_options import (
-    AUDIT_PUSHES,
-    AUDIT_STATES,
     RECORD_FIELDS,
     check_options,
     parse_args,
+    resume_command,
 )
 from testbed.study.table import _fmt, table
 
@@ -215,15 +214,7 @@ def main(argv=None) -> int:
         res["address"] = s["address"]
     res["seconds_trials"] = t_trials
     res["seconds_aggregate"] = time.perf_counter() - t1
-    res["more_trials"] = (
-        f"python -m testbed.run --dmax {config.dmax:g} --alpha {alpha:.10g} --steps "
-        f"{config.steps} --seed {s['seed']} --model {config.model} --out {out} --resume --trials "
-        f"{4 * res['trials']}"
-        + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
-        + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
-        + (" --robust-timing" if config.robust_timing else "")
-        + (" --safe-timing" if config.safe_timing else "")
-    )
+    res["more_trials"] = resume_command(config, s["seed"], out, 4 * res["trials"])
     with _saving(out / "curves.npz"):
         write_curves(out, curves)
     _write_results(out, res)  # the numbers on disk before the figures and videos, which may fail

@@ -151,3 +151,30 @@ def test_table_and_results_of_synthetic_records():
     assert res["verdict"] == "vacuous" and res["verdicts"]["certified"]["verdict"] == "vacuous"
     # 1 unsafe of 6 against an analytic bound of ~1e-30 at K = 5: a known violation is "violated"
     assert res["bound_analytic"] < 1e-6 and res["verdicts"]["analytic"]["verdict"] == "violated"
+
+
+@pytest.mark.parametrize(
+    "changed",
+    [
+        {},
+        dict(dmax=0.3, alpha=0.99, steps=12, model="heavy", audit_states=2, audit_pushes=7),
+        dict(robust_timing=True, safe_timing=True, audit_states=0),
+    ],
+)
+def test_the_resume_hint_parses_back_to_the_runs_options(changed):
+    import dataclasses
+    import shlex
+
+    from testbed.study.run_options import parse_args, resume_command
+    from testbed.study.trial import TrialConfig
+
+    config = TrialConfig(**changed)
+    argv = shlex.split(resume_command(config, 5, Path("runs/x"), 40))
+    assert argv[:3] == ["python", "-m", "testbed.run"]
+    args = parse_args(argv[3:])
+    assert (int(args.seed), int(args.trials), args.resume, args.out) == (5, 40, True, "runs/x")
+    settable = [f.name for f in dataclasses.fields(config) if hasattr(args, f.name)]
+    assert set(settable) == set(dataclasses.asdict(config)) - {"hold_cop"}  # no --hold-cop flag
+    for name in settable:
+        value = getattr(config, name)
+        assert type(value)(getattr(args, name)) == value, name

@@ -172,6 +172,21 @@ def parse_args(argv):
     return p.parse_args(argv)
 
 
+def resume_command(config, seed: int, out: Path, trials: int) -> str:
+    """The command line that resumes this run with ``trials`` trials: every option that shapes the
+    trials (`testbed.study.trial.TrialConfig`'s fields the CLI sets; the audit options only when not
+    their defaults), the seed and the folder. tests/test_run_cli.py parses it back."""
+    return (
+        f"python -m testbed.run --dmax {config.dmax:g} --alpha {config.alpha:.10g} --steps "
+        f"{config.steps} --seed {seed} --model {config.model} --out {out} --resume --trials "
+        f"{trials}"
+        + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
+        + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
+        + (" --robust-timing" if config.robust_timing else "")
+        + (" --safe-timing" if config.safe_timing else "")
+    )
+
+
 def check_options(args):
     """Validate everything before any file is touched; returns the normalized settings."""
     from testbed.runner.cli import MAX_TRIALS, _integer
