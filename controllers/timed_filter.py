@@ -24,7 +24,7 @@ Choice among candidates: those whose required slack is within ``1e-12`` m of the
 need none, when some do), then the least cost among them; a cost within ``1e-12`` m^2 of another
 counts as equal, and among equal ones the candidate closest to ``r_nom`` wins, then the longer one.
 Candidates are visited in that order and the visit stops once ``w_t (lam (r - r_nom))^2`` alone
-exceeds the best cost (no later candidate can beat it), so a feasible nominal costs one solve.
+exceeds the best cost (no later candidate can beat it); a feasible nominal is checked first.
 """
 
 from __future__ import annotations
@@ -123,6 +123,11 @@ def choose_step(
         raise ValueError(f"w_t must be finite and >= 0 (m^2), got {w_t}")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
     rows = timed_rows(state, r, obstacle, alpha, model)
+    nominal = Halfspace(rows.a[-1], rows.b[-1])
+    if r[-1] == r_nom and required_slack(nominal, heading, stance, limits) == 0.0:
+        u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, limits))
+        if np.array_equal(u, u_nom):  # cost 0 at r_nom itself: no candidate can beat it
+            return StepChoice(u, float(r_nom), 0.0, False, 0.0, nominal)
     halfspaces = [Halfspace(rows.a[j], rows.b[j]) for j in range(len(r))]
     slack = np.array([required_slack(hs, heading, stance, limits) for hs in halfspaces])
     admissible = np.flatnonzero(slack <= slack.min() + _TIE)

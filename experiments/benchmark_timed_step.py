@@ -1,0 +1,104 @@
+"""Cost per call of the timing-aware footstep decision against one ``mj_step`` of the biped.
+
+    python -m experiments.benchmark_timed_step [--calls 2000]
+
+Times, in one process on one core: `controllers.timed_filter.choose_step` (33 candidate durations
+plus the nominal one) on three states (nominal feasible, the row binding, the row infeasible within
+the limits), `controllers.timed_expectation.h_hat` with and without a pending push, and bare
+``mj_step`` of models/biped.xml from its stand pose with zero torques. Each time is the best of 3
+repeats. The last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core
+
+import json  # noqa: E402
+import time  # noqa: E402
+
+
+def _best_us(fn, calls: int, repeats: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, time.perf_counter() - start)
+    return 1e6 * best / calls
+
+
+def _mj_step_us(calls: int) -> float:
+    import mujoco
+
+    from models import STAND_KEY, load_biped
+
+    model = load_biped()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
+
+    def step():
+        mujoco.mj_step(model, data)
+
+    return _best_us(step, calls)
+
+
+def main(argv=None) -> int:
+    import numpy as np
+
+    from controllers.dtcbf import CircleObstacle, FootstepLimits
+    from controllers.hlip import HlipConfig
+    from controllers.timed_expectation import (
+        NextSample,
+        PushWindow,
+        SampleState,
+        TimedStepModel,
+        h_hat,
+    )
+    from controllers.timed_filter import choose_step
+    from testbed.runner.cli import ArgumentParser, _integer
+
+    parser = ArgumentParser(
+        prog="python -m experiments.benchmark_timed_step", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--calls", type=int, default=2000, help="calls per timing (>= 10)")
+    args = parser.parse_args(argv)
+    calls = _integer("--calls", args.calls, 10, 1_000_000)
+
+    model = TimedStepModel(HlipConfig(), PushWindow(0.2), NextSample(0.15))
+    state = SampleState(np.zeros(2), np.array([0.4, 0.05]), np.array([-0.03, 0.08]), 0.1, True)
+    limits = FootstepLimits(-0.35, 0.35, 0.1, 0.5)
+    u_nom = np.array([0.25, -0.2])
+    cases = {"nominal": (-1.5, 0.99), "binding": (1.6, 0.9), "infeasible": (0.8, 0.99)}
+    out = {"mj_step_us": _mj_step_us(10 * calls)}
+    for name, (cx, alpha) in cases.items():
+        obstacle = CircleObstacle((cx, 0.2), 0.3)
+
+        def call(obstacle=obstacle, alpha=alpha):
+            return choose_step(
+                state, u_nom, 0.23, obstacle, alpha, model, 0.1, 0.4, limits, 0.0, "left"
+            )
+
+        out[f"choose_step_{name}_us"] = _best_us(call, calls)
+    obstacle = CircleObstacle((1.6, 0.2), 0.3)
+    for name, st in (("pending", state), ("no_pending", state._replace(push_pending=False))):
+        out[f"h_hat_{name}_us"] = _best_us(
+            lambda st=st: h_hat(st, u_nom, 0.23, obstacle, model), max(10, calls // 20)
+        )
+    base = out["mj_step_us"]
+    for key in [k for k in out if k != "mj_step_us"]:
+        print(f"{key[:-3]}: {out[key]:.1f} us per call = {out[key] / base:.1f} mj_step")
+    print(f"mj_step: {base:.2f} us")
+    ratios = {
+        k[:-3] + "_per_mj_step": round(v / base, 2) for k, v in out.items() if k != "mj_step_us"
+    }
+    print(json.dumps({**{k: round(v, 2) for k, v in out.items()}, **ratios}))
+    return 0
+
+
+if __name__ == "__main__":
+    from testbed.runner.cli import cli_main
+
+    cli_main(main)

@@ -1,0 +1,25 @@
+"""The timing-aware decision's benchmark runs and reports its cost against mj_step."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from experiments import benchmark_timed_step
+from testbed.runner.cli import UsageError
+
+
+def test_benchmark_prints_costs_per_mj_step(capsys):
+    assert benchmark_timed_step.main(["--calls", "10"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["mj_step_us"] > 0
+    for name in ("choose_step_nominal", "choose_step_binding", "choose_step_infeasible"):
+        assert out[f"{name}_per_mj_step"] == pytest.approx(
+            out[f"{name}_us"] / out["mj_step_us"], rel=0.01, abs=0.01
+        )
+
+
+def test_benchmark_rejects_too_few_calls():
+    with pytest.raises(UsageError, match="--calls"):
+        benchmark_timed_step.main(["--calls", "1"])
