@@ -121,6 +121,8 @@ def choose_step(
         raise ValueError(f"u_nom must be a finite (x, y) footstep, got {u_nom}")
     if not (np.isfinite(w_t) and w_t >= 0):
         raise ValueError(f"w_t must be finite and >= 0 (m^2), got {w_t}")
+    if not np.isfinite(heading):
+        raise ValueError(f"heading must be finite (rad), got {heading}")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
     rows = timed_rows(state, r, obstacle, alpha, model)
     nominal = Halfspace(rows.a[-1], rows.b[-1])

@@ -15,6 +15,7 @@ from controllers.timed_expectation import (
     SampleState,
     TimedStepModel,
     expected_next_state,
+    h_hat,
 )
 from controllers.timed_filter import candidate_times, choose_step
 
@@ -95,6 +96,9 @@ def test_filter_is_the_optimum_of_a_brute_force_grid(cx, alpha, heading, stance,
     assert choice.cost == pytest.approx(d @ d + W_T * (lam * (choice.r - R_NOM)) ** 2, abs=1e-15)
     a, b = choice.row
     assert a @ choice.u >= b - 1e-12
+    # The halfspace lower-bounds h, so the true distance meets the DTCBF condition in expectation.
+    h_now = float(obstacle.signed_distance(STATE.com))
+    assert h_hat(STATE, choice.u, choice.r, obstacle, model) >= alpha * h_now - 1e-12
     # Brute force over the footstep grid and the candidate durations.
     r = candidate_times(R_NOM, R_MIN, R_MAX, 33)
     u, step = box_grid(heading, stance, 161)
@@ -172,3 +176,7 @@ def test_bad_input_raises_naming_the_argument():
         call(n_candidates=0)
     with pytest.raises(ValueError, match="w_t"):
         call(w_t=-1.0)
+    with pytest.raises(ValueError, match="heading"):
+        call(heading=np.nan)
+    with pytest.raises(ValueError, match="stance"):
+        call(stance="both")
