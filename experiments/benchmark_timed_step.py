@@ -58,14 +58,16 @@ def main(argv=None) -> int:
         h_hat,
     )
     from controllers.timed_filter import choose_step
-    from testbed.runner.cli import ArgumentParser, _integer
+    from testbed.runner.cli import ArgumentParser
 
     parser = ArgumentParser(
         prog="python -m experiments.benchmark_timed_step", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--calls", type=int, default=2000, help="calls per timing (>= 10)")
     args = parser.parse_args(argv)
-    calls = _integer("--calls", args.calls, 10, 1_000_000)
+    calls = args.calls
+    if not 10 <= calls <= 1_000_000:
+        parser.error(f"--calls must be in [10, 1000000], got {calls}")
 
     model = TimedStepModel(HlipConfig(), PushWindow(0.2), NextSample(0.15))
     state = SampleState(np.zeros(2), np.array([0.4, 0.05]), np.array([-0.03, 0.08]), 0.1, True)
@@ -99,6 +101,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.runner.cli import cli_main
-
-    cli_main(main)
+    raise SystemExit(main())

@@ -7,7 +7,6 @@ import json
 import pytest
 
 from experiments import benchmark_timed_step
-from testbed.runner.cli import UsageError
 
 
 def test_benchmark_prints_costs_per_mj_step(capsys):
@@ -20,6 +19,10 @@ def test_benchmark_prints_costs_per_mj_step(capsys):
         )
 
 
-def test_benchmark_rejects_too_few_calls():
-    with pytest.raises(UsageError, match="--calls"):
-        benchmark_timed_step.main(["--calls", "1"])
+@pytest.mark.parametrize("calls", ["1", "x"])
+def test_bad_calls_is_one_line_and_exit_2(calls, capsys):
+    with pytest.raises(SystemExit) as exc:
+        benchmark_timed_step.main(["--calls", calls])
+    lines = capsys.readouterr().err.splitlines()
+    assert exc.value.code == 2
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--calls" in lines[0]
