@@ -189,6 +189,16 @@ class Scenarios(NamedTuple):
     next_start: np.ndarray  # (R, I, J) next push start after the sampling instant, s
 
 
+def _pending(state: SampleState, push: PushWindow) -> bool:
+    """Whether a push is still to come (ValueError if ``elapsed`` is past its latest start)."""
+    if state.push_pending and state.elapsed > push.last_start:
+        raise ValueError(
+            f"state.elapsed {state.elapsed} s is past the latest push start "
+            f"{push.last_start} s: the push cannot still be pending"
+        )
+    return bool(state.push_pending) and push.dmax > 0
+
+
 def scenarios(state: SampleState, r, model: TimedStepModel) -> Scenarios:
     """The push-start quadrature nodes for remaining times ``r`` (R,)."""
     push, q = model.push, model.quadrature
@@ -197,12 +207,7 @@ def scenarios(state: SampleState, r, model: TimedStepModel) -> Scenarios:
     start, w_next = _legendre(0.0, push.last_start, q.n_start)
     start = np.broadcast_to(start[None, None, :], (len(r), 1, q.n_start))
     pending = None
-    if state.push_pending and push.dmax > 0:
-        if state.elapsed > push.last_start:
-            raise ValueError(
-                f"state.elapsed {state.elapsed} s is past the latest push start "
-                f"{push.last_start} s: the push cannot still be pending"
-            )
+    if _pending(state, push):
         pending, w_pend = _legendre(0.0, push.last_start - state.elapsed, q.n_start)
         if push.waits:
             start = np.maximum(start, (pending + push.duration)[None, :, None] - t_next)
@@ -223,6 +228,7 @@ def expected_next_state(state: SampleState, r, model: TimedStepModel) -> NextSta
     check_state(state)
     r = np.atleast_1d(np.asarray(r, dtype=float))
     lam, t_dsp, mean_e = model.hlip.lam, model.hlip.t_dsp, model.placement.mean
+    _pending(state, model.push)  # the same checks as the full expectation
     if not model.next_sample.after_push:  # s fixed: the push starts do not matter for the mean
         ns = next_state(
             state.com, state.com_vel, state.stance, r, model.next_sample.offset, lam, t_dsp

@@ -158,6 +158,8 @@ def test_bad_input_raises_naming_the_argument():
     with pytest.raises(ValueError, match="state.elapsed"):
         h_hat(STATE._replace(elapsed=0.3), U, 0.1, OBSTACLE, model(False, 0.3))
     with pytest.raises(ValueError, match="state.elapsed"):
+        expected_next_state(STATE._replace(elapsed=0.3), [0.1], model(False, 0.3))
+    with pytest.raises(ValueError, match="state.elapsed"):
         h_hat(STATE._replace(elapsed=-0.1), U, 0.1, OBSTACLE, model(False, 0.3))
     with pytest.raises(ValueError, match="u must be"):
         h_hat(STATE, np.array([np.inf, 0.0]), 0.1, OBSTACLE, model(False, 0.3))
