@@ -180,3 +180,38 @@ def test_bad_input_raises_naming_the_argument():
         call(heading=np.nan)
     with pytest.raises(ValueError, match="stance"):
         call(stance="both")
+
+
+def test_random_states_against_brute_force():
+    """Random states, obstacles, rates, headings and stances: the answer is never beaten by a
+    feasible grid point, and when nothing is feasible its slack is the vertices' least."""
+    rng = np.random.default_rng(7)
+    r = candidate_times(R_NOM, R_MIN, R_MAX, 33)
+    kinds = {"nominal": 0, "binding": 0, "infeasible": 0}
+    for trial in range(30):
+        model = MODELS["fixed" if trial % 2 else "after_push"]
+        heading, stance = rng.uniform(-np.pi, np.pi), ("left", "right")[trial % 3 == 0]
+        state = SampleState(
+            rng.normal(0.0, 0.2, 2), rng.normal(0.0, 0.4, 2), rng.normal(0.0, 0.1, 2), 0.1, False
+        )
+        angle = rng.uniform(-np.pi, np.pi)
+        centre = state.com + rng.uniform(0.6, 1.5) * np.array([np.cos(angle), np.sin(angle)])
+        obstacle, alpha = CircleObstacle(tuple(centre), 0.3), rng.uniform(0.8, 0.999)
+        u_nom = rng.normal(0.0, 0.25, 2)
+        choice = choose(obstacle, alpha, model, heading, stance, rotation(-heading) @ u_nom, state)
+        u, _ = box_grid(heading, stance, 61)
+        values = row_values(state, u, r, obstacle, alpha, model)
+        time_cost = W_T * (model.hlip.lam * (r - R_NOM)) ** 2
+        cost = ((u - u_nom) ** 2).sum(-1)[None] + time_cost[:, None, None]
+        assert in_limits(choice.u, heading, stance) and R_MIN <= choice.r <= R_MAX
+        kinds["infeasible" if choice.slack else "binding" if choice.active else "nominal"] += 1
+        if choice.slack == 0.0:
+            assert row_values(state, choice.u, [choice.r], obstacle, alpha, model)[0] >= -1e-12
+            if (values >= 0).any():
+                assert cost[values >= 0].min() >= choice.cost - 1e-12, trial
+        else:
+            lat = LIMITS.lateral_range(stance)
+            corners = np.array([[x, y] for x in (LIMITS.step_min, LIMITS.step_max) for y in lat])
+            best = row_values(state, corners @ rotation(heading).T, r, obstacle, alpha, model)
+            assert choice.slack == pytest.approx(-best.max(axis=1).max(), abs=1e-12), trial
+    assert min(kinds.values()) >= 3, kinds  # every kind of answer is exercised
