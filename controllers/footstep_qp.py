@@ -85,6 +85,15 @@ def _heading_box(heading: float, stance: str, limits: FootstepLimits):
     return c, s, (limits.step_min, lat_lo), (limits.step_max, lat_hi)
 
 
+def required_slack(
+    halfspace: Halfspace, heading: float, stance: str, limits: FootstepLimits
+) -> float:
+    """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row to give
+    way (exact: a linear function on the footstep rectangle is maximal at a vertex)."""
+    c, s, lo, hi = _heading_box(heading, stance, limits)
+    return _slack(float(halfspace.a[0]), float(halfspace.a[1]), float(halfspace.b), c, s, lo, hi)
+
+
 def _slack(a0: float, a1: float, b: float, c: float, s: float, lo, hi) -> float:
     """``max(0, b - max_{u within limits} a^T u)``: how far the limits force the DTCBF row
     ``a^T u >= b`` to give way (exact: a linear function on the footstep rectangle, heading cosine

@@ -33,10 +33,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controllers.dtcbf import (
-    CircleObstacle,
+from controllers.dtcbf import CircleObstacle, Halfspace
+from controllers.footstep_qp import (
     FootstepLimits,
-    Halfspace,
     footstep_qp,
     required_slack,
     solve_footstep_exact,

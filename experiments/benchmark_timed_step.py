@@ -48,7 +48,8 @@ def _mj_step_us(calls: int) -> float:
 def main(argv=None) -> int:
     import numpy as np
 
-    from controllers.dtcbf import CircleObstacle, FootstepLimits
+    from controllers.dtcbf import CircleObstacle
+    from controllers.footstep_qp import FootstepLimits
     from controllers.hlip import HlipConfig
     from controllers.timed_expectation import (
         NextSample,

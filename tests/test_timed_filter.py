@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.dtcbf import CircleObstacle, FootstepLimits
+from controllers.dtcbf import CircleObstacle
+from controllers.footstep_qp import FootstepLimits
 from controllers.hlip import HlipConfig
 from controllers.timed_expectation import (
     NextSample,
