@@ -180,21 +180,24 @@ def period1_orbit(velocity: float, config: HlipConfig):
     return x_star, u_star
 
 
-def period2_orbit(
-    velocity: float, width: float, z0: float, t_ssp: float, t_dsp: float = 0.0, g: float = 9.81
-):
+def period2_orbit(velocity: float, width: float, config: HlipConfig):
     """Period-2 orbit: alternating steps ``u1, u2`` with mean velocity ``velocity`` and
     ``u1 - u2 = 2 width``.
 
     Lateral walking uses it: in place (``velocity = 0``) the steps alternate ``u1 = +width`` and
     ``u2 = -width`` (m), so the feet stay ``width`` apart.
 
+    Args:
+      velocity: mean walking velocity along the axis, m/s.
+      width: half the difference of the two steps, m.
+      config: gait and pendulum parameters (as `period1_orbit`).
+
     Returns:
       ``(x1, x2, u1, u2)``: ``x1`` is the pre-impact state before step ``u1`` and ``x2`` before
         ``u2``.
     """
-    a, b = step_matrices(HlipConfig(z0, t_ssp, t_dsp, g))
-    mean = velocity * (t_ssp + t_dsp)
+    a, b = step_matrices(config)
+    mean = velocity * (config.t_ssp + config.t_dsp)
     u1, u2 = mean + width, mean - width
     # x1 = A (A x1 + B u1) + B u2
     x1 = np.linalg.solve(np.eye(2) - a @ a, (a @ b[:, 0]) * u1 + b[:, 0] * u2)

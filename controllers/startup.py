@@ -43,9 +43,9 @@ def startup_com_path(
       first_stance: the foot that carries the first single-support step.
       yaw: heading, rad.
     """
-    z0, t_ssp = gait.hlip.z0, gait.hlip.t_ssp
+    z0 = gait.hlip.z0
     mid = 0.5 * (feet_start["l"] + feet_start["r"])
-    _, x2, _, _ = hlip.period2_orbit(0.0, gait.width, z0, t_ssp)
+    _, x2, _, _ = hlip.period2_orbit(0.0, gait.width, gait.hlip)
     v_lat = x2[1] if first_stance == "r" else -x2[1]
     v_end = np.append(heading_rotation(yaw) @ np.array([0.0, v_lat]), 0.0)
     p1 = np.array([mid[0], mid[1], z0])

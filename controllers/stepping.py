@@ -123,7 +123,7 @@ class StepPlanner:
         """:meth:`desired` for both swing sides (one period-1 and one period-2 orbit serve both)."""
         h, cfg = self.config.hlip, self.config
         x_sag, u_sag = hlip.period1_orbit(v_heading[0], h)
-        x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h.z0, h.t_ssp, h.t_dsp, h.g)
+        x1, x2, u1, u2 = hlip.period2_orbit(v_heading[1], cfg.width, h)
         # u1 = mean + width moves the swing foot to the left: the left foot's step.
         return {
             side: (np.stack([x_sag, x_lat]), np.array([u_sag, u_lat]))

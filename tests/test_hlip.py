@@ -78,11 +78,11 @@ def test_period1_orbit_is_a_fixed_point_with_sigma1_slope():
 
 
 def test_period2_orbit_alternates_with_sigma2_slope():
-    x1, x2, u1, u2 = hlip.period2_orbit(0.1, 0.2, Z0, T_SSP)
+    x1, x2, u1, u2 = hlip.period2_orbit(0.1, 0.2, CFG)
     y = _integrate_step(x1, u1, Z0, T_SSP, 0.0, G)
     np.testing.assert_allclose(y, x2, atol=1e-9)
     np.testing.assert_allclose(_integrate_step(y, u2, Z0, T_SSP, 0.0, G), x1, atol=1e-9)
-    x1, _, _, _ = hlip.period2_orbit(0.0, 0.2, Z0, T_SSP)
+    x1, _, _, _ = hlip.period2_orbit(0.0, 0.2, CFG)
     _, sigma2 = hlip.orbit_constants(CFG)
     assert x1[1] / x1[0] == pytest.approx(sigma2, rel=1e-9)
 
