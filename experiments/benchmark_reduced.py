@@ -25,7 +25,7 @@ from testbed.reduced.disturbances import make_disturbance  # noqa: E402
 
 
 def baseline_loop(
-    scenario: reduced.ReducedScenario,
+    scenario: reduced.Scenario,
     alpha: float,
     dmax: float,
     trials: int,
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     for name, most in (("trials", 1_000_000), ("baseline_trials", 100_000), ("repeats", 100)):
         _integer(f"--{name.replace('_', '-')}", getattr(args, name), 1, most)
 
-    scenario = reduced.ReducedScenario()
+    scenario = reduced.Scenario()
     steps = scenario.steps
     cells = len(reduced.ALPHAS) * len(reduced.DMAXS)
     reduced.run_grid(scenario, trials=100, seed=0)  # warm up

@@ -51,7 +51,7 @@ def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
     """Simulates the grid and writes the CSV and path files; returns the results by (alpha,
     dmax)."""
     out.mkdir(parents=True, exist_ok=True)
-    scenario = reduced.ReducedScenario()
+    scenario = reduced.Scenario()
     grid = reduced.run_grid(
         scenario, reduced.ALPHAS, reduced.DMAXS, trials, dist, seed, legacy, N_PATHS
     )
@@ -87,7 +87,7 @@ def run(out: Path, trials: int, dist: str, legacy: bool, seed: int) -> dict:
                         alpha,
                         dmax,
                         k,
-                        f"{k * scenario.t_ssp:.4f}",
+                        f"{k * scenario.hlip.t_ssp:.4f}",
                         int(res.failures[k]),
                         f"{rate[k]:.6g}",
                         f"{low[k]:.6g}",

@@ -71,7 +71,7 @@ def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
 
     scen = reduced_scenario(steps)
     h0 = float(scen.obstacle.signed_distance(scen.initial_state()[:2]))
-    an = analytic_delta_sigma(dmax, scen.hlip.lam, scen.t_ssp)
+    an = analytic_delta_sigma(dmax, scen.hlip.lam, scen.hlip.t_ssp)
     try:
         return bounds.least_conservative_alpha(h0, steps, an["delta"], an["sigma"], eps)
     except ValueError as err:

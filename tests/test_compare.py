@@ -85,7 +85,7 @@ def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_durat
     ):  # the 6-D model's matrices for that duration, and the recorded h_hat's push mean
         a, b, _ = hlip.planar_matrices(hlip.HlipConfig(t_ssp=float(durations[k])))
         p_next = (a @ np.asarray(record["x"][k]) + b @ np.asarray(record["u"][k]))[hlip.P]
-        want = record["h"][k + 1] - expected_h(p_next, obstacle, dmax, base.lam, base.t_ssp)
+        want = record["h"][k + 1] - expected_h(p_next, obstacle, dmax, base)
         assert math.isclose(got[k], want, rel_tol=0, abs_tol=1e-12)
     split = residual_by_timing([{**record, "residual": got.tolist()}], dmax, base)
     assert split["retimed_measured"]["n"] + split["fixed_measured"]["n"] == 8

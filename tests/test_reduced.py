@@ -11,7 +11,7 @@ from controllers import dtcbf, hlip
 from testbed.reduced import disturbances
 from testbed.reduced import model as reduced
 
-SC = reduced.ReducedScenario()
+SC = reduced.Scenario()
 K = SC.steps
 
 # The paper code's published Figure 1 numbers at K = 75, 1000 trials (reference-facts.md), legacy

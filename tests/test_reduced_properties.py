@@ -20,8 +20,8 @@ TRIALS = 500
     seed=st.integers(0, 2**32 - 1),
 )
 def test_lower_ci_never_exceeds_freedman_bound(alpha, dmax, dist, steps, legacy, seed):
-    base = reduced.ReducedScenario()
-    scenario = reduced.ReducedScenario(duration=(steps + 0.5) * base.t_ssp)
+    base = reduced.Scenario()
+    scenario = reduced.Scenario(duration=(steps + 0.5) * base.hlip.t_ssp)
     assert scenario.steps == steps
     res = reduced.simulate(
         scenario, alpha, dmax, TRIALS, dist, np.random.SeedSequence(seed), legacy=legacy, n_paths=1

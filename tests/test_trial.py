@@ -18,11 +18,11 @@ from testbed.sim.pushes import (
 )
 from testbed.study import footstep_filter, prediction, scenario, trial
 
-LAM, T = scenario.SCENARIO.hlip.lam, scenario.SCENARIO.t_ssp
+LAM, T = scenario.SCENARIO.hlip.lam, scenario.SCENARIO.hlip.t_ssp
 
 
 def test_quadrature_reproduces_the_push_image_moments():
-    nodes, w = prediction.push_quadrature(LAM, T)
+    nodes, w = prediction.push_quadrature(scenario.SCENARIO.hlip)
     assert math.isclose(w.sum(), 1.0, rel_tol=1e-12)
     norm = np.linalg.norm(nodes, axis=1)
     eg, eg2, gmax = push_gain_moments(LAM, T)
@@ -42,7 +42,7 @@ def test_expected_h_matches_monte_carlo_of_the_real_pushes():
     d = np.array([hlip_image(sample_push(rng, cfg), LAM, T)[:2] for _ in range(20000)])
     p = np.array([1.5 - 0.6, 1.0 - 0.25])  # near the disk, where curvature matters most
     mc = obstacle.signed_distance(p + d)
-    quad = prediction.expected_h(p, obstacle, 0.1, LAM, T)
+    quad = prediction.expected_h(p, obstacle, 0.1, scenario.SCENARIO.hlip)
     assert abs(quad - mc.mean()) < 4 * mc.std() / np.sqrt(mc.size)
     assert quad > obstacle.signed_distance(p)  # Jensen: E||a + b|| >= ||a||
 
@@ -119,3 +119,11 @@ def test_short_trial_record_and_indexing():
         )
     if n == cfg.steps:
         assert len(rec["audit"]) == 1 and len(rec["audit"][0]["samples"]) == 5
+
+
+def test_every_layer_reads_the_scenarios_hlip_constants():
+    from testbed.study.compare import reduced_scenario
+
+    hlip = scenario.SCENARIO.hlip
+    assert trial.walk_spec(trial.TrialConfig(steps=10)).walk.gait.hlip is hlip
+    assert reduced_scenario(10).hlip is hlip and reduced_scenario(10).steps == 10

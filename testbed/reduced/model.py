@@ -31,13 +31,11 @@ FIGURE1_TRIALS = 5000  # Monte-Carlo trials per Figure 1 cell
 
 
 @dataclasses.dataclass(frozen=True)
-class ReducedScenario:
-    """Constants of the paper's Figure 1 (as its public code runs it)."""
+class Scenario:
+    """The paper's Figure 1 obstacle scenario, shared by the reduced-order model and the full-body
+    trials (testbed.study.scenario.SCENARIO): every layer reads the HLIP constants from ``hlip``."""
 
-    z0: float = 0.62  # COM height, m
-    t_ssp: float = 0.33  # single-support duration, s
-    t_dsp: float = 0.0  # double-support duration, s
-    g: float = 9.81  # gravity, m/s^2
+    hlip: hlip.HlipConfig = hlip.HlipConfig()  # COM height, step durations and gravity
     v_start: float = 0.1  # initial walking speed per axis, m/s
     v_des: tuple[float, float] = (0.1, 0.1)  # nominal velocity (walks diagonally), m/s
     obstacle_center: tuple[float, float] = (1.5, 1.0)  # rho, m
@@ -45,13 +43,9 @@ class ReducedScenario:
     duration: float = 25.0  # simulated time, s
 
     @property
-    def hlip(self) -> hlip.HlipConfig:
-        return hlip.HlipConfig(self.z0, self.t_ssp, self.t_dsp, self.g)
-
-    @property
     def steps(self) -> int:
         """Horizon K = int(duration / T_SSP) (75 steps), as the paper's code counts it."""
-        return int(self.duration / self.t_ssp)
+        return int(self.duration / self.hlip.t_ssp)
 
     @property
     def obstacle(self) -> CircleObstacle:
@@ -63,7 +57,7 @@ class ReducedScenario:
         The velocity slope is the period-2 constant the paper's code uses (the period-1 orbit has
         lam coth(lam T_SSP / 2)); the deadbeat nominal removes the difference after one step.
         """
-        c0 = self.v_start * self.t_ssp / 2.0
+        c0 = self.v_start * self.hlip.t_ssp / 2.0
         _, sigma2 = hlip.orbit_constants(self.hlip)
         return np.array([0.0, 0.0, c0, c0, sigma2 * c0, sigma2 * c0])
 
@@ -80,7 +74,7 @@ class Model(NamedTuple):
     g0: np.ndarray  # (2,), m
 
 
-def model(scenario: ReducedScenario, legacy: bool = False) -> Model:
+def model(scenario: Scenario, legacy: bool = False) -> Model:
     """Exact HLIP, or with ``legacy=True`` the paper code's (buggy, non-physical) matrices."""
     cfg = scenario.hlip
     if legacy:
@@ -148,7 +142,7 @@ def _as_disturbance(dist, dmax: float) -> Disturbance:
 
 
 def simulate(
-    scenario: ReducedScenario,
+    scenario: Scenario,
     alpha: float,
     dmax: float,
     trials: int,
@@ -304,7 +298,7 @@ def simulate(
 
 
 def run_grid(
-    scenario: ReducedScenario,
+    scenario: Scenario,
     alphas=ALPHAS,
     dmaxs=DMAXS,
     trials: int = FIGURE1_TRIALS,

@@ -98,12 +98,12 @@ class HlipProcess:
     """The closed loop of `testbed.reduced.model.simulate` as a one-step map, plus the variant's
     randomness."""
 
-    def __init__(self, spec: ProcessSpec, scenario: reduced.ReducedScenario | None = None):
+    def __init__(self, spec: ProcessSpec, scenario: reduced.Scenario | None = None):
         self.spec = spec
-        self.scenario = scenario = scenario or reduced.ReducedScenario()
+        self.scenario = scenario = scenario or reduced.Scenario()
         m = reduced.model(scenario)
         self.K = scenario.steps
-        self.lam, self.t_ssp = scenario.hlip.lam, scenario.t_ssp
+        self.lam, self.t_ssp = scenario.hlip.lam, scenario.hlip.t_ssp
         self.obstacle = scenario.obstacle
         self.rho = np.asarray(scenario.obstacle_center, dtype=float)
         self.r = float(scenario.obstacle_radius)
@@ -185,7 +185,7 @@ class HlipProcess:
         from testbed.study.prediction import expected_h
 
         p_mean = self.nominal(x)[hlip.P].T
-        return expected_h(p_mean, self.obstacle, self.spec.dmax, self.lam, self.t_ssp)
+        return expected_h(p_mean, self.obstacle, self.spec.dmax, self.scenario.hlip)
 
     # ---- trials ----------------------------------------------------------------------------------
 

@@ -26,6 +26,7 @@ the plots.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -79,10 +80,11 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
 
 
 def reduced_scenario(steps: int):
-    from testbed.reduced.model import ReducedScenario
+    """The study's scenario (testbed.study.scenario.SCENARIO) with a horizon of ``steps`` steps."""
+    from testbed.study.scenario import SCENARIO
 
-    base = ReducedScenario()
-    return ReducedScenario(duration=(steps + 0.5) * base.t_ssp)  # int(duration / T) = steps
+    # int(duration / T) = steps
+    return dataclasses.replace(SCENARIO, duration=(steps + 0.5) * SCENARIO.hlip.t_ssp)
 
 
 def aggregate(
@@ -114,7 +116,7 @@ def aggregate(
             f"no finished trials ({len(errors)} errors: {errors[0]['error'] if errors else ''})"
         )
     scen = reduced_scenario(K)
-    lam, t_ssp = scen.hlip.lam, scen.t_ssp
+    lam, t_ssp = scen.hlip.lam, scen.hlip.t_ssp
     outcomes = [r["outcome"] for r in ok]
     count = {o: outcomes.count(o) for o in ("safe", "unsafe", "fall", "diverged", "short")}
     first = np.array([r["first_unsafe"] if r["first_unsafe"] is not None else K + 1 for r in ok])

@@ -9,6 +9,7 @@ import functools
 
 import numpy as np
 
+from controllers.hlip import HlipConfig
 from testbed.sim.pushes import PUSH_DURATION
 
 _QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, angle
@@ -16,7 +17,7 @@ _QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, an
 
 @functools.cache
 def push_quadrature(
-    lam: float, t_ssp: float, duration: float = PUSH_DURATION
+    config: HlipConfig, duration: float = PUSH_DURATION
 ) -> tuple[np.ndarray, np.ndarray]:
     """Nodes ``d_p`` (n, 2) for ``dmax = 1`` and weights (n,) of the push distribution's position
     image.
@@ -24,9 +25,14 @@ def push_quadrature(
     ``d_p = g(t0) dv``, ``t0`` uniform on ``[0, T - duration]``, ``dv`` uniform in the unit disk:
     Gauss- Legendre in ``t0`` and in the radius ``rho`` (density ``2 rho``), equally spaced angles
     (exact for trigonometric polynomials of degree < 16).
+
+    Args:
+      config: the scenario's HLIP constants (``lam`` and the step duration ``T = t_ssp``).
+      duration: push duration, s.
     """
     from testbed.sim.pushes import Push, hlip_image
 
+    lam, t_ssp = config.lam, config.t_ssp
     xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)
     t0 = 0.5 * (xt + 1.0) * (t_ssp - duration)
     gain = np.array(
@@ -42,8 +48,15 @@ def push_quadrature(
     return nodes.reshape(-1, 2), w.ravel()
 
 
-def expected_h(p_mean: np.ndarray, obstacle, dmax: float, lam: float, t_ssp: float) -> np.ndarray:
-    """``E h(p_mean + d_p)`` (...,) over the push image for mean positions ``p_mean`` (..., 2)."""
-    nodes, w = push_quadrature(lam, t_ssp)
+def expected_h(p_mean: np.ndarray, obstacle, dmax: float, config: HlipConfig) -> np.ndarray:
+    """``E h(p_mean + d_p)`` (...,) over the push image for mean positions ``p_mean`` (..., 2), m.
+
+    Args:
+      p_mean: mean next COM positions (..., 2), m.
+      obstacle: the disk of h (`controllers.dtcbf.CircleObstacle`).
+      dmax: push size, m/s.
+      config: the scenario's HLIP constants.
+    """
+    nodes, w = push_quadrature(config)
     p = np.asarray(p_mean, dtype=float)[..., None, :] + dmax * nodes
     return obstacle.signed_distance(p) @ w

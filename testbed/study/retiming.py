@@ -50,7 +50,7 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     p_next = p - c + u + c_next
     obstacle = CircleObstacle(tuple(record["obstacle"]), SCENARIO.obstacle_radius)
     h_next = np.asarray(record["h"], dtype=float)[2 : n + 1]
-    out[1:n] = h_next - expected_h(p_next, obstacle, dmax, config.lam, config.t_ssp)
+    out[1:n] = h_next - expected_h(p_next, obstacle, dmax, config)
     return out
 
 

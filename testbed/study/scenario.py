@@ -1,17 +1,19 @@
 """The scenario pieces of a study trial, built once per process: the robot's initial COM, the
 shifted obstacle, the compiled physics model and the scene a video renders.
 
-``SCENARIO`` (testbed.reduced.model.ReducedScenario, the paper's Figure 1) holds the obstacle, the
-commanded velocity, the horizon and the HLIP parameters that every layer reads.
+``SCENARIO`` (testbed.reduced.model.Scenario, the paper's Figure 1) holds the obstacle, the
+commanded velocity, the horizon and the HLIP constants (``SCENARIO.hlip``) that every layer reads:
+the trials' gait (testbed.study.trial.walk_spec), the model's prediction, the aggregation and the
+reduced-order re-run.
 """
 
 from __future__ import annotations
 
 import functools
 
-from testbed.reduced.model import ReducedScenario
+from testbed.reduced.model import Scenario
 
-SCENARIO = ReducedScenario()
+SCENARIO = Scenario()
 
 
 @functools.cache

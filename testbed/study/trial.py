@@ -1,7 +1,7 @@
 """One trial of the paper's obstacle scenario walked by the full-body biped, with its step-to-step
 record.
 
-Scenario (testbed.reduced.model.ReducedScenario, the paper's Figure 1): start at the robot's initial
+Scenario (testbed.reduced.model.Scenario, the paper's Figure 1): start at the robot's initial
 COM, ``v_des = (0.1, 0.1)`` m/s, a disk of radius ``r = sqrt 2 - 0.5`` m, ``K = 75`` steps at 3
 steps/s. Each single-support step the HLIP planner proposes a footstep, the DTCBF filter
 (controllers.dtcbf, with ``alpha``) corrects it within the gait's footstep limits, and one push
@@ -97,11 +97,13 @@ class TrialConfig:
 def walk_spec(config: TrialConfig):
     from testbed.sim.walk import WalkSpec
 
-    t_ssp = SCENARIO.t_ssp
+    t_ssp = SCENARIO.hlip.t_ssp
     # Long enough for K impacts with late touchdowns; the walk stops at K impacts.
     seconds = 1.0 + 1.6 * t_ssp * (config.steps + 1)
     spec = WalkSpec(v_des=SCENARIO.v_des, seconds=seconds, dmax=config.dmax, max_steps=config.steps)
-    return dataclasses.replace(spec, walk=dataclasses.replace(spec.walk, hold_cop=config.hold_cop))
+    gait = dataclasses.replace(spec.walk.gait, hlip=SCENARIO.hlip)  # the scenario's HLIP constants
+    walk = dataclasses.replace(spec.walk, gait=gait, hold_cop=config.hold_cop)
+    return dataclasses.replace(spec, walk=walk)
 
 
 def make_walker(
@@ -256,9 +258,9 @@ def run_trial(
             )
         )
         x_pred[0, hlip.P] = p_first
-        h_hat[0] = expected_h(p_first, obstacle, config.dmax, lam, t_ssp)
+        h_hat[0] = expected_h(p_first, obstacle, config.dmax, gait.hlip)
     if n >= 2:
-        h_hat[1:] = expected_h(x_pred[1:, hlip.P], obstacle, config.dmax, lam, t_ssp)
+        h_hat[1:] = expected_h(x_pred[1:, hlip.P], obstacle, config.dmax, gait.hlip)
     residual = h[1:] - h_hat
     filter_gap = h_hat - config.alpha * h[:n]
 
@@ -313,9 +315,7 @@ def run_trial(
     if 1 <= n < K and n in snapshots:
         e = ev[n - 1]
         x_last = a_mat @ x[n] + b_mat @ (e.landed_xy - e.stance_xy)
-        h_hat_audit = np.append(
-            h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, lam, t_ssp)
-        )
+        h_hat_audit = np.append(h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, gait.hlip))
     record["audit_draws"] = sorted(
         audit_ks
     )  # drawn states: the certificate needs the unaudited ones too
