@@ -55,7 +55,7 @@ def baseline_loop(
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, _integer
+    from testbed.runner.cli import ArgumentParser, check_integer
 
     parser = ArgumentParser(
         prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0]
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats (best is reported)")
     args = parser.parse_args(argv)
     for name, most in (("trials", 1_000_000), ("baseline_trials", 100_000), ("repeats", 100)):
-        _integer(f"--{name.replace('_', '-')}", getattr(args, name), 1, most)
+        check_integer(f"--{name.replace('_', '-')}", getattr(args, name), 1, most)
 
     scenario = reduced.Scenario()
     steps = scenario.steps

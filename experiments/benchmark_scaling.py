@@ -202,9 +202,9 @@ def _cold_child(args) -> int:
 def main(argv=None) -> int:
     from testbed.runner.cli import (
         ArgumentParser,
-        _integer,
         check_alpha,
         check_dmax,
+        check_integer,
         check_steps,
         check_trials,
     )
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     check_steps(args.steps)
     check_dmax(args.dmax)
     check_alpha(args.alpha)
-    _integer("--cell", args.cell, 1, 1_000_000)
+    check_integer("--cell", args.cell, 1, 1_000_000)
 
     from testbed.sim import gl_backend
 

@@ -47,7 +47,7 @@ from testbed.reduced.processes import HlipProcess, ProcessSpec  # noqa: E402
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
-    _integer,
+    check_integer,
     check_out_dir,
     check_trials,
     cli_main,
@@ -301,16 +301,16 @@ def main(argv=None) -> int:
     if args.quick:
         for k, v in QUICK.items():
             setattr(args, k, v)
-    reps = _integer("reps", args.reps, 2)
+    reps = check_integer("reps", args.reps, 2)
     trials = check_trials(args.trials)
     if trials < 2:
         raise UsageError(f"trials must be >= 2 (the certificate needs two), got {trials}")
     K = HlipProcess(STUDIES[0][2]).K
-    draws = _integer("audit-states", args.audit_states, 1)
+    draws = check_integer("audit-states", args.audit_states, 1)
     if draws > K - 1:
         raise UsageError(f"audit-states must be <= K - 1 = {K - 1}, got {draws}")
-    pushes = _integer("audit-pushes", args.audit_pushes, 5)
-    truth_trials = _integer("truth-trials", args.truth_trials, 1)
+    pushes = check_integer("audit-pushes", args.audit_pushes, 5)
+    truth_trials = check_integer("truth-trials", args.truth_trials, 1)
     chosen = select(args.only)
     out = check_out_dir(args.out)
     if args.report_only:

@@ -142,10 +142,8 @@ def premise_check(
     pushes give the rate at which the certificate's per-state test flags it at (b*, sigma): >=
     ``state_level`` is what the certificate assumes of a state whose premise fails.
     """
-    try:
-        from testbed.stats.certify import _state_pass  # the certificate's own per-state test
-    except ImportError:
-        _state_pass = None
+    from testbed.stats.certify import state_pass  # the certificate's own per-state test
+
     s_run, s_push, s_audit = seed_seq.spawn(3)
     traj = proc.run(states, np.random.default_rng(s_run))
     ks = np.minimum(8 * (np.arange(states) + 1), proc.K - 1)
@@ -158,13 +156,13 @@ def premise_check(
     err = y.mean(axis=1) - proc.h_hat(x)
     worst = int(np.argmax(sd))
     flag = math.nan
-    if _state_pass is not None and np.isfinite(sigma) and np.isfinite(b):
+    if np.isfinite(sigma) and np.isfinite(b):
         xa = np.repeat(x[:, [worst]], audits * audit_pushes, axis=1)
         ya = proc.h(
             proc.step(xa, proc.sample(np.random.default_rng(s_audit), (audits * audit_pushes,)))
         )
         ya = ya.reshape(audits, audit_pushes)
-        ok = _state_pass(
+        ok = state_pass(
             ya,
             np.full(audits, proc.h_hat(x[:, [worst]])[0]),
             np.array([b]),

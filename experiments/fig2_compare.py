@@ -129,7 +129,7 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import MAX_STEPS, ArgumentParser, _integer, check_out_dir
+    from testbed.runner.cli import MAX_STEPS, ArgumentParser, check_integer, check_out_dir
 
     parser = ArgumentParser(
         prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0]
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.K < 1:
         parser.error("--K must be >= 1")
-    _integer("--K", args.K, 1, MAX_STEPS)
+    check_integer("--K", args.K, 1, MAX_STEPS)
     check_out_dir(args.out)
     csv_path = args.out / "fig2.csv"
     write_csv(compute(args.K), csv_path)

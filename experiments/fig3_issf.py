@@ -167,7 +167,7 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, _integer, check_out_dir, check_seed
+    from testbed.runner.cli import ArgumentParser, check_integer, check_out_dir, check_seed
 
     parser = ArgumentParser(
         prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0]
@@ -180,7 +180,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.samples < 1:
         parser.error("--samples must be >= 1")
-    _integer("--samples", args.samples, 1, 1_000_000)
+    check_integer("--samples", args.samples, 1, 1_000_000)
     check_seed(args.seed)
     check_out_dir(args.out)
     csv_path = args.out / "fig3.csv"

@@ -230,10 +230,10 @@ def parse_args(argv):
 def study_from_args(args) -> Study:
     from testbed.runner.cli import (
         UsageError,
-        _integer,
         check_alpha,
         check_choice,
         check_dmax,
+        check_integer,
         check_seed,
         check_steps,
         check_trials,
@@ -255,9 +255,9 @@ def study_from_args(args) -> Study:
     if args.steps is not None:
         kw["steps"] = check_steps(args.steps)
     if args.audit_pushes is not None:
-        kw["audit_pushes"] = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
+        kw["audit_pushes"] = check_integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
     if args.reduced_trials is not None:
-        kw["reduced_trials"] = _integer(
+        kw["reduced_trials"] = check_integer(
             "reduced-trials", args.reduced_trials, 0, MAX_REDUCED_TRIALS
         )
     kw["seed"] = check_seed(args.seed)

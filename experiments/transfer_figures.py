@@ -13,7 +13,7 @@ from experiments import transfer_retiming as retiming
 from experiments.transfer_study import cell_dir
 from testbed.runner.atomic import replacing
 
-_INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
+INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
 
 
 def curve_cells(rows: list[dict], variants) -> list[dict]:
@@ -21,7 +21,7 @@ def curve_cells(rows: list[dict], variants) -> list[dict]:
     rest) or, when every cell has the same count, among all cells.
 
     Each variant's cell with the highest full-body failure rate (then falls, dmax, alpha) among
-    those whose analytic bound says something (below ``_INFORMATIVE``; a panel under a bound of ~1
+    those whose analytic bound says something (below ``INFORMATIVE``; a panel under a bound of ~1
     shows only the failure curve), then the cells with failures where the analytic (reduced-order)
     bound is closest to, or below, the failure rate.
     """
@@ -29,7 +29,7 @@ def curve_cells(rows: list[dict], variants) -> list[dict]:
     picks = []
     for variant in variants:
         mine = [r for r in pool if r["variant"] == variant]
-        mine = [r for r in mine if r["bound_analytic"] < _INFORMATIVE] or mine
+        mine = [r for r in mine if r["bound_analytic"] < INFORMATIVE] or mine
         if mine:
             picks.append(
                 max(

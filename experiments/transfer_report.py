@@ -14,10 +14,10 @@ import os
 from pathlib import Path
 
 from experiments import transfer_retiming as retiming
-from experiments.transfer_figures import _INFORMATIVE, extended_cells
+from experiments.transfer_figures import INFORMATIVE, extended_cells
 from experiments.transfer_retiming import (
-    _g,
-    _pct,
+    pct,
+    sig,
 )  # the report's number formats (defined there: no cycle)
 from experiments.transfer_study import Study
 from testbed.runner.atomic import write_text_atomic
@@ -83,16 +83,16 @@ def findings(rows: list[dict]) -> list[str]:
             f"**{variant}** ({len(mine)} cells, {n} trials, "
             f"{min(r['trials'] for r in mine)}-{max(r['trials'] for r in mine)} per cell): the "
             "residual bias (mean of h - h_hat; 0 if the HLIP model were exact) ranges from "
-            f"{_g(np.nanmin(bias), 3)} to {_g(np.nanmax(bias), 3)} m (median "
-            f"{_g(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition E[h_k+1 | "
-            f"x_k] >= alpha h_k fails in {_pct(pooled)} of {int(aud.sum())} audited steps "
+            f"{sig(np.nanmin(bias), 3)} to {sig(np.nanmax(bias), 3)} m (median "
+            f"{sig(float(np.nanmedian(bias)), 3)} m); the DTCBF expectation condition E[h_k+1 | "
+            f"x_k] >= alpha h_k fails in {pct(pooled)} of {int(aud.sum())} audited steps "
             "(re-simulated), and the model-mean version h_hat_k+1 >= alpha h_k fails in "
-            f"{_pct(float(np.nanmean(gap)))} of recorded steps. "
+            f"{pct(float(np.nanmean(gap)))} of recorded steps. "
         )
         s += (
-            f"{unsafe} trials went unsafe and {falls} fell ({_pct(falls / n)} of all trials; "
+            f"{unsafe} trials went unsafe and {falls} fell ({pct(falls / n)} of all trials; "
             f"worst cell dmax {worst_fall['dmax']:g}, alpha {worst_fall['alpha']:g}: "
-            f"{_pct(worst_fall['fall_rate'])} of {worst_fall['trials']}). "
+            f"{pct(worst_fall['fall_rate'])} of {worst_fall['trials']}). "
         )
         if violated:
             s += (
@@ -148,12 +148,12 @@ def _transfer_sentences(rows: list[dict]) -> list[str]:
             )
         out.append(
             f"**{_cell(r)}, {r['trials']} trials**: {r['unsafe']} unsafe, {r['falls']} falls; "
-            f"full-body failure {_g(r['failure_rate'], 2)} [{_g(r['failure_ci_low'], 2)}, "
-            f"{_g(r['failure_ci_high'], 2)}], reduced order "
-            f"{_g(r['reduced_fresh_failure_rate'], 2)}; plug-in bound {_g(r['bound_plugin'], 2)} "
-            f"(delta {_g(r['delta_upper'], 2)} m, sigma {_g(r['sigma_upper'], 2)} m, c "
-            f"{_g(r['c'], 2)} m), {_g(r['bound_analytic'], 2)} analytic; the estimated bound "
-            f"{verdict}; the expectation condition fails in {_pct(r['expectation_violated'])} of "
+            f"full-body failure {sig(r['failure_rate'], 2)} [{sig(r['failure_ci_low'], 2)}, "
+            f"{sig(r['failure_ci_high'], 2)}], reduced order "
+            f"{sig(r['reduced_fresh_failure_rate'], 2)}; plug-in bound {sig(r['bound_plugin'], 2)} "
+            f"(delta {sig(r['delta_upper'], 2)} m, sigma {sig(r['sigma_upper'], 2)} m, c "
+            f"{sig(r['c'], 2)} m), {sig(r['bound_analytic'], 2)} analytic; the estimated bound "
+            f"{verdict}; the expectation condition fails in {pct(r['expectation_violated'])} of "
             f"{int(r['audit_states'])} audited steps."
         )
     return out
@@ -237,15 +237,15 @@ def report(
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | {r['falls']} "
-            f"({_pct(r['fall_rate'])}) | {r['unsafe']} | {_g(r['failure_rate'])} "
-            f"[{_g(r['failure_ci_low'])}, {_g(r['failure_ci_high'])}] | "
-            f"{_g(r['reduced_fresh_failure_rate'])} [{_g(r['reduced_fresh_ci_low'])}, "
-            f"{_g(r['reduced_fresh_ci_high'])}] | {_g(r['bound_plugin'])} | "
-            f"{_g(r['bound_analytic'])} | {r['verdict_plugin']}/{r['verdict_analytic']} | "
-            f"{_g(r['bias_hat'])} ({_g(r['bias_lower'])}) | "
-            f"{_g(r['delta_hat'])}/{_g(r['delta_upper'])}/{_g(r['delta_analytic'])} | "
-            f"{_g(r['sigma_hat'])}/{_g(r['sigma_upper'])}/{_g(r['sigma_analytic'])} | "
-            f"{_pct(r['expectation_violated'])} of {r['audit_states']} |"
+            f"({pct(r['fall_rate'])}) | {r['unsafe']} | {sig(r['failure_rate'])} "
+            f"[{sig(r['failure_ci_low'])}, {sig(r['failure_ci_high'])}] | "
+            f"{sig(r['reduced_fresh_failure_rate'])} [{sig(r['reduced_fresh_ci_low'])}, "
+            f"{sig(r['reduced_fresh_ci_high'])}] | {sig(r['bound_plugin'])} | "
+            f"{sig(r['bound_analytic'])} | {r['verdict_plugin']}/{r['verdict_analytic']} | "
+            f"{sig(r['bias_hat'])} ({sig(r['bias_lower'])}) | "
+            f"{sig(r['delta_hat'])}/{sig(r['delta_upper'])}/{sig(r['delta_analytic'])} | "
+            f"{sig(r['sigma_hat'])}/{sig(r['sigma_upper'])}/{sig(r['sigma_analytic'])} | "
+            f"{pct(r['expectation_violated'])} of {r['audit_states']} |"
         )
     lines += [
         "",
@@ -255,7 +255,7 @@ def report(
         "with the plug-in verdict.",
         "- `failure_vs_k.png`: failure vs k for a few cells (each variant's "
         f"worst cell (among the extended ones, if some were) with an analytic bound below "
-        f"{_INFORMATIVE:g}, then where the analytic "
+        f"{INFORMATIVE:g}, then where the analytic "
         "bound is closest to the failure rate; full body with its interval, reduced order, falls, "
         "both bounds).",
         "- `delta_sigma.png`: delta and sigma, estimated vs analytic.",

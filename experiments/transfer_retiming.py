@@ -16,12 +16,12 @@ from testbed.runner.atomic import replacing
 MIN_RETIMED = 30  # re-timed steps a cell needs before their residual statistics are shown
 
 
-def _pct(x) -> str:
+def pct(x) -> str:
     """A share as a whole percent (the transfer report's format too)."""
     return "n/a" if not math.isfinite(x) else f"{100 * x:.0f}%"
 
 
-def _g(x, digits=2) -> str:
+def sig(x, digits=2) -> str:
     """A number to ``digits`` significant digits (the transfer report's format too)."""
     return "n/a" if not math.isfinite(x) else f"{x:.{digits}g}"
 
@@ -130,11 +130,11 @@ def sentences(rows: list[dict]) -> list[str]:
         ratio = np.array([r["residual_sd_fixed"] / r["sigma_analytic"] for r in mine])
         mean_fx = np.array([r["residual_mean_fixed"] for r in mine])
         text = (
-            f"at dmax {d:g}, {_pct(float(share.min()))}-{_pct(float(share.max()))} of steps are "
+            f"at dmax {d:g}, {pct(float(share.min()))}-{pct(float(share.max()))} of steps are "
             "re-timed; on fixed-time steps the residual sd is "
-            f"{_g(float(ratio.min()), 2)}-{_g(float(ratio.max()), 2)} x the analytic sigma "
-            f"({_g(mine[0]['sigma_analytic'], 2)} m) and the mean {_g(float(mean_fx.min()), 2)} "
-            f"to {_g(float(mean_fx.max()), 2)} m"
+            f"{sig(float(ratio.min()), 2)}-{sig(float(ratio.max()), 2)} x the analytic sigma "
+            f"({sig(mine[0]['sigma_analytic'], 2)} m) and the mean {sig(float(mean_fx.min()), 2)} "
+            f"to {sig(float(mean_fx.max()), 2)} m"
         )
         many = [r for r in mine if r["steps_retimed"] >= MIN_RETIMED]
         if many:
@@ -146,11 +146,11 @@ def sentences(rows: list[dict]) -> list[str]:
             mean_ms = np.array([r["residual_mean_retimed_measured"] for r in many])
             text += (
                 f"; on re-timed steps ({len(many)} cells with >= {MIN_RETIMED}) "
-                f"{_g(float(ratio_rt.min()), 2)}-{_g(float(ratio_rt.max()), 2)} x and "
-                f"{_g(float(mean_rt.min()), 2)} to {_g(float(mean_rt.max()), 2)} m, and with the "
+                f"{sig(float(ratio_rt.min()), 2)}-{sig(float(ratio_rt.max()), 2)} x and "
+                f"{sig(float(mean_rt.min()), 2)} to {sig(float(mean_rt.max()), 2)} m, and with the "
                 "HLIP map over their measured duration "
-                f"{_g(float(ratio_ms.min()), 2)}-{_g(float(ratio_ms.max()), 2)} x and "
-                f"{_g(float(mean_ms.min()), 2)} to {_g(float(mean_ms.max()), 2)} m"
+                f"{sig(float(ratio_ms.min()), 2)}-{sig(float(ratio_ms.max()), 2)} x and "
+                f"{sig(float(mean_ms.min()), 2)} to {sig(float(mean_ms.max()), 2)} m"
             )
         parts.append(text)
     return [
@@ -178,7 +178,7 @@ def _measured_duration_verdict(rows: list[dict]) -> str:
     text = (
         "The measured duration raises the re-timed steps' mean (away from the obstacle) in "
         f"{raised} and lowers their sd in {spread} of those {len(many)} cells; their lowest mean "
-        f"is then {_g(floor, 2)} m"
+        f"is then {sig(floor, 2)} m"
     )
     if min(raised, spread) >= 0.9 * len(many):
         text += (

@@ -59,7 +59,7 @@ from testbed.study.run_options import (
     parse_args,
     resume_command,
 )
-from testbed.study.table import _fmt, table
+from testbed.study.table import fmt, table
 
 
 def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
@@ -188,8 +188,8 @@ def main(argv=None) -> int:
         history.append(step)
         print(
             f"[run] --trials auto: {step['trials']} trials, {s['decide']} bound "
-            f"{_fmt(step['bound'])}, confidence sequence [{_fmt(step['cs'][0])}, "
-            f"{_fmt(step['cs'][1])}]: {step['verdict']}",
+            f"{fmt(step['bound'])}, confidence sequence [{fmt(step['cs'][0])}, "
+            f"{fmt(step['cs'][1])}]: {step['verdict']}",
             file=sys.stderr,
         )
         if step["verdict"] in ("violated", "holds") or n >= s["max_trials"]:

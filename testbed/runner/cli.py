@@ -81,7 +81,18 @@ def _number(name: str, x) -> float:
     return x
 
 
-def _integer(name: str, n, minimum: int, maximum: int | None = None) -> int:
+def check_integer(name: str, n, minimum: int, maximum: int | None = None) -> int:
+    """An integer option in [minimum, maximum] (no upper limit if ``maximum`` is None).
+
+    Args:
+      name: the option's name in the error message.
+      n: the value (an integer, or a string that parses as one; bools are refused).
+      minimum: smallest allowed value.
+      maximum: largest allowed value, or None.
+
+    Raises:
+      UsageError: ``n`` is not an integer in the allowed range.
+    """
     if isinstance(n, str):
         try:
             n = int(n)
@@ -110,7 +121,7 @@ def check_number(name: str, x, low: float, high: float) -> float:
 
 def check_seed(seed) -> int:
     """Seed of a run's SeedSequence: an integer in [0, 2**64 - 1]."""
-    return _integer("seed", seed, 0, MAX_SEED)
+    return check_integer("seed", seed, 0, MAX_SEED)
 
 
 def check_dmax(x, allow_zero: bool = False) -> float:
@@ -142,12 +153,12 @@ def check_risk(eps) -> float:
 
 def check_trials(n) -> int:
     """Number of Monte-Carlo trials, an integer in [1, MAX_TRIALS]."""
-    return _integer("trials", n, 1, MAX_TRIALS)
+    return check_integer("trials", n, 1, MAX_TRIALS)
 
 
 def check_steps(k) -> int:
     """Steps per trial K, an integer in [1, MAX_STEPS]."""
-    return _integer("steps", k, 1, MAX_STEPS)
+    return check_integer("steps", k, 1, MAX_STEPS)
 
 
 def max_workers() -> int:
@@ -164,7 +175,7 @@ def check_workers(w, maximum: int | None = None) -> int | None:
     return (
         None
         if w is None
-        else _integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
+        else check_integer("workers", w, 1, MAX_WORKERS if maximum is None else maximum)
     )
 
 

@@ -10,7 +10,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 
 from testbed.runner.run_folder import encode_error, encode_record
-from testbed.runner.worker import RunWarmup, _init_worker, worker_trial
+from testbed.runner.worker import RunWarmup, init_worker, worker_trial
 
 
 def _kill_workers(pool: ProcessPoolExecutor) -> None:
@@ -35,7 +35,7 @@ def run_local(
     pool = ProcessPoolExecutor(
         max_workers=min(workers, len(todo)),
         mp_context=context,
-        initializer=_init_worker,
+        initializer=init_worker,
         initargs=(os.getpid(),),
     )
     pending: dict[Future, int] = {}

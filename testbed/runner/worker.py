@@ -13,7 +13,7 @@ from collections.abc import Callable
 _WATCHDOG_S = 0.5  # seconds between a worker's checks that its parent is alive
 
 
-def _init_worker(parent: int) -> None:
+def init_worker(parent: int) -> None:
     """Worker setup: leave Ctrl-C and SIGTERM to the parent, and exit if the parent dies (e.g.
     SIGKILL).
 

@@ -127,7 +127,7 @@ def _probe_subprocess(backend: str) -> tuple[bool, str]:
             timeout=_PROBE_TIMEOUT,
         )
     except (OSError, subprocess.TimeoutExpired) as err:
-        return False, _one_line(err)
+        return False, one_line(err)
     if res.returncode == 0 and res.stdout.strip():
         return True, res.stdout.strip().splitlines()[-1]
     lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
@@ -145,7 +145,8 @@ def _library_hint(backend: str) -> str:
     return ""
 
 
-def _one_line(err: BaseException | str) -> str:
+def one_line(err: BaseException | str) -> str:
+    """An error as one line of at most 300 characters (an exception's type name first)."""
     text = " ".join(str(err).split())
     if isinstance(err, BaseException):
         text = f"{type(err).__name__}: {text}"
@@ -194,7 +195,7 @@ def gl_backend_available() -> tuple[bool, str, str]:
         _backend_status = (True, backend, renderer)
         print(f"[render] MUJOCO_GL={backend} GL_RENDERER={renderer}", file=sys.stderr)
     except Exception as err:  # noqa: BLE001 - any failure means "no rendering here"
-        reason = f"MUJOCO_GL={backend} failed: {_one_line(err)}{_library_hint(backend)}"
+        reason = f"MUJOCO_GL={backend} failed: {one_line(err)}{_library_hint(backend)}"
         if backend != FALLBACK_BACKEND:
             ok_fb, info_fb = _probe_subprocess(FALLBACK_BACKEND)
             reason += (

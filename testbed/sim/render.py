@@ -22,7 +22,7 @@ import os
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
-from testbed.sim.gl_backend import RenderError, _one_line, require_gl  # sets MUJOCO_GL on import
+from testbed.sim.gl_backend import RenderError, one_line, require_gl  # sets MUJOCO_GL on import
 
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco
@@ -67,7 +67,7 @@ def _make_renderer(
     try:
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as err:  # noqa: BLE001
-        raise RenderError(f"cannot create a {width}x{height} renderer: {_one_line(err)}") from err
+        raise RenderError(f"cannot create a {width}x{height} renderer: {one_line(err)}") from err
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = (
         shadows  # shadows about double software-GL cost
     )
@@ -174,7 +174,7 @@ def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float
             err
         ):  # ffmpeg died on the full disk
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(path)) from None
-        raise RenderError(f"ffmpeg could not write {os.fspath(path)}: {_one_line(err)}") from None
+        raise RenderError(f"ffmpeg could not write {os.fspath(path)}: {one_line(err)}") from None
 
 
 def _disk_full(folder: str) -> bool:

@@ -146,9 +146,20 @@ def _upper(count, n, share_level):
     return clopper_pearson(count, n, 1.0 - 2.0 * share_level)[1]
 
 
-def _state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
-    """(len(biases), len(sigma2), M) bool: one-sided ``level`` tests confirm mean >= h_hat - b* and
-    variance <= sigma^2 at each state."""
+def state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
+    """The certificate's per-state test: one-sided ``level`` tests confirm mean >= h_hat - b* and
+    variance <= sigma^2 at each state.
+
+    Args:
+      samples: (M, N) samples of h_{k+1} per state, m (N >= 5).
+      h_hat: (M,) model prediction of each state, m.
+      biases: candidate model-error bounds b* (B,), m.
+      sigma2: candidate variance bounds sigma^2 (S,), m^2.
+      level: one-sided confidence level of each test.
+
+    Returns:
+      (B, S, M) bool: True where both tests pass.
+    """
     y = np.asarray(samples, dtype=float)
     n = y.shape[1]
     mean, sd = y.mean(axis=1), y.std(axis=1, ddof=1)
@@ -222,7 +233,7 @@ def certify(
     # h_0).
     h1 = np.array([float(np.asarray(h, dtype=float)[1]) if len(h) > 1 else h0 for h in paths])
     if n >= 5:  # the variance interval needs 5 samples
-        init_ok = _state_pass(
+        init_ok = state_pass(
             h1[None, :], [h1_hat], biases, sigmas**2, 1.0 - SHARES["initial"] * beta / n_bs
         )[:, :, 0]  # (B, S)
     else:
@@ -247,7 +258,7 @@ def certify(
         if states:
             if audit.samples.shape[1] < 5:
                 raise ValueError("the audit needs at least 5 pushes per state")
-            ok = _state_pass(audit.samples, audit.h_hat, biases, sigmas**2, state_level)
+            ok = state_pass(audit.samples, audit.h_hat, biases, sigmas**2, state_level)
             bad_trial = np.zeros((biases.size, sigmas.size, n), dtype=bool)
             np.logical_or.at(bad_trial, (slice(None), slice(None), trial), ~ok)
         else:

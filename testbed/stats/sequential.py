@@ -50,7 +50,7 @@ from scipy import optimize, special
 
 from testbed.stats import LEVEL
 from testbed.stats.estimation import check_level
-from testbed.stats.verdict import VACUOUS, _check_bound, _check_counts, _check_ratio
+from testbed.stats.verdict import VACUOUS, check_bound, check_counts, check_ratio
 
 PRIOR_A = 0.5  # Beta(a, b) mixing prior of the default confidence sequence
 PRIOR_B = 5.0
@@ -175,8 +175,8 @@ def sequential_verdict(
     Each of "violated" and "holds" is wrong with probability at most ``1 - level`` whenever the loop
     stops, because the sequence covers the true rate at all n at once.
     """
-    bound, ratio = _check_bound(bound), _check_ratio(ratio)
-    successes, trials = _check_counts(successes, trials)
+    bound, ratio = check_bound(bound), check_ratio(ratio)
+    successes, trials = check_counts(successes, trials)
     low, high = beta_binomial_cs(successes, trials, level, a, b)
     if low > bound:
         return "violated"

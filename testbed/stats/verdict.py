@@ -42,7 +42,8 @@ POWER = 0.8  # power below which a bound counts as untestable with the trials at
 BOUND_KINDS = ("certified", "plugin", "analytic")  # the bounds each run judges; the headline first
 
 
-def _check_bound(bound: float) -> float:
+def check_bound(bound: float) -> float:
+    """``bound`` as a float; ValueError unless it is a finite probability in [0, 1]."""
     bound = float(bound)
     if not (math.isfinite(bound) and 0.0 <= bound <= 1.0):
         raise ValueError(f"bound must be a finite probability in [0, 1], got {bound}")
@@ -56,7 +57,9 @@ def _check_int(value, name: str) -> int:
         raise ValueError(f"{name} must be an integer, got {value!r}") from None
 
 
-def _check_counts(failures, trials) -> tuple[int, int]:
+def check_counts(failures, trials) -> tuple[int, int]:
+    """``(failures, trials)`` as ints; ValueError unless ``0 <= failures <= trials`` and
+    ``trials >= 1``."""
     failures, trials = _check_int(failures, "failures"), _check_int(trials, "trials")
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
@@ -65,7 +68,9 @@ def _check_counts(failures, trials) -> tuple[int, int]:
     return failures, trials
 
 
-def _check_ratio(ratio: float) -> float:
+def check_ratio(ratio: float) -> float:
+    """``ratio`` (true rate / bound of the power calculation) as a float; ValueError unless it is
+    finite and > 1."""
     ratio = float(ratio)
     if not (math.isfinite(ratio) and ratio > 1.0):
         raise ValueError(f"ratio must be a finite number > 1, got {ratio}")
@@ -103,7 +108,7 @@ def power(bound: float, trials, level: float = LEVEL, ratio: float = RATIO):
     Returns:
       The power; 0 where no failure count can reject (``L(n, n) = ((1 - level)/2)^(1/n) <= B``).
     """
-    bound, level, ratio = _check_bound(bound), check_level(level), _check_ratio(ratio)
+    bound, level, ratio = check_bound(bound), check_level(level), check_ratio(ratio)
     n = np.asarray(trials)
     if not np.issubdtype(n.dtype, np.integer) or np.any(n < 1):
         raise ValueError(f"trials must be integers >= 1, got {trials!r}")
@@ -137,7 +142,7 @@ def trials_to_test(
       The smallest n, or None if ``bound <= 0``, ``bound >= VACUOUS`` or the answer exceeds
       ``n_max``.
     """
-    bound, level, ratio = _check_bound(bound), check_level(level), _check_ratio(ratio)
+    bound, level, ratio = check_bound(bound), check_level(level), check_ratio(ratio)
     if not 0.0 < power_target < 1.0:
         raise ValueError(f"power_target must be in (0, 1), got {power_target}")
     if bound <= 0.0 or bound >= VACUOUS:
@@ -184,8 +189,8 @@ def tightness(bound: float, failures: int, trials: int, level: float = LEVEL):
     ``rate = L = 0``: the ratio and the upper end are ``inf`` (``nan`` for the undefined ``0 / 0``
     when also ``B = 0``).
     """
-    bound, level = _check_bound(bound), check_level(level)
-    failures, trials = _check_counts(failures, trials)
+    bound, level = check_bound(bound), check_level(level)
+    failures, trials = check_counts(failures, trials)
     low, high = (float(x) for x in clopper_pearson(failures, trials, level))
 
     def ratio_of(p: float) -> float:
@@ -199,8 +204,8 @@ def tightness(bound: float, failures: int, trials: int, level: float = LEVEL):
 def classify_bound(bound: float, failures: int, trials: int, level: float = LEVEL) -> str:
     """The verdict (violated, vacuous, untestable or holds) on the bound ``B`` against
     ``failures / trials`` (see the module doc)."""
-    bound, level = _check_bound(bound), check_level(level)
-    failures, trials = _check_counts(failures, trials)
+    bound, level = check_bound(bound), check_level(level)
+    failures, trials = check_counts(failures, trials)
     if float(_cp_low(failures, trials, level)) > bound:
         return "violated"
     if bound >= VACUOUS:

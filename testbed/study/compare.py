@@ -38,7 +38,7 @@ from testbed.stats.certify import certify
 from testbed.stats.estimation import estimate_residual_stats
 from testbed.stats.verdict import BOUND_KINDS
 from testbed.study.certificate_inputs import audit_data, stopped_gaps, stopped_paths
-from testbed.study.retiming import _retimed_fraction, residual_by_timing
+from testbed.study.retiming import residual_by_timing, retimed_fraction
 
 SCHEMA_VERSION = (
     2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
@@ -242,7 +242,7 @@ def aggregate(
             "filter_slack_max": float(
                 max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)
             ),
-            "retimed_fraction": _retimed_fraction(ok),
+            "retimed_fraction": retimed_fraction(ok),
             "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
         }
     )

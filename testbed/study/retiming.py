@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 
-def _retimed_fraction(records: list[dict]) -> float:
+def retimed_fraction(records: list[dict]) -> float:
     """Share of the full body's steps that timing adaptation shortened (nan if no record has
     steps)."""
     flags = [np.asarray(r["retimed"], dtype=bool) for r in records if "retimed" in r]

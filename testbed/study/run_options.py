@@ -189,7 +189,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
 
 def check_options(args):
     """Validate everything before any file is touched; returns the normalized settings."""
-    from testbed.runner.cli import MAX_TRIALS, _integer
+    from testbed.runner.cli import MAX_TRIALS, check_integer
 
     dmax = check_dmax(args.dmax)
     if args.alpha is not None and args.risk is not None:
@@ -201,7 +201,7 @@ def check_options(args):
     if args.max_trials is not None and not auto:
         raise UsageError("--max-trials goes with --trials auto")
     max_trials = (
-        _integer("max-trials", args.max_trials, 1, MAX_TRIALS)
+        check_integer("max-trials", args.max_trials, 1, MAX_TRIALS)
         if args.max_trials is not None
         else AUTO_MAX
     )
@@ -212,8 +212,8 @@ def check_options(args):
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
     seed = check_seed(args.seed)
     model = check_choice("model", args.model, MODELS)
-    audit_states = _integer("audit-states", args.audit_states, 0, MAX_AUDIT_STATES)
-    audit_pushes = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
+    audit_states = check_integer("audit-states", args.audit_states, 0, MAX_AUDIT_STATES)
+    audit_pushes = check_integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:

@@ -9,7 +9,9 @@ from __future__ import annotations
 import math
 
 
-def _fmt(x, digits=4):
+def fmt(x, digits=4) -> str:
+    """A float to ``digits`` significant digits ("n/a" for nan), anything else as ``str``: the
+    summary table's number format."""
     if isinstance(x, float):
         if math.isnan(x):
             return "n/a"
@@ -19,25 +21,25 @@ def _fmt(x, digits=4):
 
 def _ci(x, ci, gap: str = "  ") -> str:
     """``x  [lo, hi]``, the way the table writes a rate with its interval."""
-    return f"{_fmt(x)}{gap}[{_fmt(ci[0])}, {_fmt(ci[1])}]"
+    return f"{fmt(x)}{gap}[{fmt(ci[0])}, {fmt(ci[1])}]"
 
 
 def _m(key: str, res: dict) -> str:
-    return _fmt(res.get(key, math.nan))
+    return fmt(res.get(key, math.nan))
 
 
 def _verdict_line(v: dict | None) -> str:
     """``holds (bound 0.12; 3.4x the rate [1.2, 9.9])``, or what else the verdict says."""
     if v is None:
         return "not computed"
-    text = f"{v['verdict']} (bound {_fmt(v['bound'])}"
+    text = f"{v['verdict']} (bound {fmt(v['bound'])}"
     if v["verdict"] == "holds" and v["tightness"] is not None:
         text += (
-            f"; {_fmt(v['tightness'], 3)}x the rate "
-            f"[{_fmt(v['tightness_low'], 3)}, {_fmt(v['tightness_high'], 3)}]"
+            f"; {fmt(v['tightness'], 3)}x the rate "
+            f"[{fmt(v['tightness_low'], 3)}, {fmt(v['tightness_high'], 3)}]"
         )
     elif v["verdict"] == "untestable" and v["trials_to_test"] is not None:
-        cost = f", {_fmt(v['core_hours'], 3)} core-h" if v.get("core_hours") is not None else ""
+        cost = f", {fmt(v['core_hours'], 3)} core-h" if v.get("core_hours") is not None else ""
         text += f"; needs {v['trials_to_test']} trials{cost}"
     return text + ")"
 
@@ -48,7 +50,7 @@ def table(res: dict) -> str:
     errors = f"  ({res['errors']} errors)" if res["errors"] else ""
     gap = res["filter_gap"]
     delta_mass = (
-        f"(mass {_fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
+        f"(mass {fmt(res.get('delta_mass', math.nan), 2)} per {res.get('delta_scope', '-')} above)"
     )
     v = res["verdicts"]
     rows = [
@@ -74,13 +76,13 @@ def table(res: dict) -> str:
         rows += [
             (
                 f"certified bound ({cert['level']:.0%} joint confidence)",
-                f"{_fmt(cert['bound'])} = Freedman {_fmt(cert['freedman'], 3)} + trial tail "
-                f"{_fmt(cert['trial_mass'], 3)} + state tail {_fmt(cert['state_mass'], 3)}",
+                f"{fmt(cert['bound'])} = Freedman {fmt(cert['freedman'], 3)} + trial tail "
+                f"{fmt(cert['trial_mass'], 3)} + state tail {fmt(cert['state_mass'], 3)}",
             ),
             (
                 "  at delta / b* / deficit budget / sigma",
-                f"{_fmt(cert['delta'], 3)} / {_fmt(cert['bias'], 3)} / {_fmt(cert['deficit'], 3)} "
-                f"/ {_fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
+                f"{fmt(cert['delta'], 3)} / {fmt(cert['bias'], 3)} / {fmt(cert['deficit'], 3)} "
+                f"/ {fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
                 f"{cert['flagged_trials']} trials flagged"
                 + (f"; {cert['reason']}" if cert["reason"] else ""),
             ),
@@ -89,35 +91,35 @@ def table(res: dict) -> str:
         ("residual steps", str(res["steps_recorded"])),
         (
             "  re-timed (footstep saturated, T_SSP not kept)",
-            f"{_fmt(res.get('retimed_fraction', math.nan), 2)} of the steps",
+            f"{fmt(res.get('retimed_fraction', math.nan), 2)} of the steps",
         ),
         (
             f"bias (mean residual), {lvl} lower bound",
-            f"{_fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m",
+            f"{fmt(res['bias_hat'])} m, {_m('bias_lower', res)} m",
         ),
-        ("  c of the general condition (plug-in)", f"{_fmt(res['c'])} m"),
+        ("  c of the general condition (plug-in)", f"{fmt(res['c'])} m"),
         (
             f"delta: max seen, {lvl} upper bound",
-            f"{_fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}",
+            f"{fmt(res['delta_hat'])} m, {_m('delta_upper', res)} m {delta_mass}",
         ),
         (
             f"sigma: sample, {lvl} upper bound (BCa)",
-            f"{_fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m",
+            f"{fmt(res['sigma_hat'])} m, {_m('sigma_upper', res)} m",
         ),
-        ("plug-in bound at K (heuristic)", _fmt(res["bound_plugin"])),
-        ("  with point estimates", _fmt(res["bound_plugin_point"])),
+        ("plug-in bound at K (heuristic)", fmt(res["bound_plugin"])),
+        ("  with point estimates", fmt(res["bound_plugin_point"])),
         (
             "  also with the worst filter gap in c",
-            f"{_fmt(gap['bound_with_gap'])} (c = {_fmt(gap['c_with_gap'])} m)",
+            f"{fmt(gap['bound_with_gap'])} (c = {fmt(gap['c_with_gap'])} m)",
         ),
         (
             "analytic bound at K (c = 0)",
-            f"{_fmt(res['bound_analytic'])} (delta {_fmt(res['delta_analytic'])} m, "
-            f"sigma {_fmt(res['sigma_analytic'])} m)",
+            f"{fmt(res['bound_analytic'])} (delta {fmt(res['delta_analytic'])} m, "
+            f"sigma {fmt(res['sigma_analytic'])} m)",
         ),
         (
             "reduced-order HLIP failure rate, same pushes",
-            f"{_fmt(res['reduced_failure_rate'])} (min h {_fmt(res['reduced_min_h'])} m)",
+            f"{fmt(res['reduced_failure_rate'])} (min h {fmt(res['reduced_min_h'])} m)",
         ),
     ]
     if "reduced_fresh_failure_rate" in res:
@@ -127,7 +129,7 @@ def table(res: dict) -> str:
                 _ci(res["reduced_fresh_failure_rate"], res["reduced_fresh_ci"], gap=" "),
             )
         )
-    rows.append(("full-body min h over all trials", f"{_fmt(res['full_min_h'])} m"))
+    rows.append(("full-body min h over all trials", f"{fmt(res['full_min_h'])} m"))
     a = res["audit"]
     if a.get("states", 0):
         rows.append(
