@@ -220,8 +220,8 @@ def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
             float(np.median([min(r["h"]) for r in mine])) if mine else math.nan
         )
         timing = residual_by_timing(mine)
-        row[f"retimed_share_{name}"] = timing["share"]
-        row[f"residual_mean_retimed_{name}"] = timing["retimed"]["mean"]
+        row[f"retimed_share_{name}"] = timing.share
+        row[f"residual_mean_retimed_{name}"] = timing.retimed.mean
     row[f"slack_steps_{arm}"] = int(
         sum(np.sum(np.asarray(r["filter_slack"]) > 0) for _, r in pairs)
     )

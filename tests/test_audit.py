@@ -41,21 +41,31 @@ def test_summary_flags_the_constructed_violations():
     out = audit.summarize(
         _records(means, stds, [1.0] * 6), 0.9, {"tight": 0.05, "loose": 1.0}, c=0.0
     )
-    assert out["states"] == 6 and out["pushes_per_state"] == 40 and out["resimulated_falls"] == 0
-    assert out["frac_mean_violated"] == pytest.approx(2 / 6)
-    assert out["sigma_checks"]["tight"]["frac_var_exceeded"] == pytest.approx(2 / 6)
-    assert out["sigma_checks"]["loose"]["frac_var_exceeded_point"] == 0.0
+    assert out.states == 6 and out.pushes_per_state == 40 and out.resimulated_falls == 0
+    assert out.frac_mean_violated == pytest.approx(2 / 6)
+    assert out.sigma_checks["tight"].frac_var_exceeded == pytest.approx(2 / 6)
+    assert out.sigma_checks["loose"].frac_var_exceeded_point == 0.0
+    assert out.note is None and out.to_dict()["sigma_checks"]["loose"]["sigma"] == 1.0
     # A drift c = 0.45 excuses the violations (0.5 >= 0.9 - 0.45).
     out_c = audit.summarize(_records(means, stds, [1.0] * 6), 0.9, {"tight": 0.05}, c=0.45)
-    assert out_c["frac_mean_violated_with_c_point"] == 0.0
+    assert out_c.frac_mean_violated_with_c_point == 0.0
 
 
 def test_summary_counts_falls_and_handles_no_states():
     recs = _records([1.0, 1.0, 1.0, 1.0], [0.1] * 4, [1.0] * 4)
     recs[0]["audit"][0]["samples"][3] = float("nan")
     out = audit.summarize(recs, 0.9, {"s": 0.2})
-    assert out["resimulated_falls"] == 1 and out["states"] == 3 and out["states_with_falls"] == 1
-    assert audit.summarize([{"trial": 0, "audit": []}], 0.9, {"s": 0.2})["states"] == 0
+    assert out.resimulated_falls == 1 and out.states == 3 and out.states_with_falls == 1
+    empty = audit.summarize([{"trial": 0, "audit": []}], 0.9, {"s": 0.2})
+    assert empty.states == 0 and empty.ks is None
+    # Only what was computed is stored, in the order results.json has always had.
+    assert list(empty.to_dict()) == [
+        "states",
+        "pushes_per_state",
+        "resimulated_falls",
+        "level",
+        "note",
+    ]
 
 
 @pytest.mark.slow

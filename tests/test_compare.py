@@ -27,24 +27,21 @@ def test_residual_by_timing_splits_steps_by_their_own_flag():
     )
     keep = np.isfinite(res)
     out = residual_by_timing(records)
-    assert math.isclose(out["share"], flags[keep].mean())
-    for name, sel in (("retimed", flags & keep), ("fixed", ~flags & keep)):
+    assert math.isclose(out.share, flags[keep].mean())
+    for stats, sel in ((out.retimed, flags & keep), (out.fixed, ~flags & keep)):
         x = res[sel]
-        assert out[name]["n"] == x.size
-        assert math.isclose(out[name]["mean"], x.mean()) and math.isclose(
-            out[name]["sd"], x.std(ddof=1)
-        )
+        assert stats.n == x.size
+        assert math.isclose(stats.mean, x.mean()) and math.isclose(stats.sd, x.std(ddof=1))
+    assert out.retimed_measured is None and out.fixed_measured is None
+    assert list(out.to_dict()) == ["share", "retimed", "fixed"]
+    assert out.to_dict()["fixed"] == {"n": out.fixed.n, "mean": out.fixed.mean, "sd": out.fixed.sd}
 
 
 def test_residual_by_timing_with_too_few_steps():
     out = residual_by_timing([{"residual": [0.1, 0.2, 0.3], "retimed": [False, True, False]}])
-    assert (
-        out["retimed"]["n"] == 1
-        and math.isnan(out["retimed"]["mean"])
-        and math.isnan(out["retimed"]["sd"])
-    )
-    assert out["fixed"]["n"] == 2 and math.isclose(out["fixed"]["mean"], 0.2)
-    assert math.isnan(residual_by_timing([])["share"])
+    assert out.retimed.n == 1 and math.isnan(out.retimed.mean) and math.isnan(out.retimed.sd)
+    assert out.fixed.n == 2 and math.isclose(out.fixed.mean, 0.2)
+    assert math.isnan(residual_by_timing([]).share)
 
 
 def _record(rng, n, durations):
@@ -88,7 +85,14 @@ def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_durat
         want = record["h"][k + 1] - expected_h(p_next, obstacle, dmax, base)
         assert math.isclose(got[k], want, rel_tol=0, abs_tol=1e-12)
     split = residual_by_timing([{**record, "residual": got.tolist()}], dmax, base)
-    assert split["retimed_measured"]["n"] + split["fixed_measured"]["n"] == 8
+    assert split.retimed_measured.n + split.fixed_measured.n == 8
+    assert list(split.to_dict()) == [
+        "share",
+        "retimed",
+        "retimed_measured",
+        "fixed",
+        "fixed_measured",
+    ]
     bare = {
         k: v for k, v in record.items() if k != "x"
     }  # e.g. hand-made records: no states, all nan

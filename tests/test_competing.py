@@ -57,6 +57,17 @@ def test_no_censoring_equals_counts_exactly():
     half = (ci.unsafe_high[K] - ci.unsafe_low[K]) / (2 * stats.norm.ppf(0.975))
     assert half == pytest.approx(np.sqrt(f * (1 - f) / n), rel=0.03)
     assert ci.unsafe_low[K] < f < ci.unsafe_high[K]
+    at_k = ci.summary()  # the estimates at K
+    assert at_k.pop("unsafe_cif_ci") == [ci.unsafe_low[K], ci.unsafe_high[K]]
+    assert at_k == pytest.approx(
+        {
+            "unsafe_cif": ci.n_unsafe / n,
+            "fall_cif": ci.n_fall / n,
+            "falls_as_failures": (ci.n_unsafe + ci.n_fall) / n,
+            "censored_early": 0,
+        },
+        abs=1e-12,
+    )
 
 
 def test_hand_computed_example_with_censoring():

@@ -16,7 +16,8 @@ A re-simulated step that ends in a fall has no ``x_{k+1}``; it is recorded as Na
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy import stats
@@ -55,13 +56,68 @@ def resimulate_step(walker, snap, k: int, n_pushes: int, rng: np.random.Generato
     return samples, outcomes
 
 
+class SigmaCheck(NamedTuple):
+    """One sigma bound checked state by state (`audit_conditional`)."""
+
+    sigma: float  # the bound, m
+    frac_var_exceeded: float  # share of states whose variance exceeds sigma^2 with confidence
+    frac_var_exceeded_point: float  # share whose estimated variance exceeds sigma^2
+
+    def to_dict(self) -> dict:
+        return {
+            "sigma": self.sigma,
+            "frac_var_exceeded": self.frac_var_exceeded,
+            "frac_var_exceeded_point": self.frac_var_exceeded_point,
+        }
+
+
+@dataclass(frozen=True)
+class AuditSummary:
+    """`summarize`'s result: the audited states and, where there are enough of them, the share
+    that violates each checked condition. Fields that were not computed are None (``note`` says
+    why) and are left out of `to_dict`."""
+
+    states: int  # complete audited states (no re-simulated fall)
+    pushes_per_state: int  # fresh pushes per state
+    resimulated_falls: int  # re-simulated steps that ended in a fall
+    level: float  # confidence level of the per-state intervals
+    states_with_falls: int | None = None  # audited states with at least one re-simulated fall
+    note: str | None = None  # why the checks were not computed
+    ks: list[int] | None = None  # step index of each complete state
+    frac_mean_violated: float | None = None  # E[h'] < alpha h_k with confidence
+    frac_mean_violated_point: float | None = None  # the same, point estimate
+    frac_mean_violated_with_c: float | None = None  # E[h'] < alpha h_k - c with confidence
+    frac_mean_violated_with_c_point: float | None = None
+    c: float | None = None  # the general condition's drift, m
+    bias_mean: float | None = None  # mean over states of E[h'] - h_hat, m
+    bias_min: float | None = None  # m
+    bias_max: float | None = None  # m
+    std_mean: float | None = None  # mean over states of sd(h'), m
+    std_max: float | None = None  # m
+    max_down: float | None = None  # largest downward deviation from a state's mean, m
+    sigma_checks: dict[str, SigmaCheck] | None = None  # by the sigma bound's name
+    method: str | None = None  # the intervals used
+
+    def to_dict(self) -> dict:
+        """JSON-able, as ``results.json`` stores it under ``audit``."""
+        out = {}
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if value is None:
+                continue
+            if field.name == "sigma_checks":
+                value = {name: check.to_dict() for name, check in value.items()}
+            out[field.name] = value
+        return out
+
+
 def summarize(
     records: list[dict],
     alpha: float,
     sigmas: dict[str, float],
     c: float = 0.0,
     level: float = LEVEL,
-) -> dict:
+) -> AuditSummary:
     """Audit summary over all audited states of all trials.
 
     Args:
@@ -73,30 +129,31 @@ def summarize(
       level: confidence level of the per-state intervals.
 
     Returns:
-      JSON-able dict: number of states and of pushes, the re-simulated falls, and per check the
+      An `AuditSummary`: number of states and of pushes, the re-simulated falls, and per check the
       fraction of states that violate it (point estimate, and "with confidence"), plus the largest
       bias and downward deviation seen.
     """
     rows = [a for r in records if "error" not in r for a in r.get("audit", [])]
-    base = {"states": 0, "pushes_per_state": 0, "resimulated_falls": 0, "level": level}
     if not rows:
-        return {
-            **base,
-            "note": "no audited states (dmax = 0, K < 2, or every audited trial ended early)",
-        }
+        return AuditSummary(
+            states=0,
+            pushes_per_state=0,
+            resimulated_falls=0,
+            level=level,
+            note="no audited states (dmax = 0, K < 2, or every audited trial ended early)",
+        )
     samples = np.array([a["samples"] for a in rows], dtype=float)
     falls = int(np.sum(~np.isfinite(samples)))
     keep = np.all(np.isfinite(samples), axis=1)
-    out = {
-        **base,
-        "states": int(keep.sum()),
-        "states_with_falls": int((~keep).sum()),
-        "pushes_per_state": int(samples.shape[1]),
-        "resimulated_falls": falls,
-    }
+    counts = AuditSummary(
+        states=int(keep.sum()),
+        pushes_per_state=int(samples.shape[1]),
+        resimulated_falls=falls,
+        level=level,
+        states_with_falls=int((~keep).sum()),
+    )
     if keep.sum() == 0 or samples.shape[1] < 5:
-        out["note"] = "too few complete audited states (need >= 5 pushes per state)"
-        return out
+        return replace(counts, note="too few complete audited states (need >= 5 pushes per state)")
     y = samples[keep]
     h_now = np.array([a["h_k"] for a in rows])[keep]
     pred = np.array([a["h_hat"] for a in rows])[keep]
@@ -106,32 +163,30 @@ def summarize(
         if not (np.isfinite(sigma) and sigma > 0):
             continue
         res = audit_conditional(y, h_now, alpha, pred, sigma, level)
-        checks[name] = {
-            "sigma": float(sigma),
-            "frac_var_exceeded": res.frac_var_exceeded,
-            "frac_var_exceeded_point": res.frac_var_exceeded_point,
-        }
+        checks[name] = SigmaCheck(
+            sigma=float(sigma),
+            frac_var_exceeded=res.frac_var_exceeded,
+            frac_var_exceeded_point=res.frac_var_exceeded_point,
+        )
     mean = first.mean
     half = first.mean_high - first.mean
-    out.update(
-        {
-            "ks": [int(a["k"]) for a, ok in zip(rows, keep) if ok],
-            "frac_mean_violated": first.frac_mean_violated,
-            "frac_mean_violated_point": first.frac_mean_violated_point,
-            "frac_mean_violated_with_c": float(np.mean(mean + half < alpha * h_now - c)),
-            "frac_mean_violated_with_c_point": float(np.mean(mean < alpha * h_now - c)),
-            "c": float(c),
-            "bias_mean": float(np.mean(first.bias)),
-            "bias_min": float(np.min(first.bias)),
-            "bias_max": float(np.max(first.bias)),
-            "std_mean": float(np.mean(np.sqrt(first.var))),
-            "std_max": float(np.max(np.sqrt(first.var))),
-            "max_down": first.max_down_overall,
-            "sigma_checks": checks,
-            "method": first.method,
-        }
+    return replace(
+        counts,
+        ks=[int(a["k"]) for a, ok in zip(rows, keep) if ok],
+        frac_mean_violated=first.frac_mean_violated,
+        frac_mean_violated_point=first.frac_mean_violated_point,
+        frac_mean_violated_with_c=float(np.mean(mean + half < alpha * h_now - c)),
+        frac_mean_violated_with_c_point=float(np.mean(mean < alpha * h_now - c)),
+        c=float(c),
+        bias_mean=float(np.mean(first.bias)),
+        bias_min=float(np.min(first.bias)),
+        bias_max=float(np.max(first.bias)),
+        std_mean=float(np.mean(np.sqrt(first.var))),
+        std_max=float(np.max(np.sqrt(first.var))),
+        max_down=first.max_down_overall,
+        sigma_checks=checks,
+        method=first.method,
     )
-    return out
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,17 @@ class CumulativeIncidence:
     n_fall: int  # events of type 2 by K
     n_censored_early: int  # "short" trials censored before K
 
+    def summary(self) -> dict:
+        """The estimates at the horizon K, JSON-able (``results.json``'s ``competing``)."""
+        K = self.K
+        return {
+            "unsafe_cif": float(self.unsafe[K]),
+            "unsafe_cif_ci": [float(self.unsafe_low[K]), float(self.unsafe_high[K])],
+            "fall_cif": float(self.fall[K]),
+            "falls_as_failures": float(self.falls_as_failures[K]),
+            "censored_early": self.n_censored_early,
+        }
+
 
 def event_times(records, K: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer event/censoring step and event code (0, 1, 2) of each record (see the module doc)."""

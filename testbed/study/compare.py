@@ -243,19 +243,12 @@ def aggregate(
                 max((max(r["filter_slack"], default=0.0) for r in ok), default=0.0)
             ),
             "retimed_fraction": retimed_fraction(ok),
-            "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip),
+            "residual_by_timing": residual_by_timing(ok, dmax, scen.hlip).to_dict(),
         }
     )
     out.update(verdicts(out, ok, level))
     cif = cumulative_incidence(ok, K, level)
-    out["competing"] = {
-        "unsafe_cif": float(cif.unsafe[K]),
-        "unsafe_cif_ci": [float(cif.unsafe_low[K]), float(cif.unsafe_high[K])],
-        "fall_cif": float(cif.fall[K]),
-        "falls_as_failures": float(cif.falls_as_failures[K]),
-        "censored_early": cif.n_censored_early,
-        "verdict_rate": "unsafe_cif",
-    }
+    out["competing"] = {**cif.summary(), "verdict_rate": "unsafe_cif"}
 
     # Reduced order under the very same pushes, and under fresh ones.
     same = np.array([np.asarray(r["push_image"], dtype=float).reshape(-1, 4)[:K] for r in ok])
@@ -303,7 +296,7 @@ def aggregate(
         sigmas["estimated"] = est.sigma_upper
     out["audit"] = summarize(
         ok, alpha, sigmas, c=out.get("c", 0.0) if est is not None else 0.0, level=level
-    )
+    ).to_dict()
     out["wall_seconds_trials"] = float(sum(r["wall_seconds"] for r in ok))
     out["sim_seconds_trials"] = float(sum(r["sim_seconds"] for r in ok))
     return {"results": out, "curves": curves}

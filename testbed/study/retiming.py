@@ -4,9 +4,54 @@ finding that the fixed-timing assumption is what breaks at large pushes)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
+
+
+class ResidualStats(NamedTuple):
+    """Residual ``h - h_hat`` statistics over a set of steps."""
+
+    n: int  # steps
+    mean: float  # m (nan with fewer than 2 steps)
+    sd: float  # sample standard deviation, m (nan with fewer than 2 steps)
+
+    @classmethod
+    def of(cls, x: np.ndarray) -> ResidualStats:
+        """The statistics of the residuals ``x`` (m)."""
+        return cls(
+            n=int(x.size),
+            mean=float(x.mean()) if x.size >= 2 else math.nan,
+            sd=float(x.std(ddof=1)) if x.size >= 2 else math.nan,
+        )
+
+    def to_dict(self) -> dict:
+        return {"n": self.n, "mean": self.mean, "sd": self.sd}
+
+
+@dataclasses.dataclass(frozen=True)
+class TimingResiduals:
+    """The residual on the steps timing adaptation shortened (``retimed``) and on the others
+    (``fixed``); ``*_measured``: with the HLIP map over each step's measured duration (None when
+    not computed)."""
+
+    share: float  # share of re-timed steps (nan: no steps)
+    retimed: ResidualStats
+    fixed: ResidualStats
+    retimed_measured: ResidualStats | None = None
+    fixed_measured: ResidualStats | None = None
+
+    def to_dict(self) -> dict:
+        """As ``results.json`` stores it (``residual_by_timing``)."""
+        out = {"share": self.share}
+        for name in ("retimed", "fixed"):
+            out[name] = getattr(self, name).to_dict()
+            measured = getattr(self, f"{name}_measured")
+            if measured is not None:
+                out[f"{name}_measured"] = measured.to_dict()
+        return out
 
 
 def retimed_fraction(records: list[dict]) -> float:
@@ -54,15 +99,16 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     return out
 
 
-def residual_by_timing(records: list[dict], dmax: float | None = None, config=None) -> dict:
+def residual_by_timing(
+    records: list[dict], dmax: float | None = None, config=None
+) -> TimingResiduals:
     """Residual ``h - h_hat`` statistics on the steps timing adaptation shortened and on the others.
 
     ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by
-    impact ``j``); steps without a finite residual are left out. Returns, for ``"retimed"`` and
-    ``"fixed"``: ``n``, ``mean`` and ``sd`` (nan where there are fewer than 2 steps), and the
-    ``"share"`` of re-timed steps. With ``dmax`` and ``config`` (the gait's HlipConfig), also
-    ``"retimed_measured"`` and ``"fixed_measured"``: the same with the HLIP map over each step's
-    measured duration (`residual_measured_duration`), over the steps that have both residuals.
+    impact ``j``); steps without a finite residual are left out. With ``dmax`` and ``config`` (the
+    scenario's HlipConfig), also ``retimed_measured`` and ``fixed_measured``: the same with the HLIP
+    map over each step's measured duration (`residual_measured_duration`), over the steps that have
+    both residuals.
     """
     measured = dmax is not None and config is not None
     res, flag, res_t = [], [], []
@@ -81,16 +127,13 @@ def residual_by_timing(records: list[dict], dmax: float | None = None, config=No
     res, flag, res_t = res[keep], flag[keep], res_t[keep]
     both = np.isfinite(res_t)
 
-    def stats(x):
-        return {
-            "n": int(x.size),
-            "mean": float(x.mean()) if x.size >= 2 else math.nan,
-            "sd": float(x.std(ddof=1)) if x.size >= 2 else math.nan,
-        }
+    def measured_stats(sel):
+        return ResidualStats.of(res_t[sel & both]) if measured else None
 
-    out = {"share": float(flag.mean()) if flag.size else math.nan}
-    for name, sel in (("retimed", flag), ("fixed", ~flag)):
-        out[name] = stats(res[sel])
-        if measured:
-            out[f"{name}_measured"] = stats(res_t[sel & both])
-    return out
+    return TimingResiduals(
+        share=float(flag.mean()) if flag.size else math.nan,
+        retimed=ResidualStats.of(res[flag]),
+        fixed=ResidualStats.of(res[~flag]),
+        retimed_measured=measured_stats(flag),
+        fixed_measured=measured_stats(~flag),
+    )
