@@ -73,7 +73,7 @@ def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
     h0 = float(scen.obstacle.signed_distance(scen.initial_state()[:2]))
     an = analytic_delta_sigma(dmax, scen.hlip.lam, scen.hlip.t_ssp)
     try:
-        return bounds.least_conservative_alpha(h0, steps, an["delta"], an["sigma"], eps)
+        return bounds.least_conservative_alpha(h0, steps, an.delta, an.sigma, eps)
     except ValueError as err:
         raise UsageError(
             f"--risk {eps:g} cannot be met at dmax {dmax:g}, K {steps}: {err}"

@@ -73,10 +73,10 @@ def test_risk_picks_the_least_conservative_alpha():
     alpha = alpha_for_risk(0.01, 0.1, 75)
     an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
     h0 = math.hypot(1.5, 1.0) - SCENARIO.obstacle_radius
-    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha) == pytest.approx(
+    assert bounds.freedman_bound(h0, 75, an.delta, an.sigma, alpha=alpha) == pytest.approx(
         0.01, rel=1e-6
     )
-    assert bounds.freedman_bound(h0, 75, an["delta"], an["sigma"], alpha=alpha * 0.999) > 0.01
+    assert bounds.freedman_bound(h0, 75, an.delta, an.sigma, alpha=alpha * 0.999) > 0.01
 
 
 def test_help_explains_units():

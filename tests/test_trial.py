@@ -51,10 +51,10 @@ def test_analytic_delta_sigma_cover_sampled_pushes():
     an = analytic_delta_sigma(0.1, LAM, T)
     img = sample_push_images(np.random.default_rng(1), 0.1, (50000,), LAM, T)
     norm = np.linalg.norm(img[:, :2], axis=1)
-    assert norm.max() <= an["max_norm"] + 1e-12
-    assert abs(norm.mean() - an["mean_norm"]) < 4 * norm.std() / np.sqrt(norm.size)
-    assert math.isclose(an["delta"], an["mean_norm"] + an["max_norm"])
-    assert math.isclose(an["sigma"], math.sqrt(an["mean_sq_norm"]))
+    assert norm.max() <= an.max_norm + 1e-12
+    assert abs(norm.mean() - an.mean_norm) < 4 * norm.std() / np.sqrt(norm.size)
+    assert math.isclose(an.delta, an.mean_norm + an.max_norm)
+    assert math.isclose(an.sigma, math.sqrt(an.mean_sq_norm))
     # The vectorized draw has the distribution of testbed.sim.pushes (same moments of both parts).
     rng = np.random.default_rng(2)
     ref = np.array(

@@ -119,7 +119,7 @@ class HlipProcess:
         self.x0 = scenario.initial_state()
         self.h0 = float(self.obstacle.signed_distance(self.x0[hlip.P]))
         an = analytic_delta_sigma(spec.dmax, self.lam, self.t_ssp)
-        self.delta_ref, self.sigma_ref = float(an["delta"]), float(an["sigma"])
+        self.delta_ref, self.sigma_ref = float(an.delta), float(an.sigma)
 
     # ---- the map ---------------------------------------------------------------------------------
 

@@ -112,9 +112,27 @@ def push_gain_moments(lam: float, t_ssp: float, duration: float = PUSH_DURATION,
     return float(w @ g / 2.0), float(w @ g**2 / 2.0), float(g_max)
 
 
+class AnalyticDeltaSigma(NamedTuple):
+    """The appendix's delta and sigma of the push's position image, with the moments they come
+    from."""
+
+    delta: float  # m
+    sigma: float  # m
+    mean_norm: float  # E||d_p||, m
+    max_norm: float  # max ||d_p||, m
+    mean_sq_norm: float  # E||d_p||^2, m^2
+    gain_mean: float  # E[g(t0)], s
+    gain_sq_mean: float  # E[g(t0)^2], s^2
+    gain_max: float  # max g(t0), s
+
+    def to_dict(self) -> dict:
+        """JSON-able, as ``results.json`` stores it under ``analytic``."""
+        return dict(zip(self._fields, self))
+
+
 def analytic_delta_sigma(
     dmax: float, lam: float, t_ssp: float, duration: float = PUSH_DURATION
-) -> dict:
+) -> AnalyticDeltaSigma:
     """Appendix (triangle inequality) delta and sigma for the push's position image
     ``d_p = g(t0) dv``.
 
@@ -126,16 +144,16 @@ def analytic_delta_sigma(
     eg, eg2, gmax = push_gain_moments(lam, t_ssp, duration)
     mean_norm, max_norm, mean_sq = eg * 2.0 / 3.0 * dmax, gmax * dmax, eg2 * dmax**2 / 2.0
     delta, sigma = triangle_delta_sigma(mean_norm, max_norm, mean_sq)
-    return {
-        "delta": float(delta),
-        "sigma": float(sigma),
-        "mean_norm": mean_norm,
-        "max_norm": max_norm,
-        "mean_sq_norm": mean_sq,
-        "gain_mean": eg,
-        "gain_sq_mean": eg2,
-        "gain_max": gmax,
-    }
+    return AnalyticDeltaSigma(
+        delta=float(delta),
+        sigma=float(sigma),
+        mean_norm=mean_norm,
+        max_norm=max_norm,
+        mean_sq_norm=mean_sq,
+        gain_mean=eg,
+        gain_sq_mean=eg2,
+        gain_max=gmax,
+    )
 
 
 def sample_push_images(

@@ -200,7 +200,7 @@ def aggregate(
         b_est[0] = b_point[0] = b_gap[0] = 0.0
         c_gap = math.nan
     b_an = (
-        bounds.freedman_curve(h0, K, analytic["delta"], analytic["sigma"], alpha)
+        bounds.freedman_curve(h0, K, analytic.delta, analytic.sigma, alpha)
         if dmax > 0
         else np.zeros(K + 1)
     )
@@ -213,8 +213,8 @@ def aggregate(
             audit_data(ok, min(config.audit_states, K - 1)),
             alpha=alpha,
             K=K,
-            delta_ref=analytic["delta"],
-            sigma_ref=analytic["sigma"],
+            delta_ref=analytic.delta,
+            sigma_ref=analytic.sigma,
             level=level,
         )
     out.update(
@@ -224,9 +224,9 @@ def aggregate(
             "bound_plugin_point": float(b_point[K]),
             "bound_analytic": float(b_an[K]),
             "certificate": cert.to_dict() if cert is not None else None,
-            "delta_analytic": analytic["delta"],
-            "sigma_analytic": analytic["sigma"],
-            "analytic": analytic,
+            "delta_analytic": analytic.delta,
+            "sigma_analytic": analytic.sigma,
+            "analytic": analytic.to_dict(),
             "filter_gap": {
                 "mean": float(gaps.mean()) if gaps.size else math.nan,
                 "min": float(gaps.min()) if gaps.size else math.nan,
@@ -291,7 +291,7 @@ def aggregate(
         else math.nan
     )
 
-    sigmas = {"analytic": analytic["sigma"]}
+    sigmas = {"analytic": analytic.sigma}
     if est is not None:
         sigmas["estimated"] = est.sigma_upper
     out["audit"] = summarize(
