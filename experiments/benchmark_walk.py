@@ -37,9 +37,10 @@ def _time_trial_walk(seconds: float, dmax: float) -> float:
     filter on), without the trial's bookkeeping and audit, for ``seconds`` of walking."""
     import numpy as np
 
+    from testbed.study.scenario import SCENARIO
     from testbed.study.trial import TrialConfig, make_walker
 
-    steps = max(1, int(seconds / 0.33))
+    steps = max(1, int(seconds / SCENARIO.hlip.t_ssp))
     config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
     make_walker(config, np.random.SeedSequence(1)).run_until(
         3
