@@ -2,9 +2,9 @@
 
     python -m experiments.benchmark_timed_step [--calls 2000]
 
-Times, in one process on one core: `controllers.timed_filter.choose_step` (33 candidate durations
+Times, in one process on one core: `controllers.timing.filter.choose_step` (33 candidate durations
 plus the nominal one) on three states (nominal feasible, the row binding, the row infeasible within
-the limits), `controllers.timed_expectation.h_hat` with and without a pending push, and bare
+the limits), `controllers.timing.expectation.h_hat` with and without a pending push, and bare
 ``mj_step`` of models/biped.xml from its stand pose with zero torques. Each time is the best of 3
 repeats. The last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
 """
@@ -51,14 +51,14 @@ def main(argv=None) -> int:
     from controllers.dtcbf import CircleObstacle
     from controllers.footstep_qp import FootstepLimits
     from controllers.hlip import HlipConfig
-    from controllers.timed_expectation import (
+    from controllers.timing.expectation import (
         NextSample,
         PushWindow,
         SampleState,
         TimedStepModel,
         h_hat,
     )
-    from controllers.timed_filter import choose_step
+    from controllers.timing.filter import choose_step
     from testbed.runner.cli import ArgumentParser
 
     parser = ArgumentParser(

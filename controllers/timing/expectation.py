@@ -4,7 +4,7 @@ sample, the placement error; its expected next state and ``h_hat = E[h(p_next) |
 ``F_k`` is what the controller knows at the sampling instant (the footstep decision): the measured
 COM position and velocity, the stance foot, the time ``elapsed`` since this single-support phase
 began and whether this step's push is still to come (`SampleState`). Given the decision ``(u, r)``
-the next sample's COM position is (`controllers.timed_step`)
+the next sample's COM position is (`controllers.timing.step_map`)
 
     p_next = const(r, s) + beta(s) (u + e) + g_pend dv_pend + g_next dv_next,
 
@@ -42,7 +42,7 @@ import numpy as np
 
 from controllers.dtcbf import CircleObstacle
 from controllers.hlip import HlipConfig
-from controllers.timed_step import NextState, next_state, push_image
+from controllers.timing.step_map import NextState, next_state, push_image
 
 
 class SampleState(NamedTuple):

@@ -13,8 +13,8 @@ the step time in the dimensionless ``lam (r - r_nom)`` (``1 / lam`` = 0.25 s at 
 
 Because ``h_bar(p) = e^T (p - rho) - r_obs <= h(p)``, the row implies the DTCBF condition
 ``E[h(p_next) | F_k] >= alpha h(p_now)``. For a fixed ``r`` the row is affine in ``u``
-(`controllers.timed_expectation.expected_next_state`), so each candidate ``r`` is the footstep QP of
-`controllers.dtcbf` with its exact box solver: the least slack the limits force on the row
+(`controllers.timing.expectation.expected_next_state`), so each candidate ``r`` is the footstep
+QP of `controllers.dtcbf` with its exact box solver: the least slack the limits force on the row
 (`dtcbf.required_slack`), then the exact minimizer with the row relaxed by it. The candidates are
 ``n_candidates`` equally spaced durations on ``[r_min, r_max]`` and ``r_nom`` (clipped to the
 range), so the answer is the exact optimum over that set, and the nominal decision comes back
@@ -40,7 +40,7 @@ from controllers.footstep_qp import (
     required_slack,
     solve_footstep_exact,
 )
-from controllers.timed_expectation import SampleState, TimedStepModel, expected_next_state
+from controllers.timing.expectation import SampleState, TimedStepModel, expected_next_state
 
 _TIE = 1e-12  # m^2 (costs) and m (slacks) this close count as equal
 

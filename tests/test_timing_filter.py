@@ -1,4 +1,4 @@
-"""The joint footstep and step-time filter (controllers.timed_filter.choose_step) against a
+"""The joint footstep and step-time filter (controllers.timing.filter.choose_step) against a
 brute-force grid over (footstep, duration)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 from controllers.dtcbf import CircleObstacle
 from controllers.footstep_qp import FootstepLimits
 from controllers.hlip import HlipConfig
-from controllers.timed_expectation import (
+from controllers.timing.expectation import (
     NextSample,
     PlacementError,
     PushWindow,
@@ -18,7 +18,7 @@ from controllers.timed_expectation import (
     expected_next_state,
     h_hat,
 )
-from controllers.timed_filter import candidate_times, choose_step
+from controllers.timing.filter import candidate_times, choose_step
 
 STATE = SampleState(np.array([0.0, 0.0]), np.array([0.4, 0.05]), np.array([-0.03, 0.08]), 0.1, True)
 LIMITS = FootstepLimits(-0.35, 0.35, 0.1, 0.5)

@@ -1,4 +1,4 @@
-"""The timed step model's expectations (controllers.timed_expectation) against Monte-Carlo draws of
+"""The timed step model's expectations (controllers.timing.expectation) against Monte-Carlo draws of
 the pushes, the placement error and the next sample's time, and against a dense quadrature."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 
 from controllers.dtcbf import CircleObstacle
 from controllers.hlip import HlipConfig
-from controllers.timed_expectation import (
+from controllers.timing.expectation import (
     NextSample,
     PlacementError,
     PushWindow,
@@ -18,7 +18,7 @@ from controllers.timed_expectation import (
     expected_next_state,
     h_hat,
 )
-from controllers.timed_step import next_state, push_image
+from controllers.timing.step_map import next_state, push_image
 from testbed.sim.pushes import PUSH_DURATION
 
 CFG = HlipConfig(t_dsp=0.05)

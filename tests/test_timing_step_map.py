@@ -1,4 +1,4 @@
-"""The timed step map (controllers.timed_step) against integration of the LIP ODE, the HLIP
+"""The timed step map (controllers.timing.step_map) against integration of the LIP ODE, the HLIP
 pre-impact map, and the (tau, 1/tau) form."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from controllers import hlip
-from controllers.timed_step import (
+from controllers.timing.step_map import (
     dsp_window_image,
     flow_window_image,
     lip_flow_tau,
