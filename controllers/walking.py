@@ -26,13 +26,13 @@ import copy
 import dataclasses
 import functools
 from collections.abc import Callable
-from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from controllers.robot import RobotModel
 from controllers.startup import hermite, startup_com_path
+from controllers.step_event import StepEvent
 from controllers.stepping import GaitConfig, StepPlanner
 from controllers.swing import SwingClock
 from controllers.wbc import Reference, WbcGains, WholeBodyController
@@ -46,38 +46,13 @@ class WalkConfig:
     freeze_phase: float = 0.85  # footstep frozen after this fraction of the swing
     touchdown_phase: float = 0.5  # earliest swing phase at which a contact counts as touchdown
     accel_limit: float = 0.25  # how fast the commanded velocity follows v_des, m/s^2
-    velocity_integral_gain: float = (
-        0.1  # per step; integral action on the step-average velocity error
-    )
+    velocity_integral_gain: float = 0.1  # per step; integral action on the step-average velocity
     velocity_integral_limit: float = 0.05  # m/s
     touchdown_speed: float = 0.15  # downward swing-foot speed at the planned touchdown, m/s
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
-    late_speed: float = (
-        0.4  # descent speed of a swing foot that has not touched down by the plan, m/s
-    )
-    replan_every: int = (
-        3  # control ticks between footstep re-plans (30 ms; the filter runs with the plan)
-    )
+    late_speed: float = 0.4  # descent speed of a swing foot not down by the plan, m/s
+    replan_every: int = 3  # ticks between footstep re-plans (30 ms; the filter runs with the plan)
     gains: WbcGains = WbcGains()
-
-
-class StepEvent(NamedTuple):
-    """Step-to-step data recorded at touchdown k (the pre-impact instant)."""
-
-    k: int
-    time: float  # s
-    stance: str  # side that was in stance before this impact
-    x_pre: np.ndarray  # (6,) measured [p, c, v] relative to the old stance foot
-    stance_xy: np.ndarray  # (2,) old stance sole centre
-    landed_xy: np.ndarray  # (2,) new stance sole centre
-    u_nom: np.ndarray  # (2,) last nominal footstep before the freeze
-    u_cmd: np.ndarray  # (2,) commanded (filtered) footstep
-    filter_active: bool
-    filter_slack: float
-    x_pre_planned: np.ndarray  # (6,) pre-impact state predicted when the footstep froze
-    step_duration: float  # s
-    planned_duration: float  # s, the step time the planner held at touchdown (T_SSP unless adapted)
-    retimed: bool  # timing adaptation shortened this step (it left the fixed-T HLIP)
 
 
 FootstepFilter = Callable[[np.ndarray, np.ndarray, float, str], tuple[np.ndarray, bool, float]]
@@ -98,6 +73,8 @@ class WalkingController:
       prefix: name prefix of the robot in ``model``.
       first_stance: the foot that carries the first single-support step.
     """
+
+    FIXED = ("robot", "planner", "wbc", "footstep_filter", "timing_guard", "config")  # not state
 
     def __init__(
         self,
@@ -130,9 +107,7 @@ class WalkingController:
         )
         self._com_jac = np.zeros((3, model.nv))
         self._lam2 = config.gait.hlip.lam**2
-        self._com_ref = np.zeros(
-            (3, 3)
-        )  # single-support COM reference [pos; vel; acc], filled per tick
+        self._com_ref = np.zeros((3, 3))  # single-support COM reference [pos; vel; acc]
         self._com_ref[0, 2] = config.gait.hlip.z0
         self._ticks = 0
         self.events: list[StepEvent] = []
@@ -167,8 +142,7 @@ class WalkingController:
     def snapshot(self):
         """The controller's state (phase, plan, integrators, events, QP warm starts) for
         :meth:`restore`."""
-        fixed = ("robot", "planner", "wbc", "footstep_filter", "timing_guard", "config")
-        state = {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in fixed}
+        state = {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in self.FIXED}
         return state, (self.wbc.snapshot() if self.wbc is not None else None)
 
     def restore(self, snap) -> None:
@@ -229,11 +203,15 @@ class WalkingController:
         self._last_tick = data.time
         self._ticks += 1
         if self.phase == "single":
-            if self._ticks % cfg.replan_every == 0 or self.u_cmd is None:
-                self._update_footstep(data, com, com_vel)
+            self._footstep_tick(data, com, com_vel)
             if self._touchdown(data):
                 self._impact(data, com, com_vel)
         return self._whole_body(data, com, com_vel, jac_com)
+
+    def _footstep_tick(self, data, com, com_vel) -> None:
+        """Re-plan the footstep every ``replan_every`` ticks (and at a step's first tick)."""
+        if self._ticks % self.config.replan_every == 0 or self.u_cmd is None:
+            self._update_footstep(data, com, com_vel)
 
     def _update_footstep(self, data, com, com_vel) -> None:
         cfg = self.config

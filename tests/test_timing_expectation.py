@@ -167,3 +167,43 @@ def test_bad_input_raises_naming_the_argument():
         PlacementError(np.zeros((2, 2)), np.array([0.5, 0.6]))
     with pytest.raises(ValueError, match="offset"):
         NextSample(-0.1)
+
+
+@pytest.mark.parametrize("remaining", [0.03, 0.2])  # ends in this step's single support / after it
+@pytest.mark.parametrize("offset", [0.0, 0.12])
+def test_a_measured_push_in_progress_matches_the_ode(remaining, offset):
+    """A push in progress at the sample (known acceleration for a known remaining time), no other
+    randomness: h_hat is h of the hybrid LIP ODE's next position, and the mean is that position."""
+    from tests.test_timing_step_map import ode_next
+
+    accel = np.array([3.1, -2.4])  # m/s^2
+    state = STATE._replace(push_pending=False, push_accel=accel, push_remaining=remaining)
+    m = TimedStepModel(CFG, PushWindow(0.0), NextSample(offset))
+    for r in (0.05, 0.12, 0.3):
+        p, _ = ode_next(
+            state.com, state.com_vel, state.stance, U, r, offset, CFG.t_dsp, accel, (0.0, remaining)
+        )
+        ex = expected_next_state(state, [r], m)
+        np.testing.assert_allclose(ex.const[0, 0:2] + ex.gain[0, 0:2] @ U, p, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(h_hat(state, U, r, OBSTACLE, m), OBSTACLE.signed_distance(p),
+                                   atol=1e-9, rtol=0)  # fmt: skip
+
+
+def test_a_measured_push_with_the_next_sample_at_the_next_push_end_matches_monte_carlo():
+    """A measured push in progress (ending before the impact, as at the controller's commits) and
+    the next sample at the next push's end: the mean against Monte-Carlo draws."""
+    remaining = 0.04
+    state = STATE._replace(
+        push_pending=False, push_accel=np.array([2.0, 1.0]), push_remaining=remaining
+    )
+    m = TimedStepModel(CFG, PushWindow(0.3), NextSample(0.01, True))
+    r, n = 0.12, 400_000
+    rng = np.random.default_rng(3)
+    start = rng.uniform(0.0, m.push.last_start, size=n)
+    s = 0.01 + start + m.push.duration
+    ns = next_state(state.com, state.com_vel, state.stance, r, s, CFG.lam, CFG.t_dsp)
+    g = push_image(CFG.lam, CFG.t_dsp, r, s, 0.0, remaining)[:, 0]
+    p = ns.const[:, 0:2] + ns.gain[:, 0:2] @ U + g[:, None] * state.push_accel
+    ex = expected_next_state(state, [r], m)
+    se = p.std(axis=0) / np.sqrt(n)
+    assert np.all(np.abs(ex.const[0, 0:2] + ex.gain[0, 0:2] @ U - p.mean(axis=0)) < 4.5 * se)

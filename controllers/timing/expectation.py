@@ -26,7 +26,9 @@ the next sample's COM position is (`controllers.timing.step_map`)
 The pushes' ``dv`` have mean zero and are independent of the starts, so ``E[p_next]`` is
 ``E[const + beta u] + E[beta] E[e]``: affine in ``u`` for each ``r``. A push currently in progress
 at the sampling instant is not modelled: the controller must sample before a push starts or after it
-ends.
+ends, unless it is measured: ``push_accel`` (m/s^2, the force over the robot's mass, read by an
+external-force observer) acting for the known ``push_remaining`` s after the sampling instant (the
+push's known duration minus the time it has acted), a deterministic term of ``p_next``.
 
 Expectations use a fixed product quadrature (as testbed.study.prediction): Gauss-Legendre in each
 push start, Gauss-Legendre in the radius of ``dv`` (density ``2 rho``) and equally spaced angles.
@@ -53,6 +55,8 @@ class SampleState(NamedTuple):
     stance: np.ndarray  # (2,) stance foot (HLIP pivot), m
     elapsed: float  # time since this single-support phase began, s
     push_pending: bool  # this step's push has not started yet
+    push_accel: np.ndarray | None = None  # (2,) m/s^2 of a push in progress (measured), or None
+    push_remaining: float = 0.0  # s that push still acts after the sampling instant
 
 
 def check_state(state: SampleState) -> None:
@@ -63,6 +67,12 @@ def check_state(state: SampleState) -> None:
             raise ValueError(f"state.{name} must be a finite (x, y) pair, got {v}")
     if not (np.isfinite(state.elapsed) and state.elapsed >= 0):
         raise ValueError(f"state.elapsed must be finite and >= 0 (s), got {state.elapsed}")
+    if state.push_accel is not None:
+        a = np.asarray(state.push_accel, dtype=float)
+        if a.shape != (2,) or not np.all(np.isfinite(a)) or state.push_pending:
+            raise ValueError("state.push_accel must be a finite (x, y) pair, with no push pending")
+        if not (np.isfinite(state.push_remaining) and state.push_remaining >= 0):
+            raise ValueError(f"state.push_remaining must be >= 0 (s), got {state.push_remaining}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,6 +225,8 @@ def scenarios(state: SampleState, r, model: TimedStepModel) -> Scenarios:
             start = np.broadcast_to(start, (len(r), q.n_start, q.n_start))
     else:
         w_pend = np.ones(1)
+        if state.push_accel is not None and push.waits:  # the measured push may outlast the step
+            start = np.maximum(start, state.push_remaining - t_next)
     weights = np.outer(w_pend, w_next)
     start = np.broadcast_to(start, (len(r),) + weights.shape)
     s = model.next_sample.offset + (start + push.duration if model.next_sample.after_push else 0.0)
@@ -233,12 +245,27 @@ def expected_next_state(state: SampleState, r, model: TimedStepModel) -> NextSta
         ns = next_state(
             state.com, state.com_vel, state.stance, r, model.next_sample.offset, lam, t_dsp
         )
-        return NextState(ns.const + ns.gain @ mean_e, ns.gain)
+        const = ns.const
+        if state.push_accel is not None:
+            const = const + _measured_push(state, r, model.next_sample.offset, lam, t_dsp)
+        return NextState(const + ns.gain @ mean_e, ns.gain)
     sc = scenarios(state, r, model)
     ns = next_state(state.com, state.com_vel, state.stance, r[:, None, None], sc.s, lam, t_dsp)
     const = np.einsum("rijk,ij->rk", ns.const, sc.weights)
     gain = np.einsum("rijkl,ij->rkl", ns.gain, sc.weights)
+    if state.push_accel is not None:
+        known = _measured_push(state, r[:, None, None], sc.s, lam, t_dsp)  # (R, I, J, 6)
+        const = const + np.einsum("rijk,ij->rk", known, sc.weights)
     return NextState(const + gain @ mean_e, gain)
+
+
+def _measured_push(state: SampleState, r, s, lam: float, t_dsp: float):
+    """The measured push's effect on ``[p, c, v]`` at the next sample (..., 6); ``c`` moves with
+    ``p`` (the feet do not move while it acts)."""
+    g = push_image(lam, t_dsp, r, s, 0.0, state.push_remaining)  # (..., 2): [dp, dv] per unit a
+    a = np.asarray(state.push_accel, dtype=float)
+    dp, dv = g[..., 0:1] * a, g[..., 1:2] * a
+    return np.concatenate([dp, dp, dv], axis=-1)
 
 
 def h_hat(state: SampleState, u, r: float, obstacle: CircleObstacle, model: TimedStepModel):
@@ -254,6 +281,8 @@ def h_hat(state: SampleState, u, r: float, obstacle: CircleObstacle, model: Time
     ns = next_state(state.com, state.com_vel, state.stance, r, s, lam, t_dsp)
     beta = ns.gain[..., 0, 0]  # (I, J): p's footstep gain, 1 - cosh(lam s)
     mean = ns.const[..., 0:2] + beta[..., None] * u  # (I, J, 2)
+    if state.push_accel is not None:
+        mean = mean + _measured_push(state, r, s, lam, t_dsp)[..., 0:2]
     z, wz = disk_nodes(q.n_radius, q.n_angle)
     g_next = push_image(lam, t_dsp, r, s, t_next, t_next + push.duration)[..., 0] / push.duration
     if sc.pending is None:

@@ -15,7 +15,8 @@ import mujoco
 import numpy as np
 
 from controllers import hlip
-from controllers.walking import StepEvent, WalkConfig, WalkingController
+from controllers.step_event import StepEvent
+from controllers.walking import WalkConfig, WalkingController
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
 
@@ -57,6 +58,8 @@ class Walker:
       footstep_filter: optional DTCBF filter passed to the controller.
       timing_guard: optional safety-aware timing adaptation passed to the controller.
       on_tick: called after every control tick (e.g. a video recorder); must not modify the state.
+      timing_commit: optional `controllers.timing.commit.TimingCommit`: the timing-aware arm's
+        controller (`controllers.timing.walking.TimedWalkingController`) instead of the filter.
     """
 
     def __init__(
@@ -67,16 +70,24 @@ class Walker:
         footstep_filter=None,
         on_tick: Callable[[mujoco.MjData, WalkingController], None] | None = None,
         timing_guard=None,
+        timing_commit=None,
     ):
         self.spec, self.rng, self.on_tick = spec, rng, on_tick
         self.plant = Plant(model, spec.plant)
-        self.controller = WalkingController(
-            model,
-            spec.walk,
-            v_des=spec.v_des,
-            footstep_filter=footstep_filter,
-            timing_guard=timing_guard,
-        )
+        if timing_commit is not None:
+            from controllers.timing.walking import TimedWalkingController
+
+            self.controller = TimedWalkingController(
+                model, spec.walk, spec.v_des, timing_commit, lambda: self.plant.push_end
+            )
+        else:
+            self.controller = WalkingController(
+                model,
+                spec.walk,
+                v_des=spec.v_des,
+                footstep_filter=footstep_filter,
+                timing_guard=timing_guard,
+            )
         self.lam, self.t_ssp = spec.walk.gait.hlip.lam, spec.walk.gait.hlip.t_ssp
         self.push_config = PushConfig(spec.dmax, t_ssp=self.t_ssp)
         self.pushes: list[Push] = []

@@ -79,12 +79,14 @@ class TrialConfig:
     safe_timing: bool = (
         False  # timing adaptation prefers durations that keep h(x_k+1) >= alpha h(x_k)
     )
+    timing_aware: bool = False  # footstep and step time decided at the sampling instant (issue 17)
+    timing_phase: float = 0.0  # timing_aware's sample: 0 when the push has ended, else fixed, s
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when set, so runs stored before they existed
         resume."""
         out = dataclasses.asdict(self)
-        for later in ("robust_timing", "safe_timing"):
+        for later in ("robust_timing", "safe_timing", "timing_aware", "timing_phase"):
             if not out[later]:
                 del out[later]
         return out
@@ -119,6 +121,13 @@ def make_walker(
         obstacle_for(config.model), config.alpha, spec.walk.gait, config.robust_timing
     )
     model = physics_model(config.model) if model is None else model
+    if config.timing_aware:
+        from controllers.timing.commit import TimingCommit
+
+        obstacle, gait = obstacle_for(config.model), spec.walk.gait
+        commit = TimingCommit(obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase)
+        rng = np.random.default_rng(child_seed(seed_seq, 0))
+        return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
     return Walker(
         model,
         spec,
@@ -264,14 +273,13 @@ def run_trial(
 
     unsafe_at = np.flatnonzero(h < 0)
     first_unsafe = int(unsafe_at[0]) if unsafe_at.size else None
-    if first_unsafe is not None:
-        outcome = "unsafe"
-    elif result.outcome != "ok":
-        outcome = result.outcome
+    if result.outcome != "ok":
+        ended = result.outcome
     elif n < K:
-        outcome = "short"  # the time limit ran out before K impacts (should not happen)
+        ended = "short"  # the time limit ran out before K impacts (should not happen)
     else:
-        outcome = "safe"
+        ended = "safe"
+    outcome = "unsafe" if first_unsafe is not None else ended
 
     every = max(1, int(round(PATH_EVERY / walker.plant.dt)))  # com_path: one sample per tick
     record = {
@@ -308,6 +316,10 @@ def run_trial(
         "step_duration": np.array([e.step_duration for e in ev]),
         "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
+    if config.timing_aware:  # the sample h replaces the pre-impact one (testbed.study.timed_record)
+        from testbed.study.timed_record import timed_fields
+
+        record.update(timed_fields(walker, config, obstacle, h, outcome, ended))
     # The audit may have saved x_n, the state whose step ended the walk: predict that step too.
     h_hat_audit = h_hat
     if 1 <= n < K and n in snapshots:

@@ -1,0 +1,179 @@
+"""The walking controller's commit to a timed step (docs/timing-aware.md, "The sampling instant").
+
+Two sampling instants (``phase``):
+
+* ``phase = 0`` (push-ended): the first control tick of the single-support phase at which no push
+  is pending or acting: this step's push has been observed to start and to end, or no push is
+  expected (``dmax = 0``); the next sample is at the next push's end plus half a control tick;
+* ``phase > 0`` (fixed phase): the first tick at or after ``phase`` s into single support; this
+  step's push may then be pending (part of the noise), in progress (measured: its acceleration and
+  remaining time are known, `SampleState.push_accel`) or over; the next sample is ``phase`` s into
+  the next single support.
+
+The push observer is an external-force observer (an assumption: a real robot would estimate the
+force); in simulation it reads what the plant applies, ``MjData.xfrc_applied`` on the torso, and
+the end time of the acting push that the plant has scheduled (`testbed.sim.plant.Plant.push_end`,
+the start that has been observed plus the push's known duration), never the future schedule. At the
+commit the controller passes the measured state and the HLIP law's footstep for the nominal
+remaining time to `TimingCommit`, which returns `choose_step`'s decision ``(u, r)``: the footstep
+and the remaining single-support time. Nothing is re-decided after it.
+
+Remaining-time range: ``r >= max(t_min - elapsed, min_remaining)`` (the gait's shortest step and the
+swing's shortest remaining time, as today's timing adaptation), ``r <= max(t_max - elapsed,
+r_min)``; nominal ``r_nom = max(T_SSP - elapsed, r_min)`` clipped to that range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.dtcbf import CircleObstacle
+from controllers.footstep_qp import FootstepLimits
+from controllers.stepping import GaitConfig
+from controllers.timing.expectation import (
+    NextSample,
+    PushWindow,
+    SampleState,
+    TimedStepModel,
+    h_hat,
+)
+from controllers.timing.filter import StepChoice, choose_step
+
+CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
+
+
+class CommitEvent(NamedTuple):
+    """What the controller knew and decided at one sampling instant."""
+
+    step: int  # single-support step index (the impact that ends it is events[step])
+    time: float  # s, simulation time of the commit
+    sample: SampleState  # F_k
+    u_nom: np.ndarray  # (2,) the HLIP law's footstep for r_nom, global axes from the stance foot, m
+    r_nom: float  # nominal remaining single-support time, s
+    choice: StepChoice  # the decision (u, r) and its DTCBF row
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TimingCommit:
+    """The timing-aware decision at the sampling instant (the controller's ``timing_commit``).
+
+    Attributes:
+      obstacle, alpha: the disk and the DTCBF rate in (0, 1].
+      gait: the gait (HLIP, footstep limits, ``t_min``, ``min_remaining``).
+      dmax: push size of the scenario, m/s (0: no push is expected; commit at the step's start).
+      t_max: longest single-support time the decision may choose, s.
+      w_t: weight of the step time, m^2 per unit ``(lam (r - r_nom))^2`` (`choose_step`).
+      n_candidates: equally spaced candidate times (`choose_step`).
+      phase: 0 for the push-ended sample, else the fixed sampling time into single support, s.
+    """
+
+    obstacle: CircleObstacle
+    alpha: float
+    gait: GaitConfig
+    dmax: float
+    t_max: float = 0.45
+    w_t: float = 0.01
+    n_candidates: int = 33
+    phase: float = 0.0
+
+    def __post_init__(self):
+        last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
+        if not (np.isfinite(self.phase) and 0.0 <= self.phase <= last):
+            raise ValueError(
+                f"phase must be in [0, {last:g}] s (the latest push start), got {self.phase}"
+            )
+
+    @property
+    def model(self) -> TimedStepModel:
+        """The step model: the scenario's pushes, no placement error, the next sample at ``phase``
+        or (push-ended) at the next push's end plus half a control tick (the observer sees the end
+        at the first tick after it)."""
+        h = self.gait.hlip
+        if self.phase > 0:
+            return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(self.phase))
+        return TimedStepModel(
+            h,
+            PushWindow(self.dmax, t_ssp=h.t_ssp),
+            NextSample(0.5 * CONTROL_PERIOD, after_push=self.dmax > 0),
+        )
+
+    @property
+    def clock_duration(self) -> float:
+        """The swing clock's duration before the commit, s: ``T_SSP`` at a fixed phase; the longest
+        step ``t_max`` for push-ended samples (the foot is still in the air at a late commit)."""
+        return self.gait.hlip.t_ssp if self.phase > 0 else self.t_max
+
+    def ready(self, elapsed: float, push_seen: bool, acting: bool) -> bool:
+        """Whether the tick ``elapsed`` s into single support is the sampling instant."""
+        if self.phase > 0:
+            return elapsed >= self.phase - 1e-9
+        return not acting and (push_seen or not self.expects_push)
+
+    @property
+    def expects_push(self) -> bool:
+        return self.dmax > 0
+
+    @property
+    def limits(self) -> FootstepLimits:
+        g = self.gait
+        return FootstepLimits(-g.step_max, g.step_max, g.width_min, g.width_max)
+
+    def r_range(self, elapsed: float) -> tuple[float, float, float]:
+        """``(r_min, r_nom, r_max)`` in s for a commit ``elapsed`` s into single support."""
+        g = self.gait
+        r_min = max(g.t_min - elapsed, g.min_remaining)
+        r_max = max(self.t_max - elapsed, r_min)
+        return r_min, min(max(g.hlip.t_ssp - elapsed, r_min), r_max), r_max
+
+    def __call__(
+        self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None
+    ) -> StepChoice:
+        """`choose_step` for the measured sample and the nominal decision ``(u_nom, r_nom)``
+        (``r_nom`` None: `r_range`'s; else clipped to the range)."""
+        r_min, r_default, r_max = self.r_range(sample.elapsed)
+        r_nom = r_default if r_nom is None else min(max(r_nom, r_min), r_max)
+        return choose_step(
+            sample,
+            u_nom,
+            r_nom,
+            self.obstacle,
+            self.alpha,
+            self.model,
+            r_min,
+            r_max,
+            self.limits,
+            heading=yaw,
+            stance="right" if swing_side == "l" else "left",
+            n_candidates=self.n_candidates,
+            w_t=self.w_t,
+        )
+
+    def commit(
+        self, step: int, time: float, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
+        swing, push=None,
+    ) -> CommitEvent:  # fmt: skip
+        """The decision at the sampling instant ``elapsed`` s into single support of ``step``, from
+        the measured COM position and velocity (3,) or (2,), the stance foot (2,) and the HLIP
+        law's footstep ``u_nom`` (global, m) for the nominal remaining time ``r_nom`` (s). ``push``:
+        None (this step's push is
+        over, or none is expected), "pending", or ``(accel (2,) m/s^2, remaining s)`` in
+        progress."""
+        measured = push is not None and push != "pending"
+        sample = SampleState(
+            np.array(com[:2], dtype=float),
+            np.array(com_vel[:2], dtype=float),
+            np.array(stance_xy[:2], dtype=float),
+            float(elapsed),
+            push == "pending",
+            np.array(push[0], dtype=float) if measured else None,
+            float(push[1]) if measured else 0.0,
+        )
+        choice = self(sample, u_nom, yaw, swing, r_nom)
+        return CommitEvent(step, time, sample, u_nom, r_nom, choice)
+
+    def h_hat(self, event: CommitEvent) -> float:
+        """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision."""
+        return h_hat(event.sample, event.choice.u, event.choice.r, self.obstacle, self.model)

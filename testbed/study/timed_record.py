@@ -1,0 +1,116 @@
+"""The trial record of the timing-aware arm (``TrialConfig(timing_aware=True)``,
+docs/timing-aware.md): the DTCBF quantities at the sampling instants.
+
+Indexing: ``h[0] = h(x_0)`` (the initial state, as in every arm) and ``h[k] = h(p)`` at the sampling
+instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (``m`` commits within the
+horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
+`controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
+own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
+the undisturbed walk's COM path at the times the first commit would have under each push start
+(Gauss-Legendre over the start window; the push's own effect on ``h`` there, a few mm of
+displacement, is left in the residual). ``residual = h[1:] - h_hat``,
+``filter_gap = h_hat - alpha h[:m]``. The arm's outcome, ``first_unsafe`` and the run's statistics
+use these sample ``h``; the pre-impact ones are kept as ``h_pre_impact``,
+``first_unsafe_pre_impact`` and ``outcome_pre_impact`` so that arms can be compared on the same
+event.
+
+Per commit ``j`` (step ``j``): ``timed_elapsed`` (s into single support), ``timed_r`` and
+``timed_r_nom`` (s), ``timed_u_nom``, ``timed_u_cmd`` (the decision), ``timed_u_placed`` (the foot
+that landed at impact ``j``, from the stance foot; NaN if the walk ended first) and
+``timed_placement_error = timed_u_placed - timed_u_cmd`` (m, global), ``timed_slack`` (m),
+``timed_active``, ``timed_step_duration`` (s, NaN without the impact).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+START_NODES = 8  # Gauss-Legendre nodes over the first push's start
+
+
+@functools.cache
+def first_sample_path(model_name: str, alpha: float, hold_cop: bool):
+    """The undisturbed timing-aware walk: (tick times (n,), COM xy (n, 2), step 0's start), s/m."""
+    from testbed.study.trial import TrialConfig, make_walker
+
+    config = TrialConfig(
+        dmax=0.0, alpha=alpha, steps=2, model=model_name, audit_states=0, hold_cop=hold_cop,
+        timing_aware=True,
+    )  # fmt: skip
+    walker = make_walker(config, np.random.SeedSequence(0))
+    walker.run_until(2)
+    ev = walker.controller.events
+    if len(ev) < 2:
+        raise RuntimeError("the undisturbed timing-aware walk did not reach its second impact")
+    result = walker.result()
+    return result.com_times, result.com_path[:, :2], ev[0].time - ev[0].step_duration
+
+
+def first_h_hat(config, obstacle, commit) -> float:
+    """``h_hat[0]``: ``h`` on the undisturbed path at the first commit for each push start."""
+    times, path, t0 = first_sample_path(config.model, config.alpha, config.hold_cop)
+    window = commit.model.push
+    x, w = np.polynomial.legendre.leggauss(START_NODES)
+    start = 0.5 * (x + 1.0) * window.last_start
+    t = t0 + start + window.duration + commit.model.next_sample.offset
+    p = np.column_stack([np.interp(t, times, path[:, 0]), np.interp(t, times, path[:, 1])])
+    return float(obstacle.signed_distance(p) @ (w / 2.0))
+
+
+def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, ended: str) -> dict:
+    """The arm's record fields (module doc); they replace ``h``, ``h_hat``, ``residual``,
+    ``filter_gap``, ``outcome`` and ``first_unsafe`` of the pre-impact record.
+
+    Args:
+      walker: the finished walk.
+      config: the trial's `TrialConfig`.
+      obstacle: the (shifted) disk.
+      h_pre: pre-impact ``h`` (n + 1,), m.
+      outcome_pre: the outcome by the pre-impact ``h``.
+      ended: the outcome when no ``h`` is negative ("fall", "diverged", "short" or "safe").
+    """
+    controller = walker.controller
+    commit, ev = controller.timing_commit, controller.events
+    commits = controller.commits[: config.steps]
+    m = len(commits)
+    h = np.empty(m + 1)
+    h[0] = h_pre[0]
+    if m:
+        h[1:] = obstacle.signed_distance(np.array([c.sample.com for c in commits]))
+    h_hat = np.array(
+        ([first_h_hat(config, obstacle, commit)] if m else [])
+        + [commit.h_hat(c) for c in commits[:-1]]
+    )
+    unsafe_at = np.flatnonzero(h < 0)
+    first_unsafe = int(unsafe_at[0]) if unsafe_at.size else None
+    pre_at = np.flatnonzero(h_pre < 0)
+    placed = np.full((m, 2), np.nan)
+    duration = np.full(m, np.nan)
+    for j, c in enumerate(commits):
+        if c.step < len(ev):
+            placed[j] = ev[c.step].landed_xy - ev[c.step].stance_xy
+            duration[j] = ev[c.step].step_duration
+    u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
+    return {
+        "outcome": "unsafe" if first_unsafe is not None else ended,
+        "first_unsafe": first_unsafe,
+        "h": h,
+        "h_hat": h_hat,
+        "residual": h[1:] - h_hat,
+        "filter_gap": h_hat - config.alpha * h[:m],
+        "h_pre_impact": h_pre,
+        "first_unsafe_pre_impact": int(pre_at[0]) if pre_at.size else None,
+        "outcome_pre_impact": outcome_pre,
+        "timed_elapsed": np.array([c.sample.elapsed for c in commits]),
+        "timed_r": np.array([c.choice.r for c in commits]),
+        "timed_r_nom": np.array([c.r_nom for c in commits]),
+        "timed_u_nom": np.array([c.u_nom for c in commits]).reshape(-1, 2),
+        "timed_u_cmd": u_cmd,
+        "timed_u_placed": placed,
+        "timed_placement_error": placed - u_cmd,
+        "timed_slack": np.array([c.choice.slack for c in commits]),
+        "timed_active": np.array([c.choice.active for c in commits], dtype=bool),
+        "timed_step_duration": duration,
+    }
