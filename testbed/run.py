@@ -103,6 +103,8 @@ def main(argv=None) -> int:
         audit_pushes=s["audit_pushes"],
         robust_timing=s["robust_timing"],
         safe_timing=s["safe_timing"],
+        timing_aware=s["timing_aware"],
+        timing_phase=s["timing_phase"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

@@ -50,6 +50,10 @@ def _usage(argv, capsys):
         (["--workers", "0"], "workers must be >= 1"),
         (["--model", "giant"], "unknown model 'giant'"),
         (["--resume"], "--resume needs --out"),
+        (["--timing-aware", "--robust-timing"], "--timing-aware replaces the timing arms"),
+        (["--timing-aware", "--safe-timing"], "--timing-aware replaces the timing arms"),
+        (["--timing-phase", "0.2"], "--timing-phase goes with --timing-aware"),
+        (["--timing-aware", "--timing-phase", "0.3"], "timing-phase must be in [0, 0.28]"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, message, capsys):
@@ -159,6 +163,7 @@ def test_table_and_results_of_synthetic_records():
         {},
         dict(dmax=0.3, alpha=0.99, steps=12, model="heavy", audit_states=2, audit_pushes=7),
         dict(robust_timing=True, safe_timing=True, audit_states=0),
+        dict(timing_aware=True, timing_phase=0.2),
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):

@@ -59,12 +59,6 @@ class TimedWalkingController(WalkingController):
         )
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, plan.u_nom, plan.x_pre
         if commit.ready(t_in, self.push_seen, acting):
-            if self.config.gait.adapt_timing:  # the nominal decision: the rescue-adapted time
-                r_nom = self._rescue_time(com, com_vel, stance_xy, t_in, v_goal)
-                plan = self.planner.plan(
-                    com[:2], com_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
-                )
-                self.u_nom, self.x_pre_planned = plan.u_nom, plan.x_pre
             push = None if self.push_seen or not commit.expects_push else "pending"
             if acting:  # the measured force over the robot's mass, until the push's end
                 force = data.xfrc_applied[self.robot.torso_body, :2]
@@ -78,14 +72,3 @@ class TimedWalkingController(WalkingController):
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
-
-    def _rescue_time(self, com, com_vel, stance_xy, t_in: float, v_goal) -> float:
-        """Today's timing adaptation (`StepPlanner.adapt_duration`) from the nominal step time at
-        the commit, as the decision's nominal remaining time, s (``r_range``'s nominal when the
-        footstep is not clipped)."""
-        r_min, r_nom, r_max = self.timing_commit.r_range(t_in)
-        duration = t_in + r_nom
-        adapted = self.planner.adapt_duration(
-            com[:2], com_vel[:2], stance_xy, t_in, duration, self.swing, v_goal, self.yaw
-        )
-        return min(max(adapted - t_in, r_min), r_max)

@@ -57,6 +57,27 @@ RECORD_FIELDS = (
     "h_hat",
     "wall_seconds",
 )
+# Added by the timing-aware arm (--timing-aware; testbed.study.timed_record has their definitions):
+# there "h", "h_hat", "residual", "filter_gap", "outcome" and "first_unsafe" are those of the
+# sampling instants (the commits) and the run's statistics use them; the pre-impact h and its
+# unsafe event are kept for comparisons with the other arms; per commit the chosen and nominal
+# remaining times (s), the commanded and placed footsteps and their difference (m), the row's slack.
+TIMED_RECORD_FIELDS = (
+    "h_pre_impact",
+    "first_unsafe_pre_impact",
+    "outcome_pre_impact",
+    "timed_elapsed",
+    "timed_r",
+    "timed_r_nom",
+    "timed_u_nom",
+    "timed_u_cmd",
+    "timed_u_placed",
+    "timed_placement_error",
+    "timed_slack",
+    "timed_active",
+    "timed_step_duration",
+)
+MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 
 
 def parse_args(argv):
@@ -157,6 +178,18 @@ def parse_args(argv):
         "predicted pre-impact COM keeps h >= alpha h(x_k) (experiments.robust_timing --arm safe)",
     )
     p.add_argument(
+        "--timing-aware",
+        action="store_true",
+        help="timing-aware DTCBF (docs/timing-aware.md): footstep and step time decided together "
+        "once per step at the sampling instant; h, h_hat, residuals and unsafe at those instants",
+    )
+    p.add_argument(
+        "--timing-phase",
+        default=0.0,
+        help="with --timing-aware: the sampling instant, s into single support (0, default: when "
+        f"this step's push has ended; > 0 up to {MAX_TIMING_PHASE:g}: that fixed time)",
+    )
+    p.add_argument(
         "--backend",
         default="local",
         help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
@@ -184,12 +217,14 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
         + (" --robust-timing" if config.robust_timing else "")
         + (" --safe-timing" if config.safe_timing else "")
+        + (" --timing-aware" if config.timing_aware else "")
+        + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
     )
 
 
 def check_options(args):
     """Validate everything before any file is touched; returns the normalized settings."""
-    from testbed.runner.cli import MAX_TRIALS, _integer
+    from testbed.runner.cli import MAX_TRIALS, _integer, _number
 
     dmax = check_dmax(args.dmax)
     if args.alpha is not None and args.risk is not None:
@@ -214,6 +249,16 @@ def check_options(args):
     model = check_choice("model", args.model, MODELS)
     audit_states = _integer("audit-states", args.audit_states, 0, MAX_AUDIT_STATES)
     audit_pushes = _integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
+    if args.timing_aware and (args.robust_timing or args.safe_timing):
+        raise UsageError("--timing-aware replaces the timing arms: not with --robust-timing or "
+                         "--safe-timing")  # fmt: skip
+    timing_phase = _number("timing-phase", args.timing_phase)
+    if timing_phase != 0 and not args.timing_aware:
+        raise UsageError("--timing-phase goes with --timing-aware")
+    if not 0.0 <= timing_phase <= MAX_TIMING_PHASE:
+        raise UsageError(
+            f"timing-phase must be in [0, {MAX_TIMING_PHASE:g}] s, got {timing_phase:g}"
+        )
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -253,6 +298,8 @@ def check_options(args):
         address=args.address,
         robust_timing=args.robust_timing,
         safe_timing=args.safe_timing,
+        timing_aware=args.timing_aware,
+        timing_phase=timing_phase,
     )
 
 
