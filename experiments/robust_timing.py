@@ -1,7 +1,7 @@
 """Timing-aware variants of the footstep filter against the paper's fixed-timing one, paired \
 trial by trial.
 
-    python -m experiments.robust_timing --out runs/robust [--arm robust|safe]
+    python -m experiments.robust_timing --out runs/robust [--arm robust|safe|aware|aware_phase]
                                         [--cells light:0.2:0.99,...] [--trials 200]
                                         [--baseline runs/transfer] [--workers W] [--quick]
 
@@ -59,6 +59,18 @@ ARMS = {
         "safety-aware timing adaptation",
         "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among the "
         "durations whose predicted pre-impact COM keeps h >= alpha h(x_k))",
+    ),
+    "aware": Arm(
+        {"timing_aware": True},
+        "timing-aware filter (push-ended sample)",
+        "the timing-aware filter (docs/timing-aware.md: footstep and step time decided together "
+        "when the step's push has ended; its unsafe event is h at those samples)",
+    ),
+    "aware_phase": Arm(
+        {"timing_aware": True, "timing_phase": 0.2},
+        "timing-aware filter (sample at 0.2 s)",
+        "the timing-aware filter sampled at a fixed 0.2 s into single support (the push pending, "
+        "measured in progress, or over; its unsafe event is h at those samples)",
     ),
 }
 _COLUMNS = (
@@ -308,7 +320,8 @@ def parse_args(argv):
     p.add_argument(
         "--arm",
         default="robust",
-        help="robust (timing-robust filter, default) or safe (safety-aware timing adaptation)",
+        help="robust (timing-robust filter, default), safe (safety-aware timing adaptation), "
+        "aware (timing-aware filter, push-ended sample) or aware_phase (its 0.2 s sample)",
     )
     p.add_argument(
         "--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})"
