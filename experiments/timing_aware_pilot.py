@@ -7,7 +7,8 @@ pushes in every run).
 
 Per arm (and the fixed filter): unsafe trials on the arm's own event (the sampling instants' h for
 the timing-aware arms, the pre-impact h for the fixed filter) and on the pre-impact event for all,
-falls, McNemar's exact p against the fixed filter (paired on trial index), the residual's mean and
+falls (the outcome, competing with unsafe as in testbed.run; also the walks that fell at any
+time), McNemar's exact p against the fixed filter (paired on trial index), the residual's mean and
 sd beside the analytic sigma of the push image (testbed.sim.pushes.analytic_delta_sigma), the
 filter gap's mean and the 99th percentile of its negative part, the median placement error (landed
 minus commanded footstep), the filter's footstep change (90th and 99th percentiles), the share of
@@ -77,10 +78,11 @@ def _footsteps(recs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
 def summarize(name: str, recs: list[dict], fixed: list[dict], sigma: float) -> dict:
     own = np.array([r["outcome"] == "unsafe" for r in recs])
     pre = np.array([_pre_impact_unsafe(r) for r in recs])
-    fall = np.array([r["outcome"] == "fall" or r["walk_outcome"] == "fall" for r in recs])
+    fall = np.array([r["outcome"] == "fall" for r in recs])  # falls competing with unsafe
+    fell = np.array([r["walk_outcome"] == "fall" for r in recs])  # at any time, also after it
     f_own = np.array([r["outcome"] == "unsafe" for r in fixed])
     f_pre = np.array([_pre_impact_unsafe(r) for r in fixed])
-    f_fall = np.array([r["outcome"] == "fall" or r["walk_outcome"] == "fall" for r in fixed])
+    f_fall = np.array([r["outcome"] == "fall" for r in fixed])
     res = np.concatenate([np.asarray(r["residual"], dtype=float) for r in recs])
     gap = np.concatenate([np.asarray(r["filter_gap"], dtype=float) for r in recs])
     place = np.concatenate([_placement(r) for r in recs])
@@ -95,6 +97,7 @@ def summarize(name: str, recs: list[dict], fixed: list[dict], sigma: float) -> d
         "unsafe_own_event": int(own.sum()),
         "unsafe_pre_impact": int(pre.sum()),
         "falls": int(fall.sum()),
+        "fell_any_time": int(fell.sum()),
         "mcnemar_p_unsafe_own": _mcnemar(own, f_own),
         "mcnemar_p_unsafe_pre_impact": _mcnemar(pre, f_pre),
         "mcnemar_p_falls": _mcnemar(fall, f_fall),

@@ -24,11 +24,11 @@ the next sample's COM position is (`controllers.timing.step_map`)
   end of the next step's push plus an offset (then random, and tied to that push's start).
 
 The pushes' ``dv`` have mean zero and are independent of the starts, so ``E[p_next]`` is
-``E[const + beta u] + E[beta] E[e]``: affine in ``u`` for each ``r``. A push currently in progress
-at the sampling instant is not modelled: the controller must sample before a push starts or after it
-ends, unless it is measured: ``push_accel`` (m/s^2, the force over the robot's mass, read by an
-external-force observer) acting for the known ``push_remaining`` s after the sampling instant (the
-push's known duration minus the time it has acted), a deterministic term of ``p_next``.
+``E[const + beta u] + E[beta] E[e]``: affine in ``u`` for each ``r``. A push in progress at the
+sampling instant is measured (an external-force observer, `controllers.timing.commit`):
+``push_accel`` (m/s^2, the force over the robot's mass) acting for the known ``push_remaining`` s
+after the sampling instant, a deterministic term of ``p_next`` (`push_image` of that window); if it
+outlasts the step the next push waits for it, integrated by the same start nodes (a kink).
 
 Expectations use a fixed product quadrature (as testbed.study.prediction): Gauss-Legendre in each
 push start, Gauss-Legendre in the radius of ``dv`` (density ``2 rho``) and equally spaced angles.
