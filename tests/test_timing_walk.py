@@ -109,3 +109,15 @@ def test_an_arm_config_serialises_its_fields_only_when_set():
     assert "timing_phase" not in TrialConfig(timing_aware=True).to_dict()
     d = TrialConfig(timing_aware=True, timing_phase=0.2).to_dict()
     assert d["timing_aware"] is True and d["timing_phase"] == 0.2
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.2])
+def test_without_pushes_the_first_prediction_is_the_walk_itself(phase):
+    """dmax 0: the trial is the undisturbed walk that models step 0, so h_hat[0] is h at the first
+    commit up to the path's sampling (the COM recorded after each tick)."""
+    config = TrialConfig(
+        dmax=0.0, alpha=0.999, steps=3, model="light", audit_states=0, timing_aware=True,
+        timing_phase=phase,
+    )  # fmt: skip
+    rec = run_trial(config, 0, np.random.SeedSequence(2))
+    assert rec["outcome"] == "safe" and abs(rec["residual"][0]) < 1e-3

@@ -6,13 +6,13 @@ instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (``m`` commi
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
 own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
-the undisturbed walk's COM path at the times the first commit would have under each push start
-(Gauss-Legendre over the start window; the push's own effect on ``h`` there, a few mm of
-displacement, is left in the residual). ``residual = h[1:] - h_hat``,
-``filter_gap = h_hat - alpha h[:m]``. The arm's outcome, ``first_unsafe`` and the run's statistics
-use these sample ``h``; the pre-impact ones are kept as ``h_pre_impact``,
-``first_unsafe_pre_impact`` and ``outcome_pre_impact`` so that arms can be compared on the same
-event.
+the undisturbed walk's COM path at the first commit's time: the fixed phase (the step's start
+without pushes), or for push-ended samples the time under each push start (Gauss-Legendre over
+the start window); the push's own effect on ``h`` there is left in the residual.
+``residual = h[1:] - h_hat``, ``filter_gap = h_hat - alpha h[:m]``. The arm's outcome,
+``first_unsafe`` and the run's statistics use these sample ``h``; the pre-impact ones are kept as
+``h_pre_impact``, ``first_unsafe_pre_impact`` and ``outcome_pre_impact`` so that arms can be
+compared on the same event.
 
 Per commit ``j`` (step ``j``): ``timed_elapsed`` (s into single support), ``timed_r`` and
 ``timed_r_nom`` (s), ``timed_u_nom``, ``timed_u_cmd`` (the decision), ``timed_u_placed`` (the foot
@@ -31,13 +31,13 @@ START_NODES = 8  # Gauss-Legendre nodes over the first push's start
 
 
 @functools.cache
-def first_sample_path(model_name: str, alpha: float, hold_cop: bool):
+def first_sample_path(model_name: str, alpha: float, hold_cop: bool, phase: float):
     """The undisturbed timing-aware walk: (tick times (n,), COM xy (n, 2), step 0's start), s/m."""
     from testbed.study.trial import TrialConfig, make_walker
 
     config = TrialConfig(
         dmax=0.0, alpha=alpha, steps=2, model=model_name, audit_states=0, hold_cop=hold_cop,
-        timing_aware=True,
+        timing_aware=True, timing_phase=phase,
     )  # fmt: skip
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(2)
@@ -50,11 +50,15 @@ def first_sample_path(model_name: str, alpha: float, hold_cop: bool):
 
 def first_h_hat(config, obstacle, commit) -> float:
     """``h_hat[0]``: ``h`` on the undisturbed path at the first commit for each push start."""
-    times, path, t0 = first_sample_path(config.model, config.alpha, config.hold_cop)
+    times, path, t0 = first_sample_path(
+        config.model, config.alpha, config.hold_cop, config.timing_phase
+    )
     window = commit.model.push
     x, w = np.polynomial.legendre.leggauss(START_NODES)
     start = 0.5 * (x + 1.0) * window.last_start
     t = t0 + start + window.duration + commit.model.next_sample.offset
+    if commit.phase > 0 or not commit.expects_push:  # a fixed time: the phase, or step 0's start
+        t = np.full_like(t, t0 + commit.phase)
     p = np.column_stack([np.interp(t, times, path[:, 0]), np.interp(t, times, path[:, 1])])
     return float(obstacle.signed_distance(p) @ (w / 2.0))
 
