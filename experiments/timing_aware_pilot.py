@@ -162,8 +162,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--trial", type=int, default=0, help="trial drawn in h_steps.png")
     args = p.parse_args(argv)
-    from controllers.hlip import HlipConfig
     from testbed.sim.pushes import analytic_delta_sigma
+    from testbed.study.scenario import SCENARIO
 
     cfg_fixed, fixed = _load(args.fixed)
     runs = {"fixed": fixed}
@@ -175,8 +175,8 @@ def main(argv=None) -> int:
             print(f"error: {folder} is not the fixed run's cell or trial count", file=sys.stderr)
             return 2
         runs[name] = recs
-    h = HlipConfig()
-    sigma = analytic_delta_sigma(cfg_fixed["dmax"], h.lam, h.t_ssp)["sigma"]
+    h = SCENARIO.hlip
+    sigma = analytic_delta_sigma(cfg_fixed["dmax"], h.lam, h.t_ssp).sigma
     rows = [summarize(name, recs, fixed, sigma) for name, recs in runs.items()]
     args.out.mkdir(parents=True, exist_ok=True)
     keys = list(dict.fromkeys(k for r in rows for k in r))
