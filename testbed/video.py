@@ -21,8 +21,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from testbed.runner.cli import ArgumentParser, UsageError, check_choice, check_out_file, cli_main
+from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
 from testbed.sim import gl_backend, render  # gl_backend sets the MUJOCO_GL defaults on import
+from testbed.study.scenario import scene_model
+from testbed.study.trial import TrialConfig, run_trial
 
 WIDTH, HEIGHT, FPS = 640, 360, 20  # px, px, frames per simulated second
 MAX_SIZE = (1280, 720)  # testbed.sim.scene.OFFSCREEN_SIZE (not imported here: it imports mujoco)
@@ -34,8 +39,6 @@ CAMERAS = ("track", "overview")
 
 def load_run(run_dir) -> tuple[dict, int, int]:
     """(trial config dict, seed, n_trials) of a run folder."""
-    from testbed.runner.run_folder import metadata_path, read_metadata
-
     meta_path = metadata_path(Path(run_dir) / "trials.jsonl")
     if not meta_path.exists():
         raise UsageError(f"'{run_dir}' is not a run folder (no {meta_path.name})")
@@ -68,12 +71,6 @@ def render_trial(
     Raises:
       gl_backend.RenderError: no offscreen GL backend.
     """
-    import numpy as np
-
-    from testbed.runner.run_folder import read_trials
-    from testbed.study.scenario import scene_model
-    from testbed.study.trial import TrialConfig, run_trial
-
     config_dict, seed, _ = load_run(run_dir)
     config = TrialConfig(**config_dict)
     out = Path(out) if out is not None else Path(run_dir) / f"trial_{trial:04d}.mp4"
@@ -135,8 +132,6 @@ def parse_args(argv):
 
 def check_args(args) -> Path:
     """Everything checked before rendering; returns the output path."""
-    from testbed.runner.run_folder import read_trials
-
     _, _, n_trials = load_run(args.run_dir)
     if not 0 <= args.trial < n_trials:
         raise UsageError(f"trial must be in [0, {n_trials}), got {args.trial}")

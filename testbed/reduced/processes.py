@@ -39,6 +39,8 @@ import numpy as np
 from controllers import hlip
 from testbed.reduced import model as reduced
 from testbed.sim.pushes import analytic_delta_sigma, sample_push_images
+from testbed.stats.certify import AuditData
+from testbed.study.prediction import expected_h
 
 KINDS = ("exact", "biased", "heavy")
 
@@ -182,8 +184,6 @@ class HlipProcess:
 
     def h_hat(self, x: np.ndarray) -> np.ndarray:
         """(n,) the nominal model's ``E h(x_{k+1})`` (no bias, nominal push distribution)."""
-        from testbed.study.prediction import expected_h
-
         p_mean = self.nominal(x)[hlip.P].T
         return expected_h(p_mean, self.obstacle, self.spec.dmax, self.scenario.hlip)
 
@@ -254,7 +254,6 @@ class HlipProcess:
         ``pred``: the trials' `predictions` if already computed (the audited states' ``h_hat`` are
         taken from it).
         """
-        from testbed.stats.certify import AuditData
 
         K = self.K
         n = traj.h.shape[0]

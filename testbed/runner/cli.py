@@ -30,6 +30,8 @@ import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from testbed.runner.atomic import is_storage_error
+
 _EXIT_USAGE = 2  # argparse's exit code for bad usage
 EXIT_STOPPED = 75  # EX_TEMPFAIL (sysexits.h): the environment stopped the run; rerun with --resume
 _EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell convention
@@ -254,8 +256,6 @@ def cli_main(main_fn: Callable[..., int | None], *args, **kwargs) -> None:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         sys.exit(EXIT_STOPPED)
     except OSError as exc:
-        from testbed.runner.atomic import is_storage_error
-
         if not is_storage_error(exc):
             raise
         where = f"'{exc.filename}'" if exc.filename else "the output"

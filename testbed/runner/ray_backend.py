@@ -45,7 +45,8 @@ class ClusterError(RuntimeError):
 def require():
     """Import Ray, or raise ``ImportError`` with a one-line message that says how to install it."""
     try:
-        import ray
+        # optional: the [ray] extra
+        import ray  # noqa: PLC0415
     except ImportError as exc:
         raise ImportError(
             f"the ray backend needs Ray, which is not installed ({exc}); {INSTALL_HINT}"

@@ -25,6 +25,7 @@ import filelock
 import numpy as np
 
 from testbed.runner.atomic import write_text_atomic
+from testbed.runner.cli import UsageError, at_cli_exit
 
 FORMAT = 1  # version of the metadata sidecar
 _REPAIR = "delete that line (its trial is rerun by --resume) or restore the file"
@@ -64,8 +65,6 @@ def acquire(out_path) -> filelock.BaseFileLock:
 def claim(folder) -> filelock.BaseFileLock:
     """A CLI's :func:`acquire` of the run in ``folder``, released when the CLI ends (``cli_main``;
     else when the process ends); a folder in use is a one-line UsageError."""
-    from testbed.runner.cli import UsageError, at_cli_exit
-
     try:
         lock = acquire(Path(folder) / "trials.jsonl")
     except RunLocked as err:
@@ -77,8 +76,6 @@ def claim(folder) -> filelock.BaseFileLock:
 def check_resumable(folder) -> None:
     """``--resume``: ``folder`` holds a run (a readable metadata file), so a mistyped ``--out`` is
     no new run."""
-    from testbed.runner.cli import UsageError
-
     folder = Path(folder)
     meta = metadata_path(folder / "trials.jsonl")
     if not folder.is_dir():

@@ -24,6 +24,7 @@ testbed.sim.render re-exports all of these.
 
 from __future__ import annotations
 
+import ctypes.util
 import os
 import subprocess
 import sys
@@ -136,8 +137,6 @@ def _probe_subprocess(backend: str) -> tuple[bool, str]:
 
 def _library_hint(backend: str) -> str:
     """A hint when the backend's system library is missing (PyOpenGL's errors do not say so)."""
-    import ctypes.util
-
     lib = {"egl": "EGL", "osmesa": "OSMesa"}.get(backend)
     pkg = {"egl": "libegl1", "osmesa": "libosmesa6"}.get(backend)
     if lib and ctypes.util.find_library(lib) is None:
@@ -181,8 +180,9 @@ def gl_backend_available() -> tuple[bool, str, str]:
         print(f"[render] no offscreen rendering: {reason}", file=sys.stderr)
         return _backend_status
     try:
-        import mujoco
-        from OpenGL import GL
+        # after configure_gl has set MUJOCO_GL (module doc)
+        import mujoco  # noqa: PLC0415
+        from OpenGL import GL  # noqa: PLC0415
 
         m = mujoco.MjModel.from_xml_string(
             '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>'

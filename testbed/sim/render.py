@@ -18,15 +18,22 @@ renderer.
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
+import imageio_ffmpeg
+import numpy as np
+
+from testbed.runner.atomic import is_storage_error, replacing
 from testbed.sim.gl_backend import RenderError, one_line, require_gl  # sets MUJOCO_GL on import
 
+# Imported inside the functions: mujoco and testbed.sim.scene (which imports it), after a CLI's
+# configure_gl has chosen MUJOCO_GL; mediapy, which imports matplotlib (~0.5 s on the bad-input exit
+# of python -m testbed.video, which imports this module).
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco
-    import numpy as np
 
 
 def _check_size(model: mujoco.MjModel, width: int, height: int) -> None:
@@ -42,7 +49,7 @@ def _check_size(model: mujoco.MjModel, width: int, height: int) -> None:
 
 def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
     """-1 is MuJoCo's free camera."""
-    import mujoco
+    import mujoco  # noqa: PLC0415
 
     if isinstance(camera, str):
         cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
@@ -60,7 +67,7 @@ def _camera_id(model: mujoco.MjModel, camera: str | int) -> int:
 def _make_renderer(
     model: mujoco.MjModel, width: int, height: int, shadows: bool = True
 ) -> mujoco.Renderer:
-    import mujoco
+    import mujoco  # noqa: PLC0415
 
     _check_size(model, width, height)
     require_gl()
@@ -112,8 +119,7 @@ def render_frames(
     Returns:
         One (height, width, 3) uint8 array per state.
     """
-    import mujoco
-    import numpy as np
+    import mujoco  # noqa: PLC0415
 
     cam = _camera_id(model, camera)
     data = mujoco.MjData(model)
@@ -139,8 +145,7 @@ def render_frames(
 
 
 def _set_ffmpeg() -> None:
-    import imageio_ffmpeg
-    import mediapy
+    import mediapy  # noqa: PLC0415
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
 
@@ -153,11 +158,7 @@ def save_video(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float
     truncated video. Raises ``RenderError`` when ffmpeg fails, or ``OSError(ENOSPC)`` when it failed
     on a full disk.
     """
-    import errno
-
-    import mediapy
-
-    from testbed.runner.atomic import is_storage_error, replacing
+    import mediapy  # noqa: PLC0415
 
     if len(frames) == 0:
         raise ValueError("no frames to write")
@@ -191,8 +192,7 @@ def read_video(path: str | os.PathLike) -> np.ndarray:
     imageio-ffmpeg 0.8) removed (google/mediapy PR #88); on that failure this decodes with
     imageio-ffmpeg.
     """
-    import mediapy
-    import numpy as np
+    import mediapy  # noqa: PLC0415
 
     _set_ffmpeg()
     try:
@@ -200,7 +200,6 @@ def read_video(path: str | os.PathLike) -> np.ndarray:
     except RuntimeError as err:
         if "vsync" not in str(err):
             raise
-    import imageio_ffmpeg
 
     reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
     meta = next(reader)
@@ -296,9 +295,8 @@ def set_footstep_markers(
     Returns:
         The number of markers placed.
     """
-    import numpy as np
 
-    from testbed.sim import scene
+    from testbed.sim import scene  # noqa: PLC0415
 
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
     if positions.size == 0:
@@ -323,7 +321,7 @@ def set_footstep_markers(
 
 def _marker_mocap_ids(model: mujoco.MjModel) -> list[int]:
     """Mocap ids of ``footstep_0``, ``footstep_1``, ... (consecutive names, from 0)."""
-    import mujoco
+    import mujoco  # noqa: PLC0415
 
     ids = []
     while True:

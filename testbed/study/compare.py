@@ -31,14 +31,18 @@ import math
 
 import numpy as np
 
+from testbed.reduced.model import simulate
 from testbed.sim.pushes import analytic_delta_sigma, sample_push_images
 from testbed.stats import LEVEL, bounds
+from testbed.stats.audit import summarize
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.certify import certify
+from testbed.stats.competing import cumulative_incidence
 from testbed.stats.estimation import estimate_residual_stats
-from testbed.stats.verdict import BOUND_KINDS
+from testbed.stats.verdict import BOUND_KINDS, judge_kinds
 from testbed.study.certificate_inputs import audit_data, stopped_gaps, stopped_paths
 from testbed.study.retiming import residual_by_timing, retimed_fraction
+from testbed.study.scenario import SCENARIO
 
 SCHEMA_VERSION = (
     2  # of results.json (2: verdicts and the certified bound; prose notes moved to docs/)
@@ -50,8 +54,6 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
     """The verdict of each bound kind against the unsafe count (falls competing), the headline one
     (the certified bound), and the certified bound against unsafe-or-fell
     (testbed.stats.verdict.judge)."""
-    from testbed.stats.verdict import judge_kinds
-
     secs = [r.get("trial_seconds", r["wall_seconds"]) for r in records]
     per_trial = float(np.mean(secs)) if secs else None
     worst = res["unsafe"] + res["falls"] + res["diverged"]
@@ -81,8 +83,6 @@ def verdicts(res: dict, records: list[dict], level: float) -> dict:
 
 def reduced_scenario(steps: int):
     """The study's scenario (testbed.study.scenario.SCENARIO) with a horizon of ``steps`` steps."""
-    from testbed.study.scenario import SCENARIO
-
     # int(duration / T) = steps
     return dataclasses.replace(SCENARIO, duration=(steps + 0.5) * SCENARIO.hlip.t_ssp)
 
@@ -103,10 +103,6 @@ def aggregate(
       level: confidence level.
       reduced_trials: fresh-push reduced-order trials (0: skip).
     """
-    from testbed.reduced.model import simulate
-    from testbed.stats.audit import summarize
-    from testbed.stats.competing import cumulative_incidence
-
     K, alpha, dmax = config.steps, config.alpha, config.dmax
     ok = [r for r in records if "error" not in r]
     errors = [r for r in records if "error" in r]

@@ -5,6 +5,8 @@ python -m testbed.study.plots RUN_DIR    # from RUN_DIR/results.json, curves.npz
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +14,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from testbed.runner.atomic import replacing
+from testbed.runner.cli import ArgumentParser, UsageError
+from testbed.runner.run_folder import read_trials
+from testbed.study.scenario import SCENARIO
 
 _FULL, _RED, _EST, _AN = "tab:blue", "tab:orange", "tab:red", "tab:green"
 
@@ -165,7 +172,6 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
         p0 = np.asarray(records[0]["p0"], dtype=float)
     else:
         center, p0 = np.array([1.5, 1.0]), np.zeros(2)
-    from testbed.study.scenario import SCENARIO
 
     r = SCENARIO.obstacle_radius
     ax.add_patch(plt.Circle(center, r, color="tab:red", alpha=0.25, lw=0))
@@ -219,11 +225,6 @@ def paths_figure(results: dict, curves: dict, records: list[dict], path) -> None
 
 def draw(run_dir) -> None:
     """Both figures from the files of a run folder, each written atomically."""
-    import json
-
-    from testbed.runner.atomic import replacing
-    from testbed.runner.run_folder import read_trials
-
     run_dir = Path(run_dir)
     results = json.loads((run_dir / "results.json").read_text())
     curves = dict(np.load(run_dir / "curves.npz"))
@@ -236,10 +237,6 @@ def draw(run_dir) -> None:
 
 def main(argv=None) -> int:
     """``python -m testbed.study.plots RUN_DIR``: redraw a finished run's figures."""
-    import os
-
-    from testbed.runner.cli import ArgumentParser, UsageError
-
     p = ArgumentParser(
         prog="python -m testbed.study.plots", description="redraw summary.png and paths.png"
     )

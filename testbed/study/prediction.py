@@ -10,7 +10,7 @@ import functools
 import numpy as np
 
 from controllers.hlip import HlipConfig
-from testbed.sim.pushes import PUSH_DURATION
+from testbed.sim.pushes import PUSH_DURATION, Push, hlip_image
 
 _QUAD_T, _QUAD_R, _QUAD_A = 8, 6, 16  # quadrature nodes: push start, radius, angle
 
@@ -30,7 +30,6 @@ def push_quadrature(
       config: the scenario's HLIP constants (``lam`` and the step duration ``T = t_ssp``).
       duration: push duration, s.
     """
-    from testbed.sim.pushes import Push, hlip_image
 
     lam, t_ssp = config.lam, config.t_ssp
     xt, wt = np.polynomial.legendre.leggauss(_QUAD_T)

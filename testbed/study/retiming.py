@@ -10,6 +10,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers import hlip
+from controllers.dtcbf import CircleObstacle
+from testbed.study.prediction import expected_h
+from testbed.study.scenario import SCENARIO
+
 
 class ResidualStats(NamedTuple):
     """Residual ``h - h_hat`` statistics over a set of steps."""
@@ -73,10 +78,6 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
     footsteps, durations and obstacle this needs. ``config``: the gait's
     `controllers.hlip.HlipConfig`.
     """
-    from controllers import hlip
-    from controllers.dtcbf import CircleObstacle
-    from testbed.study.prediction import expected_h
-    from testbed.study.scenario import SCENARIO
 
     out = np.full(len(record["residual"]), np.nan)
     if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):

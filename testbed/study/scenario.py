@@ -11,18 +11,22 @@ from __future__ import annotations
 
 import functools
 
+from controllers.dtcbf import CircleObstacle
 from testbed.reduced.model import Scenario
 
 SCENARIO = Scenario()
+
+# mujoco, models and the scene are imported inside the functions: they import mujoco, which a CLI
+# imports only after configure_gl has chosen MUJOCO_GL (testbed.sim.gl_backend).
 
 
 @functools.cache
 def initial_com(model_name: str) -> tuple[float, float]:
     """Planar COM (x, y) of the robot in its ``stand`` keyframe, m."""
-    import mujoco
+    import mujoco  # noqa: PLC0415
 
-    from controllers.robot import RobotModel
-    from models import STAND_KEY, load_variant
+    from controllers.robot import RobotModel  # noqa: PLC0415
+    from models import STAND_KEY, load_variant  # noqa: PLC0415
 
     model = load_variant(model_name)
     data = mujoco.MjData(model)
@@ -34,8 +38,6 @@ def initial_com(model_name: str) -> tuple[float, float]:
 
 def obstacle_for(model_name: str):
     """The paper's disk shifted by the robot's initial COM offset (so that h(x_0) = 0.88856 m)."""
-    from controllers.dtcbf import CircleObstacle
-
     p0 = initial_com(model_name)
     rho = SCENARIO.obstacle_center
     return CircleObstacle((rho[0] + p0[0], rho[1] + p0[1]), SCENARIO.obstacle_radius)
@@ -49,7 +51,7 @@ def physics_model(model_name: str):
     tests/test_run.py re-simulates a trial in the scene and compares), and it needs no OpenGL:
     building the scene imports dm_control, which initializes the GL backend at import.
     """
-    from models import load_variant
+    from models import load_variant  # noqa: PLC0415
 
     return load_variant(model_name)
 
@@ -57,8 +59,8 @@ def physics_model(model_name: str):
 @functools.cache
 def scene_model(model_name: str):
     """The scene (robot, shifted obstacle, footstep markers) that videos render."""
-    from models import MODEL_VARIANTS
-    from testbed.sim.scene import build_scene
+    from models import MODEL_VARIANTS  # noqa: PLC0415
+    from testbed.sim.scene import build_scene  # noqa: PLC0415
 
     obstacle = obstacle_for(model_name)
     return build_scene(

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from testbed.stats.audit import resimulate_step
+
 AUDIT_STATES = 5  # states per trial re-simulated under fresh pushes (the CLI's default too)
 AUDIT_PUSHES = 16  # fresh pushes per audited state (the CLI's default too)
 
@@ -33,8 +35,6 @@ def snapshot_states(walker, ks) -> dict:
 def audit_snapshots(walker, snapshots: dict, pushes: int, rng, h, h_hat, obstacle) -> list[dict]:
     """Re-simulate step k from each saved ``x_k`` under ``pushes`` fresh pushes (the record's
     ``audit`` list: k, ``h(x_k)``, the model's ``h_hat_{k+1}``, the samples and their outcomes)."""
-    from testbed.stats.audit import resimulate_step
-
     out = []
     for k, snap in sorted(snapshots.items()):
         if k >= len(h_hat):  # not reached (cannot happen: snapshots are of reached states)
