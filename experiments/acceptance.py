@@ -27,9 +27,12 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
     os.environ.setdefault(_var, "1")  # one core per worker
 
 import csv  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
+import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -86,11 +89,11 @@ COLUMNS = (
 
 def run_case(case: tuple[str, str, float]) -> dict:
     """One undisturbed walk ``(variant, gait, seconds)`` (module level: picklable for the pool)."""
-    import dataclasses
 
-    from controllers.walking import WalkConfig
-    from models import load_variant
-    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals
+    # lazy: the walk (mujoco, numba) adds ~0.4 s to this CLI's bad-input exit
+    from controllers.walking import WalkConfig  # noqa: PLC0415
+    from models import load_variant  # noqa: PLC0415
+    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals  # noqa: PLC0415
 
     variant, gait, seconds = case
     model_name, hold_cop = VARIANTS[variant]
@@ -138,9 +141,6 @@ def simulate(out: Path, variants, gaits, seconds: float, workers: int) -> list[d
     if workers == 1:
         rows = [run_case(c) for c in cases]
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             rows = list(pool.map(run_case, cases))
     with replacing(out / "acceptance.csv") as _tmp, open(_tmp, "w", newline="") as f:
@@ -189,10 +189,11 @@ def markdown(rows: list[dict]) -> str:
 
 
 def plot(out: Path, rows: list[dict]) -> Path:
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     gaits = list(dict.fromkeys(r["gait"] for r in rows))

@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from testbed.reduced import model as reduced  # noqa: E402
 from testbed.reduced.disturbances import make_disturbance  # noqa: E402
+from testbed.runner.cli import ArgumentParser, check_integer  # noqa: E402
 
 
 def baseline_loop(
@@ -55,8 +56,6 @@ def baseline_loop(
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, check_integer
-
     parser = ArgumentParser(
         prog="python -m experiments.benchmark_reduced", description=__doc__.split("\n")[0]
     )

@@ -34,17 +34,31 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import argparse  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
+import multiprocessing as mp  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import numpy as np  # noqa: E402
+
+from testbed.runner.cli import (  # noqa: E402
+    ArgumentParser,
+    check_alpha,
+    check_dmax,
+    check_integer,
+    check_steps,
+    check_trials,
+)
+from testbed.runner.pool import run_trials  # noqa: E402
+from testbed.runner.run_folder import read_trials  # noqa: E402
+from testbed.sim import gl_backend  # noqa: E402
+from testbed.study.trial import TrialConfig, trial_fn, warm_up  # noqa: E402
+
 
 def stamped_trial(config: dict, index: int, seed_seq) -> dict:
     """testbed.study.trial.trial_fn with its wall-clock start and end (module level: picklable)."""
-    from testbed.study.trial import trial_fn
-
     start = time.time()
     record = trial_fn(config, index, seed_seq)
     return {**record, "t_start": start, "t_end": time.time()}
@@ -52,9 +66,10 @@ def stamped_trial(config: dict, index: int, seed_seq) -> dict:
 
 def _bare_steps(seconds: float) -> int:
     """mj_step calls on the biped from its stand pose in ``seconds`` of wall time (one core)."""
-    import mujoco
+    # after main's configure_gl has set MUJOCO_GL
+    import mujoco  # noqa: PLC0415
 
-    from models import STAND_KEY, load_biped
+    from models import STAND_KEY, load_biped  # noqa: PLC0415
 
     model = load_biped()
     data = mujoco.MjData(model)
@@ -84,8 +99,6 @@ def _spin(seconds: float) -> int:
 def machine_ceiling(seconds: float = 4.0) -> dict:
     """Work/s of bare mj_step and of a pure-Python loop, alone and in two concurrent spawned
     processes."""
-    import multiprocessing as mp
-
     out = {}
     with mp.get_context("spawn").Pool(2) as pool:
         for name, fn in (("mj_step", _bare_steps), ("python", _spin)):
@@ -103,9 +116,6 @@ def _strip(records):
 
 def measure(config: dict, trials: int, workers: int, folder: Path, backend: str = "local") -> dict:
     """One warm batch: rates end to end and in steady state, and the records."""
-    from testbed.runner.pool import run_trials
-    from testbed.study.trial import warm_up
-
     t0 = time.perf_counter()
     w0 = time.time()
     records = run_trials(
@@ -162,7 +172,6 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t0
-    from testbed.runner.run_folder import read_trials
 
     return wall, [r for _, r in sorted(read_trials(out).items())]
 
@@ -170,8 +179,6 @@ def cold(args, workers: int, folder: Path) -> tuple[float, list]:
 def _config(args) -> dict:
     """The benchmark's trial config: one audited state of 20 pushes, the workload
     docs/performance.md measured."""
-    from testbed.study.trial import TrialConfig
-
     return TrialConfig(
         dmax=args.dmax, alpha=args.alpha, steps=args.steps, audit_states=1, audit_pushes=20
     ).to_dict()
@@ -180,9 +187,6 @@ def _config(args) -> dict:
 def _cold_child(args) -> int:
     """The batch as a user's run does it: imports, then run_trials (its pool and warm-up
     included)."""
-    from testbed.runner.pool import run_trials
-    from testbed.study.trial import warm_up
-
     config = _config(args)
     backend = args.backend if args._cold > 1 else "local"
     run_trials(
@@ -200,15 +204,6 @@ def _cold_child(args) -> int:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import (
-        ArgumentParser,
-        check_alpha,
-        check_dmax,
-        check_integer,
-        check_steps,
-        check_trials,
-    )
-
     p = ArgumentParser(
         prog="python -m experiments.benchmark_scaling", description=__doc__.split("\n")[0]
     )
@@ -229,12 +224,9 @@ def main(argv=None) -> int:
     check_alpha(args.alpha)
     check_integer("--cell", args.cell, 1, 1_000_000)
 
-    from testbed.sim import gl_backend
-
     gl_backend.configure_gl(probe=False)
     if args._cold:
         return _cold_child(args)
-    import numpy as np
 
     load = os.getloadavg()
     before = machine_ceiling()

@@ -19,6 +19,23 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import json  # noqa: E402
 import time  # noqa: E402
 
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from controllers.dtcbf import CircleObstacle  # noqa: E402
+from controllers.footstep_qp import FootstepLimits  # noqa: E402
+from controllers.hlip import HlipConfig  # noqa: E402
+from controllers.timed_expectation import (  # noqa: E402
+    NextSample,
+    PushWindow,
+    SampleState,
+    TimedStepModel,
+    h_hat,
+)
+from controllers.timed_filter import choose_step  # noqa: E402
+from models import STAND_KEY, load_biped  # noqa: E402
+from testbed.runner.cli import ArgumentParser  # noqa: E402
+
 
 def _best_us(fn, calls: int, repeats: int = 3) -> float:
     best = float("inf")
@@ -31,10 +48,6 @@ def _best_us(fn, calls: int, repeats: int = 3) -> float:
 
 
 def _mj_step_us(calls: int) -> float:
-    import mujoco
-
-    from models import STAND_KEY, load_biped
-
     model = load_biped()
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
@@ -46,21 +59,6 @@ def _mj_step_us(calls: int) -> float:
 
 
 def main(argv=None) -> int:
-    import numpy as np
-
-    from controllers.dtcbf import CircleObstacle
-    from controllers.footstep_qp import FootstepLimits
-    from controllers.hlip import HlipConfig
-    from controllers.timed_expectation import (
-        NextSample,
-        PushWindow,
-        SampleState,
-        TimedStepModel,
-        h_hat,
-    )
-    from controllers.timed_filter import choose_step
-    from testbed.runner.cli import ArgumentParser
-
     parser = ArgumentParser(
         prog="python -m experiments.benchmark_timed_step", description=__doc__.split("\n")[0]
     )

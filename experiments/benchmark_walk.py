@@ -18,12 +18,17 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import json  # noqa: E402
 import time  # noqa: E402
 
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from models import STAND_KEY, load_biped  # noqa: E402
+from testbed.runner.cli import ArgumentParser, UsageError, check_dmax  # noqa: E402
+from testbed.sim.walk import Walker, WalkSpec  # noqa: E402
+from testbed.study.scenario import SCENARIO  # noqa: E402
+from testbed.study.trial import TrialConfig, make_walker  # noqa: E402
+
 
 def _time_bare(model, n_steps: int) -> float:
-    import mujoco
-
-    from models import STAND_KEY
-
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
     start = time.perf_counter()
@@ -35,11 +40,6 @@ def _time_bare(model, n_steps: int) -> float:
 def _time_trial_walk(seconds: float, dmax: float) -> float:
     """Real-time factor of a study trial's walk (testbed.study.trial.make_walker: the footstep
     filter on), without the trial's bookkeeping and audit, for ``seconds`` of walking."""
-    import numpy as np
-
-    from testbed.study.scenario import SCENARIO
-    from testbed.study.trial import TrialConfig, make_walker
-
     steps = max(1, int(seconds / SCENARIO.hlip.t_ssp))
     config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
     make_walker(config, np.random.SeedSequence(1)).run_until(
@@ -97,12 +97,6 @@ def _profile_controller(walker) -> dict:
 
 
 def main(argv=None) -> int:
-    import numpy as np
-
-    from models import load_biped
-    from testbed.runner.cli import ArgumentParser, UsageError, check_dmax
-    from testbed.sim.walk import Walker, WalkSpec
-
     p = ArgumentParser(
         prog="python -m experiments.benchmark_walk", description=__doc__.split("\n")[0]
     )

@@ -19,6 +19,7 @@ import shutil
 from pathlib import Path
 
 from testbed.runner.atomic import write_text_atomic
+from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
 
 CERT_FIELDS = (  # copied from the certificate (testbed.stats.certify.Certificate)
     "freedman",
@@ -164,8 +165,6 @@ def report(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
-
     p = ArgumentParser(
         prog="python -m experiments.certified_cells", description=__doc__.split("\n")[0]
     )

@@ -53,6 +53,7 @@ from testbed.runner.cli import (  # noqa: E402
     cli_main,
 )
 from testbed.stats import LEVEL  # noqa: E402  (joint level of the certificate, level of every interval)
+from testbed.stats.binomial import clopper_pearson  # noqa: E402
 
 SEED = 20261216  # root of every SeedSequence of the study
 
@@ -89,8 +90,6 @@ def study_seed(index: int) -> np.random.SeedSequence:
 
 def coverage(bounds: np.ndarray, truth: float, level: float = LEVEL) -> tuple[float, float, float]:
     """(fraction of bounds >= truth, Clopper-Pearson low, high)."""
-    from testbed.stats.binomial import clopper_pearson
-
     ok = int(np.sum(np.asarray(bounds) >= truth))
     lo, hi = clopper_pearson(ok, len(bounds), level)
     return ok / len(bounds), float(lo), float(hi)

@@ -9,14 +9,19 @@ import numpy as np
 
 from testbed.reduced.processes import HlipProcess
 from testbed.stats import LEVEL
-from testbed.stats.certify import STATE_LEVEL
+from testbed.stats.binomial import clopper_pearson
+from testbed.stats.bounds import freedman_curve
+from testbed.stats.certify import (
+    STATE_LEVEL,
+    certify,
+    state_pass,  # the certificate's own per-state test
+)
+from testbed.stats.estimation import estimate_residual_stats
 
 
 def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float = LEVEL):
     """`testbed.stats.certify.certify` on one run's stopped paths, model margins ``gap_k`` and
     audit."""
-    from testbed.stats.certify import certify
-
     return certify(
         traj.stopped_paths(),
         proc.gaps(traj, pred),
@@ -33,9 +38,6 @@ def certify_run(proc: HlipProcess, traj, audit, pred: np.ndarray, level: float =
 def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL, seed: int = 0):
     """testbed.study.compare.aggregate's estimated bound: residual estimates (trials as units) in
     Thm. 3."""
-    from testbed.stats.bounds import freedman_curve
-    from testbed.stats.estimation import estimate_residual_stats
-
     res, groups = proc.residuals(traj, pred)
     est = estimate_residual_stats(res, level=level, groups=groups, seed=seed)
     bound = freedman_curve(
@@ -45,8 +47,6 @@ def plugin_bound(proc: HlipProcess, traj, pred: np.ndarray, level: float = LEVEL
 
 
 def analytic_bound(proc: HlipProcess) -> float:
-    from testbed.stats.bounds import freedman_curve
-
     return float(
         freedman_curve(proc.h0, proc.K, proc.delta_ref, proc.sigma_ref, proc.spec.alpha)[proc.K]
     )
@@ -142,8 +142,6 @@ def premise_check(
     pushes give the rate at which the certificate's per-state test flags it at (b*, sigma): >=
     ``state_level`` is what the certificate assumes of a state whose premise fails.
     """
-    from testbed.stats.certify import state_pass  # the certificate's own per-state test
-
     s_run, s_push, s_audit = seed_seq.spawn(3)
     traj = proc.run(states, np.random.default_rng(s_run))
     ks = np.minimum(8 * (np.arange(states) + 1), proc.K - 1)
@@ -185,8 +183,6 @@ def true_probability(
 ):
     """(failures, n, low, high): P(unsafe by K) from ``n`` fresh trials, Clopper-Pearson
     ``level``."""
-    from testbed.stats.binomial import clopper_pearson
-
     f = proc.failure_count(n, np.random.default_rng(seed_seq))
     lo, hi = clopper_pearson(f, n, level)
     return f, n, float(lo), float(hi)

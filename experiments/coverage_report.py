@@ -81,10 +81,11 @@ def _csv_text(rows: list[dict]) -> str:
 def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
     """Bounds per replication (strips) against the truth (line and CI band), one panel per
     process."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.coverage
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     kinds = list(dict.fromkeys(s["process"] for s in summaries))
     fig, axes = plt.subplots(

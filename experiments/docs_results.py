@@ -16,8 +16,11 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
 from testbed.runner.atomic import write_text_atomic
+from testbed.runner.cli import ArgumentParser
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -145,8 +148,6 @@ def _counts(rows: list[dict], kind: str) -> str:
 def _tightness(rows: list[dict]) -> str:
     """Bound / rate in the cells where the analytic bound holds: the range with failures, and
     without."""
-    import numpy as np
-
     held = [r for r in rows if r["verdict_analytic"] == "holds"]
     seen = np.array([r["tightness_analytic"] for r in held if r["unsafe"] > 0])
     none = np.array([r["tightness_low_analytic"] for r in held if r["unsafe"] == 0])
@@ -203,8 +204,6 @@ def readme_block(root: Path = ROOT) -> str:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser
-
     p = ArgumentParser(
         prog="python -m experiments.docs_results", description=__doc__.split("\n")[0]
     )

@@ -21,6 +21,7 @@ import numpy as np
 from testbed.reduced import model as reduced
 from testbed.reduced.disturbances import DISTRIBUTIONS
 from testbed.runner.atomic import replacing
+from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
 SUMMARY_COLUMNS = (
     "alpha",
@@ -115,12 +116,13 @@ def _read_csv(path: Path) -> list[dict]:
 
 def plot(out: Path) -> Path:
     """Draws ``fig1.png`` from the files `run` wrote."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.lines
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
+    import matplotlib.lines  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.patches import Circle  # noqa: PLC0415
 
     saved = np.load(out / "fig1_paths.npz")
     alphas, dmaxs, paths, obstacle = (
@@ -204,8 +206,6 @@ def _positive_int(parser, value: int, name: str) -> int:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
-
     parser = ArgumentParser(
         prog="python -m experiments.fig1_hlip", description=__doc__.split("\n")[0]
     )

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.runner.atomic import replacing
+from testbed.runner.cli import MAX_STEPS, ArgumentParser, check_integer, check_out_dir
 from testbed.stats.bounds import PHI, fan_grama_liu, freedman, prop1_conditions
 
 _B = 10.0  # upper bound on h
@@ -66,10 +67,11 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def plot(data: dict[str, np.ndarray], path: Path) -> None:
     """Two panels (linear and log probability) of Freedman curves, green inside Prop. 1's region."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     K = int(data["K"][0])
     lam_max = _B - _DELTA / PHI
@@ -129,8 +131,6 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import MAX_STEPS, ArgumentParser, check_integer, check_out_dir
-
     parser = ArgumentParser(
         prog="python -m experiments.fig2_compare", description=__doc__.splitlines()[0]
     )

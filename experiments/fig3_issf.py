@@ -15,6 +15,7 @@ import numpy as np
 from scipy import stats
 
 from testbed.runner.atomic import replacing
+from testbed.runner.cli import ArgumentParser, check_integer, check_out_dir, check_seed
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
 
@@ -97,10 +98,11 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     """One column per K: failure probability against -eps, linear (top) and log (bottom) scale."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     colors = {"uniform": "tab:pink", "truncnorm": "tab:green", "categorical": "goldenrod"}
     labels = {
@@ -167,8 +169,6 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, check_integer, check_out_dir, check_seed
-
     parser = ArgumentParser(
         prog="python -m experiments.fig3_issf", description=__doc__.splitlines()[0]
     )

@@ -14,11 +14,10 @@ from pathlib import Path
 
 from experiments import fig1_hlip
 from testbed.reduced.model import FIGURE1_TRIALS
+from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
-
     parser = ArgumentParser(
         prog="python -m experiments.figures", description=__doc__.split("\n")[0]
     )

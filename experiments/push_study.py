@@ -30,6 +30,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
     os.environ.setdefault(_var, "1")  # one core per worker
 
 import csv  # noqa: E402
+import dataclasses  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
@@ -39,6 +40,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from models import MODEL_VARIANTS  # noqa: E402
 from testbed.runner.atomic import replacing, write_text_atomic  # noqa: E402
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
@@ -53,6 +55,9 @@ from testbed.runner.cli import (  # noqa: E402
     cli_main,
     max_workers,
 )  # noqa: E402
+from testbed.runner.pool import run_trials  # noqa: E402
+from testbed.runner.run_folder import check_resumable, read_trials  # noqa: E402
+from testbed.stats.binomial import clopper_pearson  # noqa: E402
 
 DMAX_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # m/s
 QUICK = dict(trials=4, seconds=5.0, dmax=(0.1, 0.3))  # --quick
@@ -86,11 +91,11 @@ def trial(
     model_name: str,
 ) -> dict:
     """One pushed walk at grid cell ``index % len(grid)`` (module level: picklable for the pool)."""
-    import dataclasses
 
-    from controllers.walking import WalkConfig
-    from models import load_variant
-    from testbed.sim.walk import WalkSpec, run_walk
+    # lazy: the walk (mujoco, numba) adds ~0.4 s to this CLI's bad-input exit
+    from controllers.walking import WalkConfig  # noqa: PLC0415
+    from models import load_variant  # noqa: PLC0415
+    from testbed.sim.walk import WalkSpec, run_walk  # noqa: PLC0415
 
     if model_name not in _MODELS:
         _MODELS[model_name] = load_variant(model_name)
@@ -112,8 +117,6 @@ def trial(
 
 def summarize(records: list[dict], grid) -> list[dict]:
     """Per-dmax table from trial records."""
-    from testbed.stats.binomial import clopper_pearson
-
     rows = []
     for dmax in grid:
         cell = [r for r in records if "error" not in r and abs(r["dmax"] - dmax) < 1e-12]
@@ -224,10 +227,11 @@ def _nan_none(x):
 
 def plot(out: Path) -> Path:
     """Draws ``push_study.png`` from ``push_study.csv`` and ``push_study.json`` alone."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     with open(out / "push_study.csv", newline="") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
@@ -291,10 +295,6 @@ def parse_args(argv):
 
 
 def main(argv=None) -> int:
-    from models import MODEL_VARIANTS
-    from testbed.runner.pool import run_trials
-    from testbed.runner.run_folder import read_trials
-
     args = parse_args(argv)
     if args.quick:
         args.trials, args.seconds, args.dmax = (
@@ -315,8 +315,6 @@ def main(argv=None) -> int:
     if args.resume and args.overwrite:
         raise UsageError("give --resume (continue the run) or --overwrite (start afresh), not both")
     if args.resume:
-        from testbed.runner.run_folder import check_resumable
-
         check_resumable(args.out)  # a mistyped --out is refused, not a new run
     out = check_out_dir(args.out)
     label = (

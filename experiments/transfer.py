@@ -36,6 +36,7 @@ module runs stage 1 and the CLI.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 import json
@@ -56,7 +57,27 @@ from experiments.transfer_study import (
     cell_dir,
 )
 from testbed.runner.atomic import append_line, write_text_atomic
+from testbed.runner.cli import (
+    ArgumentParser,
+    UsageError,
+    check_alpha,
+    check_choice,
+    check_dmax,
+    check_integer,
+    check_out_dir,
+    check_seed,
+    check_steps,
+    check_trials,
+    check_workers,
+    max_workers,
+)
+from testbed.runner.pool import run_trials
+from testbed.runner.ray_backend import session
+from testbed.runner.run_folder import read_trials
+from testbed.sim import gl_backend
 from testbed.study.compare import REDUCED_TRIALS
+from testbed.study.run_options import MAX_AUDIT_PUSHES, RECORD_FIELDS, check_backend
+from testbed.study.trial import trial_fn, warm_up
 
 # --------------------------------------------------------------------------------------------------
 # Stage 1: simulate.
@@ -72,24 +93,14 @@ def simulate(
     cells: list[tuple[str, float, float]] | None = None,
 ) -> None:
     """Run (or resume, or extend) the trials of ``cells`` (None: every cell of the study)."""
-    import contextlib
-
-    from testbed.runner.cli import UsageError
-    from testbed.runner.pool import run_trials
-    from testbed.study.run_options import RECORD_FIELDS
-    from testbed.study.trial import trial_fn, warm_up
-
     context = contextlib.nullcontext()
     if backend == "ray":  # one Ray instance for all cells
-        from testbed.runner.ray_backend import session
-
         context = session(address, workers)
     with context:
         cells = study.cells() if cells is None else cells
         for n, (variant, dmax, alpha) in enumerate(cells, start=1):
             cfg = study.trial_config(variant, dmax, alpha)
             folder = cell_dir(out, variant, dmax, alpha)
-            from testbed.runner.run_folder import read_trials
 
             try:
                 stored = read_trials(folder / "trials.jsonl", required=RECORD_FIELDS)
@@ -154,8 +165,6 @@ MAX_REDUCED_TRIALS = (
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
-    from testbed.runner.cli import UsageError
-
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
@@ -165,8 +174,6 @@ def _floats(text: str, name: str) -> tuple[float, ...]:
 
 
 def parse_args(argv):
-    from testbed.runner.cli import ArgumentParser
-
     p = ArgumentParser(
         prog="python -m experiments.transfer",
         description=__doc__.split("\n")[0],
@@ -228,18 +235,6 @@ def parse_args(argv):
 
 
 def study_from_args(args) -> Study:
-    from testbed.runner.cli import (
-        UsageError,
-        check_alpha,
-        check_choice,
-        check_dmax,
-        check_integer,
-        check_seed,
-        check_steps,
-        check_trials,
-    )
-    from testbed.study.run_options import MAX_AUDIT_PUSHES
-
     base = Study(**{k: v for k, v in QUICK.items()}) if args.quick else Study()
     kw = {}
     if args.variants is not None:
@@ -269,8 +264,6 @@ def study_from_args(args) -> Study:
 
 def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
     """``--cells`` as (variant, dmax, alpha) triples, checked like the grid's own values."""
-    from testbed.runner.cli import UsageError, check_alpha, check_choice, check_dmax
-
     if text is None:
         return None
     cells = []
@@ -290,10 +283,6 @@ def cells_from_args(text: str | None) -> list[tuple[str, float, float]] | None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import check_out_dir, check_workers, max_workers
-    from testbed.sim import gl_backend
-    from testbed.study.run_options import check_backend
-
     args = parse_args(argv)
     study = study_from_args(args)
     cells = cells_from_args(args.cells)

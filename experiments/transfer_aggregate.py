@@ -16,7 +16,11 @@ from pathlib import Path
 from experiments.transfer_study import VARIANTS, Study, cell_dir
 from experiments.transfer_verdicts import KINDS, verdict_columns
 from testbed.runner.atomic import write_text_atomic
+from testbed.runner.run_folder import read_trials
 from testbed.stats import LEVEL
+from testbed.stats.binomial import clopper_pearson
+from testbed.study.compare import aggregate
+from testbed.study.results_files import write_curves, write_results
 
 VERDICT_COLUMNS = (
     "verdict",
@@ -97,11 +101,6 @@ COLUMNS = (
 def aggregate_cell(study: Study, out: Path, variant: str, dmax: float, alpha: float) -> dict | None:
     """One CSV row from the cell's trials on disk (None if it has none); writes results.json,
     curves.npz."""
-
-    from testbed.runner.run_folder import read_trials
-    from testbed.stats.binomial import clopper_pearson
-    from testbed.study.compare import aggregate
-    from testbed.study.results_files import write_curves, write_results
 
     folder = cell_dir(out, variant, dmax, alpha)
     records = [r for _, r in sorted(read_trials(folder / "trials.jsonl").items())]

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from experiments import transfer_retiming as retiming
 from experiments.transfer_study import cell_dir
 from testbed.runner.atomic import replacing
@@ -55,12 +57,12 @@ def extended_cells(rows: list[dict]) -> list[dict]:
 
 
 def figures(out: Path, rows: list[dict]) -> list[Path]:
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.transfer
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.colors import SymLogNorm
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.colors import SymLogNorm  # noqa: PLC0415
 
     out = Path(out)
     variants = list(dict.fromkeys(r["variant"] for r in rows))

@@ -13,6 +13,8 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
+
 from experiments import transfer_retiming as retiming
 from experiments.transfer_figures import INFORMATIVE, extended_cells
 from experiments.transfer_retiming import (
@@ -20,14 +22,13 @@ from experiments.transfer_retiming import (
     sig,
 )  # the report's number formats (defined there: no cycle)
 from experiments.transfer_study import Study
+from experiments.transfer_verdicts import counts_table, holds_table
 from testbed.runner.atomic import write_text_atomic
 
 
 def projection(rows: list[dict], full: Study, cores: int) -> dict:
     """Wall time of the full default grid from the measured core-seconds per trial (scaled to K
     linearly)."""
-    import numpy as np
-
     costs = np.array([r["core_seconds_per_trial"] for r in rows])
     ok = np.isfinite(costs)
     if not ok.any():
@@ -58,8 +59,6 @@ def projection(rows: list[dict], full: Study, cores: int) -> dict:
 
 def findings(rows: list[dict]) -> list[str]:
     """Plain sentences with the numbers, one paragraph per variant, then comparisons."""
-    import numpy as np
-
     out = []
     for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = [r for r in rows if r["variant"] == variant]
@@ -188,7 +187,6 @@ def report(
         "have power < 0.8 against twice the bound, else 'holds'. Falls (the walk ended before "
         "any unsafe step) compete with unsafe steps and are counted apart."
     )
-    from experiments.transfer_verdicts import counts_table, holds_table
 
     lines += [
         "",

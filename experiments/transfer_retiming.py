@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from testbed.runner.atomic import replacing
 
 MIN_RETIMED = 30  # re-timed steps a cell needs before their residual statistics are shown
@@ -83,7 +85,8 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
     axes[1].set_title(f"residual sd (re-timed: cells with >= {MIN_RETIMED} of them)", fontsize=10)
     axes[2].set_ylabel("mean of h - h_hat (m)")
     axes[2].set_title("residual mean (bias): re-timed vs fixed-time", fontsize=10)
-    from matplotlib.lines import Line2D
+    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.transfer
+    from matplotlib.lines import Line2D  # noqa: PLC0415
 
     kinds = [
         Line2D([], [], color="k", lw=2, label="analytic sigma (push distribution)"),
@@ -115,8 +118,6 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
 def sentences(rows: list[dict]) -> list[str]:
     """Per dmax, pooled over cells: how often steps are re-timed and what the HLIP residual is on
     them."""
-    import numpy as np
-
     if not all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
         return []
     parts = []

@@ -12,6 +12,7 @@ import dataclasses
 from pathlib import Path
 
 from testbed.study.compare import REDUCED_TRIALS  # fresh-push reduced-order trials per cell
+from testbed.study.trial import TrialConfig
 from testbed.study.trial_audit import AUDIT_PUSHES
 
 VARIANTS = {  # name: (leg-mass variant, centre of pressure held at the sole centre)
@@ -51,8 +52,6 @@ class Study:
         return [(v, d, a) for v in self.variants for d in self.dmax for a in self.alpha]
 
     def trial_config(self, variant: str, dmax: float, alpha: float):
-        from testbed.study.trial import TrialConfig
-
         model, hold_cop = VARIANTS[variant]
         return TrialConfig(
             dmax=dmax,

@@ -21,13 +21,19 @@ rate, and a statement Thm. 3 does not make: h does not measure falls).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
+from experiments.transfer_study import Study
+from testbed.runner.cli import ArgumentParser, UsageError
 from testbed.stats import LEVEL
 from testbed.stats.verdict import BOUND_KINDS as KINDS
+from testbed.stats.verdict import judge_kinds
 
 LEGACY = {"bound_estimated": "bound_plugin", "bound_estimated_point": "bound_plugin_point"}
 DROPPED = (
@@ -41,8 +47,6 @@ DROPPED = (
 def verdict_columns(row: dict, level: float = LEVEL) -> dict:
     """Verdict columns of one CSV row (``bound_<kind>``, ``unsafe``, ``falls``, ``diverged``,
     ``trials``, ``core_seconds_per_trial``); a kind whose bound is missing gets ``not computed``."""
-    from testbed.stats.verdict import judge_kinds
-
     n, unsafe = int(row["trials"]), int(row["unsafe"])
     worst = unsafe + int(row["falls"]) + int(row["diverged"])
     secs = row.get("core_seconds_per_trial", math.nan)
@@ -232,12 +236,12 @@ def report(rows: list[dict]) -> str:
 
 def figure(rows: list[dict], path: Path) -> None:
     """One panel per bound kind and variant: the verdict of every (dmax, alpha) cell."""
-    import matplotlib
+    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.colors import ListedColormap
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.colors import ListedColormap  # noqa: PLC0415
 
     names = ("violated", "holds", "untestable", "vacuous", "not computed")
     colors = ("tab:red", "tab:green", "0.75", "khaki", "white")
@@ -284,11 +288,10 @@ def figure(rows: list[dict], path: Path) -> None:
 def _study_report(out: Path) -> None:
     """Regenerate the study's ``report.md`` from the upgraded CSV (its figures need the trials'
     curves and are left as they are)."""
-    import json
 
-    from experiments.transfer_aggregate import read_csv
-    from experiments.transfer_report import report as study_report
-    from experiments.transfer_study import Study
+    # import cycle: transfer_report and transfer_aggregate import this module
+    from experiments.transfer_aggregate import read_csv  # noqa: PLC0415
+    from experiments.transfer_report import report as study_report  # noqa: PLC0415
 
     if (out / "study.json").is_file():
         study = Study(**json.loads((out / "study.json").read_text()))
@@ -296,8 +299,6 @@ def _study_report(out: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from testbed.runner.cli import ArgumentParser, UsageError
-
     p = ArgumentParser(
         prog="python -m experiments.transfer_verdicts", description=__doc__.split("\n")[0]
     )

@@ -37,6 +37,8 @@ from testbed.runner.cli import (
     check_seed,
     cli_main,
 )
+from testbed.sim import gl_backend
+from testbed.sim.render import VideoRecorder, set_footstep_markers
 
 VIDEO_SIZE = (960, 540)  # px
 MAX_VIDEO_SIZE = (
@@ -119,14 +121,14 @@ def check_args(args) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     check_args(args)
-    from testbed.sim import gl_backend
 
     gl_backend.configure_gl(
         probe=bool(args.video)
     )  # before anything imports mujoco; a bad MUJOCO_GL costs the video only
-    from controllers.walking import WalkConfig
-    from models import load_variant
-    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals
+    # after main's configure_gl has set MUJOCO_GL
+    from controllers.walking import WalkConfig  # noqa: PLC0415
+    from models import load_variant  # noqa: PLC0415
+    from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals  # noqa: PLC0415
 
     scale = _variant_scale(args.model)
     walk = dataclasses.replace(WalkConfig(), hold_cop=not args.ankle)
@@ -182,16 +184,14 @@ class _Video:
     N_LANDED = 5  # landed footsteps drawn besides the current stance foot and the planned one
 
     def __init__(self, args, leg_mass_scale: float):
-        from testbed.sim.render import VideoRecorder
-        from testbed.sim.scene import build_scene
+        # after main's configure_gl has set MUJOCO_GL
+        from testbed.sim.scene import build_scene  # noqa: PLC0415
 
         width, height = args.video_size
         self.model = build_scene(leg_mass_scale=leg_mass_scale)
         self.recorder = VideoRecorder(self.model, width, height, VIDEO_FPS, camera=args.camera)
 
     def on_tick(self, data, controller) -> None:
-        from testbed.sim.render import set_footstep_markers
-
         steps = [e.landed_xy for e in controller.events[-self.N_LANDED :]]
         if not steps:  # before the first impact: where the feet stand
             steps = [controller.robot.foot_pose(data, s)[0][:2] for s in "lr"]
@@ -219,7 +219,8 @@ def _strict(x):
 
 
 def _variant_scale(name: str) -> float:
-    from models import MODEL_VARIANTS
+    # after main's configure_gl has set MUJOCO_GL
+    from models import MODEL_VARIANTS  # noqa: PLC0415
 
     if name not in MODEL_VARIANTS:
         raise UsageError(f"unknown model '{name}'; choose from {', '.join(MODEL_VARIANTS)}")
