@@ -90,7 +90,7 @@ COLUMNS = (
 def run_case(case: tuple[str, str, float]) -> dict:
     """One undisturbed walk ``(variant, gait, seconds)`` (module level: picklable for the pool)."""
 
-    # lazy: the walk (mujoco, numba) adds ~0.4 s to this CLI's bad-input exit
+    # lazy: the walk (mujoco, numba) adds ~0.5 s to this CLI's bad-input exit
     from controllers.walking import WalkConfig  # noqa: PLC0415
     from models import load_variant  # noqa: PLC0415
     from testbed.sim.walk import WalkSpec, mean_velocity, run_walk, step_residuals  # noqa: PLC0415
@@ -189,7 +189,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def plot(out: Path, rows: list[dict]) -> Path:
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

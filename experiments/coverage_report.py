@@ -81,7 +81,7 @@ def _csv_text(rows: list[dict]) -> str:
 def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
     """Bounds per replication (strips) against the truth (line and CI band), one panel per
     process."""
-    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.coverage
+    # lazy: matplotlib adds ~0.35 s to the bad-input exit of python -m experiments.coverage
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

@@ -116,7 +116,7 @@ def _read_csv(path: Path) -> list[dict]:
 
 def plot(out: Path) -> Path:
     """Draws ``fig1.png`` from the files `run` wrote."""
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

@@ -67,7 +67,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def plot(data: dict[str, np.ndarray], path: Path) -> None:
     """Two panels (linear and log probability) of Freedman curves, green inside Prop. 1's region."""
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

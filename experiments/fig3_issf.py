@@ -98,7 +98,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     """One column per K: failure probability against -eps, linear (top) and log (bottom) scale."""
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

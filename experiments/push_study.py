@@ -92,7 +92,7 @@ def trial(
 ) -> dict:
     """One pushed walk at grid cell ``index % len(grid)`` (module level: picklable for the pool)."""
 
-    # lazy: the walk (mujoco, numba) adds ~0.4 s to this CLI's bad-input exit
+    # lazy: the walk (mujoco, numba) adds ~0.5 s to this CLI's bad-input exit
     from controllers.walking import WalkConfig  # noqa: PLC0415
     from models import load_variant  # noqa: PLC0415
     from testbed.sim.walk import WalkSpec, run_walk  # noqa: PLC0415
@@ -227,7 +227,7 @@ def _nan_none(x):
 
 def plot(out: Path) -> Path:
     """Draws ``push_study.png`` from ``push_study.csv`` and ``push_study.json`` alone."""
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

@@ -57,7 +57,7 @@ def extended_cells(rows: list[dict]) -> list[dict]:
 
 
 def figures(out: Path, rows: list[dict]) -> list[Path]:
-    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.transfer
+    # lazy: matplotlib adds ~0.35 s to the bad-input exit of python -m experiments.transfer
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

@@ -85,7 +85,7 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
     axes[1].set_title(f"residual sd (re-timed: cells with >= {MIN_RETIMED} of them)", fontsize=10)
     axes[2].set_ylabel("mean of h - h_hat (m)")
     axes[2].set_title("residual mean (bias): re-timed vs fixed-time", fontsize=10)
-    # lazy: matplotlib adds ~0.45 s to the bad-input exit of python -m experiments.transfer
+    # lazy: matplotlib adds ~0.35 s to the bad-input exit of python -m experiments.transfer
     from matplotlib.lines import Line2D  # noqa: PLC0415
 
     kinds = [

@@ -236,7 +236,7 @@ def report(rows: list[dict]) -> str:
 
 def figure(rows: list[dict], path: Path) -> None:
     """One panel per bound kind and variant: the verdict of every (dmax, alpha) cell."""
-    # lazy: matplotlib adds ~0.45 s to this CLI's bad-input exit
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")

@@ -30,7 +30,7 @@ from testbed.runner.atomic import is_storage_error, replacing
 from testbed.sim.gl_backend import RenderError, one_line, require_gl  # sets MUJOCO_GL on import
 
 # Imported inside the functions: mujoco and testbed.sim.scene (which imports it), after a CLI's
-# configure_gl has chosen MUJOCO_GL; mediapy, which imports matplotlib (~0.5 s on the bad-input exit
+# configure_gl has chosen MUJOCO_GL; mediapy, which imports matplotlib (~0.6 s on the bad-input exit
 # of python -m testbed.video, which imports this module).
 if TYPE_CHECKING:  # pragma: no cover
     import mujoco

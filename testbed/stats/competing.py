@@ -147,7 +147,7 @@ def _step_lookup(index: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.nd
 
 def _lifelines_cif(times, events, K: int, cause: int, level: float, seed: int, variance: bool):
     """lifelines' Aalen-Johansen for ``cause``, read at the steps (module doc: the time shift)."""
-    # lazy: lifelines (pandas) adds ~0.4 s to the bad-input exit of CLIs that import this module
+    # lazy: lifelines (pandas) adds ~0.45 s to the bad-input exit of CLIs that import this module
     from lifelines import AalenJohansenFitter  # noqa: PLC0415
 
     durations = times + 1.0 + 0.5 * (events == CENSORED)
