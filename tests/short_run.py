@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from testbed.run import main
 from testbed.runner.cli import cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,8 +62,6 @@ def copy_run(reference, tmp_path, name="run"):
 
 def run_main(argv, capsys):
     """``testbed.run`` in-process: (exit code, stderr)."""
-    from testbed.run import main
-
     with pytest.raises(SystemExit) as exc:
         cli_main(main, argv)
     return exc.value.code, capsys.readouterr().err

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
+from testbed.study.certificate_inputs import audit_data
 
 
 def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
@@ -148,8 +149,6 @@ def test_a_rare_large_jump_is_paid_in_the_trial_mass():
 
 
 def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
-    from testbed.study.certificate_inputs import audit_data
-
     h = np.linspace(0.9, 0.5, 6)  # x_0 .. x_5
     base = {"first_unsafe": None, "h": h, "audit_draws": [2, 4]}
     fell = {

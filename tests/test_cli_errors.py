@@ -8,13 +8,20 @@ faults during a run.
 """
 
 import importlib
+import json
+import pkgutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+import experiments
+from experiments.walk import MAX_VIDEO_SIZE
 from testbed.runner.cli import cli_main
+from testbed.sim.scene import OFFSCREEN_SIZE
+from testbed.study.trial import TrialConfig
+from testbed.video import MAX_SIZE, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -183,9 +190,6 @@ def test_bad_input_is_one_line_and_exit_2(module, argv, words, tmp_path, capsys)
 
 
 def test_every_cli_is_in_the_table():
-    import pkgutil
-
-    import experiments
 
     clis = {
         f"experiments.{m.name}"
@@ -221,10 +225,6 @@ def test_the_real_entry_points(module, argv, words, tmp_path):
 
 def test_video_checks_size_and_output_before_rendering(tmp_path, capsys):
     """A real run folder (metadata only is enough: every check comes before the first frame)."""
-    import json
-
-    from testbed.study.trial import TrialConfig
-    from testbed.video import MAX_SIZE, main
 
     run = tmp_path / "run"
     run.mkdir()
@@ -265,17 +265,11 @@ def test_video_checks_size_and_output_before_rendering(tmp_path, capsys):
 
 
 def test_the_scene_buffer_limits_match():
-    from experiments.walk import MAX_VIDEO_SIZE
-    from testbed.sim.scene import OFFSCREEN_SIZE
-    from testbed.video import MAX_SIZE
-
     assert tuple(MAX_SIZE) == tuple(MAX_VIDEO_SIZE) == tuple(OFFSCREEN_SIZE)
 
 
 def test_walk_json_is_strict():
     """No bare NaN: a walk too short for a step reports its RMS residuals as null."""
-    import json
-
     res = subprocess.run(
         [sys.executable, "-m", "experiments.walk", "--seconds", "0.1"],
         cwd=ROOT,

@@ -19,11 +19,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from short_run import ROOT, RUN, copy_run, run_cli, run_main, stderr_errors, strip_timing
 
 from testbed.runner import atomic, run_folder
-from testbed.runner.cli import EXIT_STOPPED
+from testbed.runner.cli import EXIT_STOPPED, RunStopped
 from testbed.runner.pool import run_trials
 from testbed.runner.run_folder import read_trials
 
@@ -60,8 +61,6 @@ def _hold(path, seconds):
 
 
 def _ok(i, seed_seq):
-    import numpy as np
-
     return {"x": np.random.default_rng(seed_seq).normal(size=2).tolist()}
 
 
@@ -120,7 +119,6 @@ def test_a_full_disk_during_the_trials_then_resume(tmp_path, monkeypatch):
         "TESTBED_TEST_DISK_BYTES", str(meta + sum(lines[:3]) + lines[3] // 2)
     )  # 3.5 lines fit
     monkeypatch.setattr(atomic, "disk_used", 0)
-    from testbed.runner.cli import RunStopped
 
     with pytest.raises(
         RunStopped, match=r"No space left on device; 3 of 8 trials saved in .*rerun with --resume"

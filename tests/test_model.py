@@ -8,6 +8,7 @@ import pytest
 
 import models
 from testbed.sim import scene
+from testbed.sim.render import set_footstep_markers
 
 EXPECTED_AXES = {
     "hip_yaw": (0, 0, 1),
@@ -256,8 +257,6 @@ def test_scene_options():
 
 
 def test_markers_do_not_change_dynamics(scene_model):
-    from testbed.sim.render import set_footstep_markers
-
     m = scene_model
     runs = []
     for move in (False, True):

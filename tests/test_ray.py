@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from testbed.runner.pool import run_trials
+from testbed.runner.ray_backend import session
 from testbed.runner.run_folder import read_trials
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +44,6 @@ def ray_cluster():
     running."""
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[test,ray]')")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
-    from testbed.runner.ray_backend import session
 
     with session(workers=2) as cpus:
         yield cpus

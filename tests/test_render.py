@@ -1,6 +1,10 @@
 """Offscreen rendering of the scene, MP4 writing, footstep markers (skipped only without any GL
 backend)."""
 
+import os
+import subprocess
+import sys
+
 import mujoco
 import numpy as np
 import pytest
@@ -33,8 +37,6 @@ def test_configure_gl_respects_existing_backend(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     assert gl_backend.configure_gl() == "osmesa"
-    import os
-
     assert os.environ["PYOPENGL_PLATFORM"] == "osmesa"
 
 
@@ -116,10 +118,6 @@ def test_argument_errors(scene_model):
 def test_no_backend_raises_render_error():
     """With EGL broken (no vendor library) and no OSMesa, rendering raises a one-line
     RenderError."""
-    import os
-    import subprocess
-    import sys
-
     code = (
         "from testbed.sim import gl_backend, render\n"
         "ok, backend, info = gl_backend.gl_backend_available()\n"

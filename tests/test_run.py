@@ -18,7 +18,13 @@ from pathlib import Path
 
 import pytest
 
+from experiments.certified_cells import main
+from testbed.runner.pool import run_trials
 from testbed.runner.run_folder import read_trials
+from testbed.sim.render import read_video
+from testbed.study.trial import TrialConfig, trial_fn
+from testbed.study.trial_audit import AUDIT_STATES
+from testbed.video import render_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = [
@@ -123,7 +129,6 @@ def test_end_to_end_numbers_files_and_video(short_run):
     for name in ("summary.png", "paths.png", "video.mp4", "trials.jsonl", "curves.npz"):
         assert (out / name).stat().st_size > 0, name
     assert res.stdout.splitlines()[1].lstrip().startswith("VERDICT") and "--resume" in res.stdout
-    from testbed.sim.render import read_video
 
     frames = read_video(out / "video.mp4")
     assert frames.shape[0] > 10 and frames.std() > 5  # frames, and not blank
@@ -131,11 +136,7 @@ def test_end_to_end_numbers_files_and_video(short_run):
 
 @pytest.mark.slow
 def test_same_records_for_one_and_two_workers(short_run, tmp_path):
-    from testbed.runner.pool import run_trials
-    from testbed.study.trial import TrialConfig, trial_fn
-
     out, _ = short_run
-    from testbed.study.trial_audit import AUDIT_STATES
 
     cfg = TrialConfig(dmax=0.1, steps=6, audit_pushes=5, audit_states=AUDIT_STATES)
     one = run_trials(
@@ -183,8 +184,6 @@ def test_resume_after_a_killed_run(short_run, tmp_path):
 
 @pytest.mark.slow
 def test_video_cli_resimulates_a_recorded_trial(short_run, tmp_path):
-    from testbed.video import render_trial
-
     out, _ = short_run
     info = render_trial(out, 1, tmp_path / "t1.mp4", width=320, height=240, fps=10)
     assert info["matches_record"] is True and info["frames"] > 5
@@ -267,8 +266,6 @@ def test_timing_flags_reach_the_trials_and_the_resume_hint(tmp_path):
 
 @pytest.mark.slow
 def test_certified_cells_table_from_a_run(short_run, tmp_path):
-    from experiments.certified_cells import main
-
     out, _ = short_run
     assert main([str(out), "--out", str(tmp_path / "cert")]) == 0
     with open(tmp_path / "cert" / "certified.csv", newline="") as f:

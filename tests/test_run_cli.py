@@ -1,13 +1,25 @@
 """The validation CLI without simulation: bad input, help, the audit defaults, ``--risk``, and the
 table printed from hand-made records (end to end: tests/test_run.py)."""
 
+import dataclasses
 import math
+import shlex
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from testbed.run import alpha_for_risk, main
+from testbed.runner.cli import cli_main
+from testbed.sim.pushes import analytic_delta_sigma
+from testbed.stats import bounds
+from testbed.study.compare import aggregate
+from testbed.study.run_options import parse_args, resume_command
+from testbed.study.scenario import SCENARIO
+from testbed.study.table import table
+from testbed.study.trial import TrialConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,9 +35,6 @@ def _cli(args):
 
 
 def _usage(argv, capsys):
-    from testbed.run import main
-    from testbed.runner.cli import cli_main
-
     with pytest.raises(SystemExit) as exc:
         cli_main(main, argv)
     err = capsys.readouterr().err.strip()
@@ -65,11 +74,6 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 def test_risk_picks_the_least_conservative_alpha():
-    from testbed.run import alpha_for_risk
-    from testbed.sim.pushes import analytic_delta_sigma
-    from testbed.stats import bounds
-    from testbed.study.scenario import SCENARIO
-
     alpha = alpha_for_risk(0.01, 0.1, 75)
     an = analytic_delta_sigma(0.1, SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
     h0 = math.hypot(1.5, 1.0) - SCENARIO.obstacle_radius
@@ -113,10 +117,6 @@ def test_cli_audit_defaults_are_trialconfigs_and_no_mujoco_before_configure_gl()
 
 def test_table_and_results_of_synthetic_records():
     """Aggregation and the printed table on hand-made records (no simulation)."""
-    from testbed.study.compare import aggregate
-    from testbed.study.table import table
-    from testbed.study.trial import TrialConfig
-
     K = 5
     rng = np.random.default_rng(0)
     recs = []
@@ -162,11 +162,6 @@ def test_table_and_results_of_synthetic_records():
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):
-    import dataclasses
-    import shlex
-
-    from testbed.study.run_options import parse_args, resume_command
-    from testbed.study.trial import TrialConfig
 
     config = TrialConfig(**changed)
     argv = shlex.split(resume_command(config, 5, Path("runs/x"), 40))

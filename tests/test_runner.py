@@ -1,5 +1,6 @@
 """Monte-Carlo runner: determinism across workers, resume after crashes and kills, error records."""
 
+import functools
 import json
 import os
 import signal
@@ -180,8 +181,6 @@ def _no_kernels():
 
 
 def test_warmup_once_per_worker_before_its_first_trial_and_results_unchanged(tmp_path):
-    import functools
-
     marks = tmp_path / "marks"
     marks.mkdir()
     fn = functools.partial(warm_draws, marks)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from experiments.transfer_figures import curve_cells
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -117,8 +119,6 @@ def _row(variant, dmax, alpha, trials, failure, bound):
 
 
 def test_failure_curve_panels_prefer_extended_cells_with_an_informative_bound():
-    from experiments.transfer_figures import curve_cells
-
     rows = [
         _row("nominal", 0.2, 0.9, 500, 0.6, 1.0),  # worst, but its bound says nothing
         _row("nominal", 0.2, 0.99, 500, 0.01, 0.34),

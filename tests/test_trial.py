@@ -6,6 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from controllers import hlip
+from controllers.dtcbf import CircleObstacle
+from controllers.stepping import GaitConfig
 from testbed.sim.pushes import (
     Push,
     PushConfig,
@@ -17,6 +20,7 @@ from testbed.sim.pushes import (
     sample_push_images,
 )
 from testbed.study import footstep_filter, prediction, scenario, trial
+from testbed.study.compare import reduced_scenario
 
 LAM, T = scenario.SCENARIO.hlip.lam, scenario.SCENARIO.hlip.t_ssp
 
@@ -34,8 +38,6 @@ def test_quadrature_reproduces_the_push_image_moments():
 
 
 def test_expected_h_matches_monte_carlo_of_the_real_pushes():
-    from controllers.dtcbf import CircleObstacle
-
     obstacle = CircleObstacle((1.5, 1.0), math.sqrt(2) - 0.5)
     rng = np.random.default_rng(0)
     cfg = PushConfig(0.1, t_ssp=T)
@@ -68,10 +70,7 @@ def test_analytic_delta_sigma_cover_sampled_pushes():
 
 
 def test_filter_adapter_passes_the_stance_side():
-    from controllers.stepping import GaitConfig
-
     gait = GaitConfig()
-    from controllers.dtcbf import CircleObstacle
 
     filt = footstep_filter.ControllerFilter(CircleObstacle((50.0, 50.0), 0.5), 0.999, gait)
     x = np.array([0.0, 0.0, 0.0, 0.05, 0.0, 0.2])
@@ -110,7 +109,6 @@ def test_short_trial_record_and_indexing():
         assert np.linalg.norm(dv) <= cfg.dmax
         assert np.allclose(hlip_image(Push(t0, 0.05, np.asarray(dv)), LAM, T), img)
     # The model's prediction uses the measured state and the placed footstep.
-    from controllers import hlip
 
     a_mat, b_mat, _ = hlip.planar_matrices(scenario.SCENARIO.hlip)
     for k in range(1, n):
@@ -122,8 +120,6 @@ def test_short_trial_record_and_indexing():
 
 
 def test_every_layer_reads_the_scenarios_hlip_constants():
-    from testbed.study.compare import reduced_scenario
-
     hlip = scenario.SCENARIO.hlip
     assert trial.walk_spec(trial.TrialConfig(steps=10)).walk.gait.hlip is hlip
     assert reduced_scenario(10).hlip is hlip and reduced_scenario(10).steps == 10

@@ -24,6 +24,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers.robot import RobotModel
+from controllers.swing import SwingClock
+from controllers.walking import WalkConfig
 from models import load_biped
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import push_force
@@ -272,10 +275,6 @@ def test_retimed_swing_phase_is_continuous_and_lands_at_the_new_time(model):
     """Timing adaptation changes the planned duration mid-swing: the swing phase (hence the swing
     path) stays continuous, reaches 1 at the new touchdown time, and the reference velocity scales
     with it."""
-    from controllers.robot import RobotModel
-    from controllers.swing import SwingClock
-    from controllers.walking import WalkConfig
-
     cfg = WalkConfig()
     t_ssp = cfg.gait.hlip.t_ssp
     data = mujoco.MjData(model)

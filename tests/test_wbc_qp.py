@@ -5,6 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import models
 from controllers.wbc import Objective, QpBuilder, QpProblem, ReducedQpBuilder, WholeBodyQP
 from models import load_biped
 from testbed.sim.walk import Walker, WalkSpec
@@ -96,8 +97,6 @@ def test_qp_torques_reproduce_its_accelerations_through_mujoco(single_support):
 
 
 def _xml_without_contacts() -> str:
-    import models
-
     spec = mujoco.MjSpec.from_file(models.BIPED_XML)
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     return spec.to_xml()
