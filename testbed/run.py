@@ -105,6 +105,7 @@ def main(argv=None) -> int:
         safe_timing=s["safe_timing"],
         timing_aware=s["timing_aware"],
         timing_phase=s["timing_phase"],
+        timing_predicted=s["timing_predicted"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

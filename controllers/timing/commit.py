@@ -8,7 +8,15 @@ Two sampling instants (``phase``):
 * ``phase > 0`` (fixed phase): the first tick at or after ``phase`` s into single support; this
   step's push may then be pending (part of the noise), in progress (measured: its acceleration and
   remaining time are known, `SampleState.push_accel`) or over; the next sample is ``phase`` s into
-  the next single support.
+  the next single support;
+* ``predicted`` (with ``phase = 0``): the push-ended instant, but the sampled quantity is
+  ``y_k = h(p_hat_k)``, ``p_hat_k`` the COM position the LIP predicts at the nominal end of this
+  single support (``T_SSP - elapsed`` s about the stance foot, no further push) from the measured
+  state; the next sample is then, in the model, the COM position ``T_SSP`` s after the next
+  single-support start with the whole next push in it (`NextSample(T_SSP)`), on which the footstep
+  acts with gain ``1 - cosh(lam T_SSP)``. After the commit the decision is re-made every
+  re-plan tick (`redecide`) against the commit's row (docs/timing-aware.md, "The predicted-end
+  sample").
 
 The push observer is an external-force observer (an assumption: a real robot would estimate the
 force); in simulation it reads what the plant applies, ``MjData.xfrc_applied`` on the torso, and
@@ -16,7 +24,7 @@ the end time of the acting push that the plant has scheduled (`testbed.sim.plant
 the start that has been observed plus the push's known duration), never the future schedule. At the
 commit the controller passes the measured state and the HLIP law's footstep for the nominal
 remaining time to `TimingCommit`, which returns `choose_step`'s decision ``(u, r)``: the footstep
-and the remaining single-support time. Nothing is re-decided after it.
+and the remaining single-support time. Except with ``predicted``, nothing is re-decided after it.
 
 Remaining-time range: ``r >= max(t_min - elapsed, min_remaining)`` (the gait's shortest step and the
 swing's shortest remaining time, as today's timing adaptation), ``r <= max(t_max - elapsed,
@@ -32,6 +40,7 @@ import numpy as np
 
 from controllers.dtcbf import CircleObstacle
 from controllers.footstep_qp import FootstepLimits
+from controllers.hlip import lip_flow
 from controllers.stepping import GaitConfig
 from controllers.timing.expectation import (
     NextSample,
@@ -54,6 +63,7 @@ class CommitEvent(NamedTuple):
     u_nom: np.ndarray  # (2,) the HLIP law's footstep for r_nom, global axes from the stance foot, m
     r_nom: float  # nominal remaining single-support time, s
     choice: StepChoice  # the decision (u, r) and its DTCBF row
+    point: np.ndarray  # (2,) where h is sampled: the COM position, or its predicted-end p_hat, m
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -68,6 +78,8 @@ class TimingCommit:
       w_t: weight of the step time, m^2 per unit ``(lam (r - r_nom))^2`` (`choose_step`).
       n_candidates: equally spaced candidate times (`choose_step`).
       phase: 0 for the push-ended sample, else the fixed sampling time into single support, s.
+      predicted: sample ``h`` at the LIP's predicted nominal end of single support and re-decide
+        after the commit (needs ``phase = 0``).
     """
 
     obstacle: CircleObstacle
@@ -78,8 +90,11 @@ class TimingCommit:
     w_t: float = 0.01
     n_candidates: int = 33
     phase: float = 0.0
+    predicted: bool = False
 
     def __post_init__(self):
+        if self.predicted and self.phase != 0:
+            raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
         if not (np.isfinite(self.phase) and 0.0 <= self.phase <= last):
             raise ValueError(
@@ -90,8 +105,11 @@ class TimingCommit:
     def model(self) -> TimedStepModel:
         """The step model: the scenario's pushes, no placement error, the next sample at ``phase``
         or (push-ended) at the next push's end plus half a control tick (the observer sees the end
-        at the first tick after it)."""
+        at the first tick after it); ``predicted``: ``T_SSP`` after the next single-support
+        start."""
         h = self.gait.hlip
+        if self.predicted:
+            return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(h.t_ssp))
         if self.phase > 0:
             return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(self.phase))
         return TimedStepModel(
@@ -105,6 +123,15 @@ class TimingCommit:
         """The swing clock's duration before the commit, s: ``T_SSP`` at a fixed phase; the longest
         step ``t_max`` for push-ended samples (the foot is still in the air at a late commit)."""
         return self.gait.hlip.t_ssp if self.phase > 0 else self.t_max
+
+    def point(self, sample: SampleState) -> np.ndarray:
+        """Where ``h`` is sampled (2,), m: the COM position, or with ``predicted`` the LIP's COM
+        position ``T_SSP - elapsed`` s later about the stance foot (backwards if negative)."""
+        if not self.predicted:
+            return sample.com
+        flow = lip_flow(self.gait.hlip.lam, self.gait.hlip.t_ssp - sample.elapsed)
+        c = sample.com - sample.stance
+        return sample.stance + flow[0, 0] * c + flow[0, 1] * sample.com_vel
 
     def ready(self, elapsed: float, push_seen: bool, acting: bool) -> bool:
         """Whether the tick ``elapsed`` s into single support is the sampling instant."""
@@ -129,11 +156,15 @@ class TimingCommit:
         return r_min, min(max(g.hlip.t_ssp - elapsed, r_min), r_max), r_max
 
     def __call__(
-        self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None
-    ) -> StepChoice:
+        self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None,
+        reference=None, bounds=None,
+    ) -> StepChoice:  # fmt: skip
         """`choose_step` for the measured sample and the nominal decision ``(u_nom, r_nom)``
-        (``r_nom`` None: `r_range`'s; else clipped to the range)."""
+        (``r_nom`` None: `r_range`'s; else clipped to the range); ``reference``: `choose_step`'s;
+        ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s."""
         r_min, r_default, r_max = self.r_range(sample.elapsed)
+        if bounds is not None:
+            r_min, r_max = bounds
         r_nom = r_default if r_nom is None else min(max(r_nom, r_min), r_max)
         return choose_step(
             sample,
@@ -149,6 +180,7 @@ class TimingCommit:
             stance="right" if swing_side == "l" else "left",
             n_candidates=self.n_candidates,
             w_t=self.w_t,
+            reference=reference,
         )
 
     def commit(
@@ -171,8 +203,35 @@ class TimingCommit:
             np.array(push[0], dtype=float) if measured else None,
             float(push[1]) if measured else 0.0,
         )
-        choice = self(sample, u_nom, yaw, swing, r_nom)
-        return CommitEvent(step, time, sample, u_nom, r_nom, choice)
+        point = self.point(sample)
+        choice = self(sample, u_nom, yaw, swing, r_nom, point if self.predicted else None)
+        return CommitEvent(step, time, sample, u_nom, r_nom, choice, point)
+
+    def redecide(
+        self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw, swing
+    ) -> StepChoice:
+        """The decision re-made after ``event`` (``predicted``) from the measured state ``elapsed``
+        s into the same single support (this step's push is over), for the nominal ``(u_nom,
+        r_nom)``, against the commit's row (its normal and ``alpha y_k`` at ``event.point``) and
+        over the commit's touchdown times (its range and candidate grid, shifted by the time since
+        the commit), so that the commit's own decision stays available (`can_redecide`)."""
+        if not self.can_redecide(event, elapsed):
+            raise ValueError(f"too late to re-decide at {elapsed} s: the commit's range has begun")
+        shift = elapsed - event.sample.elapsed
+        r_min, _, r_max = self.r_range(event.sample.elapsed)
+        sample = SampleState(
+            np.array(com[:2], dtype=float),
+            np.array(com_vel[:2], dtype=float),
+            np.array(stance_xy[:2], dtype=float),
+            float(elapsed),
+            False,
+        )
+        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min - shift, r_max - shift))
+
+    def can_redecide(self, event: CommitEvent, elapsed: float) -> bool:
+        """Whether ``elapsed`` s into single support is still before the commit's earliest
+        touchdown (the start of its range)."""
+        return elapsed - event.sample.elapsed <= self.r_range(event.sample.elapsed)[0]
 
     def h_hat(self, event: CommitEvent) -> float:
         """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision."""

@@ -7,7 +7,9 @@ single-support time ``r`` (s). `choose_step` solves
     s.t. e^T (E[p_next | F_k] - rho) - r_obs >= alpha h(p_now)     (the halfspace DTCBF row)
          u within the footstep limits (heading frame),  r in [r_min, r_max],
 
-with ``e`` the obstacle's unit normal at the current COM position ``p_now``. ``w_t`` (m^2) prices
+with ``e`` the obstacle's unit normal at the current COM position ``p_now`` (or, with ``reference``,
+at that point, and ``h(reference)`` in place of ``h(p_now)``: the predicted-end sample of
+`controllers.timing.commit`). ``w_t`` (m^2) prices
 the step time in the dimensionless ``lam (r - r_nom)`` (``1 / lam`` = 0.25 s at ``z0`` = 0.62 m):
 ``w_t = 0.01`` makes a change of ``1 / lam`` cost as much as moving the footstep 10 cm.
 
@@ -55,13 +57,16 @@ class StepChoice(NamedTuple):
 
 
 def timed_rows(
-    state: SampleState, r, obstacle: CircleObstacle, alpha: float, model: TimedStepModel
-) -> Halfspace:
-    """The halfspace DTCBF rows ``a_j^T u >= b_j`` for remaining times ``r`` (R,)."""
+    state: SampleState, r, obstacle: CircleObstacle, alpha: float, model: TimedStepModel,
+    reference=None,
+) -> Halfspace:  # fmt: skip
+    """The halfspace DTCBF rows ``a_j^T u >= b_j`` for remaining times ``r`` (R,); ``reference``
+    (2,) m: the point that sets the normal and the right side ``alpha h(reference)`` (default the
+    COM position)."""
     if not (np.isfinite(alpha) and 0 < alpha <= 1):
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     ex = expected_next_state(state, r, model)
-    p_now = np.asarray(state.com, dtype=float)
+    p_now = np.asarray(state.com if reference is None else reference, dtype=float)
     e = obstacle.normal(p_now)
     h_now = float(obstacle.signed_distance(p_now))
     a = ex.gain[:, 0:2, :].transpose(0, 2, 1) @ e  # G_p^T e
@@ -98,6 +103,7 @@ def choose_step(
     stance: str = "right",
     n_candidates: int = 33,
     w_t: float = 0.01,
+    reference=None,
 ) -> StepChoice:
     """The footstep and remaining single-support time (see the module doc).
 
@@ -111,6 +117,8 @@ def choose_step(
       limits, heading, stance: footstep limits in the heading frame (`controllers.dtcbf`).
       n_candidates: equally spaced candidate times (``r_nom`` is added).
       w_t: weight of the step time, m^2 per unit ``(lam (r - r_nom))^2``.
+      reference: the point (2,) m that sets the row's normal and ``alpha h(reference)``
+        (`timed_rows`; default the COM position).
 
     Returns:
       `StepChoice`.
@@ -123,7 +131,7 @@ def choose_step(
     if not np.isfinite(heading):
         raise ValueError(f"heading must be finite (rad), got {heading}")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
-    rows = timed_rows(state, r, obstacle, alpha, model)
+    rows = timed_rows(state, r, obstacle, alpha, model, reference)
     nominal = Halfspace(rows.a[-1], rows.b[-1])
     if r[-1] == r_nom and required_slack(nominal, heading, stance, limits) == 0.0:
         u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, limits))

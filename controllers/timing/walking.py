@@ -9,6 +9,13 @@ air at any commit). At the commit the footstep and the
 remaining time are fixed: the swing is retargeted to land at ``u`` after ``r`` (the clock keeps the
 phase continuous) and nothing is re-decided after it. A contact counts as touchdown only after the
 commit.
+
+With predicted-end sampling (`TimingCommit.predicted`) the gait has balance feedback: the nominal
+remaining time is today's rescue timing (`controllers.stepping.StepPlanner.adapt_duration`, a
+saturated step shortened) and the nominal footstep the HLIP law's for it, from the step's start;
+after the commit the decision is re-made every ``replan_every`` ticks until the footstep freezes
+(``freeze_phase`` of the step, or the commit's earliest touchdown), by `TimingCommit.redecide`
+against the commit's row. ``finals`` holds each step's last decision.
 """
 
 from __future__ import annotations
@@ -35,13 +42,15 @@ class TimedWalkingController(WalkingController):
         super().__init__(model, config, v_des, **kwargs)
         self.timing_commit, self.push_end = timing_commit, push_end
         self.commits = []  # controllers.timing.commit.CommitEvent per sampling instant
+        self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
         self.clock, self.push_seen = SwingClock(self.timing_commit.clock_duration), False
+        self.committed, self.nominal_duration = False, self.config.gait.hlip.t_ssp
 
     def _touchdown(self, data) -> bool:
-        return self.frozen and super()._touchdown(data)
+        return self.committed and super()._touchdown(data)
 
     def _footstep_tick(self, data, com, com_vel) -> None:
         """Every tick until the commit: observe the push, steer the swing by the HLIP law, and at
@@ -50,10 +59,16 @@ class TimedWalkingController(WalkingController):
         if self.frozen:
             return
         commit, t_in = self.timing_commit, data.time - self.t_step
+        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
+        if self.committed:  # predicted-end sampling: re-decide
+            if self._ticks % self.config.replan_every == 0:
+                self._redecide(com, com_vel, stance_xy, t_in)
+            return
         acting = bool(np.any(data.xfrc_applied[self.robot.torso_body, :3]))  # the force observer
         self.push_seen = self.push_seen or acting
-        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
         r_nom, v_goal = commit.r_range(t_in)[1], self.v_cmd + self.v_int
+        if commit.predicted:
+            r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in)
         plan = self.planner.plan(
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
         )
@@ -68,7 +83,46 @@ class TimedWalkingController(WalkingController):
                 self.yaw, self.swing, push,
             )  # fmt: skip
             self.commits.append(ev)
-            self.u_cmd, self.frozen = ev.choice.u, True
+            self.finals.append(ev.choice)
+            self.u_cmd, self.committed, self.frozen = ev.choice.u, True, not commit.predicted
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
+        self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
+
+    def _rescue_r_nom(self, com, com_vel, stance_xy, t_in: float, bounds=None) -> float:
+        """The nominal remaining time, s: today's rescue timing on its own running duration,
+        clipped to ``bounds`` (default `TimingCommit.r_range`'s)."""
+        if self.config.gait.adapt_timing:
+            self.nominal_duration = self.planner.adapt_duration(
+                com[:2], com_vel[:2], stance_xy, t_in, self.nominal_duration, self.swing,
+                self.v_cmd + self.v_int, self.yaw,
+            )  # fmt: skip
+        r_min, _, r_max = self.timing_commit.r_range(t_in)
+        if bounds is not None:
+            r_min, r_max = bounds
+        return min(max(self.nominal_duration - t_in, r_min), r_max)
+
+    def _redecide(self, com, com_vel, stance_xy, t_in: float) -> None:
+        """The decision re-made from the measured state against the commit's row; the footstep
+        freezes at ``freeze_phase`` of the step or at the commit's earliest touchdown
+        (`TimingCommit.can_redecide`)."""
+        ev = self.commits[-1]
+        if not self.timing_commit.can_redecide(ev, t_in):
+            self.frozen = True
+            return
+        shift = t_in - ev.sample.elapsed
+        r_min, _, r_max = self.timing_commit.r_range(ev.sample.elapsed)
+        r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in, (r_min - shift, r_max - shift))
+        plan = self.planner.plan(
+            com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
+        )
+        choice = self.timing_commit.redecide(
+            self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
+            self.swing,
+        )  # fmt: skip
+        self.finals[-1] = choice
+        self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
+        self.filter_active, self.filter_slack = choice.active, choice.slack
+        self.clock.set_duration(t_in, t_in + choice.r)
+        self.frozen = t_in >= self.config.freeze_phase * self.clock.duration
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])

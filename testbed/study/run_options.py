@@ -71,6 +71,7 @@ TIMED_RECORD_FIELDS = (
     "timed_r_nom",
     "timed_u_nom",
     "timed_u_cmd",
+    "timed_u_final",
     "timed_u_placed",
     "timed_placement_error",
     "timed_slack",
@@ -190,6 +191,12 @@ def parse_args(argv):
         f"this step's push has ended; > 0 up to {MAX_TIMING_PHASE:g}: that fixed time)",
     )
     p.add_argument(
+        "--timing-predicted",
+        action="store_true",
+        help="with --timing-aware: h sampled at the LIP's predicted nominal end of single support "
+        "(push-ended commit), the decision re-made every re-plan tick (docs/timing-aware.md)",
+    )
+    p.add_argument(
         "--backend",
         default="local",
         help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
@@ -219,6 +226,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (" --safe-timing" if config.safe_timing else "")
         + (" --timing-aware" if config.timing_aware else "")
         + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
+        + (" --timing-predicted" if config.timing_predicted else "")
     )
 
 
@@ -256,6 +264,8 @@ def check_options(args):
     timing_phase = check_number("timing-phase", args.timing_phase, 0.0, MAX_TIMING_PHASE)
     if timing_phase != 0 and not args.timing_aware:
         raise UsageError("--timing-phase goes with --timing-aware")
+    if args.timing_predicted and (not args.timing_aware or timing_phase != 0):
+        raise UsageError("--timing-predicted goes with --timing-aware and no --timing-phase")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -297,6 +307,7 @@ def check_options(args):
         safe_timing=args.safe_timing,
         timing_aware=args.timing_aware,
         timing_phase=timing_phase,
+        timing_predicted=args.timing_predicted,
     )
 
 

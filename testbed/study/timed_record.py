@@ -2,23 +2,27 @@
 docs/timing-aware.md): the DTCBF quantities at the sampling instants.
 
 Indexing: ``h[0] = h(x_0)`` (the initial state, as in every arm) and ``h[k] = h(p)`` at the sampling
-instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (``m`` commits within the
+instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (with predicted-end sampling
+``h(p_hat)``, `controllers.timing.commit.TimingCommit.point`) (``m`` commits within the
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
 own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
 the undisturbed walk's COM path at the first commit's time: the fixed phase (the step's start
 without pushes), or for push-ended samples the time under each push start (Gauss-Legendre over
-the start window); the push's own effect on ``h`` there is left in the residual.
+the start window; predicted-end samples: step 0's nominal end); the push's own effect on ``h``
+there is left in the residual.
 ``residual = h[1:] - h_hat``, ``filter_gap = h_hat - alpha h[:m]``. The arm's outcome,
 ``first_unsafe`` and the run's statistics use these sample ``h``; the pre-impact ones are kept as
 ``h_pre_impact``, ``first_unsafe_pre_impact`` and ``outcome_pre_impact`` so that arms can be
 compared on the same event.
 
 Per commit ``j`` (step ``j``): ``timed_elapsed`` (s into single support), ``timed_r`` and
-``timed_r_nom`` (s), ``timed_u_nom``, ``timed_u_cmd`` (the decision), ``timed_u_placed`` (the foot
-that landed at impact ``j``, from the stance foot; NaN if the walk ended first) and
-``timed_placement_error = timed_u_placed - timed_u_cmd`` (m, global), ``timed_slack`` (m),
-``timed_active``, ``timed_step_duration`` (s, NaN without the impact).
+``timed_r_nom`` (s), ``timed_u_nom``, ``timed_u_cmd`` (the decision at the commit),
+``timed_u_final`` (the step's last decision: the commit's, or its last re-decision with
+predicted-end sampling), ``timed_u_placed`` (the foot that landed at impact ``j``, from the stance
+foot; NaN if the walk ended first) and ``timed_placement_error = timed_u_placed - timed_u_final``
+(m, global), ``timed_slack`` (m), ``timed_active``, ``timed_step_duration`` (s, NaN without the
+impact).
 """
 
 from __future__ import annotations
@@ -31,13 +35,15 @@ START_NODES = 8  # Gauss-Legendre nodes over the first push's start
 
 
 @functools.cache
-def first_sample_path(model_name: str, alpha: float, hold_cop: bool, phase: float):
+def first_sample_path(
+    model_name: str, alpha: float, hold_cop: bool, phase: float, predicted: bool = False
+):
     """The undisturbed timing-aware walk: (tick times (n,), COM xy (n, 2), step 0's start), s/m."""
     from testbed.study.trial import TrialConfig, make_walker
 
     config = TrialConfig(
         dmax=0.0, alpha=alpha, steps=2, model=model_name, audit_states=0, hold_cop=hold_cop,
-        timing_aware=True, timing_phase=phase,
+        timing_aware=True, timing_phase=phase, timing_predicted=predicted,
     )  # fmt: skip
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(2)
@@ -51,7 +57,7 @@ def first_sample_path(model_name: str, alpha: float, hold_cop: bool, phase: floa
 def first_h_hat(config, obstacle, commit) -> float:
     """``h_hat[0]``: ``h`` on the undisturbed path at the first commit for each push start."""
     times, path, t0 = first_sample_path(
-        config.model, config.alpha, config.hold_cop, config.timing_phase
+        config.model, config.alpha, config.hold_cop, config.timing_phase, config.timing_predicted
     )
     window = commit.model.push
     x, w = np.polynomial.legendre.leggauss(START_NODES)
@@ -59,6 +65,8 @@ def first_h_hat(config, obstacle, commit) -> float:
     t = t0 + start + window.duration + commit.model.next_sample.offset
     if commit.phase > 0 or not commit.expects_push:  # a fixed time: the phase, or step 0's start
         t = np.full_like(t, t0 + commit.phase)
+    if commit.predicted:  # y_1: step 0's nominal end of single support
+        t = np.full_like(t, t0 + commit.gait.hlip.t_ssp)
     p = np.column_stack([np.interp(t, times, path[:, 0]), np.interp(t, times, path[:, 1])])
     return float(obstacle.signed_distance(p) @ (w / 2.0))
 
@@ -82,7 +90,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     h = np.empty(m + 1)
     h[0] = h_pre[0]
     if m:
-        h[1:] = obstacle.signed_distance(np.array([c.sample.com for c in commits]))
+        h[1:] = obstacle.signed_distance(np.array([c.point for c in commits]))
     h_hat = np.array(
         ([first_h_hat(config, obstacle, commit)] if m else [])
         + [commit.h_hat(c) for c in commits[:-1]]
@@ -97,6 +105,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
             placed[j] = ev[c.step].landed_xy - ev[c.step].stance_xy
             duration[j] = ev[c.step].step_duration
     u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
+    u_final = np.array([f.u for f in controller.finals[:m]]).reshape(-1, 2)
     return {
         "outcome": "unsafe" if first_unsafe is not None else ended,
         "first_unsafe": first_unsafe,
@@ -113,7 +122,8 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         "timed_u_nom": np.array([c.u_nom for c in commits]).reshape(-1, 2),
         "timed_u_cmd": u_cmd,
         "timed_u_placed": placed,
-        "timed_placement_error": placed - u_cmd,
+        "timed_u_final": u_final,
+        "timed_placement_error": placed - u_final,
         "timed_slack": np.array([c.choice.slack for c in commits]),
         "timed_active": np.array([c.choice.active for c in commits], dtype=bool),
         "timed_step_duration": duration,

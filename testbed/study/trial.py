@@ -81,12 +81,21 @@ class TrialConfig:
     )
     timing_aware: bool = False  # footstep and step time decided at the sampling instant (issue 17)
     timing_phase: float = 0.0  # timing_aware's sample: 0 when the push has ended, else fixed, s
+    timing_predicted: bool = (
+        False  # timing_aware: h at the predicted end of single support, re-decided
+    )
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when set, so runs stored before they existed
         resume."""
         out = dataclasses.asdict(self)
-        for later in ("robust_timing", "safe_timing", "timing_aware", "timing_phase"):
+        for later in (
+            "robust_timing",
+            "safe_timing",
+            "timing_aware",
+            "timing_phase",
+            "timing_predicted",
+        ):
             if not out[later]:
                 del out[later]
         return out
@@ -127,7 +136,10 @@ def make_walker(
         from controllers.timing.commit import TimingCommit
 
         obstacle, gait = obstacle_for(config.model), spec.walk.gait
-        commit = TimingCommit(obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase)
+        commit = TimingCommit(
+            obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
+            predicted=config.timing_predicted,
+        )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
     return Walker(
