@@ -12,8 +12,9 @@ time), McNemar's exact p against the fixed filter (paired on trial index), the r
 sd beside the analytic sigma of the push image (testbed.sim.pushes.analytic_delta_sigma), the
 filter gap's mean and the 99th percentile of its negative part, the median placement error (landed
 minus commanded footstep), the filter's footstep change (90th and 99th percentiles), the share of
-steps whose nominal footstep is at a limit, and the distribution of the chosen remaining time
-``r``. Writes
+steps whose nominal footstep is at a limit, the distribution of the chosen remaining time
+``r`` and, for arms that re-decide after the commit, how far the step's last footstep and its
+measured duration moved from the commit's decision. Writes
 ``pilot.csv``, ``summary.md`` and ``h_steps.png`` (h over steps of one trial in every run).
 """
 
@@ -126,7 +127,33 @@ def summarize(name: str, recs: list[dict], fixed: list[dict], sigma: float) -> d
                 "commit_elapsed_median_s": float(np.median(elapsed)),
             }
         )
+    if "timed_u_final" in recs[0]:
+        moved = np.concatenate([_redecided(x) for x in recs])
+        planned = np.concatenate(
+            [np.asarray(x["timed_elapsed"]) + np.asarray(x["timed_r"]) for x in recs]
+        )
+        took = np.concatenate([np.asarray(x["timed_step_duration"], dtype=float) for x in recs])
+        ok = np.isfinite(took)
+        row.update(
+            {
+                "redecided_footstep_share": float(np.mean(moved > 1e-9)),
+                "redecision_change_p50_p90_mm": " ".join(
+                    f"{1e3 * v:.1f}" for v in np.percentile(moved, [50, 90])
+                ),
+                "duration_minus_commit_p05_p50_p95_s": " ".join(
+                    f"{v:.3f}" for v in np.percentile(took[ok] - planned[ok], [5, 50, 95])
+                ),
+            }
+        )
     return row
+
+
+def _redecided(rec: dict) -> np.ndarray:
+    """How far the step's last footstep is from the commit's (m), per commit."""
+    final = np.asarray(rec["timed_u_final"], dtype=float).reshape(-1, 2)
+    return np.linalg.norm(
+        final - np.asarray(rec["timed_u_cmd"], dtype=float).reshape(-1, 2), axis=1
+    )
 
 
 def figure(out: Path, runs: dict, trial: int) -> Path:
