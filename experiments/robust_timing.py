@@ -1,7 +1,7 @@
 """Timing-aware variants of the footstep filter against the paper's fixed-timing one, paired \
 trial by trial.
 
-    python -m experiments.robust_timing --out runs/robust [--arm robust|safe|aware|aware_phase]
+    python -m experiments.robust_timing --out runs/robust [--arm robust|safe|aware|...]
                                         [--cells light:0.2:0.99,...] [--trials 200]
                                         [--baseline runs/transfer] [--workers W] [--quick]
 
@@ -71,6 +71,12 @@ ARMS = {
         "timing-aware filter (sample at 0.2 s)",
         "the timing-aware filter sampled at a fixed 0.2 s into single support (the push pending, "
         "measured in progress, or over; its unsafe event is h at those samples)",
+    ),
+    "aware_predicted": Arm(
+        {"timing_aware": True, "timing_predicted": True},
+        "timing-aware filter (predicted-end sample)",
+        "the timing-aware filter sampling h at the LIP's predicted end of single support from the "
+        "push-ended commit, re-deciding after it (its unsafe event is h at those samples)",
     ),
 }
 _COLUMNS = (
@@ -321,7 +327,8 @@ def parse_args(argv):
         "--arm",
         default="robust",
         help="robust (timing-robust filter, default), safe (safety-aware timing adaptation), "
-        "aware (timing-aware filter, push-ended sample) or aware_phase (its 0.2 s sample)",
+        "aware (timing-aware filter, push-ended sample), aware_phase (its 0.2 s sample) or "
+        "aware_predicted (its predicted-end sample with re-decisions)",
     )
     p.add_argument(
         "--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})"

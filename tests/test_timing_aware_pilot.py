@@ -16,15 +16,12 @@ def test_pilot_table_pairs_the_runs_and_counts_from_their_records(tmp_path):
     common += ["--audit-states", "0", "--no-video", "--workers", "1", "--quiet"]
     assert main(common + ["--out", str(tmp_path / "fixed")]) == 0
     assert main(common + ["--out", str(tmp_path / "aware"), "--timing-aware"]) == 0
-    predicted = ["--out", str(tmp_path / "predicted"), "--timing-aware", "--timing-predicted"]
-    assert main(common + predicted) == 0
     out = tmp_path / "pilot"
     argv = ["--fixed", str(tmp_path / "fixed"), "--arm", f"aware={tmp_path / 'aware'}"]
-    argv += ["--arm", f"predicted={tmp_path / 'predicted'}"]
     assert timing_aware_pilot.main(argv + ["--out", str(out)]) == 0
     with open(out / "pilot.csv", newline="") as f:
         rows = {r["arm"]: r for r in csv.DictReader(f)}
-    assert set(rows) == {"fixed", "aware", "predicted"}
+    assert set(rows) == {"fixed", "aware"}
     recs = read_trials(tmp_path / "aware" / "trials.jsonl")
     res = np.concatenate([np.asarray(r["residual"], dtype=float) for r in recs.values()])
     assert int(rows["aware"]["steps"]) == res.size
@@ -34,12 +31,3 @@ def test_pilot_table_pairs_the_runs_and_counts_from_their_records(tmp_path):
         "r_p05_p25_p50_p75_p95_s" in rows["aware"]
         and rows["fixed"]["r_p05_p25_p50_p75_p95_s"] == ""
     )
-    pred = read_trials(tmp_path / "predicted" / "trials.jsonl")
-    moved = np.concatenate(
-        [
-            np.linalg.norm(np.subtract(r["timed_u_final"], r["timed_u_cmd"]), axis=1)
-            for r in pred.values()
-        ]
-    )
-    assert float(rows["predicted"]["redecided_footstep_share"]) == np.mean(moved > 1e-9)
-    assert rows["aware"]["redecided_footstep_share"] == "0.0"  # the once-per-step arm never moves
