@@ -3,15 +3,17 @@
     python -m experiments.docs_results [--check]
 
 Reads ``results/transfer/transfer.csv``, ``results/coverage/coverage.csv``,
-``results/certified/certified.csv`` and ``results/robust_timing/{robust,safe}_timing.csv``; writes
-``docs/results.md`` (tables first, a link to each study's own report) and rewrites the block between
-``<!-- results:begin -->`` and ``<!-- results:end -->`` in README.md. ``--check`` writes nothing and
-exits 1 if either file is not what the stored results give (CI runs it, so no number in them is
-typed by hand).
+``results/certified/certified.csv``, ``results/robust_timing/{robust,safe}_timing.csv`` and the
+timing-aware pilots' ``results/timing_aware/**/pilot.csv`` (each titled by its ``summary.md``);
+writes ``docs/results.md`` (tables first, a link to each study's own report) and rewrites the
+block between ``<!-- results:begin -->`` and ``<!-- results:end -->`` in README.md. ``--check``
+writes nothing and exits 1 if either file is not what the stored results give (CI runs it, so no
+number in them is typed by hand).
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import sys
 from pathlib import Path
@@ -82,6 +84,48 @@ def timing_table(rows: list[dict], arm: str) -> str:
     return "\n".join(lines)
 
 
+def _pilot_rows(path: Path) -> list[dict]:
+    """A timing-aware pilot's table (experiments.timing_aware_pilot): numbers as floats."""
+    out = []
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            parsed = {}
+            for k, v in row.items():
+                try:
+                    parsed[k] = float(v) if v != "" else math.nan
+                except ValueError:
+                    parsed[k] = v
+            out.append(parsed)
+    return out
+
+
+def _pilots(root: Path) -> list[tuple[str, Path, list[dict]]]:
+    """``(title, folder, rows)`` of every stored timing-aware pilot, the title from its summary."""
+    out = []
+    for path in sorted((root / "results" / "timing_aware").rglob("pilot.csv")):
+        summary = path.with_name("summary.md")
+        title = summary.read_text().splitlines()[0].lstrip("# ") if summary.is_file() else ""
+        out.append((title, path.parent, _pilot_rows(path)))
+    return out
+
+
+def pilot_table(rows: list[dict]) -> str:
+    lines = [
+        "| arm | trials | unsafe (pre-impact) | falls (McNemar p) | residual mean / sd, mm "
+        "(analytic sigma) | filter gap mean / negative p99, mm | footstep change p90, mm |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        p = "" if r["arm"] == "fixed" else f" ({_g(r['mcnemar_p_falls'], 2)})"
+        lines.append(
+            f"| {r['arm']} | {int(r['trials'])} | {int(r['unsafe_pre_impact'])} | "
+            f"{int(r['falls'])}{p} | {r['residual_mean_mm']:.1f} / {r['residual_sd_mm']:.1f} "
+            f"({r['analytic_sigma_mm']:.1f}) | {r['filter_gap_mean_mm']:.1f} / "
+            f"{r['filter_gap_neg_p99_mm']:.0f} | {r['footstep_change_p90_mm']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def results_md(root: Path = ROOT) -> str:
     res = root / "results"
     transfer = _rows(res / "transfer" / "transfer.csv")
@@ -131,6 +175,16 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
+    pilots = _pilots(root)
+    if pilots:
+        parts += [
+            "## Timing-aware arms (issue 17, experimental), paired pilots "
+            "([design and diagnosis](timing-aware.md))",
+            "",
+        ]
+        for title, folder, rows in pilots:
+            rel = folder.relative_to(root).as_posix()
+            parts += [f"### {title} ([summary](../{rel}/summary.md))", "", pilot_table(rows), ""]
     return "\n".join(parts)
 
 
@@ -199,6 +253,18 @@ def readme_block(root: Path = ROOT) -> str:
             f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
             f"{_g(r['bound_certified'])} ({r['verdict_certified']}) | "
             "[report](results/certified/report.md) |"
+        )
+    by_title: dict[str, list[dict]] = {}
+    for title, _, rows in _pilots(root):
+        if "alpha 0.01" not in title:  # the controls are in docs/results.md
+            by_title.setdefault(title, []).extend(rows)
+    for title, rows in by_title.items():
+        fixed = sorted({int(r["falls"]) for r in rows if r["arm"] == "fixed"})
+        arms = ", ".join(f"{r['arm']} {int(r['falls'])}" for r in rows if r["arm"] != "fixed")
+        lines.append(
+            f"| timing-aware pilots (#17): {title.split(': ', 1)[-1]} | falls: fixed-timing "
+            f"filter {' / '.join(map(str, fixed))}; {arms} (the arms do not walk yet) | "
+            "[design](docs/timing-aware.md) |"
         )
     return "\n".join(lines)
 
