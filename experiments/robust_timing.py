@@ -34,8 +34,29 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
+from scipy.stats import binomtest
+
+from experiments.transfer import cells_from_args
 from experiments.transfer_study import Study, cell_dir
 from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.cli import (
+    ArgumentParser,
+    UsageError,
+    check_choice,
+    check_out_dir,
+    check_steps,
+    check_trials,
+    check_workers,
+    cli_main,
+    max_workers,
+)
+from testbed.runner.pool import run_trials
+from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
+from testbed.sim import gl_backend
+from testbed.stats.binomial import clopper_pearson
+from testbed.study.retiming import residual_by_timing
+from testbed.study.trial import trial_fn, warm_up
 
 DEFAULT_CELLS = "light:0.2:0.99,light:0.3:0.99,nominal:0.3:0.99,heavy:0.2:0.99"
 QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
@@ -128,11 +149,6 @@ def run_cell(
     arm: str = "robust",
 ) -> dict:
     """The fixed filter's and the arm's records of one cell (running what is not on disk)."""
-    from testbed.runner.cli import UsageError
-    from testbed.runner.pool import run_trials
-    from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
-    from testbed.study.trial import trial_fn, warm_up
-
     fixed_cfg = study.trial_config(*cell)
     records = {}
     for name, cfg in (
@@ -200,12 +216,6 @@ def run_cell(
 
 def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
     """One CSV row: the fixed filter's and the arm's outcomes, paired."""
-    import numpy as np
-    from scipy.stats import binomtest
-
-    from testbed.stats.binomial import clopper_pearson
-    from testbed.study.retiming import residual_by_timing
-
     pairs = [
         (f, r)
         for f, r in zip(records["fixed"], records[arm])
@@ -247,11 +257,11 @@ def compare_cell(cell, records: dict, arm: str = "robust") -> dict:
 
 
 def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
-    import matplotlib
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     x = np.arange(len(rows))
@@ -317,8 +327,6 @@ def report(out: Path, rows: list[dict], arm: str = "robust") -> Path:
 
 
 def parse_args(argv):
-    from testbed.runner.cli import ArgumentParser
-
     p = ArgumentParser(
         prog="python -m experiments.robust_timing", description=__doc__.split("\n")[0]
     )
@@ -347,17 +355,6 @@ def parse_args(argv):
 
 
 def main(argv=None) -> int:
-    from experiments.transfer import cells_from_args
-    from testbed.runner.cli import (
-        check_choice,
-        check_out_dir,
-        check_steps,
-        check_trials,
-        check_workers,
-        max_workers,
-    )
-    from testbed.sim import gl_backend
-
     args = parse_args(argv)
     if args.quick:
         args.cells, args.trials, args.steps = QUICK["cells"], QUICK["trials"], QUICK["steps"]
@@ -387,6 +384,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from testbed.runner.cli import cli_main
-
     cli_main(main)

@@ -26,13 +26,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest
 
 from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
+from testbed.sim.pushes import analytic_delta_sigma
+from testbed.study.scenario import SCENARIO
 
 
 def _load(path: Path) -> tuple[dict, list[dict]]:
-    from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
-
     trials = path / "trials.jsonl"
     config = read_metadata(metadata_path(trials))["config"]["trial"]
     done = read_trials(trials)
@@ -40,8 +42,6 @@ def _load(path: Path) -> tuple[dict, list[dict]]:
 
 
 def _mcnemar(a: np.ndarray, b: np.ndarray) -> float:
-    from scipy.stats import binomtest
-
     only_a, only_b = int((a & ~b).sum()), int((~a & b).sum())
     return float(binomtest(only_a, only_a + only_b, 0.5).pvalue) if only_a + only_b else 1.0
 
@@ -157,10 +157,11 @@ def _redecided(rec: dict) -> np.ndarray:
 
 
 def figure(out: Path, runs: dict, trial: int) -> Path:
-    import matplotlib
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
+    import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, recs in runs.items():
@@ -189,9 +190,6 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--trial", type=int, default=0, help="trial drawn in h_steps.png")
     args = p.parse_args(argv)
-    from testbed.sim.pushes import analytic_delta_sigma
-    from testbed.study.scenario import SCENARIO
-
     cfg_fixed, fixed = _load(args.fixed)
     runs = {"fixed": fixed}
     for spec in args.arm:

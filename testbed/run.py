@@ -51,7 +51,13 @@ from testbed.runner.cli import (
     UsageError,
     cli_main,
 )
+from testbed.runner.pool import run_trials
+from testbed.runner.run_folder import read_trials
 from testbed.sim import gl_backend
+from testbed.sim.pushes import analytic_delta_sigma
+from testbed.stats import bounds
+from testbed.stats.sequential import beta_binomial_cs, sequential_verdict
+from testbed.study.compare import aggregate, reduced_scenario
 from testbed.study.results_files import write_curves, write_results
 from testbed.study.run_options import (
     RECORD_FIELDS,
@@ -60,15 +66,13 @@ from testbed.study.run_options import (
     resume_command,
 )
 from testbed.study.table import fmt, table
+from testbed.study.trial import TrialConfig, trial_fn, warm_up
+from testbed.video import render_trial
 
 
 def alpha_for_risk(eps: float, dmax: float, steps: int) -> float:
     """Least conservative alpha whose Thm. 3 bound with the analytic delta, sigma (c = 0) is <=
     eps."""
-    from testbed.sim.pushes import analytic_delta_sigma
-    from testbed.stats import bounds
-    from testbed.study.compare import reduced_scenario
-
     scen = reduced_scenario(steps)
     h0 = float(scen.obstacle.signed_distance(scen.initial_state()[:2]))
     an = analytic_delta_sigma(dmax, scen.hlip.lam, scen.hlip.t_ssp)
@@ -89,10 +93,8 @@ def main(argv=None) -> int:
         alpha_for_risk(s["risk"], s["dmax"], s["steps"]) if s["risk"] is not None else s["alpha"]
     )
 
-    from testbed.runner.pool import run_trials
-    from testbed.study import plots
-    from testbed.study.compare import aggregate
-    from testbed.study.trial import TrialConfig, trial_fn, warm_up
+    # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
+    from testbed.study import plots  # noqa: PLC0415
 
     config = TrialConfig(
         dmax=s["dmax"],
@@ -150,8 +152,6 @@ def main(argv=None) -> int:
     if (
         s["auto"] and args.resume
     ):  # continue an auto run from the trials it has (a resume never drops one)
-        from testbed.runner.run_folder import read_trials
-
         n = min(max(n, len(read_trials(out / "trials.jsonl"))), s["max_trials"])
     while True:
         try:
@@ -243,8 +243,6 @@ def main(argv=None) -> int:
 
 def sequential_step(res: dict, decide: str) -> dict:
     """The anytime-valid verdict of the ``decide`` bound at the run's current trials."""
-    from testbed.stats.sequential import beta_binomial_cs, sequential_verdict
-
     bound = res[f"bound_{decide}"]
     low, high = beta_binomial_cs(res["unsafe"], res["trials"], res["level"])
     verdict = (
@@ -284,8 +282,6 @@ def _write_results(out: Path, res: dict) -> None:
 
 
 def _videos(out: Path, records, failures: bool, res: dict) -> int:
-    from testbed.video import render_trial
-
     todo = [(0, out / "video.mp4")]
     if failures:
         unsafe = [r["trial"] for r in records if r["outcome"] == "unsafe"]

@@ -6,12 +6,12 @@ import csv
 
 import numpy as np
 
+from experiments import timing_aware_pilot
+from testbed.run import main
+from testbed.runner.run_folder import read_trials
+
 
 def test_pilot_table_pairs_the_runs_and_counts_from_their_records(tmp_path):
-    from experiments import timing_aware_pilot
-    from testbed.run import main
-    from testbed.runner.run_folder import read_trials
-
     common = ["--dmax", "0.2", "--model", "light", "--steps", "4", "--trials", "2", "--seed", "1"]
     common += ["--audit-states", "0", "--no-video", "--workers", "1", "--quiet"]
     assert main(common + ["--out", str(tmp_path / "fixed")]) == 0

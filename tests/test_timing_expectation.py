@@ -20,6 +20,7 @@ from controllers.timing.expectation import (
 )
 from controllers.timing.step_map import next_state, push_image
 from testbed.sim.pushes import PUSH_DURATION
+from tests.test_timing_step_map import ode_next
 
 CFG = HlipConfig(t_dsp=0.05)
 STATE = SampleState(
@@ -174,8 +175,6 @@ def test_bad_input_raises_naming_the_argument():
 def test_a_measured_push_in_progress_matches_the_ode(remaining, offset):
     """A push in progress at the sample (known acceleration for a known remaining time), no other
     randomness: h_hat is h of the hybrid LIP ODE's next position, and the mean is that position."""
-    from tests.test_timing_step_map import ode_next
-
     accel = np.array([3.1, -2.4])  # m/s^2
     state = STATE._replace(push_pending=False, push_accel=accel, push_remaining=remaining)
     m = TimedStepModel(CFG, PushWindow(0.0), NextSample(offset))

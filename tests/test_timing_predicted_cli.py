@@ -4,6 +4,7 @@ re-decision columns from a tiny run."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import shlex
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from experiments import timing_aware_pilot
+from experiments.robust_timing import ARMS
 from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.runner.run_folder import read_trials
@@ -61,9 +63,5 @@ def test_the_pilot_table_reports_the_re_decisions(tmp_path):
 
 
 def test_the_paired_study_runs_the_variant_as_an_arm():
-    import dataclasses
-
-    from experiments.robust_timing import ARMS
-
     config = dataclasses.replace(TrialConfig(), **ARMS["aware_predicted"].changes)
     assert config.timing_aware and config.timing_predicted and config.timing_phase == 0

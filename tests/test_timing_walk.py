@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.timing.commit import TimingCommit
+from testbed.study.scenario import obstacle_for
 from testbed.study.trial import TrialConfig, make_walker, run_trial
 
 STEPS = 6
@@ -76,9 +78,6 @@ def test_the_swing_lands_where_and_about_when_the_commit_said():
 
 
 def test_the_record_uses_the_commits():
-    from controllers.timing.commit import TimingCommit
-    from testbed.study.scenario import obstacle_for
-
     config = TrialConfig(
         dmax=0.2, alpha=0.999, steps=STEPS, model="light", audit_states=0, timing_aware=True,
         timing_phase=0.2,

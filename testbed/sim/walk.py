@@ -9,6 +9,7 @@ trial's own random generator) and scheduled on the plant. Nothing else touches t
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 
 import mujoco
@@ -16,6 +17,7 @@ import numpy as np
 
 from controllers import hlip
 from controllers.step_event import StepEvent
+from controllers.timing.walking import TimedWalkingController
 from controllers.walking import WalkConfig, WalkingController
 from testbed.sim.plant import Plant, PlantConfig
 from testbed.sim.pushes import Push, PushConfig, hlip_image, push_force, sample_push
@@ -75,8 +77,6 @@ class Walker:
         self.spec, self.rng, self.on_tick = spec, rng, on_tick
         self.plant = Plant(model, spec.plant)
         if timing_commit is not None:
-            from controllers.timing.walking import TimedWalkingController
-
             self.controller = TimedWalkingController(
                 model, spec.walk, spec.v_des, timing_commit, lambda: self.plant.push_end
             )
@@ -109,8 +109,6 @@ class Walker:
 
     def run_until(self, n_events: int | None = None) -> None:
         """Advance until ``n_events`` impacts have happened (None: to the end) or the walk ends."""
-        import time
-
         wall = time.perf_counter()
         plant, controller = self.plant, self.controller
         while not self.done and (n_events is None or len(controller.events) < n_events):

@@ -7,6 +7,9 @@ import dataclasses
 
 import numpy as np
 
+from controllers import hlip
+from controllers.footstep_qp import FootstepFilter, FootstepLimits
+
 
 class ControllerFilter:
     """Adapter from the walking controller's ``footstep_filter`` to
@@ -16,9 +19,6 @@ class ControllerFilter:
     """
 
     def __init__(self, obstacle, alpha: float, gait, robust_timing: bool = False):
-        from controllers import hlip
-        from controllers.footstep_qp import FootstepFilter, FootstepLimits
-
         a_mat, b_mat, _ = hlip.planar_matrices(gait.hlip)
         limits = FootstepLimits(
             step_min=-gait.step_max,

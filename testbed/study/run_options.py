@@ -9,14 +9,18 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import importlib.util
 from pathlib import Path
 
 from testbed.runner.cli import (
+    MAX_TRIALS,
     ArgumentParser,
     UsageError,
     check_alpha,
     check_choice,
     check_dmax,
+    check_integer,
+    check_number,
     check_out_dir,
     check_risk,
     check_seed,
@@ -25,6 +29,10 @@ from testbed.runner.cli import (
     check_workers,
     max_workers,
 )
+from testbed.runner.pool import BACKENDS
+from testbed.runner.ray_backend import INSTALL_HINT
+from testbed.runner.run_folder import check_resumable, claim
+from testbed.study.scenario import SCENARIO
 from testbed.study.trial_audit import AUDIT_PUSHES, AUDIT_STATES  # (no mujoco import)
 
 DESCRIPTION = (
@@ -232,8 +240,6 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
 
 def check_options(args):
     """Validate everything before any file is touched; returns the normalized settings."""
-    from testbed.runner.cli import MAX_TRIALS, check_integer, check_number
-
     dmax = check_dmax(args.dmax)
     if args.alpha is not None and args.risk is not None:
         raise UsageError("give --alpha or --risk, not both")
@@ -250,8 +256,6 @@ def check_options(args):
     )
     trials = min(trials, max_trials)
     decide = check_choice("decide", args.decide, ("certified", "analytic", "plugin"))
-    from testbed.study.scenario import SCENARIO
-
     steps = check_steps(args.steps) if args.steps is not None else SCENARIO.steps
     seed = check_seed(args.seed)
     model = check_choice("model", args.model, MODELS)
@@ -277,8 +281,6 @@ def check_options(args):
         if args.out is not None
         else Path("runs") / datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     )
-    from testbed.runner.run_folder import check_resumable, claim
-
     if args.resume:
         check_resumable(out)
     out = check_out_dir(out)
@@ -314,15 +316,9 @@ def check_options(args):
 def check_backend(backend: str, address: str | None) -> str:
     """``--backend`` is a known one, ``--address`` goes with ray, and Ray is importable when asked
     for."""
-    import importlib.util
-
-    from testbed.runner.pool import BACKENDS
-
     backend = check_choice("backend", backend, BACKENDS)
     if address is not None and backend != "ray":
         raise UsageError("--address is for --backend ray")
     if backend == "ray" and importlib.util.find_spec("ray") is None:
-        from testbed.runner.ray_backend import INSTALL_HINT
-
         raise UsageError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}")
     return backend

@@ -39,7 +39,8 @@ def first_sample_path(
     model_name: str, alpha: float, hold_cop: bool, phase: float, predicted: bool = False
 ):
     """The undisturbed timing-aware walk: (tick times (n,), COM xy (n, 2), step 0's start), s/m."""
-    from testbed.study.trial import TrialConfig, make_walker
+    # import cycle: testbed.study.trial imports this module
+    from testbed.study.trial import TrialConfig, make_walker  # noqa: PLC0415
 
     config = TrialConfig(
         dmax=0.0, alpha=alpha, steps=2, model=model_name, audit_states=0, hold_cop=hold_cop,

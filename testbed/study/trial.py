@@ -44,9 +44,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from controllers import hlip
+from controllers.timing.commit import TimingCommit
+from testbed.sim.pushes import hlip_image, sample_push
 from testbed.study.footstep_filter import ControllerFilter
 from testbed.study.prediction import expected_h
 from testbed.study.scenario import SCENARIO, initial_com, obstacle_for, physics_model
+from testbed.study.timed_record import timed_fields
 from testbed.study.trial_audit import (
     AUDIT_PUSHES,
     AUDIT_STATES,
@@ -106,7 +110,8 @@ class TrialConfig:
 
 
 def walk_spec(config: TrialConfig):
-    from testbed.sim.walk import WalkSpec
+    # after configure_gl: the walk imports mujoco; CLIs import this module before MUJOCO_GL is set
+    from testbed.sim.walk import WalkSpec  # noqa: PLC0415
 
     t_ssp = SCENARIO.hlip.t_ssp
     # Long enough for K impacts with late touchdowns; the walk stops at K impacts.
@@ -125,7 +130,8 @@ def make_walker(
 ):
     """The trial's walker: robot model (default `physics_model`), DTCBF filter, the trial's push
     stream."""
-    from testbed.sim.walk import Walker
+    # after configure_gl: the walk imports mujoco; CLIs import this module before MUJOCO_GL is set
+    from testbed.sim.walk import Walker  # noqa: PLC0415
 
     spec = walk_spec(config)
     filt = ControllerFilter(
@@ -133,8 +139,6 @@ def make_walker(
     )
     model = physics_model(config.model) if model is None else model
     if config.timing_aware:
-        from controllers.timing.commit import TimingCommit
-
         obstacle, gait = obstacle_for(config.model), spec.walk.gait
         commit = TimingCommit(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
@@ -217,9 +221,6 @@ def run_trial(
       the same stream: the reduced-order model gets the very same pushes), the COM path and the
       audit samples.
     """
-    from controllers import hlip
-    from testbed.sim.pushes import hlip_image, sample_push
-
     started = time.perf_counter()
     K = config.steps
     walker = make_walker(config, seed_seq, on_tick, model)
@@ -331,8 +332,6 @@ def run_trial(
         "retimed": np.array([e.retimed for e in ev], dtype=bool),
     }
     if config.timing_aware:  # the sample h replaces the pre-impact one (testbed.study.timed_record)
-        from testbed.study.timed_record import timed_fields
-
         record.update(timed_fields(walker, config, obstacle, h, outcome, ended))
     # The audit may have saved x_n, the state whose step ended the walk: predict that step too.
     h_hat_audit = h_hat
