@@ -108,6 +108,7 @@ def main(argv=None) -> int:
         timing_aware=s["timing_aware"],
         timing_phase=s["timing_phase"],
         timing_predicted=s["timing_predicted"],
+        timing_cap=s["timing_cap"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

@@ -16,7 +16,11 @@ Two sampling instants (``phase``):
   single-support start with the whole next push in it (`NextSample(T_SSP)`), on which the footstep
   acts with gain ``1 - cosh(lam T_SSP)``. After the commit the decision is re-made every
   re-plan tick (`redecide`) against the commit's row (docs/timing-aware.md, "The predicted-end
-  sample").
+  sample");
+* ``cap`` (with ``predicted``): the commit at ``min(push end, cap)`` s into single support; at the
+  cap this step's push may be pending or in progress (the rest of it is in the next sample, the
+  next push's part after the next commit is not: `NextSample.push_cut`), and such a commit is final
+  (no re-decision) (docs/timing-aware.md, "The capped commit").
 
 The push observer is an external-force observer (an assumption: a real robot would estimate the
 force); in simulation it reads what the plant applies, ``MjData.xfrc_applied`` on the torso, and
@@ -45,6 +49,7 @@ from controllers.stepping import GaitConfig
 from controllers.timing.expectation import (
     NextSample,
     PushWindow,
+    Quadrature,
     SampleState,
     TimedStepModel,
     h_hat,
@@ -52,6 +57,7 @@ from controllers.timing.expectation import (
 from controllers.timing.filter import StepChoice, choose_step
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
+CAP_NODES = 18  # push-start nodes of the capped model (h_hat's quadrature error ~1e-7 m, not 6e-6)
 
 
 class CommitEvent(NamedTuple):
@@ -80,6 +86,8 @@ class TimingCommit:
       phase: 0 for the push-ended sample, else the fixed sampling time into single support, s.
       predicted: sample ``h`` at the LIP's predicted nominal end of single support and re-decide
         after the commit (needs ``phase = 0``).
+      cap: with ``predicted``, the latest commit, s into single support (0: none; else in
+        ``(0, T_SSP - push duration]``).
     """
 
     obstacle: CircleObstacle
@@ -91,11 +99,18 @@ class TimingCommit:
     n_candidates: int = 33
     phase: float = 0.0
     predicted: bool = False
+    cap: float = 0.0
 
     def __post_init__(self):
         if self.predicted and self.phase != 0:
             raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
+        capped = self.predicted and np.isfinite(self.cap) and 0 < self.cap <= last
+        if self.cap != 0 and not capped:
+            raise ValueError(
+                f"cap goes with predicted and must be in (0, {last:g}] s (the latest push start), "
+                f"got {self.cap}"
+            )
         if not (np.isfinite(self.phase) and 0.0 <= self.phase <= last):
             raise ValueError(
                 f"phase must be in [0, {last:g}] s (the latest push start), got {self.phase}"
@@ -106,10 +121,14 @@ class TimingCommit:
         """The step model: the scenario's pushes, no placement error, the next sample at ``phase``
         or (push-ended) at the next push's end plus half a control tick (the observer sees the end
         at the first tick after it); ``predicted``: ``T_SSP`` after the next single-support
-        start."""
+        start (with ``cap``: the next push's part after ``cap`` s into it left out)."""
         h = self.gait.hlip
         if self.predicted:
-            return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(h.t_ssp))
+            if not self.cap:
+                return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(h.t_ssp))
+            sample = NextSample(h.t_ssp, push_cut=self.cap)  # kinked in the start: more nodes
+            window = PushWindow(self.dmax, t_ssp=h.t_ssp)
+            return TimedStepModel(h, window, sample, quadrature=Quadrature(n_start=CAP_NODES))
         if self.phase > 0:
             return TimedStepModel(h, PushWindow(self.dmax, t_ssp=h.t_ssp), NextSample(self.phase))
         return TimedStepModel(
@@ -137,6 +156,8 @@ class TimingCommit:
         """Whether the tick ``elapsed`` s into single support is the sampling instant."""
         if self.phase > 0:
             return elapsed >= self.phase - 1e-9
+        if self.cap and elapsed >= self.cap - 1e-9:
+            return True
         return not acting and (push_seen or not self.expects_push)
 
     @property

@@ -21,7 +21,10 @@ the next sample's COM position is (`controllers.timing.step_map`)
   schedules it, when ``PushWindow.waits``), its own ``dv``; only what acts before the next sample
   counts;
 - the next sample's time ``s`` after the next single-support start (`NextSample`): fixed, or the
-  end of the next step's push plus an offset (then random, and tied to that push's start).
+  end of the next step's push plus an offset (then random, and tied to that push's start);
+- with ``NextSample.push_cut`` (the capped commit, docs/timing-aware.md): only the part of the next
+  push before ``push_cut`` s after the next single-support start counts (the next commit comes at
+  ``min(push end, push_cut)``; what acts after it is in the sample after).
 
 The pushes' ``dv`` have mean zero and are independent of the starts, so ``E[p_next]`` is
 ``E[const + beta u] + E[beta] E[e]``: affine in ``u`` for each ``r``. A push in progress at the
@@ -101,14 +104,19 @@ class PushWindow:
 @dataclasses.dataclass(frozen=True)
 class NextSample:
     """When the next sample is taken, s after the next single-support start: ``offset`` (fixed),
-    or, with ``after_push``, the end of the next step's push plus ``offset``."""
+    or, with ``after_push``, the end of the next step's push plus ``offset``; ``push_cut``: the
+    next push's force after ``push_cut`` s into the next single support is not in the sample (inf:
+    all of it is)."""
 
     offset: float = 0.33
     after_push: bool = False
+    push_cut: float = np.inf
 
     def __post_init__(self):
         if not (np.isfinite(self.offset) and self.offset >= 0):
             raise ValueError(f"offset must be finite and >= 0 (s), got {self.offset}")
+        if not self.push_cut > 0:
+            raise ValueError(f"push_cut must be > 0 (s), got {self.push_cut}")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -284,7 +292,9 @@ def h_hat(state: SampleState, u, r: float, obstacle: CircleObstacle, model: Time
     if state.push_accel is not None:
         mean = mean + _measured_push(state, r, s, lam, t_dsp)[..., 0:2]
     z, wz = disk_nodes(q.n_radius, q.n_angle)
-    g_next = push_image(lam, t_dsp, r, s, t_next, t_next + push.duration)[..., 0] / push.duration
+    cut = r + t_dsp + model.next_sample.push_cut  # after it: the next commit's, not in this sample
+    end = np.maximum(np.minimum(t_next + push.duration, cut), t_next)
+    g_next = push_image(lam, t_dsp, r, s, t_next, end)[..., 0] / push.duration
     if sc.pending is None:
         g_pend, z_pend, w_pend = np.zeros_like(beta), np.zeros((1, 2)), np.ones(1)
     else:

@@ -15,7 +15,8 @@ remaining time is today's rescue timing (`controllers.stepping.StepPlanner.adapt
 saturated step shortened) and the nominal footstep the HLIP law's for it, from the step's start;
 after the commit the decision is re-made every ``replan_every`` ticks until the footstep freezes
 (``freeze_phase`` of the step, or the commit's earliest touchdown), by `TimingCommit.redecide`
-against the commit's row. ``finals`` holds each step's last decision.
+against the commit's row. With a capped commit (`TimingCommit.cap`) that came while this step's
+push was pending or acting the commit is final. ``finals`` holds each step's last decision.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ class TimedWalkingController(WalkingController):
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
-            self.u_cmd, self.committed, self.frozen = ev.choice.u, True, not commit.predicted
+            final = not commit.predicted or push is not None  # a push pending or acting: final
+            self.u_cmd, self.committed, self.frozen = ev.choice.u, True, final
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])

@@ -205,6 +205,12 @@ def parse_args(argv):
         "(push-ended commit), the decision re-made every re-plan tick (docs/timing-aware.md)",
     )
     p.add_argument(
+        "--timing-cap",
+        default=0.0,
+        help="with --timing-predicted: the latest commit, s into single support (0, default: none; "
+        f"else up to {MAX_TIMING_PHASE:g}); a commit with the push pending or acting is final",
+    )
+    p.add_argument(
         "--backend",
         default="local",
         help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
@@ -235,6 +241,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (" --timing-aware" if config.timing_aware else "")
         + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
         + (" --timing-predicted" if config.timing_predicted else "")
+        + (f" --timing-cap {config.timing_cap:.10g}" if config.timing_cap else "")
     )
 
 
@@ -270,6 +277,9 @@ def check_options(args):
         raise UsageError("--timing-phase goes with --timing-aware")
     if args.timing_predicted and (not args.timing_aware or timing_phase != 0):
         raise UsageError("--timing-predicted goes with --timing-aware and no --timing-phase")
+    timing_cap = check_number("timing-cap", args.timing_cap, 0.0, MAX_TIMING_PHASE)
+    if timing_cap != 0 and not args.timing_predicted:
+        raise UsageError("--timing-cap goes with --timing-predicted")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -310,6 +320,7 @@ def check_options(args):
         timing_aware=args.timing_aware,
         timing_phase=timing_phase,
         timing_predicted=args.timing_predicted,
+        timing_cap=timing_cap,
     )
 
 

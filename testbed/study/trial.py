@@ -88,6 +88,7 @@ class TrialConfig:
     timing_predicted: bool = (
         False  # timing_aware: h at the predicted end of single support, re-decided
     )
+    timing_cap: float = 0.0  # timing_predicted: the latest commit, s into single support (0: none)
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when set, so runs stored before they existed
@@ -99,6 +100,7 @@ class TrialConfig:
             "timing_aware",
             "timing_phase",
             "timing_predicted",
+            "timing_cap",
         ):
             if not out[later]:
                 del out[later]
@@ -142,7 +144,7 @@ def make_walker(
         obstacle, gait = obstacle_for(config.model), spec.walk.gait
         commit = TimingCommit(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
-            predicted=config.timing_predicted,
+            predicted=config.timing_predicted, cap=config.timing_cap,
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
