@@ -99,6 +99,12 @@ ARMS = {
         "the timing-aware filter sampling h at the LIP's predicted end of single support from the "
         "push-ended commit, re-deciding after it (its unsafe event is h at those samples)",
     ),
+    "aware_capped": Arm(
+        {"timing_aware": True, "timing_predicted": True, "timing_cap": 0.23},
+        "timing-aware filter (predicted-end sample, commit capped at 0.23 s)",
+        "the predicted-end variant committing at the push's end or 0.23 s into single support, "
+        "whichever is first (its unsafe event is h at those samples)",
+    ),
 }
 _COLUMNS = (
     "variant",

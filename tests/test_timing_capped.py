@@ -4,6 +4,7 @@ step's push pending or in progress at the commit, and ``h_hat`` against Monte-Ca
 
 from __future__ import annotations
 
+import dataclasses
 import shlex
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from controllers.stepping import GaitConfig
 from controllers.timing.commit import TimingCommit
 from controllers.timing.expectation import SampleState, expected_next_state, h_hat
 from controllers.timing.step_map import next_state, push_image
+from experiments.robust_timing import ARMS
 from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.sim.pushes import PUSH_DURATION
@@ -165,3 +167,8 @@ def test_the_resume_hint_keeps_the_cap():
     args = parse_args(shlex.split(resume_command(config, 5, Path("runs/x"), 40))[3:])
     assert args.timing_predicted and float(args.timing_cap) == CAP
     assert "timing_cap" not in TrialConfig(timing_aware=True, timing_predicted=True).to_dict()
+
+
+def test_the_paired_study_runs_the_capped_variant_as_an_arm():
+    config = dataclasses.replace(TrialConfig(), **ARMS["aware_capped"].changes)
+    assert config.timing_predicted and config.timing_cap == CAP
