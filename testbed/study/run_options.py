@@ -189,8 +189,9 @@ def parse_args(argv):
     p.add_argument(
         "--timing-aware",
         action="store_true",
-        help="timing-aware DTCBF (docs/timing-aware.md): footstep and step time decided together "
-        "once per step at the sampling instant; h, h_hat, residuals and unsafe at those instants",
+        help="experimental (issue 17; in its pilots the robot falls: docs/results.md): "
+        "timing-aware DTCBF (docs/timing-aware.md), footstep and step time decided together once "
+        "per step at the sampling instant; h, h_hat, residuals and unsafe at those instants",
     )
     p.add_argument(
         "--timing-phase",
