@@ -92,7 +92,9 @@ class SwingClock:
     """Swing phase ``s`` of one step (0 at lift-off, 1 at the planned touchdown; above 1 when late).
 
     Piecewise linear in time: a change of the planned duration keeps ``s`` continuous (the swing
-    path does not jump) and makes it reach 1 at the new touchdown time.
+    path does not jump) and makes it reach 1 at the new touchdown time. A change after the planned
+    touchdown (``s >= 1``) keeps ``s = 1`` (the path's end) until the new touchdown time, after
+    which the foot descends as when late.
 
     Attributes:
       duration: planned single-support time, s.
@@ -105,6 +107,8 @@ class SwingClock:
     def phase(self, t_in: float) -> float:
         """Swing phase at ``t_in`` seconds into the step."""
         t_a, s_a = self.anchor
+        if s_a >= 1.0:
+            return s_a
         return s_a + (1.0 - s_a) * (t_in - t_a) / (self.duration - t_a)
 
     def set_duration(self, t_in: float, duration: float) -> None:
@@ -126,7 +130,8 @@ class SwingClock:
         of the path of :func:`swing_rows` from ``start`` to ``target`` at this clock's phase; after
         the planned touchdown the foot keeps descending at ``late_speed`` (m/s) until contact."""
         t_a, s_a = self.anchor
-        virtual = (self.duration - t_a) / (1.0 - s_a)  # swing time at the current phase rate
+        # swing time at the current phase rate (any positive time once the path has ended)
+        virtual = (self.duration - t_a) / (1.0 - s_a) if s_a < 1.0 else self.duration
         ref = swing_rows(
             start, target, self.phase(t_in) * virtual, virtual, height, touchdown_speed
         )

@@ -88,6 +88,8 @@ class TimingCommit:
         after the commit (needs ``phase = 0``).
       cap: with ``predicted``, the latest commit, s into single support (0: none; else in
         ``(0, T_SSP - push duration]``).
+      swing_rescue: with ``predicted``, the swing clock runs before the commit on the nominal
+        remaining time ``r_nom`` (today's rescue timing) instead of ``t_max``.
     """
 
     obstacle: CircleObstacle
@@ -100,8 +102,11 @@ class TimingCommit:
     phase: float = 0.0
     predicted: bool = False
     cap: float = 0.0
+    swing_rescue: bool = False
 
     def __post_init__(self):
+        if self.swing_rescue and not self.predicted:
+            raise ValueError("swing_rescue goes with predicted sampling")
         if self.predicted and self.phase != 0:
             raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration

@@ -15,8 +15,11 @@ remaining time is today's rescue timing (`controllers.stepping.StepPlanner.adapt
 saturated step shortened) and the nominal footstep the HLIP law's for it, from the step's start;
 after the commit the decision is re-made every ``replan_every`` ticks until the footstep freezes
 (``freeze_phase`` of the step, or the commit's earliest touchdown), by `TimingCommit.redecide`
-against the commit's row. With a capped commit (`TimingCommit.cap`) that came while this step's
-push was pending or acting the commit is final. ``finals`` holds each step's last decision.
+against the commit's row. With `TimingCommit.swing_rescue` the swing clock runs, until the
+commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing is where a step
+of the rescue-timed duration would have it. With a capped commit (`TimingCommit.cap`) that came
+while this step's push was pending or acting the commit is final. ``finals`` holds each step's
+last decision.
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ class TimedWalkingController(WalkingController):
         r_nom, v_goal = commit.r_range(t_in)[1], self.v_cmd + self.v_int
         if commit.predicted:
             r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in)
+            if commit.swing_rescue:
+                self.clock.set_duration(t_in, t_in + r_nom)
         plan = self.planner.plan(
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
         )

@@ -212,6 +212,12 @@ def parse_args(argv):
         f"else up to {MAX_TIMING_PHASE:g}); a commit with the push pending or acting is final",
     )
     p.add_argument(
+        "--timing-swing",
+        default="tmax",
+        help="with --timing-predicted: the swing clock before the commit, tmax (default: the "
+        "longest step) or rescue (the nominal remaining time of today's rescue timing)",
+    )
+    p.add_argument(
         "--backend",
         default="local",
         help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
@@ -243,6 +249,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
         + (" --timing-predicted" if config.timing_predicted else "")
         + (f" --timing-cap {config.timing_cap:.10g}" if config.timing_cap else "")
+        + (" --timing-swing rescue" if config.timing_swing_rescue else "")
     )
 
 
@@ -281,6 +288,10 @@ def check_options(args):
     timing_cap = check_number("timing-cap", args.timing_cap, 0.0, MAX_TIMING_PHASE)
     if timing_cap != 0 and not args.timing_predicted:
         raise UsageError("--timing-cap goes with --timing-predicted")
+    if args.timing_swing not in ("tmax", "rescue"):
+        raise UsageError(f"--timing-swing must be tmax or rescue, got {args.timing_swing!r}")
+    if args.timing_swing == "rescue" and not args.timing_predicted:
+        raise UsageError("--timing-swing rescue goes with --timing-predicted")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -322,6 +333,7 @@ def check_options(args):
         timing_phase=timing_phase,
         timing_predicted=args.timing_predicted,
         timing_cap=timing_cap,
+        timing_swing_rescue=args.timing_swing == "rescue",
     )
 
 

@@ -89,6 +89,7 @@ class TrialConfig:
         False  # timing_aware: h at the predicted end of single support, re-decided
     )
     timing_cap: float = 0.0  # timing_predicted: the latest commit, s into single support (0: none)
+    timing_swing_rescue: bool = False  # timing_predicted: swing clock on the rescue timing
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when set, so runs stored before they existed
@@ -101,6 +102,7 @@ class TrialConfig:
             "timing_phase",
             "timing_predicted",
             "timing_cap",
+            "timing_swing_rescue",
         ):
             if not out[later]:
                 del out[later]
@@ -145,6 +147,7 @@ def make_walker(
         commit = TimingCommit(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
             predicted=config.timing_predicted, cap=config.timing_cap,
+            swing_rescue=config.timing_swing_rescue,
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
