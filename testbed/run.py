@@ -109,7 +109,7 @@ def main(argv=None) -> int:
         timing_phase=s["timing_phase"],
         timing_predicted=s["timing_predicted"],
         timing_cap=s["timing_cap"],
-        timing_swing_rescue=s["timing_swing_rescue"],
+        timing_swing=s["timing_swing"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

@@ -33,12 +33,12 @@ def test_the_option_is_checked_in_one_line(argv, message, capsys):
 
 def test_the_resume_hint_keeps_the_clock():
     config = TrialConfig(
-        timing_aware=True, timing_predicted=True, timing_cap=0.23, timing_swing_rescue=True
+        timing_aware=True, timing_predicted=True, timing_cap=0.23, timing_swing="rescue"
     )
     args = parse_args(shlex.split(resume_command(config, 5, Path("runs/x"), 40))[3:])
     assert args.timing_swing == "rescue" and args.timing_predicted
-    assert "timing_swing_rescue" not in TrialConfig(timing_aware=True).to_dict()
-    assert config.to_dict()["timing_swing_rescue"] is True
+    assert "timing_swing" not in TrialConfig(timing_aware=True).to_dict()
+    assert config.to_dict()["timing_swing"] == "rescue"
 
 
 def test_the_rescue_clock_changes_the_run_and_tmax_is_the_default(tmp_path):

@@ -249,7 +249,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
         + (" --timing-predicted" if config.timing_predicted else "")
         + (f" --timing-cap {config.timing_cap:.10g}" if config.timing_cap else "")
-        + (" --timing-swing rescue" if config.timing_swing_rescue else "")
+        + (f" --timing-swing {config.timing_swing}" if config.timing_swing != "tmax" else "")
     )
 
 
@@ -333,7 +333,7 @@ def check_options(args):
         timing_phase=timing_phase,
         timing_predicted=args.timing_predicted,
         timing_cap=timing_cap,
-        timing_swing_rescue=args.timing_swing == "rescue",
+        timing_swing=args.timing_swing,
     )
 
 

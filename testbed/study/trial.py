@@ -89,12 +89,15 @@ class TrialConfig:
         False  # timing_aware: h at the predicted end of single support, re-decided
     )
     timing_cap: float = 0.0  # timing_predicted: the latest commit, s into single support (0: none)
-    timing_swing_rescue: bool = False  # timing_predicted: swing clock on the rescue timing
+    timing_swing: str = "tmax"  # timing_predicted: the swing clock before the commit (or "rescue")
 
     def to_dict(self) -> dict:
-        """The fields as a dict; the later options only when set, so runs stored before they existed
-        resume."""
-        out = dataclasses.asdict(self)
+        """The fields as a dict; the later options only when not at their defaults, so runs stored
+        before they existed resume."""
+        out, defaults = (
+            dataclasses.asdict(self),
+            {f.name: f.default for f in dataclasses.fields(self)},
+        )
         for later in (
             "robust_timing",
             "safe_timing",
@@ -102,9 +105,9 @@ class TrialConfig:
             "timing_phase",
             "timing_predicted",
             "timing_cap",
-            "timing_swing_rescue",
+            "timing_swing",
         ):
-            if not out[later]:
+            if out[later] == defaults[later]:
                 del out[later]
         return out
 
@@ -147,7 +150,7 @@ def make_walker(
         commit = TimingCommit(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
             predicted=config.timing_predicted, cap=config.timing_cap,
-            swing_rescue=config.timing_swing_rescue,
+            swing_rescue=config.timing_swing == "rescue",
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
