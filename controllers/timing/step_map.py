@@ -84,11 +84,10 @@ def next_state(com, com_vel, stance, r, s, lam: float, t_dsp: float = 0.0) -> Ne
     f = np.asarray(stance, dtype=float)
     c0, v0 = np.asarray(com, dtype=float) - f, np.asarray(com_vel, dtype=float)
     r, s = np.asarray(r, dtype=float)[..., None], np.asarray(s, dtype=float)[..., None]
-    ch_r, sh_r = np.cosh(lam * r), np.sinh(lam * r)
-    c1, v1 = ch_r * c0 + sh_r / lam * v0, lam * sh_r * c0 + ch_r * v0
+    c1, v1 = _flow(lam, r, c0, v0)
     c2 = c1 + t_dsp * v1
+    c3, v3 = _flow(lam, s, c2, v1)
     ch_s, sh_s = np.cosh(lam * s), np.sinh(lam * s)
-    c3, v3 = ch_s * c2 + sh_s / lam * v1, lam * sh_s * c2 + ch_s * v1
     c3, v3 = np.broadcast_arrays(c3, v3)
     const = np.concatenate([f + c3, c3, v3], axis=-1)
     k = np.concatenate([1.0 - ch_s, -ch_s, -lam * sh_s], axis=-1)  # (..., 3): p, c, v rows
@@ -144,9 +143,23 @@ def flow_window_image(lam: float, t0, t1, horizon):
     return _flow_window(lam, t0, t1, horizon)
 
 
-def _flow_window(lam: float, t0, t1, horizon):
+def window_differences(lam: float, t0, t1, horizon):
+    """``cosh(lam (H - t0)) - cosh(lam (H - t1))`` and the same with sinh (``H = horizon``): the
+    time part of a constant acceleration's image over ``[t0, t1]``, without its factors
+    ``1 / lam^2`` and ``1 / lam`` (`testbed.sim.pushes` scales it in its own order)."""
     a, b = lam * (horizon - t0), lam * (horizon - t1)
-    return np.stack([(np.cosh(a) - np.cosh(b)) / lam**2, (np.sinh(a) - np.sinh(b)) / lam], axis=-1)
+    return np.cosh(a) - np.cosh(b), np.sinh(a) - np.sinh(b)
+
+
+def _flow_window(lam: float, t0, t1, horizon):
+    cosh_part, sinh_part = window_differences(lam, t0, t1, horizon)
+    return np.stack([cosh_part / lam**2, sinh_part / lam], axis=-1)
+
+
+def _flow(lam: float, t, c, v):
+    """``[c, v]`` after ``t`` s of the LIP flow: ``E(t) [c, v]`` written out (broadcasts)."""
+    ch, sh = np.cosh(lam * t), np.sinh(lam * t)
+    return ch * c + sh / lam * v, lam * sh * c + ch * v
 
 
 def dsp_window_image(t0, t1, horizon):
@@ -177,7 +190,6 @@ def push_image(lam: float, t_dsp: float, r, s, t0, t1):
     g = np.stack([g[..., 0] + t_dsp * g[..., 1], g[..., 1]], axis=-1)  # through the DSP
     a2, b2 = np.clip(t0, r, t_next), np.clip(t1, r, t_next)
     g = g + dsp_window_image(a2 - r, b2 - r, t_dsp)
-    ch, sh = np.cosh(lam * s), np.sinh(lam * s)
-    g = np.stack([ch * g[..., 0] + sh / lam * g[..., 1], lam * sh * g[..., 0] + ch * g[..., 1]], -1)
+    g = np.stack(_flow(lam, s, g[..., 0], g[..., 1]), -1)
     a3, b3 = np.clip(t0, t_next, t_next + s), np.clip(t1, t_next, t_next + s)
     return g + _flow_window(lam, a3 - t_next, b3 - t_next, s)

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.hlip import HlipConfig
+from controllers.timing.step_map import window_differences
 from testbed.stats.delta_sigma import triangle_delta_sigma
 
 PUSH_DURATION = 0.05  # s, how long each push's force acts
@@ -56,15 +57,6 @@ def push_force(push: Push, robot_mass: float) -> np.ndarray:
     return np.append(robot_mass * push.dv / push.duration, 0.0)
 
 
-def _time_parts(lam: float, t_ssp: float, t0, t1):
-    """``cosh(lam (T - t0)) - cosh(lam (T - t1))`` and the same with sinh: the module doc's formula
-    without its factors ``a / lam^2`` and ``a / lam``."""
-    return (
-        np.cosh(lam * (t_ssp - t0)) - np.cosh(lam * (t_ssp - t1)),
-        np.sinh(lam * (t_ssp - t0)) - np.sinh(lam * (t_ssp - t1)),
-    )
-
-
 def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
     """The push's disturbance ``d = [d_p (2), d_v (2)]`` on the next pre-impact HLIP state.
 
@@ -73,7 +65,7 @@ def hlip_image(push: Push, lam: float, t_ssp: float) -> np.ndarray:
     """
     t0, t1 = push.start, push.start + push.duration
     a = push.dv / push.duration
-    cosh_part, sinh_part = _time_parts(lam, t_ssp, t0, t1)
+    cosh_part, sinh_part = window_differences(lam, t0, t1, t_ssp)
     return np.concatenate([a * cosh_part / lam**2, a * sinh_part / lam])
 
 
@@ -95,7 +87,7 @@ def image_gains(lam: float, t_ssp: float, t0, duration: float = PUSH_DURATION):
     ``t0``: ``(cosh(lam (T - t0)) - cosh(lam (T - t1))) / (lam^2 duration)`` and the same with sinh
     over ``lam duration`` (the module doc's formula, vectorized; `hlip_image` is the per-push
     form)."""
-    cosh_part, sinh_part = _time_parts(lam, t_ssp, t0, t0 + duration)
+    cosh_part, sinh_part = window_differences(lam, t0, t0 + duration, t_ssp)
     return cosh_part / (lam**2 * duration), sinh_part / (lam * duration)
 
 
