@@ -110,6 +110,9 @@ def main(argv=None) -> int:
         timing_predicted=s["timing_predicted"],
         timing_cap=s["timing_cap"],
         timing_swing=s["timing_swing"],
+        timing_redecide=s["timing_redecide"],
+        timing_preview=s["timing_preview"],
+        timing_weight=s["timing_weight"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

@@ -20,7 +20,17 @@ Two sampling instants (``phase``):
 * ``cap`` (with ``predicted``): the commit at ``min(push end, cap)`` s into single support; at the
   cap this step's push may be pending or in progress (the rest of it is in the next sample, the
   next push's part after the next commit is not: `NextSample.push_cut`), and such a commit is final
-  (no re-decision) (docs/timing-aware.md, "The capped commit").
+  (no re-decision) (docs/timing-aware.md, "The capped commit");
+* ``through`` (with ``predicted``): the decision is re-made every re-plan tick until the footstep
+  freezes, also after a commit whose push was still pending, each time from the measured state and
+  push status, against the commit's row shifted by the pending push's innovation (`innovation`);
+  by the tower property the commit's condition then holds for the policy (docs/timing-aware.md,
+  "Re-deciding through the step");
+* ``moving`` (with ``through``): each re-decision's row is set at its own tick's predicted end
+  ``p_hat_t`` (normal and ``alpha h(p_hat_t)``), made only when no push acts; in the HLIP model
+  ``p_hat_t`` is a martingale and ``h`` convex, so the commit's condition holds by Jensen;
+* ``preview`` (with ``predicted``): before the commit the swing steers to the decision a commit
+  at that tick would make (no certificate cost: in the HLIP model the swing does not move the COM).
 
 The push observer is an external-force observer (an assumption: a real robot would estimate the
 force); in simulation it reads what the plant applies, ``MjData.xfrc_applied`` on the torso, and
@@ -55,6 +65,7 @@ from controllers.timing.expectation import (
     h_hat,
 )
 from controllers.timing.filter import StepChoice, choose_step
+from controllers.timing.step_map import push_image
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
 CAP_NODES = 18  # push-start nodes of the capped model (h_hat's quadrature error ~1e-7 m, not 6e-6)
@@ -90,6 +101,11 @@ class TimingCommit:
         ``(0, T_SSP - push duration]``).
       swing_rescue: with ``predicted``, the swing clock runs before the commit on the nominal
         remaining time ``r_nom`` (today's rescue timing) instead of ``t_max``.
+      through: with ``predicted``, re-decide until the footstep freezes (`redecide_through`).
+      moving: with ``through``, each re-decision's row at the predicted end from its own tick
+        (normal and ``alpha h(p_hat_t)``), made only at ticks with no push acting.
+      preview: with ``predicted``, steer the swing before the commit to the decision a commit then
+        would make.
     """
 
     obstacle: CircleObstacle
@@ -103,10 +119,16 @@ class TimingCommit:
     predicted: bool = False
     cap: float = 0.0
     swing_rescue: bool = False
+    through: bool = False
+    preview: bool = False
+    moving: bool = False
 
     def __post_init__(self):
-        if self.swing_rescue and not self.predicted:
-            raise ValueError("swing_rescue goes with predicted sampling")
+        for name in ("swing_rescue", "through", "preview"):
+            if getattr(self, name) and not self.predicted:
+                raise ValueError(f"{name} goes with predicted sampling")
+        if self.moving and not self.through:
+            raise ValueError("moving goes with through")
         if self.predicted and self.phase != 0:
             raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
@@ -183,11 +205,11 @@ class TimingCommit:
 
     def __call__(
         self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None,
-        reference=None, bounds=None,
+        reference=None, bounds=None, shift: float = 0.0,
     ) -> StepChoice:  # fmt: skip
         """`choose_step` for the measured sample and the nominal decision ``(u_nom, r_nom)``
-        (``r_nom`` None: `r_range`'s; else clipped to the range); ``reference``: `choose_step`'s;
-        ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s."""
+        (``r_nom`` None: `r_range`'s; else clipped to the range); ``reference``, ``shift``:
+        `choose_step`'s; ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s."""
         r_min, r_default, r_max = self.r_range(sample.elapsed)
         if bounds is not None:
             r_min, r_max = bounds
@@ -207,6 +229,7 @@ class TimingCommit:
             n_candidates=self.n_candidates,
             w_t=self.w_t,
             reference=reference,
+            shift=shift,
         )
 
     def commit(
@@ -219,16 +242,7 @@ class TimingCommit:
         None (this step's push is
         over, or none is expected), "pending", or ``(accel (2,) m/s^2, remaining s)`` in
         progress."""
-        measured = push is not None and push != "pending"
-        sample = SampleState(
-            np.array(com[:2], dtype=float),
-            np.array(com_vel[:2], dtype=float),
-            np.array(stance_xy[:2], dtype=float),
-            float(elapsed),
-            push == "pending",
-            np.array(push[0], dtype=float) if measured else None,
-            float(push[1]) if measured else 0.0,
-        )
+        sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
         point = self.point(sample)
         choice = self(sample, u_nom, yaw, swing, r_nom, point if self.predicted else None)
         return CommitEvent(step, time, sample, u_nom, r_nom, choice, point)
@@ -259,6 +273,64 @@ class TimingCommit:
         touchdown (the start of its range)."""
         return elapsed - event.sample.elapsed <= self.r_range(event.sample.elapsed)[0]
 
+    def innovation(self, event: CommitEvent, start: float, accel) -> float:
+        """``m = E[Z | F_t] - E[Z | F_k]`` (m) once the push that was pending at ``event`` has
+        started at ``start`` (s, simulation time) with acceleration ``accel`` (2,) m/s^2: ``Z`` is
+        ``h_bar`` (the commit's row: normal at ``event.point``) of the next sample under the
+        commit's decision. The push's ``dv`` has mean zero, so ``E[Z | F_k]`` holds none of it and
+        ``m`` is its image, known in full once it has started (its force and its end are
+        measured)."""
+        h = self.gait.hlip
+        t0 = start - event.time
+        if t0 < -1e-9:
+            raise ValueError(f"the push started at {start} s, before the commit at {event.time} s")
+        t0 = max(t0, 0.0)
+        g = push_image(
+            h.lam, h.t_dsp, event.choice.r, self.model.next_sample.offset, t0,
+            t0 + self.model.push.duration,
+        )  # fmt: skip
+        e = self.obstacle.normal(np.asarray(event.point, dtype=float))
+        return float(e @ (g[0] * np.asarray(accel, dtype=float)))
+
+    def redecide_through(
+        self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
+        swing, push=None, shift: float = 0.0, current: float | None = None,
+    ) -> StepChoice:  # fmt: skip
+        """The decision re-made (``through``) ``elapsed`` s into the single support of ``event``'s
+        step from the measured state and push status ``push`` (as `commit`), for the nominal
+        ``(u_nom, r_nom)``, against the commit's row: its normal and ``alpha y_k`` at
+        ``event.point`` plus ``shift`` (`innovation`, 0 unless the commit's push was pending and
+        has started). The range is this tick's (`r_range`: a changed touchdown leaves the swing
+        ``min_remaining``), widened down to ``current``, the remaining time of the decision in
+        force (s), which stays available."""
+        if not self.through:
+            raise ValueError("redecide_through needs through=True")
+        sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
+        r_min, _, r_max = self.r_range(elapsed)
+        if current is not None:
+            r_min = max(min(r_min, current), 0.0)
+        if self.moving:  # the row at this tick's predicted end (no push may be acting)
+            if sample.push_accel is not None or shift:
+                raise ValueError("a moving re-decision is made with no push acting and no shift")
+            return self(sample, u_nom, yaw, swing, r_nom, self.point(sample), (r_min, r_max))
+        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min, r_max), shift)
+
     def h_hat(self, event: CommitEvent) -> float:
         """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision."""
         return h_hat(event.sample, event.choice.u, event.choice.r, self.obstacle, self.model)
+
+
+def measured_sample(com, com_vel, stance_xy, elapsed: float, push=None) -> SampleState:
+    """`SampleState` from the measured COM position and velocity (3,) or (2,), the stance foot and
+    the push status ``push``: None (over, or none expected), "pending", or ``(accel (2,) m/s^2,
+    remaining s)`` in progress."""
+    measured = push is not None and push != "pending"
+    return SampleState(
+        np.array(com[:2], dtype=float),
+        np.array(com_vel[:2], dtype=float),
+        np.array(stance_xy[:2], dtype=float),
+        float(elapsed),
+        push == "pending",
+        np.array(push[0], dtype=float) if measured else None,
+        float(push[1]) if measured else 0.0,
+    )

@@ -58,11 +58,12 @@ class StepChoice(NamedTuple):
 
 def timed_rows(
     state: SampleState, r, obstacle: CircleObstacle, alpha: float, model: TimedStepModel,
-    reference=None,
+    reference=None, shift: float = 0.0,
 ) -> Halfspace:  # fmt: skip
     """The halfspace DTCBF rows ``a_j^T u >= b_j`` for remaining times ``r`` (R,); ``reference``
     (2,) m: the point that sets the normal and the right side ``alpha h(reference)`` (default the
-    COM position)."""
+    COM position); ``shift`` (m) is added to the right side (a re-decision's innovation term,
+    `controllers.timing.commit.TimingCommit.innovation`)."""
     if not (np.isfinite(alpha) and 0 < alpha <= 1):
         raise ValueError(f"alpha must be in (0, 1], got {alpha}")
     ex = expected_next_state(state, r, model)
@@ -71,6 +72,8 @@ def timed_rows(
     h_now = float(obstacle.signed_distance(p_now))
     a = ex.gain[:, 0:2, :].transpose(0, 2, 1) @ e  # G_p^T e
     b = alpha * h_now + obstacle.radius - (ex.const[:, 0:2] - obstacle.rho) @ e
+    if shift:
+        b = b + float(shift)
     return Halfspace(a, b)
 
 
@@ -104,6 +107,7 @@ def choose_step(
     n_candidates: int = 33,
     w_t: float = 0.01,
     reference=None,
+    shift: float = 0.0,
 ) -> StepChoice:
     """The footstep and remaining single-support time (see the module doc).
 
@@ -119,6 +123,7 @@ def choose_step(
       w_t: weight of the step time, m^2 per unit ``(lam (r - r_nom))^2``.
       reference: the point (2,) m that sets the row's normal and ``alpha h(reference)``
         (`timed_rows`; default the COM position).
+      shift: added to the row's right side, m (`timed_rows`).
 
     Returns:
       `StepChoice`.
@@ -131,7 +136,7 @@ def choose_step(
     if not np.isfinite(heading):
         raise ValueError(f"heading must be finite (rad), got {heading}")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
-    rows = timed_rows(state, r, obstacle, alpha, model, reference)
+    rows = timed_rows(state, r, obstacle, alpha, model, reference, shift)
     nominal = Halfspace(rows.a[-1], rows.b[-1])
     if r[-1] == r_nom and required_slack(nominal, heading, stance, limits) == 0.0:
         u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, limits))

@@ -15,8 +15,13 @@ remaining time is today's rescue timing (`controllers.stepping.StepPlanner.adapt
 saturated step shortened) and the nominal footstep the HLIP law's for it, from the step's start;
 after the commit the decision is re-made every ``replan_every`` ticks until the footstep freezes
 (``freeze_phase`` of the step, or the commit's earliest touchdown), by `TimingCommit.redecide`
-against the commit's row. With `TimingCommit.swing_rescue` the swing clock runs, until the
-commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing is where a step
+against the commit's row. With `TimingCommit.through` the re-decisions run until the footstep
+freezes (``freeze_phase`` of the planned step), also after a capped commit whose push was still
+pending, over this tick's range and against the commit's row shifted by the push's innovation
+(`TimingCommit.innovation`), or with `TimingCommit.moving` against each tick's own row at its
+predicted end (no push acting); with `TimingCommit.preview` the swing steers before the commit to
+the decision a commit at that tick would make. With `TimingCommit.swing_rescue` the swing clock
+runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing is where a step
 of the rescue-timed duration would have it. With a capped commit (`TimingCommit.cap`) that came
 while this step's push was pending or acting the commit is final. ``finals`` holds each step's
 last decision.
@@ -27,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.swing import SwingClock
+from controllers.timing.commit import measured_sample
 from controllers.walking import WalkingController
 
 
@@ -52,6 +58,18 @@ class TimedWalkingController(WalkingController):
         super()._begin_step(data)
         self.clock, self.push_seen = SwingClock(self.timing_commit.clock_duration), False
         self.committed, self.nominal_duration = False, self.config.gait.hlip.t_ssp
+        self.push_shift, self.preview_end = 0.0, None  # through: innovation; preview: touchdown
+
+    def _push_status(self, data, t_in: float, pending: bool):
+        """This step's push as the observer sees it at this tick: ``(accel, remaining)`` while it
+        acts, "pending" if it has not been seen and may still come, None once over; "late" if it
+        has not been seen by its latest start (the tick has to wait for it)."""
+        if np.any(data.xfrc_applied[self.robot.torso_body, :3]):
+            force = data.xfrc_applied[self.robot.torso_body, :2]
+            return (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
+        if pending and not self.push_seen:
+            return "pending" if t_in <= self.timing_commit.model.push.last_start else "late"
+        return None
 
     def _touchdown(self, data) -> bool:
         return self.committed and super()._touchdown(data)
@@ -65,8 +83,13 @@ class TimedWalkingController(WalkingController):
         commit, t_in = self.timing_commit, data.time - self.t_step
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
         if self.committed:  # predicted-end sampling: re-decide
+            if commit.through and not commit.moving:
+                self._observe_after_commit(data)
             if self._ticks % self.config.replan_every == 0:
-                self._redecide(com, com_vel, stance_xy, t_in)
+                if commit.through:
+                    self._redecide_through(data, com, com_vel, stance_xy, t_in)
+                else:
+                    self._redecide(com, com_vel, stance_xy, t_in)
             return
         acting = bool(np.any(data.xfrc_applied[self.robot.torso_body, :3]))  # the force observer
         self.push_seen = self.push_seen or acting
@@ -90,11 +113,67 @@ class TimedWalkingController(WalkingController):
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
-            final = not commit.predicted or push is not None  # a push pending or acting: final
+            # a push pending or acting: final, unless re-decided through the step
+            final = not commit.predicted or (push is not None and not commit.through)
             self.u_cmd, self.committed, self.frozen = ev.choice.u, True, final
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
+        elif commit.preview:
+            self._preview(data, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, acting)
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
+
+    def _preview(self, data, com, com_vel, stance_xy, t_in, u_nom, r_nom, acting) -> None:
+        """Before the commit (``preview``): steer the swing to the decision a commit at this tick
+        would make (re-made every ``replan_every`` ticks; its touchdown time kept between). A push
+        not seen by its latest start keeps the last preview (or the nominal) until it is."""
+        if self._ticks % self.config.replan_every == 0 or self.preview_end is None:
+            push = None
+            if acting:
+                force = data.xfrc_applied[self.robot.torso_body, :2]
+                push = (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
+            elif not self.push_seen and self.timing_commit.expects_push:
+                push = "pending"
+            if push != "pending" or t_in <= self.timing_commit.model.push.last_start:
+                sample = measured_sample(com, com_vel, stance_xy, t_in, push)
+                choice = self.timing_commit(
+                    sample, u_nom, self.yaw, self.swing, r_nom, self.timing_commit.point(sample)
+                )
+                self.preview_u, self.preview_end = choice.u, t_in + choice.r
+        if self.preview_end is None:
+            return
+        self.u_cmd = self.preview_u
+        self.clock.set_duration(t_in, max(self.preview_end, t_in + self.config.gait.min_remaining))
+
+    def _observe_after_commit(self, data) -> None:
+        """``through``: the first tick that sees the push that was pending at the commit fixes its
+        innovation (`TimingCommit.innovation`)."""
+        ev = self.commits[-1]
+        if self.push_seen or not ev.sample.push_pending:
+            return
+        if np.any(data.xfrc_applied[self.robot.torso_body, :3]):
+            self.push_seen = True
+            accel = data.xfrc_applied[self.robot.torso_body, :2] / self.robot.mass
+            start = self.push_end() - self.timing_commit.model.push.duration
+            self.push_shift = self.timing_commit.innovation(ev, start, accel)
+
+    def _redecide_through(self, data, com, com_vel, stance_xy, t_in: float) -> None:
+        """``through``: the decision re-made from the measured state and push status against the
+        commit's row plus the innovation, over this tick's range, until the footstep freezes."""
+        ev = self.commits[-1]
+        push = self._push_status(data, t_in, ev.sample.push_pending)
+        if push == "late" or (self.timing_commit.moving and isinstance(push, tuple)):
+            return  # wait for the push to be seen (moving: to end)
+        current = max(self.clock.duration - t_in, 0.0)  # the decision in force stays available
+        r_min, _, r_max = self.timing_commit.r_range(t_in)
+        r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in, (min(r_min, current), r_max))
+        plan = self.planner.plan(
+            com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
+        )
+        choice = self.timing_commit.redecide_through(
+            ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
+            self.push_shift, current,
+        )  # fmt: skip
+        self._apply_redecision(choice, plan, stance_xy, t_in)
 
     def _rescue_r_nom(self, com, com_vel, stance_xy, t_in: float, bounds=None) -> float:
         """The nominal remaining time, s: today's rescue timing on its own running duration,
@@ -127,6 +206,9 @@ class TimedWalkingController(WalkingController):
             self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
             self.swing,
         )  # fmt: skip
+        self._apply_redecision(choice, plan, stance_xy, t_in)
+
+    def _apply_redecision(self, choice, plan, stance_xy, t_in: float) -> None:
         self.finals[-1] = choice
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
         self.filter_active, self.filter_slack = choice.active, choice.slack

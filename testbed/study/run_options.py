@@ -87,6 +87,8 @@ TIMED_RECORD_FIELDS = (
     "timed_step_duration",
 )
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
+DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default
+MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
 
 def parse_args(argv):
@@ -218,6 +220,29 @@ def parse_args(argv):
         "longest step) or rescue (the nominal remaining time of today's rescue timing)",
     )
     p.add_argument(
+        "--timing-redecide",
+        default="commit",
+        help="with --timing-predicted: after the commit, re-decide over the commit's touchdown "
+        "times until the earliest (commit, default), or until the footstep freezes, also after a "
+        "commit whose push was pending, against the commit's row plus the push's innovation "
+        "(through), or against the row at each tick's predicted end, at ticks with no push acting "
+        "(moving)",
+    )
+    p.add_argument(
+        "--timing-weight",
+        type=float,
+        default=DEFAULT_TIMING_WEIGHT,
+        help="with --timing-aware: the filter's price of the step time, m^2 per unit "
+        f"(lam (r - r_nom))^2 (default {DEFAULT_TIMING_WEIGHT:g}; large: the time changes only "
+        "where no footstep meets the row)",
+    )
+    p.add_argument(
+        "--timing-preview",
+        action="store_true",
+        help="with --timing-predicted: before the commit, steer the swing to the decision a commit "
+        "at that tick would make",
+    )
+    p.add_argument(
         "--backend",
         default="local",
         help="where trials run: local (process pool, default) or ray (Ray tasks; pip install -e "
@@ -250,6 +275,17 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (" --timing-predicted" if config.timing_predicted else "")
         + (f" --timing-cap {config.timing_cap:.10g}" if config.timing_cap else "")
         + (f" --timing-swing {config.timing_swing}" if config.timing_swing != "tmax" else "")
+        + (
+            f" --timing-redecide {config.timing_redecide}"
+            if config.timing_redecide != "commit"
+            else ""
+        )
+        + (" --timing-preview" if config.timing_preview else "")
+        + (
+            f" --timing-weight {config.timing_weight:.10g}"
+            if config.timing_weight != DEFAULT_TIMING_WEIGHT
+            else ""
+        )
     )
 
 
@@ -292,6 +328,17 @@ def check_options(args):
         raise UsageError(f"--timing-swing must be tmax or rescue, got {args.timing_swing!r}")
     if args.timing_swing == "rescue" and not args.timing_predicted:
         raise UsageError("--timing-swing rescue goes with --timing-predicted")
+    if args.timing_redecide not in ("commit", "through", "moving"):
+        raise UsageError(
+            f"--timing-redecide must be commit, through or moving, got {args.timing_redecide!r}"
+        )
+    if args.timing_redecide != "commit" and not args.timing_predicted:
+        raise UsageError(f"--timing-redecide {args.timing_redecide} goes with --timing-predicted")
+    if args.timing_preview and not args.timing_predicted:
+        raise UsageError("--timing-preview goes with --timing-predicted")
+    timing_weight = check_number("timing-weight", args.timing_weight, 0.0, MAX_TIMING_WEIGHT)
+    if timing_weight != DEFAULT_TIMING_WEIGHT and not args.timing_aware:
+        raise UsageError("--timing-weight goes with --timing-aware")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -334,6 +381,9 @@ def check_options(args):
         timing_predicted=args.timing_predicted,
         timing_cap=timing_cap,
         timing_swing=args.timing_swing,
+        timing_redecide=args.timing_redecide,
+        timing_preview=args.timing_preview,
+        timing_weight=timing_weight,
     )
 
 

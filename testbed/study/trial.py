@@ -90,6 +90,9 @@ class TrialConfig:
     )
     timing_cap: float = 0.0  # timing_predicted: the latest commit, s into single support (0: none)
     timing_swing: str = "tmax"  # timing_predicted: the swing clock before the commit (or "rescue")
+    timing_redecide: str = "commit"  # timing_predicted: re-decisions until ("through": to freeze)
+    timing_preview: bool = False  # timing_predicted: the swing steered by a preview decision
+    timing_weight: float = 0.01  # timing_aware: the filter's price of the step time (w_t), m^2
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when not at their defaults, so runs stored
@@ -106,6 +109,9 @@ class TrialConfig:
             "timing_predicted",
             "timing_cap",
             "timing_swing",
+            "timing_redecide",
+            "timing_preview",
+            "timing_weight",
         ):
             if out[later] == defaults[later]:
                 del out[later]
@@ -151,6 +157,9 @@ def make_walker(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
             predicted=config.timing_predicted, cap=config.timing_cap,
             swing_rescue=config.timing_swing == "rescue",
+            through=config.timing_redecide in ("through", "moving"), preview=config.timing_preview,
+            moving=config.timing_redecide == "moving",
+            w_t=config.timing_weight,
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)

@@ -1,0 +1,171 @@
+"""Re-deciding through the step (`TimingCommit(through=True)`): the innovation of a push that was
+pending at the commit against integration of the hybrid LIP ODE, the re-decision's row, and the
+options."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.timing.commit import TimingCommit, measured_sample
+from controllers.timing.expectation import SampleState, expected_next_state
+from testbed.run import main
+from testbed.runner.cli import cli_main
+from testbed.sim.pushes import PUSH_DURATION
+from testbed.study.run_options import parse_args, resume_command
+from testbed.study.trial import TrialConfig
+from tests.test_timing_capped import CAP, FOOT, GAIT, OBSTACLE, ode
+
+COMMIT = TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True, cap=CAP, through=True)
+PENDING = SampleState(np.array([0.23, -0.04]), np.array([0.55, 0.21]), FOOT, CAP, True)
+ACCEL = np.array([2.6, -3.4])  # m/s^2 (dv 0.13, -0.17 m/s over the 50 ms push)
+
+
+def h_bar(commit, state: SampleState, u, r: float, point) -> float:
+    """``E[h_bar(p_next) | state]`` for ``(u, r)``, ``h_bar`` the row's halfspace at ``point``."""
+    ex = expected_next_state(state, [r], commit.model)
+    e = OBSTACLE.normal(np.asarray(point))
+    return float(e @ (ex.const[0, 0:2] + ex.gain[0, 0:2] @ u - OBSTACLE.rho) - OBSTACLE.radius)
+
+
+@pytest.mark.parametrize("r", [0.1, 0.16])
+@pytest.mark.parametrize("delay", [0.0, 0.02, 0.045])  # push start after the commit, s
+@pytest.mark.parametrize("later", [0.01, 0.03, 0.07])  # re-decision after the push start, s
+def test_the_innovation_is_the_change_of_the_commits_expectation(r, delay, later):
+    """Commit at the cap with this step's push pending; the push starts ``delay`` s later. At a
+    tick ``later`` s after its start (push in progress or over, the state by the hybrid ODE), the
+    expectation of the commit's ``h_bar`` for the commit's decision is the commit's plus
+    `TimingCommit.innovation` (so ``m_t`` is a martingale difference: the pushes' ``dv`` have mean
+    zero)."""
+    u_nom = np.array([0.28, 0.22])
+    ev = COMMIT.commit(
+        2, 1.0, PENDING.com, PENDING.com_vel, FOOT, CAP, u_nom, r, 0.0, "l", "pending"
+    )
+    t0, t = delay, delay + later
+    if t >= ev.choice.r:
+        pytest.skip("the re-decision tick is after the commit's touchdown")
+    p, v = ode(PENDING.com, PENDING.com_vel, [(t, FOOT)], [(ACCEL, (t0, t0 + PUSH_DURATION))])
+    remaining = max(t0 + PUSH_DURATION - t, 0.0)
+    push = (ACCEL, remaining) if remaining > 0 else None
+    now = measured_sample(p, v, FOOT, CAP + t, push)
+    before = h_bar(COMMIT, PENDING, ev.choice.u, ev.choice.r, ev.point)
+    after = h_bar(COMMIT, now, ev.choice.u, ev.choice.r - t, ev.point)
+    m = COMMIT.innovation(ev, 1.0 + t0, ACCEL)
+    assert after == pytest.approx(before + m, abs=1e-9)
+    assert abs(m) > 1e-3  # the push moves the sample: the check has something to see
+
+
+@pytest.mark.parametrize("alpha", [0.5, 0.8, 0.9])  # binding (time, footstep), infeasible
+def test_the_commits_decision_meets_the_shifted_row_in_the_model(alpha):
+    """At a re-decision tick after the push, `redecide_through` for the commit's continued
+    decision as the nominal returns it, with the commit's slack (the row plus the innovation)."""
+    commit = TimingCommit(OBSTACLE, alpha, GAIT, 0.2, predicted=True, cap=CAP, through=True)
+    u_nom, r_nom = np.array([0.3, 0.2]), 0.16  # towards the disk: the row binds
+    ev = commit.commit(2, 1.0, PENDING.com, PENDING.com_vel, FOOT, CAP, u_nom, r_nom, 0.0, "l",
+                       "pending")  # fmt: skip
+    assert ev.choice.active and (ev.choice.slack > 0) == (alpha == 0.9)
+    t0, t = 0.01, 0.09
+    p, v = ode(PENDING.com, PENDING.com_vel, [(t, FOOT)], [(ACCEL, (t0, t0 + PUSH_DURATION))])
+    m = commit.innovation(ev, 1.0 + t0, ACCEL)
+    rest = ev.choice.r - t
+    choice = commit.redecide_through(
+        ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l", None, m, current=rest
+    )
+    np.testing.assert_allclose(choice.u, ev.choice.u, atol=1e-9)
+    assert choice.r == pytest.approx(rest, abs=1e-12)
+    assert choice.slack == pytest.approx(ev.choice.slack, abs=1e-9)
+    # The shift is the innovation, and it matters: without it the row is m lower or higher.
+    unshifted = commit.redecide_through(
+        ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l", None, 0.0, current=rest
+    ).row
+    assert float(choice.row.b - unshifted.b) == pytest.approx(m, abs=1e-12) and abs(m) > 1e-3
+
+
+def test_the_innovation_refuses_a_push_before_the_commit():
+    ev = COMMIT.commit(2, 1.0, PENDING.com, PENDING.com_vel, FOOT, CAP, np.zeros(2), 0.1, 0.0, "l",
+                       "pending")  # fmt: skip
+    with pytest.raises(ValueError, match="before the commit"):
+        COMMIT.innovation(ev, 0.9, ACCEL)
+
+
+@pytest.mark.parametrize("name", ["through", "preview"])
+def test_the_options_go_with_predicted_sampling(name):
+    with pytest.raises(ValueError, match=f"{name} goes with predicted"):
+        TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, **{name: True})
+    with pytest.raises(ValueError, match="needs through"):
+        TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True).redecide_through(
+            None, PENDING.com, PENDING.com_vel, FOOT, CAP, np.zeros(2), 0.1, 0.0, "l"
+        )
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--timing-redecide", "through"], "--timing-redecide through goes with"),
+        (
+            ["--timing-aware", "--timing-predicted", "--timing-redecide", "x"],
+            "commit, through or moving",
+        ),
+        (["--timing-preview"], "--timing-preview goes with --timing-predicted"),
+        (["--timing-aware", "--timing-weight", "-1"], "timing-weight must be in"),
+        (["--timing-weight", "1"], "--timing-weight goes with --timing-aware"),
+    ],
+)
+def test_the_cli_checks_the_options(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(main, argv + ["--no-video"])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and message in err
+
+
+def test_the_resume_hint_keeps_the_options():
+    config = TrialConfig(
+        dmax=0.2, timing_aware=True, timing_predicted=True, timing_cap=CAP,
+        timing_redecide="through", timing_preview=True, timing_weight=1e6,
+    )  # fmt: skip
+    hint = resume_command(config, 0, "runs/x", 10)
+    args = parse_args(hint.split()[3:])
+    assert (args.timing_redecide, args.timing_preview, args.timing_weight) == ("through", True, 1e6)
+    assert "timing_weight" not in TrialConfig(dmax=0.2).to_dict()
+
+
+MOVING = TimingCommit(
+    OBSTACLE, 0.999, GAIT, 0.2, predicted=True, cap=CAP, through=True, moving=True
+)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.03])
+def test_the_moving_reference_is_a_martingale_in_the_model(delay):
+    """The predicted-end point from a tick after the pending push has ended (the state by the
+    hybrid ODE) is the commit's plus a term linear in the push's ``dv``: pushes ``a`` and ``-a``
+    average to the commit's point (the push's ``dv`` is symmetric), so ``E[p_hat_t | F_k] =
+    p_hat_k`` and, ``h`` being convex, ``E[h(p_hat_t) | F_k] >= h(p_hat_k)`` (Jensen)."""
+    t = delay + PUSH_DURATION + 0.01
+    window = (delay, delay + PUSH_DURATION)
+    points = []
+    for sign in (1.0, -1.0):
+        p, v = ode(PENDING.com, PENDING.com_vel, [(t, FOOT)], [(sign * ACCEL, window)])
+        points.append(MOVING.point(measured_sample(p, v, FOOT, CAP + t)))
+    p_hat_k = MOVING.point(PENDING)
+    np.testing.assert_allclose(0.5 * (points[0] + points[1]), p_hat_k, atol=1e-9)
+    assert np.linalg.norm(points[0] - p_hat_k) > 1e-3  # the push does move it
+    hs = [float(OBSTACLE.signed_distance(q)) for q in points]
+    assert 0.5 * (hs[0] + hs[1]) >= float(OBSTACLE.signed_distance(p_hat_k)) - 1e-12
+
+
+def test_a_moving_re_decision_with_no_push_is_the_commits_decision():
+    """No push after the commit: the point does not move, so the moving row is the commit's and the
+    commit's continued decision comes back; a push acting or a shift is refused."""
+    ev = MOVING.commit(2, 1.0, PENDING.com, PENDING.com_vel, FOOT, CAP, np.array([0.3, 0.2]), 0.16,
+                       0.0, "l")  # fmt: skip
+    t = 0.04
+    p, v = ode(PENDING.com, PENDING.com_vel, [(t, FOOT)], [])
+    rest = ev.choice.r - t
+    choice = MOVING.redecide_through(ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l",
+                                     current=rest)  # fmt: skip
+    np.testing.assert_allclose(choice.u, ev.choice.u, atol=1e-9)
+    assert choice.r == pytest.approx(rest, abs=1e-12)
+    np.testing.assert_allclose(choice.row.b, ev.choice.row.b, atol=1e-9)
+    with pytest.raises(ValueError, match="no push acting"):
+        MOVING.redecide_through(ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l",
+                                (ACCEL, 0.02))  # fmt: skip
