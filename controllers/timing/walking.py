@@ -21,10 +21,10 @@ pending, over this tick's range and against the commit's row shifted by the push
 (`TimingCommit.innovation`), or with `TimingCommit.moving` against each tick's own row at its
 predicted end (no push acting); with `TimingCommit.preview` the swing steers before the commit to
 the decision a commit at that tick would make. With `TimingCommit.swing_rescue` the swing clock
-runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing is where a step
-of the rescue-timed duration would have it. With a capped commit (`TimingCommit.cap`) that came
-while this step's push was pending or acting the commit is final. ``finals`` holds each step's
-last decision.
+runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing
+is where a step of the rescue-timed duration would have it. With a capped commit
+(`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
+(unless ``through``). ``finals`` holds each step's last decision.
 """
 
 from __future__ import annotations
