@@ -135,6 +135,37 @@ def test_sample_push_is_reproducible_and_zero_dmax():
     assert np.array_equal(p.dv, np.zeros(2))
 
 
+def test_push_given_not_started_is_the_scenarios_push_conditioned():
+    """``sample_push(..., earliest)``: the law of the scenario's push given ``start >= earliest``,
+    against its definition (rejection from the scenario's draws, two-sample KS) and its closed form
+    (start uniform on ``[earliest, T - duration]``, ``dv`` still uniform in the disk)."""
+    config, earliest, n = PushConfig(dmax=0.2, t_ssp=T_SSP), 0.23, 4000
+    hi = config.t_ssp - config.duration
+    rng = np.random.default_rng(21)
+    drawn = [sample_push(rng, config, earliest) for _ in range(n)]
+    start = np.array([p.start for p in drawn])
+    dv = np.array([p.dv for p in drawn])
+    kept = [p for p in (sample_push(rng, config) for _ in range(30 * n)) if p.start >= earliest]
+    assert len(kept) > n  # about (hi - earliest) / hi = 18 % of the draws
+    ref_start = np.array([p.start for p in kept])
+    ref_dv = np.array([p.dv for p in kept])
+    assert start.min() >= earliest and start.max() <= hi
+    assert stats.kstest((start - earliest) / (hi - earliest), "uniform").pvalue > 1e-3
+    assert stats.ks_2samp(start, ref_start).pvalue > 1e-3
+    r2, theta = np.sum(dv**2, axis=1) / config.dmax**2, np.arctan2(dv[:, 1], dv[:, 0])
+    assert stats.kstest(r2, "uniform").pvalue > 1e-3
+    assert stats.kstest((theta + np.pi) / (2 * np.pi), "uniform").pvalue > 1e-3
+    assert stats.ks_2samp(r2, np.sum(ref_dv**2, axis=1) / config.dmax**2).pvalue > 1e-3
+    assert abs(stats.pearsonr(start, r2).statistic) < 5 / np.sqrt(n)  # independent of the start
+    # earliest = 0 is the scenario's draw, bit for bit; outside the window is refused.
+    a = sample_push(np.random.default_rng(4), config)
+    b = sample_push(np.random.default_rng(4), config, 0.0)
+    assert a.start == b.start and np.array_equal(a.dv, b.dv)
+    for bad in (-0.01, hi + 0.01):
+        with pytest.raises(ValueError, match="earliest"):
+            sample_push(rng, config, bad)
+
+
 def test_position_gain_range_bounds_random_pushes():
     config = PushConfig(dmax=0.3, t_ssp=T_SSP)
     lo, hi = position_gain_range(LAM, config)

@@ -72,12 +72,13 @@ class Plant:
         self._root_pos, self._torso_mat = d.xpos[self.root], d.xmat[self.torso]
         self._push_force = d.xfrc_applied[self.torso, :3]
         self._ratio = np.zeros(model.nu)
-        # Scheduled pushes [start, force, physics steps left], in time order, not overlapping. A
-        # push acts on exactly round(duration / timestep) physics steps from the first one at or
-        # after its start (counted, not compared with an end time: on-grid starts would otherwise
-        # gain a step to rounding).
+        # Scheduled pushes [start, force, physics steps left, physics steps], in time order, not
+        # overlapping. A push acts on exactly round(duration / timestep) physics steps from the
+        # first one at or after its start (counted, not compared with an end time: on-grid starts
+        # would otherwise gain a step to rounding).
         self._pushes: list[list] = []
         self._push_end = -np.inf
+        self._prior_end = -np.inf  # end of the push scheduled before the last one, s
         self.reset()
 
     @property
@@ -91,7 +92,7 @@ class Plant:
         self._badqacc = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         self._badctrl = self.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
         self.audit = Audit()
-        self._pushes, self._push_end = [], -np.inf
+        self._pushes, self._push_end, self._prior_end = [], -np.inf, -np.inf
         self._acting = (
             None  # the push force in xfrc_applied (one of the schedule's arrays), or None
         )
@@ -104,7 +105,7 @@ class Plant:
         state = np.zeros(mujoco.mj_stateSize(self.model, self._STATE))
         mujoco.mj_getState(self.model, self.data, state, self._STATE)
         return state, copy.deepcopy(
-            (self._pushes, self._push_end, self._acting, self.audit, self.outcome)
+            (self._pushes, self._push_end, self._prior_end, self._acting, self.audit, self.outcome)
         )
 
     def restore(self, snap) -> None:
@@ -112,7 +113,9 @@ class Plant:
         state, rest = snap
         mujoco.mj_setState(self.model, self.data, state, self._STATE)
         mujoco.mj_forward(self.model, self.data)
-        self._pushes, self._push_end, self._acting, self.audit, self.outcome = copy.deepcopy(rest)
+        (self._pushes, self._push_end, self._prior_end, self._acting, self.audit, self.outcome) = (
+            copy.deepcopy(rest)
+        )
 
     @property
     def push_end(self) -> float:
@@ -121,13 +124,27 @@ class Plant:
 
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
-        if start < self._push_end:
-            raise ValueError(
-                f"push at {start} s overlaps the one scheduled to end at {self._push_end} s"
-            )
+        self._check_after(start, self._push_end)
         steps = int(round(duration / self.model.opt.timestep))
-        self._pushes.append([float(start), np.asarray(force, dtype=float), steps])
-        self._push_end = float(start + duration)
+        self._pushes.append([float(start), np.asarray(force, dtype=float), steps, steps])
+        self._prior_end, self._push_end = self._push_end, float(start + duration)
+
+    def replace_pending_push(self, start: float, duration: float, force: np.ndarray) -> None:
+        """Replace the last scheduled push, which must not have started (no physics step has
+        applied it), by a world-frame force (N) over [start, start + duration) s, under
+        `schedule_push`'s rule (no overlap with the push scheduled before it)."""
+        if not self._pushes or self._pushes[-1][2] != self._pushes[-1][3]:
+            raise ValueError("no scheduled push is pending (none scheduled, or it has started)")
+        self._check_after(start, self._prior_end)  # before the schedule changes
+        self._pushes.pop()
+        self._push_end = self._prior_end
+        self.schedule_push(start, duration, force)
+
+    @staticmethod
+    def _check_after(start: float, end: float) -> None:
+        """A push starting at ``start`` s may not overlap one that ends at ``end`` s."""
+        if start < end:
+            raise ValueError(f"push at {start} s overlaps the one scheduled to end at {end} s")
 
     def _push_in_step(self, time: float) -> np.ndarray | None:
         """Advance the push schedule by the physics step that starts at ``time``: the force acting

@@ -43,12 +43,21 @@ class Push(NamedTuple):
     dv: np.ndarray  # (2,) COM velocity change, m/s
 
 
-def sample_push(rng: np.random.Generator, config: PushConfig) -> Push:
+def sample_push(rng: np.random.Generator, config: PushConfig, earliest: float = 0.0) -> Push:
     """One push: ``dv`` uniform in the disk of radius ``dmax``, start uniform in
-    ``[0, T - duration]``."""
+    ``[earliest, T - duration]``.
+
+    ``earliest = 0`` is the scenario's push; ``earliest > 0`` (s into the step) draws its law given
+    that it has not started by then: the start is uniform, so given ``start >= earliest`` it is
+    uniform on the rest of the window, and ``dv`` is independent of it (the assumption audit's fresh
+    push at a commit that came before it, testbed.study.commit_audit).
+    """
+    last = config.t_ssp - config.duration
+    if not 0.0 <= earliest <= last + 1e-9:  # the plant's tolerance on times
+        raise ValueError(f"earliest must be in [0, {last:g}] s (the latest start), got {earliest}")
     radius = config.dmax * np.sqrt(rng.uniform())
     angle = rng.uniform(0.0, 2.0 * np.pi)
-    start = rng.uniform(0.0, config.t_ssp - config.duration)
+    start = rng.uniform(min(earliest, last), last)
     return Push(start, config.duration, radius * np.array([np.cos(angle), np.sin(angle)]))
 
 

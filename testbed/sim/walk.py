@@ -51,7 +51,9 @@ class Walker:
     """A walk in progress: plant + controller + one push per single-support step.
 
     ``run_until`` advances it; ``snapshot``/``restore`` branch it (the assumption audit restores a
-    pre-impact state and re-simulates the next step under fresh pushes by swapping ``rng``).
+    pre-impact state and re-simulates the next step under fresh pushes by swapping ``rng``; in the
+    timing-aware arm it restores a commit, `snapshot_at_commit`, and replaces a push still pending
+    there, `replace_pending_push`).
 
     Args:
       model: compiled robot or scene model.
@@ -110,27 +112,80 @@ class Walker:
     def run_until(self, n_events: int | None = None) -> None:
         """Advance until ``n_events`` impacts have happened (None: to the end) or the walk ends."""
         wall = time.perf_counter()
-        plant, controller = self.plant, self.controller
+        controller = self.controller
         while not self.done and (n_events is None or len(controller.events) < n_events):
-            step_now = len(controller.events) if controller.phase == "single" else -1
-            if step_now > self._step_seen and self.spec.dmax > 0:
-                push = sample_push(self.rng, self.push_config)
-                # The step began inside the last tick: a push drawn to start before now starts now.
-                # A step cut short by timing adaptation may end before its push is over: that push
-                # completes, and this step's push waits for it. Either way it acts whole, recorded
-                # at its actual start.
-                start = max(controller.t_step + push.start, plant.push_end, plant.data.time)
-                push = push._replace(start=start - controller.t_step)
-                plant.schedule_push(start, push.duration, push_force(push, controller.robot.mass))
-                self.pushes.append(push)
-                self._step_seen = step_now
-            plant.step(controller)
-            self._times.append(plant.data.time)
-            self._path.append(controller.robot.com_position(plant.data))
-            self._ticks += 1
-            if self.on_tick is not None:
-                self.on_tick(plant.data, controller)
+            self._tick()
         self.wall_seconds += time.perf_counter() - wall
+
+    def run_until_commits(self, n: int) -> None:
+        """Advance until the controller has made ``n`` commits (the timing-aware arm's
+        `TimedWalkingController.commits`) or the walk ends."""
+        wall = time.perf_counter()
+        controller = self.controller
+        while not self.done and len(controller.commits) < n:
+            self._tick()
+        self.wall_seconds += time.perf_counter() - wall
+
+    def snapshot_at_commit(self, n: int):
+        """Advance through the tick in which the controller makes its ``n``-th commit (the
+        timing-aware arm: one per single-support step, so in step ``n - 1``) and return the
+        snapshot from the start of that tick (after its push draw, before its physics); None if
+        the walk ended first or in that tick.
+
+        Restored, the tick makes the same commit again (the controller is a function of the state
+        and its own memory), from the push schedule that the commit saw: a push still pending at the
+        commit can be replaced first (`replace_pending_push`), and the replacement may then start
+        in any physics step of the tick. The walk to step ``n - 1`` is not snapshotted; from there
+        every tick is (about half a tick's cost each).
+        """
+        self.run_until(n - 1)
+        wall = time.perf_counter()
+        controller, before = self.controller, None
+        while not self.done and len(controller.commits) < n:
+            self._schedule_push()
+            before = self.snapshot()
+            self._tick()
+        self.wall_seconds += time.perf_counter() - wall
+        made = len(controller.commits) >= n and self.plant.outcome is None
+        return before if made else None
+
+    def replace_pending_push(self, push: Push) -> None:
+        """Replace this single-support step's push, scheduled and not yet started, by ``push``
+        (``push.start`` s after the step's start; a start already past begins now, as in the walk)
+        on the plant and in `pushes`."""
+        controller, plant = self.controller, self.plant
+        start = max(controller.t_step + push.start, plant.data.time)
+        push = push._replace(start=start - controller.t_step)
+        plant.replace_pending_push(start, push.duration, push_force(push, controller.robot.mass))
+        self.pushes[-1] = push
+
+    def _schedule_push(self) -> None:
+        """At the first tick of a single-support step, its push drawn and scheduled (once)."""
+        plant, controller = self.plant, self.controller
+        step_now = len(controller.events) if controller.phase == "single" else -1
+        if step_now > self._step_seen and self.spec.dmax > 0:
+            push = sample_push(self.rng, self.push_config)
+            # The step began inside the last tick: a push drawn to start before now starts now. A
+            # step cut short by timing adaptation may end before its push is over: that push
+            # completes, and this step's push waits for it. Either way it acts whole, recorded at
+            # its actual start.
+            start = max(controller.t_step + push.start, plant.push_end, plant.data.time)
+            push = push._replace(start=start - controller.t_step)
+            plant.schedule_push(start, push.duration, push_force(push, controller.robot.mass))
+            self.pushes.append(push)
+            self._step_seen = step_now
+
+    def _tick(self) -> None:
+        """One control tick: this step's push (`_schedule_push`), the plant's step and the tick's
+        record."""
+        self._schedule_push()
+        plant, controller = self.plant, self.controller
+        plant.step(controller)
+        self._times.append(plant.data.time)
+        self._path.append(controller.robot.com_position(plant.data))
+        self._ticks += 1
+        if self.on_tick is not None:
+            self.on_tick(plant.data, controller)
 
     def snapshot(self):
         return (

@@ -6,7 +6,8 @@ Thm. 3 needs, at every step, ``E[h_{k+1} | F_k] >= alpha h_k - c`` and
 (testbed.stats.estimation); here a trial's full simulation state ``x_k`` (``Walker.snapshot``:
 ``mj_getState`` of the physics plus the controller's memory) is saved right after impact ``k - 1``,
 before the push of step ``k`` is drawn, and the step is re-simulated under ``N`` fresh pushes from
-the same distribution (``Walker.restore`` and a fresh push stream). The N values of ``h(x_{k+1})``
+the same distribution (``Walker.restore`` and a fresh push stream; the timing-aware arm's states
+are its commits instead, testbed.study.commit_audit). The N values of ``h(x_{k+1})``
 estimate the conditional mean and variance at that very state; ``summarize`` checks them state by
 state against the DTCBF condition and the sigma bounds (`audit_conditional`: t intervals for the
 mean, Bonett intervals for the variance).

@@ -23,6 +23,9 @@ predicted-end sampling), ``timed_u_placed`` (the foot that landed at impact ``j`
 foot; NaN if the walk ended first) and ``timed_placement_error = timed_u_placed - timed_u_final``
 (m, global), ``timed_slack`` (m), ``timed_active``, ``timed_step_duration`` (s, NaN without the
 impact).
+
+The arm's assumption audit (testbed.study.commit_audit) re-simulates these samples: its entry of
+state ``k`` has ``h_k = h[k]`` and ``h_hat = h_hat[k]``.
 """
 
 from __future__ import annotations

@@ -47,6 +47,7 @@ import numpy as np
 from controllers import hlip
 from controllers.timing.commit import TimingCommit
 from testbed.sim.pushes import hlip_image, sample_push
+from testbed.study.commit_audit import audit_commits, snapshot_commits
 from testbed.study.footstep_filter import ControllerFilter
 from testbed.study.prediction import expected_h
 from testbed.study.scenario import SCENARIO, initial_com, obstacle_for, physics_model
@@ -248,7 +249,7 @@ def run_trial(
     audit_ks = set()
     if audit and config.dmax > 0:
         audit_ks = draw_states(audit_rng, config.audit_states, K)
-    snapshots = snapshot_states(walker, audit_ks)
+    snapshots = (snapshot_commits if config.timing_aware else snapshot_states)(walker, audit_ks)
     walker.run_until()
     result = walker.result()
     ev = result.events
@@ -350,18 +351,23 @@ def run_trial(
     }
     if config.timing_aware:  # the sample h replaces the pre-impact one (testbed.study.timed_record)
         record.update(timed_fields(walker, config, obstacle, h, outcome, ended))
-    # The audit may have saved x_n, the state whose step ended the walk: predict that step too.
-    h_hat_audit = h_hat
-    if 1 <= n < K and n in snapshots:
-        e = ev[n - 1]
-        x_last = a_mat @ x[n] + b_mat @ (e.landed_xy - e.stance_xy)
-        h_hat_audit = np.append(h_hat, expected_h(x_last[hlip.P], obstacle, config.dmax, gait.hlip))
-    record["audit_draws"] = sorted(
-        audit_ks
-    )  # drawn states: the certificate needs the unaudited ones too
-    record["audit"] = audit_snapshots(
-        walker, snapshots, config.audit_pushes, audit_rng, h, h_hat_audit, obstacle
-    )
+        audited = audit_commits(  # the arm's own samples (testbed.study.commit_audit)
+            walker, snapshots, config.audit_pushes, audit_rng, record["h"], record["h_hat"],
+            obstacle,
+        )  # fmt: skip
+    else:
+        # The audit may have saved x_n, the state whose step ended the walk: predict it too.
+        h_hat_audit = h_hat
+        if 1 <= n < K and n in snapshots:
+            e = ev[n - 1]
+            x_last = a_mat @ x[n] + b_mat @ (e.landed_xy - e.stance_xy)
+            x_p = x_last[hlip.P]
+            h_hat_audit = np.append(h_hat, expected_h(x_p, obstacle, config.dmax, gait.hlip))
+        audited = audit_snapshots(
+            walker, snapshots, config.audit_pushes, audit_rng, h, h_hat_audit, obstacle
+        )
+    record["audit_draws"] = sorted(audit_ks)  # drawn states: the certificate needs the unaudited
+    record["audit"] = audited
     record["trial_seconds"] = time.perf_counter() - started  # walk and audit (the cost of a trial)
     return record
 

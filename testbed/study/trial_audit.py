@@ -1,5 +1,6 @@
 """The assumption audit of one study trial: which states ``x_k`` are re-simulated, their snapshots
-during the walk, and step k re-simulated from each under fresh pushes (testbed.stats.audit)."""
+during the walk, and step k re-simulated from each under fresh pushes (testbed.stats.audit). The
+timing-aware arm snapshots and re-simulates its commits instead (testbed.study.commit_audit)."""
 
 from __future__ import annotations
 

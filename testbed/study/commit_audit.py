@@ -1,0 +1,96 @@
+"""The assumption audit of the timing-aware arm (``TrialConfig(timing_aware=True)``,
+docs/timing-aware.md): the arm's own samples, the states at the commits, re-simulated under fresh
+pushes.
+
+The arm's record samples ``h`` at the commits (testbed.study.timed_record): ``h[k]`` is ``h`` at
+commit ``k - 1``'s point and ``h_hat[k]`` that decision's model expectation of ``h[k + 1]``. State
+``k`` (``k >= 1``, drawn as in every arm by testbed.study.trial_audit.draw_states) is saved at
+commit ``k - 1`` (`testbed.sim.walk.Walker.snapshot_at_commit`: from the start of the tick that
+makes the commit, which the restored walk makes again) and re-simulated to the next commit, commit
+``k``, under ``N`` fresh pushes; each gives ``y = h(commit k's point)`` (NaN, with the outcome
+"fall", "diverged" or "short", where the walk ended first). The entries have the fixed-timing
+audit's format (``k``, ``h_k = h[k]``, ``h_hat = h_hat[k]``, ``samples``, ``outcomes``), so
+testbed.stats.audit and testbed.stats.certify read them unchanged.
+
+Fresh pushes follow their law given ``F_k``: this step's push, if it was still pending at the commit
+(`controllers.timing.expectation.SampleState.push_pending`), is replaced by a fresh draw given that
+it had not started by the commit (`testbed.sim.pushes.sample_push` with ``earliest`` the commit's
+time into single support); a push acting or over at the commit is in ``F_k`` and stays as it was.
+The next step's push is drawn by the walker from the audit's stream, as in the fixed-timing audit.
+
+The policy re-decides after the commit (``--timing-redecide through|moving``), and the re-simulation
+runs the policy: the Monte-Carlo mean estimates the policy's true ``E[y | F_k]``, whereas ``h_hat``
+is the expectation of the commit's decision in the controller's model, so the audit's bias (mean
+minus ``h_hat``) holds what the re-decisions change as well as the model's error.
+"""
+
+from __future__ import annotations
+
+from testbed.sim.pushes import sample_push
+
+
+def snapshot_commits(walker, ks) -> dict:
+    """Walk on to each ``k`` of ``ks`` in turn and save state ``k`` at commit ``k - 1``:
+    ``{k: (snapshot, commit event)}``. A commit the walk did not make (it fell first, or in the
+    commit's tick) has no snapshot."""
+    out = {}
+    for k in sorted(ks):
+        snap = walker.snapshot_at_commit(k)
+        if snap is not None:
+            out[k] = (snap, walker.controller.commits[k - 1])
+    return out
+
+
+def resimulate_commit(walker, snap, event, k: int, n_pushes: int, rng, obstacle, draw=sample_push):
+    """``y = h(next commit's point)`` under ``n_pushes`` fresh pushes from the saved state ``snap``.
+
+    Args:
+      walker: the trial's `testbed.sim.walk.Walker` (its state is overwritten).
+      snap: `Walker.snapshot_at_commit` of the commit ``event``.
+      event: the trial's `controllers.timing.commit.CommitEvent` there (commit ``k - 1``).
+      k: index of the saved state (``k`` commits made after the snapshot's tick).
+      n_pushes: fresh pushes (one re-simulation each).
+      rng: generator of the fresh pushes (drawn in sequence, so the audit is deterministic).
+      obstacle: the disk of h.
+      draw: ``draw(rng, push_config, earliest) -> Push``, the fresh push of a step whose push was
+        pending at the commit (``earliest``: the commit's time into single support, s).
+
+    Returns:
+      (samples, outcomes): ``y`` per re-simulation (NaN where the walk ended before the next
+      commit), and its outcome ("ok", "fall", "diverged" or "short").
+    """
+    samples, outcomes = [], []
+    for _ in range(n_pushes):
+        walker.restore(snap)
+        walker.rng = rng
+        if event.sample.push_pending:
+            walker.replace_pending_push(draw(rng, walker.push_config, event.sample.elapsed))
+        walker.run_until_commits(k + 1)
+        commits = walker.controller.commits
+        if len(commits) > k:
+            samples.append(float(obstacle.signed_distance(commits[k].point)))
+            outcomes.append("ok")
+        else:
+            samples.append(float("nan"))
+            outcomes.append(walker.plant.outcome or "short")
+    return samples, outcomes
+
+
+def audit_commits(walker, snapshots: dict, pushes: int, rng, h, h_hat, obstacle) -> list[dict]:
+    """The record's ``audit`` list from `snapshot_commits`'s states: ``k``, ``h_k = h[k]``,
+    ``h_hat = h_hat[k]`` (the record's, testbed.study.timed_record; for the last commit of a walk
+    that ended before the next one, `TimingCommit.h_hat` of it), the samples and their outcomes."""
+    commit, out = walker.controller.timing_commit, []
+    for k, (snap, event) in sorted(snapshots.items()):
+        predicted = h_hat[k] if k < len(h_hat) else commit.h_hat(event)
+        samples, outcomes = resimulate_commit(walker, snap, event, k, pushes, rng, obstacle)
+        out.append(
+            {
+                "k": k,
+                "h_k": float(h[k]),
+                "h_hat": float(predicted),
+                "samples": samples,
+                "outcomes": outcomes,
+            }
+        )
+    return out
