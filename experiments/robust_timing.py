@@ -32,11 +32,11 @@ import functools
 import math
 import sys
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 from scipy.stats import binomtest
 
+from experiments.timing_arms import ARMS
 from experiments.transfer import cells_from_args
 from experiments.transfer_study import Study, cell_dir
 from testbed.runner.atomic import replacing, write_text_atomic
@@ -62,50 +62,6 @@ DEFAULT_CELLS = "light:0.2:0.99,light:0.3:0.99,nominal:0.3:0.99,heavy:0.2:0.99"
 QUICK = dict(cells="nominal:0.3:0.99", trials=4, steps=10, audit_pushes=5)
 
 
-class Arm(NamedTuple):
-    changes: dict  # TrialConfig fields the arm sets
-    label: str  # in the figure's legend and the report's title
-    text: str  # what the report says the arm is
-
-
-ARMS = {
-    "robust": Arm(
-        {"robust_timing": True},
-        "timing-robust filter",
-        "the timing-robust filter (the row for every duration timing adaptation may give the "
-        "next step)",
-    ),
-    "safe": Arm(
-        {"safe_timing": True},
-        "safety-aware timing adaptation",
-        "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among the "
-        "durations whose predicted pre-impact COM keeps h >= alpha h(x_k))",
-    ),
-    "aware": Arm(
-        {"timing_aware": True},
-        "timing-aware filter (push-ended sample)",
-        "the timing-aware filter (docs/timing-aware.md: footstep and step time decided together "
-        "when the step's push has ended; its unsafe event is h at those samples)",
-    ),
-    "aware_phase": Arm(
-        {"timing_aware": True, "timing_phase": 0.2},
-        "timing-aware filter (sample at 0.2 s)",
-        "the timing-aware filter sampled at a fixed 0.2 s into single support (the push pending, "
-        "measured in progress, or over; its unsafe event is h at those samples)",
-    ),
-    "aware_predicted": Arm(
-        {"timing_aware": True, "timing_predicted": True},
-        "timing-aware filter (predicted-end sample)",
-        "the timing-aware filter sampling h at the LIP's predicted end of single support from the "
-        "push-ended commit, re-deciding after it (its unsafe event is h at those samples)",
-    ),
-    "aware_capped": Arm(
-        {"timing_aware": True, "timing_predicted": True, "timing_cap": 0.23},
-        "timing-aware filter (predicted-end sample, commit capped at 0.23 s)",
-        "the predicted-end variant committing at the push's end or 0.23 s into single support, "
-        "whichever is first (its unsafe event is h at those samples)",
-    ),
-}
 _COLUMNS = (
     "variant",
     "dmax",
@@ -341,8 +297,9 @@ def parse_args(argv):
         "--arm",
         default="robust",
         help="robust (timing-robust filter, default), safe (safety-aware timing adaptation), "
-        "aware (timing-aware filter, push-ended sample), aware_phase (its 0.2 s sample) or "
-        "aware_predicted (its predicted-end sample with re-decisions)",
+        "aware (timing-aware filter, push-ended sample), aware_phase (its 0.2 s sample), "
+        "aware_predicted (its predicted-end sample with re-decisions), aware_capped (its commit "
+        "capped at 0.23 s) or aware_through (committed by 0.12 s and re-decided through the step)",
     )
     p.add_argument(
         "--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})"

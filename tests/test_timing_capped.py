@@ -18,7 +18,7 @@ from controllers.stepping import GaitConfig
 from controllers.timing.commit import TimingCommit
 from controllers.timing.expectation import SampleState, expected_next_state, h_hat
 from controllers.timing.step_map import next_state, push_image
-from experiments.robust_timing import ARMS
+from experiments.timing_arms import ARMS
 from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.sim.pushes import PUSH_DURATION

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from experiments import timing_aware_pilot
-from experiments.robust_timing import ARMS
+from experiments.timing_arms import ARMS
 from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.runner.run_folder import read_trials

@@ -13,7 +13,7 @@ from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.sim.pushes import PUSH_DURATION
 from testbed.study.run_options import parse_args, resume_command
-from testbed.study.trial import TrialConfig
+from testbed.study.trial import TrialConfig, make_walker
 from tests.test_timing_capped import CAP, FOOT, GAIT, OBSTACLE, ode
 
 COMMIT = TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True, cap=CAP, through=True)
@@ -169,3 +169,27 @@ def test_a_moving_re_decision_with_no_push_is_the_commits_decision():
     with pytest.raises(ValueError, match="no push acting"):
         MOVING.redecide_through(ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l",
                                 (ACCEL, 0.02))  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_commit_sees_its_own_steps_push(seed):
+    """A shortened step's push may act, or start, in the next single support (the next push waits
+    behind it): the observer must not take it for the step's own. In these walks (light, dmax 0.2,
+    commits at 0.05 s) such a spill-over happens, and at every commit the push is pending exactly
+    when the step's own push (`Walker.pushes`) starts after the commit."""
+    config = TrialConfig(
+        dmax=0.2, steps=12, model="light", audit_states=0, timing_aware=True,
+        timing_predicted=True, timing_cap=0.05, timing_swing="rescue", timing_redecide="through",
+        timing_weight=1e6,
+    )  # fmt: skip
+    walker = make_walker(config, np.random.SeedSequence(seed))
+    walker.run_until()
+    commits, events, pushes = walker.controller.commits, walker.controller.events, walker.pushes
+    spills = 0
+    for j, c in enumerate(commits[: len(pushes)]):
+        start = c.time - c.sample.elapsed  # this single support's start
+        if j >= 1:
+            prev = events[j - 1].time - events[j - 1].step_duration + pushes[j - 1].start
+            spills += prev + PUSH_DURATION > start
+        assert c.sample.push_pending == (pushes[j].start > c.sample.elapsed + 1e-9), j
+    assert spills >= 1  # the case this test is about occurs

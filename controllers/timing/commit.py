@@ -34,7 +34,7 @@ Two sampling instants (``phase``):
 
 The push observer is an external-force observer (an assumption: a real robot would estimate the
 force); in simulation it reads what the plant applies, ``MjData.xfrc_applied`` on the torso, and
-the end time of the acting push that the plant has scheduled (`testbed.sim.plant.Plant.push_end`,
+the end time of the acting push that the plant has scheduled (`Plant.acting_push`,
 the start that has been observed plus the push's known duration), never the future schedule. At the
 commit the controller passes the measured state and the HLIP law's footstep for the nominal
 remaining time to `TimingCommit`, which returns `choose_step`'s decision ``(u, r)``: the footstep

@@ -42,15 +42,16 @@ class TimedWalkingController(WalkingController):
     Args:
       model, config, v_des, ...: as `WalkingController` (no footstep filter, no timing guard).
       timing_commit: the decision (`controllers.timing.commit.TimingCommit`).
-      push_end: ``push_end() -> float``, the end time (s) of the push the plant has scheduled
-        (`testbed.sim.plant.Plant.push_end`), read only while a push is observed acting.
+      acting_push: ``acting_push() -> (end s, latest) | None``, the push acting now
+        (`testbed.sim.plant.Plant.acting_push`): its end time and whether it is this step's,
+        read only while a push is observed acting.
     """
 
-    FIXED = WalkingController.FIXED + ("timing_commit", "push_end")
+    FIXED = WalkingController.FIXED + ("timing_commit", "acting_push")
 
-    def __init__(self, model, config, v_des, timing_commit, push_end, **kwargs):
+    def __init__(self, model, config, v_des, timing_commit, acting_push, **kwargs):
         super().__init__(model, config, v_des, **kwargs)
-        self.timing_commit, self.push_end = timing_commit, push_end
+        self.timing_commit, self.acting_push = timing_commit, acting_push
         self.commits = []  # controllers.timing.commit.CommitEvent per sampling instant
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
 
@@ -63,13 +64,30 @@ class TimedWalkingController(WalkingController):
     def _push_status(self, data, t_in: float, pending: bool):
         """This step's push as the observer sees it at this tick: ``(accel, remaining)`` while it
         acts, "pending" if it has not been seen and may still come, None once over; "late" if it
-        has not been seen by its latest start (the tick has to wait for it)."""
-        if np.any(data.xfrc_applied[self.robot.torso_body, :3]):
+        has not been seen by its latest start or an earlier step's push acts (the tick waits)."""
+        own, previous = self._observe(data)
+        if previous:
+            return "late"
+        if own:
             force = data.xfrc_applied[self.robot.torso_body, :2]
             return (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
         if pending and not self.push_seen:
             return "pending" if t_in <= self.timing_commit.model.push.last_start else "late"
         return None
+
+    def _observe(self, data) -> tuple[bool, bool]:
+        """The force observer at this tick: (this step's push acts, the previous step's push acts).
+        A push that began before this single support (a shortened step's, still acting after
+        its impact; this step's push waits for it) is not this step's: the commit waits for its
+        end, since F_k then holds this step's push as pending."""
+        if not np.any(data.xfrc_applied[self.robot.torso_body, :3]):
+            return False, False
+        own = self.acting_push()[1]
+        return own, not own
+
+    def push_end(self) -> float:
+        """End time of the push acting now, s (`acting_push`)."""
+        return self.acting_push()[0]
 
     def _touchdown(self, data) -> bool:
         return self.committed and super()._touchdown(data)
@@ -91,7 +109,7 @@ class TimedWalkingController(WalkingController):
                 else:
                     self._redecide(com, com_vel, stance_xy, t_in)
             return
-        acting = bool(np.any(data.xfrc_applied[self.robot.torso_body, :3]))  # the force observer
+        acting, previous = self._observe(data)
         self.push_seen = self.push_seen or acting
         r_nom, v_goal = commit.r_range(t_in)[1], self.v_cmd + self.v_int
         if commit.predicted:
@@ -102,7 +120,7 @@ class TimedWalkingController(WalkingController):
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
         )
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, plan.u_nom, plan.x_pre
-        if commit.ready(t_in, self.push_seen, acting):
+        if not previous and commit.ready(t_in, self.push_seen, acting):
             push = None if self.push_seen or not commit.expects_push else "pending"
             if acting:  # the measured force over the robot's mass, until the push's end
                 force = data.xfrc_applied[self.robot.torso_body, :2]
@@ -118,7 +136,7 @@ class TimedWalkingController(WalkingController):
             self.u_cmd, self.committed, self.frozen = ev.choice.u, True, final
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
-        elif commit.preview:
+        elif commit.preview and not previous:
             self._preview(data, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, acting)
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
 

@@ -122,6 +122,16 @@ class Plant:
         """End time of the scheduled push (``-inf`` if none), s."""
         return self._push_end
 
+    def acting_push(self) -> tuple[float, bool] | None:
+        """The push acting in the current physics step: ``(end time s, latest)``, ``latest``
+        whether it is the last one scheduled (the walk schedules each single-support step's push
+        at its start, so a push scheduled earlier, still acting or started late after a shortened
+        step, is not the current step's); None if none acts."""
+        if self._acting is None or not self._pushes:
+            return None
+        start, _, _, steps = self._pushes[0]
+        return float(start + steps * self.model.opt.timestep), len(self._pushes) == 1
+
     def schedule_push(self, start: float, duration: float, force: np.ndarray) -> None:
         """Apply a world-frame force (N) at the torso's COM over [start, start + duration) s."""
         self._check_after(start, self._push_end)

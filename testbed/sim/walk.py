@@ -80,7 +80,7 @@ class Walker:
         self.plant = Plant(model, spec.plant)
         if timing_commit is not None:
             self.controller = TimedWalkingController(
-                model, spec.walk, spec.v_des, timing_commit, lambda: self.plant.push_end
+                model, spec.walk, spec.v_des, timing_commit, lambda: self.plant.acting_push()
             )
         else:
             self.controller = WalkingController(

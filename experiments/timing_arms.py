@@ -1,0 +1,67 @@
+"""The arms of the paired timing study (`experiments.robust_timing`): what each sets in
+`testbed.study.trial.TrialConfig`, its label and what the report says it is."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class Arm(NamedTuple):
+    changes: dict  # TrialConfig fields the arm sets
+    label: str  # in the figure's legend and the report's title
+    text: str  # what the report says the arm is
+
+
+ARMS = {
+    "robust": Arm(
+        {"robust_timing": True},
+        "timing-robust filter",
+        "the timing-robust filter (the row for every duration timing adaptation may give the "
+        "next step)",
+    ),
+    "safe": Arm(
+        {"safe_timing": True},
+        "safety-aware timing adaptation",
+        "the paper's filter with a safety-aware timing adaptation (re-timed steps choose among the "
+        "durations whose predicted pre-impact COM keeps h >= alpha h(x_k))",
+    ),
+    "aware": Arm(
+        {"timing_aware": True},
+        "timing-aware filter (push-ended sample)",
+        "the timing-aware filter (docs/timing-aware.md: footstep and step time decided together "
+        "when the step's push has ended; its unsafe event is h at those samples)",
+    ),
+    "aware_phase": Arm(
+        {"timing_aware": True, "timing_phase": 0.2},
+        "timing-aware filter (sample at 0.2 s)",
+        "the timing-aware filter sampled at a fixed 0.2 s into single support (the push pending, "
+        "measured in progress, or over; its unsafe event is h at those samples)",
+    ),
+    "aware_predicted": Arm(
+        {"timing_aware": True, "timing_predicted": True},
+        "timing-aware filter (predicted-end sample)",
+        "the timing-aware filter sampling h at the LIP's predicted end of single support from the "
+        "push-ended commit, re-deciding after it (its unsafe event is h at those samples)",
+    ),
+    "aware_capped": Arm(
+        {"timing_aware": True, "timing_predicted": True, "timing_cap": 0.23},
+        "timing-aware filter (predicted-end sample, commit capped at 0.23 s)",
+        "the predicted-end variant committing at the push's end or 0.23 s into single support, "
+        "whichever is first (its unsafe event is h at those samples)",
+    ),
+    "aware_through": Arm(
+        {
+            "timing_aware": True,
+            "timing_predicted": True,
+            "timing_cap": 0.12,
+            "timing_swing": "rescue",
+            "timing_redecide": "through",
+            "timing_weight": 1e6,
+        },
+        "timing-aware filter (commit by 0.12 s, re-decided through the step)",
+        "the predicted-end variant committing at the push's end or 0.12 s into single support, "
+        "re-deciding until the footstep freezes against the commit's row shifted by the push's "
+        "innovation, its swing on the rescue-timed clock, the step time changed only where no "
+        "footstep meets the row (its unsafe event is h at those samples)",
+    ),
+}
