@@ -193,3 +193,11 @@ def test_the_commit_sees_its_own_steps_push(seed):
             spills += prev + PUSH_DURATION > start
         assert c.sample.push_pending == (pushes[j].start > c.sample.elapsed + 1e-9), j
     assert spills >= 1  # the case this test is about occurs
+    # The last decision of each step is kept with the state it was made from and its shift.
+    c = walker.controller
+    assert len(c.finals) == len(c.final_samples) == len(c.final_shifts) == len(commits)
+    moved = [s.elapsed > k.sample.elapsed for s, k in zip(c.final_samples, commits)]
+    assert all(moved)  # re-decided through the step: every last decision is after its commit
+    shifted = [j for j, k in enumerate(commits) if k.sample.push_pending and c.final_shifts[j]]
+    assert shifted and all(c.final_shifts[j] == 0.0 for j, k in enumerate(commits)
+                           if not k.sample.push_pending)  # fmt: skip

@@ -24,7 +24,8 @@ the decision a commit at that tick would make. With `TimingCommit.swing_rescue` 
 runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing
 is where a step of the rescue-timed duration would have it. With a capped commit
 (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
-(unless ``through``). ``finals`` holds each step's last decision.
+(unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the measured
+state it was made from and ``final_shifts`` its row's innovation shift (m).
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class TimedWalkingController(WalkingController):
         self.timing_commit, self.acting_push = timing_commit, acting_push
         self.commits = []  # controllers.timing.commit.CommitEvent per sampling instant
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
+        self.final_samples, self.final_shifts = [], []  # its SampleState and innovation shift, m
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
@@ -131,6 +133,8 @@ class TimedWalkingController(WalkingController):
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
+            self.final_samples.append(ev.sample)
+            self.final_shifts.append(0.0)
             # a push pending or acting: final, unless re-decided through the step
             final = not commit.predicted or (push is not None and not commit.through)
             self.u_cmd, self.committed, self.frozen = ev.choice.u, True, final
@@ -191,7 +195,8 @@ class TimedWalkingController(WalkingController):
             ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
             self.push_shift, current,
         )  # fmt: skip
-        self._apply_redecision(choice, plan, stance_xy, t_in)
+        sample = measured_sample(com, com_vel, stance_xy, t_in, push)
+        self._apply_redecision(choice, plan, stance_xy, t_in, sample, self.push_shift)
 
     def _rescue_r_nom(self, com, com_vel, stance_xy, t_in: float, bounds=None) -> float:
         """The nominal remaining time, s: today's rescue timing on its own running duration,
@@ -224,10 +229,12 @@ class TimedWalkingController(WalkingController):
             self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
             self.swing,
         )  # fmt: skip
-        self._apply_redecision(choice, plan, stance_xy, t_in)
+        self._apply_redecision(
+            choice, plan, stance_xy, t_in, measured_sample(com, com_vel, stance_xy, t_in)
+        )
 
-    def _apply_redecision(self, choice, plan, stance_xy, t_in: float) -> None:
-        self.finals[-1] = choice
+    def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, shift=0.0) -> None:
+        self.finals[-1], self.final_samples[-1], self.final_shifts[-1] = choice, sample, shift
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
         self.filter_active, self.filter_slack = choice.active, choice.slack
         self.clock.set_duration(t_in, t_in + choice.r)

@@ -85,6 +85,10 @@ TIMED_RECORD_FIELDS = (
     "timed_slack",
     "timed_active",
     "timed_step_duration",
+    "timed_h_hat_final",
+    "timed_residual_final",
+    "timed_shift_final",
+    "timed_slack_final",
 )
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default

@@ -22,7 +22,10 @@ Per commit ``j`` (step ``j``): ``timed_elapsed`` (s into single support), ``time
 predicted-end sampling), ``timed_u_placed`` (the foot that landed at impact ``j``, from the stance
 foot; NaN if the walk ended first) and ``timed_placement_error = timed_u_placed - timed_u_final``
 (m, global), ``timed_slack`` (m), ``timed_active``, ``timed_step_duration`` (s, NaN without the
-impact).
+impact); of the step's last decision (the commit's, or its last re-decision): ``timed_h_hat_final``
+(``E[h[k+1] | F_t]`` at that tick for that decision, ``k = 1..m-1``), ``timed_residual_final``
+(``h[k+1]`` minus it: the model's error after the last decision, what a re-decision cannot see),
+``timed_shift_final`` (its row's innovation shift, m) and ``timed_slack_final`` (m).
 
 The arm's assumption audit (testbed.study.commit_audit) re-simulates these samples: its entry of
 state ``k`` has ``h_k = h[k]`` and ``h_hat = h_hat[k]``.
@@ -33,6 +36,8 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+
+from controllers.timing.expectation import h_hat as h_hat_of
 
 START_NODES = 8  # Gauss-Legendre nodes over the first push's start
 
@@ -108,6 +113,13 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         if c.step < len(ev):
             placed[j] = ev[c.step].landed_xy - ev[c.step].stance_xy
             duration[j] = ev[c.step].step_duration
+    finals = controller.finals[:m]
+    h_hat_final = np.array(
+        [
+            h_hat_of(sample, f.u, f.r, obstacle, commit.model)
+            for sample, f in zip(controller.final_samples[: m - 1], finals)
+        ]
+    )
     u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
     u_final = np.array([f.u for f in controller.finals[:m]]).reshape(-1, 2)
     return {
@@ -129,6 +141,10 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         "timed_u_final": u_final,
         "timed_placement_error": placed - u_final,
         "timed_slack": np.array([c.choice.slack for c in commits]),
+        "timed_h_hat_final": h_hat_final,
+        "timed_residual_final": h[2 : 2 + len(h_hat_final)] - h_hat_final,
+        "timed_shift_final": np.array(controller.final_shifts[:m]),
+        "timed_slack_final": np.array([f.slack for f in finals]),
         "timed_active": np.array([c.choice.active for c in commits], dtype=bool),
         "timed_step_duration": duration,
     }
