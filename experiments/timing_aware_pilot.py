@@ -14,7 +14,8 @@ filter gap's mean and the 99th percentile of its negative part, the median place
 minus commanded footstep), the filter's footstep change (90th and 99th percentiles), the share of
 steps whose nominal footstep is at a limit, the distribution of the chosen remaining time
 ``r`` and, for arms that re-decide after the commit, how far the step's last footstep and its
-measured duration moved from the commit's decision. Writes
+measured duration moved from the commit's decision, and with the last decision recorded
+(``timed_residual_final``) the residual after it and the share of last decisions with slack. Writes
 ``pilot.csv``, ``summary.md`` and ``h_steps.png`` (h over steps of one trial in every run).
 """
 
@@ -143,6 +144,16 @@ def summarize(name: str, recs: list[dict], fixed: list[dict], sigma: float) -> d
                 "duration_minus_commit_p05_p50_p95_s": " ".join(
                     f"{v:.3f}" for v in np.percentile(took[ok] - planned[ok], [5, 50, 95])
                 ),
+            }
+        )
+    if "timed_residual_final" in recs[0]:
+        fin = np.concatenate([np.asarray(x["timed_residual_final"], dtype=float) for x in recs])
+        slack = np.concatenate([np.asarray(x["timed_slack_final"], dtype=float) for x in recs])
+        row.update(
+            {
+                "residual_final_mean_mm": 1e3 * float(fin.mean()),
+                "residual_final_sd_mm": 1e3 * float(fin.std(ddof=1)),
+                "slack_final_share": float(np.mean(slack > 0)),
             }
         )
     return row

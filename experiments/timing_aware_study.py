@@ -1,0 +1,210 @@
+"""The paired study of a timing-aware arm against the fixed-timing filter (issue 17's evidence),
+from the folders `experiments.robust_timing` wrote.
+
+    python -m experiments.timing_aware_study --study runs/study17 --arm aware_through \\
+        --out results/timing_aware/study
+
+For every cell folder ``STUDY/**/dmax_<d>_alpha_<a>/`` holding ``fixed/`` and ``ARM/`` trial files
+(the same seed, so trial i has the same pushes under both filters), each arm is aggregated as
+``python -m testbed.run`` does (`testbed.study.compare.aggregate`: the certified, plug-in and
+analytic bounds and their verdicts, the reduced-order twin's failure rate under 5000 fresh pushes,
+the audit) and summarized as the pilots are (`experiments.timing_aware_pilot.summarize`: unsafe,
+falls and McNemar's exact p, residuals, the filter gap). One row per cell, with the issue's targets
+beside the numbers. Writes ``study.csv``, ``report.md`` (tables first) and ``study.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from experiments.timing_aware_pilot import _load, summarize
+from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.cli import UsageError, cli_main
+from testbed.runner.run_folder import metadata_path, read_metadata
+from testbed.sim.pushes import analytic_delta_sigma
+from testbed.study.compare import aggregate
+from testbed.study.scenario import SCENARIO
+from testbed.study.trial import TrialConfig
+
+VARIANT_OF = {("nominal", True): "nominal", ("nominal", False): "ankle"}  # (model, hold_cop)
+
+
+def variant(config: dict) -> str:
+    model, hold = config["model"], config.get("hold_cop", True)
+    return VARIANT_OF.get((model, hold), model)
+
+
+def _seed(folder: Path) -> int:
+    """The run's seed (it also seeds the reduced-order twin's fresh pushes)."""
+    return int(read_metadata(metadata_path(folder / "trials.jsonl"))["seed"])
+
+
+def cell_row(folder: Path, arm: str) -> dict:
+    """One cell: both arms aggregated and summarized, and the targets checked."""
+    cfg_f, fixed = _load(folder / "fixed")
+    cfg_a, recs = _load(folder / arm)
+    if len(recs) != len(fixed) or any(cfg_f[k] != cfg_a[k] for k in ("dmax", "alpha", "model")):
+        raise UsageError(f"{folder}: the two arms are not the same cell or trial count")
+    fields = {f.name for f in dataclasses.fields(TrialConfig)}
+    agg = {
+        name: aggregate(
+            r, TrialConfig(**{k: v for k, v in c.items() if k in fields}), seed=_seed(folder / name)
+        )["results"]
+        for name, r, c in (("fixed", fixed, cfg_f), (arm, recs, cfg_a))
+    }
+    h = SCENARIO.hlip
+    analytic = analytic_delta_sigma(cfg_f["dmax"], h.lam, h.t_ssp)
+    s_f = summarize("fixed", fixed, fixed, analytic.sigma)
+    s_a = summarize(arm, recs, fixed, analytic.sigma)
+    twin_high = float(agg[arm]["reduced_fresh_ci"][1])
+    gap = np.concatenate([np.asarray(r["filter_gap"], dtype=float) for r in recs])
+    row = {
+        "variant": variant(cfg_f),
+        "dmax": cfg_f["dmax"],
+        "alpha": cfg_f["alpha"],
+        "trials": len(recs),
+        "unsafe_fixed": s_f["unsafe_own_event"],
+        "unsafe_arm": s_a["unsafe_own_event"],
+        "unsafe_arm_rate": s_a["unsafe_own_event"] / len(recs),
+        "twin_rate_high": twin_high,
+        "unsafe_target_met": s_a["unsafe_own_event"] / len(recs) <= twin_high,
+        "falls_fixed": s_f["falls"],
+        "falls_arm": s_a["falls"],
+        "falls_p": s_a["mcnemar_p_falls"],
+        "falls_target_met": not (s_a["falls"] > s_f["falls"] and s_a["mcnemar_p_falls"] < 0.05),
+        "residual_mean_mm": s_a["residual_mean_mm"],
+        "residual_sd_mm": s_a["residual_sd_mm"],
+        "residual_final_mean_mm": s_a.get("residual_final_mean_mm", np.nan),
+        "residual_final_sd_mm": s_a.get("residual_final_sd_mm", np.nan),
+        "analytic_sigma_mm": 1e3 * analytic.sigma,
+        "delta_upper_mm": 1e3 * agg[arm]["delta_upper"],
+        "analytic_delta_mm": 1e3 * analytic.delta,
+        "gap_mean_mm": 1e3 * float(gap.mean()),
+        "gap_neg_p99_mm": 1e3 * float(np.percentile(np.maximum(-gap, 0.0), 99)),
+        "audit_states": agg[arm]["audit"].get("states", 0),
+        "audit_below_c_share": agg[arm]["audit"].get("frac_mean_violated_with_c", np.nan),
+        "audit_below_share": agg[arm]["audit"].get("frac_mean_violated", np.nan),
+        "audit_states_fixed": agg["fixed"]["audit"].get("states", 0),
+        "audit_below_c_share_fixed": agg["fixed"]["audit"].get("frac_mean_violated_with_c", np.nan),
+        "bound_certified_fixed": agg["fixed"]["bound_certified"],
+        "verdict_fixed": agg["fixed"]["verdict"],
+        "bound_certified_arm": agg[arm]["bound_certified"],
+        "verdict_arm": agg[arm]["verdict"],
+        "bound_plugin_arm": agg[arm]["bound_plugin"],
+        "verdict_plugin_arm": agg[arm]["verdicts"]["plugin"]["verdict"],
+        "bound_analytic": agg[arm]["bound_analytic"],
+        "verdict_analytic_arm": agg[arm]["verdicts"]["analytic"]["verdict"],
+        "verdict_analytic_fixed": agg["fixed"]["verdicts"]["analytic"]["verdict"],
+        "certificate_reason_arm": agg[arm]["certificate"].get("reason", ""),
+    }
+    return row
+
+
+def cells(study: Path, arm: str) -> list[Path]:
+    found = sorted(p.parent for p in study.glob(f"**/dmax_*_alpha_*/{arm}") if p.is_dir())
+    return [p for p in found if (p / "fixed" / "trials.jsonl").exists()]
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "yes" if v else "**no**"
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+def report(rows: list[dict], arm: str) -> str:
+    """Tables first: the targets per cell, then the bounds and verdicts."""
+    targets = [
+        ("variant", "variant"), ("dmax", "dmax"), ("alpha", "alpha"), ("trials", "trials"),
+        ("unsafe fixed", "unsafe_fixed"), (f"unsafe {arm}", "unsafe_arm"),
+        ("twin 95% high", "twin_rate_high"), ("unsafe target", "unsafe_target_met"),
+        ("falls fixed", "falls_fixed"), (f"falls {arm}", "falls_arm"), ("McNemar p", "falls_p"),
+        ("falls target", "falls_target_met"),
+    ]  # fmt: skip
+    fit = [
+        ("variant", "variant"), ("dmax", "dmax"), ("alpha", "alpha"),
+        ("residual mean mm", "residual_mean_mm"), ("residual sd mm", "residual_sd_mm"),
+        ("after last decision: mean mm", "residual_final_mean_mm"),
+        ("sd mm", "residual_final_sd_mm"), ("analytic sigma mm", "analytic_sigma_mm"),
+        ("delta upper mm", "delta_upper_mm"), ("analytic delta mm", "analytic_delta_mm"),
+        ("gap mean mm", "gap_mean_mm"), ("gap neg p99 mm", "gap_neg_p99_mm"),
+        ("audited states", "audit_states"), ("E[h'|x] < alpha h share", "audit_below_share"),
+        ("E[h'|x] < alpha h - c share", "audit_below_c_share"),
+        ("fixed: E[h'|x] < alpha h - c share", "audit_below_c_share_fixed"),
+    ]  # fmt: skip
+    bounds = [
+        ("variant", "variant"), ("dmax", "dmax"), ("alpha", "alpha"),
+        ("certified fixed", "bound_certified_fixed"), ("verdict fixed", "verdict_fixed"),
+        (f"certified {arm}", "bound_certified_arm"), (f"verdict {arm}", "verdict_arm"),
+        ("plug-in", "bound_plugin_arm"), ("verdict", "verdict_plugin_arm"),
+        ("analytic", "bound_analytic"), ("verdict fixed", "verdict_analytic_fixed"),
+        (f"verdict {arm}", "verdict_analytic_arm"),
+    ]  # fmt: skip
+    out = []
+    for title, cols in (
+        ("Unsafe and falls (paired)", targets),
+        ("The step model's fit", fit),
+        ("Bounds and verdicts", bounds),
+    ):
+        out += [f"## {title}", "", "| " + " | ".join(c for c, _ in cols) + " |"]
+        out.append("|" + "---|" * len(cols))
+        out += ["| " + " | ".join(_fmt(r[k]) for _, k in cols) + " |" for r in rows]
+        out.append("")
+    return "\n".join(out)
+
+
+def figure(out: Path, rows: list[dict], arm: str) -> Path:
+    import matplotlib  # noqa: PLC0415 (the CLI's start-up stays fast without it)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    labels = [f"{r['variant']}\n{r['dmax']:g}/{r['alpha']:g}" for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 0.9 * len(rows) + 3), 4), sharex=True)
+    for ax, key, title in ((axes[0], "unsafe", "unsafe trials"), (axes[1], "falls", "falls")):
+        ax.bar(x - 0.2, [r[f"{key}_fixed"] for r in rows], 0.4, label="fixed-timing filter")
+        ax.bar(x + 0.2, [r[f"{key}_arm"] for r in rows], 0.4, label=arm)
+        ax.set_title(f"{title} of {rows[0]['trials']} (paired)")
+        ax.set_xticks(x, labels, fontsize=7)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "study.png"
+    with replacing(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.timing_aware_study")
+    p.add_argument("--study", required=True, type=Path, help="folder robust_timing wrote into")
+    p.add_argument("--arm", default="aware_through", help="the arm's folder name")
+    p.add_argument("--out", required=True, type=Path)
+    args = p.parse_args(argv)
+    found = cells(args.study, args.arm)
+    if not found:
+        raise UsageError(f"--study {args.study}: no cell holds both fixed/ and {args.arm}/ trials")
+    rows = [cell_row(c, args.arm) for c in found]
+    order = {"nominal": 0, "ankle": 1, "light": 2, "heavy": 3}
+    rows.sort(key=lambda r: (order.get(r["variant"], 9), r["dmax"], r["alpha"]))
+    args.out.mkdir(parents=True, exist_ok=True)
+    with replacing(args.out / "study.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    text = report(rows, args.arm)
+    write_text_atomic(args.out / "report.md", text + "\n")
+    figure(args.out, rows, args.arm)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    cli_main(main)

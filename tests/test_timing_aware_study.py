@@ -1,0 +1,63 @@
+"""The paired study summary of a timing-aware arm (experiments.timing_aware_study) on the paired
+study's --quick cell: its counts are the records', McNemar's p is scipy's, the targets follow
+their definitions, and bad input is a one-line error."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from scipy.stats import binomtest
+
+from experiments import robust_timing, timing_aware_study
+from testbed.runner.cli import cli_main
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    argv = ["--quick", "--arm", "aware_through", "--workers", "1", "--quiet", "--out", str(out)]
+    with pytest.raises(SystemExit) as exc:
+        cli_main(lambda: robust_timing.main(argv))
+    assert exc.value.code == 0
+    return out
+
+
+def _records(folder):
+    return [json.loads(line) for line in (folder / "trials.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.slow
+def test_the_summary_counts_what_the_records_hold(study, tmp_path):
+    res = tmp_path / "res"
+    assert timing_aware_study.main(["--study", str(study), "--out", str(res)]) == 0
+    rows = list(csv.DictReader(open(res / "study.csv")))
+    assert len(rows) == 1
+    row = rows[0]
+    (cell,) = timing_aware_study.cells(study, "aware_through")
+    fixed, arm = _records(cell / "fixed"), _records(cell / "aware_through")
+    f_fall = [r["outcome"] == "fall" for r in sorted(fixed, key=lambda r: r["trial"])]
+    a_fall = [r["outcome"] == "fall" for r in sorted(arm, key=lambda r: r["trial"])]
+    assert int(row["falls_fixed"]) == sum(f_fall) and int(row["falls_arm"]) == sum(a_fall)
+    assert int(row["unsafe_arm"]) == sum(r["outcome"] == "unsafe" for r in arm)
+    only_a = sum(a and not f for a, f in zip(a_fall, f_fall))
+    only_f = sum(f and not a for a, f in zip(a_fall, f_fall))
+    p = binomtest(only_a, only_a + only_f, 0.5).pvalue if only_a + only_f else 1.0
+    assert float(row["falls_p"]) == pytest.approx(p)
+    met = not (sum(a_fall) > sum(f_fall) and p < 0.05)
+    assert row["falls_target_met"] == str(met)
+    rate, high = float(row["unsafe_arm_rate"]), float(row["twin_rate_high"])
+    assert row["unsafe_target_met"] == str(rate <= high) and 0 < high <= 1
+    assert row["verdict_arm"] in ("holds", "violated", "vacuous", "untestable")
+    text = (res / "report.md").read_text()
+    for title in ("Unsafe and falls (paired)", "The step model's fit", "Bounds and verdicts"):
+        assert f"## {title}" in text
+    assert (res / "study.png").stat().st_size > 0
+
+
+def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(lambda: timing_aware_study.main(["--study", str(tmp_path), "--out", "x"]))
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--study" in err
