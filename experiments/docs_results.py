@@ -3,17 +3,16 @@
     python -m experiments.docs_results [--check]
 
 Reads ``results/transfer/transfer.csv``, ``results/coverage/coverage.csv``,
-``results/certified/certified.csv``, ``results/robust_timing/{robust,safe}_timing.csv`` and the
-timing-aware pilots' ``results/timing_aware/**/pilot.csv`` (each titled by its ``summary.md``);
-writes ``docs/results.md`` (tables first, a link to each study's own report) and rewrites the
-block between ``<!-- results:begin -->`` and ``<!-- results:end -->`` in README.md. ``--check``
-writes nothing and exits 1 if either file is not what the stored results give (CI runs it, so no
-number in them is typed by hand).
+``results/certified/certified.csv``, ``results/robust_timing/{robust,safe}_timing.csv``, the
+timing-aware pilots' ``results/timing_aware/**/pilot.csv`` (each titled by its ``summary.md``)
+and study ``results/timing_aware/study/study.csv``; writes ``docs/results.md`` (tables first, a
+link to each study's own report) and rewrites the block between ``<!-- results:begin -->`` and
+``<!-- results:end -->`` in README.md. ``--check`` writes nothing and exits 1 if either file is
+not what the stored results give (CI runs it, so no number in them is typed by hand).
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import sys
 from pathlib import Path
@@ -84,28 +83,13 @@ def timing_table(rows: list[dict], arm: str) -> str:
     return "\n".join(lines)
 
 
-def _pilot_rows(path: Path) -> list[dict]:
-    """A timing-aware pilot's table (experiments.timing_aware_pilot): numbers as floats."""
-    out = []
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            parsed = {}
-            for k, v in row.items():
-                try:
-                    parsed[k] = float(v) if v != "" else math.nan
-                except ValueError:
-                    parsed[k] = v
-            out.append(parsed)
-    return out
-
-
 def _pilots(root: Path) -> list[tuple[str, Path, list[dict]]]:
     """``(title, folder, rows)`` of every stored timing-aware pilot, the title from its summary."""
     out = []
     for path in sorted((root / "results" / "timing_aware").rglob("pilot.csv")):
         summary = path.with_name("summary.md")
         title = summary.read_text().splitlines()[0].lstrip("# ") if summary.is_file() else ""
-        out.append((title, path.parent, _pilot_rows(path)))
+        out.append((title, path.parent, read_rows(path)))
     return out
 
 
@@ -122,6 +106,26 @@ def pilot_table(rows: list[dict]) -> str:
             f"{int(r['falls'])}{p} | {r['residual_mean_mm']:.1f} / {r['residual_sd_mm']:.1f} "
             f"({r['analytic_sigma_mm']:.1f}) | {r['filter_gap_mean_mm']:.1f} / "
             f"{r['filter_gap_neg_p99_mm']:.0f} | {r['footstep_change_p90_mm']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def study_table(rows: list[dict]) -> str:
+    """The paired timing-aware study (experiments.timing_aware_study), one line per cell."""
+    lines = [
+        "| variant | dmax | alpha | trials | unsafe: fixed -> arm (twin 95% high) | falls: "
+        "fixed -> arm (McNemar p) | residual after last decision: mean / sd, mm (analytic sigma) | "
+        "certified: fixed / arm | analytic verdict: fixed / arm |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{int(r['unsafe_fixed'])} -> {int(r['unsafe_arm'])} ({_g(r['twin_rate_high'], 2)}) | "
+            f"{int(r['falls_fixed'])} -> {int(r['falls_arm'])} ({_g(r['falls_p'], 2)}) | "
+            f"{_g(r['residual_final_mean_mm'], 2)} / {_g(r['residual_final_sd_mm'], 3)} "
+            f"({r['analytic_sigma_mm']:.1f}) | {r['verdict_fixed']} / {r['verdict_arm']} | "
+            f"{r['verdict_analytic_fixed']} / {r['verdict_analytic_arm']} |"
         )
     return "\n".join(lines)
 
@@ -175,11 +179,20 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
+    study = _rows(res / "timing_aware" / "study" / "study.csv")
+    if study:
+        parts += [
+            "## Timing-aware arm `aware_through` against the fixed-timing filter, paired "
+            "(issue 17; [report](../results/timing_aware/study/report.md))",
+            "",
+            study_table(study),
+            "",
+        ]
     pilots = _pilots(root)
     if pilots:
         parts += [
-            "## Timing-aware arms (issue 17, experimental), paired pilots "
-            "([design and diagnosis](timing-aware.md))",
+            "## Timing-aware arms (issue 17), paired pilots ([design](timing-aware.md), "
+            "[diagnosis](timing-aware-pilots.md))",
             "",
         ]
         for title, folder, rows in pilots:
@@ -263,8 +276,24 @@ def readme_block(root: Path = ROOT) -> str:
         arms = ", ".join(f"{r['arm']} {int(r['falls'])}" for r in rows if r["arm"] != "fixed")
         lines.append(
             f"| timing-aware pilots (#17): {title.split(': ', 1)[-1]} | falls: fixed-timing "
-            f"filter {' / '.join(map(str, fixed))}; {arms} (the arms do not walk yet) | "
-            "[design](docs/timing-aware.md) |"
+            f"filter {' / '.join(map(str, fixed))}; {arms} | "
+            "[pilots](docs/timing-aware-pilots.md) |"
+        )
+    study = _rows(res / "timing_aware" / "study" / "study.csv")
+    if study:
+        met_u = sum(r["unsafe_target_met"] == "True" for r in study)
+        met_f = sum(r["falls_target_met"] == "True" for r in study)
+        total = {k: int(sum(r[k] for r in study)) for k in ("unsafe_fixed", "unsafe_arm")}
+        total.update({k: int(sum(r[k] for r in study)) for k in ("falls_fixed", "falls_arm")})
+        lines.append(
+            f"| timing-aware arm `aware_through` (#17), {len(study)} cells x "
+            f"{int(study[0]['trials'])} paired trials | unsafe {total['unsafe_fixed']} -> "
+            f"{total['unsafe_arm']}, falls {total['falls_fixed']} -> "
+            f"{total['falls_arm']} (fixed -> arm); unsafe within the twin's "
+            f"95% upper limit in {met_u} cells, falls not significantly more in {met_f}; "
+            f"verdicts of the arm: {_counts(study, 'arm').replace('arm:', 'certified')}, "
+            f"{_counts(study, 'analytic_arm').replace('analytic_arm:', 'analytic')} | "
+            "[report](results/timing_aware/study/report.md) |"
         )
     return "\n".join(lines)
 
