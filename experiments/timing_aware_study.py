@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -191,7 +192,14 @@ def main(argv=None) -> int:
     found = cells(args.study, args.arm)
     if not found:
         raise UsageError(f"--study {args.study}: no cell holds both fixed/ and {args.arm}/ trials")
-    rows = [cell_row(c, args.arm) for c in found]
+    rows = []
+    for c in found:
+        try:
+            rows.append(cell_row(c, args.arm))
+        except UsageError as exc:  # a cell still running, or a mismatch: say so, go on
+            print(f"skipped: {exc}", file=sys.stderr)
+    if not rows:
+        raise UsageError(f"--study {args.study}: no complete cell")
     order = {"nominal": 0, "ankle": 1, "light": 2, "heavy": 3}
     rows.sort(key=lambda r: (order.get(r["variant"], 9), r["dmax"], r["alpha"]))
     args.out.mkdir(parents=True, exist_ok=True)

@@ -65,31 +65,6 @@ RECORD_FIELDS = (
     "h_hat",
     "wall_seconds",
 )
-# Added by the timing-aware arm (--timing-aware; testbed.study.timed_record has their definitions):
-# there "h", "h_hat", "residual", "filter_gap", "outcome" and "first_unsafe" are those of the
-# sampling instants (the commits) and the run's statistics use them; the pre-impact h and its
-# unsafe event are kept for comparisons with the other arms; per commit the chosen and nominal
-# remaining times (s), the commanded and placed footsteps and their difference (m), the row's slack.
-TIMED_RECORD_FIELDS = (
-    "h_pre_impact",
-    "first_unsafe_pre_impact",
-    "outcome_pre_impact",
-    "timed_elapsed",
-    "timed_r",
-    "timed_r_nom",
-    "timed_u_nom",
-    "timed_u_cmd",
-    "timed_u_final",
-    "timed_u_placed",
-    "timed_placement_error",
-    "timed_slack",
-    "timed_active",
-    "timed_step_duration",
-    "timed_h_hat_final",
-    "timed_residual_final",
-    "timed_shift_final",
-    "timed_slack_final",
-)
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default
 MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
