@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
 from testbed.runner.atomic import write_text_atomic
 from testbed.runner.cli import ArgumentParser
@@ -283,14 +284,14 @@ def readme_block(root: Path = ROOT) -> str:
     if study:
         met_u = sum(r["unsafe_target_met"] == "True" for r in study)
         met_f = sum(r["falls_target_met"] == "True" for r in study)
-        total = {k: int(sum(r[k] for r in study)) for k in ("unsafe_fixed", "unsafe_arm")}
-        total.update({k: int(sum(r[k] for r in study)) for k in ("falls_fixed", "falls_arm")})
+        total = pooled(study)
         lines.append(
             f"| timing-aware arm `aware_through` (#17), {len(study)} cells x "
             f"{int(study[0]['trials'])} paired trials | unsafe {total['unsafe_fixed']} -> "
             f"{total['unsafe_arm']}, falls {total['falls_fixed']} -> "
-            f"{total['falls_arm']} (fixed -> arm); unsafe within the twin's "
-            f"95% upper limit in {met_u} cells, falls not significantly more in {met_f}; "
+            f"{total['falls_arm']} (fixed -> arm; pooled McNemar p {total['falls_p']:.2g}); "
+            f"unsafe within the twin's 95% upper limit in {met_u} cells, falls not significantly "
+            f"more in {met_f}; "
             f"verdicts of the arm: {_counts(study, 'arm').replace('arm:', 'certified')}, "
             f"{_counts(study, 'analytic_arm').replace('analytic_arm:', 'analytic')} | "
             "[report](results/timing_aware/study/report.md) |"

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest
 
 from experiments.timing_aware_pilot import _load, summarize
 from testbed.runner.atomic import replacing, write_text_atomic
@@ -63,6 +64,8 @@ def cell_row(folder: Path, arm: str) -> dict:
     s_f = summarize("fixed", fixed, fixed, analytic.sigma)
     s_a = summarize(arm, recs, fixed, analytic.sigma)
     twin_high = float(agg[arm]["reduced_fresh_ci"][1])
+    f_fall = np.array([r["outcome"] == "fall" for r in fixed])
+    a_fall = np.array([r["outcome"] == "fall" for r in recs])
     gap = np.concatenate([np.asarray(r["filter_gap"], dtype=float) for r in recs])
     row = {
         "variant": variant(cfg_f),
@@ -77,6 +80,8 @@ def cell_row(folder: Path, arm: str) -> dict:
         "falls_fixed": s_f["falls"],
         "falls_arm": s_a["falls"],
         "falls_p": s_a["mcnemar_p_falls"],
+        "falls_only_fixed": int((f_fall & ~a_fall).sum()),
+        "falls_only_arm": int((a_fall & ~f_fall).sum()),
         "falls_target_met": not (s_a["falls"] > s_f["falls"] and s_a["mcnemar_p_falls"] < 0.05),
         "residual_mean_mm": s_a["residual_mean_mm"],
         "residual_sd_mm": s_a["residual_sd_mm"],
@@ -104,6 +109,25 @@ def cell_row(folder: Path, arm: str) -> dict:
         "certificate_reason_arm": agg[arm]["certificate"].get("reason", ""),
     }
     return row
+
+
+def pooled(rows: list[dict]) -> dict:
+    """Falls over all cells: the totals and McNemar's exact p on the pooled discordant trials
+    (every trial pair is one pair of the same pushes)."""
+    only_f = sum(int(r["falls_only_fixed"]) for r in rows)
+    only_a = sum(int(r["falls_only_arm"]) for r in rows)
+    p = float(binomtest(only_a, only_f + only_a, 0.5).pvalue) if only_f + only_a else 1.0
+    return {
+        "cells": len(rows),
+        "trials": sum(int(r["trials"]) for r in rows),
+        "falls_fixed": sum(int(r["falls_fixed"]) for r in rows),
+        "falls_arm": sum(int(r["falls_arm"]) for r in rows),
+        "falls_only_fixed": only_f,
+        "falls_only_arm": only_a,
+        "falls_p": p,
+        "unsafe_fixed": sum(int(r["unsafe_fixed"]) for r in rows),
+        "unsafe_arm": sum(int(r["unsafe_arm"]) for r in rows),
+    }
 
 
 def cells(study: Path, arm: str) -> list[Path]:
@@ -147,7 +171,18 @@ def report(rows: list[dict], arm: str) -> str:
         ("analytic", "bound_analytic"), ("verdict fixed", "verdict_analytic_fixed"),
         (f"verdict {arm}", "verdict_analytic_arm"),
     ]  # fmt: skip
-    out = []
+    tot = pooled(rows)
+    out = [
+        "## Pooled over the cells",
+        "",
+        "| cells | trials | unsafe: fixed -> arm | falls: fixed -> arm | discordant falls: only "
+        "fixed / only arm | McNemar p (pooled) |",
+        "|---|---|---|---|---|---|",
+        f"| {tot['cells']} | {tot['trials']} | {tot['unsafe_fixed']} -> {tot['unsafe_arm']} | "
+        f"{tot['falls_fixed']} -> {tot['falls_arm']} | {tot['falls_only_fixed']} / "
+        f"{tot['falls_only_arm']} | {tot['falls_p']:.3g} |",
+        "",
+    ]
     for title, cols in (
         ("Unsafe and falls (paired)", targets),
         ("The step model's fit", fit),
