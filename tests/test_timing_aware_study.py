@@ -45,6 +45,9 @@ def test_the_summary_counts_what_the_records_hold(study, tmp_path):
     only_f = sum(f and not a for a, f in zip(a_fall, f_fall))
     p = binomtest(only_a, only_a + only_f, 0.5).pvalue if only_a + only_f else 1.0
     assert float(row["falls_p"]) == pytest.approx(p)
+    tot = timing_aware_study.pooled(rows)  # one cell: the pooled test is the cell's
+    assert (tot["falls_only_arm"], tot["falls_only_fixed"]) == (only_a, only_f)
+    assert tot["falls_p"] == pytest.approx(p)
     met = not (sum(a_fall) > sum(f_fall) and p < 0.05)
     assert row["falls_target_met"] == str(met)
     rate, high = float(row["unsafe_arm_rate"]), float(row["twin_rate_high"])
