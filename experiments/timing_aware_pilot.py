@@ -35,11 +35,12 @@ from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.scenario import SCENARIO
 
 
-def _load(path: Path) -> tuple[dict, list[dict]]:
+def load_run(path: Path) -> tuple[dict, list[dict], int]:
+    """A finished run folder's trial configuration, its records in trial order and its seed."""
     trials = path / "trials.jsonl"
-    config = read_metadata(metadata_path(trials))["config"]["trial"]
+    meta = read_metadata(metadata_path(trials))
     done = read_trials(trials)
-    return config, [done[i] for i in sorted(done)]
+    return meta["config"]["trial"], [done[i] for i in sorted(done)], int(meta["seed"])
 
 
 def _mcnemar(a: np.ndarray, b: np.ndarray) -> float:
@@ -201,11 +202,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--trial", type=int, default=0, help="trial drawn in h_steps.png")
     args = p.parse_args(argv)
-    cfg_fixed, fixed = _load(args.fixed)
+    cfg_fixed, fixed, _ = load_run(args.fixed)
     runs = {"fixed": fixed}
     for spec in args.arm:
         name, _, folder = spec.partition("=")
-        cfg, recs = _load(Path(folder))
+        cfg, recs, _ = load_run(Path(folder))
         same = {k: cfg[k] for k in ("dmax", "alpha", "model", "steps")}
         if same != {k: cfg_fixed[k] for k in same} or len(recs) != len(fixed):
             print(f"error: {folder} is not the fixed run's cell or trial count", file=sys.stderr)

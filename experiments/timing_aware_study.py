@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from experiments.timing_aware_pilot import _load, summarize
+from experiments.timing_aware_pilot import load_run, summarize
 from testbed.runner.atomic import replacing, write_text_atomic
 from testbed.runner.cli import UsageError, cli_main
-from testbed.runner.run_folder import metadata_path, read_metadata
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
@@ -41,23 +40,18 @@ def variant(config: dict) -> str:
     return VARIANT_OF.get((model, hold), model)
 
 
-def _seed(folder: Path) -> int:
-    """The run's seed (it also seeds the reduced-order twin's fresh pushes)."""
-    return int(read_metadata(metadata_path(folder / "trials.jsonl"))["seed"])
-
-
 def cell_row(folder: Path, arm: str) -> dict:
     """One cell: both arms aggregated and summarized, and the targets checked."""
-    cfg_f, fixed = _load(folder / "fixed")
-    cfg_a, recs = _load(folder / arm)
+    cfg_f, fixed, seed_f = load_run(folder / "fixed")
+    cfg_a, recs, seed_a = load_run(folder / arm)
     if len(recs) != len(fixed) or any(cfg_f[k] != cfg_a[k] for k in ("dmax", "alpha", "model")):
         raise UsageError(f"{folder}: the two arms are not the same cell or trial count")
     fields = {f.name for f in dataclasses.fields(TrialConfig)}
     agg = {
-        name: aggregate(
-            r, TrialConfig(**{k: v for k, v in c.items() if k in fields}), seed=_seed(folder / name)
-        )["results"]
-        for name, r, c in (("fixed", fixed, cfg_f), (arm, recs, cfg_a))
+        name: aggregate(r, TrialConfig(**{k: v for k, v in c.items() if k in fields}), seed=seed)[
+            "results"
+        ]
+        for name, r, c, seed in (("fixed", fixed, cfg_f, seed_f), (arm, recs, cfg_a, seed_a))
     }
     h = SCENARIO.hlip
     analytic = analytic_delta_sigma(cfg_f["dmax"], h.lam, h.t_ssp)

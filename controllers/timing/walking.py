@@ -71,8 +71,7 @@ class TimedWalkingController(WalkingController):
         if previous:
             return "late"
         if own:
-            force = data.xfrc_applied[self.robot.torso_body, :2]
-            return (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
+            return self._measured(data)
         if pending and not self.push_seen:
             return "pending" if t_in <= self.timing_commit.model.push.last_start else "late"
         return None
@@ -90,6 +89,19 @@ class TimedWalkingController(WalkingController):
     def push_end(self) -> float:
         """End time of the push acting now, s (`acting_push`)."""
         return self.acting_push()[0]
+
+    def _measured(self, data) -> tuple[np.ndarray, float]:
+        """The acting push as the observer measures it: its force over the robot's mass (m/s^2)
+        and the time it still acts (s)."""
+        force = data.xfrc_applied[self.robot.torso_body, :2]
+        return force / self.robot.mass, max(self.push_end() - data.time, 0.0)
+
+    def _status_before_commit(self, data, acting: bool):
+        """This step's push before the commit: measured while it acts, "pending" if not seen yet
+        (and one is expected), None once over (`TimingCommit.commit`'s ``push``)."""
+        if acting:
+            return self._measured(data)
+        return None if self.push_seen or not self.timing_commit.expects_push else "pending"
 
     def _touchdown(self, data) -> bool:
         return self.committed and super()._touchdown(data)
@@ -123,10 +135,7 @@ class TimedWalkingController(WalkingController):
         )
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, plan.u_nom, plan.x_pre
         if not previous and commit.ready(t_in, self.push_seen, acting):
-            push = None if self.push_seen or not commit.expects_push else "pending"
-            if acting:  # the measured force over the robot's mass, until the push's end
-                force = data.xfrc_applied[self.robot.torso_body, :2]
-                push = (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
+            push = self._status_before_commit(data, acting)
             ev = commit.commit(
                 len(self.events), data.time, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom,
                 self.yaw, self.swing, push,
@@ -149,12 +158,7 @@ class TimedWalkingController(WalkingController):
         would make (re-made every ``replan_every`` ticks; its touchdown time kept between). A push
         not seen by its latest start keeps the last preview (or the nominal) until it is."""
         if self._ticks % self.config.replan_every == 0 or self.preview_end is None:
-            push = None
-            if acting:
-                force = data.xfrc_applied[self.robot.torso_body, :2]
-                push = (force / self.robot.mass, max(self.push_end() - data.time, 0.0))
-            elif not self.push_seen and self.timing_commit.expects_push:
-                push = "pending"
+            push = self._status_before_commit(data, acting)
             if push != "pending" or t_in <= self.timing_commit.model.push.last_start:
                 sample = measured_sample(com, com_vel, stance_xy, t_in, push)
                 choice = self.timing_commit(
@@ -174,7 +178,7 @@ class TimedWalkingController(WalkingController):
             return
         if np.any(data.xfrc_applied[self.robot.torso_body, :3]):
             self.push_seen = True
-            accel = data.xfrc_applied[self.robot.torso_body, :2] / self.robot.mass
+            accel = self._measured(data)[0]
             start = self.push_end() - self.timing_commit.model.push.duration
             self.push_shift = self.timing_commit.innovation(ev, start, accel)
 
