@@ -36,7 +36,7 @@ STATE = SampleState(np.array([0.23, -0.04]), np.array([0.55, 0.21]), FOOT, CAP, 
 A_NOW, A_NEXT = np.array([1.3, -2.1]), np.array([0.11, -0.17]) / PUSH_DURATION
 
 
-def ode(com, vel, phases, pushes):
+def ode(com, vel, phases, pushes=()):
     """Position and velocity after ``phases`` ``[(duration s, pivot or None)]`` of the hybrid LIP
     ODE (None: double support), each ``(accel, (t0, t1))`` of ``pushes`` added over its window."""
     y, t = np.concatenate([com, vel]), 0.0

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from controllers.dtcbf import CircleObstacle
 from controllers.hlip import HlipConfig
@@ -17,6 +16,7 @@ from controllers.timing.step_map import next_state, push_image
 from testbed.sim.pushes import PUSH_DURATION
 from testbed.study.scenario import obstacle_for
 from testbed.study.trial import TrialConfig, make_walker, run_trial
+from tests.test_timing_capped import ode
 
 HLIP = HlipConfig(t_dsp=0.05)
 GAIT = GaitConfig(hlip=HLIP)
@@ -25,24 +25,6 @@ OBSTACLE = CircleObstacle((1.1, 0.05), 0.4)
 COMMIT = TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True)
 FOOT, U = np.array([0.2, -0.1]), np.array([0.24, 0.26])
 STATE = SampleState(np.array([0.23, -0.04]), np.array([0.55, 0.21]), FOOT, 0.21, False)
-
-
-def ode(com, vel, phases, accel=np.zeros(2), window=(0.0, 0.0)):
-    """Position and velocity after ``phases`` ``[(duration s, pivot or None)]`` of the hybrid LIP
-    ODE (None: double support at constant velocity), ``accel`` added over the absolute window."""
-    y, t = np.concatenate([com, vel]), 0.0
-    for duration, pivot in phases:
-        cuts = sorted({t, t + duration, *np.clip(window, t, t + duration)})
-        for lo, hi in zip(cuts[:-1], cuts[1:]):
-            a = accel if window[0] <= 0.5 * (lo + hi) <= window[1] else np.zeros(2)
-
-            def rhs(_t, y, pivot=pivot, a=a):
-                pull = np.zeros(2) if pivot is None else LAM**2 * (y[:2] - pivot)
-                return np.concatenate([y[2:], pull + a])
-
-            y = solve_ivp(rhs, (lo, hi), y, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
-        t += duration
-    return y[:2], y[2:]
 
 
 @pytest.mark.parametrize("elapsed", [0.06, 0.21, T_SSP, 0.34])
@@ -70,7 +52,7 @@ def test_the_next_sample_is_the_model_at_t_ssp_with_the_whole_next_push(r, start
     window = (t_next + start, t_next + start + PUSH_DURATION)
     s_commit = start + PUSH_DURATION + 0.005
     phases = [(r, FOOT), (HLIP.t_dsp, None), (s_commit, FOOT + U)]
-    p, v = ode(STATE.com, STATE.com_vel, phases, accel, window)
+    p, v = ode(STATE.com, STATE.com_vel, phases, [(accel, window)])
     y_next = COMMIT.point(SampleState(p, v, FOOT + U, s_commit, False))
     ns = next_state(STATE.com, STATE.com_vel, FOOT, r, T_SSP, LAM, HLIP.t_dsp)
     pushed = push_image(LAM, HLIP.t_dsp, r, T_SSP, window[0], window[1])[..., 0] * accel
