@@ -110,13 +110,33 @@ def test_an_arm_config_serialises_its_fields_only_when_set():
     assert d["timing_aware"] is True and d["timing_phase"] == 0.2
 
 
-@pytest.mark.parametrize("phase", [0.0, 0.2])
-def test_without_pushes_the_first_prediction_is_the_walk_itself(phase):
+THROUGH = dict(
+    timing_predicted=True,
+    timing_cap=0.12,
+    timing_swing="rescue",
+    timing_redecide="through",
+    timing_weight=1e6,
+)  # experiments.timing_arms' aware_through
+
+
+@pytest.mark.parametrize(
+    "options, tol",
+    [
+        (dict(timing_phase=0.0), 1e-3),
+        (dict(timing_phase=0.2), 1e-3),
+        (dict(timing_predicted=True), 1e-12),
+        (THROUGH, 1e-12),
+    ],
+    ids=["ended", "0.2", "predicted", "through"],
+)
+@pytest.mark.parametrize("model", ["light", "nominal"])
+def test_without_pushes_the_first_prediction_is_the_walk_itself(options, tol, model):
     """dmax 0: the trial is the undisturbed walk that models step 0, so h_hat[0] is h at the first
-    commit up to the path's sampling (the COM recorded after each tick)."""
+    commit: up to the path's sampling (the COM recorded after each tick), and exactly with
+    predicted-end samples (the first commit's p_hat) under every timing option (the swing clock
+    and the cap change that walk: the start-up walk without them misses by 3 mm, nominal legs)."""
     config = TrialConfig(
-        dmax=0.0, alpha=0.999, steps=3, model="light", audit_states=0, timing_aware=True,
-        timing_phase=phase,
+        dmax=0.0, alpha=0.999, steps=3, model=model, audit_states=0, timing_aware=True, **options
     )  # fmt: skip
     rec = run_trial(config, 0, np.random.SeedSequence(2))
-    assert rec["outcome"] == "safe" and abs(rec["residual"][0]) < 1e-3
+    assert rec["outcome"] == "safe" and abs(rec["residual"][0]) < tol

@@ -7,9 +7,9 @@ instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (with predic
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
 own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
-the undisturbed walk's COM path at the first commit's time: the fixed phase (the step's start
+the undisturbed walk's COM path (the trial's options, no push) at the first commit's time: the fixed phase (the step's start
 without pushes), or for push-ended samples the time under each push start (Gauss-Legendre over
-the start window; predicted-end samples: step 0's nominal end); the push's own effect on ``h``
+the start window; predicted-end samples: the undisturbed first commit's ``p_hat``); the push's own effect on ``h``
 there is left in the residual.
 ``residual = h[1:] - h_hat``, ``filter_gap = h_hat - alpha h[:m]``. The arm's outcome,
 ``first_unsafe`` and the run's statistics use these sample ``h``; the pre-impact ones are kept as
@@ -33,49 +33,47 @@ state ``k`` has ``h_k = h[k]`` and ``h_hat = h_hat[k]``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 
 from controllers.timing.expectation import h_hat as h_hat_of
+from testbed.study.trial_audit import AUDIT_PUSHES
 
 START_NODES = 8  # Gauss-Legendre nodes over the first push's start
 
 
 @functools.cache
-def first_sample_path(
-    model_name: str, alpha: float, hold_cop: bool, phase: float, predicted: bool = False
-):
-    """The undisturbed timing-aware walk: (tick times (n,), COM xy (n, 2), step 0's start), s/m."""
+def first_sample_path(walk):
+    """The undisturbed timing-aware walk of ``walk`` (a `TrialConfig` with ``dmax`` 0 and two steps,
+    every other option the trial's): (tick times (n,), COM xy (n, 2), step 0's start, the first
+    commit's sample point (2,)), s/m."""
     # import cycle: testbed.study.trial imports this module
-    from testbed.study.trial import TrialConfig, make_walker  # noqa: PLC0415
+    from testbed.study.trial import make_walker  # noqa: PLC0415
 
-    config = TrialConfig(
-        dmax=0.0, alpha=alpha, steps=2, model=model_name, audit_states=0, hold_cop=hold_cop,
-        timing_aware=True, timing_phase=phase, timing_predicted=predicted,
-    )  # fmt: skip
-    walker = make_walker(config, np.random.SeedSequence(0))
+    walker = make_walker(walk, np.random.SeedSequence(0))
     walker.run_until(2)
     ev = walker.controller.events
     if len(ev) < 2:
         raise RuntimeError("the undisturbed timing-aware walk did not reach its second impact")
     result = walker.result()
-    return result.com_times, result.com_path[:, :2], ev[0].time - ev[0].step_duration
+    start = ev[0].time - ev[0].step_duration
+    return result.com_times, result.com_path[:, :2], start, walker.controller.commits[0].point
 
 
 def first_h_hat(config, obstacle, commit) -> float:
     """``h_hat[0]``: ``h`` on the undisturbed path at the first commit for each push start."""
-    times, path, t0 = first_sample_path(
-        config.model, config.alpha, config.hold_cop, config.timing_phase, config.timing_predicted
-    )
+    walk = dataclasses.replace(config, dmax=0.0, steps=2, audit_states=0, audit_pushes=AUDIT_PUSHES)
+    times, path, t0, point = first_sample_path(walk)
+    if commit.predicted:  # y_1 = h(p_hat) of the first commit
+        return float(obstacle.signed_distance(np.asarray(point)[None, :])[0])
     window = commit.model.push
     x, w = np.polynomial.legendre.leggauss(START_NODES)
     start = 0.5 * (x + 1.0) * window.last_start
     t = t0 + start + window.duration + commit.model.next_sample.offset
     if commit.phase > 0 or not commit.expects_push:  # a fixed time: the phase, or step 0's start
         t = np.full_like(t, t0 + commit.phase)
-    if commit.predicted:  # y_1: step 0's nominal end of single support
-        t = np.full_like(t, t0 + commit.gait.hlip.t_ssp)
     p = np.column_stack([np.interp(t, times, path[:, 0]), np.interp(t, times, path[:, 1])])
     return float(obstacle.signed_distance(p) @ (w / 2.0))
 
