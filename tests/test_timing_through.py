@@ -201,3 +201,25 @@ def test_the_commit_sees_its_own_steps_push(seed):
     shifted = [j for j, k in enumerate(commits) if k.sample.push_pending and c.final_shifts[j]]
     assert shifted and all(c.final_shifts[j] == 0.0 for j, k in enumerate(commits)
                            if not k.sample.push_pending)  # fmt: skip
+
+
+def test_after_the_commit_the_shift_is_the_steps_own_push():
+    """Commits at 0.05 s (light, dmax 0.2): at step 7 of this walk the previous step's push starts
+    after the commit, before the step's own pending push. The innovation shift of the row must be
+    the own push's (its start and its force over the mass, `TimingCommit.innovation`), not the
+    earlier push's."""
+    config = TrialConfig(
+        dmax=0.2, steps=9, model="light", audit_states=0, timing_aware=True,
+        timing_predicted=True, timing_cap=0.05, timing_swing="rescue", timing_redecide="through",
+        timing_weight=1e6,
+    )  # fmt: skip
+    walker = make_walker(config, np.random.SeedSequence(1))
+    walker.run_until()
+    c, events, pushes, j = walker.controller, walker.controller.events, walker.pushes, 7
+    ev = c.commits[j]
+    start = ev.time - ev.sample.elapsed  # this single support's start
+    prev = events[j - 1].time - events[j - 1].step_duration + pushes[j - 1].start
+    assert ev.sample.push_pending and ev.time < prev < start + pushes[j].start  # the case
+    own = c.timing_commit.innovation(ev, start + pushes[j].start, pushes[j].dv / pushes[j].duration)
+    assert abs(own) > 1e-3
+    assert c.final_shifts[j] == pytest.approx(own, abs=1e-9)

@@ -176,7 +176,7 @@ class TimedWalkingController(WalkingController):
         ev = self.commits[-1]
         if self.push_seen or not ev.sample.push_pending:
             return
-        if np.any(data.xfrc_applied[self.robot.torso_body, :3]):
+        if self._observe(data)[0]:  # this step's own push (an earlier step's may start late)
             self.push_seen = True
             accel = self._measured(data)[0]
             start = self.push_end() - self.timing_commit.model.push.duration
