@@ -207,10 +207,14 @@ def _counts(rows: list[dict], kind: str) -> str:
     got = [r[f"verdict_{kind}"] for r in rows]
     if got.count("not computed") == len(got):
         return f"{kind}: not computed"
-    return (
+    text = (
         f"{kind}: {got.count('holds')} hold, {got.count('violated')} violated, "
         f"{got.count('untestable')} untestable, {got.count('vacuous')} vacuous"
     )
+    floor = sum(r.get("certified_from") == "design floor" for r in rows)
+    if kind == "certified" and floor:
+        text += f" ({floor} by the design's floor)"
+    return text
 
 
 def _tightness(rows: list[dict]) -> str:

@@ -213,7 +213,7 @@ def read_csv(path) -> list[dict]:
         for row in csv.DictReader(f):
             parsed = {}
             for k, v in row.items():
-                if k in ("variant", "model") or k.startswith("verdict"):
+                if k in ("variant", "model", "certified_from") or k.startswith("verdict"):
                     parsed[k] = v
                 elif v in ("True", "False"):
                     parsed[k] = v == "True"

@@ -32,6 +32,7 @@ import numpy as np
 from experiments.transfer_study import Study
 from testbed.runner.cli import ArgumentParser, UsageError
 from testbed.stats import LEVEL
+from testbed.stats.certify import certified_floor
 from testbed.stats.verdict import BOUND_KINDS as KINDS
 from testbed.stats.verdict import judge_kinds
 
@@ -88,10 +89,25 @@ def verdict_columns(row: dict, level: float = LEVEL) -> dict:
     return out
 
 
-def upgrade(row: dict) -> dict:
-    """A stored row with the current bound names and the verdict columns."""
+def upgrade(row: dict, audit_states: int, steps: int) -> dict:
+    """A stored row with the current bound names, the design's certified floor and the verdict
+    columns.
+
+    ``certified_floor`` is the smallest bound `testbed.stats.certify.certify` can give with the
+    cell's trials, ``audit_states`` audited states per trial and horizon ``steps``, whatever the
+    data (`certified_floor`). Where it is 1 the certified bound is 1 without the trials
+    (``certified_from`` "design floor"); otherwise a cell without its trials keeps it empty.
+    """
     row = {LEGACY.get(k, k): v for k, v in row.items() if k not in DROPPED}
     row.setdefault("bound_certified", math.nan)
+    floor = certified_floor(int(row["trials"]), audit_states, steps)
+    row["certified_floor"] = floor
+    if not math.isfinite(float(row["bound_certified"])) and floor >= 1.0:
+        row["bound_certified"], row["certified_from"] = 1.0, "design floor"
+    else:
+        row.setdefault("certified_from", "trials")
+        if not math.isfinite(float(row["bound_certified"])):
+            row["certified_from"] = ""
     row.update(verdict_columns(row))
     return row
 
@@ -190,7 +206,20 @@ def untestable_table(rows: list[dict], kind: str) -> str:
     return "\n".join(lines) if len(lines) > 2 else "(none)"
 
 
-def report(rows: list[dict]) -> str:
+def floor_table(K: int) -> str:
+    """Markdown: the design floor (`certified_floor`) for trials x audited states per trial."""
+    trials, states = (500, 2000, 10_000), (1, 5, 10, K - 1)
+    lines = [
+        "| trials \\ audited states per trial | " + " | ".join(map(str, states)) + " |",
+        "|---|" + "---|" * len(states),
+    ]
+    for n in trials:
+        cells = " | ".join(_g(certified_floor(n, S, K), 2) for S in states)
+        lines.append(f"| {n} | {cells} |")
+    return "\n".join(lines)
+
+
+def report(rows: list[dict], audit_states: int) -> str:
     """``verdicts.md``: tables first, generated from the rows."""
     have_cert = sum(r["verdict_certified"] != "not computed" for r in rows)
     parts = [
@@ -219,18 +248,28 @@ def report(rows: list[dict]) -> str:
         "## The certified bound",
         "",
     ]
-    if have_cert:
+    by_floor = [r for r in rows if r.get("certified_from") == "design floor"]
+    if have_cert - len(by_floor):
         parts += [holds_table(rows, "certified"), ""]
-    parts.append(
-        f"Computed in {have_cert} of {len(rows)} cells. "
-        + (
+    parts.append(f"Computed in {have_cert} of {len(rows)} cells.")
+    if by_floor:
+        n = sorted({int(r["trials"]) for r in by_floor})
+        parts.append(
+            f"In {len(by_floor)} of them it is 1 by design, without the trials: with "
+            f"{', '.join(map(str, n))} trials and {audit_states} audited state(s) per trial, the "
+            "trial and state masses alone sum to 1 or more even with no trial exceeding and no "
+            "state flagged (the design floor, `certified_floor`, docs/certified-bound.md, "
+            "section 5). So the certified verdict is vacuous there whatever the trials hold. A "
+            "design that can certify needs more trials or more audited states per trial; the "
+            "floor (capped at 1) is"
+        )
+        parts += ["", floor_table(int(by_floor[0]["K"]))]
+    if have_cert < len(rows):
+        parts.append(
             "The others' trial files are not in the repository, and the certified bound needs "
             "them (the stopped h paths, the per-step model margins) and the new audit (several "
             "states per trial, fallen pushes kept): rerun their cells to get it."
-            if have_cert < len(rows)
-            else ""
         )
-    )
     return "\n".join(parts) + "\n"
 
 
@@ -316,10 +355,13 @@ def main(argv=None) -> int:
         )
     if not os.access(out, os.W_OK):
         raise UsageError(f"OUT: {out} is not writable (the CSV and the report are rewritten there)")
-    rows = [upgrade(r) for r in read_rows(path)]
+    if not (out / "study.json").is_file():
+        raise UsageError(f"OUT: no study.json in {out} (the design: trials, audit states, K)")
+    study = Study(**json.loads((out / "study.json").read_text()))
+    rows = [upgrade(r, study.audit_states, study.steps) for r in read_rows(path)]
     write_rows(path, rows)
     _study_report(out)
-    text = report(rows)
+    text = report(rows, study.audit_states)
     fd, tmp = tempfile.mkstemp(dir=out, suffix=".md.tmp")
     with os.fdopen(fd, "w") as f:
         f.write(text)

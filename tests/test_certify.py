@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
+from testbed.stats.certify import AuditData, certified_floor, certify, deficit_sums, max_drops
 from testbed.study.certificate_inputs import audit_data
 
 
@@ -174,3 +174,33 @@ def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
     assert (
         audit_data([{k: v for k, v in r.items() if k != "audit_draws"} for r in records], 2) is None
     )
+
+
+@pytest.mark.parametrize("S", [1, 3, CASE["K"] - 1])
+def test_the_design_floor_is_reached_by_perfect_data_and_never_undercut(S):
+    """`certified_floor`: with a small noise (no drop near delta, every state confirmed) the trial
+    and state masses are exactly the floor; with the biased process the bound stays above it."""
+    n, K = 300, CASE["K"]
+    rng = np.random.default_rng(11)
+    paths, gaps, audit = ar_runs(rng, n, K, 0.99, 6.0, 0.05, S=S, N=64)
+    cert = certify(paths, gaps, 5.94, audit, alpha=0.99, K=K, delta_ref=1.0, sigma_ref=0.577)
+    assert cert.exceeding_trials == 0 and cert.flagged_trials == 0
+    floor = certified_floor(n, S, K)
+    assert cert.trial_mass + cert.state_mass == pytest.approx(floor, rel=1e-12)
+    assert cert.bound >= floor
+    paths, gaps, audit = ar_runs(rng, n, **CASE, S=S, N=16, bias=0.6, below=4.0)
+    cert = certify(paths, gaps, 5.94, audit, alpha=0.99, K=K, delta_ref=1.0, sigma_ref=0.577)
+    assert cert.bound >= floor
+
+
+def test_the_design_floor_closed_form_and_limits():
+    """0 of n at one-sided share b: 1 - b^(1/n); no audit: 1; K = 1: no state term."""
+    b_t, b_s = 0.6 * 0.05 / (11 * 12 * 20), 0.3 * 0.05 / (12 * 11)
+    want = (1 - b_t ** (1 / 500)) + (74 / (10 * 0.9)) * (1 - b_s ** (1 / 500))
+    assert certified_floor(500, 10, 75) == pytest.approx(want, rel=1e-9)
+    assert certified_floor(500, 0, 75) == 1.0
+    assert certified_floor(500, 1, 75) == 1.0  # the transfer study's design: vacuous by design
+    assert certified_floor(500, 3, 1) == pytest.approx(1 - b_t ** (1 / 500), rel=1e-9)
+    assert certified_floor(10**6, 74, 75) < 1e-4
+    with pytest.raises(ValueError):
+        certified_floor(1, 5, 75)

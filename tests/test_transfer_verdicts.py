@@ -1,6 +1,7 @@
 """Verdict columns of the transfer study, and the upgrade of a CSV written before they existed."""
 
 import csv
+import json
 import math
 import subprocess
 import sys
@@ -48,19 +49,24 @@ def test_verdict_columns_follow_classify_bound():
 
 
 def test_a_legacy_csv_is_upgraded_and_reported(tmp_path):
-    legacy = {
-        **_row(),
-        "bound_estimated": 0.05,
-        "bound_estimated_point": 0.01,
-        "bound_holds": "True",
-        "bound_holds_analytic": "True",
-        "bound_minus_failure": 0.05,
-    }
-    del legacy["bound_plugin"], legacy["bound_certified"]
+    """A row of the stored study written the old way (bound_estimated, bound_holds, no verdicts)."""
+    with open(ROOT / "results" / "transfer" / "transfer.csv", newline="") as f:
+        stored = next(csv.DictReader(f))
+    legacy = {k: v for k, v in stored.items() if "certified" not in k and "verdict" not in k}
+    legacy = {k: v for k, v in legacy.items() if not k.startswith(("trials_to_test", "core_hours"))}
+    legacy = {k: v for k, v in legacy.items() if not k.startswith("tightness")}
+    legacy.update(unsafe="0", falls="0", diverged="0", bound_analytic="1e-05")
+    legacy["bound_estimated"] = "0.05"
+    legacy["bound_estimated_point"] = legacy.pop("bound_plugin_point")
+    del legacy["bound_plugin"]
+    legacy.update(bound_holds="True", bound_holds_analytic="True", bound_minus_failure="0.05")
     with open(tmp_path / "transfer.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(legacy))
         w.writeheader()
         w.writerow(legacy)
+    (tmp_path / "study.json").write_text(
+        json.dumps({"trials": 500, "steps": 75, "audit_states": 1})
+    )
     res = subprocess.run(
         [sys.executable, "-m", "experiments.transfer_verdicts", str(tmp_path)],
         cwd=ROOT,
@@ -72,7 +78,12 @@ def test_a_legacy_csv_is_upgraded_and_reported(tmp_path):
     rows = read_rows(tmp_path / "transfer.csv")
     assert "bound_holds" not in rows[0] and "bound_estimated" not in rows[0]
     assert rows[0]["bound_plugin"] == 0.05 and rows[0]["verdict_plugin"] == "holds"
-    assert upgrade(rows[0])["verdict_plugin"] == "holds"  # idempotent
+    assert upgrade(rows[0], 1, 75)["verdict_plugin"] == "holds"  # idempotent
+    # 500 trials with 1 audited state each cannot certify below 1 (certified_floor): vacuous
+    assert rows[0]["bound_certified"] == 1.0 and rows[0]["certified_from"] == "design floor"
+    assert rows[0]["verdict_certified"] == "vacuous"
+    bigger = upgrade({**rows[0], "bound_certified": math.nan}, 10, 75)
+    assert bigger["certified_floor"] < 0.5 and bigger["verdict_certified"] == "not computed"
     assert "| nominal | plugin | 1 | 0 | 1 | 0 | 0 | 0 |" in (tmp_path / "verdicts.md").read_text()
     assert (tmp_path / "verdicts.png").stat().st_size > 0
     assert counts_table(rows).count("\n") == 4

@@ -102,6 +102,8 @@ class Certificate:
     threshold: float  # alpha^K h_0, what the deficit budget is taken from
     # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
     profile: tuple = ()
+    # the smallest bound the design (trials, audited states per trial, K) gives: certified_floor
+    floor: float = 1.0
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -144,6 +146,37 @@ def deficit_sums(gaps: list[np.ndarray], alpha: float, K: int, biases: np.ndarra
 def _upper(count, n, share_level):
     """One-sided Clopper-Pearson upper limit at confidence ``1 - share_level``."""
     return clopper_pearson(count, n, 1.0 - 2.0 * share_level)[1]
+
+
+def certified_floor(
+    trials: int, audit_states: int, K: int, level: float = LEVEL, state_level: float = STATE_LEVEL
+) -> float:
+    """The smallest bound `certify` can return for a design, whatever the data: with no trial
+    exceeding and no trial flagged, the trial and state masses are still the Clopper-Pearson upper
+    limits of 0 of ``trials`` at their Bonferroni shares, the state mass times
+    ``(K - 1) / (S state_level)`` (the Freedman term, >= 0, is left out). At 1 the design cannot
+    certify anything (docs/certified-bound.md, section 5).
+
+    Args:
+      trials: n, >= 2.
+      audit_states: S, states audited per trial (0: none, the floor is 1).
+      K: horizon, steps (>= 1).
+      level, state_level: as in `certify`.
+    """
+    level, state_level = check_level(level), check_level(state_level)
+    if trials < 2 or K < 1 or audit_states < 0:
+        raise ValueError(f"need trials >= 2, K >= 1, audit_states >= 0; got {trials}, {K}, "
+                         f"{audit_states}")  # fmt: skip
+    beta = 1.0 - level
+    n_trial = DELTA_FACTORS.size * BIAS_FACTORS.size * DEFICIT_FRACTIONS.size
+    n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
+    trial = float(_upper(0, trials, SHARES["trial"] * beta / n_trial))
+    if K <= 1:
+        return min(1.0, trial)
+    if audit_states < 1:
+        return 1.0
+    factor = (K - 1) / (min(audit_states, K - 1) * state_level)
+    return min(1.0, trial + factor * float(_upper(0, trials, SHARES["states"] * beta / n_bs)))
 
 
 def state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
@@ -311,4 +344,5 @@ def certify(
             (float(b), int(flagged[m].min()), float(np.median(sums[m])))
             for m, b in enumerate(biases)
         ),
+        floor=certified_floor(n, 0 if audit is None else audit.draws, K, level, state_level),
     )

@@ -84,7 +84,12 @@ def table(res: dict) -> str:
                 f"{fmt(cert['delta'], 3)} / {fmt(cert['bias'], 3)} / {fmt(cert['deficit'], 3)} "
                 f"/ {fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
                 f"{cert['flagged_trials']} trials flagged"
-                + (f"; {cert['reason']}" if cert["reason"] else ""),
+                + (f"; {cert['reason']}" if cert["reason"] else "")
+                + (
+                    f"; this design (trials x audited states) gives >= {fmt(cert['floor'], 3)}"
+                    if "floor" in cert
+                    else ""
+                ),
             ),
         ]
     rows += [

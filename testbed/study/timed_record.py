@@ -7,9 +7,10 @@ instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (with predic
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
 own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
-the undisturbed walk's COM path (the trial's options, no push) at the first commit's time: the fixed phase (the step's start
-without pushes), or for push-ended samples the time under each push start (Gauss-Legendre over
-the start window; predicted-end samples: the undisturbed first commit's ``p_hat``); the push's own effect on ``h``
+the undisturbed walk's COM path (the trial's options, no push) at the first commit's time: the
+fixed phase (the step's start without pushes), or for push-ended samples the time under each push
+start (Gauss-Legendre over the start window); predicted-end samples take ``h`` at the undisturbed
+first commit's ``p_hat``. The push's own effect on ``h``
 there is left in the residual.
 ``residual = h[1:] - h_hat``, ``filter_gap = h_hat - alpha h[:m]``. The arm's outcome,
 ``first_unsafe`` and the run's statistics use these sample ``h``; the pre-impact ones are kept as
