@@ -101,6 +101,9 @@ def cell_row(folder: Path, arm: str) -> dict:
         "verdict_analytic_arm": agg[arm]["verdicts"]["analytic"]["verdict"],
         "verdict_analytic_fixed": agg["fixed"]["verdicts"]["analytic"]["verdict"],
         "certificate_reason_arm": agg[arm]["certificate"].get("reason", ""),
+        "certified_floor": agg[arm]["certificate"]["floor"],
+        "any_audit_fixed": agg["fixed"]["certificate"]["any_audit"],
+        "any_audit_arm": agg[arm]["certificate"]["any_audit"],
     }
     return row
 
@@ -161,6 +164,8 @@ def report(rows: list[dict], arm: str) -> str:
         ("variant", "variant"), ("dmax", "dmax"), ("alpha", "alpha"),
         ("certified fixed", "bound_certified_fixed"), ("verdict fixed", "verdict_fixed"),
         (f"certified {arm}", "bound_certified_arm"), (f"verdict {arm}", "verdict_arm"),
+        ("design floor", "certified_floor"), ("any audit: fixed", "any_audit_fixed"),
+        (f"any audit: {arm}", "any_audit_arm"),
         ("plug-in", "bound_plugin_arm"), ("verdict", "verdict_plugin_arm"),
         ("analytic", "bound_analytic"), ("verdict fixed", "verdict_analytic_fixed"),
         (f"verdict {arm}", "verdict_analytic_arm"),
@@ -182,7 +187,16 @@ def report(rows: list[dict], arm: str) -> str:
         ("The step model's fit", fit),
         ("Bounds and verdicts", bounds),
     ):
-        out += [f"## {title}", "", "| " + " | ".join(c for c, _ in cols) + " |"]
+        out += [f"## {title}", ""]
+        if cols is bounds:
+            out += [
+                "`design floor`: the smallest certified bound these trials x audited states per "
+                "trial can give, whatever the data; `any audit`: the smallest the trials' own h "
+                "drops and model margins allow with any audit, every state audited and confirmed "
+                "(testbed.stats.floors; docs/certified-bound.md, section 5).",
+                "",
+            ]
+        out.append("| " + " | ".join(c for c, _ in cols) + " |")
         out.append("|" + "---|" * len(cols))
         out += ["| " + " | ".join(_fmt(r[k]) for _, k in cols) + " |" for r in rows]
         out.append("")

@@ -32,7 +32,7 @@ import numpy as np
 from experiments.transfer_study import Study
 from testbed.runner.cli import ArgumentParser, UsageError
 from testbed.stats import LEVEL
-from testbed.stats.certify import certified_floor
+from testbed.stats.floors import certified_floor
 from testbed.stats.verdict import BOUND_KINDS as KINDS
 from testbed.stats.verdict import judge_kinds
 

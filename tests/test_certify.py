@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from testbed.stats.certify import AuditData, certified_floor, certify, deficit_sums, max_drops
+from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
+from testbed.stats.floors import any_audit_floor, certified_floor
 from testbed.study.certificate_inputs import audit_data
 
 
@@ -204,3 +205,32 @@ def test_the_design_floor_closed_form_and_limits():
     assert certified_floor(10**6, 74, 75) < 1e-4
     with pytest.raises(ValueError):
         certified_floor(1, 5, 75)
+
+
+@pytest.mark.parametrize("bias", [0.0, 0.3])
+def test_no_audit_certifies_below_the_any_audit_floor(bias):
+    """`any_audit_floor` is a lower bound of the certificate whatever the audit (S states of N
+    pushes, fully audited included), and it reads only the paths and the margins."""
+    rng = np.random.default_rng(5)
+    for S, N in [(1, 16), (5, 64), (CASE["K"] - 1, 256)]:
+        paths, gaps, audit = ar_runs(rng, 400, **CASE, S=S, N=N, bias=bias, below=3.0)
+        kw = dict(
+            alpha=CASE["alpha"], K=CASE["K"], delta_ref=CASE["s"], sigma_ref=CASE["s"] / 3**0.5
+        )
+        floor = any_audit_floor(paths, gaps, **kw)
+        cert = certify(paths, gaps, CASE["alpha"] * CASE["h0"], audit, **kw)
+        assert 0 < floor <= cert.bound
+
+
+def test_the_any_audit_floor_pays_the_observed_drops_and_deficits():
+    """Every trial drops by more than the largest delta of the grid: the trial mass is ~1 whatever
+    the audit. Margins of -1 at every step: the deficit sum exceeds every budget."""
+    n, K = 200, CASE["K"]
+    kw = dict(alpha=0.99, K=K, delta_ref=0.01, sigma_ref=0.01)
+    paths = [
+        np.r_[6.0, 5.0, np.full(K - 1, 5.0)] for _ in range(n)
+    ]  # a drop of 0.94 = 94 delta_ref
+    assert any_audit_floor(paths, [np.zeros(K)] * n, **kw) == 1.0
+    flat = [np.full(K + 1, 6.0) for _ in range(n)]
+    assert any_audit_floor(flat, [np.full(K, -1.0)] * n, **kw) == 1.0
+    assert any_audit_floor(flat, [np.full(K, 1.0)] * n, **kw) < 0.2  # no drop, margins: small

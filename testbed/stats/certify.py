@@ -102,8 +102,6 @@ class Certificate:
     threshold: float  # alpha^K h_0, what the deficit budget is taken from
     # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
     profile: tuple = ()
-    # the smallest bound the design (trials, audited states per trial, K) gives: certified_floor
-    floor: float = 1.0
 
     def to_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -143,40 +141,44 @@ def deficit_sums(gaps: list[np.ndarray], alpha: float, K: int, biases: np.ndarra
     return out
 
 
+def _grid(alpha, K, h0, delta_ref, sigma_ref):
+    """The grid of the module doc: deltas, biases b*, budgets C_q, sigmas, and alpha^K h_0."""
+    floor0 = alpha**K * max(h0, 0.0)
+    return (
+        delta_ref * DELTA_FACTORS,
+        sigma_ref * BIAS_FACTORS,
+        floor0 * DEFICIT_FRACTIONS,
+        sigma_ref * SIGMA_FACTORS,
+        floor0,
+    )
+
+
+def _trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, beta):
+    """Per-trial statements (delta, b*, C_q): a drop above delta, or a deficit sum above its
+    budget. Returns the deficit sums (B, n), the exceeding counts (D, B, Q) and their upper
+    limits."""
+    drops = max_drops(paths, alpha)
+    sums = deficit_sums(gaps, alpha, K, biases)  # (B, n)
+    exceed = (drops[None, None, None, :] > deltas[:, None, None, None]) | (
+        sums[None, :, None, :] > budgets[None, None, :, None] * (1 + 1e-12)
+    )
+    exceed_count = exceed.sum(axis=3)  # (D, B, Q)
+    trial_mass = _upper(exceed_count, len(paths), SHARES["trial"] * beta / exceed_count.size)
+    return sums, exceed_count, trial_mass
+
+
+def _freedman_grid(h0, floor0, K, deltas, budgets, sigmas):
+    """Freedman term over the grid (D, Q, S): lam = (alpha^K h_0 - C_q) / delta; lam <= 0 gives
+    1."""
+    d3, q3, s3 = np.meshgrid(deltas, budgets, sigmas, indexing="ij")
+    if h0 <= 0:
+        return np.ones(d3.shape)
+    return np.asarray(bounds.freedman((floor0 - q3) / d3, s3 * np.sqrt(K) / d3))
+
+
 def _upper(count, n, share_level):
     """One-sided Clopper-Pearson upper limit at confidence ``1 - share_level``."""
     return clopper_pearson(count, n, 1.0 - 2.0 * share_level)[1]
-
-
-def certified_floor(
-    trials: int, audit_states: int, K: int, level: float = LEVEL, state_level: float = STATE_LEVEL
-) -> float:
-    """The smallest bound `certify` can return for a design, whatever the data: with no trial
-    exceeding and no trial flagged, the trial and state masses are still the Clopper-Pearson upper
-    limits of 0 of ``trials`` at their Bonferroni shares, the state mass times
-    ``(K - 1) / (S state_level)`` (the Freedman term, >= 0, is left out). At 1 the design cannot
-    certify anything (docs/certified-bound.md, section 5).
-
-    Args:
-      trials: n, >= 2.
-      audit_states: S, states audited per trial (0: none, the floor is 1).
-      K: horizon, steps (>= 1).
-      level, state_level: as in `certify`.
-    """
-    level, state_level = check_level(level), check_level(state_level)
-    if trials < 2 or K < 1 or audit_states < 0:
-        raise ValueError(f"need trials >= 2, K >= 1, audit_states >= 0; got {trials}, {K}, "
-                         f"{audit_states}")  # fmt: skip
-    beta = 1.0 - level
-    n_trial = DELTA_FACTORS.size * BIAS_FACTORS.size * DEFICIT_FRACTIONS.size
-    n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
-    trial = float(_upper(0, trials, SHARES["trial"] * beta / n_trial))
-    if K <= 1:
-        return min(1.0, trial)
-    if audit_states < 1:
-        return 1.0
-    factor = (K - 1) / (min(audit_states, K - 1) * state_level)
-    return min(1.0, trial + factor * float(_upper(0, trials, SHARES["states"] * beta / n_bs)))
 
 
 def state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
@@ -246,21 +248,12 @@ def certify(
         )
     h0 = float(np.asarray(paths[0], dtype=float)[0])
     beta = 1.0 - level
-    deltas = delta_ref * DELTA_FACTORS
-    biases = sigma_ref * BIAS_FACTORS
-    floor0 = alpha**K * max(h0, 0.0)
-    budgets = floor0 * DEFICIT_FRACTIONS
-    sigmas = sigma_ref * SIGMA_FACTORS
+    deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
     n_bs = biases.size * sigmas.size
 
-    # Per-trial statements (delta, b*, C_q): a drop above delta, or a deficit sum above its budget.
-    drops = max_drops(paths, alpha)
-    sums = deficit_sums(gaps, alpha, K, biases)  # (B, n)
-    exceed = (drops[None, None, None, :] > deltas[:, None, None, None]) | (
-        sums[None, :, None, :] > budgets[None, None, :, None] * (1 + 1e-12)
+    sums, exceed_count, trial_mass = _trial_statements(
+        paths, gaps, alpha, K, deltas, biases, budgets, beta
     )
-    exceed_count = exceed.sum(axis=3)  # (D, B, Q)
-    trial_mass = _upper(exceed_count, n, SHARES["trial"] * beta / exceed_count.size)
 
     # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps
     # h_0).
@@ -302,12 +295,7 @@ def certify(
         factor = (K - 1) / (min(audit.draws, K - 1) * state_level)
         state_mass = factor * _upper(flagged, n, SHARES["states"] * beta / n_bs)
 
-    # Freedman term over the grid (D, Q, S): lam = (alpha^K h_0 - C_q) / delta; lam <= 0 gives 1.
-    d3, q3, s3 = np.meshgrid(deltas, budgets, sigmas, indexing="ij")
-    freedman = np.ones(d3.shape)
-    if h0 > 0:
-        lam = (floor0 - q3) / d3
-        freedman = np.asarray(bounds.freedman(lam, s3 * np.sqrt(K) / d3))
+    freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas)  # (D, Q, S)
     # total[d, b, q, s]
     total = freedman[:, None, :, :] + trial_mass[:, :, :, None] + state_mass[None, :, None, :]
     total = np.where(init_ok[None, :, None, :], total, np.inf)
@@ -344,5 +332,4 @@ def certify(
             (float(b), int(flagged[m].min()), float(np.median(sums[m])))
             for m, b in enumerate(biases)
         ),
-        floor=certified_floor(n, 0 if audit is None else audit.draws, K, level, state_level),
     )

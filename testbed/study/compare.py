@@ -39,6 +39,7 @@ from testbed.stats.binomial import clopper_pearson
 from testbed.stats.certify import certify
 from testbed.stats.competing import cumulative_incidence
 from testbed.stats.estimation import estimate_residual_stats
+from testbed.stats.floors import any_audit_floor, certified_floor
 from testbed.stats.verdict import BOUND_KINDS, judge_kinds
 from testbed.study.certificate_inputs import audit_data, stopped_gaps, stopped_paths
 from testbed.study.retiming import residual_by_timing, retimed_fraction
@@ -219,7 +220,23 @@ def aggregate(
             "bound_plugin": float(b_est[K]),
             "bound_plugin_point": float(b_point[K]),
             "bound_analytic": float(b_an[K]),
-            "certificate": cert.to_dict() if cert is not None else None,
+            "certificate": (
+                {
+                    **cert.to_dict(),
+                    "floor": certified_floor(n, min(config.audit_states, K - 1), K, level),
+                    "any_audit": any_audit_floor(
+                        stopped_paths(ok),
+                        stopped_gaps(ok),
+                        alpha=alpha,
+                        K=K,
+                        delta_ref=analytic.delta,
+                        sigma_ref=analytic.sigma,
+                        level=level,
+                    ),  # fmt: skip
+                }
+                if cert is not None
+                else None
+            ),
             "delta_analytic": analytic.delta,
             "sigma_analytic": analytic.sigma,
             "analytic": analytic.to_dict(),

@@ -86,8 +86,9 @@ def table(res: dict) -> str:
                 f"{cert['flagged_trials']} trials flagged"
                 + (f"; {cert['reason']}" if cert["reason"] else "")
                 + (
-                    f"; this design (trials x audited states) gives >= {fmt(cert['floor'], 3)}"
-                    if "floor" in cert
+                    f"; >= {fmt(cert['floor'], 3)} by the design (trials x audited states), "
+                    f">= {fmt(cert['any_audit'], 3)} by these trials with any audit"
+                    if "any_audit" in cert
                     else ""
                 ),
             ),

@@ -1,0 +1,91 @@
+"""What a certificate (testbed.stats.certify) can give at best: from the design alone
+(`certified_floor`: trials, audited states per trial, K) and from the trials alone, whatever the
+audit (`any_audit_floor`). docs/certified-bound.md, section 5."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from testbed.stats import LEVEL
+from testbed.stats.certify import (
+    BIAS_FACTORS,
+    DEFICIT_FRACTIONS,
+    DELTA_FACTORS,
+    SHARES,
+    SIGMA_FACTORS,
+    STATE_LEVEL,
+    _freedman_grid,
+    _grid,
+    _trial_statements,
+    _upper,
+)
+from testbed.stats.estimation import check_level
+
+
+def certified_floor(
+    trials: int, audit_states: int, K: int, level: float = LEVEL, state_level: float = STATE_LEVEL
+) -> float:
+    """The smallest bound `certify` can return for a design, whatever the data: with no trial
+    exceeding and no trial flagged, the trial and state masses are still the Clopper-Pearson upper
+    limits of 0 of ``trials`` at their Bonferroni shares, the state mass times
+    ``(K - 1) / (S state_level)`` (the Freedman term, >= 0, is left out). At 1 the design cannot
+    certify anything (docs/certified-bound.md, section 5).
+
+    Args:
+      trials: n, >= 2.
+      audit_states: S, states audited per trial (0: none, the floor is 1).
+      K: horizon, steps (>= 1).
+      level, state_level: as in `certify`.
+    """
+    level, state_level = check_level(level), check_level(state_level)
+    if trials < 2 or K < 1 or audit_states < 0:
+        raise ValueError(f"need trials >= 2, K >= 1, audit_states >= 0; got {trials}, {K}, "
+                         f"{audit_states}")  # fmt: skip
+    beta = 1.0 - level
+    n_trial = DELTA_FACTORS.size * BIAS_FACTORS.size * DEFICIT_FRACTIONS.size
+    n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
+    trial = float(_upper(0, trials, SHARES["trial"] * beta / n_trial))
+    if K <= 1:
+        return min(1.0, trial)
+    if audit_states < 1:
+        return 1.0
+    factor = (K - 1) / (min(audit_states, K - 1) * state_level)
+    return min(1.0, trial + factor * float(_upper(0, trials, SHARES["states"] * beta / n_bs)))
+
+
+def any_audit_floor(
+    paths: list[np.ndarray],
+    gaps: list[np.ndarray],
+    *,
+    alpha: float,
+    K: int,
+    delta_ref: float,
+    sigma_ref: float,
+    level: float = LEVEL,
+    state_level: float = STATE_LEVEL,
+) -> float:
+    """A lower bound on what `certify` can give on these trials with *any* audit: every state
+    confirmed at b* = 0 and the grid's smallest sigma (the deficits grow with b*, the Freedman term
+    with sigma), and the state mass at its floor with every state audited (S = K - 1). It needs
+    only the trials' h paths and model margins. At >= 0.5 the trials' own drops and deficits make
+    the certificate vacuous whatever audit is run; below it, a large enough audit might not.
+
+    Args: as `certify` (``paths``, ``gaps``, ``alpha``, ``K``, ``delta_ref``, ``sigma_ref``,
+      ``level``, ``state_level``).
+    """
+    level, state_level = check_level(level), check_level(state_level)
+    n = len(paths)
+    if n < 2 or len(gaps) != n:
+        raise ValueError(
+            f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}"
+        )
+    h0 = float(np.asarray(paths[0], dtype=float)[0])
+    beta = 1.0 - level
+    deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
+    trial_mass = _trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, beta)[2]
+    freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas[:1])[:, :, 0]  # (D, Q)
+    best = float(np.min(freedman + trial_mass[:, 0, :]))  # b* = 0: the smallest deficits
+    if K > 1:
+        n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
+        best += float(_upper(0, n, SHARES["states"] * beta / n_bs)) / state_level
+    return min(1.0, best)
