@@ -4,7 +4,10 @@
 
 Times, in one process on one core: `controllers.timing.filter.choose_step` (33 candidate durations
 plus the nominal one) on three states (nominal feasible, the row binding, the row infeasible within
-the limits), `controllers.timing.expectation.h_hat` with and without a pending push, and bare
+the limits), `controllers.timing.expectation.h_hat` with and without a pending push, one
+re-decision through the step (`controllers.timing.commit.TimingCommit.redecide_through`, made
+every re-plan tick after the commit by the ``aware_through`` arm) with the push acting and after
+it, and bare
 ``mj_step`` of models/biped.xml from its stand pose with zero torques. Each time is the best of 3
 repeats. The last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
 """
@@ -25,6 +28,8 @@ import numpy as np  # noqa: E402
 from controllers.dtcbf import CircleObstacle  # noqa: E402
 from controllers.footstep_qp import FootstepLimits  # noqa: E402
 from controllers.hlip import HlipConfig  # noqa: E402
+from controllers.stepping import GaitConfig  # noqa: E402
+from controllers.timing.commit import TimingCommit  # noqa: E402
 from controllers.timing.expectation import (  # noqa: E402
     NextSample,
     PushWindow,
@@ -88,6 +93,21 @@ def main(argv=None) -> int:
         out[f"h_hat_{name}_us"] = _best_us(
             lambda st=st: h_hat(st, u_nom, 0.23, obstacle, model), max(10, calls // 20)
         )
+    commit = TimingCommit(
+        CircleObstacle((1.1, 0.05), 0.4), 0.999, GaitConfig(hlip=HlipConfig()), 0.2,
+        predicted=True, cap=0.12, through=True, w_t=1e6,
+    )  # fmt: skip
+    com, vel, foot = np.array([0.23, -0.04]), np.array([0.55, 0.21]), np.array([0.0, -0.1])
+    ev = commit.commit(2, 1.0, com, vel, foot, 0.12, u_nom, 0.21, 0.0, "left", "pending")
+    shift = commit.innovation(ev, 1.01, np.array([2.6, -3.4]))
+    for name, push in (("acting", (np.array([2.6, -3.4]), 0.03)), ("after", None)):
+
+        def redecide(push=push):
+            return commit.redecide_through(
+                ev, com, vel, foot, 0.14, u_nom, 0.19, 0.0, "left", push, shift, 0.19
+            )
+
+        out[f"redecide_through_{name}_us"] = _best_us(redecide, calls)
     base = out["mj_step_us"]
     for key in [k for k in out if k != "mj_step_us"]:
         print(f"{key[:-3]}: {out[key]:.1f} us per call = {out[key] / base:.1f} mj_step")

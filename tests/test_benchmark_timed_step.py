@@ -13,7 +13,8 @@ def test_benchmark_prints_costs_per_mj_step(capsys):
     assert benchmark_timed_step.main(["--calls", "10"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["mj_step_us"] > 0
-    for name in ("choose_step_nominal", "choose_step_binding", "choose_step_infeasible"):
+    for name in ("choose_step_nominal", "choose_step_binding", "choose_step_infeasible",
+                 "redecide_through_acting", "redecide_through_after"):  # fmt: skip
         assert out[f"{name}_per_mj_step"] == pytest.approx(
             out[f"{name}_us"] / out["mj_step_us"], rel=0.01, abs=0.01
         )
