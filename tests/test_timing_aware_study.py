@@ -7,11 +7,13 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from experiments import robust_timing, timing_aware_study
+from experiments import robust_timing, timing_aware_study, timing_noise_budget
 from testbed.runner.cli import cli_main
+from testbed.stats.floors import certified_floor
 
 
 @pytest.fixture(scope="module")
@@ -62,5 +64,40 @@ def test_the_summary_counts_what_the_records_hold(study, tmp_path):
 def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli_main(lambda: timing_aware_study.main(["--study", str(tmp_path), "--out", "x"]))
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--study" in err
+
+
+@pytest.mark.slow
+def test_the_noise_budget_is_the_records_residuals(study, tmp_path):
+    """experiments.timing_noise_budget: the commit's and the last decision's residual sd are the
+    records', the placement fit removes at most what is there, and the floors are reported."""
+    res = tmp_path / "nb"
+    assert timing_noise_budget.main(["--study", str(study), "--out", str(res)]) == 0
+    (row,) = list(csv.DictReader(open(res / "budget.csv")))
+    (cell,) = timing_aware_study.cells(study, "aware_through")
+    arm = sorted(_records(cell / "aware_through"), key=lambda r: r["trial"])
+    final = np.concatenate([np.asarray(r["timed_residual_final"], float) for r in arm])
+    commit = np.concatenate(
+        [np.asarray(r["residual"], float)[1 : len(r["timed_residual_final"]) + 1] for r in arm]
+    )
+    ok = np.isfinite(final) & np.isfinite(commit)
+    assert float(row["final_sd_mm"]) == pytest.approx(1e3 * final[ok].std(), rel=1e-6)
+    assert float(row["commit_sd_mm"]) == pytest.approx(1e3 * commit[ok].std(), rel=1e-6)
+    assert 0.0 <= float(row["r2_placement"]) <= 1.0
+    assert float(row["final_less_placement_sd_mm"]) <= float(row["final_sd_mm"]) + 1e-9
+    assert (res / "budget.png").stat().st_size > 0
+    summary = tmp_path / "res"
+    assert timing_aware_study.main(["--study", str(study), "--out", str(summary)]) == 0
+    (srow,) = list(csv.DictReader(open(summary / "study.csv")))
+    n = int(srow["trials"])
+    steps = robust_timing.QUICK["steps"]  # the study audit: 1 state per trial
+    assert float(srow["certified_floor"]) == pytest.approx(certified_floor(n, 1, steps))
+    assert float(srow["any_audit_arm"]) <= float(srow["bound_certified_arm"])
+
+
+def test_the_noise_budget_without_cells_is_a_one_line_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(lambda: timing_noise_budget.main(["--study", str(tmp_path), "--out", "x"]))
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--study" in err
