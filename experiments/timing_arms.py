@@ -64,4 +64,19 @@ ARMS = {
         "innovation, its swing on the rescue-timed clock, the step time changed only where no "
         "footstep meets the row (its unsafe event is h at those samples)",
     ),
+    "aware_innovation": Arm(
+        {
+            "timing_aware": True,
+            "timing_predicted": True,
+            "timing_cap": 0.12,
+            "timing_swing": "rescue",
+            "timing_redecide": "innovation",
+            "timing_weight": 1e6,
+        },
+        "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",
+        "aware_through with each re-decision made from the model's state (the commit's sample "
+        "carried by the LIP under the pushes seen) instead of the measured one, so that the "
+        "decisions after the commit respond to the pushes only (its unsafe event is h at those "
+        "samples)",
+    ),
 }

@@ -104,7 +104,7 @@ def test_the_options_go_with_predicted_sampling(name):
         (["--timing-redecide", "through"], "--timing-redecide through goes with"),
         (
             ["--timing-aware", "--timing-predicted", "--timing-redecide", "x"],
-            "commit, through or moving",
+            "commit, through, moving or innovation",
         ),
         (["--timing-preview"], "--timing-preview goes with --timing-predicted"),
         (["--timing-aware", "--timing-weight", "-1"], "timing-weight must be in"),
@@ -223,3 +223,72 @@ def test_after_the_commit_the_shift_is_the_steps_own_push():
     own = c.timing_commit.innovation(ev, start + pushes[j].start, pushes[j].dv / pushes[j].duration)
     assert abs(own) > 1e-3
     assert c.final_shifts[j] == pytest.approx(own, abs=1e-9)
+
+
+INNOVATION = TimingCommit(
+    OBSTACLE, 0.999, GAIT, 0.2, predicted=True, cap=CAP, through=True, from_model=True
+)
+
+
+@pytest.mark.parametrize("acting", [0.0, 0.03])  # the commit's push: over, or acting 30 ms more
+@pytest.mark.parametrize("delay, later", [(0.0, 0.01), (0.02, 0.03), (0.01, 0.09)])
+def test_the_model_state_is_the_lip_under_the_pushes_seen(acting, delay, later):
+    """`TimingCommit.model_state` (the ``innovation`` re-decisions' state): the commit's sample
+    carried by the hybrid LIP ODE about its stance foot for ``delay + later`` s, under the push
+    acting at the commit for its remaining time and a pending push seen ``delay`` s after the
+    commit, to 1e-9."""
+    accel0 = np.array([-1.2, 2.0])
+    start = SampleState(
+        PENDING.com, PENDING.com_vel, FOOT, CAP, acting == 0.0,
+        accel0 if acting else None, acting,
+    )  # fmt: skip
+    push = (accel0, 0.03) if acting else "pending"
+    ev = INNOVATION.commit(2, 1.0, start.com, start.com_vel, FOOT, CAP, np.array([0.3, 0.2]),
+                           0.2, 0.0, "l", push)  # fmt: skip
+    t = delay + later
+    pushes = [(accel0, (0.0, acting))] if acting else []
+    seen = None
+    if not acting:
+        pushes.append((ACCEL, (delay, delay + PUSH_DURATION)))
+        seen = (1.0 + delay, ACCEL)
+    p, v = ode(start.com, start.com_vel, [(t, FOOT)], pushes)
+    q, w = INNOVATION.model_state(ev, 1.0 + t, seen)
+    np.testing.assert_allclose(q, p, atol=1e-9)
+    np.testing.assert_allclose(w, v, atol=1e-9)
+    assert np.linalg.norm(p - start.com) > 1e-3  # it moved
+
+
+def test_from_model_goes_with_through_only():
+    with pytest.raises(ValueError, match="from_model goes with through"):
+        TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True, from_model=True)
+    with pytest.raises(ValueError, match="from_model goes with through"):
+        TimingCommit(OBSTACLE, 0.999, GAIT, 0.2, predicted=True, through=True, moving=True,
+                     from_model=True)  # fmt: skip
+
+
+def _quiet_moves(redecide: str) -> np.ndarray:
+    """light legs, dmax 0.2: how far each step's last footstep is from its commit's, at commits
+    with no push pending or acting."""
+    config = TrialConfig(
+        dmax=0.2, steps=8, model="light", audit_states=0, timing_aware=True,
+        timing_predicted=True, timing_cap=0.12, timing_swing="rescue",
+        timing_redecide=redecide, timing_weight=1e6,
+    )  # fmt: skip
+    walker = make_walker(config, np.random.SeedSequence(3))
+    walker.run_until()
+    c = walker.controller
+    assert c.timing_commit.from_model == (redecide == "innovation") and len(c.commits) >= 6
+    return np.array([
+        np.linalg.norm(np.asarray(c.finals[j].u) - k.choice.u)
+        for j, k in enumerate(c.commits)
+        if not k.sample.push_pending and k.sample.push_accel is None
+    ])  # fmt: skip
+
+
+def test_an_innovation_walk_re_decides_only_with_the_pushes():
+    """At a commit with no push pending or acting the model state is the commit's own, so the
+    decision stays (up to the planner's velocity integrator, which keeps running: < 1 mm), where
+    the measured-state re-decisions (through) chase the full body's deviation from the LIP."""
+    quiet = _quiet_moves("innovation")
+    assert quiet.size >= 1 and quiet.max() < 1e-3
+    assert _quiet_moves("through").max() > 5e-3

@@ -104,6 +104,10 @@ class TimingCommit:
       through: with ``predicted``, re-decide until the footstep freezes (`redecide_through`).
       moving: with ``through``, each re-decision's row at the predicted end from its own tick
         (normal and ``alpha h(p_hat_t)``), made only at ticks with no push acting.
+      from_model: with ``through``, each re-decision is made from the model's state
+        (`model_state`: the commit's sample carried by the LIP under the pushes observed) instead
+        of the measured one, so that the policy depends on the commit's information and the
+        pushes only.
       preview: with ``predicted``, steer the swing before the commit to the decision a commit then
         would make.
     """
@@ -122,6 +126,7 @@ class TimingCommit:
     through: bool = False
     preview: bool = False
     moving: bool = False
+    from_model: bool = False
 
     def __post_init__(self):
         for name in ("swing_rescue", "through", "preview"):
@@ -129,6 +134,8 @@ class TimingCommit:
                 raise ValueError(f"{name} goes with predicted sampling")
         if self.moving and not self.through:
             raise ValueError("moving goes with through")
+        if self.from_model and (not self.through or self.moving):
+            raise ValueError("from_model goes with through (not moving)")
         if self.predicted and self.phase != 0:
             raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
@@ -291,6 +298,32 @@ class TimingCommit:
         )  # fmt: skip
         e = self.obstacle.normal(np.asarray(event.point, dtype=float))
         return float(e @ (g[0] * np.asarray(accel, dtype=float)))
+
+    def model_state(self, event: CommitEvent, time: float, seen=None):
+        """The model's COM position and velocity (2,) at ``time`` (s, simulation time, within
+        ``event``'s single support): the commit's sample carried by the LIP about its stance foot
+        under the push acting at the commit (its measured acceleration and remaining time) and
+        the push pending at the commit once seen, ``seen = (start s, accel (2,) m/s^2)``."""
+        sample, lam = event.sample, self.gait.hlip.lam
+        tau = time - event.time
+        if tau < -1e-9:
+            raise ValueError(f"time {time} s is before the commit at {event.time} s")
+        tau = max(tau, 0.0)
+        flow = lip_flow(lam, tau)  # (2, 2): [c, v] per axis
+        c0 = np.asarray(sample.com, dtype=float) - np.asarray(sample.stance, dtype=float)
+        c = flow[0, 0] * c0 + flow[0, 1] * np.asarray(sample.com_vel, dtype=float)
+        v = flow[1, 0] * c0 + flow[1, 1] * np.asarray(sample.com_vel, dtype=float)
+        windows = []
+        if sample.push_accel is not None:
+            windows.append((sample.push_accel, 0.0, sample.push_remaining))
+        if seen is not None:
+            t0 = max(seen[0] - event.time, 0.0)
+            windows.append((seen[1], t0, t0 + self.model.push.duration))
+        for accel, t0, t1 in windows:
+            g = push_image(lam, 0.0, tau, 0.0, t0, t1)  # [dc, dv] per unit acceleration
+            c = c + g[0] * np.asarray(accel, dtype=float)
+            v = v + g[1] * np.asarray(accel, dtype=float)
+        return np.asarray(sample.stance, dtype=float) + c, v
 
     def redecide_through(
         self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,

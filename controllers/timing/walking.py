@@ -62,6 +62,7 @@ class TimedWalkingController(WalkingController):
         self.clock, self.push_seen = SwingClock(self.timing_commit.clock_duration), False
         self.committed, self.nominal_duration = False, self.config.gait.hlip.t_ssp
         self.push_shift, self.preview_end = 0.0, None  # through: innovation; preview: touchdown
+        self.seen_push = None  # through: (start, accel) of the push pending at the commit, seen
 
     def _push_status(self, data, t_in: float, pending: bool):
         """This step's push as the observer sees it at this tick: ``(accel, remaining)`` while it
@@ -181,6 +182,7 @@ class TimedWalkingController(WalkingController):
             accel = self._measured(data)[0]
             start = self.push_end() - self.timing_commit.model.push.duration
             self.push_shift = self.timing_commit.innovation(ev, start, accel)
+            self.seen_push = (start, accel)
 
     def _redecide_through(self, data, com, com_vel, stance_xy, t_in: float) -> None:
         """``through``: the decision re-made from the measured state and push status against the
@@ -189,6 +191,8 @@ class TimedWalkingController(WalkingController):
         push = self._push_status(data, t_in, ev.sample.push_pending)
         if push == "late" or (self.timing_commit.moving and isinstance(push, tuple)):
             return  # wait for the push to be seen (moving: to end)
+        if self.timing_commit.from_model:  # the model's state: the commit's and the pushes only
+            com, com_vel = self.timing_commit.model_state(ev, data.time, self.seen_push)
         current = max(self.clock.duration - t_in, 0.0)  # the decision in force stays available
         r_min, _, r_max = self.timing_commit.r_range(t_in)
         r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in, (min(r_min, current), r_max))

@@ -205,7 +205,8 @@ def parse_args(argv):
         "times until the earliest (commit, default), or until the footstep freezes, also after a "
         "commit whose push was pending, against the commit's row plus the push's innovation "
         "(through), or against the row at each tick's predicted end, at ticks with no push acting "
-        "(moving)",
+        "(moving), or as through from the model's state (the commit's, carried by the LIP under "
+        "the pushes seen) instead of the measured one (innovation)",
     )
     p.add_argument(
         "--timing-weight",
@@ -307,9 +308,10 @@ def check_options(args):
         raise UsageError(f"--timing-swing must be tmax or rescue, got {args.timing_swing!r}")
     if args.timing_swing == "rescue" and not args.timing_predicted:
         raise UsageError("--timing-swing rescue goes with --timing-predicted")
-    if args.timing_redecide not in ("commit", "through", "moving"):
+    if args.timing_redecide not in ("commit", "through", "moving", "innovation"):
         raise UsageError(
-            f"--timing-redecide must be commit, through or moving, got {args.timing_redecide!r}"
+            "--timing-redecide must be commit, through, moving or innovation, got "
+            f"{args.timing_redecide!r}"
         )
     if args.timing_redecide != "commit" and not args.timing_predicted:
         raise UsageError(f"--timing-redecide {args.timing_redecide} goes with --timing-predicted")

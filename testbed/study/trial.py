@@ -158,8 +158,9 @@ def make_walker(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
             predicted=config.timing_predicted, cap=config.timing_cap,
             swing_rescue=config.timing_swing == "rescue",
-            through=config.timing_redecide in ("through", "moving"), preview=config.timing_preview,
-            moving=config.timing_redecide == "moving",
+            through=config.timing_redecide in ("through", "moving", "innovation"),
+            preview=config.timing_preview, moving=config.timing_redecide == "moving",
+            from_model=config.timing_redecide == "innovation",
             w_t=config.timing_weight,
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
