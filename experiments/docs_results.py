@@ -131,6 +131,22 @@ def study_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def budget_table(rows: list[dict]) -> str:
+    """The noise budget (experiments.timing_noise_budget): residual sd over the analytic sigma."""
+    lines = [
+        "| variant | dmax | alpha | commit's prediction | after the last decision | less a "
+        "placement fit | fixed-timing filter | footstep move after the commit, mm |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['commit_sd_ratio']:.2f}x | "
+            f"{r['final_sd_ratio']:.2f}x | {r['final_less_placement_sd_ratio']:.2f}x | "
+            f"{r['fixed_sd_ratio']:.2f}x | {r['move_median_mm']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def results_md(root: Path = ROOT) -> str:
     res = root / "results"
     transfer = _rows(res / "transfer" / "transfer.csv")
@@ -180,13 +196,23 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
-    study = _rows(res / "timing_aware" / "study" / "study.csv")
-    if study:
+    for folder, what in (("study", "the issue's cells"), ("study_005", "dmax 0.05")):
+        study = _rows(res / "timing_aware" / folder / "study.csv")
+        if study:
+            parts += [
+                "## Timing-aware arm `aware_through` against the fixed-timing filter, paired, "
+                f"{what} (issue 17; [report](../results/timing_aware/{folder}/report.md))",
+                "",
+                study_table(study),
+                "",
+            ]
+    budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
+    if budget:
         parts += [
-            "## Timing-aware arm `aware_through` against the fixed-timing filter, paired "
-            "(issue 17; [report](../results/timing_aware/study/report.md))",
+            "## Where the timing-aware arm's residual comes from "
+            "([report](../results/timing_aware/noise_budget/report.md))",
             "",
-            study_table(study),
+            budget_table(budget),
             "",
         ]
     pilots = _pilots(root)
@@ -299,6 +325,30 @@ def readme_block(root: Path = ROOT) -> str:
             f"verdicts of the arm: {_counts(study, 'arm').replace('arm:', 'certified')}, "
             f"{_counts(study, 'analytic_arm').replace('analytic_arm:', 'analytic')} | "
             "[report](results/timing_aware/study/report.md) |"
+        )
+    low = _rows(res / "timing_aware" / "study_005" / "study.csv")
+    if low:
+        gap = [float(r["gap_mean_mm"]) for r in low]
+        p99 = max(float(r["gap_neg_p99_mm"]) for r in low)
+        flags = [100 * float(r["audit_below_c_share"]) for r in low]
+        lines.append(
+            f"| timing-aware arm `aware_through` (#17), dmax 0.05: {len(low)} cells x "
+            f"{int(low[0]['trials'])} paired trials | realized condition: gap mean "
+            f"{min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most {p99:.1f} mm; "
+            f"audit: E[h'\\|x] < alpha h - c in {min(flags):.1f}-{max(flags):.1f}% of states | "
+            "[report](results/timing_aware/study_005/report.md) |"
+        )
+    budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
+    if budget:
+        commit = [float(r["commit_sd_ratio"]) for r in budget]
+        final = [float(r["final_sd_ratio"]) for r in budget]
+        fixed = [float(r["fixed_sd_ratio"]) for r in budget]
+        lines.append(
+            f"| timing-aware residual budget (#17), {len(budget)} cells | residual sd / analytic "
+            f"sigma: commit's prediction {min(commit):.1f}-{max(commit):.1f}x, after the last "
+            f"decision {min(final):.2f}-{max(final):.2f}x, fixed-timing filter "
+            f"{min(fixed):.2f}-{max(fixed):.2f}x | "
+            "[report](results/timing_aware/noise_budget/report.md) |"
         )
     return "\n".join(lines)
 

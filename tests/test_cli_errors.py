@@ -102,6 +102,7 @@ CASES = [
     ),
     ("experiments.robust_timing", ["--workers", "1000", "--out", "OUT"], ["workers", "<= "]),
     ("experiments.timing_aware_study", ["--study", "RUN", "--out", "OUT"], ["--study", "no cell"]),
+    ("experiments.timing_noise_budget", ["--study", "RUN", "--out", "OUT"], ["--study", "no cell"]),
     ("experiments.push_study", ["--out", "FILE"], ["output folder", "--out"]),
     (
         "experiments.push_study",
