@@ -232,7 +232,7 @@ def aggregate(
                         delta_ref=analytic.delta,
                         sigma_ref=analytic.sigma,
                         level=level,
-                    ),  # fmt: skip
+                    ),
                 }
                 if cert is not None
                 else None
