@@ -329,13 +329,16 @@ def readme_block(root: Path = ROOT) -> str:
     low = _rows(res / "timing_aware" / "study_005" / "study.csv")
     if low:
         gap = [float(r["gap_mean_mm"]) for r in low]
-        p99 = max(float(r["gap_neg_p99_mm"]) for r in low)
         flags = [100 * float(r["audit_below_c_share"]) for r in low]
+        u_f, u_a = (sum(int(r[f"unsafe_{a}"]) for r in low) for a in ("fixed", "arm"))
         lines.append(
             f"| timing-aware arm `aware_through` (#17), dmax 0.05: {len(low)} cells x "
-            f"{int(low[0]['trials'])} paired trials | realized condition: gap mean "
-            f"{min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most {p99:.1f} mm; "
-            f"audit: E[h'\\|x] < alpha h - c in {min(flags):.1f}-{max(flags):.1f}% of states | "
+            f"{int(low[0]['trials'])} paired trials | unsafe {u_f} -> {u_a} (fixed -> arm), the "
+            f"arm's analytic bound violated in "
+            f"{sum(r['verdict_analytic_arm'] == 'violated' for r in low)}; realized condition: "
+            f"gap mean {min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most "
+            f"{max(float(r['gap_neg_p99_mm']) for r in low):.1f} mm; audit: E[h'\\|x] < alpha h "
+            f"- c in {min(flags):.1f}-{max(flags):.1f}% of states | "
             "[report](results/timing_aware/study_005/report.md) |"
         )
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")

@@ -215,6 +215,8 @@ def figure(out: Path, rows: list[dict], arm: str) -> Path:
     for ax, key, title in ((axes[0], "unsafe", "unsafe trials"), (axes[1], "falls", "falls")):
         ax.bar(x - 0.2, [r[f"{key}_fixed"] for r in rows], 0.4, label="fixed-timing filter")
         ax.bar(x + 0.2, [r[f"{key}_arm"] for r in rows], 0.4, label=arm)
+        top = max(max(r[f"{key}_fixed"], r[f"{key}_arm"]) for r in rows)
+        ax.set_ylim(0, 1.1 * max(top, 1))
         ax.set_title(f"{title} of {rows[0]['trials']} (paired)")
         ax.set_xticks(x, labels, fontsize=7)
     axes[0].legend(fontsize=8)

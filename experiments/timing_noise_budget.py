@@ -1,8 +1,8 @@
 """Where the timing-aware arm's residual comes from: its noise budget per cell of a paired study
 (issue 17: why its sigma does not transfer), from the folders `experiments.robust_timing` wrote.
 
-    python -m experiments.timing_noise_budget --study runs/study17 --arm aware_through \\
-        --out results/timing_aware/noise_budget
+    python -m experiments.timing_noise_budget --study runs/study17 [runs/study17_005 ...] \\
+        --arm aware_through --out results/timing_aware/noise_budget
 
 Per cell, on the arm's records (testbed.study.timed_record's indexing: commit ``j`` decides step
 ``j`` and predicts ``h[j + 2]``, the sample at commit ``j + 1``), in mm and as multiples of the
@@ -171,13 +171,16 @@ def figure(out: Path, rows: list[dict], arm: str) -> Path:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.timing_noise_budget")
-    p.add_argument("--study", required=True, type=Path, help="folder robust_timing wrote into")
+    p.add_argument(
+        "--study", required=True, type=Path, nargs="+", help="folder(s) robust_timing wrote into"
+    )
     p.add_argument("--arm", default="aware_through", help="the arm's folder name")
     p.add_argument("--out", required=True, type=Path)
     args = p.parse_args(argv)
-    found = cells(args.study, args.arm)
+    found = [c for study in args.study for c in cells(study, args.arm)]
     if not found:
-        raise UsageError(f"--study {args.study}: no cell holds both fixed/ and {args.arm}/ trials")
+        names = " ".join(map(str, args.study))
+        raise UsageError(f"--study {names}: no cell holds both fixed/ and {args.arm}/ trials")
     rows = [budget_row(c, args.arm) for c in found]
     rows.sort(key=lambda r: (ORDER.get(r["variant"], 9), r["dmax"], r["alpha"]))
     args.out.mkdir(parents=True, exist_ok=True)
