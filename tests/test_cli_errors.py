@@ -103,6 +103,7 @@ CASES = [
     ("experiments.robust_timing", ["--workers", "1000", "--out", "OUT"], ["workers", "<= "]),
     ("experiments.timing_aware_study", ["--study", "RUN", "--out", "OUT"], ["--study", "no cell"]),
     ("experiments.timing_noise_budget", ["--study", "RUN", "--out", "OUT"], ["--study", "no cell"]),
+    ("experiments.timing_fall_steps", ["--cell", "RUN", "--out", "OUT"], ["--cell", "no fixed"]),
     ("experiments.push_study", ["--out", "FILE"], ["output folder", "--out"]),
     (
         "experiments.push_study",

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from experiments import robust_timing, timing_aware_study, timing_noise_budget
+from experiments import robust_timing, timing_aware_study, timing_fall_steps, timing_noise_budget
 from testbed.runner.cli import cli_main
 from testbed.stats.floors import certified_floor
 
@@ -101,3 +101,19 @@ def test_the_noise_budget_without_cells_is_a_one_line_error(tmp_path, capsys):
         cli_main(lambda: timing_noise_budget.main(["--study", str(tmp_path), "--out", "x"]))
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--study" in err
+
+
+def test_the_fall_step_groups_are_medians_of_their_steps():
+    """experiments.timing_fall_steps._row: medians, shares and counts over the pooled steps."""
+    parts = [
+        {"duration": np.array([0.33, 0.19]), "lateral": np.array([0.2, 0.4]),
+         "active": np.array([1.0, 0.0])},
+        {"duration": np.array([0.18, np.nan]), "lateral": np.array([0.45, 0.5]),
+         "active": np.array([0.0, 0.0])},
+    ]  # fmt: skip
+    row = timing_fall_steps._row("g", 2, parts)
+    assert row["steps"] == 3 and row["trials"] == 2
+    assert row["duration_median_s"] == pytest.approx(0.19)
+    assert row["short_share"] == pytest.approx(2 / 3)
+    assert row["lateral_median_m"] == pytest.approx(0.425)
+    assert row["active_share"] == pytest.approx(0.25)
