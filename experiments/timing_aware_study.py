@@ -127,6 +127,25 @@ def pooled(rows: list[dict]) -> dict:
     }
 
 
+VARIANT_ORDER = {"nominal": 0, "ankle": 1, "light": 2, "heavy": 3}
+
+
+def sort_cells(rows: list[dict]) -> list[dict]:
+    """Rows by variant (nominal, ankle, light, heavy), then dmax and alpha."""
+    return sorted(rows, key=lambda r: (VARIANT_ORDER.get(r["variant"], 9), r["dmax"], r["alpha"]))
+
+
+def write_tables(out: Path, csv_name: str, rows: list[dict], text: str) -> None:
+    """``OUT/csv_name`` (one row per entry, the first row's columns) and ``OUT/report.md``, both
+    atomically."""
+    out.mkdir(parents=True, exist_ok=True)
+    with replacing(out / csv_name) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    write_text_atomic(out / "report.md", text + "\n")
+
+
 def cells(study: Path, arm: str) -> list[Path]:
     found = sorted(p.parent for p in study.glob(f"**/dmax_*_alpha_*/{arm}") if p.is_dir())
     return [p for p in found if (p / "fixed" / "trials.jsonl").exists()]
@@ -245,15 +264,9 @@ def main(argv=None) -> int:
             print(f"skipped: {exc}", file=sys.stderr)
     if not rows:
         raise UsageError(f"--study {args.study}: no complete cell")
-    order = {"nominal": 0, "ankle": 1, "light": 2, "heavy": 3}
-    rows.sort(key=lambda r: (order.get(r["variant"], 9), r["dmax"], r["alpha"]))
-    args.out.mkdir(parents=True, exist_ok=True)
-    with replacing(args.out / "study.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    rows = sort_cells(rows)
     text = report(rows, args.arm)
-    write_text_atomic(args.out / "report.md", text + "\n")
+    write_tables(args.out, "study.csv", rows, text)
     figure(args.out, rows, args.arm)
     print(text)
     return 0

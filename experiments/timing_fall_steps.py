@@ -21,13 +21,12 @@ row active, the share shorter than ``SHORT`` s. Writes ``fall_steps.csv`` and ``
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from experiments.timing_aware_pilot import load_run
-from testbed.runner.atomic import replacing, write_text_atomic
+from experiments.timing_aware_study import write_tables
 from testbed.runner.cli import UsageError, cli_main
 
 LAST = 3  # steps before the fall
@@ -125,13 +124,8 @@ def main(argv=None) -> int:
         if not (args.cell / sub / "trials.jsonl").is_file():
             raise UsageError(f"--cell {args.cell}: no {sub}/trials.jsonl")
     rows = fall_rows(args.cell, args.arm)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with replacing(args.out / "fall_steps.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
     text = report(rows, args.cell, args.arm)
-    write_text_atomic(args.out / "report.md", text + "\n")
+    write_tables(args.out, "fall_steps.csv", rows, text)
     print(text)
     return 0
 

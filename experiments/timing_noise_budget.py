@@ -28,19 +28,16 @@ Writes ``budget.csv``, ``report.md`` (tables first) and ``budget.png``.
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from experiments.timing_aware_pilot import load_run
-from experiments.timing_aware_study import cells, variant
-from testbed.runner.atomic import replacing, write_text_atomic
+from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
+from testbed.runner.atomic import replacing
 from testbed.runner.cli import UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.scenario import SCENARIO
-
-ORDER = {"nominal": 0, "ankle": 1, "light": 2, "heavy": 3}
 
 
 def _arrays(recs: list[dict]) -> dict:
@@ -181,15 +178,9 @@ def main(argv=None) -> int:
     if not found:
         names = " ".join(map(str, args.study))
         raise UsageError(f"--study {names}: no cell holds both fixed/ and {args.arm}/ trials")
-    rows = [budget_row(c, args.arm) for c in found]
-    rows.sort(key=lambda r: (ORDER.get(r["variant"], 9), r["dmax"], r["alpha"]))
-    args.out.mkdir(parents=True, exist_ok=True)
-    with replacing(args.out / "budget.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    rows = sort_cells([budget_row(c, args.arm) for c in found])
     text = report(rows, args.arm)
-    write_text_atomic(args.out / "report.md", text + "\n")
+    write_tables(args.out, "budget.csv", rows, text)
     figure(args.out, rows, args.arm)
     print(text)
     return 0
