@@ -141,6 +141,21 @@ def deficit_sums(gaps: list[np.ndarray], alpha: float, K: int, biases: np.ndarra
     return out
 
 
+def check_inputs(paths, gaps, delta_ref: float, sigma_ref: float) -> int:
+    """The number of trials, after checking what `certify` and its floors need: at least 2
+    trials, one gap array each, and finite positive grid scales."""
+    n = len(paths)
+    if n < 2 or len(gaps) != n:
+        raise ValueError(
+            f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}"
+        )
+    if not (delta_ref > 0 and sigma_ref > 0 and np.isfinite(delta_ref) and np.isfinite(sigma_ref)):
+        raise ValueError(
+            f"delta_ref and sigma_ref must be finite and > 0, got {delta_ref}, {sigma_ref}"
+        )
+    return n
+
+
 def _grid(alpha, K, h0, delta_ref, sigma_ref):
     """The grid of the module doc: deltas, biases b*, budgets C_q, sigmas, and alpha^K h_0."""
     floor0 = alpha**K * max(h0, 0.0)
@@ -237,15 +252,7 @@ def certify(
     """
     level = check_level(level)
     state_level = check_level(state_level)
-    n = len(paths)
-    if n < 2 or len(gaps) != n:
-        raise ValueError(
-            f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}"
-        )
-    if not (delta_ref > 0 and sigma_ref > 0 and np.isfinite(delta_ref) and np.isfinite(sigma_ref)):
-        raise ValueError(
-            f"delta_ref and sigma_ref must be finite and > 0, got {delta_ref}, {sigma_ref}"
-        )
+    n = check_inputs(paths, gaps, delta_ref, sigma_ref)
     h0 = float(np.asarray(paths[0], dtype=float)[0])
     beta = 1.0 - level
     deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)

@@ -18,6 +18,7 @@ from testbed.stats.certify import (
     _grid,
     _trial_statements,
     _upper,
+    check_inputs,
 )
 from testbed.stats.estimation import check_level
 
@@ -74,11 +75,7 @@ def any_audit_floor(
       ``level``, ``state_level``).
     """
     level, state_level = check_level(level), check_level(state_level)
-    n = len(paths)
-    if n < 2 or len(gaps) != n:
-        raise ValueError(
-            f"need at least 2 trials and one gap array per trial, got {n}, {len(gaps)}"
-        )
+    n = check_inputs(paths, gaps, delta_ref, sigma_ref)
     h0 = float(np.asarray(paths[0], dtype=float)[0])
     beta = 1.0 - level
     deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)

@@ -203,40 +203,25 @@ def aggregate(
     )
     cert = None
     if dmax > 0 and n >= 2:
-        cert = certify(
-            stopped_paths(ok),
-            stopped_gaps(ok),
-            float(ok[0]["h_hat"][0]),
-            audit_data(ok, min(config.audit_states, K - 1)),
-            alpha=alpha,
-            K=K,
-            delta_ref=analytic.delta,
-            sigma_ref=analytic.sigma,
-            level=level,
+        paths, margins = stopped_paths(ok), stopped_gaps(ok)
+        refs = dict(
+            alpha=alpha, K=K, delta_ref=analytic.delta, sigma_ref=analytic.sigma, level=level
         )
+        cert = certify(
+            paths, margins, float(ok[0]["h_hat"][0]),
+            audit_data(ok, min(config.audit_states, K - 1)), **refs,
+        )  # fmt: skip
+        floors = {
+            "floor": certified_floor(n, min(config.audit_states, K - 1), K, level),
+            "any_audit": any_audit_floor(paths, margins, **refs),
+        }
     out.update(
         {
             "bound_certified": cert.bound if cert is not None else math.nan,
             "bound_plugin": float(b_est[K]),
             "bound_plugin_point": float(b_point[K]),
             "bound_analytic": float(b_an[K]),
-            "certificate": (
-                {
-                    **cert.to_dict(),
-                    "floor": certified_floor(n, min(config.audit_states, K - 1), K, level),
-                    "any_audit": any_audit_floor(
-                        stopped_paths(ok),
-                        stopped_gaps(ok),
-                        alpha=alpha,
-                        K=K,
-                        delta_ref=analytic.delta,
-                        sigma_ref=analytic.sigma,
-                        level=level,
-                    ),
-                }
-                if cert is not None
-                else None
-            ),
+            "certificate": {**cert.to_dict(), **floors} if cert is not None else None,
             "delta_analytic": analytic.delta,
             "sigma_analytic": analytic.sigma,
             "analytic": analytic.to_dict(),
