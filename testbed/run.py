@@ -3,7 +3,7 @@ scenario.
 
     python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75]
                           [--seed 0] [--workers N] [--out runs/NAME] [--resume] [--no-video]
-                          [--video-failures] [--model nominal]
+                          [--video-failures] [--model nominal] [--ankle]
                           [--backend local|ray [--address ADDR]]
 
 Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial)
@@ -101,6 +101,7 @@ def main(argv=None) -> int:
         alpha=alpha,
         steps=s["steps"],
         model=s["model"],
+        hold_cop=s["hold_cop"],
         audit_states=s["audit_states"],
         audit_pushes=s["audit_pushes"],
         robust_timing=s["robust_timing"],
@@ -124,7 +125,8 @@ def main(argv=None) -> int:
     from_risk = f" (from --risk {s['risk']:g})" if s["risk"] is not None else ""
     banner = (
         f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
-        f"alpha {alpha:.6g}{from_risk}, {where}"
+        f"alpha {alpha:.6g}{from_risk}, {config.model} legs"
+        f"{'' if config.hold_cop else ', ankle strategy'}, {where}"
     )
     t0 = time.perf_counter()
     run = functools.partial(

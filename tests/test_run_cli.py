@@ -164,6 +164,7 @@ def test_table_and_results_of_synthetic_records():
         dict(dmax=0.3, alpha=0.99, steps=12, model="heavy", audit_states=2, audit_pushes=7),
         dict(robust_timing=True, safe_timing=True, audit_states=0),
         dict(timing_aware=True, timing_phase=0.2),
+        dict(hold_cop=False, model="light"),
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):
@@ -174,7 +175,8 @@ def test_the_resume_hint_parses_back_to_the_runs_options(changed):
     args = parse_args(argv[3:])
     assert (int(args.seed), int(args.trials), args.resume, args.out) == (5, 40, True, "runs/x")
     settable = [f.name for f in dataclasses.fields(config) if hasattr(args, f.name)]
-    assert set(settable) == set(dataclasses.asdict(config)) - {"hold_cop"}  # no --hold-cop flag
+    assert set(settable) == set(dataclasses.asdict(config)) - {"hold_cop"}  # set by --ankle
+    assert args.ankle == (not config.hold_cop)
     for name in settable:
         value = getattr(config, name)
         assert type(value)(getattr(args, name)) == value, name

@@ -145,6 +145,12 @@ def parse_args(argv):
         "--model", default="nominal", help="leg-mass variant: light (x0.5), nominal, heavy (x2)"
     )
     p.add_argument(
+        "--ankle",
+        action="store_true",
+        help="release the centre of pressure over the sole (ankle strategy; the transfer "
+        "study's ankle variant); default: held at the sole centre (point foot)",
+    )
+    p.add_argument(
         "--audit-states",
         default=AUDIT_STATES,
         help="saved states per trial re-simulated under fresh pushes for the assumption audit "
@@ -170,7 +176,7 @@ def parse_args(argv):
     p.add_argument(
         "--timing-aware",
         action="store_true",
-        help="experimental (issue 17; in its pilots the robot falls: docs/results.md): "
+        help="experimental (issue 17; its study: docs/timing-aware-pilots.md): "
         "timing-aware DTCBF (docs/timing-aware.md), footstep and step time decided together once "
         "per step at the sampling instant; h, h_hat, residuals and unsafe at those instants",
     )
@@ -246,6 +252,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         f"python -m testbed.run --dmax {config.dmax:g} --alpha {config.alpha:.10g} --steps "
         f"{config.steps} --seed {seed} --model {config.model} --out {out} --resume --trials "
         f"{trials}"
+        + ("" if config.hold_cop else " --ankle")
         + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
         + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
         + (" --robust-timing" if config.robust_timing else "")
@@ -350,6 +357,7 @@ def check_options(args):
         seed=seed,
         workers=workers,
         model=model,
+        hold_cop=not args.ankle,
         audit_states=audit_states,
         audit_pushes=audit_pushes,
         out=out,
