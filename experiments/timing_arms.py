@@ -64,6 +64,21 @@ ARMS = {
         "innovation, its swing on the rescue-timed clock, the step time changed only where no "
         "footstep meets the row (its unsafe event is h at those samples)",
     ),
+    "aware_final": Arm(
+        {
+            "timing_aware": True,
+            "timing_predicted": True,
+            "timing_cap": 0.12,
+            "timing_swing": "rescue",
+            "timing_redecide": "through",
+            "timing_weight": 1e6,
+            "timing_filtration": "final",
+        },
+        "timing-aware filter (re-decided through the step, F_k at the last decision)",
+        "aware_through with the certificate's information F_k at each step's last decision "
+        "instead of the commit: h_hat, the residuals, the filter gap and the audit are the last "
+        "decision's (the same walk as aware_through; its unsafe event is h at the samples)",
+    ),
     "aware_innovation": Arm(
         {
             "timing_aware": True,

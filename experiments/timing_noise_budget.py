@@ -47,7 +47,8 @@ def _arrays(recs: list[dict]) -> dict:
         final = np.asarray(r["timed_residual_final"], dtype=float)
         n = final.size
         out["final"].append(final)
-        out["commit"].append(np.asarray(r["residual"], dtype=float)[1 : n + 1])
+        commit = r.get("timed_residual_commit", r["residual"])  # the record's before the option
+        out["commit"].append(np.asarray(commit, dtype=float)[1 : n + 1])
         out["placement"].append(np.asarray(r["timed_placement_error"], dtype=float)[:n])
         u_cmd = np.asarray(r["timed_u_cmd"], dtype=float).reshape(-1, 2)
         u_final = np.asarray(r["timed_u_final"], dtype=float).reshape(-1, 2)

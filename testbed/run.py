@@ -114,6 +114,7 @@ def main(argv=None) -> int:
         timing_redecide=s["timing_redecide"],
         timing_preview=s["timing_preview"],
         timing_weight=s["timing_weight"],
+        timing_filtration=s["timing_filtration"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1

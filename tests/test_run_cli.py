@@ -165,6 +165,7 @@ def test_table_and_results_of_synthetic_records():
         dict(robust_timing=True, safe_timing=True, audit_states=0),
         dict(timing_aware=True, timing_phase=0.2),
         dict(hold_cop=False, model="light"),
+        dict(timing_aware=True, timing_predicted=True, timing_filtration="final"),
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):

@@ -25,7 +25,8 @@ runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the 
 is where a step of the rescue-timed duration would have it. With a capped commit
 (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
 (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the measured
-state it was made from and ``final_shifts`` its row's innovation shift (m).
+state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions`` counts the
+decisions made (commits and re-decisions).
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class TimedWalkingController(WalkingController):
         self.commits = []  # controllers.timing.commit.CommitEvent per sampling instant
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
         self.final_samples, self.final_shifts = [], []  # its SampleState and innovation shift, m
+        self.decisions = 0  # commits and re-decisions made so far
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
@@ -145,6 +147,7 @@ class TimedWalkingController(WalkingController):
             self.finals.append(ev.choice)
             self.final_samples.append(ev.sample)
             self.final_shifts.append(0.0)
+            self.decisions += 1
             # a push pending or acting: final, unless re-decided through the step
             final = not commit.predicted or (push is not None and not commit.through)
             self.u_cmd, self.committed, self.frozen = ev.choice.u, True, final
@@ -243,6 +246,7 @@ class TimedWalkingController(WalkingController):
 
     def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, shift=0.0) -> None:
         self.finals[-1], self.final_samples[-1], self.final_shifts[-1] = choice, sample, shift
+        self.decisions += 1
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
         self.filter_active, self.filter_slack = choice.active, choice.slack
         self.clock.set_duration(t_in, t_in + choice.r)

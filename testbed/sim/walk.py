@@ -149,6 +149,32 @@ class Walker:
         made = len(controller.commits) >= n and self.plant.outcome is None
         return before if made else None
 
+    def snapshot_at_last_decision(self, n: int):
+        """Advance until the step of the controller's ``n``-th commit has ended (its impact, the
+        next commit, or the walk's end) and return the snapshot from the start of the tick that
+        made that step's last decision (the commit's tick when nothing was re-decided); None if the
+        walk ended before the commit or in the decision's tick.
+
+        Restored, the tick makes the same decision again (as `snapshot_at_commit`). No decision of
+        that step follows it, whatever pushes come later: the re-decision ticks are fixed by the
+        decisions already made (`TimedWalkingController`: every ``replan_every`` ticks until the
+        footstep freezes).
+        """
+        self.run_until(n - 1)
+        wall = time.perf_counter()
+        controller, last = self.controller, None
+        while not self.done:
+            commits = controller.commits
+            if len(commits) >= n and len(controller.events) > commits[n - 1].step:
+                break  # the step's impact: no decision of it comes later
+            self._schedule_push()
+            before, count = self.snapshot(), controller.decisions
+            self._tick()
+            if controller.decisions > count and len(controller.commits) == n:
+                last = before if self.plant.outcome is None else None
+        self.wall_seconds += time.perf_counter() - wall
+        return last
+
     def replace_pending_push(self, push: Push) -> None:
         """Replace this single-support step's push, scheduled and not yet started, by ``push``
         (``push.start`` s after the step's start; a start already past begins now, as in the walk)

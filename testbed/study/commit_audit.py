@@ -22,6 +22,14 @@ The policy re-decides after the commit (``--timing-redecide through|moving``), a
 runs the policy: the Monte-Carlo mean estimates the policy's true ``E[y | F_k]``, whereas ``h_hat``
 is the expectation of the commit's decision in the controller's model, so the audit's bias (mean
 minus ``h_hat``) holds what the re-decisions change as well as the model's error.
+
+With ``final`` (``TrialConfig(timing_filtration="final")``, docs/timing-aware.md, "The filtration
+at the last decision") ``F_k`` is the information at the step's last decision instead: state ``k``
+is saved at the tick of the last decision of commit ``k - 1``'s step
+(`testbed.sim.walk.Walker.snapshot_at_last_decision`) and re-simulated from there to commit ``k``;
+a push still pending at that decision is replaced by a fresh draw given that it had not started by
+then, and ``h_hat`` is that decision's model expectation (the record's ``h_hat`` with that
+filtration). The audit's bias is then the model's error after the last decision alone.
 """
 
 from __future__ import annotations
@@ -29,15 +37,22 @@ from __future__ import annotations
 from testbed.sim.pushes import sample_push
 
 
-def snapshot_commits(walker, ks) -> dict:
-    """Walk on to each ``k`` of ``ks`` in turn and save state ``k`` at commit ``k - 1``:
-    ``{k: (snapshot, commit event)}``. A commit the walk did not make (it fell first, or in the
-    commit's tick) has no snapshot."""
+def snapshot_commits(walker, ks, final: bool = False) -> dict:
+    """Walk on to each ``k`` of ``ks`` in turn and save state ``k`` at commit ``k - 1`` (``final``:
+    at the last decision of that commit's step): ``{k: (snapshot, event)}``, ``event`` the commit's
+    `controllers.timing.commit.CommitEvent`, with ``final`` carrying the last decision's sample and
+    choice. A state the walk did not reach (it fell first, or in the decision's tick) has no
+    snapshot."""
     out = {}
     for k in sorted(ks):
-        snap = walker.snapshot_at_commit(k)
-        if snap is not None:
-            out[k] = (snap, walker.controller.commits[k - 1])
+        snap = (walker.snapshot_at_last_decision if final else walker.snapshot_at_commit)(k)
+        if snap is None:
+            continue
+        c = walker.controller
+        event = c.commits[k - 1]
+        if final:
+            event = event._replace(sample=c.final_samples[k - 1], choice=c.finals[k - 1])
+        out[k] = (snap, event)
     return out
 
 
@@ -46,8 +61,9 @@ def resimulate_commit(walker, snap, event, k: int, n_pushes: int, rng, obstacle,
 
     Args:
       walker: the trial's `testbed.sim.walk.Walker` (its state is overwritten).
-      snap: `Walker.snapshot_at_commit` of the commit ``event``.
-      event: the trial's `controllers.timing.commit.CommitEvent` there (commit ``k - 1``).
+      snap: `Walker.snapshot_at_commit` of the commit ``event`` (or `snapshot_at_last_decision`).
+      event: the trial's `controllers.timing.commit.CommitEvent` there (commit ``k - 1``; its
+        ``sample`` the one the snapshot's decision was made from).
       k: index of the saved state (``k`` commits made after the snapshot's tick).
       n_pushes: fresh pushes (one re-simulation each).
       rng: generator of the fresh pushes (drawn in sequence, so the audit is deterministic).

@@ -67,6 +67,7 @@ RECORD_FIELDS = (
 )
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default
+FILTRATIONS = ("commit", "final")  # TrialConfig.timing_filtration
 MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
 
@@ -223,6 +224,13 @@ def parse_args(argv):
         "where no footstep meets the row)",
     )
     p.add_argument(
+        "--timing-filtration",
+        default="commit",
+        help="with --timing-aware: the information F_k the certificate conditions on: commit "
+        "(default: the commit's; h_hat is the commit's decision's) or final (the step's last "
+        "decision; h_hat is that decision's and the audit re-simulates from it)",
+    )
+    p.add_argument(
         "--timing-preview",
         action="store_true",
         help="with --timing-predicted: before the commit, steer the swing to the decision a commit "
@@ -268,6 +276,11 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
             else ""
         )
         + (" --timing-preview" if config.timing_preview else "")
+        + (
+            f" --timing-filtration {config.timing_filtration}"
+            if config.timing_filtration != "commit"
+            else ""
+        )
         + (
             f" --timing-weight {config.timing_weight:.10g}"
             if config.timing_weight != DEFAULT_TIMING_WEIGHT
@@ -327,6 +340,9 @@ def check_options(args):
     timing_weight = check_number("timing-weight", args.timing_weight, 0.0, MAX_TIMING_WEIGHT)
     if timing_weight != DEFAULT_TIMING_WEIGHT and not args.timing_aware:
         raise UsageError("--timing-weight goes with --timing-aware")
+    timing_filtration = check_choice("timing-filtration", args.timing_filtration, FILTRATIONS)
+    if timing_filtration != "commit" and not args.timing_aware:
+        raise UsageError(f"--timing-filtration {timing_filtration} goes with --timing-aware")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -373,6 +389,7 @@ def check_options(args):
         timing_redecide=args.timing_redecide,
         timing_preview=args.timing_preview,
         timing_weight=timing_weight,
+        timing_filtration=timing_filtration,
     )
 
 

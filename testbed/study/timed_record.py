@@ -6,12 +6,13 @@ instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (with predic
 ``h(p_hat)``, `controllers.timing.commit.TimingCommit.point`) (``m`` commits within the
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
-own model; for ``k = 0`` (the start-up and the first step's push, not a timed HLIP step) ``h`` along
-the undisturbed walk's COM path (the trial's options, no push) at the first commit's time: the
-fixed phase (the step's start without pushes), or for push-ended samples the time under each push
-start (Gauss-Legendre over the start window); predicted-end samples take ``h`` at the undisturbed
-first commit's ``p_hat``. The push's own effect on ``h``
-there is left in the residual.
+own model (with ``timing_filtration`` "final", ``F_k`` the information at the last decision of
+commit ``k - 1``'s step: that decision's, ``timed_h_hat_final``); for ``k = 0`` (the start-up and
+the first step's push, not a timed HLIP step) ``h`` along the undisturbed walk's COM path (the
+trial's options, no push) at the first commit's time: the fixed phase (the step's start without
+pushes), or for push-ended samples the time under each push start (Gauss-Legendre over the start
+window); predicted-end samples take ``h`` at the undisturbed first commit's ``p_hat``. The push's
+own effect on ``h`` there is left in the residual.
 ``residual = h[1:] - h_hat``, ``filter_gap = h_hat - alpha h[:m]``. The arm's outcome,
 ``first_unsafe`` and the run's statistics use these sample ``h``; the pre-impact ones are kept as
 ``h_pre_impact``, ``first_unsafe_pre_impact`` and ``outcome_pre_impact`` so that arms can be
@@ -26,7 +27,9 @@ foot; NaN if the walk ended first) and ``timed_placement_error = timed_u_placed 
 impact); of the step's last decision (the commit's, or its last re-decision): ``timed_h_hat_final``
 (``E[h[k+1] | F_t]`` at that tick for that decision, ``k = 1..m-1``), ``timed_residual_final``
 (``h[k+1]`` minus it: the model's error after the last decision, what a re-decision cannot see),
-``timed_shift_final`` (its row's innovation shift, m) and ``timed_slack_final`` (m).
+``timed_shift_final`` (its row's innovation shift, m) and ``timed_slack_final`` (m); the commit's
+``timed_h_hat_commit`` and ``timed_residual_commit`` (aligned with ``h_hat``, equal to it with the
+commit's filtration).
 
 The arm's assumption audit (testbed.study.commit_audit) re-simulates these samples: its entry of
 state ``k`` has ``h_k = h[k]`` and ``h_hat = h_hat[k]``.
@@ -99,7 +102,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     h[0] = h_pre[0]
     if m:
         h[1:] = obstacle.signed_distance(np.array([c.point for c in commits]))
-    h_hat = np.array(
+    h_hat_commit = np.array(
         ([first_h_hat(config, obstacle, commit)] if m else [])
         + [commit.h_hat(c) for c in commits[:-1]]
     )
@@ -118,6 +121,12 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
             h_hat_of(sample, f.u, f.r, obstacle, commit.model)
             for sample, f in zip(controller.final_samples[: m - 1], finals)
         ]
+    )
+    # F_k: the commit's information, or (timing_filtration "final") the step's last decision's
+    h_hat = (
+        np.concatenate([h_hat_commit[:1], h_hat_final])
+        if config.timing_filtration == "final"
+        else h_hat_commit
     )
     u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
     u_final = np.array([f.u for f in controller.finals[:m]]).reshape(-1, 2)
@@ -140,6 +149,8 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         "timed_u_final": u_final,
         "timed_placement_error": placed - u_final,
         "timed_slack": np.array([c.choice.slack for c in commits]),
+        "timed_h_hat_commit": h_hat_commit,
+        "timed_residual_commit": h[1:] - h_hat_commit,
         "timed_h_hat_final": h_hat_final,
         "timed_residual_final": h[2 : 2 + len(h_hat_final)] - h_hat_final,
         "timed_shift_final": np.array(controller.final_shifts[:m]),
