@@ -18,6 +18,7 @@ import math
 import shutil
 from pathlib import Path
 
+from experiments.timing_arms import ARMS
 from testbed.runner.atomic import write_text_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
 
@@ -37,7 +38,9 @@ CERT_FIELDS = (  # copied from the certificate (testbed.stats.certify.Certificat
 )
 FIELDS = (
     "run",
+    "arm",
     "model",
+    "variant",
     "dmax",
     "alpha",
     "K",
@@ -59,6 +62,18 @@ FIELDS = (
 )
 
 
+def arm_of(meta: dict) -> str:
+    """The arm a stored trial config walks: ``fixed`` (the fixed-timing filter) or the name in
+    `experiments.timing_arms.ARMS` whose options are exactly the config's timing options."""
+    timing = {k: v for k, v in meta.items() if k.startswith(("timing_", "robust_", "safe_"))}
+    if not any(timing.values()):
+        return "fixed"
+    for name, arm in ARMS.items():
+        if arm.changes == timing:
+            return name
+    return "other"
+
+
 def row(run: Path) -> dict:
     """One CSV row from a run folder's results.json and its stored trial config."""
     res = json.loads((run / "results.json").read_text())
@@ -68,7 +83,9 @@ def row(run: Path) -> dict:
     cert, v = res["certificate"], res["verdicts"]
     return {
         "run": run.name,
+        "arm": arm_of(meta),
         "model": res["model"],
+        "variant": res["model"] if meta.get("hold_cop", True) else "ankle",
         "dmax": res["dmax"],
         "alpha": res["alpha"],
         "K": res["K"],
@@ -103,15 +120,16 @@ def report(rows: list[dict]) -> str:
         "chosen grid point, the trial tail (drops above delta or deficit sums above the budget) "
         "and the state tail (trials with a flagged audited state, times (K - 1) / (0.9 S)).",
         "",
-        "| run | model | dmax | alpha | trials | unsafe | falls | S x N | certified = Freedman + "
-        "trial + state | verdict | plug-in (verdict) | analytic (verdict) | delta / b* / budget "
-        "/ sigma, m | flagged trials |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | arm | variant | dmax | alpha | trials | unsafe | falls | S x N | certified = "
+        "Freedman + trial + state | verdict | plug-in (verdict) | analytic (verdict) | "
+        "delta / b* / budget / sigma, m | flagged trials |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | "
-            f"{r['unsafe']} | {r['falls']} | {r['audit_states']} x {r['audit_pushes']} | "
+            f"| {r['run']} | {r['arm']} | {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
+            f"{r['trials']} | {r['unsafe']} | {r['falls']} | "
+            f"{r['audit_states']} x {r['audit_pushes']} | "
             f"{_g(r['bound_certified'])} = {_g(r['freedman'])} + {_g(r['trial_mass'])} + "
             f"{_g(r['state_mass'])} | {r['verdict_certified']} | {_g(r['bound_plugin'])} "
             f"({r['verdict_plugin']}) | {_g(r['bound_analytic'])} ({r['verdict_analytic']}) | "

@@ -274,3 +274,14 @@ def test_certified_cells_table_from_a_run(short_run, tmp_path):
     assert len(rows) == 1 and float(rows[0]["bound_certified"]) == res["bound_certified"]
     assert rows[0]["verdict_certified"] == res["verdict"] and int(rows[0]["trials"]) == 3
     assert "What dominates" in (tmp_path / "cert" / "report.md").read_text()
+
+
+def test_certified_cells_names_the_arm_of_a_stored_config():
+    from experiments.certified_cells import arm_of  # noqa: PLC0415
+    from experiments.timing_arms import ARMS  # noqa: PLC0415
+    from testbed.study.trial import TrialConfig  # noqa: PLC0415
+
+    assert arm_of(TrialConfig(hold_cop=False).to_dict()) == "fixed"
+    for name, arm in ARMS.items():
+        assert arm_of(TrialConfig(**arm.changes).to_dict()) == name
+    assert arm_of(TrialConfig(timing_aware=True, timing_phase=0.1).to_dict()) == "other"
