@@ -19,6 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.docs_timing_tables import (
+    budget_table,
+    pilot_table,
+    pilots,
+    study_table,
+    timing_table,
+)
 from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
 from testbed.runner.atomic import write_text_atomic
@@ -65,84 +72,6 @@ def certified_table(rows: list[dict]) -> str:
             f"{int(r['unsafe'])} | {int(r['audit_states'])} x {int(r['audit_pushes'])} | "
             f"{_g(r['bound_certified'])} ({_g(r['freedman'])} + {_g(r['trial_mass'])} + "
             f"{_g(r['state_mass'])}) | {r['verdict_certified']} |"
-        )
-    return "\n".join(lines)
-
-
-def timing_table(rows: list[dict], arm: str) -> str:
-    lines = [
-        f"| variant | dmax | alpha | trials | unsafe: fixed -> {arm} (p) | falls: fixed -> {arm} "
-        "(p) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{int(r['unsafe_fixed'])} -> {int(r[f'unsafe_{arm}'])} ({_g(r['unsafe_p'], 2)}) | "
-            f"{int(r['falls_fixed'])} -> {int(r[f'falls_{arm}'])} ({_g(r['fall_p'], 2)}) |"
-        )
-    return "\n".join(lines)
-
-
-def _pilots(root: Path) -> list[tuple[str, Path, list[dict]]]:
-    """``(title, folder, rows)`` of every stored timing-aware pilot, the title from its summary."""
-    out = []
-    for path in sorted((root / "results" / "timing_aware").rglob("pilot.csv")):
-        summary = path.with_name("summary.md")
-        title = summary.read_text().splitlines()[0].lstrip("# ") if summary.is_file() else ""
-        out.append((title, path.parent, read_rows(path)))
-    return out
-
-
-def pilot_table(rows: list[dict]) -> str:
-    lines = [
-        "| arm | trials | unsafe (pre-impact) | falls (McNemar p) | residual mean / sd, mm "
-        "(analytic sigma) | filter gap mean / negative p99, mm | footstep change p90, mm |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        p = "" if r["arm"] == "fixed" else f" ({_g(r['mcnemar_p_falls'], 2)})"
-        lines.append(
-            f"| {r['arm']} | {int(r['trials'])} | {int(r['unsafe_pre_impact'])} | "
-            f"{int(r['falls'])}{p} | {r['residual_mean_mm']:.1f} / {r['residual_sd_mm']:.1f} "
-            f"({r['analytic_sigma_mm']:.1f}) | {r['filter_gap_mean_mm']:.1f} / "
-            f"{r['filter_gap_neg_p99_mm']:.0f} | {r['footstep_change_p90_mm']:.0f} |"
-        )
-    return "\n".join(lines)
-
-
-def study_table(rows: list[dict]) -> str:
-    """The paired timing-aware study (experiments.timing_aware_study), one line per cell."""
-    lines = [
-        "| variant | dmax | alpha | trials | unsafe: fixed -> arm (twin 95% high) | falls: "
-        "fixed -> arm (McNemar p) | residual after last decision: mean / sd, mm (analytic sigma) | "
-        "certified: fixed / arm | analytic verdict: fixed / arm |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{int(r['unsafe_fixed'])} -> {int(r['unsafe_arm'])} ({_g(r['twin_rate_high'], 2)}) | "
-            f"{int(r['falls_fixed'])} -> {int(r['falls_arm'])} ({_g(r['falls_p'], 2)}) | "
-            f"{_g(r['residual_final_mean_mm'], 2)} / {_g(r['residual_final_sd_mm'], 3)} "
-            f"({r['analytic_sigma_mm']:.1f}) | {r['verdict_fixed']} / {r['verdict_arm']} | "
-            f"{r['verdict_analytic_fixed']} / {r['verdict_analytic_arm']} |"
-        )
-    return "\n".join(lines)
-
-
-def budget_table(rows: list[dict]) -> str:
-    """The noise budget (experiments.timing_noise_budget): residual sd over the analytic sigma."""
-    lines = [
-        "| variant | dmax | alpha | commit's prediction | after the last decision | less a "
-        "placement fit | fixed-timing filter | footstep move after the commit, mm |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['commit_sd_ratio']:.2f}x | "
-            f"{r['final_sd_ratio']:.2f}x | {r['final_less_placement_sd_ratio']:.2f}x | "
-            f"{r['fixed_sd_ratio']:.2f}x | {r['move_median_mm']:.0f} |"
         )
     return "\n".join(lines)
 
@@ -215,14 +144,14 @@ def results_md(root: Path = ROOT) -> str:
             budget_table(budget),
             "",
         ]
-    pilots = _pilots(root)
-    if pilots:
+    stored_pilots = pilots(root)
+    if stored_pilots:
         parts += [
             "## Timing-aware arms (issue 17), paired pilots ([design](timing-aware.md), "
             "[diagnosis](timing-aware-pilots.md))",
             "",
         ]
-        for title, folder, rows in pilots:
+        for title, folder, rows in stored_pilots:
             rel = folder.relative_to(root).as_posix()
             parts += [f"### {title} ([summary](../{rel}/summary.md))", "", pilot_table(rows), ""]
     return "\n".join(parts)
@@ -299,7 +228,7 @@ def readme_block(root: Path = ROOT) -> str:
             "[report](results/certified/report.md) |"
         )
     by_title: dict[str, list[dict]] = {}
-    for title, _, rows in _pilots(root):
+    for title, _, rows in pilots(root):
         if "alpha 0.01" not in title:  # the controls are in docs/results.md
             by_title.setdefault(title, []).extend(rows)
     for title, rows in by_title.items():
