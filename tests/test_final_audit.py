@@ -16,6 +16,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from experiments.timing_filtration import as_final
 from testbed.sim.pushes import sample_push
 from testbed.study import scenario, trial
 from testbed.study.commit_audit import resimulate_commit, snapshot_commits
@@ -121,3 +122,8 @@ def test_the_record_conditions_on_the_last_decision():
     assert np.array_equal(base["h"], h) and np.array_equal(base["h_hat"], commit)
     assert np.array_equal(base["timed_h_hat_final"], final)
     assert np.array_equal(base["timed_h_hat_commit"], commit)
+    # experiments.timing_filtration re-expresses the commit's record: exactly the final one.
+    again = as_final(base, CONFIG.alpha)
+    for key in ("h_hat", "residual", "filter_gap"):
+        assert np.array_equal(again[key], record[key]), key
+    assert again["audit"] == [] and again["audit_draws"] == []
