@@ -79,6 +79,22 @@ ARMS = {
         "instead of the commit: h_hat, the residuals, the filter gap and the audit are the last "
         "decision's (the same walk as aware_through; its unsafe event is h at the samples)",
     ),
+    "aware_compensate": Arm(
+        {
+            "timing_aware": True,
+            "timing_predicted": True,
+            "timing_cap": 0.12,
+            "timing_swing": "rescue",
+            "timing_redecide": "compensate",
+            "timing_weight": 1e6,
+            "timing_filtration": "final",
+        },
+        "timing-aware filter (re-decided through the step against the unshifted row, F_k at the "
+        "last decision)",
+        "aware_final re-deciding against the commit's row without the innovation shift, so that "
+        "the footstep compensates a push seen after the commit and the last decision's own "
+        "condition holds (its unsafe event is h at the samples)",
+    ),
     "aware_innovation": Arm(
         {
             "timing_aware": True,

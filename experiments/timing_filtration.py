@@ -116,8 +116,9 @@ def report(rows: list[dict]) -> str:
     lines = [
         "# The timing-aware arm under its two filtrations",
         "",
-        "`aware_through`'s stored trials, with `F_k` at the commit (as recorded) and at each step's "
-        "last decision (`aware_final`: the same walk). Residual and gap in mm; sd as a multiple of "
+        "`aware_through`'s stored trials, with `F_k` at the commit (as recorded) and at each "
+        "step's last decision (`aware_final`: the same walk). Residual and gap in mm; sd as a "
+        "multiple of "
         "the analytic sigma; delta: the estimated delta's upper limit over the analytic delta; "
         "targets: residual mean within +-1.5 mm / sd within 1.2x / gap mean >= 0 and its negative "
         "part's p99 within the analytic delta. The audit of `F_k` at the last decision needs its "

@@ -104,7 +104,7 @@ def test_the_options_go_with_predicted_sampling(name):
         (["--timing-redecide", "through"], "--timing-redecide through goes with"),
         (
             ["--timing-aware", "--timing-predicted", "--timing-redecide", "x"],
-            "commit, through, moving or innovation",
+            "commit, through, moving, innovation or compensate",
         ),
         (["--timing-preview"], "--timing-preview goes with --timing-predicted"),
         (["--timing-aware", "--timing-weight", "-1"], "timing-weight must be in"),
@@ -292,3 +292,45 @@ def test_an_innovation_walk_re_decides_only_with_the_pushes():
     quiet = _quiet_moves("innovation")
     assert quiet.size >= 1 and quiet.max() < 1e-3
     assert _quiet_moves("through").max() > 5e-3
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_compensating_re_decision_meets_the_unshifted_row_at_its_own_tick(sign):
+    """``compensate``: after the push (the state by the hybrid ODE) the re-decision meets the
+    commit's row without the innovation, ``E[h_bar(p_next) | F_t] >= alpha y_k - slack``, whatever
+    shift it is handed; where the push moved the sample towards the disk (``m < 0``) it moves the
+    footstep, where it moved it away the commit's decision still meets the row and is kept."""
+    kw = dict(predicted=True, cap=CAP, through=True)
+    through = TimingCommit(OBSTACLE, 0.8, GAIT, 0.2, **kw)
+    comp = TimingCommit(OBSTACLE, 0.8, GAIT, 0.2, compensate=True, **kw)
+    u_nom, r_nom = np.array([0.3, 0.2]), 0.16
+    ev = comp.commit(2, 1.0, PENDING.com, PENDING.com_vel, FOOT, CAP, u_nom, r_nom, 0.0, "l",
+                     "pending")  # fmt: skip
+    assert ev.choice.active and ev.choice.slack == 0  # binding at the commit
+    t0, t, accel = 0.01, 0.09, sign * ACCEL
+    p, v = ode(PENDING.com, PENDING.com_vel, [(t, FOOT)], [(accel, (t0, t0 + PUSH_DURATION))])
+    m = comp.innovation(ev, 1.0 + t0, accel)
+    rest = ev.choice.r - t
+    args = (ev, p, v, FOOT, CAP + t, ev.choice.u, rest, 0.0, "l", None, m)
+    choice = comp.redecide_through(*args, current=rest)
+    floor = 0.8 * float(OBSTACLE.signed_distance(ev.point))
+    now = measured_sample(p, v, FOOT, CAP + t)
+    got = h_bar(comp, now, choice.u, choice.r, ev.point)
+    assert got >= floor - choice.slack - 1e-9
+    assert float(choice.row.b) == pytest.approx(
+        float(through.redecide_through(*args[:-1], 0.0, current=rest).row.b), abs=1e-12
+    )
+    kept = np.allclose(choice.u, ev.choice.u, atol=1e-9)
+    assert abs(m) > 1e-3 and kept == (m > 0)
+    if m < 0:  # the footstep moved to meet the row exactly
+        assert got == pytest.approx(floor - choice.slack, abs=1e-9)
+
+
+def test_compensate_goes_with_through_only():
+    with pytest.raises(ValueError, match="compensate goes with through"):
+        TimingCommit(OBSTACLE, 0.9, GAIT, 0.2, predicted=True, cap=CAP, compensate=True)
+    with pytest.raises(ValueError, match="compensate goes with through"):
+        TimingCommit(
+            OBSTACLE, 0.9, GAIT, 0.2, predicted=True, cap=CAP, through=True, from_model=True,
+            compensate=True,
+        )  # fmt: skip

@@ -108,6 +108,11 @@ class TimingCommit:
         (`model_state`: the commit's sample carried by the LIP under the pushes observed) instead
         of the measured one, so that the policy depends on the commit's information and the
         pushes only.
+      compensate: with ``through``, each re-decision is made against the commit's row without the
+        innovation shift (``alpha y_k`` itself), so that the footstep compensates a push seen after
+        the commit instead of letting its image through; the last decision then meets
+        ``E[h(p_next) | F_t] >= alpha y_k - slack`` at its own tick (docs/timing-aware.md, "The
+        filtration at the last decision").
       preview: with ``predicted``, steer the swing before the commit to the decision a commit then
         would make.
     """
@@ -127,6 +132,7 @@ class TimingCommit:
     preview: bool = False
     moving: bool = False
     from_model: bool = False
+    compensate: bool = False
 
     def __post_init__(self):
         for name in ("swing_rescue", "through", "preview"):
@@ -136,6 +142,8 @@ class TimingCommit:
             raise ValueError("moving goes with through")
         if self.from_model and (not self.through or self.moving):
             raise ValueError("from_model goes with through (not moving)")
+        if self.compensate and (not self.through or self.moving or self.from_model):
+            raise ValueError("compensate goes with through (not moving, not from_model)")
         if self.predicted and self.phase != 0:
             raise ValueError(f"predicted sampling is push-ended (phase 0), got phase {self.phase}")
         last = self.gait.hlip.t_ssp - PushWindow(0.0).duration
@@ -333,9 +341,9 @@ class TimingCommit:
         step from the measured state and push status ``push`` (as `commit`), for the nominal
         ``(u_nom, r_nom)``, against the commit's row: its normal and ``alpha y_k`` at
         ``event.point`` plus ``shift`` (`innovation`, 0 unless the commit's push was pending and
-        has started). The range is this tick's (`r_range`: a changed touchdown leaves the swing
-        ``min_remaining``), widened down to ``current``, the remaining time of the decision in
-        force (s), which stays available."""
+        has started; ignored with ``compensate``). The range is this tick's (`r_range`: a
+        changed touchdown leaves the swing ``min_remaining``), widened down to ``current``, the
+        remaining time of the decision in force (s), which stays available."""
         if not self.through:
             raise ValueError("redecide_through needs through=True")
         sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
@@ -346,6 +354,7 @@ class TimingCommit:
             if sample.push_accel is not None or shift:
                 raise ValueError("a moving re-decision is made with no push acting and no shift")
             return self(sample, u_nom, yaw, swing, r_nom, self.point(sample), (r_min, r_max))
+        shift = 0.0 if self.compensate else shift
         return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min, r_max), shift)
 
     def h_hat(self, event: CommitEvent) -> float:

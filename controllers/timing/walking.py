@@ -18,9 +18,10 @@ after the commit the decision is re-made every ``replan_every`` ticks until the 
 against the commit's row. With `TimingCommit.through` the re-decisions run until the footstep
 freezes (``freeze_phase`` of the planned step), also after a capped commit whose push was still
 pending, over this tick's range and against the commit's row shifted by the push's innovation
-(`TimingCommit.innovation`), or with `TimingCommit.moving` against each tick's own row at its
-predicted end (no push acting); with `TimingCommit.preview` the swing steers before the commit to
-the decision a commit at that tick would make. With `TimingCommit.swing_rescue` the swing clock
+(`TimingCommit.innovation`; with `TimingCommit.compensate` unshifted), or with
+`TimingCommit.moving` against each tick's own row at its predicted end (no push acting); with
+`TimingCommit.preview` the swing steers before the commit to the decision a commit at that tick
+would make. With `TimingCommit.swing_rescue` the swing clock
 runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing
 is where a step of the rescue-timed duration would have it. With a capped commit
 (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
@@ -202,12 +203,13 @@ class TimedWalkingController(WalkingController):
         plan = self.planner.plan(
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
         )
+        shift = 0.0 if self.timing_commit.compensate else self.push_shift  # the row's, applied
         choice = self.timing_commit.redecide_through(
             ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
-            self.push_shift, current,
+            shift, current,
         )  # fmt: skip
         sample = measured_sample(com, com_vel, stance_xy, t_in, push)
-        self._apply_redecision(choice, plan, stance_xy, t_in, sample, self.push_shift)
+        self._apply_redecision(choice, plan, stance_xy, t_in, sample, shift)
 
     def _rescue_r_nom(self, com, com_vel, stance_xy, t_in: float, bounds=None) -> float:
         """The nominal remaining time, s: today's rescue timing on its own running duration,

@@ -213,7 +213,9 @@ def parse_args(argv):
         "commit whose push was pending, against the commit's row plus the push's innovation "
         "(through), or against the row at each tick's predicted end, at ticks with no push acting "
         "(moving), or as through from the model's state (the commit's, carried by the LIP under "
-        "the pushes seen) instead of the measured one (innovation)",
+        "the pushes seen) instead of the measured one (innovation), or as through against the "
+        "commit's row unshifted, so that the footstep compensates a push seen after the commit "
+        "(compensate)",
     )
     p.add_argument(
         "--timing-weight",
@@ -328,9 +330,9 @@ def check_options(args):
         raise UsageError(f"--timing-swing must be tmax or rescue, got {args.timing_swing!r}")
     if args.timing_swing == "rescue" and not args.timing_predicted:
         raise UsageError("--timing-swing rescue goes with --timing-predicted")
-    if args.timing_redecide not in ("commit", "through", "moving", "innovation"):
+    if args.timing_redecide not in ("commit", "through", "moving", "innovation", "compensate"):
         raise UsageError(
-            "--timing-redecide must be commit, through, moving or innovation, got "
+            "--timing-redecide must be commit, through, moving, innovation or compensate, got "
             f"{args.timing_redecide!r}"
         )
     if args.timing_redecide != "commit" and not args.timing_predicted:

@@ -160,9 +160,10 @@ def make_walker(
             obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
             predicted=config.timing_predicted, cap=config.timing_cap,
             swing_rescue=config.timing_swing == "rescue",
-            through=config.timing_redecide in ("through", "moving", "innovation"),
+            through=config.timing_redecide in ("through", "moving", "innovation", "compensate"),
             preview=config.timing_preview, moving=config.timing_redecide == "moving",
             from_model=config.timing_redecide == "innovation",
+            compensate=config.timing_redecide == "compensate",
             w_t=config.timing_weight,
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
