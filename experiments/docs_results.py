@@ -62,13 +62,14 @@ def coverage_table(rows: list[dict]) -> str:
 
 def certified_table(rows: list[dict]) -> str:
     lines = [
-        "| run | model | dmax | alpha | trials | unsafe | audited states x pushes | certified "
-        "(Freedman + trial + state) | verdict |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | arm | variant | dmax | alpha | trials | unsafe | audited states x pushes | "
+        "certified (Freedman + trial + state) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['run']} | {r['model']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"| {r['run']} | {r['arm']} | {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
+            f"{int(r['trials'])} | "
             f"{int(r['unsafe'])} | {int(r['audit_states'])} x {int(r['audit_pushes'])} | "
             f"{_g(r['bound_certified'])} ({_g(r['freedman'])} + {_g(r['trial_mass'])} + "
             f"{_g(r['state_mass'])}) | {r['verdict_certified']} |"
@@ -222,7 +223,8 @@ def readme_block(root: Path = ROOT) -> str:
     certified = _rows(res / "certified" / "certified.csv")
     for r in certified:
         lines.append(
-            f"| certified, {r['model']} ({r['dmax']:g}, {r['alpha']:g}), {int(r['trials'])} "
+            f"| certified, {r['arm']} filter, {r['variant']} ({r['dmax']:g}, {r['alpha']:g}), "
+            f"{int(r['trials'])} "
             f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
             f"{_g(r['bound_certified'])} ({r['verdict_certified']}) | "
             "[report](results/certified/report.md) |"

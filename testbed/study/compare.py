@@ -150,6 +150,7 @@ def aggregate(
         "trials": n,
         "seed": seed,
         "model": config.model,
+        "hold_cop": config.hold_cop,  # False: the ankle strategy (centre of pressure released)
         "errors": len(errors),
         "safe": count["safe"],
         "unsafe": count["unsafe"],

@@ -157,7 +157,7 @@ def table(res: dict) -> str:
     width = max(len(r[0]) for r in rows)
     lines = [
         f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
-        f"model {res['model']}"
+        f"model {res['model']}" + ("" if res.get("hold_cop", True) else " (ankle strategy)")
     ]
     lines += [f"  {name:<{width}}  {value}" for name, value in rows]
     lines.append("  (how each bound and verdict is made: docs/certified-bound.md)")
