@@ -14,8 +14,11 @@ any-audit floor of the certificate and the plug-in bound. The audit cannot be re
 states were saved at the commits), so the certificate of the re-expressed records is not computed.
 Where a cell also has an ``aware_final/`` folder (walked with its own audit at the last decisions),
 its records are checked equal to the re-expressed ones (``h``, ``h_hat``, residual, gap) and its
-audit's share of states with ``E[h'|x] < alpha h - c`` is added. Writes ``filtration.csv`` and
-``report.md`` (the table first).
+audit's share of states with ``E[h'|x] < alpha h - c`` is added. Where a cell has an
+``aware_compensate/`` folder (re-decisions against the unshifted row, ``F_k`` at the last decision:
+a different walk on the same trials' pushes), its statistics are added beside. Writes
+``filtration.csv``, ``report.md`` (the table first) and ``filtration.png`` (residual sd and the
+estimated delta over their analytic values, per cell and version).
 """
 
 from __future__ import annotations
@@ -28,13 +31,15 @@ import numpy as np
 
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
+from testbed.runner.atomic import replacing
 from testbed.runner.cli import UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
 
-ARM, FINAL = "aware_through", "aware_final"
+ARM, FINAL, COMPENSATE = "aware_through", "aware_final", "aware_compensate"
+VERSIONS = ("commit", "final", "compensate")
 SAME = ("h", "h_hat", "residual", "filter_gap")  # what the two arms' records must share
 
 
@@ -90,6 +95,8 @@ def cell_row(folder: Path) -> dict:
     row["analytic_sigma_mm"], row["analytic_delta_mm"] = 1e3 * an.sigma, 1e3 * an.delta
     for name, rs in (("commit", recs), ("final", final)):
         row.update({f"{name}_{k}": v for k, v in _stats(rs, config, seed).items()})
+    row["through_falls"] = sum(r["outcome"] == "fall" for r in recs)
+    row["through_unsafe"] = sum(r["outcome"] == "unsafe" for r in recs)
     row["final_walked"] = (folder / FINAL / "trials.jsonl").is_file()
     if row["final_walked"]:
         cfg_w, walked, seed_w = load_run(folder / FINAL)
@@ -102,6 +109,14 @@ def cell_row(folder: Path) -> dict:
         walked_stats = _stats(walked, _config(cfg_w), seed_w)
         for k in ("audit_below_c_share", "bound_certified", "verdict_certified"):
             row[f"final_{k}"] = walked_stats[k]
+    row["compensate_walked"] = (folder / COMPENSATE / "trials.jsonl").is_file()
+    if row["compensate_walked"]:
+        cfg_c, comp, seed_c = load_run(folder / COMPENSATE)
+        if len(comp) != len(recs) or seed_c != seed:
+            raise UsageError(f"{folder}: {COMPENSATE} does not have {ARM}'s trials")
+        row.update({f"compensate_{k}": v for k, v in _stats(comp, _config(cfg_c), seed_c).items()})
+        row["compensate_falls"] = sum(r["outcome"] == "fall" for r in comp)
+        row["compensate_unsafe"] = sum(r["outcome"] == "unsafe" for r in comp)
     return row
 
 
@@ -110,6 +125,41 @@ def _targets(r: dict, name: str) -> str:
     mean_ok = abs(r[f"{name}_residual_mean_mm"]) <= 1.5
     gap_ok = r[f"{name}_gap_mean_mm"] >= 0 and r[f"{name}_gap_neg_p99_mm"] <= r["analytic_delta_mm"]
     return "/".join("yes" if ok else "no" for ok in (mean_ok, sd_ok, gap_ok))
+
+
+def _num(v) -> float:
+    return np.nan if v is None or v == "" else float(v)
+
+
+def figure(out: Path, rows: list[dict]) -> Path:
+    import matplotlib  # noqa: PLC0415 (the CLI's start-up stays fast without it)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    labels = [f"{r['variant']}\n{r['dmax']:g}/{r['alpha']:g}" for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(2, 1, figsize=(max(8, 0.7 * len(rows) + 3), 6.5), sharex=True)
+    names = {"commit": "F_k at the commit", "final": "F_k at the last decision",
+             "compensate": "aware_compensate"}  # fmt: skip
+    for ax, key, ref, limit, title in (
+        (axes[0], "residual_sd_mm", "analytic_sigma_mm", 1.2, "residual sd / analytic sigma"),
+        (axes[1], "delta_upper_mm", "analytic_delta_mm", 2.0, "estimated delta / analytic delta"),
+    ):
+        for j, v in enumerate(VERSIONS):
+            vals = [_num(r.get(f"{v}_{key}")) / r[ref] for r in rows]
+            ax.bar(x + (j - 1) * 0.27, vals, 0.27, label=names[v])
+        ax.axhline(limit, color="k", lw=0.8, ls="--", label=f"issue 17's target ({limit:g}x)")
+        ax.set_title(title)
+        ax.set_ylim(0, 1.35 * ax.get_ylim()[1])  # room for the legend above the bars
+    axes[0].legend(fontsize=7, ncol=4, loc="upper center")
+    axes[1].set_xticks(x, labels, fontsize=7)
+    fig.tight_layout()
+    path = out / "filtration.png"
+    with replacing(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+    return path
 
 
 def report(rows: list[dict]) -> str:
@@ -144,6 +194,34 @@ def report(rows: list[dict]) -> str:
             f"{r['commit_bound_plugin']:.3g} ({r['commit_verdict_plugin']}) / "
             f"{r['final_bound_plugin']:.3g} ({r['final_verdict_plugin']}) | {audit} |"
         )
+    comp = [r for r in rows if r["compensate_walked"]]
+    if comp:
+        lines += [
+            "",
+            "## aware_compensate (re-decisions against the unshifted row, F_k at the last "
+            "decision)",
+            "",
+            "Its own walk on the same trials' pushes; the same columns, and its own audit "
+            "(states saved at the last decisions).",
+            "",
+            "| variant | dmax | alpha | unsafe / falls: through -> compensate | residual mean | sd "
+            "| delta | gap mean / neg p99 | targets | any-audit floor | plug-in | audit share |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in comp:
+            s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
+            lines.append(
+                f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
+                f"{r['through_unsafe']} / {r['through_falls']} -> "
+                f"{r['compensate_unsafe']} / {r['compensate_falls']} | "
+                f"{r['compensate_residual_mean_mm']:.2f} | "
+                f"{r['compensate_residual_sd_mm'] / s:.2f}x | "
+                f"{r['compensate_delta_upper_mm'] / d:.1f}x | "
+                f"{r['compensate_gap_mean_mm']:.1f} / {r['compensate_gap_neg_p99_mm']:.1f} | "
+                f"{_targets(r, 'compensate')} | {r['compensate_any_audit']:.3g} | "
+                f"{r['compensate_bound_plugin']:.3g} ({r['compensate_verdict_plugin']}) | "
+                f"{r['compensate_audit_below_c_share']:.3f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -162,8 +240,11 @@ def main(argv=None) -> int:
     if not folders:
         raise UsageError(f"--study: no cell folder holds {ARM}/ and fixed/ trials")
     rows = sort_cells([cell_row(f) for f in folders])
+    keys = list(dict.fromkeys(k for r in rows for k in r))  # every row: the same columns
+    rows = [{k: r.get(k, "") for k in keys} for r in rows]
     text = report(rows)
     write_tables(Path(args.out), "filtration.csv", rows, text)
+    figure(Path(args.out), rows)
     print(text)
     return 0
 
