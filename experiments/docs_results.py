@@ -21,6 +21,8 @@ import numpy as np
 
 from experiments.docs_timing_tables import (
     budget_table,
+    compensate_line,
+    filtration_table,
     pilot_table,
     pilots,
     study_table,
@@ -33,6 +35,11 @@ from testbed.runner.cli import ArgumentParser
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, arm, cells)
+    ("study", "aware_through", "the issue's cells"),
+    ("study_005", "aware_through", "dmax 0.05"),
+    ("study_compensate", "aware_compensate", "dmax 0.2"),
+)
 
 
 def _rows(path: Path) -> list[dict]:
@@ -126,16 +133,25 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
-    for folder, what in (("study", "the issue's cells"), ("study_005", "dmax 0.05")):
+    for folder, arm, what in STUDIES:
         study = _rows(res / "timing_aware" / folder / "study.csv")
         if study:
             parts += [
-                "## Timing-aware arm `aware_through` against the fixed-timing filter, paired, "
+                f"## Timing-aware arm `{arm}` against the fixed-timing filter, paired, "
                 f"{what} (issue 17; [report](../results/timing_aware/{folder}/report.md))",
                 "",
                 study_table(study),
                 "",
             ]
+    filtration = _rows(res / "timing_aware" / "filtration" / "filtration.csv")
+    if filtration:
+        parts += [
+            "## The timing-aware arm's statistics by filtration (issue 17; "
+            "[report](../results/timing_aware/filtration/report.md))",
+            "",
+            filtration_table(filtration),
+            "",
+        ]
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
     if budget:
         parts += [
@@ -272,6 +288,9 @@ def readme_block(root: Path = ROOT) -> str:
             f"- c in {min(flags):.1f}-{max(flags):.1f}% of states | "
             "[report](results/timing_aware/study_005/report.md) |"
         )
+    comp = _rows(res / "timing_aware" / "study_compensate" / "study.csv")
+    if comp:
+        lines.append(compensate_line(comp))
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
     if budget:
         commit = [float(r["commit_sd_ratio"]) for r in budget]

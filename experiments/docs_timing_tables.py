@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import read_rows
 
 
@@ -91,3 +92,61 @@ def budget_table(rows: list[dict]) -> str:
             f"{r['fixed_sd_ratio']:.2f}x | {r['move_median_mm']:.0f} |"
         )
     return "\n".join(lines)
+
+
+def filtration_table(rows: list[dict]) -> str:
+    """The arm's statistics by filtration (experiments.timing_filtration): ``aware_through`` with
+    ``F_k`` at the commit and at the last decision, and ``aware_compensate`` where walked."""
+    lines = [
+        "| variant | dmax | alpha | residual sd / sigma: commit, final, compensate | delta / "
+        "analytic: commit, final, compensate | gap negative p99, mm: final, compensate | "
+        "any-audit floor: commit, final, compensate |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def three(r, key, ref=None, digits=2):
+        out = []
+        for v in ("commit", "final", "compensate"):
+            x = r.get(f"{v}_{key}", "")
+            if x == "" or x is None:
+                out.append("-")
+            else:
+                x = x / r[ref] if ref else x
+                out.append(f"{x:.{digits}f}x" if ref else f"{x:.{digits}g}")
+        return ", ".join(out)
+
+    for r in rows:
+        comp = r.get("compensate_gap_neg_p99_mm", "")
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
+            f"{three(r, 'residual_sd_mm', 'analytic_sigma_mm')} | "
+            f"{three(r, 'delta_upper_mm', 'analytic_delta_mm', 1)} | "
+            f"{r['final_gap_neg_p99_mm']:.0f}, {'-' if comp == '' else f'{comp:.0f}'} | "
+            f"{three(r, 'any_audit', digits=3)} |"
+        )
+    return "\n".join(lines)
+
+
+def compensate_line(rows: list[dict]) -> str:
+    """The README's line of the aware_compensate study: unsafe, falls and issue 17's step-model
+    targets met (cells)."""
+    total = pooled(rows)
+    met = {
+        "residual mean within 1.5 mm": [abs(r["residual_mean_mm"]) <= 1.5 for r in rows],
+        "residual sd within 1.2x": [
+            r["residual_sd_mm"] <= 1.2 * r["analytic_sigma_mm"] for r in rows
+        ],
+        "delta within 2x": [r["delta_upper_mm"] <= 2 * r["analytic_delta_mm"] for r in rows],
+        "realized condition": [
+            r["gap_mean_mm"] >= 0 and r["gap_neg_p99_mm"] <= r["analytic_delta_mm"] for r in rows
+        ],
+        "audit <= 5%": [r["audit_below_c_share"] <= 0.05 for r in rows],
+    }
+    targets = ", ".join(f"{k} in {sum(v)}" for k, v in met.items())
+    return (
+        f"| timing-aware arm `aware_compensate` (#17), {len(rows)} cells x "
+        f"{int(rows[0]['trials'])} paired trials | unsafe {total['unsafe_fixed']} -> "
+        f"{total['unsafe_arm']}, falls {total['falls_fixed']} -> {total['falls_arm']} (fixed -> "
+        f"arm; pooled McNemar p {total['falls_p']:.2g}); {targets} of {len(rows)} cells | "
+        "[report](results/timing_aware/study_compensate/report.md) |"
+    )
