@@ -23,7 +23,6 @@ estimated delta over their analytic values, per cell and version).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from pathlib import Path
 
@@ -32,7 +31,7 @@ import numpy as np
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
 from testbed.runner.atomic import replacing
-from testbed.runner.cli import UsageError, cli_main
+from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
@@ -226,7 +225,7 @@ def report(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog="python -m experiments.timing_filtration", description=__doc__.split("\n")[0]
     )
     p.add_argument("--study", nargs="+", required=True, help="folders robust_timing wrote into")
