@@ -64,3 +64,23 @@ def test_timing_aware_pilots_are_tabled_from_their_csv(tmp_path):
     assert "| aware | 50 | 0 | 9 (0.031) | -1.5 / 40.0 (30.1) | 20.0 / 0 | 60 |" in text
     block = readme_block(tmp_path)
     assert "falls: fixed-timing filter 4; aware 9" in block
+
+
+def test_the_compensate_line_counts_the_cells_meeting_each_target():
+    from experiments.docs_timing_tables import compensate_line  # noqa: PLC0415
+
+    def row(mean, sd, delta, gap_neg, share, falls):
+        return {
+            "trials": 200, "unsafe_fixed": 0, "unsafe_arm": 0, "falls_fixed": 5,
+            "falls_arm": falls, "falls_only_fixed": 1, "falls_only_arm": falls - 4,
+            "residual_mean_mm": mean, "residual_sd_mm": sd, "analytic_sigma_mm": 30.0,
+            "delta_upper_mm": delta, "analytic_delta_mm": 100.0, "gap_mean_mm": 20.0,
+            "gap_neg_p99_mm": gap_neg, "audit_below_c_share": share,
+        }  # fmt: skip
+
+    good, bad = row(0.5, 35.0, 190.0, 0.0, 0.04, 6), row(-2.0, 37.0, 210.0, 101.0, 0.06, 9)
+    line = compensate_line([good, bad])
+    for target in ("residual mean within 1.5 mm", "residual sd within 1.2x", "delta within 2x",
+                   "realized condition", "audit <= 5%"):  # fmt: skip
+        assert f"{target} in 1," in line or f"{target} in 1 of 2" in line, target
+    assert "falls 10 -> 15" in line and "2 cells x 200" in line
