@@ -95,6 +95,22 @@ ARMS = {
         "the footstep compensates a push seen after the commit and the last decision's own "
         "condition holds (its unsafe event is h at the samples)",
     ),
+    "aware_touchdown": Arm(
+        {
+            "timing_aware": True,
+            "timing_predicted": True,
+            "timing_cap": 0.12,
+            "timing_swing": "rescue",
+            "timing_redecide": "compensate",
+            "timing_weight": 1e6,
+            "timing_filtration": "touchdown",
+        },
+        "timing-aware filter (compensating re-decisions, F_k at the touchdown)",
+        "aware_compensate with the certificate's information F_k at each step's impact: h_hat, "
+        "the residuals, the filter gap and the audit from the measured state there and the "
+        "placed footstep (the same walk as aware_compensate; its unsafe event is h at the "
+        "samples)",
+    ),
     "aware_innovation": Arm(
         {
             "timing_aware": True,

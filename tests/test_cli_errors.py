@@ -69,7 +69,7 @@ CASES = [
     (
         "testbed.run",
         ["--timing-aware", "--timing-filtration", "later"],
-        ["timing-filtration", "commit, final"],
+        ["timing-filtration", "commit, final, touchdown"],
     ),
     (
         "testbed.run",

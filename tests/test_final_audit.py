@@ -36,7 +36,7 @@ OBSTACLE = scenario.obstacle_for(CONFIG.model)
 def walk():
     seed = np.random.SeedSequence(SEED)
     walker = trial.make_walker(CONFIG, seed)
-    snapshots = snapshot_commits(walker, STATES, final=True)
+    snapshots = snapshot_commits(walker, STATES, "final")
     walker.run_until()
     c = walker.controller
     return seed, walker, snapshots, list(c.commits), list(c.finals), list(walker.pushes)
@@ -127,3 +127,61 @@ def test_the_record_conditions_on_the_last_decision():
     for key in ("h_hat", "residual", "filter_gap"):
         assert np.array_equal(again[key], record[key]), key
     assert again["audit"] == [] and again["audit_draws"] == []
+
+
+TOUCHDOWN = dataclasses.replace(CONFIG, timing_filtration="touchdown")
+
+
+@pytest.fixture(scope="module")
+def touchdown_walk():
+    seed = np.random.SeedSequence(SEED)
+    walker = trial.make_walker(TOUCHDOWN, seed)
+    snapshots = snapshot_commits(walker, STATES, "touchdown")
+    walker.run_until()
+    c = walker.controller
+    return seed, walker, snapshots, list(c.commits), list(c.events), list(walker.pushes)
+
+
+def test_the_touchdown_states_are_the_impacts(touchdown_walk):
+    """Restored, the saved tick records the same impact again; the event holds the measured state
+    there and the placed footstep, no time left."""
+    _, walker, snapshots, commits, events, _ = touchdown_walk
+    assert sorted(snapshots) == sorted(STATES)
+    for k, (snap, event) in snapshots.items():
+        impact = events[commits[k - 1].step]
+        np.testing.assert_array_equal(event.choice.u, impact.landed_xy - impact.stance_xy)
+        assert event.choice.r == 0.0 and event.sample.elapsed == impact.step_duration
+        np.testing.assert_array_equal(event.sample.com, impact.x_pre[0:2])
+        walker.restore(snap)
+        n = len(walker.controller.events)
+        walker._tick()
+        assert len(walker.controller.events) == n + 1 == commits[k - 1].step + 1
+        again = walker.controller.events[-1]
+        np.testing.assert_allclose(again.x_pre, impact.x_pre, rtol=0, atol=TOL)
+        np.testing.assert_allclose(again.landed_xy, impact.landed_xy, rtol=0, atol=TOL)
+
+
+def test_from_the_touchdown_the_trials_pushes_give_its_next_sample(touchdown_walk):
+    seed, walker, snapshots, commits, _, pushes = touchdown_walk
+    for k, (snap, event) in snapshots.items():
+        rng = _stream_after(seed, walker, k)
+        samples, outcomes = resimulate_commit(
+            walker, snap, event, k, 1, rng, OBSTACLE, lambda r, cfg, e: pushes[k - 1]
+        )
+        h_next = float(OBSTACLE.signed_distance(commits[k].point))
+        assert outcomes == ["ok"] and abs(samples[0] - h_next) < TOL
+
+
+def test_the_record_conditions_on_the_touchdown():
+    record = trial.run_trial(TOUCHDOWN, 0, np.random.SeedSequence(SEED))
+    base = trial.run_trial(CONFIG, 0, np.random.SeedSequence(SEED))  # F_k at the last decision
+    h, h_hat = np.asarray(record["h"]), np.asarray(record["h_hat"])
+    td = np.asarray(record["timed_h_hat_touchdown"])
+    assert np.array_equal(h, base["h"])  # the same walk
+    assert h_hat[0] == base["h_hat"][0] and np.array_equal(h_hat[1:], td)
+    assert np.array_equal(td, base["timed_h_hat_touchdown"])
+    np.testing.assert_allclose(record["filter_gap"], h_hat - CONFIG.alpha * h[:-1], atol=1e-15)
+    # The placed footstep differs from the last decision's: the expectations differ.
+    assert np.max(np.abs(td - np.asarray(base["timed_h_hat_final"]))) > 1e-3
+    for a in record["audit"]:
+        assert a["h_hat"] == h_hat[a["k"]]

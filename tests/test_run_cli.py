@@ -166,6 +166,7 @@ def test_table_and_results_of_synthetic_records():
         dict(timing_aware=True, timing_phase=0.2),
         dict(hold_cop=False, model="light"),
         dict(timing_aware=True, timing_predicted=True, timing_filtration="final"),
+        dict(timing_aware=True, timing_predicted=True, timing_filtration="touchdown"),
         dict(
             timing_aware=True,
             timing_predicted=True,

@@ -27,7 +27,7 @@ is where a step of the rescue-timed duration would have it. With a capped commit
 (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
 (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the measured
 state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions`` counts the
-decisions made (commits and re-decisions).
+decisions made (commits and re-decisions), ``touchdown_samples`` the measured state at each impact.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ class TimedWalkingController(WalkingController):
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
         self.final_samples, self.final_shifts = [], []  # its SampleState and innovation shift, m
         self.decisions = 0  # commits and re-decisions made so far
+        self.touchdown_samples = []  # SampleState at each impact (its tick's measured state)
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
@@ -109,6 +110,25 @@ class TimedWalkingController(WalkingController):
 
     def _touchdown(self, data) -> bool:
         return self.committed and super()._touchdown(data)
+
+    def _impact(self, data, com, com_vel) -> None:
+        """The impact, and the measured state there as a `SampleState` (``touchdown_samples``):
+        the old stance foot, the step's time, this step's push as the observer sees it (acting:
+        measured; not seen by its latest start: pending; else over)."""
+        t_in = data.time - self.t_step
+        own, _ = self._observe(data)
+        push = None
+        if own:
+            push = self._measured(data)
+        elif (
+            not self.push_seen
+            and self.timing_commit.expects_push
+            and t_in <= self.timing_commit.model.push.last_start
+        ):
+            push = "pending"
+        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
+        self.touchdown_samples.append(measured_sample(com, com_vel, stance_xy, t_in, push))
+        super()._impact(data, com, com_vel)
 
     def _footstep_tick(self, data, com, com_vel) -> None:
         """Every tick until the commit: observe the push, steer the swing by the HLIP law, and at

@@ -175,6 +175,22 @@ class Walker:
         self.wall_seconds += time.perf_counter() - wall
         return last
 
+    def snapshot_at_touchdown(self, n: int):
+        """Advance through the tick that records the impact ending the step of the controller's
+        ``n``-th commit (step ``n - 1``) and return the snapshot from the start of that tick;
+        None if the walk ended first or in that tick. Restored, the tick records the same impact
+        again."""
+        self.run_until(n - 1)
+        wall = time.perf_counter()
+        controller, before = self.controller, None
+        while not self.done and len(controller.events) < n:
+            self._schedule_push()
+            before = self.snapshot()
+            self._tick()
+        self.wall_seconds += time.perf_counter() - wall
+        made = len(controller.events) >= n and self.plant.outcome is None
+        return before if made else None
+
     def replace_pending_push(self, push: Push) -> None:
         """Replace this single-support step's push, scheduled and not yet started, by ``push``
         (``push.start`` s after the step's start; a start already past begins now, as in the walk)

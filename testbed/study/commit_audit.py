@@ -29,31 +29,55 @@ is saved at the tick of the last decision of commit ``k - 1``'s step
 (`testbed.sim.walk.Walker.snapshot_at_last_decision`) and re-simulated from there to commit ``k``;
 a push still pending at that decision is replaced by a fresh draw given that it had not started by
 then, and ``h_hat`` is that decision's model expectation (the record's ``h_hat`` with that
-filtration). The audit's bias is then the model's error after the last decision alone.
+filtration). The audit's bias is then the model's error after the last decision alone. With
+``touchdown`` ``F_k`` is the information at the impact that ends commit ``k - 1``'s step: state
+``k`` is saved at the start of that tick (`Walker.snapshot_at_touchdown`) and ``h_hat`` is the
+model's expectation from the measured state there with the placed footstep
+(`touchdown_event`), so the placement error is in ``F_k`` and out of the audit's bias.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from testbed.sim.pushes import sample_push
 
 
-def snapshot_commits(walker, ks, final: bool = False) -> dict:
+def snapshot_commits(walker, ks, filtration: str = "commit") -> dict:
     """Walk on to each ``k`` of ``ks`` in turn and save state ``k`` at commit ``k - 1`` (``final``:
-    at the last decision of that commit's step): ``{k: (snapshot, event)}``, ``event`` the commit's
-    `controllers.timing.commit.CommitEvent`, with ``final`` carrying the last decision's sample and
-    choice. A state the walk did not reach (it fell first, or in the decision's tick) has no
-    snapshot."""
+    at the last decision of that commit's step; ``touchdown``: at its impact): ``{k: (snapshot,
+    event)}``, ``event`` the commit's `controllers.timing.commit.CommitEvent`, carrying the last
+    decision's sample and choice (``final``) or the impact's measured state and the placed
+    footstep with no time left (``touchdown``). A state the walk did not reach (it fell first, or
+    in that tick) has no snapshot."""
+    take = {
+        "commit": walker.snapshot_at_commit,
+        "final": walker.snapshot_at_last_decision,
+        "touchdown": walker.snapshot_at_touchdown,
+    }[filtration]
     out = {}
     for k in sorted(ks):
-        snap = (walker.snapshot_at_last_decision if final else walker.snapshot_at_commit)(k)
+        snap = take(k)
         if snap is None:
             continue
         c = walker.controller
         event = c.commits[k - 1]
-        if final:
+        if filtration == "final":
             event = event._replace(sample=c.final_samples[k - 1], choice=c.finals[k - 1])
+        elif filtration == "touchdown":
+            event = touchdown_event(c, k - 1)
         out[k] = (snap, event)
     return out
+
+
+def touchdown_event(controller, j: int):
+    """Commit ``j`` with the measured state at its step's impact and the placed footstep, no
+    single-support time left (the step's last decision otherwise): the decision as the robot
+    executed it."""
+    event = controller.commits[j]
+    impact, sample = controller.events[event.step], controller.touchdown_samples[event.step]
+    placed = np.asarray(impact.landed_xy - impact.stance_xy, dtype=float)
+    return event._replace(sample=sample, choice=controller.finals[j]._replace(u=placed, r=0.0))
 
 
 def resimulate_commit(walker, snap, event, k: int, n_pushes: int, rng, obstacle, draw=sample_push):

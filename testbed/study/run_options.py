@@ -67,7 +67,7 @@ RECORD_FIELDS = (
 )
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default
-FILTRATIONS = ("commit", "final")  # TrialConfig.timing_filtration
+FILTRATIONS = ("commit", "final", "touchdown")  # TrialConfig.timing_filtration
 MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
 
@@ -230,7 +230,9 @@ def parse_args(argv):
         default="commit",
         help="with --timing-aware: the information F_k the certificate conditions on: commit "
         "(default: the commit's; h_hat is the commit's decision's) or final (the step's last "
-        "decision; h_hat is that decision's and the audit re-simulates from it)",
+        "decision; h_hat is that decision's and the audit re-simulates from it) or touchdown "
+        "(the impact ending the step; h_hat from the measured state there and the placed "
+        "footstep)",
     )
     p.add_argument(
         "--timing-preview",

@@ -7,7 +7,9 @@ instant (the commit) of single-support step ``k - 1``, ``k = 1..m`` (with predic
 horizon K). ``h_hat[k]`` is the model's ``E[h[k+1] | F_k]``: for ``k >= 1``
 `controllers.timing.commit.TimingCommit.h_hat` of commit ``k - 1``'s decision with the controller's
 own model (with ``timing_filtration`` "final", ``F_k`` the information at the last decision of
-commit ``k - 1``'s step: that decision's, ``timed_h_hat_final``); for ``k = 0`` (the start-up and
+commit ``k - 1``'s step: that decision's, ``timed_h_hat_final``; with "touchdown", at the impact
+ending it: the expectation from the measured state there and the placed footstep,
+``timed_h_hat_touchdown``); for ``k = 0`` (the start-up and
 the first step's push, not a timed HLIP step) ``h`` along the undisturbed walk's COM path (the
 trial's options, no push) at the first commit's time: the fixed phase (the step's start without
 pushes), or for push-ended samples the time under each push start (Gauss-Legendre over the start
@@ -43,6 +45,7 @@ import functools
 import numpy as np
 
 from controllers.timing.expectation import h_hat as h_hat_of
+from testbed.study.commit_audit import touchdown_event
 from testbed.study.trial_audit import AUDIT_PUSHES
 
 START_NODES = 8  # Gauss-Legendre nodes over the first push's start
@@ -122,12 +125,15 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
             for sample, f in zip(controller.final_samples[: m - 1], finals)
         ]
     )
-    # F_k: the commit's information, or (timing_filtration "final") the step's last decision's
-    h_hat = (
-        np.concatenate([h_hat_commit[:1], h_hat_final])
-        if config.timing_filtration == "final"
-        else h_hat_commit
+    h_hat_touchdown = np.array(
+        [commit.h_hat(touchdown_event(controller, j)) for j in range(len(h_hat_final))]
     )
+    # F_k: the commit's information, the step's last decision's or its impact's
+    h_hat = {
+        "commit": h_hat_commit,
+        "final": np.concatenate([h_hat_commit[:1], h_hat_final]),
+        "touchdown": np.concatenate([h_hat_commit[:1], h_hat_touchdown]),
+    }[config.timing_filtration]
     u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
     u_final = np.array([f.u for f in controller.finals[:m]]).reshape(-1, 2)
     return {
@@ -152,6 +158,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         "timed_h_hat_commit": h_hat_commit,
         "timed_residual_commit": h[1:] - h_hat_commit,
         "timed_h_hat_final": h_hat_final,
+        "timed_h_hat_touchdown": h_hat_touchdown,
         "timed_residual_final": h[2 : 2 + len(h_hat_final)] - h_hat_final,
         "timed_shift_final": np.array(controller.final_shifts[:m]),
         "timed_slack_final": np.array([f.slack for f in finals]),

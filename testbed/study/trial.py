@@ -94,7 +94,7 @@ class TrialConfig:
     timing_redecide: str = "commit"  # timing_predicted: re-decisions until ("through": to freeze)
     timing_preview: bool = False  # timing_predicted: the swing steered by a preview decision
     timing_weight: float = 0.01  # timing_aware: the filter's price of the step time (w_t), m^2
-    timing_filtration: str = "commit"  # timing_aware: F_k at the commit, or "final": last decision
+    timing_filtration: str = "commit"  # timing_aware: F_k at the commit, "final" or "touchdown"
 
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when not at their defaults, so runs stored
@@ -254,7 +254,7 @@ def run_trial(
     if audit and config.dmax > 0:
         audit_ks = draw_states(audit_rng, config.audit_states, K)
     snapshots = (
-        snapshot_commits(walker, audit_ks, final=config.timing_filtration == "final")
+        snapshot_commits(walker, audit_ks, config.timing_filtration)
         if config.timing_aware
         else snapshot_states(walker, audit_ks)
     )
