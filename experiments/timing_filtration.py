@@ -16,7 +16,8 @@ Where a cell also has an ``aware_final/`` folder (walked with its own audit at t
 its records are checked equal to the re-expressed ones (``h``, ``h_hat``, residual, gap) and its
 audit's share of states with ``E[h'|x] < alpha h - c`` is added. Where a cell has an
 ``aware_compensate/`` folder (re-decisions against the unshifted row, ``F_k`` at the last decision:
-a different walk on the same trials' pushes), its statistics are added beside. Writes
+a different walk on the same trials' pushes) or an ``aware_touchdown/`` one (the same walk as
+``aware_compensate``, ``F_k`` at each impact; checked), their statistics are added beside. Writes
 ``filtration.csv``, ``report.md`` (the table first) and ``filtration.png`` (residual sd and the
 estimated delta over their analytic values, per cell and version).
 """
@@ -24,6 +25,7 @@ estimated delta over their analytic values, per cell and version).
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +39,12 @@ from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
 
-ARM, FINAL, COMPENSATE = "aware_through", "aware_final", "aware_compensate"
-VERSIONS = ("commit", "final", "compensate")
+ARM, FINAL = "aware_through", "aware_final"
+WALKED = {  # versions walked by their own arm: (folder, what F_k is)
+    "compensate": ("aware_compensate", "compensating re-decisions, F_k at the last decision"),
+    "touchdown": ("aware_touchdown", "compensating re-decisions, F_k at the touchdown"),
+}
+VERSIONS = ("commit", "final", *WALKED)
 SAME = ("h", "h_hat", "residual", "filter_gap")  # what the two arms' records must share
 
 
@@ -108,14 +114,29 @@ def cell_row(folder: Path) -> dict:
         walked_stats = _stats(walked, _config(cfg_w), seed_w)
         for k in ("audit_below_c_share", "bound_certified", "verdict_certified"):
             row[f"final_{k}"] = walked_stats[k]
-    row["compensate_walked"] = (folder / COMPENSATE / "trials.jsonl").is_file()
-    if row["compensate_walked"]:
-        cfg_c, comp, seed_c = load_run(folder / COMPENSATE)
-        if len(comp) != len(recs) or seed_c != seed:
-            raise UsageError(f"{folder}: {COMPENSATE} does not have {ARM}'s trials")
-        row.update({f"compensate_{k}": v for k, v in _stats(comp, _config(cfg_c), seed_c).items()})
-        row["compensate_falls"] = sum(r["outcome"] == "fall" for r in comp)
-        row["compensate_unsafe"] = sum(r["outcome"] == "unsafe" for r in comp)
+    walks = {}
+    for name, (arm, _) in WALKED.items():
+        row[f"{name}_walked"] = (folder / arm / "trials.jsonl").is_file()
+        if not row[f"{name}_walked"]:
+            continue
+        cfg_w, walked, seed_w = load_run(folder / arm)
+        if seed_w != seed:
+            raise UsageError(f"{folder}: {arm} does not have {ARM}'s trials (seed)")
+        if len(walked) != len(recs):  # still running: left out, and said
+            print(
+                f"{folder}: {arm} has {len(walked)} of {len(recs)} trials, left out",
+                file=sys.stderr,
+            )
+            row[f"{name}_walked"] = False
+            continue
+        walks[name] = walked
+        row.update({f"{name}_{k}": v for k, v in _stats(walked, _config(cfg_w), seed_w).items()})
+        row[f"{name}_falls"] = sum(r["outcome"] == "fall" for r in walked)
+        row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in walked)
+    if len(walks) == 2:  # aware_touchdown walks as aware_compensate: the same h
+        for a, b in zip(walks["compensate"], walks["touchdown"]):
+            if not np.array_equal(np.asarray(a["h"], float), np.asarray(b["h"], float)):
+                raise UsageError(f"{folder}: trial {a['trial']}'s walk differs between the arms")
     return row
 
 
@@ -140,14 +161,14 @@ def figure(out: Path, rows: list[dict]) -> Path:
     x = np.arange(len(rows))
     fig, axes = plt.subplots(2, 1, figsize=(max(8, 0.7 * len(rows) + 3), 6.5), sharex=True)
     names = {"commit": "F_k at the commit", "final": "F_k at the last decision",
-             "compensate": "aware_compensate"}  # fmt: skip
+             "compensate": "aware_compensate", "touchdown": "aware_touchdown"}  # fmt: skip
     for ax, key, ref, limit, title in (
         (axes[0], "residual_sd_mm", "analytic_sigma_mm", 1.2, "residual sd / analytic sigma"),
         (axes[1], "delta_upper_mm", "analytic_delta_mm", 2.0, "estimated delta / analytic delta"),
     ):
         for j, v in enumerate(VERSIONS):
             vals = [_num(r.get(f"{v}_{key}")) / r[ref] for r in rows]
-            ax.bar(x + (j - 1) * 0.27, vals, 0.27, label=names[v])
+            ax.bar(x + (j - 1.5) * 0.2, vals, 0.2, label=names[v])
         ax.axhline(limit, color="k", lw=0.8, ls="--", label=f"issue 17's target ({limit:g}x)")
         ax.set_title(title)
         ax.set_ylim(0, 1.35 * ax.get_ylim()[1])  # room for the legend above the bars
@@ -193,33 +214,33 @@ def report(rows: list[dict]) -> str:
             f"{r['commit_bound_plugin']:.3g} ({r['commit_verdict_plugin']}) / "
             f"{r['final_bound_plugin']:.3g} ({r['final_verdict_plugin']}) | {audit} |"
         )
-    comp = [r for r in rows if r["compensate_walked"]]
-    if comp:
+    for name, (arm, what) in WALKED.items():
+        walked = [r for r in rows if r[f"{name}_walked"]]
+        if not walked:
+            continue
         lines += [
             "",
-            "## aware_compensate (re-decisions against the unshifted row, F_k at the last "
-            "decision)",
+            f"## {arm} ({what})",
             "",
-            "Its own walk on the same trials' pushes; the same columns, and its own audit "
-            "(states saved at the last decisions).",
+            "Its own walk on the same trials' pushes; the same columns, and its own audit.",
             "",
-            "| variant | dmax | alpha | unsafe / falls: through -> compensate | residual mean | sd "
+            f"| variant | dmax | alpha | unsafe / falls: through -> {name} | residual mean | sd "
             "| delta | gap mean / neg p99 | targets | any-audit floor | plug-in | audit share |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in comp:
+        for r in walked:
             s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
             lines.append(
                 f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
                 f"{r['through_unsafe']} / {r['through_falls']} -> "
-                f"{r['compensate_unsafe']} / {r['compensate_falls']} | "
-                f"{r['compensate_residual_mean_mm']:.2f} | "
-                f"{r['compensate_residual_sd_mm'] / s:.2f}x | "
-                f"{r['compensate_delta_upper_mm'] / d:.1f}x | "
-                f"{r['compensate_gap_mean_mm']:.1f} / {r['compensate_gap_neg_p99_mm']:.1f} | "
-                f"{_targets(r, 'compensate')} | {r['compensate_any_audit']:.3g} | "
-                f"{r['compensate_bound_plugin']:.3g} ({r['compensate_verdict_plugin']}) | "
-                f"{r['compensate_audit_below_c_share']:.3f} |"
+                f"{r[f'{name}_unsafe']} / {r[f'{name}_falls']} | "
+                f"{r[f'{name}_residual_mean_mm']:.2f} | "
+                f"{r[f'{name}_residual_sd_mm'] / s:.2f}x | "
+                f"{r[f'{name}_delta_upper_mm'] / d:.1f}x | "
+                f"{r[f'{name}_gap_mean_mm']:.1f} / {r[f'{name}_gap_neg_p99_mm']:.1f} | "
+                f"{_targets(r, name)} | {r[f'{name}_any_audit']:.3g} | "
+                f"{r[f'{name}_bound_plugin']:.3g} ({r[f'{name}_verdict_plugin']}) | "
+                f"{r[f'{name}_audit_below_c_share']:.3f} |"
             )
     return "\n".join(lines) + "\n"
 
