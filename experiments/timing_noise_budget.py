@@ -19,6 +19,9 @@ analytic sigma of the push image:
   predicts: the sample's own error as a measurement of the end of single support;
 * ``move``: median distance of the last decision's footstep from the commit's; ``placement``:
   median landed-minus-commanded distance;
+* ``lag_slope``, ``lag_r2``: the least-squares ``k`` (and its R^2) of the placement error on the
+  footstep move after the commit, ``e = k (u_final - u_cmd) + const`` (both axes, one ``k``): the
+  swing's tracking lag when the target moves late;
 * ``fixed``: the fixed-timing filter's residual sd in the same cell (its model takes the placed
   footstep, so the placement error is in its filter gap instead).
 
@@ -42,7 +45,7 @@ from testbed.study.scenario import SCENARIO
 
 def _arrays(recs: list[dict]) -> dict:
     """The arm's per-decision arrays, aligned on commit ``j`` and pooled over trials."""
-    out = {k: [] for k in ("commit", "final", "placement", "move", "sample_error")}
+    out = {k: [] for k in ("commit", "final", "placement", "move", "move_vec", "sample_error")}
     for r in recs:
         final = np.asarray(r["timed_residual_final"], dtype=float)
         n = final.size
@@ -53,6 +56,7 @@ def _arrays(recs: list[dict]) -> dict:
         u_cmd = np.asarray(r["timed_u_cmd"], dtype=float).reshape(-1, 2)
         u_final = np.asarray(r["timed_u_final"], dtype=float).reshape(-1, 2)
         out["move"].append(np.linalg.norm(u_final - u_cmd, axis=1))
+        out["move_vec"].append((u_final - u_cmd)[:n])
         h, pre = np.asarray(r["h"], dtype=float), np.asarray(r["h_pre_impact"], dtype=float)
         m = min(h.size, pre.size) - 1
         out["sample_error"].append(h[1 : m + 1] - pre[1 : m + 1])
@@ -92,6 +96,14 @@ def budget_row(folder: Path, arm: str) -> dict:
         row[f"{name}_sd_mm"] = 1e3 * float(x.std())
         row[f"{name}_sd_ratio"] = float(x.std()) / sigma
     row["r2_placement"] = 1.0 - float(rest.var() / final.var())
+    # The swing's tracking lag: placement error = k * (footstep move after the commit) + const
+    mv = a["move_vec"][ok]
+    both = np.concatenate([mv[:, 0], mv[:, 1]])
+    design = np.column_stack([both, np.repeat(np.eye(2), mv.shape[0], axis=0)])
+    pe = np.concatenate([place[:, 0], place[:, 1]])
+    fit = np.linalg.lstsq(design, pe, rcond=None)[0]
+    row["lag_slope"] = float(fit[0])
+    row["lag_r2"] = 1.0 - float((pe - design @ fit).var() / pe.var())
     row["move_median_mm"] = 1e3 * float(np.median(a["move"][np.isfinite(a["move"])]))
     row["placement_median_mm"] = 1e3 * float(np.median(np.linalg.norm(place, axis=1)))
     return row
@@ -105,6 +117,7 @@ def report(rows: list[dict], arm: str) -> str:
         ("less placement fit", "final_less_placement"), ("R2 placement", "r2_placement"),
         ("sample error sd (x)", "sample_error"), ("fixed filter", "fixed"),
         ("move mm", "move_median_mm"), ("placement mm", "placement_median_mm"),
+        ("placement per unit move", "lag_slope"), ("R2 move", "lag_r2"),
     ]  # fmt: skip
 
     def cell(r, key):
