@@ -12,6 +12,7 @@ run's ``results.json`` to ``OUT/<name>.results.json``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -19,8 +20,12 @@ import shutil
 from pathlib import Path
 
 from experiments.timing_arms import ARMS
+from experiments.timing_aware_pilot import load_run
 from testbed.runner.atomic import write_text_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_out_dir
+from testbed.runner.run_folder import json_default
+from testbed.study.compare import aggregate
+from testbed.study.trial import TrialConfig
 
 CERT_FIELDS = (  # copied from the certificate (testbed.stats.certify.Certificate)
     "freedman",
@@ -74,15 +79,31 @@ def arm_of(meta: dict) -> str:
     return "other"
 
 
-def row(run: Path) -> dict:
-    """One CSV row from a run folder's results.json and its stored trial config."""
-    res = json.loads((run / "results.json").read_text())
+def first_trials(run: Path, n: int) -> dict:
+    """The run's results for its first ``n`` trials (by index, so runs of one seed compare on the
+    same trials): `testbed.study.compare.aggregate` of those records, as ``results.json`` holds."""
+    cfg, recs, seed = load_run(run)
+    if len(recs) < n:
+        raise ValueError(f"{run}: {len(recs)} trials, fewer than --first {n}")
+    fields = {f.name for f in dataclasses.fields(TrialConfig)}
+    config = TrialConfig(**{k: v for k, v in cfg.items() if k in fields})
+    return aggregate(recs[:n], config, seed=seed)["results"]
+
+
+def row(run: Path, first: int | None = None) -> dict:
+    """One CSV row from a run folder's results.json (or its first ``first`` trials re-aggregated)
+    and its stored trial config."""
+    res = (
+        json.loads((run / "results.json").read_text())
+        if first is None
+        else json.loads(json.dumps(first_trials(run, first), default=json_default))
+    )
     if res.get("schema_version", 1) < 2 or res.get("certificate") is None:
         raise ValueError(f"{run}: results.json has no certificate (schema 2 is needed)")
     meta = json.loads((run / "trials.run.json").read_text())["config"]["trial"]
     cert, v = res["certificate"], res["verdicts"]
     return {
-        "run": run.name,
+        "run": run.name if first is None else f"{run.name} (first {first})",
         "arm": arm_of(meta),
         "model": res["model"],
         "variant": res["model"] if meta.get("hold_cop", True) else "ankle",
@@ -105,6 +126,10 @@ def row(run: Path) -> dict:
         "seconds_per_trial": res.get("seconds_per_trial"),
         "profile": cert.get("profile", []),
     }
+
+
+def row_trials(run: Path) -> int:
+    return int(json.loads((run / "results.json").read_text())["trials"])
 
 
 def _g(x, digits=3) -> str:
@@ -190,7 +215,16 @@ def main(argv=None) -> int:
     p.add_argument(
         "--out", default="results/certified", help="output folder (default results/certified)"
     )
+    p.add_argument(
+        "--first",
+        type=int,
+        default=None,
+        help="also tabulate each run re-aggregated on its first N trials (runs of one seed then "
+        "compare on the same trials)",
+    )
     args = p.parse_args(argv)
+    if args.first is not None and args.first < 2:
+        raise UsageError(f"--first must be >= 2, got {args.first}")
     runs = [Path(r) for r in args.runs]
     for r in runs:
         if not (r / "results.json").is_file() or not (r / "trials.run.json").is_file():
@@ -199,6 +233,8 @@ def main(argv=None) -> int:
             )
     try:
         rows = [row(r) for r in runs]
+        if args.first is not None:
+            rows += [row(r, args.first) for r in runs if row_trials(r) > args.first]
     except ValueError as err:
         raise UsageError(f"RUN_DIR: {err}") from None
     out = check_out_dir(Path(args.out))

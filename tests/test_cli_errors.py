@@ -54,6 +54,7 @@ CASES = [
     ("testbed.run", ["--trials", "auto", "--decide", "best"], ["decide", "certified"]),
     ("experiments.transfer_verdicts", ["OUT"], ["OUT", "no transfer.csv"]),
     ("experiments.certified_cells", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
+    ("experiments.certified_cells", ["RUN", "--first", "1"], ["--first", ">= 2"]),
     ("experiments.coverage", ["--reps", "1", "--out", "OUT"], ["reps", ">= 2"]),
     (
         "experiments.coverage",

@@ -274,6 +274,11 @@ def test_certified_cells_table_from_a_run(short_run, tmp_path):
     assert len(rows) == 1 and float(rows[0]["bound_certified"]) == res["bound_certified"]
     assert rows[0]["verdict_certified"] == res["verdict"] and int(rows[0]["trials"]) == 3
     assert "What dominates" in (tmp_path / "cert" / "report.md").read_text()
+    # --first N: the run re-aggregated on its first N trials, beside it
+    assert main([str(out), "--out", str(tmp_path / "first"), "--first", "2"]) == 0
+    with open(tmp_path / "first" / "certified.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["trials"]) for r in rows] == [3, 2] and rows[1]["run"].endswith("(first 2)")
 
 
 def test_certified_cells_names_the_arm_of_a_stored_config():
