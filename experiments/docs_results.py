@@ -240,7 +240,8 @@ def readme_block(root: Path = ROOT) -> str:
     for r in certified:
         lines.append(
             f"| certified, {r['arm']} filter, {r['variant']} ({r['dmax']:g}, {r['alpha']:g}), "
-            f"{int(r['trials'])} "
+            + ("the run's first " if "(first" in r["run"] else "")
+            + f"{int(r['trials'])} "
             f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
             f"{_g(r['bound_certified'])} ({r['verdict_certified']}) | "
             "[report](results/certified/report.md) |"
