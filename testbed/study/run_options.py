@@ -32,6 +32,10 @@ from testbed.runner.cli import (
 from testbed.runner.pool import BACKENDS
 from testbed.runner.ray_backend import INSTALL_HINT
 from testbed.runner.run_folder import check_resumable, claim
+from testbed.study.resume_hint import (  # resume_command: the CLI's, re-exported
+    DEFAULT_TIMING_WEIGHT,
+    resume_command,  # noqa: F401
+)
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial_audit import AUDIT_PUSHES, AUDIT_STATES  # (no mujoco import)
 
@@ -66,7 +70,7 @@ RECORD_FIELDS = (
     "wall_seconds",
 )
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
-DEFAULT_TIMING_WEIGHT = 0.01  # m^2, TimingCommit.w_t's default
+
 FILTRATIONS = ("commit", "final", "touchdown")  # TrialConfig.timing_filtration
 MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
@@ -254,43 +258,6 @@ def parse_args(argv):
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
-
-
-def resume_command(config, seed: int, out: Path, trials: int) -> str:
-    """The command line that resumes this run with ``trials`` trials: every option that shapes the
-    trials (`testbed.study.trial.TrialConfig`'s fields the CLI sets; the audit options only when not
-    their defaults), the seed and the folder. tests/test_run_cli.py parses it back."""
-    return (
-        f"python -m testbed.run --dmax {config.dmax:g} --alpha {config.alpha:.10g} --steps "
-        f"{config.steps} --seed {seed} --model {config.model} --out {out} --resume --trials "
-        f"{trials}"
-        + ("" if config.hold_cop else " --ankle")
-        + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
-        + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
-        + (" --robust-timing" if config.robust_timing else "")
-        + (" --safe-timing" if config.safe_timing else "")
-        + (" --timing-aware" if config.timing_aware else "")
-        + (f" --timing-phase {config.timing_phase:.10g}" if config.timing_phase else "")
-        + (" --timing-predicted" if config.timing_predicted else "")
-        + (f" --timing-cap {config.timing_cap:.10g}" if config.timing_cap else "")
-        + (f" --timing-swing {config.timing_swing}" if config.timing_swing != "tmax" else "")
-        + (
-            f" --timing-redecide {config.timing_redecide}"
-            if config.timing_redecide != "commit"
-            else ""
-        )
-        + (" --timing-preview" if config.timing_preview else "")
-        + (
-            f" --timing-filtration {config.timing_filtration}"
-            if config.timing_filtration != "commit"
-            else ""
-        )
-        + (
-            f" --timing-weight {config.timing_weight:.10g}"
-            if config.timing_weight != DEFAULT_TIMING_WEIGHT
-            else ""
-        )
-    )
 
 
 def check_options(args):
