@@ -12,7 +12,6 @@ run's ``results.json`` to ``OUT/<name>.results.json``.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
 import math
@@ -85,9 +84,7 @@ def first_trials(run: Path, n: int) -> dict:
     cfg, recs, seed = load_run(run)
     if len(recs) < n:
         raise ValueError(f"{run}: {len(recs)} trials, fewer than --first {n}")
-    fields = {f.name for f in dataclasses.fields(TrialConfig)}
-    config = TrialConfig(**{k: v for k, v in cfg.items() if k in fields})
-    return aggregate(recs[:n], config, seed=seed)["results"]
+    return aggregate(recs[:n], TrialConfig.from_stored(cfg), seed=seed)["results"]
 
 
 def row(run: Path, first: int | None = None) -> dict:

@@ -12,6 +12,15 @@ class Arm(NamedTuple):
     text: str  # what the report says the arm is
 
 
+THROUGH = {  # aware_through's options, which the later timing-aware arms vary
+    "timing_aware": True,
+    "timing_predicted": True,
+    "timing_cap": 0.12,
+    "timing_swing": "rescue",
+    "timing_redecide": "through",
+    "timing_weight": 1e6,
+}
+
 ARMS = {
     "robust": Arm(
         {"robust_timing": True},
@@ -50,14 +59,7 @@ ARMS = {
         "whichever is first (its unsafe event is h at those samples)",
     ),
     "aware_through": Arm(
-        {
-            "timing_aware": True,
-            "timing_predicted": True,
-            "timing_cap": 0.12,
-            "timing_swing": "rescue",
-            "timing_redecide": "through",
-            "timing_weight": 1e6,
-        },
+        THROUGH,
         "timing-aware filter (commit by 0.12 s, re-decided through the step)",
         "the predicted-end variant committing at the push's end or 0.12 s into single support, "
         "re-deciding until the footstep freezes against the commit's row shifted by the push's "
@@ -65,30 +67,14 @@ ARMS = {
         "footstep meets the row (its unsafe event is h at those samples)",
     ),
     "aware_final": Arm(
-        {
-            "timing_aware": True,
-            "timing_predicted": True,
-            "timing_cap": 0.12,
-            "timing_swing": "rescue",
-            "timing_redecide": "through",
-            "timing_weight": 1e6,
-            "timing_filtration": "final",
-        },
+        {**THROUGH, "timing_filtration": "final"},
         "timing-aware filter (re-decided through the step, F_k at the last decision)",
         "aware_through with the certificate's information F_k at each step's last decision "
         "instead of the commit: h_hat, the residuals, the filter gap and the audit are the last "
         "decision's (the same walk as aware_through; its unsafe event is h at the samples)",
     ),
     "aware_compensate": Arm(
-        {
-            "timing_aware": True,
-            "timing_predicted": True,
-            "timing_cap": 0.12,
-            "timing_swing": "rescue",
-            "timing_redecide": "compensate",
-            "timing_weight": 1e6,
-            "timing_filtration": "final",
-        },
+        {**THROUGH, "timing_redecide": "compensate", "timing_filtration": "final"},
         "timing-aware filter (re-decided through the step against the unshifted row, F_k at the "
         "last decision)",
         "aware_final re-deciding against the commit's row without the innovation shift, so that "
@@ -96,15 +82,7 @@ ARMS = {
         "condition holds (its unsafe event is h at the samples)",
     ),
     "aware_touchdown": Arm(
-        {
-            "timing_aware": True,
-            "timing_predicted": True,
-            "timing_cap": 0.12,
-            "timing_swing": "rescue",
-            "timing_redecide": "compensate",
-            "timing_weight": 1e6,
-            "timing_filtration": "touchdown",
-        },
+        {**THROUGH, "timing_redecide": "compensate", "timing_filtration": "touchdown"},
         "timing-aware filter (compensating re-decisions, F_k at the touchdown)",
         "aware_compensate with the certificate's information F_k at each step's impact: h_hat, "
         "the residuals, the filter gap and the audit from the measured state there and the "
@@ -112,14 +90,7 @@ ARMS = {
         "samples)",
     ),
     "aware_innovation": Arm(
-        {
-            "timing_aware": True,
-            "timing_predicted": True,
-            "timing_cap": 0.12,
-            "timing_swing": "rescue",
-            "timing_redecide": "innovation",
-            "timing_weight": 1e6,
-        },
+        {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",
         "aware_through with each re-decision made from the model's state (the commit's sample "
         "carried by the LIP under the pushes seen) instead of the measured one, so that the "

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -46,11 +45,8 @@ def cell_row(folder: Path, arm: str) -> dict:
     cfg_a, recs, seed_a = load_run(folder / arm)
     if len(recs) != len(fixed) or any(cfg_f[k] != cfg_a[k] for k in ("dmax", "alpha", "model")):
         raise UsageError(f"{folder}: the two arms are not the same cell or trial count")
-    fields = {f.name for f in dataclasses.fields(TrialConfig)}
     agg = {
-        name: aggregate(r, TrialConfig(**{k: v for k, v in c.items() if k in fields}), seed=seed)[
-            "results"
-        ]
+        name: aggregate(r, TrialConfig.from_stored(c), seed=seed)["results"]
         for name, r, c, seed in (("fixed", fixed, cfg_f, seed_f), (arm, recs, cfg_a, seed_a))
     }
     h = SCENARIO.hlip

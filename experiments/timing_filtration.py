@@ -24,7 +24,6 @@ estimated delta over their analytic values, per cell and version).
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -84,15 +83,10 @@ def _stats(recs: list[dict], config: TrialConfig, seed: int) -> dict:
     }
 
 
-def _config(cfg: dict) -> TrialConfig:
-    fields = {f.name for f in dataclasses.fields(TrialConfig)}
-    return TrialConfig(**{k: v for k, v in cfg.items() if k in fields})
-
-
 def cell_row(folder: Path) -> dict:
     """One cell: the arm under the commit's and the last decision's filtration."""
     cfg, recs, seed = load_run(folder / ARM)
-    config = _config(cfg)
+    config = TrialConfig.from_stored(cfg)
     final = [as_final(r, config.alpha) for r in recs]
     h = SCENARIO.hlip
     an = analytic_delta_sigma(cfg["dmax"], h.lam, h.t_ssp)
@@ -111,7 +105,7 @@ def cell_row(folder: Path) -> dict:
             for key in SAME:
                 if not np.array_equal(np.asarray(a[key], float), b[key], equal_nan=True):
                     raise UsageError(f"{folder}: trial {a['trial']}'s {key} differs from {ARM}'s")
-        walked_stats = _stats(walked, _config(cfg_w), seed_w)
+        walked_stats = _stats(walked, TrialConfig.from_stored(cfg_w), seed_w)
         for k in ("audit_below_c_share", "bound_certified", "verdict_certified"):
             row[f"final_{k}"] = walked_stats[k]
     walks = {}
@@ -130,7 +124,12 @@ def cell_row(folder: Path) -> dict:
             row[f"{name}_walked"] = False
             continue
         walks[name] = walked
-        row.update({f"{name}_{k}": v for k, v in _stats(walked, _config(cfg_w), seed_w).items()})
+        row.update(
+            {
+                f"{name}_{k}": v
+                for k, v in _stats(walked, TrialConfig.from_stored(cfg_w), seed_w).items()
+            }
+        )
         row[f"{name}_falls"] = sum(r["outcome"] == "fall" for r in walked)
         row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in walked)
     if len(walks) == 2:  # aware_touchdown walks as aware_compensate: the same h

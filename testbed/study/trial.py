@@ -96,6 +96,13 @@ class TrialConfig:
     timing_weight: float = 0.01  # timing_aware: the filter's price of the step time (w_t), m^2
     timing_filtration: str = "commit"  # timing_aware: F_k at the commit, "final" or "touchdown"
 
+    @classmethod
+    def from_stored(cls, config: dict) -> TrialConfig:
+        """The config a run folder stored (``trials.run.json``'s ``config.trial``); keys that are
+        not fields (none today) are left out."""
+        fields = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in config.items() if k in fields})
+
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when not at their defaults, so runs stored
         before they existed resume."""
