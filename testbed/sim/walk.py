@@ -138,16 +138,7 @@ class Walker:
         in any physics step of the tick. The walk to step ``n - 1`` is not snapshotted; from there
         every tick is (about half a tick's cost each).
         """
-        self.run_until(n - 1)
-        wall = time.perf_counter()
-        controller, before = self.controller, None
-        while not self.done and len(controller.commits) < n:
-            self._schedule_push()
-            before = self.snapshot()
-            self._tick()
-        self.wall_seconds += time.perf_counter() - wall
-        made = len(controller.commits) >= n and self.plant.outcome is None
-        return before if made else None
+        return self._snapshot_before(n, lambda: len(self.controller.commits))
 
     def snapshot_at_last_decision(self, n: int):
         """Advance until the step of the controller's ``n``-th commit has ended (its impact, the
@@ -180,16 +171,21 @@ class Walker:
         ``n``-th commit (step ``n - 1``) and return the snapshot from the start of that tick;
         None if the walk ended first or in that tick. Restored, the tick records the same impact
         again."""
+        return self._snapshot_before(n, lambda: len(self.controller.events))
+
+    def _snapshot_before(self, n: int, count) -> object:
+        """Walk to step ``n - 1``, then tick by tick (each snapshotted) until ``count()`` reaches
+        ``n``; the snapshot from the start of that tick, or None if the walk ended first or in
+        it."""
         self.run_until(n - 1)
         wall = time.perf_counter()
-        controller, before = self.controller, None
-        while not self.done and len(controller.events) < n:
+        before = None
+        while not self.done and count() < n:
             self._schedule_push()
             before = self.snapshot()
             self._tick()
         self.wall_seconds += time.perf_counter() - wall
-        made = len(controller.events) >= n and self.plant.outcome is None
-        return before if made else None
+        return before if count() >= n and self.plant.outcome is None else None
 
     def replace_pending_push(self, push: Push) -> None:
         """Replace this single-support step's push, scheduled and not yet started, by ``push``
