@@ -125,10 +125,6 @@ def row(run: Path, first: int | None = None) -> dict:
     }
 
 
-def row_trials(run: Path) -> int:
-    return int(json.loads((run / "results.json").read_text())["trials"])
-
-
 def _g(x, digits=3) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
 
@@ -231,7 +227,9 @@ def main(argv=None) -> int:
     try:
         rows = [row(r) for r in runs]
         if args.first is not None:
-            rows += [row(r, args.first) for r in runs if row_trials(r) > args.first]
+            rows += [
+                row(r, args.first) for r, full in zip(runs, rows) if full["trials"] > args.first
+            ]
     except ValueError as err:
         raise UsageError(f"RUN_DIR: {err}") from None
     out = check_out_dir(Path(args.out))
