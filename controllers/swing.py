@@ -9,7 +9,14 @@ speed (and zero acceleration): touchdown timing is then insensitive to millimetr
 which a zero-speed landing is not (the foot would hover above the ground).
 
 :class:`SwingClock` runs the path in a step whose planned duration may change mid-swing (timing
-adaptation) and keeps the foot descending when it is late.
+adaptation) and keeps the foot descending when it is late. By default a new target moves the whole
+path at once, so the reference jumps by ``(new - old) * b(s)`` and the foot, tracking it with a
+critically damped PD of natural frequency ``wn``, closes only part of a late jump before it lands.
+With ``replan=True`` the horizontal path is instead re-planned at each change of target or duration:
+the quintic in time from the reference's current position, velocity and acceleration to the target
+at rest at the planned touchdown (:func:`quintic_segment`), so the reference stays continuous to its
+acceleration and the move is in its feed-forward. A step without changes follows the same path
+either way (the quintic from rest to rest is ``b``).
 """
 
 from __future__ import annotations
@@ -87,6 +94,41 @@ def swing_rows(
     return out
 
 
+MIN_REPLAN_TIME = 0.02  # s: a re-planned segment lasts at least this long (bounded acceleration)
+
+
+def quintic_segment(p0, v0, a0, p1, duration: float) -> np.ndarray:
+    """Coefficients ``c`` (rows: power 0..5; columns: axes) of the quintic in time from position
+    ``p0``, velocity ``v0`` and acceleration ``a0`` to ``p1`` at rest (zero velocity and
+    acceleration) after ``duration`` seconds."""
+    p0, v0, a0, p1 = (np.asarray(x, dtype=float) for x in (p0, v0, a0, p1))
+    r = float(duration)
+    d = p1 - p0
+    return np.array(
+        [
+            p0,
+            v0,
+            0.5 * a0,
+            (20.0 * d - 12.0 * v0 * r - 3.0 * a0 * r * r) / (2.0 * r**3),
+            (-30.0 * d + 16.0 * v0 * r + 3.0 * a0 * r * r) / (2.0 * r**4),
+            (12.0 * d - 6.0 * v0 * r - a0 * r * r) / (2.0 * r**5),
+        ]
+    )
+
+
+def segment_rows(coef: np.ndarray, tau: float) -> np.ndarray:
+    """Position, velocity and acceleration (rows) of :func:`quintic_segment`'s ``coef`` at
+    ``tau`` seconds into the segment."""
+    c0, c1, c2, c3, c4, c5 = coef
+    return np.array(
+        [
+            c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))),
+            c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5))),
+            2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)),
+        ]
+    )
+
+
 @dataclasses.dataclass
 class SwingClock:
     """Swing phase ``s`` of one step (0 at lift-off, 1 at the planned touchdown; above 1 when late).
@@ -99,10 +141,15 @@ class SwingClock:
     Attributes:
       duration: planned single-support time, s.
       anchor: (time in step (s), phase) where the duration last changed.
+      replan: re-plan the horizontal path at each change of target or duration (module note).
+      segment: with ``replan``, the horizontal path in force: (start time in step (s), end time
+        (s), target (2,), :func:`quintic_segment` coefficients (6, 2)); None before the first tick.
     """
 
     duration: float
     anchor: tuple[float, float] = (0.0, 0.0)
+    replan: bool = False
+    segment: tuple | None = None
 
     def phase(self, t_in: float) -> float:
         """Swing phase at ``t_in`` seconds into the step."""
@@ -135,9 +182,35 @@ class SwingClock:
         ref = swing_rows(
             start, target, self.phase(t_in) * virtual, virtual, height, touchdown_speed
         )
+        if self.replan:
+            ref[:, :2] = self._horizontal(start, target, t_in)
         if t_in <= self.duration:
             return ref
         late = np.array([0.0, 0.0, late_speed])
         ref[0] = ref[0] - late * (t_in - self.duration)
         ref[1], ref[2] = -late, 0.0
         return ref
+
+    def _horizontal(self, start, target, t_in: float) -> np.ndarray:
+        """With ``replan``: the horizontal rows [pos; vel; acc] (3, 2) at ``t_in``, re-planning the
+        segment from its current state when the target or the planned touchdown changed."""
+        goal = np.asarray(target, dtype=float)[:2]
+        if self.segment is None:
+            rest = np.array([np.asarray(start, dtype=float)[:2], np.zeros(2), np.zeros(2)])
+            self.segment = self._plan(rest, goal, 0.0)
+        t0, duration, old, coef = self.segment
+        if duration != self.duration or old[0] != goal[0] or old[1] != goal[1]:
+            self.segment = self._plan(segment_rows(coef, self._tau(t_in)), goal, t_in)
+        return segment_rows(self.segment[3], self._tau(t_in))
+
+    def _plan(self, state: np.ndarray, goal: np.ndarray, t_in: float) -> tuple:
+        """The segment from ``state`` (3, 2) at ``t_in`` to ``goal`` at rest at the planned
+        touchdown (at least ``MIN_REPLAN_TIME`` later)."""
+        length = max(self.duration - t_in, MIN_REPLAN_TIME)
+        coef = quintic_segment(state[0], state[1], state[2], goal, length)
+        return (t_in, self.duration, goal.copy(), coef)
+
+    def _tau(self, t_in: float) -> float:
+        """Time into the segment in force at ``t_in``, held at its end once it is over."""
+        t0, duration = self.segment[0], self.segment[1]
+        return min(t_in - t0, max(duration - t0, MIN_REPLAN_TIME))

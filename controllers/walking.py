@@ -52,6 +52,7 @@ class WalkConfig:
     hold_cop: bool = True  # centre of pressure held at the sole centre (point-foot HLIP)
     late_speed: float = 0.4  # descent speed of a swing foot not down by the plan, m/s
     replan_every: int = 3  # ticks between footstep re-plans (30 ms; the filter runs with the plan)
+    swing_replan: bool = False  # re-plan the swing's horizontal path at a new target (swing.py)
     gains: WbcGains = WbcGains()
 
 
@@ -168,7 +169,8 @@ class WalkingController:
         self.u_cmd = None
         self.filter_active, self.filter_slack = False, 0.0
         self.x_pre_planned = np.zeros(6)
-        self.clock = SwingClock(self.config.gait.hlip.t_ssp)  # the planned duration may change
+        # the planned duration may change
+        self.clock = SwingClock(self.config.gait.hlip.t_ssp, replan=self.config.swing_replan)
 
     @property
     def retimed(self) -> bool:

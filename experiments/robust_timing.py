@@ -296,14 +296,9 @@ def parse_args(argv):
     p.add_argument(
         "--arm",
         default="robust",
-        help="robust (timing-robust filter, default), safe (safety-aware timing adaptation), "
-        "aware (timing-aware filter, push-ended sample), aware_phase (its 0.2 s sample), "
-        "aware_predicted (its predicted-end sample with re-decisions), aware_capped (its commit "
-        "capped at 0.23 s), aware_through (committed by 0.12 s and re-decided through the step), "
-        "aware_final (aware_through, the certificate's F_k at the last decision), "
-        "aware_compensate (re-decisions against the unshifted row), aware_touchdown (it, F_k at "
-        "the impact) or "
-        "aware_innovation (aware_through re-deciding from the model's state)",
+        help="the arm beside the fixed-timing filter (default robust): "
+        + ", ".join(ARMS)
+        + " (what each is: experiments/timing_arms.py)",
     )
     p.add_argument(
         "--cells", default=DEFAULT_CELLS, help=f"variant:dmax:alpha items (default {DEFAULT_CELLS})"

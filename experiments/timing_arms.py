@@ -89,6 +89,26 @@ ARMS = {
         "placed footstep (the same walk as aware_compensate; its unsafe event is h at the "
         "samples)",
     ),
+    "fixed_replan": Arm(
+        {"swing_replan": True},
+        "fixed-timing filter, swing re-planned",
+        "the paper's fixed-timing filter with the swing foot's horizontal path re-planned from its "
+        "reference's current state at each new target (controllers/swing.py) instead of moved "
+        "at once",
+    ),
+    "aware_replan": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "touchdown",
+            "swing_replan": True,
+        },
+        "timing-aware filter (compensating re-decisions, F_k at the touchdown, swing re-planned)",
+        "aware_touchdown with the swing foot's horizontal path re-planned from its reference's "
+        "current state at each new target or step time, so a late re-decision is in the path's "
+        "feed-forward instead of a jump the foot tracks only in part (its unsafe event is h at "
+        "the samples)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

@@ -4,6 +4,7 @@ scenario.
     python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75]
                           [--seed 0] [--workers N] [--out runs/NAME] [--resume] [--no-video]
                           [--video-failures] [--model nominal] [--ankle]
+                          [--swing-replan]
                           [--backend local|ray [--address ADDR]]
 
 Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial)
@@ -115,6 +116,7 @@ def main(argv=None) -> int:
         timing_preview=s["timing_preview"],
         timing_weight=s["timing_weight"],
         timing_filtration=s["timing_filtration"],
+        swing_replan=s["swing_replan"],
     )
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
@@ -127,7 +129,8 @@ def main(argv=None) -> int:
     banner = (
         f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
         f"alpha {alpha:.6g}{from_risk}, {config.model} legs"
-        f"{'' if config.hold_cop else ', ankle strategy'}, {where}"
+        f"{'' if config.hold_cop else ', ankle strategy'}"
+        f"{', swing re-planned' if config.swing_replan else ''}, {where}"
     )
     t0 = time.perf_counter()
     run = functools.partial(

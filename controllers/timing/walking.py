@@ -63,7 +63,8 @@ class TimedWalkingController(WalkingController):
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
-        self.clock, self.push_seen = SwingClock(self.timing_commit.clock_duration), False
+        clock = SwingClock(self.timing_commit.clock_duration, replan=self.config.swing_replan)
+        self.clock, self.push_seen = clock, False
         self.committed, self.nominal_duration = False, self.config.gait.hlip.t_ssp
         self.push_shift, self.preview_end = 0.0, None  # through: innovation; preview: touchdown
         self.seen_push = None  # through: (start, accel) of the push pending at the commit, seen

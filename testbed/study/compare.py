@@ -151,6 +151,7 @@ def aggregate(
         "seed": seed,
         "model": config.model,
         "hold_cop": config.hold_cop,  # False: the ankle strategy (centre of pressure released)
+        "swing_replan": config.swing_replan,
         "errors": len(errors),
         "safe": count["safe"],
         "unsafe": count["unsafe"],

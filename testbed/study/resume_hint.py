@@ -19,6 +19,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         f"{config.steps} --seed {seed} --model {config.model} --out {out} --resume --trials "
         f"{trials}"
         + ("" if config.hold_cop else " --ankle")
+        + (" --swing-replan" if config.swing_replan else "")
         + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
         + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
         + (" --robust-timing" if config.robust_timing else "")

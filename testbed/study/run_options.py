@@ -156,6 +156,13 @@ def parse_args(argv):
         "study's ankle variant); default: held at the sole centre (point foot)",
     )
     p.add_argument(
+        "--swing-replan",
+        action="store_true",
+        help="re-plan the swing foot's horizontal path from its reference's current state at each "
+        "new target or step time (controllers/swing.py); default: the whole path moves to the "
+        "new target at once",
+    )
+    p.add_argument(
         "--audit-states",
         default=AUDIT_STATES,
         help="saved states per trial re-simulated under fresh pushes for the assumption audit "
@@ -345,6 +352,7 @@ def check_options(args):
         workers=workers,
         model=model,
         hold_cop=not args.ankle,
+        swing_replan=args.swing_replan,
         audit_states=audit_states,
         audit_pushes=audit_pushes,
         out=out,

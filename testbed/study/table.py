@@ -157,7 +157,9 @@ def table(res: dict) -> str:
     width = max(len(r[0]) for r in rows)
     lines = [
         f"dmax {res['dmax']:g} m/s, alpha {res['alpha']:g}, K {res['K']}, seed {res['seed']}, "
-        f"model {res['model']}" + ("" if res.get("hold_cop", True) else " (ankle strategy)")
+        f"model {res['model']}"
+        + ("" if res.get("hold_cop", True) else " (ankle strategy)")
+        + (" (swing re-planned)" if res.get("swing_replan", False) else "")
     ]
     lines += [f"  {name:<{width}}  {value}" for name, value in rows]
     lines.append("  (how each bound and verdict is made: docs/certified-bound.md)")

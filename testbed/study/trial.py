@@ -95,6 +95,7 @@ class TrialConfig:
     timing_preview: bool = False  # timing_predicted: the swing steered by a preview decision
     timing_weight: float = 0.01  # timing_aware: the filter's price of the step time (w_t), m^2
     timing_filtration: str = "commit"  # timing_aware: F_k at the commit, "final" or "touchdown"
+    swing_replan: bool = False  # the swing's horizontal path re-planned at a new target
 
     @classmethod
     def from_stored(cls, config: dict) -> TrialConfig:
@@ -122,6 +123,7 @@ class TrialConfig:
             "timing_preview",
             "timing_weight",
             "timing_filtration",
+            "swing_replan",
         ):
             if out[later] == defaults[later]:
                 del out[later]
@@ -141,7 +143,9 @@ def walk_spec(config: TrialConfig):
     seconds = 1.0 + 1.6 * t_ssp * (config.steps + 1)
     spec = WalkSpec(v_des=SCENARIO.v_des, seconds=seconds, dmax=config.dmax, max_steps=config.steps)
     gait = dataclasses.replace(spec.walk.gait, hlip=SCENARIO.hlip)  # the scenario's HLIP constants
-    walk = dataclasses.replace(spec.walk, gait=gait, hold_cop=config.hold_cop)
+    walk = dataclasses.replace(
+        spec.walk, gait=gait, hold_cop=config.hold_cop, swing_replan=config.swing_replan
+    )
     return dataclasses.replace(spec, walk=walk)
 
 
@@ -203,6 +207,7 @@ def nominal_first_position(
     hold_cop: bool = True,
     robust_timing: bool = False,
     safe_timing: bool = False,
+    swing_replan: bool = False,
 ) -> tuple[float, float]:
     """COM position (x, y) at the first impact of the undisturbed walk (the model of step 0)."""
     config = TrialConfig(
@@ -214,6 +219,7 @@ def nominal_first_position(
         hold_cop=hold_cop,
         robust_timing=robust_timing,
         safe_timing=safe_timing,
+        swing_replan=swing_replan,
     )
     walker = make_walker(config, np.random.SeedSequence(0))
     walker.run_until(1)
@@ -310,6 +316,7 @@ def run_trial(
                 config.hold_cop,
                 config.robust_timing,
                 config.safe_timing,
+                config.swing_replan,
             )
         )
         x_pred[0, hlip.P] = p_first
