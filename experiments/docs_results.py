@@ -21,7 +21,7 @@ import numpy as np
 
 from experiments.docs_timing_tables import (
     budget_table,
-    compensate_line,
+    arm_line,
     filtration_table,
     pilot_table,
     pilots,
@@ -39,7 +39,9 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study", "aware_through", "the issue's cells"),
     ("study_005", "aware_through", "dmax 0.05"),
     ("study_compensate", "aware_compensate", "dmax 0.2"),
+    ("study_replan", "aware_replan", "the compensate study's cells"),
 )
+LINED = ("study_compensate", "study_replan")  # studies with a README line of targets met
 
 
 def _rows(path: Path) -> list[dict]:
@@ -289,9 +291,10 @@ def readme_block(root: Path = ROOT) -> str:
             f"- c in {min(flags):.1f}-{max(flags):.1f}% of states | "
             "[report](results/timing_aware/study_005/report.md) |"
         )
-    comp = _rows(res / "timing_aware" / "study_compensate" / "study.csv")
-    if comp:
-        lines.append(compensate_line(comp))
+    for folder, arm, _ in STUDIES:
+        rows = _rows(res / "timing_aware" / folder / "study.csv") if folder in LINED else []
+        if rows:
+            lines.append(arm_line(rows, arm, folder))
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
     if budget:
         commit = [float(r["commit_sd_ratio"]) for r in budget]

@@ -127,9 +127,9 @@ def filtration_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def compensate_line(rows: list[dict]) -> str:
-    """The README's line of the aware_compensate study: unsafe, falls and issue 17's step-model
-    targets met (cells)."""
+def arm_line(rows: list[dict], arm: str, folder: str) -> str:
+    """The README's line of a timing-aware arm's study (``results/timing_aware/<folder>``):
+    unsafe, falls and issue 17's step-model targets met (cells)."""
     total = pooled(rows)
     met = {
         "residual mean within 1.5 mm": [abs(r["residual_mean_mm"]) <= 1.5 for r in rows],
@@ -144,9 +144,9 @@ def compensate_line(rows: list[dict]) -> str:
     }
     targets = ", ".join(f"{k} in {sum(v)}" for k, v in met.items())
     return (
-        f"| timing-aware arm `aware_compensate` (#17), {len(rows)} cells x "
+        f"| timing-aware arm `{arm}` (#17), {len(rows)} cells x "
         f"{int(rows[0]['trials'])} paired trials | unsafe {total['unsafe_fixed']} -> "
         f"{total['unsafe_arm']}, falls {total['falls_fixed']} -> {total['falls_arm']} (fixed -> "
         f"arm; pooled McNemar p {total['falls_p']:.2g}); {targets} of {len(rows)} cells | "
-        "[report](results/timing_aware/study_compensate/report.md) |"
+        f"[report](results/timing_aware/{folder}/report.md) |"
     )

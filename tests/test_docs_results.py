@@ -66,8 +66,8 @@ def test_timing_aware_pilots_are_tabled_from_their_csv(tmp_path):
     assert "falls: fixed-timing filter 4; aware 9" in block
 
 
-def test_the_compensate_line_counts_the_cells_meeting_each_target():
-    from experiments.docs_timing_tables import compensate_line  # noqa: PLC0415
+def test_the_arm_line_counts_the_cells_meeting_each_target():
+    from experiments.docs_timing_tables import arm_line  # noqa: PLC0415
 
     def row(mean, sd, delta, gap_neg, share, falls):
         return {
@@ -79,8 +79,9 @@ def test_the_compensate_line_counts_the_cells_meeting_each_target():
         }  # fmt: skip
 
     good, bad = row(0.5, 35.0, 190.0, 0.0, 0.04, 6), row(-2.0, 37.0, 210.0, 101.0, 0.06, 9)
-    line = compensate_line([good, bad])
+    line = arm_line([good, bad], "aware_replan", "study_replan")
     for target in ("residual mean within 1.5 mm", "residual sd within 1.2x", "delta within 2x",
                    "realized condition", "audit <= 5%"):  # fmt: skip
         assert f"{target} in 1," in line or f"{target} in 1 of 2" in line, target
     assert "falls 10 -> 15" in line and "2 cells x 200" in line
+    assert "`aware_replan`" in line and "timing_aware/study_replan/report.md" in line
