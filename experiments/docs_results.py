@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from experiments.docs_timing_tables import (
-    budget_table,
     arm_line,
+    budget_table,
     filtration_table,
     pilot_table,
     pilots,

@@ -47,12 +47,13 @@ VERSIONS = ("commit", "final", *WALKED)
 SAME = ("h", "h_hat", "residual", "filter_gap")  # what the two arms' records must share
 
 
-def as_final(record: dict, alpha: float) -> dict:
-    """``record`` (a timing-aware trial with the commit's filtration) with ``F_k`` at each step's
-    last decision: ``h_hat``, ``residual`` and ``filter_gap`` from ``timed_h_hat_final``, and no
-    audit (its states are the commits')."""
+def as_final(record: dict, alpha: float, at: str = "final") -> dict:
+    """``record`` (a timing-aware trial) with ``F_k`` at each step's last decision (``at``
+    "final") or at its impact ("touchdown"): ``h_hat``, ``residual`` and ``filter_gap`` from
+    ``timed_h_hat_final`` (or ``timed_h_hat_touchdown``), and no audit (its states are the
+    record's own filtration's)."""
     h = np.asarray(record["h"], dtype=float)
-    h_hat = np.concatenate([np.asarray(record["h_hat"], float)[:1], record["timed_h_hat_final"]])
+    h_hat = np.concatenate([np.asarray(record["h_hat"], float)[:1], record[f"timed_h_hat_{at}"]])
     return {
         **record,
         "h_hat": h_hat,

@@ -63,6 +63,18 @@ def _arrays(recs: list[dict]) -> dict:
     return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
 
 
+def lag_fit(move_vec: np.ndarray, placement: np.ndarray) -> tuple[float, float]:
+    """The swing's tracking lag: the least-squares ``k`` of ``placement = k * move + c`` (both
+    axes pooled, one ``k``, a constant per axis) over finite (n, 2) rows, and its R^2."""
+    ok = np.isfinite(move_vec).all(1) & np.isfinite(placement).all(1)
+    mv, place = move_vec[ok], placement[ok]
+    both = np.concatenate([mv[:, 0], mv[:, 1]])
+    design = np.column_stack([both, np.repeat(np.eye(2), mv.shape[0], axis=0)])
+    pe = np.concatenate([place[:, 0], place[:, 1]])
+    fit = np.linalg.lstsq(design, pe, rcond=None)[0]
+    return float(fit[0]), 1.0 - float((pe - design @ fit).var() / pe.var())
+
+
 def budget_row(folder: Path, arm: str) -> dict:
     """One cell's noise budget (module doc)."""
     cfg, recs, _ = load_run(folder / arm)
@@ -97,13 +109,7 @@ def budget_row(folder: Path, arm: str) -> dict:
         row[f"{name}_sd_ratio"] = float(x.std()) / sigma
     row["r2_placement"] = 1.0 - float(rest.var() / final.var())
     # The swing's tracking lag: placement error = k * (footstep move after the commit) + const
-    mv = a["move_vec"][ok]
-    both = np.concatenate([mv[:, 0], mv[:, 1]])
-    design = np.column_stack([both, np.repeat(np.eye(2), mv.shape[0], axis=0)])
-    pe = np.concatenate([place[:, 0], place[:, 1]])
-    fit = np.linalg.lstsq(design, pe, rcond=None)[0]
-    row["lag_slope"] = float(fit[0])
-    row["lag_r2"] = 1.0 - float((pe - design @ fit).var() / pe.var())
+    row["lag_slope"], row["lag_r2"] = lag_fit(a["move_vec"][ok], place)
     row["move_median_mm"] = 1e3 * float(np.median(a["move"][np.isfinite(a["move"])]))
     row["placement_median_mm"] = 1e3 * float(np.median(np.linalg.norm(place, axis=1)))
     return row
