@@ -272,14 +272,15 @@ def main(argv=None) -> int:
     p.add_argument("--study", nargs="+", required=True, help="folders robust_timing wrote into")
     p.add_argument("--out", default="results/timing_aware/swing_replan", help="output folder")
     args = p.parse_args(argv)
-    found = [c for s in args.study for c in cells(Path(s), WALKS["replan"])]
-    rows = sort_cells(
-        [r for r in map(cell_row, (f for f in found if (f / WALKS["moved"]).is_dir())) if r]
-    )
+    found = []
+    for study in map(Path, args.study):
+        if not study.is_dir():
+            raise UsageError(f"--study: {study} is not a folder")
+        found += [c for c in cells(study, WALKS["replan"]) if (c / WALKS["moved"]).is_dir()]
+    rows = sort_cells([r for r in map(cell_row, found) if r is not None])
     if not rows:
         raise UsageError(
-            f"--study {' '.join(args.study)}: no cell holds finished aware_compensate/ and "
-            "aware_replan/ trials"
+            "--study: no cell folder holds finished aware_compensate/ and aware_replan/ trials"
         )
     text = report(rows)
     write_tables(Path(args.out), "swing.csv", rows, text)

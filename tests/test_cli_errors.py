@@ -67,6 +67,9 @@ CASES = [
     ("experiments.timing_filtration", ["--study", "RUN"], ["--study", "no cell folder"]),
     ("experiments.timing_filtration", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.timing_filtration", [], ["the following arguments are required: --study"]),
+    ("experiments.swing_replan", ["--study", "RUN"], ["--study", "no cell folder", "aware_replan"]),
+    ("experiments.swing_replan", ["--study", "FILE"], ["--study", "not a folder"]),
+    ("experiments.swing_replan", [], ["the following arguments are required: --study"]),
     (
         "testbed.run",
         ["--timing-aware", "--timing-filtration", "later"],

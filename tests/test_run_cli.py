@@ -165,6 +165,7 @@ def test_table_and_results_of_synthetic_records():
         dict(robust_timing=True, safe_timing=True, audit_states=0),
         dict(timing_aware=True, timing_phase=0.2),
         dict(hold_cop=False, model="light"),
+        dict(hold_cop=False, swing_replan=True),
         dict(timing_aware=True, timing_predicted=True, timing_filtration="final"),
         dict(timing_aware=True, timing_predicted=True, timing_filtration="touchdown"),
         dict(

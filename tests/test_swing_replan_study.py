@@ -32,6 +32,7 @@ def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--study" in err and "aware_replan" in err
+    assert not (tmp_path / "swing.csv").exists()
 
 
 @pytest.fixture(scope="module")

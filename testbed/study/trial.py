@@ -111,20 +111,8 @@ class TrialConfig:
             dataclasses.asdict(self),
             {f.name: f.default for f in dataclasses.fields(self)},
         )
-        for later in (
-            "robust_timing",
-            "safe_timing",
-            "timing_aware",
-            "timing_phase",
-            "timing_predicted",
-            "timing_cap",
-            "timing_swing",
-            "timing_redecide",
-            "timing_preview",
-            "timing_weight",
-            "timing_filtration",
-            "swing_replan",
-        ):
+        names = [f.name for f in dataclasses.fields(self)]
+        for later in names[names.index("robust_timing") :]:  # the options added since
             if out[later] == defaults[later]:
                 del out[later]
         return out
