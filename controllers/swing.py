@@ -15,8 +15,11 @@ critically damped PD of natural frequency ``wn``, closes only part of a late jum
 With ``replan=True`` the horizontal path is instead re-planned at each change of target or duration:
 the quintic in time from the reference's current position, velocity and acceleration to the target
 at rest at the planned touchdown (:func:`quintic_segment`), so the reference stays continuous to its
-acceleration and the move is in its feed-forward. A step without changes follows the same path
-either way (the quintic from rest to rest is ``b``).
+acceleration and the move is in its feed-forward. A segment lasts at least ``min_segment``
+(``2 / wn``, the PD's own time to close an error), so a move late in the step is finished after the
+planned touchdown rather than demanded as an acceleration ``~ move / r^2`` that the whole-body QP
+would buy from the stance leg. A step without changes follows the same path either way (the
+quintic from rest to rest is ``b``).
 """
 
 from __future__ import annotations
@@ -94,9 +97,6 @@ def swing_rows(
     return out
 
 
-MIN_REPLAN_TIME = 0.02  # s: a re-planned segment lasts at least this long (bounded acceleration)
-
-
 def quintic_segment(p0, v0, a0, p1, duration: float) -> np.ndarray:
     """Coefficients ``c`` (rows: power 0..5; columns: axes) of the quintic in time from position
     ``p0``, velocity ``v0`` and acceleration ``a0`` to ``p1`` at rest (zero velocity and
@@ -142,6 +142,8 @@ class SwingClock:
       duration: planned single-support time, s.
       anchor: (time in step (s), phase) where the duration last changed.
       replan: re-plan the horizontal path at each change of target or duration (module note).
+      min_segment: with ``replan``, the shortest re-planned segment, s (``2 / wn`` of the swing
+        task: 0.08 s at the default gains).
       segment: with ``replan``, the horizontal path in force: (start time in step (s), end time
         (s), target (2,), :func:`quintic_segment` coefficients (6, 2)); None before the first tick.
     """
@@ -149,6 +151,7 @@ class SwingClock:
     duration: float
     anchor: tuple[float, float] = (0.0, 0.0)
     replan: bool = False
+    min_segment: float = 0.08
     segment: tuple | None = None
 
     def phase(self, t_in: float) -> float:
@@ -186,9 +189,10 @@ class SwingClock:
             ref[:, :2] = self._horizontal(start, target, t_in)
         if t_in <= self.duration:
             return ref
-        late = np.array([0.0, 0.0, late_speed])
-        ref[0] = ref[0] - late * (t_in - self.duration)
-        ref[1], ref[2] = -late, 0.0
+        # late: the foot descends at late_speed (horizontally the path's end, or with replan the
+        # segment still running)
+        ref[0, 2] -= late_speed * (t_in - self.duration)
+        ref[1, 2], ref[2, 2] = -late_speed, 0.0
         return ref
 
     def _horizontal(self, start, target, t_in: float) -> np.ndarray:
@@ -205,12 +209,12 @@ class SwingClock:
 
     def _plan(self, state: np.ndarray, goal: np.ndarray, t_in: float) -> tuple:
         """The segment from ``state`` (3, 2) at ``t_in`` to ``goal`` at rest at the planned
-        touchdown (at least ``MIN_REPLAN_TIME`` later)."""
-        length = max(self.duration - t_in, MIN_REPLAN_TIME)
+        touchdown (at least ``min_segment`` later)."""
+        length = max(self.duration - t_in, self.min_segment)
         coef = quintic_segment(state[0], state[1], state[2], goal, length)
         return (t_in, self.duration, goal.copy(), coef)
 
     def _tau(self, t_in: float) -> float:
         """Time into the segment in force at ``t_in``, held at its end once it is over."""
         t0, duration = self.segment[0], self.segment[1]
-        return min(t_in - t0, max(duration - t0, MIN_REPLAN_TIME))
+        return min(t_in - t0, max(duration - t0, self.min_segment))

@@ -169,8 +169,13 @@ class WalkingController:
         self.u_cmd = None
         self.filter_active, self.filter_slack = False, 0.0
         self.x_pre_planned = np.zeros(6)
-        # the planned duration may change
-        self.clock = SwingClock(self.config.gait.hlip.t_ssp, replan=self.config.swing_replan)
+        self.clock = self.new_clock(self.config.gait.hlip.t_ssp)  # the duration may change
+
+    def new_clock(self, duration: float) -> SwingClock:
+        """A step's swing clock: re-planned at a new target with ``swing_replan``, its segments
+        at least ``2 / wn_swing`` long (controllers/swing.py)."""
+        cfg = self.config
+        return SwingClock(duration, replan=cfg.swing_replan, min_segment=2.0 / cfg.gains.wn_swing)
 
     @property
     def retimed(self) -> bool:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controllers.swing import MIN_REPLAN_TIME, SwingClock, quintic_segment, segment_rows
+from controllers.swing import SwingClock, quintic_segment, segment_rows
 from controllers.wbc.gains import WbcGains, pd
 
 START, TARGET, T, H = np.array([0.0, 0.1, 0.0]), np.array([0.2, 0.3, 0.0]), 0.33, 0.07
@@ -72,13 +72,34 @@ def test_a_new_step_time_is_met_at_rest_on_the_target():
     np.testing.assert_allclose(late[VEL], [0.0, 0.0, -LATE], atol=1e-12)
 
 
-def test_a_move_at_the_last_instant_is_spread_over_the_minimum_time():
-    clock = SwingClock(T, replan=True)
-    ref(clock, TARGET, T - 0.001)
-    acc = ref(clock, TARGET + MOVE, T - 0.001)[ACC][:2]
-    assert np.all(np.isfinite(acc))
-    # bounded by the quintic's peak 10 sqrt(3)/3 |move| / r^2 over MIN_REPLAN_TIME, not 1 ms
-    assert np.linalg.norm(acc) <= 10 * np.sqrt(3) / 3 * np.linalg.norm(MOVE) / MIN_REPLAN_TIME**2
+@pytest.mark.parametrize("t_move", [T - 0.05, T - 0.001, T + 0.02])
+def test_a_late_move_is_spread_over_the_minimum_segment(t_move):
+    """A move less than ``min_segment`` before the planned touchdown (or after it) is the quintic
+    from the path's state at the move to the target at rest ``min_segment`` later."""
+    clock = SwingClock(T, replan=True, min_segment=0.08)
+    for t in np.arange(0.0, t_move, 0.001):
+        ref(clock, TARGET, t)
+    state = ref(clock, TARGET, t_move)[:, :2]
+    np.testing.assert_allclose(state, ref(SwingClock(T), TARGET, t_move)[:, :2], atol=1e-12)
+    coef = quintic_segment(state[0], state[1], state[2], (TARGET + MOVE)[:2], 0.08)
+    for tau in np.linspace(0.0, 0.12, 13):
+        rows = ref(clock, TARGET + MOVE, t_move + tau)[:, :2]
+        want = segment_rows(coef, min(tau, 0.08))
+        np.testing.assert_allclose(rows, want, atol=1e-9)
+
+
+def test_a_move_from_rest_peaks_at_the_quintics_acceleration():
+    """From rest (after the planned touchdown) the re-planned segment's largest acceleration is
+    the quintic's ``10 sqrt(3) / 3 * move / min_segment^2``."""
+    clock = SwingClock(T, replan=True, min_segment=0.08)
+    ref(clock, TARGET, T + 0.01)
+    ref(clock, TARGET + MOVE, T + 0.02)
+    peak = max(
+        np.linalg.norm(ref(clock, TARGET + MOVE, T + 0.02 + tau)[ACC][:2])
+        for tau in np.linspace(0.0, 0.08, 8001)
+    )
+    expected = 10 * np.sqrt(3) / 3 * np.linalg.norm(MOVE) / 0.08**2
+    assert peak == pytest.approx(expected, rel=1e-6)
 
 
 def _track(clock, t_move, wn):

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.swing import SwingClock
 from controllers.timing.commit import measured_sample
 from controllers.walking import WalkingController
 
@@ -63,8 +62,7 @@ class TimedWalkingController(WalkingController):
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
-        clock = SwingClock(self.timing_commit.clock_duration, replan=self.config.swing_replan)
-        self.clock, self.push_seen = clock, False
+        self.clock, self.push_seen = self.new_clock(self.timing_commit.clock_duration), False
         self.committed, self.nominal_duration = False, self.config.gait.hlip.t_ssp
         self.push_shift, self.preview_end = 0.0, None  # through: innovation; preview: touchdown
         self.seen_push = None  # through: (start, accel) of the push pending at the commit, seen
