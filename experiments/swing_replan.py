@@ -231,7 +231,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
 
     x = np.arange(len(rows))
     labels = [f"{r['variant']}\n{r['dmax']:g}/{r['alpha']:g}" for r in rows]
-    fig, axes = plt.subplots(3, 1, figsize=(max(8, 0.8 * len(rows) + 3), 8.5), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(max(8, 0.8 * len(rows) + 3), 10.5), sharex=True)
     panels = (
         (axes[0], lambda r, w: r[f"{w}_placement_median_mm"], None, "placement error median, mm"),
         (
@@ -246,6 +246,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
             1.0,
             "filter gap's negative p99 / analytic delta, F_k at the touchdown",
         ),
+        (axes[3], lambda r, w: r[f"{w}_falls"], None, "falls (of the cell's paired trials)"),
     )
     for ax, value, limit, title in panels:
         for j, (w, label) in enumerate((("moved", "path moved at once"), ("replan", "re-planned"))):
@@ -255,7 +256,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
         ax.set_title(title, fontsize=9)
     axes[0].legend(fontsize=7)
     axes[1].legend(fontsize=7)
-    axes[2].set_xticks(x, labels, fontsize=7)
+    axes[3].set_xticks(x, labels, fontsize=7)
     fig.suptitle("Timing-aware arm: swing path moved at once vs re-planned (paired trials)")
     fig.tight_layout()
     path = out / "swing.png"
