@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.sim.pushes import push_force, sample_push
+from testbed.sim.pushes import Push, push_force, sample_push
 from testbed.sim.walk import Walker, WalkSpec
 from testbed.stats.audit import summarize
 from testbed.study import scenario, trial
@@ -173,3 +173,21 @@ def test_the_plant_replaces_only_a_pending_push():
         plant.audit.push_impulse, 0.05 * (first + 2.0 * second), rtol=0, atol=1e-9
     )
     assert plant.audit.push_force_time == pytest.approx(0.1, abs=1e-9)
+
+
+def test_a_replacement_waits_for_an_earlier_push_still_acting():
+    """As the walk's own schedule does (`Walker._schedule_push`), a replacement drawn to start
+    before the end of the push scheduled before it starts at that end instead of overlapping it
+    (a step cut short by timing adaptation leaves its push acting into the next step)."""
+    walker = Walker(scenario.physics_model("nominal"), WalkSpec(dmax=0.0), np.random.default_rng(0))
+    plant = walker.plant
+    now = plant.data.time
+    plant.schedule_push(now + 0.02, 0.05, np.array([30.0, 0.0, 0.0]))  # ends at now + 0.07
+    plant.schedule_push(now + 0.15, 0.05, np.array([0.0, -20.0, 0.0]))  # the pending one
+    walker.pushes.append(None)  # its slot (the walk's own pushes are off)
+    t_step = walker.controller.t_step
+    walker.replace_pending_push(Push(now + 0.03 - t_step, 0.05, np.array([0.1, 0.0])))
+    assert plant.push_end == pytest.approx(now + 0.12)
+    assert walker.pushes[-1].start == pytest.approx(now + 0.07 - t_step)
+    walker.replace_pending_push(Push(now + 0.2 - t_step, 0.05, np.array([0.1, 0.0])))
+    assert plant.push_end == pytest.approx(now + 0.25)  # a later start is kept

@@ -122,6 +122,11 @@ class Plant:
         """End time of the scheduled push (``-inf`` if none), s."""
         return self._push_end
 
+    @property
+    def prior_end(self) -> float:
+        """End time of the push scheduled before the last one (``-inf`` if none), s."""
+        return self._prior_end
+
     def acting_push(self) -> tuple[float, bool] | None:
         """The push acting in the current physics step: ``(end time s, latest)``, ``latest``
         whether it is the last one scheduled (the walk schedules each single-support step's push

@@ -189,10 +189,11 @@ class Walker:
 
     def replace_pending_push(self, push: Push) -> None:
         """Replace this single-support step's push, scheduled and not yet started, by ``push``
-        (``push.start`` s after the step's start; a start already past begins now, as in the walk)
-        on the plant and in `pushes`."""
+        (``push.start`` s after the step's start; as in the walk, a start already past begins
+        now, and one before the end of an earlier step's push still acting waits for it) on the
+        plant and in `pushes`."""
         controller, plant = self.controller, self.plant
-        start = max(controller.t_step + push.start, plant.data.time)
+        start = max(controller.t_step + push.start, plant.prior_end, plant.data.time)
         push = push._replace(start=start - controller.t_step)
         plant.replace_pending_push(start, push.duration, push_force(push, controller.robot.mass))
         self.pushes[-1] = push
