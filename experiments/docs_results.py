@@ -26,6 +26,7 @@ from experiments.docs_timing_tables import (
     pilot_table,
     pilots,
     study_table,
+    swing_table,
     timing_table,
 )
 from experiments.timing_aware_study import pooled
@@ -152,6 +153,15 @@ def results_md(root: Path = ROOT) -> str:
             "[report](../results/timing_aware/filtration/report.md))",
             "",
             filtration_table(filtration),
+            "",
+        ]
+    swing = _rows(res / "timing_aware" / "swing_replan" / "swing.csv")
+    if swing:
+        parts += [
+            "## The swing path moved at once against re-planned (issue 17; "
+            "[report](../results/timing_aware/swing_replan/report.md))",
+            "",
+            swing_table(swing),
             "",
         ]
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")

@@ -4,6 +4,7 @@ from the stored CSV rows."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from experiments.timing_aware_study import pooled
@@ -150,3 +151,39 @@ def arm_line(rows: list[dict], arm: str, folder: str) -> str:
         f"arm; pooled McNemar p {total['falls_p']:.2g}); {targets} of {len(rows)} cells | "
         f"[report](results/timing_aware/{folder}/report.md) |"
     )
+
+
+def _num(value, scale: float, fmt: str) -> str:
+    """``value / scale`` in ``fmt``; "-" where the value is missing or NaN."""
+    try:
+        x = float(value) / scale
+    except (TypeError, ValueError):
+        return "-"
+    return "-" if math.isnan(x) else fmt.format(x)
+
+
+def swing_table(rows: list[dict]) -> str:
+    """``experiments.swing_replan``'s cells: the timing-aware walk with the swing path moved at
+    once and re-planned (unsafe, falls, placement error, lag, and the residual and gap targets
+    under F_k at the last decision and at the touchdown)."""
+    lines = [
+        "| variant | dmax | alpha | trials | unsafe: moved -> re-planned | falls (McNemar p) | "
+        "placement median mm | lag slope | residual mean, sd / sigma (F_k at the last decision) "
+        "| gap negative p99 / analytic delta (F_k at the touchdown) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
+
+        def pair(key, scale=1.0, fmt="{:.2f}"):
+            return " -> ".join(_num(r[f"{w}_{key}"], scale, fmt) for w in ("moved", "replan"))
+
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['moved_trials'])} | "
+            f"{int(r['moved_unsafe'])} -> {int(r['replan_unsafe'])} | "
+            f"{int(r['moved_falls'])} -> {int(r['replan_falls'])} ({r['moved_falls_p']:.2g}) | "
+            f"{pair('placement_median_mm', fmt='{:.1f}')} | {pair('lag_slope', fmt='{:.3f}')} | "
+            f"{pair('final_residual_mean_mm', fmt='{:+.1f}')} mm, "
+            f"{pair('final_residual_sd_mm', s)} | {pair('touchdown_gap_neg_p99_mm', d)} |"
+        )
+    return "\n".join(lines)

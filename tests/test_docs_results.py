@@ -85,3 +85,21 @@ def test_the_arm_line_counts_the_cells_meeting_each_target():
         assert f"{target} in 1," in line or f"{target} in 1 of 2" in line, target
     assert "falls 10 -> 15" in line and "2 cells x 200" in line
     assert "`aware_replan`" in line and "timing_aware/study_replan/report.md" in line
+
+
+def test_the_swing_table_divides_by_the_analytic_values_and_marks_missing_ones():
+    from experiments.docs_timing_tables import swing_table  # noqa: PLC0415
+
+    row = {
+        "variant": "light", "dmax": 0.2, "alpha": 0.99, "analytic_sigma_mm": 30.0,
+        "analytic_delta_mm": 100.0, "moved_trials": 200, "moved_unsafe": 1, "replan_unsafe": 0,
+        "moved_falls": 7, "replan_falls": 10, "moved_falls_p": 0.5,
+        "moved_placement_median_mm": 20.0, "replan_placement_median_mm": 5.0,
+        "moved_lag_slope": -0.25, "replan_lag_slope": -0.05,
+        "moved_final_residual_mean_mm": -3.0, "replan_final_residual_mean_mm": 0.5,
+        "moved_final_residual_sd_mm": 36.0, "replan_final_residual_sd_mm": 33.0,
+        "moved_touchdown_gap_neg_p99_mm": float("nan"), "replan_touchdown_gap_neg_p99_mm": 70.0,
+    }  # fmt: skip
+    line = swing_table([row]).splitlines()[2]
+    assert "| 1 -> 0 | 7 -> 10 (0.5) | 20.0 -> 5.0 | -0.250 -> -0.050 |" in line
+    assert "-3.0 -> +0.5 mm, 1.20 -> 1.10 | - -> 0.70 |" in line
