@@ -68,8 +68,10 @@ FIELDS = (
 
 def arm_of(meta: dict) -> str:
     """The arm a stored trial config walks: ``fixed`` (the fixed-timing filter) or the name in
-    `experiments.timing_arms.ARMS` whose options are exactly the config's timing options."""
-    timing = {k: v for k, v in meta.items() if k.startswith(("timing_", "robust_", "safe_"))}
+    `experiments.timing_arms.ARMS` whose options are exactly the config's timing and swing
+    options."""
+    arm_keys = ("timing_", "robust_", "safe_", "swing_")
+    timing = {k: v for k, v in meta.items() if k.startswith(arm_keys)}
     if not any(timing.values()):
         return "fixed"
     for name, arm in ARMS.items():
