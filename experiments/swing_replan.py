@@ -148,6 +148,21 @@ def _targets(r: dict, key: str) -> str:
     return "/".join("yes" if ok else "no" for ok in (mean_ok, sd_ok, delta_ok, gap_ok))
 
 
+def _columns(r: dict, key: str) -> tuple[str, ...]:
+    """Residual mean, sd / sigma, delta / analytic, gap mean / negative p99 and the targets of
+    ``key``'s statistics ("-" each where the walk's records cannot give them)."""
+    if np.isnan(r[f"{key}_residual_mean_mm"]):
+        return ("-",) * 5
+    s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
+    return (
+        f"{r[f'{key}_residual_mean_mm']:+.1f}",
+        f"{r[f'{key}_residual_sd_mm'] / s:.2f}x",
+        f"{r[f'{key}_delta_upper_mm'] / d:.1f}x",
+        f"{r[f'{key}_gap_mean_mm']:.1f} / {r[f'{key}_gap_neg_p99_mm']:.0f}",
+        _targets(r, key),
+    )
+
+
 def report(rows: list[dict]) -> str:
     lines = [
         "# Swing path moved at once against re-planned (timing-aware arm, paired)",
@@ -184,17 +199,9 @@ def report(rows: list[dict]) -> str:
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:
-            s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
-            a, b = f"moved_{at}", f"replan_{at}"
-            lines.append(
-                f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
-                f"{r[f'{a}_residual_mean_mm']:+.1f} -> {r[f'{b}_residual_mean_mm']:+.1f} | "
-                f"{r[f'{a}_residual_sd_mm'] / s:.2f}x -> {r[f'{b}_residual_sd_mm'] / s:.2f}x | "
-                f"{r[f'{a}_delta_upper_mm'] / d:.1f}x -> {r[f'{b}_delta_upper_mm'] / d:.1f}x | "
-                f"{r[f'{a}_gap_mean_mm']:.1f} / {r[f'{a}_gap_neg_p99_mm']:.0f} -> "
-                f"{r[f'{b}_gap_mean_mm']:.1f} / {r[f'{b}_gap_neg_p99_mm']:.0f} | "
-                f"{_targets(r, a)} -> {_targets(r, b)} |"
-            )
+            moved, replan = _columns(r, f"moved_{at}"), _columns(r, f"replan_{at}")
+            cols = " | ".join(f"{m} -> {p}" for m, p in zip(moved, replan))
+            lines.append(f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {cols} |")
     fixed = [r for r in rows if r["fixed_walked"]]
     if fixed:
         lines += [
