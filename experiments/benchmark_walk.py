@@ -1,6 +1,6 @@
 """Speed of the closed loop (physics + control) against bare ``mj_step`` on the same model.
 
-    python -m experiments.benchmark_walk [--seconds 20] [--dmax 0.1]
+    python -m experiments.benchmark_walk [--seconds 20] [--dmax 0.1] [--swing-replan]
 
 Runs, in one process on one core: a warm-up walk (compiles the numba kernels), a timed walk of
 ``--seconds`` simulated seconds, and bare ``mj_step`` for the same number of physics steps from the
@@ -15,12 +15,14 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one core
 
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from controllers.walking import WalkConfig  # noqa: E402
 from models import STAND_KEY, load_biped  # noqa: E402
 from testbed.runner.cli import ArgumentParser, UsageError, check_dmax  # noqa: E402
 from testbed.sim.walk import Walker, WalkSpec  # noqa: E402
@@ -37,11 +39,11 @@ def _time_bare(model, n_steps: int) -> float:
     return time.perf_counter() - start
 
 
-def _time_trial_walk(seconds: float, dmax: float) -> float:
+def _time_trial_walk(seconds: float, dmax: float, replan: bool) -> float:
     """Real-time factor of a study trial's walk (testbed.study.trial.make_walker: the footstep
     filter on), without the trial's bookkeeping and audit, for ``seconds`` of walking."""
     steps = max(1, int(seconds / SCENARIO.hlip.t_ssp))
-    config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0)
+    config = TrialConfig(dmax=dmax, alpha=0.999, steps=steps, audit_states=0, swing_replan=replan)
     make_walker(config, np.random.SeedSequence(1)).run_until(
         3
     )  # warm-up (builds the nominal model)
@@ -104,18 +106,24 @@ def main(argv=None) -> int:
         "--seconds", type=float, default=20.0, help="simulated seconds timed, s (at most 3600)"
     )
     p.add_argument("--dmax", type=float, default=0.1, help="push size, m/s (0: undisturbed)")
+    p.add_argument(
+        "--swing-replan",
+        action="store_true",
+        help="every walk with the swing path re-planned at a new target (controllers/swing.py)",
+    )
     args = p.parse_args(argv)
     if not (np.isfinite(args.seconds) and 0 < args.seconds <= 3600):
         raise UsageError(f"--seconds must be in (0, 3600], got {args.seconds}")
     check_dmax(args.dmax, allow_zero=True)
 
     model = load_biped()
-    warm = Walker(model, WalkSpec(seconds=1.5, dmax=args.dmax), np.random.default_rng(1))
+    walk = dataclasses.replace(WalkConfig(), swing_replan=args.swing_replan)
+    warm = Walker(model, WalkSpec(seconds=1.5, dmax=args.dmax, walk=walk), np.random.default_rng(1))
     warm.run_until()  # compiles and caches the kernels; not timed
 
     walker = Walker(
         model,
-        WalkSpec(v_des=(0.1, 0.1), seconds=args.seconds, dmax=args.dmax),
+        WalkSpec(v_des=(0.1, 0.1), seconds=args.seconds, dmax=args.dmax, walk=walk),
         np.random.default_rng(0),
     )
     start = time.perf_counter()
@@ -125,9 +133,9 @@ def main(argv=None) -> int:
     n_steps = int(round(sim / model.opt.timestep))
     bare = _time_bare(model, n_steps)
 
-    trial_rtf = _time_trial_walk(args.seconds, args.dmax)
+    trial_rtf = _time_trial_walk(args.seconds, args.dmax, args.swing_replan)
     profile = _profile_controller(
-        Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax), np.random.default_rng(2))
+        Walker(model, WalkSpec(seconds=5.0, dmax=args.dmax, walk=walk), np.random.default_rng(2))
     )
     control_hz = 1.0 / walker.plant.dt
     print(
@@ -167,6 +175,7 @@ def main(argv=None) -> int:
                     for k in ("loop", "plant", "controller", "osqp")
                 },
                 "outcome": walker.plant.outcome or "ok",
+                "swing_replan": args.swing_replan,
             }
         )
     )
