@@ -39,8 +39,8 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, arm, cells)
     ("study", "aware_through", "the issue's cells"),
     ("study_005", "aware_through", "dmax 0.05"),
-    ("study_compensate", "aware_compensate", "dmax 0.2"),
-    ("study_replan", "aware_replan", "the compensate study's cells"),
+    ("study_compensate", "aware_compensate", "the issue's cells and two at dmax 0.05"),
+    ("study_replan", "aware_replan", "dmax 0.2, and the ankle strategy at 0.3"),
 )
 LINED = ("study_compensate", "study_replan")  # studies with a README line of targets met
 
