@@ -119,14 +119,17 @@ def quintic_segment(p0, v0, a0, p1, duration: float) -> np.ndarray:
 def segment_rows(coef: np.ndarray, tau: float) -> np.ndarray:
     """Position, velocity and acceleration (rows) of :func:`quintic_segment`'s ``coef`` at
     ``tau`` seconds into the segment."""
-    c0, c1, c2, c3, c4, c5 = coef
-    return np.array(
-        [
-            c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))),
-            c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5))),
-            2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)),
-        ]
-    )
+    rows = []
+    # Scalar math per axis (numpy's per-call cost dominates on 2-vectors).
+    for c0, c1, c2, c3, c4, c5 in np.asarray(coef, dtype=float).T.tolist():
+        rows.append(
+            (
+                c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))),
+                c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5))),
+                2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5)),
+            )
+        )
+    return np.array(rows).T
 
 
 @dataclasses.dataclass

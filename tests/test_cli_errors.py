@@ -161,6 +161,7 @@ CASES = [
     ("experiments.benchmark_reduced", ["--repeats", "0"], ["--repeats", ">= 1"]),
     ("experiments.benchmark_walk", ["--seconds", "1e9"], ["--seconds", "3600"]),
     ("experiments.benchmark_walk", ["--dmax", "-1"], ["dmax", ">= 0"]),
+    ("experiments.benchmark_swing", ["--bogus"], ["unrecognized arguments: --bogus"]),
     ("experiments.benchmark_scaling", ["--trials", "0"], ["trials", ">= 1"]),
     ("experiments.benchmark_scaling", ["--alpha", "2"], ["alpha", "(0, 1]"]),
     ("experiments.benchmark_scaling", ["--backend", "dask"], ["--backend", "invalid choice"]),
