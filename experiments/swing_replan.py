@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.timing_aware_pilot import _mcnemar, load_run
-from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
+from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from experiments.timing_filtration import _stats, as_final
 from experiments.timing_noise_budget import lag_fit
 from testbed.runner.atomic import replacing
@@ -280,11 +280,7 @@ def main(argv=None) -> int:
     p.add_argument("--study", nargs="+", required=True, help="folders robust_timing wrote into")
     p.add_argument("--out", default="results/timing_aware/swing_replan", help="output folder")
     args = p.parse_args(argv)
-    found = []
-    for study in map(Path, args.study):
-        if not study.is_dir():
-            raise UsageError(f"--study: {study} is not a folder")
-        found += [c for c in cells(study, WALKS["replan"]) if (c / WALKS["moved"]).is_dir()]
+    found = [c for c in study_cells(args.study, WALKS["replan"]) if (c / WALKS["moved"]).is_dir()]
     rows = sort_cells([r for r in map(cell_row, found) if r is not None])
     if not rows:
         raise UsageError(

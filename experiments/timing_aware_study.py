@@ -147,6 +147,16 @@ def cells(study: Path, arm: str) -> list[Path]:
     return [p for p in found if (p / "fixed" / "trials.jsonl").exists()]
 
 
+def study_cells(studies: list[str], arm: str) -> list[Path]:
+    """`cells` of every ``--study`` folder; a one-line error for one that is not a folder."""
+    found = []
+    for study in map(Path, studies):
+        if not study.is_dir():
+            raise UsageError(f"--study: {study} is not a folder")
+        found += cells(study, arm)
+    return found
+
+
 def _fmt(v) -> str:
     if isinstance(v, bool | np.bool_):
         return "yes" if v else "**no**"

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.timing_aware_pilot import load_run
-from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
+from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from testbed.runner.atomic import replacing
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
@@ -252,11 +252,7 @@ def main(argv=None) -> int:
     p.add_argument("--study", nargs="+", required=True, help="folders robust_timing wrote into")
     p.add_argument("--out", default="results/timing_aware/filtration", help="output folder")
     args = p.parse_args(argv)
-    folders = []
-    for study in map(Path, args.study):
-        if not study.is_dir():
-            raise UsageError(f"--study: {study} is not a folder")
-        folders += cells(study, ARM)
+    folders = study_cells(args.study, ARM)
     if not folders:
         raise UsageError(f"--study: no cell folder holds {ARM}/ and fixed/ trials")
     rows = sort_cells([cell_row(f) for f in folders])

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import robust_timing, swing_replan
+from experiments import robust_timing, swing_replan, timing_aware_study
 from experiments.timing_noise_budget import lag_fit
 from testbed.runner.cli import cli_main
 
@@ -56,7 +56,7 @@ def test_the_comparison_is_the_records(study, tmp_path):
     res = tmp_path / "res"
     assert swing_replan.main(["--study", str(study), "--out", str(res)]) == 0
     (row,) = list(csv.DictReader(open(res / "swing.csv")))
-    (cell,) = swing_replan.cells(study, "aware_replan")
+    (cell,) = timing_aware_study.cells(study, "aware_replan")
     for key, arm in (("moved", "aware_compensate"), ("replan", "aware_replan")):
         recs = _records(cell / arm)
         assert int(row[f"{key}_falls"]) == sum(r["outcome"] == "fall" for r in recs)
