@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.timing_aware_pilot import _mcnemar, load_run
+from experiments.timing_aware_pilot import _mcnemar, _placement, load_run
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
-from experiments.timing_filtration import _stats, as_final
+from experiments.timing_filtration import _stats, as_final, check_same_walk
 from experiments.timing_noise_budget import lag_fit
 from testbed.runner.atomic import replacing
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
@@ -43,28 +43,21 @@ FILTRATIONS = ("final", "touchdown")
 STATS = ("residual_mean_mm", "residual_sd_mm", "delta_upper_mm", "gap_mean_mm", "gap_neg_p99_mm")
 
 
-def placement(recs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
-    """Placement errors (n, 2) of every step, m, and the footstep's move after the commit (n, 2)
-    (NaN for the fixed filter, which has no commit)."""
+def placement_and_move(recs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """A timing-aware walk's placement errors (n, 2) of every step, m, and the footstep's move
+    after the commit (n, 2)."""
     err, move = [], []
     for r in recs:
-        if "timed_placement_error" in r:
-            e = np.asarray(r["timed_placement_error"], dtype=float).reshape(-1, 2)
-            u_cmd = np.asarray(r["timed_u_cmd"], dtype=float).reshape(-1, 2)
-            u_final = np.asarray(r["timed_u_final"], dtype=float).reshape(-1, 2)
-            m = (u_final - u_cmd)[: e.shape[0]]
-        else:  # u_0 is the start-up's
-            e = (np.asarray(r["u"], float) - np.asarray(r["u_cmd"], float)).reshape(-1, 2)[1:]
-            m = np.full_like(e, np.nan)
+        e = np.asarray(r["timed_placement_error"], dtype=float).reshape(-1, 2)
+        u_cmd = np.asarray(r["timed_u_cmd"], dtype=float).reshape(-1, 2)
+        u_final = np.asarray(r["timed_u_final"], dtype=float).reshape(-1, 2)
         err.append(e)
-        move.append(m)
+        move.append((u_final - u_cmd)[: e.shape[0]])
     return np.concatenate(err), np.concatenate(move)
 
 
 def _walk_stats(recs: list[dict], cfg: dict, seed: int, timed: bool, same: list | None) -> dict:
-    err, move = placement(recs)
-    dist = np.linalg.norm(err, axis=1)
-    dist = dist[np.isfinite(dist)]
+    dist = np.concatenate([_placement(r) for r in recs])
     out = {
         "unsafe": sum(r["outcome"] == "unsafe" for r in recs),
         "falls": sum(r["outcome"] == "fall" for r in recs),
@@ -73,6 +66,7 @@ def _walk_stats(recs: list[dict], cfg: dict, seed: int, timed: bool, same: list 
     }
     config = TrialConfig.from_stored(cfg)
     if timed:
+        err, move = placement_and_move(recs)
         out["lag_slope"], out["lag_r2"] = lag_fit(move, err)
         for at in FILTRATIONS:
             # records stored before timed_h_hat_touchdown existed: the same walk's other folder
@@ -96,9 +90,7 @@ def _same_walk(folder: Path, arm: str, recs: list[dict]) -> list[dict] | None:
     _, other, _ = load_run(folder / SAME_WALK)
     if len(other) != len(recs):
         return None
-    for a, b in zip(recs, other):
-        if not np.array_equal(np.asarray(a["h"], float), np.asarray(b["h"], float)):
-            raise UsageError(f"{folder}: trial {a['trial']} differs from {SAME_WALK}'s walk")
+    check_same_walk(folder, recs, other)
     return other
 
 

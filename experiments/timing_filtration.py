@@ -134,10 +134,16 @@ def cell_row(folder: Path) -> dict:
         row[f"{name}_falls"] = sum(r["outcome"] == "fall" for r in walked)
         row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in walked)
     if len(walks) == 2:  # aware_touchdown walks as aware_compensate: the same h
-        for a, b in zip(walks["compensate"], walks["touchdown"]):
-            if not np.array_equal(np.asarray(a["h"], float), np.asarray(b["h"], float)):
-                raise UsageError(f"{folder}: trial {a['trial']}'s walk differs between the arms")
+        check_same_walk(folder, walks["compensate"], walks["touchdown"])
     return row
+
+
+def check_same_walk(folder: Path, recs: list[dict], other: list[dict]) -> None:
+    """Two arms' records of one walk (differing only in ``F_k``): the same ``h`` in every trial,
+    else a one-line error."""
+    for a, b in zip(recs, other):
+        if not np.array_equal(np.asarray(a["h"], float), np.asarray(b["h"], float)):
+            raise UsageError(f"{folder}: trial {a['trial']}'s walk differs between the arms")
 
 
 def _targets(r: dict, name: str) -> str:
