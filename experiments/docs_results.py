@@ -43,6 +43,26 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_replan", "aware_replan", "dmax 0.2, and the ankle strategy at 0.3"),
 )
 LINED = ("study_compensate", "study_replan")  # studies with a README line of targets met
+TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
+    (
+        "filtration",
+        "filtration.csv",
+        "The timing-aware arm's statistics by filtration (issue 17; {link})",
+        filtration_table,
+    ),
+    (
+        "swing_replan",
+        "swing.csv",
+        "The swing path moved at once against re-planned (issue 17; {link})",
+        swing_table,
+    ),
+    (
+        "noise_budget",
+        "budget.csv",
+        "Where the timing-aware arm's residual comes from ({link})",
+        budget_table,
+    ),
+)
 
 
 def _rows(path: Path) -> list[dict]:
@@ -146,33 +166,11 @@ def results_md(root: Path = ROOT) -> str:
                 study_table(study),
                 "",
             ]
-    filtration = _rows(res / "timing_aware" / "filtration" / "filtration.csv")
-    if filtration:
-        parts += [
-            "## The timing-aware arm's statistics by filtration (issue 17; "
-            "[report](../results/timing_aware/filtration/report.md))",
-            "",
-            filtration_table(filtration),
-            "",
-        ]
-    swing = _rows(res / "timing_aware" / "swing_replan" / "swing.csv")
-    if swing:
-        parts += [
-            "## The swing path moved at once against re-planned (issue 17; "
-            "[report](../results/timing_aware/swing_replan/report.md))",
-            "",
-            swing_table(swing),
-            "",
-        ]
-    budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
-    if budget:
-        parts += [
-            "## Where the timing-aware arm's residual comes from "
-            "([report](../results/timing_aware/noise_budget/report.md))",
-            "",
-            budget_table(budget),
-            "",
-        ]
+    for folder, csv_name, title, table in TIMING_TABLES:
+        rows = _rows(res / "timing_aware" / folder / csv_name)
+        if rows:
+            link = f"[report](../results/timing_aware/{folder}/report.md)"
+            parts += [f"## {title.format(link=link)}", "", table(rows), ""]
     stored_pilots = pilots(root)
     if stored_pilots:
         parts += [
