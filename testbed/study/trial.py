@@ -107,14 +107,11 @@ class TrialConfig:
     def to_dict(self) -> dict:
         """The fields as a dict; the later options only when not at their defaults, so runs stored
         before they existed resume."""
-        out, defaults = (
-            dataclasses.asdict(self),
-            {f.name: f.default for f in dataclasses.fields(self)},
-        )
-        names = [f.name for f in dataclasses.fields(self)]
-        for later in names[names.index("robust_timing") :]:  # the options added since
-            if out[later] == defaults[later]:
-                del out[later]
+        out, fields = dataclasses.asdict(self), dataclasses.fields(self)
+        first = next(i for i, f in enumerate(fields) if f.name == "robust_timing")
+        for f in fields[first:]:  # the options added since the first stored runs
+            if out[f.name] == f.default:
+                del out[f.name]
         return out
 
 
