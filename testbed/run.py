@@ -4,7 +4,7 @@ scenario.
     python -m testbed.run --dmax 0.1 [--alpha 0.999 | --risk EPS] [--trials 20] [--steps 75]
                           [--seed 0] [--workers N] [--out runs/NAME] [--resume] [--no-video]
                           [--video-failures] [--model nominal] [--ankle]
-                          [--swing-replan]
+                          [--swing-replan [--swing-reach A]]
                           [--backend local|ray [--address ADDR]]
 
 Each trial walks the full-body biped from its initial COM toward the disk (testbed.study.trial)
@@ -39,6 +39,7 @@ a folder without a run, and fewer ``--trials`` than the stored run (a resume nev
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 import os
@@ -97,27 +98,8 @@ def main(argv=None) -> int:
     # lazy: matplotlib adds ~0.35 s to this CLI's bad-input exit
     from testbed.study import plots  # noqa: PLC0415
 
-    config = TrialConfig(
-        dmax=s["dmax"],
-        alpha=alpha,
-        steps=s["steps"],
-        model=s["model"],
-        hold_cop=s["hold_cop"],
-        audit_states=s["audit_states"],
-        audit_pushes=s["audit_pushes"],
-        robust_timing=s["robust_timing"],
-        safe_timing=s["safe_timing"],
-        timing_aware=s["timing_aware"],
-        timing_phase=s["timing_phase"],
-        timing_predicted=s["timing_predicted"],
-        timing_cap=s["timing_cap"],
-        timing_swing=s["timing_swing"],
-        timing_redecide=s["timing_redecide"],
-        timing_preview=s["timing_preview"],
-        timing_weight=s["timing_weight"],
-        timing_filtration=s["timing_filtration"],
-        swing_replan=s["swing_replan"],
-    )
+    fields = {f.name for f in dataclasses.fields(TrialConfig)} - {"alpha"}  # alpha: maybe from risk
+    config = TrialConfig(**{k: v for k, v in s.items() if k in fields}, alpha=alpha)
     out = s["out"]
     workers = s["workers"] or os.cpu_count() or 1
     where = (
@@ -130,7 +112,8 @@ def main(argv=None) -> int:
         f"[run] {out}: {s['trials']} trials x {config.steps} steps, dmax {config.dmax:g} m/s, "
         f"alpha {alpha:.6g}{from_risk}, {config.model} legs"
         f"{'' if config.hold_cop else ', ankle strategy'}"
-        f"{', swing re-planned' if config.swing_replan else ''}, {where}"
+        f"{', swing re-planned' if config.swing_replan else ''}"
+        f"{f', swing reach {config.swing_reach:g} m/s^2' if config.swing_reach else ''}, {where}"
     )
     t0 = time.perf_counter()
     run = functools.partial(

@@ -65,6 +65,7 @@ from controllers.timing.expectation import (
     h_hat,
 )
 from controllers.timing.filter import StepChoice, choose_step
+from controllers.timing.reach import SwingReach
 from controllers.timing.step_map import push_image
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
@@ -115,6 +116,9 @@ class TimingCommit:
         filtration at the last decision").
       preview: with ``predicted``, steer the swing before the commit to the decision a commit then
         would make.
+      reach: the swing's reach (`controllers.timing.reach.SwingReach`): each decision made with
+        the footstep in force ``u_ref`` (the commit and every re-decision) keeps its footstep
+        within the box the swing can still reach by the decision's touchdown (default none).
     """
 
     obstacle: CircleObstacle
@@ -133,6 +137,7 @@ class TimingCommit:
     moving: bool = False
     from_model: bool = False
     compensate: bool = False
+    reach: SwingReach | None = None
 
     def __post_init__(self):
         for name in ("swing_rescue", "through", "preview"):
@@ -220,11 +225,12 @@ class TimingCommit:
 
     def __call__(
         self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None,
-        reference=None, bounds=None, shift: float = 0.0,
+        reference=None, bounds=None, shift: float = 0.0, u_ref=None,
     ) -> StepChoice:  # fmt: skip
         """`choose_step` for the measured sample and the nominal decision ``(u_nom, r_nom)``
         (``r_nom`` None: `r_range`'s; else clipped to the range); ``reference``, ``shift``:
-        `choose_step`'s; ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s."""
+        `choose_step`'s; ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s; ``u_ref``:
+        the footstep in force (2,), m, around which `reach` applies (None: no reach limit)."""
         r_min, r_default, r_max = self.r_range(sample.elapsed)
         if bounds is not None:
             r_min, r_max = bounds
@@ -245,26 +251,30 @@ class TimingCommit:
             w_t=self.w_t,
             reference=reference,
             shift=shift,
+            reach=self.reach if u_ref is not None else None,
+            u_ref=u_ref if self.reach is not None else None,
         )
 
     def commit(
         self, step: int, time: float, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
-        swing, push=None,
+        swing, push=None, u_ref=None,
     ) -> CommitEvent:  # fmt: skip
         """The decision at the sampling instant ``elapsed`` s into single support of ``step``, from
         the measured COM position and velocity (3,) or (2,), the stance foot (2,) and the HLIP
         law's footstep ``u_nom`` (global, m) for the nominal remaining time ``r_nom`` (s). ``push``:
         None (this step's push is
         over, or none is expected), "pending", or ``(accel (2,) m/s^2, remaining s)`` in
-        progress."""
+        progress; ``u_ref``: the footstep the swing is heading for (`reach`)."""
         sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
         point = self.point(sample)
-        choice = self(sample, u_nom, yaw, swing, r_nom, point if self.predicted else None)
+        reference = point if self.predicted else None
+        choice = self(sample, u_nom, yaw, swing, r_nom, reference, u_ref=u_ref)
         return CommitEvent(step, time, sample, u_nom, r_nom, choice, point)
 
     def redecide(
-        self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw, swing
-    ) -> StepChoice:
+        self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw, swing,
+        u_ref=None,
+    ) -> StepChoice:  # fmt: skip
         """The decision re-made after ``event`` (``predicted``) from the measured state ``elapsed``
         s into the same single support (this step's push is over), for the nominal ``(u_nom,
         r_nom)``, against the commit's row (its normal and ``alpha y_k`` at ``event.point``) and
@@ -281,7 +291,8 @@ class TimingCommit:
             float(elapsed),
             False,
         )
-        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min - shift, r_max - shift))
+        bounds = (r_min - shift, r_max - shift)
+        return self(sample, u_nom, yaw, swing, r_nom, event.point, bounds, u_ref=u_ref)
 
     def can_redecide(self, event: CommitEvent, elapsed: float) -> bool:
         """Whether ``elapsed`` s into single support is still before the commit's earliest
@@ -335,7 +346,7 @@ class TimingCommit:
 
     def redecide_through(
         self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
-        swing, push=None, shift: float = 0.0, current: float | None = None,
+        swing, push=None, shift: float = 0.0, current: float | None = None, u_ref=None,
     ) -> StepChoice:  # fmt: skip
         """The decision re-made (``through``) ``elapsed`` s into the single support of ``event``'s
         step from the measured state and push status ``push`` (as `commit`), for the nominal
@@ -343,7 +354,8 @@ class TimingCommit:
         ``event.point`` plus ``shift`` (`innovation`, 0 unless the commit's push was pending and
         has started; ignored with ``compensate``). The range is this tick's (`r_range`: a
         changed touchdown leaves the swing ``min_remaining``), widened down to ``current``, the
-        remaining time of the decision in force (s), which stays available."""
+        remaining time of the decision in force (s), which stays available; ``u_ref``: its
+        footstep (`reach`)."""
         if not self.through:
             raise ValueError("redecide_through needs through=True")
         sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
@@ -353,9 +365,10 @@ class TimingCommit:
         if self.moving:  # the row at this tick's predicted end (no push may be acting)
             if sample.push_accel is not None or shift:
                 raise ValueError("a moving re-decision is made with no push acting and no shift")
-            return self(sample, u_nom, yaw, swing, r_nom, self.point(sample), (r_min, r_max))
+            point = self.point(sample)
+            return self(sample, u_nom, yaw, swing, r_nom, point, (r_min, r_max), u_ref=u_ref)
         shift = 0.0 if self.compensate else shift
-        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min, r_max), shift)
+        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min, r_max), shift, u_ref)
 
     def h_hat(self, event: CommitEvent) -> float:
         """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision."""

@@ -20,7 +20,8 @@ QP of `controllers.dtcbf` with its exact box solver: the least slack the limits 
 (`dtcbf.required_slack`), then the exact minimizer with the row relaxed by it. The candidates are
 ``n_candidates`` equally spaced durations on ``[r_min, r_max]`` and ``r_nom`` (clipped to the
 range), so the answer is the exact optimum over that set, and the nominal decision comes back
-unchanged when it is feasible.
+unchanged when it is feasible. With ``reach`` each candidate's footstep box is also cut to the
+footsteps the swing can still reach in that time (`controllers.timing.reach`).
 
 Choice among candidates: those whose required slack is within ``1e-12`` m of the least (all that
 need none, when some do), then the least cost among them; a cost within ``1e-12`` m^2 of another
@@ -43,6 +44,7 @@ from controllers.footstep_qp import (
     solve_footstep_exact,
 )
 from controllers.timing.expectation import SampleState, TimedStepModel, expected_next_state
+from controllers.timing.reach import SwingReach
 
 _TIE = 1e-12  # m^2 (costs) and m (slacks) this close count as equal
 
@@ -108,6 +110,8 @@ def choose_step(
     w_t: float = 0.01,
     reference=None,
     shift: float = 0.0,
+    reach: SwingReach | None = None,
+    u_ref=None,
 ) -> StepChoice:
     """The footstep and remaining single-support time (see the module doc).
 
@@ -124,6 +128,9 @@ def choose_step(
       reference: the point (2,) m that sets the row's normal and ``alpha h(reference)``
         (`timed_rows`; default the COM position).
       shift: added to the row's right side, m (`timed_rows`).
+      reach: with ``u_ref`` (2,), the footstep in force (global axes from the stance foot, m):
+        each candidate ``r``'s footstep stays within `SwingReach.limits` around it (the swing's
+        reach; default none: the footstep limits only).
 
     Returns:
       `StepChoice`.
@@ -135,15 +142,23 @@ def choose_step(
         raise ValueError(f"w_t must be finite and >= 0 (m^2), got {w_t}")
     if not np.isfinite(heading):
         raise ValueError(f"heading must be finite (rad), got {heading}")
+    if (reach is None) != (u_ref is None):
+        raise ValueError("reach and u_ref go together")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
     rows = timed_rows(state, r, obstacle, alpha, model, reference, shift)
+    if reach is None:
+        boxes = [limits] * len(r)
+    else:
+        boxes = [reach.limits(limits, u_ref, heading, stance, rj) for rj in r.tolist()]
     nominal = Halfspace(rows.a[-1], rows.b[-1])
-    if r[-1] == r_nom and required_slack(nominal, heading, stance, limits) == 0.0:
-        u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, limits))
+    if r[-1] == r_nom and required_slack(nominal, heading, stance, boxes[-1]) == 0.0:
+        u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, boxes[-1]))
         if np.array_equal(u, u_nom):  # cost 0 at r_nom itself: no candidate can beat it
             return StepChoice(u, float(r_nom), 0.0, False, 0.0, nominal)
     halfspaces = [Halfspace(rows.a[j], rows.b[j]) for j in range(len(r))]
-    slack = np.array([required_slack(hs, heading, stance, limits) for hs in halfspaces])
+    slack = np.array(
+        [required_slack(hs, heading, stance, box) for hs, box in zip(halfspaces, boxes)]
+    )
     admissible = np.flatnonzero(slack <= slack.min() + _TIE)
     order = admissible[np.lexsort((-r[admissible], np.abs(r[admissible] - r_nom)))]
     lam = model.hlip.lam
@@ -152,7 +167,7 @@ def choose_step(
         bound = w_t * (lam * (r[j] - r_nom)) ** 2  # the cost's time part: no footstep does better
         if best is not None and bound > best[2] + _TIE:
             break  # later candidates are farther from r_nom
-        u = solve_footstep_exact(footstep_qp(halfspaces[j], u_nom, heading, stance, limits))
+        u = solve_footstep_exact(footstep_qp(halfspaces[j], u_nom, heading, stance, boxes[j]))
         d = u - u_nom
         cost = float(d @ d) + float(bound)
         if best is None or cost < best[2] - _TIE:

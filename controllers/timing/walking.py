@@ -23,11 +23,14 @@ pending, over this tick's range and against the commit's row shifted by the push
 `TimingCommit.preview` the swing steers before the commit to the decision a commit at that tick
 would make. With `TimingCommit.swing_rescue` the swing clock
 runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing
-is where a step of the rescue-timed duration would have it. With a capped commit
-(`TimingCommit.cap`) that came while this step's push was pending or acting the commit is final
-(unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the measured
-state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions`` counts the
-decisions made (commits and re-decisions), ``touchdown_samples`` the measured state at each impact.
+is where a step of the rescue-timed duration would have it. With `TimingCommit.reach` the commit's
+footstep stays within the swing's reach of the HLIP law's footstep at that tick (the one the
+swing is heading for) and each re-decision's within reach of the decision in force. With a capped
+commit (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is
+final (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the
+measured state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions``
+counts the decisions made (commits and re-decisions), ``touchdown_samples`` the measured state at
+each impact.
 """
 
 from __future__ import annotations
@@ -161,7 +164,7 @@ class TimedWalkingController(WalkingController):
             push = self._status_before_commit(data, acting)
             ev = commit.commit(
                 len(self.events), data.time, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom,
-                self.yaw, self.swing, push,
+                self.yaw, self.swing, push, u_ref=plan.u_nom,
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
@@ -225,7 +228,7 @@ class TimedWalkingController(WalkingController):
         shift = 0.0 if self.timing_commit.compensate else self.push_shift  # the row's, applied
         choice = self.timing_commit.redecide_through(
             ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
-            shift, current,
+            shift, current, u_ref=self.u_cmd,
         )  # fmt: skip
         sample = measured_sample(com, com_vel, stance_xy, t_in, push)
         self._apply_redecision(choice, plan, stance_xy, t_in, sample, shift)
@@ -259,7 +262,7 @@ class TimedWalkingController(WalkingController):
         )
         choice = self.timing_commit.redecide(
             self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
-            self.swing,
+            self.swing, u_ref=self.u_cmd,
         )  # fmt: skip
         self._apply_redecision(
             choice, plan, stance_xy, t_in, measured_sample(com, com_vel, stance_xy, t_in)

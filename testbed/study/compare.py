@@ -152,6 +152,7 @@ def aggregate(
         "model": config.model,
         "hold_cop": config.hold_cop,  # False: the ankle strategy (centre of pressure released)
         "swing_replan": config.swing_replan,
+        "swing_reach": config.swing_reach,  # m/s^2 (0: no reach limit)
         "errors": len(errors),
         "safe": count["safe"],
         "unsafe": count["unsafe"],

@@ -72,6 +72,7 @@ RECORD_FIELDS = (
 MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
 
 FILTRATIONS = ("commit", "final", "touchdown")  # TrialConfig.timing_filtration
+MAX_SWING_REACH = 1000.0  # m/s^2 (a limit beyond it never binds on a footstep within the limits)
 MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
 
@@ -161,6 +162,14 @@ def parse_args(argv):
         help="re-plan the swing foot's horizontal path from its reference's current state at each "
         "new target or step time (controllers/swing.py); default: the whole path moves to the "
         "new target at once",
+    )
+    p.add_argument(
+        "--swing-reach",
+        default=0.0,
+        help="with --timing-aware and --swing-replan: the largest acceleration, m/s^2 per "
+        "heading-frame axis, that a footstep decision made during the swing may add to the swing "
+        "foot's reference (controllers/timing/reach.py; 0, default: no limit; else in "
+        f"(0, {MAX_SWING_REACH:g}])",
     )
     p.add_argument(
         "--audit-states",
@@ -321,6 +330,9 @@ def check_options(args):
     timing_filtration = check_choice("timing-filtration", args.timing_filtration, FILTRATIONS)
     if timing_filtration != "commit" and not args.timing_aware:
         raise UsageError(f"--timing-filtration {timing_filtration} goes with --timing-aware")
+    swing_reach = check_number("swing-reach", args.swing_reach, 0.0, MAX_SWING_REACH)
+    if swing_reach != 0 and not (args.timing_aware and args.swing_replan):
+        raise UsageError("--swing-reach goes with --timing-aware and --swing-replan")
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -353,6 +365,7 @@ def check_options(args):
         model=model,
         hold_cop=not args.ankle,
         swing_replan=args.swing_replan,
+        swing_reach=swing_reach,
         audit_states=audit_states,
         audit_pushes=audit_pushes,
         out=out,

@@ -160,6 +160,7 @@ def table(res: dict) -> str:
         f"model {res['model']}"
         + ("" if res.get("hold_cop", True) else " (ankle strategy)")
         + (" (swing re-planned)" if res.get("swing_replan", False) else "")
+        + (f" (swing reach {res['swing_reach']:g} m/s^2)" if res.get("swing_reach", 0) else "")
     ]
     lines += [f"  {name:<{width}}  {value}" for name, value in rows]
     lines.append("  (how each bound and verdict is made: docs/certified-bound.md)")

@@ -46,6 +46,7 @@ import numpy as np
 
 from controllers import hlip
 from controllers.timing.commit import TimingCommit
+from controllers.timing.reach import SwingReach
 from testbed.sim.pushes import hlip_image, sample_push
 from testbed.study.commit_audit import audit_commits, snapshot_commits
 from testbed.study.footstep_filter import ControllerFilter
@@ -96,6 +97,7 @@ class TrialConfig:
     timing_weight: float = 0.01  # timing_aware: the filter's price of the step time (w_t), m^2
     timing_filtration: str = "commit"  # timing_aware: F_k at the commit, "final" or "touchdown"
     swing_replan: bool = False  # the swing's horizontal path re-planned at a new target
+    swing_reach: float = 0.0  # timing_aware + swing_replan: a decision's added swing accel, m/s^2
 
     @classmethod
     def from_stored(cls, config: dict) -> TrialConfig:
@@ -160,7 +162,7 @@ def make_walker(
             preview=config.timing_preview, moving=config.timing_redecide == "moving",
             from_model=config.timing_redecide == "innovation",
             compensate=config.timing_redecide == "compensate",
-            w_t=config.timing_weight,
+            w_t=config.timing_weight, reach=swing_reach(config, spec),
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
@@ -172,6 +174,16 @@ def make_walker(
         on_tick=on_tick,
         timing_guard=filt.timing_guard if config.safe_timing else None,
     )
+
+
+def swing_reach(config: TrialConfig, spec) -> SwingReach | None:
+    """The timing-aware decisions' reach limit (`controllers.timing.reach`; None: off): the
+    re-planned swing's shortest segment is the walk's (`controllers.walking.WalkingController`)."""
+    if config.swing_reach == 0:
+        return None
+    if not (config.timing_aware and config.swing_replan):
+        raise ValueError("swing_reach goes with timing_aware and swing_replan")
+    return SwingReach(config.swing_reach, min_segment=2.0 / spec.walk.gains.wn_swing)
 
 
 def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
