@@ -109,6 +109,45 @@ ARMS = {
         "feed-forward instead of a jump the foot tracks only in part (its unsafe event is h at "
         "the samples)",
     ),
+    "aware_reach": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "touchdown",
+            "swing_replan": True,
+            "swing_reach": 10.0,
+        },
+        "timing-aware filter (swing re-planned, decisions within the swing's reach)",
+        "aware_replan with each decision's footstep within the box whose move adds at most "
+        "10 m/s^2 to the re-planned swing reference (controllers/timing/reach.py; its unsafe event "
+        "is h at the samples)",
+    ),
+    "aware_lag": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "filter",
+        },
+        "timing-aware filter (compensating re-decisions, rows on the predicted landing)",
+        "aware_compensate with each decision's DTCBF row imposed on where the swing foot is "
+        "predicted to land (its measured tracking state and the swing PD's lag, "
+        "controllers/timing/placement.py), and h_hat from that landing (F_k at the last "
+        "decision; its unsafe event is h at the samples)",
+    ),
+    "aware_landing": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "predict",
+        },
+        "timing-aware filter (compensating re-decisions, h_hat at the predicted landing)",
+        "aware_compensate (the same walk) with h_hat of each decision taken at where the swing "
+        "foot is predicted to land (its measured tracking state and the swing PD's lag, "
+        "controllers/timing/placement.py) instead of the commanded footstep (F_k at the last "
+        "decision; its unsafe event is h at the samples)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from controllers.dtcbf import CircleObstacle
-from controllers.footstep_qp import FootstepLimits
 from controllers.swing import SwingClock, quintic_segment, segment_rows
 from controllers.timing.filter import candidate_times, choose_step
 from controllers.timing.reach import PEAK, SwingReach
@@ -101,7 +100,8 @@ def choose(obstacle, alpha, model, heading, stance, reach=None, u_ref=None):
     )  # fmt: skip
 
 
-CASES = [  # obstacle centre x, alpha, heading, stance, model, reach accel, reference (heading frame)
+# obstacle centre x, alpha, heading, stance, model, reach accel, reference (heading frame)
+CASES = [
     (1.6, 0.9, 0.0, "left", "fixed", 20.0, [0.25, -0.2]),
     (1.6, 0.9, 0.4, "right", "fixed", 8.0, [0.2, 0.25]),
     (2.2, 0.95, -0.3, "left", "after_push", 15.0, [0.3, -0.15]),

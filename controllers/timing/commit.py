@@ -69,6 +69,7 @@ from controllers.timing.reach import SwingReach
 from controllers.timing.step_map import push_image
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
+LAG_MODES = ("off", "predict", "filter")  # TimingCommit.lag
 CAP_NODES = 18  # push-start nodes of the capped model (h_hat's quadrature error ~1e-7 m, not 6e-6)
 
 
@@ -119,6 +120,11 @@ class TimingCommit:
       reach: the swing's reach (`controllers.timing.reach.SwingReach`): each decision made with
         the footstep in force ``u_ref`` (the commit and every re-decision) keeps its footstep
         within the box the swing can still reach by the decision's touchdown (default none).
+      lag: the placement model of the moved swing path (`controllers.timing.placement`; the
+        walking controller measures the swing's tracking state at each decision): "off"
+        (default), "predict" (each decision is the filter's on the commanded footstep and
+        ``h_hat`` takes where the foot is predicted to land) or "filter" (each decision's row is
+        imposed on that landing, and ``h_hat`` takes it).
     """
 
     obstacle: CircleObstacle
@@ -138,11 +144,14 @@ class TimingCommit:
     from_model: bool = False
     compensate: bool = False
     reach: SwingReach | None = None
+    lag: str = "off"
 
     def __post_init__(self):
         for name in ("swing_rescue", "through", "preview"):
             if getattr(self, name) and not self.predicted:
                 raise ValueError(f"{name} goes with predicted sampling")
+        if self.lag not in LAG_MODES:
+            raise ValueError(f"lag must be one of {', '.join(LAG_MODES)}, got {self.lag!r}")
         if self.moving and not self.through:
             raise ValueError("moving goes with through")
         if self.from_model and (not self.through or self.moving):
@@ -225,17 +234,19 @@ class TimingCommit:
 
     def __call__(
         self, sample: SampleState, u_nom, yaw: float, swing_side: str, r_nom: float | None = None,
-        reference=None, bounds=None, shift: float = 0.0, u_ref=None,
+        reference=None, bounds=None, shift: float = 0.0, u_ref=None, swing_lag=None,
     ) -> StepChoice:  # fmt: skip
         """`choose_step` for the measured sample and the nominal decision ``(u_nom, r_nom)``
         (``r_nom`` None: `r_range`'s; else clipped to the range); ``reference``, ``shift``:
         `choose_step`'s; ``bounds``: ``(r_min, r_max)`` in place of `r_range`'s, s; ``u_ref``:
-        the footstep in force (2,), m, around which `reach` applies (None: no reach limit)."""
+        the footstep in force (2,), m, around which `reach` applies (None: no reach limit);
+        ``swing_lag``: the swing's tracking state (`SwingLag`; None: the row on the commanded
+        footstep)."""
         r_min, r_default, r_max = self.r_range(sample.elapsed)
         if bounds is not None:
             r_min, r_max = bounds
         r_nom = r_default if r_nom is None else min(max(r_nom, r_min), r_max)
-        return choose_step(
+        choice = choose_step(
             sample,
             u_nom,
             r_nom,
@@ -253,27 +264,32 @@ class TimingCommit:
             shift=shift,
             reach=self.reach if u_ref is not None else None,
             u_ref=u_ref if self.reach is not None else None,
+            lag=swing_lag if self.lag == "filter" else None,
         )
+        if swing_lag is not None and self.lag == "predict":
+            choice = choice._replace(placed=swing_lag.placed(choice.u, choice.r))
+        return choice
 
     def commit(
         self, step: int, time: float, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
-        swing, push=None, u_ref=None,
+        swing, push=None, u_ref=None, swing_lag=None,
     ) -> CommitEvent:  # fmt: skip
         """The decision at the sampling instant ``elapsed`` s into single support of ``step``, from
         the measured COM position and velocity (3,) or (2,), the stance foot (2,) and the HLIP
         law's footstep ``u_nom`` (global, m) for the nominal remaining time ``r_nom`` (s). ``push``:
         None (this step's push is
         over, or none is expected), "pending", or ``(accel (2,) m/s^2, remaining s)`` in
-        progress; ``u_ref``: the footstep the swing is heading for (`reach`)."""
+        progress; ``u_ref``: the footstep the swing is heading for (`reach`); ``swing_lag``: the
+        swing's tracking state (`lag`)."""
         sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
         point = self.point(sample)
         reference = point if self.predicted else None
-        choice = self(sample, u_nom, yaw, swing, r_nom, reference, u_ref=u_ref)
+        choice = self(sample, u_nom, yaw, swing, r_nom, reference, u_ref=u_ref, swing_lag=swing_lag)
         return CommitEvent(step, time, sample, u_nom, r_nom, choice, point)
 
     def redecide(
         self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw, swing,
-        u_ref=None,
+        u_ref=None, swing_lag=None,
     ) -> StepChoice:  # fmt: skip
         """The decision re-made after ``event`` (``predicted``) from the measured state ``elapsed``
         s into the same single support (this step's push is over), for the nominal ``(u_nom,
@@ -292,7 +308,9 @@ class TimingCommit:
             False,
         )
         bounds = (r_min - shift, r_max - shift)
-        return self(sample, u_nom, yaw, swing, r_nom, event.point, bounds, u_ref=u_ref)
+        return self(
+            sample, u_nom, yaw, swing, r_nom, event.point, bounds, u_ref=u_ref, swing_lag=swing_lag
+        )
 
     def can_redecide(self, event: CommitEvent, elapsed: float) -> bool:
         """Whether ``elapsed`` s into single support is still before the commit's earliest
@@ -347,6 +365,7 @@ class TimingCommit:
     def redecide_through(
         self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,
         swing, push=None, shift: float = 0.0, current: float | None = None, u_ref=None,
+        swing_lag=None,
     ) -> StepChoice:  # fmt: skip
         """The decision re-made (``through``) ``elapsed`` s into the single support of ``event``'s
         step from the measured state and push status ``push`` (as `commit`), for the nominal
@@ -355,7 +374,7 @@ class TimingCommit:
         has started; ignored with ``compensate``). The range is this tick's (`r_range`: a
         changed touchdown leaves the swing ``min_remaining``), widened down to ``current``, the
         remaining time of the decision in force (s), which stays available; ``u_ref``: its
-        footstep (`reach`)."""
+        footstep (`reach`); ``swing_lag``: the swing's tracking state (`lag`)."""
         if not self.through:
             raise ValueError("redecide_through needs through=True")
         sample = measured_sample(com, com_vel, stance_xy, elapsed, push)
@@ -366,13 +385,17 @@ class TimingCommit:
             if sample.push_accel is not None or shift:
                 raise ValueError("a moving re-decision is made with no push acting and no shift")
             point = self.point(sample)
-            return self(sample, u_nom, yaw, swing, r_nom, point, (r_min, r_max), u_ref=u_ref)
+            bounds = (r_min, r_max)
+            return self(sample, u_nom, yaw, swing, r_nom, point, bounds, 0.0, u_ref, swing_lag)
         shift = 0.0 if self.compensate else shift
-        return self(sample, u_nom, yaw, swing, r_nom, event.point, (r_min, r_max), shift, u_ref)
+        bounds = (r_min, r_max)
+        return self(sample, u_nom, yaw, swing, r_nom, event.point, bounds, shift, u_ref, swing_lag)
 
     def h_hat(self, event: CommitEvent) -> float:
-        """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision."""
-        return h_hat(event.sample, event.choice.u, event.choice.r, self.obstacle, self.model)
+        """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision (its predicted
+        landing with `lag`)."""
+        choice = event.choice
+        return h_hat(event.sample, choice.landing, choice.r, self.obstacle, self.model)
 
 
 def measured_sample(com, com_vel, stance_xy, elapsed: float, push=None) -> SampleState:

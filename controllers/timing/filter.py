@@ -21,7 +21,8 @@ QP of `controllers.dtcbf` with its exact box solver: the least slack the limits 
 ``n_candidates`` equally spaced durations on ``[r_min, r_max]`` and ``r_nom`` (clipped to the
 range), so the answer is the exact optimum over that set, and the nominal decision comes back
 unchanged when it is feasible. With ``reach`` each candidate's footstep box is also cut to the
-footsteps the swing can still reach in that time (`controllers.timing.reach`).
+footsteps the swing can still reach in that time (`controllers.timing.reach`); with ``lag`` each
+row is imposed on where the foot is predicted to land (`controllers.timing.placement`).
 
 Choice among candidates: those whose required slack is within ``1e-12`` m of the least (all that
 need none, when some do), then the least cost among them; a cost within ``1e-12`` m^2 of another
@@ -44,6 +45,7 @@ from controllers.footstep_qp import (
     solve_footstep_exact,
 )
 from controllers.timing.expectation import SampleState, TimedStepModel, expected_next_state
+from controllers.timing.placement import SwingLag
 from controllers.timing.reach import SwingReach
 
 _TIE = 1e-12  # m^2 (costs) and m (slacks) this close count as equal
@@ -56,6 +58,12 @@ class StepChoice(NamedTuple):
     active: bool  # the decision differs from (u_nom, r_nom)
     cost: float  # ||u - u_nom||^2 + w_t (lam (r - r_nom))^2, m^2
     row: Halfspace  # the DTCBF row a^T u >= b at the chosen r (a (2,), b m)
+    placed: np.ndarray | None = None  # with a lag model: where the foot is predicted to land (2,)
+
+    @property
+    def landing(self) -> np.ndarray:
+        """The footstep the step model takes: the predicted landing, else the decision's ``u``."""
+        return self.u if self.placed is None else self.placed
 
 
 def timed_rows(
@@ -112,6 +120,7 @@ def choose_step(
     shift: float = 0.0,
     reach: SwingReach | None = None,
     u_ref=None,
+    lag: SwingLag | None = None,
 ) -> StepChoice:
     """The footstep and remaining single-support time (see the module doc).
 
@@ -131,6 +140,8 @@ def choose_step(
       reach: with ``u_ref`` (2,), the footstep in force (global axes from the stance foot, m):
         each candidate ``r``'s footstep stays within `SwingReach.limits` around it (the swing's
         reach; default none: the footstep limits only).
+      lag: the swing's tracking state (`controllers.timing.placement.SwingLag`): each row is
+        imposed on the footstep the foot is predicted to land on (default none: the commanded).
 
     Returns:
       `StepChoice`.
@@ -146,6 +157,8 @@ def choose_step(
         raise ValueError("reach and u_ref go together")
     r = candidate_times(r_nom, r_min, r_max, n_candidates)
     rows = timed_rows(state, r, obstacle, alpha, model, reference, shift)
+    if lag is not None:
+        rows = lag.rows(rows, r)
     if reach is None:
         boxes = [limits] * len(r)
     else:
@@ -154,7 +167,8 @@ def choose_step(
     if r[-1] == r_nom and required_slack(nominal, heading, stance, boxes[-1]) == 0.0:
         u = solve_footstep_exact(footstep_qp(nominal, u_nom, heading, stance, boxes[-1]))
         if np.array_equal(u, u_nom):  # cost 0 at r_nom itself: no candidate can beat it
-            return StepChoice(u, float(r_nom), 0.0, False, 0.0, nominal)
+            placed = None if lag is None else lag.placed(u, r[-1])
+            return StepChoice(u, float(r_nom), 0.0, False, 0.0, nominal, placed)
     halfspaces = [Halfspace(rows.a[j], rows.b[j]) for j in range(len(r))]
     slack = np.array(
         [required_slack(hs, heading, stance, box) for hs, box in zip(halfspaces, boxes)]
@@ -174,4 +188,5 @@ def choose_step(
             best = (j, u, cost)
     j, u, cost = best
     changed = bool(np.max(np.abs(u - u_nom)) > 1e-9 or abs(r[j] - r_nom) > 1e-12)
-    return StepChoice(u, float(r[j]), float(slack[j]), changed, cost, halfspaces[j])
+    placed = None if lag is None else lag.placed(u, r[j])
+    return StepChoice(u, float(r[j]), float(slack[j]), changed, cost, halfspaces[j], placed)

@@ -25,7 +25,9 @@ would make. With `TimingCommit.swing_rescue` the swing clock
 runs, until the commit, on ``t_in + r_nom`` (re-set every tick), so that at the commit the swing
 is where a step of the rescue-timed duration would have it. With `TimingCommit.reach` the commit's
 footstep stays within the swing's reach of the HLIP law's footstep at that tick (the one the
-swing is heading for) and each re-decision's within reach of the decision in force. With a capped
+swing is heading for) and each re-decision's within reach of the decision in force; with
+`TimingCommit.lag` on each decision gets the swing's tracking state (`_swing_lag`: the reference
+heading for the footstep in force and the foot's measured position and velocity). With a capped
 commit (`TimingCommit.cap`) that came while this step's push was pending or acting the commit is
 final (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the
 measured state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions``
@@ -38,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.timing.commit import measured_sample
+from controllers.timing.placement import SwingLag
 from controllers.walking import WalkingController
 
 
@@ -147,7 +150,7 @@ class TimedWalkingController(WalkingController):
                 if commit.through:
                     self._redecide_through(data, com, com_vel, stance_xy, t_in)
                 else:
-                    self._redecide(com, com_vel, stance_xy, t_in)
+                    self._redecide(data, com, com_vel, stance_xy, t_in)
             return
         acting, previous = self._observe(data)
         self.push_seen = self.push_seen or acting
@@ -165,6 +168,7 @@ class TimedWalkingController(WalkingController):
             ev = commit.commit(
                 len(self.events), data.time, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom,
                 self.yaw, self.swing, push, u_ref=plan.u_nom,
+                swing_lag=self._swing_lag(data, stance_xy, t_in, plan.u_nom),
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
@@ -229,6 +233,7 @@ class TimedWalkingController(WalkingController):
         choice = self.timing_commit.redecide_through(
             ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
             shift, current, u_ref=self.u_cmd,
+            swing_lag=self._swing_lag(data, stance_xy, t_in, self.u_cmd),
         )  # fmt: skip
         sample = measured_sample(com, com_vel, stance_xy, t_in, push)
         self._apply_redecision(choice, plan, stance_xy, t_in, sample, shift)
@@ -246,7 +251,7 @@ class TimedWalkingController(WalkingController):
             r_min, r_max = bounds
         return min(max(self.nominal_duration - t_in, r_min), r_max)
 
-    def _redecide(self, com, com_vel, stance_xy, t_in: float) -> None:
+    def _redecide(self, data, com, com_vel, stance_xy, t_in: float) -> None:
         """The decision re-made from the measured state against the commit's row; the footstep
         freezes at ``freeze_phase`` of the step or at the commit's earliest touchdown
         (`TimingCommit.can_redecide`)."""
@@ -263,9 +268,31 @@ class TimedWalkingController(WalkingController):
         choice = self.timing_commit.redecide(
             self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
             self.swing, u_ref=self.u_cmd,
+            swing_lag=self._swing_lag(data, stance_xy, t_in, self.u_cmd),
         )  # fmt: skip
         self._apply_redecision(
             choice, plan, stance_xy, t_in, measured_sample(com, com_vel, stance_xy, t_in)
+        )
+
+    def _swing_lag(self, data, stance_xy, t_in: float, u_force) -> SwingLag | None:
+        """With `TimingCommit.lag`: the swing's tracking state now (`SwingLag`), its reference
+        heading for ``u_force`` (global axes from the stance foot, m); else None."""
+        if self.timing_commit.lag == "off":
+            return None
+        cfg = self.config
+        target = np.array([stance_xy[0] + u_force[0], stance_xy[1] + u_force[1], 0.0])
+        ref = self.clock.reference(
+            self.swing_start, target, t_in, cfg.swing_height, cfg.touchdown_speed, cfg.late_speed
+        )
+        site = self.robot.feet[self.swing].site
+        foot_vel = self.robot.site_jacobian(data, site)[:3] @ data.qvel
+        return SwingLag(
+            cfg.gains.wn_swing,
+            self.clock.phase(t_in),
+            ref[0, :2] - data.site_xpos[site][:2],
+            foot_vel[:2],
+            target[:2] - self.swing_start[:2],
+            np.asarray(u_force, dtype=float)[:2].copy(),
         )
 
     def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, shift=0.0) -> None:

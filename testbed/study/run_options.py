@@ -172,6 +172,14 @@ def parse_args(argv):
         f"(0, {MAX_SWING_REACH:g}])",
     )
     p.add_argument(
+        "--timing-lag",
+        default="off",
+        help="with --timing-aware (not --swing-replan): the placement model, from the swing foot's "
+        "measured tracking state and its PD's lag (controllers/timing/placement.py): off "
+        "(default), predict (h_hat takes where the foot is predicted to land) or filter (also "
+        "each decision's DTCBF row is imposed on that landing)",
+    )
+    p.add_argument(
         "--audit-states",
         default=AUDIT_STATES,
         help="saved states per trial re-simulated under fresh pushes for the assumption audit "
@@ -333,6 +341,11 @@ def check_options(args):
     swing_reach = check_number("swing-reach", args.swing_reach, 0.0, MAX_SWING_REACH)
     if swing_reach != 0 and not (args.timing_aware and args.swing_replan):
         raise UsageError("--swing-reach goes with --timing-aware and --swing-replan")
+    timing_lag = check_choice("timing-lag", args.timing_lag, ("off", "predict", "filter"))
+    if timing_lag != "off" and (not args.timing_aware or args.swing_replan):
+        raise UsageError(
+            f"--timing-lag {timing_lag} goes with --timing-aware and not with --swing-replan"
+        )
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -382,6 +395,7 @@ def check_options(args):
         timing_preview=args.timing_preview,
         timing_weight=timing_weight,
         timing_filtration=timing_filtration,
+        timing_lag=timing_lag,
     )
 
 

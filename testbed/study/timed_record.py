@@ -31,7 +31,9 @@ impact); of the step's last decision (the commit's, or its last re-decision): ``
 (``h[k+1]`` minus it: the model's error after the last decision, what a re-decision cannot see),
 ``timed_shift_final`` (its row's innovation shift, m) and ``timed_slack_final`` (m); the commit's
 ``timed_h_hat_commit`` and ``timed_residual_commit`` (aligned with ``h_hat``, equal to it with the
-commit's filtration).
+commit's filtration). With the placement model (``timing_lag`` "predict" or "filter")
+``timed_u_landing`` is where the last decision predicted the foot to land, and the ``h_hat`` of
+every decision takes that landing.
 
 The arm's assumption audit (testbed.study.commit_audit) re-simulates these samples: its entry of
 state ``k`` has ``h_k = h[k]`` and ``h_hat = h_hat[k]``.
@@ -121,7 +123,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     finals = controller.finals[:m]
     h_hat_final = np.array(
         [
-            h_hat_of(sample, f.u, f.r, obstacle, commit.model)
+            h_hat_of(sample, f.landing, f.r, obstacle, commit.model)
             for sample, f in zip(controller.final_samples[: m - 1], finals)
         ]
     )
@@ -136,7 +138,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     }[config.timing_filtration]
     u_cmd = np.array([c.choice.u for c in commits]).reshape(-1, 2)
     u_final = np.array([f.u for f in controller.finals[:m]]).reshape(-1, 2)
-    return {
+    out = {
         "outcome": "unsafe" if first_unsafe is not None else ended,
         "first_unsafe": first_unsafe,
         "h": h,
@@ -165,3 +167,6 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
         "timed_active": np.array([c.choice.active for c in commits], dtype=bool),
         "timed_step_duration": duration,
     }
+    if commit.lag != "off":  # the last decision's predicted landing (controllers.timing.placement)
+        out["timed_u_landing"] = np.array([f.landing for f in finals]).reshape(-1, 2)
+    return out

@@ -98,6 +98,7 @@ class TrialConfig:
     timing_filtration: str = "commit"  # timing_aware: F_k at the commit, "final" or "touchdown"
     swing_replan: bool = False  # the swing's horizontal path re-planned at a new target
     swing_reach: float = 0.0  # timing_aware + swing_replan: a decision's added swing accel, m/s^2
+    timing_lag: str = "off"  # timing_aware, moved swing: the placement model, "predict" or "filter"
 
     @classmethod
     def from_stored(cls, config: dict) -> TrialConfig:
@@ -163,6 +164,7 @@ def make_walker(
             from_model=config.timing_redecide == "innovation",
             compensate=config.timing_redecide == "compensate",
             w_t=config.timing_weight, reach=swing_reach(config, spec),
+            lag=lag_model(config),
         )  # fmt: skip
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
@@ -184,6 +186,14 @@ def swing_reach(config: TrialConfig, spec) -> SwingReach | None:
     if not (config.timing_aware and config.swing_replan):
         raise ValueError("swing_reach goes with timing_aware and swing_replan")
     return SwingReach(config.swing_reach, min_segment=2.0 / spec.walk.gains.wn_swing)
+
+
+def lag_model(config: TrialConfig) -> str:
+    """How the timing-aware decisions take the swing's tracking lag (`TimingCommit.lag`,
+    `controllers.timing.placement`): a model of the moved swing path only."""
+    if config.timing_lag != "off" and config.swing_replan:
+        raise ValueError("timing_lag models the moved swing path: not with swing_replan")
+    return config.timing_lag
 
 
 def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
