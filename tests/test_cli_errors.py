@@ -70,6 +70,13 @@ CASES = [
     ("experiments.swing_replan", ["--study", "RUN"], ["--study", "no cell folder", "aware_replan"]),
     ("experiments.swing_replan", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.swing_replan", [], ["the following arguments are required: --study"]),
+    ("experiments.swing_landing", ["--study", "RUN"], ["--study", "aware_landing"]),
+    ("experiments.swing_landing", ["--study", "FILE"], ["--study", "not a folder"]),
+    (
+        "experiments.swing_landing",
+        ["--study", "RUN", "--pilot", "FILE"],
+        ["--pilot", "not a folder"],
+    ),
     (
         "testbed.run",
         ["--timing-aware", "--timing-filtration", "later"],
