@@ -23,6 +23,8 @@ from experiments.docs_timing_tables import (
     arm_line,
     budget_table,
     filtration_table,
+    landing_pilot_table,
+    landing_table,
     pilot_table,
     pilots,
     study_table,
@@ -41,8 +43,10 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_005", "aware_through", "dmax 0.05"),
     ("study_compensate", "aware_compensate", "the issue's cells and two at dmax 0.05"),
     ("study_replan", "aware_replan", "dmax 0.2, and the ankle strategy at 0.3"),
+    ("study_landing", "aware_landing", "the issue's cells"),
 )
-LINED = ("study_compensate", "study_replan")  # studies with a README line of targets met
+# studies with a README line of targets met
+LINED = ("study_compensate", "study_replan", "study_landing")
 TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
     (
         "filtration",
@@ -55,6 +59,20 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "swing.csv",
         "The swing path moved at once against re-planned (issue 17; {link})",
         swing_table,
+    ),
+    (
+        "landing",
+        "landing.csv",
+        "Where the swing foot lands: h_hat at the commanded footstep against the predicted "
+        "landing (issue 17; {link})",
+        landing_table,
+    ),
+    (
+        "landing",
+        "pilot.csv",
+        "Pilots: the swing made to land where the filter asks (unsafe / falls, McNemar p against "
+        "`aware_compensate`; issue 17; {link})",
+        landing_pilot_table,
     ),
     (
         "noise_budget",

@@ -187,3 +187,52 @@ def swing_table(rows: list[dict]) -> str:
             f"{pair('final_residual_sd_mm', s)} | {pair('touchdown_gap_neg_p99_mm', d)} |"
         )
     return "\n".join(lines)
+
+
+def landing_table(rows: list[dict]) -> str:
+    """``experiments.swing_landing``'s cells: one walk with ``h_hat`` at the commanded footstep
+    and at the predicted landing (landing distance, residual, delta, realized condition)."""
+    lines = [
+        "| variant | dmax | alpha | trials | unsafe / falls | landed to footstep, median mm: "
+        "commanded -> predicted | residual mean mm | sd / sigma | delta / analytic | gap mean "
+        "mm | gap negative p99 / analytic delta | audit share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
+
+        def pair(key, scale=1.0, fmt="{:.2f}"):
+            return " -> ".join(_num(r[f"{w}_{key}"], scale, fmt) for w in ("commanded", "landing"))
+
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{int(r['unsafe'])} / {int(r['falls'])} | "
+            f"{pair('distance_median_mm', fmt='{:.1f}')} | "
+            f"{pair('residual_mean_mm', fmt='{:+.1f}')} | {pair('residual_sd_mm', s)} | "
+            f"{pair('delta_upper_mm', d, '{:.1f}')} | {pair('gap_mean_mm', fmt='{:.1f}')} | "
+            f"{pair('gap_neg_p99_mm', d)} | {_num(r['landing_audit_below_c_share'], 1, '{:.3f}')} |"
+        )
+    return "\n".join(lines)
+
+
+def landing_pilot_table(rows: list[dict]) -> str:
+    """``experiments.swing_landing``'s pilots: unsafe / falls of the arms that make the swing land
+    where the filter asks, beside the study's arms on the same trials."""
+    names = ("fixed", "aware_compensate", "aware_replan", "aware_lag", "aware_reach")
+    lines = [
+        "| variant | dmax | alpha | arm | trials | " + " | ".join(f"`{n}`" for n in names) + " |",
+        "|---|---|---|---|---|" + "---|" * len(names),
+    ]
+    for r in rows:
+        cells = []
+        for n in names:
+            falls = r.get(f"{n}_falls", "")
+            if falls == "":
+                cells.append("-")
+                continue
+            cells.append(f"{int(r[f'{n}_unsafe'])} / {int(falls)} (p {r[f'{n}_falls_p']:.2g})")
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | "
+            f"{int(r['trials'])} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines)

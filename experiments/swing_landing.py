@@ -72,7 +72,10 @@ def cell_row(folder: Path) -> dict:
     loaded = {name: load_run(folder / arm) for name, arm in VERSIONS.items()}
     (cfg, moved, seed), (_, landed, seed_l) = loaded["commanded"], loaded["landing"]
     if len(moved) != len(landed) or seed != seed_l:
-        raise UsageError(f"{folder}: aware_landing does not hold aware_compensate's trials")
+        raise UsageError(
+            f"{folder}: aware_landing holds {len(landed)} trials (seed {seed_l}), "
+            f"aware_compensate {len(moved)} (seed {seed}): not one walk"
+        )
     check_same_walk(folder, moved, landed)
     h = SCENARIO.hlip
     an = analytic_delta_sigma(cfg["dmax"], h.lam, h.t_ssp)

@@ -97,3 +97,16 @@ def test_residual_over_the_measured_duration_is_the_exact_hlip_map_of_that_durat
         k: v for k, v in record.items() if k != "x"
     }  # e.g. hand-made records: no states, all nan
     assert np.all(np.isnan(residual_measured_duration(bare, dmax, base)))
+
+
+def test_residual_by_timing_pairs_a_timed_records_residual_with_the_step_it_crosses():
+    """In a timing-aware record residual[k] runs from step k-1's sample across impact k-1."""
+    res = [9.0, 0.1, 0.2, 0.3, 0.4]  # residual[0]: from the start-up, paired with no step
+    flags = [True, False, True, False, False]
+    out = residual_by_timing([{"residual": res, "retimed": flags, "timed_elapsed": [0.1] * 5}])
+    assert out.retimed.n == 2 and math.isclose(out.retimed.mean, 0.2)  # residual[1], [3]
+    assert out.fixed.n == 2 and math.isclose(out.fixed.mean, 0.3)  # residual[2], [4]
+    assert math.isclose(out.share, 0.5)
+    record = {"residual": res, "x": [[0.0] * 6] * 6, "u": [[0.0, 0.0]] * 5, "h": [1.0] * 6}
+    record.update(step_duration=[0.33] * 5, obstacle=[2.0, 0.0], timed_elapsed=[0.1] * 5)
+    assert np.all(np.isnan(residual_measured_duration(record, 0.1, SCENARIO.hlip)))

@@ -59,6 +59,12 @@ class TimingResiduals:
         return out
 
 
+def is_timed(record: dict) -> bool:
+    """Whether ``record`` is a timing-aware trial's (`testbed.study.timed_record`: ``h`` at the
+    sampling instants)."""
+    return "timed_elapsed" in record
+
+
 def retimed_fraction(records: list[dict]) -> float:
     """Share of the full body's steps that timing adaptation shortened (nan if no record has
     steps)."""
@@ -81,6 +87,8 @@ def residual_measured_duration(record: dict, dmax: float, config) -> np.ndarray:
 
     out = np.full(len(record["residual"]), np.nan)
     if not all(key in record for key in ("x", "u", "step_duration", "obstacle", "h")):
+        return out
+    if is_timed(record):  # h at the sampling instants: not the pre-impact map's samples
         return out
     x, u = np.asarray(record["x"], dtype=float), np.asarray(record["u"], dtype=float)
     dur = np.asarray(record["step_duration"], dtype=float)
@@ -106,7 +114,10 @@ def residual_by_timing(
     """Residual ``h - h_hat`` statistics on the steps timing adaptation shortened and on the others.
 
     ``residual[j]`` and ``retimed[j]`` describe the same step (from ``x_j`` to ``x_j+1``, ended by
-    impact ``j``); steps without a finite residual are left out. With ``dmax`` and ``config`` (the
+    impact ``j``); in a timing-aware record (`is_timed`) ``residual[j]`` runs from the sample of
+    step ``j - 1`` to the next one, across impact ``j - 1``, so it is paired with ``retimed[j -
+    1]`` (``residual[0]``, from the start-up, with none); steps without a finite residual are left
+    out. With ``dmax`` and ``config`` (the
     scenario's HlipConfig), also ``retimed_measured`` and ``fixed_measured``: the same with the HLIP
     map over each step's measured duration (`residual_measured_duration`), over the steps that have
     both residuals.
@@ -115,11 +126,13 @@ def residual_by_timing(
     res, flag, res_t = [], [], []
     for r in records:
         x, f = np.asarray(r["residual"], dtype=float), np.asarray(r.get("retimed", []), dtype=bool)
+        first = 1 if is_timed(r) else 0
+        x = x[first:]
         m = min(x.size, f.size)
         res.append(x[:m])
         flag.append(f[:m])
         res_t.append(
-            residual_measured_duration(r, dmax, config)[:m] if measured else np.full(m, np.nan)
+            residual_measured_duration(r, dmax, config)[first:][:m] if measured else np.full(m, np.nan)
         )
     res = np.concatenate(res) if res else np.zeros(0)
     flag = np.concatenate(flag) if flag else np.zeros(0, dtype=bool)
