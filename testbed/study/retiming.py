@@ -131,9 +131,8 @@ def residual_by_timing(
         m = min(x.size, f.size)
         res.append(x[:m])
         flag.append(f[:m])
-        res_t.append(
-            residual_measured_duration(r, dmax, config)[first:][:m] if measured else np.full(m, np.nan)
-        )
+        at_duration = residual_measured_duration(r, dmax, config) if measured else None
+        res_t.append(at_duration[first:][:m] if measured else np.full(m, np.nan))
     res = np.concatenate(res) if res else np.zeros(0)
     flag = np.concatenate(flag) if flag else np.zeros(0, dtype=bool)
     res_t = np.concatenate(res_t) if res_t else np.zeros(0)
