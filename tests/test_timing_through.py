@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.timing.commit import TimingCommit, measured_sample
-from controllers.timing.expectation import SampleState, expected_next_state
+from controllers.timing.commit import TimingCommit
+from controllers.timing.expectation import SampleState, expected_next_state, measured_sample
 from testbed.run import main
 from testbed.runner.cli import cli_main
 from testbed.sim.pushes import PUSH_DURATION

@@ -315,3 +315,19 @@ def h_hat(state: SampleState, u, r: float, obstacle: CircleObstacle, model: Time
         * we[None, None, None, None, :]
     )
     return float(np.sum(obstacle.signed_distance(p) * w))
+
+
+def measured_sample(com, com_vel, stance_xy, elapsed: float, push=None) -> SampleState:
+    """`SampleState` from the measured COM position and velocity (3,) or (2,), the stance foot and
+    the push status ``push``: None (over, or none expected), "pending", or ``(accel (2,) m/s^2,
+    remaining s)`` in progress."""
+    measured = push is not None and push != "pending"
+    return SampleState(
+        np.array(com[:2], dtype=float),
+        np.array(com_vel[:2], dtype=float),
+        np.array(stance_xy[:2], dtype=float),
+        float(elapsed),
+        push == "pending",
+        np.array(push[0], dtype=float) if measured else None,
+        float(push[1]) if measured else 0.0,
+    )

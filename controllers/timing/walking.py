@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.timing.commit import measured_sample
+from controllers.timing.expectation import measured_sample
 from controllers.timing.placement import SwingLag
 from controllers.walking import WalkingController
 
