@@ -194,9 +194,10 @@ def landing_table(rows: list[dict]) -> str:
     and at the predicted landing (landing distance, residual, delta, realized condition)."""
     lines = [
         "| variant | dmax | alpha | trials | unsafe / falls | landed to footstep, median mm: "
-        "commanded -> predicted | residual mean mm | sd / sigma | delta / analytic | gap mean "
-        "mm | gap negative p99 / analytic delta | audit share |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "commanded -> predicted | residual mean mm | on re-timed steps | on the others | sd / "
+        "sigma | delta / analytic | gap mean mm | gap negative p99 / analytic delta | audit "
+        "share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
@@ -208,7 +209,9 @@ def landing_table(rows: list[dict]) -> str:
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
             f"{int(r['unsafe'])} / {int(r['falls'])} | "
             f"{pair('distance_median_mm', fmt='{:.1f}')} | "
-            f"{pair('residual_mean_mm', fmt='{:+.1f}')} | {pair('residual_sd_mm', s)} | "
+            f"{pair('residual_mean_mm', fmt='{:+.1f}')} | "
+            f"{pair('residual_mean_retimed_mm', fmt='{:+.1f}')} | "
+            f"{pair('residual_mean_fixed_mm', fmt='{:+.1f}')} | {pair('residual_sd_mm', s)} | "
             f"{pair('delta_upper_mm', d, '{:.1f}')} | {pair('gap_mean_mm', fmt='{:.1f}')} | "
             f"{pair('gap_neg_p99_mm', d)} | {_num(r['landing_audit_below_c_share'], 1, '{:.3f}')} |"
         )

@@ -11,8 +11,10 @@ footstep (``aware_compensate``) or at where the placement model predicts the foo
 cell: the distance from where the foot landed to the commanded footstep and to the predicted
 landing (median and 95th percentile), and for both versions the residual mean and sd, the
 estimated delta's upper limit, the filter gap (mean, negative part's 99th percentile: the
-realized condition), the audit's share of states with ``E[h'|x] < alpha h - c`` (the same walk and
-audit in both) and the plug-in and certified bounds, aggregated as ``python -m testbed.run`` does.
+realized condition), the residual mean on the steps the rescue timing shortened and on the
+others (`testbed.study.retiming.residual_by_timing`), the audit's share of states with
+``E[h'|x] < alpha h - c`` (the same walk and audit in both) and the plug-in and certified bounds,
+aggregated as ``python -m testbed.run`` does.
 
 ``--pilot``: cell folders holding ``aware_lag/`` (each decision's row imposed on the predicted
 landing) or ``aware_reach/`` (the re-planned swing, decisions within its reach) trials on the first
@@ -35,6 +37,7 @@ from experiments.timing_filtration import _stats, _targets, check_same_walk
 from testbed.runner.atomic import replacing
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
+from testbed.study.retiming import residual_by_timing
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
 
@@ -95,6 +98,10 @@ def cell_row(folder: Path) -> dict:
     for name, (c, recs, s) in loaded.items():
         stats = _stats(recs, TrialConfig.from_stored(c), s)
         row.update({f"{name}_{k}": stats[k] for k in STATS})
+        split = residual_by_timing(recs)  # the steps the rescue timing shortened, and the others
+        row["retimed_share"] = split.share
+        row[f"{name}_residual_mean_retimed_mm"] = 1e3 * split.retimed.mean
+        row[f"{name}_residual_mean_fixed_mm"] = 1e3 * split.fixed.mean
     return row
 
 
@@ -177,10 +184,10 @@ def report(rows: list[dict], pilots: list[dict]) -> str:
         "analytic delta.",
         "",
         "| variant | dmax | alpha | unsafe / falls | landed to footstep, median / p95: commanded "
-        "| predicted | residual mean: commanded / predicted | sd | delta | gap mean / neg p99: "
-        "commanded | predicted | targets: commanded | predicted | audit share | plug-in / "
-        "certified (predicted) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| predicted | residual mean: commanded / predicted | on re-timed steps (share) | on the "
+        "others | sd | delta | gap mean / neg p99: commanded | predicted | targets: commanded | "
+        "predicted | audit share | plug-in / certified (predicted) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
@@ -190,6 +197,9 @@ def report(rows: list[dict], pilots: list[dict]) -> str:
             f"{r[f'{c}_distance_median_mm']:.1f} / {r[f'{c}_distance_p95_mm']:.0f} | "
             f"{r[f'{p}_distance_median_mm']:.1f} / {r[f'{p}_distance_p95_mm']:.0f} | "
             f"{r[f'{c}_residual_mean_mm']:+.2f} / {r[f'{p}_residual_mean_mm']:+.2f} | "
+            f"{r[f'{c}_residual_mean_retimed_mm']:+.1f} / {r[f'{p}_residual_mean_retimed_mm']:+.1f}"
+            f" ({r['retimed_share']:.2f}) | "
+            f"{r[f'{c}_residual_mean_fixed_mm']:+.1f} / {r[f'{p}_residual_mean_fixed_mm']:+.1f} | "
             f"{r[f'{c}_residual_sd_mm'] / s:.2f}x / {r[f'{p}_residual_sd_mm'] / s:.2f}x | "
             f"{r[f'{c}_delta_upper_mm'] / d:.1f}x / {r[f'{p}_delta_upper_mm'] / d:.1f}x | "
             f"{r[f'{c}_gap_mean_mm']:.1f} / {r[f'{c}_gap_neg_p99_mm']:.1f} | "

@@ -64,6 +64,15 @@ def test_the_comparison_is_the_records(study, tmp_path):
         resid = np.concatenate([np.asarray(r["residual"], float) for r in recs])
         resid = resid[np.isfinite(resid)]
         assert float(row[f"{key}_residual_mean_mm"]) == pytest.approx(1e3 * resid.mean())
+    # the residual on the re-timed steps: residual[k] crosses impact k-1
+    pairs = [
+        (x, f)
+        for r in landed
+        for x, f in zip(r["residual"][1:], r["retimed"])
+        if x is not None and np.isfinite(x)
+    ]
+    fixed = [x for x, f in pairs if not f]
+    assert float(row["landing_residual_mean_fixed_mm"]) == pytest.approx(1e3 * np.mean(fixed))
     # the pilot arm against the study's on the same trials
     (pilot,) = list(csv.DictReader(open(res / "pilot.csv")))
     assert pilot["arm"] == "aware_lag"
