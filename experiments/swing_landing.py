@@ -43,6 +43,8 @@ from testbed.study.trial import TrialConfig
 
 VERSIONS = {"commanded": "aware_compensate", "landing": "aware_landing"}
 PILOT_ARMS = ("aware_lag", "aware_reach")
+LONG = 0.02  # s: a step longer than T_SSP by this much (a late touchdown or a lengthened step)
+BEFORE = 6  # steps before a fall in which a long step is looked for
 STUDY_ARMS = ("fixed", "aware_compensate", "aware_replan")
 STATS = (
     "residual_mean_mm",
@@ -105,6 +107,21 @@ def cell_row(folder: Path) -> dict:
     return row
 
 
+def long_steps(recs: list[dict]) -> tuple[float, float]:
+    """The share of steps longer than ``T_SSP + LONG``, and the share of the
+    falls with such a step among the last ``BEFORE`` steps before the fall (nan without falls)."""
+    limit = SCENARIO.hlip.t_ssp + LONG
+    dur = [np.asarray(r["timed_step_duration"], dtype=float) for r in recs]
+    every = np.concatenate(dur)
+    every = every[np.isfinite(every)]
+    before = [
+        bool(np.any(d[np.isfinite(d)][-BEFORE:] > limit))
+        for r, d in zip(recs, dur)
+        if r["outcome"] == "fall"
+    ]
+    return float(np.mean(every > limit)), float(np.mean(before)) if before else np.nan
+
+
 def pilot_rows(pilots: list[str], studies: list[str]) -> list[dict]:
     """Each pilot cell and arm against the study's arms on the same (first) trials."""
     rows = []
@@ -128,6 +145,8 @@ def pilot_rows(pilots: list[str], studies: list[str]) -> list[dict]:
                 row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in rs)
                 row[f"{name}_falls"] = int(falls.sum())
                 row[f"{name}_falls_p"] = _mcnemar(falls, base)
+                if "timed_step_duration" in rs[0]:
+                    row[f"{name}_long_share"], row[f"{name}_long_before_fall"] = long_steps(rs)
                 key = "timed_u_landing" if "timed_u_landing" in rs[0] else "timed_u_final"
                 if "timed_u_placed" in rs[0]:
                     row[f"{name}_landing_median_mm"] = 1e3 * float(
@@ -215,8 +234,11 @@ def report(rows: list[dict], pilots: list[dict]) -> str:
             "## Pilots: the swing made to land where the filter asks",
             "",
             "Unsafe / falls on the cell's first trials (the same pushes), McNemar's exact p of "
-            "the falls against `aware_compensate` in brackets, and the median distance from the "
-            "landed foot to the footstep the arm's model expects (mm).",
+            "the falls against `aware_compensate` in brackets, the median distance from the "
+            "landed foot to the footstep the arm's model expects (mm), the share of steps longer "
+            f"than T_SSP + {1e3 * LONG:.0f} ms (touchdowns later than the nominal step: a late "
+            "foot or a lengthened step) and the share of the falls with "
+            f"such a step among the {BEFORE} steps before them.",
             "",
             "| variant | dmax | alpha | trials | " + " | ".join(names) + " |",
             "|---|---|---|---|" + "---|" * len(names),
@@ -229,6 +251,10 @@ def report(rows: list[dict], pilots: list[dict]) -> str:
                     continue
                 dist = r.get(f"{n}_landing_median_mm")
                 where = f", {dist:.1f} mm" if dist is not None and dist == dist else ""
+                long = r.get(f"{n}_long_share")
+                if long is not None:
+                    before = r[f"{n}_long_before_fall"]
+                    where += f"; long {long:.3f}, before falls {before:.2f}"
                 cells.append(
                     f"{r[f'{n}_unsafe']} / {r[f'{n}_falls']} (p {r[f'{n}_falls_p']:.2g}){where}"
                 )
