@@ -220,7 +220,8 @@ def landing_table(rows: list[dict]) -> str:
 
 def landing_pilot_table(rows: list[dict]) -> str:
     """``experiments.swing_landing``'s pilots: unsafe / falls of the arms that make the swing land
-    where the filter asks, beside the study's arms on the same trials."""
+    where the filter asks, beside the study's arms on the same trials, and each arm's share of
+    steps longer than T_SSP + 20 ms."""
     names = ("fixed", "aware_compensate", "aware_replan", "aware_lag", "aware_reach")
     lines = [
         "| variant | dmax | alpha | arm | trials | " + " | ".join(f"`{n}`" for n in names) + " |",
@@ -233,7 +234,10 @@ def landing_pilot_table(rows: list[dict]) -> str:
             if falls == "":
                 cells.append("-")
                 continue
-            cells.append(f"{int(r[f'{n}_unsafe'])} / {int(falls)} (p {r[f'{n}_falls_p']:.2g})")
+            long = _num(r.get(f"{n}_long_share", ""), 0.01, "{:.1f}%")
+            cells.append(
+                f"{int(r[f'{n}_unsafe'])} / {int(falls)} (p {r[f'{n}_falls_p']:.2g}); long {long}"
+            )
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | "
             f"{int(r['trials'])} | " + " | ".join(cells) + " |"
