@@ -74,7 +74,10 @@ def test_rows_are_the_row_on_the_landing():
             want = rows.a[j] @ lag.placed(u, rj) - rows.b[j]
             assert moved.a[j] @ u - moved.b[j] == pytest.approx(want, abs=1e-12)
     with pytest.raises(ValueError, match="remaining times"):
-        lag.gains([0.0])
+        lag.gains([-0.01])
+    # a touchdown due now, late in the step: the foot lands where it is, whatever the command
+    late = lag._replace(phase=1.2)
+    np.testing.assert_allclose(late.placed([0.9, -0.4], 0.0), late.u_force - late.error, atol=1e-15)
 
 
 def test_no_lag_left_is_the_commanded_filter():

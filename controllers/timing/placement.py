@@ -64,16 +64,19 @@ class SwingLag(NamedTuple):
     u_force: np.ndarray
 
     def gains(self, r) -> tuple[np.ndarray, np.ndarray]:
-        """``kappa(r)`` (R,) and ``eps(r)`` (R, 2) for remaining times ``r`` (R,) > 0, s."""
+        """``kappa(r)`` (R,) and ``eps(r)`` (R, 2) for remaining times ``r`` (R,) >= 0, s. At
+        ``r = 0`` (a touchdown due now, after the planned one: phase 1) the foot lands where it
+        is: ``kappa = 1``, ``eps = e``."""
         r = np.atleast_1d(np.asarray(r, dtype=float))
-        if np.any(r <= 0) or not np.all(np.isfinite(r)):
-            raise ValueError(f"remaining times must be finite and > 0 (s), got {r}")
+        if np.any(r < 0) or not np.all(np.isfinite(r)):
+            raise ValueError(f"remaining times must be finite and >= 0 (s), got {r}")
         b, db = _quintic(self.phase)
         rest = max(1.0 - self.phase, 0.0)
         decay = np.exp(-self.wn * r)
         kappa = (b * (1.0 + self.wn * r) + db * rest) * decay
         e = np.asarray(self.error, dtype=float)
-        e_dot = np.asarray(self.path, dtype=float) * (db * rest) / r[:, None] - self.foot_vel
+        safe = np.where(r > 0, r, 1.0)  # e' r -> 0 at r = 0 (phase 1: b' = 0)
+        e_dot = np.asarray(self.path, dtype=float) * (db * rest) / safe[:, None] - self.foot_vel
         eps = (e + (e_dot + self.wn * e) * r[:, None]) * decay[:, None]
         return kappa, eps
 
