@@ -69,7 +69,7 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
     ),
     (
         "landing",
-        "pilot.csv",
+        "landing_pilots.csv",
         "Pilots: the swing made to land where the filter asks (unsafe / falls, McNemar p against "
         "`aware_compensate`; issue 17; {link})",
         landing_pilot_table,

@@ -239,7 +239,8 @@ def landing_pilot_table(rows: list[dict]) -> str:
                 f"{int(r[f'{n}_unsafe'])} / {int(falls)} (p {r[f'{n}_falls_p']:.2g}); long {long}"
             )
         lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | "
-            f"{int(r['trials'])} | " + " | ".join(cells) + " |"
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            + " | ".join(cells)
+            + " |"
         )
     return "\n".join(lines)

@@ -20,7 +20,7 @@ aggregated as ``python -m testbed.run`` does.
 landing) or ``aware_reach/`` (the re-planned swing, decisions within its reach) trials on the first
 trials of a ``--study`` cell; per arm: unsafe and falls on those trials beside the study's
 ``fixed``, ``aware_compensate`` and ``aware_replan`` (McNemar's exact p against
-``aware_compensate``, paired), and the landing distance. Writes ``landing.csv``, ``pilot.csv``,
+``aware_compensate``, paired), and the landing distance. Writes ``landing.csv``, ``landing_pilots.csv``,
 ``report.md`` (tables first) and ``landing.png``.
 """
 
@@ -123,36 +123,34 @@ def long_steps(recs: list[dict]) -> tuple[float, float]:
 
 
 def pilot_rows(pilots: list[str], studies: list[str]) -> list[dict]:
-    """Each pilot cell and arm against the study's arms on the same (first) trials."""
+    """Each pilot cell (its pilot arms) against the study's arms on the same (first) trials."""
+    folders = sorted({f for arm in PILOT_ARMS for f in study_cells(pilots, arm)})
     rows = []
-    for arm in PILOT_ARMS:
-        for folder in study_cells(pilots, arm):
-            cfg, recs, seed = load_run(folder / arm)
-            n = len(recs)
-            rel = folder.relative_to(next(Path(p) for p in pilots if Path(p) in folder.parents))
-            here = [Path(s) / rel for s in studies if (Path(s) / rel / STUDY_ARMS[1]).is_dir()]
-            if not here:
-                raise UsageError(f"--pilot {folder}: no --study cell {rel} holds aware_compensate")
-            study = {a: load_run(here[0] / a) for a in STUDY_ARMS if (here[0] / a).is_dir()}
-            if any(s != seed or len(r) < n for _, r, s in study.values()):
-                raise UsageError(f"--pilot {folder}: not the study cell's first {n} trials")
-            base = np.array([r["outcome"] == "fall" for r in study[STUDY_ARMS[1]][1][:n]])
-            row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"]}
-            row.update({"arm": arm, "trials": n})
-            for name, (_, rs, _) in [*study.items(), (arm, (cfg, recs, seed))]:
-                rs = rs[:n]
-                falls = np.array([r["outcome"] == "fall" for r in rs])
-                row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in rs)
-                row[f"{name}_falls"] = int(falls.sum())
-                row[f"{name}_falls_p"] = _mcnemar(falls, base)
-                if "timed_step_duration" in rs[0]:
-                    row[f"{name}_long_share"], row[f"{name}_long_before_fall"] = long_steps(rs)
-                key = "timed_u_landing" if "timed_u_landing" in rs[0] else "timed_u_final"
-                if "timed_u_placed" in rs[0]:
-                    row[f"{name}_landing_median_mm"] = 1e3 * float(
-                        np.median(landing_distance(rs, key))
-                    )
-            rows.append(row)
+    for folder in folders:
+        arms = {a: load_run(folder / a) for a in PILOT_ARMS if (folder / a).is_dir()}
+        cfg, _, seed = next(iter(arms.values()))
+        n = min(len(r) for _, r, _ in arms.values())
+        rel = folder.relative_to(next(Path(p) for p in pilots if Path(p) in folder.parents))
+        here = [Path(s) / rel for s in studies if (Path(s) / rel / STUDY_ARMS[1]).is_dir()]
+        if not here:
+            raise UsageError(f"--pilot {folder}: no --study cell {rel} holds aware_compensate")
+        study = {a: load_run(here[0] / a) for a in STUDY_ARMS if (here[0] / a).is_dir()}
+        if any(s != seed or len(r) < n for _, r, s in [*study.values(), *arms.values()]):
+            raise UsageError(f"--pilot {folder}: not the study cell's first {n} trials")
+        base = np.array([r["outcome"] == "fall" for r in study[STUDY_ARMS[1]][1][:n]])
+        row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"], "trials": n}
+        for name, (_, rs, _) in [*study.items(), *arms.items()]:
+            rs = rs[:n]
+            falls = np.array([r["outcome"] == "fall" for r in rs])
+            row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in rs)
+            row[f"{name}_falls"] = int(falls.sum())
+            row[f"{name}_falls_p"] = _mcnemar(falls, base)
+            if "timed_step_duration" in rs[0]:
+                row[f"{name}_long_share"], row[f"{name}_long_before_fall"] = long_steps(rs)
+            key = "timed_u_landing" if "timed_u_landing" in rs[0] else "timed_u_final"
+            if "timed_u_placed" in rs[0]:
+                row[f"{name}_landing_median_mm"] = 1e3 * float(np.median(landing_distance(rs, key)))
+        rows.append(row)
     return rows
 
 
@@ -162,15 +160,15 @@ def figure(out: Path, rows: list[dict]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    labels = [f"{r['variant']}\n{r['dmax']:g}/{r['alpha']:g}" for r in rows]
+    labels = [f"{r['variant']} {r['dmax']:g}/{r['alpha']:g}" for r in rows]
     x = np.arange(len(rows))
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.0))
     for ax, (key, title, unit) in zip(
         axes,
         (
             ("distance_median_mm", "landed foot to the footstep (median)", "mm"),
             ("residual_mean_mm", "residual mean (F_k at the last decision)", "mm"),
-            ("gap_neg_p99_mm", "realized condition: negative gap, p99", "mm"),
+            ("gap_neg_p99_mm", "negative gap, p99 (commanded: the filter's own row, 0)", "mm"),
         ),
     ):
         for off, name, label in ((-0.2, "commanded", "commanded"), (0.2, "landing", "predicted")):
@@ -179,7 +177,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
             ax.axhspan(-1.5, 1.5, color="0.85", zorder=0, label="target +-1.5 mm")
         if key == "gap_neg_p99_mm":
             ax.plot(x, [r["analytic_delta_mm"] for r in rows], "k_", ms=14, label="analytic delta")
-        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
         ax.set_title(title, fontsize=9)
         ax.set_ylabel(unit)
         ax.legend(fontsize=7)
@@ -294,7 +292,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     write_tables(out, "landing.csv", _table(rows), text)
     if pilots:
-        write_tables(out, "pilot.csv", _table(pilots), text)
+        write_tables(out, "landing_pilots.csv", _table(pilots), text)
     figure(out, rows)
     print(text)
     return 0

@@ -74,8 +74,8 @@ def test_the_comparison_is_the_records(study, tmp_path):
     fixed = [x for x, f in pairs if not f]
     assert float(row["landing_residual_mean_fixed_mm"]) == pytest.approx(1e3 * np.mean(fixed))
     # the pilot arm against the study's on the same trials
-    (pilot,) = list(csv.DictReader(open(res / "pilot.csv")))
-    assert pilot["arm"] == "aware_lag"
+    (pilot,) = list(csv.DictReader(open(res / "landing_pilots.csv")))
+    assert "aware_reach_falls" not in pilot  # no such arm walked
     lag = _records(cell / "aware_lag")
     assert int(pilot["aware_lag_falls"]) == sum(r["outcome"] == "fall" for r in lag)
     assert int(pilot["aware_compensate_falls"]) == sum(r["outcome"] == "fall" for r in moved)
