@@ -20,8 +20,8 @@ aggregated as ``python -m testbed.run`` does.
 landing) or ``aware_reach/`` (the re-planned swing, decisions within its reach) trials on the first
 trials of a ``--study`` cell; per arm: unsafe and falls on those trials beside the study's
 ``fixed``, ``aware_compensate`` and ``aware_replan`` (McNemar's exact p against
-``aware_compensate``, paired), and the landing distance. Writes ``landing.csv``, ``landing_pilots.csv``,
-``report.md`` (tables first) and ``landing.png``.
+``aware_compensate``, paired), the landing distance and the long steps (`long_steps`). Writes
+``landing.csv``, ``landing_pilots.csv``, ``report.md`` (tables first) and ``landing.png``.
 """
 
 from __future__ import annotations
