@@ -30,6 +30,7 @@ from experiments.docs_timing_tables import (
     study_table,
     swing_table,
     timing_table,
+    touchdown_table,
 )
 from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
@@ -73,6 +74,12 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "Pilots: the swing made to land where the filter asks (unsafe / falls, McNemar p against "
         "`aware_compensate`; issue 17; {link})",
         landing_pilot_table,
+    ),
+    (
+        "touchdown_timing",
+        "touchdown.csv",
+        "When the foot lands against when the last decision planned it (issue 17; {link})",
+        touchdown_table,
     ),
     (
         "noise_budget",

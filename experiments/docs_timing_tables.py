@@ -244,3 +244,29 @@ def landing_pilot_table(rows: list[dict]) -> str:
             + " |"
         )
     return "\n".join(lines)
+
+
+def touchdown_table(rows: list[dict]) -> str:
+    """``experiments.touchdown_timing``'s cells: the residual after the last decision with the
+    planned and with the actual time to the impact, by step length."""
+    lines = [
+        "| variant | dmax | alpha | trials | residual mm, planned -> actual time to impact: steps "
+        "< 0.22 s | nominal length | all | planned minus actual touchdown, ms (share > 20 ms): "
+        "steps < 0.22 s | nominal length |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+
+        def pair(g):
+            planned = _num(r[f"{g}_residual_planned_mm"], 1, "{:+.1f}")
+            return f"{planned} -> {_num(r[f'{g}_residual_actual_mm'], 1, '{:+.1f}')}"
+
+        def early(g):
+            return f"{r[f'{g}_early_ms']:.0f} ({r[f'{g}_early_share']:.2f})"
+
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{pair('short')} | {pair('nominal')} | {pair('all')} | {early('short')} | "
+            f"{early('nominal')} |"
+        )
+    return "\n".join(lines)

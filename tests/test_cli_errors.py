@@ -72,6 +72,8 @@ CASES = [
     ("experiments.swing_replan", [], ["the following arguments are required: --study"]),
     ("experiments.swing_landing", ["--study", "RUN"], ["--study", "aware_landing"]),
     ("experiments.swing_landing", ["--study", "FILE"], ["--study", "not a folder"]),
+    ("experiments.touchdown_timing", ["--cells", "RUN"], ["--cells", "no aware_landing/"]),
+    ("experiments.touchdown_timing", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
     (
         "experiments.swing_landing",
         ["--study", "RUN", "--pilot", "FILE"],
