@@ -135,9 +135,10 @@ def figure(out: Path, rows: list[dict]) -> Path:
                 hatch=hatch,
                 label=f"{label}, {kind} time to impact",
             )
-    ax.axhspan(-1.5, 1.5, color="0.85", zorder=0)
+    ax.axhspan(-1.5, 1.5, color="0.85", zorder=0, label="target +-1.5 mm")
     ax.set_xticks(x, [f"{r['variant']} {r['dmax']:g}/{r['alpha']:g}" for r in rows])
     ax.set_ylabel("residual mean after the last decision, mm")
+    ax.set_title("the last decision's residual with its planned and the actual time to the impact")
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = out / "touchdown.png"

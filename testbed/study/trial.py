@@ -45,14 +45,13 @@ from collections.abc import Callable
 import numpy as np
 
 from controllers import hlip
-from controllers.timing.commit import TimingCommit
-from controllers.timing.reach import SwingReach
 from testbed.sim.pushes import hlip_image, sample_push
 from testbed.study.commit_audit import audit_commits, snapshot_commits
 from testbed.study.footstep_filter import ControllerFilter
 from testbed.study.prediction import expected_h
 from testbed.study.scenario import SCENARIO, initial_com, obstacle_for, physics_model
 from testbed.study.timed_record import timed_fields
+from testbed.study.timing_commit import timing_commit
 from testbed.study.trial_audit import (
     AUDIT_PUSHES,
     AUDIT_STATES,
@@ -154,18 +153,7 @@ def make_walker(
     )
     model = physics_model(config.model) if model is None else model
     if config.timing_aware:
-        obstacle, gait = obstacle_for(config.model), spec.walk.gait
-        commit = TimingCommit(
-            obstacle, config.alpha, gait, config.dmax, phase=config.timing_phase,
-            predicted=config.timing_predicted, cap=config.timing_cap,
-            swing_rescue=config.timing_swing == "rescue",
-            through=config.timing_redecide in ("through", "moving", "innovation", "compensate"),
-            preview=config.timing_preview, moving=config.timing_redecide == "moving",
-            from_model=config.timing_redecide == "innovation",
-            compensate=config.timing_redecide == "compensate",
-            w_t=config.timing_weight, reach=swing_reach(config, spec),
-            lag=lag_model(config),
-        )  # fmt: skip
+        commit = timing_commit(config, spec, obstacle_for(config.model))
         rng = np.random.default_rng(child_seed(seed_seq, 0))
         return Walker(model, spec, rng, on_tick=on_tick, timing_commit=commit)
     return Walker(
@@ -176,24 +164,6 @@ def make_walker(
         on_tick=on_tick,
         timing_guard=filt.timing_guard if config.safe_timing else None,
     )
-
-
-def swing_reach(config: TrialConfig, spec) -> SwingReach | None:
-    """The timing-aware decisions' reach limit (`controllers.timing.reach`; None: off): the
-    re-planned swing's shortest segment is the walk's (`controllers.walking.WalkingController`)."""
-    if config.swing_reach == 0:
-        return None
-    if not (config.timing_aware and config.swing_replan):
-        raise ValueError("swing_reach goes with timing_aware and swing_replan")
-    return SwingReach(config.swing_reach, min_segment=2.0 / spec.walk.gains.wn_swing)
-
-
-def lag_model(config: TrialConfig) -> str:
-    """How the timing-aware decisions take the swing's tracking lag (`TimingCommit.lag`,
-    `controllers.timing.placement`): a model of the moved swing path only."""
-    if config.timing_lag != "off" and config.swing_replan:
-        raise ValueError("timing_lag models the moved swing path: not with swing_replan")
-    return config.timing_lag
 
 
 def child_seed(seed_seq: np.random.SeedSequence, j: int) -> np.random.SeedSequence:
