@@ -37,7 +37,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from testbed.runner.atomic import replacing, write_text_atomic  # noqa: E402
+from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic  # noqa: E402
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
@@ -228,9 +228,7 @@ def plot(out: Path, rows: list[dict]) -> Path:
     fig.suptitle("Undisturbed gaits vs exact HLIP (x: plain bars, y: hatched; dashed: goal)")
     fig.tight_layout()
     path = out / "acceptance.png"
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=110)
     return path
 
 

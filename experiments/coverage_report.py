@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import save_figure_atomic, write_text_atomic
 
 
 def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
@@ -155,9 +155,7 @@ def plot(path: Path, summaries: list[dict], reps: list[dict]) -> None:
         fontsize=7,
     )
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=130)
 
 
 def _fmt_cov(s, name):

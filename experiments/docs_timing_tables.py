@@ -162,6 +162,11 @@ def _num(value, scale: float, fmt: str) -> str:
     return "-" if math.isnan(x) else fmt.format(x)
 
 
+def _pair(r: dict, walks: tuple[str, str], key: str, scale=1.0, fmt="{:.2f}") -> str:
+    """``a -> b``: the two walks' ``<walk>_<key>`` of row ``r`` over ``scale`` in ``fmt``."""
+    return " -> ".join(_num(r[f"{w}_{key}"], scale, fmt) for w in walks)
+
+
 def swing_table(rows: list[dict]) -> str:
     """``experiments.swing_replan``'s cells: the timing-aware walk with the swing path moved at
     once and re-planned (unsafe, falls, placement error, lag, and the residual and gap targets
@@ -176,7 +181,7 @@ def swing_table(rows: list[dict]) -> str:
         s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
 
         def pair(key, scale=1.0, fmt="{:.2f}"):
-            return " -> ".join(_num(r[f"{w}_{key}"], scale, fmt) for w in ("moved", "replan"))
+            return _pair(r, ("moved", "replan"), key, scale, fmt)
 
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['moved_trials'])} | "
@@ -203,7 +208,7 @@ def landing_table(rows: list[dict]) -> str:
         s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
 
         def pair(key, scale=1.0, fmt="{:.2f}"):
-            return " -> ".join(_num(r[f"{w}_{key}"], scale, fmt) for w in ("commanded", "landing"))
+            return _pair(r, ("commanded", "landing"), key, scale, fmt)
 
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "

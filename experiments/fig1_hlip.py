@@ -20,7 +20,7 @@ import numpy as np
 
 from testbed.reduced import model as reduced
 from testbed.reduced.disturbances import DISTRIBUTIONS
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import ArgumentParser, check_out_dir, check_seed, check_trials
 
 SUMMARY_COLUMNS = (
@@ -193,9 +193,7 @@ def plot(out: Path) -> Path:
     )
     fig.tight_layout()
     png = out / "fig1.png"
-    with replacing(png) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, png, dpi=110)
     return png
 
 

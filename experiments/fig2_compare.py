@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import MAX_STEPS, ArgumentParser, check_integer, check_out_dir
 from testbed.stats.bounds import PHI, fan_grama_liu, freedman, prop1_conditions
 
@@ -125,9 +125,7 @@ def plot(data: dict[str, np.ndarray], path: Path) -> None:
                 "\\delta/\\varphi$"
             )
     axes[0].legend(loc="upper right", fontsize=8)
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=130)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=130)
 
 
 def main(argv=None) -> int:

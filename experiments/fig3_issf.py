@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import ArgumentParser, check_integer, check_out_dir, check_seed
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.bounds import corollary1_bound, fan_grama_liu_bound, issf_floor
@@ -163,9 +163,7 @@ def plot(data: dict[str, np.ndarray], path: Path, samples: int) -> None:
     axes[1, 0].set_ylabel(f"log scale (dashed: 1/{samples} samples)")
     handles, names = axes[0, -1].get_legend_handles_labels()
     fig.legend(handles, names, loc="outside lower center", ncol=3, fontsize=8)
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
 
 
 def main(argv=None) -> int:

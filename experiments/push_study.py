@@ -41,7 +41,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from models import MODEL_VARIANTS  # noqa: E402
-from testbed.runner.atomic import replacing, write_text_atomic  # noqa: E402
+from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic  # noqa: E402
 from testbed.runner.cli import (  # noqa: E402
     ArgumentParser,
     UsageError,
@@ -256,9 +256,7 @@ def plot(out: Path) -> Path:
     ax.legend(loc="upper left")
     fig.tight_layout()
     path = out / "push_study.png"
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

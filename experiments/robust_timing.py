@@ -39,7 +39,7 @@ from scipy.stats import binomtest
 from experiments.timing_arms import ARMS
 from experiments.transfer import cells_from_args
 from experiments.transfer_study import Study, cell_dir
-from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic
 from testbed.runner.cli import (
     ArgumentParser,
     UsageError,
@@ -252,9 +252,7 @@ def figure(out: Path, rows: list[dict], arm: str = "robust") -> Path:
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     path = out / f"{arm}_timing.png"
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

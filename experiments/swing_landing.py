@@ -34,7 +34,7 @@ import numpy as np
 from experiments.timing_aware_pilot import _mcnemar, load_run
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from experiments.timing_filtration import _stats, _targets, check_same_walk
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.retiming import residual_by_timing
@@ -183,9 +183,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
         ax.legend(fontsize=7)
     fig.tight_layout()
     path = out / "landing.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=110)
     return path
 
 

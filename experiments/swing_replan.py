@@ -30,7 +30,7 @@ from experiments.timing_aware_pilot import _mcnemar, _placement, load_run
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from experiments.timing_filtration import _stats, as_final, check_same_walk
 from experiments.timing_noise_budget import lag_fit
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.scenario import SCENARIO
@@ -259,9 +259,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
     fig.suptitle("Timing-aware arm: swing path moved at once vs re-planned (paired trials)")
     fig.tight_layout()
     path = out / "swing.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic
 from testbed.runner.run_folder import metadata_path, read_metadata, read_trials
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.scenario import SCENARIO
@@ -189,9 +189,7 @@ def figure(out: Path, runs: dict, trial: int) -> Path:
     ax.set_title(f"trial {trial}: h over steps, same pushes")
     ax.legend(fontsize=7)
     path = out / "h_steps.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=110)
     return path
 
 

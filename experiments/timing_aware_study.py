@@ -24,7 +24,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from experiments.timing_aware_pilot import load_run, summarize
-from testbed.runner.atomic import replacing, write_text_atomic
+from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic
 from testbed.runner.cli import UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.compare import aggregate
@@ -247,9 +247,7 @@ def figure(out: Path, rows: list[dict], arm: str) -> Path:
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     path = out / "study.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.compare import aggregate
@@ -182,9 +182,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
     axes[1].set_xticks(x, labels, fontsize=7)
     fig.tight_layout()
     path = out / "filtration.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import cells, sort_cells, variant, write_tables
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.study.scenario import SCENARIO
@@ -180,9 +180,7 @@ def figure(out: Path, rows: list[dict], arm: str) -> Path:
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     path = out / "budget.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from controllers.timing.expectation import h_hat
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import sort_cells, variant, write_tables
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_main
 from testbed.study.trial import TrialConfig
 
@@ -142,9 +142,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = out / "touchdown.png"
-    with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=110)
     return path
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from experiments import transfer_retiming as retiming
 from experiments.transfer_study import cell_dir
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 
 INFORMATIVE = 0.5  # analytic bounds at K below this make a failure-vs-k panel worth showing
 
@@ -117,9 +117,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         fontsize=8,
     )
     paths.append(out / "heatmap.png")
-    with replacing(paths[-1]) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, paths[-1], dpi=120)
 
     picks = curve_cells(rows, variants)
     ncol = min(3, len(picks))
@@ -156,9 +154,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     paths.append(out / "failure_vs_k.png")
-    with replacing(paths[-1]) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, paths[-1], dpi=120)
 
     # delta and sigma: estimated (point and upper bound) vs the push distribution's analytic values.
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -191,9 +187,7 @@ def figures(out: Path, rows: list[dict]) -> list[Path]:
         ax.legend(fontsize=7)
     fig.tight_layout()
     paths.append(out / "delta_sigma.png")
-    with replacing(paths[-1]) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, paths[-1], dpi=120)
     if all(math.isfinite(r.get("retimed_share", math.nan)) for r in rows):
         paths.append(retiming.figure(out, rows, variants, alphas, plt, np))
     return paths

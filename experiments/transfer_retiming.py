@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.runner.atomic import replacing
+from testbed.runner.atomic import save_figure_atomic
 
 MIN_RETIMED = 30  # re-timed steps a cell needs before their residual statistics are shown
 
@@ -109,9 +109,7 @@ def figure(out: Path, rows: list[dict], variants, alphas, plt, np) -> Path:
         ax.set_xlabel("dmax (m/s)")
     fig.tight_layout()
     path = out / "retiming.png"
-    with replacing(path) as _tmp:
-        fig.savefig(_tmp, format="png", dpi=120)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=120)
     return path
 
 

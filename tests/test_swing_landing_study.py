@@ -10,8 +10,9 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import robust_timing, swing_landing, timing_aware_study
+from experiments import swing_landing, timing_aware_study
 from testbed.runner.cli import cli_main
+from tests.quick_study import quick_study, records
 
 
 def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
@@ -26,27 +27,17 @@ def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("landing")
-    for arm in ("aware_compensate", "aware_landing", "aware_lag"):
-        argv = ["--quick", "--arm", arm, "--workers", "1", "--quiet", "--out", str(out)]
-        with pytest.raises(SystemExit) as exc:
-            cli_main(lambda argv=argv: robust_timing.main(argv))
-        assert exc.value.code == 0
-    return out
-
-
-def _records(folder):
-    recs = [json.loads(line) for line in (folder / "trials.jsonl").read_text().splitlines()]
-    return sorted(recs, key=lambda r: r["trial"])
+    return quick_study(out, "aware_compensate", "aware_landing", "aware_lag")
 
 
 @pytest.mark.slow
-def test_the_comparison_is_the_records(study, tmp_path):
+def test_the_comparison_is_therecords(study, tmp_path):
     res = tmp_path / "res"
     argv = ["--study", str(study), "--pilot", str(study), "--out", str(res)]
     assert swing_landing.main(argv) == 0
     (row,) = list(csv.DictReader(open(res / "landing.csv")))
     (cell,) = timing_aware_study.cells(study, "aware_landing")
-    moved, landed = _records(cell / "aware_compensate"), _records(cell / "aware_landing")
+    moved, landed = records(cell / "aware_compensate"), records(cell / "aware_landing")
     for a, b in zip(moved, landed):  # one walk
         assert a["h"] == b["h"] and a["timed_u_final"] == b["timed_u_final"]
     for key, field in (("commanded", "timed_u_final"), ("landing", "timed_u_landing")):
@@ -76,7 +67,7 @@ def test_the_comparison_is_the_records(study, tmp_path):
     # the pilot arm against the study's on the same trials
     (pilot,) = list(csv.DictReader(open(res / "landing_pilots.csv")))
     assert "aware_reach_falls" not in pilot  # no such arm walked
-    lag = _records(cell / "aware_lag")
+    lag = records(cell / "aware_lag")
     assert int(pilot["aware_lag_falls"]) == sum(r["outcome"] == "fall" for r in lag)
     assert int(pilot["aware_compensate_falls"]) == sum(r["outcome"] == "fall" for r in moved)
     assert float(pilot["aware_compensate_falls_p"]) == 1.0  # against itself
@@ -88,7 +79,7 @@ def test_a_different_walk_is_refused(study, tmp_path, capsys):
     shutil.copytree(study, broken)
     (cell,) = timing_aware_study.cells(broken, "aware_landing")
     path = cell / "aware_landing" / "trials.jsonl"
-    recs = _records(cell / "aware_landing")
+    recs = records(cell / "aware_landing")
     recs[0]["h"][1] += 1e-3
     path.write_text("".join(json.dumps(r) + "\n" for r in recs))
     with pytest.raises(SystemExit) as exc:

@@ -4,14 +4,14 @@ records', and bad input is a one-line error."""
 from __future__ import annotations
 
 import csv
-import json
 
 import numpy as np
 import pytest
 
-from experiments import robust_timing, swing_replan, timing_aware_study
+from experiments import swing_replan, timing_aware_study
 from experiments.timing_noise_budget import lag_fit
 from testbed.runner.cli import cli_main
+from tests.quick_study import quick_study, records
 
 
 def test_the_lag_fit_recovers_a_known_slope():
@@ -38,27 +38,17 @@ def test_a_folder_without_cells_is_a_one_line_error(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("swing")
-    for arm in ("aware_compensate", "aware_replan", "fixed_replan"):
-        argv = ["--quick", "--arm", arm, "--workers", "1", "--quiet", "--out", str(out)]
-        with pytest.raises(SystemExit) as exc:
-            cli_main(lambda argv=argv: robust_timing.main(argv))
-        assert exc.value.code == 0
-    return out
-
-
-def _records(folder):
-    recs = [json.loads(line) for line in (folder / "trials.jsonl").read_text().splitlines()]
-    return sorted(recs, key=lambda r: r["trial"])
+    return quick_study(out, "aware_compensate", "aware_replan", "fixed_replan")
 
 
 @pytest.mark.slow
-def test_the_comparison_is_the_records(study, tmp_path):
+def test_the_comparison_is_therecords(study, tmp_path):
     res = tmp_path / "res"
     assert swing_replan.main(["--study", str(study), "--out", str(res)]) == 0
     (row,) = list(csv.DictReader(open(res / "swing.csv")))
     (cell,) = timing_aware_study.cells(study, "aware_replan")
     for key, arm in (("moved", "aware_compensate"), ("replan", "aware_replan")):
-        recs = _records(cell / arm)
+        recs = records(cell / arm)
         assert int(row[f"{key}_falls"]) == sum(r["outcome"] == "fall" for r in recs)
         err = np.concatenate(
             [np.asarray(r["timed_placement_error"], float).reshape(-1, 2) for r in recs]
@@ -74,11 +64,11 @@ def test_the_comparison_is_the_records(study, tmp_path):
         resid = resid[np.isfinite(resid)]
         assert float(row[f"{key}_touchdown_residual_mean_mm"]) == pytest.approx(1e3 * resid.mean())
     # aware_replan's own filtration is the touchdown's: its recorded residuals are those
-    recs = _records(cell / "aware_replan")
+    recs = records(cell / "aware_replan")
     own = np.concatenate([np.asarray(r["residual"], float) for r in recs])
     own = own[np.isfinite(own)]
     assert float(row["replan_touchdown_residual_sd_mm"]) == pytest.approx(1e3 * own.std(ddof=1))
-    fixed = _records(cell / "fixed_replan")
+    fixed = records(cell / "fixed_replan")
     assert row["fixed_walked"] == "True"
     assert int(row["fixed_replan_unsafe"]) == sum(r["outcome"] == "unsafe" for r in fixed)
     text = (res / "report.md").read_text()

@@ -14,16 +14,12 @@ from scipy.stats import binomtest
 from experiments import robust_timing, timing_aware_study, timing_fall_steps, timing_noise_budget
 from testbed.runner.cli import cli_main
 from testbed.stats.floors import certified_floor
+from tests.quick_study import quick_study
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("study")
-    argv = ["--quick", "--arm", "aware_through", "--workers", "1", "--quiet", "--out", str(out)]
-    with pytest.raises(SystemExit) as exc:
-        cli_main(lambda: robust_timing.main(argv))
-    assert exc.value.code == 0
-    return out
+    return quick_study(tmp_path_factory.mktemp("study"), "aware_through")
 
 
 def _records(folder):

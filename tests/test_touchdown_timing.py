@@ -9,17 +9,14 @@ import shutil
 
 import pytest
 
-from experiments import robust_timing, timing_aware_study, touchdown_timing
+from experiments import timing_aware_study, touchdown_timing
 from testbed.runner.cli import cli_main
+from tests.quick_study import quick_study, records
 
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
-    out = tmp_path_factory.mktemp("touchdown")
-    argv = ["--quick", "--arm", "aware_landing", "--workers", "1", "--quiet", "--out", str(out)]
-    with pytest.raises(SystemExit) as exc:
-        cli_main(lambda: robust_timing.main(argv))
-    assert exc.value.code == 0
+    out = quick_study(tmp_path_factory.mktemp("touchdown"), "aware_landing")
     (folder,) = timing_aware_study.cells(out, "aware_landing")
     return folder
 
@@ -41,8 +38,7 @@ def test_a_changed_record_is_refused(cell, tmp_path, capsys):
     copy = tmp_path / "cell"
     shutil.copytree(cell, copy)
     path = copy / "aware_landing" / "trials.jsonl"
-    recs = [json.loads(line) for line in path.read_text().splitlines()]
-    recs.sort(key=lambda r: r["trial"])
+    recs = records(copy / "aware_landing")
     recs[0]["residual"][1] += 1e-6
     path.write_text("".join(json.dumps(r) + "\n" for r in recs))
     argv = ["--cells", str(copy), "--trials", "1", "--out", str(tmp_path / "o")]

@@ -112,6 +112,16 @@ def write_bytes_atomic(path: os.PathLike | str, data: bytes) -> None:
             f.flush()
 
 
+def save_figure_atomic(fig, path: os.PathLike | str, dpi: int) -> Path:
+    """A matplotlib figure as a PNG at ``path``, atomically (`replacing`), then closed."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (its callers load it; the runner need not)
+
+    with replacing(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    plt.close(fig)
+    return Path(path)
+
+
 def write_text_atomic(path: os.PathLike | str, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     write_bytes_atomic(path, text.encode())
