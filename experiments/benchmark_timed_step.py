@@ -4,12 +4,13 @@
 
 Times, in one process on one core: `controllers.timing.filter.choose_step` (33 candidate durations
 plus the nominal one) on three states (nominal feasible, the row binding, the row infeasible within
-the limits), `controllers.timing.expectation.h_hat` with and without a pending push, one
-re-decision through the step (`controllers.timing.commit.TimingCommit.redecide_through`, made
-every re-plan tick after the commit by the ``aware_through`` arm) with the push acting and after
-it, and bare
-``mj_step`` of models/biped.xml from its stand pose with zero torques. Each time is the best of 3
-repeats. The last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
+the limits; the binding one also with the swing's reach, `controllers.timing.reach`, and with the
+rows on the predicted landing, `controllers.timing.placement`),
+`controllers.timing.expectation.h_hat` with and without a pending push, one re-decision through the
+step (`controllers.timing.commit.TimingCommit.redecide_through`, made every re-plan tick after the
+commit by the ``aware_through`` arm) with the push acting and after it, and bare ``mj_step`` of
+models/biped.xml from its stand pose with zero torques. Each time is the best of 3 repeats. The
+last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from controllers.timing.expectation import (  # noqa: E402
     h_hat,
 )
 from controllers.timing.filter import choose_step  # noqa: E402
+from controllers.timing.placement import SwingLag  # noqa: E402
+from controllers.timing.reach import SwingReach  # noqa: E402
 from models import STAND_KEY, load_biped  # noqa: E402
 from testbed.runner.cli import ArgumentParser  # noqa: E402
 
@@ -89,6 +92,18 @@ def main(argv=None) -> int:
 
         out[f"choose_step_{name}_us"] = _best_us(call, calls)
     obstacle = CircleObstacle((1.6, 0.2), 0.3)
+    lag = SwingLag(25.0, 0.7, np.array([0.01, -0.004]), np.array([0.3, 0.05]), [0.3, -0.2], u_nom)
+    for name, extra in (
+        ("reach", {"reach": SwingReach(10.0), "u_ref": u_nom}),  # the binding case, boxed
+        ("lag", {"lag": lag}),  # the binding case, rows on the predicted landing
+    ):
+
+        def call(extra=extra):
+            return choose_step(
+                state, u_nom, 0.23, obstacle, 0.9, model, 0.1, 0.4, limits, 0.0, "left", **extra
+            )
+
+        out[f"choose_step_binding_{name}_us"] = _best_us(call, calls)
     for name, st in (("pending", state), ("no_pending", state._replace(push_pending=False))):
         out[f"h_hat_{name}_us"] = _best_us(
             lambda st=st: h_hat(st, u_nom, 0.23, obstacle, model), max(10, calls // 20)
