@@ -97,6 +97,20 @@ def swing_rows(
     return out
 
 
+def swing_heights(s, start_z: float, target_z: float, duration: float, height: float,
+                  touchdown_speed: float = 0.0) -> np.ndarray:  # fmt: skip
+    """The height of :func:`swing_rows`' path at the phases ``s`` (array, in [0, 1]) of a swing
+    lasting ``duration`` seconds, m: its position row's last column, for many phases at once (a
+    float for a float ``s``)."""
+    s = min(max(s, 0.0), 1.0) if isinstance(s, float) else np.clip(np.asarray(s, float), 0.0, 1.0)
+    return (
+        start_z
+        + (target_z - start_z) * _quintic(s)[0]
+        + height * _bump(s)[0]
+        + touchdown_speed * duration * _landing(s)[0]
+    )
+
+
 def quintic_segment(p0, v0, a0, p1, duration: float) -> np.ndarray:
     """Coefficients ``c`` (rows: power 0..5; columns: axes) of the quintic in time from position
     ``p0``, velocity ``v0`` and acceleration ``a0`` to ``p1`` at rest (zero velocity and

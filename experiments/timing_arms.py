@@ -148,6 +148,19 @@ ARMS = {
         "controllers/timing/placement.py) instead of the commanded footstep (F_k at the last "
         "decision; its unsafe event is h at the samples)",
     ),
+    "aware_ontime": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "touchdown",
+        },
+        "timing-aware filter (h_hat at the predicted landing and touchdown time)",
+        "aware_landing (the same walk) with h_hat of each decision also taken at when the swing "
+        "foot is predicted to touch down (its measured height below the reference, decaying; "
+        "controllers/timing/touchdown.py) instead of the planned touchdown (F_k at the last "
+        "decision; its unsafe event is h at the samples)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

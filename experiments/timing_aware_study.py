@@ -131,15 +131,17 @@ def sort_cells(rows: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (VARIANT_ORDER.get(r["variant"], 9), r["dmax"], r["alpha"]))
 
 
-def write_tables(out: Path, csv_name: str, rows: list[dict], text: str) -> None:
-    """``OUT/csv_name`` (one row per entry, the first row's columns) and ``OUT/report.md``, both
+def write_tables(
+    out: Path, csv_name: str, rows: list[dict], text: str, md_name: str = "report.md"
+) -> None:
+    """``OUT/csv_name`` (one row per entry, the first row's columns) and ``OUT/md_name``, both
     atomically."""
     out.mkdir(parents=True, exist_ok=True)
     with replacing(out / csv_name) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    write_text_atomic(out / "report.md", text + "\n")
+    write_text_atomic(out / md_name, text + "\n")
 
 
 def cells(study: Path, arm: str) -> list[Path]:

@@ -1,20 +1,23 @@
-"""When the foot lands against when the last decision planned it (issue 17: the bias after the last
-decision), re-walking stored timing-aware trials.
+"""When the foot lands against when the last decision planned it, and the touchdown-time model
+(issue 17: the bias after the last decision), re-walking stored timing-aware trials.
 
     python -m experiments.touchdown_timing \\
         --cells runs/study17/nominal/nominal/dmax_0.2_alpha_0.99 ... \\
-        [--arm aware_landing] [--trials 30] --out results/timing_aware/touchdown_timing
+        [--arm aware_landing] [--trials 30] [--first 0] [--decays 0,4,8] \\
+        --out results/timing_aware/touchdown_timing
 
-For each cell folder's ``--arm`` trials (the first ``--trials``), the walk is re-run from the stored
-configuration and seed. Per step that ends in an impact, and whose last decision came with no push
-acting or pending: the residual after the last decision, ``h_{k+1} - E[h_{k+1} | F_t]``, once
-with the decision's own remaining time ``r`` (the record's residual: checked equal to it, 1e-9 m)
-and once with the time from that decision to the impact that actually came (hindsight: what the
-model would have predicted had it known when the foot lands). Both use the decision's own
-footstep (its predicted landing with the placement model). Grouped by the step's measured length:
-shorter than 0.22 s (the rescue timing's steps), of nominal length (within 0.3-0.345 s), and all.
-Writes
-``touchdown.csv``, ``report.md`` (the table first) and ``touchdown.png``.
+For each cell folder's ``--arm`` trials (``--trials`` of them from trial ``--first``), the walk is
+re-run from the stored configuration and seed. Per step that ends in an impact, and whose last
+decision came with no push acting or pending: the residual after the last decision,
+``h_{k+1} - E[h_{k+1} | F_t]``, three times: with the decision's own remaining time ``r`` and its
+predicted landing (the record's residual: checked equal to it, 1e-9 m); with the touchdown-time
+model's time and the landing then (`controllers.timing.touchdown`, ``DECAY``: what the arm
+``aware_ontime`` takes); and with the time from that decision to the impact that actually came
+and the landing then (hindsight). Grouped by the step's measured length: shorter than 0.22 s (the
+rescue timing's steps), of nominal length (within 0.3-0.345 s), and all. Writes
+``touchdown.csv``, ``report.md`` (the table first) and ``touchdown.png``. With ``--decays``, the
+model's touchdown time for each decay rate (1/s) against the actual one instead
+(``calibration.csv`` and its table): how ``DECAY`` was chosen, on trials the report does not use.
 """
 
 from __future__ import annotations
@@ -37,11 +40,14 @@ GROUPS = {  # step classes by the measured length, s
     "all": (0.0, np.inf),
 }
 EARLY = 0.02  # s: a touchdown this much before the last decision's planned one counts as early
+COLUMNS = ("duration", "planned", "model", "actual", "early", "model_error")
 
 
-def steps(config: TrialConfig, seed: int, trial: int, stored: dict) -> np.ndarray:
-    """Rows (duration s, residual with the planned r m, with the actual time m, planned minus
-    actual time s) of one re-walked trial; its residuals checked against the stored record's."""
+def steps(config: TrialConfig, seed: int, trial: int, stored: dict, decays=()) -> np.ndarray:
+    """Rows (`COLUMNS`: duration s; residual with the planned r, with the model's touchdown time
+    and with the actual one, m; planned minus actual time, model minus actual time, s; then the
+    model's time minus the actual one for each of ``decays``, s) of one re-walked trial; its
+    residuals checked against the stored record's."""
     from testbed.study.trial import make_walker  # noqa: PLC0415 (imports mujoco)
 
     walker = make_walker(config, np.random.SeedSequence(seed, spawn_key=(trial,)))
@@ -54,67 +60,146 @@ def steps(config: TrialConfig, seed: int, trial: int, stored: dict) -> np.ndarra
         if j + 1 >= min(len(c.commits), config.steps) or j >= len(c.touchdown_samples):
             break
         y = float(obstacle.signed_distance(np.asarray(c.commits[j + 1].point)[None, :])[0])
-        planned = y - h_hat(sample, final.landing, final.r, obstacle, commit.model)
-        if abs(planned - recorded[j + 1]) > 1e-9:
+        stored_y = y - h_hat(sample, final.landing, final.lands, obstacle, commit.model)
+        if abs(stored_y - recorded[j + 1]) > 1e-9:
             raise UsageError(
-                f"trial {trial}: the re-walk's residual {planned} at step {j} is not the record's "
+                f"trial {trial}: the re-walk's residual {stored_y} at step {j} is not the record's "
                 f"{recorded[j + 1]} (not this code's walk)"
             )
         if sample.push_accel is not None or sample.push_pending:
             continue
+        lag = c.final_lags[j]
         left = max(c.touchdown_samples[j].elapsed - sample.elapsed, 0.0)
-        actual = y - h_hat(sample, final.landing, left, obstacle, commit.model)
-        rows.append((c.touchdown_samples[j].elapsed, planned, actual, final.r - left))
-    return np.array(rows, dtype=float).reshape(-1, 4)
+        tau = lag.descent.contact(final.r)
+
+        def residual(t):
+            landing = lag.placed(final.u, final.r, t)
+            return y - h_hat(sample, landing, t, obstacle, commit.model)
+
+        planned = y - h_hat(sample, lag.placed(final.u, final.r), final.r, obstacle, commit.model)
+        row = [c.touchdown_samples[j].elapsed, planned, residual(tau), residual(left)]
+        row += [final.r - left, tau - left]
+        row += [lag.descent._replace(decay=d).contact(final.r) - left for d in decays]
+        rows.append(row)
+    return np.array(rows, dtype=float).reshape(-1, len(COLUMNS) + len(decays))
 
 
-def cell_row(folder: Path, arm: str, trials: int) -> dict:
+def cell_data(folder: Path, arm: str, first: int, trials: int, decays=()):
     cfg, recs, seed = load_run(folder / arm)
-    if len(recs) < trials:
-        raise UsageError(f"--cells {folder}: {arm} holds {len(recs)} trials, fewer than {trials}")
+    if len(recs) < first + trials:
+        raise UsageError(
+            f"--cells {folder}: {arm} holds {len(recs)} trials, fewer than {first + trials}"
+        )
     config = TrialConfig.from_stored(cfg)
-    data = np.concatenate([steps(config, seed, i, recs[i]) for i in range(trials)])
-    dur, planned, actual, early = data.T
+    if config.timing_lag == "off":
+        raise UsageError(f"--cells {folder}: {arm} was walked without the placement model")
+    ids = range(first, first + trials)
+    return cfg, np.concatenate([steps(config, seed, i, recs[i], decays) for i in ids])
+
+
+def _head(cfg: dict, arm: str, first: int, trials: int) -> dict:
     row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"], "arm": arm}
-    row["trials"] = trials
+    row["first_trial"], row["trials"] = first, trials
+    return row
+
+
+def cell_row(folder: Path, arm: str, first: int, trials: int) -> dict:
+    cfg, data = cell_data(folder, arm, first, trials)
+    dur, planned, model, actual, early, model_error = data.T
+    row = _head(cfg, arm, first, trials)
     for name, (lo, hi) in GROUPS.items():
         m = (dur >= lo) & (dur < hi)
         row[f"{name}_steps"] = int(m.sum())
-        row[f"{name}_residual_planned_mm"] = 1e3 * float(planned[m].mean())
-        row[f"{name}_residual_actual_mm"] = 1e3 * float(actual[m].mean())
+        for kind, values in (("planned", planned), ("model", model), ("actual", actual)):
+            row[f"{name}_residual_{kind}_mm"] = 1e3 * float(values[m].mean())
         row[f"{name}_early_ms"] = 1e3 * float(early[m].mean())
         row[f"{name}_early_share"] = float(np.mean(early[m] > EARLY))
+        row[f"{name}_model_error_ms"] = 1e3 * float(model_error[m].mean())
+        row[f"{name}_model_rms_ms"] = 1e3 * float(np.sqrt(np.mean(model_error[m] ** 2)))
     return row
+
+
+def calibration_rows(folders, arm: str, first: int, trials: int, decays) -> list[dict]:
+    """Per cell and decay rate: the model's touchdown time minus the actual one (mean, rms, ms),
+    on short and on all steps."""
+    rows = []
+    for folder in folders:
+        cfg, data = cell_data(folder, arm, first, trials, decays)
+        dur = data[:, 0]
+        for k, d in enumerate(decays):
+            err = data[:, len(COLUMNS) + k]
+            row = {**_head(cfg, arm, first, trials), "decay": d}
+            for name in ("short", "all"):
+                lo, hi = GROUPS[name]
+                m = (dur >= lo) & (dur < hi)
+                row[f"{name}_steps"] = int(m.sum())
+                row[f"{name}_error_ms"] = 1e3 * float(err[m].mean())
+                row[f"{name}_rms_ms"] = 1e3 * float(np.sqrt(np.mean(err[m] ** 2)))
+            rows.append(row)
+    return rows
+
+
+def calibration_report(rows: list[dict]) -> str:
+    lines = [
+        "# The touchdown-time model's decay rate, calibrated",
+        "",
+        "Re-walked trials; per decay rate of the swing's vertical error (1/s), the model's time "
+        "from the last decision to the touchdown minus the actual one (ms): mean and rms, on "
+        "steps under 0.22 s and on all steps.",
+        "",
+        "| variant | dmax | alpha | trials | decay 1/s | short: steps, mean, rms | all: steps, "
+        "mean, rms |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['first_trial']}-"
+            f"{r['first_trial'] + r['trials'] - 1} | {r['decay']:g} | {r['short_steps']}, "
+            f"{r['short_error_ms']:+.1f}, {r['short_rms_ms']:.1f} | {r['all_steps']}, "
+            f"{r['all_error_ms']:+.1f}, {r['all_rms_ms']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def report(rows: list[dict]) -> str:
     lines = [
-        "# When the foot lands, against when the last decision planned it",
+        "# When the foot lands, against when the last decision planned it, and the model",
         "",
         "Re-walked trials (the stored seeds; each residual checked equal to the record's). "
-        "Residual after the last decision (mm): with the decision's own remaining time, and with "
-        "the time to the impact that came (hindsight). Early: the planned touchdown minus the "
+        "Residual after the last decision (mm): with the decision's own remaining time, with the "
+        "touchdown-time model's and with the time to the impact that came (hindsight), each with "
+        "the landing the placement model gives then. Early: the planned touchdown minus the "
         f"actual one (ms, mean), and the share of steps landing more than {1e3 * EARLY:.0f} ms "
-        "early. Short: steps under 0.22 s; nominal: 0.3-0.345 s.",
+        "early. Model error: the model's touchdown minus the actual one (ms, mean and rms). "
+        "Short: steps under 0.22 s; nominal: 0.3-0.345 s.",
         "",
         "| variant | dmax | alpha | arm | trials | steps: short / nominal / all | residual, "
-        "planned -> actual time: short | nominal | all | early ms (share): short | nominal |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "planned -> model -> actual time: short | nominal | all | early ms (share): short | "
+        "nominal | model error ms (rms): short | all |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
 
-        def pair(g):
-            return f"{r[f'{g}_residual_planned_mm']:+.1f} -> {r[f'{g}_residual_actual_mm']:+.1f}"
+        def triple(g):
+            return " -> ".join(f"{r[f'{g}_residual_{k}_mm']:+.1f}" for k in KINDS)
 
         def early(g):
             return f"{r[f'{g}_early_ms']:.0f} ({r[f'{g}_early_share']:.2f})"
 
+        def model(g):
+            return f"{r[f'{g}_model_error_ms']:+.1f} ({r[f'{g}_model_rms_ms']:.1f})"
+
         lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | {r['trials']} | "
-            f"{r['short_steps']} / {r['nominal_steps']} / {r['all_steps']} | {pair('short')} | "
-            f"{pair('nominal')} | {pair('all')} | {early('short')} | {early('nominal')} |"
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | "
+            f"{r['first_trial']}-{r['first_trial'] + r['trials'] - 1} | "
+            f"{r['short_steps']} / {r['nominal_steps']} / {r['all_steps']} | {triple('short')} | "
+            f"{triple('nominal')} | {triple('all')} | {early('short')} | {early('nominal')} | "
+            f"{model('short')} | {model('all')} |"
         )
     return "\n".join(lines) + "\n"
+
+
+KINDS = ("planned", "model", "actual")
 
 
 def figure(out: Path, rows: list[dict]) -> Path:
@@ -123,27 +208,40 @@ def figure(out: Path, rows: list[dict]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(10, 4.2))
     x = np.arange(len(rows))
+    names = {"planned": "planned", "model": "touchdown model's", "actual": "actual"}
     for k, (g, label) in enumerate((("short", "steps < 0.22 s"), ("nominal", "nominal length"))):
-        for off, kind, hatch in ((-0.3, "planned", ""), (-0.1, "actual", "//")):
+        for j, (kind, hatch) in enumerate(zip(KINDS, ("", "..", "//"))):
             ax.bar(
-                x + off + 0.4 * k,
+                x - 0.4 + 0.45 * k + 0.14 * j,
                 [r[f"{g}_residual_{kind}_mm"] for r in rows],
-                0.2,
+                0.13,
                 color=f"C{k}",
                 hatch=hatch,
-                label=f"{label}, {kind} time to impact",
+                label=f"{label}, {names[kind]} time to impact",
             )
     ax.axhspan(-1.5, 1.5, color="0.85", zorder=0, label="target +-1.5 mm")
     ax.set_xticks(x, [f"{r['variant']} {r['dmax']:g}/{r['alpha']:g}" for r in rows])
     ax.set_ylabel("residual mean after the last decision, mm")
-    ax.set_title("the last decision's residual with its planned and the actual time to the impact")
+    ax.set_title(
+        "the last decision's residual with the planned, the modelled and the actual touchdown"
+    )
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = out / "touchdown.png"
     save_figure_atomic(fig, path, dpi=110)
     return path
+
+
+def _decays(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or not all(np.isfinite(v) and 0 <= v <= 1000 for v in values):
+        raise UsageError(f"--decays: comma-separated rates in [0, 1000] 1/s, got {text!r}")
+    return values
 
 
 def main(argv=None) -> int:
@@ -153,16 +251,26 @@ def main(argv=None) -> int:
     p.add_argument("--cells", nargs="+", required=True, help="cell folders of a study")
     p.add_argument("--arm", default="aware_landing", help="the timing-aware arm's folder name")
     p.add_argument("--trials", default=30, help="trials re-walked per cell (default 30)")
+    p.add_argument("--first", default=0, help="the first trial re-walked (default 0)")
+    p.add_argument("--decays", default=None, help="calibrate: decay rates to compare, 1/s")
     p.add_argument("--out", default="results/timing_aware/touchdown_timing", help="output folder")
     args = p.parse_args(argv)
     trials = check_integer("trials", args.trials, 1, 10_000)
+    first = check_integer("first", args.first, 0, 100_000)
+    decays = None if args.decays is None else _decays(args.decays)
     folders = [Path(c) for c in args.cells]
     for f in folders:
         if not (f / args.arm / "trials.jsonl").is_file():
             raise UsageError(f"--cells: {f} holds no {args.arm}/ trials")
-    rows = sort_cells([cell_row(f, args.arm, trials) for f in folders])
-    text = report(rows)
     out = Path(args.out)
+    if decays is not None:
+        rows = calibration_rows(folders, args.arm, first, trials, decays)
+        text = calibration_report(rows)
+        write_tables(out, "calibration.csv", rows, text, "calibration.md")
+        print(text)
+        return 0
+    rows = sort_cells([cell_row(f, args.arm, first, trials) for f in folders])
+    text = report(rows)
     write_tables(out, "touchdown.csv", rows, text)
     figure(out, rows)
     print(text)

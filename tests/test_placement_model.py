@@ -61,6 +61,34 @@ def test_landing_matches_the_integrated_pd(t_d, r, move):
     assert 0.0 <= kappa[0] < 1.0
 
 
+@pytest.mark.parametrize("t_d, r, move", CASES[:3])
+@pytest.mark.parametrize("share", [0.4, 0.8])
+def test_early_landing_matches_the_integrated_pd(t_d, r, move, share):
+    """Landing ``tau = share * r`` after the decision (the touchdown-time model's early
+    touchdown): the foot where the integrated PD has it then, the reference short of its end."""
+    duration, tau = 0.3, share * r
+    start = np.array([0.0, -0.15, 0.0])
+    u_f = np.array([0.28, 0.12])
+    target = np.array([*(STANCE + u_f), 0.0])
+    clock = SwingClock(duration)
+    y0 = np.array([start[0] + 0.01, start[1] - 0.004, 0.05, -0.02])
+    y = _track(clock, start, target, 0.0, t_d, y0)
+    ref = clock.reference(start, target, t_d, HEIGHT, 0.0, 0.2)
+    lag = SwingLag(WN, clock.phase(t_d), ref[0, :2] - y[:2], y[2:], target[:2] - start[:2], u_f)
+    u = u_f + np.asarray(move)
+    clock.set_duration(t_d, t_d + r)
+    moved = np.array([*(STANCE + u), 0.0])
+    landed = _track(clock, start, moved, t_d, t_d + tau, y)[:2] - STANCE
+    np.testing.assert_allclose(lag.placed(u, r, tau), landed, atol=1e-8)
+    # the rows stand for that landing as well: affine in u with the same gains
+    kappa, eps = lag.gains([r], [tau])
+    np.testing.assert_allclose(u_f + (1 - kappa[0]) * (u - u_f) - eps[0], landed, atol=1e-8)
+    # the planned touchdown is the limit tau -> r (exactly the same numbers at tau = r)
+    np.testing.assert_allclose(lag.placed(u, r, r), lag.placed(u, r), atol=1e-14)
+    with pytest.raises(ValueError, match="landing times"):
+        lag.gains([r], [-0.01])
+
+
 def test_rows_are_the_row_on_the_landing():
     rng = np.random.default_rng(1)
     lag = SwingLag(

@@ -70,7 +70,7 @@ from controllers.timing.reach import SwingReach
 from controllers.timing.step_map import push_image
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
-LAG_MODES = ("off", "predict", "filter")  # TimingCommit.lag
+LAG_MODES = ("off", "predict", "touchdown", "filter")  # TimingCommit.lag
 CAP_NODES = 18  # push-start nodes of the capped model (h_hat's quadrature error ~1e-7 m, not 6e-6)
 
 
@@ -124,8 +124,9 @@ class TimingCommit:
       lag: the placement model of the moved swing path (`controllers.timing.placement`; the
         walking controller measures the swing's tracking state at each decision): "off"
         (default), "predict" (each decision is the filter's on the commanded footstep and
-        ``h_hat`` takes where the foot is predicted to land) or "filter" (each decision's row is
-        imposed on that landing, and ``h_hat`` takes it).
+        ``h_hat`` takes where the foot is predicted to land), "touchdown" (also when it lands,
+        `controllers.timing.touchdown`) or "filter" (each decision's row is imposed on that
+        landing, and ``h_hat`` takes it).
     """
 
     obstacle: CircleObstacle
@@ -267,8 +268,9 @@ class TimingCommit:
             u_ref=u_ref if self.reach is not None else None,
             lag=swing_lag if self.lag == "filter" else None,
         )
-        if swing_lag is not None and self.lag == "predict":
-            choice = choice._replace(placed=swing_lag.placed(choice.u, choice.r))
+        if swing_lag is not None and self.lag in ("predict", "touchdown"):  # touchdown: its time
+            tau = swing_lag.descent.contact(choice.r) if self.lag == "touchdown" else None
+            choice = choice._replace(placed=swing_lag.placed(choice.u, choice.r, tau), contact=tau)
         return choice
 
     def commit(
@@ -396,4 +398,4 @@ class TimingCommit:
         """``E[h(p_next) | F_k]`` (m) of the next sample for the committed decision (its predicted
         landing with `lag`)."""
         choice = event.choice
-        return h_hat(event.sample, choice.landing, choice.r, self.obstacle, self.model)
+        return h_hat(event.sample, choice.landing, choice.lands, self.obstacle, self.model)

@@ -59,11 +59,17 @@ class StepChoice(NamedTuple):
     cost: float  # ||u - u_nom||^2 + w_t (lam (r - r_nom))^2, m^2
     row: Halfspace  # the DTCBF row a^T u >= b at the chosen r (a (2,), b m)
     placed: np.ndarray | None = None  # with a lag model: where the foot is predicted to land (2,)
+    contact: float | None = None  # with the touchdown-time model: when it lands, s from now
 
     @property
     def landing(self) -> np.ndarray:
         """The footstep the step model takes: the predicted landing, else the decision's ``u``."""
         return self.u if self.placed is None else self.placed
+
+    @property
+    def lands(self) -> float:
+        """The time to the touchdown the step model takes, s: the predicted one, else ``r``."""
+        return self.r if self.contact is None else self.contact
 
 
 def timed_rows(

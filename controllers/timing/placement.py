@@ -54,6 +54,8 @@ class SwingLag(NamedTuple):
       foot_vel: the swing foot's velocity now.
       path: the target in force minus the foot's lift-off position.
       u_force: the footstep in force, global axes from the stance foot.
+      descent: with the touchdown-time model, the swing's vertical state
+        (`controllers.timing.touchdown.SwingDescent`); None: the foot lands at ``r``.
     """
 
     wn: float
@@ -62,23 +64,39 @@ class SwingLag(NamedTuple):
     foot_vel: np.ndarray
     path: np.ndarray
     u_force: np.ndarray
+    descent: object = None
 
-    def gains(self, r) -> tuple[np.ndarray, np.ndarray]:
-        """``kappa(r)`` (R,) and ``eps(r)`` (R, 2) for remaining times ``r`` (R,) >= 0, s. At
+    def gains(self, r, tau=None) -> tuple[np.ndarray, np.ndarray]:
+        """``kappa`` (R,) and ``eps`` (R, 2) for remaining times ``r`` (R,) >= 0, s, with the foot
+        landing ``tau`` (R,) s after the decision (None: at ``r``, the planned touchdown). At
         ``r = 0`` (a touchdown due now, after the planned one: phase 1) the foot lands where it
-        is: ``kappa = 1``, ``eps = e``."""
+        is: ``kappa = 1``, ``eps = e``. A landing before the planned one (``tau < r``, the
+        touchdown-time model, `controllers.timing.touchdown`) finds the reference short of its
+        target, at ``b(s_tau)``, ``s_tau = s + (1 - s) tau / r``, and the error not yet decayed to
+        ``e(r)``: then ``1 - kappa = b(s_tau) - (b(s) (1 + wn tau) + b'(s) (1 - s) tau / r)
+        exp(-wn tau)`` and ``eps = e(tau) + (1 - b(s_tau)) path``."""
         r = np.atleast_1d(np.asarray(r, dtype=float))
+        planned = tau is None
+        tau = r if planned else np.broadcast_to(np.asarray(tau, dtype=float), r.shape)
         if np.any(r < 0) or not np.all(np.isfinite(r)):
             raise ValueError(f"remaining times must be finite and >= 0 (s), got {r}")
+        if np.any(tau < 0) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"landing times must be finite and >= 0 (s), got {tau}")
         b, db = _quintic(self.phase)
         rest = max(1.0 - self.phase, 0.0)
-        decay = np.exp(-self.wn * r)
-        kappa = (b * (1.0 + self.wn * r) + db * rest) * decay
-        e = np.asarray(self.error, dtype=float)
+        decay = np.exp(-self.wn * tau)
         safe = np.where(r > 0, r, 1.0)  # e' r -> 0 at r = 0 (phase 1: b' = 0)
-        e_dot = np.asarray(self.path, dtype=float) * (db * rest) / safe[:, None] - self.foot_vel
-        eps = (e + (e_dot + self.wn * e) * r[:, None]) * decay[:, None]
-        return kappa, eps
+        if planned:  # the path's end (exactly: the landing at r as before)
+            b_tau = np.ones_like(r)
+        else:
+            b_tau = np.array([_quintic(self.phase + rest * t / q)[0] for t, q in zip(tau, safe)])
+            b_tau = np.where(r > 0, b_tau, 1.0)
+        kappa = 1.0 - b_tau + (b * (1.0 + self.wn * tau) + db * rest * (tau / safe)) * decay
+        e = np.asarray(self.error, dtype=float)
+        path = np.asarray(self.path, dtype=float)
+        e_dot = path * (db * rest) / safe[:, None] - self.foot_vel
+        eps = (e + (e_dot + self.wn * e) * tau[:, None]) * decay[:, None]
+        return kappa, eps + (1.0 - b_tau)[:, None] * path
 
     def rows(self, rows: Halfspace, r) -> Halfspace:
         """The rows ``a_j^T placed(u, r_j) >= b_j`` written on the commanded footstep ``u``."""
@@ -87,8 +105,9 @@ class SwingLag(NamedTuple):
         shift = kappa[:, None] * np.asarray(self.u_force, dtype=float) - eps
         return Halfspace((1.0 - kappa)[:, None] * a, rows.b - np.einsum("ij,ij->i", a, shift))
 
-    def placed(self, u, r: float) -> np.ndarray:
-        """Where the foot lands (2,), m, from the stance foot, for the decision ``(u, r)``."""
-        kappa, eps = self.gains([r])
+    def placed(self, u, r: float, tau: float | None = None) -> np.ndarray:
+        """Where the foot lands (2,), m, from the stance foot, for the decision ``(u, r)``,
+        landing ``tau`` s after it (None: at ``r``)."""
+        kappa, eps = self.gains([r], None if tau is None else [tau])
         u_f = np.asarray(self.u_force, dtype=float)
         return u_f + (1.0 - kappa[0]) * (np.asarray(u, dtype=float) - u_f) - eps[0]

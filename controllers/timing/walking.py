@@ -39,8 +39,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.timing.commit import CONTROL_PERIOD
 from controllers.timing.expectation import measured_sample
 from controllers.timing.placement import SwingLag
+from controllers.timing.touchdown import SwingDescent
 from controllers.walking import WalkingController
 
 
@@ -63,6 +65,8 @@ class TimedWalkingController(WalkingController):
         self.commits = []  # controllers.timing.commit.CommitEvent per sampling instant
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
         self.final_samples, self.final_shifts = [], []  # its SampleState and innovation shift, m
+        self.final_lags = []  # with TimingCommit.lag: its swing tracking state (SwingLag)
+        self.last_lag = None  # the SwingLag of the latest decision
         self.decisions = 0  # commits and re-decisions made so far
         self.touchdown_samples = []  # SampleState at each impact (its tick's measured state)
 
@@ -174,6 +178,7 @@ class TimedWalkingController(WalkingController):
             self.finals.append(ev.choice)
             self.final_samples.append(ev.sample)
             self.final_shifts.append(0.0)
+            self.final_lags.append(self.last_lag)
             self.decisions += 1
             # a push pending or acting: final, unless re-decided through the step
             final = not commit.predicted or (push is not None and not commit.through)
@@ -277,6 +282,7 @@ class TimedWalkingController(WalkingController):
     def _swing_lag(self, data, stance_xy, t_in: float, u_force) -> SwingLag | None:
         """With `TimingCommit.lag`: the swing's tracking state now (`SwingLag`), its reference
         heading for ``u_force`` (global axes from the stance foot, m); else None."""
+        self.last_lag = None
         if self.timing_commit.lag == "off":
             return None
         cfg = self.config
@@ -286,17 +292,31 @@ class TimedWalkingController(WalkingController):
         )
         site = self.robot.feet[self.swing].site
         foot_vel = self.robot.site_jacobian(data, site)[:3] @ data.qvel
-        return SwingLag(
+        descent = SwingDescent(
+            self.clock.phase(t_in),
+            float(data.site_xpos[site][2]),
+            float(self.swing_start[2]),
+            float(target[2]),
+            float(ref[0, 2]),
+            cfg.swing_height,
+            cfg.touchdown_speed,
+            cfg.late_speed,
+            CONTROL_PERIOD,
+        )
+        self.last_lag = SwingLag(
             cfg.gains.wn_swing,
             self.clock.phase(t_in),
             ref[0, :2] - data.site_xpos[site][:2],
             foot_vel[:2],
             target[:2] - self.swing_start[:2],
             np.asarray(u_force, dtype=float)[:2].copy(),
+            descent,
         )
+        return self.last_lag
 
     def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, shift=0.0) -> None:
         self.finals[-1], self.final_samples[-1], self.final_shifts[-1] = choice, sample, shift
+        self.final_lags[-1] = self.last_lag
         self.decisions += 1
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
         self.filter_active, self.filter_slack = choice.active, choice.slack

@@ -77,7 +77,8 @@ def touchdown_event(controller, j: int):
     event = controller.commits[j]
     impact, sample = controller.events[event.step], controller.touchdown_samples[event.step]
     placed = np.asarray(impact.landed_xy - impact.stance_xy, dtype=float)
-    return event._replace(sample=sample, choice=controller.finals[j]._replace(u=placed, r=0.0))
+    choice = controller.finals[j]._replace(u=placed, r=0.0, placed=None, contact=None)
+    return event._replace(sample=sample, choice=choice)
 
 
 def resimulate_commit(walker, snap, event, k: int, n_pushes: int, rng, obstacle, draw=sample_push):

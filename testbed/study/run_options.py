@@ -12,6 +12,7 @@ import datetime
 import importlib.util
 from pathlib import Path
 
+from controllers.timing.commit import LAG_MODES
 from testbed.runner.cli import (
     MAX_TRIALS,
     ArgumentParser,
@@ -176,8 +177,9 @@ def parse_args(argv):
         default="off",
         help="with --timing-aware (not --swing-replan): the placement model, from the swing foot's "
         "measured tracking state and its PD's lag (controllers/timing/placement.py): off "
-        "(default), predict (h_hat takes where the foot is predicted to land) or filter (also "
-        "each decision's DTCBF row is imposed on that landing)",
+        "(default), predict (h_hat takes where the foot is predicted to land), touchdown (also "
+        "when it lands, controllers/timing/touchdown.py) or filter (also each decision's DTCBF "
+        "row is imposed on that landing)",
     )
     p.add_argument(
         "--audit-states",
@@ -341,7 +343,7 @@ def check_options(args):
     swing_reach = check_number("swing-reach", args.swing_reach, 0.0, MAX_SWING_REACH)
     if swing_reach != 0 and not (args.timing_aware and args.swing_replan):
         raise UsageError("--swing-reach goes with --timing-aware and --swing-replan")
-    timing_lag = check_choice("timing-lag", args.timing_lag, ("off", "predict", "filter"))
+    timing_lag = check_choice("timing-lag", args.timing_lag, LAG_MODES)
     if timing_lag != "off" and (not args.timing_aware or args.swing_replan):
         raise UsageError(
             f"--timing-lag {timing_lag} goes with --timing-aware and not with --swing-replan"

@@ -123,7 +123,7 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     finals = controller.finals[:m]
     h_hat_final = np.array(
         [
-            h_hat_of(sample, f.landing, f.r, obstacle, commit.model)
+            h_hat_of(sample, f.landing, f.lands, obstacle, commit.model)
             for sample, f in zip(controller.final_samples[: m - 1], finals)
         ]
     )
@@ -169,4 +169,6 @@ def timed_fields(walker, config, obstacle, h_pre: np.ndarray, outcome_pre: str, 
     }
     if commit.lag != "off":  # the last decision's predicted landing (controllers.timing.placement)
         out["timed_u_landing"] = np.array([f.landing for f in finals]).reshape(-1, 2)
+    if commit.lag == "touchdown":  # the last decision's predicted time to the touchdown
+        out["timed_contact"] = np.array([f.lands for f in finals])
     return out

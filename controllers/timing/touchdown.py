@@ -1,0 +1,123 @@
+"""When the swing foot will touch down: the touchdown-time model of the step model
+(docs/timing-aware.md, "Landing when the foot lands").
+
+A decision ``(u, r)`` plans the touchdown ``r`` seconds ahead, but in the steps the rescue timing
+shortens the foot lands ~20 ms early (`results/timing_aware/touchdown_timing/`). There the
+whole-body QP weights the COM height above the swing task (`controllers.wbc.WbcGains`: the
+height keeps the stance knee bent), so the foot rises less than its reference and stays below it,
+and at the planned touchdown speed (0.15 m/s) each millimetre below is ~7 ms early. The PD error
+dynamics (`controllers.timing.placement`) do not describe that trade: the vertical error decays
+far slower than ``wn = 25 rad/s`` would have it.
+
+The model: from the decision on, the clock runs to the touchdown ``r`` later (`SwingClock`: the
+phase ``s`` continues at the rate ``(1 - s) / r``), so the height reference is
+:func:`controllers.swing.swing_rows`' at that rate, then descends at ``late_speed`` past ``r``.
+The foot's error below it, ``e0 = reference - foot`` measured against that re-timed reference,
+decays as ``e0 exp(-decay tau)``. The foot touches down at the first control tick at or after
+the time ``tau`` where the reference minus the error reaches the target's height (found on a
+2 ms grid, then by `scipy.optimize.brentq`); `contact` returns that time from the decision.
+``DECAY = 0``: the error persists to the touchdown. That is what the calibration found
+(``experiments.touchdown_timing --decays``, on trials the validation does not use: of the rates
+0-25 1/s, 0 has the smallest error on short steps and on all steps); the model's error on held-out
+trials is in that study's report. A tilted foot's lowest corner was tried as the height that
+touches, and made the prediction worse: the foot is levelled again by the touchdown.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import brentq
+
+from controllers.swing import swing_heights
+
+DECAY = 0.0  # 1/s: the vertical error's decay (calibrated, module doc: the error persists)
+BRACKET = 2e-3  # s: the grid that brackets the first crossing before it is refined
+
+
+class SwingDescent(NamedTuple):
+    """The swing's vertical state at a decision (module doc); heights in m, world frame.
+
+    Attributes:
+      phase: the swing phase ``s`` now.
+      foot_z: the swing sole's height now.
+      start_z: the sole's height at lift-off.
+      target_z: the footstep's height (the ground).
+      late_z: with ``phase >= 1`` (past the planned touchdown), the reference's height now.
+      height: the swing's apex clearance.
+      touchdown_speed: the planned downward speed at the touchdown, m/s.
+      late_speed: the descent speed past the planned touchdown, m/s.
+      tick: the control period, s (the touchdown is detected at a tick).
+      decay: the error's decay rate, 1/s.
+    """
+
+    phase: float
+    foot_z: float
+    start_z: float
+    target_z: float
+    late_z: float
+    height: float
+    touchdown_speed: float
+    late_speed: float
+    tick: float
+    decay: float = DECAY
+
+    def reference(self, r: float, tau) -> np.ndarray:
+        """The height reference ``tau`` (T,) s after a decision that plans the touchdown ``r``
+        s ahead."""
+        tau = np.atleast_1d(np.asarray(tau, dtype=float))
+        if self.phase >= 1.0 or r <= 0.0:  # past the planned touchdown: the late descent
+            return self._late_start() - self.late_speed * tau
+        swing = r / (1.0 - self.phase)  # the swing time at the re-timed phase rate
+        path = swing_heights(self.phase + np.minimum(tau, r) / swing, self.start_z, self.target_z,
+                             swing, self.height, self.touchdown_speed)  # fmt: skip
+        return path - self.late_speed * np.maximum(tau - r, 0.0)
+
+    def _late_start(self) -> float:
+        return self.late_z if self.phase >= 1.0 else self.target_z
+
+    def _reference_at(self, r: float, t: float) -> float:
+        """`reference` at one time ``t``, in floats (the root finder's calls)."""
+        if self.phase >= 1.0 or r <= 0.0:
+            return self._late_start() - self.late_speed * t
+        swing = r / (1.0 - self.phase)
+        z = swing_heights(self.phase + min(t, r) / swing, self.start_z, self.target_z, swing,
+                          self.height, self.touchdown_speed)  # fmt: skip
+        return z - self.late_speed * max(t - r, 0.0)
+
+    def gap(self, r: float, tau) -> np.ndarray:
+        """The predicted sole height above the target ``tau`` (T,) s after the decision."""
+        tau = np.atleast_1d(np.asarray(tau, dtype=float))
+        e0 = self._reference_at(r, 0.0) - self.foot_z
+        return self.reference(r, tau) - e0 * np.exp(-self.decay * tau) - self.target_z
+
+    def crossing(self, r: float) -> float:
+        """The time after the decision at which the predicted sole reaches the target height, s
+        (0 if it is there already)."""
+        r = float(r)
+        if not (math.isfinite(r) and r >= 0):
+            raise ValueError(f"the remaining time must be finite and >= 0 (s), got {r}")
+        if self.foot_z <= self.target_z:  # the sole is at the target already
+            return 0.0
+        e0 = self._reference_at(r, 0.0) - self.foot_z
+        # past r the reference falls at late_speed, and the error is at most |e0|: the crossing
+        # comes by this bound
+        horizon = r + abs(e0) / self.late_speed + 2 * BRACKET
+        grid = np.arange(0.0, horizon + BRACKET, BRACKET)
+        below = np.flatnonzero(self.gap(r, grid) <= 0)
+        if not below.size:
+            raise ValueError(f"no touchdown within {horizon:.3f} s of the decision")
+        i = below[0]
+
+        def gap_at(t: float) -> float:
+            return self._reference_at(r, t) - e0 * math.exp(-self.decay * t) - self.target_z
+
+        return float(brentq(gap_at, grid[i - 1], grid[i], xtol=1e-12))
+
+    def contact(self, r: float) -> float:
+        """The predicted time from the decision to the touchdown, s: the first control tick at
+        or after the crossing (`crossing`), at least one tick."""
+        ticks = math.ceil(self.crossing(r) / self.tick - 1e-9)
+        return max(ticks, 1) * self.tick
