@@ -74,6 +74,11 @@ CASES = [
     ("experiments.swing_landing", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.touchdown_timing", ["--cells", "RUN"], ["--cells", "no aware_landing/"]),
     ("experiments.touchdown_timing", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
+    ("experiments.touchdown_timing", ["--cells", "RUN", "--first", "-1"], ["first", ">= 0"]),
+    ("experiments.touchdown_timing", ["--cells", "RUN", "--decays", "a,b"], ["--decays", "rates"]),
+    ("experiments.touchdown_timing", ["--cells", "RUN", "--decays", "-1"], ["--decays", "rates"]),
+    ("experiments.touchdown_study", ["--study", "RUN"], ["--study", "aware_ontime"]),
+    ("experiments.touchdown_study", ["--study", "FILE"], ["--study", "not a folder"]),
     (
         "experiments.swing_landing",
         ["--study", "RUN", "--pilot", "FILE"],

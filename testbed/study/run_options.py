@@ -12,7 +12,6 @@ import datetime
 import importlib.util
 from pathlib import Path
 
-from controllers.timing.commit import LAG_MODES
 from testbed.runner.cli import (
     MAX_TRIALS,
     ArgumentParser,
@@ -21,7 +20,6 @@ from testbed.runner.cli import (
     check_choice,
     check_dmax,
     check_integer,
-    check_number,
     check_out_dir,
     check_risk,
     check_seed,
@@ -38,6 +36,11 @@ from testbed.study.resume_hint import (  # resume_command: the CLI's, re-exporte
     resume_command,  # noqa: F401
 )
 from testbed.study.scenario import SCENARIO
+from testbed.study.timing_options import (
+    MAX_SWING_REACH,
+    MAX_TIMING_PHASE,
+    check_timing_options,
+)
 from testbed.study.trial_audit import AUDIT_PUSHES, AUDIT_STATES  # (no mujoco import)
 
 DESCRIPTION = (
@@ -70,11 +73,6 @@ RECORD_FIELDS = (
     "h_hat",
     "wall_seconds",
 )
-MAX_TIMING_PHASE = 0.28  # s, the latest push start (T_SSP - the push duration)
-
-FILTRATIONS = ("commit", "final", "touchdown")  # TrialConfig.timing_filtration
-MAX_SWING_REACH = 1000.0  # m/s^2 (a limit beyond it never binds on a footstep within the limits)
-MAX_TIMING_WEIGHT = 1e9  # m^2 (beyond it the time part of the cost swamps double precision)
 
 
 def parse_args(argv):
@@ -309,45 +307,7 @@ def check_options(args):
     model = check_choice("model", args.model, MODELS)
     audit_states = check_integer("audit-states", args.audit_states, 0, MAX_AUDIT_STATES)
     audit_pushes = check_integer("audit-pushes", args.audit_pushes, 5, MAX_AUDIT_PUSHES)
-    if args.timing_aware and (args.robust_timing or args.safe_timing):
-        raise UsageError(
-            "--timing-aware replaces the timing arms: not with --robust-timing or --safe-timing"
-        )
-    timing_phase = check_number("timing-phase", args.timing_phase, 0.0, MAX_TIMING_PHASE)
-    if timing_phase != 0 and not args.timing_aware:
-        raise UsageError("--timing-phase goes with --timing-aware")
-    if args.timing_predicted and (not args.timing_aware or timing_phase != 0):
-        raise UsageError("--timing-predicted goes with --timing-aware and no --timing-phase")
-    timing_cap = check_number("timing-cap", args.timing_cap, 0.0, MAX_TIMING_PHASE)
-    if timing_cap != 0 and not args.timing_predicted:
-        raise UsageError("--timing-cap goes with --timing-predicted")
-    if args.timing_swing not in ("tmax", "rescue"):
-        raise UsageError(f"--timing-swing must be tmax or rescue, got {args.timing_swing!r}")
-    if args.timing_swing == "rescue" and not args.timing_predicted:
-        raise UsageError("--timing-swing rescue goes with --timing-predicted")
-    if args.timing_redecide not in ("commit", "through", "moving", "innovation", "compensate"):
-        raise UsageError(
-            "--timing-redecide must be commit, through, moving, innovation or compensate, got "
-            f"{args.timing_redecide!r}"
-        )
-    if args.timing_redecide != "commit" and not args.timing_predicted:
-        raise UsageError(f"--timing-redecide {args.timing_redecide} goes with --timing-predicted")
-    if args.timing_preview and not args.timing_predicted:
-        raise UsageError("--timing-preview goes with --timing-predicted")
-    timing_weight = check_number("timing-weight", args.timing_weight, 0.0, MAX_TIMING_WEIGHT)
-    if timing_weight != DEFAULT_TIMING_WEIGHT and not args.timing_aware:
-        raise UsageError("--timing-weight goes with --timing-aware")
-    timing_filtration = check_choice("timing-filtration", args.timing_filtration, FILTRATIONS)
-    if timing_filtration != "commit" and not args.timing_aware:
-        raise UsageError(f"--timing-filtration {timing_filtration} goes with --timing-aware")
-    swing_reach = check_number("swing-reach", args.swing_reach, 0.0, MAX_SWING_REACH)
-    if swing_reach != 0 and not (args.timing_aware and args.swing_replan):
-        raise UsageError("--swing-reach goes with --timing-aware and --swing-replan")
-    timing_lag = check_choice("timing-lag", args.timing_lag, LAG_MODES)
-    if timing_lag != "off" and (not args.timing_aware or args.swing_replan):
-        raise UsageError(
-            f"--timing-lag {timing_lag} goes with --timing-aware and not with --swing-replan"
-        )
+    timing = check_timing_options(args)
     backend = check_backend(args.backend, args.address)
     workers = check_workers(args.workers, None if backend == "ray" else max_workers())
     if args.resume and args.out is None:
@@ -380,7 +340,6 @@ def check_options(args):
         model=model,
         hold_cop=not args.ankle,
         swing_replan=args.swing_replan,
-        swing_reach=swing_reach,
         audit_states=audit_states,
         audit_pushes=audit_pushes,
         out=out,
@@ -388,16 +347,7 @@ def check_options(args):
         address=args.address,
         robust_timing=args.robust_timing,
         safe_timing=args.safe_timing,
-        timing_aware=args.timing_aware,
-        timing_phase=timing_phase,
-        timing_predicted=args.timing_predicted,
-        timing_cap=timing_cap,
-        timing_swing=args.timing_swing,
-        timing_redecide=args.timing_redecide,
-        timing_preview=args.timing_preview,
-        timing_weight=timing_weight,
-        timing_filtration=timing_filtration,
-        timing_lag=timing_lag,
+        **timing,
     )
 
 
