@@ -30,6 +30,7 @@ from experiments.docs_timing_tables import (
     study_table,
     swing_table,
     timing_table,
+    touchdown_study_table,
     touchdown_table,
 )
 from experiments.timing_aware_study import pooled
@@ -45,9 +46,10 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_compensate", "aware_compensate", "the issue's cells and two at dmax 0.05"),
     ("study_replan", "aware_replan", "dmax 0.2, and the ankle strategy at 0.3"),
     ("study_landing", "aware_landing", "the issue's cells"),
+    ("study_ontime", "aware_ontime", "the issue's cells"),
 )
 # studies with a README line of targets met
-LINED = ("study_compensate", "study_replan", "study_landing")
+LINED = ("study_compensate", "study_replan", "study_landing", "study_ontime")
 TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
     (
         "filtration",
@@ -80,6 +82,13 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "touchdown.csv",
         "When the foot lands against when the last decision planned it (issue 17; {link})",
         touchdown_table,
+    ),
+    (
+        "touchdown_study",
+        "touchdown_study.csv",
+        "The certificate with the touchdown-time model: h_hat at the planned against the "
+        "predicted touchdown (issue 17; {link})",
+        touchdown_study_table,
     ),
     (
         "noise_budget",

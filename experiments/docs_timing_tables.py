@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 from experiments.timing_aware_study import pooled
+from experiments.timing_filtration import _targets
 from experiments.transfer_verdicts import read_rows
 
 
@@ -253,25 +254,58 @@ def landing_pilot_table(rows: list[dict]) -> str:
 
 def touchdown_table(rows: list[dict]) -> str:
     """``experiments.touchdown_timing``'s cells: the residual after the last decision with the
-    planned and with the actual time to the impact, by step length."""
+    planned, the touchdown-time model's and the actual time to the impact, by step length, and
+    the model's touchdown against the actual one."""
     lines = [
-        "| variant | dmax | alpha | trials | residual mm, planned -> actual time to impact: steps "
-        "< 0.22 s | nominal length | all | planned minus actual touchdown, ms (share > 20 ms): "
-        "steps < 0.22 s | nominal length |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| variant | dmax | alpha | trials | residual mm, planned -> model -> actual time to "
+        "impact: steps < 0.22 s | nominal length | all | planned minus actual touchdown, ms "
+        "(share > 20 ms): steps < 0.22 s | model minus actual, ms (rms): steps < 0.22 s | all |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
 
-        def pair(g):
-            planned = _num(r[f"{g}_residual_planned_mm"], 1, "{:+.1f}")
-            return f"{planned} -> {_num(r[f'{g}_residual_actual_mm'], 1, '{:+.1f}')}"
+        def triple(g):
+            kinds = ("planned", "model", "actual")
+            return " -> ".join(_num(r[f"{g}_residual_{k}_mm"], 1, "{:+.1f}") for k in kinds)
 
         def early(g):
             return f"{r[f'{g}_early_ms']:.0f} ({r[f'{g}_early_share']:.2f})"
 
+        def model(g):
+            return f"{r[f'{g}_model_error_ms']:+.1f} ({r[f'{g}_model_rms_ms']:.1f})"
+
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{pair('short')} | {pair('nominal')} | {pair('all')} | {early('short')} | "
-            f"{early('nominal')} |"
+            f"{triple('short')} | {triple('nominal')} | {triple('all')} | {early('short')} | "
+            f"{model('short')} | {model('all')} |"
+        )
+    return "\n".join(lines)
+
+
+def touchdown_study_table(rows: list[dict]) -> str:
+    """``experiments.touchdown_study``'s cells: the certificate's statistics with the planned and
+    the modelled touchdown, and the verdicts beside the fixed filter's."""
+    lines = [
+        "| variant | dmax | alpha | unsafe / falls | residual mean mm, planned -> modelled | on "
+        "re-timed steps | on the others | sd / sigma | delta / analytic | targets (mean/sd/gap): "
+        "planned -> modelled | audit share | certified (modelled) | certified (fixed filter) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        s, d = float(r["analytic_sigma_mm"]), float(r["analytic_delta_mm"])
+
+        def pair(key, fmt, scale=1.0, r=r):
+            a, b = float(r[f"planned_{key}"]) / scale, float(r[f"modelled_{key}"]) / scale
+            return f"{a:{fmt}} -> {b:{fmt}}"
+
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['unsafe'])} / "
+            f"{int(r['falls'])} | {pair('residual_mean_mm', '+.1f')} | "
+            f"{pair('residual_mean_retimed_mm', '+.1f')} | {pair('residual_mean_fixed_mm', '+.1f')}"
+            f" | {pair('residual_sd_mm', '.2f', s)} | {pair('delta_upper_mm', '.1f', d)} | "
+            f"{_targets(r, 'planned')} -> {_targets(r, 'modelled')} | "
+            f"{float(r['modelled_audit_below_c_share']):.3f} | "
+            f"{float(r['modelled_bound_certified']):.3g} ({r['modelled_verdict_certified']}) | "
+            f"{float(r['fixed_bound_certified']):.3g} ({r['fixed_verdict_certified']}) |"
         )
     return "\n".join(lines)

@@ -1,5 +1,5 @@
-"""The certificate with the touchdown-time model (issue 17: the early touchdown of the rescue-shortened
-steps), from the folders `experiments.robust_timing` wrote.
+"""The certificate with the touchdown-time model (issue 17: the early touchdown of the
+rescue-shortened steps), from the folders `experiments.robust_timing` wrote.
 
     python -m experiments.touchdown_study --study runs/study17 \\
         --out results/timing_aware/touchdown_study

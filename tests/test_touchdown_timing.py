@@ -9,6 +9,7 @@ import shutil
 
 import pytest
 
+from controllers.timing.touchdown import DECAY
 from experiments import timing_aware_study, touchdown_timing
 from testbed.runner.cli import cli_main
 from tests.quick_study import quick_study, records
@@ -47,3 +48,23 @@ def test_a_changed_record_is_refused(cell, tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "not this code's walk" in err
+
+
+@pytest.mark.slow
+def test_calibration_at_the_models_decay_is_the_reports_model_error(cell, tmp_path):
+    """``--decays`` with the model's own rate gives the report's model error (two computations of
+    one prediction), and another rate a different one."""
+    res = tmp_path / "res"
+    assert touchdown_timing.main(["--cells", str(cell), "--trials", "2", "--out", str(res)]) == 0
+    (row,) = list(csv.DictReader(open(res / "touchdown.csv")))
+    argv = ["--cells", str(cell), "--trials", "2", "--decays", f"{DECAY:g},25", "--out", str(res)]
+    assert touchdown_timing.main(argv) == 0
+    own, other = list(csv.DictReader(open(res / "calibration.csv")))
+    assert float(own["decay"]) == DECAY and float(other["decay"]) == 25
+    for g in ("short", "all"):
+        assert int(own[f"{g}_steps"]) == int(row[f"{g}_steps"])
+        if int(own[f"{g}_steps"]):
+            assert float(own[f"{g}_error_ms"]) == pytest.approx(float(row[f"{g}_model_error_ms"]))
+            assert float(own[f"{g}_rms_ms"]) == pytest.approx(float(row[f"{g}_model_rms_ms"]))
+    assert float(own["all_error_ms"]) != float(other["all_error_ms"])
+    assert (res / "calibration.md").read_text().startswith("# The touchdown-time model's decay")
