@@ -3,7 +3,7 @@
 
     python -m experiments.touchdown_timing \\
         --cells runs/study17/nominal/nominal/dmax_0.2_alpha_0.99 ... \\
-        [--arm aware_landing] [--trials 30] [--first 0] [--decays 0,4,8] \\
+        [--arm aware_landing] [--trials 30] [--first 0] [--decays 0,4 [--decays-above 8,25]] \\
         --out results/timing_aware/touchdown_timing
 
 For each cell folder's ``--arm`` trials (``--trials`` of them from trial ``--first``), the walk is
@@ -15,9 +15,11 @@ model's time and the landing then (`controllers.timing.touchdown`, ``DECAY``: wh
 ``aware_ontime`` takes); and with the time from that decision to the impact that actually came
 and the landing then (hindsight). Grouped by the step's measured length: shorter than 0.22 s (the
 rescue timing's steps), of nominal length (within 0.3-0.345 s), and all. Writes
-``touchdown.csv``, ``report.md`` (the table first) and ``touchdown.png``. With ``--decays``, the
-model's touchdown time for each decay rate (1/s) against the actual one instead
-(``calibration.csv`` and its table): how ``DECAY`` was chosen, on trials the report does not use.
+``touchdown.csv``, ``report.md`` (the table first) and ``touchdown.png``. With ``--decays`` (the
+error's decay rates below the reference, 1/s) and ``--decays-above`` (above it; default the
+model's), the model's touchdown time for each pair against the actual one instead
+(``calibration.csv`` and ``calibration.md``): how ``DECAY`` and ``DECAY_ABOVE`` were chosen, on
+trials the report does not use.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.timing.expectation import h_hat
+from controllers.timing.touchdown import DECAY_ABOVE
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import sort_cells, variant, write_tables
 from testbed.runner.atomic import save_figure_atomic
@@ -40,13 +43,14 @@ GROUPS = {  # step classes by the measured length, s
     "all": (0.0, np.inf),
 }
 EARLY = 0.02  # s: a touchdown this much before the last decision's planned one counts as early
-COLUMNS = ("duration", "planned", "model", "actual", "early", "model_error")
+COLUMNS = ("duration", "planned", "model", "actual", "early", "model_error", "above")
 
 
 def steps(config: TrialConfig, seed: int, trial: int, stored: dict, decays=()) -> np.ndarray:
     """Rows (`COLUMNS`: duration s; residual with the planned r, with the model's touchdown time
     and with the actual one, m; planned minus actual time, model minus actual time, s; then the
-    model's time minus the actual one for each of ``decays``, s) of one re-walked trial; its
+    model's time minus the actual one for each (below, above) pair of ``decays``, s) of one
+    re-walked trial; its
     residuals checked against the stored record's."""
     from testbed.study.trial import make_walker  # noqa: PLC0415 (imports mujoco)
 
@@ -78,8 +82,11 @@ def steps(config: TrialConfig, seed: int, trial: int, stored: dict, decays=()) -
 
         planned = y - h_hat(sample, lag.placed(final.u, final.r), final.r, obstacle, commit.model)
         row = [c.touchdown_samples[j].elapsed, planned, residual(tau), residual(left)]
-        row += [final.r - left, tau - left]
-        row += [lag.descent._replace(decay=d).contact(final.r) - left for d in decays]
+        e0 = lag.descent.reference(final.r, [0.0])[0] - lag.descent.foot_z
+        row += [final.r - left, tau - left, float(e0 < 0)]
+        row += [
+            lag.descent._replace(decay=b, decay_above=a).contact(final.r) - left for b, a in decays
+        ]
         rows.append(row)
     return np.array(rows, dtype=float).reshape(-1, len(COLUMNS) + len(decays))
 
@@ -105,7 +112,7 @@ def _head(cfg: dict, arm: str, first: int, trials: int) -> dict:
 
 def cell_row(folder: Path, arm: str, first: int, trials: int) -> dict:
     cfg, data = cell_data(folder, arm, first, trials)
-    dur, planned, model, actual, early, model_error = data.T
+    dur, planned, model, actual, early, model_error, _ = data.T
     row = _head(cfg, arm, first, trials)
     for name, (lo, hi) in GROUPS.items():
         m = (dur >= lo) & (dur < hi)
@@ -116,25 +123,27 @@ def cell_row(folder: Path, arm: str, first: int, trials: int) -> dict:
         row[f"{name}_early_share"] = float(np.mean(early[m] > EARLY))
         row[f"{name}_model_error_ms"] = 1e3 * float(model_error[m].mean())
         row[f"{name}_model_rms_ms"] = 1e3 * float(np.sqrt(np.mean(model_error[m] ** 2)))
+        row[f"{name}_model_worst_ms"] = 1e3 * float(np.max(np.abs(model_error[m]), initial=0.0))
     return row
 
 
 def calibration_rows(folders, arm: str, first: int, trials: int, decays) -> list[dict]:
-    """Per cell and decay rate: the model's touchdown time minus the actual one (mean, rms, ms),
-    on short and on all steps."""
+    """Per cell and pair of decay rates: the model's touchdown time minus the actual one (mean,
+    rms, largest, ms), on short steps, on all, and on those with the foot above its reference."""
     rows = []
     for folder in folders:
         cfg, data = cell_data(folder, arm, first, trials, decays)
-        dur = data[:, 0]
-        for k, d in enumerate(decays):
+        dur, high = data[:, 0], data[:, COLUMNS.index("above")] > 0
+        for k, (below, above) in enumerate(decays):
             err = data[:, len(COLUMNS) + k]
-            row = {**_head(cfg, arm, first, trials), "decay": d}
-            for name in ("short", "all"):
-                lo, hi = GROUPS[name]
-                m = (dur >= lo) & (dur < hi)
+            row = {**_head(cfg, arm, first, trials), "decay": below, "decay_above": above}
+            for name in ("short", "all", "above"):
+                lo, hi = GROUPS.get(name, GROUPS["all"])
+                m = (dur >= lo) & (dur < hi) & (high | (name != "above"))
                 row[f"{name}_steps"] = int(m.sum())
                 row[f"{name}_error_ms"] = 1e3 * float(err[m].mean())
                 row[f"{name}_rms_ms"] = 1e3 * float(np.sqrt(np.mean(err[m] ** 2)))
+                row[f"{name}_worst_ms"] = 1e3 * float(np.max(np.abs(err[m]))) if m.any() else np.nan
             rows.append(row)
     return rows
 
@@ -143,20 +152,23 @@ def calibration_report(rows: list[dict]) -> str:
     lines = [
         "# The touchdown-time model's decay rate, calibrated",
         "",
-        "Re-walked trials; per decay rate of the swing's vertical error (1/s), the model's time "
-        "from the last decision to the touchdown minus the actual one (ms): mean and rms, on "
-        "steps under 0.22 s and on all steps.",
+        "Re-walked trials; per decay rate of the swing's vertical error (1/s; below the "
+        "reference and above it), the model's time from the last decision to the touchdown minus "
+        "the actual one (ms): mean, rms and the largest, on steps under 0.22 s, on all steps and "
+        "on the steps whose foot was above its reference at the last decision.",
         "",
-        "| variant | dmax | alpha | trials | decay 1/s | short: steps, mean, rms | all: steps, "
-        "mean, rms |",
-        "|---|---|---|---|---|---|---|",
+        "| variant | dmax | alpha | trials | decay below / above, 1/s | short: steps, mean, rms, "
+        "largest | all: steps, mean, rms, largest | foot above: steps, mean, rms, largest |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['first_trial']}-"
-            f"{r['first_trial'] + r['trials'] - 1} | {r['decay']:g} | {r['short_steps']}, "
-            f"{r['short_error_ms']:+.1f}, {r['short_rms_ms']:.1f} | {r['all_steps']}, "
-            f"{r['all_error_ms']:+.1f}, {r['all_rms_ms']:.1f} |"
+            f"{r['first_trial'] + r['trials'] - 1} | {r['decay']:g} / {r['decay_above']:g} | "
+            f"{r['short_steps']}, {r['short_error_ms']:+.1f}, {r['short_rms_ms']:.1f}, "
+            f"{r['short_worst_ms']:.0f} | {r['all_steps']}, {r['all_error_ms']:+.1f}, "
+            f"{r['all_rms_ms']:.1f}, {r['all_worst_ms']:.0f} | {r['above_steps']}, "
+            f"{r['above_error_ms']:+.1f}, {r['above_rms_ms']:.1f}, {r['above_worst_ms']:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -234,13 +246,14 @@ def figure(out: Path, rows: list[dict]) -> Path:
     return path
 
 
-def _decays(text: str) -> list[float]:
+def _decays(text: str, which: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         values = []
     if not values or not all(np.isfinite(v) and 0 <= v <= 1000 for v in values):
-        raise UsageError(f"--decays: comma-separated rates in [0, 1000] 1/s, got {text!r}")
+        flag = f"--decays-{which}" if which else "--decays"
+        raise UsageError(f"{flag}: comma-separated rates in [0, 1000] 1/s, got {text!r}")
     return values
 
 
@@ -252,12 +265,18 @@ def main(argv=None) -> int:
     p.add_argument("--arm", default="aware_landing", help="the timing-aware arm's folder name")
     p.add_argument("--trials", default=30, help="trials re-walked per cell (default 30)")
     p.add_argument("--first", default=0, help="the first trial re-walked (default 0)")
-    p.add_argument("--decays", default=None, help="calibrate: decay rates to compare, 1/s")
+    p.add_argument("--decays", default=None, help="calibrate: decay rates below, 1/s")
+    p.add_argument("--decays-above", default=None, help="with --decays: the rates above, 1/s")
     p.add_argument("--out", default="results/timing_aware/touchdown_timing", help="output folder")
     args = p.parse_args(argv)
     trials = check_integer("trials", args.trials, 1, 10_000)
     first = check_integer("first", args.first, 0, 100_000)
-    decays = None if args.decays is None else _decays(args.decays)
+    if args.decays_above is not None and args.decays is None:
+        raise UsageError("--decays-above goes with --decays")
+    decays = None
+    if args.decays is not None:
+        above = [DECAY_ABOVE] if args.decays_above is None else _decays(args.decays_above, "above")
+        decays = [(b, a) for b in _decays(args.decays, "") for a in above]
     folders = [Path(c) for c in args.cells]
     for f in folders:
         if not (f / args.arm / "trials.jsonl").is_file():

@@ -33,7 +33,8 @@ from scipy.optimize import brentq
 
 from controllers.swing import swing_heights
 
-DECAY = 0.0  # 1/s: the vertical error's decay (calibrated, module doc: the error persists)
+DECAY = 0.0  # 1/s: the vertical error's decay below the reference (calibrated, module doc)
+DECAY_ABOVE = 8.0  # 1/s: its decay above the reference (calibrated, module doc)
 BRACKET = 2e-3  # s: the grid that brackets the first crossing before it is refined
 
 
@@ -50,7 +51,8 @@ class SwingDescent(NamedTuple):
       touchdown_speed: the planned downward speed at the touchdown, m/s.
       late_speed: the descent speed past the planned touchdown, m/s.
       tick: the control period, s (the touchdown is detected at a tick).
-      decay: the error's decay rate, 1/s.
+      decay: the error's decay rate with the foot below its reference (``e0 > 0``), 1/s.
+      decay_above: the error's decay rate with the foot above its reference, 1/s.
     """
 
     phase: float
@@ -63,6 +65,7 @@ class SwingDescent(NamedTuple):
     late_speed: float
     tick: float
     decay: float = DECAY
+    decay_above: float = DECAY_ABOVE
 
     def reference(self, r: float, tau) -> np.ndarray:
         """The height reference ``tau`` (T,) s after a decision that plans the touchdown ``r``
@@ -91,7 +94,10 @@ class SwingDescent(NamedTuple):
         """The predicted sole height above the target ``tau`` (T,) s after the decision."""
         tau = np.atleast_1d(np.asarray(tau, dtype=float))
         e0 = self._reference_at(r, 0.0) - self.foot_z
-        return self.reference(r, tau) - e0 * np.exp(-self.decay * tau) - self.target_z
+        return self.reference(r, tau) - e0 * np.exp(-self._rate(e0) * tau) - self.target_z
+
+    def _rate(self, e0: float) -> float:
+        return self.decay if e0 >= 0 else self.decay_above
 
     def crossing(self, r: float) -> float:
         """The time after the decision at which the predicted sole reaches the target height, s
@@ -111,8 +117,10 @@ class SwingDescent(NamedTuple):
             raise ValueError(f"no touchdown within {horizon:.3f} s of the decision")
         i = below[0]
 
+        rate = self._rate(e0)
+
         def gap_at(t: float) -> float:
-            return self._reference_at(r, t) - e0 * math.exp(-self.decay * t) - self.target_z
+            return self._reference_at(r, t) - e0 * math.exp(-rate * t) - self.target_z
 
         return float(brentq(gap_at, grid[i - 1], grid[i], xtol=1e-12))
 
