@@ -17,11 +17,14 @@ START, TARGET = np.array([0.0, -0.15, 0.002]), np.array([0.3, 0.1, 0.0])
 DECISIONS = [(0.05, 0.15), (0.12, 0.1), (0.2, 0.13), (0.25, 0.04)]  # (t_d, r), s
 
 
-def _descent(clock, t_d, foot_z, decay):
+def _descent(clock, t_d, foot_z, decay, decay_above=None):
+    """The state at ``t_d`` on ``clock``; the rate above the reference ``decay`` unless given."""
     ref = clock.reference(START, TARGET, t_d, HEIGHT, SPEED, LATE)
+    above = decay if decay_above is None else decay_above
     return SwingDescent(
-        clock.phase(t_d), foot_z, START[2], TARGET[2], ref[0, 2], HEIGHT, SPEED, LATE, TICK, decay
-    )
+        clock.phase(t_d), foot_z, START[2], TARGET[2], ref[0, 2], HEIGHT, SPEED, LATE, TICK, decay,
+        above,
+    )  # fmt: skip
 
 
 def _retimed(t_d, r, duration=0.33):
@@ -53,20 +56,23 @@ def test_foot_on_its_reference_lands_at_the_planned_touchdown(t_d, r):
 
 @pytest.mark.parametrize("t_d, r", DECISIONS)
 @pytest.mark.parametrize("decay", [0.0, 8.0, 40.0])
-@pytest.mark.parametrize("below", [0.002, 0.008])
+@pytest.mark.parametrize("below", [0.002, 0.008, -0.01])
 def test_crossing_is_the_root_of_the_clocks_path_minus_the_decaying_error(t_d, r, decay, below):
+    """``below`` < 0: the foot above its reference, its error decaying at the other rate."""
     clock = _retimed(t_d, r)
     foot = _clock_z(clock, t_d) - below
-    d = _descent(clock, t_d, foot, decay)
+    above = 0.5 * decay + 3.0  # a rate of its own
+    d = _descent(clock, t_d, foot, decay, above)
+    rate = decay if below > 0 else above
 
     def gap(t):  # the walk's reference minus the error, above the ground
-        return _clock_z(clock, t_d + t) - below * np.exp(-decay * t) - TARGET[2]
+        return _clock_z(clock, t_d + t) - below * np.exp(-rate * t) - TARGET[2]
 
     grid = np.linspace(0.0, r + 0.1, 4001)
     first = np.flatnonzero([gap(t) <= 0 for t in grid])[0]
     want = brentq(gap, grid[first - 1], grid[first], xtol=1e-14)
     assert d.crossing(r) == pytest.approx(want, abs=1e-9)
-    assert d.crossing(r) < r  # a foot below its reference lands early
+    assert (d.crossing(r) < r) == (below > 0)  # a foot below its reference lands early
     contact = d.contact(r)
     assert contact == pytest.approx(round(contact / TICK) * TICK, abs=1e-12)
     assert d.crossing(r) <= contact < d.crossing(r) + TICK
