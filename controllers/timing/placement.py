@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.dtcbf import Halfspace
+from controllers.timing.touchdown import SwingDescent
 
 
 def _quintic(s: float) -> tuple[float, float]:
@@ -64,7 +65,7 @@ class SwingLag(NamedTuple):
     foot_vel: np.ndarray
     path: np.ndarray
     u_force: np.ndarray
-    descent: object = None
+    descent: SwingDescent | None = None
 
     def gains(self, r, tau=None) -> tuple[np.ndarray, np.ndarray]:
         """``kappa`` (R,) and ``eps`` (R, 2) for remaining times ``r`` (R,) >= 0, s, with the foot

@@ -13,10 +13,11 @@ The model: from the decision on, the clock runs to the touchdown ``r`` later (`S
 phase ``s`` continues at the rate ``(1 - s) / r``), so the height reference is
 :func:`controllers.swing.swing_rows`' at that rate, then descends at ``late_speed`` past ``r``.
 The foot's error below it, ``e0 = reference - foot`` measured against that re-timed reference,
-decays as ``e0 exp(-decay tau)``, at ``decay_above`` instead when the foot is above its reference
-(``e0 < 0``: lowering the foot is not what the QP trades away). The foot touches down at the first control tick at or after
-the time ``tau`` where the reference minus the error reaches the target's height (found on a
-2 ms grid, then by `scipy.optimize.brentq`); `contact` returns that time from the decision.
+decays as ``e0 exp(-decay tau)``, at ``decay_above`` instead when the foot is above its
+reference (``e0 < 0``: lowering the foot is not what the QP trades away). The foot touches down
+at the first control tick at or after the time ``tau`` where the reference minus the error
+reaches the target's height (found on a 2 ms grid, then by `scipy.optimize.brentq`); `contact`
+returns that time from the decision.
 ``DECAY = 0`` (below, the error persists) and ``DECAY_ABOVE = 8`` 1/s are what the calibration
 found (``experiments.touchdown_timing --decays --decays-above``, on trials the validation does not
 use: among the rates tried, the smallest rms error on short steps, on all steps and on the steps
