@@ -5,7 +5,8 @@
 Times, in one process on one core: `controllers.timing.filter.choose_step` (33 candidate durations
 plus the nominal one) on three states (nominal feasible, the row binding, the row infeasible within
 the limits; the binding one also with the swing's reach, `controllers.timing.reach`, and with the
-rows on the predicted landing, `controllers.timing.placement`),
+rows on the predicted landing, `controllers.timing.placement`), the touchdown-time model's
+prediction for one decision (`controllers.timing.touchdown.SwingDescent.contact`),
 `controllers.timing.expectation.h_hat` with and without a pending push, one re-decision through the
 step (`controllers.timing.commit.TimingCommit.redecide_through`, made every re-plan tick after the
 commit by the ``aware_through`` arm) with the push acting and after it, and bare ``mj_step`` of
@@ -41,6 +42,7 @@ from controllers.timing.expectation import (  # noqa: E402
 from controllers.timing.filter import choose_step  # noqa: E402
 from controllers.timing.placement import SwingLag  # noqa: E402
 from controllers.timing.reach import SwingReach  # noqa: E402
+from controllers.timing.touchdown import SwingDescent  # noqa: E402
 from models import STAND_KEY, load_biped  # noqa: E402
 from testbed.runner.cli import ArgumentParser  # noqa: E402
 
@@ -104,6 +106,11 @@ def main(argv=None) -> int:
             )
 
         out[f"choose_step_binding_{name}_us"] = _best_us(call, calls)
+    # the touchdown-time model's prediction for one decision (arm aware_ontime), the foot 12 mm
+    # below its reference late in a shortened step
+    descent = SwingDescent(0.7, 0.01, 0.0, 0.0, 0.0, 0.07, 0.15, 0.4, 0.01)
+    descent = descent._replace(foot_z=float(descent.reference(0.08, [0.0])[0]) - 0.012)
+    out["touchdown_contact_us"] = _best_us(lambda: descent.contact(0.08), calls)
     for name, st in (("pending", state), ("no_pending", state._replace(push_pending=False))):
         out[f"h_hat_{name}_us"] = _best_us(
             lambda st=st: h_hat(st, u_nom, 0.23, obstacle, model), max(10, calls // 20)
