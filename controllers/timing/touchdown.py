@@ -18,12 +18,14 @@ reference (``e0 < 0``: lowering the foot is not what the QP trades away). The fo
 at the first control tick at or after the time ``tau`` where the reference minus the error
 reaches the target's height (found on a 2 ms grid, then by `scipy.optimize.brentq`); `contact`
 returns that time from the decision.
+
 ``DECAY = 0`` (below, the error persists) and ``DECAY_ABOVE = 8`` 1/s are what the calibration
 found (``experiments.touchdown_timing --decays --decays-above``, on trials the validation does not
-use: among the rates tried, the smallest rms error on short steps, on all steps and on the steps
-with the foot above). The model's error on held-out trials is in that study's report. A tilted
-foot's lowest corner was tried as the height that touches, and made the prediction worse: the
-foot is levelled again by the touchdown.
+use): below, 0 has the smallest rms error on the short steps, the ones the model is for (on all
+steps the rates 0-8 are within 0.1 ms rms of each other); above, 8 has the smallest rms on the
+steps with the foot above its reference. The model's error on held-out trials is in that
+study's report. A tilted foot's lowest corner was tried as the height that touches, and made the
+prediction worse: the foot is levelled again by the touchdown.
 """
 
 from __future__ import annotations
