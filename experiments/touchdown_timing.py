@@ -220,7 +220,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, ax = plt.subplots(figsize=(10, 4.2))
+    fig, ax = plt.subplots(figsize=(12, 4.2))
     x = np.arange(len(rows))
     names = {"planned": "planned", "model": "touchdown model's", "actual": "actual"}
     for k, (g, label) in enumerate((("short", "steps < 0.22 s"), ("nominal", "nominal length"))):
@@ -239,7 +239,7 @@ def figure(out: Path, rows: list[dict]) -> Path:
     ax.set_title(
         "the last decision's residual with the planned, the modelled and the actual touchdown"
     )
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     path = out / "touchdown.png"
     save_figure_atomic(fig, path, dpi=110)
