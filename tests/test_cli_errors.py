@@ -78,6 +78,8 @@ CASES = [
     ("experiments.touchdown_timing", ["--cells", "RUN", "--decays", "a,b"], ["--decays", "rates"]),
     ("experiments.touchdown_timing", ["--cells", "RUN", "--decays", "-1"], ["--decays", "rates"]),
     ("experiments.touchdown_study", ["--study", "RUN"], ["--study", "aware_ontime"]),
+    ("experiments.angular_momentum", ["--cells", "RUN"], ["--cells", "no aware_landing/"]),
+    ("experiments.angular_momentum", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
     ("experiments.touchdown_study", ["--study", "FILE"], ["--study", "not a folder"]),
     (
         "experiments.swing_landing",
