@@ -24,9 +24,11 @@ and the next sample, the COM position predicted at the nominal end of its step `
 decision came with no push acting or pending: the residual after the last decision (checked equal
 to the record's, 1e-9 m) and its angular-momentum part ``grad h . dp`` at the next sample, with no
 fitted constant; per cell their means, the residual's mean and sd without that part, and their
-correlation. The stance switch is taken where the walk made it: this is an account of the walk, not
-a prediction the filter could make at the decision. Writes ``angular_momentum.csv``, ``report.md``
-(the table first) and ``angular_momentum.png``.
+correlation. The stance switch is taken where the walk made it, and the centre of pressure at the
+stance foot (with the ankle strategy it moves over the sole, which this account leaves in the
+residual): this is an account of the walk, not a prediction the filter could make at the
+decision. Writes ``angular_momentum.csv``, ``report.md`` (the table first) and
+``angular_momentum.png``.
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.docs_timing_tables import (
+    angular_table,
     arm_line,
     budget_table,
     filtration_table,
@@ -89,6 +90,12 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "The certificate with the touchdown-time model: h_hat at the planned against the "
         "predicted touchdown (issue 17; {link})",
         touchdown_study_table,
+    ),
+    (
+        "angular_momentum",
+        "angular_momentum.csv",
+        "The residual's part from the robot's angular momentum about the COM (issue 17; {link})",
+        angular_table,
     ),
     (
         "noise_budget",

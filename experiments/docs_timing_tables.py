@@ -309,3 +309,21 @@ def touchdown_study_table(rows: list[dict]) -> str:
             f"{float(r['fixed_bound_certified']):.3g} ({r['fixed_verdict_certified']}) |"
         )
     return "\n".join(lines)
+
+
+def angular_table(rows: list[dict]) -> str:
+    """``experiments.angular_momentum``'s cells: the residual after the last decision and its part
+    from the robot's angular momentum about the COM."""
+    lines = [
+        "| variant | dmax | alpha | trials | steps | residual mean mm | angular-momentum part | "
+        "without it | sd -> without it | correlation |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"{int(r['steps'])} | {r['residual_mean_mm']:+.1f} | "
+            f"{r['angular_part_mean_mm']:+.1f} | {r['without_mean_mm']:+.1f} | "
+            f"{r['residual_sd_mm']:.1f} -> {r['without_sd_mm']:.1f} | {r['correlation']:.2f} |"
+        )
+    return "\n".join(lines)
