@@ -72,31 +72,32 @@ def landing_distance(recs: list[dict], key: str) -> np.ndarray:
     return np.concatenate(out)
 
 
-def cell_row(folder: Path) -> dict:
-    """One cell: the walk's landing distances and both versions' statistics."""
-    loaded = {name: load_run(folder / arm) for name, arm in VERSIONS.items()}
-    (cfg, moved, seed), (_, landed, seed_l) = loaded["commanded"], loaded["landing"]
-    if len(moved) != len(landed) or seed != seed_l:
+def one_walk(folder: Path, versions: dict) -> tuple[dict, dict]:
+    """Two arms of one walk (``versions``: name -> arm folder, the walk's first): their
+    ``(config, records, seed)`` by name, checked to be the same trials, seed and ``h``, and the
+    cell's row so far (the cell, the analytic delta and sigma, the walk's unsafe trials and
+    falls)."""
+    loaded = {name: load_run(folder / arm) for name, arm in versions.items()}
+    (_, (cfg, a, seed)), (_, (_, b, seed_b)) = loaded.items()
+    arm_a, arm_b = versions.values()
+    if len(a) != len(b) or seed != seed_b:
         raise UsageError(
-            f"{folder}: aware_landing holds {len(landed)} trials (seed {seed_l}), "
-            f"aware_compensate {len(moved)} (seed {seed}): not one walk"
+            f"{folder}: {arm_b} holds {len(b)} trials (seed {seed_b}), "
+            f"{arm_a} {len(a)} (seed {seed}): not one walk"
         )
-    check_same_walk(folder, moved, landed)
+    check_same_walk(folder, a, b)
     h = SCENARIO.hlip
     an = analytic_delta_sigma(cfg["dmax"], h.lam, h.t_ssp)
-    row = {
-        "variant": variant(cfg),
-        "dmax": cfg["dmax"],
-        "alpha": cfg["alpha"],
-        "trials": len(moved),
-    }
+    row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"], "trials": len(a)}
     row["analytic_sigma_mm"], row["analytic_delta_mm"] = 1e3 * an.sigma, 1e3 * an.delta
-    row["unsafe"] = sum(r["outcome"] == "unsafe" for r in moved)
-    row["falls"] = sum(r["outcome"] == "fall" for r in moved)
-    for name, key in (("commanded", "timed_u_final"), ("landing", "timed_u_landing")):
-        d = landing_distance(landed, key)
-        row[f"{name}_distance_median_mm"] = 1e3 * float(np.median(d))
-        row[f"{name}_distance_p95_mm"] = 1e3 * float(np.percentile(d, 95))
+    row["unsafe"] = sum(r["outcome"] == "unsafe" for r in a)
+    row["falls"] = sum(r["outcome"] == "fall" for r in a)
+    return loaded, row
+
+
+def version_stats(row: dict, loaded: dict) -> dict:
+    """``row`` with each version's `STATS` and its residual mean on the re-timed steps and on the
+    others (`residual_by_timing`), prefixed by the version's name."""
     for name, (c, recs, s) in loaded.items():
         stats = _stats(recs, TrialConfig.from_stored(c), s)
         row.update({f"{name}_{k}": stats[k] for k in STATS})
@@ -105,6 +106,17 @@ def cell_row(folder: Path) -> dict:
         row[f"{name}_residual_mean_retimed_mm"] = 1e3 * split.retimed.mean
         row[f"{name}_residual_mean_fixed_mm"] = 1e3 * split.fixed.mean
     return row
+
+
+def cell_row(folder: Path) -> dict:
+    """One cell: the walk's landing distances and both versions' statistics."""
+    loaded, row = one_walk(folder, VERSIONS)
+    landed = loaded["landing"][1]
+    for name, key in (("commanded", "timed_u_final"), ("landing", "timed_u_landing")):
+        d = landing_distance(landed, key)
+        row[f"{name}_distance_median_mm"] = 1e3 * float(np.median(d))
+        row[f"{name}_distance_p95_mm"] = 1e3 * float(np.percentile(d, 95))
+    return version_stats(row, loaded)
 
 
 def long_steps(recs: list[dict]) -> tuple[float, float]:

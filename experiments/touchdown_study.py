@@ -24,15 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.swing_landing import STATS
+from experiments.swing_landing import one_walk, version_stats
 from experiments.timing_aware_pilot import load_run
-from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
-from experiments.timing_filtration import _stats, _targets, check_same_walk
+from experiments.timing_aware_study import sort_cells, study_cells, write_tables
+from experiments.timing_filtration import _stats, _targets
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
-from testbed.sim.pushes import analytic_delta_sigma
-from testbed.study.retiming import residual_by_timing
-from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
 
 VERSIONS = {"planned": "aware_landing", "modelled": "aware_ontime"}
@@ -40,34 +37,15 @@ VERSIONS = {"planned": "aware_landing", "modelled": "aware_ontime"}
 
 def cell_row(folder: Path) -> dict:
     """One cell: both versions' statistics and the fixed filter's verdicts."""
-    loaded = {name: load_run(folder / arm) for name, arm in VERSIONS.items()}
-    (cfg, planned, seed), (_, modelled, seed_m) = loaded["planned"], loaded["modelled"]
-    if len(planned) != len(modelled) or seed != seed_m:
-        raise UsageError(
-            f"{folder}: aware_ontime holds {len(modelled)} trials (seed {seed_m}), "
-            f"aware_landing {len(planned)} (seed {seed}): not one walk"
-        )
-    check_same_walk(folder, planned, modelled)
-    h = SCENARIO.hlip
-    an = analytic_delta_sigma(cfg["dmax"], h.lam, h.t_ssp)
-    row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"]}
-    row["trials"] = len(planned)
-    row["analytic_sigma_mm"], row["analytic_delta_mm"] = 1e3 * an.sigma, 1e3 * an.delta
-    row["unsafe"] = sum(r["outcome"] == "unsafe" for r in planned)
-    row["falls"] = sum(r["outcome"] == "fall" for r in planned)
-    for name, (c, recs, s) in loaded.items():
-        stats = _stats(recs, TrialConfig.from_stored(c), s)
-        row.update({f"{name}_{k}": stats[k] for k in STATS})
-        split = residual_by_timing(recs)
-        row["retimed_share"] = split.share
-        row[f"{name}_residual_mean_retimed_mm"] = 1e3 * split.retimed.mean
-        row[f"{name}_residual_mean_fixed_mm"] = 1e3 * split.fixed.mean
+    loaded, row = one_walk(folder, VERSIONS)
+    row = version_stats(row, loaded)
+    seed, n = loaded["planned"][2], row["trials"]
     fixed = folder / "fixed"
     if (fixed / "trials.jsonl").is_file():
         c, recs, s = load_run(fixed)
-        if s != seed or len(recs) < len(planned):
+        if s != seed or len(recs) < n:
             raise UsageError(f"{folder}: fixed/ is not these trials (seed {s}, {len(recs)})")
-        stats = _stats(recs[: len(planned)], TrialConfig.from_stored(c), s)
+        stats = _stats(recs[:n], TrialConfig.from_stored(c), s)
         for k in ("bound_plugin", "verdict_plugin", "bound_certified", "verdict_certified"):
             row[f"fixed_{k}"] = stats[k]
     return row

@@ -41,13 +41,15 @@ CASES = [  # (decision time, remaining time after it, target move (2,)), s, s, m
 ]
 
 
-@pytest.mark.parametrize("t_d, r, move", CASES)
-def test_landing_matches_the_integrated_pd(t_d, r, move):
-    duration = 0.3
+def _decided(t_d, r, move, tau=None):
+    """A 0.3 s swing tracked off its reference to ``t_d``, re-decided there to the footstep moved
+    by ``move`` landing ``r`` later: its `SwingLag` then, the new footstep, and where the
+    integrated PD has the foot ``tau`` (default ``r``) after the decision (from the stance
+    foot)."""
     start = np.array([0.0, -0.15, 0.0])
     u_f = np.array([0.28, 0.12])  # from the stance foot
     target = np.array([*(STANCE + u_f), 0.0])
-    clock = SwingClock(duration)
+    clock = SwingClock(0.3)
     y0 = np.array([start[0] + 0.01, start[1] - 0.004, 0.05, -0.02])  # off the reference
     y = _track(clock, start, target, 0.0, t_d, y0)
     ref = clock.reference(start, target, t_d, HEIGHT, 0.0, 0.2)
@@ -55,7 +57,13 @@ def test_landing_matches_the_integrated_pd(t_d, r, move):
     u = u_f + np.asarray(move)
     clock.set_duration(t_d, t_d + r)
     moved = np.array([*(STANCE + u), 0.0])
-    landed = _track(clock, start, moved, t_d, t_d + r, y)[:2] - STANCE
+    landed = _track(clock, start, moved, t_d, t_d + (r if tau is None else tau), y)[:2] - STANCE
+    return lag, u, landed
+
+
+@pytest.mark.parametrize("t_d, r, move", CASES)
+def test_landing_matches_the_integrated_pd(t_d, r, move):
+    lag, u, landed = _decided(t_d, r, move)
     np.testing.assert_allclose(lag.placed(u, r), landed, atol=1e-8)
     kappa, eps = lag.gains([r])
     assert 0.0 <= kappa[0] < 1.0
@@ -66,19 +74,9 @@ def test_landing_matches_the_integrated_pd(t_d, r, move):
 def test_early_landing_matches_the_integrated_pd(t_d, r, move, share):
     """Landing ``tau = share * r`` after the decision (the touchdown-time model's early
     touchdown): the foot where the integrated PD has it then, the reference short of its end."""
-    duration, tau = 0.3, share * r
-    start = np.array([0.0, -0.15, 0.0])
-    u_f = np.array([0.28, 0.12])
-    target = np.array([*(STANCE + u_f), 0.0])
-    clock = SwingClock(duration)
-    y0 = np.array([start[0] + 0.01, start[1] - 0.004, 0.05, -0.02])
-    y = _track(clock, start, target, 0.0, t_d, y0)
-    ref = clock.reference(start, target, t_d, HEIGHT, 0.0, 0.2)
-    lag = SwingLag(WN, clock.phase(t_d), ref[0, :2] - y[:2], y[2:], target[:2] - start[:2], u_f)
-    u = u_f + np.asarray(move)
-    clock.set_duration(t_d, t_d + r)
-    moved = np.array([*(STANCE + u), 0.0])
-    landed = _track(clock, start, moved, t_d, t_d + tau, y)[:2] - STANCE
+    tau = share * r
+    lag, u, landed = _decided(t_d, r, move, tau)
+    u_f = lag.u_force
     np.testing.assert_allclose(lag.placed(u, r, tau), landed, atol=1e-8)
     # the rows stand for that landing as well: affine in u with the same gains
     kappa, eps = lag.gains([r], [tau])
