@@ -38,8 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.timing.expectation import h_hat
-from experiments.timing_aware_pilot import load_run
+from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_main
@@ -58,10 +57,9 @@ def lip_response(t, dL, t1: float, w: float, m: float, z0: float) -> tuple[np.nd
 
 
 def steps(config: TrialConfig, seed: int, trial: int, stored: dict) -> np.ndarray:
-    """Rows (residual m, its angular-momentum part m) of one re-walked trial's steps."""
+    """Rows (residual m, its angular-momentum part m) of one re-walked trial's steps
+    (`experiments.rewalk`)."""
     import mujoco  # noqa: PLC0415 (a CLI's bad input exits before mujoco loads)
-
-    from testbed.study.trial import make_walker  # noqa: PLC0415
 
     log = []
 
@@ -69,29 +67,13 @@ def steps(config: TrialConfig, seed: int, trial: int, stored: dict) -> np.ndarra
         mujoco.mj_subtreeVel(controller.robot.model, data)  # derived quantities only
         log.append((data.time, *data.subtree_angmom[controller.robot.root_body][:2]))
 
-    walker = make_walker(config, np.random.SeedSequence(seed, spawn_key=(trial,)), on_tick=tick)
-    walker.run_until(config.steps)
-    c = walker.controller
-    commit, obstacle = c.timing_commit, c.timing_commit.obstacle
-    hl = commit.model.hlip
+    c, walked = rewalk(config, seed, trial, stored, on_tick=tick)
+    obstacle, hl = c.timing_commit.obstacle, c.timing_commit.model.hlip
     w, m = float(np.sqrt(hl.g / hl.z0)), c.robot.mass
     times, ang = np.array([x[0] for x in log]), np.array([x[1:] for x in log])
-    recorded = np.asarray(stored["residual"], dtype=float)
     rows = []
-    for j, (final, sample) in enumerate(zip(c.finals, c.final_samples)):
-        if j + 1 >= min(len(c.commits), config.steps) or j >= len(c.touchdown_samples):
-            break
+    for j, _, sample, _, residual in walked:
         nxt = c.commits[j + 1]
-        point = np.asarray(nxt.point, dtype=float)
-        y = float(obstacle.signed_distance(point[None, :])[0])
-        residual = y - h_hat(sample, final.landing, final.lands, obstacle, commit.model)
-        if abs(residual - recorded[j + 1]) > 1e-9:
-            raise UsageError(
-                f"trial {trial}: the re-walk's residual {residual} at step {j} is not the "
-                f"record's {recorded[j + 1]} (not this code's walk)"
-            )
-        if sample.push_accel is not None or sample.push_pending:
-            continue
         t0 = c.commits[j].time - c.commits[j].sample.elapsed + sample.elapsed
         sel = (times >= t0 - 1e-9) & (times <= nxt.time + 1e-9)
         if sel.sum() < 2:
@@ -99,16 +81,13 @@ def steps(config: TrialConfig, seed: int, trial: int, stored: dict) -> np.ndarra
         dc, dv = lip_response(times[sel], ang[sel] - ang[sel][0], nxt.time, w, m, hl.z0)
         tau = max(hl.t_ssp - nxt.sample.elapsed, 0.0)
         dp = dc * np.cosh(w * tau) + dv * np.sinh(w * tau) / w
-        grad = point - obstacle.rho
+        grad = np.asarray(nxt.point, dtype=float) - obstacle.rho
         rows.append((residual, float(grad @ dp / np.linalg.norm(grad))))
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
 def cell_row(folder: Path, arm: str, trials: int) -> dict:
-    cfg, recs, seed = load_run(folder / arm)
-    if len(recs) < trials:
-        raise UsageError(f"--cells {folder}: {arm} holds {len(recs)} trials, fewer than {trials}")
-    config = TrialConfig.from_stored(cfg)
+    cfg, config, recs, seed = load_cell(folder, arm, 0, trials)
     resid, part = np.concatenate([steps(config, seed, i, recs[i]) for i in range(trials)]).T
     row = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"], "arm": arm}
     row["trials"], row["steps"] = trials, len(resid)

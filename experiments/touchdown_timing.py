@@ -31,7 +31,7 @@ import numpy as np
 
 from controllers.timing.expectation import h_hat
 from controllers.timing.touchdown import DECAY_ABOVE
-from experiments.timing_aware_pilot import load_run
+from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_main
@@ -48,42 +48,23 @@ COLUMNS = ("duration", "planned", "model", "actual", "early", "model_error", "ab
 
 def steps(config: TrialConfig, seed: int, trial: int, stored: dict, decays=()) -> np.ndarray:
     """Rows (`COLUMNS`: duration s; residual with the planned r, with the model's touchdown time
-    and with the actual one, m; planned minus actual time, model minus actual time, s; then the
-    model's time minus the actual one for each (below, above) pair of ``decays``, s) of one
-    re-walked trial; its
-    residuals checked against the stored record's."""
-    from testbed.study.trial import make_walker  # noqa: PLC0415 (imports mujoco)
-
-    walker = make_walker(config, np.random.SeedSequence(seed, spawn_key=(trial,)))
-    walker.run_until(config.steps)
-    c = walker.controller
+    and with the actual one, m; planned minus actual time, model minus actual time, s; the foot
+    above its reference (1) or not (0); then the model's time minus the actual one for each
+    (below, above) pair of ``decays``, s) of one re-walked trial (`experiments.rewalk`)."""
+    c, walked = rewalk(config, seed, trial, stored)
     commit, obstacle = c.timing_commit, c.timing_commit.obstacle
-    recorded = np.asarray(stored["residual"], dtype=float)
     rows = []
-    for j, (final, sample) in enumerate(zip(c.finals, c.final_samples)):
-        if j + 1 >= min(len(c.commits), config.steps) or j >= len(c.touchdown_samples):
-            break
-        y = float(obstacle.signed_distance(np.asarray(c.commits[j + 1].point)[None, :])[0])
-        stored_y = y - h_hat(sample, final.landing, final.lands, obstacle, commit.model)
-        if abs(stored_y - recorded[j + 1]) > 1e-9:
-            raise UsageError(
-                f"trial {trial}: the re-walk's residual {stored_y} at step {j} is not the record's "
-                f"{recorded[j + 1]} (not this code's walk)"
-            )
-        if sample.push_accel is not None or sample.push_pending:
-            continue
+    for j, final, sample, y, _ in walked:
         lag = c.final_lags[j]
         left = max(c.touchdown_samples[j].elapsed - sample.elapsed, 0.0)
         tau = lag.descent.contact(final.r)
 
-        def residual(t):
-            landing = lag.placed(final.u, final.r, t)
-            return y - h_hat(sample, landing, t, obstacle, commit.model)
+        def residual(t, r=final.r, y=y, sample=sample, lag=lag, u=final.u):
+            return y - h_hat(sample, lag.placed(u, r, t), t, obstacle, commit.model)
 
         planned = y - h_hat(sample, lag.placed(final.u, final.r), final.r, obstacle, commit.model)
         row = [c.touchdown_samples[j].elapsed, planned, residual(tau), residual(left)]
-        e0 = lag.descent.reference(final.r, [0.0])[0] - lag.descent.foot_z
-        row += [final.r - left, tau - left, float(e0 < 0)]
+        row += [final.r - left, tau - left, float(lag.descent.error(final.r) < 0)]
         row += [
             lag.descent._replace(decay=b, decay_above=a).contact(final.r) - left for b, a in decays
         ]
@@ -92,12 +73,7 @@ def steps(config: TrialConfig, seed: int, trial: int, stored: dict, decays=()) -
 
 
 def cell_data(folder: Path, arm: str, first: int, trials: int, decays=()):
-    cfg, recs, seed = load_run(folder / arm)
-    if len(recs) < first + trials:
-        raise UsageError(
-            f"--cells {folder}: {arm} holds {len(recs)} trials, fewer than {first + trials}"
-        )
-    config = TrialConfig.from_stored(cfg)
+    cfg, config, recs, seed = load_cell(folder, arm, first, trials)
     if config.timing_lag == "off":
         raise UsageError(f"--cells {folder}: {arm} was walked without the placement model")
     ids = range(first, first + trials)

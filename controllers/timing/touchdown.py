@@ -72,37 +72,32 @@ class SwingDescent(NamedTuple):
     decay: float = DECAY
     decay_above: float = DECAY_ABOVE
 
-    def reference(self, r: float, tau) -> np.ndarray:
-        """The height reference ``tau`` (T,) s after a decision that plans the touchdown ``r``
-        s ahead."""
-        tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    def reference(self, r: float, tau):
+        """The height reference ``tau`` s after a decision that plans the touchdown ``r`` s ahead:
+        an array for an array ``tau`` (T,), a float for a float (the root finder's calls)."""
+        if not isinstance(tau, float):
+            tau = np.asarray(tau, dtype=float)
         if self.phase >= 1.0 or r <= 0.0:  # past the planned touchdown: the late descent
-            return self._late_start() - self.late_speed * tau
+            start = self.late_z if self.phase >= 1.0 else self.target_z
+            return start - self.late_speed * tau
         swing = r / (1.0 - self.phase)  # the swing time at the re-timed phase rate
         path = swing_heights(self.phase + np.minimum(tau, r) / swing, self.start_z, self.target_z,
                              swing, self.height, self.touchdown_speed)  # fmt: skip
         return path - self.late_speed * np.maximum(tau - r, 0.0)
 
-    def _late_start(self) -> float:
-        return self.late_z if self.phase >= 1.0 else self.target_z
+    def error(self, r: float) -> float:
+        """``e0``: the re-timed reference minus the foot's height at the decision, m (> 0: the
+        foot below its reference)."""
+        return float(self.reference(r, 0.0)) - self.foot_z
 
-    def _reference_at(self, r: float, t: float) -> float:
-        """`reference` at one time ``t``, in floats (the root finder's calls)."""
-        if self.phase >= 1.0 or r <= 0.0:
-            return self._late_start() - self.late_speed * t
-        swing = r / (1.0 - self.phase)
-        z = swing_heights(self.phase + min(t, r) / swing, self.start_z, self.target_z, swing,
-                          self.height, self.touchdown_speed)  # fmt: skip
-        return z - self.late_speed * max(t - r, 0.0)
+    def gap(self, r: float, tau):
+        """The predicted sole height above the target ``tau`` s after the decision (an array for
+        an array, a float for a float)."""
+        return self._gap(r, tau, self.error(r))
 
-    def gap(self, r: float, tau) -> np.ndarray:
-        """The predicted sole height above the target ``tau`` (T,) s after the decision."""
-        tau = np.atleast_1d(np.asarray(tau, dtype=float))
-        e0 = self._reference_at(r, 0.0) - self.foot_z
-        return self.reference(r, tau) - e0 * np.exp(-self._rate(e0) * tau) - self.target_z
-
-    def _rate(self, e0: float) -> float:
-        return self.decay if e0 >= 0 else self.decay_above
+    def _gap(self, r: float, tau, e0: float):
+        rate = self.decay if e0 >= 0 else self.decay_above
+        return self.reference(r, tau) - e0 * np.exp(-rate * tau) - self.target_z
 
     def crossing(self, r: float) -> float:
         """The time after the decision at which the predicted sole reaches the target height, s
@@ -112,22 +107,16 @@ class SwingDescent(NamedTuple):
             raise ValueError(f"the remaining time must be finite and >= 0 (s), got {r}")
         if self.foot_z <= self.target_z:  # the sole is at the target already
             return 0.0
-        e0 = self._reference_at(r, 0.0) - self.foot_z
         # past r the reference falls at late_speed, and the error is at most |e0|: the crossing
         # comes by this bound
+        e0 = self.error(r)
         horizon = r + abs(e0) / self.late_speed + 2 * BRACKET
         grid = np.arange(0.0, horizon + BRACKET, BRACKET)
-        below = np.flatnonzero(self.gap(r, grid) <= 0)
+        below = np.flatnonzero(self._gap(r, grid, e0) <= 0)
         if not below.size:
             raise ValueError(f"no touchdown within {horizon:.3f} s of the decision")
         i = below[0]
-
-        rate = self._rate(e0)
-
-        def gap_at(t: float) -> float:
-            return self._reference_at(r, t) - e0 * math.exp(-rate * t) - self.target_z
-
-        return float(brentq(gap_at, grid[i - 1], grid[i], xtol=1e-12))
+        return float(brentq(lambda t: float(self._gap(r, t, e0)), grid[i - 1], grid[i], xtol=1e-12))
 
     def contact(self, r: float) -> float:
         """The predicted time from the decision to the touchdown, s: the first control tick at

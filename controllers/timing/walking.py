@@ -66,7 +66,6 @@ class TimedWalkingController(WalkingController):
         self.finals = []  # the last StepChoice of each commit's step (the commit's own if none)
         self.final_samples, self.final_shifts = [], []  # its SampleState and innovation shift, m
         self.final_lags = []  # with TimingCommit.lag: its swing tracking state (SwingLag)
-        self.last_lag = None  # the SwingLag of the latest decision
         self.decisions = 0  # commits and re-decisions made so far
         self.touchdown_samples = []  # SampleState at each impact (its tick's measured state)
 
@@ -169,16 +168,16 @@ class TimedWalkingController(WalkingController):
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, plan.u_nom, plan.x_pre
         if not previous and commit.ready(t_in, self.push_seen, acting):
             push = self._status_before_commit(data, acting)
+            lag = self._swing_lag(data, stance_xy, t_in, plan.u_nom)
             ev = commit.commit(
                 len(self.events), data.time, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom,
-                self.yaw, self.swing, push, u_ref=plan.u_nom,
-                swing_lag=self._swing_lag(data, stance_xy, t_in, plan.u_nom),
+                self.yaw, self.swing, push, u_ref=plan.u_nom, swing_lag=lag,
             )  # fmt: skip
             self.commits.append(ev)
             self.finals.append(ev.choice)
             self.final_samples.append(ev.sample)
             self.final_shifts.append(0.0)
-            self.final_lags.append(self.last_lag)
+            self.final_lags.append(lag)
             self.decisions += 1
             # a push pending or acting: final, unless re-decided through the step
             final = not commit.predicted or (push is not None and not commit.through)
@@ -235,13 +234,13 @@ class TimedWalkingController(WalkingController):
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
         )
         shift = 0.0 if self.timing_commit.compensate else self.push_shift  # the row's, applied
+        lag = self._swing_lag(data, stance_xy, t_in, self.u_cmd)
         choice = self.timing_commit.redecide_through(
             ev, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw, self.swing, push,
-            shift, current, u_ref=self.u_cmd,
-            swing_lag=self._swing_lag(data, stance_xy, t_in, self.u_cmd),
+            shift, current, u_ref=self.u_cmd, swing_lag=lag,
         )  # fmt: skip
         sample = measured_sample(com, com_vel, stance_xy, t_in, push)
-        self._apply_redecision(choice, plan, stance_xy, t_in, sample, shift)
+        self._apply_redecision(choice, plan, stance_xy, t_in, sample, lag, shift)
 
     def _rescue_r_nom(self, com, com_vel, stance_xy, t_in: float, bounds=None) -> float:
         """The nominal remaining time, s: today's rescue timing on its own running duration,
@@ -270,19 +269,18 @@ class TimedWalkingController(WalkingController):
         plan = self.planner.plan(
             com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
         )
+        lag = self._swing_lag(data, stance_xy, t_in, self.u_cmd)
         choice = self.timing_commit.redecide(
             self.commits[-1], com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, self.yaw,
-            self.swing, u_ref=self.u_cmd,
-            swing_lag=self._swing_lag(data, stance_xy, t_in, self.u_cmd),
+            self.swing, u_ref=self.u_cmd, swing_lag=lag,
         )  # fmt: skip
         self._apply_redecision(
-            choice, plan, stance_xy, t_in, measured_sample(com, com_vel, stance_xy, t_in)
+            choice, plan, stance_xy, t_in, measured_sample(com, com_vel, stance_xy, t_in), lag
         )
 
     def _swing_lag(self, data, stance_xy, t_in: float, u_force) -> SwingLag | None:
         """With `TimingCommit.lag`: the swing's tracking state now (`SwingLag`), its reference
         heading for ``u_force`` (global axes from the stance foot, m); else None."""
-        self.last_lag = None
         if self.timing_commit.lag == "off":
             return None
         cfg = self.config
@@ -303,7 +301,7 @@ class TimedWalkingController(WalkingController):
             cfg.late_speed,
             CONTROL_PERIOD,
         )
-        self.last_lag = SwingLag(
+        return SwingLag(
             cfg.gains.wn_swing,
             self.clock.phase(t_in),
             ref[0, :2] - data.site_xpos[site][:2],
@@ -312,11 +310,10 @@ class TimedWalkingController(WalkingController):
             np.asarray(u_force, dtype=float)[:2].copy(),
             descent,
         )
-        return self.last_lag
 
-    def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, shift=0.0) -> None:
+    def _apply_redecision(self, choice, plan, stance_xy, t_in, sample, lag, shift=0.0) -> None:
         self.finals[-1], self.final_samples[-1], self.final_shifts[-1] = choice, sample, shift
-        self.final_lags[-1] = self.last_lag
+        self.final_lags[-1] = lag
         self.decisions += 1
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, choice.u, plan.x_pre
         self.filter_active, self.filter_slack = choice.active, choice.slack
