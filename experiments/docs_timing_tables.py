@@ -9,6 +9,7 @@ from pathlib import Path
 
 from experiments.timing_aware_study import pooled
 from experiments.timing_filtration import _targets
+from experiments.touchdown_timing import early_cell, model_cell, residuals_cell
 from experiments.transfer_verdicts import read_rows
 
 
@@ -263,21 +264,11 @@ def touchdown_table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-
-        def triple(g):
-            kinds = ("planned", "model", "actual")
-            return " -> ".join(_num(r[f"{g}_residual_{k}_mm"], 1, "{:+.1f}") for k in kinds)
-
-        def early(g):
-            return f"{r[f'{g}_early_ms']:.0f} ({r[f'{g}_early_share']:.2f})"
-
-        def model(g):
-            return f"{r[f'{g}_model_error_ms']:+.1f} ({r[f'{g}_model_rms_ms']:.1f})"
-
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{triple('short')} | {triple('nominal')} | {triple('all')} | {early('short')} | "
-            f"{model('short')} | {model('all')} |"
+            f"{residuals_cell(r, 'short')} | {residuals_cell(r, 'nominal')} | "
+            f"{residuals_cell(r, 'all')} | {early_cell(r, 'short')} | {model_cell(r, 'short')} | "
+            f"{model_cell(r, 'all')} |"
         )
     return "\n".join(lines)
 

@@ -167,24 +167,36 @@ def report(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-
-        def triple(g):
-            return " -> ".join(f"{r[f'{g}_residual_{k}_mm']:+.1f}" for k in KINDS)
-
-        def early(g):
-            return f"{r[f'{g}_early_ms']:.0f} ({r[f'{g}_early_share']:.2f})"
-
-        def model(g):
-            return f"{r[f'{g}_model_error_ms']:+.1f} ({r[f'{g}_model_rms_ms']:.1f})"
-
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | `{r['arm']}` | "
             f"{r['first_trial']}-{r['first_trial'] + r['trials'] - 1} | "
-            f"{r['short_steps']} / {r['nominal_steps']} / {r['all_steps']} | {triple('short')} | "
-            f"{triple('nominal')} | {triple('all')} | {early('short')} | {early('nominal')} | "
-            f"{model('short')} | {model('all')} |"
+            f"{r['short_steps']} / {r['nominal_steps']} / {r['all_steps']} | "
+            f"{residuals_cell(r, 'short')} | {residuals_cell(r, 'nominal')} | "
+            f"{residuals_cell(r, 'all')} | {early_cell(r, 'short')} | {early_cell(r, 'nominal')} | "
+            f"{model_cell(r, 'short')} | {model_cell(r, 'all')} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _f(x, fmt: str) -> str:
+    return "-" if x != x else format(x, fmt)  # NaN (a group without steps): "-"
+
+
+def residuals_cell(r: dict, g: str) -> str:
+    """Group ``g``'s residual means, planned -> model -> actual touchdown, mm (a table cell; also
+    `experiments.docs_timing_tables`')."""
+    return " -> ".join(_f(float(r[f"{g}_residual_{k}_mm"]), "+.1f") for k in KINDS)
+
+
+def early_cell(r: dict, g: str) -> str:
+    """Group ``g``'s planned minus actual touchdown, ms, and its share above `EARLY`."""
+    return f"{_f(float(r[f'{g}_early_ms']), '.0f')} ({_f(float(r[f'{g}_early_share']), '.2f')})"
+
+
+def model_cell(r: dict, g: str) -> str:
+    """Group ``g``'s model minus actual touchdown, ms: mean (rms)."""
+    mean, rms = float(r[f"{g}_model_error_ms"]), float(r[f"{g}_model_rms_ms"])
+    return f"{_f(mean, '+.1f')} ({_f(rms, '.1f')})"
 
 
 KINDS = ("planned", "model", "actual")
