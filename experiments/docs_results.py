@@ -26,6 +26,7 @@ from experiments.docs_timing_tables import (
     filtration_table,
     landing_pilot_table,
     landing_table,
+    low_line,
     pilot_table,
     pilots,
     study_table,
@@ -48,7 +49,9 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_replan", "aware_replan", "dmax 0.2, and the ankle strategy at 0.3"),
     ("study_landing", "aware_landing", "the issue's cells"),
     ("study_ontime", "aware_ontime", "the issue's cells"),
+    ("study_ontime_005", "aware_ontime", "dmax 0.05"),
 )
+LOW = (("study_005", "aware_through"), ("study_ontime_005", "aware_ontime"))  # dmax 0.05 lines
 # studies with a README line of targets met
 LINED = ("study_compensate", "study_replan", "study_landing", "study_ontime")
 TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
@@ -325,21 +328,10 @@ def readme_block(root: Path = ROOT) -> str:
             f"{_counts(study, 'analytic_arm').replace('analytic_arm:', 'analytic')} | "
             "[report](results/timing_aware/study/report.md) |"
         )
-    low = _rows(res / "timing_aware" / "study_005" / "study.csv")
-    if low:
-        gap = [float(r["gap_mean_mm"]) for r in low]
-        flags = [100 * float(r["audit_below_c_share"]) for r in low]
-        u_f, u_a = (sum(int(r[f"unsafe_{a}"]) for r in low) for a in ("fixed", "arm"))
-        lines.append(
-            f"| timing-aware arm `aware_through` (#17), dmax 0.05: {len(low)} cells x "
-            f"{int(low[0]['trials'])} paired trials | unsafe {u_f} -> {u_a} (fixed -> arm), the "
-            f"arm's analytic bound violated in "
-            f"{sum(r['verdict_analytic_arm'] == 'violated' for r in low)}; realized condition: "
-            f"gap mean {min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most "
-            f"{max(float(r['gap_neg_p99_mm']) for r in low):.1f} mm; audit: E[h'\\|x] < alpha h "
-            f"- c in {min(flags):.1f}-{max(flags):.1f}% of states | "
-            "[report](results/timing_aware/study_005/report.md) |"
-        )
+    for folder, arm in LOW:
+        low = _rows(res / "timing_aware" / folder / "study.csv")
+        if low:
+            lines.append(low_line(low, arm, folder))
     for folder, arm, _ in STUDIES:
         rows = _rows(res / "timing_aware" / folder / "study.csv") if folder in LINED else []
         if rows:

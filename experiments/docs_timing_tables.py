@@ -130,11 +130,9 @@ def filtration_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def arm_line(rows: list[dict], arm: str, folder: str) -> str:
-    """The README's line of a timing-aware arm's study (``results/timing_aware/<folder>``):
-    unsafe, falls and issue 17's step-model targets met (cells)."""
-    total = pooled(rows)
-    met = {
+def step_targets(rows: list[dict]) -> dict[str, list[bool]]:
+    """Issue 17's step-model targets, met or not in each cell of a study."""
+    return {
         "residual mean within 1.5 mm": [abs(r["residual_mean_mm"]) <= 1.5 for r in rows],
         "residual sd within 1.2x": [
             r["residual_sd_mm"] <= 1.2 * r["analytic_sigma_mm"] for r in rows
@@ -145,12 +143,38 @@ def arm_line(rows: list[dict], arm: str, folder: str) -> str:
         ],
         "audit <= 5%": [r["audit_below_c_share"] <= 0.05 for r in rows],
     }
-    targets = ", ".join(f"{k} in {sum(v)}" for k, v in met.items())
+
+
+def arm_line(rows: list[dict], arm: str, folder: str) -> str:
+    """The README's line of a timing-aware arm's study (``results/timing_aware/<folder>``):
+    unsafe, falls and issue 17's step-model targets met (cells)."""
+    total = pooled(rows)
+    targets = ", ".join(f"{k} in {sum(v)}" for k, v in step_targets(rows).items())
     return (
         f"| timing-aware arm `{arm}` (#17), {len(rows)} cells x "
         f"{int(rows[0]['trials'])} paired trials | unsafe {total['unsafe_fixed']} -> "
         f"{total['unsafe_arm']}, falls {total['falls_fixed']} -> {total['falls_arm']} (fixed -> "
         f"arm; pooled McNemar p {total['falls_p']:.2g}); {targets} of {len(rows)} cells | "
+        f"[report](results/timing_aware/{folder}/report.md) |"
+    )
+
+
+def low_line(rows: list[dict], arm: str, folder: str) -> str:
+    """The README's line of a timing-aware arm's dmax 0.05 study: unsafe, the analytic bound, the
+    realized condition and the audit (the targets the issue states for those cells)."""
+    gap = [float(r["gap_mean_mm"]) for r in rows]
+    flags = [100 * float(r["audit_below_c_share"]) for r in rows]
+    u_f, u_a = (sum(int(r[f"unsafe_{a}"]) for r in rows) for a in ("fixed", "arm"))
+    met = step_targets(rows)
+    return (
+        f"| timing-aware arm `{arm}` (#17), dmax 0.05: {len(rows)} cells x "
+        f"{int(rows[0]['trials'])} paired trials | unsafe {u_f} -> {u_a} (fixed -> arm), the "
+        f"arm's analytic bound violated in "
+        f"{sum(r['verdict_analytic_arm'] == 'violated' for r in rows)}; realized condition: "
+        f"gap mean {min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most "
+        f"{max(float(r['gap_neg_p99_mm']) for r in rows):.1f} mm (met in "
+        f"{sum(met['realized condition'])}); audit: E[h'\\|x] < alpha h - c in "
+        f"{min(flags):.1f}-{max(flags):.1f}% of states (<= 5% in {sum(met['audit <= 5%'])}) | "
         f"[report](results/timing_aware/{folder}/report.md) |"
     )
 

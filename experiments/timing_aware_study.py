@@ -236,17 +236,30 @@ def figure(out: Path, rows: list[dict], arm: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    labels = [f"{r['variant']}\n{r['dmax']:g}/{r['alpha']:g}" for r in rows]
+    labels = [f"{r['variant']}\n{r['dmax']:g}\n{r['alpha']:g}" for r in rows]
     x = np.arange(len(rows))
-    fig, axes = plt.subplots(1, 2, figsize=(max(8, 0.9 * len(rows) + 3), 4), sharex=True)
-    for ax, key, title in ((axes[0], "unsafe", "unsafe trials"), (axes[1], "falls", "falls")):
+    fig, axes = plt.subplots(2, 2, figsize=(max(8, 0.9 * len(rows) + 3), 7), sharex=True)
+    for ax, key, title in ((axes[0, 0], "unsafe", "unsafe trials"), (axes[0, 1], "falls", "falls")):
         ax.bar(x - 0.2, [r[f"{key}_fixed"] for r in rows], 0.4, label="fixed-timing filter")
         ax.bar(x + 0.2, [r[f"{key}_arm"] for r in rows], 0.4, label=arm)
         top = max(max(r[f"{key}_fixed"], r[f"{key}_arm"]) for r in rows)
         ax.set_ylim(0, 1.1 * max(top, 1))
-        ax.set_title(f"{title} of {rows[0]['trials']} (paired)")
+        ax.set_title(f"{title} of {rows[0]['trials']} (paired)" + (", none" if top == 0 else ""))
+    axes[0, 0].legend(fontsize=8)
+    ax = axes[1, 0]
+    ax.axhspan(-1.5, 1.5, color="0.85", label="+-1.5 mm target")
+    ax.bar(x, [r["residual_mean_mm"] for r in rows], 0.5, color="C1", label=arm)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_title("residual mean, mm (every step)")
+    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    ax.bar(x - 0.2, [100 * r["audit_below_c_share_fixed"] for r in rows], 0.4)
+    ax.bar(x + 0.2, [100 * r["audit_below_c_share"] for r in rows], 0.4)
+    ax.axhline(5.0, color="k", ls="--", lw=0.8, label="5% target")
+    ax.set_title("audited states with E[h'|x] < alpha h - c, %")
+    ax.legend(fontsize=8)
+    for ax in axes[1]:
         ax.set_xticks(x, labels, fontsize=7)
-    axes[0].legend(fontsize=8)
     fig.tight_layout()
     path = out / "study.png"
     save_figure_atomic(fig, path, dpi=120)

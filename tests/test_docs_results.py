@@ -87,6 +87,26 @@ def test_the_arm_line_counts_the_cells_meeting_each_target():
     assert "`aware_replan`" in line and "timing_aware/study_replan/report.md" in line
 
 
+def test_the_low_dmax_line_counts_the_realized_condition_and_the_audit():
+    from experiments.docs_timing_tables import low_line  # noqa: PLC0415
+
+    def row(gap_mean, gap_neg, share, verdict):
+        return {
+            "trials": 200, "unsafe_fixed": 1, "unsafe_arm": 2, "residual_mean_mm": 0.0,
+            "residual_sd_mm": 7.0, "analytic_sigma_mm": 7.5, "delta_upper_mm": 20.0,
+            "analytic_delta_mm": 25.5, "gap_mean_mm": gap_mean, "gap_neg_p99_mm": gap_neg,
+            "audit_below_c_share": share, "verdict_analytic_arm": verdict,
+        }  # fmt: skip
+
+    rows = [row(5.0, 10.0, 0.04, "holds"), row(-1.0, 10.0, 0.3, "violated"),
+            row(6.0, 30.0, 0.05, "untestable")]  # fmt: skip
+    line = low_line(rows, "aware_ontime", "study_ontime_005")
+    assert "3 cells x 200" in line and "unsafe 3 -> 6" in line and "violated in 1;" in line
+    assert "gap mean -1 to 6 mm" in line and "at most 30.0 mm (met in 1)" in line
+    assert "in 4.0-30.0% of states (<= 5% in 2)" in line
+    assert "timing_aware/study_ontime_005/report.md" in line
+
+
 def test_the_swing_table_divides_by_the_analytic_values_and_marks_missing_ones():
     from experiments.docs_timing_tables import swing_table  # noqa: PLC0415
 
