@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.centroidal_terms import table as centroidal_table
 from experiments.docs_timing_tables import (
     angular_table,
     arm_line,
@@ -99,6 +100,13 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "angular_momentum.csv",
         "The residual's part from the robot's angular momentum about the COM (issue 17; {link})",
         angular_table,
+    ),
+    (
+        "centroidal_terms",
+        "centroidal_terms.csv",
+        "The residual by the LIP's assumptions: the centre of pressure, the COM height, the "
+        "vertical force and the angular momentum (issue 17; {link})",
+        centroidal_table,
     ),
     (
         "noise_budget",
