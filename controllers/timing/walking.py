@@ -124,16 +124,9 @@ class TimedWalkingController(WalkingController):
         the old stance foot, the step's time, this step's push as the observer sees it (acting:
         measured; not seen by its latest start: pending; else over)."""
         t_in = data.time - self.t_step
-        own, _ = self._observe(data)
-        push = None
-        if own:
-            push = self._measured(data)
-        elif (
-            not self.push_seen
-            and self.timing_commit.expects_push
-            and t_in <= self.timing_commit.model.push.last_start
-        ):
-            push = "pending"
+        push = self._status_before_commit(data, self._observe(data)[0])
+        if push == "pending" and t_in > self.timing_commit.model.push.last_start:
+            push = None  # not seen by its latest start: it does not come in this step
         stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
         self.touchdown_samples.append(measured_sample(com, com_vel, stance_xy, t_in, push))
         super()._impact(data, com, com_vel)
