@@ -80,6 +80,9 @@ CASES = [
     ("experiments.touchdown_study", ["--study", "RUN"], ["--study", "aware_ontime"]),
     ("experiments.angular_momentum", ["--cells", "RUN"], ["--cells", "no aware_landing/"]),
     ("experiments.angular_momentum", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
+    ("experiments.centroidal_terms", ["--cells", "RUN"], ["--cells", "no aware_ontime/"]),
+    ("experiments.centroidal_terms", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
+    ("experiments.centroidal_terms", ["--cells", "RUN", "--workers", "0"], ["workers", ">= 1"]),
     ("experiments.touchdown_study", ["--study", "FILE"], ["--study", "not a folder"]),
     (
         "experiments.swing_landing",
