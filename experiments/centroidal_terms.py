@@ -30,12 +30,13 @@ against the LIP error, mean and rms per step). Per step that ends in an impact a
 decision came with no push acting or pending (`experiments.rewalk`; every residual checked equal
 to the record's); per cell the means on the nominal-length and the re-timed steps. No constant
 is fitted: this is an account of the walk, not a prediction the filter could make at the
-decision. Writes ``centroidal_terms.csv``, ``report.md`` (the table first) and
-``centroidal_terms.png``.
+decision. Writes ``centroidal_terms.csv``, ``report.md`` (the table first),
+``centroidal_terms.png`` and ``steps.csv`` (every kept step, with its footstep change and length).
 """
 
 from __future__ import annotations
 
+import csv
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -45,7 +46,7 @@ import numpy as np
 from controllers.timing.step_map import window_differences
 from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
-from testbed.runner.atomic import save_figure_atomic
+from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_main
 from testbed.sim.pushes import PUSH_DURATION
 
@@ -141,7 +142,8 @@ def lip_sample(c, v, stance, t_touch: float, landed, push, t_end: float, lam: fl
 
 def trial_rows(folder: str, arm: str, trial: int) -> list[tuple]:
     """Per kept step of ``trial`` (module doc): (trial, step, re-timed, residual, LIP error, the
-    forcing's whole effect and its parts' `PARTS`), m."""
+    forcing's whole effect and its parts' `PARTS`, the last decision's footstep change from the
+    nominal one, the step's length from the old stance to the new), m."""
     cfg, config, recs, seed = load_cell(Path(folder), arm, 0, trial + 1)
     stored = recs[trial]
     log: list = []
@@ -178,8 +180,33 @@ def trial_rows(folder: str, arm: str, trial: int) -> list[tuple]:
         h_lip = float(obstacle.signed_distance(lip[None, :])[0])
         y = float(obstacle.signed_distance(np.asarray(nxt.point, dtype=float)[None, :])[0])
         effect[-1] = (y - h_lip) - effect[1:-1].sum()  # the rest: the LIP error's remainder
-        rows.append((trial, j, float(event.retimed), residual, y - h_lip, *effect))
+        change = np.subtract(stored["timed_u_final"][j], stored["timed_u_nom"][j])
+        length = np.linalg.norm(landed - np.asarray(sample.stance, dtype=float))
+        rows.append(
+            (trial, j, float(event.retimed), residual, y - h_lip, *effect,
+             float(np.linalg.norm(change)), float(length))
+        )  # fmt: skip
     return rows
+
+
+STEP_COLUMNS = (
+    "trial", "step", "retimed", "residual_mm", "lip_error_mm", "forcing_mm",
+    *(f"{p}_mm" for p in PARTS), "footstep_change_mm", "step_length_mm",
+)  # fmt: skip
+
+
+def write_steps(path: Path, folders: list[Path], arm: str, per_cell: list[np.ndarray]) -> None:
+    """Every kept step's row of `trial_rows` (lengths in mm), with its cell, atomically."""
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(("variant", "dmax", "alpha", *STEP_COLUMNS))
+        for folder, rows in zip(folders, per_cell):
+            cfg = load_cell(folder, arm, 0, 1)[0]
+            for r in rows:
+                w.writerow(
+                    (variant(cfg), cfg["dmax"], cfg["alpha"], int(r[0]), int(r[1]), int(r[2]),
+                     *(f"{1e3 * x:.6g}" for x in r[3:]))
+                )  # fmt: skip
 
 
 def cell_row(folder: Path, arm: str, rows: np.ndarray) -> dict:
@@ -289,6 +316,7 @@ def main(argv=None) -> int:
     text = report(rows)
     out = Path(args.out)
     write_tables(out, "centroidal_terms.csv", rows, text)
+    write_steps(out / "steps.csv", folders, args.arm, per_cell)
     figure(out, rows)
     print(text)
     return 0

@@ -148,10 +148,16 @@ def test_the_account_explains_the_lip_error_of_a_rewalked_study(tmp_path_factory
     assert len(rows) >= 8
     lip_error, forcing = rows[:, 4], rows[:, 5]
     assert np.corrcoef(lip_error, forcing)[0, 1] > 0.9  # measured accelerations vs exact LIP
-    np.testing.assert_allclose(rows[:, 6:].sum(axis=1), lip_error, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 6:10].sum(axis=1), lip_error, atol=1e-12)
     res = tmp_path / "res"
     argv = ["--cells", str(cell), "--trials", "2", "--out", str(res)]
     assert ct.main(argv) == 0
     (row,) = list(csv.DictReader(open(res / "centroidal_terms.csv")))
     assert int(row["nominal_steps"]) + int(row["retimed_steps"]) == len(rows)
     assert (res / "centroidal_terms.png").stat().st_size > 0
+    steps = list(csv.DictReader(open(res / "steps.csv")))
+    assert len(steps) == len(rows)
+    np.testing.assert_allclose(
+        [float(s["residual_mm"]) for s in steps], 1e3 * rows[:, 3], rtol=1e-5, atol=1e-9
+    )
+    assert all(float(s["step_length_mm"]) > 0 for s in steps)
