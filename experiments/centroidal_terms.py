@@ -51,6 +51,7 @@ from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_ma
 from testbed.sim.pushes import PUSH_DURATION
 
 PARTS = ("cop", "height", "vertical", "rest")  # the forcing's parts (module doc), in its order
+THIRDS = ("short", "middle", "long")  # the nominal-length steps by thirds of their length
 LOG_COLUMNS = 10  # time, COM (3), COM velocity (2), F_z, CoP (2), CoP height
 
 
@@ -221,12 +222,18 @@ def cell_row(folder: Path, arm: str, rows: np.ndarray) -> dict:
         gap = q[:, 5] - q[:, 4]  # the whole forcing's effect against the LIP error
         out[f"{name}_account_mean_mm"] = 1e3 * float(gap.mean()) if len(q) else float("nan")
         out[f"{name}_account_rms_mm"] = 1e3 * float(np.sqrt(np.mean(gap**2))) if len(q) else 0.0
+    q = rows[rows[:, 2] == 0]  # the nominal-length steps by thirds of their length
+    thirds = np.array_split(q[np.argsort(q[:, 11], kind="stable")], 3)
+    for third, part in zip(THIRDS, thirds):
+        out[f"length_{third}_mm"] = 1e3 * float(part[:, 11].mean()) if len(part) else float("nan")
+        out[f"vertical_{third}_mm"] = 1e3 * float(part[:, 8].mean()) if len(part) else float("nan")
     return out
 
 
 def table(rows: list[dict]) -> str:
-    """The cells' table: per cell and kind of step, the residual, the LIP error and its parts
-    (mm); also docs/results.md's (`experiments.docs_results`)."""
+    """The cells' tables: per cell and kind of step, the residual, the LIP error and its parts
+    (mm); and the vertical force's part on the nominal-length steps by thirds of their length
+    (from the old stance foot to the new). Also docs/results.md's (`experiments.docs_results`)."""
     lines = [
         "| variant | dmax | alpha | steps | residual | LIP error | centre of pressure | COM "
         "height | vertical force | rest (angular momentum) | account: mean, rms |",
@@ -245,6 +252,19 @@ def table(rows: list[dict]) -> str:
                 f"{float(r[f'{name}_account_mean_mm']):+.2f}, "
                 f"{float(r[f'{name}_account_rms_mm']):.2f} |"
             )
+    lines += [
+        "",
+        "| variant | dmax | alpha | nominal-length steps by thirds of their length: mean length "
+        "mm | the vertical force's part mm |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        length = " / ".join(f"{float(r[f'length_{t}_mm']):.0f}" for t in THIRDS)
+        vertical = " / ".join(f"{float(r[f'vertical_{t}_mm']):+.2f}" for t in THIRDS)
+        lines.append(
+            f"| {r['variant']} | {float(r['dmax']):g} | {float(r['alpha']):g} | {length} | "
+            f"{vertical} |"
+        )
     return "\n".join(lines)
 
 
@@ -259,7 +279,8 @@ def report(rows: list[dict]) -> str:
         "the LIP error's remainder (the angular momentum's part, and the others' rounding to the "
         "control tick, whose size `account` gives: the whole missed acceleration's effect "
         "against the LIP error, mean and rms per step). The residual less the LIP error is the "
-        "model's own: its push expectation, touchdown and landing.\n\n" + table(rows) + "\n"
+        "model's own: its push expectation, touchdown and landing. The second table splits the "
+        "nominal-length steps into thirds by their length.\n\n" + table(rows) + "\n"
     )
 
 

@@ -87,6 +87,12 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         centroidal_table,
     ),
     (
+        "centroidal_terms/dmax_03",
+        "centroidal_terms.csv",
+        "The same at dmax 0.3 (issue 17; {link})",
+        centroidal_table,
+    ),
+    (
         "noise_budget",
         "budget.csv",
         "Where the timing-aware arm's residual comes from ({link})",
