@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.hlip import lip_flow
 from controllers.timing.step_map import window_differences
 from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
@@ -128,9 +129,9 @@ def lip_sample(c, v, stance, t_touch: float, landed, push, t_end: float, lam: fl
     ``stance`` to ``t_touch`` s, about ``landed`` to ``t_end``, the push ``(start, end, accel)``
     (its part inside ``[t_touch, t_end]``), then ``tau`` s of the flow's position prediction."""
 
-    def flow(c, v, p, t):
-        ch, sh = np.cosh(lam * t), np.sinh(lam * t)
-        return p + ch * (c - p) + sh / lam * v, lam * sh * (c - p) + ch * v
+    def flow(c, v, p, t):  # about the pivot p, per axis: [c - p, v] <- E(t) [c - p, v]
+        rel = lip_flow(lam, t) @ np.stack([c - p, v])
+        return p + rel[0], rel[1]
 
     c, v = flow(np.asarray(c, float), np.asarray(v, float), np.asarray(stance, float), t_touch)
     c, v = flow(c, v, np.asarray(landed, float), t_end - t_touch)
