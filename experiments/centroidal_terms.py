@@ -49,10 +49,12 @@ from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
 from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, check_integer, cli_main
-from testbed.sim.pushes import PUSH_DURATION
+from testbed.sim.pushes import PUSH_DURATION, analytic_delta_sigma
+from testbed.study.scenario import SCENARIO
 
 PARTS = ("cop", "height", "vertical", "rest")  # the forcing's parts (module doc), in its order
 THIRDS = ("short", "middle", "long")  # the nominal-length steps by thirds of their length
+SD_KEYS = (("residual", None), ("without_rest", 9), ("without_vertical", 8), ("without_lip", 4))
 LOG_COLUMNS = 10  # time, COM (3), COM velocity (2), F_z, CoP (2), CoP height
 
 
@@ -223,6 +225,11 @@ def cell_row(folder: Path, arm: str, rows: np.ndarray) -> dict:
         gap = q[:, 5] - q[:, 4]  # the whole forcing's effect against the LIP error
         out[f"{name}_account_mean_mm"] = 1e3 * float(gap.mean()) if len(q) else float("nan")
         out[f"{name}_account_rms_mm"] = 1e3 * float(np.sqrt(np.mean(gap**2))) if len(q) else 0.0
+    h = SCENARIO.hlip
+    out["analytic_sigma_mm"] = 1e3 * analytic_delta_sigma(cfg["dmax"], h.lam, h.t_ssp).sigma
+    for key, col in SD_KEYS:  # every kept step: the residual's sd, and without each part
+        part = rows[:, col] if col is not None else 0.0
+        out[f"sd_{key}_mm"] = 1e3 * float(np.std(rows[:, 3] - part, ddof=1))
     q = rows[rows[:, 2] == 0]  # the nominal-length steps by thirds of their length
     thirds = np.array_split(q[np.argsort(q[:, 11], kind="stable")], 3)
     for third, part in zip(THIRDS, thirds):
@@ -233,8 +240,9 @@ def cell_row(folder: Path, arm: str, rows: np.ndarray) -> dict:
 
 def table(rows: list[dict]) -> str:
     """The cells' tables: per cell and kind of step, the residual, the LIP error and its parts
-    (mm); and the vertical force's part on the nominal-length steps by thirds of their length
-    (from the old stance foot to the new). Also docs/results.md's (`experiments.docs_results`)."""
+    (mm); the vertical force's part on the nominal-length steps by thirds of their length (from
+    the old stance foot to the new); the residual's sd over every kept step and without each
+    part, against the analytic sigma. Also docs/results.md's (`experiments.docs_results`)."""
     lines = [
         "| variant | dmax | alpha | steps | residual | LIP error | centre of pressure | COM "
         "height | vertical force | rest (angular momentum) | account: mean, rms |",
@@ -266,6 +274,19 @@ def table(rows: list[dict]) -> str:
             f"| {r['variant']} | {float(r['dmax']):g} | {float(r['alpha']):g} | {length} | "
             f"{vertical} |"
         )
+    lines += [
+        "",
+        "| variant | dmax | alpha | residual sd mm (/ analytic sigma), every kept step | without "
+        "the rest (angular momentum) | without the vertical force | without the LIP error |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        sigma = float(r["analytic_sigma_mm"])
+        sds = " | ".join(
+            f"{float(r[f'sd_{k}_mm']):.1f} ({float(r[f'sd_{k}_mm']) / sigma:.2f}x)"
+            for k, _ in SD_KEYS
+        )
+        lines.append(f"| {r['variant']} | {float(r['dmax']):g} | {float(r['alpha']):g} | {sds} |")
     return "\n".join(lines)
 
 
@@ -281,7 +302,8 @@ def report(rows: list[dict]) -> str:
         "control tick, whose size `account` gives: the whole missed acceleration's effect "
         "against the LIP error, mean and rms per step). The residual less the LIP error is the "
         "model's own: its push expectation, touchdown and landing. The second table splits the "
-        "nominal-length steps into thirds by their length.\n\n" + table(rows) + "\n"
+        "nominal-length steps into thirds by their length; the third gives the residual's sd "
+        "over every kept step, and what it would be without each part.\n\n" + table(rows) + "\n"
     )
 
 
