@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.hlip import lip_flow
+from controllers.timing.expectation import SampleState
 from controllers.timing.step_map import window_differences
 from experiments.rewalk import load_cell, rewalk
 from experiments.timing_aware_study import sort_cells, variant, write_tables
@@ -84,9 +85,13 @@ def tick_logger(log: list):
     """An ``on_tick`` callback appending the tick's `LOG_COLUMNS` to ``log``."""
     import mujoco  # noqa: PLC0415
 
+    geoms = None
+
     def tick(data, controller):
+        nonlocal geoms
         robot = controller.robot
-        geoms = {g for foot in robot.feet.values() for g in foot.corner_geoms}
+        if geoms is None:  # the feet's corner geoms, found once
+            geoms = {g for foot in robot.feet.values() for g in foot.corner_geoms}
         mujoco.mj_subtreeVel(robot.model, data)  # derived quantities only
         fz, cop, cop_z = foot_wrench(robot.model, data, geoms)
         vel = data.subtree_linvel[robot.root_body][:2]
@@ -123,13 +128,14 @@ def response(forcing, t0, t1, horizon: float, lam: float, tau: float) -> np.ndar
     shape = (-1,) + (1,) * (np.ndim(forcing) - 1)
     e = np.sum(forcing * (cosh_part / lam**2).reshape(shape), axis=0)
     de = np.sum(forcing * (sinh_part / lam).reshape(shape), axis=0)
-    return e * np.cosh(lam * tau) + de * np.sinh(lam * tau) / lam
+    flow = lip_flow(lam, tau)  # the sample's position prediction, as `TimingCommit.point`
+    return flow[0, 0] * e + flow[0, 1] * de
 
 
-def lip_sample(c, v, stance, t_touch: float, landed, push, t_end: float, lam: float, tau: float):
-    """The next sample by the LIP from the decision's COM ``c``, ``v`` (2,) at time 0: about
-    ``stance`` to ``t_touch`` s, about ``landed`` to ``t_end``, the push ``(start, end, accel)``
-    (its part inside ``[t_touch, t_end]``), then ``tau`` s of the flow's position prediction."""
+def lip_state(c, v, stance, t_touch: float, landed, push, t_end: float, lam: float):
+    """The COM position and velocity (2,) by the LIP at ``t_end`` from the decision's ``c``, ``v``
+    at time 0: about ``stance`` to ``t_touch`` s, then about ``landed``, with the push ``(start,
+    end, accel)`` (its part inside ``[t_touch, t_end]``)."""
 
     def flow(c, v, p, t):  # about the pivot p, per axis: [c - p, v] <- E(t) [c - p, v]
         rel = lip_flow(lam, t) @ np.stack([c - p, v])
@@ -139,21 +145,19 @@ def lip_sample(c, v, stance, t_touch: float, landed, push, t_end: float, lam: fl
     c, v = flow(c, v, np.asarray(landed, float), t_end - t_touch)
     a, b = np.clip(push[:2], t_touch, t_end)
     cosh_part, sinh_part = window_differences(lam, a, b, t_end)
-    c, v = c + push[2] * cosh_part / lam**2, v + push[2] * sinh_part / lam
-    landed = np.asarray(landed, float)
-    return landed + (c - landed) * np.cosh(lam * tau) + v * np.sinh(lam * tau) / lam
+    return c + push[2] * cosh_part / lam**2, v + push[2] * sinh_part / lam
 
 
-def trial_rows(folder: str, arm: str, trial: int) -> list[tuple]:
-    """Per kept step of ``trial`` (module doc): (trial, step, re-timed, residual, LIP error, the
-    forcing's whole effect and its parts' `PARTS`, the last decision's footstep change from the
-    nominal one, the step's length from the old stance to the new), m."""
-    cfg, config, recs, seed = load_cell(Path(folder), arm, 0, trial + 1)
-    stored = recs[trial]
+def trial_rows(config, seed: int, trial: int, stored: dict) -> list[tuple]:
+    """Per kept step of ``trial`` (its `TrialConfig`, the run's seed and its record; module doc):
+    (trial, step, re-timed, residual, LIP error, the forcing's whole effect and its parts'
+    `PARTS`, the last decision's footstep change from the nominal one, the step's length from the
+    old stance to the new), m."""
     log: list = []
     c, steps = rewalk(config, seed, trial, stored, on_tick=tick_logger(log))
     L = np.asarray(log, dtype=float).reshape(-1, LOG_COLUMNS)
-    hl, obstacle = c.timing_commit.model.hlip, c.timing_commit.obstacle
+    commit, obstacle = c.timing_commit, c.timing_commit.obstacle
+    hl = commit.model.hlip
     lam, m = hl.lam, c.robot.mass
     rows = []
     for j, _, sample, _, residual in steps:
@@ -173,14 +177,15 @@ def trial_rows(folder: str, arm: str, trial: int) -> list[tuple]:
         overlap = np.clip(np.minimum(hi, start + PUSH_DURATION) - np.maximum(lo, start), 0, None)
         a_push = (overlap / (hi - lo))[:, None] * accel
         f = forcing_parts(seg, pivot, a_push, lam, m, hl.g)
-        tau = max(hl.t_ssp - nxt.sample.elapsed, 0.0)
+        tau = hl.t_ssp - nxt.sample.elapsed  # the sample's horizon (`TimingCommit.point`)
         normal = obstacle.normal(np.asarray(nxt.point, dtype=float)[None, :])[0]
         effect = response(f, lo, hi, nxt.time, lam, tau) @ normal
         push = (start - t_dec, start + PUSH_DURATION - t_dec, accel)
-        lip = lip_sample(
+        com, vel = lip_state(
             sample.com, sample.com_vel, sample.stance, event.time - t_dec, landed, push,
-            nxt.time - t_dec, lam, tau,
+            nxt.time - t_dec, lam,
         )  # fmt: skip
+        lip = commit.point(SampleState(com, vel, landed, nxt.sample.elapsed, False))
         h_lip = float(obstacle.signed_distance(lip[None, :])[0])
         y = float(obstacle.signed_distance(np.asarray(nxt.point, dtype=float)[None, :])[0])
         effect[-1] = (y - h_lip) - effect[1:-1].sum()  # the rest: the LIP error's remainder
@@ -199,13 +204,13 @@ STEP_COLUMNS = (
 )  # fmt: skip
 
 
-def write_steps(path: Path, folders: list[Path], arm: str, per_cell: list[np.ndarray]) -> None:
-    """Every kept step's row of `trial_rows` (lengths in mm), with its cell, atomically."""
+def write_steps(path: Path, configs: list[dict], per_cell: list[np.ndarray]) -> None:
+    """Every kept step's row of `trial_rows` (lengths in mm), with its cell (its stored
+    configuration), atomically."""
     with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(("variant", "dmax", "alpha", *STEP_COLUMNS))
-        for folder, rows in zip(folders, per_cell):
-            cfg = load_cell(folder, arm, 0, 1)[0]
+        for cfg, rows in zip(configs, per_cell):
             for r in rows:
                 w.writerow(
                     (variant(cfg), cfg["dmax"], cfg["alpha"], int(r[0]), int(r[1]), int(r[2]),
@@ -213,8 +218,7 @@ def write_steps(path: Path, folders: list[Path], arm: str, per_cell: list[np.nda
                 )  # fmt: skip
 
 
-def cell_row(folder: Path, arm: str, rows: np.ndarray) -> dict:
-    cfg = load_cell(folder, arm, 0, 1)[0]
+def cell_row(cfg: dict, arm: str, rows: np.ndarray) -> dict:
     out = {"variant": variant(cfg), "dmax": cfg["dmax"], "alpha": cfg["alpha"], "arm": arm}
     out["trials"] = len(np.unique(rows[:, 0]))
     for name, keep in (("nominal", rows[:, 2] == 0), ("retimed", rows[:, 2] == 1)):
@@ -348,19 +352,21 @@ def main(argv=None) -> int:
     for f in folders:
         if not (f / args.arm / "trials.jsonl").is_file():
             raise UsageError(f"--cells: {f} holds no {args.arm}/ trials")
-        load_cell(f, args.arm, 0, trials)  # enough trials, else a one-line error
-    jobs = [(str(f), args.arm, t) for f in folders for t in range(trials)]
+    cells = [load_cell(f, args.arm, 0, trials) for f in folders]  # too few trials: one line
+    jobs = [(k, config, seed, t, recs[t]) for k, (_, config, recs, seed) in enumerate(cells)
+            for t in range(trials)]  # fmt: skip
     with ProcessPoolExecutor(workers) as pool:
-        done = list(pool.map(trial_rows, *zip(*jobs)))
+        done = list(pool.map(trial_rows, *list(zip(*jobs))[1:]))
     per_cell = [
-        np.array([r for (f, _, _), rs in zip(jobs, done) if f == str(folder) for r in rs])
-        for folder in folders
+        np.array([r for job, rs in zip(jobs, done) if job[0] == k for r in rs])
+        for k in range(len(cells))
     ]
-    rows = sort_cells([cell_row(f, args.arm, r) for f, r in zip(folders, per_cell)])
+    configs = [cfg for cfg, *_ in cells]
+    rows = sort_cells([cell_row(cfg, args.arm, r) for cfg, r in zip(configs, per_cell)])
     text = report(rows)
     out = Path(args.out)
     write_tables(out, "centroidal_terms.csv", rows, text)
-    write_steps(out / "steps.csv", folders, args.arm, per_cell)
+    write_steps(out / "steps.csv", configs, per_cell)
     figure(out, rows)
     print(text)
     return 0

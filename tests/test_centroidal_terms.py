@@ -13,6 +13,7 @@ from scipy.integrate import solve_ivp
 
 from experiments import centroidal_terms as ct
 from experiments import timing_aware_study
+from experiments.rewalk import load_cell
 from tests.quick_study import quick_study
 
 LAM, G, M = 3.98, 9.81, 30.0
@@ -40,10 +41,10 @@ def test_response_is_the_integrated_lip_offset():
     np.testing.assert_allclose(got, expected, atol=1e-9)
 
 
-def test_lip_sample_is_the_integrated_two_pivot_flow_with_the_push():
+def test_lip_state_is_the_integrated_two_pivot_flow_with_the_push():
     c0, v0 = np.array([0.02, -0.03]), np.array([0.35, 0.12])
     stance, landed = np.array([0.0, 0.0]), np.array([0.25, 0.1])
-    t_touch, t_end, tau = 0.13, 0.27, 0.21
+    t_touch, t_end = 0.13, 0.27
     push = (0.15, 0.2, np.array([2.0, -3.0]))  # after the touchdown, as in the walk
 
     def rhs(t, y):
@@ -55,9 +56,8 @@ def test_lip_sample_is_the_integrated_two_pivot_flow_with_the_push():
     y = np.r_[c0, v0]
     for a, b in zip(t[:-1], t[1:]):
         y = _integrate(rhs, y, np.array([a, b]))[-1]
-    expected = landed + (y[:2] - landed) * np.cosh(LAM * tau) + y[2:] * np.sinh(LAM * tau) / LAM
-    got = ct.lip_sample(c0, v0, stance, t_touch, landed, push, t_end, LAM, tau)
-    np.testing.assert_allclose(got, expected, atol=1e-9)
+    got = ct.lip_state(c0, v0, stance, t_touch, landed, push, t_end, LAM)
+    np.testing.assert_allclose(np.concatenate(got), y, atol=1e-9)
 
 
 def _log(cop, zc, fz, pivot, t_end=0.3, dt=0.01):
@@ -144,7 +144,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 def test_the_account_explains_the_lip_error_of_a_rewalked_study(tmp_path_factory, tmp_path):
     out = quick_study(tmp_path_factory.mktemp("centroidal"), "aware_ontime")
     (cell,) = timing_aware_study.cells(out, "aware_ontime")
-    rows = np.array([r for t in range(2) for r in ct.trial_rows(str(cell), "aware_ontime", t)])
+    _, config, recs, seed = load_cell(cell, "aware_ontime", 0, 2)
+    rows = np.array([r for t in range(2) for r in ct.trial_rows(config, seed, t, recs[t])])
     assert len(rows) >= 8
     lip_error, forcing = rows[:, 4], rows[:, 5]
     assert np.corrcoef(lip_error, forcing)[0, 1] > 0.9  # measured accelerations vs exact LIP
