@@ -161,6 +161,21 @@ ARMS = {
         "controllers/timing/touchdown.py) instead of the planned touchdown (F_k at the last "
         "decision; its unsafe event is h at the samples)",
     ),
+    "aware_alip": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "touchdown",
+            "timing_state": "alip",
+        },
+        "timing-aware filter (aware_ontime on the ALIP state)",
+        "aware_ontime with every decision, sample and touchdown state taking the ALIP's velocity "
+        "(the whole body's angular momentum about the stance sole centre over m z0, "
+        "controllers/timing/alip.py) for the COM's, so that the swing leg's angular momentum is "
+        "in the state instead of the residual (F_k at the last decision; its unsafe event is h "
+        "at the samples, predicted from that state)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

@@ -112,6 +112,8 @@ CASES = [
         ["--timing-lag predict", "not with --swing-replan"],
     ),
     ("testbed.run", ["--timing-aware", "--timing-lag", "yes"], ["timing-lag", "off, predict"]),
+    ("testbed.run", ["--timing-state", "alip"], ["--timing-state alip", "--timing-aware"]),
+    ("testbed.run", ["--timing-aware", "--timing-state", "lip"], ["timing-state", "com, alip"]),
     ("experiments.certified_cells", [], ["the following arguments are required: runs"]),
     ("experiments.transfer_verdicts", ["RUN", "extra"], ["unrecognized arguments: extra"]),
     ("testbed.video", ["RUN"], ["not a run folder"]),

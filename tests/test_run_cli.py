@@ -174,6 +174,7 @@ def test_table_and_results_of_synthetic_records():
             timing_redecide="compensate",
             timing_filtration="final",
         ),
+        dict(timing_aware=True, timing_state="alip"),
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):

@@ -56,6 +56,7 @@ from controllers.dtcbf import CircleObstacle
 from controllers.footstep_qp import FootstepLimits
 from controllers.hlip import lip_flow
 from controllers.stepping import GaitConfig
+from controllers.timing.alip import STATES
 from controllers.timing.expectation import (
     NextSample,
     PushWindow,
@@ -127,6 +128,9 @@ class TimingCommit:
         ``h_hat`` takes where the foot is predicted to land), "touchdown" (also when it lands,
         `controllers.timing.touchdown`) or "filter" (each decision's row is imposed on that
         landing, and ``h_hat`` takes it).
+      state: the velocity of the state the walking controller measures for every decision and
+        sample: "com" (the COM's, default) or "alip" (the angular momentum about the stance sole
+        centre over ``m z0``, `controllers.timing.alip`).
     """
 
     obstacle: CircleObstacle
@@ -147,6 +151,7 @@ class TimingCommit:
     compensate: bool = False
     reach: SwingReach | None = None
     lag: str = "off"
+    state: str = "com"
 
     def __post_init__(self):
         for name in ("swing_rescue", "through", "preview"):
@@ -154,6 +159,8 @@ class TimingCommit:
                 raise ValueError(f"{name} goes with predicted sampling")
         if self.lag not in LAG_MODES:
             raise ValueError(f"lag must be one of {', '.join(LAG_MODES)}, got {self.lag!r}")
+        if self.state not in STATES:
+            raise ValueError(f"state must be one of {', '.join(STATES)}, got {self.state!r}")
         if self.moving and not self.through:
             raise ValueError("moving goes with through")
         if self.from_model and (not self.through or self.moving):

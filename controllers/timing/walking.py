@@ -32,13 +32,17 @@ commit (`TimingCommit.cap`) that came while this step's push was pending or acti
 final (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the
 measured state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions``
 counts the decisions made (commits and re-decisions), ``touchdown_samples`` the measured state at
-each impact.
+each impact. With `TimingCommit.state` "alip" every decision, sample and touchdown state takes
+the ALIP's velocity (`controllers.timing.alip`: the angular momentum about the stance sole
+centre over ``m z0``) for the COM's, and so does the HLIP law's footstep and rescue timing; the
+whole-body tasks keep the COM's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from controllers.timing.alip import AlipMeter
 from controllers.timing.commit import CONTROL_PERIOD
 from controllers.timing.expectation import measured_sample
 from controllers.timing.placement import SwingLag
@@ -68,6 +72,10 @@ class TimedWalkingController(WalkingController):
         self.final_lags = []  # with TimingCommit.lag: its swing tracking state (SwingLag)
         self.decisions = 0  # commits and re-decisions made so far
         self.touchdown_samples = []  # SampleState at each impact (its tick's measured state)
+        self.alip = None  # state "alip": the meter of the ALIP's velocity
+        if timing_commit.state == "alip":
+            robot = self.robot
+            self.alip = AlipMeter(robot.model, robot.root_body, robot.mass, config.gait.hlip.z0)
 
     def _begin_step(self, data) -> None:
         super()._begin_step(data)
@@ -119,6 +127,13 @@ class TimedWalkingController(WalkingController):
     def _touchdown(self, data) -> bool:
         return self.committed and super()._touchdown(data)
 
+    def _state_velocity(self, data, com, com_vel, stance) -> np.ndarray:
+        """The velocity (3,) of the state the decisions take (`TimingCommit.state`): the COM's, or
+        the ALIP's about the stance sole centre ``stance`` (3,) with the COM's vertical one."""
+        if self.alip is None:
+            return com_vel
+        return np.r_[self.alip.velocity(data, com, com_vel, stance), com_vel[2]]
+
     def _impact(self, data, com, com_vel) -> None:
         """The impact, and the measured state there as a `SampleState` (``touchdown_samples``):
         the old stance foot, the step's time, this step's push as the observer sees it (acting:
@@ -127,8 +142,9 @@ class TimedWalkingController(WalkingController):
         push = self._status_before_commit(data, self._observe(data)[0])
         if push == "pending" and t_in > self.timing_commit.model.push.last_start:
             push = None  # not seen by its latest start: it does not come in this step
-        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
-        self.touchdown_samples.append(measured_sample(com, com_vel, stance_xy, t_in, push))
+        stance = self.robot.foot_pose(data, self.stance)[0]
+        vel = self._state_velocity(data, com, com_vel, stance)
+        self.touchdown_samples.append(measured_sample(com, vel, stance[:2].copy(), t_in, push))
         super()._impact(data, com, com_vel)
 
     def _footstep_tick(self, data, com, com_vel) -> None:
@@ -138,7 +154,8 @@ class TimedWalkingController(WalkingController):
         if self.frozen:
             return
         commit, t_in = self.timing_commit, data.time - self.t_step
-        stance_xy = self.robot.foot_pose(data, self.stance)[0][:2].copy()
+        stance = self.robot.foot_pose(data, self.stance)[0]
+        stance_xy, com_vel = stance[:2].copy(), self._state_velocity(data, com, com_vel, stance)
         if self.committed:  # predicted-end sampling: re-decide
             if commit.through and not commit.moving:
                 self._observe_after_commit(data)

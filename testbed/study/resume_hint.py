@@ -22,6 +22,7 @@ def resume_command(config, seed: int, out: Path, trials: int) -> str:
         + (" --swing-replan" if config.swing_replan else "")
         + (f" --swing-reach {config.swing_reach:g}" if config.swing_reach else "")
         + (f" --timing-lag {config.timing_lag}" if config.timing_lag != "off" else "")
+        + (f" --timing-state {config.timing_state}" if config.timing_state != "com" else "")
         + (f" --audit-states {config.audit_states}" if config.audit_states != AUDIT_STATES else "")
         + (f" --audit-pushes {config.audit_pushes}" if config.audit_pushes != AUDIT_PUSHES else "")
         + (" --robust-timing" if config.robust_timing else "")

@@ -180,6 +180,13 @@ def parse_args(argv):
         "row is imposed on that landing)",
     )
     p.add_argument(
+        "--timing-state",
+        default="com",
+        help="with --timing-aware: the velocity of the state every decision and sample takes: com "
+        "(the COM's, default) or alip (the whole body's angular momentum about the stance sole "
+        "centre over m z0, controllers/timing/alip.py)",
+    )
+    p.add_argument(
         "--audit-states",
         default=AUDIT_STATES,
         help="saved states per trial re-simulated under fresh pushes for the assumption audit "

@@ -21,6 +21,7 @@ def timing_commit(config, spec, obstacle) -> TimingCommit:
         from_model=config.timing_redecide == "innovation",
         compensate=config.timing_redecide == "compensate",
         w_t=config.timing_weight, reach=swing_reach(config, spec), lag=lag_model(config),
+        state=config.timing_state,
     )  # fmt: skip
 
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from controllers.timing.alip import STATES
 from controllers.timing.commit import LAG_MODES
 from testbed.runner.cli import UsageError, check_choice, check_number
 from testbed.study.resume_hint import DEFAULT_TIMING_WEIGHT
@@ -56,6 +57,9 @@ def check_timing_options(args) -> dict:
         raise UsageError(
             f"--timing-lag {timing_lag} goes with --timing-aware and not with --swing-replan"
         )
+    timing_state = check_choice("timing-state", args.timing_state, STATES)
+    if timing_state != "com" and not args.timing_aware:
+        raise UsageError(f"--timing-state {timing_state} goes with --timing-aware")
     return dict(
         timing_aware=args.timing_aware,
         timing_phase=timing_phase,
@@ -68,4 +72,5 @@ def check_timing_options(args) -> dict:
         timing_filtration=timing_filtration,
         swing_reach=swing_reach,
         timing_lag=timing_lag,
+        timing_state=timing_state,
     )
