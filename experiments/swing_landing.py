@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.timing_aware_pilot import _mcnemar, load_run
+from experiments.timing_aware_pilot import load_run, mcnemar
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from experiments.timing_filtration import _stats, _targets, check_same_walk
 from testbed.runner.atomic import save_figure_atomic
@@ -156,7 +156,7 @@ def pilot_rows(pilots: list[str], studies: list[str]) -> list[dict]:
             falls = np.array([r["outcome"] == "fall" for r in rs])
             row[f"{name}_unsafe"] = sum(r["outcome"] == "unsafe" for r in rs)
             row[f"{name}_falls"] = int(falls.sum())
-            row[f"{name}_falls_p"] = _mcnemar(falls, base)
+            row[f"{name}_falls_p"] = mcnemar(falls, base)
             if "timed_step_duration" in rs[0]:
                 row[f"{name}_long_share"], row[f"{name}_long_before_fall"] = long_steps(rs)
             key = "timed_u_landing" if "timed_u_landing" in rs[0] else "timed_u_final"

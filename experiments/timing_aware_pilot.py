@@ -43,7 +43,7 @@ def load_run(path: Path) -> tuple[dict, list[dict], int]:
     return meta["config"]["trial"], [done[i] for i in sorted(done)], int(meta["seed"])
 
 
-def _mcnemar(a: np.ndarray, b: np.ndarray) -> float:
+def mcnemar(a: np.ndarray, b: np.ndarray) -> float:
     only_a, only_b = int((a & ~b).sum()), int((~a & b).sum())
     return float(binomtest(only_a, only_a + only_b, 0.5).pvalue) if only_a + only_b else 1.0
 
@@ -101,9 +101,9 @@ def summarize(name: str, recs: list[dict], fixed: list[dict], sigma: float) -> d
         "unsafe_pre_impact": int(pre.sum()),
         "falls": int(fall.sum()),
         "fell_any_time": int(fell.sum()),
-        "mcnemar_p_unsafe_own": _mcnemar(own, f_own),
-        "mcnemar_p_unsafe_pre_impact": _mcnemar(pre, f_pre),
-        "mcnemar_p_falls": _mcnemar(fall, f_fall),
+        "mcnemar_p_unsafe_own": mcnemar(own, f_own),
+        "mcnemar_p_unsafe_pre_impact": mcnemar(pre, f_pre),
+        "mcnemar_p_falls": mcnemar(fall, f_fall),
         "steps": int(res.size),
         "residual_mean_mm": 1e3 * float(res.mean()),
         "residual_sd_mm": 1e3 * float(res.std(ddof=1)),
