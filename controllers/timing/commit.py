@@ -68,7 +68,7 @@ from controllers.timing.expectation import (
 )
 from controllers.timing.filter import StepChoice, choose_step
 from controllers.timing.reach import SwingReach
-from controllers.timing.step_map import push_image
+from controllers.timing.step_map import carried_state, push_image
 
 CONTROL_PERIOD = 0.01  # s, the plant's control tick (testbed.sim.plant.PlantConfig)
 LAG_MODES = ("off", "predict", "touchdown", "filter")  # TimingCommit.lag
@@ -351,26 +351,16 @@ class TimingCommit:
         ``event``'s single support): the commit's sample carried by the LIP about its stance foot
         under the push acting at the commit (its measured acceleration and remaining time) and
         the push pending at the commit once seen, ``seen = (start s, accel (2,) m/s^2)``."""
-        sample, lam = event.sample, self.gait.hlip.lam
-        tau = time - event.time
+        sample, tau = event.sample, time - event.time
         if tau < -1e-9:
             raise ValueError(f"time {time} s is before the commit at {event.time} s")
-        tau = max(tau, 0.0)
-        flow = lip_flow(lam, tau)  # (2, 2): [c, v] per axis
-        c0 = np.asarray(sample.com, dtype=float) - np.asarray(sample.stance, dtype=float)
-        c = flow[0, 0] * c0 + flow[0, 1] * np.asarray(sample.com_vel, dtype=float)
-        v = flow[1, 0] * c0 + flow[1, 1] * np.asarray(sample.com_vel, dtype=float)
         windows = []
         if sample.push_accel is not None:
             windows.append((sample.push_accel, 0.0, sample.push_remaining))
         if seen is not None:
             t0 = max(seen[0] - event.time, 0.0)
             windows.append((seen[1], t0, t0 + self.model.push.duration))
-        for accel, t0, t1 in windows:
-            g = push_image(lam, 0.0, tau, 0.0, t0, t1)  # [dc, dv] per unit acceleration
-            c = c + g[0] * np.asarray(accel, dtype=float)
-            v = v + g[1] * np.asarray(accel, dtype=float)
-        return np.asarray(sample.stance, dtype=float) + c, v
+        return carried_state(sample, max(tau, 0.0), self.gait.hlip.lam, windows)
 
     def redecide_through(
         self, event: CommitEvent, com, com_vel, stance_xy, elapsed: float, u_nom, r_nom, yaw,

@@ -30,6 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers.hlip import lip_flow
+
 
 class NextState(NamedTuple):
     """The state ``[p (2), c (2), v (2)]`` at the next sample as ``const + gain @ (u + e)``.
@@ -193,3 +195,18 @@ def push_image(lam: float, t_dsp: float, r, s, t0, t1):
     g = np.stack(_flow(lam, s, g[..., 0], g[..., 1]), -1)
     a3, b3 = np.clip(t0, t_next, t_next + s), np.clip(t1, t_next, t_next + s)
     return g + _flow_window(lam, a3 - t_next, b3 - t_next, s)
+
+
+def carried_state(sample, tau: float, lam: float, windows=()):
+    """The COM position and velocity (2,) of ``sample`` (a `SampleState`: ``com``, ``com_vel``,
+    ``stance``) carried ``tau`` s by the LIP about its stance foot, under constant accelerations
+    ``windows``: ``(accel (2,) m/s^2, t0, t1)`` acting from ``t0`` to ``t1`` s after it."""
+    flow = lip_flow(lam, tau)  # (2, 2): [c, v] per axis
+    stance = np.asarray(sample.stance, dtype=float)
+    c0, v0 = np.asarray(sample.com, dtype=float) - stance, np.asarray(sample.com_vel, dtype=float)
+    c, v = flow[0, 0] * c0 + flow[0, 1] * v0, flow[1, 0] * c0 + flow[1, 1] * v0
+    for accel, t0, t1 in windows:
+        g = push_image(lam, 0.0, tau, 0.0, t0, t1)  # [dc, dv] per unit acceleration
+        c = c + g[0] * np.asarray(accel, dtype=float)
+        v = v + g[1] * np.asarray(accel, dtype=float)
+    return stance + c, v
