@@ -20,8 +20,8 @@ import numpy as np
 
 from experiments.docs_registry import LINED, LOW, STUDIES, TIMING_TABLES
 from experiments.docs_timing_tables import (
-    _g,
     arm_line,
+    fmt_g,
     low_line,
     pilot_table,
     pilots,
@@ -49,9 +49,9 @@ def coverage_table(rows: list[dict]) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['process']} | {r['cell']} | {_g(r['truth'], 3)} | "
+            f"| {r['process']} | {r['cell']} | {fmt_g(r['truth'], 3)} | "
             f"{r['cov_certified']:.3f} / {r['cov_plugin']:.3f} / "
-            f"{r['cov_analytic']:.3f} | {_g(r['mean_certified'])} | {_g(r['mean_plugin'])} |"
+            f"{r['cov_analytic']:.3f} | {fmt_g(r['mean_certified'])} | {fmt_g(r['mean_plugin'])} |"
         )
     return "\n".join(lines)
 
@@ -67,8 +67,8 @@ def certified_table(rows: list[dict]) -> str:
             f"| {r['run']} | {r['arm']} | {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
             f"{int(r['trials'])} | "
             f"{int(r['unsafe'])} | {int(r['audit_states'])} x {int(r['audit_pushes'])} | "
-            f"{_g(r['bound_certified'])} ({_g(r['freedman'])} + {_g(r['trial_mass'])} + "
-            f"{_g(r['state_mass'])}) | {r['verdict_certified']} |"
+            f"{fmt_g(r['bound_certified'])} ({fmt_g(r['freedman'])} + {fmt_g(r['trial_mass'])} + "
+            f"{fmt_g(r['state_mass'])}) | {r['verdict_certified']} |"
         )
     return "\n".join(lines)
 
@@ -219,7 +219,7 @@ def readme_block(root: Path = ROOT) -> str:
             + ("the run's first " if "(first" in r["run"] else "")
             + f"{int(r['trials'])} "
             f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
-            f"{_g(r['bound_certified'])} ({r['verdict_certified']}) | "
+            f"{fmt_g(r['bound_certified'])} ({r['verdict_certified']}) | "
             "[report](results/certified/report.md) |"
         )
     by_title: dict[str, list[dict]] = {}

@@ -13,7 +13,9 @@ from experiments.touchdown_timing import early_cell, model_cell, residuals_cell
 from experiments.transfer_verdicts import read_rows
 
 
-def _g(x, digits=3) -> str:
+def fmt_g(x, digits=3) -> str:
+    """A table entry: "-" for a missing value (None, "", NaN), a float to ``digits`` significant
+    digits, anything else as it is (CSV rows hold strings)."""
     if x is None or x == "" or (isinstance(x, float) and x != x):
         return "-"
     return f"{x:.{digits}g}" if isinstance(x, float) else str(x)
@@ -28,8 +30,8 @@ def timing_table(rows: list[dict], arm: str) -> str:
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{int(r['unsafe_fixed'])} -> {int(r[f'unsafe_{arm}'])} ({_g(r['unsafe_p'], 2)}) | "
-            f"{int(r['falls_fixed'])} -> {int(r[f'falls_{arm}'])} ({_g(r['fall_p'], 2)}) |"
+            f"{int(r['unsafe_fixed'])} -> {int(r[f'unsafe_{arm}'])} ({fmt_g(r['unsafe_p'], 2)}) | "
+            f"{int(r['falls_fixed'])} -> {int(r[f'falls_{arm}'])} ({fmt_g(r['fall_p'], 2)}) |"
         )
     return "\n".join(lines)
 
@@ -51,7 +53,7 @@ def pilot_table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        p = "" if r["arm"] == "fixed" else f" ({_g(r['mcnemar_p_falls'], 2)})"
+        p = "" if r["arm"] == "fixed" else f" ({fmt_g(r['mcnemar_p_falls'], 2)})"
         lines.append(
             f"| {r['arm']} | {int(r['trials'])} | {int(r['unsafe_pre_impact'])} | "
             f"{int(r['falls'])}{p} | {r['residual_mean_mm']:.1f} / {r['residual_sd_mm']:.1f} "
@@ -72,9 +74,10 @@ def study_table(rows: list[dict]) -> str:
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
-            f"{int(r['unsafe_fixed'])} -> {int(r['unsafe_arm'])} ({_g(r['twin_rate_high'], 2)}) | "
-            f"{int(r['falls_fixed'])} -> {int(r['falls_arm'])} ({_g(r['falls_p'], 2)}) | "
-            f"{_g(r['residual_final_mean_mm'], 2)} / {_g(r['residual_final_sd_mm'], 3)} "
+            f"{int(r['unsafe_fixed'])} -> {int(r['unsafe_arm'])} "
+            f"({fmt_g(r['twin_rate_high'], 2)}) | "
+            f"{int(r['falls_fixed'])} -> {int(r['falls_arm'])} ({fmt_g(r['falls_p'], 2)}) | "
+            f"{fmt_g(r['residual_final_mean_mm'], 2)} / {fmt_g(r['residual_final_sd_mm'], 3)} "
             f"({r['analytic_sigma_mm']:.1f}) | {r['verdict_fixed']} / {r['verdict_arm']} | "
             f"{r['verdict_analytic_fixed']} / {r['verdict_analytic_arm']} |"
         )

@@ -103,7 +103,14 @@ def test_each_departure_from_the_lip_lands_in_its_own_part(which):
     assert fine_own < max(own / 10, 1e-9) and fine_others < max(others / 10, 1e-9)
 
 
-def test_the_contact_wrench_of_a_resting_plate_is_its_weight_under_its_com():
+FLOORS = {  # a plane collides as geom1 with the corners, a box as geom2 (MuJoCo orders by type)
+    "plane": '<geom name="floor" type="plane" size="1 1 0.1"/>',
+    "box": '<geom name="floor" type="box" size="1 1 0.1" pos="0 0 -0.1"/>',
+}
+
+
+@pytest.mark.parametrize("floor", sorted(FLOORS))
+def test_the_contact_wrench_of_a_resting_plate_is_its_weight_under_its_com(floor):
     import mujoco  # noqa: PLC0415
 
     corners = "".join(
@@ -111,7 +118,7 @@ def test_the_contact_wrench_of_a_resting_plate_is_its_weight_under_its_com():
         for i, (x, y) in enumerate([(0.1, 0.05), (0.1, -0.05), (-0.1, 0.05), (-0.1, -0.05)])
     )
     xml = f"""<mujoco><option timestep="0.002"/><worldbody>
-      <geom name="floor" type="plane" size="1 1 0.1"/>
+      {FLOORS[floor]}
       <body pos="0 0 0.02"><freejoint/>{corners}
         <geom type="box" size="0.1 0.05 0.005" pos="0 0 0.01" mass="0.2"/>
         <geom type="sphere" size="0.01" pos="0.04 -0.02 0.03" mass="1.0" contype="0"
@@ -122,6 +129,8 @@ def test_the_contact_wrench_of_a_resting_plate_is_its_weight_under_its_com():
     for _ in range(1500):
         mujoco.mj_step(model, data)
     geoms = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"c{i}") for i in range(4)}
+    corner_first = {data.contact[i].geom1 in geoms for i in range(data.ncon)}
+    assert data.ncon >= 4 and corner_first == {floor == "box"}  # both of foot_wrench's branches
     fz, cop, height = ct.foot_wrench(model, data, geoms)
     mass = float(model.body_subtreemass[1])
     assert fz == pytest.approx(mass * 9.81, rel=1e-3)
