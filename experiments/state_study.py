@@ -73,14 +73,23 @@ def state_row(folder: Path) -> dict:
     return row
 
 
+def _true(v) -> bool:
+    """A target's flag, from a row or from its CSV (``"True"``)."""
+    return v is True or v == "True" or (isinstance(v, np.bool_) and bool(v))
+
+
 def _mark(ok) -> str:
-    return "" if ok else " (no)"
+    return "" if _true(ok) else " (no)"
 
 
 def report(rows: list[dict]) -> str:
+    return "# The timing-aware arm on the ALIP state against the COM velocity's\n\n" + table(rows)
+
+
+def table(rows: list[dict]) -> str:
+    """The cells' table and the count of targets met per state, from `state_row`'s rows or
+    their CSV (`experiments.transfer_verdicts.read_rows`); also docs/results.md's."""
     lines = [
-        "# The timing-aware arm on the ALIP state against the COM velocity's",
-        "",
         "`aware_ontime` (the COM velocity) -> `aware_alip` (the ALIP's: the angular momentum "
         "about the stance sole centre over m z0), the same trials and pushes, each a walk of its "
         "own. Unsafe (h at the arm's samples) and falls, with McNemar's exact p between the two "
@@ -113,9 +122,9 @@ def report(rows: list[dict]) -> str:
             for st in ("com", "alip")
         )
         lines.append(
-            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {r['trials']} | "
-            f"({r['unsafe_fixed']}) {pair('unsafe_arm', '.0f')}, {r['unsafe_p']:.2g} | "
-            f"{r['twin_rate_high']:.3f} | ({r['falls_fixed']}) {pair('falls_arm', '.0f')}, "
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
+            f"({int(r['unsafe_fixed'])}) {pair('unsafe_arm', '.0f')}, {r['unsafe_p']:.2g} | "
+            f"{r['twin_rate_high']:.3f} | ({int(r['falls_fixed'])}) {pair('falls_arm', '.0f')}, "
             f"{r['falls_p']:.2g} | {pair('residual_mean_mm', '+.2f', met='mean_met')} | "
             f"{pair('residual_sd_mm', '.2f', s, 'sd_met')} | "
             f"{pair('delta_upper_mm', '.1f', d, 'delta_met')} | {gap} | {audit} | "
@@ -129,9 +138,11 @@ def report(rows: list[dict]) -> str:
         ("delta within 2x", "delta_met"),
         ("realized condition", "realized_met"),
     ):
-        counts = [sum(bool(r[f"{st}_{key}"]) for r in rows) for st in ("com", "alip")]
+        counts = [sum(_true(r[f"{st}_{key}"]) for r in rows) for st in ("com", "alip")]
         lines.append(f"| {name} | {counts[0]} | {counts[1]} |")
-    audit = [sum(r[f"{st}_audit_below_c_share"] <= 0.05 for r in rows) for st in ("com", "alip")]
+    audit = [
+        sum(float(r[f"{st}_audit_below_c_share"]) <= 0.05 for r in rows) for st in ("com", "alip")
+    ]
     lines.append(f"| audit share within 5% | {audit[0]} | {audit[1]} |")
     return "\n".join(lines) + "\n"
 

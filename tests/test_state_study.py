@@ -10,6 +10,7 @@ import pytest
 from scipy.stats import binomtest
 
 from experiments import state_study
+from experiments.transfer_verdicts import read_rows
 from testbed.runner.cli import cli_main
 from tests.quick_study import quick_study, records
 
@@ -39,6 +40,7 @@ def test_the_comparison_counts_what_the_records_hold(tmp_path):
     p = binomtest(only1, only1 + only0, 0.5).pvalue if only1 + only0 else 1.0
     assert float(row["falls_p"]) == pytest.approx(p)
     text = (res / "report.md").read_text()
+    assert state_study.table(read_rows(res / "state_study.csv")) in text  # docs/results.md's
     assert text.startswith("# The timing-aware arm on the ALIP state") and "| targets met" in text
     assert (res / "state_study.png").stat().st_size > 0
 
