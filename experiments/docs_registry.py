@@ -14,6 +14,7 @@ from experiments.docs_timing_tables import (
     touchdown_study_table,
     touchdown_table,
 )
+from experiments.state_study import table as state_table
 
 STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, arm, cells)
     ("study", "aware_through", "the issue's cells"),
@@ -23,10 +24,16 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_landing", "aware_landing", "the issue's cells"),
     ("study_ontime", "aware_ontime", "the issue's cells"),
     ("study_ontime_005", "aware_ontime", "dmax 0.05"),
+    ("study_alip_005", "aware_alip", "dmax 0.05"),
+    ("study_alip", "aware_alip", "the issue's cells that were run"),
 )
-LOW = (("study_005", "aware_through"), ("study_ontime_005", "aware_ontime"))  # dmax 0.05 lines
+LOW = (  # dmax 0.05 lines
+    ("study_005", "aware_through"),
+    ("study_ontime_005", "aware_ontime"),
+    ("study_alip_005", "aware_alip"),
+)
 # studies with a README line of targets met
-LINED = ("study_compensate", "study_replan", "study_landing", "study_ontime")
+LINED = ("study_compensate", "study_replan", "study_landing", "study_ontime", "study_alip")
 TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
     (
         "filtration",
@@ -91,6 +98,13 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "centroidal_terms.csv",
         "The same at dmax 0.3 (issue 17; {link})",
         centroidal_table,
+    ),
+    (
+        "state_study",
+        "state_study.csv",
+        "The timing-aware arm on the ALIP state against the COM velocity's, paired (issue 17; "
+        "{link})",
+        state_table,
     ),
     (
         "noise_budget",

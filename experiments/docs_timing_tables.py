@@ -177,8 +177,9 @@ def low_line(rows: list[dict], arm: str, folder: str) -> str:
         f"gap mean {min(gap):.0f} to {max(gap):.0f} mm, negative part's p99 at most "
         f"{max(float(r['gap_neg_p99_mm']) for r in rows):.1f} mm (met in "
         f"{sum(met['realized condition'])}); audit: E[h'\\|x] < alpha h - c in "
-        f"{min(flags):.1f}-{max(flags):.1f}% of states (<= 5% in {sum(met['audit <= 5%'])}) | "
-        f"[report](results/timing_aware/{folder}/report.md) |"
+        f"{min(flags):.1f}-{max(flags):.1f}% of states (<= 5% in {sum(met['audit <= 5%'])}); "
+        + ", ".join(f"{k} in {sum(met[k])}" for k in list(met)[:3])
+        + f" | [report](results/timing_aware/{folder}/report.md) |"
     )
 
 
