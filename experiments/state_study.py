@@ -33,7 +33,8 @@ from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 ARMS = ("aware_ontime", "aware_alip")  # the COM velocity's state, the ALIP's
 KEYS = (  # per arm: cell_row's columns kept
     "unsafe_arm", "unsafe_target_met", "falls_arm", "residual_mean_mm", "residual_sd_mm",
-    "delta_upper_mm", "gap_mean_mm", "gap_neg_p99_mm", "audit_below_c_share",
+    "delta_upper_mm", "gap_mean_mm", "gap_neg_p99_mm", "audit_below_c_share", "audit_below_share",
+    "audit_c_mm",
     "bound_certified_arm", "verdict_arm",
 )  # fmt: skip
 
@@ -97,12 +98,14 @@ def table(rows: list[dict]) -> str:
         "analytic sigma, delta: the estimated delta's upper limit over the analytic delta; gap: "
         "the realized condition's mean and negative part's p99, mm (target: mean >= 0, p99 "
         "within the analytic delta); audit: the share of audited states with E[h'|x] < alpha h "
-        "- c (target 5%). (no): the issue's target is not met.",
+        "- c (target 5%), c being the drift the estimate allows (the general condition E[h'|x] >= "
+        "alpha h - c, which the certified bound pays for), and without c. (no): the issue's "
+        "target is not met.",
         "",
         "| variant | dmax | alpha | trials | unsafe (fixed) com -> alip, p | twin limit | falls "
         "(fixed) com -> alip, p | residual mean | sd / sigma | delta / analytic | gap mean / neg "
-        "p99 | audit share | certified (alip) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "p99 | audit share | audit's c mm, share below alpha h (no c) | certified (alip) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s, d = r["analytic_sigma_mm"], r["analytic_delta_mm"]
@@ -121,13 +124,17 @@ def table(rows: list[dict]) -> str:
             f"{r[f'{st}_audit_below_c_share']:.3f}{_mark(r[f'{st}_audit_below_c_share'] <= 0.05)}"
             for st in ("com", "alip")
         )
+        drift = " -> ".join(
+            f"{r[f'{st}_audit_c_mm']:.1f}, {r[f'{st}_audit_below_share']:.3f}"
+            for st in ("com", "alip")
+        )
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['trials'])} | "
             f"({int(r['unsafe_fixed'])}) {pair('unsafe_arm', '.0f')}, {r['unsafe_p']:.2g} | "
             f"{r['twin_rate_high']:.3f} | ({int(r['falls_fixed'])}) {pair('falls_arm', '.0f')}, "
             f"{r['falls_p']:.2g} | {pair('residual_mean_mm', '+.2f', met='mean_met')} | "
             f"{pair('residual_sd_mm', '.2f', s, 'sd_met')} | "
-            f"{pair('delta_upper_mm', '.1f', d, 'delta_met')} | {gap} | {audit} | "
+            f"{pair('delta_upper_mm', '.1f', d, 'delta_met')} | {gap} | {audit} | {drift} | "
             f"{r['alip_bound_certified_arm']:.3g} ({r['alip_verdict_arm']}) |"
         )
     lines += ["", "| targets met, cells of " + str(len(rows)) + " | com | alip |", "|---|---|---|"]

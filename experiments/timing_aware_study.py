@@ -85,6 +85,7 @@ def cell_row(folder: Path, arm: str) -> dict:
         "audit_states": agg[arm]["audit"].get("states", 0),
         "audit_below_c_share": agg[arm]["audit"].get("frac_mean_violated_with_c", np.nan),
         "audit_below_share": agg[arm]["audit"].get("frac_mean_violated", np.nan),
+        "audit_c_mm": 1e3 * (agg[arm]["audit"].get("c") or 0.0),  # the drift c it allows
         "audit_states_fixed": agg["fixed"]["audit"].get("states", 0),
         "audit_below_c_share_fixed": agg["fixed"]["audit"].get("frac_mean_violated_with_c", np.nan),
         "bound_certified_fixed": agg["fixed"]["bound_certified"],
