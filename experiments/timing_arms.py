@@ -176,6 +176,21 @@ ARMS = {
         "in the state instead of the residual (F_k at the last decision; its unsafe event is h "
         "at the samples, predicted from that state)",
     ),
+    "aware_alip_model": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "touchdown",
+            "timing_state": "alip_model",
+        },
+        "timing-aware filter (aware_ontime, its step model on the ALIP state)",
+        "aware_ontime with every decision's model state, sample and touchdown state taking the "
+        "ALIP's velocity (controllers/timing/alip.py) for the COM's while the HLIP law's "
+        "footstep and the rescue timing keep the COM's, so that the nominal gait is "
+        "aware_ontime's (F_k at the last decision; its unsafe event is h at the samples, "
+        "predicted from the ALIP state)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

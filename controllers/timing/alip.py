@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-STATES = ("com", "alip")  # `TimingCommit.state`: the COM velocity, or the ALIP's
+STATES = ("com", "alip", "alip_model")  # `TimingCommit.state` (its doc)
 
 
 def pivot_velocity(l_com, com, com_vel, pivot, mass: float, z0: float) -> np.ndarray:

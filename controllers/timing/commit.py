@@ -129,8 +129,10 @@ class TimingCommit:
         `controllers.timing.touchdown`) or "filter" (each decision's row is imposed on that
         landing, and ``h_hat`` takes it).
       state: the velocity of the state the walking controller measures for every decision and
-        sample: "com" (the COM's, default) or "alip" (the angular momentum about the stance sole
-        centre over ``m z0``, `controllers.timing.alip`).
+        sample: "com" (the COM's, default), "alip" (the angular momentum about the stance sole
+        centre over ``m z0``, `controllers.timing.alip`; the HLIP law and the rescue timing take
+        it too) or "alip_model" (the step model's state only: the law and the timing keep the
+        COM's).
     """
 
     obstacle: CircleObstacle

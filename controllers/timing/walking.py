@@ -32,10 +32,11 @@ commit (`TimingCommit.cap`) that came while this step's push was pending or acti
 final (unless ``through``). ``finals`` holds each step's last decision, ``final_samples`` the
 measured state it was made from and ``final_shifts`` its row's innovation shift (m); ``decisions``
 counts the decisions made (commits and re-decisions), ``touchdown_samples`` the measured state at
-each impact. With `TimingCommit.state` "alip" every decision, sample and touchdown state takes
-the ALIP's velocity (`controllers.timing.alip`: the angular momentum about the stance sole
-centre over ``m z0``) for the COM's, and so does the HLIP law's footstep and rescue timing; the
-whole-body tasks keep the COM's.
+each impact. With `TimingCommit.state` "alip" or "alip_model" every decision, sample and
+touchdown state takes the ALIP's velocity (`controllers.timing.alip`: the angular momentum about
+the stance sole centre over ``m z0``) for the COM's; with "alip" the HLIP law's footstep and the
+rescue timing take it too, with "alip_model" they keep the COM's (so the nominal gait is
+unchanged). The whole-body tasks keep the COM's.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ class TimedWalkingController(WalkingController):
         self.decisions = 0  # commits and re-decisions made so far
         self.touchdown_samples = []  # SampleState at each impact (its tick's measured state)
         self.alip = None  # state "alip": the meter of the ALIP's velocity
-        if timing_commit.state == "alip":
+        if timing_commit.state != "com":
             robot = self.robot
             self.alip = AlipMeter(robot.model, robot.root_body, robot.mass, config.gait.hlip.z0)
 
@@ -155,25 +156,28 @@ class TimedWalkingController(WalkingController):
             return
         commit, t_in = self.timing_commit, data.time - self.t_step
         stance = self.robot.foot_pose(data, self.stance)[0]
-        stance_xy, com_vel = stance[:2].copy(), self._state_velocity(data, com, com_vel, stance)
+        stance_xy, law_vel = stance[:2].copy(), com_vel
+        com_vel = self._state_velocity(data, com, com_vel, stance)
+        if commit.state != "alip_model":
+            law_vel = com_vel
         if self.committed:  # predicted-end sampling: re-decide
             if commit.through and not commit.moving:
                 self._observe_after_commit(data)
             if self._ticks % self.config.replan_every == 0:
                 if commit.through:
-                    self._redecide_through(data, com, com_vel, stance_xy, t_in)
+                    self._redecide_through(data, com, com_vel, stance_xy, t_in, law_vel)
                 else:
-                    self._redecide(data, com, com_vel, stance_xy, t_in)
+                    self._redecide(data, com, com_vel, stance_xy, t_in, law_vel)
             return
         acting, previous = self._observe(data)
         self.push_seen = self.push_seen or acting
         r_nom, v_goal = commit.r_range(t_in)[1], self.v_cmd + self.v_int
         if commit.predicted:
-            r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in)
+            r_nom = self._rescue_r_nom(com, law_vel, stance_xy, t_in)
             if commit.swing_rescue:
                 self.clock.set_duration(t_in, t_in + r_nom)
         plan = self.planner.plan(
-            com[:2], com_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
+            com[:2], law_vel[:2], stance_xy, r_nom, self.swing, v_goal, self.yaw
         )
         self.u_nom, self.u_cmd, self.x_pre_planned = plan.u_nom, plan.u_nom, plan.x_pre
         if not previous and commit.ready(t_in, self.push_seen, acting):
@@ -228,20 +232,22 @@ class TimedWalkingController(WalkingController):
             self.push_shift = self.timing_commit.innovation(ev, start, accel)
             self.seen_push = (start, accel)
 
-    def _redecide_through(self, data, com, com_vel, stance_xy, t_in: float) -> None:
+    def _redecide_through(self, data, com, com_vel, stance_xy, t_in: float, law_vel) -> None:
         """``through``: the decision re-made from the measured state and push status against the
-        commit's row plus the innovation, over this tick's range, until the footstep freezes."""
+        commit's row plus the innovation, over this tick's range, until the footstep freezes;
+        ``law_vel``: the velocity the HLIP law and the rescue timing take."""
         ev = self.commits[-1]
         push = self._push_status(data, t_in, ev.sample.push_pending)
         if push == "late" or (self.timing_commit.moving and isinstance(push, tuple)):
             return  # wait for the push to be seen (moving: to end)
         if self.timing_commit.from_model:  # the model's state: the commit's and the pushes only
             com, com_vel = self.timing_commit.model_state(ev, data.time, self.seen_push)
+            law_vel = com_vel
         current = max(self.clock.duration - t_in, 0.0)  # the decision in force stays available
         r_min, _, r_max = self.timing_commit.r_range(t_in)
-        r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in, (min(r_min, current), r_max))
+        r_nom = self._rescue_r_nom(com, law_vel, stance_xy, t_in, (min(r_min, current), r_max))
         plan = self.planner.plan(
-            com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
+            com[:2], law_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
         )
         shift = 0.0 if self.timing_commit.compensate else self.push_shift  # the row's, applied
         lag = self._swing_lag(data, stance_xy, t_in, self.u_cmd)
@@ -265,19 +271,19 @@ class TimedWalkingController(WalkingController):
             r_min, r_max = bounds
         return min(max(self.nominal_duration - t_in, r_min), r_max)
 
-    def _redecide(self, data, com, com_vel, stance_xy, t_in: float) -> None:
+    def _redecide(self, data, com, com_vel, stance_xy, t_in: float, law_vel) -> None:
         """The decision re-made from the measured state against the commit's row; the footstep
         freezes at ``freeze_phase`` of the step or at the commit's earliest touchdown
-        (`TimingCommit.can_redecide`)."""
+        (`TimingCommit.can_redecide`); ``law_vel``: as `_redecide_through`'s."""
         ev = self.commits[-1]
         if not self.timing_commit.can_redecide(ev, t_in):
             self.frozen = True
             return
         shift = t_in - ev.sample.elapsed
         r_min, _, r_max = self.timing_commit.r_range(ev.sample.elapsed)
-        r_nom = self._rescue_r_nom(com, com_vel, stance_xy, t_in, (r_min - shift, r_max - shift))
+        r_nom = self._rescue_r_nom(com, law_vel, stance_xy, t_in, (r_min - shift, r_max - shift))
         plan = self.planner.plan(
-            com[:2], com_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
+            com[:2], law_vel[:2], stance_xy, r_nom, self.swing, self.v_cmd + self.v_int, self.yaw
         )
         lag = self._swing_lag(data, stance_xy, t_in, self.u_cmd)
         choice = self.timing_commit.redecide(

@@ -183,8 +183,9 @@ def parse_args(argv):
         "--timing-state",
         default="com",
         help="with --timing-aware: the velocity of the state every decision and sample takes: com "
-        "(the COM's, default) or alip (the whole body's angular momentum about the stance sole "
-        "centre over m z0, controllers/timing/alip.py)",
+        "(the COM's, default), alip (the whole body's angular momentum about the stance sole "
+        "centre over m z0, controllers/timing/alip.py; the HLIP law and the rescue timing take "
+        "it too) or alip_model (the step model's only; the law and the timing keep the COM's)",
     )
     p.add_argument(
         "--audit-states",
