@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.timing_aware_pilot import _mcnemar, _placement, load_run
+from experiments.timing_aware_pilot import _placement, load_run, mcnemar
 from experiments.timing_aware_study import sort_cells, study_cells, variant, write_tables
 from experiments.timing_filtration import _stats, as_final, check_same_walk
 from experiments.timing_noise_budget import lag_fit
@@ -115,7 +115,7 @@ def _pair(folder: Path, names: dict, timed: bool, row: dict) -> bool:
     fall = [np.array([r["outcome"] == "fall" for r in recs]) for _, recs, _ in runs.values()]
     first = next(iter(names))
     row[f"{first}_trials"] = len(a)
-    row[f"{first}_falls_p"] = _mcnemar(fall[1], fall[0])
+    row[f"{first}_falls_p"] = mcnemar(fall[1], fall[0])
     return True
 
 

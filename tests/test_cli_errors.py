@@ -84,6 +84,8 @@ CASES = [
     ("experiments.centroidal_terms", ["--cells", "RUN", "--trials", "0"], ["trials", ">= 1"]),
     ("experiments.centroidal_terms", ["--cells", "RUN", "--workers", "0"], ["workers", ">= 1"]),
     ("experiments.touchdown_study", ["--study", "FILE"], ["--study", "not a folder"]),
+    ("experiments.state_study", ["--study", "RUN"], ["--study", "aware_alip/"]),
+    ("experiments.state_study", ["--study", "FILE"], ["--study", "not a folder"]),
     (
         "experiments.swing_landing",
         ["--study", "RUN", "--pilot", "FILE"],
