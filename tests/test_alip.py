@@ -108,12 +108,14 @@ def test_the_commit_refuses_an_unknown_state():
 def test_with_heavy_legs_the_alip_state_removes_the_residuals_bias():
     """The heavy legs' swing carries angular momentum that the COM velocity's LIP misses (-16 mm
     a step at dmax 0.05, results/timing_aware/centroidal_terms/dmax_005); on the ALIP state the
-    same walk's residual is centred."""
+    residual is centred, whether the HLIP law takes it too (alip) or not (alip_model). With
+    alip_model the walk is aware_ontime's up to the first commit, so its HLIP law's footstep
+    there is the same; with alip it is not."""
     from experiments.timing_arms import ARMS  # noqa: PLC0415
     from testbed.study.trial import TrialConfig, trial_fn  # noqa: PLC0415 (imports mujoco)
 
-    means = {}
-    for arm in ("aware_ontime", "aware_alip"):
+    means, first = {}, {}
+    for arm in ("aware_ontime", "aware_alip", "aware_alip_model"):
         cfg = TrialConfig(
             dmax=0.05, alpha=0.99, steps=30, audit_states=0, model="heavy", **ARMS[arm].changes
         )
@@ -121,5 +123,9 @@ def test_with_heavy_legs_the_alip_state_removes_the_residuals_bias():
         assert rec["outcome"] == "safe"
         residual = np.asarray(rec["residual"][1:], dtype=float)
         means[arm] = 1e3 * float(np.mean(residual[np.isfinite(residual)]))
+        first[arm] = np.asarray(rec["timed_u_nom"][0], dtype=float)
     assert means["aware_ontime"] < -10.0, means  # one trial, 29 steps: -20 mm
     assert abs(means["aware_alip"]) < 5.0, means  # -3 mm
+    assert abs(means["aware_alip_model"]) < 5.0, means  # -2.5 mm
+    np.testing.assert_array_equal(first["aware_alip_model"], first["aware_ontime"])
+    assert np.abs(first["aware_alip"] - first["aware_ontime"]).max() > 1e-4

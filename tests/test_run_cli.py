@@ -175,6 +175,7 @@ def test_table_and_results_of_synthetic_records():
             timing_filtration="final",
         ),
         dict(timing_aware=True, timing_state="alip"),
+        dict(timing_aware=True, timing_state="alip_model"),
     ],
 )
 def test_the_resume_hint_parses_back_to_the_runs_options(changed):
