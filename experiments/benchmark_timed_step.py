@@ -9,7 +9,8 @@ rows on the predicted landing, `controllers.timing.placement`), the touchdown-ti
 prediction for one decision (`controllers.timing.touchdown.SwingDescent.contact`),
 `controllers.timing.expectation.h_hat` with and without a pending push, one re-decision through the
 step (`controllers.timing.commit.TimingCommit.redecide_through`, made every re-plan tick after the
-commit by the ``aware_through`` arm) with the push acting and after it, and bare ``mj_step`` of
+commit by the ``aware_through`` arm) with the push acting and after it, the ALIP velocity of one
+tick (`controllers.timing.alip`, ``--timing-state alip``), and bare ``mj_step`` of
 models/biped.xml from its stand pose with zero torques. Each time is the best of 3 repeats. The
 last line is JSON: microseconds per call of each and its ratio to one ``mj_step``.
 """
@@ -31,6 +32,7 @@ from controllers.dtcbf import CircleObstacle  # noqa: E402
 from controllers.footstep_qp import FootstepLimits  # noqa: E402
 from controllers.hlip import HlipConfig  # noqa: E402
 from controllers.stepping import GaitConfig  # noqa: E402
+from controllers.timing.alip import AlipMeter  # noqa: E402
 from controllers.timing.commit import TimingCommit  # noqa: E402
 from controllers.timing.expectation import (  # noqa: E402
     NextSample,
@@ -66,6 +68,20 @@ def _mj_step_us(calls: int) -> float:
         mujoco.mj_step(model, data)
 
     return _best_us(step, calls)
+
+
+def _alip_us(calls: int) -> float:
+    """One ALIP velocity (`controllers.timing.alip.AlipMeter.velocity`, per control tick with
+    ``--timing-state alip``) of the biped from its stand pose, moving."""
+    model = load_biped()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(STAND_KEY).id)
+    data.qvel[:] = np.linspace(-0.5, 0.5, model.nv)
+    mujoco.mj_forward(model, data)
+    root = 1  # the pelvis, the robot's root body
+    meter = AlipMeter(model, root, float(model.body_subtreemass[root]), 0.62)
+    com, vel, pivot = data.subtree_com[root].copy(), np.array([0.3, 0.1, 0.0]), np.zeros(3)
+    return _best_us(lambda: meter.velocity(data, com, vel, pivot), calls)
 
 
 def main(argv=None) -> int:
@@ -130,6 +146,7 @@ def main(argv=None) -> int:
             )
 
         out[f"redecide_through_{name}_us"] = _best_us(redecide, calls)
+    out["alip_velocity_us"] = _alip_us(calls)
     base = out["mj_step_us"]
     for key in [k for k in out if k != "mj_step_us"]:
         print(f"{key[:-3]}: {out[key]:.1f} us per call = {out[key] / base:.1f} mj_step")

@@ -15,7 +15,7 @@ def test_benchmark_prints_costs_per_mj_step(capsys):
     assert out["mj_step_us"] > 0
     for name in ("choose_step_nominal", "choose_step_binding", "choose_step_infeasible",
                  "choose_step_binding_reach", "choose_step_binding_lag",
-                 "redecide_through_acting", "redecide_through_after"):  # fmt: skip
+                 "redecide_through_acting", "redecide_through_after", "alip_velocity"):  # fmt: skip
         assert out[f"{name}_per_mj_step"] == pytest.approx(
             out[f"{name}_us"] / out["mj_step_us"], rel=0.01, abs=0.01
         )
