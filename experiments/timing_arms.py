@@ -191,6 +191,20 @@ ARMS = {
         "aware_ontime's (F_k at the last decision; its unsafe event is h at the samples, "
         "predicted from the ALIP state)",
     ),
+    "aware_centroidal": Arm(
+        {
+            **THROUGH,
+            "timing_redecide": "compensate",
+            "timing_filtration": "final",
+            "timing_lag": "touchdown",
+            "timing_state": "centroidal",
+        },
+        "timing-aware filter (aware_ontime, its step model on the centroidal state)",
+        "aware_ontime with every decision's model state, sample and touchdown state taking the "
+        "COM velocity plus the angular momentum about the COM over m z0 "
+        "(controllers/timing/alip.py) while the HLIP law's footstep and the rescue timing keep "
+        "the COM's (F_k at the last decision; its unsafe event is h at the samples)",
+    ),
     "aware_innovation": Arm(
         {**THROUGH, "timing_redecide": "innovation"},
         "timing-aware filter (commit by 0.12 s, re-decided from the model's state)",

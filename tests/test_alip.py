@@ -63,6 +63,17 @@ def test_a_spinning_box_has_its_inertia_times_its_rate():
     rot = data.xmat[1].reshape(3, 3)
     expected = rot @ (np.array([0.3, 0.5, 0.7]) * data.qvel[3:])
     np.testing.assert_allclose(meter.angular_momentum(data), expected, atol=1e-12)
+    # the centroidal state: the COM's plus (L_y, -L_x) / (m z0); the ALIP's for a COM at z0 moving
+    # horizontally (the box is 1 m up: the pivot 1 - z0 below)
+    vel = np.array([0.5, -0.3, 0.0])
+    l_c = expected
+    np.testing.assert_allclose(
+        meter.centroidal(data, vel), vel[:2] + np.array([l_c[1], -l_c[0]]) / (2.0 * Z0), atol=1e-12
+    )
+    pivot = np.array([0.2, -0.1, 1.0 - Z0])
+    np.testing.assert_allclose(
+        meter.centroidal(data, vel), meter.velocity(data, data.xpos[1], vel, pivot), atol=1e-12
+    )
 
 
 def test_in_free_flight_its_rate_is_the_lips_whatever_the_limbs_do():

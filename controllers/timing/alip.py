@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-STATES = ("com", "alip", "alip_model")  # `TimingCommit.state` (its doc)
+STATES = ("com", "alip", "alip_model", "centroidal")  # `TimingCommit.state` (its doc)
 
 
 def pivot_velocity(l_com, com, com_vel, pivot, mass: float, z0: float) -> np.ndarray:
@@ -55,6 +55,15 @@ class AlipMeter:
 
         mujoco.mj_angmomMat(self.model, data, self._mat, self.root_body)
         return self._mat @ data.qvel
+
+    def centroidal(self, data, com_vel) -> np.ndarray:
+        """The COM velocity (2,) m/s plus the angular momentum about the COM over ``m z0``,
+        ``(L_c,y, -L_c,x) / (m z0)``: the ALIP's velocity without its terms in the COM's height
+        and vertical velocity (exactly the ALIP's for a COM at ``z0`` moving horizontally)."""
+        l_c = self.angular_momentum(data)
+        return np.asarray(com_vel[:2], dtype=float) + np.array([l_c[1], -l_c[0]]) / (
+            self.mass * self.z0
+        )
 
     def velocity(self, data, com, com_vel, pivot) -> np.ndarray:
         """The ALIP's velocity (2,) m/s about ``pivot`` (3,) for the measured COM position and

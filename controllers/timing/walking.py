@@ -133,6 +133,8 @@ class TimedWalkingController(WalkingController):
         the ALIP's about the stance sole centre ``stance`` (3,) with the COM's vertical one."""
         if self.alip is None:
             return com_vel
+        if self.timing_commit.state == "centroidal":
+            return np.r_[self.alip.centroidal(data, com_vel), com_vel[2]]
         return np.r_[self.alip.velocity(data, com, com_vel, stance), com_vel[2]]
 
     def _impact(self, data, com, com_vel) -> None:
@@ -158,7 +160,7 @@ class TimedWalkingController(WalkingController):
         stance = self.robot.foot_pose(data, self.stance)[0]
         stance_xy, law_vel = stance[:2].copy(), com_vel
         com_vel = self._state_velocity(data, com, com_vel, stance)
-        if commit.state != "alip_model":
+        if commit.state not in ("alip_model", "centroidal"):
             law_vel = com_vel
         if self.committed:  # predicted-end sampling: re-decide
             if commit.through and not commit.moving:

@@ -185,7 +185,9 @@ def parse_args(argv):
         help="with --timing-aware: the velocity of the state every decision and sample takes: com "
         "(the COM's, default), alip (the whole body's angular momentum about the stance sole "
         "centre over m z0, controllers/timing/alip.py; the HLIP law and the rescue timing take "
-        "it too) or alip_model (the step model's only; the law and the timing keep the COM's)",
+        "it too), alip_model (the step model's only; the law and the timing keep the COM's) or "
+        "centroidal (the step model's only: the COM's plus the angular momentum about the COM "
+        "over m z0)",
     )
     p.add_argument(
         "--audit-states",

@@ -98,7 +98,7 @@ class TrialConfig:
     swing_replan: bool = False  # the swing's horizontal path re-planned at a new target
     swing_reach: float = 0.0  # timing_aware + swing_replan: a decision's added swing accel, m/s^2
     timing_lag: str = "off"  # timing_aware, moved swing: the placement model, "predict" or "filter"
-    timing_state: str = "com"  # timing_aware: the decisions' velocity, "com", "alip", "alip_model"
+    timing_state: str = "com"  # timing_aware: the decisions' velocity (controllers.timing.alip)
 
     @classmethod
     def from_stored(cls, config: dict) -> TrialConfig:
