@@ -25,7 +25,7 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_ontime", "aware_ontime", "the issue's cells"),
     ("study_ontime_005", "aware_ontime", "dmax 0.05"),
     ("study_alip_005", "aware_alip", "dmax 0.05"),
-    ("study_alip", "aware_alip", "the issue's cells that were run"),
+    ("study_alip", "aware_alip", "heavy legs at dmax 0.2 and 0.3"),
 )
 LOW = (  # dmax 0.05 lines
     ("study_005", "aware_through"),
