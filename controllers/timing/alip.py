@@ -21,7 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-STATES = ("com", "alip", "alip_model", "centroidal")  # `TimingCommit.state` (its doc)
+# `TimingCommit.state`: "com" the COM velocity; "alip" the ALIP's (`velocity`) for the step model,
+# the HLIP law and the rescue timing; "alip_model" the ALIP's for the step model only, the law and
+# the timing on the COM's; "centroidal" (`centroidal`) for the step model only
+STATES = ("com", "alip", "alip_model", "centroidal")
 
 
 def pivot_velocity(l_com, com, com_vel, pivot, mass: float, z0: float) -> np.ndarray:

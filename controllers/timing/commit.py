@@ -129,11 +129,7 @@ class TimingCommit:
         `controllers.timing.touchdown`) or "filter" (each decision's row is imposed on that
         landing, and ``h_hat`` takes it).
       state: the velocity of the state the walking controller measures for every decision and
-        sample: "com" (the COM's, default), "alip" (the angular momentum about the stance sole
-        centre over ``m z0``, `controllers.timing.alip`; the HLIP law and the rescue timing take
-        it too), "alip_model" (the step model's state only: the law and the timing keep the
-        COM's) or "centroidal" (the step model's state only, the COM's plus the angular momentum
-        about the COM over ``m z0``: the ALIP's without its height terms).
+        sample: "com" (the COM's, default) or one of `controllers.timing.alip.STATES`' others.
     """
 
     obstacle: CircleObstacle
