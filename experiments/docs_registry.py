@@ -26,7 +26,7 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_ontime_005", "aware_ontime", "dmax 0.05"),
     ("study_alip_005", "aware_alip", "dmax 0.05"),
     ("study_alip", "aware_alip", "heavy legs at dmax 0.2 and 0.3"),
-    ("study_centroidal_005", "aware_centroidal", "dmax 0.05, alpha 0.99, nominal and heavy legs"),
+    ("study_centroidal_005", "aware_centroidal", "dmax 0.05, alpha 0.99"),
 )
 LOW = (  # dmax 0.05 lines
     ("study_005", "aware_through"),
