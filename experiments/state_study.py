@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.docs_timing_tables import step_targets
 from experiments.timing_aware_pilot import load_run, mcnemar
 from experiments.timing_aware_study import cell_row, sort_cells, study_cells, write_tables
 from testbed.runner.atomic import save_figure_atomic
@@ -63,14 +64,12 @@ def state_row(folder: Path) -> dict:
     seed = load_run(folder / ARMS[0])[2]
     (u0, f0), (u1, f1) = (outcomes(folder, arm, row["trials"], seed) for arm in ARMS)
     row["unsafe_p"], row["falls_p"] = mcnemar(u1, u0), mcnemar(f1, f0)
-    for state in ("com", "alip"):
-        row[f"{state}_mean_met"] = abs(row[f"{state}_residual_mean_mm"]) <= 1.5
-        row[f"{state}_sd_met"] = row[f"{state}_residual_sd_mm"] <= 1.2 * row["analytic_sigma_mm"]
-        row[f"{state}_delta_met"] = row[f"{state}_delta_upper_mm"] <= 2.0 * row["analytic_delta_mm"]
-        row[f"{state}_realized_met"] = (
-            row[f"{state}_gap_mean_mm"] >= 0
-            and row[f"{state}_gap_neg_p99_mm"] <= row["analytic_delta_mm"]
-        )
+    for arm, state in zip(ARMS, ("com", "alip")):  # issue 17's targets, as the README counts them
+        met = {k: v[0] for k, v in step_targets([per[arm]]).items()}
+        row[f"{state}_mean_met"] = met["residual mean within 1.5 mm"]
+        row[f"{state}_sd_met"] = met["residual sd within 1.2x"]
+        row[f"{state}_delta_met"] = met["delta within 2x"]
+        row[f"{state}_realized_met"] = met["realized condition"]
     return row
 
 
