@@ -41,6 +41,8 @@ unchanged). The whole-body tasks keep the COM's.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from controllers.timing.alip import AlipMeter
@@ -158,18 +160,18 @@ class TimedWalkingController(WalkingController):
             return
         commit, t_in = self.timing_commit, data.time - self.t_step
         stance = self.robot.foot_pose(data, self.stance)[0]
-        stance_xy, law_vel = stance[:2].copy(), com_vel
-        com_vel = self._state_velocity(data, com, com_vel, stance)
-        if commit.state not in ("alip_model", "centroidal"):
-            law_vel = com_vel
+        stance_xy = stance[:2].copy()
+        # the decisions' state velocity, computed only on the ticks that decide (or steer by it)
+        state_vel = functools.cache(lambda: self._state_velocity(data, com, com_vel, stance))
+        law_vel = state_vel() if commit.state == "alip" else com_vel
         if self.committed:  # predicted-end sampling: re-decide
             if commit.through and not commit.moving:
                 self._observe_after_commit(data)
             if self._ticks % self.config.replan_every == 0:
                 if commit.through:
-                    self._redecide_through(data, com, com_vel, stance_xy, t_in, law_vel)
+                    self._redecide_through(data, com, state_vel(), stance_xy, t_in, law_vel)
                 else:
-                    self._redecide(data, com, com_vel, stance_xy, t_in, law_vel)
+                    self._redecide(data, com, state_vel(), stance_xy, t_in, law_vel)
             return
         acting, previous = self._observe(data)
         self.push_seen = self.push_seen or acting
@@ -186,7 +188,7 @@ class TimedWalkingController(WalkingController):
             push = self._status_before_commit(data, acting)
             lag = self._swing_lag(data, stance_xy, t_in, plan.u_nom)
             ev = commit.commit(
-                len(self.events), data.time, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom,
+                len(self.events), data.time, com, state_vel(), stance_xy, t_in, plan.u_nom, r_nom,
                 self.yaw, self.swing, push, u_ref=plan.u_nom, swing_lag=lag,
             )  # fmt: skip
             self.commits.append(ev)
@@ -201,17 +203,18 @@ class TimedWalkingController(WalkingController):
             self.filter_active, self.filter_slack = ev.choice.active, ev.choice.slack
             self.clock.set_duration(t_in, t_in + ev.choice.r)
         elif commit.preview and not previous:
-            self._preview(data, com, com_vel, stance_xy, t_in, plan.u_nom, r_nom, acting)
+            self._preview(data, com, state_vel, stance_xy, t_in, plan.u_nom, r_nom, acting)
         self.target = np.array([stance_xy[0] + self.u_cmd[0], stance_xy[1] + self.u_cmd[1], 0.0])
 
-    def _preview(self, data, com, com_vel, stance_xy, t_in, u_nom, r_nom, acting) -> None:
+    def _preview(self, data, com, state_vel, stance_xy, t_in, u_nom, r_nom, acting) -> None:
         """Before the commit (``preview``): steer the swing to the decision a commit at this tick
         would make (re-made every ``replan_every`` ticks; its touchdown time kept between). A push
-        not seen by its latest start keeps the last preview (or the nominal) until it is."""
+        not seen by its latest start keeps the last preview (or the nominal) until it is.
+        ``state_vel() -> (3,)``: the decisions' state velocity (`_state_velocity`)."""
         if self._ticks % self.config.replan_every == 0 or self.preview_end is None:
             push = self._status_before_commit(data, acting)
             if push != "pending" or t_in <= self.timing_commit.model.push.last_start:
-                sample = measured_sample(com, com_vel, stance_xy, t_in, push)
+                sample = measured_sample(com, state_vel(), stance_xy, t_in, push)
                 choice = self.timing_commit(
                     sample, u_nom, self.yaw, self.swing, r_nom, self.timing_commit.point(sample)
                 )
