@@ -77,6 +77,32 @@ def test_a_run_stored_under_an_old_module_name_resumes(tmp_path):
     assert json.loads(metadata_path(out).read_text())["trial_fn"].endswith("ok_draws")
 
 
+def test_a_resume_under_other_packages_is_refused_and_an_unrecorded_one_goes_on(tmp_path):
+    # the same seed gives the same walk only with the same software: a run records its packages,
+    # and a resume that would add trials made with other versions is refused, naming them
+    from importlib import metadata
+
+    out = tmp_path / "trials.jsonl"
+    short = run_trials(ok_draws, 3, 4, out, workers=1, progress=False)
+    meta = json.loads(metadata_path(out).read_text())
+    env = meta["environment"]
+    assert env["packages"]["numpy"] == metadata.version("numpy") == np.__version__
+    assert env["packages"]["mujoco"] == metadata.version("mujoco") and env["python"]
+    old = {**env, "packages": {**env["packages"], "numpy": "1.0.0"}}
+    metadata_path(out).write_text(json.dumps({**meta, "environment": old}))
+    with pytest.raises(ValueError, match=r"other software \(numpy .* \(stored 1\.0\.0\)"):
+        run_trials(ok_draws, 5, 4, out, workers=1, progress=False, resume=True)
+    assert lines(out) == short  # nothing was added
+    other_cpu = {**env, "cpu": "another processor"}  # recorded, not compared
+    metadata_path(out).write_text(json.dumps({**meta, "environment": other_cpu}))
+    assert run_trials(ok_draws, 4, 4, out, workers=1, progress=False, resume=True)[:3] == short
+    del meta["environment"]  # a run stored before the record: nothing to compare
+    metadata_path(out).write_text(json.dumps(meta))
+    extended = run_trials(ok_draws, 5, 4, out, workers=1, progress=False, resume=True)
+    assert extended[:3] == short and len(extended) == 5
+    assert json.loads(metadata_path(out).read_text())["environment"] == env
+
+
 def test_trial_i_gets_child_i_whatever_n_trials(tmp_path):
     short = run_trials(ok_draws, 4, 9, tmp_path / "a.jsonl", workers=1, progress=False)
     long = run_trials(ok_draws, 9, 9, tmp_path / "b.jsonl", workers=1, progress=False)

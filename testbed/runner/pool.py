@@ -54,6 +54,7 @@ from tqdm import tqdm
 from testbed.runner import ray_backend, run_folder
 from testbed.runner.atomic import append_line, is_storage_error
 from testbed.runner.cli import RunStopped
+from testbed.runner.environment import environment
 from testbed.runner.local_backend import run_local
 from testbed.runner.ray_backend import ClusterError
 from testbed.runner.run_folder import (
@@ -186,6 +187,7 @@ def run_trials(
             json.dumps(config if config is not None else {}, default=json_default)
         ),
         "trial_fn": _describe(trial_fn),
+        "environment": environment(),
     }
     if backend == "ray":
         try:

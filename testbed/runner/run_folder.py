@@ -3,8 +3,9 @@ apart.
 
 * ``trials.jsonl``: one JSON object per finished trial (see testbed.runner.pool); appended to, never
   rewritten.
-* ``trials.run.json`` (:func:`metadata_path`): seed, n_trials, config and the trial function's name,
-  written atomically (testbed.runner.atomic).
+* ``trials.run.json`` (:func:`metadata_path`): seed, n_trials, config, the trial function's name
+  and the software it ran with (testbed.runner.environment), written atomically
+  (testbed.runner.atomic).
 * ``trials.lock`` (:func:`lock_path`): held (``fcntl.flock`` through the ``filelock`` package) by
   the run that writes the folder, from before it reads anything until its last trial is saved. A
   second run into the same folder is refused at once (:class:`RunLocked`). The kernel drops the lock
@@ -26,6 +27,7 @@ import numpy as np
 
 from testbed.runner.atomic import write_text_atomic
 from testbed.runner.cli import UsageError, at_cli_exit
+from testbed.runner.environment import software_change
 
 FORMAT = 1  # version of the metadata sidecar
 _REPAIR = "delete that line (its trial is rerun by --resume) or restore the file"
@@ -238,6 +240,13 @@ def prepare(
                     f"cannot resume: {key} differs from the stored run ({meta_path}): "
                     f"stored {json.dumps(stored.get(key))}, requested {json.dumps(meta[key])}"
                 )
+        change = software_change(stored.get("environment"), meta["environment"])
+        if change:
+            raise ValueError(
+                f"cannot resume: its trials were made with other software ({change}; "
+                f"{meta_path}), and the same seed need not give the same walk; install the stored "
+                "versions, or start afresh with --overwrite"
+            )
         done = read_trials(out_path, repair=True, required=required)
         beyond = [i for i in done if i >= meta["n_trials"]]
         if beyond:
