@@ -28,6 +28,8 @@ from experiments.docs_timing_tables import (
     study_table,
     timing_table,
 )
+from experiments.scoreboard import study_rows
+from experiments.scoreboard import table as scoreboard_table
 from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
 from testbed.runner.atomic import write_text_atomic
@@ -122,6 +124,15 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
+    board = study_rows(root)
+    if board:
+        parts += [
+            "## Issue 17's targets in every paired study of a timing-aware arm (cells met / cells "
+            "run; [report](../results/timing_aware/scoreboard/report.md))",
+            "",
+            scoreboard_table(board),
+            "",
+        ]
     for folder, arm, what in STUDIES:
         study = _rows(res / "timing_aware" / folder / "study.csv")
         if study:

@@ -1,0 +1,157 @@
+"""Issue 17's evidence targets, counted for every stored paired study of a timing-aware arm: how
+many of the study's cells meet each one.
+
+    python -m experiments.scoreboard [--out results/timing_aware/scoreboard]
+
+Reads ``results/timing_aware/<folder>/study.csv`` of every study `experiments.docs_registry`
+lists (`experiments.timing_aware_study` wrote them, one row per cell). The targets, per cell, as
+the issue states them: unsafe at most the reduced-order twin's 95% upper limit; falls not
+significantly more than the fixed-timing filter's (McNemar, paired); the step targets of
+`experiments.docs_timing_tables.step_targets` (residual mean, sd, delta, the realized condition,
+the audit); and the certified bound's verdict ``holds`` (below 0.5, and tested). A study's
+fixed-timing trials are the ones it was paired with: studies run in other checkouts re-ran them,
+so their fixed columns need not agree to the trial. Writes ``scoreboard.csv`` (one row per study
+and cell group), ``report.md`` and ``scoreboard.png`` (cells met / cells run).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.docs_registry import STUDIES
+from experiments.docs_timing_tables import step_targets
+from experiments.timing_aware_study import pooled, write_tables
+from experiments.transfer_verdicts import read_rows
+from testbed.runner.atomic import save_figure_atomic
+from testbed.runner.cli import ArgumentParser, UsageError, cli_main
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGETS = (  # (column, heading): the issue's evidence targets, in its order
+    ("unsafe", "unsafe <= twin's upper"),
+    ("falls", "falls not more"),
+    ("mean", "residual mean within 1.5 mm"),
+    ("sd", "residual sd within 1.2x"),
+    ("delta", "delta within 2x"),
+    ("realized", "realized condition"),
+    ("audit", "audit <= 5%"),
+    ("certified", "certified holds"),
+)
+GROUPS = (  # the issue's cells (dmax 0.2 and 0.3), and the low-push cells it adds
+    ("dmax 0.2/0.3", lambda r: r["dmax"] >= 0.2),
+    ("dmax 0.05", lambda r: r["dmax"] < 0.2),
+)
+
+
+def _true(v) -> bool:
+    return v is True or str(v) == "True"
+
+
+def met(rows: list[dict]) -> dict[str, list[bool]]:
+    """Per target (`TARGETS`' columns): met or not in each cell (a study.csv row)."""
+    steps = list(step_targets(rows).values())
+    return {
+        "unsafe": [_true(r["unsafe_target_met"]) for r in rows],
+        "falls": [_true(r["falls_target_met"]) for r in rows],
+        **{key: ok for (key, _), ok in zip(TARGETS[2:7], steps)},
+        "certified": [r["verdict_arm"] == "holds" for r in rows],
+    }
+
+
+def study_rows(root: Path) -> list[dict]:
+    """One row per stored study and cell group: the cells, the pooled counts, each target's
+    cells met."""
+    out = []
+    for folder, arm, _ in STUDIES:
+        path = root / "results" / "timing_aware" / folder / "study.csv"
+        if not path.is_file():
+            continue
+        rows = read_rows(path)
+        for group, keep in GROUPS:
+            cells = [r for r in rows if keep(r)]
+            if not cells:
+                continue
+            total = pooled(cells)
+            row = {"study": folder, "arm": arm, "cells": group, "n_cells": len(cells)}
+            row |= {k: total[k] for k in ("unsafe_fixed", "unsafe_arm", "falls_fixed")}
+            row |= {"falls_arm": total["falls_arm"], "falls_p": total["falls_p"]}
+            row |= {f"{k}_met": sum(v) for k, v in met(cells).items()}
+            out.append(row)
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    head = " | ".join(h for _, h in TARGETS)
+    lines = [
+        f"| arm | study | cells | unsafe: fixed -> arm | falls: fixed -> arm (pooled p) | {head} |",
+        "|---|---|---|---|---|" + "---|" * len(TARGETS),
+    ]
+    for r in rows:
+        n = int(r["n_cells"])
+        counts = " | ".join(f"{int(r[f'{k}_met'])} / {n}" for k, _ in TARGETS)
+        lines.append(
+            f"| `{r['arm']}` | {r['study']} | {r['cells']} | {int(r['unsafe_fixed'])} -> "
+            f"{int(r['unsafe_arm'])} | {int(r['falls_fixed'])} -> {int(r['falls_arm'])} "
+            f"({float(r['falls_p']):.2g}) | {counts} |"
+        )
+    return "\n".join(lines)
+
+
+def report(rows: list[dict]) -> str:
+    return "\n".join(
+        [
+            "# Issue 17's targets in every paired study of a timing-aware arm",
+            "",
+            "Cells meeting each target / cells the study ran (its `study.csv`; "
+            "`python -m experiments.scoreboard`). The issue's evidence is the 16 cells at dmax "
+            "0.2 and 0.3; at dmax 0.05 it asks for the realized condition and the audit. "
+            "`certified holds`: the certified bound below 0.5 and its verdict `holds`. Each "
+            "study's fixed-timing counts are those of the trials it was paired with.",
+            "",
+            table(rows),
+        ]
+    )
+
+
+def figure(out: Path, rows: list[dict]) -> Path:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    share = np.array([[r[f"{k}_met"] / r["n_cells"] for k, _ in TARGETS] for r in rows])
+    fig, ax = plt.subplots(figsize=(10, 0.42 * len(rows) + 2.2))
+    ax.imshow(share, cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    for i, r in enumerate(rows):
+        for j, (k, _) in enumerate(TARGETS):
+            ax.text(j, i, f"{r[f'{k}_met']}/{r['n_cells']}", ha="center", va="center", fontsize=8)
+    ax.set_xticks(range(len(TARGETS)), [h for _, h in TARGETS], rotation=30, ha="right")
+    ax.set_yticks(range(len(rows)), [f"{r['arm']} ({r['cells']})" for r in rows], fontsize=8)
+    ax.set_title("Issue 17's targets: cells met / cells run (green: all)")
+    fig.tight_layout()
+    path = out / "scoreboard.png"
+    save_figure_atomic(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    p = ArgumentParser(prog="python -m experiments.scoreboard", description=__doc__.split("\n")[0])
+    p.add_argument("--out", default="results/timing_aware/scoreboard", help="output folder")
+    p.add_argument("--root", default=str(ROOT), help="the project folder holding results/")
+    args = p.parse_args(argv)
+    rows = study_rows(Path(args.root))
+    if not rows:
+        raise UsageError(f"--root {args.root}: no results/timing_aware/<study>/study.csv found")
+    out = Path(args.out)
+    text = report(rows)
+    write_tables(out, "scoreboard.csv", rows, text)
+    figure(out, rows)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli_main(main))
