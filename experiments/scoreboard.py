@@ -11,7 +11,8 @@ significantly more than the fixed-timing filter's (McNemar, paired); the step ta
 the audit); and the certified bound's verdict ``holds`` (below 0.5, and tested). A study's
 fixed-timing trials are the ones it was paired with: studies run in other checkouts re-ran them,
 so their fixed columns need not agree to the trial. Writes ``scoreboard.csv`` (one row per study
-and cell group), ``report.md`` and ``scoreboard.png`` (cells met / cells run).
+and cell group), ``fixed_trials.csv`` (the fixed-timing filter's counts in each study sharing a
+cell), ``report.md`` and ``scoreboard.png`` (cells met / cells run).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from experiments.docs_registry import STUDIES
 from experiments.docs_timing_tables import step_targets
-from experiments.timing_aware_study import pooled, write_tables
+from experiments.timing_aware_study import pooled, sort_cells, write_tables
 from experiments.transfer_verdicts import read_rows
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
@@ -82,6 +83,53 @@ def study_rows(root: Path) -> list[dict]:
     return out
 
 
+def fixed_rows(root: Path) -> list[dict]:
+    """Per cell run by more than one stored study: the fixed-timing filter's unsafe and fall
+    counts in each, grouped by value (trial i has the same seed in all; studies run in other
+    checkouts re-ran the filter, so a difference is the software's, not the pushes')."""
+    seen: dict[tuple, dict[tuple, list[str]]] = {}
+    for folder, _, _ in STUDIES:
+        path = root / "results" / "timing_aware" / folder / "study.csv"
+        for r in read_rows(path) if path.is_file() else []:
+            key = (r["variant"], r["dmax"], r["alpha"])
+            value = (int(r["trials"]), int(r["unsafe_fixed"]), int(r["falls_fixed"]))
+            seen.setdefault(key, {}).setdefault(value, []).append(folder)
+    out = []
+    for (variant, dmax, alpha), values in seen.items():
+        if sum(len(v) for v in values.values()) < 2:
+            continue
+        groups = sorted(values.items(), key=lambda kv: -len(kv[1]))
+        out.append(
+            {
+                "variant": variant,
+                "dmax": dmax,
+                "alpha": alpha,
+                "studies": sum(len(v) for v in values.values()),
+                "agree": len(values) == 1,
+                "counts": "; ".join(
+                    f"{n} trials: {u} unsafe, {f} falls ({', '.join(names)})"
+                    for (n, u, f), names in groups
+                ),
+            }
+        )
+    return sort_cells(out)
+
+
+def fixed_table(rows: list[dict]) -> str:
+    lines = [
+        "| variant | dmax | alpha | studies | the same counts | fixed-timing filter: counts "
+        "(studies) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        agree = "yes" if r["agree"] in (True, "True") else "**no**"
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {int(r['studies'])} | {agree} "
+            f"| {r['counts']} |"
+        )
+    return "\n".join(lines)
+
+
 def table(rows: list[dict]) -> str:
     head = " | ".join(h for _, h in TARGETS)
     lines = [
@@ -99,7 +147,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def report(rows: list[dict]) -> str:
+def report(rows: list[dict], fixed: list[dict]) -> str:
     return "\n".join(
         [
             "# Issue 17's targets in every paired study of a timing-aware arm",
@@ -111,6 +159,16 @@ def report(rows: list[dict]) -> str:
             "study's fixed-timing counts are those of the trials it was paired with.",
             "",
             table(rows),
+            "",
+            "## The fixed-timing filter's trials in the studies that share a cell",
+            "",
+            "The same seeds in every study. Studies run in one checkout share the filter's "
+            "trials; a study run in another re-ran them, and where the counts differ the walks "
+            "did (a falling walk is chaotic: the run records its software, "
+            "`testbed.runner.environment`). Each arm is compared with the trials it was run "
+            "beside.",
+            "",
+            fixed_table(fixed) if fixed else "No cell is in more than one study.",
         ]
     )
 
@@ -146,8 +204,11 @@ def main(argv=None) -> int:
     if not rows:
         raise UsageError(f"--root {args.root}: no results/timing_aware/<study>/study.csv found")
     out = Path(args.out)
-    text = report(rows)
+    fixed = fixed_rows(Path(args.root))
+    text = report(rows, fixed)
     write_tables(out, "scoreboard.csv", rows, text)
+    if fixed:
+        write_tables(out, "fixed_trials.csv", fixed, text)
     figure(out, rows)
     print(text)
     return 0

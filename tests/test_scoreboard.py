@@ -5,7 +5,7 @@ import csv
 
 import pytest
 
-from experiments.scoreboard import main, study_rows
+from experiments.scoreboard import fixed_rows, main, study_rows
 from testbed.runner.cli import cli_main
 
 BASE = dict(  # a cell meeting every target
@@ -60,3 +60,16 @@ def test_a_root_without_studies_is_refused_in_one_line(tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--root" in err
+
+
+def test_the_fixed_filters_counts_are_compared_across_studies_sharing_a_cell(tmp_path):
+    _write(tmp_path, "study_ontime", [BASE, BASE | dict(alpha=0.999), BASE | dict(dmax=0.3)])
+    _write(tmp_path, "study_alip", [BASE, BASE | dict(alpha=0.999, falls_fixed=11)])
+    rows = fixed_rows(tmp_path)  # dmax 0.3 is in one study only: left out
+    assert [(r["alpha"], r["studies"], r["agree"]) for r in rows] == [
+        (0.99, 2, True),
+        (0.999, 2, False),
+    ]
+    assert rows[1]["counts"] == (
+        "200 trials: 3 unsafe, 10 falls (study_ontime); 200 trials: 3 unsafe, 11 falls (study_alip)"
+    )
