@@ -11,8 +11,9 @@ significantly more than the fixed-timing filter's (McNemar, paired); the step ta
 the audit); and the certified bound's verdict ``holds`` (below 0.5, and tested). A study's
 fixed-timing trials are the ones it was paired with: studies run in other checkouts re-ran them,
 so their fixed columns need not agree to the trial. Writes ``scoreboard.csv`` (one row per study
-and cell group), ``fixed_trials.csv`` (the fixed-timing filter's counts in each study sharing a
-cell), ``report.md`` and ``scoreboard.png`` (cells met / cells run).
+and cell group), ``cells.csv`` (each arm's targets met per cell), ``fixed_trials.csv`` (the
+fixed-timing filter's counts in each study sharing a cell), ``report.md`` and ``scoreboard.png``
+(cells met / cells run).
 """
 
 from __future__ import annotations
@@ -83,6 +84,42 @@ def study_rows(root: Path) -> list[dict]:
     return out
 
 
+def cell_rows(root: Path) -> list[dict]:
+    """Per cell: each arm's number of `TARGETS` met there (the arm's studies pooled, a cell in
+    two of its studies counted once, the first listed), and the targets no arm meets."""
+    per: dict[tuple, dict[str, dict[str, bool]]] = {}
+    for folder, arm, _ in STUDIES:
+        path = root / "results" / "timing_aware" / folder / "study.csv"
+        rows = read_rows(path) if path.is_file() else []
+        for r, ok in zip(rows, zip(*met(rows).values()) if rows else []):
+            key = (r["variant"], r["dmax"], r["alpha"])
+            per.setdefault(key, {}).setdefault(arm, dict(zip([k for k, _ in TARGETS], ok)))
+    arms = list(dict.fromkeys(arm for _, arm, _ in STUDIES))
+    out = []
+    for (variant, dmax, alpha), by_arm in per.items():
+        row = {"variant": variant, "dmax": dmax, "alpha": alpha}
+        row |= {arm: sum(by_arm[arm].values()) if arm in by_arm else "" for arm in arms}
+        row["met_by_none"] = ", ".join(
+            k for k, _ in TARGETS if not any(t[k] for t in by_arm.values())
+        )
+        out.append(row)
+    return sort_cells(out)
+
+
+def cell_table(rows: list[dict]) -> str:
+    arms = [k for k in rows[0] if k not in ("variant", "dmax", "alpha", "met_by_none")]
+    lines = [
+        "| variant | dmax | alpha | " + " | ".join(f"`{a}`" for a in arms) + " | met by no arm |",
+        "|---|---|---|" + "---|" * (len(arms) + 1),
+    ]
+    for r in rows:
+        n = " | ".join("-" if r[a] in ("", None) else str(int(r[a])) for a in arms)
+        lines.append(
+            f"| {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | {n} | {r['met_by_none']} |"
+        )
+    return "\n".join(lines)
+
+
 def fixed_rows(root: Path) -> list[dict]:
     """Per cell run by more than one stored study: the fixed-timing filter's unsafe and fall
     counts in each, grouped by value (trial i has the same seed in all; studies run in other
@@ -147,7 +184,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def report(rows: list[dict], fixed: list[dict]) -> str:
+def report(rows: list[dict], fixed: list[dict], cells: list[dict]) -> str:
     return "\n".join(
         [
             "# Issue 17's targets in every paired study of a timing-aware arm",
@@ -159,6 +196,13 @@ def report(rows: list[dict], fixed: list[dict]) -> str:
             "study's fixed-timing counts are those of the trials it was paired with.",
             "",
             table(rows),
+            "",
+            f"## Targets met (of {len(TARGETS)}) per cell and arm",
+            "",
+            "`-`: the arm was not run in the cell. The last column names the targets no arm "
+            "meets there.",
+            "",
+            cell_table(cells),
             "",
             "## The fixed-timing filter's trials in the studies that share a cell",
             "",
@@ -204,9 +248,10 @@ def main(argv=None) -> int:
     if not rows:
         raise UsageError(f"--root {args.root}: no results/timing_aware/<study>/study.csv found")
     out = Path(args.out)
-    fixed = fixed_rows(Path(args.root))
-    text = report(rows, fixed)
+    fixed, cells = fixed_rows(Path(args.root)), cell_rows(Path(args.root))
+    text = report(rows, fixed, cells)
     write_tables(out, "scoreboard.csv", rows, text)
+    write_tables(out, "cells.csv", cells, text)
     if fixed:
         write_tables(out, "fixed_trials.csv", fixed, text)
     figure(out, rows)

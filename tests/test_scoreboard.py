@@ -5,7 +5,7 @@ import csv
 
 import pytest
 
-from experiments.scoreboard import fixed_rows, main, study_rows
+from experiments.scoreboard import cell_rows, fixed_rows, main, study_rows
 from testbed.runner.cli import cli_main
 
 BASE = dict(  # a cell meeting every target
@@ -73,3 +73,14 @@ def test_the_fixed_filters_counts_are_compared_across_studies_sharing_a_cell(tmp
     assert rows[1]["counts"] == (
         "200 trials: 3 unsafe, 10 falls (study_ontime); 200 trials: 3 unsafe, 11 falls (study_alip)"
     )
+
+
+def test_each_arms_targets_per_cell_and_those_no_arm_meets(tmp_path):
+    _write(tmp_path, "study_ontime", [BASE | dict(audit_below_c_share=0.2), BASE | dict(dmax=0.3)])
+    _write(tmp_path, "study_alip", [BASE | dict(audit_below_c_share=0.3, verdict_arm="vacuous")])
+    rows = cell_rows(tmp_path)
+    assert [(r["dmax"], r["aware_ontime"], r["aware_alip"]) for r in rows] == [
+        (0.2, 7, 6),
+        (0.3, 8, ""),
+    ]
+    assert [r["met_by_none"] for r in rows] == ["audit", ""]
