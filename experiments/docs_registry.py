@@ -27,6 +27,7 @@ STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, a
     ("study_alip_005", "aware_alip", "dmax 0.05"),
     ("study_alip", "aware_alip", "heavy legs at dmax 0.2 and 0.3"),
     ("study_centroidal_005", "aware_centroidal", "dmax 0.05, alpha 0.99"),
+    ("study_centroidal", "aware_centroidal", "the issue's cells (dmax 0.2 and 0.3)"),
 )
 LOW = (  # dmax 0.05 lines
     ("study_005", "aware_through"),
@@ -35,7 +36,10 @@ LOW = (  # dmax 0.05 lines
     ("study_centroidal_005", "aware_centroidal"),
 )
 # studies with a README line of targets met
-LINED = ("study_compensate", "study_replan", "study_landing", "study_ontime", "study_alip")
+LINED = (
+    "study_compensate", "study_replan", "study_landing", "study_ontime", "study_alip",
+    "study_centroidal",
+)  # fmt: skip
 TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, the table
     (
         "filtration",
