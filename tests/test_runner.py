@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +81,6 @@ def test_a_run_stored_under_an_old_module_name_resumes(tmp_path):
 def test_a_resume_under_other_packages_is_refused_and_an_unrecorded_one_goes_on(tmp_path):
     # the same seed gives the same walk only with the same software: a run records its packages,
     # and a resume that would add trials made with other versions is refused, naming them
-    from importlib import metadata
-
     out = tmp_path / "trials.jsonl"
     short = run_trials(ok_draws, 3, 4, out, workers=1, progress=False)
     meta = json.loads(metadata_path(out).read_text())
