@@ -28,7 +28,7 @@ from experiments.docs_timing_tables import (
     study_table,
     timing_table,
 )
-from experiments.scoreboard import study_rows
+from experiments.scoreboard import stored_studies, study_rows
 from experiments.scoreboard import table as scoreboard_table
 from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
@@ -124,7 +124,7 @@ def results_md(root: Path = ROOT) -> str:
                 timing_table(rows, arm),
                 "",
             ]
-    board = study_rows(root)
+    board = study_rows(stored_studies(root))
     if board:
         parts += [
             "## Issue 17's targets in every paired study of a timing-aware arm (cells met / cells "

@@ -25,6 +25,7 @@ import numpy as np
 
 from experiments.docs_registry import STUDIES
 from experiments.docs_timing_tables import step_targets
+from experiments.state_study import is_true
 from experiments.timing_aware_study import pooled, sort_cells, write_tables
 from experiments.transfer_verdicts import read_rows
 from testbed.runner.atomic import save_figure_atomic
@@ -47,30 +48,33 @@ GROUPS = (  # the issue's cells (dmax 0.2 and 0.3), and the low-push cells it ad
 )
 
 
-def _true(v) -> bool:
-    return v is True or str(v) == "True"
+def stored_studies(root: Path) -> list[tuple[str, str, list[dict]]]:
+    """``(folder, arm, rows)`` of every study `experiments.docs_registry` lists whose
+    ``results/timing_aware/<folder>/study.csv`` is stored, read once."""
+    out = []
+    for folder, arm, _ in STUDIES:
+        path = root / "results" / "timing_aware" / folder / "study.csv"
+        if path.is_file():
+            out.append((folder, arm, read_rows(path)))
+    return out
 
 
 def met(rows: list[dict]) -> dict[str, list[bool]]:
     """Per target (`TARGETS`' columns): met or not in each cell (a study.csv row)."""
     steps = list(step_targets(rows).values())
     return {
-        "unsafe": [_true(r["unsafe_target_met"]) for r in rows],
-        "falls": [_true(r["falls_target_met"]) for r in rows],
+        "unsafe": [is_true(r["unsafe_target_met"]) for r in rows],
+        "falls": [is_true(r["falls_target_met"]) for r in rows],
         **{key: ok for (key, _), ok in zip(TARGETS[2:7], steps)},
         "certified": [r["verdict_arm"] == "holds" for r in rows],
     }
 
 
-def study_rows(root: Path) -> list[dict]:
-    """One row per stored study and cell group: the cells, the pooled counts, each target's
-    cells met."""
+def study_rows(studies: list[tuple[str, str, list[dict]]]) -> list[dict]:
+    """One row per stored study (`stored_studies`) and cell group: the cells, the pooled counts,
+    each target's cells met."""
     out = []
-    for folder, arm, _ in STUDIES:
-        path = root / "results" / "timing_aware" / folder / "study.csv"
-        if not path.is_file():
-            continue
-        rows = read_rows(path)
+    for folder, arm, rows in studies:
         for group, keep in GROUPS:
             cells = [r for r in rows if keep(r)]
             if not cells:
@@ -84,13 +88,11 @@ def study_rows(root: Path) -> list[dict]:
     return out
 
 
-def cell_rows(root: Path) -> list[dict]:
+def cell_rows(studies: list[tuple[str, str, list[dict]]]) -> list[dict]:
     """Per cell: each arm's number of `TARGETS` met there (the arm's studies pooled, a cell in
     two of its studies counted once, the first listed), and the targets no arm meets."""
     per: dict[tuple, dict[str, dict[str, bool]]] = {}
-    for folder, arm, _ in STUDIES:
-        path = root / "results" / "timing_aware" / folder / "study.csv"
-        rows = read_rows(path) if path.is_file() else []
+    for _, arm, rows in studies:
         for r, ok in zip(rows, zip(*met(rows).values()) if rows else []):
             key = (r["variant"], r["dmax"], r["alpha"])
             per.setdefault(key, {}).setdefault(arm, dict(zip([k for k, _ in TARGETS], ok)))
@@ -120,14 +122,13 @@ def cell_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def fixed_rows(root: Path) -> list[dict]:
+def fixed_rows(studies: list[tuple[str, str, list[dict]]]) -> list[dict]:
     """Per cell run by more than one stored study: the fixed-timing filter's unsafe and fall
     counts in each, grouped by value (trial i has the same seed in all; studies run in other
     checkouts re-ran the filter, so a difference is the software's, not the pushes')."""
     seen: dict[tuple, dict[tuple, list[str]]] = {}
-    for folder, _, _ in STUDIES:
-        path = root / "results" / "timing_aware" / folder / "study.csv"
-        for r in read_rows(path) if path.is_file() else []:
+    for folder, _, rows in studies:
+        for r in rows:
             key = (r["variant"], r["dmax"], r["alpha"])
             value = (int(r["trials"]), int(r["unsafe_fixed"]), int(r["falls_fixed"]))
             seen.setdefault(key, {}).setdefault(value, []).append(folder)
@@ -244,11 +245,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results/timing_aware/scoreboard", help="output folder")
     p.add_argument("--root", default=str(ROOT), help="the project folder holding results/")
     args = p.parse_args(argv)
-    rows = study_rows(Path(args.root))
-    if not rows:
+    studies = stored_studies(Path(args.root))
+    if not studies:
         raise UsageError(f"--root {args.root}: no results/timing_aware/<study>/study.csv found")
     out = Path(args.out)
-    fixed, cells = fixed_rows(Path(args.root)), cell_rows(Path(args.root))
+    rows, fixed, cells = study_rows(studies), fixed_rows(studies), cell_rows(studies)
     text = report(rows, fixed, cells)
     write_tables(out, "scoreboard.csv", rows, text)
     write_tables(out, "cells.csv", cells, text)

@@ -73,13 +73,13 @@ def state_row(folder: Path) -> dict:
     return row
 
 
-def _true(v) -> bool:
+def is_true(v) -> bool:
     """A target's flag, from a row or from its CSV (``"True"``)."""
     return v is True or v == "True" or (isinstance(v, np.bool_) and bool(v))
 
 
 def _mark(ok) -> str:
-    return "" if _true(ok) else " (no)"
+    return "" if is_true(ok) else " (no)"
 
 
 def report(rows: list[dict]) -> str:
@@ -144,7 +144,7 @@ def table(rows: list[dict]) -> str:
         ("delta within 2x", "delta_met"),
         ("realized condition", "realized_met"),
     ):
-        counts = [sum(_true(r[f"{st}_{key}"]) for r in rows) for st in ("com", "alip")]
+        counts = [sum(is_true(r[f"{st}_{key}"]) for r in rows) for st in ("com", "alip")]
         lines.append(f"| {name} | {counts[0]} | {counts[1]} |")
     audit = [
         sum(float(r[f"{st}_audit_below_c_share"]) <= 0.05 for r in rows) for st in ("com", "alip")

@@ -5,7 +5,7 @@ import csv
 
 import pytest
 
-from experiments.scoreboard import cell_rows, fixed_rows, main, study_rows
+from experiments.scoreboard import cell_rows, fixed_rows, main, stored_studies, study_rows
 from testbed.runner.cli import cli_main
 
 BASE = dict(  # a cell meeting every target
@@ -41,7 +41,7 @@ def test_counts_each_target_per_cell_group(tmp_path):
     rows = [BASE | m | dict(alpha=0.99 + i / 1e4) for i, m in enumerate(misses)]
     rows += [BASE | dict(dmax=0.05), BASE | dict(dmax=0.05, residual_mean_mm=-1.5)]
     _write(tmp_path, "study_ontime", rows)
-    out = study_rows(tmp_path)
+    out = study_rows(stored_studies(tmp_path))
     assert [(r["study"], r["cells"], r["n_cells"]) for r in out] == [
         ("study_ontime", "dmax 0.2/0.3", 9),
         ("study_ontime", "dmax 0.05", 2),
@@ -65,7 +65,7 @@ def test_a_root_without_studies_is_refused_in_one_line(tmp_path, capsys):
 def test_the_fixed_filters_counts_are_compared_across_studies_sharing_a_cell(tmp_path):
     _write(tmp_path, "study_ontime", [BASE, BASE | dict(alpha=0.999), BASE | dict(dmax=0.3)])
     _write(tmp_path, "study_alip", [BASE, BASE | dict(alpha=0.999, falls_fixed=11)])
-    rows = fixed_rows(tmp_path)  # dmax 0.3 is in one study only: left out
+    rows = fixed_rows(stored_studies(tmp_path))  # dmax 0.3 is in one study only: left out
     assert [(r["alpha"], r["studies"], r["agree"]) for r in rows] == [
         (0.99, 2, True),
         (0.999, 2, False),
@@ -78,7 +78,7 @@ def test_the_fixed_filters_counts_are_compared_across_studies_sharing_a_cell(tmp
 def test_each_arms_targets_per_cell_and_those_no_arm_meets(tmp_path):
     _write(tmp_path, "study_ontime", [BASE | dict(audit_below_c_share=0.2), BASE | dict(dmax=0.3)])
     _write(tmp_path, "study_alip", [BASE | dict(audit_below_c_share=0.3, verdict_arm="vacuous")])
-    rows = cell_rows(tmp_path)
+    rows = cell_rows(stored_studies(tmp_path))
     assert [(r["dmax"], r["aware_ontime"], r["aware_alip"]) for r in rows] == [
         (0.2, 7, 6),
         (0.3, 8, ""),
