@@ -40,11 +40,12 @@ KEYS = (  # per arm: cell_row's columns kept
 )  # fmt: skip
 
 
-def outcomes(folder: Path, arm: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per trial of ``arm``: unsafe (its own event), fell (competing with unsafe)."""
-    _, recs, s = load_run(folder / arm)
+def outcomes(run: tuple[dict, list[dict], int], n: int, seed: int, name: str):
+    """Per trial of one arm's run (`load_run`'s result): unsafe (its own event), fell (competing
+    with unsafe)."""
+    _, recs, s = run
     if s != seed or len(recs) != n:
-        raise UsageError(f"{folder}: {arm}/ is not the same trials (seed {s}, {len(recs)} trials)")
+        raise UsageError(f"{name}/ is not the same trials (seed {s}, {len(recs)} trials)")
     return (
         np.array([r["outcome"] == "unsafe" for r in recs]),
         np.array([r["outcome"] == "fall" for r in recs]),
@@ -53,16 +54,19 @@ def outcomes(folder: Path, arm: str, n: int, seed: int) -> tuple[np.ndarray, np.
 
 def state_row(folder: Path) -> dict:
     """One cell: both arms' `cell_row` columns (`KEYS`, prefixed by the state) and the paired
-    comparison of the two."""
-    per = {arm: cell_row(folder, arm) for arm in ARMS}
+    comparison of the two. Each arm's ``trials.jsonl`` is read once."""
+    runs = {name: load_run(folder / name) for name in ("fixed", *ARMS)}
+    per = {arm: cell_row(folder, arm, runs) for arm in ARMS}
     base = per[ARMS[0]]
     row = {k: base[k] for k in ("variant", "dmax", "alpha", "trials", "twin_rate_high")}
     row |= {k: base[k] for k in ("analytic_sigma_mm", "analytic_delta_mm", "unsafe_fixed")}
     row["falls_fixed"] = base["falls_fixed"]
     for arm, state in zip(ARMS, ("com", "alip")):
         row |= {f"{state}_{k}": per[arm][k] for k in KEYS}
-    seed = load_run(folder / ARMS[0])[2]
-    (u0, f0), (u1, f1) = (outcomes(folder, arm, row["trials"], seed) for arm in ARMS)
+    seed = runs[ARMS[0]][2]
+    (u0, f0), (u1, f1) = (
+        outcomes(runs[arm], row["trials"], seed, str(folder / arm)) for arm in ARMS
+    )
     row["unsafe_p"], row["falls_p"] = mcnemar(u1, u0), mcnemar(f1, f0)
     for arm, state in zip(ARMS, ("com", "alip")):  # issue 17's targets, as the README counts them
         met = {k: v[0] for k, v in step_targets([per[arm]]).items()}

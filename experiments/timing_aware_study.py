@@ -39,10 +39,14 @@ def variant(config: dict) -> str:
     return VARIANT_OF.get((model, hold), model)
 
 
-def cell_row(folder: Path, arm: str) -> dict:
-    """One cell: both arms aggregated and summarized, and the targets checked."""
-    cfg_f, fixed, seed_f = load_run(folder / "fixed")
-    cfg_a, recs, seed_a = load_run(folder / arm)
+def cell_row(folder: Path, arm: str, runs: dict | None = None) -> dict:
+    """One cell: both arms aggregated and summarized, and the targets checked.
+
+    ``runs`` may hold runs already read (`load_run`'s result by arm name, ``"fixed"`` included),
+    so that a caller comparing several arms of one cell reads each ``trials.jsonl`` once."""
+    runs = runs or {}
+    cfg_f, fixed, seed_f = runs.get("fixed") or load_run(folder / "fixed")
+    cfg_a, recs, seed_a = runs.get(arm) or load_run(folder / arm)
     if len(recs) != len(fixed) or any(cfg_f[k] != cfg_a[k] for k in ("dmax", "alpha", "model")):
         raise UsageError(f"{folder}: the two arms are not the same cell or trial count")
     agg = {
