@@ -16,6 +16,7 @@ from testbed.stats.certify import (
     certify,
     state_pass,  # the certificate's own per-state test
 )
+from testbed.stats.deficits import credit_terms, deficit_sums
 from testbed.stats.estimation import estimate_residual_stats
 
 
@@ -62,26 +63,33 @@ def _parts(cert) -> dict:
         "cert_bias": cert.bias,
         "cert_sigma": cert.sigma,
         "cert_deficit": cert.deficit,
+        "cert_credit": float(cert.rule == "credit"),  # 1 where the credit rule was chosen
         "flagged_trials": cert.flagged_trials,
         "reason": cert.reason,
     }
 
 
-def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float) -> dict:
-    """How the certificate's deficit budget is spent at its chosen b*: the median over trials of the
-    discounted deficit sum ``sum_k alpha^(K-1-k) max(0, b* - gap_k)``, against ``alpha^K h_0``, and
-    the share of steps whose model margin ``gap_k`` is below b* (NaN where the certificate has no
-    b*)."""
+def deficit_diagnostics(proc: HlipProcess, traj, pred: np.ndarray, b: float, delta: float) -> dict:
+    """How the certificate's deficit budget is spent at its chosen b* and delta: the median over
+    trials of the discounted deficit sum under each rule (testbed.stats.deficits: the floor rule's
+    ``max(0, b* - gap_k)``, and the credit rule's, where steps with margin to spare pay for later
+    deficits), against ``alpha^K h_0``, and the share of steps whose model margin ``gap_k`` is
+    below b* (NaN where the certificate has no b*)."""
     if not np.isfinite(b):
-        return {"deficit_median": math.nan, "floor": math.nan, "share_gap_below_b": math.nan}
+        return {
+            "deficit_median": math.nan,
+            "credit_deficit_median": math.nan,
+            "floor": math.nan,
+            "share_gap_below_b": math.nan,
+        }
     alpha, K = proc.spec.alpha, proc.K
     gaps = proc.gaps(traj, pred)
-    sums = np.array(
-        [np.maximum(0.0, b - g) @ alpha ** (K - 1 - np.arange(g.size, dtype=float)) for g in gaps]
-    )
+    floor_sums = deficit_sums(gaps, alpha, K, np.array([b]))[0]
+    credit_sums = credit_terms(traj.stopped_paths(), gaps, alpha, K, [delta], [b])[0][0, 0]
     allg = np.concatenate(gaps) if gaps else np.zeros(0)
     return {
-        "deficit_median": float(np.median(sums)),
+        "deficit_median": float(np.median(floor_sums)),
+        "credit_deficit_median": float(np.median(credit_sums)),
         "floor": float(alpha**K * proc.h0),
         "share_gap_below_b": float(np.mean(allg < b)) if allg.size else math.nan,
     }
@@ -111,7 +119,11 @@ def replicate(
         "audited_states": int(audit.trial.size),
         **parts,
         **deficit_diagnostics(
-            proc, traj, pred, parts["cert_bias"] if "deficit" in cert.to_dict() else math.nan
+            proc,
+            traj,
+            pred,
+            parts["cert_bias"] if "deficit" in cert.to_dict() else math.nan,
+            cert.delta,
         ),
         "plugin": plug,
         "plugin_c": est.c_upper,

@@ -15,6 +15,8 @@ import numpy as np
 
 from testbed.runner.atomic import save_figure_atomic, write_text_atomic
 
+NAN = float("nan")  # a summary made before a field existed
+
 
 def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
     """The "Cells" section of report.md, from the scan's numbers."""
@@ -44,7 +46,7 @@ def cells_note(scan: list[dict], summaries: list[dict]) -> list[str]:
             f"{'1 in all' if all(r['certified'] >= 1 for r in moderate) else 'below 1 in some'} "
             "of them. The analytic bound is below 0.5 only in cells whose scanned truth is at "
             "most "
-            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=float('nan')):.2g}. "
+            f"{max((r['truth'] for r in scan if r['analytic'] < 0.5), default=NAN):.2g}. "
             "So no cell is both moderate in truth and tight in any bound; the study uses two "
             "kinds of cell:"
         )
@@ -196,15 +198,17 @@ def report(summaries: list[dict], meta: dict, scan: list[dict] | None = None) ->
         "",
         (
             "| process | cell | vacuous certified | freedman | jump/trial mass | state mass | c "
-            "or b* chosen | plug-in c | plug-in delta | plug-in sigma | vacuous plug-in |"
+            "or b* chosen | credit rule chosen | plug-in c | plug-in delta | plug-in sigma | "
+            "vacuous plug-in |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         lines.append(
             f"| {s['process']} | {s['cell']} | {s['vacuous_certified']:.2f} | "
             f"{s['mean_freedman']:.3g} | {s['mean_trial_mass']:.3g} | {s['mean_state_mass']:.3g} "
-            f"| {s['mean_cert_bias']:.3g} | {s['mean_plugin_c']:.3g} | "
+            f"| {s['mean_cert_bias']:.3g} | {s.get('mean_cert_credit', NAN):.2f} | "
+            f"{s['mean_plugin_c']:.3g} | "
             f"{s['mean_plugin_delta']:.3g} | {s['mean_plugin_sigma']:.3g} | "
             f"{s['vacuous_plugin']:.2f} |"
         )
@@ -257,12 +261,14 @@ def findings(summaries: list[dict], level: float) -> list[str]:
             "E[h_(k+1)|x_k] >= h_hat - b* only for b* of the order of the per-state sd (chosen "
             "b* "
             + ", ".join(f"{s['mean_cert_bias']:.3g} m" for s in deficit)
-            + "), the deficit max(0, b* - gap_k) accrues "
+            + "), the floor rule's deficit max(0, b* - gap_k) accrues "
             "on the steps whose model margin is below b* (the filter-active ones; shares "
             + ", ".join(f"{s['mean_share_gap_below_b']:.2f}" for s in deficit)
             + "), and the median trial's "
             "discounted deficit sum ("
             + ", ".join(f"{s['mean_deficit_median']:.3g} m" for s in deficit)
+            + "; under the credit rule, which the steps with margin to spare pay for, "
+            + ", ".join(f"{s.get('mean_credit_deficit_median', NAN):.3g} m" for s in deficit)
             + f") exceeds alpha^K h_0 = {deficit[0]['mean_floor']:.3g} m, so either the budget "
             "takes the whole Freedman threshold (freedman "
             + ", ".join(f"{s['mean_freedman']:.3g}" for s in deficit)

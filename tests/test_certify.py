@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from testbed.stats.certify import AuditData, certify, deficit_sums, max_drops
+from testbed.stats.certify import AuditData, certify
+from testbed.stats.deficits import credit_terms, deficit_sums, max_drops
 from testbed.stats.floors import any_audit_floor, certified_floor
 from testbed.study.certificate_inputs import audit_data
 
@@ -125,6 +126,82 @@ def test_drops_and_deficit_sums_closed_forms():
     assert np.allclose(got[:, 0], [0.5 * 0.1, 0.5 * 0.2 + 1.0 * 0.1])
 
 
+def test_credit_terms_closed_forms():
+    """c = max(b - gap, -(delta + (1 - a) h)), e = a h - c - h', summed and maxed per trial."""
+    a, K, delta, b = 0.5, 3, 0.2, 0.05
+    h, gap = np.array([1.0, 0.6, 0.9, 0.1]), np.array([0.1, 0.8, -0.3])
+    c = np.maximum(b - gap, -(delta + (1 - a) * h[:3]))
+    assert np.allclose(c, [-0.05, -0.5, 0.35])  # the middle credit, 0.75, capped at 0.2 + 0.3
+    sums, inc = credit_terms([h, h[:1]], [gap, np.zeros(0)], a, K, [delta], [b])
+    assert sums[0, 0, 0] == pytest.approx(float(c @ [0.25, 0.5, 1.0]))
+    assert inc[0, 0, 0] == pytest.approx(float(np.max(a * h[:3] - c - h[1:])))
+    assert sums[0, 0, 1] == 0.0 and inc[0, 0, 1] == -np.inf  # a path of one state
+    # the residual form of the increment: min(h_hat - b - h', delta + h - h')
+    h_hat = gap + a * h[:3]
+    assert np.allclose(a * h[:3] - c - h[1:], np.minimum(h_hat - b - h[1:], delta + h[:3] - h[1:]))
+    # a step ending in a fall (h' = h) stays within delta whatever its margin
+    _, inc = credit_terms([np.array([0.4, 0.4])], [np.array([50.0])], a, K, [delta], [0.0, b])
+    assert np.all(inc <= delta + 1e-12)  # = delta up to rounding
+    # no margin: an infinite deficit
+    sums, _ = credit_terms([h[:2]], [np.array([-np.inf])], a, K, [delta], [b])
+    assert sums[0, 0, 0] == np.inf
+
+
+def alternating_runs(rng, n, K, alpha, h0, s, mu, S, N):
+    """``h_{k+1} = alpha h_k + mu (-1)^k + U(-s, s)`` and its exact model (``gap_k = mu (-1)^k``):
+    a margin of mu at even steps that the odd steps spend. Stopped at the first h < 0; S audited
+    states per trial under N fresh draws."""
+    sign = (-1.0) ** np.arange(K)
+    x, H = np.full(n, float(h0)), np.empty((n, K + 1))
+    H[:, 0] = h0
+    ks = np.array([rng.choice(np.arange(1, K), size=S, replace=False) for _ in range(n)])
+    alive = np.ones(n, bool)
+    at, ah, ay, am = [], [], [], []
+    for k in range(K):
+        sel = np.nonzero(alive & (ks == k).any(axis=1))[0] if k >= 1 else np.zeros(0, int)
+        if sel.size:
+            mean = alpha * x[sel] + mu * sign[k]
+            ay.append(mean[:, None] + rng.uniform(-s, s, (sel.size, N)))
+            at.append(sel), ah.append(x[sel]), am.append(mean)
+        x = np.where(alive, alpha * x + mu * sign[k] + rng.uniform(-s, s, n), x)
+        H[:, k + 1] = x
+        alive &= x >= 0
+    paths = []
+    for h in H:
+        neg = np.flatnonzero(h < 0)
+        paths.append(h[: neg[0] + 1] if neg.size else h)
+    gaps = [mu * sign[: len(p) - 1] for p in paths]
+    audit = AuditData(
+        np.concatenate(at), np.concatenate(ah), np.concatenate(am), np.concatenate(ay), S
+    )
+    return paths, gaps, audit
+
+
+def test_the_credit_rule_certifies_margins_spent_later_and_covers_the_truth():
+    """Margins of +-1 alternate: the floor rule pays every odd step's 1 (about 10 x 1 = 10 of a
+    budget alpha^K h_0 = 8.2, so every safe trial exceeds its largest budget and that rule is
+    vacuous); the credit rule lets the even steps' margin pay for it. The certificate must then
+    be informative (0.42-0.51 over these four replications, the per-state audit's b* = 0.14 paid
+    at every step), choose the credit rule, and cover the Monte-Carlo truth (about 3e-4)."""
+    K, alpha, h0, s, mu = 20, 0.99, 10.0, 1.0, 1.0
+    rng = np.random.default_rng(21)
+    x, unsafe = np.full(400_000, h0), np.zeros(400_000, bool)
+    for k in range(K):
+        x = alpha * x + mu * (-1.0) ** k + rng.uniform(-s, s, x.size)
+        unsafe |= x < 0
+    truth = unsafe.mean()
+    kw = dict(alpha=alpha, K=K, delta_ref=s, sigma_ref=s / np.sqrt(3))
+    for _ in range(4):
+        paths, gaps, audit = alternating_runs(rng, 400, K, alpha, h0, s, mu, S=K - 1, N=256)
+        floor_sums = deficit_sums(gaps, alpha, K, np.array([0.0]))[0]
+        whole = np.array([len(p) == K + 1 for p in paths])  # the trials that stay safe
+        assert whole.mean() > 0.9 and np.all(floor_sums[whole] > alpha**K * h0 * 0.95)
+        cert = certify(paths, gaps, alpha * h0 + mu, audit, **kw)
+        assert cert.rule == "credit" and cert.bound < 0.6
+        assert cert.bound >= truth
+        assert 0 < any_audit_floor(paths, gaps, **kw) <= cert.bound
+
+
 def test_a_rare_large_jump_is_paid_in_the_trial_mass():
     rng = np.random.default_rng(5)
     paths, gaps, audit = ar_runs(rng, 400, **CASE, S=CASE["K"] - 1, N=256)
@@ -196,7 +273,7 @@ def test_the_design_floor_is_reached_by_perfect_data_and_never_undercut(S):
 
 def test_the_design_floor_closed_form_and_limits():
     """0 of n at one-sided share b: 1 - b^(1/n); no audit: 1; K = 1: no state term."""
-    b_t, b_s = 0.6 * 0.05 / (11 * 12 * 20), 0.3 * 0.05 / (12 * 11)
+    b_t, b_s = 0.6 * 0.05 / (2 * 11 * 12 * 20), 0.3 * 0.05 / (12 * 11)  # 2 deficit rules
     want = (1 - b_t ** (1 / 500)) + (74 / (10 * 0.9)) * (1 - b_s ** (1 / 500))
     assert certified_floor(500, 10, 75) == pytest.approx(want, rel=1e-9)
     assert certified_floor(500, 0, 75) == 1.0

@@ -9,14 +9,16 @@ at each step, is ``docs/certified-bound.md``; in short:
   ``i - 1``: ``W_k = -a^(K-k) h_k / d + a^K h_0 / d - sum_{i<=k} a^(K-i) c_i / d``, is a
   supermartingale if ``E[h_i | F_{i-1}] >= a h_{i-1} - c_i`` in every visited state, and Freedman's
   inequality (the paper's Thm. 2, stated for supermartingales with the conditional variance) applies
-  to it directly, without Doob's decomposition. Its increments are at most the *observable* drop
-  ``g_k = a h_{k-1} - h_k`` over d, so the jump assumption needs no unknown conditional mean.
+  to it directly, without Doob's decomposition.
 * Write ``E[h_{k+1} | F_k] = h_hat_{k+1} + b(x_k)``: the model's mean plus its error. With the
   model's margin ``gap_k = h_hat_{k+1} - a h_k`` (recorded at every step) and ``b >= -b*`` in every
-  state, the deficit ``c_{k+1} = max(0, b* - gap_k)`` is observable, and so is its discounted sum
-  per trial.
+  state, any observable ``c_{k+1} >= b* - gap_k`` will do. Two rules (testbed.stats.deficits):
+  ``max(0, b* - gap_k)``, whose increments are at most the observable drop ``g_k = a h_{k-1} - h_k``
+  over d, and ``max(b* - gap_k, -(d + (1 - a) h_k))``, which credits the steps with margin to
+  spare and whose increments are at most the model's residual drop beyond b* over d. Either way the
+  per-trial discounted deficit sum and the largest increment are observable.
 * Tail split: clip the increments at 1 (a 1-Lipschitz map: still a supermartingale, variance not
-  larger). Where no ``g_k`` exceeds ``delta`` and the deficit sum stays within a budget ``C``, the
+  larger). Where no increment exceeds ``delta`` and the deficit sum stays within a budget ``C``, the
   clipped process equals W and unsafe implies ``max W >= (a^K h_0 - C) / d``; so
   ``P(unsafe) <= H((a^K h_0 - C) / delta, sigma sqrt(K) / delta) + P(a trial exceeds) + P(bad)``,
   the middle term a Clopper-Pearson upper limit over trials.
@@ -28,9 +30,10 @@ at each step, is ``docs/certified-bound.md``; in short:
   ``S / (K - 1)``, so ``P(bad) <= P(flagged trial) (K - 1) / (S state_level)``, bounded by a
   Clopper-Pearson upper limit over trials. The initial state is common to all trials: it is tested
   on the ``h_1`` of every trial.
-* ``(delta, b*, C, sigma)`` is chosen from a grid fixed before the data (multiples of the push
-  distribution's analytic delta and sigma, fractions of ``a^K h_0``); every statement on the grid is
-  made at its Bonferroni share of ``1 - level``, so the minimum over the grid is valid.
+* ``(rule, delta, b*, C, sigma)`` is chosen from a grid fixed before the data (both rules,
+  multiples of the push distribution's analytic delta and sigma, fractions of ``a^K h_0``); every
+  statement on the grid is made at its Bonferroni share of ``1 - level``, so the minimum over the
+  grid is valid.
 
 What remains approximate: the per-state tests (one-sided t for the mean, Bonett's interval for the
 variance) are asymptotic in the pushes per state, and so is the test of the initial state.
@@ -45,7 +48,7 @@ from scipy import stats
 
 from testbed.stats import LEVEL, bounds
 from testbed.stats.audit import bonett_variance_interval
-from testbed.stats.binomial import clopper_pearson
+from testbed.stats.deficits import RULES, trial_statements, upper
 from testbed.stats.estimation import check_level
 
 DELTA_FACTORS = 2.0 ** (np.arange(-2, 9) / 2)  # delta grid / analytic delta: 0.5 .. 16
@@ -85,8 +88,9 @@ class Certificate:
     bound: float  # certified P(unsafe by K), min over the grid, <= 1
     level: float  # joint confidence over the sample
     freedman: float  # H((alpha^K h_0 - deficit) / delta, sigma sqrt(K) / delta) at the chosen point
-    trial_mass: float  # upper limit of P(some drop g_k > delta, or the deficit sum > its budget)
+    trial_mass: float  # upper limit of P(some increment > delta, or the deficit sum > its budget)
     state_mass: float  # (K - 1) / (S state_level) x upper limit of P(a trial has a flagged state)
+    rule: str  # the deficit rule chosen (testbed.stats.deficits: "floor" or "credit")
     delta: float  # chosen delta
     bias: float  # chosen b*: the model's mean error is >= -b* in every visited state
     deficit: float  # chosen budget C_q of the per-trial deficit sum
@@ -94,10 +98,10 @@ class Certificate:
     trials: int
     states: int  # audited states used
     flagged_trials: int  # trials with a flagged state at the chosen (b*, sigma)
-    exceeding_trials: int  # trials with a drop above delta or a deficit sum above the budget
+    exceeding_trials: int  # trials with an increment above delta or a deficit sum above the budget
     initial_ok: bool  # the initial state passed its test at the chosen (b*, sigma)
     reason: str  # why the bound is 1, or "" when it is not
-    deficit_median: float  # median per-trial deficit sum at the chosen b*
+    deficit_median: float  # median per-trial deficit sum at the chosen rule, delta and b*
     gap_deficit_median: float  # the same at b* = 0: what the realized model margins alone cost
     threshold: float  # alpha^K h_0, what the deficit budget is taken from
     # per b* of the grid: (b*, flagged trials at the best sigma, median deficit sum)
@@ -109,36 +113,6 @@ class Certificate:
             dict(zip(("bias", "flagged_trials", "deficit_median"), p)) for p in self.profile
         ]
         return out
-
-
-def max_drops(paths: list[np.ndarray], alpha: float) -> np.ndarray:
-    """Per trial, ``max_k (alpha h_{k-1} - h_k)`` over the stopped path (-inf for a path of one
-    state).
-
-    Each path is ``h_0 .. h_T`` of the stopped process: it ends at the first unsafe state, at the
-    last state before a fall, or at K.
-    """
-    out = np.full(len(paths), -np.inf)
-    for i, h in enumerate(paths):
-        h = np.asarray(h, dtype=float)
-        if h.size >= 2:
-            out[i] = float(np.max(alpha * h[:-1] - h[1:]))
-    return out
-
-
-def deficit_sums(gaps: list[np.ndarray], alpha: float, K: int, biases: np.ndarray) -> np.ndarray:
-    """(B, n): per trial, ``sum_k alpha^(K-1-k) max(0, b - gap_k)`` over its steps ``k = 0..T-1``.
-
-    ``gap_k = h_hat_{k+1} - alpha h_k`` is the model's margin over the DTCBF floor at step k (known
-    at time k); with the model's mean error >= -b, the true deficit of step k is at most
-    ``max(0, b - gap_k)``.
-    """
-    out = np.zeros((len(biases), len(gaps)))
-    for i, g in enumerate(gaps):
-        g = np.asarray(g, dtype=float)
-        w = alpha ** (K - 1 - np.arange(g.size, dtype=float))
-        out[:, i] = np.maximum(0.0, biases[:, None] - g[None, :]) @ w
-    return out
 
 
 def check_inputs(paths, gaps, delta_ref: float, sigma_ref: float) -> int:
@@ -168,20 +142,6 @@ def _grid(alpha, K, h0, delta_ref, sigma_ref):
     )
 
 
-def _trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, beta):
-    """Per-trial statements (delta, b*, C_q): a drop above delta, or a deficit sum above its
-    budget. Returns the deficit sums (B, n), the exceeding counts (D, B, Q) and their upper
-    limits."""
-    drops = max_drops(paths, alpha)
-    sums = deficit_sums(gaps, alpha, K, biases)  # (B, n)
-    exceed = (drops[None, None, None, :] > deltas[:, None, None, None]) | (
-        sums[None, :, None, :] > budgets[None, None, :, None] * (1 + 1e-12)
-    )
-    exceed_count = exceed.sum(axis=3)  # (D, B, Q)
-    trial_mass = _upper(exceed_count, len(paths), SHARES["trial"] * beta / exceed_count.size)
-    return sums, exceed_count, trial_mass
-
-
 def _freedman_grid(h0, floor0, K, deltas, budgets, sigmas):
     """Freedman term over the grid (D, Q, S): lam = (alpha^K h_0 - C_q) / delta; lam <= 0 gives
     1."""
@@ -189,11 +149,6 @@ def _freedman_grid(h0, floor0, K, deltas, budgets, sigmas):
     if h0 <= 0:
         return np.ones(d3.shape)
     return np.asarray(bounds.freedman((floor0 - q3) / d3, s3 * np.sqrt(K) / d3))
-
-
-def _upper(count, n, share_level):
-    """One-sided Clopper-Pearson upper limit at confidence ``1 - share_level``."""
-    return clopper_pearson(count, n, 1.0 - 2.0 * share_level)[1]
 
 
 def state_pass(samples, h_hat, biases, sigma2, level) -> np.ndarray:
@@ -258,9 +213,9 @@ def certify(
     deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
     n_bs = biases.size * sigmas.size
 
-    sums, exceed_count, trial_mass = _trial_statements(
-        paths, gaps, alpha, K, deltas, biases, budgets, beta
-    )
+    sums, exceed_count, trial_mass = trial_statements(
+        paths, gaps, alpha, K, deltas, biases, budgets, SHARES["trial"] * beta
+    )  # (R, D, B, n), (R, D, B, Q), (R, D, B, Q)
 
     # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps
     # h_0).
@@ -300,15 +255,19 @@ def certify(
             bad_trial |= np.asarray(audit.missing, dtype=bool)[None, None, :]
         flagged = bad_trial.sum(axis=2)
         factor = (K - 1) / (min(audit.draws, K - 1) * state_level)
-        state_mass = factor * _upper(flagged, n, SHARES["states"] * beta / n_bs)
+        state_mass = factor * upper(flagged, n, SHARES["states"] * beta / n_bs)
 
     freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas)  # (D, Q, S)
-    # total[d, b, q, s]
-    total = freedman[:, None, :, :] + trial_mass[:, :, :, None] + state_mass[None, :, None, :]
-    total = np.where(init_ok[None, :, None, :], total, np.inf)
-    i, j, q, k = np.unravel_index(int(np.argmin(total)), total.shape)
-    best = float(min(1.0, total[i, j, q, k]))
-    if not np.isfinite(total[i, j, q, k]):
+    # total[r, d, b, q, s]
+    total = (
+        freedman[None, :, None, :, :]
+        + trial_mass[:, :, :, :, None]
+        + state_mass[None, None, :, None, :]
+    )
+    total = np.where(init_ok[None, None, :, None, :], total, np.inf)
+    r, i, j, q, k = np.unravel_index(int(np.argmin(total)), total.shape)
+    best = float(min(1.0, total[r, i, j, q, k]))
+    if not np.isfinite(total[r, i, j, q, k]):
         reason = reason or (
             "the initial state's test failed at every (b*, sigma) of the grid"
             if n >= 5
@@ -320,8 +279,9 @@ def certify(
         bound=best,
         level=level,
         freedman=float(freedman[i, q, k]),
-        trial_mass=float(trial_mass[i, j, q]),
+        trial_mass=float(trial_mass[r, i, j, q]),
         state_mass=float(state_mass[j, k]),
+        rule=RULES[r],
         delta=float(deltas[i]),
         bias=float(biases[j]),
         deficit=float(budgets[q]),
@@ -329,14 +289,14 @@ def certify(
         trials=n,
         states=states,
         flagged_trials=int(flagged[j, k]),
-        exceeding_trials=int(exceed_count[i, j, q]),
+        exceeding_trials=int(exceed_count[r, i, j, q]),
         initial_ok=bool(init_ok[j, k]),
         reason=reason,
-        deficit_median=float(np.median(sums[j])),
-        gap_deficit_median=float(np.median(sums[0])),
+        deficit_median=float(np.median(sums[r, i, j])),
+        gap_deficit_median=float(np.median(sums[r, i, 0])),
         threshold=float(floor0),
         profile=tuple(
-            (float(b), int(flagged[m].min()), float(np.median(sums[m])))
+            (float(b), int(flagged[m].min()), float(np.median(sums[r, i, m])))
             for m, b in enumerate(biases)
         ),
     )

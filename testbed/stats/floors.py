@@ -16,10 +16,9 @@ from testbed.stats.certify import (
     STATE_LEVEL,
     _freedman_grid,
     _grid,
-    _trial_statements,
-    _upper,
     check_inputs,
 )
+from testbed.stats.deficits import RULES, trial_statements, upper
 from testbed.stats.estimation import check_level
 
 
@@ -43,15 +42,15 @@ def certified_floor(
         raise ValueError(f"need trials >= 2, K >= 1, audit_states >= 0; got {trials}, {K}, "
                          f"{audit_states}")  # fmt: skip
     beta = 1.0 - level
-    n_trial = DELTA_FACTORS.size * BIAS_FACTORS.size * DEFICIT_FRACTIONS.size
+    n_trial = len(RULES) * DELTA_FACTORS.size * BIAS_FACTORS.size * DEFICIT_FRACTIONS.size
     n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
-    trial = float(_upper(0, trials, SHARES["trial"] * beta / n_trial))
+    trial = float(upper(0, trials, SHARES["trial"] * beta / n_trial))
     if K <= 1:
         return min(1.0, trial)
     if audit_states < 1:
         return 1.0
     factor = (K - 1) / (min(audit_states, K - 1) * state_level)
-    return min(1.0, trial + factor * float(_upper(0, trials, SHARES["states"] * beta / n_bs)))
+    return min(1.0, trial + factor * float(upper(0, trials, SHARES["states"] * beta / n_bs)))
 
 
 def any_audit_floor(
@@ -66,9 +65,10 @@ def any_audit_floor(
     state_level: float = STATE_LEVEL,
 ) -> float:
     """A lower bound on what `certify` can give on these trials with *any* audit: every state
-    confirmed at b* = 0 and the grid's smallest sigma (the deficits grow with b*, the Freedman term
-    with sigma), and the state mass at its floor with every state audited (S = K - 1). It needs
-    only the trials' h paths and model margins. At >= 0.5 the trials' own drops and deficits make
+    confirmed at every b* of the grid and at its smallest sigma (the Freedman term grows with
+    sigma), the state mass at its floor with every state audited (S = K - 1), and the best rule,
+    delta, b* and budget for the trials' own statements. It needs only the trials' h paths and
+    model margins. At >= 0.5 the trials' own drops and deficits make
     the certificate vacuous whatever audit is run; below it, a large enough audit might not.
 
     Args: as `certify` (``paths``, ``gaps``, ``alpha``, ``K``, ``delta_ref``, ``sigma_ref``,
@@ -79,10 +79,11 @@ def any_audit_floor(
     h0 = float(np.asarray(paths[0], dtype=float)[0])
     beta = 1.0 - level
     deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
-    trial_mass = _trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, beta)[2]
+    share = SHARES["trial"] * beta
+    trial_mass = trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share)[2]
     freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas[:1])[:, :, 0]  # (D, Q)
-    best = float(np.min(freedman + trial_mass[:, 0, :]))  # b* = 0: the smallest deficits
+    best = float(np.min(freedman[None, :, None, :] + trial_mass))  # over rules, deltas, b*, budgets
     if K > 1:
         n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
-        best += float(_upper(0, n, SHARES["states"] * beta / n_bs)) / state_level
+        best += float(upper(0, n, SHARES["states"] * beta / n_bs)) / state_level
     return min(1.0, best)
