@@ -100,6 +100,12 @@ def budget_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+OLD_RULE_NOTE = (
+    "The any-audit floors of a study stored before session 20 used the certificate's floor rule "
+    "alone (no credit for the steps with margin to spare; docs/decisions.md)."
+)
+
+
 def filtration_table(rows: list[dict]) -> str:
     """The arm's statistics by filtration (experiments.timing_filtration): ``aware_through`` with
     ``F_k`` at the commit and at the last decision, and ``aware_compensate`` where walked."""
@@ -130,6 +136,8 @@ def filtration_table(rows: list[dict]) -> str:
             f"{r['final_gap_neg_p99_mm']:.0f}, {'-' if comp == '' else f'{comp:.0f}'} | "
             f"{three(r, 'any_audit', digits=3)} |"
         )
+    if any(not r.get("certificate_rules") for r in rows):
+        lines += ["", OLD_RULE_NOTE]
     return "\n".join(lines)
 
 
