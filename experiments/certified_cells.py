@@ -27,6 +27,8 @@ from testbed.study.compare import aggregate
 from testbed.study.trial import TrialConfig
 
 CERT_FIELDS = (  # copied from the certificate (testbed.stats.certify.Certificate)
+    "rule",  # the deficit rule chosen (absent from runs made before session 20: floor)
+    "floor_rule_bound",  # the certificate with the floor rule alone (absent before session 20)
     "freedman",
     "trial_mass",
     "state_mass",
@@ -141,9 +143,9 @@ def report(rows: list[dict]) -> str:
         "and the state tail (trials with a flagged audited state, times (K - 1) / (0.9 S)).",
         "",
         "| run | arm | variant | dmax | alpha | trials | unsafe | falls | S x N | certified = "
-        "Freedman + trial + state | verdict | plug-in (verdict) | analytic (verdict) | "
-        "delta / b* / budget / sigma, m | flagged trials |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Freedman + trial + state | verdict | deficit rule (floor rule alone) | plug-in (verdict) "
+        "| analytic (verdict) | delta / b* / budget / sigma, m | flagged trials |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -151,7 +153,9 @@ def report(rows: list[dict]) -> str:
             f"{r['trials']} | {r['unsafe']} | {r['falls']} | "
             f"{r['audit_states']} x {r['audit_pushes']} | "
             f"{_g(r['bound_certified'])} = {_g(r['freedman'])} + {_g(r['trial_mass'])} + "
-            f"{_g(r['state_mass'])} | {r['verdict_certified']} | {_g(r['bound_plugin'])} "
+            f"{_g(r['state_mass'])} | {r['verdict_certified']} | {r.get('rule') or 'floor'} "
+            f"({_g(r.get('floor_rule_bound')) if r.get('rule') else 'the only rule'}) | "
+            f"{_g(r['bound_plugin'])} "
             f"({r['verdict_plugin']}) | {_g(r['bound_analytic'])} ({r['verdict_analytic']}) | "
             f"{_g(r['delta'])} / {_g(r['bias'])} / {_g(r['deficit'])} / {_g(r['sigma'])} | "
             f"{r['flagged_trials']} |"

@@ -115,6 +115,9 @@ def test_no_audit_or_too_few_trials_is_vacuous_with_a_reason():
     assert cert.bound == 1.0 and "fewer than 5 trials" in cert.reason
     with pytest.raises(ValueError):
         certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=0.0, sigma_ref=0.577)
+    with pytest.raises(ValueError, match="rules"):
+        certify(paths, gaps, 5.94, audit, alpha=0.99, K=CASE["K"], delta_ref=1.0, sigma_ref=0.577,
+                rules=("floor", "bogus"))  # fmt: skip
 
 
 def test_drops_and_deficit_sums_closed_forms():
@@ -198,6 +201,7 @@ def test_the_credit_rule_certifies_margins_spent_later_and_covers_the_truth():
         assert whole.mean() > 0.9 and np.all(floor_sums[whole] > alpha**K * h0 * 0.95)
         cert = certify(paths, gaps, alpha * h0 + mu, audit, **kw)
         assert cert.rule == "credit" and cert.bound < 0.6
+        assert certify(paths, gaps, alpha * h0 + mu, audit, **kw, rules=("floor",)).bound == 1.0
         assert cert.bound >= truth
         assert 0 < any_audit_floor(paths, gaps, **kw) <= cert.bound
 

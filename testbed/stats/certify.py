@@ -187,6 +187,7 @@ def certify(
     sigma_ref: float,
     level: float = LEVEL,
     state_level: float = STATE_LEVEL,
+    rules: tuple[str, ...] = RULES,
 ) -> Certificate:
     """The certified bound of the module doc from the stopped paths, their gaps and the audit.
 
@@ -201,6 +202,8 @@ def certify(
         scale, known before the data.
       level: joint confidence over the sample.
       state_level: one-sided level of each audited state's tests.
+      rules: the deficit rules the grid holds (testbed.stats.deficits; default both). One rule
+        alone is a certificate too, at its own Bonferroni shares.
 
     Returns:
       A `Certificate`.
@@ -214,7 +217,7 @@ def certify(
     n_bs = biases.size * sigmas.size
 
     sums, exceed_count, trial_mass = trial_statements(
-        paths, gaps, alpha, K, deltas, biases, budgets, SHARES["trial"] * beta
+        paths, gaps, alpha, K, deltas, biases, budgets, SHARES["trial"] * beta, rules
     )  # (R, D, B, n), (R, D, B, Q), (R, D, B, Q)
 
     # Initial state: h_1 of every trial are i.i.d. draws from x_0 (a trial stopped at x_0 keeps
@@ -281,7 +284,7 @@ def certify(
         freedman=float(freedman[i, q, k]),
         trial_mass=float(trial_mass[r, i, j, q]),
         state_mass=float(state_mass[j, k]),
-        rule=RULES[r],
+        rule=rules[r],
         delta=float(deltas[i]),
         bias=float(biases[j]),
         deficit=float(budgets[q]),

@@ -97,7 +97,7 @@ def upper(count, n, share_level):
     return clopper_pearson(count, n, 1.0 - 2.0 * share_level)[1]
 
 
-def trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share):
+def trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share, rules=RULES):
     """Per-trial statements ``(rule, delta, b*, C_q)``: a trial exceeds if an increment is above
     delta or its deficit sum above the budget.
 
@@ -106,19 +106,24 @@ def trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share):
       alpha, K: DTCBF rate and horizon.
       deltas, biases, budgets: the grid's (D,), (B,), (Q,) values.
       share: the part of ``1 - level`` spent on all of these statements together.
+      rules: the deficit rules (a non-empty subset of `RULES`).
 
     Returns:
       ``(sums, exceed_count, trial_mass)``: the deficit sums per rule (R, D, B, n), the exceeding
       counts (R, D, B, Q) and their Clopper-Pearson upper limits at each statement's share.
     """
+    if not rules or any(r not in RULES for r in rules):
+        raise ValueError(f"rules must be a non-empty subset of {RULES}, got {rules}")
     n = len(paths)
-    floor_sums = np.broadcast_to(
-        deficit_sums(gaps, alpha, K, biases), (len(deltas), len(biases), n)
-    )
-    drops = np.broadcast_to(max_drops(paths, alpha), floor_sums.shape)
-    credit_sums, increments = credit_terms(paths, gaps, alpha, K, deltas, biases)
-    sums = np.stack([floor_sums, credit_sums])  # (R, D, B, n)
-    jumps = np.stack([drops, increments])
+    shape = (len(deltas), len(biases), n)
+    per_rule = {}
+    if "floor" in rules:
+        floor_sums = np.broadcast_to(deficit_sums(gaps, alpha, K, biases), shape)
+        per_rule["floor"] = floor_sums, np.broadcast_to(max_drops(paths, alpha), shape)
+    if "credit" in rules:
+        per_rule["credit"] = credit_terms(paths, gaps, alpha, K, deltas, biases)
+    sums = np.stack([per_rule[r][0] for r in rules])  # (R, D, B, n)
+    jumps = np.stack([per_rule[r][1] for r in rules])
     over = np.asarray(deltas, dtype=float)[None, :, None, None]
     exceed = (jumps[:, :, :, None, :] > over[..., None]) | (
         sums[:, :, :, None, :] > np.asarray(budgets)[None, None, None, :, None] * (1 + 1e-12)

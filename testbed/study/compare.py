@@ -214,9 +214,15 @@ def aggregate(
             paths, margins, float(ok[0]["h_hat"][0]),
             audit_data(ok, min(config.audit_states, K - 1)), **refs,
         )  # fmt: skip
+        floor_rule = certify(
+            paths, margins, float(ok[0]["h_hat"][0]),
+            audit_data(ok, min(config.audit_states, K - 1)), **refs, rules=("floor",),
+        )  # fmt: skip
         floors = {
             "floor": certified_floor(n, min(config.audit_states, K - 1), K, level),
             "any_audit": any_audit_floor(paths, margins, **refs),
+            # the floor rule alone, as every certificate made before session 20 was
+            "floor_rule_bound": floor_rule.bound,
         }
     out.update(
         {
