@@ -9,6 +9,15 @@ from testbed.stats.floors import any_audit_floor, certified_floor
 from testbed.study.certificate_inputs import audit_data
 
 
+def stopped(H: np.ndarray) -> list[np.ndarray]:
+    """Each row of ``H`` (h_0 .. h_K) cut at its first h < 0."""
+    paths = []
+    for h in H:
+        neg = np.flatnonzero(h < 0)
+        paths.append(h[: neg[0] + 1] if neg.size else h)
+    return paths
+
+
 def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
     """``h_{k+1} = alpha h_k - bias 1{h_k < below} + U(-s, s)``: E[h'|h] = alpha h exactly where
     ``h >= below`` (the paper's Fig. 3 process), stopped at the first h < 0, with S audited states
@@ -34,10 +43,7 @@ def ar_runs(rng, n, K, alpha, h0, s, S, N, bias=0.0, below=0.0):
         x = np.where(alive, alpha * x - bias * (x < below) + rng.uniform(-s, s, n), x)
         H[:, k + 1] = x
         alive &= x >= 0
-    paths = []
-    for h in H:
-        neg = np.flatnonzero(h < 0)
-        paths.append(h[: neg[0] + 1] if neg.size else h)
+    paths = stopped(H)
     gaps = [np.zeros(len(p) - 1) for p in paths]  # the model h_hat = alpha h (blind to the bias)
     ah = np.concatenate(ah)
     audit = AuditData(np.concatenate(at), ah, alpha * ah, np.concatenate(ay), S)
@@ -169,10 +175,7 @@ def alternating_runs(rng, n, K, alpha, h0, s, mu, S, N):
         x = np.where(alive, alpha * x + mu * sign[k] + rng.uniform(-s, s, n), x)
         H[:, k + 1] = x
         alive &= x >= 0
-    paths = []
-    for h in H:
-        neg = np.flatnonzero(h < 0)
-        paths.append(h[: neg[0] + 1] if neg.size else h)
+    paths = stopped(H)
     gaps = [mu * sign[: len(p) - 1] for p in paths]
     audit = AuditData(
         np.concatenate(at), np.concatenate(ah), np.concatenate(am), np.concatenate(ay), S
