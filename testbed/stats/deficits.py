@@ -12,7 +12,7 @@ do. Two rules, both fixed before the data (docs/certified-bound.md, section 1):
   statement is ``g <= delta``.
 * ``"credit"``: ``c_{k+1} = max(b* - gap_k, -(delta + (1 - a) h_k))``. A step with margin to spare
   earns a credit (a negative deficit) of up to ``delta + (1 - a) h_k``, which later deficits spend.
-  The increment of W is then ``e_{k+1} / d`` with ``e_{k+1} = min(h_hat_{k+1} - b* - h_{k+1},
+  W's increment is then ``a^(K-k-1) e_{k+1} / d``, with ``e_{k+1} = min(h_hat_{k+1} - b* - h_{k+1},
   delta + h_k - h_{k+1})``: the model's residual drop beyond b*. The cap keeps the step that ends
   in a fall (``h_{k+1} = h_k``, whose margin is not recorded) within delta whatever its margin.
 
