@@ -61,16 +61,21 @@ def coverage_table(rows: list[dict]) -> str:
 def certified_table(rows: list[dict]) -> str:
     lines = [
         "| run | arm | variant | dmax | alpha | trials | unsafe | audited states x pushes | "
-        "certified (Freedman + trial + state) | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "certified (Freedman + trial + state) | verdict | deficit rules |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        rules = (  # a row made before session 20 has no rule: the floor rule was the only one
+            f"both (floor rule alone: {fmt_g(r['floor_rule_bound'])})"
+            if r.get("rule")
+            else "floor only"
+        )
         lines.append(
             f"| {r['run']} | {r['arm']} | {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
             f"{int(r['trials'])} | "
             f"{int(r['unsafe'])} | {int(r['audit_states'])} x {int(r['audit_pushes'])} | "
             f"{fmt_g(r['bound_certified'])} ({fmt_g(r['freedman'])} + {fmt_g(r['trial_mass'])} + "
-            f"{fmt_g(r['state_mass'])}) | {r['verdict_certified']} |"
+            f"{fmt_g(r['state_mass'])}) | {r['verdict_certified']} | {rules} |"
         )
     return "\n".join(lines)
 
@@ -107,11 +112,14 @@ def results_md(root: Path = ROOT) -> str:
             "",
         ]
     certified = _rows(res / "certified" / "certified.csv")
-    if certified:
+    rerun = _rows(res / "certified_rerun" / "certified.csv")
+    for r in rerun:
+        r["run"] = f"{r['run']} (re-run, [report](../results/certified_rerun/report.md))"
+    if certified or rerun:
         parts += [
             "## The certified bound on full-body cells ([report](../results/certified/report.md))",
             "",
-            certified_table(certified),
+            certified_table(certified + rerun),
             "",
         ]
     for arm, name in (("robust", "robust_timing"), ("safe", "safe_timing")):
