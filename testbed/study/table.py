@@ -84,6 +84,12 @@ def table(res: dict) -> str:
                 f"{fmt(cert['delta'], 3)} / {fmt(cert['bias'], 3)} / {fmt(cert['deficit'], 3)} "
                 f"/ {fmt(cert['sigma'], 3)} m; {cert['states']} audited states, "
                 f"{cert['flagged_trials']} trials flagged"
+                + (
+                    f"; {cert['rule']} rule (the floor rule alone: "
+                    f"{fmt(cert['floor_rule_bound'], 3)})"
+                    if "floor_rule_bound" in cert
+                    else ""
+                )
                 + (f"; {cert['reason']}" if cert["reason"] else "")
                 + (
                     f"; >= {fmt(cert['floor'], 3)} by the design (trials x audited states), "
