@@ -139,7 +139,8 @@ def report(rows: list[dict]) -> str:
         "",
         "Each row is one `python -m testbed.run` folder. The certified bound holds with 95% "
         "joint confidence (docs/certified-bound.md); it is the sum of the Freedman term at the "
-        "chosen grid point, the trial tail (drops above delta or deficit sums above the budget) "
+        "chosen grid point, the trial tail (increments above delta or deficit sums above the "
+        "budget, under the deficit rule chosen) "
         "and the state tail (trials with a flagged audited state, times (K - 1) / (0.9 S)).",
         "",
         "| run | arm | variant | dmax | alpha | trials | unsafe | falls | S x N | certified = "
@@ -186,7 +187,9 @@ def report(rows: list[dict]) -> str:
         "",
         "The audit confirms the model's mean error is >= -b* at the audited states only for b* "
         "large enough (flagged trials: at the best sigma); the deficit each step then pays is "
-        "max(0, b* - gap_k), summed (discounted) per trial, against alpha^K h_0.",
+        "the chosen rule's (max(0, b* - gap_k) for the floor rule, max(b* - gap_k, -(delta + "
+        "(1 - alpha) h_k)) for the credit rule), summed (discounted) per trial, against "
+        "alpha^K h_0.",
         "",
     ]
     for r in rows:
