@@ -231,16 +231,21 @@ def readme_block(root: Path = ROOT) -> str:
             f">= {cert:.2f} of replications everywhere; plug-in under-covers in "
             f"{', '.join(under) or 'none'} | [report](results/coverage/report.md) |"
         )
-    certified = _rows(res / "certified" / "certified.csv")
-    for r in certified:
-        lines.append(
-            f"| certified, {r['arm']} filter, {r['variant']} ({r['dmax']:g}, {r['alpha']:g}), "
-            + ("the run's first " if "(first" in r["run"] else "")
-            + f"{int(r['trials'])} "
-            f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
-            f"{fmt_g(r['bound_certified'])} ({r['verdict_certified']}) | "
-            "[report](results/certified/report.md) |"
-        )
+    for folder in ("certified", "certified_rerun"):
+        for r in _rows(res / folder / "certified.csv"):
+            rules = (  # rows made before session 20 had the floor rule alone
+                f"; both deficit rules, the floor rule alone {fmt_g(r['floor_rule_bound'])}"
+                if r.get("rule")
+                else ""
+            )
+            lines.append(
+                f"| certified, {r['arm']} filter, {r['variant']} ({r['dmax']:g}, {r['alpha']:g}), "
+                + ("the run's first " if "(first" in r["run"] else "")
+                + f"{int(r['trials'])} "
+                f"trials, {int(r['audit_states'])} x {int(r['audit_pushes'])} audit | "
+                f"{fmt_g(r['bound_certified'])} ({r['verdict_certified']}{rules}) | "
+                f"[report](results/{folder}/report.md) |"
+            )
     by_title: dict[str, list[dict]] = {}
     for title, _, rows in pilots(root):
         if "alpha 0.01" not in title:  # the controls are in docs/results.md
