@@ -58,6 +58,12 @@ def coverage_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def floor_rule_alone(row: dict) -> str | None:
+    """A certified.csv row's bound with the floor rule alone, formatted; None for a row made
+    before session 20, whose certificate had that rule only."""
+    return fmt_g(row["floor_rule_bound"]) if row.get("rule") else None
+
+
 def certified_table(rows: list[dict]) -> str:
     lines = [
         "| run | arm | variant | dmax | alpha | trials | unsafe | audited states x pushes | "
@@ -65,11 +71,8 @@ def certified_table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        rules = (  # a row made before session 20 has no rule: the floor rule was the only one
-            f"both (floor rule alone: {fmt_g(r['floor_rule_bound'])})"
-            if r.get("rule")
-            else "floor only"
-        )
+        alone = floor_rule_alone(r)
+        rules = "floor only" if alone is None else f"both (floor rule alone: {alone})"
         lines.append(
             f"| {r['run']} | {r['arm']} | {r['variant']} | {r['dmax']:g} | {r['alpha']:g} | "
             f"{int(r['trials'])} | "
@@ -233,11 +236,8 @@ def readme_block(root: Path = ROOT) -> str:
         )
     for folder in ("certified", "certified_rerun"):
         for r in _rows(res / folder / "certified.csv"):
-            rules = (  # rows made before session 20 had the floor rule alone
-                f"; both deficit rules, the floor rule alone {fmt_g(r['floor_rule_bound'])}"
-                if r.get("rule")
-                else ""
-            )
+            alone = floor_rule_alone(r)
+            rules = "" if alone is None else f"; both deficit rules, the floor rule alone {alone}"
             lines.append(
                 f"| certified, {r['arm']} filter, {r['variant']} ({r['dmax']:g}, {r['alpha']:g}), "
                 + ("the run's first " if "(first" in r["run"] else "")

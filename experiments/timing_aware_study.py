@@ -27,7 +27,6 @@ from experiments.timing_aware_pilot import load_run, summarize
 from testbed.runner.atomic import replacing, save_figure_atomic, write_text_atomic
 from testbed.runner.cli import UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
-from testbed.stats.deficits import RULES
 from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
@@ -106,7 +105,7 @@ def cell_row(folder: Path, arm: str, runs: dict | None = None) -> dict:
         "certified_floor": agg[arm]["certificate"]["floor"],
         "any_audit_fixed": agg["fixed"]["certificate"]["any_audit"],
         "any_audit_arm": agg[arm]["certificate"]["any_audit"],
-        "certificate_rules": "+".join(RULES),  # the deficit rules the certificates took the best of
+        "certificate_rules": agg[arm]["certificate"]["rules"],  # the deficit rules they had
     }
     return row
 

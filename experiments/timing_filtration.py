@@ -34,7 +34,6 @@ from experiments.timing_aware_study import sort_cells, study_cells, variant, wri
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
-from testbed.stats.deficits import RULES
 from testbed.study.compare import aggregate
 from testbed.study.scenario import SCENARIO
 from testbed.study.trial import TrialConfig
@@ -77,7 +76,7 @@ def _stats(recs: list[dict], config: TrialConfig, seed: int) -> dict:
         "gap_mean_mm": 1e3 * float(gap.mean()),
         "gap_neg_p99_mm": 1e3 * float(np.percentile(np.maximum(-gap, 0.0), 99)),
         "any_audit": res["certificate"]["any_audit"],
-        "certificate_rules": "+".join(RULES),  # the deficit rules the certificates took the best of
+        "certificate_rules": res["certificate"]["rules"],  # the deficit rules it had
         "bound_plugin": res["bound_plugin"],
         "verdict_plugin": res["verdicts"]["plugin"]["verdict"],
         "audit_below_c_share": res["audit"].get("frac_mean_violated_with_c", np.nan),

@@ -38,6 +38,7 @@ from testbed.stats.audit import summarize
 from testbed.stats.binomial import clopper_pearson
 from testbed.stats.certify import certify
 from testbed.stats.competing import cumulative_incidence
+from testbed.stats.deficits import RULES
 from testbed.stats.estimation import estimate_residual_stats
 from testbed.stats.floors import any_audit_floor, certified_floor
 from testbed.stats.verdict import BOUND_KINDS, judge_kinds
@@ -210,19 +211,15 @@ def aggregate(
         refs = dict(
             alpha=alpha, K=K, delta_ref=analytic.delta, sigma_ref=analytic.sigma, level=level
         )
-        cert = certify(
-            paths, margins, float(ok[0]["h_hat"][0]),
-            audit_data(ok, min(config.audit_states, K - 1)), **refs,
-        )  # fmt: skip
-        floor_rule = certify(
-            paths, margins, float(ok[0]["h_hat"][0]),
-            audit_data(ok, min(config.audit_states, K - 1)), **refs, rules=("floor",),
-        )  # fmt: skip
+        states = min(config.audit_states, K - 1)
+        inputs = (paths, margins, float(ok[0]["h_hat"][0]), audit_data(ok, states))
+        cert = certify(*inputs, **refs)
         floors = {
-            "floor": certified_floor(n, min(config.audit_states, K - 1), K, level),
+            "floor": certified_floor(n, states, K, level),
             "any_audit": any_audit_floor(paths, margins, **refs),
+            "rules": "+".join(RULES),  # the deficit rules `cert` took the best of
             # the floor rule alone, as every certificate made before session 20 was
-            "floor_rule_bound": floor_rule.bound,
+            "floor_rule_bound": certify(*inputs, **refs, rules=("floor",)).bound,
         }
     out.update(
         {
