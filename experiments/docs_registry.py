@@ -14,6 +14,7 @@ from experiments.docs_timing_tables import (
     touchdown_study_table,
     touchdown_table,
 )
+from experiments.state_error import table as state_error_table
 from experiments.state_study import table as state_table
 
 STUDIES = (  # the paired timing-aware studies: (results/timing_aware/ folder, arm, cells)
@@ -111,6 +112,13 @@ TIMING_TABLES = (  # results/timing_aware/ folder, its CSV, the section title, t
         "The timing-aware arm on the ALIP state against the COM velocity's, paired (issue 17; "
         "{link})",
         state_table,
+    ),
+    (
+        "state_error",
+        "state_error.csv",
+        "The model's per-state error at the audited states of `aware_centroidal`: what decides "
+        "the audit and the certified bound (issue 17; {link})",
+        state_error_table,
     ),
     (
         "noise_budget",

@@ -256,6 +256,10 @@ def test_audit_data_from_records_keeps_falls_and_flags_unaudited_states():
     a = audit_data(records, 2)
     assert list(a.missing) == [False, True, False, False]
     assert list(a.trial) == [0, 0, 1, 2] and a.samples[0, 1] == h[2]  # a fallen push keeps h(x_k)
+    assert list(a.k) == [2, 4, 2, 2] and not a.walked.any()  # each state's index; all had a fall
+    walked = {**fell, "samples": [0.7, 0.72, 0.71, 0.69, 0.7], "outcomes": ["ok"] * 5}
+    b = audit_data([{**base, "audit": [walked, fell | {"k": 4}]}], 2)
+    assert list(b.k) == [2, 4] and list(b.walked) == [True, False]
     assert (
         audit_data([{k: v for k, v in r.items() if k != "audit_draws"} for r in records], 2) is None
     )

@@ -86,6 +86,8 @@ CASES = [
     ("experiments.touchdown_study", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.state_study", ["--study", "RUN"], ["--study", "aware_alip/"]),
     ("experiments.state_study", ["--study", "FILE"], ["--study", "not a folder"]),
+    ("experiments.state_error", ["--study", "RUN"], ["--study", "aware_centroidal/"]),
+    ("experiments.state_error", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.scoreboard", ["--root", "RUN", "--out", "OUT"], ["--root", "study.csv"]),
     (
         "experiments.swing_landing",

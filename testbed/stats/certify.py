@@ -79,6 +79,8 @@ class AuditData:
     missing: np.ndarray | None = (
         None  # (n,) bool: a trial with a drawn, visited, unaudited state (flagged)
     )
+    k: np.ndarray | None = None  # (M,) index of each audited state in its trial, where known
+    walked: np.ndarray | None = None  # (M,) bool: every re-simulation reached the next state
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ def audit_data(records: list[dict], draws: int) -> AuditData | None:
     """
     if draws < 1 or not all("audit_draws" in r for r in records):
         return None
-    trial, h_now, h_hat, samples = [], [], [], []
+    trial, step, walked, h_now, h_hat, samples = [], [], [], [], [], []
     missing = np.zeros(len(records), dtype=bool)
     for i, (r, path) in enumerate(zip(records, stopped_paths(records))):
         audited = {a["k"]: a for a in r.get("audit", [])}
@@ -57,13 +57,29 @@ def audit_data(records: list[dict], draws: int) -> AuditData | None:
                 continue
             y = np.asarray(a["samples"], dtype=float)
             trial.append(i)
+            step.append(k)
+            walked.append(bool(np.all(np.isfinite(y))))
             h_now.append(float(a["h_k"]))
             h_hat.append(float(a["h_hat"]))
             samples.append(np.where(np.isfinite(y), y, float(a["h_k"])))
     if not samples:
         return AuditData(
-            np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 5)), draws, missing
+            np.zeros(0, int),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros((0, 5)),
+            draws,
+            missing,
+            np.zeros(0, int),
+            np.zeros(0, bool),
         )
     return AuditData(
-        np.array(trial), np.array(h_now), np.array(h_hat), np.array(samples), int(draws), missing
+        np.array(trial),
+        np.array(h_now),
+        np.array(h_hat),
+        np.array(samples),
+        int(draws),
+        missing,
+        np.array(step),
+        np.array(walked),
     )

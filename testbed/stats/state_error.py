@@ -1,0 +1,106 @@
+"""The model's per-state error at audited states: how much of the spread of the audit's means is
+the states' own conditional-mean error and how much is the audit's sampling noise, and what it
+costs the certificate's per-state test (testbed.stats.certify.state_pass).
+
+Each audited state ``i`` has ``N`` fresh-push samples ``y_ij`` of ``h_{k+1}`` and the model's
+prediction ``h_hat_i``. Its error is ``b_i = E[y | x_i] - h_hat_i``. The one-way random-effects
+ANOVA (equal ``N``) separates the spread of the means ``ybar_i - h_hat_i`` into the within-state
+variance (the mean square within, ``MSW``, the push noise) and the between-state variance of
+``b_i``, estimated without bias by ``(MSB - MSW) / N`` (the method of moments; clipped at 0).
+
+`flag_profile` is the share of states the certificate's test does not confirm at each ``b*``
+(at the best ``sigma``), for the samples as they are and for the counterfactual in which every
+state has the same error, the pooled mean (each state's samples shifted so that its mean is
+``h_hat_i + mean_i(ybar_i - h_hat_i)``): the difference is what the per-state spread costs.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy import stats
+
+from testbed.stats.certify import state_pass
+
+
+class VarianceComponents(NamedTuple):
+    """Per-state errors of one set of audited states, all in the units of h."""
+
+    states: int  # M
+    pushes: int  # N samples per state
+    mean: float  # mean over states of ybar_i - h_hat_i
+    sd_means: float  # sd (ddof 1) over states of ybar_i - h_hat_i
+    within_sd: float  # sqrt(MSW): the pushes' sd about each state's mean
+    between_sd: float  # sqrt(max(0, (MSB - MSW) / N)): the sd of the states' own errors b_i
+    between_ci: tuple[float, float]  # bootstrap interval of between_sd (states resampled)
+
+
+def _check(samples, h_hat) -> tuple[np.ndarray, np.ndarray]:
+    y = np.asarray(samples, dtype=float)
+    h = np.asarray(h_hat, dtype=float)
+    if y.ndim != 2 or y.shape[0] < 3 or y.shape[1] < 2 or h.shape != (y.shape[0],):
+        raise ValueError(
+            f"need samples (M >= 3, N >= 2) and h_hat (M,), got {y.shape} and {h.shape}"
+        )
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(h))):
+        raise ValueError("samples and h_hat must be finite (stopped-process samples)")
+    return y, h
+
+
+def _between_sd(errors: np.ndarray, axis: int = -1) -> np.ndarray:
+    """``sqrt(max(0, (MSB - MSW) / N))`` of ``errors`` (..., M, N) along the state axis ``-2``."""
+    n = errors.shape[-1]
+    msw = errors.var(axis=-1, ddof=1).mean(axis=-1)
+    msb = n * errors.mean(axis=-1).var(axis=-1, ddof=1)
+    return np.sqrt(np.maximum(0.0, (msb - msw) / n))
+
+
+def variance_components(
+    samples, h_hat, level: float = 0.9, resamples: int = 2000, seed: int = 0
+) -> VarianceComponents:
+    """The one-way ANOVA of the module doc; ``between_ci``: percentile bootstrap at ``level`` over
+    states (scipy.stats.bootstrap, ``resamples`` draws from ``numpy.random.default_rng(seed)``)."""
+    y, h = _check(samples, h_hat)
+    err = y - h[:, None]
+    means = err.mean(axis=1)
+    boot = stats.bootstrap(
+        (np.arange(len(err)),),
+        lambda idx, axis=-1: _between_sd(err[np.asarray(idx, dtype=int)]),
+        n_resamples=resamples,
+        confidence_level=level,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    ).confidence_interval
+    return VarianceComponents(
+        states=len(err),
+        pushes=err.shape[1],
+        mean=float(means.mean()),
+        sd_means=float(means.std(ddof=1)),
+        within_sd=float(np.sqrt(err.var(axis=1, ddof=1).mean())),
+        between_sd=float(_between_sd(err)),
+        between_ci=(float(boot.low), float(boot.high)),
+    )
+
+
+def common_error(samples, h_hat) -> np.ndarray:
+    """The counterfactual samples: each state's shifted so that its error is the pooled mean."""
+    y, h = _check(samples, h_hat)
+    err = y.mean(axis=1) - h
+    return y - (err - err.mean())[:, None]
+
+
+def flag_profile(samples, h_hat, biases, sigmas, level: float) -> np.ndarray:
+    """(B,) share of states not confirmed by `state_pass` at each ``b*`` of ``biases``, at the
+    ``sigma`` of ``sigmas`` that confirms the most."""
+    y, h = _check(samples, h_hat)
+    ok = state_pass(y, h, np.asarray(biases, float), np.asarray(sigmas, float) ** 2, level)
+    return (~ok).mean(axis=2).min(axis=1)
+
+
+def smallest_bias(biases, shares, target: float) -> float:
+    """The smallest ``b*`` of ``biases`` (ascending) whose share is at most ``target``; inf if
+    none."""
+    hit = np.flatnonzero(np.asarray(shares) <= target)
+    return float(np.asarray(biases)[hit[0]]) if hit.size else float("inf")

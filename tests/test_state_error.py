@@ -1,0 +1,110 @@
+"""testbed.stats.state_error against ground truth: closed forms, and a Monte-Carlo coverage study
+of the between-state sd (states with known errors plus push noise)."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from testbed.stats.state_error import (
+    common_error,
+    flag_profile,
+    smallest_bias,
+    variance_components,
+)
+
+
+def states(rng, m, n, between, within, mean=0.0):
+    """(samples, h_hat): m states with errors ~ N(mean, between^2), n pushes of sd ``within``."""
+    h_hat = rng.uniform(0.2, 1.0, m)
+    b = mean + between * rng.standard_normal(m)
+    return h_hat[:, None] + b[:, None] + within * rng.standard_normal((m, n)), h_hat
+
+
+def test_closed_form_anova():
+    # two states, errors -1 and +1 exactly, pushes +-1 about them: MSW = 4/3 (ddof 1), the
+    # means' sd is sqrt(2), MSB = 4 * 2 = 8, between = sqrt((8 - 4/3) / 4) = sqrt(5/3).
+    y = np.array([[-2.0, 0.0, -2.0, 0.0], [0.0, 2.0, 0.0, 2.0], [-1.0, 1.0, -1.0, 1.0]])
+    h = np.zeros(3)
+    c = variance_components(y, h, resamples=200)
+    means = np.array([-1.0, 1.0, 0.0])
+    msw = 4.0 / 3.0
+    msb = 4 * means.var(ddof=1)
+    assert c.states == 3 and c.pushes == 4
+    assert c.mean == pytest.approx(0.0)
+    assert c.sd_means == pytest.approx(1.0)
+    assert c.within_sd == pytest.approx(np.sqrt(msw))
+    assert c.between_sd == pytest.approx(np.sqrt((msb - msw) / 4))
+
+
+def test_no_between_spread_is_clipped_to_zero():
+    y = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 1.0]]) + np.array([[0.1], [0.2], [0.3]])
+    c = variance_components(y, np.array([0.1, 0.2, 0.3]), resamples=200)
+    assert c.between_sd == 0.0  # MSB 0 < MSW
+    assert c.within_sd == pytest.approx(np.sqrt(0.5))
+
+
+def test_between_sd_interval_covers_the_truth():
+    # 60 replications of 200 states x 16 pushes (between 15 mm, within 25 mm, the cells' sizes):
+    # the 90% interval covers the true 15 mm in 54 of 60 on average; below 46 has probability
+    # about 1e-3 (binomial), and the estimates' mean is within 4 of their standard errors.
+    rng = np.random.default_rng(11)
+    covered, est = 0, []
+    for rep in range(60):
+        y, h = states(rng, 200, 16, 0.015, 0.025, mean=0.003)
+        c = variance_components(y, h, resamples=500, seed=rep)
+        covered += c.between_ci[0] <= 0.015 <= c.between_ci[1]
+        est.append(c.between_sd)
+    assert stats.binom.cdf(covered, 60, 0.9) > 1e-3, covered
+    est = np.array(est)
+    assert abs(est.mean() - 0.015) < 4 * est.std(ddof=1) / np.sqrt(len(est))
+
+
+def test_naive_sd_of_means_overstates_the_between_spread():
+    # the point of the decomposition: the means' sd holds the pushes' noise, within / sqrt(N)
+    rng = np.random.default_rng(3)
+    y, h = states(rng, 2000, 16, 0.010, 0.040)
+    c = variance_components(y, h, resamples=200)
+    assert c.sd_means == pytest.approx(np.sqrt(0.010**2 + 0.040**2 / 16), rel=0.05)
+    assert c.between_sd == pytest.approx(0.010, rel=0.1)
+
+
+def test_common_error_keeps_the_pushes_and_sets_every_error_to_the_mean():
+    rng = np.random.default_rng(5)
+    y, h = states(rng, 50, 8, 0.02, 0.01, mean=-0.004)
+    z = common_error(y, h)
+    err = z.mean(axis=1) - h
+    assert np.allclose(err, (y.mean(axis=1) - h).mean())
+    assert np.allclose(z - z.mean(axis=1, keepdims=True), y - y.mean(axis=1, keepdims=True))
+    assert variance_components(z, h, resamples=200).between_sd == 0.0
+
+
+def test_flag_profile_closed_form():
+    # 10 states: 4 with error -30 mm, 6 with +10 mm, pushes +-1 mm (N = 16). The one-sided 0.9
+    # test confirms mean >= h_hat - b* once b* exceeds -error + t(0.9, 15) sd / 4.
+    n = 16
+    noise = np.tile([-0.001, 0.001], n // 2)
+    err = np.r_[np.full(4, -0.030), np.full(6, 0.010)]
+    h = np.linspace(0.3, 0.9, 10)
+    y = h[:, None] + err[:, None] + noise[None, :]
+    margin = stats.t.ppf(0.9, n - 1) * noise.std(ddof=1) / np.sqrt(n)
+    biases = np.array([0.0, 0.030 + 0.5 * margin, 0.030 + 2 * margin])
+    share = flag_profile(y, h, biases, np.array([0.01]), 0.9)
+    assert share.tolist() == [0.4, 0.4, 0.0]
+    # a sigma grid too small for the pushes' variance flags every state
+    assert flag_profile(y, h, biases, np.array([1e-5]), 0.9).tolist() == [1.0, 1.0, 1.0]
+    assert smallest_bias(biases, share, 0.02) == biases[2]
+    assert smallest_bias(biases, [0.5, 0.4, 0.3], 0.02) == np.inf
+
+
+@pytest.mark.parametrize(
+    "samples, h_hat",
+    [
+        (np.zeros((2, 4)), np.zeros(2)),  # too few states
+        (np.zeros((5, 1)), np.zeros(5)),  # too few pushes
+        (np.zeros((5, 4)), np.zeros(4)),  # h_hat of the wrong length
+        (np.full((5, 4), np.nan), np.zeros(5)),  # not finite
+    ],
+)
+def test_bad_inputs(samples, h_hat):
+    with pytest.raises(ValueError):
+        variance_components(samples, h_hat)
