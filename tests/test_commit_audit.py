@@ -9,6 +9,7 @@ checked once): its audited states are 4 (this step's push over at the commit) an
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -143,6 +144,23 @@ def test_the_records_audit_is_at_the_commits():
     assert summary.states == 2 and summary.ks == sorted(STATES)
     data = audit_data([record], CONFIG.audit_states)
     assert len(data.h_now) == 2 and not np.any(data.missing)
+
+
+def test_the_audited_state_is_the_one_the_decision_saw():
+    """Each entry's ``state``: qpos and qvel put into a fresh MjData give the COM the decision
+    measured (exactly: the same tick's state), and the sample's time into single support."""
+    record = trial.run_trial(CONFIG, 0, np.random.SeedSequence(SEED))
+    walker = trial.make_walker(CONFIG, np.random.SeedSequence(SEED))
+    model = walker.plant.model
+    data = mujoco.MjData(model)
+    for a in record["audit"]:
+        state = a["state"]
+        assert len(state["qpos"]) == model.nq and len(state["qvel"]) == model.nv
+        data.qpos[:], data.qvel[:] = state["qpos"], state["qvel"]
+        mujoco.mj_forward(model, data)
+        com = data.subtree_com[walker.controller.robot.root_body][:2]
+        assert np.abs(com - state["sample"]["com"]).max() < 1e-12
+        assert 0.0 <= state["sample"]["elapsed"] <= CONFIG.timing_cap + 1e-9
 
 
 def test_the_plant_replaces_only_a_pending_push():

@@ -117,13 +117,34 @@ def resimulate_commit(walker, snap, event, k: int, n_pushes: int, rng, obstacle,
     return samples, outcomes
 
 
+def audited_state(walker, snap, event) -> dict:
+    """The whole state the audited decision saw: the robot's generalized coordinates ``qpos`` and
+    velocities ``qvel`` at the start of the saved tick (MuJoCo's order, world frame), and the
+    decision's sample (`controllers.timing.expectation.SampleState`: ``com``, ``com_vel``,
+    ``stance``, ``elapsed``). What testbed.stats.state_error's features are made of."""
+    walker.restore(snap)
+    data, sample = walker.plant.data, event.sample
+    return {
+        "qpos": data.qpos.tolist(),
+        "qvel": data.qvel.tolist(),
+        "sample": {
+            "com": np.asarray(sample.com, dtype=float).tolist(),
+            "com_vel": np.asarray(sample.com_vel, dtype=float).tolist(),
+            "stance": np.asarray(sample.stance, dtype=float).tolist(),
+            "elapsed": float(sample.elapsed),
+        },
+    }
+
+
 def audit_commits(walker, snapshots: dict, pushes: int, rng, h, h_hat, obstacle) -> list[dict]:
     """The record's ``audit`` list from `snapshot_commits`'s states: ``k``, ``h_k = h[k]``,
     ``h_hat = h_hat[k]`` (the record's, testbed.study.timed_record; for the last commit of a walk
-    that ended before the next one, `TimingCommit.h_hat` of it), the samples and their outcomes."""
+    that ended before the next one, `TimingCommit.h_hat` of it), the samples and their outcomes,
+    and the saved state (``state``, `audited_state`)."""
     commit, out = walker.controller.timing_commit, []
     for k, (snap, event) in sorted(snapshots.items()):
         predicted = h_hat[k] if k < len(h_hat) else commit.h_hat(event)
+        state = audited_state(walker, snap, event)
         samples, outcomes = resimulate_commit(walker, snap, event, k, pushes, rng, obstacle)
         out.append(
             {
@@ -132,6 +153,7 @@ def audit_commits(walker, snapshots: dict, pushes: int, rng, h, h_hat, obstacle)
                 "h_hat": float(predicted),
                 "samples": samples,
                 "outcomes": outcomes,
+                "state": state,
             }
         )
     return out
