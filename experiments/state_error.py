@@ -9,9 +9,9 @@ For every cell folder with ``ARM/`` trials, the audited states of the stopped pr
 pushes' noise about each state's mean, and the states' own errors ``E[h'|x] - h_hat`` (their mean
 and between-state sd, with a 90% bootstrap interval). Beside them:
 
-- how much of the states' errors the controller's own information predicts: the 5-fold
-  cross-validated R^2 of a least-squares fit on F_k-measurable features (`FEATURES`; the folds
-  are states ``i mod 5``);
+- how much of the states' errors the controller's own information predicts: the cross-validated
+  R^2 of a ridge fit on F_k-measurable features (`FEATURES`; testbed.stats.state_error.
+  cv_predictions, folds by trial);
 - the certificate's per-state test (testbed.stats.certify.state_pass at its level, the best of
   its sigma grid) over ``b*`` from 0 to 80 mm: the share of states it does not confirm, as the
   samples are and with every state's error set to the pooled mean (testbed.stats.state_error.
@@ -40,6 +40,7 @@ from testbed.stats.certify import SIGMA_FACTORS, STATE_LEVEL
 from testbed.stats.deficits import credit_terms, deficit_sums
 from testbed.stats.state_error import (
     common_error,
+    cv_predictions,
     flag_profile,
     smallest_bias,
     variance_components,
@@ -49,7 +50,7 @@ from testbed.study.scenario import SCENARIO
 
 BIASES_MM = np.arange(0.0, 81.0, 2.0)  # b* grid, mm
 FLAG_TARGET = 0.02  # share of audited states left unconfirmed
-FOLDS = 5
+FOLDS = 5  # cells with fewer than 3 x FOLDS audited states are skipped
 FEATURES = (  # what the decision of state k (commit k - 1) knows
     "stance side (k mod 2)",
     "filter active",
@@ -82,14 +83,10 @@ def features(record: dict, k: int, alpha: float, h_k: float, h_hat: float) -> li
     ]
 
 
-def cv_r2(x: np.ndarray, y: np.ndarray, folds: int = FOLDS) -> float:
-    """Cross-validated R^2 of least squares with an intercept (folds ``i mod folds``)."""
-    pred = np.empty_like(y)
-    fold = np.arange(len(y)) % folds
-    for f in range(folds):
-        tr, te = fold != f, fold == f
-        coef = np.linalg.lstsq(np.c_[np.ones(tr.sum()), x[tr]], y[tr], rcond=None)[0]
-        pred[te] = np.c_[np.ones(te.sum()), x[te]] @ coef
+def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
+    """Cross-validated R^2 of ``y`` from ``x`` (testbed.stats.state_error.cv_predictions: ridge,
+    folds by ``groups``)."""
+    pred = cv_predictions(x, y, groups)
     return float(1.0 - np.sum((y - pred) ** 2) / np.sum((y - y.mean()) ** 2))
 
 
@@ -145,7 +142,7 @@ def cell(folder: Path, arm: str) -> tuple[dict, list[dict]]:
         "between_sd_mm": 1e3 * comp.between_sd,
         "between_low_mm": 1e3 * comp.between_ci[0],
         "between_high_mm": 1e3 * comp.between_ci[1],
-        "features_cv_r2": cv_r2(x[walk], err[walk]),
+        "features_cv_r2": cv_r2(x[walk], err[walk], aud.trial[walk]),
         "b_needed_mm": b_need,  # stopped process, as the certificate tests it
         "deficit_median_m": d_need,
         "b_needed_common_mm": b_common,

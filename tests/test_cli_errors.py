@@ -88,6 +88,7 @@ CASES = [
     ("experiments.state_study", ["--study", "FILE"], ["--study", "not a folder"]),
     ("experiments.state_error", ["--study", "RUN"], ["--study", "aware_centroidal/"]),
     ("experiments.state_error", ["--study", "FILE"], ["--study", "not a folder"]),
+    ("experiments.state_features", ["RUN"], ["RUN_DIR", "not a finished run folder"]),
     ("experiments.scoreboard", ["--root", "RUN", "--out", "OUT"], ["--root", "study.csv"]),
     (
         "experiments.swing_landing",

@@ -7,6 +7,8 @@ from scipy import stats
 
 from testbed.stats.state_error import (
     common_error,
+    cv_predictions,
+    explained_share,
     flag_profile,
     smallest_bias,
     variance_components,
@@ -108,3 +110,44 @@ def test_flag_profile_closed_form():
 def test_bad_inputs(samples, h_hat):
     with pytest.raises(ValueError):
         variance_components(samples, h_hat)
+
+
+def regression_case(rng, m=600, f=8, between=0.015, noise=0.006, linear=True):
+    """Errors b_i + noise_i with b_i linear in x_i (linear) or independent of it, 6 states per
+    trial; returns x, errors, groups."""
+    x = rng.standard_normal((m, f))
+    beta = rng.standard_normal(f)
+    b = x @ beta if linear else rng.standard_normal(m)
+    b = between * (b - b.mean()) / b.std()
+    return x, b + noise * rng.standard_normal(m), np.repeat(np.arange(m // 6), 6)
+
+
+def test_cv_predictions_recover_a_linear_error_and_nothing_else():
+    rng = np.random.default_rng(8)
+    x, err, groups = regression_case(rng)
+    pred = cv_predictions(x, err, groups)
+    share = explained_share(err, pred, 0.006**2, 0.015**2)
+    assert share == pytest.approx(1.0, abs=0.05)  # all of the between part, out of fold
+    # features that carry no information explain nothing (out of fold: not even the noise)
+    x0, err0, groups0 = regression_case(rng, linear=False)
+    share0 = explained_share(err0, cv_predictions(x0, err0, groups0), 0.006**2, 0.015**2)
+    assert abs(share0) < 0.05
+
+
+def test_cv_predictions_are_out_of_fold():
+    # one trial's states share an error no feature carries: an in-fold fit would learn it through
+    # the trial's own indicator columns; grouped folds cannot
+    rng = np.random.default_rng(9)
+    groups = np.repeat(np.arange(60), 5)
+    trial_error = rng.standard_normal(60)[groups]
+    x = (groups[:, None] == np.arange(60)[None, :]).astype(float)  # one-hot trial columns
+    pred = cv_predictions(x, trial_error, groups)
+    r2 = 1 - np.sum((trial_error - pred) ** 2) / np.sum((trial_error - trial_error.mean()) ** 2)
+    assert r2 < 0.05
+
+
+def test_cv_predictions_bad_inputs():
+    with pytest.raises(ValueError):
+        cv_predictions(np.zeros((10, 2)), np.zeros(9), np.arange(10))
+    with pytest.raises(ValueError):
+        cv_predictions(np.zeros((10, 2)), np.zeros(10), np.zeros(10))  # one group

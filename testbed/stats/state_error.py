@@ -104,3 +104,56 @@ def smallest_bias(biases, shares, target: float) -> float:
     none."""
     hit = np.flatnonzero(np.asarray(shares) <= target)
     return float(np.asarray(biases)[hit[0]]) if hit.size else float("inf")
+
+
+PENALTIES = 10.0 ** np.arange(-2, 5)  # ridge penalties tried, on standardized columns
+
+
+def _ridge(x, y, penalty):
+    """(predict) of ridge regression on ``x`` standardized by its own means and sds."""
+    mu, sd = x.mean(axis=0), x.std(axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    z = (x - mu) / sd
+    coef = np.linalg.solve(z.T @ z + penalty * np.eye(z.shape[1]), z.T @ (y - y.mean()))
+    return lambda x_new: y.mean() + ((x_new - mu) / sd) @ coef
+
+
+def _folds(groups, folds):
+    _, rank = np.unique(np.asarray(groups), return_inverse=True)
+    return rank % folds
+
+
+def cv_predictions(x, y, groups, folds: int = 5, penalties=PENALTIES) -> np.ndarray:
+    """Out-of-fold predictions of ``y`` from ``x`` by ridge regression, the folds by ``groups``
+    (one trial's states in one fold); each outer fold's penalty chosen by an inner grouped
+    cross-validation on its training states alone (nested, so the predictions are honest)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    groups = np.asarray(groups)
+    if x.ndim != 2 or len(x) != len(y) or len(groups) != len(y):
+        raise ValueError(f"need x (M, F), y (M,), groups (M,), got {x.shape}, {y.shape}")
+    fold = _folds(groups, folds)
+    if len(np.unique(fold)) < 2:
+        raise ValueError(f"need at least 2 groups for {folds} folds")
+    out = np.empty_like(y)
+    for f in np.unique(fold):
+        tr, te = fold != f, fold == f
+        inner = _folds(groups[tr], folds)
+        losses = []
+        for p in penalties:
+            sq = 0.0
+            for g in np.unique(inner):
+                a, b = inner != g, inner == g
+                sq += np.sum((y[tr][b] - _ridge(x[tr][a], y[tr][a], p)(x[tr][b])) ** 2)
+            losses.append(sq)
+        out[te] = _ridge(x[tr], y[tr], penalties[int(np.argmin(losses))])(x[te])
+    return out
+
+
+def explained_share(errors, predictions, noise_var: float, between_var: float) -> float:
+    """Share of the between-state variance that out-of-fold ``predictions`` remove:
+    ``1 - (mean squared error - noise_var) / between_var``, with ``noise_var`` the part of each
+    error that is the pushes' noise (``MSW / N``); 0 for no better than the mean, 1 for all."""
+    e = np.asarray(errors, dtype=float) - np.asarray(predictions, dtype=float)
+    if not between_var > 0:
+        return float("nan")
+    return float(1.0 - (np.mean(e**2) - noise_var) / between_var)

@@ -1,0 +1,225 @@
+"""What the whole robot state predicts of the model's per-state error (issue 17), from a run of a
+timing-aware arm whose audit recorded the audited states (testbed.study.commit_audit.
+audited_state; runs made after it did, with several audited states per trial).
+
+    python -m testbed.run --model light --dmax 0.2 --alpha 0.999 <aware_centroidal's options> \\
+        --audit-states 12 --trials 100 --seed 1701 --out runs/feat_light_d0.2_a0.999
+    python -m experiments.state_features runs/feat_light_d0.2_a0.999 \\
+        --out results/timing_aware/state_features
+
+For each run folder: the audited states whose re-simulations all walked on, their errors
+``E[h'|x] - h_hat`` split as testbed.stats.state_error does (the pushes' noise and the states'
+own errors), and three regressions of the errors, each with out-of-fold predictions (ridge,
+folds by trial, the penalty chosen by an inner cross-validation; testbed.stats.state_error.
+cv_predictions):
+
+- ``summary``: the per-step record's features (experiments.state_error.FEATURES, as there);
+- ``state``: the whole state (testbed.study.state_features.NAMES: the sample, the pelvis, every
+  joint's angle and rate, the swing foot, the disk's normal);
+- ``state x normal``: those and the state's features times each component of the normal.
+
+Per regression: the cross-validated R^2 and the share of the between-state variance it removes
+(`explained_share`), the between-state sd left, and the certificate's per-state test on the
+samples with each state's out-of-fold prediction taken off (as a calibrated model correction
+would; the smallest ``b*`` leaving at most 2% unconfirmed). Writes ``state_features.csv`` (one row
+per run and regression), ``report.md`` and ``state_features.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.state_error import BIASES_MM, FLAG_TARGET, features
+from experiments.timing_aware_pilot import load_run
+from experiments.timing_aware_study import variant, write_tables
+from testbed.runner.atomic import save_figure_atomic
+from testbed.runner.cli import ArgumentParser, UsageError, cli_main
+from testbed.sim.pushes import analytic_delta_sigma
+from testbed.stats.certify import SIGMA_FACTORS, STATE_LEVEL
+from testbed.stats.state_error import (
+    cv_predictions,
+    explained_share,
+    flag_profile,
+    smallest_bias,
+    variance_components,
+)
+from testbed.study.certificate_inputs import audit_data
+from testbed.study.scenario import SCENARIO, obstacle_for
+from testbed.study.state_features import StateFeatures, design
+
+MIN_STATES = 50
+
+
+def columns(folder: Path):
+    """The run's audited, walked-on states: (config, errors (M,), noise and between variances,
+    trial of each state, {regression: (M, F) columns}, samples (M, N), h_hat (M,))."""
+    from testbed.study.scenario import physics_model  # noqa: PLC0415 (mujoco after the checks)
+
+    cfg, recs, _ = load_run(folder)
+    ok = [r for r in recs if "error" not in r]
+    aud = audit_data(ok, cfg.get("audit_states", 0))
+    if aud is None or not cfg.get("timing_aware"):
+        raise UsageError(f"{folder}: not a timing-aware run with an audit")
+    entries = {(i, a["k"]): a for i, r in enumerate(ok) for a in r.get("audit", [])}
+    keep = [
+        m
+        for m in range(len(aud.h_hat))
+        if aud.walked[m] and "state" in entries[(int(aud.trial[m]), int(aud.k[m]))]
+    ]
+    if len(keep) < MIN_STATES:
+        raise UsageError(
+            f"{folder}: {len(keep)} audited states with a recorded state (need {MIN_STATES}; "
+            "runs made before the audit recorded them have none)"
+        )
+    whole = StateFeatures(physics_model(cfg["model"]))
+    center = obstacle_for(cfg["model"]).center
+    summary, state = [], []
+    for m in keep:
+        i, k = int(aud.trial[m]), int(aud.k[m])
+        r = ok[i]
+        summary.append(features(r, k, cfg["alpha"], aud.h_now[m], aud.h_hat[m]))
+        state.append(whole(entries[(i, k)]["state"], center, r["x_pred"][k][:2], aud.h_now[m]))
+    samples, h_hat = aud.samples[keep], aud.h_hat[keep]
+    comp = variance_components(samples, h_hat)
+    state = np.array(state)
+    regs = {"summary": np.array(summary), "state": state, "state x normal": design(state)}
+    return cfg, comp, aud.trial[keep], regs, samples, h_hat
+
+
+def run_rows(folder: Path) -> list[dict]:
+    cfg, comp, trial, regs, samples, h_hat = columns(folder)
+    err = samples.mean(axis=1) - h_hat
+    noise_var, between_var = comp.within_sd**2 / comp.pushes, comp.between_sd**2
+    an = analytic_delta_sigma(cfg["dmax"], SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
+    biases, sigmas = 1e-3 * BIASES_MM, an.sigma * SIGMA_FACTORS
+    base = {
+        "run": folder.name,
+        "variant": variant(cfg),
+        "dmax": cfg["dmax"],
+        "alpha": cfg["alpha"],
+        "states": comp.states,
+        "trials": len(np.unique(trial)),
+        "error_mean_mm": 1e3 * comp.mean,
+        "between_sd_mm": 1e3 * comp.between_sd,
+        "noise_sd_mm": 1e3 * np.sqrt(noise_var),
+    }
+    share = flag_profile(samples, h_hat, biases, sigmas, STATE_LEVEL)
+    rows = [
+        {
+            **base,
+            "regression": "none",
+            "columns": 0,
+            "cv_r2": 0.0,
+            "explained_share": 0.0,
+            "between_left_mm": 1e3 * comp.between_sd,
+            "b_needed_mm": 1e3 * smallest_bias(biases, share, FLAG_TARGET),
+        }
+    ]
+    for name, x in regs.items():
+        pred = cv_predictions(x, err, trial)
+        r2 = 1.0 - np.sum((err - pred) ** 2) / np.sum((err - err.mean()) ** 2)
+        ex = explained_share(err, pred, noise_var, between_var)
+        corrected = samples - (pred - pred.mean())[:, None]  # the mean error kept
+        share = flag_profile(corrected, h_hat, biases, sigmas, STATE_LEVEL)
+        rows.append(
+            {
+                **base,
+                "regression": name,
+                "columns": x.shape[1],
+                "cv_r2": float(r2),
+                "explained_share": ex,
+                "between_left_mm": 1e3 * np.sqrt(max(0.0, (1.0 - ex) * between_var)),
+                "b_needed_mm": 1e3 * smallest_bias(biases, share, FLAG_TARGET),
+            }
+        )
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """The runs' table (`run_rows`' rows or their CSV)."""
+
+    def mm(v):
+        return "none <= 80" if not np.isfinite(v) else f"{v:.0f}"
+
+    lines = [
+        "Errors `E[h'|x] - h_hat` of the audited states that walked on, in mm. Between-state sd:"
+        " the states' own errors (one-way ANOVA); noise: the pushes' part of each state's mean"
+        " (within sd / sqrt(N)). Per regression (ridge, out of fold, folds by trial): the"
+        " cross-validated R^2 of the errors, the share of the between-state variance it removes"
+        " and the between-state sd left; `b*` needed: the smallest `b*` at which the certificate's"
+        f" per-state test leaves at most {FLAG_TARGET:.0%} of the states unconfirmed, with each"
+        " state's out-of-fold prediction taken off (none: as audited).",
+        "",
+        "| run | variant | dmax / alpha | states (trials) | error mean | between sd | noise |"
+        " regression (columns) | CV R^2 | between explained | between left | b* needed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['run']} | {r['variant']} | {r['dmax']:g} / {r['alpha']:g} |"
+            f" {r['states']:.0f} ({r['trials']:.0f}) | {r['error_mean_mm']:+.1f} |"
+            f" {r['between_sd_mm']:.1f} | {r['noise_sd_mm']:.1f} |"
+            f" {r['regression']} ({r['columns']:.0f}) | {r['cv_r2']:+.2f} |"
+            f" {r['explained_share']:.0%} | {r['between_left_mm']:.1f} | {mm(r['b_needed_mm'])} |"
+        )
+    return "\n".join(lines)
+
+
+def figure(out: Path, rows: list[dict]) -> Path:
+    import matplotlib  # noqa: PLC0415 (a CLI's bad input exits before matplotlib loads)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    runs = list(dict.fromkeys(r["run"] for r in rows))
+    regs = list(dict.fromkeys(r["regression"] for r in rows))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    x = np.arange(len(runs))
+    width = 0.8 / len(regs)
+    for j, reg in enumerate(regs):
+        got = [next(r for r in rows if r["run"] == run and r["regression"] == reg) for run in runs]
+        off = (j - (len(regs) - 1) / 2) * width
+        axes[0].bar(x + off, [r["between_left_mm"] for r in got], width, label=reg)
+        b = [r["b_needed_mm"] if np.isfinite(r["b_needed_mm"]) else 85.0 for r in got]
+        axes[1].bar(x + off, b, width, label=reg)
+    for ax, title in zip(
+        axes,
+        (
+            "between-state sd of the model's error left, mm",
+            f"b* at which <= {FLAG_TARGET:.0%} of audited states stay unconfirmed, mm",
+        ),
+    ):
+        ax.set_xticks(x, runs, fontsize=7, rotation=20, ha="right")
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle("the model's per-state error after out-of-fold regressions on the state")
+    fig.tight_layout()
+    path = out / "state_features.png"
+    save_figure_atomic(fig, path, dpi=110)
+    return path
+
+
+def main(argv=None) -> int:
+    p = ArgumentParser(
+        prog="python -m experiments.state_features", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders of a timing-aware arm")
+    p.add_argument("--out", default="results/timing_aware/state_features", help="output folder")
+    args = p.parse_args(argv)
+    for run in map(Path, args.runs):
+        if not (run / "trials.jsonl").is_file():
+            raise UsageError(f"RUN_DIR: {run} is not a finished run folder (no trials.jsonl)")
+    rows = [row for run in map(Path, args.runs) for row in run_rows(run)]
+    text = "# What the whole robot state predicts of the model's per-state error\n\n" + table(rows)
+    out = Path(args.out)
+    write_tables(out, "state_features.csv", rows, text)
+    figure(out, rows)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli_main(main))
