@@ -30,6 +30,7 @@ from experiments.docs_timing_tables import (
 )
 from experiments.scoreboard import stored_studies, study_rows
 from experiments.scoreboard import table as scoreboard_table
+from experiments.state_error import pct
 from experiments.timing_aware_study import pooled
 from experiments.transfer_verdicts import KINDS, counts_table, holds_table, read_rows
 from testbed.runner.atomic import write_text_atomic
@@ -204,6 +205,44 @@ def _tightness(rows: list[dict]) -> str:
     return text
 
 
+def state_error_lines(res: Path) -> list[str]:
+    """The README's lines on the model's per-state error (experiments.state_error and
+    experiments.state_features)."""
+    lines = []
+    cells = _rows(res / "state_error" / "state_error.csv")
+    some = [r for r in cells if np.isfinite(r["afford_bias_mm"])]
+
+    def span(key, rows=some):
+        return f"{pct(min(r[key] for r in rows))}-{pct(max(r[key] for r in rows))}"
+
+    if some:
+        sd = [r["between_sd_mm"] for r in cells]
+        b = [r["afford_bias_mm"] for r in some]
+        lines.append(
+            f"| the model's per-state error, `aware_centroidal` (#17), {len(cells)} cells | "
+            f"between-state sd {min(sd):.1f}-{max(sd):.1f} mm; the trials afford a b* in "
+            f"{len(some)} cells ({min(b):.1f}-{max(b):.1f} mm), where a bound below 0.5 allows "
+            f"{span('share_limit')} of states unconfirmed; the audit leaves "
+            f"{span('unconfirmed')}, and {span('below_normal')} of states have their own error "
+            "below -b* (normal) | [report](results/timing_aware/state_error/report.md) |"
+        )
+    runs = _rows(res / "state_features" / "state_features.csv")
+    for run in dict.fromkeys(r["run"] for r in runs):
+        mine = {r["regression"]: r for r in runs if r["run"] == run}
+        none = mine.pop("none")
+        best = max(mine.values(), key=lambda r: r["explained_share"])
+        lines.append(
+            f"| what the state predicts of it (#17), {none['variant']} ({none['dmax']:g}, "
+            f"{none['alpha']:g}), {int(none['states'])} audited states | the best regression "
+            f"({best['regression']}) removes {best['explained_share']:.0%} of the between-state "
+            f"variance out of fold ({none['between_sd_mm']:.1f} -> {best['between_left_mm']:.1f} "
+            f"mm); at the b* afforded ({none['afford_bias_mm']:.1f} mm) the audit leaves "
+            f"{pct(none['unconfirmed'])} unconfirmed, {pct(best['unconfirmed'])} with it "
+            "taken off | [report](results/timing_aware/state_features/report.md) |"
+        )
+    return lines
+
+
 def readme_block(root: Path = ROOT) -> str:
     """The README's headline table: one line per study, numbers from the stored results."""
     res = root / "results"
@@ -282,6 +321,7 @@ def readme_block(root: Path = ROOT) -> str:
         rows = _rows(res / "timing_aware" / folder / "study.csv") if folder in LINED else []
         if rows:
             lines.append(arm_line(rows, arm, folder))
+    lines += state_error_lines(res / "timing_aware")
     budget = _rows(res / "timing_aware" / "noise_budget" / "budget.csv")
     if budget:
         commit = [float(r["commit_sd_ratio"]) for r in budget]

@@ -12,14 +12,19 @@ and between-state sd, with a 90% bootstrap interval). Beside them:
 - how much of the states' errors the controller's own information predicts: the cross-validated
   R^2 of a ridge fit on F_k-measurable features (`FEATURES`; testbed.stats.state_error.
   cv_predictions, folds by trial);
-- the certificate's per-state test (testbed.stats.certify.state_pass at its level, the best of
-  its sigma grid) over ``b*`` from 0 to 80 mm: the share of states it does not confirm, as the
-  samples are and with every state's error set to the pooled mean (testbed.stats.state_error.
-  common_error); the smallest ``b*`` at which that share is at most 2%; and there, the trials'
-  median deficit sum under each deficit rule (testbed.stats.deficits, at the analytic delta)
-  against the budget ``alpha^K h_0``.
+- what the certificate needs (docs/certified-bound.md, section 5): the largest ``b*`` of its grid
+  at which the trials' own any-audit floor (testbed.stats.floors.any_audit_floors: every state
+  confirmed, every state audited) is below 0.5, and the share of states the per-state test may
+  leave unconfirmed there for a bound below 0.5 even with every state audited
+  (testbed.stats.state_error.share_limit);
+- what the audit finds at that ``b*``: the share of audited states its per-state test
+  (testbed.stats.certify.state_pass at its level, the best of its sigma grid) does not confirm,
+  as audited and with every state's error set to the pooled mean (testbed.stats.state_error.
+  common_error: the pushes' noise kept, the per-state spread removed), and the share of states
+  whose own error is below ``-b*`` (normal errors with the ANOVA's mean and sd: an audit with
+  unlimited pushes).
 
-Writes ``state_error.csv`` (one row per cell), ``profile.csv`` (per cell and ``b*``),
+Writes ``state_error.csv`` (one row per cell), ``profile.csv`` (per cell and grid ``b*``),
 ``report.md`` (tables first) and ``state_error.png``.
 """
 
@@ -37,19 +42,20 @@ from testbed.runner.atomic import replacing, save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
 from testbed.sim.pushes import analytic_delta_sigma
 from testbed.stats.certify import SIGMA_FACTORS, STATE_LEVEL
-from testbed.stats.deficits import credit_terms, deficit_sums
+from testbed.stats.floors import any_audit_floors
 from testbed.stats.state_error import (
+    affordable,
+    below_share,
     common_error,
     cv_predictions,
     flag_profile,
-    smallest_bias,
+    share_limit,
     variance_components,
 )
 from testbed.study.certificate_inputs import audit_data, stopped_gaps, stopped_paths
 from testbed.study.scenario import SCENARIO
 
-BIASES_MM = np.arange(0.0, 81.0, 2.0)  # b* grid, mm
-FLAG_TARGET = 0.02  # share of audited states left unconfirmed
+TARGET = 0.5  # a certificate below it is informative (issue 17)
 FOLDS = 5  # cells with fewer than 3 x FOLDS audited states are skipped
 FEATURES = (  # what the decision of state k (commit k - 1) knows
     "stance side (k mod 2)",
@@ -90,47 +96,53 @@ def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
     return float(1.0 - np.sum((y - pred) ** 2) / np.sum((y - y.mean()) ** 2))
 
 
+def budget(records: list[dict], cfg: dict):
+    """The certificate's ``b*`` grid for a run's trials, their any-audit floor at each, the index
+    of the largest ``b*`` whose floor is below `TARGET` (None if none) and the analytic delta and
+    sigma (testbed.sim.pushes.analytic_delta_sigma)."""
+    an = analytic_delta_sigma(cfg["dmax"], SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
+    biases, floors = any_audit_floors(
+        stopped_paths(records), stopped_gaps(records), alpha=cfg["alpha"], K=cfg["steps"],
+        delta_ref=an.delta, sigma_ref=an.sigma,
+    )  # fmt: skip
+    return biases, floors, affordable(floors, TARGET), an
+
+
+def unconfirmed(samples, h_hat, biases, sigma_ref: float) -> np.ndarray:
+    """(B,) share of states the per-state test leaves unconfirmed at each ``b*`` (at the best
+    sigma of the certificate's grid about ``sigma_ref``)."""
+    return flag_profile(samples, h_hat, biases, sigma_ref * SIGMA_FACTORS, STATE_LEVEL)
+
+
 def cell(folder: Path, arm: str) -> tuple[dict, list[dict]]:
     """One cell's row and its ``b*`` profile rows."""
     cfg, recs, _ = load_run(folder / arm)
     ok = [r for r in recs if "error" not in r]
-    alpha, K, dmax = cfg["alpha"], cfg["steps"], cfg["dmax"]
     aud = audit_data(ok, cfg.get("audit_states", 0))
-    if aud is None or len(aud.h_hat) < 3 * FOLDS:
-        raise UsageError(f"{folder / arm}: fewer than {3 * FOLDS} audited states")
-    an = analytic_delta_sigma(dmax, SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
-    walk = aud.walked
-    if walk.sum() < 3 * FOLDS:
+    if aud is None or aud.walked.sum() < 3 * FOLDS:
         raise UsageError(f"{folder / arm}: fewer than {3 * FOLDS} audited states walked on")
+    walk = aud.walked
     comp = variance_components(aud.samples[walk], aud.h_hat[walk])
     x = np.array(
         [
-            features(ok[i], int(k), alpha, h, p)
+            features(ok[i], int(k), cfg["alpha"], h, p)
             for i, k, h, p in zip(aud.trial, aud.k, aud.h_now, aud.h_hat)
         ]
     )
     err = aud.samples.mean(axis=1) - aud.h_hat
-    biases, sigmas = 1e-3 * BIASES_MM, an.sigma * SIGMA_FACTORS
-    as_is = flag_profile(aud.samples, aud.h_hat, biases, sigmas, STATE_LEVEL)
-    same = common_error(aud.samples, aud.h_hat)
-    common = flag_profile(same, aud.h_hat, biases, sigmas, STATE_LEVEL)
-    paths, gaps = stopped_paths(ok), stopped_gaps(ok)
-    budget = alpha**K * max(float(paths[0][0]), 0.0)
-    floor_med = np.median(deficit_sums(gaps, alpha, K, biases), axis=1)
-    credit_med = np.median(credit_terms(paths, gaps, alpha, K, [an.delta], biases)[0][0], axis=1)
-    deficit = np.minimum(floor_med, credit_med)  # the better rule's median trial
-
-    def at(shares):
-        b = smallest_bias(biases, shares, FLAG_TARGET)
-        hit = np.flatnonzero(biases == b)
-        return 1e3 * b, float(deficit[hit[0]]) if hit.size else float("inf")
-
-    b_need, d_need = at(as_is)
-    b_common, d_common = at(common)
+    biases, floors, i, an = budget(ok, cfg)
+    as_is = unconfirmed(aud.samples, aud.h_hat, biases, an.sigma)
+    same = (
+        aud.samples.copy()
+    )  # the walked states at their pooled mean error, the fallen as they are
+    same[walk] = common_error(aud.samples[walk], aud.h_hat[walk])
+    common = unconfirmed(same, aud.h_hat, biases, an.sigma)
+    below = np.array([below_share(comp.mean, comp.between_sd, b) for b in biases])
+    at = (lambda v: float(v[i])) if i is not None else (lambda v: float("nan"))
     row = {
         "variant": variant(cfg),
-        "dmax": dmax,
-        "alpha": alpha,
+        "dmax": cfg["dmax"],
+        "alpha": cfg["alpha"],
         "trials": len(ok),
         "states": len(aud.h_hat),
         "states_fall": int((~walk).sum()),  # a re-simulation fell before the next state
@@ -143,72 +155,91 @@ def cell(folder: Path, arm: str) -> tuple[dict, list[dict]]:
         "between_low_mm": 1e3 * comp.between_ci[0],
         "between_high_mm": 1e3 * comp.between_ci[1],
         "features_cv_r2": cv_r2(x[walk], err[walk], aud.trial[walk]),
-        "b_needed_mm": b_need,  # stopped process, as the certificate tests it
-        "deficit_median_m": d_need,
-        "b_needed_common_mm": b_common,
-        "deficit_median_common_m": d_common,
-        "budget_m": budget,
+        "any_audit_floor": float(floors.min()),
+        "afford_bias_mm": 1e3 * at(biases),  # the largest b* with the floor below TARGET
+        "afford_floor": at(floors),
+        "share_limit": share_limit(at(floors), cfg["steps"], STATE_LEVEL, TARGET)
+        if i is not None
+        else float("nan"),
+        "unconfirmed": at(as_is),  # as audited, at that b*
+        "unconfirmed_common": at(common),  # every state at the pooled mean error
+        "below_normal": at(below),  # the states' own errors below -b* (normal)
     }
     prof = [
         {
             "variant": row["variant"],
-            "dmax": dmax,
-            "alpha": alpha,
-            "bias_mm": float(b),
-            "unconfirmed_share": float(s),
-            "unconfirmed_share_common": float(c),
-            "floor_deficit_median_m": float(f),
-            "credit_deficit_median_m": float(d),
+            "dmax": cfg["dmax"],
+            "alpha": cfg["alpha"],
+            "bias_mm": 1e3 * float(b),
+            "any_audit_floor": float(f),
+            "unconfirmed": float(u),
+            "unconfirmed_common": float(c),
+            "below_normal": float(n),
         }
-        for b, s, c, f, d in zip(BIASES_MM, as_is, common, floor_med, credit_med)
+        for b, f, u, c, n in zip(biases, floors, as_is, common, below)
     ]
     return row, prof
 
 
+def pct(v) -> str:
+    """A share as a percentage, two significant digits; '-' for NaN."""
+    return "-" if not np.isfinite(v) else f"{100 * v:.2g}%"
+
+
 def table(rows: list[dict]) -> str:
-    """The cells' table and the budget counts, from `cell`'s rows or their CSV
+    """The cells' table and its counts, from `cell`'s rows or their CSV
     (`experiments.transfer_verdicts.read_rows`); also docs/results.md's."""
-
-    def mm(v):
-        return "none <= 80" if not np.isfinite(v) else f"{v:.0f}"
-
     lines = [
         "Errors `E[h'|x] - h_hat` in mm, over the audited states whose re-simulations all walked on"
         " to the next state (`fell`: those where one fell first, stopped at `h_k`). Between-state"
         " sd: the one-way ANOVA's estimate of the states' own errors, with its 90% bootstrap"
         " interval (testbed.stats.state_error); within: the pushes' sd about each state's mean."
-        " CV R^2: how much of the states' errors a least-squares fit on the controller's own"
-        " information predicts out of fold. `b*` needed: the smallest `b*` at which at most"
-        f" {FLAG_TARGET:.0%} of all audited states (the stopped process, as the certificate tests"
-        " them) are left unconfirmed by its per-state test; `common`: the same with every state's"
-        " error set to the pooled mean. Deficit: the median trial's deficit sum at that `b*` (the"
-        " better of the two deficit rules), against the budget `alpha^K h_0`.",
+        " CV R^2: how much of the states' errors a ridge fit on the controller's own information"
+        " predicts out of fold. `b*` afforded: the largest `b*` of the certificate's grid at which"
+        " the trials' any-audit floor (every state audited and confirmed) is below"
+        f" {TARGET:g}, with that floor; allowed: the share of states left unconfirmed that a"
+        f" certificate below {TARGET:g} allows there, every state audited. Unconfirmed at that"
+        " `b*`: the audit's per-state test (16 pushes per state) as audited / with every walked"
+        " state's error set to their pooled mean (the fallen as audited) / the states' own errors"
+        " below `-b*` (normal, the ANOVA's mean and sd: unlimited pushes).",
         "",
         "| variant | dmax / alpha | states (fell) | error mean | between-state sd [90%] |"
-        " within sd | analytic sigma | CV R^2 | b* needed: as is / common |"
-        " deficit: as is / common | budget |",
+        " within sd | analytic sigma | CV R^2 | b* afforded (floor) | allowed |"
+        " unconfirmed: as audited / common error / own error |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        afford = (
+            f"{r['afford_bias_mm']:.1f} ({r['afford_floor']:.2f})"
+            if np.isfinite(r["afford_bias_mm"])
+            else f"none (floor {r['any_audit_floor']:.2f})"
+        )
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} / {r['alpha']:g} | {r['states']:.0f}"
             f" ({r['states_fall']:.0f}) | {r['error_mean_mm']:+.1f} | {r['between_sd_mm']:.1f}"
             f" [{r['between_low_mm']:.1f}, {r['between_high_mm']:.1f}] |"
             f" {r['within_sd_mm']:.1f} | {r['analytic_sigma_mm']:.1f} |"
-            f" {r['features_cv_r2']:+.2f} | {mm(r['b_needed_mm'])} / {mm(r['b_needed_common_mm'])}"
-            f" | {r['deficit_median_m']:.2f} / {r['deficit_median_common_m']:.2f} m |"
-            f" {r['budget_m']:.2f} m |"
+            f" {r['features_cv_r2']:+.2f} | {afford} | {pct(r['share_limit'])} |"
+            f" {pct(r['unconfirmed'])} / {pct(r['unconfirmed_common'])} /"
+            f" {pct(r['below_normal'])} |"
         )
-    over = sum(r["deficit_median_m"] > r["budget_m"] for r in rows)
-    over_common = sum(r["deficit_median_common_m"] > r["budget_m"] for r in rows)
-    lines += [
-        "",
-        f"Features: {'; '.join(FEATURES)}.",
-        "",
-        f"The median trial's deficit sum at the `b*` needed is above the budget in {over} of"
-        f" {len(rows)} cells as audited, and in {over_common} with every state's error set to the"
-        " pooled mean.",
-    ]
+    some = [r for r in rows if np.isfinite(r["afford_bias_mm"])]
+    lines += ["", f"Features: {'; '.join(FEATURES)}.", ""]
+    if some:
+        over_common = sum(r["unconfirmed_common"] > r["share_limit"] for r in some)
+        over_own = sum(r["below_normal"] > r["share_limit"] for r in some)
+        lines.append(
+            f"A `b*` is afforded in {len(some)} of {len(rows)} cells"
+            f" ({min(r['afford_bias_mm'] for r in some):.1f}-"
+            f"{max(r['afford_bias_mm'] for r in some):.1f} mm). There the certificate allows"
+            f" {pct(min(r['share_limit'] for r in some))}-"
+            f"{pct(max(r['share_limit'] for r in some))} of states unconfirmed; the audit leaves"
+            f" {pct(min(r['unconfirmed'] for r in some))}-"
+            f"{pct(max(r['unconfirmed'] for r in some))} (more than allowed in"
+            f" {sum(r['unconfirmed'] > r['share_limit'] for r in some)}); with every walked state"
+            f" at their pooled mean error, more than allowed in {over_common}; and the states' own"
+            f" errors (normal) put more than allowed below `-b*` in {over_own}."
+        )
     return "\n".join(lines)
 
 
@@ -216,44 +247,49 @@ def report(rows: list[dict], arm: str) -> str:
     return f"# The model's per-state error at the audited states (`{arm}`)\n\n" + table(rows)
 
 
-def figure(out: Path, rows: list[dict], prof: list[dict]) -> Path:
+def figure(out: Path, rows: list[dict]) -> Path:
     import matplotlib  # noqa: PLC0415 (a CLI's bad input exits before matplotlib loads)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig = plt.figure(figsize=(15, 7))
-    grid = fig.add_gridspec(2, 3)
+    fig, axes = plt.subplots(1, 2, figsize=(15, 5.5))
     labels = [f"{r['variant']} {r['dmax']:g}/{r['alpha']:g}" for r in rows]
     x = np.arange(len(rows))
-    ax = fig.add_subplot(grid[:, 0])
+    ax = axes[0]
     lo = [r["between_sd_mm"] - r["between_low_mm"] for r in rows]
     hi = [r["between_high_mm"] - r["between_sd_mm"] for r in rows]
     ax.bar(x - 0.2, [r["between_sd_mm"] for r in rows], 0.4, yerr=[lo, hi], label="between states")
     ax.bar(x + 0.2, [r["within_sd_mm"] for r in rows], 0.4, label="within a state (pushes)")
     ax.plot(x, [r["analytic_sigma_mm"] for r in rows], "k_", ms=10, label="analytic sigma")
+    ax.plot(x, [r["afford_bias_mm"] for r in rows], "rv", ms=6, label="b* afforded")
     ax.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
-    ax.set_ylabel("sd of h', mm")
+    ax.set_ylabel("mm")
     ax.set_title("the model's per-state error against the pushes' noise", fontsize=9)
     ax.legend(fontsize=7)
-    names = list(dict.fromkeys(r["variant"] for r in rows))
-    for n, name in enumerate(names[:4]):
-        ax = fig.add_subplot(grid[n // 2, 1 + n % 2])
-        for r in (r for r in rows if r["variant"] == name):
-            key = (r["variant"], r["dmax"], r["alpha"])
-            p = [q for q in prof if (q["variant"], q["dmax"], q["alpha"]) == key]
-            b = [q["bias_mm"] for q in p]
-            lab = f"{r['dmax']:g}/{r['alpha']:g}"
-            (line,) = ax.plot(b, [q["unconfirmed_share"] for q in p], lw=1.2, label=lab)
-            c = line.get_color()
-            ax.plot(b, [q["unconfirmed_share_common"] for q in p], lw=1, ls=":", color=c)
-        ax.axhline(FLAG_TARGET, color="k", lw=0.8, ls="--")
-        ax.set_yscale("log")
-        ax.set_ylim(3e-3, 1.0)
-        ax.set_xlabel("b*, mm", fontsize=8)
-        ax.set_ylabel("audited states not confirmed", fontsize=8)
-        ax.set_title(f"{name}: solid as audited, dotted every state's error the mean", fontsize=8)
-        ax.legend(fontsize=7)
+    ax = axes[1]
+    floor = 1e-4  # where a share of 0 is drawn
+    parts = (
+        ("unconfirmed", "as audited"),
+        ("unconfirmed_common", "every state at the mean error"),
+        ("below_normal", "own error below -b* (normal)"),
+    )
+    for j, (key, name) in enumerate(parts):
+        vals = [max(r[key], floor) if np.isfinite(r[key]) else np.nan for r in rows]
+        ax.bar(x + (j - 1) * 0.27, vals, 0.27, label=name)
+    allowed = [
+        max(r["share_limit"], floor) if np.isfinite(r["afford_bias_mm"]) else np.nan for r in rows
+    ]
+    ax.plot(x, allowed, "k_", ms=14, mew=2, label="allowed for a bound < 0.5")
+    ax.set_yscale("log")
+    ax.set_ylim(floor, 10.0)
+    ax.set_xticks(x, labels, fontsize=7, rotation=60, ha="right")
+    ax.set_ylabel("share of states left unconfirmed at the b* afforded (0: no bar)")
+    ax.set_title(
+        "what the audit finds against what a certificate allows (no marks: no b* afforded)",
+        fontsize=9,
+    )
+    ax.legend(fontsize=7, loc="upper center", ncol=4)
     fig.tight_layout()
     path = out / "state_error.png"
     save_figure_atomic(fig, path, dpi=110)
@@ -288,7 +324,7 @@ def main(argv=None) -> int:
         w = csv.DictWriter(fh, list(prof[0]))
         w.writeheader()
         w.writerows(prof)
-    figure(out, rows, prof)
+    figure(out, rows)
     print(text)
     return 0
 

@@ -32,22 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.state_error import BIASES_MM, FLAG_TARGET, features
+from experiments.state_error import TARGET, budget, features, pct, unconfirmed
 from experiments.timing_aware_pilot import load_run
 from experiments.timing_aware_study import variant, write_tables
 from testbed.runner.atomic import save_figure_atomic
 from testbed.runner.cli import ArgumentParser, UsageError, cli_main
-from testbed.sim.pushes import analytic_delta_sigma
-from testbed.stats.certify import SIGMA_FACTORS, STATE_LEVEL
+from testbed.stats.certify import STATE_LEVEL
 from testbed.stats.state_error import (
+    below_share,
     cv_predictions,
     explained_share,
-    flag_profile,
-    smallest_bias,
+    share_limit,
     variance_components,
 )
 from testbed.study.certificate_inputs import audit_data
-from testbed.study.scenario import SCENARIO, obstacle_for
+from testbed.study.scenario import obstacle_for
 from testbed.study.state_features import StateFeatures, design
 
 MIN_STATES = 50
@@ -86,15 +85,22 @@ def columns(folder: Path):
     comp = variance_components(samples, h_hat)
     state = np.array(state)
     regs = {"summary": np.array(summary), "state": state, "state x normal": design(state)}
-    return cfg, comp, aud.trial[keep], regs, samples, h_hat
+    return cfg, ok, comp, aud.trial[keep], regs, samples, h_hat
 
 
 def run_rows(folder: Path) -> list[dict]:
-    cfg, comp, trial, regs, samples, h_hat = columns(folder)
+    cfg, ok, comp, trial, regs, samples, h_hat = columns(folder)
     err = samples.mean(axis=1) - h_hat
     noise_var, between_var = comp.within_sd**2 / comp.pushes, comp.between_sd**2
-    an = analytic_delta_sigma(cfg["dmax"], SCENARIO.hlip.lam, SCENARIO.hlip.t_ssp)
-    biases, sigmas = 1e-3 * BIASES_MM, an.sigma * SIGMA_FACTORS
+    biases, floors, i, an = budget(ok, cfg)
+    b = float(biases[i]) if i is not None else float("nan")
+
+    def shares(corrected, left_sd):  # at the b* afforded: the audit's test, the own errors
+        if i is None:
+            return float("nan"), float("nan")
+        u = unconfirmed(corrected, h_hat, biases[i : i + 1], an.sigma)[0]
+        return float(u), below_share(comp.mean, left_sd, b)
+
     base = {
         "run": folder.name,
         "variant": variant(cfg),
@@ -105,8 +111,12 @@ def run_rows(folder: Path) -> list[dict]:
         "error_mean_mm": 1e3 * comp.mean,
         "between_sd_mm": 1e3 * comp.between_sd,
         "noise_sd_mm": 1e3 * np.sqrt(noise_var),
+        "afford_bias_mm": 1e3 * b,  # experiments.state_error.budget, on this run's trials
+        "share_limit": share_limit(float(floors[i]), cfg["steps"], STATE_LEVEL, TARGET)
+        if i is not None
+        else float("nan"),  # what a bound below TARGET allows unconfirmed there
     }
-    share = flag_profile(samples, h_hat, biases, sigmas, STATE_LEVEL)
+    u, below = shares(samples, comp.between_sd)
     rows = [
         {
             **base,
@@ -115,7 +125,8 @@ def run_rows(folder: Path) -> list[dict]:
             "cv_r2": 0.0,
             "explained_share": 0.0,
             "between_left_mm": 1e3 * comp.between_sd,
-            "b_needed_mm": 1e3 * smallest_bias(biases, share, FLAG_TARGET),
+            "unconfirmed": u,
+            "below_normal": below,
         }
     ]
     for name, x in regs.items():
@@ -123,7 +134,8 @@ def run_rows(folder: Path) -> list[dict]:
         r2 = 1.0 - np.sum((err - pred) ** 2) / np.sum((err - err.mean()) ** 2)
         ex = explained_share(err, pred, noise_var, between_var)
         corrected = samples - (pred - pred.mean())[:, None]  # the mean error kept
-        share = flag_profile(corrected, h_hat, biases, sigmas, STATE_LEVEL)
+        left = np.sqrt(max(0.0, (1.0 - ex) * between_var))
+        u, below = shares(corrected, left)
         rows.append(
             {
                 **base,
@@ -131,8 +143,9 @@ def run_rows(folder: Path) -> list[dict]:
                 "columns": x.shape[1],
                 "cv_r2": float(r2),
                 "explained_share": ex,
-                "between_left_mm": 1e3 * np.sqrt(max(0.0, (1.0 - ex) * between_var)),
-                "b_needed_mm": 1e3 * smallest_bias(biases, share, FLAG_TARGET),
+                "between_left_mm": 1e3 * left,
+                "unconfirmed": u,
+                "below_normal": below,
             }
         )
     return rows
@@ -140,30 +153,32 @@ def run_rows(folder: Path) -> list[dict]:
 
 def table(rows: list[dict]) -> str:
     """The runs' table (`run_rows`' rows or their CSV)."""
-
-    def mm(v):
-        return "none <= 80" if not np.isfinite(v) else f"{v:.0f}"
-
     lines = [
         "Errors `E[h'|x] - h_hat` of the audited states that walked on, in mm. Between-state sd:"
         " the states' own errors (one-way ANOVA); noise: the pushes' part of each state's mean"
         " (within sd / sqrt(N)). Per regression (ridge, out of fold, folds by trial): the"
         " cross-validated R^2 of the errors, the share of the between-state variance it removes"
-        " and the between-state sd left; `b*` needed: the smallest `b*` at which the certificate's"
-        f" per-state test leaves at most {FLAG_TARGET:.0%} of the states unconfirmed, with each"
-        " state's out-of-fold prediction taken off (none: as audited).",
+        " and the between-state sd left. At the `b*` the run's trials afford (the largest with"
+        " an any-audit floor below 0.5, experiments.state_error), with each state's out-of-fold"
+        " prediction taken off (as a calibrated correction of the model would): the share of"
+        " states the audit's per-state test leaves unconfirmed, and of states whose own error"
+        " is below `-b*` (normal, with the sd left); allowed: what a bound below 0.5 allows"
+        " there, every state audited (experiments.state_error).",
         "",
         "| run | variant | dmax / alpha | states (trials) | error mean | between sd | noise |"
-        " regression (columns) | CV R^2 | between explained | between left | b* needed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " b* afforded (allowed) | regression (columns) | CV R^2 | between explained |"
+        " between left | unconfirmed: audit / own error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['run']} | {r['variant']} | {r['dmax']:g} / {r['alpha']:g} |"
             f" {r['states']:.0f} ({r['trials']:.0f}) | {r['error_mean_mm']:+.1f} |"
-            f" {r['between_sd_mm']:.1f} | {r['noise_sd_mm']:.1f} |"
+            f" {r['between_sd_mm']:.1f} | {r['noise_sd_mm']:.1f} | {r['afford_bias_mm']:.1f}"
+            f" ({pct(r['share_limit'])}) |"
             f" {r['regression']} ({r['columns']:.0f}) | {r['cv_r2']:+.2f} |"
-            f" {r['explained_share']:.0%} | {r['between_left_mm']:.1f} | {mm(r['b_needed_mm'])} |"
+            f" {r['explained_share']:.0%} | {r['between_left_mm']:.1f} |"
+            f" {pct(r['unconfirmed'])} / {pct(r['below_normal'])} |"
         )
     return "\n".join(lines)
 
@@ -183,18 +198,22 @@ def figure(out: Path, rows: list[dict]) -> Path:
         got = [next(r for r in rows if r["run"] == run and r["regression"] == reg) for run in runs]
         off = (j - (len(regs) - 1) / 2) * width
         axes[0].bar(x + off, [r["between_left_mm"] for r in got], width, label=reg)
-        b = [r["b_needed_mm"] if np.isfinite(r["b_needed_mm"]) else 85.0 for r in got]
-        axes[1].bar(x + off, b, width, label=reg)
+        axes[0].set_ylim(0, 1.3 * max(r["between_sd_mm"] for r in rows))
+        axes[1].bar(x + off, [max(r["unconfirmed"], 1e-4) for r in got], width, label=reg)
+    limit = [next(r for r in rows if r["run"] == run)["share_limit"] for run in runs]
+    axes[1].plot(x, limit, "k_", ms=40, mew=2, label="allowed for a bound < 0.5")
+    axes[1].set_yscale("log")
+    axes[1].set_ylim(1e-4, 10.0)
     for ax, title in zip(
         axes,
         (
             "between-state sd of the model's error left, mm",
-            f"b* at which <= {FLAG_TARGET:.0%} of audited states stay unconfirmed, mm",
+            "states the audit leaves unconfirmed at the b* afforded",
         ),
     ):
         ax.set_xticks(x, runs, fontsize=7, rotation=20, ha="right")
         ax.set_title(title, fontsize=9)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper center", ncol=3)
     fig.suptitle("the model's per-state error after out-of-fold regressions on the state")
     fig.tight_layout()
     path = out / "state_features.png"

@@ -6,11 +6,13 @@ import pytest
 from scipy import stats
 
 from testbed.stats.state_error import (
+    affordable,
+    below_share,
     common_error,
     cv_predictions,
     explained_share,
     flag_profile,
-    smallest_bias,
+    share_limit,
     variance_components,
 )
 
@@ -94,8 +96,25 @@ def test_flag_profile_closed_form():
     assert share.tolist() == [0.4, 0.4, 0.0]
     # a sigma grid too small for the pushes' variance flags every state
     assert flag_profile(y, h, biases, np.array([1e-5]), 0.9).tolist() == [1.0, 1.0, 1.0]
-    assert smallest_bias(biases, share, 0.02) == biases[2]
-    assert smallest_bias(biases, [0.5, 0.4, 0.3], 0.02) == np.inf
+
+
+def test_affordable_and_the_share_a_certificate_allows():
+    assert affordable([0.2, 0.4, 0.6, 0.45]) == 3  # the largest b* below 0.5, not the first run
+    assert affordable([0.5, 0.7]) is None
+    # closed form: with x = share_limit, a full audit's state mass (1 - (1 - x)^(K-1)) / l fills
+    # exactly the room left, target - floor
+    for floor, K, level in ((0.3, 75, 0.9), (0.1, 20, 0.8)):
+        x = share_limit(floor, K, level)
+        assert (1 - (1 - x) ** (K - 1)) / level == pytest.approx(0.5 - floor)
+    assert share_limit(0.5, 75, 0.9) == 0.0 and share_limit(0.7, 75, 0.9) == 0.0
+    # K = 75, floor 0.4: about 0.1 * 0.9 / 74, 0.12%
+    assert share_limit(0.4, 75, 0.9) == pytest.approx(0.09 / 74, rel=0.05)
+
+
+def test_below_share_is_the_normal_tail():
+    assert below_share(0.0, 1.0, 1.6448536) == pytest.approx(0.05)
+    assert below_share(0.003, 0.01, 0.002) == pytest.approx(stats.norm.cdf(-0.5))
+    assert below_share(-0.01, 0.0, 0.005) == 1.0 and below_share(0.0, 0.0, 0.005) == 0.0
 
 
 @pytest.mark.parametrize(

@@ -53,6 +53,34 @@ def certified_floor(
     return min(1.0, trial + factor * float(upper(0, trials, SHARES["states"] * beta / n_bs)))
 
 
+def any_audit_floors(
+    paths: list[np.ndarray],
+    gaps: list[np.ndarray],
+    *,
+    alpha: float,
+    K: int,
+    delta_ref: float,
+    sigma_ref: float,
+    level: float = LEVEL,
+    state_level: float = STATE_LEVEL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`any_audit_floor` at each ``b*`` of the certificate's grid: ``(biases, floors)``, each
+    (B,), the floor with ``b*`` held (the best rule, delta and budget for it)."""
+    level, state_level = check_level(level), check_level(state_level)
+    n = check_inputs(paths, gaps, delta_ref, sigma_ref)
+    h0 = float(np.asarray(paths[0], dtype=float)[0])
+    beta = 1.0 - level
+    deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
+    share = SHARES["trial"] * beta
+    trial_mass = trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share)[2]
+    freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas[:1])[:, :, 0]  # (D, Q)
+    best = np.min(freedman[None, :, None, :] + trial_mass, axis=(0, 1, 3))  # (B,)
+    if K > 1:
+        n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
+        best = best + float(upper(0, n, SHARES["states"] * beta / n_bs)) / state_level
+    return biases, np.minimum(1.0, best)
+
+
 def any_audit_floor(
     paths: list[np.ndarray],
     gaps: list[np.ndarray],
@@ -74,16 +102,5 @@ def any_audit_floor(
     Args: as `certify` (``paths``, ``gaps``, ``alpha``, ``K``, ``delta_ref``, ``sigma_ref``,
       ``level``, ``state_level``).
     """
-    level, state_level = check_level(level), check_level(state_level)
-    n = check_inputs(paths, gaps, delta_ref, sigma_ref)
-    h0 = float(np.asarray(paths[0], dtype=float)[0])
-    beta = 1.0 - level
-    deltas, biases, budgets, sigmas, floor0 = _grid(alpha, K, h0, delta_ref, sigma_ref)
-    share = SHARES["trial"] * beta
-    trial_mass = trial_statements(paths, gaps, alpha, K, deltas, biases, budgets, share)[2]
-    freedman = _freedman_grid(h0, floor0, K, deltas, budgets, sigmas[:1])[:, :, 0]  # (D, Q)
-    best = float(np.min(freedman[None, :, None, :] + trial_mass))  # over rules, deltas, b*, budgets
-    if K > 1:
-        n_bs = BIAS_FACTORS.size * SIGMA_FACTORS.size
-        best += float(upper(0, n, SHARES["states"] * beta / n_bs)) / state_level
-    return min(1.0, best)
+    refs = dict(alpha=alpha, K=K, delta_ref=delta_ref, sigma_ref=sigma_ref, level=level)
+    return float(np.min(any_audit_floors(paths, gaps, **refs, state_level=state_level)[1]))

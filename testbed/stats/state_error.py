@@ -99,11 +99,30 @@ def flag_profile(samples, h_hat, biases, sigmas, level: float) -> np.ndarray:
     return (~ok).mean(axis=2).min(axis=1)
 
 
-def smallest_bias(biases, shares, target: float) -> float:
-    """The smallest ``b*`` of ``biases`` (ascending) whose share is at most ``target``; inf if
-    none."""
-    hit = np.flatnonzero(np.asarray(shares) <= target)
-    return float(np.asarray(biases)[hit[0]]) if hit.size else float("inf")
+def affordable(floors, target: float = 0.5) -> int | None:
+    """Index of the largest ``b*`` of the certificate's grid (ascending) whose any-audit floor
+    (testbed.stats.floors.any_audit_floors) is below ``target``; None if none is."""
+    hit = np.flatnonzero(np.asarray(floors, dtype=float) < target)
+    return int(hit[-1]) if hit.size else None
+
+
+def share_limit(floor: float, K: int, state_level: float, target: float = 0.5) -> float:
+    """The largest share ``x`` of visited states left unconfirmed that a certificate below
+    ``target`` allows, with every one of a trial's ``K - 1`` states audited (the smallest state
+    mass for a given ``x``: ``(1 - (1 - x)^(K - 1)) / state_level``, states flagged independently)
+    and the rest of the bound at ``floor``: ``1 - (1 - state_level (target - floor))^(1/(K-1))``
+    (0 when ``floor >= target``)."""
+    room = state_level * (target - floor)
+    return float(1.0 - (1.0 - room) ** (1.0 / (K - 1))) if room > 0 else 0.0
+
+
+def below_share(mean: float, between_sd: float, bias: float) -> float:
+    """Share of states whose own error is below ``-bias`` if the errors are normal with the
+    ANOVA's ``mean`` and ``between_sd`` (an approximation: what an audit with infinitely many
+    pushes per state would find)."""
+    if between_sd <= 0:
+        return float(mean < -bias)
+    return float(stats.norm.cdf((-bias - mean) / between_sd))
 
 
 PENALTIES = 10.0 ** np.arange(-2, 5)  # ridge penalties tried, on standardized columns
