@@ -224,7 +224,9 @@ def state_error_lines(res: Path) -> list[str]:
             f"{len(some)} cells ({min(b):.1f}-{max(b):.1f} mm), where a bound below 0.5 allows "
             f"{span('share_limit')} of states unconfirmed; the audit leaves "
             f"{span('unconfirmed')}, and {span('below_normal')} of states have their own error "
-            "below -b* (normal) | [report](results/timing_aware/state_error/report.md) |"
+            f"below -b* (normal): for a bound below 0.5 their sd would have to be "
+            f"{min(r['needed_sd_mm'] for r in some):.1f}-{max(r['needed_sd_mm'] for r in some):.1f}"
+            " mm | [report](results/timing_aware/state_error/report.md) |"
         )
     runs = _rows(res / "state_features" / "state_features.csv")
     for run in dict.fromkeys(r["run"] for r in runs):

@@ -49,6 +49,7 @@ from testbed.stats.state_error import (
     common_error,
     cv_predictions,
     flag_profile,
+    needed_sd,
     share_limit,
     variance_components,
 )
@@ -165,6 +166,9 @@ def cell(folder: Path, arm: str) -> tuple[dict, list[dict]]:
         "unconfirmed_common": at(common),  # every state at the pooled mean error
         "below_normal": at(below),  # the states' own errors below -b* (normal)
     }
+    row["needed_sd_mm"] = (  # the between-state sd at which the own errors would fit
+        1e3 * needed_sd(comp.mean, at(biases), row["share_limit"]) if i is not None else np.nan
+    )
     prof = [
         {
             "variant": row["variant"],
@@ -201,12 +205,14 @@ def table(rows: list[dict]) -> str:
         f" certificate below {TARGET:g} allows there, every state audited. Unconfirmed at that"
         " `b*`: the audit's per-state test (16 pushes per state) as audited / with every walked"
         " state's error set to their pooled mean (the fallen as audited) / the states' own errors"
-        " below `-b*` (normal, the ANOVA's mean and sd: unlimited pushes).",
+        " below `-b*` (normal, the ANOVA's mean and sd: unlimited pushes). sd needed: the"
+        " between-state sd at which the own errors (normal, the same mean) would fall below `-b*`"
+        " no more often than allowed.",
         "",
         "| variant | dmax / alpha | states (fell) | error mean | between-state sd [90%] |"
         " within sd | analytic sigma | CV R^2 | b* afforded (floor) | allowed |"
-        " unconfirmed: as audited / common error / own error |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        " unconfirmed: as audited / common error / own error | sd needed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         afford = (
@@ -214,6 +220,7 @@ def table(rows: list[dict]) -> str:
             if np.isfinite(r["afford_bias_mm"])
             else f"none (floor {r['any_audit_floor']:.2f})"
         )
+        need = f"{r['needed_sd_mm']:.1f}" if np.isfinite(r["needed_sd_mm"]) else "-"
         lines.append(
             f"| {r['variant']} | {r['dmax']:g} / {r['alpha']:g} | {r['states']:.0f}"
             f" ({r['states_fall']:.0f}) | {r['error_mean_mm']:+.1f} | {r['between_sd_mm']:.1f}"
@@ -221,7 +228,7 @@ def table(rows: list[dict]) -> str:
             f" {r['within_sd_mm']:.1f} | {r['analytic_sigma_mm']:.1f} |"
             f" {r['features_cv_r2']:+.2f} | {afford} | {pct(r['share_limit'])} |"
             f" {pct(r['unconfirmed'])} / {pct(r['unconfirmed_common'])} /"
-            f" {pct(r['below_normal'])} |"
+            f" {pct(r['below_normal'])} | {need} |"
         )
     some = [r for r in rows if np.isfinite(r["afford_bias_mm"])]
     lines += ["", f"Features: {'; '.join(FEATURES)}.", ""]
@@ -238,7 +245,13 @@ def table(rows: list[dict]) -> str:
             f"{pct(max(r['unconfirmed'] for r in some))} (more than allowed in"
             f" {sum(r['unconfirmed'] > r['share_limit'] for r in some)}); with every walked state"
             f" at their pooled mean error, more than allowed in {over_common}; and the states' own"
-            f" errors (normal) put more than allowed below `-b*` in {over_own}."
+            f" errors (normal) put more than allowed below `-b*` in {over_own}: their"
+            f" between-state sd would have to be {min(r['needed_sd_mm'] for r in some):.1f}-"
+            f"{max(r['needed_sd_mm'] for r in some):.1f} mm, and it is"
+            f" {min(r['between_sd_mm'] for r in some):.1f}-"
+            f"{max(r['between_sd_mm'] for r in some):.1f} mm (each cell's ratio, actual over"
+            f" needed: {min(r['between_sd_mm'] / r['needed_sd_mm'] for r in some):.1f}-"
+            f"{max(r['between_sd_mm'] / r['needed_sd_mm'] for r in some):.1f})."
         )
     return "\n".join(lines)
 

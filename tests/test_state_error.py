@@ -12,6 +12,7 @@ from testbed.stats.state_error import (
     cv_predictions,
     explained_share,
     flag_profile,
+    needed_sd,
     share_limit,
     variance_components,
 )
@@ -109,6 +110,13 @@ def test_affordable_and_the_share_a_certificate_allows():
     assert share_limit(0.5, 75, 0.9) == 0.0 and share_limit(0.7, 75, 0.9) == 0.0
     # K = 75, floor 0.4: about 0.1 * 0.9 / 74, 0.12%
     assert share_limit(0.4, 75, 0.9) == pytest.approx(0.09 / 74, rel=0.05)
+
+
+def test_needed_sd_inverts_below_share():
+    for mean, bias, share in ((0.003, 0.005, 1e-3), (-0.002, 0.02, 0.05)):
+        sd = needed_sd(mean, bias, share)
+        assert below_share(mean, sd, bias) == pytest.approx(share)
+    assert needed_sd(-0.01, 0.005, 0.01) == 0.0 and needed_sd(0.0, 0.005, 0.0) == 0.0
 
 
 def test_below_share_is_the_normal_tail():

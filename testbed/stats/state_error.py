@@ -125,6 +125,15 @@ def below_share(mean: float, between_sd: float, bias: float) -> float:
     return float(stats.norm.cdf((-bias - mean) / between_sd))
 
 
+def needed_sd(mean: float, bias: float, share: float) -> float:
+    """The between-state sd at which normal errors with ``mean`` fall below ``-bias`` in just
+    ``share`` of states (`below_share`'s inverse in the sd): ``(mean + bias) / z_(1 - share)``;
+    0 when ``mean + bias <= 0`` (no sd is small enough) or ``share <= 0``."""
+    if share <= 0 or mean + bias <= 0:
+        return 0.0
+    return float((mean + bias) / stats.norm.ppf(1.0 - share))
+
+
 PENALTIES = 10.0 ** np.arange(-2, 5)  # ridge penalties tried, on standardized columns
 
 
