@@ -237,8 +237,10 @@ def state_error_lines(res: Path) -> list[str]:
             f"| what the state predicts of it (#17), {none['variant']} ({none['dmax']:g}, "
             f"{none['alpha']:g}), {int(none['states'])} audited states | the best regression "
             f"({best['regression']}) removes {best['explained_share']:.0%} of the between-state "
-            f"variance out of fold ({none['between_sd_mm']:.1f} -> {best['between_left_mm']:.1f} "
-            f"mm); at the b* afforded ({none['afford_bias_mm']:.1f} mm) the audit leaves "
+            f"variance out of fold ({best['explained_half']:.0%} from half the trials; "
+            f"{none['between_sd_mm']:.1f} -> {best['between_left_mm']:.1f} mm, "
+            f"{none['needed_sd_mm']:.1f} mm needed); at the b* afforded "
+            f"({none['afford_bias_mm']:.1f} mm) the audit leaves "
             f"{pct(none['unconfirmed'])} unconfirmed, {pct(best['unconfirmed'])} with it "
             "taken off | [report](results/timing_aware/state_features/report.md) |"
         )

@@ -19,10 +19,13 @@ cv_predictions):
 - ``state x normal``: those and the state's features times each component of the normal.
 
 Per regression: the cross-validated R^2 and the share of the between-state variance it removes
-(`explained_share`), the between-state sd left, and the certificate's per-state test on the
-samples with each state's out-of-fold prediction taken off (as a calibrated model correction
-would; the smallest ``b*`` leaving at most 2% unconfirmed). Writes ``state_features.csv`` (one row
-per run and regression), ``report.md`` and ``state_features.png``.
+(`explained_share`; also from the first half of the trials alone), the between-state sd left;
+and at the ``b*`` the run's trials afford (experiments.state_error.budget) the share of states
+the certificate's per-state test leaves unconfirmed with each state's out-of-fold prediction
+taken off (as a calibrated model correction would) and the share whose own error is then below
+``-b*`` (normal), beside what a bound below 0.5 allows and the between-state sd that would need
+(testbed.stats.state_error.share_limit, needed_sd). Writes ``state_features.csv`` (one row per
+run and regression), ``report.md`` and ``state_features.png``.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ from testbed.stats.state_error import (
     below_share,
     cv_predictions,
     explained_share,
+    intra_class_correlation,
+    needed_sd,
     share_limit,
     variance_components,
 )
@@ -53,8 +58,9 @@ MIN_STATES = 50
 
 
 def columns(folder: Path):
-    """The run's audited, walked-on states: (config, errors (M,), noise and between variances,
-    trial of each state, {regression: (M, F) columns}, samples (M, N), h_hat (M,))."""
+    """The run's audited states that walked on and have a recorded state: (config, the trial
+    records, their `VarianceComponents`, the trial of each state (M,), {regression: (M, F)
+    columns}, samples (M, N), h_hat (M,))."""
     from testbed.study.scenario import physics_model  # noqa: PLC0415 (mujoco after the checks)
 
     cfg, recs, _ = load_run(folder)
@@ -116,6 +122,10 @@ def run_rows(folder: Path) -> list[dict]:
         if i is not None
         else float("nan"),  # what a bound below TARGET allows unconfirmed there
     }
+    base["trial_icc"] = intra_class_correlation(err, trial)  # errors shared within a trial
+    base["needed_sd_mm"] = (  # the between-state sd at which the own errors would fit
+        1e3 * needed_sd(comp.mean, b, base["share_limit"]) if i is not None else float("nan")
+    )
     u, below = shares(samples, comp.between_sd)
     rows = [
         {
@@ -124,6 +134,7 @@ def run_rows(folder: Path) -> list[dict]:
             "columns": 0,
             "cv_r2": 0.0,
             "explained_share": 0.0,
+            "explained_half": 0.0,
             "between_left_mm": 1e3 * comp.between_sd,
             "unconfirmed": u,
             "below_normal": below,
@@ -133,6 +144,10 @@ def run_rows(folder: Path) -> list[dict]:
         pred = cv_predictions(x, err, trial)
         r2 = 1.0 - np.sum((err - pred) ** 2) / np.sum((err - err.mean()) ** 2)
         ex = explained_share(err, pred, noise_var, between_var)
+        half = trial < np.median(np.unique(trial))  # the learning curve's middle point
+        ex_half = explained_share(
+            err[half], cv_predictions(x[half], err[half], trial[half]), noise_var, between_var
+        )
         corrected = samples - (pred - pred.mean())[:, None]  # the mean error kept
         left = np.sqrt(max(0.0, (1.0 - ex) * between_var))
         u, below = shares(corrected, left)
@@ -143,6 +158,7 @@ def run_rows(folder: Path) -> list[dict]:
                 "columns": x.shape[1],
                 "cv_r2": float(r2),
                 "explained_share": ex,
+                "explained_half": ex_half,  # the same from half the trials
                 "between_left_mm": 1e3 * left,
                 "unconfirmed": u,
                 "below_normal": below,
@@ -155,29 +171,35 @@ def table(rows: list[dict]) -> str:
     """The runs' table (`run_rows`' rows or their CSV)."""
     lines = [
         "Errors `E[h'|x] - h_hat` of the audited states that walked on, in mm. Between-state sd:"
-        " the states' own errors (one-way ANOVA); noise: the pushes' part of each state's mean"
+        " the states' own errors (one-way ANOVA); ICC: the share of the errors' variance the"
+        " states of one trial share (near 0: they err independently, as the allowed share takes"
+        " them to); noise: the pushes' part of each state's mean"
         " (within sd / sqrt(N)). Per regression (ridge, out of fold, folds by trial): the"
         " cross-validated R^2 of the errors, the share of the between-state variance it removes"
+        " (and the same from the first half of the trials alone: whether more data would help)"
         " and the between-state sd left. At the `b*` the run's trials afford (the largest with"
         " an any-audit floor below 0.5, experiments.state_error), with each state's out-of-fold"
         " prediction taken off (as a calibrated correction of the model would): the share of"
         " states the audit's per-state test leaves unconfirmed, and of states whose own error"
         " is below `-b*` (normal, with the sd left); allowed: what a bound below 0.5 allows"
-        " there, every state audited (experiments.state_error).",
+        " there, every state audited; sd needed: the between-state sd at which the own errors"
+        " would fall below `-b*` no more often than that (experiments.state_error).",
         "",
-        "| run | variant | dmax / alpha | states (trials) | error mean | between sd | noise |"
+        "| run | variant | dmax / alpha | states (trials) | error mean | between sd (ICC) | noise |"
         " b* afforded (allowed) | regression (columns) | CV R^2 | between explained |"
-        " between left | unconfirmed: audit / own error |",
+        " (half the trials) | between left (needed) | unconfirmed: audit / own error |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['run']} | {r['variant']} | {r['dmax']:g} / {r['alpha']:g} |"
             f" {r['states']:.0f} ({r['trials']:.0f}) | {r['error_mean_mm']:+.1f} |"
-            f" {r['between_sd_mm']:.1f} | {r['noise_sd_mm']:.1f} | {r['afford_bias_mm']:.1f}"
+            f" {r['between_sd_mm']:.1f} ({r['trial_icc']:+.2f}) | {r['noise_sd_mm']:.1f} |"
+            f" {r['afford_bias_mm']:.1f}"
             f" ({pct(r['share_limit'])}) |"
             f" {r['regression']} ({r['columns']:.0f}) | {r['cv_r2']:+.2f} |"
-            f" {r['explained_share']:.0%} | {r['between_left_mm']:.1f} |"
+            f" {r['explained_share']:.0%} ({r['explained_half']:.0%}) |"
+            f" {r['between_left_mm']:.1f} ({r['needed_sd_mm']:.1f}) |"
             f" {pct(r['unconfirmed'])} / {pct(r['below_normal'])} |"
         )
     return "\n".join(lines)

@@ -12,6 +12,7 @@ from testbed.stats.state_error import (
     cv_predictions,
     explained_share,
     flag_profile,
+    intra_class_correlation,
     needed_sd,
     share_limit,
     variance_components,
@@ -171,6 +172,19 @@ def test_cv_predictions_are_out_of_fold():
     pred = cv_predictions(x, trial_error, groups)
     r2 = 1 - np.sum((trial_error - pred) ** 2) / np.sum((trial_error - trial_error.mean()) ** 2)
     assert r2 < 0.05
+
+
+def test_intra_class_correlation_against_a_known_trial_effect():
+    # trial effect sd 1, state noise sd 2: ICC = 1 / (1 + 4) = 0.2; unequal trial sizes
+    rng = np.random.default_rng(12)
+    sizes = rng.integers(5, 15, 400)
+    groups = np.repeat(np.arange(400), sizes)
+    values = rng.standard_normal(400)[groups] + 2.0 * rng.standard_normal(groups.size)
+    assert intra_class_correlation(values, groups) == pytest.approx(0.2, abs=0.04)
+    independent = rng.standard_normal(groups.size)
+    assert abs(intra_class_correlation(independent, groups)) < 0.03
+    with pytest.raises(ValueError):
+        intra_class_correlation([1.0, 2.0], [0, 1])
 
 
 def test_cv_predictions_bad_inputs():

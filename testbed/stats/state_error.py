@@ -12,6 +12,13 @@ variance (the mean square within, ``MSW``, the push noise) and the between-state
 (at the best ``sigma``), for the samples as they are and for the counterfactual in which every
 state has the same error, the pooled mean (each state's samples shifted so that its mean is
 ``h_hat_i + mean_i(ybar_i - h_hat_i)``): the difference is what the per-state spread costs.
+
+What the certificate can afford (docs/certified-bound.md, section 5, "Fourth"): `affordable` picks
+the largest ``b*`` whose any-audit floor (testbed.stats.floors.any_audit_floors) is below 0.5,
+`share_limit` is the share of states a bound below 0.5 allows unconfirmed there with every state
+audited, and `below_share` / `needed_sd` relate that share to the between-state sd (normal
+errors: an approximation in the tail). `cv_predictions` and `explained_share` measure how much of
+the states' errors a regression on some features removes, out of fold (ridge; folds by trial).
 """
 
 from __future__ import annotations
@@ -48,7 +55,7 @@ def _check(samples, h_hat) -> tuple[np.ndarray, np.ndarray]:
     return y, h
 
 
-def _between_sd(errors: np.ndarray, axis: int = -1) -> np.ndarray:
+def _between_sd(errors: np.ndarray) -> np.ndarray:
     """``sqrt(max(0, (MSB - MSW) / N))`` of ``errors`` (..., M, N) along the state axis ``-2``."""
     n = errors.shape[-1]
     msw = errors.var(axis=-1, ddof=1).mean(axis=-1)
@@ -132,6 +139,22 @@ def needed_sd(mean: float, bias: float, share: float) -> float:
     if share <= 0 or mean + bias <= 0:
         return 0.0
     return float((mean + bias) / stats.norm.ppf(1.0 - share))
+
+
+def intra_class_correlation(values, groups) -> float:
+    """ICC(1) of ``values`` within ``groups`` (one-way ANOVA, unequal group sizes, the
+    method-of-moments estimator): the share of the variance that the groups (trials) share.
+    Near 0, the states of one trial err independently, as `share_limit` takes them to."""
+    v, g = np.asarray(values, dtype=float), np.asarray(groups)
+    ids, inv, n = np.unique(g, return_inverse=True, return_counts=True)
+    k, total = len(ids), len(v)
+    if k < 2 or total <= k:
+        raise ValueError(f"need at least 2 groups and more values than groups, got {k}, {total}")
+    means = np.bincount(inv, weights=v) / n
+    msb = np.sum(n * (means - v.mean()) ** 2) / (k - 1)
+    msw = np.sum((v - means[inv]) ** 2) / (total - k)
+    n0 = (total - np.sum(n**2) / total) / (k - 1)
+    return float((msb - msw) / (msb + (n0 - 1) * msw))
 
 
 PENALTIES = 10.0 ** np.arange(-2, 5)  # ridge penalties tried, on standardized columns
