@@ -145,8 +145,12 @@ def run_rows(folder: Path) -> list[dict]:
         r2 = 1.0 - np.sum((err - pred) ** 2) / np.sum((err - err.mean()) ** 2)
         ex = explained_share(err, pred, noise_var, between_var)
         half = trial < np.median(np.unique(trial))  # the learning curve's middle point
+        c_half = variance_components(samples[half], h_hat[half], resamples=10)
         ex_half = explained_share(
-            err[half], cv_predictions(x[half], err[half], trial[half]), noise_var, between_var
+            err[half],
+            cv_predictions(x[half], err[half], trial[half]),
+            c_half.within_sd**2 / c_half.pushes,
+            c_half.between_sd**2,
         )
         corrected = samples - (pred - pred.mean())[:, None]  # the mean error kept
         left = np.sqrt(max(0.0, (1.0 - ex) * between_var))
@@ -222,6 +226,8 @@ def figure(out: Path, rows: list[dict]) -> Path:
         axes[0].bar(x + off, [r["between_left_mm"] for r in got], width, label=reg)
         axes[0].set_ylim(0, 1.3 * max(r["between_sd_mm"] for r in rows))
         axes[1].bar(x + off, [max(r["unconfirmed"], 1e-4) for r in got], width, label=reg)
+    need = [next(r for r in rows if r["run"] == run)["needed_sd_mm"] for run in runs]
+    axes[0].plot(x, need, "k_", ms=40, mew=2, label="needed for a bound < 0.5")
     limit = [next(r for r in rows if r["run"] == run)["share_limit"] for run in runs]
     axes[1].plot(x, limit, "k_", ms=40, mew=2, label="allowed for a bound < 0.5")
     axes[1].set_yscale("log")
