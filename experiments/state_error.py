@@ -50,6 +50,7 @@ from testbed.stats.state_error import (
     cv_predictions,
     flag_profile,
     needed_sd,
+    r_squared,
     share_limit,
     variance_components,
 )
@@ -93,8 +94,7 @@ def features(record: dict, k: int, alpha: float, h_k: float, h_hat: float) -> li
 def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
     """Cross-validated R^2 of ``y`` from ``x`` (testbed.stats.state_error.cv_predictions: ridge,
     folds by ``groups``)."""
-    pred = cv_predictions(x, y, groups)
-    return float(1.0 - np.sum((y - pred) ** 2) / np.sum((y - y.mean()) ** 2))
+    return r_squared(y, cv_predictions(x, y, groups))
 
 
 def budget(records: list[dict], cfg: dict):
@@ -133,9 +133,7 @@ def cell(folder: Path, arm: str) -> tuple[dict, list[dict]]:
     err = aud.samples.mean(axis=1) - aud.h_hat
     biases, floors, i, an = budget(ok, cfg)
     as_is = unconfirmed(aud.samples, aud.h_hat, biases, an.sigma)
-    same = (
-        aud.samples.copy()
-    )  # the walked states at their pooled mean error, the fallen as they are
+    same = aud.samples.copy()  # the walked states at their pooled mean error, the fallen kept
     same[walk] = common_error(aud.samples[walk], aud.h_hat[walk])
     common = unconfirmed(same, aud.h_hat, biases, an.sigma)
     below = np.array([below_share(comp.mean, comp.between_sd, b) for b in biases])

@@ -47,6 +47,7 @@ from testbed.stats.state_error import (
     explained_share,
     intra_class_correlation,
     needed_sd,
+    r_squared,
     share_limit,
     variance_components,
 )
@@ -88,7 +89,7 @@ def columns(folder: Path):
         summary.append(features(r, k, cfg["alpha"], aud.h_now[m], aud.h_hat[m]))
         state.append(whole(entries[(i, k)]["state"], center, r["x_pred"][k][:2], aud.h_now[m]))
     samples, h_hat = aud.samples[keep], aud.h_hat[keep]
-    comp = variance_components(samples, h_hat)
+    comp = variance_components(samples, h_hat, resamples=0)  # its interval is not reported
     state = np.array(state)
     regs = {"summary": np.array(summary), "state": state, "state x normal": design(state)}
     return cfg, ok, comp, aud.trial[keep], regs, samples, h_hat
@@ -142,10 +143,10 @@ def run_rows(folder: Path) -> list[dict]:
     ]
     for name, x in regs.items():
         pred = cv_predictions(x, err, trial)
-        r2 = 1.0 - np.sum((err - pred) ** 2) / np.sum((err - err.mean()) ** 2)
+        r2 = r_squared(err, pred)
         ex = explained_share(err, pred, noise_var, between_var)
         half = trial < np.median(np.unique(trial))  # the learning curve's middle point
-        c_half = variance_components(samples[half], h_hat[half], resamples=10)
+        c_half = variance_components(samples[half], h_hat[half], resamples=0)
         ex_half = explained_share(
             err[half],
             cv_predictions(x[half], err[half], trial[half]),

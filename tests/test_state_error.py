@@ -14,6 +14,7 @@ from testbed.stats.state_error import (
     flag_profile,
     intra_class_correlation,
     needed_sd,
+    r_squared,
     share_limit,
     variance_components,
 )
@@ -40,6 +41,20 @@ def test_closed_form_anova():
     assert c.sd_means == pytest.approx(1.0)
     assert c.within_sd == pytest.approx(np.sqrt(msw))
     assert c.between_sd == pytest.approx(np.sqrt((msb - msw) / 4))
+
+
+def test_no_interval_without_resamples():
+    rng = np.random.default_rng(4)
+    y, h = states(rng, 50, 8, 0.01, 0.02)
+    full, bare = variance_components(y, h, resamples=200), variance_components(y, h, resamples=0)
+    assert bare._replace(between_ci=full.between_ci) == full  # the same point estimates
+    assert np.all(np.isnan(bare.between_ci))
+
+
+def test_r_squared_closed_form():
+    y = np.array([1.0, 2.0, 3.0, 4.0])
+    assert r_squared(y, y) == 1.0 and r_squared(y, np.full(4, 2.5)) == 0.0
+    assert r_squared(y, y + 1.0) == pytest.approx(1.0 - 4.0 / 5.0)
 
 
 def test_no_between_spread_is_clipped_to_zero():

@@ -67,19 +67,23 @@ def variance_components(
     samples, h_hat, level: float = 0.9, resamples: int = 2000, seed: int = 0
 ) -> VarianceComponents:
     """The one-way ANOVA of the module doc; ``between_ci``: percentile bootstrap at ``level`` over
-    states (scipy.stats.bootstrap, ``resamples`` draws from ``numpy.random.default_rng(seed)``)."""
+    states (scipy.stats.bootstrap, ``resamples`` draws from ``numpy.random.default_rng(seed)``;
+    ``resamples=0``: no interval, NaN)."""
     y, h = _check(samples, h_hat)
     err = y - h[:, None]
     means = err.mean(axis=1)
-    boot = stats.bootstrap(
-        (np.arange(len(err)),),
-        lambda idx, axis=-1: _between_sd(err[np.asarray(idx, dtype=int)]),
-        n_resamples=resamples,
-        confidence_level=level,
-        method="percentile",
-        vectorized=True,
-        rng=np.random.default_rng(seed),
-    ).confidence_interval
+    ci = (float("nan"), float("nan"))
+    if resamples > 0:
+        boot = stats.bootstrap(
+            (np.arange(len(err)),),
+            lambda idx, axis=-1: _between_sd(err[np.asarray(idx, dtype=int)]),
+            n_resamples=resamples,
+            confidence_level=level,
+            method="percentile",
+            vectorized=True,
+            rng=np.random.default_rng(seed),
+        ).confidence_interval
+        ci = (float(boot.low), float(boot.high))
     return VarianceComponents(
         states=len(err),
         pushes=err.shape[1],
@@ -87,7 +91,7 @@ def variance_components(
         sd_means=float(means.std(ddof=1)),
         within_sd=float(np.sqrt(err.var(axis=1, ddof=1).mean())),
         between_sd=float(_between_sd(err)),
-        between_ci=(float(boot.low), float(boot.high)),
+        between_ci=ci,
     )
 
 
@@ -198,6 +202,12 @@ def cv_predictions(x, y, groups, folds: int = 5, penalties=PENALTIES) -> np.ndar
             losses.append(sq)
         out[te] = _ridge(x[tr], y[tr], penalties[int(np.argmin(losses))])(x[te])
     return out
+
+
+def r_squared(y, predictions) -> float:
+    """``1 - sum((y - pred)^2) / sum((y - mean y)^2)``: out of fold, the cross-validated R^2."""
+    y, p = np.asarray(y, dtype=float), np.asarray(predictions, dtype=float)
+    return float(1.0 - np.sum((y - p) ** 2) / np.sum((y - y.mean()) ** 2))
 
 
 def explained_share(errors, predictions, noise_var: float, between_var: float) -> float:
